@@ -27,6 +27,9 @@ from pydrake.systems.framework import PortDataType
 # forwarded out of a Docker container). Unset, Drake picks the first free port
 # from 7000.
 MESHCAT_PORT_ENV = "MANIPULATION_MESHCAT_PORT"
+# Set this to 0.0.0.0 to serve beyond localhost (the Dockerfile does, so that the
+# container's published ports reach Meshcat).
+MESHCAT_HOST_ENV = "MANIPULATION_MESHCAT_HOST"
 
 # The one Meshcat of this process. Each Meshcat is an http server; a notebook
 # that re-runs its set-up cell must get the same one back, not a second server
@@ -50,6 +53,9 @@ def StartMeshcat():
                 raise ValueError(
                     f"{MESHCAT_PORT_ENV}={port!r} is not a port number")
             params.port = int(port)
+        host = os.environ.get(MESHCAT_HOST_ENV, "").strip()
+        if host:
+            params.host = host
         _meshcat = Meshcat(params)
         print(f"Meshcat is at {_meshcat.web_url()}")
     return _meshcat

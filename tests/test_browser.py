@@ -76,20 +76,27 @@ def build_scene(meshcat):
     return diagram, Simulator(diagram)
 
 
-# The lead will later replace this fixture with the real ManipulationStation
-# (MakeManipulationStation with its scenario, visualized through the station's
-# exported `query_object` port). Its contract: return a Meshcat in which the
-# scene has been published, with an object in the middle of the default view.
 @pytest.fixture
 def meshcat_scene():
+    """A Meshcat showing the real ManipulationStation (cabinet setup), published through the
+    visualizers that MakeManipulationStation adds."""
+    from manipulation.station import LoadScenario, MakeManipulationStation
+
     meshcat = StartMeshcat()
     meshcat.Delete()  # whatever earlier tests in this process left there
-    diagram, simulator = build_scene(meshcat)
-    # Initialization runs the visualizer's events: delete the old scene, send
-    # the geometry and the poses.
-    simulator.Initialize()
+    scenario = LoadScenario(filename="cabinet")
+    scenario.cameras = []
+    station = MakeManipulationStation(scenario, meshcat=meshcat)
+    context = station.CreateDefaultContext()
+    station.ForcedPublish(context)
     yield meshcat
     meshcat.Delete()
+
+
+def orange(pixels):
+    """The fraction of KUKA-orange pixels (the arm's links)."""
+    r, g, b = pixels[..., 0], pixels[..., 1], pixels[..., 2]
+    return np.mean((r > 150) & (g > 40) & (g < 170) & (b < 80) & (r - g > 60))
 
 
 def screenshot(url, png):
@@ -158,12 +165,19 @@ def assert_red_box_shown(scene):
     assert red > 0.02, f"only {red:.1%} of the middle pixels are red"
 
 
-def test_live_meshcat_shows_the_scene(meshcat_scene, tmp_path):
+def test_live_meshcat_shows_the_station(meshcat_scene, tmp_path):
     url = meshcat_scene.web_url()
     scene = screenshot(url, tmp_path / "scene.png")
+    meshcat_scene.Delete("/drake/scene/iiwa")
+    without_robot = screenshot(url, tmp_path / "without_robot.png")
     meshcat_scene.Delete()
     empty = screenshot(url, tmp_path / "empty.png")
     assert_object_shown(scene, empty)
+    # The robot's own pixels: orange links that vanish when the robot is deleted.
+    robot_pixels = changed_fraction(scene, without_robot)
+    assert robot_pixels > 0.003, f"only {robot_pixels:.1%} of the pixels are the robot's"
+    assert orange(scene) > 0.002 and orange(without_robot) < 0.2 * orange(scene), (
+        orange(scene), orange(without_robot))
 
 
 def test_recorded_html_shows_the_scene_without_a_server(tmp_path):

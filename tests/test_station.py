@@ -224,3 +224,30 @@ def test_the_gripper_holds_the_soup_can_against_gravity():
     assert np.linalg.norm(X_WG.inverse() @ p_WO - [0, 0.095, 0]) < 0.03  # still in the hand
     context = station.GetMyContextFromRoot(simulator.get_context())
     assert station.GetOutputPort("wsg_state_measured").Eval(context)[0] > 0.05  # not closed on air
+
+
+@pytest.mark.parametrize("name", ["cabinet", "clutter_bins"])
+def test_shipped_scenarios_build_and_rest(name):
+    """The shipped scenarios build, and after 1 s nothing has fallen or flown off."""
+    s = LoadScenario(filename=name)
+    s.cameras = []
+    station = MakeManipulationStation(s)
+    plant = station.plant()
+    start = plant.CreateDefaultContext()
+    simulator, _ = run_holding(station, 1.0)
+    end = plant.GetMyContextFromRoot(simulator.get_context())
+    for m in s.manipulands:
+        body = plant.get_body(plant.GetBodyIndices(plant.GetModelInstanceByName(m.instance_name))[0])
+        p0 = plant.EvalBodyPoseInWorld(start, body).translation()
+        p1 = plant.EvalBodyPoseInWorld(end, body).translation()
+        assert p1[2] > 0.0, (m.model, p1)
+        if name == "cabinet":  # placed at rest: they stay put
+            assert np.linalg.norm(p1 - p0) < 0.01, (m.model, p0, p1)
+
+
+def test_a_missing_model_file_is_a_clear_error(tmp_path, monkeypatch):
+    import manipulation.station.station as station_module
+
+    monkeypatch.setattr(station_module, "models_dir", lambda: str(tmp_path))
+    with pytest.raises(FileNotFoundError, match="package://manipulation/iiwa/iiwa7.sdf is missing"):
+        MakeManipulationStation(scenario())

@@ -8,6 +8,7 @@ rendered by VTK only when its ports are evaluated. Outside: the ports of `ports.
 
 from __future__ import annotations
 
+import re
 from pathlib import Path
 
 import numpy as np
@@ -33,7 +34,7 @@ from pydrake.multibody.tree import RevoluteJoint
 from pydrake.systems.framework import Diagram, DiagramBuilder
 from pydrake.systems.sensors import CameraInfo, RgbdSensor
 
-from manipulation.models import add_package_paths
+from manipulation.models import add_package_paths, models_dir
 from manipulation.station import ports
 from manipulation.station.scenario import (
     Camera,
@@ -95,7 +96,14 @@ def _add_models(plant: MultibodyPlant, scenario: Scenario):
     parser = Parser(plant)
     parser.SetStrictParsing()
     add_package_paths(parser)
-    directives = LoadModelDirectivesFromString(_setup_directives(scenario))
+    text = _setup_directives(scenario)
+    for url in re.findall(r"package://manipulation/(\S+)", text):
+        if not (Path(models_dir()) / url).exists():
+            raise FileNotFoundError(
+                f"the model package://manipulation/{url} is missing from {models_dir()}; the "
+                "install is incomplete: reinstall with scripts/setup.sh (the YCB models can be "
+                "regenerated with `python -m manipulation.models.generate_ycb`)")
+    directives = LoadModelDirectivesFromString(text)
     ProcessModelDirectives(directives, plant, parser)
 
 
@@ -115,11 +123,11 @@ def _set_default_configuration(plant: MultibodyPlant, scenario: Scenario):
             lo, hi = joint.position_lower_limits()[0], joint.position_upper_limits()[0]
             direction = -1.0 if abs(lo) > abs(hi) else 1.0
             angle = direction * np.radians(deg)
-            if not lo - 1e-9 <= angle <= hi + 1e-9:
+            if not lo - 1e-4 <= angle <= hi + 1e-4:  # the file rounds its limits
                 raise ScenarioError(
                     f"scenario.cabinet_doors_open_deg: {deg} deg is beyond the {name}'s range "
                     f"(0 to {np.degrees(max(abs(lo), abs(hi))):.0f} deg)")
-            joint.set_default_angle(angle)
+            joint.set_default_angle(float(np.clip(angle, lo, hi)))
 
 
 def _controller_plant(plant: MultibodyPlant, time_step: float) -> MultibodyPlant:

@@ -11,7 +11,7 @@ manipulands:
   - model: 006_mustard_bottle       # upright on the table
     pose: {xyz: [0.55, 0.17, 0.0753], rpy_deg: [-90, 0, 110]}
   - model: 003_cracker_box          # upright on the table
-    pose: {xyz: [0.62, -0.26, 0.0928], rpy_deg: [-90, 0, 70]}
+    pose: {xyz: [0.62, -0.19, 0.0928], rpy_deg: [-90, 0, 0]}
   - model: 004_sugar_box            # on the cabinet's floor
     pose: {xyz: [0.92, 0.14, 0.1113], rpy_deg: [-90, 0, 90]}
   - model: 010_potted_meat_can      # on the lower shelf
