@@ -251,3 +251,23 @@ def test_a_missing_model_file_is_a_clear_error(tmp_path, monkeypatch):
     monkeypatch.setattr(station_module, "models_dir", lambda: str(tmp_path))
     with pytest.raises(FileNotFoundError, match="package://manipulation/iiwa/iiwa7.sdf is missing"):
         MakeManipulationStation(scenario())
+
+
+def test_cameras_render_only_when_their_ports_are_evaluated():
+    """Cameras add no state and no events: nothing samples (renders) an image unless one of
+    their ports is evaluated, so a simulation with unread cameras steps exactly as one without."""
+    def run(cameras):
+        data = {"setup": "cabinet"} if cameras is None else {"setup": "cabinet", "cameras": cameras}
+        station = MakeManipulationStation(LoadScenario(data=data))
+        assert len(station.camera_names()) == (3 if cameras is None else 0)
+        context = station.CreateDefaultContext()
+        shape = (context.num_discrete_state_groups(), context.num_abstract_states(),
+                 context.num_continuous_states())
+        simulator, _ = run_holding(station, 0.5)
+        plant = station.plant()
+        state = plant.GetPositionsAndVelocities(plant.GetMyContextFromRoot(simulator.get_context()))
+        return shape, simulator.get_num_steps_taken(), state
+
+    (shape3, steps3, state3), (shape0, steps0, state0) = run(None), run([])
+    assert shape3 == shape0 and steps3 == steps0
+    assert np.array_equal(state3, state0)
