@@ -7,4 +7,4 @@ RUN scripts/setup.sh
 # Meshcat must listen beyond the container's loopback for the published ports to reach it.
 ENV MANIPULATION_MESHCAT_HOST=0.0.0.0
 EXPOSE 8888 7000-7005
-CMD ["./lab", "--ip=0.0.0.0", "--port=8888", "--no-browser", "--allow-root"]
+CMD ["./lab", "--ip=0.0.0.0", "--port=8888", "--no-browser"]

@@ -45,8 +45,10 @@ fi
 [ -x .venv/bin/python ] || "$PYTHON" -m venv .venv
 
 # Reinstall only when what we install changed.
+# The test set-up is a superset of the notebooks' one, so after ./test, ./lab has nothing to do.
 stamp=$(cat constraints.txt pyproject.toml | sha256sum | cut -c1-16)-$want_test
-if [ "$(cat .venv/.setup-stamp 2>/dev/null)" != "$stamp" ]; then
+have=$(cat .venv/.setup-stamp 2>/dev/null || true)
+if [ "$have" != "$stamp" ] && [ "$have" != "${stamp%-0}-1" ]; then
   extras=""; [ $want_test = 1 ] && extras="[test]"
   echo "setup: installing Python packages into .venv (first time: a few minutes)"
   if ! .venv/bin/python -m pip install -q --disable-pip-version-check -c constraints.txt \
