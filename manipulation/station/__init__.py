@@ -6,6 +6,7 @@ the simulated station from it, or, with `hardware=True`, the same hardware ports
 """
 
 from manipulation.station.ports import (
+    CAMERA_SIMULATION_ONLY_PORTS,
     HARDWARE_INPUT_PORTS,
     HARDWARE_OUTPUT_PORTS,
     SIMULATION_ONLY_OUTPUT_PORTS,
@@ -24,7 +25,7 @@ from manipulation.station.scenario import (
 from manipulation.station.station import MakeManipulationStation, ManipulationStation
 
 __all__ = [
-    "Camera", "CameraIntrinsics", "HARDWARE_INPUT_PORTS", "HARDWARE_OUTPUT_PORTS",
+    "CAMERA_SIMULATION_ONLY_PORTS", "Camera", "CameraIntrinsics", "HARDWARE_INPUT_PORTS", "HARDWARE_OUTPUT_PORTS",
     "LoadScenario", "MakeManipulationStation", "ManipulationStation", "Manipuland", "Pose",
     "RandomPose", "SIMULATION_ONLY_OUTPUT_PORTS", "Scenario", "ScenarioError", "camera_ports",
 ]
