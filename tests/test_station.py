@@ -148,7 +148,7 @@ def test_random_objects_start_clear_and_settle_in_the_bin():
     simulator, _ = run_holding(station, 1.5)
     plant_context = plant.GetMyContextFromRoot(simulator.get_context())
     for m in s.manipulands:
-        body = plant.get_body(plant.GetBodyIndices(plant.GetModelInstanceByName(m.instance_name))[0])
+        body = station.manipuland_bodies()[m.instance_name]
         p = plant.EvalBodyPoseInWorld(plant_context, body).translation()
         # Inside bin 1's footprint, above its floor (x -0.46..0.17, y -0.875..-0.385, floor 0.09).
         assert -0.46 < p[0] < 0.17 and -0.875 < p[1] < -0.385 and 0.09 < p[2] < 0.5, (m.model, p)
@@ -237,7 +237,7 @@ def test_shipped_scenarios_build_and_rest(name):
     simulator, _ = run_holding(station, 1.0)
     end = plant.GetMyContextFromRoot(simulator.get_context())
     for m in s.manipulands:
-        body = plant.get_body(plant.GetBodyIndices(plant.GetModelInstanceByName(m.instance_name))[0])
+        body = station.manipuland_bodies()[m.instance_name]
         p0 = plant.EvalBodyPoseInWorld(start, body).translation()
         p1 = plant.EvalBodyPoseInWorld(end, body).translation()
         assert p1[2] > 0.0, (m.model, p1)

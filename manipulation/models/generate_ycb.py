@@ -966,7 +966,7 @@ def _sdf(name, info, collision, corners):
         "  spheres at the corners / rims, for stable point contact.",
         "  Visual: the generated textured OBJ (meshes/, with its MTL and PNG).",
         "-->",
-        '<sdf version="1.7">',
+        '<sdf version="1.7" xmlns:drake="http://drake.mit.edu">',
         f'  <model name="{name}">',
         f'    <link name="{body}">',
         "      <inertial>",

@@ -71,6 +71,11 @@ class ManipulationStation(Diagram):
     def scene_graph(self):
         return self.GetSubsystemByName("scene_graph")
 
+    def manipuland_bodies(self) -> dict:
+        """The body of each manipuland, by its instance name (simulation only: ground truth)."""
+        return {m.instance_name: manipuland_body(self.plant(), m.instance_name)
+                for m in self.scenario.manipulands}
+
     def camera_names(self) -> list[str]:
         return [c.name for c in scenario_cameras(self.scenario)]
 
@@ -80,6 +85,12 @@ class ManipulationStation(Diagram):
             if c.name == name:
                 return c.pose.to_rigid_transform()
         raise KeyError(f"no camera named '{name}'; this station has {self.camera_names()}")
+
+
+def manipuland_body(plant: MultibodyPlant, instance_name: str):
+    """A manipuland's one body (every YCB model is a single link)."""
+    (index,) = plant.GetBodyIndices(plant.GetModelInstanceByName(instance_name))
+    return plant.get_body(index)
 
 
 def _setup_directives(scenario: Scenario) -> str:
@@ -265,9 +276,7 @@ def place_manipulands(plant: MultibodyPlant, scene_graph, scenario: Scenario):
     sg_context = scene_graph.CreateDefaultContext()
     bodies = []
     for i, m in enumerate(scenario.manipulands):
-        instance = plant.GetModelInstanceByName(m.instance_name)
-        (body_index,) = plant.GetBodyIndices(instance)
-        body = plant.get_body(body_index)
+        body = manipuland_body(plant, m.instance_name)
         bodies.append(body)
         # Park every object far apart until it is placed.
         plant.SetFloatingBaseBodyPoseInWorldFrame(context, body, RigidTransform([100.0 + 10 * i, 100.0, 100.0]))
