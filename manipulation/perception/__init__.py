@@ -1,0 +1,59 @@
+"""Perception: point clouds, pose estimation, pose refinement, ICP (thesis ch. 4).
+
+- `point_clouds`: `AddPointCloudPipeline` (the cameras' depth images to one coloured cloud in
+  the world frame, with Drake's DepthImageToPointCloud and PointCloudConcatenation) and helpers
+  on Drake's PointCloud (`crop`, `downsample`, `estimate_normals`, `remove_invalid`).
+- `models`: model point clouds sampled from the YCB objects' meshes.
+- `segmentation`: functions that cut one object's points out of the scene cloud.
+- `pose_refinement`: the `PoseRefinement` System (segment, then align), and `pose_error`.
+- `icp`: iterative closest point and its variants (point-to-point, point-to-plane, trimmed,
+  RANSAC), each a function to read in one screen.
+"""
+
+from manipulation.perception.icp import (
+    IcpResult,
+    best_fit_transform,
+    estimate_normals_pca,
+    icp_point_to_plane,
+    icp_point_to_point,
+    icp_ransac,
+    icp_trimmed,
+    nearest_neighbours,
+)
+from manipulation.perception.models import model_extent, model_mesh, model_point_cloud
+from manipulation.perception.point_clouds import (
+    AddPointCloudPipeline,
+    camera_info,
+    crop,
+    downsample,
+    estimate_normals,
+    make_point_cloud,
+    remove_invalid,
+)
+from manipulation.perception.pose_refinement import (
+    BENCHMARK_ADD_THRESHOLD,
+    MakePoseRefinement,
+    ObjectModel,
+    PoseRefinement,
+    align_point_to_point,
+    pose_error,
+)
+from manipulation.perception.segmentation import (
+    CABINET_SHELF_TOPS_Z,
+    is_yellow,
+    remove_statistical_outliers,
+    segment_box_around_guess,
+    segment_mustard_by_colour,
+    segment_potted_meat_near_shelf,
+)
+
+__all__ = [
+    "IcpResult", "best_fit_transform", "estimate_normals_pca", "icp_point_to_plane",
+    "icp_point_to_point", "icp_ransac", "icp_trimmed", "nearest_neighbours",
+    "AddPointCloudPipeline", "BENCHMARK_ADD_THRESHOLD", "CABINET_SHELF_TOPS_Z",
+    "MakePoseRefinement", "ObjectModel", "PoseRefinement", "align_point_to_point", "camera_info",
+    "crop", "downsample", "estimate_normals", "is_yellow", "make_point_cloud", "model_extent",
+    "model_mesh", "model_point_cloud", "pose_error", "remove_invalid",
+    "remove_statistical_outliers", "segment_box_around_guess", "segment_mustard_by_colour",
+    "segment_potted_meat_near_shelf",
+]

@@ -1,0 +1,105 @@
+"""Segmentations: cut one object's points out of the scene cloud (thesis 4.2.4, figs. 4-12, 4-13).
+
+Every segmentation has the same signature, so PoseRefinement can take any of them::
+
+    segment(p_W, colors, p_M, X_WM_init) -> (p_W_segmented, colors_segmented)
+
+    p_W        (3, N) float   the scene's points in the world frame W
+    colors     (3, N) uint8   their RGB colours
+    p_M        (3, M) float   the object's model points in its own frame M
+    X_WM_init  RigidTransform the initial guess of the object's pose (e.g. from the estimator)
+
+and returns the subset of the scene's points (and their colours) that it believes are the
+object's. Write your own with the same signature; `functools.partial` fixes extra arguments.
+"""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+from pydrake.math import RigidTransform
+from scipy.spatial import cKDTree
+
+# The cabinet's horizontal surfaces, in the world frame (m): the top of its bottom plate, of the
+# lower shelf and of the upper shelf (cabinet.sdf, welded as in setups/cabinet.dmd.yaml).
+CABINET_SHELF_TOPS_Z = (0.0233, 0.29165, 0.55395)
+
+
+def largest_dimension(p_M: np.ndarray) -> float:
+    """The longest side of the axis-aligned bounding box of the model points (m)."""
+    return float(np.max(p_M.max(axis=1) - p_M.min(axis=1)))
+
+
+def in_box(p_W: np.ndarray, center, half_width) -> np.ndarray:
+    """Which points (a boolean mask) lie in the axis-aligned box `center` ± `half_width`."""
+    offset = np.abs(p_W - np.reshape(center, (3, 1)))
+    return np.all(offset <= np.reshape(half_width, (-1, 1)), axis=0)
+
+
+def segment_box_around_guess(p_W, colors, p_M, X_WM_init: RigidTransform, half_width=None):
+    """The thesis's default: the scene points in an axis-aligned box centred on the guessed
+    position, whose half-width is the model's largest dimension (or `half_width`, m). It keeps
+    whatever else is in the box too (the table under the object, a neighbour), and relies on
+    the alignment to ignore it."""
+    if half_width is None:
+        half_width = largest_dimension(p_M)
+    keep = in_box(p_W, X_WM_init.translation(), half_width)
+    return p_W[:, keep], colors[:, keep]
+
+
+def remove_statistical_outliers(p_W, num_neighbors=20, std_ratio=2.0) -> np.ndarray:
+    """A mask of the points whose mean distance to their `num_neighbors` nearest neighbours is
+    at most `std_ratio` standard deviations above the average of that distance: it drops
+    points far from many others (stray specks, a few pixels of another object)."""
+    if p_W.shape[1] <= num_neighbors:
+        return np.ones(p_W.shape[1], dtype=bool)
+    distances, _ = cKDTree(p_W.T).query(p_W.T, k=num_neighbors + 1)  # the first is the point
+    mean_distance = distances[:, 1:].mean(axis=1)
+    return mean_distance <= mean_distance.mean() + std_ratio * mean_distance.std()
+
+
+def is_yellow(colors: np.ndarray) -> np.ndarray:
+    """A mask of the colours (3, N) uint8 RGB that are the mustard's saturated yellow, judged in
+    HSV (OpenCV's scale: hue 0-180 is half the angle in degrees, saturation and value 0-255):
+    hue 36° to 64° (pure yellow is 60°, the mustard's label 48°), saturation above 60 %, value
+    above 30 %. Shading changes a colour's value much more than its hue, hence HSV."""
+    hsv = cv2.cvtColor(np.ascontiguousarray(colors.T[None], dtype=np.uint8), cv2.COLOR_RGB2HSV)
+    hue, saturation, value = hsv[0].T.astype(int)
+    return (hue >= 18) & (hue <= 32) & (saturation > 153) & (value > 77)
+
+
+def segment_mustard_by_colour(p_W, colors, p_M, X_WM_init: RigidTransform):
+    """The thesis's mustard segmentation (fig. 4-12, right): the default box around the guess,
+    then only its yellow points, then without statistical outliers (specks of yellow that are
+    not near many other yellow points, such as the lettering on another object)."""
+    p_W, colors = segment_box_around_guess(p_W, colors, p_M, X_WM_init)
+    yellow = is_yellow(colors)
+    p_W, colors = p_W[:, yellow], colors[:, yellow]
+    keep = remove_statistical_outliers(p_W)
+    return p_W[:, keep], colors[:, keep]
+
+
+def shelf_below(z: float, shelf_tops=CABINET_SHELF_TOPS_Z) -> float:
+    """The highest of the cabinet's shelf tops at or below height `z` (m)."""
+    below = [top for top in shelf_tops if top <= z]
+    if not below:
+        raise ValueError(f"no cabinet shelf is below z = {z:.3f} m (shelf tops: {shelf_tops}); "
+                         "pass shelf_z")
+    return max(below)
+
+
+def segment_potted_meat_near_shelf(p_W, colors, p_M, X_WM_init: RigidTransform, shelf_z=None,
+                                   scale=2.5, clearance=0.003):
+    """The thesis's far potted meat can (fig. 4-13, right): the estimator is less accurate far
+    from the camera, so take a box `scale` times the default one around the guess, then keep
+    only points on the shelf the object stands on: higher than the shelf's top (`shelf_z`;
+    default: the highest cabinet shelf below the guess) by `clearance` (m), and no higher above
+    it than the object's largest dimension (it cannot reach further up)."""
+    extent = largest_dimension(p_M)
+    p_W, colors = segment_box_around_guess(p_W, colors, p_M, X_WM_init,
+                                           half_width=scale * extent)
+    if shelf_z is None:
+        shelf_z = shelf_below(X_WM_init.translation()[2])
+    z = p_W[2]
+    on_shelf = (z > shelf_z + clearance) & (z < shelf_z + extent)
+    return p_W[:, on_shelf], colors[:, on_shelf]
