@@ -22,7 +22,7 @@ CAMERA = {"name": "top", "pose": {"xyz": [0.4, 0.3, 1.0], "look_at": [0.4, 0.3, 
 
 def test_hardware_station_has_the_hardware_ports_only():
     s = LoadScenario(data={"setup": "cabinet", "cameras": [CAMERA]})
-    hw = MakeManipulationStation(s, hardware=True, lcm=DrakeLcm("memq://"))
+    hw = MakeManipulationStation(s, hardware=True, lcm=DrakeLcm("memq://"), wait_for_robot=0)
     inputs = {hw.get_input_port(i).get_name() for i in range(hw.num_input_ports())}
     outputs = {hw.get_output_port(i).get_name() for i in range(hw.num_output_ports())}
     assert inputs == set(HARDWARE_INPUT_PORTS)
@@ -38,7 +38,8 @@ def test_commands_and_status_round_trip_over_memq():
     s = LoadScenario(data={"setup": "cabinet", "cameras": [CAMERA]})
     lcm = DrakeLcm("memq://")
     builder = DiagramBuilder()
-    hw = builder.AddSystem(MakeManipulationStation(s, hardware=True, lcm=lcm))
+    # The simulated robot is in this same diagram: it can only answer once the simulation runs.
+    hw = builder.AddSystem(MakeManipulationStation(s, hardware=True, lcm=lcm, wait_for_robot=0))
     robot = builder.AddSystem(MakeSimulatedRobot(s, lcm))
     q_command = iiwa_initial_position(s) + np.array([0.1, -0.1, 0.1, 0.1, -0.1, 0.1, 0.2])
     for name, value in (("iiwa_position", q_command), ("iiwa_feedforward_torque", np.zeros(7)),
@@ -79,3 +80,18 @@ def test_commands_and_status_round_trip_over_memq():
     assert (rgb_hw.width(), rgb_hw.height()) == (160, 120)
     centre_hw, centre_sim = depth_hw.data[60, 80, 0], depth_sim.data[60, 80, 0]
     assert abs(centre_hw - centre_sim) < 1e-3 and 0.9 < centre_sim < 1.1
+
+
+def test_without_a_robot_initialisation_fails_instead_of_reporting_zero_angles():
+    """Before the first status message, Drake's receiver reports q = 0; nothing may latch that."""
+    import pytest
+    from pydrake.systems.analysis import Simulator
+
+    s = LoadScenario(data={"setup": "cabinet", "cameras": []})
+    hw = MakeManipulationStation(s, hardware=True, lcm=DrakeLcm("memq://"), wait_for_robot=0.2)
+    simulator = Simulator(hw)
+    context = simulator.get_mutable_context()
+    for name, size in HARDWARE_INPUT_PORTS.items():
+        hw.GetInputPort(name).FixValue(hw.GetMyContextFromRoot(context), np.zeros(size))
+    with pytest.raises(RuntimeError, match="Timed out without receiving any message on channel IIWA_STATUS"):
+        simulator.Initialize()

@@ -49,17 +49,24 @@ def _publisher(channel, lcm_type, lcm, period):
                                    use_cpp_serializer=True)
 
 
-def _subscriber(channel, lcm_type, lcm):
-    return LcmSubscriberSystem.Make(channel, lcm_type, lcm, use_cpp_serializer=True)
+def _subscriber(channel, lcm_type, lcm, wait=0.0):
+    return LcmSubscriberSystem.Make(channel, lcm_type, lcm, use_cpp_serializer=True,
+                                    wait_for_message_on_initialization_timeout=wait)
 
 
 def camera_channel(name: str) -> str:
     return f"DRAKE_RGBD_CAMERA_IMAGES_{name}"
 
 
-def MakeHardwareStation(scenario: Scenario, meshcat=None, lcm=None):
+def MakeHardwareStation(scenario: Scenario, meshcat=None, lcm=None, wait_for_robot=10.0):
     """The hardware ports of the station, over LCM. `meshcat` is not drawn on: a real station
-    has no simulated scene to show."""
+    has no simulated scene to show.
+
+    Until the first IIWA_STATUS arrives, Drake's status receiver reports all-zero joint angles,
+    and a controller that latched those would drive the arm straight up. So initialising a
+    simulation of this diagram waits up to `wait_for_robot` seconds (wall clock) for the first
+    iiwa and WSG status messages and raises if none comes. Pass 0 only when the robot's
+    messages can arrive later in the same simulation (an in-process simulated robot)."""
     from manipulation.station.station import ManipulationStation
 
     lcm = lcm or DrakeLcm()
@@ -72,7 +79,7 @@ def MakeHardwareStation(scenario: Scenario, meshcat=None, lcm=None):
     builder.Connect(command_sender.get_output_port(), command_pub.get_input_port())
     builder.ExportInput(command_sender.get_position_input_port(), "iiwa_position")
     builder.ExportInput(command_sender.get_torque_input_port(), "iiwa_feedforward_torque")
-    status_sub = builder.AddNamedSystem("iiwa_status_subscriber", _subscriber(IIWA_STATUS, lcmt_iiwa_status, lcm))
+    status_sub = builder.AddNamedSystem("iiwa_status_subscriber", _subscriber(IIWA_STATUS, lcmt_iiwa_status, lcm, wait=wait_for_robot))
     status = builder.AddNamedSystem("iiwa_status_receiver", IiwaStatusReceiver())
     builder.Connect(status_sub.get_output_port(), status.get_input_port())
     for name in ("position_commanded", "position_measured", "velocity_estimated",
@@ -89,7 +96,7 @@ def MakeHardwareStation(scenario: Scenario, meshcat=None, lcm=None):
     builder.Connect(wsg_sender.get_output_port(), wsg_pub.get_input_port())
     builder.ExportInput(wsg_sender.get_position_input_port(), "wsg_position")
     builder.ExportInput(wsg_sender.get_force_limit_input_port(), "wsg_force_limit")
-    wsg_sub = builder.AddNamedSystem("wsg_status_subscriber", _subscriber(WSG_STATUS, lcmt_schunk_wsg_status, lcm))
+    wsg_sub = builder.AddNamedSystem("wsg_status_subscriber", _subscriber(WSG_STATUS, lcmt_schunk_wsg_status, lcm, wait=wait_for_robot))
     wsg_status = builder.AddNamedSystem("wsg_status_receiver", SchunkWsgStatusReceiver())
     builder.Connect(wsg_sub.get_output_port(), wsg_status.get_input_port(0))
     builder.ExportOutput(wsg_status.get_state_output_port(), "wsg_state_measured")

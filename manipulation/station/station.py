@@ -177,11 +177,12 @@ def _add_camera(builder, scene_graph, camera: Camera) -> RgbdSensor:
 
 
 def MakeManipulationStation(scenario: Scenario | str | Path, meshcat=None, hardware=False,
-                            *, lcm=None) -> ManipulationStation:
+                            *, lcm=None, wait_for_robot=10.0) -> ManipulationStation:
     """Builds the ManipulationStation Diagram for `scenario` (a Scenario, or a file name that
     LoadScenario understands). With `hardware=True` it builds the same hardware ports over LCM
-    instead (see `hardware.py`; `lcm` defaults to Drake's default LCM URL). With `meshcat`, the
-    scene and its contact forces are drawn there."""
+    instead (see `hardware.py`; `lcm` defaults to Drake's default LCM URL; initialisation waits
+    `wait_for_robot` seconds for the robot's first status). With `meshcat`, the scene and its
+    contact forces are drawn there."""
     if not isinstance(scenario, Scenario):
         from manipulation.station.scenario import LoadScenario
 
@@ -189,7 +190,8 @@ def MakeManipulationStation(scenario: Scenario | str | Path, meshcat=None, hardw
     if hardware:
         from manipulation.station.hardware import MakeHardwareStation
 
-        return MakeHardwareStation(scenario, meshcat=meshcat, lcm=lcm)
+        return MakeHardwareStation(scenario, meshcat=meshcat, lcm=lcm,
+                                   wait_for_robot=wait_for_robot)
 
     builder = DiagramBuilder()
     plant, scene_graph = AddMultibodyPlant(
