@@ -271,3 +271,16 @@ def test_cameras_render_only_when_their_ports_are_evaluated():
     (shape3, steps3, state3), (shape0, steps0, state0) = run(None), run([])
     assert shape3 == shape0 and steps3 == steps0
     assert np.array_equal(state3, state0)
+
+
+def test_the_controller_plant_is_the_arm_with_the_gripper_as_payload():
+    station = MakeManipulationStation(scenario())
+    cp = station.controller_plant()
+    assert cp.num_positions() == 7 and cp.HasModelInstanceNamed("iiwa")
+    plant = station.plant()
+    q = iiwa_initial_position(station.scenario)
+    c, cc = plant.CreateDefaultContext(), cp.CreateDefaultContext()
+    cp.SetPositions(cc, q)
+    X_WG = plant.CalcRelativeTransform(c, plant.world_frame(), plant.GetFrameByName("body"))
+    X_WP = cp.CalcRelativeTransform(cc, cp.world_frame(), cp.GetBodyByName("wsg_payload").body_frame())
+    assert X_WG.IsNearlyEqualTo(X_WP, 1e-12)

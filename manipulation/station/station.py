@@ -71,6 +71,11 @@ class ManipulationStation(Diagram):
     def scene_graph(self):
         return self.GetSubsystemByName("scene_graph")
 
+    def controller_plant(self) -> MultibodyPlant:
+        """The iiwa driver's model: the arm (instance "iiwa") with the gripper welded on as one
+        rigid body, "wsg_payload", whose frame is the WSG's "body" frame."""
+        return self._keep_alive[0]
+
     def manipuland_bodies(self) -> dict:
         """The body of each manipuland, by its instance name (simulation only: ground truth)."""
         return {m.instance_name: manipuland_body(self.plant(), m.instance_name)
@@ -152,6 +157,7 @@ def _controller_plant(plant: MultibodyPlant, time_step: float) -> MultibodyPlant
     parser = Parser(controller_plant)
     add_package_paths(parser)
     iiwa = parser.AddModelsFromUrl(IIWA_URL)[0]
+    controller_plant.RenameModelInstance(iiwa, "iiwa")  # the same name as in the station's plant
     controller_plant.WeldFrames(controller_plant.world_frame(),
                                 controller_plant.GetFrameByName("iiwa_link_0", iiwa))
     payload = controller_plant.AddRigidBody("wsg_payload", iiwa, M_GGo_G)
@@ -247,7 +253,7 @@ def MakeManipulationStation(scenario: Scenario | str | Path, meshcat=None, hardw
                               plant.get_contact_results_output_port())
 
     station = ManipulationStation(builder, scenario, hardware=False,
-                                  keep_alive=(controller_plant,))
+                                  keep_alive=(controller_plant,))  # controller_plant() reads it
     station.set_name("station")
     return station
 
