@@ -7,8 +7,28 @@ from manipulation.planning.plan_data import (
     PlanType,
 )
 from manipulation.planning.plan_runner import PlanState, PlanStatus, RobotPlanRunner
+from manipulation.planning.strips import (
+    GroundAction,
+    Literal,
+    PlanningError,
+    feed_forward_tree,
+    solve,
+)
+from manipulation.planning.pa_bt import (
+    ActionTemplate,
+    GrownTree,
+    SymbolicAction,
+    SymbolicCondition,
+    SymbolicWorld,
+    grow_tree,
+    load_pddl,
+    tick_tree,
+)
 
 __all__ = [
     "MakeJointSpacePlan", "MakeTaskSpacePlan", "PlanData", "PlanState", "PlanStatus", "PlanType",
     "RobotPlanRunner",
+    "GroundAction", "Literal", "PlanningError", "feed_forward_tree", "solve",
+    "ActionTemplate", "GrownTree", "SymbolicAction", "SymbolicCondition", "SymbolicWorld",
+    "grow_tree", "load_pddl", "tick_tree",
 ]
