@@ -7,6 +7,16 @@ from manipulation.planning.plan_data import (
     PlanType,
 )
 from manipulation.planning.plan_runner import PlanState, PlanStatus, RobotPlanRunner
+from manipulation.planning.ik import (
+    IkResult,
+    PickIkResult,
+    SolveGraspIK,
+    SolvePickIK,
+    grasp_candidates,
+    grasp_pose_for_object,
+    lift_pose,
+    pregrasp_pose,
+)
 from manipulation.planning.strips import (
     GroundAction,
     Literal,
@@ -28,6 +38,8 @@ from manipulation.planning.pa_bt import (
 __all__ = [
     "MakeJointSpacePlan", "MakeTaskSpacePlan", "PlanData", "PlanState", "PlanStatus", "PlanType",
     "RobotPlanRunner",
+    "IkResult", "PickIkResult", "SolveGraspIK", "SolvePickIK", "grasp_candidates",
+    "grasp_pose_for_object", "lift_pose", "pregrasp_pose",
     "GroundAction", "Literal", "PlanningError", "feed_forward_tree", "solve",
     "ActionTemplate", "GrownTree", "SymbolicAction", "SymbolicCondition", "SymbolicWorld",
     "grow_tree", "load_pddl", "tick_tree",
