@@ -271,3 +271,21 @@ def test_solutions_are_deterministic(table):
     assert a.success and b.success
     for qa, qb in ((a.q_pregrasp, b.q_pregrasp), (a.q_grasp, b.q_grasp), (a.q_lift, b.q_lift)):
         assert np.array_equal(qa, qb)
+
+
+def test_a_door_resting_a_hair_past_its_limit_does_not_make_ik_infeasible():
+    from manipulation.station import LoadScenario, MakeManipulationStation
+    from manipulation.planning.ik import SolveGraspIK, grasp_pose_for_object
+
+    station = MakeManipulationStation(LoadScenario(filename="cabinet"))
+    plant = station.plant()
+    context = station.CreateDefaultContext()
+    plant_context = plant.GetMyMutableContextFromRoot(context)
+    door = plant.GetJointByName("left_door_hinge")
+    door.set_angle(plant_context, door.position_lower_limits()[0] - 1e-4)  # against its stop
+    soup = station.manipuland_bodies()["005_tomato_soup_can"]
+    X_WG = grasp_pose_for_object("005_tomato_soup_can", plant.EvalBodyPoseInWorld(plant_context, soup))
+    q_seed = plant.GetPositions(plant_context, plant.GetModelInstanceByName("iiwa"))
+    result = SolveGraspIK(plant, X_WG, q_seed, plant_context=plant_context,
+                          ignore_object="005_tomato_soup_can")
+    assert result.success, result.message

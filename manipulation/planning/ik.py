@@ -503,7 +503,10 @@ def _solve_program(plant, context, X_WG, guess_iiwa, q_seed, position_tolerance,
     columns = _iiwa_position_indices(plant)
     ik = InverseKinematics(plant, context, with_joint_limits=True)
     q, prog = ik.q(), ik.prog()
-    q_all = plant.GetPositions(context)
+    # A simulated joint can rest a hair past its limit (a door against its stop); pinned there,
+    # it would contradict the joint-limit constraint and make every program infeasible.
+    q_all = np.clip(plant.GetPositions(context), plant.GetPositionLowerLimits(),
+                    plant.GetPositionUpperLimits())
     others = np.setdiff1d(np.arange(plant.num_positions()), columns)
     # Only the arm moves: everything else keeps its value in the context.
     prog.AddBoundingBoxConstraint(q_all[others], q_all[others], q[others])
