@@ -246,3 +246,16 @@ def test_segmentation_signature_on_synthetic_points():
     assert p[2].min() > CABINET_SHELF_TOPS_Z[1]
     p, _ = segment_mustard_by_colour(p_W, colors, p_M, X)  # grey: nothing is yellow
     assert p.shape == (3, 0)
+
+
+def test_pose_error_of_a_symmetric_object_ignores_the_turn_about_its_axis():
+    from pydrake.math import RigidTransform, RollPitchYaw
+
+    p_M = model_point_cloud("005_tomato_soup_can", num_points=500)
+    X_true = RigidTransform(RollPitchYaw(-np.pi / 2, 0, 0), [0.5, 0, 0.05])
+    turned = X_true @ RigidTransform(RollPitchYaw(0, 2.0, 0), [0, 0, 0])  # 115° about the can's y
+    e = pose_error(X_true, turned, p_M, symmetric=True)
+    assert e["rotation_deg"] < 1e-6 and e["add_m"] < 0.004
+    tilted = X_true @ RigidTransform(RollPitchYaw(np.radians(10), 0, 0), [0, 0, 0])
+    assert abs(pose_error(X_true, tilted, p_M, symmetric=True)["rotation_deg"] - 10) < 1e-6
+    assert abs(pose_error(X_true, turned, p_M)["rotation_deg"] - np.degrees(2.0)) < 1e-6

@@ -186,22 +186,29 @@ def _cloud(p_W, colors) -> PointCloud:
 
 
 def pose_error(X_true: RigidTransform, X_est: RigidTransform, model_points,
-               symmetric=False) -> dict:
+               symmetric=False, symmetry_axis=(0.0, 1.0, 0.0)) -> dict:
     """How far the estimate X_est is from the true pose X_true of an object with model points
     p_M (3, N): `translation_m` (distance between the origins), `rotation_deg` (angle of the
     rotation between them) and `add_m`, the average distance of the model points
     (ADD, Hinterstoisser et al. 2012): mean_i |X_true p_i - X_est p_i|. With `symmetric`, ADD-S:
     the mean distance from each estimated point to the *closest* true point, which does not
-    penalize a turn that maps the shape onto itself (a can about its axis)."""
+    penalize a turn that maps the shape onto itself (a can about its axis); then `rotation_deg`
+    is the tilt between the true and estimated symmetry axes (`symmetry_axis` in the object
+    frame: the YCB soup can's is its y axis), since the turn about the axis is unobservable."""
     p_M = np.asarray(model_points, dtype=float)
     p_true, p_est = X_true @ p_M, X_est @ p_M
     if symmetric:
         distances, _ = cKDTree(p_true.T).query(p_est.T)
     else:
         distances = np.linalg.norm(p_true - p_est, axis=0)
-    R = X_true.rotation().inverse() @ X_est.rotation()
+    if symmetric:
+        a = np.asarray(symmetry_axis, dtype=float) / np.linalg.norm(symmetry_axis)
+        a_true, a_est = X_true.rotation() @ a, X_est.rotation() @ a
+        rotation = np.arccos(np.clip(abs(a_true @ a_est), 0.0, 1.0))  # the axis has no sign
+    else:
+        rotation = (X_true.rotation().inverse() @ X_est.rotation()).ToAngleAxis().angle()
     return {
         "translation_m": float(np.linalg.norm(X_true.translation() - X_est.translation())),
-        "rotation_deg": float(np.degrees(R.ToAngleAxis().angle())),
+        "rotation_deg": float(np.degrees(rotation)),
         "add_m": float(distances.mean()),
     }
