@@ -35,6 +35,22 @@ from manipulation.planning.pa_bt import (
     tick_tree,
 )
 
+from manipulation.planning.behaviors import (
+    AtHome,
+    DoorOpen,
+    GripperEmpty,
+    Holding,
+    MoveHome,
+    On,
+    Pick,
+    Place,
+    Reachable,
+    RobotModel,
+    RobotMoving,
+)
+from manipulation.planning.behavior_tree import BehaviorTree
+from manipulation.planning.stowing import MakeStowingTree, run_stowing
+
 __all__ = [
     "MakeJointSpacePlan", "MakeTaskSpacePlan", "PlanData", "PlanState", "PlanStatus", "PlanType",
     "RobotPlanRunner",
@@ -43,4 +59,8 @@ __all__ = [
     "GroundAction", "Literal", "PlanningError", "feed_forward_tree", "solve",
     "ActionTemplate", "GrownTree", "SymbolicAction", "SymbolicCondition", "SymbolicWorld",
     "grow_tree", "load_pddl", "tick_tree",
+]
+__all__ += [
+    "AtHome", "BehaviorTree", "DoorOpen", "GripperEmpty", "Holding", "MakeStowingTree",
+    "MoveHome", "On", "Pick", "Place", "Reachable", "RobotModel", "RobotMoving", "run_stowing",
 ]
