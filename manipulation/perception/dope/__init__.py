@@ -1,0 +1,28 @@
+"""A DOPE-like deep pose estimator (thesis 4.2.3; Tremblay et al. 2018), in plain torch.
+
+- `data`: seeded rendered scenes of the cabinet workstation with exact keypoint labels
+  (`python -m manipulation.perception.dope.data`).
+- `network`: the belief-map network (8 cuboid corners and the centroid per object).
+- `train`: renders the data and trains the shipped `weights.pt`
+  (`python -m manipulation.perception.dope.train`).
+- `estimator`: the `DopePoseEstimator` System (`rgb_image` in; `pose_bundle`, world-frame
+  poses of the objects found in the image, and `annotated_image` out), and
+  `MakeDopePoseEstimator(station, camera_name)`.
+
+The weights are trained for the cabinet station's camera `ESTIMATOR_CAMERA`.
+"""
+
+from manipulation.perception.dope import data
+from manipulation.perception.dope.data import ESTIMATOR_CAMERA, OBJECT_NAMES
+from manipulation.perception.dope.estimator import (
+    DEFAULT_WEIGHTS,
+    Detection,
+    DopeDetector,
+    DopePoseEstimator,
+    MakeDopePoseEstimator,
+)
+
+__all__ = [
+    "DEFAULT_WEIGHTS", "Detection", "DopeDetector", "DopePoseEstimator", "ESTIMATOR_CAMERA",
+    "MakeDopePoseEstimator", "OBJECT_NAMES", "data",
+]

@@ -1,0 +1,301 @@
+"""DopePoseEstimator: the DOPE-like pose estimator as a Drake System (thesis 4.2.3).
+
+One colour image in; out, the poses in the world frame of the objects it finds in that image,
+and the image with each found object's cuboid drawn on it. Per image it runs the belief-map
+network once (`network.py`), takes the maximum of each belief map as that keypoint (with a
+sub-cell weighted centroid), and for each object with enough keypoints solves the
+perspective-n-point problem (OpenCV's solvePnP) between the cuboid's corners and centroid in
+the object frame O and their pixels: that gives X_CO, and X_WO = X_WC X_CO with the camera's
+calibrated pose X_WC.
+
+Unlike the thesis's DopeSystem, the network runs once per input image (a cache entry that both
+outputs read) and the pose bundle holds only the objects found in the current image.
+The soup can looks the same turned about its axis; its pose's turn about that axis (its y
+axis) is the one that faces the camera, not the can's label (see `data.keypoint_pose`).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from pathlib import Path
+
+import cv2
+import numpy as np
+import torch
+from pydrake.common.value import AbstractValue, Value
+from pydrake.math import RigidTransform, RotationMatrix
+from pydrake.systems.framework import LeafSystem, ValueProducer
+from pydrake.systems.sensors import CameraInfo, ImageRgba8U
+
+from manipulation.perception.dope.data import (
+    ESTIMATOR_CAMERA,
+    NUM_KEYPOINTS,
+    OBJECT_NAMES,
+    cuboid_points,
+    intrinsic_matrix,
+    make_camera_info,
+)
+from manipulation.perception.dope.network import (
+    INPUT_SIZE,
+    load_weights,
+    map_to_image,
+    preprocess,
+    to_tensor,
+)
+
+DEFAULT_WEIGHTS = Path(__file__).parent / "weights.pt"
+# Cuboid edges between corners (corner 4 i + 2 j + k at (+-x, +-y, +-z)), for drawing.
+CUBOID_EDGES = [(0, 1), (2, 3), (4, 5), (6, 7), (0, 2), (1, 3), (4, 6), (5, 7),
+                (0, 4), (1, 5), (2, 6), (3, 7)]
+# One colour (RGB) per object for the annotated image.
+_COLOURS = [(0, 255, 0), (255, 128, 0), (255, 0, 255), (0, 200, 255), (255, 255, 0),
+            (255, 60, 60)]
+
+
+@dataclasses.dataclass
+class Detection:
+    """One object found in one image."""
+
+    name: str
+    X_CO: RigidTransform
+    keypoints: np.ndarray      # (9, 2) pixels of the keypoints found; NaN where not found
+    beliefs: np.ndarray        # (9,) peak belief of each keypoint
+    num_inliers: int           # keypoints that agree with the pose
+    reprojection_error: float  # mean over the inliers (pixels)
+
+
+def find_peaks(beliefs: np.ndarray, offsets: np.ndarray | None, min_peak: float
+               ) -> tuple[np.ndarray, np.ndarray]:
+    """(K, h, w) belief maps in [0, 1] and their (K, 2, h, w) offsets (cells) -> ((K, 2)
+    continuous map coordinates of each keypoint, NaN where the map's maximum is below
+    `min_peak`; (K,) the maxima). The keypoint is the belief-weighted mean, over the 3 x 3
+    cells around the maximum, of each cell's centre plus its offset (without offsets: of the
+    cells' centres, over 5 x 5 cells)."""
+    K, h, w = beliefs.shape
+    flat = beliefs.reshape(K, -1)
+    index = flat.argmax(1)
+    peaks = flat[np.arange(K), index]
+    uv = np.full((K, 2), np.nan)
+    radius = 1 if offsets is not None else 2
+    for k in np.flatnonzero(peaks >= min_peak):
+        r, c = divmod(int(index[k]), w)
+        r0, r1 = max(r - radius, 0), min(r + radius + 1, h)
+        c0, c1 = max(c - radius, 0), min(c + radius + 1, w)
+        window = beliefs[k, r0:r1, c0:c1]
+        # Only the peak's own lobe: cells well below it belong to the background (or to a
+        # second, weaker peak).
+        weight = np.where(window >= 0.3 * peaks[k], window, 0.0)
+        rows, cols = np.mgrid[r0:r1, c0:c1]
+        u, v = cols + 0.5, rows + 0.5
+        if offsets is not None:
+            u = u + offsets[k, 0, r0:r1, c0:c1]
+            v = v + offsets[k, 1, r0:r1, c0:c1]
+        uv[k] = [(weight * u).sum() / weight.sum(), (weight * v).sum() / weight.sum()]
+    return uv, peaks
+
+
+def solve_pose(name: str, keypoints: np.ndarray, camera_info: CameraInfo,
+               min_keypoints: int = 6) -> tuple[RigidTransform, int, float] | None:
+    """X_CO of object `name` from its keypoints (9, 2) in full-resolution pixels (NaN where
+    not found): EPnP inside RANSAC (a keypoint can be wrong), then Levenberg-Marquardt on
+    the inliers. None if fewer than `min_keypoints` keypoints, or inliers, are left."""
+    found = np.flatnonzero(np.isfinite(keypoints[:, 0]))
+    if len(found) < min_keypoints:
+        return None
+    p_O = cuboid_points(name)[found].astype(np.float64)
+    uv = keypoints[found].astype(np.float64)
+    K = intrinsic_matrix(camera_info)
+    # Outliers are keypoints a good fraction of the object's size off.
+    size = float(np.ptp(uv, axis=0).max())
+    threshold = max(4.0, 0.12 * size)
+    # RANSAC draws from OpenCV's per-thread generator: reset it, so an image always gives
+    # the same pose.
+    cv2.setRNGSeed(0)
+    ok, rvec, tvec, inliers = cv2.solvePnPRansac(
+        p_O, uv, K, None, flags=cv2.SOLVEPNP_EPNP, reprojectionError=threshold,
+        iterationsCount=50, confidence=0.999)
+    if not ok or inliers is None or len(inliers) < min_keypoints:
+        return None
+    inliers = inliers.ravel()
+    rvec, tvec = cv2.solvePnPRefineLM(p_O[inliers], uv[inliers], K, None, rvec, tvec)
+    if tvec[2, 0] <= 0:
+        return None
+    projected, _ = cv2.projectPoints(p_O[inliers], rvec, tvec, K, None)
+    error = float(np.linalg.norm(projected.reshape(-1, 2) - uv[inliers], axis=1).mean())
+    R, _ = cv2.Rodrigues(rvec)
+    X_CO = RigidTransform(RotationMatrix(R), tvec.ravel())
+    return X_CO, len(inliers), error
+
+
+def draw_cuboid(rgb: np.ndarray, keypoints: np.ndarray, colour, label: str | None = None):
+    """Draws the cuboid through `keypoints` (9, 2) (its 8 corners and centroid, full-resolution
+    pixels) into `rgb` (H, W, 3 or 4) in place."""
+    colour = tuple(int(c) for c in colour) + ((255,) if rgb.shape[2] == 4 else ())
+    pts = np.round(keypoints).astype(int)
+    for a, b in CUBOID_EDGES:
+        cv2.line(rgb, tuple(pts[a]), tuple(pts[b]), colour, 2, cv2.LINE_AA)
+    cv2.circle(rgb, tuple(pts[8]), 4, colour, -1, cv2.LINE_AA)
+    if label:
+        cv2.putText(rgb, label, tuple(pts[8] + [6, -6]), cv2.FONT_HERSHEY_SIMPLEX, 0.45,
+                    colour, 1, cv2.LINE_AA)
+
+
+class DopeDetector:
+    """The estimator without Drake: one RGB image (numpy) -> its detections. Loads the network
+    once; `detect` runs it once."""
+
+    def __init__(self, camera_info: CameraInfo, object_names=None, weights=None,
+                 min_peak: float = 0.3, min_keypoints: int = 6, *, network=None):
+        """`network`: (BeliefNet, the object names of its channels) instead of `weights`."""
+        self.camera_info = camera_info
+        if network is None:
+            self.net, trained_names, self.weights_info = load_weights(weights or DEFAULT_WEIGHTS)
+        else:
+            (self.net, trained_names), self.weights_info = network, {}
+        self.trained_names = trained_names = list(trained_names)
+        names = list(trained_names if object_names is None else object_names)
+        unknown = [n for n in names if n not in trained_names]
+        if unknown:
+            raise ValueError(f"the weights know no object named {unknown}; they were trained "
+                             f"for {trained_names}")
+        self.object_names = names
+        self.min_peak, self.min_keypoints = min_peak, min_keypoints
+        expected = (INPUT_SIZE[0] * 2, INPUT_SIZE[1] * 2)
+        if (camera_info.width(), camera_info.height()) != expected:
+            raise ValueError(f"the network was trained on {expected[0]} x {expected[1]} images; "
+                             f"this camera's are {camera_info.width()} x "
+                             f"{camera_info.height()}")
+
+    def beliefs(self, rgb: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(num trained objects * 9, h, w) belief maps of one full-resolution image, and their
+        (num trained objects * 9, 2, h, w) offsets."""
+        with torch.inference_mode():
+            logits, offsets = self.net(to_tensor(preprocess(rgb)))
+        return torch.sigmoid(logits)[0].numpy(), offsets[0].numpy()
+
+    def detect(self, rgb: np.ndarray) -> list[Detection]:
+        beliefs, offsets = self.beliefs(rgb)
+        detections = []
+        for name in self.object_names:
+            i = self.trained_names.index(name)
+            channels = slice(NUM_KEYPOINTS * i, NUM_KEYPOINTS * (i + 1))
+            uv_map, peaks = find_peaks(beliefs[channels], offsets[channels], self.min_peak)
+            keypoints = map_to_image(uv_map)
+            solution = solve_pose(name, keypoints, self.camera_info, self.min_keypoints)
+            if solution is not None:
+                detections.append(Detection(name, solution[0], keypoints, peaks, solution[1],
+                                            solution[2]))
+        return detections
+
+
+class DopePoseEstimator(LeafSystem):
+    """Estimates the poses of the YCB objects in one camera's colour image (thesis 4.2.3).
+
+    .. pydrake_system::
+
+        name: DopePoseEstimator
+        input_ports:
+        - rgb_image
+        output_ports:
+        - pose_bundle
+        - annotated_image
+
+    - ``rgb_image``: ImageRgba8U of the camera described by ``camera_info``.
+    - ``pose_bundle``: dict[str, RigidTransform], object name -> X_WO, with only the objects
+      found in the current image.
+    - ``annotated_image``: ImageRgba8U, the input with each found object's cuboid drawn.
+
+    Both outputs read one cache entry that runs the network once per input image.
+    ``camera_info`` and ``X_WC`` are the camera's intrinsics and calibrated pose in the
+    world; ``object_names`` defaults to every object the weights know; ``min_peak`` is the
+    belief a keypoint needs, and ``min_keypoints`` (of 9) how many an object needs.
+    """
+
+    def __init__(self, camera_info: CameraInfo, X_WC: RigidTransform, object_names=None,
+                 weights: str | Path | None = None, min_peak: float = 0.3,
+                 min_keypoints: int = 6):
+        super().__init__()
+        self._detector = DopeDetector(camera_info, object_names, weights, min_peak,
+                                      min_keypoints)
+        self._camera_info = camera_info
+        self._X_WC = RigidTransform(X_WC)
+        # How often the network ran (for tests: once per image, not once per output).
+        self.num_inferences = 0
+        w, h = camera_info.width(), camera_info.height()
+        self._rgb = self.DeclareAbstractInputPort("rgb_image", Value(ImageRgba8U(w, h)))
+        self._detections = self.DeclareCacheEntry(
+            "detections", ValueProducer(allocate=lambda: AbstractValue.Make([]),
+                                        calc=self._calc_detections),
+            prerequisites_of_calc={self._rgb.ticket()})
+        ticket = {self._detections.ticket()}
+        self.DeclareAbstractOutputPort("pose_bundle", lambda: AbstractValue.Make({}),
+                                       self._calc_pose_bundle, prerequisites_of_calc=ticket)
+        self.DeclareAbstractOutputPort("annotated_image", lambda: Value(ImageRgba8U(w, h)),
+                                       self._calc_annotated_image, prerequisites_of_calc=ticket)
+
+    @property
+    def object_names(self) -> list[str]:
+        return list(self._detector.object_names)
+
+    def X_WC(self) -> RigidTransform:
+        return self._X_WC
+
+    def _input_image(self, context) -> np.ndarray:
+        if not self._rgb.HasValue(context):
+            raise RuntimeError(
+                f"{self.get_name() or 'DopePoseEstimator'}: input port 'rgb_image' is not "
+                "connected; connect a camera's ImageRgba8U colour image to it (e.g. the "
+                "station's camera_<name>_rgb_image) or fix a value")
+        image = self._rgb.Eval(context)
+        w, h = self._camera_info.width(), self._camera_info.height()
+        if (image.width(), image.height()) != (w, h):
+            raise ValueError(
+                f"{self.get_name() or 'DopePoseEstimator'}: input port 'rgb_image' expects a "
+                f"{w} x {h} ImageRgba8U (the size of its camera_info); got "
+                f"{image.width()} x {image.height()}")
+        return image.data
+
+    def _calc_detections(self, context, value):
+        rgb = self._input_image(context)
+        self.num_inferences += 1
+        value.set_value(self._detector.detect(rgb))
+
+    def _calc_pose_bundle(self, context, output):
+        detections = self._detections.Eval(context)
+        # A fresh dict each time: nothing from an earlier image survives.
+        output.set_value({d.name: self._X_WC.multiply(d.X_CO) for d in detections})
+
+    def _calc_annotated_image(self, context, output):
+        detections = self._detections.Eval(context)
+        rgba = np.array(self._input_image(context), copy=True)
+        for d in detections:
+            colour = _COLOURS[self._detector.trained_names.index(d.name) % len(_COLOURS)]
+            draw_cuboid(rgba, project_cuboid(d.name, d.X_CO, self._camera_info), colour,
+                        d.name)
+        image = output.get_mutable_value()
+        image.mutable_data[:] = rgba
+
+
+def project_cuboid(name: str, X_CO: RigidTransform, camera_info: CameraInfo) -> np.ndarray:
+    """(9, 2) pixels of the cuboid of object `name` at X_CO (corners, then centroid)."""
+    p_C = (X_CO.rotation().matrix() @ cuboid_points(name).T).T + X_CO.translation()
+    K = intrinsic_matrix(camera_info)
+    uvw = (K @ p_C.T).T
+    return uvw[:, :2] / uvw[:, 2:]
+
+
+def MakeDopePoseEstimator(station, camera_name: str = ESTIMATOR_CAMERA, object_names=None,
+                          weights=None, **kwargs) -> DopePoseEstimator:
+    """A DopePoseEstimator for camera `camera_name` of `station`, with the intrinsics of the
+    station's scenario and the camera's calibrated pose `station.camera_pose(camera_name)`.
+    Connect `station.GetOutputPort(f"camera_{camera_name}_rgb_image")` to its `rgb_image`."""
+    from manipulation.station.scenario import scenario_cameras
+
+    cameras = {c.name: c for c in scenario_cameras(station.scenario)}
+    if camera_name not in cameras:
+        raise KeyError(f"no camera named '{camera_name}'; this station has {sorted(cameras)}")
+    estimator = DopePoseEstimator(make_camera_info(cameras[camera_name]),
+                                  station.camera_pose(camera_name), object_names, weights,
+                                  **kwargs)
+    estimator.set_name(f"dope_pose_estimator_{camera_name}")
+    return estimator
