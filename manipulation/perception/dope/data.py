@@ -12,9 +12,11 @@ corners and the centroid of its cuboid projected to pixels, and how much of it i
 
     python -m manipulation.perception.dope.data --out /tmp/dope_data --images 100 --seed 1
 
-The same seed and image count give the same files. Pixel coordinates are "continuous":
-pixel (i, j) covers [i, i + 1) x [j, j + 1), and a point p_C in the camera frame C projects
-to u = fx p_x / p_z + cx, v = fy p_y / p_z + cy (Drake's CameraInfo model).
+The same seed and image count give the same files (on one machine). Pixel coordinates are
+"continuous": the pixel in column i and row j covers [i, i + 1) x [j, j + 1), and a point p_C
+in the camera frame C projects to u = fx p_x / p_z + cx, v = fy p_y / p_z + cy (Drake's
+CameraInfo model, as its renderer draws). The keypoints are those of `keypoint_pose`: the
+object's own cuboid, except for the soup can's turn about its axis.
 """
 
 from __future__ import annotations

@@ -2,16 +2,21 @@
 
 One colour image in; out, the poses in the world frame of the objects it finds in that image,
 and the image with each found object's cuboid drawn on it. Per image it runs the belief-map
-network once (`network.py`), takes the maximum of each belief map as that keypoint (with a
-sub-cell weighted centroid), and for each object with enough keypoints solves the
-perspective-n-point problem (OpenCV's solvePnP) between the cuboid's corners and centroid in
-the object frame O and their pixels: that gives X_CO, and X_WO = X_WC X_CO with the camera's
-calibrated pose X_WC.
+network once (`network.py`), takes the maximum of each belief map above `min_peak` as that
+keypoint (refined below the cell size by the belief-weighted offsets around it), and for each
+object with at least `min_keypoints` of its 9 keypoints solves the perspective-n-point problem
+(OpenCV's EPnP in RANSAC, then Levenberg-Marquardt) between the cuboid's corners and centroid
+in the object frame O and their pixels: that gives X_CO, and X_WO = X_WC X_CO with the
+camera's calibrated pose X_WC.
 
 Unlike the thesis's DopeSystem, the network runs once per input image (a cache entry that both
 outputs read) and the pose bundle holds only the objects found in the current image.
-The soup can looks the same turned about its axis; its pose's turn about that axis (its y
-axis) is the one that faces the camera, not the can's label (see `data.keypoint_pose`).
+
+What the pose does not tell: the network finds each cuboid up to its object's shape
+symmetries (`data.SHAPE_SYMMETRIES`: a box turned half a turn about one of its axes, the
+mustard bottle about its vertical axis, the soup can by any angle about its axis), so X_WO
+may be the true pose times one of those turns. The object's shape is in the same place either
+way, which is what grasping and the pose refinement (ICP) need; its label's side is not.
 """
 
 from __future__ import annotations
@@ -30,12 +35,12 @@ from pydrake.systems.sensors import CameraInfo, ImageRgba8U
 from manipulation.perception.dope.data import (
     ESTIMATOR_CAMERA,
     NUM_KEYPOINTS,
-    OBJECT_NAMES,
     cuboid_points,
     intrinsic_matrix,
     make_camera_info,
 )
 from manipulation.perception.dope.network import (
+    INPUT_SCALE,
     INPUT_SIZE,
     load_weights,
     map_to_image,
@@ -95,26 +100,30 @@ def find_peaks(beliefs: np.ndarray, offsets: np.ndarray | None, min_peak: float
 
 
 def solve_pose(name: str, keypoints: np.ndarray, camera_info: CameraInfo,
-               min_keypoints: int = 6) -> tuple[RigidTransform, int, float] | None:
+               min_keypoints: int = 6, min_inliers: int = 5
+               ) -> tuple[RigidTransform, int, float] | None:
     """X_CO of object `name` from its keypoints (9, 2) in full-resolution pixels (NaN where
     not found): EPnP inside RANSAC (a keypoint can be wrong), then Levenberg-Marquardt on
-    the inliers. None if fewer than `min_keypoints` keypoints, or inliers, are left."""
+    the inliers. None if fewer than `min_keypoints` keypoints are found or fewer than
+    `min_inliers` of them agree with one pose."""
     found = np.flatnonzero(np.isfinite(keypoints[:, 0]))
     if len(found) < min_keypoints:
         return None
     p_O = cuboid_points(name)[found].astype(np.float64)
     uv = keypoints[found].astype(np.float64)
     K = intrinsic_matrix(camera_info)
-    # Outliers are keypoints a good fraction of the object's size off.
+    # An outlier is a keypoint more than 6% of the object's size (in the image) off the pose
+    # the others agree on: a keypoint placed on the wrong corner, or a hidden corner guessed
+    # badly. Looser thresholds let such corners pull the depth.
     size = float(np.ptp(uv, axis=0).max())
-    threshold = max(4.0, 0.12 * size)
+    threshold = max(3.0, 0.06 * size)
     # RANSAC draws from OpenCV's per-thread generator: reset it, so an image always gives
     # the same pose.
     cv2.setRNGSeed(0)
     ok, rvec, tvec, inliers = cv2.solvePnPRansac(
         p_O, uv, K, None, flags=cv2.SOLVEPNP_EPNP, reprojectionError=threshold,
-        iterationsCount=50, confidence=0.999)
-    if not ok or inliers is None or len(inliers) < min_keypoints:
+        iterationsCount=100, confidence=0.999)
+    if not ok or inliers is None or len(inliers) < min_inliers:
         return None
     inliers = inliers.ravel()
     rvec, tvec = cv2.solvePnPRefineLM(p_O[inliers], uv[inliers], K, None, rvec, tvec)
@@ -149,7 +158,12 @@ class DopeDetector:
         """`network`: (BeliefNet, the object names of its channels) instead of `weights`."""
         self.camera_info = camera_info
         if network is None:
-            self.net, trained_names, self.weights_info = load_weights(weights or DEFAULT_WEIGHTS)
+            weights = Path(weights or DEFAULT_WEIGHTS)
+            if not weights.exists():
+                raise FileNotFoundError(
+                    f"no weights at {weights}; the shipped ones are {DEFAULT_WEIGHTS}, which "
+                    "`python -m manipulation.perception.dope.train` writes")
+            self.net, trained_names, self.weights_info = load_weights(weights)
         else:
             (self.net, trained_names), self.weights_info = network, {}
         self.trained_names = trained_names = list(trained_names)
@@ -160,7 +174,7 @@ class DopeDetector:
                              f"for {trained_names}")
         self.object_names = names
         self.min_peak, self.min_keypoints = min_peak, min_keypoints
-        expected = (INPUT_SIZE[0] * 2, INPUT_SIZE[1] * 2)
+        expected = (INPUT_SIZE[0] * INPUT_SCALE, INPUT_SIZE[1] * INPUT_SCALE)
         if (camera_info.width(), camera_info.height()) != expected:
             raise ValueError(f"the network was trained on {expected[0]} x {expected[1]} images; "
                              f"this camera's are {camera_info.width()} x "
@@ -189,8 +203,7 @@ class DopeDetector:
 
 
 class DopePoseEstimator(LeafSystem):
-    """Estimates the poses of the YCB objects in one camera's colour image (thesis 4.2.3).
-
+    """
     .. pydrake_system::
 
         name: DopePoseEstimator
@@ -200,6 +213,8 @@ class DopePoseEstimator(LeafSystem):
         - pose_bundle
         - annotated_image
 
+    Estimates the poses of the YCB objects in one camera's colour image (thesis 4.2.3).
+
     - ``rgb_image``: ImageRgba8U of the camera described by ``camera_info``.
     - ``pose_bundle``: dict[str, RigidTransform], object name -> X_WO, with only the objects
       found in the current image.
@@ -208,7 +223,8 @@ class DopePoseEstimator(LeafSystem):
     Both outputs read one cache entry that runs the network once per input image.
     ``camera_info`` and ``X_WC`` are the camera's intrinsics and calibrated pose in the
     world; ``object_names`` defaults to every object the weights know; ``min_peak`` is the
-    belief a keypoint needs, and ``min_keypoints`` (of 9) how many an object needs.
+    belief a keypoint needs, and ``min_keypoints`` (of 9) how many an object needs. Poses are
+    exact up to each object's shape symmetries (see the module's docstring).
     """
 
     def __init__(self, camera_info: CameraInfo, X_WC: RigidTransform, object_names=None,

@@ -7,6 +7,10 @@ into instances are not needed: each belief map has one peak, its maximum. The ne
 small encoder-decoder (U-Net-like, plain torch): four stride-2 stages down to 1/16 of the
 input, then back up to 1/4 with skip connections, so each output cell sees the whole object
 (for the largest box, about 80 pixels of the network's input) while keeping 4-pixel cells.
+Beside each belief map it predicts, per cell, the offset from the cell's centre to the
+keypoint, which places a peak to a fraction of a cell (a belief blob at an object's outline is
+lopsided, so its centroid is not). One stage was enough; DOPE's refinement stages would double
+the cost of training.
 
 Coordinates: a "continuous" pixel coordinate u puts pixel i's area at [i, i + 1), the
 convention of the labels (`data.py`). Downscaling the image by `INPUT_SCALE` with

@@ -5,20 +5,25 @@
 
 It renders the training and validation scenes (`data.py`) into a cache folder outside the
 repository (`~/.cache/manipulation/dope`, or $MANIPULATION_CACHE/dope), reusing them when
-they are there, then trains on the CPU. Everything is seeded: the same arguments on the same
-machine give the same weights. The defaults fit in 30 minutes on two cores.
+they are there, then trains on the CPU: one torch thread (two threads crawl when another
+process shares the two cores) and bfloat16 convolutions where the CPU has them (AVX-512 BF16
+or AMX; `--precision fp32` otherwise). Everything is seeded: the same arguments on the same
+machine give the same weights. The defaults take about 20 minutes on an idle two-core machine:
+2.5 minutes of rendering, 17 of training.
 
 Training follows DOPE's recipe on a smaller budget: Gaussian belief-map targets around each
-projected keypoint, random crops and colour jitter on top of the rendered domain
-randomisation. The loss is a focal binary cross-entropy that takes soft targets (Li et al.
+projected keypoint, colour jitter and noise on top of the rendered domain randomisation, and
+128 x 128 crops, most of them around an object (a fifth of the image's cost, and nearly all
+of its signal). The loss is a focal binary cross-entropy that takes soft targets (Li et al.
 2020's "quality focal loss"), which learns sparse peaks much faster than DOPE's L2 loss, plus
-an L1 loss on the sub-cell offsets, and it lets each object's keypoints come in the order of
-any of its shape symmetries (see `keypoint_loss`).
+an L1 loss on the sub-cell offsets; it takes each object's keypoints in the order of whichever
+of its shape symmetries the network agrees with (see `keypoint_loss`).
 """
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import os
 import time
@@ -63,8 +68,6 @@ def ensure_data(folder: Path, num_images: int, seed: int, workers: int) -> dict:
     if labels.exists():
         data = dope_data.load(folder)
         meta = data["meta"]
-        import dataclasses
-
         if (meta["version"] == dope_data.DATA_VERSION and meta["seed"] == seed
                 and meta["num_images"] >= num_images
                 and meta["randomization"] == json.loads(json.dumps(
@@ -121,7 +124,8 @@ def belief_targets(keypoints: torch.Tensor, role: torch.Tensor, h: int, w: int):
 
 def _symmetry_channels() -> torch.Tensor:
     """(4, objects * 9) channel orders: for each of (up to) four shape symmetries, the target
-    channel each output channel is compared with (an object with fewer repeats identity)."""
+    channel each output channel is compared with (an object with fewer symmetries repeats
+    them)."""
     orders = np.zeros((4, len(OBJECT_NAMES) * NUM_KEYPOINTS), np.int64)
     for j, name in enumerate(OBJECT_NAMES):
         perms = dope_data.symmetric_permutations(name)
@@ -178,8 +182,8 @@ def augment(x: torch.Tensor, gen: torch.Generator) -> torch.Tensor:
 def random_crops(images, keypoints, role, gen: torch.Generator):
     """Crops (B, 3, CROP) of a batch, and its keypoints moved into the crops' belief maps.
     Most crops are centred (give or take a third of a crop) on a random object that is seen:
-    the object-free rest of the image teaches little, and at a quarter of the image's area a
-    crop costs a quarter of its time. The others are anywhere."""
+    the object-free rest of the image teaches little, and at a fifth of the image's area a
+    crop costs a fifth of its time. The others are anywhere."""
     B, _, H, W = images.shape
     h, w = CROP
     top = torch.randint(0, H - h + 1, (B,), generator=gen)
@@ -306,7 +310,7 @@ def train(seed: int = 0, num_images: int = 2000, epochs: int = 26, out: Path = D
             loss.backward()
             optimizer.step()
             schedule.step()
-            running.append(float(loss))
+            running.append(float(loss.detach()))
             bar.set_postfix(loss=f"{np.mean(running[-50:]):.3f}")
         epoch_losses.append(float(np.mean(running)))
     t_train = time.perf_counter() - t_train
