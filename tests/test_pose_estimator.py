@@ -342,3 +342,14 @@ def test_unknown_object_and_camera_names(views):
                                      object_names=["003_cracker_box", "009_gelatin_box"])
     bundle, _ = _estimate(only_two, views[0].rgb)
     assert set(bundle) <= {"003_cracker_box", "009_gelatin_box"}
+
+
+def test_the_estimator_is_exported_from_perception_without_loading_torch_early():
+    import subprocess
+    import sys
+    code = ("import sys, manipulation.perception as p; assert 'torch' not in sys.modules; "
+            "from manipulation.perception import DopePoseEstimator, MakeDopePoseEstimator; "
+            "from manipulation.perception.dope import estimator; "
+            "assert DopePoseEstimator is estimator.DopePoseEstimator; "
+            "assert 'DopePoseEstimator' in p.__all__")
+    subprocess.run([sys.executable, "-c", code], check=True)

@@ -1,8 +1,7 @@
 """Writes chapters/03_perception.ipynb (unexecuted; then run chapters/_make/run_notebook.py).
 
-python chapters/_make/make_03_perception.py [--standin] [--weights PATH] [--out PATH]
---standin: start refinement from perturbed ground truth instead of the DOPE estimator (what the
-committed chapter does until the estimator's weights ship).
+python chapters/_make/make_03_perception.py [--weights PATH] [--out PATH]
+--weights: the pose estimator's weights (default: the shipped `weights.pt`).
 """
 
 import hashlib
@@ -10,7 +9,6 @@ import sys
 
 import nbformat
 
-STANDIN = "--standin" in sys.argv
 WEIGHTS = (f', weights="{sys.argv[sys.argv.index("--weights") + 1]}"'
            if "--weights" in sys.argv else "")
 OUT = sys.argv[sys.argv.index("--out") + 1] if "--out" in sys.argv else \
@@ -61,7 +59,7 @@ compared: a cracker box, a sugar box, a tomato soup can, a mustard bottle, a
 gelatin box and a potted meat can. DOPE's authors released trained networks
 for exactly these six. The course's models of them are authored from their
 published sizes and colours (`manipulation/models/ycb/`), and the pose
-estimator here """ + ("is" if STANDIN else "was") + """ trained on the course's own renderings of them.
+estimator here was trained on the course's own renderings of them.
 """)
 
 code("""
@@ -69,7 +67,7 @@ import matplotlib.pyplot as plt
 import numpy as np
 from pydrake.common.eigen_geometry import AngleAxis
 from pydrake.geometry import Rgba
-from pydrake.math import RigidTransform
+from pydrake.math import RigidTransform, RotationMatrix
 from pydrake.systems.framework import DiagramBuilder
 
 from manipulation.models import YCB_OBJECTS
@@ -95,8 +93,9 @@ from manipulation.perception import (
     segment_mustard_by_colour,
     segment_potted_meat_near_shelf,
 )
-""" + ("" if STANDIN else """from manipulation.perception.dope import ESTIMATOR_CAMERA, MakeDopePoseEstimator
-""") + """from manipulation.station import LoadScenario, MakeManipulationStation
+from manipulation.perception.dope import ESTIMATOR_CAMERA, MakeDopePoseEstimator
+from manipulation.perception.dope.data import SHAPE_SYMMETRIES
+from manipulation.station import LoadScenario, MakeManipulationStation
 from manipulation.station.scenario import scenario_cameras
 from manipulation.visualization import (
     PublishPointCloud,
@@ -161,45 +160,9 @@ $X_{WO}$, the pose of object $O$ in the world $W$, on an abstract-valued
 port. `AddPointCloudPipeline` adds the first two Systems for every camera of a
 station and returns the merged cloud's port; the camera poses $X_{WC}$ are
 calibration constants (`station.camera_pose(name)`), as on the real station.
-""" + ("""
-The estimator's trained weights do not ship with this version of the course
-yet. Until they do, this chapter wires the other three Systems, and the
-refinement reads its pose bundle from an input of the diagram, `pose_bundle`,
-where the estimator's output will be connected; a stand-in estimate is fixed
-there below.
-""" if STANDIN else ""))
+""")
 
-if STANDIN:
-    code('''
-def build_perception_diagram(scenario, meshcat=None):
-    """The station; its point-cloud pipeline; and a PoseRefinement with the default
-    segmentation and alignment for every object, whose pose bundle is the diagram's input
-    `pose_bundle` (where the pose estimator's output will go)."""
-    builder = DiagramBuilder()
-    station = builder.AddSystem(MakeManipulationStation(scenario, meshcat=meshcat))
-    point_cloud = AddPointCloudPipeline(builder, station)
-    refinement = builder.AddNamedSystem("pose_refinement", MakePoseRefinement(object_names))
-    builder.Connect(point_cloud, refinement.GetInputPort("point_cloud"))
-    builder.ExportInput(refinement.GetInputPort("pose_bundle"), "pose_bundle")
-    builder.ExportOutput(point_cloud, "point_cloud")
-    builder.ExportOutput(refinement.GetOutputPort("refined_pose_bundle"), "refined_pose_bundle")
-    diagram = builder.Build()
-    diagram.set_name("perception")
-    return diagram, station, None, refinement
-
-
-ESTIMATOR_CAMERA = "0"  # the camera the pose estimator will look through
-diagram, station, estimator, refinement = build_perception_diagram(scenario, meshcat)
-context = diagram.CreateDefaultContext()
-
-# The ground truth (simulation only), to score the estimates with.
-plant = station.plant()
-plant_context = plant.GetMyContextFromRoot(context)
-truth = {name: plant.EvalBodyPoseInWorld(plant_context, body)
-         for name, body in station.manipuland_bodies().items()}
-''')
-else:
-    code('''
+code('''
 def build_perception_diagram(scenario, meshcat=None):
     """The station; its point-cloud pipeline; the pose estimator on camera ESTIMATOR_CAMERA;
     and a PoseRefinement with the default segmentation and alignment for every object."""
@@ -235,8 +198,7 @@ The diagram, one level deep: the station is one block (chapter 2 opened it),
 and the perception Systems hang off its camera ports. Each camera's depth and
 colour images feed its `point_cloud_{name}`, a constant source `X_WC_{name}`
 gives the concatenation the camera's pose, and the merged cloud goes to the
-refinement, which also reads the """ + ("diagram's input `pose_bundle`." if STANDIN
-                                        else "estimator's pose bundle.") + """
+refinement, which also reads the estimator's pose bundle.
 """)
 
 code("""
@@ -251,9 +213,9 @@ object, to look at what its segmentation kept):
 code("""
 # NBVAL_CHECK_OUTPUT
 print(list_ports(refinement))
-""" + ("" if STANDIN else """print()
+print()
 print(list_ports(estimator))
-"""))
+""")
 
 # ------------------------------------------------------------------------------------------------
 md("""
@@ -433,10 +395,9 @@ DOPE's other idea is its training data: synthetic images with **domain
 randomisation** (random lighting, textures, backgrounds and distractor
 objects), so that the network learns the object and not the scene. The
 course's network is trained the same way, on the CPU, on images the project
-renders of its own station (`python -m manipulation.perception.dope.train`""" + (
-""")."""  if STANDIN else """;
+renders of its own station (`python -m manipulation.perception.dope.train`;
 the README gives the exact command). The chapter's cabinet scene was not in its
-training data.""") + """
+training data.
 
 The estimator is a System with one input, the colour image of camera
 `ESTIMATOR_CAMERA`, and two outputs: the pose bundle of the objects it found,
@@ -444,8 +405,7 @@ and the image with their cuboids drawn (thesis figs. 4-7, 4-8). The network
 runs once per image, however many of the outputs are read.
 """)
 
-if not STANDIN:
-    code("""
+code("""
 estimator_context = estimator.GetMyContextFromRoot(context)
 annotated = estimator.GetOutputPort("annotated_image").Eval(estimator_context).data
 estimated = diagram.GetOutputPort("pose_bundle").Eval(context)
@@ -467,28 +427,40 @@ rotation between them, and the **ADD** (average distance of model points,
 the pose benchmarks' standard score): move the object's model points once with
 the true and once with the estimated pose, and average how far each point
 landed from where it should be. ADD folds translation and rotation into one
-length that is small only when the whole object is in the right place. The
-soup can looks the same turned about its axis, so for it the score is
-**ADD-S**, the mean distance from each estimated point to the *closest* true
-point, and its rotation error is only the tilt of its axis. DOPE's authors
-count a pose as correct when its ADD is below 2 cm
+length that is small only when the whole object is in the right place. DOPE's
+authors count a pose as correct when its ADD is below 2 cm
 (`BENCHMARK_ADD_THRESHOLD`).
+
+One caveat decides how to score this estimator. Its keypoints are the corners
+of a cuboid, and a cuboid looks the same turned half a turn about any of its
+axes: from the corners alone, the front of a box cannot be told from its back.
+The course's network is trained to find the corners *up to* those turns
+(`dope.data.SHAPE_SYMMETRIES`), so it may put a box's printed front at the
+back. For a robot that grasps the box by its faces that turn does not matter,
+and refinement cannot undo it (the shape fits equally well both ways). So each
+estimate is scored against the closest of the turned true poses: the rotation
+error is the smallest over the turns, and the ADD is the smallest over them too.
+The soup can is symmetric about its axis, so for it the score is **ADD-S**, the
+mean distance from each estimated point to the *closest* true point, and its
+rotation error is only the tilt of its axis.
 """)
 
 code('''
 model_points = {name: model_point_cloud(name) for name in object_names}
-SYMMETRIC = {"005_tomato_soup_can": 1}  # the soup can's axis is its y axis
+SYMMETRIC = {"005_tomato_soup_can"}  # about its axis, its y axis: scored by ADD-S
 
 
 def errors(name, X_est):
-    """(translation mm, rotation deg, ADD or ADD-S mm) of the estimate X_est of object `name`."""
-    e = pose_error(truth[name], X_est, model_points[name], symmetric=name in SYMMETRIC)
-    rotation = e["rotation_deg"]
-    if name in SYMMETRIC:  # only the tilt of the axis counts
-        axis = SYMMETRIC[name]
-        cos = truth[name].rotation().col(axis) @ X_est.rotation().col(axis)
-        rotation = np.degrees(np.arccos(np.clip(cos, -1, 1)))
-    return 1000 * e["translation_m"], rotation, 1000 * e["add_m"]
+    """(translation mm, rotation deg, ADD or ADD-S mm) of the estimate X_est of object `name`,
+    up to the half turns of its cuboid (SHAPE_SYMMETRIES: sign flips of two of its axes)."""
+    if name in SYMMETRIC:
+        e = pose_error(truth[name], X_est, model_points[name], symmetric=True)
+        return 1000 * e["translation_m"], e["rotation_deg"], 1000 * e["add_m"]
+    turned = [X_est @ RigidTransform(RotationMatrix(np.diag(np.asarray(signs, float))), [0, 0, 0])
+              for signs in SHAPE_SYMMETRIES[name]]
+    e = min((pose_error(truth[name], X, model_points[name]) for X in turned),
+            key=lambda e: e["add_m"])
+    return 1000 * e["translation_m"], e["rotation_deg"], 1000 * e["add_m"]
 
 
 def print_errors(bundle, names=object_names):
@@ -501,36 +473,19 @@ def print_errors(bundle, names=object_names):
         print(f"{name:<22}{t:9.1f} mm{r:6.1f} deg{add:7.1f} mm")
 ''')
 
-if STANDIN:
-    md("""
-### A stand-in for the estimator
-
-Until the trained weights ship, the refinement starts from a stand-in: each
-object's true pose moved by 2 cm and turned by 10°, in seeded random
-directions. That is the size of error a refinement must cope with (a DOPE
-estimate is about that good near the camera, and worse far from it). The
-stand-in is a pose bundle like the estimator's, fixed on the diagram's
-`pose_bundle` input.
+code("""
+print_errors(estimated)
 """)
-    code('''
-def stand_in_estimate(X, seed, distance=0.02, angle_deg=10.0):
-    """X moved by `distance` (m) and turned by `angle_deg` about its own origin, in random
-    directions drawn from `seed`."""
-    rng = np.random.default_rng(seed)
-    direction, axis = rng.normal(size=(2, 3))
-    turn = RigidTransform(AngleAxis(np.radians(angle_deg), axis / np.linalg.norm(axis)),
-                          [0, 0, 0])
-    return RigidTransform(X.rotation() @ turn.rotation(),
-                          X.translation() + distance * direction / np.linalg.norm(direction))
 
-
-estimated = {name: stand_in_estimate(truth[name], seed) for seed, name in enumerate(object_names)}
-diagram.GetInputPort("pose_bundle").FixValue(context, estimated)
-print_errors(estimated)
-''')
-else:
-    code("""
-print_errors(estimated)
+md("""
+The estimator finds all six. Its rotations are within about 25° (up to the
+cuboid's turns), and its positions are off by a few millimetres to about 5 cm,
+almost all of it along the camera's line of sight: from a single image, an
+object's distance is read from its apparent size, and a keypoint one pixel
+off at a metre changes that size by a percent or so. Sideways, the
+estimates are within a few millimetres. That is the kind of error refinement
+is for: the depth images measure exactly the distance that the colour image
+cannot.
 """)
 
 md(f"""
@@ -538,7 +493,7 @@ In MeshCat, each object's model points are drawn at its true pose (green) and
 at the estimated pose (orange); the refined poses of the next section will
 join them in blue (the point clouds are switched off; switch them back on in
 the Controls panel). Below, the same model points projected into the image of
-camera {'0' if STANDIN else '`ESTIMATOR_CAMERA`'} (thesis fig. 4-9), and seen
+camera `ESTIMATOR_CAMERA` (thesis fig. 4-9), and seen
 from above, with that camera's lines of sight to the objects.
 """)
 
@@ -623,7 +578,7 @@ show_model_points("refined", refined, Rgba(0.2, 0.4, 1.0, 1))
 """)
 
 md("""
-""" + ("Four" if STANDIN else "Most") + """ of the six come within 2 mm. The two boxes in the cabinet do
+Four of the six come within 2 mm. The two boxes in the cabinet do
 worse, and for the reason of thesis fig. 4-14: only cameras 0 and 1 see into
 the cabinet, from below the shelves and in front, so the clouds hold little
 more than the boxes' front faces. The model's hidden faces still find
@@ -797,7 +752,7 @@ meat = compare_segmentations(MEAT, initial_guess(MEAT), {
 ''')
 
 md("""
-From a guess """ + ("2 cm" if STANDIN else "as good as the estimator's") + """ off,
+From a guess as good as the estimator's,
 both work. The difference shows when the guess is worse, as the thesis's was
 after the robot had moved the can deeper into the cabinet. Here is the same
 can from a guess 12 cm off (the guess above, moved 10 cm towards the robot,
@@ -821,7 +776,7 @@ meat_far = compare_segmentations(MEAT, far_guess, {
 md("""
 ## How good is each stage?
 
-All poses together, per object: the """ + ("stand-in estimate" if STANDIN else "estimator alone") + """,
+All poses together, per object: the estimator alone,
 then refined with the default segmentations, then with the two custom
 segmentations (the other four objects keep the default): translation (mm),
 rotation (degrees) and ADD(-S) (mm).
@@ -835,7 +790,7 @@ custom_refinement.GetInputPort("point_cloud").FixValue(custom_context, merged)
 custom_refinement.GetInputPort("pose_bundle").FixValue(custom_context, estimated)
 custom = custom_refinement.GetOutputPort("refined_pose_bundle").Eval(custom_context)
 
-stages = {"''' + ("stand-in" if STANDIN else "estimator") + '''": estimated, "+ refinement": refined,
+stages = {"estimator": estimated, "+ refinement": refined,
           "+ custom segm.": custom}
 table = {stage: {name: errors(name, bundle[name]) for name in bundle}
          for stage, bundle in stages.items()}

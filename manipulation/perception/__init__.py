@@ -6,6 +6,9 @@
 - `models`: model point clouds sampled from the YCB objects' meshes.
 - `segmentation`: functions that cut one object's points out of the scene cloud.
 - `pose_refinement`: the `PoseRefinement` System (segment, then align), and `pose_error`.
+- `dope`: the DOPE-like deep pose estimator, `DopePoseEstimator` and `MakeDopePoseEstimator`
+  (exported here too; imported on first use, so `import manipulation.perception` does not load
+  torch).
 - `icp`: iterative closest point and its variants (point-to-point, point-to-plane, trimmed,
   RANSAC), each a function to read in one screen.
 """
@@ -57,3 +60,14 @@ __all__ = [
     "remove_statistical_outliers", "segment_box_around_guess", "segment_mustard_by_colour",
     "segment_potted_meat_near_shelf",
 ]
+
+# The estimator needs torch (a second or two to import); load it only when it is asked for.
+_LAZY = {"DopePoseEstimator", "MakeDopePoseEstimator", "ESTIMATOR_CAMERA"}
+__all__ += sorted(_LAZY)
+
+
+def __getattr__(name):
+    if name in _LAZY:
+        from manipulation.perception import dope
+        return getattr(dope, name)
+    raise AttributeError(f"module 'manipulation.perception' has no attribute {name!r}")
