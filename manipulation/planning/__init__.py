@@ -49,7 +49,14 @@ from manipulation.planning.behaviors import (
     RobotMoving,
 )
 from manipulation.planning.behavior_tree import BehaviorTree
-from manipulation.planning.stowing import MakeStowingTree, run_stowing
+from manipulation.planning.stowing import (
+    KnockOut,
+    MakeFeedForwardStowingTree,
+    MakePaBtStowingTree,
+    MakeStowingTree,
+    StowingResult,
+    run_stowing,
+)
 
 __all__ = [
     "MakeJointSpacePlan", "MakeTaskSpacePlan", "PlanData", "PlanState", "PlanStatus", "PlanType",
@@ -61,6 +68,7 @@ __all__ = [
     "grow_tree", "load_pddl", "tick_tree",
 ]
 __all__ += [
-    "AtHome", "BehaviorTree", "DoorOpen", "GripperEmpty", "Holding", "MakeStowingTree",
-    "MoveHome", "On", "Pick", "Place", "Reachable", "RobotModel", "RobotMoving", "run_stowing",
+    "AtHome", "BehaviorTree", "DoorOpen", "GripperEmpty", "Holding", "KnockOut",
+    "MakeFeedForwardStowingTree", "MakePaBtStowingTree", "MakeStowingTree", "MoveHome", "On",
+    "Pick", "Place", "Reachable", "RobotModel", "RobotMoving", "StowingResult", "run_stowing",
 ]

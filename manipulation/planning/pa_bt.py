@@ -217,8 +217,17 @@ class GrownTree:
     expansions: list[str] = field(default_factory=list)  # "Holding(soup) <- Pick(soup, table)"
     ticks: int = 0
 
-    def rebuild(self, make_condition: MakeNode, make_action: MakeNode) -> Behaviour:
-        """The same tree made of other behaviours, e.g. grown symbolically, run by the robot."""
+    def rebuild(self, make_condition: MakeNode, make_action: MakeNode,
+                selector_memory: bool | None = None) -> Behaviour:
+        """The same tree made of other behaviours, e.g. grown symbolically, run by the robot.
+
+        selector_memory: None keeps the grown Selectors' memory (False: the condition is checked
+            on every tick). True gives every Selector memory, which a robot's actions need: an
+            action that has started then finishes before its condition is looked at again (else
+            Holding would cut Pick off as the fingers close, before the lift, and Reachable
+            would cut OpenDoor off at 60 degrees with the gripper on the handle). Sequences
+            keep the memory they were grown with.
+        """
         def copy(node: Behaviour) -> Behaviour:
             if node.id in self.conditions:
                 literal = self.conditions[node.id]
@@ -227,7 +236,10 @@ class GrownTree:
                 action = self.actions[node.id]
                 return make_action(action.name, tuple(action.args))
             kind = type(node)  # a Selector or Sequence that grow_tree made
-            return kind(name=node.name, memory=node.memory, children=[copy(c) for c in node.children])
+            memory = node.memory
+            if selector_memory is not None and isinstance(node, py_trees.composites.Selector):
+                memory = bool(selector_memory)
+            return kind(name=node.name, memory=memory, children=[copy(c) for c in node.children])
         return copy(self.root)
 
 

@@ -16,20 +16,37 @@ door passes 60 degrees, with the gripper still on the handle.
 The tree needs no plan of the whole task: if the can falls out of the gripper, Place fails, the
 sequence fails, and the next tick starts it again from the top, where Holding is now false and
 Pick runs again.
+
+The same task from the planners of thesis 5.1 (the stowing PDDL, manipulation/planning/pddl/):
+`MakePaBtStowingTree` grows the tree by PA-BT in a symbolic model and rebuilds it from the
+robot's behaviours; `MakeFeedForwardStowingTree` runs pyperplan's plan open loop. `run_stowing`
+runs any of the three (`tree=`), optionally knocks the object out of the gripper on the way
+(`KnockOut`, the chapter's disturbance), and can replan a failed feed-forward plan from the
+state the world is in (`replan=True`).
 """
 
 from __future__ import annotations
 
 import dataclasses
+import functools
+import logging
+import re
+import tempfile
 import time
+from pathlib import Path
 
 import numpy as np
 import py_trees
+from py_trees.common import Access, OneShotPolicy, Status
 from pydrake.math import RigidTransform
+from pydrake.multibody.math import SpatialVelocity
 from pydrake.systems.analysis import Simulator
 
+from manipulation.planning import strips
 from manipulation.planning.behavior_tree import FAILURE, SUCCESS
 from manipulation.planning.behaviors import (
+    AT_HOME_TOLERANCE,
+    Z_W,
     Holding,
     On,
     OpenDoor,
@@ -37,7 +54,15 @@ from manipulation.planning.behaviors import (
     Place,
     Reachable,
     RobotModel,
+    footprint_radius,
+    make_action,
+    make_condition,
+    object_extent,
 )
+from manipulation.planning.pa_bt import SymbolicWorld, grow_tree, load_pddl
+from manipulation.planning.strips import STOWING_DOMAIN, YCB_MODELS, GroundAction, Literal
+
+logger = logging.getLogger("manipulation.planning")
 
 SOUP = "005_tomato_soup_can"
 # Where run_stowing(seed=...) draws the can on the table (the world's x, y, m): in reach and
@@ -47,6 +72,35 @@ SOUP_RANDOM_REGION = ((0.42, 0.58), (-0.10, 0.06))
 # y, m); a can drawn under them would start inside the gripper.
 HOME_FINGERS_XY = ((0.45, -0.056), (0.45, 0.056))
 SETTLE_TIME = 0.5   # s simulated after SUCCESS, for the can to come to rest
+# Place's stages (behaviors.Place), in the order it runs them; "lift" only for an object Place
+# finds still down on its support.
+PLACE_STAGES = ("lift", "transit", "enter", "lower", "release", "retreat")
+# Where KnockOut drops the object by default (world x, y, m): on the table, in reach, clear of
+# the shipped scenario's other objects and of the arm's path to the cabinet.
+KNOCK_OUT_XY = (0.55, 0.02)
+MAX_REPLANS = 3     # a feed-forward plan that keeps failing is given up after this many replans
+# The surfaces the stowing domain knows: the problem's `table` and the domain's shelf constants.
+PDDL_SURFACES = ("table", "bottom_shelf", "middle_shelf", "top_shelf")
+
+
+@dataclasses.dataclass(frozen=True)
+class KnockOut:
+    """The disturbance of the planning chapter: when Place enters `stage` (default "transit"),
+    the object is knocked out of the gripper and lands back on the table at `xy` (world x, y,
+    m; default KNOCK_OUT_XY), upright as it started, at rest. Once per run."""
+
+    stage: str = "transit"
+    xy: tuple[float, float] | None = None
+
+    def __post_init__(self):
+        if self.stage not in PLACE_STAGES:
+            raise ValueError(f"KnockOut: unknown stage {self.stage!r}; Place's stages are "
+                             f"{list(PLACE_STAGES)}")
+        if self.xy is not None:
+            xy = np.asarray(self.xy, dtype=float)
+            if xy.shape != (2,) or not np.all(np.isfinite(xy)):
+                raise ValueError(f"KnockOut: xy must be the world's (x, y) in m, got {self.xy!r}")
+            object.__setattr__(self, "xy", (float(xy[0]), float(xy[1])))
 
 
 def MakeStowingTree(robot_model: RobotModel, object: str = SOUP, shelf: str = "bottom_shelf",
@@ -78,12 +132,182 @@ def MakeStowingTree(robot_model: RobotModel, object: str = SOUP, shelf: str = "b
     ])
 
 
+# --- The planners' trees (thesis 5.1): PA-BT and a feed-forward STRIPS plan ---------------------
+
+
+def pddl_object_name(robot_model: RobotModel, object: str) -> str:
+    """`object`'s name in the stowing PDDL: its YCB short name (`soup`) when it is the station's
+    only object of its model, else its instance name (PDDL names are lower case)."""
+    instance = robot_model.resolve_object(object)
+    model = robot_model.objects[instance]
+    short = [k for k, m in YCB_MODELS.items() if m == model]
+    if short and list(robot_model.objects.values()).count(model) == 1:
+        return short[0]
+    if re.fullmatch(r"[a-z][a-z0-9_-]*", instance):
+        return instance
+    raise ValueError(f"object '{instance}' has no PDDL name: name it in lower case letters, "
+                     "digits, '_' and '-', starting with a letter")
+
+
+def _check_pddl_surface(robot_model: RobotModel, shelf: str) -> None:
+    robot_model.resolve_surface(shelf)
+    if shelf not in PDDL_SURFACES:
+        raise ValueError(f"the stowing domain has no surface '{shelf}'; it knows "
+                         f"{list(PDDL_SURFACES)}")
+
+
+def _pddl_atom(literal: Literal) -> str:
+    # `GripperEmpty` -> `(gripper-empty)`: strips.camel_case the other way round.
+    name = re.sub(r"(?<!^)(?=[A-Z])", "-", literal.name).lower()
+    return "(" + " ".join([name, *literal.args]) + ")"
+
+
+def stowing_problem(robot_model: RobotModel, object: str = SOUP, shelf: str = "bottom_shelf",
+                    state=None) -> str:
+    """The stowing problem for `object` and `shelf` as PDDL text, for stowing_domain.pddl.
+
+    `state`: the literals true at the start (PDDL names, `On(soup, table)`); default the shipped
+    problem's (stowing_problem.pddl): the object on the table, the gripper empty, the table
+    reachable, the doors shut and the arm not at home. The doors are the station's."""
+    name = pddl_object_name(robot_model, object)
+    _check_pddl_surface(robot_model, shelf)
+    if state is None:
+        state = [Literal("On", (name, "table")), Literal("GripperEmpty"),
+                 Literal("Reachable", ("table",))]
+    state = [Literal.parse(x) if isinstance(x, str) else x for x in state]
+    doors = " ".join(robot_model.doors)
+    init = "\n    ".join(_pddl_atom(x) for x in sorted(state, key=str))
+    return (f"; written by manipulation.planning.stowing.stowing_problem\n"
+            f"(define (problem stow-{name})\n"
+            f"  (:domain stowing)\n"
+            f"  (:objects {name} - item table - surface" + (f" {doors} - door" if doors else "")
+            + f")\n  (:init\n    {init})\n"
+            f"  (:goal (and {_pddl_atom(Literal('On', (name, shelf)))})))\n")
+
+
+def _with_problem_file(text: str, use):
+    # pyperplan reads files only.
+    with tempfile.TemporaryDirectory(prefix="stowing_") as folder:
+        path = Path(folder) / "problem.pddl"
+        path.write_text(text)
+        return use(path)
+
+
+def solve_stowing(robot_model: RobotModel, object: str = SOUP, shelf: str = "bottom_shelf",
+                  state=None) -> list[GroundAction]:
+    """pyperplan's plan (strips.solve: A*, h_FF) for `stowing_problem(robot_model, object,
+    shelf, state)`. Raises strips.PlanningError if the goal cannot be reached from `state`."""
+    text = stowing_problem(robot_model, object, shelf, state)
+    return _with_problem_file(text, lambda path: strips.solve(STOWING_DOMAIN, path))
+
+
+def _robot_factories(robot_model: RobotModel):
+    # Side grasps: the kind of grasp that can be put on a shelf (as MakeStowingTree's Pick).
+    return (functools.partial(make_condition, robot_model),
+            functools.partial(make_action, robot_model, grasp="side"))
+
+
+def MakePaBtStowingTree(robot_model: RobotModel, object: str = SOUP,
+                        shelf: str = "bottom_shelf") -> py_trees.behaviour.Behaviour:
+    """The tree PA-BT grows for the goal On(object, shelf) (pa_bt.grow_tree on the stowing
+    domain, in a symbolic model of the shipped problem's start, planning before acting),
+    rebuilt with the robot's behaviours (behaviors.make_condition and make_action; Pick with
+    side grasps). Every Selector of the rebuilt tree has memory (GrownTree.rebuild's
+    selector_memory), for the reason MakeStowingTree's inner Selectors have it."""
+    text = stowing_problem(robot_model, object, shelf)
+    task = _with_problem_file(text, lambda path: load_pddl(STOWING_DOMAIN, path))
+    world = SymbolicWorld(task.initial_state, task.actions)
+    grown = grow_tree(task.goals, task.actions, world.make_condition, world.make_action,
+                      world_state_fn=world.literals, reset_fn=world.reset)
+    make_condition_, make_action_ = _robot_factories(robot_model)
+    return grown.rebuild(make_condition_, make_action_, selector_memory=True)
+
+
+def MakeFeedForwardStowingTree(robot_model: RobotModel, object: str = SOUP,
+                               shelf: str = "bottom_shelf", *,
+                               state=None) -> py_trees.behaviour.Behaviour:
+    """pyperplan's plan for the stowing problem (`solve_stowing`, from `state`, default the
+    shipped problem's start) as a feed-forward Sequence(memory=True) of the robot's actions
+    (strips.feed_forward_tree): each action in turn, no condition checked. Ticked again after
+    it has finished, a Sequence starts over; `PlanExecutor` runs it once."""
+    plan = solve_stowing(robot_model, object, shelf, state)
+    _, make_action_ = _robot_factories(robot_model)
+    return strips.feed_forward_tree(plan, make_action_, name="Feed-forward plan")
+
+
+class PlanExecutor(py_trees.decorators.OneShot):
+    """Runs a feed-forward plan once, the way a plan is sent to a robot: its child's status
+    while it runs, then its final SUCCESS or FAILURE for good, however often it is ticked.
+    `swap(plan)` puts a new plan in its place, run from its first action (a replan). A stop
+    with INVALID (the BehaviorTree System's initialization) arms it to run its plan again."""
+
+    def __init__(self, plan: py_trees.behaviour.Behaviour, name: str = "Run the plan once"):
+        super().__init__(name, plan, OneShotPolicy.ON_COMPLETION)
+
+    @property
+    def plan(self) -> py_trees.behaviour.Behaviour:
+        return self.decorated
+
+    def swap(self, plan: py_trees.behaviour.Behaviour) -> None:
+        if plan.parent is not None:
+            raise ValueError(f"the new plan '{plan.name}' is already in a tree")
+        old = self.decorated
+        old.stop(Status.INVALID)
+        old.parent = None
+        plan.parent = self
+        self.decorated = plan
+        self.children = [plan]
+        self.stop(Status.INVALID)
+
+    def terminate(self, new_status: Status) -> None:
+        if new_status == Status.INVALID:
+            self.final_status = None
+        super().terminate(new_status)
+
+
+def stowing_state(robot_model: RobotModel, object: str, facts) -> frozenset[Literal]:
+    """The stowing domain's literals (PDDL names) that hold in the world `facts` describes:
+    a mapping with the BehaviorTree System's blackboard keys `q`, `holding`, `on` and
+    `door_open`. A shelf is reachable while a door in front of it is open, the table always;
+    the arm is at home within AT_HOME_TOLERANCE on every joint."""
+    instance = robot_model.resolve_object(object)
+    name = pddl_object_name(robot_model, object)
+    state = set()
+    holding = facts["holding"]
+    if holding is None:
+        state.add(Literal("GripperEmpty"))
+    elif holding == instance:
+        state.add(Literal("Holding", (name,)))
+    on = facts["on"].get(instance)
+    if on in PDDL_SURFACES:
+        state.add(Literal("On", (name, on)))
+    open_doors = {d for d, is_open in facts["door_open"].items() if is_open and
+                  d in robot_model.doors}
+    state.update(Literal("DoorOpen", (d,)) for d in open_doors)
+    for s in PDDL_SURFACES:
+        surface = robot_model.surfaces.get(s)
+        if surface is not None and (not surface.doors or any(d in open_doors
+                                                             for d, _ in surface.doors)):
+            state.add(Literal("Reachable", (s,)))
+    q = np.asarray(facts["q"], dtype=float)
+    if np.max(np.abs(q - robot_model.q_home)) < AT_HOME_TOLERANCE:
+        state.add(Literal("AtHome"))
+    return frozenset(state)
+
+
+TREES = {"reactive": MakeStowingTree, "pa_bt": MakePaBtStowingTree,
+         "feed_forward": MakeFeedForwardStowingTree}
+
+
 @dataclasses.dataclass
 class StowingResult:
     """What run_stowing saw. `time` is the simulated time at SUCCESS (or at the end); `final_pose`
     the object's pose X_WO at the end; `on` the surface it rests on then; `min_table_distance`
     the smallest signed distance (m) between the robot (iiwa and WSG) and the table over the
-    run; `planning_time` each action's total planning wall time (s)."""
+    run; `planning_time` each action's total planning wall time (s), over every tree a replan
+    swapped out too. `tree_kind` is run_stowing's `tree`, `disturbed` whether the KnockOut
+    happened, `replans` how many times a failed feed-forward plan was replanned,
+    `simulated_time` the simulated time at the end of the run (after SETTLE_TIME)."""
 
     success: bool
     time: float
@@ -95,6 +319,10 @@ class StowingResult:
     min_table_distance: float
     planning_time: dict = dataclasses.field(default_factory=dict)
     tree: str = ""
+    tree_kind: str = "reactive"
+    disturbed: bool = False
+    replans: int = 0
+    simulated_time: float = 0.0
 
 
 def stowing_scenario(scenario=None, seed: int | None = None, cameras=()):
@@ -152,73 +380,184 @@ def robot_table_distance(station, station_context, max_distance: float = 0.05) -
     return float(best)
 
 
+def knocked_out_pose(robot_model: RobotModel, object: str, R_WO, xy=None) -> RigidTransform:
+    """Where KnockOut puts `object`: at rest on the table at `xy` (world x, y, m; default
+    KNOCK_OUT_XY) with orientation R_WO (the one it started in). Raises ValueError if the spot
+    is not on the table, all of the object's footprint inside it."""
+    name = robot_model.resolve_object(object)
+    table = robot_model.surfaces.get("table")
+    if table is None:
+        raise ValueError("KnockOut drops the object on the table, and this setup has none")
+    xy = KNOCK_OUT_XY if xy is None else xy
+    X = RigidTransform(R_WO, [xy[0], xy[1], table.z])
+    if not table.contains_xy(X.translation(), margin=footprint_radius(robot_model.objects[name],
+                                                                       X)):
+        raise ValueError(f"KnockOut: xy = ({xy[0]:.3f}, {xy[1]:.3f}) is not on the table")
+    # Half a millimetre above the top: it starts out of contact and settles at once.
+    height = object_extent(robot_model.objects[name], X.rotation(), Z_W)
+    return RigidTransform(R_WO, [xy[0], xy[1], table.z + height / 2 + 5e-4])
+
+
+def _in_place_stage(root, name: str, stage: str) -> bool:
+    return any(isinstance(b, Place) and b.object == name and b.stage is not None
+               and b.stage.name == stage for b in root.iterate())
+
+
+def _failure_reasons(root) -> str:
+    failed = [b for b in root.iterate() if b.status == py_trees.common.Status.FAILURE and
+              getattr(b, "failure_reason", "")]
+    return "; ".join(f"{b.name}: {b.failure_reason}" for b in failed)
+
+
+def _blackboard_facts() -> dict:
+    """The facts the BehaviorTree System last wrote to the blackboard."""
+    client = py_trees.blackboard.Client(name="run_stowing")
+    keys = ("q", "holding", "on", "door_open")
+    for key in keys:
+        client.register_key(key, access=Access.READ)
+    return {key: getattr(client, key) for key in keys}
+
+
 def run_stowing(scenario=None, seed: int | None = None, meshcat=None, max_time: float = 40.0, *,
                 object: str = SOUP, shelf: str = "bottom_shelf", tick_period: float = 0.1,
-                check_period: float = 0.02) -> StowingResult:
-    """Runs the stowing tree on the ground-truth planning diagram (thesis fig. 6-3) until the
+                check_period: float = 0.02, tree: str = "reactive",
+                disturbance: KnockOut | None = None, replan: bool = False) -> StowingResult:
+    """Runs a stowing tree on the ground-truth planning diagram (thesis fig. 6-3) until the
     tree reports SUCCESS (then SETTLE_TIME more) or `max_time` (s) of simulated time.
 
     `scenario`: a Scenario or file name (default: the shipped cabinet scenario, without
     cameras); `seed`: draws the can's position on the table (see `stowing_scenario`). Every
     `check_period` the robot-table distance is measured. Success means the tree's SUCCESS and
     the object resting on the shelf, free of the gripper, at the end.
+
+    `tree`: "reactive" (MakeStowingTree, thesis fig. 5-1), "pa_bt" (MakePaBtStowingTree) or
+    "feed_forward" (MakeFeedForwardStowingTree, run once by a PlanExecutor: its FAILURE is
+    final, and ends the run). `disturbance`: a KnockOut, done at the first check after Place
+    enters its stage. `replan` (feed_forward only; a reactive tree recovers by itself, and the
+    flag is ignored): when the plan fails, the symbolic state is read from the world
+    (`stowing_state` of the blackboard's facts), pyperplan plans again from it and the new
+    plan is swapped in, at most MAX_REPLANS times.
     """
     from manipulation.integration.ground_truth import BuildGroundTruthPlanningDiagram
 
+    if tree not in TREES:
+        raise ValueError(f"unknown tree kind {tree!r}; the kinds are {list(TREES)}")
+    if disturbance is not None and not isinstance(disturbance, KnockOut):
+        raise TypeError(f"disturbance must be a KnockOut or None, got "
+                        f"{type(disturbance).__name__}")
+    if not check_period > 0:
+        raise ValueError(f"check_period must be positive (s), got {check_period}")
     scenario = stowing_scenario(scenario, seed)
-    built = BuildGroundTruthPlanningDiagram(
-        scenario, lambda robot_model: MakeStowingTree(robot_model, object, shelf), meshcat,
-        tick_period)
-    diagram, station, tree = built.diagram, built.station, built.behavior_tree
+    feed_forward = tree == "feed_forward"
+
+    def make_root(robot_model):
+        root = TREES[tree](robot_model, object, shelf)
+        return PlanExecutor(root) if feed_forward else root
+
+    built = BuildGroundTruthPlanningDiagram(scenario, make_root, meshcat, tick_period)
+    diagram, station, bt = built.diagram, built.station, built.behavior_tree
+    robot = built.robot_model
+    name = robot.resolve_object(object)
     simulator = Simulator(diagram)
     root_context = simulator.get_context()
     station_context = station.GetMyContextFromRoot(root_context)
-    tree_context = tree.GetMyContextFromRoot(root_context)
+    tree_context = bt.GetMyContextFromRoot(root_context)
+    plant = station.plant()
+    plant_context = plant.GetMyMutableContextFromRoot(root_context)
+    body = robot._bodies[name]
+    X_WO_knocked = None
+    if disturbance is not None:
+        X_WO_knocked = knocked_out_pose(robot, name, plant.EvalBodyPoseInWorld(
+            plant_context, body).rotation(), disturbance.xy)
     if meshcat is not None:
         simulator.set_target_realtime_rate(1.0)
         meshcat.StartRecording()
     start = time.perf_counter()
     simulator.Initialize()
     min_distance = robot_table_distance(station, station_context)
-    status, t_success = 1, None
+    status, t_success, t_disturbed, stopped = 1, None, None, ""
+    retired, replans = [], 0
     t = 0.0
     while t < max_time - 1e-9:
         t = min(t + check_period, max_time)
         simulator.AdvanceTo(t)
         min_distance = min(min_distance, robot_table_distance(station, station_context))
-        status = int(tree.GetOutputPort("status").Eval(tree_context)[0])
+        if (X_WO_knocked is not None and t_disturbed is None and
+                _in_place_stage(bt.root(), name, disturbance.stage)):
+            plant.SetFreeBodyPose(plant_context, body, X_WO_knocked)
+            plant.SetFreeBodySpatialVelocity(plant_context, body, SpatialVelocity(np.zeros(6)))
+            t_disturbed = t
+            logger.info("run_stowing: t = %.2f s: %s knocked out of the gripper (Place's %s)",
+                        t, name, disturbance.stage)
+        status = int(bt.GetOutputPort("status").Eval(tree_context)[0])
         if status == SUCCESS and t_success is None:
             t_success = t
         if t_success is not None and t >= t_success + SETTLE_TIME:
             break
+        executor = bt.root()
+        if feed_forward and executor.final_status == Status.FAILURE:
+            reasons = _failure_reasons(executor) or "no reason given"
+            if not replan:
+                stopped = (f"the feed-forward plan failed at t = {t:.2f} s ({reasons}); it is "
+                           "not replanned (replan=False)")
+                break
+            if replans >= MAX_REPLANS:
+                stopped = (f"the feed-forward plan failed at t = {t:.2f} s ({reasons}) after "
+                           f"{replans} replans (MAX_REPLANS)")
+                break
+            state = stowing_state(robot, name, _blackboard_facts())
+            try:
+                plan = MakeFeedForwardStowingTree(robot, object, shelf, state=state)
+            except strips.PlanningError as error:
+                stopped = (f"the feed-forward plan failed at t = {t:.2f} s ({reasons}), and "
+                           f"replanning from {{{', '.join(sorted(map(str, state)))}}} found no "
+                           f"plan: {error}")
+                break
+            retired.append(executor.plan)
+            executor.swap(plan)
+            replans += 1
+            logger.info("run_stowing: t = %.2f s: replan %d from {%s}: %s", t, replans,
+                        ", ".join(sorted(map(str, state))),
+                        ", ".join(c.name for c in plan.children))
     wall = time.perf_counter() - start
     if meshcat is not None:
         meshcat.StopRecording()
         meshcat.PublishRecording()
 
-    name = built.robot_model.resolve_object(object)
-    plant = station.plant()
-    X_WO = plant.EvalBodyPoseInWorld(plant.GetMyContextFromRoot(root_context),
-                                     built.robot_model._bodies[name])
-    on = built.robot_model.resting_on(name, X_WO)
+    X_WO = plant.EvalBodyPoseInWorld(plant_context, body)
+    on = robot.resting_on(name, X_WO)
     success = t_success is not None and on == shelf
     if success:
         message = f"{name} on {shelf} at t = {t_success:.2f} s"
     elif t_success is not None:
         message = f"the tree reported SUCCESS at t = {t_success:.2f} s but {name} is on {on}"
+    elif stopped:
+        message = stopped
     else:
-        failed = [b for b in built.behavior_tree.root().iterate() if b.status ==
-                  py_trees.common.Status.FAILURE and getattr(b, "failure_reason", "")]
-        reasons = "; ".join(f"{b.name}: {b.failure_reason}" for b in failed)
+        reasons = _failure_reasons(bt.root())
         state = "FAILURE" if status == FAILURE else "RUNNING"
         message = f"not done after {max_time:.0f} s (status {state})"
         if reasons:
             message += f": {reasons}"
-    planning = {b.name: float(np.sum(b.planning_times))
-                for b in built.behavior_tree.root().iterate() if hasattr(b, "planning_times")}
+    if t_disturbed is not None or replans:
+        notes = []
+        if t_disturbed is not None:
+            notes.append(f"knocked out of the gripper at t = {t_disturbed:.2f} s")
+        if replans:
+            notes.append(f"{replans} replan{'s' if replans > 1 else ''}")
+        message += f" ({'; '.join(notes)})"
+    planning = {}
+    for root in [*retired, bt.root()]:
+        for b in root.iterate():
+            if hasattr(b, "planning_times"):
+                planning[b.name] = planning.get(b.name, 0.0) + float(np.sum(b.planning_times))
     return StowingResult(success, float(t_success if t_success is not None else t), X_WO, on,
-                         status, message, wall, min_distance, planning, tree.tree_string())
+                         status, message, wall, min_distance, planning, bt.tree_string(),
+                         tree_kind=tree, disturbed=t_disturbed is not None, replans=replans,
+                         simulated_time=float(t))
 
 
-__all__ = ["MakeStowingTree", "SOUP", "StowingResult", "robot_table_distance", "run_stowing",
-           "stowing_scenario"]
+__all__ = ["KNOCK_OUT_XY", "KnockOut", "MakeFeedForwardStowingTree", "MakePaBtStowingTree",
+           "MakeStowingTree", "PLACE_STAGES", "PlanExecutor", "SOUP", "StowingResult",
+           "knocked_out_pose", "pddl_object_name", "robot_table_distance", "run_stowing",
+           "TREES", "solve_stowing", "stowing_problem", "stowing_scenario", "stowing_state"]
