@@ -10,20 +10,14 @@ from __future__ import annotations
 
 import dataclasses
 import difflib
-from pathlib import Path
 
-import py_trees
 from pydrake.common.value import AbstractValue
 from pydrake.math import RigidTransform
 from pydrake.multibody.plant import MultibodyPlant
-from pydrake.systems.framework import Diagram, DiagramBuilder, LeafSystem
-from pydrake.systems.primitives import ConstantVectorSource
+from pydrake.systems.framework import Diagram, DiagramBuilder, LeafSystem, System
 
-from manipulation.planning.behavior_tree import BehaviorTree
+from manipulation.integration.wiring import WSG_FORCE_LIMIT, AddPlanning, AddStation
 from manipulation.planning.behaviors import DOORS, RobotModel
-from manipulation.planning.plan_runner import RobotPlanRunner
-
-WSG_FORCE_LIMIT = 40.0   # N, as the 6.881 station's grasps used
 
 
 class GroundTruthPoseBundle(LeafSystem):
@@ -103,8 +97,8 @@ class GroundTruthPlanningDiagram:
     station: Diagram
     robot_model: RobotModel
     pose_bundle: GroundTruthPoseBundle
-    behavior_tree: BehaviorTree
-    plan_runner: RobotPlanRunner
+    behavior_tree: System
+    plan_runner: System
 
     def subcontexts(self, root_context):
         """(station context, plant context) inside a root context of `diagram`."""
@@ -112,9 +106,10 @@ class GroundTruthPlanningDiagram:
         return station_context, self.station.plant().GetMyContextFromRoot(root_context)
 
 
-def BuildGroundTruthPlanningDiagram(scenario, root, meshcat=None, tick_period: float = 0.1, *,
-                                    object_names=None, control_period: float = 0.005,
-                                    wsg_force_limit: float = WSG_FORCE_LIMIT
+def BuildGroundTruthPlanningDiagram(scenario, root=None, meshcat=None, tick_period: float = 0.1,
+                                    *, object_names=None, control_period: float = 0.005,
+                                    wsg_force_limit: float = WSG_FORCE_LIMIT,
+                                    behavior_tree=None, plan_runner=None
                                     ) -> GroundTruthPlanningDiagram:
     """Thesis fig. 6-3: the simulated station, its ground-truth poses (GroundTruthPoseBundle on
     `body_poses`), a BehaviorTree and a RobotPlanRunner.
@@ -122,53 +117,29 @@ def BuildGroundTruthPlanningDiagram(scenario, root, meshcat=None, tick_period: f
     `scenario`: a Scenario or a scenario file name (`cabinet`, a path, ...). `root`: the tree's
     root Behaviour, or a function robot_model -> root (to build the tree's actions on this
     station's RobotModel). `object_names`: the objects the tree's facts are about (default:
-    the scenario's manipulands). The plan goes to the runner; the runner's commands to the
-    station's `iiwa_position` and `iiwa_feedforward_torque`; the tree's `wsg_position` to the
-    station's; `wsg_force_limit` is fixed (40 N). With `meshcat`, the station draws there.
+    the scenario's manipulands); the bundle has their poses and the doors'. The plan goes to
+    the runner; the runner's commands to the station's `iiwa_position` and
+    `iiwa_feedforward_torque`; the tree's `wsg_position` to the station's; `wsg_force_limit`
+    is fixed (40 N). With `meshcat`, the station draws there. `behavior_tree` and
+    `plan_runner` replace the defaults (a System, or a function robot_model -> System, checked
+    against the contract table: see `AddPlanning`). The planning stack is the full stack's
+    (`BuildFullStackDiagram`), on ground truth instead of perception.
     """
-    from manipulation.station import LoadScenario, MakeManipulationStation, Scenario
-
-    if not isinstance(scenario, Scenario):
-        scenario = LoadScenario(filename=Path(scenario) if isinstance(scenario, Path)
-                                else scenario)
     builder = DiagramBuilder()
-    station = builder.AddSystem(MakeManipulationStation(scenario, meshcat=meshcat))
-    robot_model = RobotModel(station)
-    if not isinstance(root, py_trees.behaviour.Behaviour):
-        if not callable(root):
-            raise TypeError("root must be a py_trees Behaviour or a function robot_model -> "
-                            f"Behaviour, got {type(root).__name__}")
-        root = root(robot_model)
+    station, robot_model = AddStation(builder, scenario, meshcat)
     names = list(robot_model.objects) if object_names is None else list(object_names)
-
-    plant = station.plant()
     bundle = builder.AddNamedSystem("pose_bundle", GroundTruthPoseBundle(
-        plant, [robot_model.resolve_object(n) for n in names] + list(robot_model.doors)))
-    tree = builder.AddNamedSystem("behavior_tree", BehaviorTree(root, names, tick_period,
-                                                                robot_model))
-    runner = builder.AddNamedSystem("plan_runner", RobotPlanRunner(plant, control_period))
-
+        station.plant(), [robot_model.resolve_object(n) for n in names]
+        + list(robot_model.doors)))
     builder.Connect(station.GetOutputPort("body_poses"), bundle.GetInputPort("body_poses"))
-    builder.Connect(bundle.GetOutputPort("pose_bundle"), tree.GetInputPort("pose_bundle"))
-    for station_port, tree_port in (("iiwa_position_measured", "iiwa_position"),
-                                    ("iiwa_velocity_estimated", "iiwa_velocity"),
-                                    ("iiwa_torque_external", "iiwa_torque_external"),
-                                    ("wsg_state_measured", "wsg_state"),
-                                    ("wsg_force_measured", "wsg_force")):
-        builder.Connect(station.GetOutputPort(station_port), tree.GetInputPort(tree_port))
-    for name in ("iiwa_position_measured", "iiwa_velocity_estimated", "iiwa_torque_external"):
-        builder.Connect(station.GetOutputPort(name), runner.GetInputPort(name))
-    builder.Connect(tree.GetOutputPort("plan_data"), runner.GetInputPort("plan_data"))
-    builder.Connect(runner.GetOutputPort("iiwa_position_command"),
-                    station.GetInputPort("iiwa_position"))
-    builder.Connect(runner.GetOutputPort("iiwa_torque_command"),
-                    station.GetInputPort("iiwa_feedforward_torque"))
-    builder.Connect(tree.GetOutputPort("wsg_position"), station.GetInputPort("wsg_position"))
-    force = builder.AddNamedSystem("wsg_force_limit", ConstantVectorSource([wsg_force_limit]))
-    builder.Connect(force.get_output_port(), station.GetInputPort("wsg_force_limit"))
+    planning = AddPlanning(builder, station, robot_model, bundle.GetOutputPort("pose_bundle"),
+                           root, object_names=names, tick_period=tick_period,
+                           behavior_tree=behavior_tree, plan_runner=plan_runner,
+                           control_period=control_period, wsg_force_limit=wsg_force_limit)
     diagram = builder.Build()
     diagram.set_name("ground_truth_planning")
-    return GroundTruthPlanningDiagram(diagram, station, robot_model, bundle, tree, runner)
+    return GroundTruthPlanningDiagram(diagram, station, robot_model, bundle,
+                                      planning.behavior_tree, planning.plan_runner)
 
 
 __all__ = ["BuildGroundTruthPlanningDiagram", "GroundTruthPlanningDiagram",

@@ -296,10 +296,12 @@ class _Clearance:
         self.plant, self.context = plant, context
         self.iiwa = plant.GetModelInstanceByName(IIWA)
         self.columns = _iiwa_position_indices(plant)
-        robot_instances = {self.iiwa, plant.GetModelInstanceByName(WSG)}
+        wsg = plant.GetModelInstanceByName(WSG)
+        robot_instances = {self.iiwa, wsg}
         fixed = {b.index() for b in plant.GetBodiesWeldedTo(plant.world_body())}
         inspector = self._query().inspector()
         self.robot, self.environment, self.body_of = set(), set(), {}
+        self.gripper = set()    # the WSG's geometries: IK fixes their poses with X_WG
         for g in inspector.GetAllGeometryIds(Role.kProximity):
             body = plant.GetBodyFromFrameId(inspector.GetFrameId(g))
             if body is None:
@@ -308,6 +310,8 @@ class _Clearance:
             if body.model_instance() in robot_instances:
                 if body.index() not in fixed:   # iiwa_link_0 cannot move
                     self.robot.add(g)
+                if body.model_instance() == wsg:
+                    self.gripper.add(g)
             elif ignore_instance is None or body.model_instance() != ignore_instance:
                 self.environment.add(g)
         self.names = {g: f"{plant.GetModelInstanceName(self.body_of[g][0].model_instance())}::"
@@ -346,9 +350,12 @@ class _Clearance:
             out.append(AutoDiffXd(d, gradient @ dq))
         return np.array(out, dtype=object)
 
-    def closest(self, q_iiwa, max_distance=1.0):
-        """(distance, 'robot geometry vs environment geometry') of the closest pair."""
+    def closest(self, q_iiwa, max_distance=1.0, gripper_only=False):
+        """(distance, 'robot geometry vs environment geometry') of the closest pair; with
+        `gripper_only`, of the closest pair with a geometry of the gripper."""
         pairs = self.pairs(q_iiwa, max_distance)
+        if gripper_only:
+            pairs = [p for p in pairs if p[1] in self.gripper]
         if not pairs:
             return np.inf, "nothing within 1 m"
         d, g, _, _, e = min(pairs, key=lambda p: p[0])
@@ -463,6 +470,16 @@ def _solve(plant, context, X_WG, q_seed, position_tolerance, theta_bound, min_di
     if free.clearance >= min_distance:
         return _check(plant, context, clearance, X_WG, free.q, position_tolerance, theta_bound,
                       min_distance, goal, free.solver, spent)
+    # The gripper's pose is the goal itself (its fingers do not move in IK): if the gripper is
+    # too close to something there, no arm configuration can help, and the slow solves with
+    # the clearance constraint can be skipped.
+    d_gripper, pair = clearance.closest(free.q, gripper_only=True)
+    if d_gripper < min_distance - 1e-5:
+        free.success, free.q = False, None
+        free.message = (f"IK infeasible for {goal}: at the goal pose the gripper itself has "
+                        f"clearance {1000 * d_gripper:.1f} mm to the environment ({pair}; needs "
+                        f">= {1000 * min_distance:.1f} mm), whatever the arm does")
+        return free
     tries = []
     for guess in (free.q, q_seed):
         r = attempt(guess, True)

@@ -72,11 +72,12 @@ class PlanStatus:
 
 @dataclasses.dataclass(frozen=True)
 class _Run:
-    """The runner's bookkeeping (abstract state): whether the start-up position is latched,
-    the plan being followed (None when holding), when it started, and the id of the last
+    """The runner's bookkeeping (abstract state): whether the start-up position is latched
+    (at initialization; `confirmed`: again at the first update), the plan being followed (None when holding), when it started, and the id of the last
     value read on `plan_data` (so a plan is judged once, on arrival)."""
 
     latched: bool = False
+    confirmed: bool = False
     plan: PlanData | None = None
     start_time: float = 0.0
     last_seen: object = None
@@ -106,8 +107,8 @@ class RobotPlanRunner(LeafSystem):
       None or `PlanData.NoPlan()`: the arm then holds still. A value with a new `plan_id` is a
       new plan and starts at once, with its t = 0 at the update where it is first read, even
       when it equals the plan already running (then the plan restarts).
-    - `iiwa_position_measured` (7, rad): latched at the first update as the command to hold
-      before any plan arrives.
+    - `iiwa_position_measured` (7, rad): latched at initialization and again at the first
+      update as the command to hold before any plan arrives.
     - `iiwa_velocity_estimated` (7, rad/s): the current velocity handed to differential IK.
     - `iiwa_torque_external` (7, N m): read by no computation yet; it is on the interface
       because the hardware provides it (thesis fig. 5-4).
@@ -206,6 +207,11 @@ class RobotPlanRunner(LeafSystem):
             prerequisites_of_calc={self.nothing_ticket()})
         self.DeclareStateOutputPort("plan_status", self._status)
 
+        # The start-up position is latched at initialization and again at the first periodic
+        # update (t = 0): Drake runs a diagram's initialization events on one context, so on
+        # the hardware station the LCM status receiver may still hold its empty value (q = 0)
+        # during the runner's, and the arm would be driven towards it. In simulation both
+        # latches read the same measurement.
         self.DeclareInitializationUnrestrictedUpdateEvent(self._Initialize)
         self.DeclarePeriodicUnrestrictedUpdateEvent(self._period, 0.0, self._Update)
 
@@ -236,15 +242,15 @@ class RobotPlanRunner(LeafSystem):
     # --- Events -----------------------------------------------------------------------------
 
     def _Initialize(self, context, state):
-        self._Latch(context, state, context.get_abstract_state(self._run).get_value())
+        self._Latch(context, state, context.get_abstract_state(self._run).get_value(), "latched")
 
-    def _Latch(self, context, state, run: _Run) -> _Run:
+    def _Latch(self, context, state, run: _Run, flag: str) -> _Run:
         q = np.asarray(self._q_measured.Eval(context), dtype=float).copy()
         if not np.all(np.isfinite(q)):
             # Nothing sane to hold yet: keep the default and try again at the next update.
             return run
         state.get_mutable_discrete_state(self._q_command).set_value(q)
-        run = dataclasses.replace(run, latched=True)
+        run = dataclasses.replace(run, **{"latched": True, flag: True})
         state.get_mutable_abstract_state(self._run).set_value(run)
         return run
 
@@ -252,8 +258,8 @@ class RobotPlanRunner(LeafSystem):
         t = context.get_time()
         run = context.get_abstract_state(self._run).get_value()
         status = context.get_abstract_state(self._status).get_value()
-        if not run.latched:
-            run = self._Latch(context, state, run)
+        if not run.confirmed and run.plan is None:
+            run = self._Latch(context, state, run, "confirmed")
         q_cmd = np.array(state.get_mutable_discrete_state(self._q_command).get_value())
 
         value = self._plan_input.Eval(context) if self._plan_input.HasValue(context) else None

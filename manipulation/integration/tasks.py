@@ -1,0 +1,121 @@
+"""Tasks on the full stack: the stowing task (thesis fig. 5-1) with perception in the loop.
+
+`run_stowing_with_perception` is `planning.stowing.run_stowing` on the full-stack diagram
+(fig. 6-1) instead of the ground-truth one (fig. 6-3): the same tree (`MakeStowingTree`), the
+same scenario (`stowing_scenario`, here with the setup's three cameras) and the same
+measures (`StowingResult`, judged on the simulator's ground truth), plus how well the stack
+saw the object at its first perception update.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+
+import numpy as np
+import py_trees
+from pydrake.systems.analysis import Simulator
+
+from manipulation.integration.full_stack import (
+    PERCEPTION_PERIOD,
+    BuildFullStackDiagram,
+    pose_errors,
+)
+from manipulation.planning.behavior_tree import FAILURE, SUCCESS
+from manipulation.planning.stowing import (
+    SETTLE_TIME,
+    SOUP,
+    MakeStowingTree,
+    StowingResult,
+    robot_table_distance,
+    stowing_scenario,
+)
+
+
+@dataclasses.dataclass
+class PerceptionStowingResult(StowingResult):
+    """StowingResult, and: `first_pose_error`, the object's pose_error (ADD-S) at the first
+    perception update against the ground truth (None if it was not found);
+    `perception_updates`, how many samples the tracker took; `perception_wall_time` (s) they
+    cost."""
+
+    first_pose_error: dict | None = None
+    perception_updates: int = 0
+    perception_wall_time: float = 0.0
+
+
+def run_stowing_with_perception(scenario=None, seed: int | None = None, meshcat=None,
+                                max_time: float = 40.0, *, object: str = SOUP,
+                                shelf: str = "bottom_shelf", tick_period: float = 0.1,
+                                perception_period: float = PERCEPTION_PERIOD,
+                                check_period: float = 0.02, **modules
+                                ) -> PerceptionStowingResult:
+    """Runs the stowing tree on the full stack (perception in the loop) until the tree reports
+    SUCCESS (then SETTLE_TIME more) or `max_time` (s) of simulated time.
+
+    `scenario`, `seed`, `object`, `shelf`, `tick_period`, `check_period`: as `run_stowing`
+    (the scenario keeps the setup's cameras). `modules`: BuildFullStackDiagram's module
+    arguments (`pose_estimator`, `refinement`, ...). Success means the tree's SUCCESS and the
+    object resting on the shelf, free of the gripper, at the end (the simulator's ground
+    truth; the stack never sees it)."""
+    scenario = stowing_scenario(scenario, seed, cameras=None)
+    built = BuildFullStackDiagram(
+        scenario, lambda robot_model: MakeStowingTree(robot_model, object, shelf), meshcat,
+        perception_period=perception_period, tick_period=tick_period, **modules)
+    station, tree, robot = built.station, built.behavior_tree, built.robot_model
+    name = robot.resolve_object(object)
+    plant = station.plant()
+    body = station.manipuland_bodies()[name]
+
+    simulator = Simulator(built.diagram)
+    root_context = simulator.get_context()
+    station_context, plant_context = built.subcontexts(root_context)
+    tree_context = tree.GetMyContextFromRoot(root_context)
+    if meshcat is not None:
+        simulator.set_target_realtime_rate(1.0)
+        meshcat.StartRecording()
+    start = time.perf_counter()
+    simulator.Initialize()
+    first_error = pose_errors(built.pose_bundle(root_context), {
+        name: plant.EvalBodyPoseInWorld(plant_context, body)}).get(name)
+    min_distance = robot_table_distance(station, station_context)
+    status, t_success, t = 1, None, 0.0
+    while t < max_time - 1e-9:
+        t = min(t + check_period, max_time)
+        simulator.AdvanceTo(t)
+        min_distance = min(min_distance, robot_table_distance(station, station_context))
+        status = int(tree.GetOutputPort("status").Eval(tree_context)[0])
+        if status == SUCCESS and t_success is None:
+            t_success = t
+        if t_success is not None and t >= t_success + SETTLE_TIME:
+            break
+    wall = time.perf_counter() - start
+    if meshcat is not None:
+        meshcat.StopRecording()
+        meshcat.PublishRecording()
+
+    X_WO = plant.EvalBodyPoseInWorld(plant_context, body)
+    on = robot.resting_on(name, X_WO)
+    success = t_success is not None and on == shelf
+    if success:
+        message = f"{name} on {shelf} at t = {t_success:.2f} s"
+    elif t_success is not None:
+        message = f"the tree reported SUCCESS at t = {t_success:.2f} s but {name} is on {on}"
+    else:
+        failed = [b for b in tree.root().iterate() if b.status == py_trees.common.Status.FAILURE
+                  and getattr(b, "failure_reason", "")]
+        message = (f"not done after {max_time:.0f} s (status "
+                   f"{'FAILURE' if status == FAILURE else 'RUNNING'})")
+        if failed:
+            message += ": " + "; ".join(f"{b.name}: {b.failure_reason}" for b in failed)
+    planning = {b.name: float(np.sum(b.planning_times)) for b in tree.root().iterate()
+                if hasattr(b, "planning_times")}
+    samples = built.tracker.tracked(built.tracker.GetMyContextFromRoot(root_context)).samples
+    return PerceptionStowingResult(
+        success=success, time=float(t_success if t_success is not None else t),
+        final_pose=X_WO, on=on, status=status, message=message, wall_time=wall,
+        min_table_distance=min_distance, planning_time=planning, tree=tree.tree_string(),
+        first_pose_error=first_error, perception_updates=samples,
+        perception_wall_time=built.tracker.perception_wall_time)
+
+__all__ = ["PerceptionStowingResult", "run_stowing_with_perception"]

@@ -1,0 +1,226 @@
+"""ObjectPoseTracker: what the planner knows of the objects between perception updates.
+
+Perception is slow (rendering three RGB-D cameras, the estimator's network and ICP for six
+objects take about 1.5 s of wall time on a 2-core CPU), and the tree ticks ten times a second,
+so the tracker samples the refined pose bundle only every `perception_period`: an abstract
+zero-order hold (between samples nothing upstream of it is computed) that keeps, for every
+object, its last estimate (an object the estimator misses in one sample keeps its pose).
+
+An object in the hand is the one thing that moves without being looked at, and the cameras see
+it badly then: the fingers and the palm hide it, and ICP is pulled towards them (estimates of a
+carried can are off by centimetres, or missing). So, as the thesis's Holding condition does,
+the tracker tells it from the hand. When the fingers close on an object (RobotModel.in_hand on
+its last estimate: the rule of the BehaviorTree's `holding` fact), the tracker fixes the
+object's pose in the gripper frame G, X_GO, centred between the fingers (both fingers move, so
+a gripped object ends up centred along their travel, G's x), and from then on reports
+X_WO = X_WG(q) X_GO from the measured arm position q, ignoring perception for that object.
+
+- When the fingers open, the object is released where the hand had it (a few millimetres
+  above where it lands); perception takes over again once the hand has left it.
+- When they close past it (it slipped, or was knocked out of the hand), nobody saw where it
+  went: it is left out of the bundle until perception finds it again, so that no action plans
+  with a pose that is certainly wrong.
+- While the open hand is around an object (between the fingers, on the way in to grasp it or
+  on the way out after placing it), new estimates of it are ignored too, for the same reason
+  as in the hand: what the cameras see there is mostly fingers.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+
+import numpy as np
+from pydrake.common.value import AbstractValue
+from pydrake.math import RigidTransform
+from pydrake.systems.framework import LeafSystem
+
+from manipulation.planning.behaviors import RobotModel
+
+
+@dataclasses.dataclass(frozen=True)
+class TrackedPoses:
+    """The tracker's abstract state: the last pose of every object (`poses`), the held object
+    and its pose in the gripper (`held` = (name, X_GO), or None), when the next perception
+    sample is due (`next_sample`, s) and how many there have been (`samples`)."""
+
+    poses: dict
+    held: tuple | None = None
+    next_sample: float = 0.0
+    samples: int = 0
+
+    def __deepcopy__(self, memo):   # immutable: Drake's copies may share it
+        return self
+
+
+class ObjectPoseTracker(LeafSystem):
+    """Holds the perceived poses between perception updates and carries the held object with
+    the hand (module docstring).
+
+    .. pydrake_system::
+
+        name: ObjectPoseTracker
+        input_ports:
+        - pose_bundle
+        - iiwa_position
+        - wsg_state
+        - door_poses
+        output_ports:
+        - pose_bundle
+
+    - `pose_bundle` (input, abstract, dict name -> X_WO): the perceived poses (PoseRefinement's
+      `refined_pose_bundle`), read only every `perception_period`.
+    - `iiwa_position` (7): the measured arm position; `wsg_state` (2): finger separation (m)
+      and its rate.
+    - `door_poses` (abstract, dict door -> X_WD, optional): passed through as it is at every
+      evaluation (not held).
+    - `pose_bundle` (output): the last pose of every object seen so far, the held object's from
+      the hand's pose now, and the doors'. Names are the robot model's instance names where it
+      knows the object (a YCB model name is resolved), else as perceived.
+
+    A periodic unrestricted update every `update_period` (the tree's tick, by default) looks
+    at the hand: it latches an object the fingers have closed on, and releases it when they no
+    longer hold it. Perception is sampled at the updates at k `perception_period` (and at
+    initialization if `sample_at_initialization`: on a hardware station the first images
+    arrive only after the simulation starts, so it waits for the first period). An object the
+    estimator did not find in a sample keeps its last pose.
+
+    `perception_wall_time` (s) and `history` ([(t, perceived bundle)], with `keep_history`)
+    record the samples, for measurements; they are not state.
+    """
+
+    def __init__(self, robot_model: RobotModel, perception_period: float = 1.0,
+                 update_period: float = 0.1, *, sample_at_initialization: bool = True,
+                 keep_history: bool = False):
+        super().__init__()
+        if not isinstance(robot_model, RobotModel):
+            raise TypeError(f"robot_model must be a RobotModel, got {type(robot_model).__name__}")
+        if not update_period > 0:
+            raise ValueError(f"update_period must be positive (s), got {update_period}")
+        if not perception_period >= update_period:
+            raise ValueError(f"perception_period ({perception_period} s) must be at least the "
+                             f"update_period ({update_period} s)")
+        self._robot = robot_model
+        self._perception_period = float(perception_period)
+        self._update_period = float(update_period)
+        self._sample_at_initialization = bool(sample_at_initialization)
+        self._keep_history = bool(keep_history)
+        self.perception_wall_time = 0.0
+        self.history: list[tuple[float, dict]] = []
+
+        self._perceived = self.DeclareAbstractInputPort("pose_bundle", AbstractValue.Make({}))
+        self._q = self.DeclareVectorInputPort("iiwa_position", 7)
+        self._wsg = self.DeclareVectorInputPort("wsg_state", 2)
+        self._doors = self.DeclareAbstractInputPort("door_poses", AbstractValue.Make({}))
+        self._state = self.DeclareAbstractState(AbstractValue.Make(TrackedPoses({})))
+        self.DeclareAbstractOutputPort(
+            "pose_bundle", lambda: AbstractValue.Make({}), self._CalcPoses,
+            prerequisites_of_calc={self.abstract_state_ticket(self._state),
+                                   self._q.ticket(), self._doors.ticket()})
+        self.DeclareInitializationUnrestrictedUpdateEvent(self._Initialize)
+        self.DeclarePeriodicUnrestrictedUpdateEvent(self._update_period, 0.0, self._Update)
+
+    def perception_period(self) -> float:
+        return self._perception_period
+
+    def tracked(self, context) -> TrackedPoses:
+        """The tracker's state in its `context`."""
+        return context.get_abstract_state(self._state).get_value()
+
+    # --- Events -----------------------------------------------------------------------------
+
+    def _Initialize(self, context, state):
+        self.history.clear()
+        t = context.get_time()
+        track = TrackedPoses({}, None, next_sample=t, samples=0)
+        if self._sample_at_initialization:
+            track = self._look(context, track, self._hand(context))
+        else:
+            track = dataclasses.replace(track, next_sample=t + self._perception_period)
+        state.get_mutable_abstract_state(self._state).set_value(track)
+
+    def _Update(self, context, state):
+        track, hand = self.tracked(context), self._hand(context)
+        if context.get_time() >= track.next_sample - 1e-9:
+            track = self._look(context, track, hand)
+        state.get_mutable_abstract_state(self._state).set_value(self._grasp(track, hand))
+
+    def _hand(self, context) -> tuple[RigidTransform, float]:
+        """(X_WG, finger separation) now."""
+        return (self._robot.X_WG(np.asarray(self._q.Eval(context), dtype=float)),
+                float(self._wsg.Eval(context)[0]))
+
+    def _look(self, context, track: TrackedPoses, hand) -> TrackedPoses:
+        """One perception sample merged into `track`: not for the held object, nor for one the
+        hand is around (between the open fingers: hidden by them)."""
+        t = context.get_time()
+        start = time.perf_counter()
+        perceived = self._perceived.Eval(context) if self._perceived.HasValue(context) else {}
+        self.perception_wall_time += time.perf_counter() - start
+        if self._keep_history:
+            self.history.append((t, dict(perceived)))
+        poses = dict(track.poses)
+        held = track.held[0] if track.held is not None else None
+        X_WG, width = hand
+        for name, X_WO in perceived.items():
+            name = self._name(name)
+            if name == held or (name in poses and name in self._robot.objects and
+                                self._robot.in_hand(name, poses[name], X_WG, width)[0]):
+                continue
+            poses[name] = RigidTransform(X_WO)
+        next_sample = track.next_sample
+        while next_sample <= t + 1e-9:
+            next_sample += self._perception_period
+        return TrackedPoses(poses, track.held, next_sample, track.samples + 1)
+
+    def _grasp(self, track: TrackedPoses, hand) -> TrackedPoses:
+        """Latches an object the fingers have closed on; releases one they no longer hold."""
+        robot = self._robot
+        X_WG, width = hand
+        poses, held = dict(track.poses), track.held
+        if held is not None:
+            name, X_GO = held
+            poses[name] = X_WG @ X_GO
+            between, gripped = robot.in_hand(name, poses[name], X_WG, width)
+            if not gripped:
+                held = None
+                if not between:
+                    # The fingers closed past it: it is not in the hand, and nobody saw where
+                    # it went. Unknown until perception finds it again.
+                    del poses[name]
+                # else the fingers opened: it is where the hand let go of it.
+        else:
+            best = None
+            for name, X_WO in poses.items():
+                if name in robot.objects and robot.in_hand(name, X_WO, X_WG, width)[1]:
+                    p_GO = X_WG.inverse() @ X_WO.translation()
+                    offset = np.linalg.norm(p_GO[[0, 2]])
+                    if best is None or offset < best[0]:
+                        best = (offset, name, p_GO)
+            if best is not None:
+                _, name, p_GO = best
+                X_GO = X_WG.inverse() @ poses[name]
+                p_GO[0] = 0.0   # centred between the fingers
+                held = (name, RigidTransform(X_GO.rotation(), p_GO))
+        return dataclasses.replace(track, poses=poses, held=held)
+
+    # --- Output -----------------------------------------------------------------------------
+
+    def _CalcPoses(self, context, output):
+        track = self.tracked(context)
+        poses = dict(track.poses)
+        if track.held is not None:
+            name, X_GO = track.held
+            poses[name] = self._robot.X_WG(self._q.Eval(context)) @ X_GO
+        if self._doors.HasValue(context):
+            poses.update(self._doors.Eval(context))
+        output.set_value(poses)
+
+    def _name(self, name: str) -> str:
+        try:
+            return self._robot.resolve_object(name)
+        except ValueError:
+            return name
+
+
+__all__ = ["ObjectPoseTracker", "TrackedPoses"]

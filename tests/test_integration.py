@@ -1,0 +1,350 @@
+"""The full stack (thesis fig. 6-1), its sub-diagrams (figs. 6-2, 6-3) and module swaps (6.1.2),
+on the real station: real simulation, real rendering, the shipped estimator's weights.
+
+- every builder builds in both setups and simulates a short horizon;
+- with exact perception (ground truth in place of estimator and refinement) the full stack
+  commands the same first plan as the ground-truth stack;
+- a replacement whose ports do not match is refused with a message naming them; a right one
+  (a custom segmentation in the refinement) runs;
+- the stowing task succeeds with perception in the loop on the default scene;
+- on the hardware station (LCM, answered by the simulated robot) the full stack runs: commands
+  reach the robot, status and images come back.
+"""
+
+import numpy as np
+import pytest
+from pydrake.lcm import DrakeLcm
+from pydrake.systems.analysis import Simulator
+from pydrake.systems.framework import LeafSystem
+
+from manipulation.integration import (
+    MODULE_PORTS,
+    BuildFullStackDiagram,
+    BuildGroundTruthPlanningDiagram,
+    BuildPerceptionDiagram,
+    CheckModulePorts,
+    GroundTruthPoseBundle,
+    ModulePortError,
+    ObjectPoseTracker,
+)
+from manipulation.integration.full_stack import pose_errors
+from manipulation.integration.tasks import run_stowing_with_perception
+from manipulation.perception import MakePoseRefinement, segment_box_around_guess
+from manipulation.planning.behaviors import MoveHome
+from manipulation.planning.stowing import SOUP, MakeStowingTree, stowing_scenario
+from manipulation.station import LoadScenario
+from manipulation.station.hardware import MakeSimulatedRobot
+from manipulation.station.scenario import default_cameras
+
+SETUPS = ("cabinet", "clutter_bins")
+
+
+def _ground_truth(station, root_context) -> dict:
+    plant = station.plant()
+    context = plant.GetMyContextFromRoot(root_context)
+    return {n: plant.EvalBodyPoseInWorld(context, b) for n, b in
+            station.manipuland_bodies().items()}
+
+
+def _ports(system, kind):
+    n = system.num_input_ports() if kind == "input" else system.num_output_ports()
+    get = system.get_input_port if kind == "input" else system.get_output_port
+    return [get(i).get_name() for i in range(n)]
+
+
+def test_tracker_ports_and_docstring():
+    from manipulation.planning.behaviors import RobotModel
+
+    tracker = ObjectPoseTracker(RobotModel(stowing_scenario()))
+    assert _ports(tracker, "input") == ["pose_bundle", "iiwa_position", "wsg_state",
+                                        "door_poses"]
+    assert _ports(tracker, "output") == ["pose_bundle"]
+    block = ObjectPoseTracker.__doc__.split(".. pydrake_system::")[1]
+    for name in _ports(tracker, "input") + _ports(tracker, "output"):
+        assert f"- {name}" in block
+    with pytest.raises(ValueError, match="perception_period"):
+        ObjectPoseTracker(RobotModel(stowing_scenario()), perception_period=0.05)
+
+
+def test_the_tracker_carries_the_held_object_with_the_hand():
+    """Latch when the fingers close on the can, follow the hand (perception ignored), release
+    where the hand let go when they open, forget the can when they close past it; sample
+    perception only every perception_period."""
+    from pydrake.math import RigidTransform, RollPitchYaw
+
+    from manipulation.planning.behaviors import RobotModel
+
+    robot = RobotModel(stowing_scenario())
+    tracker = ObjectPoseTracker(robot, perception_period=0.5, update_period=0.1)
+    context = tracker.CreateDefaultContext()
+    q = robot.q_home.copy()
+    X_WG = robot.X_WG(q)
+    # The can between the fingers, 5 mm off centre along their travel (G's x).
+    X_GO = RigidTransform(RollPitchYaw(0.1, 0.0, 0.0), [0.005, 0.077, 0.0])
+    far = RigidTransform([0.6, 0.2, 0.04])
+    inputs = {"pose_bundle": {SOUP: X_WG @ X_GO}, "iiwa_position": q, "wsg_state": [0.09, 0.0],
+              "door_poses": {}}
+    for name, value in inputs.items():
+        tracker.GetInputPort(name).FixValue(context, value)
+    simulator = Simulator(tracker, context)
+
+    def bundle():
+        return tracker.GetOutputPort("pose_bundle").Eval(simulator.get_context())
+
+    def fix(name, value):
+        tracker.GetInputPort(name).FixValue(simulator.get_mutable_context(), value)
+
+    simulator.AdvanceTo(0.05)   # initialization: the first sample; the fingers open
+    assert tracker.tracked(simulator.get_context()).held is None
+    assert bundle()[SOUP].IsNearlyEqualTo(X_WG @ X_GO, 1e-12)
+    fix("wsg_state", [0.068, 0.0])   # closed on the 66 mm can
+    fix("pose_bundle", {SOUP: far})  # what the cameras make of a can in the hand: ignored
+    simulator.AdvanceTo(0.15)
+    held = tracker.tracked(simulator.get_context()).held
+    assert held is not None and held[0] == SOUP
+    np.testing.assert_allclose(held[1].translation(), [0.0, 0.077, 0.0], atol=1e-12)  # centred
+    q_moved = q + 0.2
+    fix("iiwa_position", q_moved)    # it follows the hand at once, between updates too
+    X_held = robot.X_WG(q_moved) @ held[1]
+    assert bundle()[SOUP].IsNearlyEqualTo(X_held, 1e-12)
+    simulator.AdvanceTo(0.65)        # a perception sample at 0.5 s: still ignored
+    assert tracker.tracked(simulator.get_context()).samples == 2
+    assert bundle()[SOUP].IsNearlyEqualTo(X_held, 1e-12)
+    fix("wsg_state", [0.1, 0.0])     # let go: where the hand had it ...
+    simulator.AdvanceTo(0.75)
+    assert tracker.tracked(simulator.get_context()).held is None
+    assert bundle()[SOUP].IsNearlyEqualTo(X_held, 1e-12)
+    simulator.AdvanceTo(1.05)        # ... and the hand still around it at the 1 s sample
+    assert bundle()[SOUP].IsNearlyEqualTo(X_held, 1e-12)
+    fix("iiwa_position", q)          # the hand gone, the next sample is believed
+    simulator.AdvanceTo(1.55)
+    assert tracker.tracked(simulator.get_context()).samples == 4
+    assert bundle()[SOUP].IsNearlyEqualTo(far, 1e-12)
+    # Gripped again, then the fingers close past it (knocked out): it is forgotten until seen.
+    fix("pose_bundle", {SOUP: X_WG @ X_GO})
+    fix("wsg_state", [0.1, 0.0])
+    simulator.AdvanceTo(2.05)
+    fix("wsg_state", [0.068, 0.0])
+    simulator.AdvanceTo(2.15)
+    assert tracker.tracked(simulator.get_context()).held is not None
+    fix("wsg_state", [0.01, 0.0])
+    simulator.AdvanceTo(2.25)
+    assert SOUP not in bundle()
+    fix("door_poses", {"right_door": far})   # the doors pass through, not held
+    assert bundle()["right_door"].IsNearlyEqualTo(far, 1e-12)
+
+
+@pytest.mark.parametrize("setup", SETUPS)
+def test_each_builder_builds_and_simulates(setup):
+    scenario = LoadScenario(filename=setup)
+    # Fig. 6-1, the default modules: DOPE on camera 0, PoseRefinement on the merged cloud.
+    full = BuildFullStackDiagram(scenario, lambda robot_model: MoveHome(robot_model))
+    names = {s.get_name() for s in full.diagram.GetSystems()}
+    assert {"station", "dope_pose_estimator_0", "pose_refinement", "point_cloud_concatenation",
+            "point_cloud_0", "point_cloud_1", "point_cloud_2", "object_pose_tracker",
+            "behavior_tree", "plan_runner"} <= names
+    assert ("door_poses" in names) == (setup == "cabinet")
+    for module in ("pose_estimator", "refinement", "behavior_tree", "plan_runner"):
+        CheckModulePorts(module, getattr(full, module))
+    simulator = Simulator(full.diagram)
+    simulator.AdvanceTo(0.25)   # one perception sample (at initialization), three ticks
+    root = simulator.get_context()
+    tracker_state = full.tracker.tracked(full.tracker.GetMyContextFromRoot(root))
+    assert tracker_state.samples == 1 and tracker_state.next_sample == pytest.approx(1.0)
+    bundle = full.pose_bundle(root)
+    assert set(full.robot_model.doors) <= set(bundle)
+    if setup == "cabinet":
+        # The estimator's weights are for this setup's camera 0: the can is found and refined.
+        error = pose_errors(bundle, _ground_truth(full.station, root))[SOUP]
+        assert error["translation_m"] < 0.005, error
+
+    # Fig. 6-2: the same perception, no planning; the arm holds still.
+    perception = BuildPerceptionDiagram(scenario)
+    outputs = _ports(perception.diagram, "output")
+    assert outputs == ["pose_bundle", "refined_pose_bundle", "point_cloud", "annotated_image",
+                       "ground_truth_pose_bundle"]
+    simulator = Simulator(perception.diagram)
+    simulator.AdvanceTo(0.1)
+    errors = perception.errors(simulator.get_context())
+    if setup == "cabinet":
+        assert errors[SOUP]["refined"]["translation_m"] < 0.005, errors[SOUP]
+        assert errors[SOUP]["estimate"]["translation_m"] < 0.05, errors[SOUP]
+    station_context = perception.station.GetMyContextFromRoot(simulator.get_context())
+    q = perception.station.GetOutputPort("iiwa_position_measured").Eval(station_context)
+    np.testing.assert_allclose(q, scenario.iiwa_initial_position or
+                               full.robot_model.q_home, atol=2e-3)
+
+    # Fig. 6-3: the planning half on ground truth.
+    ground_truth = BuildGroundTruthPlanningDiagram(scenario, MoveHome)
+    simulator = Simulator(ground_truth.diagram)
+    simulator.AdvanceTo(0.25)
+    tree_context = ground_truth.behavior_tree.GetMyContextFromRoot(simulator.get_context())
+    assert ground_truth.behavior_tree.GetOutputPort("status").Eval(tree_context)[0] == 0
+
+
+def _first_plan(built, t=0.15):
+    """The first PlanData the tree published, and when."""
+    simulator = Simulator(built.diagram)
+    simulator.AdvanceTo(t)
+    context = built.behavior_tree.GetMyContextFromRoot(simulator.get_context())
+    return built.behavior_tree.GetOutputPort("plan_data").Eval(context)
+
+
+def test_exact_perception_commands_the_ground_truth_first_plan():
+    """Ground truth in place of estimator and refinement: the full stack's tree sees what the
+    ground-truth stack's sees, and plans the same first motion (Pick's approach)."""
+    scenario = stowing_scenario()
+    exact = BuildFullStackDiagram(
+        scenario, MakeStowingTree,
+        pose_estimator=lambda station: GroundTruthPoseBundle(station.plant()),
+        refinement=None)
+    reference = BuildGroundTruthPlanningDiagram(scenario, MakeStowingTree)
+    plan, expected = _first_plan(exact), _first_plan(reference)
+    assert expected.plan_type.value == "joint space" and expected.duration() > 1.0
+    assert plan.plan_type == expected.plan_type
+    assert plan.duration() == pytest.approx(expected.duration(), abs=1e-9)
+    for t in np.linspace(0.0, expected.duration(), 25):
+        np.testing.assert_allclose(plan.q(t), expected.q(t), atol=1e-9)
+
+
+class _VectorImageEstimator(LeafSystem):
+    """An estimator wired the wrong way round: a 3-vector where the image goes, a vector out."""
+
+    def __init__(self):
+        super().__init__()
+        self.DeclareVectorInputPort("rgb_image", 3)
+        self.DeclareVectorOutputPort("pose_bundle", 1, lambda context, output: None)
+
+
+def test_a_replacement_that_does_not_fit_is_refused_naming_its_ports():
+    with pytest.raises(ModulePortError) as error:
+        BuildFullStackDiagram(stowing_scenario(), MakeStowingTree,
+                              pose_estimator=_VectorImageEstimator())
+    message = str(error.value)
+    assert message.startswith(
+        "pose_estimator: input port 'rgb_image' expected abstract Value[ImageRgba8U], got a "
+        "vector port of size 3; output port 'pose_bundle' expected abstract "
+        "Value[dict[str, RigidTransform]], got a vector port of size 1")
+    assert "_VectorImageEstimator" in message
+
+    # The same checker for every module: a runner without its plan, an unknown input, and
+    # ground truth on the hardware station.
+    class Runner(LeafSystem):
+        def __init__(self):
+            super().__init__()
+            self.DeclareVectorInputPort("iiwa_position_measured", 7)
+            self.DeclareVectorInputPort("joystick", 2)
+            self.DeclareVectorOutputPort("iiwa_position_command", 6, lambda c, o: None)
+
+    with pytest.raises(ModulePortError) as error:
+        CheckModulePorts("plan_runner", Runner())
+    message = str(error.value)
+    assert "input port 'joystick' (a vector port of size 2) is not one the builder can " \
+           "connect" in message
+    assert "input port 'plan_data' is missing (expected abstract Value[PlanData])" in message
+    assert "output port 'iiwa_position_command' expected a vector port of size 7, got a " \
+           "vector port of size 6" in message
+    from manipulation.station import MakeManipulationStation
+
+    truth = GroundTruthPoseBundle(MakeManipulationStation(stowing_scenario()).plant())
+    CheckModulePorts("pose_estimator", truth)
+    with pytest.raises(ModulePortError, match="'body_poses' needs the simulated station's "
+                                              "ground truth"):
+        CheckModulePorts("pose_estimator", truth, simulation=False)
+    assert set(MODULE_PORTS) == {"pose_estimator", "refinement", "behavior_tree", "plan_runner",
+                                 "door_poses"}
+
+
+def test_a_custom_segmentation_runs_in_the_refinement():
+    """Thesis 4.2.4 / 6.1.2: PoseRefinement with the student's segmentation for the can (here:
+    the default box, without the table's points), swapped in by argument."""
+    calls = []
+
+    def above_the_table(p_W, colors, p_M, X_WM_init):
+        p, c = segment_box_around_guess(p_W, colors, p_M, X_WM_init)
+        keep = p[2] > 0.002
+        calls.append(int(keep.sum()))
+        return p[:, keep], c[:, keep]
+
+    built = BuildFullStackDiagram(
+        stowing_scenario(cameras=None), lambda robot_model: MoveHome(robot_model),
+        refinement=MakePoseRefinement([SOUP], segmentations={SOUP: above_the_table}))
+    simulator = Simulator(built.diagram)
+    simulator.AdvanceTo(1.05)   # samples at initialization and at t = 1 s
+    assert len(calls) == 2 and min(calls) > 500
+    root = simulator.get_context()
+    error = pose_errors(built.pose_bundle(root), _ground_truth(built.station, root))[SOUP]
+    assert error["translation_m"] < 0.005, error
+
+
+def test_stowing_with_perception_succeeds_on_the_default_scene():
+    result = run_stowing_with_perception()
+    e = result.first_pose_error
+    print(f"\nstowing with perception: {result.message}; simulated {result.time:.2f} s in "
+          f"{result.wall_time:.1f} s wall ({result.perception_updates} perception updates, "
+          f"{result.perception_wall_time:.1f} s); can at the first update: "
+          f"{1000 * e['translation_m']:.1f} mm, axis {e['rotation_deg']:.2f} deg, ADD-S "
+          f"{1000 * e['add_m']:.1f} mm; closest robot-table "
+          f"{1000 * result.min_table_distance:.1f} mm")
+    assert result.success, result.message + "\n" + result.tree
+    assert result.on == "bottom_shelf" and result.status == 0
+    assert e["translation_m"] < 0.005 and e["rotation_deg"] < 2.0
+    assert result.min_table_distance > -1e-3
+    assert result.perception_updates >= result.time - 1
+
+
+def test_full_stack_on_the_hardware_station_exchanges_messages():
+    """The full stack on the LCM interface, and the simulated robot at the other end in a
+    simulator of its own, as a real robot would be (stepped in lockstep, over an in-memory
+    LCM): the stack waits for the robot's first status, perceives the images that come over
+    LCM, plans on them, its commands reach the robot's driver and the arm moves, and the
+    robot's status comes back."""
+    cameras = default_cameras("cabinet")
+    for camera in cameras:
+        camera.rate = 4.0   # Hz: the images the robot publishes (fewer renders in the test)
+    scenario = stowing_scenario(cameras=cameras)
+    lcm = DrakeLcm("memq://test_integration")
+    full = BuildFullStackDiagram(scenario, MakeStowingTree, hardware=True, lcm=lcm,
+                                 wait_for_robot=5.0)
+    assert full.station.hardware and full.door_poses is not None
+    robot = MakeSimulatedRobot(scenario, lcm)
+    robot_simulator = Simulator(robot)
+    robot_simulator.AdvanceTo(0.06)       # its first iiwa and WSG status are out
+    simulator = Simulator(full.diagram)
+    simulator.Initialize()                # waits for them (wait_for_robot)
+    for t in np.arange(0.01, 2.0 + 1e-9, 0.01):
+        robot_simulator.AdvanceTo(t + 0.06)
+        simulator.AdvanceTo(t)
+    root, robot_context = simulator.get_context(), robot_simulator.get_context()
+    robot_station = robot.GetSubsystemByName("station")
+    sim_context = robot_station.GetMyContextFromRoot(robot_context)
+    hw_context = full.station.GetMyContextFromRoot(root)
+
+    # Perception ran on the images that came over LCM (its first sample at t = 1 s).
+    bundle = full.pose_bundle(root)
+    error = pose_errors(bundle, _ground_truth(robot_station, robot_context))[SOUP]
+    assert error["translation_m"] < 0.01, error
+    # The tree planned Pick's approach on them, and the runner plays it ...
+    tree_context = full.behavior_tree.GetMyContextFromRoot(root)
+    plan = full.behavior_tree.GetOutputPort("plan_data").Eval(tree_context)
+    assert plan.plan_type.value == "joint space", full.behavior_tree.tree_string()
+    # (It starts where the arm stood: the runner held the arm's real position until then, not
+    # the q = 0 that the status receiver reports before the first message.)
+    np.testing.assert_allclose(plan.q(0.0), full.robot_model.q_home, atol=5e-3)
+    runner_context = full.plan_runner.GetMyContextFromRoot(root)
+    status = full.plan_runner.GetOutputPort("plan_status").Eval(runner_context)
+    assert status.state.value == "running" and status.plan_id == plan.plan_id
+    q_command = full.plan_runner.GetOutputPort("iiwa_position_command").Eval(runner_context)
+    np.testing.assert_allclose(q_command, plan.q(2.0 - status.start_time), atol=0.01)
+    # ... its commands reached the robot's driver (an LCM period or two old) ...
+    q_driver = robot_station.GetOutputPort("iiwa_position_commanded").Eval(sim_context)
+    assert np.max(np.abs(q_driver - q_command)) < 0.01
+    # ... the arm moved ...
+    q_robot = robot_station.GetOutputPort("iiwa_position_measured").Eval(sim_context)
+    assert np.max(np.abs(q_robot - full.robot_model.q_home)) > 0.05
+    # ... and its status came back.
+    q_status = full.station.GetOutputPort("iiwa_position_measured").Eval(hw_context)
+    assert np.max(np.abs(q_status - q_robot)) < 0.01
+    width = full.station.GetOutputPort("wsg_state_measured").Eval(hw_context)[0]
+    assert abs(width - robot_station.GetOutputPort("wsg_state_measured").Eval(
+        sim_context)[0]) < 1e-3
