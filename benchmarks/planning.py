@@ -5,20 +5,27 @@ on the ground-truth planning diagram (fig. 6-3), once per seed: `run_stowing(see
 can upright at a random spot of the table (SOUP_RANDOM_REGION, any yaw). `--tree` picks the tree
 (the hand-designed reactive one, PA-BT's, or pyperplan's feed-forward plan), `--disturbance`
 knocks the can out of the gripper during Place's transit (`--replan` lets a failed feed-forward
-plan be replanned).
+plan be replanned). `--perception full` runs the stowing task on the full stack instead (thesis
+fig. 6-1: the cameras, the pose estimator and refinement in the loop, the reactive tree;
+`manipulation.integration.run_stowing_with_perception`) and adds the can's pose error at the
+first look. `--workers N` runs the seeds in N processes (each run is independent).
 
 Prints a Markdown table, one row per seed (success, simulated task time, wall time, realtime
 factor), and a summary: success rate, task time, total wall time, the overall realtime factor
 (simulated / wall), and the actions' planning wall time.
 
-Aim: success >= 95 %, and the whole run at a realtime factor >= 1.
+Aim: success >= 95 %, and the whole run at a realtime factor >= 1; with perception (issue 5),
+success >= 90 %.
 
     .venv/bin/python benchmarks/planning.py [--seeds 20] [--tree reactive|pa_bt|feed_forward]
-        [--disturbance] [--replan] [--max-time 40]
+        [--disturbance] [--replan] [--max-time 40] [--perception ground_truth|full]
+        [--workers N]
 """
 
 import argparse
+import concurrent.futures
 import logging
+import multiprocessing
 import time
 
 import numpy as np
@@ -33,6 +40,23 @@ def can_pose(seed: int) -> str:
     return f"({pose.xyz[0]:.3f}, {pose.xyz[1]:.3f}), {pose.rpy_deg[2]:+4.0f}°"
 
 
+def run_seed(seed: int, args) -> tuple[int, object, float]:
+    """One stowing run (in a worker process, or here): (seed, result, CPU seconds)."""
+    if not args.verbose:
+        # Failed attempts log warnings; they would break up the progress bar.
+        logging.getLogger("manipulation").setLevel(logging.ERROR)
+    cpu = time.process_time()
+    if args.perception == "full":
+        from manipulation.integration import run_stowing_with_perception
+        r = run_stowing_with_perception(seed=seed, max_time=args.max_time)
+    else:
+        r = run_stowing(seed=seed, max_time=args.max_time, tree=args.tree,
+                        disturbance=KnockOut() if args.disturbance else None,
+                        replan=args.replan)
+    r.final_pose = None   # a RigidTransform: not needed here, and it need not cross processes
+    return seed, r, time.process_time() - cpu
+
+
 def main():
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--seeds", type=int, default=20, help="how many seeds (0, 1, ...)")
@@ -43,27 +67,46 @@ def main():
     parser.add_argument("--replan", action="store_true",
                         help="replan a failed feed-forward plan from the world's state")
     parser.add_argument("--max-time", type=float, default=40.0, help="simulated s per seed")
+    parser.add_argument("--perception", choices=["ground_truth", "full"], default="ground_truth",
+                        help="object poses from the simulator, or from the full perception stack "
+                             "(reactive tree only)")
+    parser.add_argument("--workers", type=int, default=1, help="processes to run seeds in")
     parser.add_argument("--verbose", action="store_true", help="show the behaviours' log")
     args = parser.parse_args()
     if args.seeds < 1:
         parser.error("--seeds must be at least 1")
-    if not args.verbose:
-        # Failed attempts log warnings; they would break up the progress bar.
-        logging.getLogger("manipulation.planning").setLevel(logging.ERROR)
+    if args.workers < 1:
+        parser.error("--workers must be at least 1")
+    if args.perception == "full" and (args.tree != "reactive" or args.disturbance or args.replan):
+        parser.error("--perception full runs the reactive tree undisturbed: drop --tree, "
+                     "--disturbance and --replan")
 
     seeds = range(args.first_seed, args.first_seed + args.seeds)
-    disturbance = KnockOut() if args.disturbance else None
-    results = []
-    start, cpu_start = time.perf_counter(), time.process_time()
-    for seed in tqdm(seeds, desc=f"stowing ({args.tree})", unit="seed"):
-        r = run_stowing(seed=seed, max_time=args.max_time, tree=args.tree,
-                        disturbance=disturbance, replan=args.replan)
-        results.append((seed, r))
+    results, cpu_times = [], []
+    start = time.perf_counter()
+    desc = f"stowing ({args.tree}{', perception' if args.perception == 'full' else ''})"
+    if args.workers == 1:
+        for seed in tqdm(seeds, desc=desc, unit="seed"):
+            seed, r, cpu = run_seed(seed, args)
+            results.append((seed, r))
+            cpu_times.append(cpu)
+    else:
+        with concurrent.futures.ProcessPoolExecutor(
+                args.workers, mp_context=multiprocessing.get_context("spawn")) as pool:
+            futures = [pool.submit(run_seed, seed, args) for seed in seeds]
+            for future in tqdm(concurrent.futures.as_completed(futures), total=len(futures),
+                               desc=desc, unit="seed"):
+                seed, r, cpu = future.result()
+                results.append((seed, r))
+                cpu_times.append(cpu)
+        results.sort(key=lambda item: item[0])
     total_wall = time.perf_counter() - start
-    # The process's CPU time: on a shared machine, what one unshared core would have taken.
-    total_cpu = time.process_time() - cpu_start
+    # The runs' CPU time: on a shared machine, what unshared cores would have taken.
+    total_cpu = sum(cpu_times)
 
     title = f"stowing, tree {args.tree}"
+    if args.perception == "full":
+        title += ", full perception (fig. 6-1)"
     if args.disturbance:
         title += ", can knocked out during Place's transit"
     if args.replan:
@@ -73,6 +116,8 @@ def main():
                "wall (s)", "RTF"]
     if args.disturbance:
         columns += ["knocked out", "replans"]
+    if args.perception == "full":
+        columns += ["can at first look: position (mm)", "ADD-S (mm)", "looks"]
     columns.append("message")
     print("| " + " | ".join(columns) + " |")
     print("|" + "|".join("---" for _ in columns) + "|")
@@ -82,6 +127,10 @@ def main():
                f"{r.wall_time:.1f}", f"{r.simulated_time / r.wall_time:.2f}"]
         if args.disturbance:
             row += ["yes" if r.disturbed else "no", str(r.replans)]
+        if args.perception == "full":
+            e = r.first_pose_error
+            row += ([f"{1000 * e['translation_m']:.1f}", f"{1000 * e['add_m']:.1f}"] if e
+                    else ["not found", "-"]) + [str(r.perception_updates)]
         row.append("" if r.success else r.message.replace("|", "/"))
         print("| " + " | ".join(row) + " |")
 
@@ -89,8 +138,9 @@ def main():
     simulated = sum(r.simulated_time for _, r in results)
     sim_wall = sum(r.wall_time for _, r in results)
     print(f"\n**Summary** ({args.seeds} seeds {seeds.start}..{seeds.stop - 1})\n")
+    aim = 90 if args.perception == "full" else 95
     print(f"- success: {len(ok)}/{len(results)} = {100 * len(ok) / len(results):.0f} % "
-          "(aim >= 95 %)")
+          f"(aim >= {aim} %)")
     if ok:
         times = np.array([r.time for r in ok])
         print(f"- task time (successes): mean {times.mean():.2f} s, min {times.min():.2f} s, "
@@ -101,7 +151,8 @@ def main():
     print(f"- simulated {simulated:.1f} s in {sim_wall:.1f} s wall (the simulations), "
           f"{total_wall:.1f} s wall in all (with building the diagrams)")
     print(f"- overall realtime factor: {simulated / sim_wall:.2f} (simulations), "
-          f"{simulated / total_wall:.2f} (in all) (aim >= 1); on the process's CPU time "
+          f"{simulated / total_wall:.2f} (in all, {args.workers} worker"
+          f"{'s' if args.workers > 1 else ''}) (aim >= 1); on the runs' CPU time "
           f"({total_cpu:.1f} s) {simulated / total_cpu:.2f}")
     planning = {}
     for _, r in results:
