@@ -115,7 +115,8 @@ def run_stowing_with_perception(scenario=None, seed: int | None = None, meshcat=
         success=success, time=float(t_success if t_success is not None else t),
         final_pose=X_WO, on=on, status=status, message=message, wall_time=wall,
         min_table_distance=min_distance, planning_time=planning, tree=tree.tree_string(),
-        first_pose_error=first_error, perception_updates=samples,
+        simulated_time=float(t), first_pose_error=first_error, perception_updates=samples,
         perception_wall_time=built.tracker.perception_wall_time)
+
 
 __all__ = ["PerceptionStowingResult", "run_stowing_with_perception"]
