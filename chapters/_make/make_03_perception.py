@@ -4,25 +4,14 @@ python chapters/_make/make_03_perception.py [--weights PATH] [--out PATH]
 --weights: the pose estimator's weights (default: the shipped `weights.pt`).
 """
 
-import hashlib
 import sys
 
-import nbformat
+from _cells import Cells
 
 WEIGHTS = (f', weights="{sys.argv[sys.argv.index("--weights") + 1]}"'
            if "--weights" in sys.argv else "")
-OUT = sys.argv[sys.argv.index("--out") + 1] if "--out" in sys.argv else \
-    str(__import__("pathlib").Path(__file__).resolve().parents[1] / "03_perception.ipynb")
-
-cells = []
-
-
-def md(text):
-    cells.append(("markdown", text.strip("\n")))
-
-
-def code(text):
-    cells.append(("code", text.strip("\n")))
+_nb = Cells("03_perception")
+md, code = _nb.md, _nb.code
 
 
 # ------------------------------------------------------------------------------------------------
@@ -936,14 +925,4 @@ behaviour tree.
 
 
 # ------------------------------------------------------------------------------------------------
-nb = nbformat.v4.new_notebook()
-nb.metadata = {"kernelspec": {"display_name": "Python 3", "language": "python",
-                              "name": "python3"},
-               "language_info": {"name": "python"}}
-for i, (kind, text) in enumerate(cells):
-    cell = nbformat.v4.new_markdown_cell(text) if kind == "markdown" else \
-        nbformat.v4.new_code_cell(text)
-    cell["id"] = hashlib.sha1(f"03_perception:{i}:{kind}".encode()).hexdigest()[:8]
-    nb.cells.append(cell)
-nbformat.write(nb, OUT)
-print("wrote", OUT, len(nb.cells), "cells")
+_nb.write()

@@ -3,24 +3,10 @@
 python chapters/_make/make_05_integration.py [--out PATH]
 """
 
-import hashlib
-import sys
-from pathlib import Path
+from _cells import Cells
 
-import nbformat
-
-OUT = sys.argv[sys.argv.index("--out") + 1] if "--out" in sys.argv else \
-    str(Path(__file__).resolve().parents[1] / "05_integration.ipynb")
-
-cells = []
-
-
-def md(text):
-    cells.append(("markdown", text.strip("\n")))
-
-
-def code(text):
-    cells.append(("code", text.strip("\n")))
+_nb = Cells("05_integration")
+md, code = _nb.md, _nb.code
 
 
 # ------------------------------------------------------------------------------------------------
@@ -566,14 +552,4 @@ diagram in place of the reference System and compares the results.
 
 
 # ------------------------------------------------------------------------------------------------
-nb = nbformat.v4.new_notebook()
-nb.metadata = {"kernelspec": {"display_name": "Python 3", "language": "python",
-                              "name": "python3"},
-               "language_info": {"name": "python"}}
-for i, (kind, text) in enumerate(cells):
-    cell = nbformat.v4.new_markdown_cell(text) if kind == "markdown" else \
-        nbformat.v4.new_code_cell(text)
-    cell["id"] = hashlib.sha1(f"05_integration:{i}:{kind}".encode()).hexdigest()[:8]
-    nb.cells.append(cell)
-nbformat.write(nb, OUT)
-print("wrote", OUT, len(nb.cells), "cells")
+_nb.write()
