@@ -13,7 +13,6 @@ import dataclasses
 import time
 
 import numpy as np
-import py_trees
 from pydrake.systems.analysis import Simulator
 
 from manipulation.integration.full_stack import (
@@ -21,13 +20,14 @@ from manipulation.integration.full_stack import (
     BuildFullStackDiagram,
     pose_errors,
 )
-from manipulation.planning.behavior_tree import FAILURE, SUCCESS
+from manipulation.planning.behavior_tree import SUCCESS
 from manipulation.planning.stowing import (
     SETTLE_TIME,
     SOUP,
     MakeStowingTree,
     StowingResult,
     robot_table_distance,
+    stowing_outcome,
     stowing_scenario,
 )
 
@@ -95,19 +95,8 @@ def run_stowing_with_perception(scenario=None, seed: int | None = None, meshcat=
         meshcat.PublishRecording()
 
     X_WO = plant.EvalBodyPoseInWorld(plant_context, body)
-    on = robot.resting_on(name, X_WO)
-    success = t_success is not None and on == shelf
-    if success:
-        message = f"{name} on {shelf} at t = {t_success:.2f} s"
-    elif t_success is not None:
-        message = f"the tree reported SUCCESS at t = {t_success:.2f} s but {name} is on {on}"
-    else:
-        failed = [b for b in tree.root().iterate() if b.status == py_trees.common.Status.FAILURE
-                  and getattr(b, "failure_reason", "")]
-        message = (f"not done after {max_time:.0f} s (status "
-                   f"{'FAILURE' if status == FAILURE else 'RUNNING'})")
-        if failed:
-            message += ": " + "; ".join(f"{b.name}: {b.failure_reason}" for b in failed)
+    success, on, message = stowing_outcome(robot, tree.root(), name, X_WO, shelf, t_success,
+                                           status, max_time)
     planning = {b.name: float(np.sum(b.planning_times)) for b in tree.root().iterate()
                 if hasattr(b, "planning_times")}
     samples = built.tracker.tracked(built.tracker.GetMyContextFromRoot(root_context)).samples

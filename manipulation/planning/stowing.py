@@ -418,6 +418,30 @@ def _blackboard_facts() -> dict:
     return {key: getattr(client, key) for key in keys}
 
 
+def stowing_outcome(robot, root, name: str, X_WO: RigidTransform, shelf: str,
+                    t_success: float | None, status: int, max_time: float,
+                    stopped: str | None = None) -> tuple[bool, str | None, str]:
+    """(success, the surface the object rests on, a message) at the end of a stowing run:
+    success is the tree's SUCCESS (at `t_success`) and the object `name`, at X_WO, resting on
+    `shelf`. `stopped` says why a run ended early; else a failure names the tree's failed
+    behaviours and why."""
+    on = robot.resting_on(name, X_WO)
+    success = t_success is not None and on == shelf
+    if success:
+        message = f"{name} on {shelf} at t = {t_success:.2f} s"
+    elif t_success is not None:
+        message = f"the tree reported SUCCESS at t = {t_success:.2f} s but {name} is on {on}"
+    elif stopped:
+        message = stopped
+    else:
+        reasons = _failure_reasons(root)
+        state = "FAILURE" if status == FAILURE else "RUNNING"
+        message = f"not done after {max_time:.0f} s (status {state})"
+        if reasons:
+            message += f": {reasons}"
+    return success, on, message
+
+
 def run_stowing(scenario=None, seed: int | None = None, meshcat=None, max_time: float = 40.0, *,
                 object: str = SOUP, shelf: str = "bottom_shelf", tick_period: float = 0.1,
                 check_period: float = 0.02, tree: str = "reactive",
@@ -525,20 +549,8 @@ def run_stowing(scenario=None, seed: int | None = None, meshcat=None, max_time: 
         meshcat.PublishRecording()
 
     X_WO = plant.EvalBodyPoseInWorld(plant_context, body)
-    on = robot.resting_on(name, X_WO)
-    success = t_success is not None and on == shelf
-    if success:
-        message = f"{name} on {shelf} at t = {t_success:.2f} s"
-    elif t_success is not None:
-        message = f"the tree reported SUCCESS at t = {t_success:.2f} s but {name} is on {on}"
-    elif stopped:
-        message = stopped
-    else:
-        reasons = _failure_reasons(bt.root())
-        state = "FAILURE" if status == FAILURE else "RUNNING"
-        message = f"not done after {max_time:.0f} s (status {state})"
-        if reasons:
-            message += f": {reasons}"
+    success, on, message = stowing_outcome(robot, bt.root(), name, X_WO, shelf, t_success,
+                                           status, max_time, stopped)
     if t_disturbed is not None or replans:
         notes = []
         if t_disturbed is not None:
@@ -557,7 +569,7 @@ def run_stowing(scenario=None, seed: int | None = None, meshcat=None, max_time: 
                          simulated_time=float(t))
 
 
-__all__ = ["KNOCK_OUT_XY", "KnockOut", "MakeFeedForwardStowingTree", "MakePaBtStowingTree",
+__all__ = ["stowing_outcome", "KNOCK_OUT_XY", "KnockOut", "MakeFeedForwardStowingTree", "MakePaBtStowingTree",
            "MakeStowingTree", "PLACE_STAGES", "PlanExecutor", "SOUP", "StowingResult",
            "knocked_out_pose", "pddl_object_name", "robot_table_distance", "run_stowing",
            "TREES", "solve_stowing", "stowing_problem", "stowing_scenario", "stowing_state"]
