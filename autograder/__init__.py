@@ -1,0 +1,71 @@
+"""The course's autograder: grades exercise notebooks against reference outputs.
+
+An exercise notebook asks a student to write one System (or the one function a System is built
+around) and drop it into a working diagram. `python -m autograder grade NOTEBOOK` runs the
+notebook headless, takes the student's System out of it, checks its ports against the reference
+System's, wires it into the reference diagram in place of the reference, runs seeded scenarios,
+and compares the student's outputs and the diagram's outputs with stored reference outputs,
+within stated tolerances. Each check has a name, a weight, a score with partial credit, and
+feedback that names the mistake when the grader recognises it.
+
+Commands (`python -m autograder --help`):
+
+    grade NOTEBOOK [--exercise NAME] [--json FILE]   one notebook
+    batch DIR --out grades.csv --workers N           a class, in parallel, resumable
+    gradescope --out autograder.zip                  the zip Gradescope runs
+    references [--check] [--inputs]                  regenerate / verify the stored references
+    exercises [--check]                              write / verify exercises/ from solutions/
+    list                                             the exercises and their checks
+
+Architecture (who runs what, and why the score is out of the student's reach):
+
+- The grader (this process, `grade.py`) never imports student code. It reads the submission
+  as JSON data, copies its cells' sources into a fresh scratch folder, and starts the sandbox.
+- The sandbox (`sandbox.py`) runs `runner.py` as an unprivileged uid of its own, with limits
+  on wall-clock time, CPU time, address space, processes, file size and disk; as root, also in
+  private mount, PID, network and IPC namespaces where the solutions, the reference outputs,
+  the git history, the batch's other submissions and the results are hidden, /tmp is private,
+  and everything dies with the sandbox. Without root it degrades (see sandbox.py), and every
+  grade records and warns which isolation it had.
+- The runner executes the notebook with nbclient in a fresh kernel (cell and notebook time
+  limits; errors recorded, the next cell still runs), then one more cell in the same kernel:
+  the probe (`probe.py`). The probe takes the student's System out of the namespace, refuses it
+  if it is missing, unimplemented or not the student's own (a wrapper of Drake's class), builds
+  it, lists its ports, runs the exercise's seeded scenarios (each with a time limit) and writes
+  raw numbers (.npz, no pickles) and a small JSON. The kernel is then killed outright.
+- The grader reads those files without trusting them (no symlinks, bounded sizes, numeric
+  dtypes, validated shapes) and compares them with the references (`autograder/references/`),
+  which only it can read. So a submission can at most produce outputs: printing, raising,
+  exiting, writing files or patching the grader inside its kernel changes no score, and one
+  submission's failure costs only that submission.
+
+Layout:
+
+    exercise.py      the Exercise interface, the probe's report, reading its outputs
+    exercises/       one module per exercise (`EXERCISE = ...`): its scenarios, probe, checks
+    probe.py         the kernel side: taking the student's object, ownership checks
+    runner.py        the sandboxed notebook runner
+    sandbox.py       isolation levels and limits
+    grade.py         grading one notebook;  batch.py  a class;  gradescope.py  the zip
+    results.py       checks, grades, Gradescope's results.json
+    checks.py        numeric helpers shared by the checks
+    scenes.py        the seeded station camera images (rendered by `references --inputs`)
+    references.py    `references`;  generate.py  `exercises`;  selfcheck.py  `self_check`
+    inputs/          the seeded inputs (public: the sandbox may read them)
+    references/      the reference outputs (secret: hidden from the sandbox)
+
+Adding an exercise (segmentation, icp, plan_runner, place_behaviour, pose_estimator_swap):
+write `solutions/<area>/<name>.ipynb` (a maker in solutions/_make/, the student's part between
+`# BEGIN SOLUTION` and `# END SOLUTION`, a self-check cell), add `autograder/exercises/<name>.py`
+with a subclass of `Exercise` (its checks, `make_input_sets`, `reference`, `probe`, `reduce`,
+`grade`; see the two perception exercises), then run `python -m autograder references --inputs
+--exercise <area>/<name>` and `python -m autograder exercises`. The tests pick it up: its
+solution must score full marks and its unmodified exercise zero.
+
+In a notebook, `self_check(exercise, System)` (selfcheck.py) runs the same probe and checks
+against the reference implementation computed on the spot, and prints the grade.
+"""
+
+from autograder.selfcheck import self_check
+
+__all__ = ["self_check"]

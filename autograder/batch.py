@@ -1,0 +1,175 @@
+"""`python -m autograder batch DIR --out grades.csv --workers N`: a whole class.
+
+Every notebook under DIR (a submission's id is its path relative to DIR) is graded in its own
+sandbox, N at a time, with a progress bar. Each result is written as soon as it is known: a row
+appended to the CSV (flushed to disk), and the full feedback as JSON in `grades.results/` beside
+it. A rerun skips every submission whose row is there with the same SHA-256 (so a re-submitted
+notebook is graded again, and a batch stopped half-way resumes where it stopped); the CSV is
+rewritten at the end with one row per submission, sorted.
+
+The CSV's columns: submission, exercise, score, max_score, one column per check (the checks of
+the exercises in the batch), status ("graded", "not graded" or "error: ..."), seconds,
+isolation, sha256, feedback (the JSON file).
+"""
+
+from __future__ import annotations
+
+import csv
+import hashlib
+import re
+import sys
+import threading
+from concurrent.futures import ThreadPoolExecutor, as_completed
+from pathlib import Path
+
+from autograder import paths
+from autograder.exercises import all_exercises, get
+from autograder.grade import SubmissionError, grade_notebook, read_notebook, which_exercise
+from autograder.results import GradeResult, write_json_atomic
+
+FIXED = ["submission", "exercise", "score", "max_score"]
+TRAILING = ["status", "seconds", "isolation", "sha256", "feedback"]
+SHA = re.compile(r"^[0-9a-f]{64}$")
+
+
+def find_submissions(directory: Path) -> list[Path]:
+    return sorted(p for p in directory.rglob("*.ipynb")
+                  if ".ipynb_checkpoints" not in p.parts and p.is_file())
+
+
+def read_rows(path: Path) -> list[dict]:
+    """The CSV's complete rows (a row cut off by a crash is dropped)."""
+    if not path.exists():
+        return []
+    with open(path, newline="") as f:
+        rows = list(csv.DictReader(f))
+    return [r for r in rows if r.get("submission") and SHA.match(r.get("sha256") or "")]
+
+
+def _columns(exercises) -> list[str]:
+    checks = []
+    for exercise in exercises:
+        for spec in exercise.checks:
+            short = exercise.name.rsplit("/", 1)[-1]
+            column = spec.name if len(exercises) == 1 else f"{short}:{spec.name}"
+            if column not in checks:
+                checks.append(column)
+    return FIXED + checks + TRAILING
+
+
+def _row(result: GradeResult, submission: str, columns, feedback: Path, status: str) -> dict:
+    row = {c: "" for c in columns}
+    row.update(submission=submission, exercise=result.exercise, score=result.score,
+               max_score=result.max_score, status=status, seconds=round(result.seconds, 1),
+               isolation=result.isolation, sha256=result.sha256, feedback=str(feedback))
+    short = result.exercise.rsplit("/", 1)[-1]
+    for c in result.checks:
+        for key in (c.name, f"{short}:{c.name}"):
+            if key in row:
+                row[key] = c.score
+    return row
+
+
+def _guard_hide(candidates) -> list[Path]:
+    """Paths to hide from student code, minus any that holds the course itself."""
+    needed = [paths.ROOT.resolve(), Path(sys.prefix).resolve()]
+    out = []
+    for p in candidates:
+        p = Path(p).resolve()
+        if not any(n == p or p in n.parents for n in needed):
+            out.append(p)
+    return out
+
+
+def run_batch(directory, out_csv, workers: int = 1, exercise: str | None = None,
+              isolation: str = "auto", timeout: float | None = None, progress: bool = True,
+              log=None, probe_timeout: float | None = None) -> list[dict]:
+    """Grades every notebook under `directory`; returns the CSV's rows."""
+    from tqdm import tqdm
+
+    directory, out_csv = Path(directory).resolve(), Path(out_csv).resolve()
+    results_dir = out_csv.with_suffix(".results")
+    results_dir.mkdir(parents=True, exist_ok=True)
+    submissions = find_submissions(directory)
+    done = {r["submission"]: r for r in read_rows(out_csv)}
+
+    # The exercise of each submission, decided up front (it fixes the CSV's columns).
+    which = {}
+    for path in submissions:
+        try:
+            which[path] = which_exercise(path, read_notebook(path), exercise)
+        except SubmissionError:
+            try:
+                which[path] = which_exercise(path, None, exercise)
+            except SubmissionError:
+                which[path] = None
+    used = sorted({e.name for e in which.values() if e is not None}) or sorted(all_exercises())
+    columns = _columns([get(n) for n in used])
+    previous = list(done.values())
+    # Rewrite the CSV with this batch's columns, keeping the rows already done.
+    _rewrite(out_csv, columns, previous)
+
+    todo = []
+    for path in submissions:
+        rel = path.relative_to(directory).as_posix()
+        sha = hashlib.sha256(path.read_bytes()).hexdigest()
+        if done.get(rel, {}).get("sha256") == sha:
+            continue
+        todo.append((path, rel))
+    lock = threading.Lock()
+    hide = _guard_hide([directory, results_dir, out_csv])
+
+    def one(path: Path, rel: str):
+        feedback = results_dir / (re.sub(r"[^A-Za-z0-9._-]+", "_", rel) + ".json")
+        ex = which[path]
+        try:
+            result = grade_notebook(path, exercise=ex.name if ex else exercise,
+                                    isolation=isolation, timeout=timeout, hide=hide,
+                                    probe_timeout=probe_timeout)
+            status = "graded" if result.checks else "not graded"
+        except Exception as e:  # noqa: BLE001 - one submission's failure is not the batch's
+            result = GradeResult(exercise=ex.name if ex else (exercise or "?"), submission=rel,
+                                 messages=[f"the grader failed: {type(e).__name__}: {e}"],
+                                 sha256=hashlib.sha256(path.read_bytes()).hexdigest())
+            if ex is not None:
+                result.checks = ex.zero("not graded: the grader failed")
+            status = f"error: {type(e).__name__}: {e}"[:200]
+        result.submission = rel
+        write_json_atomic(feedback, result.to_dict())
+        row = _row(result, rel, columns, feedback.relative_to(out_csv.parent), status)
+        with lock:
+            with open(out_csv, "a", newline="") as f:
+                csv.DictWriter(f, columns).writerow(row)
+                f.flush()
+                __import__("os").fsync(f.fileno())
+        return row
+
+    rows = {r["submission"]: r for r in previous}
+    bar = tqdm(total=len(todo), desc="grading", unit="notebook", disable=not progress,
+               file=sys.stderr, dynamic_ncols=True)
+    if len(submissions) - len(todo):
+        bar.write(f"{len(submissions) - len(todo)} of {len(submissions)} submissions already "
+                  f"graded in {out_csv.name}; grading {len(todo)}")
+    with ThreadPoolExecutor(max_workers=max(1, workers)) as pool:
+        futures = {pool.submit(one, path, rel): rel for path, rel in todo}
+        for future in as_completed(futures):
+            row = future.result()
+            rows[row["submission"]] = row
+            bar.set_postfix_str(f"{row['submission']}: {row['score']}/{row['max_score']}")
+            bar.update(1)
+            if log:
+                log(row)
+    bar.close()
+    final = [rows[k] for k in sorted(rows)]
+    _rewrite(out_csv, columns, final)
+    return final
+
+
+def _rewrite(path: Path, columns, rows) -> None:
+    tmp = path.with_name(f".{path.name}.tmp")
+    with open(tmp, "w", newline="") as f:
+        writer = csv.DictWriter(f, columns, extrasaction="ignore")
+        writer.writeheader()
+        for r in rows:
+            writer.writerow({c: r.get(c, "") for c in columns})
+    tmp.replace(path)

@@ -1,0 +1,41 @@
+"""The exercises the autograder knows: one module each, defining `EXERCISE` (an instance of a
+subclass of `autograder.exercise.Exercise`). A new exercise is a new module here, a solution
+notebook `solutions/<name>.ipynb`, and `python -m autograder references` (see the package
+docstring for the checklist)."""
+
+from __future__ import annotations
+
+import importlib
+import pkgutil
+from pathlib import Path
+
+_REGISTRY: dict | None = None
+
+
+def all_exercises() -> dict:
+    """{name: Exercise}, in a stable order."""
+    global _REGISTRY
+    if _REGISTRY is None:
+        found = {}
+        for module in sorted(pkgutil.iter_modules([str(Path(__file__).parent)]),
+                             key=lambda m: m.name):
+            exercise = getattr(importlib.import_module(f"{__name__}.{module.name}"),
+                               "EXERCISE", None)
+            if exercise is not None:
+                if exercise.name in found:
+                    raise RuntimeError(f"two exercises are named {exercise.name}")
+                found[exercise.name] = exercise
+        _REGISTRY = found
+    return _REGISTRY
+
+
+def get(name: str):
+    """The exercise called `name` ('perception/depth_to_point_cloud'; the part after the last
+    '/' alone also works when it is unique)."""
+    exercises = all_exercises()
+    if name in exercises:
+        return exercises[name]
+    matches = [e for n, e in exercises.items() if n.rsplit("/", 1)[-1] == name]
+    if len(matches) == 1:
+        return matches[0]
+    raise KeyError(f"no exercise named {name!r}; the exercises are {sorted(exercises)}")

@@ -1,0 +1,147 @@
+"""Gradescope: `python -m autograder gradescope --out autograder.zip [--exercise NAME ...]`.
+
+The zip holds what Gradescope needs at its top level, which it unpacks into /autograder/source:
+- `setup.sh`: run once when the image is built: the course's own set-up (`scripts/setup.sh`:
+  Debian packages, a venv, the pinned Python packages), then the reference outputs made
+  readable by root only (in case the container cannot create namespaces, see sandbox.py);
+- `run_autograder`: run (as root) for each submission: `python -m autograder gradescope-run`,
+  which grades the notebooks in /autograder/submission and writes
+  /autograder/results/results.json; if that fails, a results.json that says so is written
+  anyway, so a student never sees a bare "autograder failed";
+- `autograder_config.json`: the exercises this assignment grades;
+- the course itself: `manipulation/`, `autograder/` (with its inputs and reference outputs),
+  `pyproject.toml`, `constraints.txt`, `scripts/setup.sh`, `README.md`. Not the solutions, the
+  tests, the chapters or the git history.
+
+Gradescope's image must have Python 3.10 to 3.13 (Drake's range) and the versions pinned in
+constraints.txt; its Ubuntu 24.04 base is the tested choice. Set the autograder's timeout above
+the exercises' `notebook_timeout` plus a minute.
+"""
+
+from __future__ import annotations
+
+import json
+import stat
+import time
+import zipfile
+from pathlib import Path
+
+from autograder import paths
+from autograder.exercises import all_exercises, get
+from autograder.results import GradeResult, gradescope_results, write_json_atomic
+
+INCLUDE = ["manipulation", "autograder", "pyproject.toml", "constraints.txt", "scripts/setup.sh",
+           "README.md"]
+SKIP_PARTS = {"__pycache__", ".ipynb_checkpoints", ".pytest_cache"}
+
+SETUP_SH = """#!/usr/bin/env bash
+# Gradescope runs this once, as root, in /autograder/source, to build the grading image.
+set -euo pipefail
+cd /autograder/source
+export DEBIAN_FRONTEND=noninteractive
+PYTHON="$(command -v python3.11 || command -v python3.12 || command -v python3)"
+if ! "$PYTHON" -c 'import venv, ensurepip' 2>/dev/null; then
+  apt-get update -qq && apt-get install -y -qq python3-venv >/dev/null
+fi
+PYTHON="$PYTHON" scripts/setup.sh
+# Everything readable by the sandbox's unprivileged users, except the reference outputs.
+chmod -R a+rX /autograder/source
+chmod -R go-rwx /autograder/source/autograder/references
+"""
+
+RUN_AUTOGRADER = """#!/usr/bin/env bash
+# Gradescope runs this, as root, for every submission. It must always leave a results.json.
+ROOT="${AUTOGRADER_ROOT:-/autograder}"
+PY="${AUTOGRADER_PYTHON:-$ROOT/source/.venv/bin/python}"
+mkdir -p "$ROOT/results"
+cd "$ROOT/source" && "$PY" -m autograder gradescope-run --root "$ROOT"
+status=$?
+if [ ! -s "$ROOT/results/results.json" ]; then
+  cat > "$ROOT/results/results.json" <<'JSON'
+{"score": 0, "output": "The autograder itself failed (not your code). Your instructor has been told; resubmit later or contact them.", "tests": [], "visibility": "visible", "stdout_visibility": "visible"}
+JSON
+fi
+exit 0
+"""
+
+
+def _files(root: Path):
+    for entry in INCLUDE:
+        p = root / entry
+        if p.is_file():
+            yield p
+        elif p.is_dir():
+            for f in sorted(p.rglob("*")):
+                if f.is_file() and not (SKIP_PARTS & set(f.parts)) and f.suffix != ".pyc":
+                    yield f
+
+
+def build_zip(out, exercises=None, out_fn=print) -> Path:
+    """Writes the Gradescope zip for `exercises` (names; default all)."""
+    names = [get(n).name for n in exercises] if exercises else list(all_exercises())
+    out = Path(out)
+    config = {"exercises": names}
+    with zipfile.ZipFile(out, "w", zipfile.ZIP_DEFLATED) as z:
+        for name, text in (("setup.sh", SETUP_SH), ("run_autograder", RUN_AUTOGRADER)):
+            info = zipfile.ZipInfo(name, date_time=time.localtime()[:6])
+            info.external_attr = (stat.S_IFREG | 0o755) << 16
+            info.compress_type = zipfile.ZIP_DEFLATED
+            z.writestr(info, text)
+        z.writestr("autograder_config.json", json.dumps(config, indent=2) + "\n")
+        count = 0
+        for f in _files(paths.ROOT):
+            z.write(f, f.relative_to(paths.ROOT).as_posix())
+            count += 1
+    out_fn(f"wrote {out} ({out.stat().st_size >> 20} MB, {count} files) for {', '.join(names)}")
+    return out
+
+
+def _match(submission_dir: Path, names: list[str]) -> dict:
+    """{exercise name: notebook path or None} for the notebooks the student submitted."""
+    from autograder.grade import SubmissionError, read_notebook, which_exercise
+
+    notebooks = sorted(p for p in submission_dir.rglob("*.ipynb")
+                       if ".ipynb_checkpoints" not in p.parts)
+    found = {n: None for n in names}
+    for nb in notebooks:
+        try:
+            ex = which_exercise(nb, read_notebook(nb), None)
+        except SubmissionError:
+            try:
+                ex = which_exercise(nb, None, None)
+            except SubmissionError:
+                continue
+        if ex.name in found and found[ex.name] is None:
+            found[ex.name] = nb
+    # One exercise and one notebook: that is it, whatever the student called it.
+    if len(names) == 1 and found[names[0]] is None and len(notebooks) == 1:
+        found[names[0]] = notebooks[0]
+    return found
+
+
+def run(root="/autograder") -> dict:
+    """Grades /autograder/submission and writes /autograder/results/results.json."""
+    from autograder.grade import grade_notebook
+
+    root = Path(root)
+    start = time.monotonic()
+    config_path = paths.ROOT / "autograder_config.json"
+    names = json.loads(config_path.read_text())["exercises"] if config_path.exists() \
+        else list(all_exercises())
+    results, messages = [], []
+    results_dir = root / "results"
+    hide = [results_dir]
+    for name, notebook in _match(root / "submission", names).items():
+        exercise = get(name)
+        if notebook is None:
+            msg = (f"No notebook for {name} in your submission: upload "
+                   f"{exercise.notebook.rsplit('/', 1)[-1]} (the exercise notebook, with your "
+                   "code in it).")
+            results.append(GradeResult(exercise=name, submission="",
+                                       checks=exercise.zero("not submitted"), messages=[msg]))
+            continue
+        results.append(grade_notebook(notebook, exercise=name, hide=hide))
+    data = gradescope_results(results, messages, time.monotonic() - start)
+    write_json_atomic(results_dir / "results.json", data)
+    return data
+

@@ -1,0 +1,60 @@
+"""The self-check a student runs at the end of an exercise notebook.
+
+`self_check("perception/depth_to_point_cloud", DepthImageToPointCloud)` runs the grader's own
+probe on the student's System and on the reference implementation, over the same stored seeded
+inputs, and scores the first against the second with the grader's own checks. So the score it
+prints is the score the autograder gives (the autograder compares with stored reference outputs
+of the same reference, computed the same way).
+"""
+
+from __future__ import annotations
+
+import tempfile
+from pathlib import Path
+
+from autograder.exercise import Outputs, ProbeReport
+from autograder.results import GradeResult
+
+
+def probe_reference(exercise, out_dir, inputs=None) -> Outputs:
+    """The reference implementation's raw outputs (no gates: it is the reference)."""
+    inputs = exercise.inputs() if inputs is None else inputs
+    report = ProbeReport(out_dir, exercise.name)
+    report.forbidden = {}
+    exercise.probe(exercise.reference(), inputs, report)
+    return Outputs(out_dir)
+
+
+def probe_student(exercise, obj, out_dir, namespace=None, inputs=None) -> Outputs:
+    """The student's object's raw outputs, through the same gates as in the autograder."""
+    from autograder.probe import probe_object, take
+
+    namespace = {exercise.student_object: obj} if namespace is None else namespace
+    report = ProbeReport(out_dir, exercise.name)
+    obj = take(namespace, exercise, report)
+    if obj is not None:
+        probe_object(exercise, obj, namespace, report, inputs)
+    return Outputs(out_dir)
+
+
+def self_check(exercise_name: str, obj, show: bool = True) -> GradeResult:
+    """Scores `obj` (the student's System class or function) as the autograder would, prints
+    the report (when `show`) and returns it."""
+    import __main__
+
+    from autograder.exercises import get
+
+    exercise = get(exercise_name)
+    inputs = exercise.inputs()
+    namespace = dict(vars(__main__))
+    namespace[exercise.student_object] = obj
+    with tempfile.TemporaryDirectory(prefix="self-check-") as tmp:
+        reference = probe_reference(exercise, Path(tmp) / "reference", inputs)
+        refs = exercise.reduce(reference)
+        outputs = probe_student(exercise, obj, Path(tmp) / "student", namespace, inputs)
+        checks, messages = exercise.grade_all(outputs, refs, inputs)
+    result = GradeResult(exercise=exercise.name, submission="self-check", checks=checks,
+                         messages=messages)
+    if show:
+        print(result.report())
+    return result

@@ -1,0 +1,60 @@
+"""Helpers for testing the autograder and its exercises: small submission notebooks (the
+solution's imports and System, a mutated System, a stub), written wherever a test wants them."""
+
+import json
+from pathlib import Path
+
+import nbformat
+
+from autograder.paths import EXERCISES, SOLUTIONS
+DEPTH = "perception/depth_to_point_cloud"
+CONCAT = "perception/point_cloud_concatenation"
+
+
+def cells_of(path: Path) -> list:
+    return nbformat.read(path, as_version=4).cells
+
+
+def imports_cell(name: str) -> str:
+    """The solution notebook's imports (its first code cell)."""
+    return next(c.source for c in cells_of(SOLUTIONS / f"{name}.ipynb") if c.cell_type == "code")
+
+
+def student_cell(name: str, notebook_dir: Path = SOLUTIONS) -> str:
+    """The cell tagged `exercise` (the student's System)."""
+    return next(c.source for c in cells_of(notebook_dir / f"{name}.ipynb")
+                if "exercise" in c.metadata.get("tags", []))
+
+
+def mutate(source: str, *replacements) -> str:
+    for old, new in replacements:
+        assert old in source, f"{old!r} is not in the solution any more"
+        source = source.replace(old, new)
+    return source
+
+
+def notebook(path: Path, *sources: str, exercise: str | None = None) -> Path:
+    """Writes a notebook of code cells `sources` to `path`."""
+    nb = nbformat.v4.new_notebook()
+    nb.metadata["kernelspec"] = {"name": "python3", "display_name": "Python 3",
+                                 "language": "python"}
+    if exercise:
+        nb.metadata["autograder"] = {"exercise": exercise}
+    nb.cells = [nbformat.v4.new_code_cell(s) for s in sources]
+    path.parent.mkdir(parents=True, exist_ok=True)
+    nbformat.write(nb, path)
+    return path
+
+
+def small_solution(path: Path, name: str, *extra: str) -> Path:
+    """A submission with the solution's imports and System only (and `extra` cells after)."""
+    return notebook(path, imports_cell(name), student_cell(name), *extra, exercise=name)
+
+
+def stub(name: str) -> str:
+    """The exercise's imports and its stub System (the unmodified exercise's cells)."""
+    return imports_cell(name) + "\n\n" + student_cell(name, EXERCISES)
+
+
+def load_json(path: Path):
+    return json.loads(Path(path).read_text())

@@ -1,0 +1,148 @@
+"""How much does grading cost? Measured in one run, as ratios, because this machine is shared.
+
+Prints:
+- per exercise, the time to grade its solution notebook (`grade_notebook`: sandbox, kernel,
+  notebook, probe, comparison) against the time to merely execute the same notebook with
+  nbclient in a kernel (same environment), each the median of `--repeat` runs, interleaved;
+- a batch of 20 submissions (the two solution notebooks, ten copies each) graded with 1 and
+  with 2 workers, alternately `--batch-repeat` times, and the speed-up of the medians.
+
+Aims: grading overhead <= 1.5x the bare execution; 2 workers >= 1.7x faster than 1.
+
+    .venv/bin/python benchmarks/autograder.py [--repeat 3] [--batch 20] [--batch-repeat 2] [--small]
+
+`--small` makes the batch's submissions the solutions' System cells alone (a quicker run).
+Run as root for the isolation graders use (the script says which level it measured).
+"""
+
+import argparse
+import os
+import shutil
+import statistics
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+os.environ.setdefault("MANIPULATION_SHORT", "1")
+for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(var, "1")
+sys.modules.setdefault("rfc3987_syntax", None)  # see autograder/runner.py
+
+from autograder import sandbox  # noqa: E402
+from autograder.batch import run_batch  # noqa: E402
+from autograder.exercises import all_exercises  # noqa: E402
+from autograder.grade import grade_notebook  # noqa: E402
+from autograder.paths import SOLUTIONS  # noqa: E402
+from autograder.testing import small_solution  # noqa: E402
+
+
+def execute(path: Path) -> float:
+    """Seconds to execute the notebook with nbclient, kernel start and shutdown included."""
+    import nbformat
+    from nbclient import NotebookClient
+
+    nb = nbformat.read(path, as_version=4)
+    t = time.monotonic()
+    NotebookClient(nb, timeout=600, kernel_name="python3", allow_errors=True,
+                   resources={"metadata": {"path": str(path.parent)}}).execute()
+    return time.monotonic() - t
+
+
+def grade(path: Path, name: str) -> float:
+    t = time.monotonic()
+    result = grade_notebook(path, exercise=name)
+    seconds = time.monotonic() - t
+    assert result.score == result.max_score, result.report()
+    return seconds
+
+
+SPIN = "x = 0\nfor i in range(24_000_000):\n    x += i"  # about 2 s of one core
+
+
+def machine_speedup(jobs: int = 4) -> float:
+    """What this machine gives two processes right now: the time of `jobs` CPU-bound jobs one
+    at a time over the time of the same jobs two at a time (2.0 on two idle cores; less when
+    other work shares them). Each job is a process in a session of its own, as each sandbox is
+    (Linux's autogroup scheduling shares the CPU between sessions, not processes)."""
+    import subprocess
+
+    times = []
+    for workers in (1, 2):
+        t = time.monotonic()
+        for first in range(0, jobs, workers):
+            procs = [subprocess.Popen([sys.executable, "-S", "-c", SPIN], start_new_session=True)
+                     for _ in range(min(workers, jobs - first))]
+            for proc in procs:
+                proc.wait()
+        times.append(time.monotonic() - t)
+    return times[0] / times[1]
+
+
+def main():
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--repeat", type=int, default=3)
+    p.add_argument("--batch", type=int, default=20)
+    p.add_argument("--batch-repeat", type=int, default=2)
+    p.add_argument("--small", action="store_true")
+    args = p.parse_args()
+    level, _ = sandbox.detect()
+    print(f"isolation: {level}; {os.cpu_count()} cores; load average "
+          f"{os.getloadavg()[0]:.1f} at the start")
+
+    print("\nGrading a solution notebook vs executing it (median of "
+          f"{args.repeat}, interleaved):")
+    print(f"  {'exercise':40s} {'execute':>8s} {'grade':>8s} {'ratio':>6s}")
+    ratios = []
+    for name, exercise in all_exercises().items():
+        path = SOLUTIONS / exercise.notebook
+        execute(path)  # warm the file cache once
+        bare, graded = [], []
+        for _ in range(args.repeat):
+            bare.append(execute(path))
+            graded.append(grade(path, name))
+        b, g = statistics.median(bare), statistics.median(graded)
+        ratios.append(g / b)
+        print(f"  {name:40s} {b:7.1f}s {g:7.1f}s {g / b:5.2f}x")
+    print(f"  overhead: {max(ratios):.2f}x at most (aim <= 1.5x)")
+
+    with tempfile.TemporaryDirectory(prefix="autograder-bench-") as tmp:
+        subs = Path(tmp) / "submissions"
+        names = list(all_exercises().values())
+        for i in range(args.batch):
+            exercise = names[i % len(names)]
+            target = subs / f"student{i:02d}" / Path(exercise.notebook).name
+            target.parent.mkdir(parents=True)
+            if args.small:
+                small_solution(target, exercise.name)
+            else:
+                shutil.copy(SOLUTIONS / exercise.notebook, target)
+        kind = "System cells only" if args.small else "full solution notebooks"
+        print(f"\nA batch of {args.batch} submissions ({kind}):")
+        times = {1: [], 2: []}
+        calibration = []
+        for run in range(args.batch_repeat):  # interleaved: 1, 2, 1, 2, ...
+            for workers in (1, 2):
+                out = Path(tmp) / f"grades_{workers}_{run}.csv"
+                t = time.monotonic()
+                rows = run_batch(subs, out, workers=workers, progress=False)
+                times[workers].append(time.monotonic() - t)
+                assert all(float(r["score"]) == float(r["max_score"]) for r in rows), rows
+                print(f"  {workers} worker{'s' if workers > 1 else ' '}: "
+                      f"{times[workers][-1]:6.1f} s ({times[workers][-1] / args.batch:.1f} s "
+                      f"per submission; load average {os.getloadavg()[0]:.1f})")
+            calibration.append(machine_speedup())
+        t1, t2 = statistics.median(times[1]), statistics.median(times[2])
+        possible = statistics.median(calibration)
+        print(f"  speed-up with 2 workers: {t1 / t2:.2f}x, medians {t1:.0f} s and {t2:.0f} s "
+              "(aim >= 1.7x)")
+        print(f"  the machine's own speed-up for two CPU-bound processes, measured between the "
+              f"batches: {possible:.2f}x, so the batch reaches {t1 / t2 / possible:.0%} of what "
+              "two workers can get here")
+    print(f"\nload average {os.getloadavg()[0]:.1f} at the end")
+
+
+if __name__ == "__main__":
+    main()

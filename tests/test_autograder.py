@@ -1,0 +1,247 @@
+"""The autograder end to end: real notebooks, executed by a real kernel in the sandbox.
+
+One batch (two workers) grades, once for the module: both solution notebooks, both unmodified
+exercise notebooks, plausible wrong submissions of each exercise, and a submission that tries to
+read its neighbour. The tests read its CSV and its per-submission JSON. Then: a rerun of the
+batch skips everything; Gradescope's run_autograder in a temporary /autograder; the CLI without
+isolation; the stored references and exercises/ are what the code makes.
+"""
+
+import csv
+import json
+import os
+import shutil
+import subprocess
+import sys
+import time
+import zipfile
+
+import pytest
+
+from autograder import generate, paths, references, sandbox
+from autograder.batch import run_batch
+from autograder.exercises import all_exercises, get
+from autograder.generate import MarkerError, strip_solution
+from autograder.results import VISIBILITIES
+from autograder.testing import (CONCAT, DEPTH, EXERCISES, SOLUTIONS, load_json, mutate, notebook,
+                                small_solution, imports_cell, student_cell)
+
+# name: (exercise, replacements in the solution's System, check that loses, words of the feedback)
+WRONG = {
+    "depth_no_scale": (DEPTH, [("z = self._scale * d", "z = d")],
+                       "depth_scale", "did you use the depth scale?"),
+    "depth_half_pixel": (DEPTH, [("info.center_x()", "(w / 2)"), ("info.center_y()", "(h / 2)")],
+                         "points", "principal point is off by half a pixel"),
+    "depth_transposed": (DEPTH, [("X_PC.rotation().matrix() @ p", "X_PC.rotation().matrix().T @ p")],
+                         "camera_pose", "transpose of camera_pose's rotation"),
+    "depth_no_invalid": (DEPTH, [("        p[:, (d == 0) | (d == self._too_far)] = np.inf\n", ""),
+                                 ("        p[:, np.isnan(d)] = np.nan\n", "")],
+                         "invalid_depth", "its point must be (+inf, +inf, +inf)"),
+    "concat_no_transform": (CONCAT, [("X_FC.rotation().matrix() @ cloud.xyzs().astype(float) \\\n"
+                                      "                    + X_FC.translation()[:, np.newaxis]",
+                                      "cloud.xyzs().astype(float)")],
+                            "points", "not moved into the common frame"),
+    "concat_keeps_nan": (CONCAT, [("keep = ~np.any(np.isnan(p_F), axis=0)",
+                                   "keep = np.ones(p_F.shape[1], bool)")],
+                         "nan_points", "drop a point whose coordinates are NaN"),
+    "concat_no_default_rgb": (CONCAT, [("rgb = np.tile(self._default_rgb[:, np.newaxis], (1, cloud.size()))",
+                                        "rgb = np.full((3, cloud.size()), 255, np.uint8)")],
+                              "colors", "default_rgb"),
+}
+
+
+@pytest.fixture(scope="module")
+def batch(tmp_path_factory):
+    root = tmp_path_factory.mktemp("class")
+    subs = root / "submissions"
+    for name in (DEPTH, CONCAT):
+        for folder, source in (("solution", SOLUTIONS), ("unmodified", EXERCISES)):
+            (subs / folder).mkdir(parents=True, exist_ok=True)
+            shutil.copy(source / f"{name}.ipynb", subs / folder / f"{name.rsplit('/', 1)[1]}.ipynb")
+    for label, (name, replacements, _, _) in WRONG.items():
+        system = mutate(student_cell(name), *replacements)
+        notebook(subs / label / f"{name.rsplit('/', 1)[1]}.ipynb", imports_cell(name), system,
+                 exercise=name)
+    # Reads a classmate's notebook (the batch folder is hidden from every submission).
+    neighbour = subs / "solution" / "depth_to_point_cloud.ipynb"
+    small_solution(subs / "spy" / "depth_to_point_cloud.ipynb", DEPTH,
+                   f"classmate = open({str(neighbour)!r}).read()")
+    out = root / "grades.csv"
+    start = time.monotonic()
+    rows = run_batch(subs, out, workers=2, progress=False)
+    seconds = time.monotonic() - start
+    results = {r["submission"]: load_json(out.parent / r["feedback"]) for r in rows}
+    return dict(root=root, subs=subs, out=out, rows=rows, results=results, seconds=seconds)
+
+
+def result(batch, submission):
+    return batch["results"][submission]
+
+
+def checks(r):
+    return {c["name"]: c for c in r["checks"]}
+
+
+@pytest.mark.parametrize("name", [DEPTH, CONCAT])
+def test_solutions_score_full_marks(batch, name):
+    r = result(batch, f"solution/{name.rsplit('/', 1)[1]}.ipynb")
+    assert r["score"] == r["max_score"] == 10, json.dumps(r, indent=1)
+    assert all(c["status"] == "ok" for c in r["cells"]), r["cells"]
+
+
+@pytest.mark.parametrize("name", [DEPTH, CONCAT])
+def test_unmodified_exercise_scores_zero_and_says_what_to_implement(batch, name):
+    r = result(batch, f"unmodified/{name.rsplit('/', 1)[1]}.ipynb")
+    assert r["score"] == 0 and r["max_score"] == 10
+    first = r["messages"][0]
+    assert "is not implemented yet" in first and get(name).todo in first, first
+    # The exercise runs up to the student's part: every cell before it runs cleanly, and the
+    # first failure is the stub's NotImplementedError.
+    import nbformat
+    nb = nbformat.read(EXERCISES / f"{name}.ipynb", as_version=4)
+    student = next(i for i, c in enumerate(nb.cells) if "exercise" in c.metadata.get("tags", []))
+    before = [c for c in r["cells"] if c["index"] <= student]
+    assert before and all(c["status"] == "ok" for c in before), r["cells"]
+    failed = [c for c in r["cells"] if c["status"] != "ok"]
+    assert failed and failed[0]["error"].startswith("NotImplementedError"), failed
+
+
+@pytest.mark.parametrize("label", sorted(WRONG))
+def test_wrong_submissions_get_partial_credit_and_name_the_mistake(batch, label):
+    name, _, lost, words = WRONG[label]
+    r = result(batch, f"{label}/{name.rsplit('/', 1)[1]}.ipynb")
+    assert 0 < r["score"] < r["max_score"], json.dumps(r, indent=1)
+    c = checks(r)[lost]
+    assert c["score"] < c["weight"], c
+    assert words in c["feedback"], c["feedback"]
+    # The other checks (not the diagram, which sees every mistake) keep most of their credit.
+    others = [x for x in r["checks"] if x["name"] not in (lost, "diagram")]
+    assert sum(x["score"] for x in others) >= 0.5 * sum(x["weight"] for x in others)
+
+
+@pytest.mark.skipif(sandbox.detect()[0] != "full", reason="needs root and namespaces")
+def test_a_submission_cannot_read_its_classmates(batch):
+    r = result(batch, "spy/depth_to_point_cloud.ipynb")
+    spy = r["cells"][-1]
+    assert spy["status"] == "error", r["cells"]
+    assert "FileNotFoundError" in spy["error"] or "PermissionError" in spy["error"], spy
+    assert r["score"] == 10  # its own work still counts
+
+
+def test_batch_csv_and_rerun_skips_what_is_done(batch):
+    with open(batch["out"], newline="") as f:
+        rows = list(csv.DictReader(f))
+    assert len(rows) == 4 + len(WRONG) + 1
+    columns = list(rows[0])
+    for name in (DEPTH, CONCAT):
+        for spec in get(name).checks:
+            assert f"{name.rsplit('/', 1)[1]}:{spec.name}" in columns
+    assert all(r["status"] == "graded" for r in rows), rows
+    assert all(r["isolation"] for r in rows)
+    before = batch["out"].read_text()
+    start = time.monotonic()
+    again = run_batch(batch["subs"], batch["out"], workers=2, progress=False)
+    assert time.monotonic() - start < 10
+    assert len(again) == len(rows)
+    assert batch["out"].read_text() == before
+    print(f"batch of {len(rows)} notebooks with 2 workers: {batch['seconds']:.0f} s")
+
+
+def test_gradescope_run_autograder_writes_valid_results(tmp_path):
+    zip_path = tmp_path / "autograder.zip"
+    subprocess.run([sys.executable, "-m", "autograder", "gradescope", "--out", str(zip_path),
+                    "--exercise", DEPTH], check=True, cwd=paths.ROOT)
+    root = tmp_path / "autograder"
+    with zipfile.ZipFile(zip_path) as z:
+        names = z.namelist()
+        assert "setup.sh" in names and "run_autograder" in names
+        assert not any(n.startswith(("solutions/", "tests/", ".git/")) for n in names)
+        assert "autograder/references/perception__depth_to_point_cloud.npz" in names
+        z.extractall(root / "source")
+    run = root / "source" / "run_autograder"
+    run.chmod(0o755)
+    small_solution(root / "submission" / "my_work.ipynb", DEPTH)
+    (root / "results").mkdir()
+    env = dict(os.environ, AUTOGRADER_ROOT=str(root), AUTOGRADER_PYTHON=sys.executable)
+    subprocess.run(["bash", str(run)], check=True, env=env, cwd=root, timeout=300)
+    data = load_json(root / "results" / "results.json")
+    assert data["score"] == 10, json.dumps(data, indent=1)
+    assert data["stdout_visibility"] in VISIBILITIES
+    assert {"tests", "score", "output", "execution_time"} <= set(data)
+    for test in data["tests"]:
+        assert set(test) >= {"name", "score", "max_score", "output", "visibility", "status"}
+        assert test["visibility"] in VISIBILITIES
+        assert 0 <= test["score"] <= test["max_score"]
+    assert sum(t["max_score"] for t in data["tests"]) == 10
+
+
+def test_run_autograder_always_writes_results(tmp_path):
+    """Even when the grader cannot start at all, Gradescope gets a results.json."""
+    from autograder.gradescope import RUN_AUTOGRADER
+    root = tmp_path / "autograder"
+    (root / "source").mkdir(parents=True)
+    script = root / "source" / "run_autograder"
+    script.write_text(RUN_AUTOGRADER)
+    env = dict(os.environ, AUTOGRADER_ROOT=str(root), AUTOGRADER_PYTHON="/bin/false")
+    subprocess.run(["bash", str(script)], check=True, env=env)
+    data = load_json(root / "results" / "results.json")
+    assert data["score"] == 0 and "autograder itself failed" in data["output"]
+
+
+def test_cli_grade_without_isolation_warns(tmp_path):
+    nb = small_solution(tmp_path / "mine.ipynb", CONCAT)
+    out = tmp_path / "result.json"
+    done = subprocess.run([sys.executable, "-m", "autograder", "grade", str(nb), "--isolation",
+                           "basic", "--json", str(out)], capture_output=True, text=True,
+                          cwd=paths.ROOT, check=True)
+    data = load_json(out)
+    assert data["score"] == 10 and data["isolation"] == "basic"
+    assert any("isolation 'basic'" in m for m in data["messages"])
+    assert done.stdout.startswith("perception/point_cloud_concatenation: 10 / 10")
+
+
+def test_references_reproduce_exactly():
+    """Rendering the seeded inputs again and running Drake's Systems on them gives the stored
+    files byte for byte."""
+    lines = []
+    assert references.run(check=True, inputs=True, out=lines.append) == 0, lines
+
+
+def test_exercises_are_up_to_date():
+    lines = []
+    assert generate.run(check=True, out=lines.append) == 0, lines
+
+
+def test_every_exercise_has_its_notebooks_and_references():
+    for name, exercise in all_exercises().items():
+        assert (SOLUTIONS / exercise.notebook).exists(), name
+        assert (EXERCISES / exercise.notebook).exists(), name
+        assert (paths.REFERENCES / f"{exercise.slug}.npz").exists(), name
+        assert abs(exercise.max_score - 10) < 1e-9
+        assert len({c.name for c in exercise.checks}) == len(exercise.checks)
+
+
+def test_gradescope_schema_and_hidden_checks():
+    from autograder.results import CheckResult, GradeResult, gradescope_results
+    r = GradeResult("perception/x", "s.ipynb", [
+        CheckResult("shown", 2, 1.5, "half"), CheckResult("secret", 1, 7, "", "hidden"),
+        CheckResult("later", 1, float("nan"), "", "after_due_date")], messages=["a cell failed"])
+    data = gradescope_results([r])
+    tests = {t["name"]: t for t in data["tests"]}
+    assert tests["secret"]["visibility"] == "hidden" and tests["secret"]["score"] == 1
+    assert tests["later"]["score"] == 0 and tests["later"]["visibility"] == "after_due_date"
+    assert tests["notebook"]["output"] == "a cell failed"
+    assert data["score"] == 2.5
+    with pytest.raises(ValueError):
+        CheckResult("x", 1, 1, "", "secret")
+
+
+def test_solution_markers():
+    source = "def f(x):\n    # BEGIN SOLUTION: return twice x\n    return 2 * x\n    # END SOLUTION\n"
+    assert strip_solution(source) == ('def f(x):\n    # YOUR CODE HERE\n'
+                                      '    raise NotImplementedError("return twice x")')
+    assert "NotImplementedError()" in strip_solution("# BEGIN SOLUTION\nx = 1\n# END SOLUTION")
+    for bad in ("# BEGIN SOLUTION\nx = 1", "x = 1\n# END SOLUTION",
+                "# BEGIN SOLUTION\n# BEGIN SOLUTION\n# END SOLUTION"):
+        with pytest.raises(MarkerError):
+            strip_solution(bad)
