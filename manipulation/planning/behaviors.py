@@ -69,6 +69,9 @@ VIA_HEIGHT = 0.12            # m: how far above the start or the goal a detour g
 SIDE_GRASP_TILTS = np.radians([45.0, 35.0, 55.0])   # approach pitched down from level, in order
 GRIP_HEIGHT = 0.02           # m above the object's centre where a side grasp holds it
 FINGER_GAP = 0.015           # m: the fingers must close to within this of the object's width
+DOWN_GRASP_MARGIN = 0.005    # m between each open finger and the object, grasping from above
+DOWN_GRASP_TILTS = (0.0, 20.0, 40.0)   # deg from vertical, leaning away from the robot
+DOWN_TIP_CLEARANCE = 0.02    # m: fingertips over the lowest point of an object grasped from above
 PLACE_ENTRY_HEIGHT = 0.02    # m: the held object's bottom above the surface on the way in
 PLACE_RELEASE_HEIGHT = 0.005 # m: ... where the fingers open
 PLACE_MARGIN = 0.03          # m between a placed object and walls, edges or other objects
@@ -1078,6 +1081,97 @@ def side_grasp_candidates(model: str, X_WO: RigidTransform, support_z: float | N
     return candidates
 
 
+def down_grasp_candidates(model: str, X_WO: RigidTransform, *, opening: float = WSG_OPEN,
+                          tilts_deg=DOWN_GRASP_TILTS, yaw_step_deg: float = 30.0,
+                          margin: float = DOWN_GRASP_MARGIN, shifts=(0.0,)):
+    """Grasps from above of object `model` at X_WO, whatever its orientation (a tilted object in
+    clutter): the fingers closing level along a direction x where the object's width (its
+    extent along x) leaves `margin` between it and each finger open to `opening`; G's approach
+    (+y) straight down, or leaning by a tilt about x, away from the robot for a positive tilt
+    (the wrist then stays nearer the robot: the far side of a bin is beyond the reach of a
+    vertical approach), towards it for a negative one; the palm ik.PALM_CLEARANCE short of the
+    object along the approach, raised until the fingertips are DOWN_TIP_CLEARANCE above the
+    object's lowest point (what it lies on), while they still hold 15 mm of it. `shifts` (m)
+    move the grasp off the object's centre, level and across x (along the fingers' width),
+    where the object is long enough for the fingers to stay on it: past a neighbour or a wall
+    at one end.
+
+    Closing directions: the level projections of the object's axes and the level directions
+    across them (a box's faces, a can's side), then every `yaw_step_deg`. Ordered best first:
+    by tilt (`tilts_deg`, in order), then those whose fingers meet flat faces or a can's side
+    squarely (within 20 degrees), then by width, narrowest first; each with its turn by 180
+    degrees about the approach after it. Returns [(X_WG, label)]; empty when the object is too
+    wide every way for the gripper."""
+    R_WO = X_WO.rotation()
+    p_WO = X_WO.translation()
+    round_ = YCB_OBJECTS[model]["shape"] == "cylinder"
+    directions = []
+    for i in range(3):
+        a = R_WO.col(i)
+        level = np.array([a[0], a[1], 0.0])
+        if np.linalg.norm(level) > 0.2:
+            level = _unit(level)
+            directions += [level, np.cross(Z_W, level)]
+    for yaw in np.radians(np.arange(0.0, 180.0, yaw_step_deg)):
+        directions.append(np.array([np.cos(yaw), np.sin(yaw), 0.0]))
+
+    def square(x):
+        """Whether fingers closing along x meet the object squarely."""
+        x_O = np.abs(R_WO.inverse() @ x)
+        if round_:
+            return x_O[1] < np.sin(np.radians(20.0))    # across the can's axis (its y)
+        return np.max(x_O) > np.cos(np.radians(20.0))   # along a face's normal
+
+    found = []
+    for x in directions:
+        width = object_extent(model, R_WO, x)
+        if width > opening - 2 * margin:
+            continue
+        # One direction per 5 degrees (x and -x are the same closing).
+        yaw = round(float(np.degrees(np.arctan2(x[1], x[0])) % 180.0) / 5.0) % 36
+        if any(f[0] == yaw for f in found):
+            continue
+        found.append((yaw, not square(x), round(width, 3), x, width))
+    found.sort(key=lambda f: f[1:3])
+
+    bottom = p_WO[2] - object_extent(model, R_WO, Z_W) / 2
+    radial = _unit(p_WO[:2]) if np.linalg.norm(p_WO[:2]) > 1e-6 else np.array([1.0, 0.0])
+    candidates = []
+    for tilt in np.radians(np.asarray(tilts_deg, dtype=float)):
+        for yaw, skew, _, x, width in found:
+            away = np.cross(Z_W, x)     # level, across x: the way the approach leans
+            if np.dot(away[:2], radial) < 0:
+                away = -away
+            y_G = np.cos(tilt) * -Z_W + np.sin(tilt) * away
+            depth = object_extent(model, R_WO, y_G)
+            # Palm short of the object's near side; back off until the fingertips' lowest
+            # corner is clear of what the object lies on.
+            offset = depth / 2 + ik.PALM_CLEARANCE + ik.PALM_FACE_Y
+            tip = p_WO + (ik.FINGERTIP_Y - offset) * y_G
+            lowest = tip[2] - ik.FINGER_HALF_Z * abs(np.sin(tilt))
+            offset += max(0.0, bottom + DOWN_TIP_CLEARANCE - lowest) / np.cos(tilt)
+            # The fingers (PALM_FACE_Y to FINGERTIP_Y along y) on the object (offset +-
+            # depth / 2).
+            held = min(ik.FINGERTIP_Y, offset + depth / 2) - max(ik.PALM_FACE_Y,
+                                                                 offset - depth / 2)
+            if held < 0.015:
+                continue
+            across = np.cross(Z_W, x)
+            room = object_extent(model, R_WO, across) / 2 - ik.FINGER_HALF_Z - 0.005
+            for shift in shifts:
+                if abs(shift) > max(room, 0.0):
+                    continue
+                p_WG = p_WO - offset * y_G + shift * across
+                for sign in (1.0, -1.0):
+                    X_WG = RigidTransform(_rotation(sign * x, y_G), p_WG)
+                    label = (f"grasp from above, tilt {np.degrees(tilt):.0f} deg, closing at "
+                             f"{5 * yaw} deg ({1000 * width:.0f} mm{', skew' if skew else ''})"
+                             + (f", {1000 * shift:+.0f} mm off centre" if shift else "")
+                             + (", turned" if sign < 0 else ""))
+                    candidates.append((X_WG, label))
+    return candidates
+
+
 class Pick(_Action):
     """PickDrake (thesis 5.2.2): pick up `object` from where it is.
 
@@ -1093,21 +1187,27 @@ class Pick(_Action):
 
     `grasp`: "side" (side_grasp_candidates: the gripper slightly behind the object, as
     PickDrake; the one kind that can later be put on a shelf), "top" (ik.grasp_candidates:
-    from above first), or "any" (side, then top); see `candidates` for the order.
+    from above first), "any" (side, then top), or "down" (down_grasp_candidates: straight
+    down onto an object at any orientation, as in clutter); see `candidates` for the order.
     `surface`, where the object is, is only a name (the PDDL action's second argument).
-    `max_grasps` bounds how many grasps are planned in full.
+    `max_grasps` bounds how many grasps are planned in full. `opening` (m) is how far the
+    fingers open for the approach (up to the WSG's stroke, ik.WSG_OPENING).
     """
 
     def __init__(self, robot_model: RobotModel, object: str, surface: str | None = None, *,
-                 grasp: str = "any", max_grasps: int = 8, name: str | None = None):
+                 grasp: str = "any", max_grasps: int = 8, name: str | None = None,
+                 opening: float = WSG_OPEN):
         self.object = robot_model.resolve_object(object)
         if surface is not None:
             robot_model.resolve_surface(surface)
-        if grasp not in ("side", "top", "any"):
-            raise ValueError(f"grasp must be 'side', 'top' or 'any', got {grasp!r}")
+        if grasp not in ("side", "top", "any", "down"):
+            raise ValueError(f"grasp must be 'side', 'top', 'any' or 'down', got {grasp!r}")
         self.surface = surface
         self.grasp = grasp
         self.max_grasps = int(max_grasps)
+        if not 0.0 < opening <= ik.WSG_OPENING:
+            raise ValueError(f"opening must be in (0, {ik.WSG_OPENING}] m, got {opening!r}")
+        self.opening = float(opening)
         self.model = robot_model.objects[self.object]
         super().__init__(robot_model, name or f"Pick({self.object})")
         self.chosen = None   # (label, X_WG) of the grasp in use
@@ -1120,10 +1220,14 @@ class Pick(_Action):
         tried in order of the clearance that solution has: the open doors and the cabinet
         crowd a wrist that reaches past the can, and this finds out which without the slow
         constrained solves. A grasp the arm cannot take even so is dropped. Top grasps
-        (ik.grasp_candidates) come last, for grasp="any"."""
+        (ik.grasp_candidates) come last, for grasp="any". Grasps from above (grasp="down")
+        are scored like one tilt of side grasps."""
         support = self.robot.resting_on(self.object, X_WO)
         support_z = self.robot.surfaces[support].z if support else None
-        side = side_grasp_candidates(self.model, X_WO, support_z) if self.grasp != "top" else []
+        side = side_grasp_candidates(self.model, X_WO, support_z) if self.grasp in (
+            "side", "any") else []
+        if self.grasp == "down":
+            side = down_grasp_candidates(self.model, X_WO, opening=self.opening)
         by_tilt = {}
         for X, label in side:
             tilt = round(float(np.degrees(np.arcsin(-X.rotation().col(1)[2]))))
@@ -1164,7 +1268,7 @@ class Pick(_Action):
             return self.fail(f"no pose for '{self.object}' on the blackboard (the pose bundle "
                              f"has {sorted(self.read('poses'))})")
         self.sync_world()
-        self.robot.set_fingers(WSG_OPEN)   # the fingers open during the approach
+        self.robot.set_fingers(self.opening)   # the fingers open during the approach
         q = self.q()
         failures, tried = [], 0
         for X_WG, label, why in self.candidates(X_WO, q):
@@ -1181,7 +1285,7 @@ class Pick(_Action):
             self.chosen = (label, X_WG)
             self._plans = plans
             logger.info("%s: %s", self.name, label)
-            return self.issue("approach", plans["approach"], WSG_OPEN)
+            return self.issue("approach", plans["approach"], self.opening)
         if not failures:
             return self.fail(f"no grasp fits {self.object} ({self.model})")
         # The planned ones first: they say more than "the arm cannot take this pose".
@@ -1220,7 +1324,7 @@ class Pick(_Action):
         lift = robot.joint_plan(*line)
         why = robot.check_plan(lift, held=(self.object, X_GO))
         robot.set_object_pose(self.object, X_WO)
-        robot.set_fingers(WSG_OPEN)
+        robot.set_fingers(self.opening)
         if why:
             return f"lift: {why}"
         return {"approach": approach, "insert": insert, "lift": lift}
@@ -1542,4 +1646,5 @@ __all__ = [
     "AtHome", "BlackboardError", "Clearance", "DoorOpen", "GripperEmpty", "Holding", "MoveHome",
     "On", "OpenDoor", "Pick", "Place", "Reachable", "RobotModel", "RobotMoving", "Surface",
     "make_action", "make_condition", "side_grasp_candidates", "station_surfaces",
+    "down_grasp_candidates",
 ]

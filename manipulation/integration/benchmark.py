@@ -1,0 +1,500 @@
+"""The clutter-clearing benchmark (thesis 6.2.1 and 6.2.2): many seeded runs of the task, spread
+over worker processes or a Dask cluster, and their results as a CSV file, a Markdown table and a
+plot.
+
+    python -m manipulation.integration.benchmark --num-seeds 20 --workers 2 --out results/
+    python -m manipulation.integration.benchmark --seeds 0-4,9 --perception both
+    python -m manipulation.integration.benchmark --seeds 0-3 --dask local --workers 2
+    python -m manipulation.integration.benchmark --seeds 0-3 --dask tcp://scheduler:8786
+    python -m manipulation.integration.benchmark --seeds 0-3 --speedup
+
+Each run (one seed, one perception variant) is `run_clutter_clearing` on a fresh Drake diagram
+in a process of its own: a pool of `--workers` processes (the spawn start method, one run per
+process), or the workers of a Dask distributed cluster (`--dask local` starts a LocalCluster of
+`--workers` processes; an address connects to a running scheduler, whose workers must have this
+package installed). A run is seeded and runs on simulated time only, so the same seed gives the
+same numbers wherever it runs; only the wall times differ. `--speedup` runs the same seeds with
+1 and then 2 workers, and reports the ratio of the wall times (and that the numbers agree).
+
+Files written to `--out` (default `clutter_benchmark/`): `results.csv` (one row per seed and
+variant), `results.md` (that table, and a summary: mean cleared %, failures by cause, ground
+truth and full perception side by side), `results.json` (everything, the attempts included) and
+`cleared.png` (the cleared fraction per seed).
+"""
+
+from __future__ import annotations
+
+import argparse
+import concurrent.futures
+import csv
+import dataclasses
+import json
+import multiprocessing
+import os
+import re
+import sys
+import time
+from pathlib import Path
+
+from manipulation.integration.clutter import FAILURE_CAUSES, MAX_TIME, PERCEPTIONS
+
+DEFAULT_OUT = Path("clutter_benchmark")
+DEFAULT_SEEDS = "0-19"
+# The numbers of a run that must be the same every time (everything but the wall time).
+DETERMINISTIC_KEYS = ("seed", "perception", "num_objects", "cleared", "cleared_objects",
+                      "finished", "task_time", "failures", "uncleared", "attempts",
+                      "pose_errors", "error")
+
+
+class BenchmarkError(ValueError):
+    """A benchmark that cannot run as asked (the message says what to change)."""
+
+
+# --- One run (in a worker process) ----------------------------------------------------------------
+
+
+def run_one(seed: int, perception: str = "ground_truth", max_time: float = MAX_TIME) -> dict:
+    """One run of the clutter-clearing task, as a record of plain data (see `record`). A run
+    that raises is recorded with its `error`, so that a sweep goes on."""
+    import logging
+
+    # The tree logs every stage; a sweep's workers keep quiet but for errors.
+    logging.getLogger("manipulation").setLevel(logging.ERROR)
+    from manipulation.integration.clutter import run_clutter_clearing
+
+    start = time.perf_counter()
+    try:
+        result = run_clutter_clearing(int(seed), perception=perception, max_time=max_time)
+    except Exception as error:   # recorded, not raised: one bad run must not end a sweep
+        return {"seed": int(seed), "perception": perception,
+                "error": f"{type(error).__name__}: {error}",
+                "wall_time": time.perf_counter() - start}
+    return record(result)
+
+
+def record(result) -> dict:
+    """A ClutterResult as the benchmark's record: its numbers, the cleared fraction, the
+    number of attempts, the mean pose errors, and the wall time."""
+    numbers = result.numbers()
+    errors = result.pose_errors
+    out = {
+        "seed": result.seed, "perception": result.perception,
+        "num_objects": result.num_objects, "cleared": result.cleared,
+        "cleared_fraction": result.cleared_fraction,
+        "cleared_objects": numbers["cleared_objects"], "finished": result.finished,
+        "task_time": numbers["task_time"], "failures": numbers["failures"],
+        "uncleared": numbers["uncleared"], "attempts": numbers["attempts"],
+        "pose_errors": errors, "error": None, "wall_time": result.wall_time,
+    }
+    if errors:
+        out["mean_translation_error_mm"] = 1000 * _mean(e["translation_m"] for e in
+                                                        errors.values())
+        out["mean_rotation_error_deg"] = _mean(e["rotation_deg"] for e in errors.values())
+    return out
+
+
+def deterministic(record_: dict) -> dict:
+    """The part of a record that must not change from one run of its seed to the next."""
+    return {k: record_.get(k) for k in DETERMINISTIC_KEYS}
+
+
+def _mean(values):
+    values = list(values)
+    return sum(values) / len(values) if values else float("nan")
+
+
+# --- A sweep --------------------------------------------------------------------------------------
+
+
+@dataclasses.dataclass
+class Sweep:
+    """The records of a sweep, in (perception, seed) order, and its wall time (s)."""
+
+    records: list
+    wall_time: float
+    workers: int
+    backend: str
+
+
+def parse_seeds(text: str) -> list[int]:
+    """'0-19', '3', '0,2,5-7' -> the seeds, in order, each once. Raises BenchmarkError."""
+    seeds = []
+    for part in str(text).split(","):
+        part = part.strip()
+        match = re.fullmatch(r"(\d+)(?:-(\d+))?", part)
+        if not match:
+            raise BenchmarkError(f"--seeds: '{part}' is not a seed or a range of seeds; write "
+                                 "e.g. 0-19, 7 or 0,2,5-7 (non-negative integers)")
+        low, high = int(match[1]), int(match[2] if match[2] is not None else match[1])
+        if high < low:
+            raise BenchmarkError(f"--seeds: the range '{part}' runs backwards; write {high}-{low}")
+        seeds += [s for s in range(low, high + 1) if s not in seeds]
+    return seeds
+
+
+def _tasks(seeds, perceptions):
+    return [(int(s), p) for p in perceptions for s in seeds]
+
+
+def _check(seeds, perceptions, workers, max_time):
+    if not seeds:
+        raise BenchmarkError("no seeds to run")
+    for p in perceptions:
+        if p not in PERCEPTIONS:
+            raise BenchmarkError(f"unknown perception '{p}'; use one of {list(PERCEPTIONS)} "
+                                 "or both")
+    if "full" in perceptions:
+        try:
+            from manipulation.integration.full_stack import BuildFullStackDiagram  # noqa: F401
+        except ImportError as error:
+            raise BenchmarkError(
+                "perception 'full' needs manipulation.integration.full_stack."
+                f"BuildFullStackDiagram, which is not available: {error}") from None
+    if not isinstance(workers, int) or workers < 1:
+        raise BenchmarkError(f"--workers must be a positive whole number, got {workers!r}")
+    if not max_time > 0:
+        raise BenchmarkError(f"--max-time must be positive (s), got {max_time}")
+
+
+def _progress(total, desc, enabled):
+    from tqdm import tqdm
+
+    return tqdm(total=total, desc=desc, unit="run", disable=not enabled, file=sys.stderr)
+
+
+def run_sweep(seeds, perceptions=("ground_truth",), *, workers: int = 1, dask=None,
+              max_time: float = MAX_TIME, progress: bool = True) -> Sweep:
+    """Runs every (seed, perception) and returns the records, in (perception, seed) order.
+
+    Without `dask`: a pool of `workers` processes (spawn; each run in a new process). With
+    `dask`: "local" (a LocalCluster of `workers` single-threaded worker processes, closed
+    after), a scheduler address ("tcp://host:8786"), or a dask.distributed Client."""
+    seeds, perceptions = list(seeds), list(perceptions)
+    _check(seeds, perceptions, workers, max_time)
+    tasks = _tasks(seeds, perceptions)
+    start = time.perf_counter()
+    if dask is None:
+        records, backend = _run_pool(tasks, workers, max_time, progress), "processes"
+    else:
+        records, backend = _run_dask(tasks, dask, workers, max_time, progress)
+    wall = time.perf_counter() - start
+    order = {t: i for i, t in enumerate(tasks)}
+    records.sort(key=lambda r: order[(r["seed"], r["perception"])])
+    return Sweep(records, wall, workers, backend)
+
+
+def _run_pool(tasks, workers, max_time, progress):
+    # Each run in a fresh process: nothing (a Drake diagram, py_trees' blackboard) carries over.
+    context = multiprocessing.get_context("spawn")
+    records = []
+    with concurrent.futures.ProcessPoolExecutor(max_workers=workers, mp_context=context,
+                                                max_tasks_per_child=1) as pool:
+        futures = [pool.submit(run_one, s, p, max_time) for s, p in tasks]
+        with _progress(len(tasks), f"clutter runs ({workers} workers)", progress) as bar:
+            for future in concurrent.futures.as_completed(futures):
+                records.append(future.result())
+                bar.update(1)
+    return records
+
+
+def _run_dask(tasks, dask, workers, max_time, progress):
+    try:
+        from dask.distributed import Client, LocalCluster, as_completed
+    except ImportError as error:
+        raise BenchmarkError(f"--dask needs dask[distributed] ({error}); install the "
+                             "project's dependencies") from None
+    cluster = None
+    if isinstance(dask, Client):
+        client, close = dask, False
+    elif dask == "local":
+        cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
+                               dashboard_address=None)
+        client, close = Client(cluster), True
+    else:
+        try:
+            client, close = Client(str(dask), timeout="20s"), True
+        except OSError as error:
+            raise BenchmarkError(f"--dask: cannot reach the Dask scheduler at {dask}: "
+                                 f"{error}") from None
+    try:
+        futures = [client.submit(run_one, s, p, max_time, pure=False, key=f"clutter-{p}-{s}")
+                   for s, p in tasks]
+        records = []
+        where = "local" if cluster is not None else client.scheduler.address
+        with _progress(len(tasks), f"clutter runs (dask {where})", progress) as bar:
+            for future in as_completed(futures):
+                records.append(future.result())
+                bar.update(1)
+    finally:
+        if close:
+            client.close()
+        if cluster is not None:
+            cluster.close()
+    return records, "dask"
+
+
+# --- Results --------------------------------------------------------------------------------------
+
+
+def summary(records) -> dict:
+    """Per perception: runs, errors, objects, cleared, mean cleared %, failures by cause (all
+    failed attempts, and the objects left by their cause), mean task and wall time, mean pose
+    errors."""
+    out = {}
+    for p in dict.fromkeys(r["perception"] for r in records):
+        mine = [r for r in records if r["perception"] == p]
+        ok = [r for r in mine if not r.get("error")]
+        failures, uncleared = {}, {}
+        for r in ok:
+            for cause, n in r["failures"].items():
+                failures[cause] = failures.get(cause, 0) + n
+            for cause in r["uncleared"].values():
+                uncleared[cause] = uncleared.get(cause, 0) + 1
+        out[p] = {
+            "runs": len(mine), "errors": len(mine) - len(ok),
+            "objects": sum(r["num_objects"] for r in ok),
+            "cleared": sum(r["cleared"] for r in ok),
+            "mean_cleared_percent": 100 * _mean(r["cleared_fraction"] for r in ok),
+            "finished": sum(bool(r["finished"]) for r in ok),
+            "failed_attempts": _ordered(failures), "uncleared": _ordered(uncleared),
+            "mean_task_time": _mean(r["task_time"] for r in ok),
+            "mean_wall_time": _mean(r["wall_time"] for r in mine),
+            "mean_translation_error_mm": _mean(r["mean_translation_error_mm"] for r in ok
+                                               if "mean_translation_error_mm" in r),
+            "mean_rotation_error_deg": _mean(r["mean_rotation_error_deg"] for r in ok
+                                             if "mean_rotation_error_deg" in r),
+        }
+    return out
+
+
+def _ordered(counts: dict) -> dict:
+    return {c: counts[c] for c in FAILURE_CAUSES + tuple(sorted(set(counts) - set(
+        FAILURE_CAUSES))) if c in counts}
+
+
+def _causes(counts: dict) -> str:
+    return ", ".join(f"{c} {n}" for c, n in _ordered(counts).items()) or "-"
+
+
+def _fmt(x, digits=1):
+    return "-" if x is None or x != x else f"{x:.{digits}f}"
+
+
+def write_csv(records, path: Path):
+    causes = [c for c in FAILURE_CAUSES if any(c in (r.get("failures") or {}) for r in records)]
+    fields = (["seed", "perception", "num_objects", "cleared", "cleared_fraction", "finished",
+               "task_time", "wall_time", "attempts"] + [f"failed_{c}" for c in causes]
+              + ["uncleared", "mean_translation_error_mm", "mean_rotation_error_deg", "error"])
+    with open(path, "w", newline="") as f:
+        writer = csv.DictWriter(f, fieldnames=fields)
+        writer.writeheader()
+        for r in records:
+            row = {k: r.get(k) for k in fields}
+            row["attempts"] = len(r.get("attempts") or [])
+            for c in causes:
+                row[f"failed_{c}"] = (r.get("failures") or {}).get(c, 0)
+            row["uncleared"] = "; ".join(f"{o}: {c}" for o, c in (r.get("uncleared") or {}
+                                                                   ).items())
+            for k in ("cleared_fraction", "task_time", "wall_time",
+                      "mean_translation_error_mm", "mean_rotation_error_deg"):
+                if isinstance(row.get(k), float):
+                    row[k] = f"{row[k]:.6g}"
+            writer.writerow(row)
+
+
+def markdown(records, sweep_info: dict) -> str:
+    """The per-run table, the summary, and (with both variants) the side-by-side table."""
+    s = summary(records)
+    lines = ["# Clutter clearing benchmark", ""]
+    lines += [f"- {k}: {v}" for k, v in sweep_info.items()] + [""]
+    lines += ["## Summary", "",
+              "| perception | runs | cleared | mean cleared % | finished | failed attempts by "
+              "cause | objects left, by cause | mean task time (s) | mean wall time (s) | "
+              "pose error (mm / deg) |",
+              "| --- | ---: | ---: | ---: | ---: | --- | --- | ---: | ---: | ---: |"]
+    for p, v in s.items():
+        pose = ("-" if v["mean_translation_error_mm"] != v["mean_translation_error_mm"] else
+                f"{v['mean_translation_error_mm']:.1f} / {v['mean_rotation_error_deg']:.1f}")
+        errors = f" ({v['errors']} errors)" if v["errors"] else ""
+        lines.append(f"| {p} | {v['runs']}{errors} | {v['cleared']}/{v['objects']} | "
+                     f"{_fmt(v['mean_cleared_percent'])} | {v['finished']} | "
+                     f"{_causes(v['failed_attempts'])} | {_causes(v['uncleared'])} | "
+                     f"{_fmt(v['mean_task_time'])} | {_fmt(v['mean_wall_time'])} | {pose} |")
+    if len(s) > 1 and {"ground_truth", "full"} <= set(s):
+        lines += ["", "## Ground truth and full perception, side by side", "",
+                  "| seed | ground truth cleared | full perception cleared | full: pose error "
+                  "(mm / deg) |", "| ---: | ---: | ---: | ---: |"]
+        by = {(r["seed"], r["perception"]): r for r in records}
+        for seed in dict.fromkeys(r["seed"] for r in records):
+            cells = []
+            for p in ("ground_truth", "full"):
+                r = by.get((seed, p))
+                cells.append("-" if r is None else "error" if r.get("error") else
+                             f"{r['cleared']}/{r['num_objects']}")
+            r = by.get((seed, "full"))
+            pose = ("-" if r is None or "mean_translation_error_mm" not in r else
+                    f"{r['mean_translation_error_mm']:.1f} / {r['mean_rotation_error_deg']:.1f}")
+            lines.append(f"| {seed} | {cells[0]} | {cells[1]} | {pose} |")
+    lines += ["", "## Runs", "",
+              "| seed | perception | cleared | task time (s) | finished | failed attempts by "
+              "cause | objects left (cause) | pose error (mm / deg) | wall time (s) |",
+              "| ---: | --- | ---: | ---: | ---: | --- | --- | ---: | ---: |"]
+    for r in records:
+        if r.get("error"):
+            lines.append(f"| {r['seed']} | {r['perception']} | error: {r['error']} | | | | | "
+                         f"| {_fmt(r.get('wall_time'))} |")
+            continue
+        left = ", ".join(f"{o} ({c})" for o, c in r["uncleared"].items()) or "-"
+        pose = ("-" if "mean_translation_error_mm" not in r else
+                f"{r['mean_translation_error_mm']:.1f} / {r['mean_rotation_error_deg']:.1f}")
+        lines.append(f"| {r['seed']} | {r['perception']} | {r['cleared']}/{r['num_objects']} | "
+                     f"{r['task_time']:.1f} | {'yes' if r['finished'] else 'no'} | "
+                     f"{_causes(r['failures'])} | {left} | {pose} | {r['wall_time']:.1f} |")
+    return "\n".join(lines) + "\n"
+
+
+def plot(records, path: Path):
+    """Cleared fraction per seed, one bar per perception variant."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    perceptions = list(dict.fromkeys(r["perception"] for r in records))
+    seeds = list(dict.fromkeys(r["seed"] for r in records))
+    by = {(r["seed"], r["perception"]): r for r in records}
+    fig, ax = plt.subplots(figsize=(max(5.0, 0.45 * len(seeds) * len(perceptions) + 2), 3.6))
+    width = 0.8 / len(perceptions)
+    for i, p in enumerate(perceptions):
+        xs = [k + (i - (len(perceptions) - 1) / 2) * width for k in range(len(seeds))]
+        ys = [0.0 if by.get((s, p)) is None or by[(s, p)].get("error") else
+              by[(s, p)]["cleared_fraction"] for s in seeds]
+        mean = 100 * _mean(ys)
+        ax.bar(xs, ys, width, label=f"{p.replace('_', ' ')} (mean {mean:.0f} %)")
+    ax.axhline(0.8, color="gray", linestyle="--", linewidth=1, label="aim: 80 %")
+    ax.set_xticks(range(len(seeds)), [str(s) for s in seeds])
+    ax.set_xlabel("seed")
+    ax.set_ylabel("fraction of objects cleared")
+    ax.set_ylim(0, 1.05)
+    ax.set_title("Clutter clearing: objects moved from bin1 to bin2")
+    ax.legend(loc="lower right", fontsize="small")
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+def write_results(records, out: Path, sweep_info: dict | None = None) -> dict[str, Path]:
+    """Writes results.csv, results.md, results.json and cleared.png to `out`; returns their
+    paths by kind."""
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    info = dict(sweep_info or {})
+    paths = {"csv": out / "results.csv", "markdown": out / "results.md",
+             "json": out / "results.json", "plot": out / "cleared.png"}
+    write_csv(records, paths["csv"])
+    paths["markdown"].write_text(markdown(records, info))
+    paths["json"].write_text(json.dumps({"sweep": info, "summary": summary(records),
+                                         "runs": records}, indent=1, default=str))
+    plot(records, paths["plot"])
+    return paths
+
+
+# --- The command ----------------------------------------------------------------------------------
+
+
+def _parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="python -m manipulation.integration.benchmark",
+        description="Run the clutter-clearing task (thesis 6.2.1) over many seeds, in parallel "
+                    "processes or on a Dask cluster, and write its results (CSV, Markdown, "
+                    "JSON, a plot).")
+    which = parser.add_mutually_exclusive_group()
+    which.add_argument("--seeds", help=f"seeds to run: 0-19, 7, 0,2,5-7 (default "
+                                       f"{DEFAULT_SEEDS})")
+    which.add_argument("--num-seeds", type=int, metavar="N", help="run seeds 0 to N-1")
+    parser.add_argument("--perception", default="ground_truth",
+                        choices=list(PERCEPTIONS) + ["both"],
+                        help="the poses the tree plans on (default ground_truth)")
+    parser.add_argument("--workers", type=int, default=1,
+                        help="worker processes (default 1); with --dask local, the cluster's")
+    parser.add_argument("--dask", nargs="?", const="local", metavar="SCHEDULER_ADDRESS|local",
+                        help="run on a Dask distributed cluster: 'local' (the default when no "
+                             "address is given) starts a LocalCluster of --workers processes")
+    parser.add_argument("--out", type=Path, default=DEFAULT_OUT,
+                        help=f"directory for the results (default {DEFAULT_OUT}/)")
+    parser.add_argument("--max-time", type=float, default=MAX_TIME, metavar="S",
+                        help=f"simulated seconds per run (default {MAX_TIME:g})")
+    parser.add_argument("--speedup", action="store_true",
+                        help="run the seeds with 1 and then 2 workers, and report the speed-up")
+    parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+    return parser
+
+
+def main(argv=None) -> int:
+    parser = _parser()
+    args = parser.parse_args(argv)
+    try:
+        if args.num_seeds is not None:
+            if args.num_seeds < 1:
+                raise BenchmarkError(f"--num-seeds must be at least 1, got {args.num_seeds}")
+            seeds = list(range(args.num_seeds))
+        else:
+            seeds = parse_seeds(args.seeds if args.seeds is not None else DEFAULT_SEEDS)
+        perceptions = list(PERCEPTIONS) if args.perception == "both" else [args.perception]
+        if args.speedup and args.dask is not None:
+            raise BenchmarkError("--speedup compares 1 and 2 local worker processes; run it "
+                                 "without --dask")
+        _check(seeds, perceptions, args.workers, args.max_time)
+    except BenchmarkError as error:
+        parser.error(str(error))
+    os.environ.setdefault("OMP_NUM_THREADS", "1")   # the workers inherit it: one core each
+    progress = not args.no_progress
+    info = {"command": "python -m manipulation.integration.benchmark " + " ".join(
+        sys.argv[1:] if argv is None else argv), "seeds": _seed_text(seeds),
+        "perception": ", ".join(perceptions), "max_time_s": args.max_time}
+    if args.speedup:
+        one = run_sweep(seeds, perceptions, workers=1, max_time=args.max_time,
+                        progress=progress)
+        two = run_sweep(seeds, perceptions, workers=2, max_time=args.max_time,
+                        progress=progress)
+        same = [deterministic(a) for a in one.records] == [deterministic(b) for b in
+                                                            two.records]
+        sweep = two
+        info.update({"backend": "processes", "wall_time_1_worker_s": round(one.wall_time, 1),
+                     "wall_time_2_workers_s": round(two.wall_time, 1),
+                     "speedup_2_over_1": round(one.wall_time / two.wall_time, 2),
+                     "same_numbers_with_1_and_2_workers": same})
+    else:
+        sweep = run_sweep(seeds, perceptions, workers=args.workers, dask=args.dask,
+                          max_time=args.max_time, progress=progress)
+        info.update({"backend": sweep.backend if args.dask is None else
+                     f"dask ({args.dask})", "workers": args.workers,
+                     "wall_time_s": round(sweep.wall_time, 1)})
+    paths = write_results(sweep.records, args.out, info)
+    for p, v in summary(sweep.records).items():
+        print(f"{p}: {v['cleared']}/{v['objects']} objects cleared "
+              f"(mean {v['mean_cleared_percent']:.1f} % over {v['runs']} runs); failed "
+              f"attempts: {_causes(v['failed_attempts'])}; left: {_causes(v['uncleared'])}")
+    if args.speedup:
+        print(f"wall time: {info['wall_time_1_worker_s']} s with 1 worker, "
+              f"{info['wall_time_2_workers_s']} s with 2: speed-up "
+              f"{info['speedup_2_over_1']}; same numbers: "
+              f"{info['same_numbers_with_1_and_2_workers']}")
+    else:
+        print(f"wall time: {sweep.wall_time:.1f} s")
+    print("wrote " + ", ".join(str(p) for p in paths.values()))
+    return 0
+
+
+def _seed_text(seeds) -> str:
+    if seeds == list(range(seeds[0], seeds[-1] + 1)):
+        return f"{seeds[0]}-{seeds[-1]}" if len(seeds) > 1 else str(seeds[0])
+    return ",".join(map(str, seeds))
+
+
+__all__ = ["BenchmarkError", "Sweep", "deterministic", "main", "markdown", "parse_seeds",
+           "plot", "record", "run_one", "run_sweep", "summary", "write_results"]
+
+
+if __name__ == "__main__":
+    sys.exit(main())

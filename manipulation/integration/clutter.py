@@ -1,0 +1,881 @@
+"""Clutter clearing (thesis 6.2.1, fig. 3-4): the six YCB objects lie where they fell in bin1; the
+robot moves them into bin2, one at a time, and the run says how many it cleared and why the
+others were not.
+
+    Sequence "Clear bin1"                             (memory=True)
+    ├── WaitUntilSettled                              (the objects are dropped at t = 0)
+    ├── Selector "Until bin1 is done"                 (memory=False: checked every tick)
+    │   ├── Bin1Done?                                 (nothing left that is worth a try)
+    │   └── Keep going (FAILURE, SUCCESS -> RUNNING)
+    │       └── Sequence "Move one object"            (memory=True)
+    │           ├── Recover                           (gripper open, empty, clear above)
+    │           ├── ChooseNext                        (writes `clutter_target`)
+    │           └── Selector "The chosen one"         (memory=True)
+    │               ├── Sequence: IsTarget(o1)? -> RecordAttempt(o1):
+    │               │       ClutterPick(o1) -> BinPlace(o1, bin2)
+    │               └── ... one branch per object
+    └── MoveHome
+
+The order (ChooseNext): the objects that a grasp from above fits first (Pick's grasp="down":
+down onto the object, across a side narrow enough for the WSG's 110 mm stroke), then the
+topmost first (its top highest: nothing lies on it). ClutterPick is Pick for clutter (grasps
+from above, screened for reach and for room around the fingers) and BinPlace is Place into a
+bin (the gripper may turn about the vertical). An object whose attempt failed is not tried again until something
+in the bin has moved (the same attempt would fail the same way), and not after MAX_ATTEMPTS.
+
+RecordAttempt records each attempt's outcome, a failure by its cause (FAILURE_CAUSES, from
+the failing action's reason), and turns it into SUCCESS: the tree moves on to the next object
+instead of stopping. An attempt that takes longer than ATTEMPT_TIMEOUT is cut off. Recover then
+lifts the gripper out of the bin and opens it before the next choice.
+
+`run_clutter_clearing` runs the task on ground-truth poses (thesis fig. 6-3) or on the full
+perception stack (fig. 6-1) and returns a ClutterResult. Everything is seeded and the tree runs
+on simulated time, so the same seed gives the same numbers.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import logging
+import time
+
+import numpy as np
+import py_trees
+from py_trees.common import Access, Status
+from pydrake.math import RigidTransform, RotationMatrix
+from pydrake.systems.analysis import Simulator
+
+from manipulation.planning import ik
+from manipulation.planning.behavior_tree import FAILURE, SUCCESS
+from manipulation.planning.behaviors import (
+    LIFT_HEIGHT,
+    PREGRASP_DISTANCE,
+    WSG_OPEN,
+    Z_W,
+    MoveHome,
+    Pick,
+    Place,
+    RobotModel,
+    _Action,
+    _Behaviour,
+    _Condition,
+    down_grasp_candidates,
+    footprint_radius,
+    object_extent,
+)
+
+logger = logging.getLogger("manipulation.integration")
+
+SOURCE_BIN, TARGET_BIN = "bin1", "bin2"
+PERCEPTIONS = ("ground_truth", "full")
+MAX_ATTEMPTS = 3            # per object
+# The fingers open up to the WSG's full stroke to grasp from above: the sugar box and the potted
+# meat can lying flat are 89 and 82 mm wide, too wide for room either side of Pick's 100 mm.
+OPENING_MARGIN = 0.008      # m between each open finger and the object, for a pick
+PICK_SHIFTS = (0.0, 0.025, -0.025)   # m off the object's centre (down_grasp_candidates)
+PICK_TILTS_DEG = (0.0, 20.0, -20.0, 40.0)   # the approach's lean (down_grasp_candidates)
+PICK_MAX_GRASPS = 6         # grasps planned in full, of those that pass the IK screen
+PICK_CLOSINGS = 3           # closing directions screened per tilt, the best first
+CLUTTER_MIN_DISTANCE = 0.004   # m, robot to everything, at every IK knot of a pick in clutter
+LIFT_CLEARANCE = 0.05       # m: a picked object is lifted until it is this far above the rims
+PLACE_TURNS_DEG = (0.0, 90.0, -90.0, 180.0)
+PILE_STEP = 0.04            # m between the spots tried on the pile, once bin2's floor is full
+PILE_CLEARANCE = 0.01       # m above the pile's top where the object is let go of
+ATTEMPT_TIMEOUT = 90.0      # s of simulated time for one pick and place
+MAX_TIME = 300.0            # s of simulated time for the whole task (six objects)
+SETTLE_TIME = 1.0           # s simulated after the tree's SUCCESS, for the last object to rest
+# The objects are at rest when none moved more than this between two ticks for SETTLE_WINDOW
+# (or after SETTLE_LIMIT s, whatever they do).
+SETTLE_MOTION = (0.001, np.radians(1.0))     # m, rad
+SETTLE_WINDOW = 1.5         # s: longer than the full stack's perception period (1 s)
+SETTLE_LIMIT = 8.0          # s
+# Two poses of the bin's contents are the same world when no object moved more than this.
+SAME_WORLD = (0.01, np.radians(5.0))         # m, rad
+RECOVER_CLEARANCE = 0.01    # m: nearer than this to anything, Recover lifts the gripper first
+RECOVER_HEIGHT = 0.25       # m: ... until G is this far above the highest bin rim
+BIN_MARGIN = 0.05           # m: an object's centre up to this above the rim is still in the bin
+
+# The causes a failed attempt is recorded under: `no_grasp`, nothing fits between the fingers;
+# `blocked`, every grasp that fits puts the gripper into a wall or another object, or out of
+# reach (none could be planned); `ik_infeasible`, the planned ones failed (IK or a path with
+# clearance); `grasp_missed`, not held after closing; `slipped`, lost during the lift;
+# `dropped_in_transit`, lost on the way to bin2; `place_infeasible`, no spot in bin2 could be
+# planned; `placed_outside_bin2`, let go of elsewhere; `stage_timeout`, a motion did not finish
+# (the arm blocked); `attempt_timeout`, ATTEMPT_TIMEOUT ran out; `not_perceived`, no pose for it;
+# `timeout`, the whole task's max_time ran out during the attempt.
+FAILURE_CAUSES = ("no_grasp", "blocked", "ik_infeasible", "grasp_missed", "slipped",
+                  "dropped_in_transit", "place_infeasible", "placed_outside_bin2",
+                  "stage_timeout", "attempt_timeout", "not_perceived", "other", "timeout")
+# The first phrase of a failure reason (behaviors.py's messages) that names its cause.
+_REASONS = (
+    ("no grasp fits", "no_grasp"),
+    ("(0 planned", "blocked"),
+    ("no feasible grasp", "ik_infeasible"),
+    ("not held after closing", "grasp_missed"),
+    ("slipped out of the gripper", "slipped"),
+    ("left the gripper during", "dropped_in_transit"),
+    ("is not in the gripper", "dropped_in_transit"),
+    ("no free spot", "place_infeasible"),
+    ("no reachable spot", "place_infeasible"),
+    ("cannot lift", "place_infeasible"),
+    ("after the release", "placed_outside_bin2"),
+    ("did not finish", "stage_timeout"),
+    ("no pose for", "not_perceived"),
+)
+TARGET_KEY = "clutter_target"
+
+
+def failure_cause(reason: str) -> str:
+    """The cause (one of FAILURE_CAUSES) of a Pick or Place failure, from its reason."""
+    for phrase, cause in _REASONS:
+        if phrase in reason:
+            return cause
+    return "other"
+
+
+# --- The bins ------------------------------------------------------------------------------------
+
+
+@dataclasses.dataclass(frozen=True)
+class BinVolume:
+    """The inside of a bin: its floor (a Surface of the robot model) up to its rim."""
+
+    name: str
+    floor_z: float
+    rim_z: float
+    X_WS: RigidTransform
+    half_x: float
+    half_y: float
+
+    def contains(self, p_W) -> bool:
+        """Whether a point (an object's centre) is inside the bin, up to BIN_MARGIN above its
+        rim (an object lying on others may stick out)."""
+        p_S = self.X_WS.inverse() @ np.asarray(p_W, dtype=float)
+        return bool(abs(p_S[0]) <= self.half_x and abs(p_S[1]) <= self.half_y
+                    and self.floor_z - 0.02 < p_W[2] < self.rim_z + BIN_MARGIN)
+
+
+def bin_volumes(robot_model: RobotModel) -> dict[str, BinVolume]:
+    """The bins of the robot model's setup: their floors (`robot_model.surfaces`) and rims (the
+    top of their collision geometry)."""
+    plant = robot_model.plant
+    inspector = robot_model._query().inspector()
+    context = plant.CreateDefaultContext()
+    out = {}
+    for name in (SOURCE_BIN, TARGET_BIN):
+        if name not in robot_model.surfaces:
+            continue
+        body = plant.GetBodyByName("bin_base", plant.GetModelInstanceByName(name))
+        X_WB = plant.EvalBodyPoseInWorld(context, body)
+        rim = -np.inf
+        for g in plant.GetCollisionGeometriesForBody(body):
+            shape = inspector.GetShape(g)
+            if not hasattr(shape, "width"):
+                continue
+            X_WG = X_WB @ inspector.GetPoseInFrame(g)
+            half = np.array([shape.width(), shape.depth(), shape.height()]) / 2
+            corners = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1)
+                                for sz in (-1, 1)]) * half
+            rim = max(rim, max((X_WG @ c)[2] for c in corners))
+        s = robot_model.surfaces[name]
+        out[name] = BinVolume(name, s.z, float(rim), s.X_WS, s.half_x, s.half_y)
+    if set(out) != {SOURCE_BIN, TARGET_BIN}:
+        raise ValueError(f"clutter clearing needs the clutter_bins setup (bins {SOURCE_BIN} and "
+                         f"{TARGET_BIN}); this station's surfaces are "
+                         f"{list(robot_model.surfaces)}")
+    return out
+
+
+def where(bins: dict[str, BinVolume], X_WO: RigidTransform | None) -> str:
+    """"bin1", "bin2", or "elsewhere" (out of both, or not known)."""
+    if X_WO is not None:
+        for name, volume in bins.items():
+            if volume.contains(X_WO.translation()):
+                return name
+    return "elsewhere"
+
+
+def _same_world(a: dict, b: dict) -> bool:
+    for name, X in a.items():
+        Y = b.get(name)
+        if Y is None:
+            return False
+        if (np.linalg.norm(X.translation() - Y.translation()) > SAME_WORLD[0] or
+                (X.rotation().inverse() @ Y.rotation()).ToAngleAxis().angle() > SAME_WORLD[1]):
+            return False
+    return len(a) == len(b)
+
+
+# --- The ledger: what was tried, and what came of it ----------------------------------------------
+
+
+@dataclasses.dataclass
+class Attempt:
+    """One pick and place of `object`: simulated start and end times (s), `outcome` ("cleared",
+    "running", or a failure cause), the failing action's `reason`, and the grasp Pick chose."""
+
+    object: str
+    t_start: float
+    t_end: float | None = None
+    outcome: str = "running"
+    reason: str = ""
+    grasp: str = ""
+
+
+class ClutterLedger:
+    """The attempts of one run, shared by the tree's ChooseNext, Bin1Done and RecordAttempt
+    (and read by the runner). `poses_after[i]` is the world (the pose bundle) when attempt i
+    ended."""
+
+    def __init__(self, robot_model: RobotModel, objects):
+        self.robot = robot_model
+        self.objects = tuple(objects)
+        self.bins = bin_volumes(robot_model)
+        self.attempts: list[Attempt] = []
+        self.poses_after: list[dict] = []
+        self.current: Attempt | None = None
+        self.unseen: set[str] = set()    # objects the last `order` had no pose for
+
+    def failures(self, name: str) -> int:
+        return sum(a.object == name and a.outcome != "cleared" for a in self.attempts
+                   if a.outcome != "running")
+
+    def blocked(self, name: str, poses: dict) -> bool:
+        """Whether the last attempt on `name` failed and nothing has moved since."""
+        for a, after in zip(reversed(self.attempts), reversed(self.poses_after)):
+            if a.object == name:
+                return a.outcome != "cleared" and _same_world(after, poses)
+        return False
+
+    def order(self, poses: dict) -> list[str]:
+        """The objects in bin1 still worth a try (module docstring), best first."""
+        ranked = []
+        self.unseen = {n for n in self.objects if n not in poses}
+        for name in self.objects:
+            X = poses.get(name)
+            if X is None or where(self.bins, X) != SOURCE_BIN:
+                continue
+            if self.failures(name) >= MAX_ATTEMPTS or self.blocked(name, poses):
+                continue
+            model = self.robot.objects[name]
+            graspable = bool(down_grasp_candidates(model, X, opening=ik.WSG_OPENING))
+            top = X.translation()[2] + object_extent(model, X.rotation(), Z_W) / 2
+            ranked.append((not graspable, -round(float(top), 3), name))
+        return [r[-1] for r in sorted(ranked)]
+
+    def start(self, attempt: Attempt):
+        self.current = attempt
+        self.attempts.append(attempt)
+        self.poses_after.append({})
+
+    def finish(self, outcome: str, reason: str, t: float, poses: dict):
+        a = self.current
+        a.outcome, a.reason, a.t_end = outcome, reason, t
+        self.poses_after[-1] = dict(poses)
+        self.current = None
+        logger.info("attempt on %s at t = %.1f-%.1f s: %s%s", a.object, a.t_start, t, outcome,
+                    f" ({reason})" if reason else "")
+
+
+# --- Behaviours -----------------------------------------------------------------------------------
+
+
+class WaitUntilSettled(_Behaviour):
+    """RUNNING until the pose bundle has poses and none of them has moved more than SETTLE_MOTION
+    from one tick to the next for SETTLE_WINDOW s (the objects were dropped into the bin; the
+    window is longer than the full stack's perception period, between whose samples the poses
+    do not change), then SUCCESS; SUCCESS anyway after SETTLE_LIMIT s."""
+
+    def __init__(self, name: str = "WaitUntilSettled"):
+        super().__init__(name)
+        self._last, self._moved_at = None, 0.0
+
+    def initialise(self):
+        self._last, self._moved_at = None, float(self.read("time"))
+
+    def _update(self) -> Status:
+        poses, t = self.read("poses"), float(self.read("time"))
+        last = self._last
+        if last is None or set(last) != set(poses) or any(
+                np.linalg.norm(X.translation() - last[n].translation()) > SETTLE_MOTION[0]
+                or (X.rotation().inverse() @ last[n].rotation()).ToAngleAxis().angle()
+                > SETTLE_MOTION[1] for n, X in poses.items()):
+            self._moved_at = t
+        self._last = dict(poses)
+        if (poses and t - self._moved_at >= SETTLE_WINDOW - 1e-9) or t >= SETTLE_LIMIT:
+            self.feedback_message = f"settled at t = {t:.1f} s"
+            return Status.SUCCESS
+        self.feedback_message = ("the objects are still moving" if poses else
+                                 "no poses yet")
+        return Status.RUNNING
+
+
+class Bin1Done(_Condition):
+    """SUCCESS when no attempt runs, the gripper is empty and no object in bin1 is worth a try."""
+
+    def __init__(self, ledger: ClutterLedger, name: str = "Bin1Done?"):
+        super().__init__(name)
+        self.ledger = ledger
+
+    def check(self):
+        if self.ledger.current is not None:
+            return False, f"moving {self.ledger.current.object}"
+        if self.read("holding") is not None:
+            return False, f"holding {self.read('holding')}"
+        left = self.ledger.order(self.read("poses"))
+        return not left, f"left to try: {left}" if left else "nothing left to try"
+
+
+class ChooseNext(_Behaviour):
+    """Writes the next object to move (ClutterLedger.order) to the blackboard's
+    `clutter_target`: SUCCESS; FAILURE (and None) when nothing is left."""
+
+    def __init__(self, ledger: ClutterLedger, name: str = "ChooseNext"):
+        super().__init__(name)
+        self.ledger = ledger
+        self.blackboard.register_key(TARGET_KEY, access=Access.WRITE)
+
+    def _update(self) -> Status:
+        order = self.ledger.order(self.read("poses"))
+        target = order[0] if order else None
+        setattr(self.blackboard, TARGET_KEY, target)
+        if target is None:
+            self.feedback_message = "nothing left to try"
+            return Status.FAILURE
+        self.feedback_message = f"next: {target} (then {order[1:]})"
+        return Status.SUCCESS
+
+
+class IsTarget(_Condition):
+    """SUCCESS while `object` is the blackboard's `clutter_target`."""
+
+    def __init__(self, object: str, name: str | None = None):
+        super().__init__(name or f"IsTarget({object})?")
+        self.object = object
+        self.blackboard.register_key(TARGET_KEY, access=Access.READ)
+
+    def check(self):
+        target = self.blackboard.get(TARGET_KEY) if self.blackboard.exists(TARGET_KEY) else None
+        return target == self.object, f"the target is {target}"
+
+
+class Recover(_Action):
+    """Leaves the gripper open, empty and clear for the next pick: if it is nearer than
+    RECOVER_CLEARANCE to anything or holds something, straight up until G is RECOVER_HEIGHT
+    above the highest bin rim (IK without clearance: it starts in contact); then, if the
+    fingers are not open, opens them (a held object drops). SUCCESS at once when all is well;
+    a lift that IK cannot do is skipped (logged), so that the task goes on."""
+
+    def __init__(self, robot_model: RobotModel, ledger: ClutterLedger, name: str = "Recover"):
+        super().__init__(robot_model, name)
+        self.rim_z = max(v.rim_z for v in ledger.bins.values())
+
+    def start(self) -> Status:
+        q = self.q()
+        self.sync_world()
+        X_WG = self.robot.X_WG(q)
+        z_goal = self.rim_z + RECOVER_HEIGHT
+        near = self.robot.clearance(q).robot < RECOVER_CLEARANCE
+        if (near or self.read("holding") is not None) and X_WG.translation()[2] < z_goal:
+            X_up = RigidTransform(X_WG.rotation(), X_WG.translation() + [
+                0.0, 0.0, z_goal - X_WG.translation()[2]])
+            line = self.line_knots(q, X_WG, X_up, None, None)
+            if isinstance(line, tuple):
+                return self.issue("lift", self.robot.joint_plan(*line))
+            logger.warning("%s: cannot lift the gripper out: %s", self.name, line.message)
+        return self._open_or_done()
+
+    def _open_or_done(self) -> Status:
+        if float(self.read("wsg_width")) < WSG_OPEN - 0.01 or self.read("holding") is not None:
+            return self.hold("open", WSG_OPEN)
+        self.feedback_message = "clear"
+        return Status.SUCCESS
+
+    def next_stage(self, stage) -> Status:
+        if stage.name == "lift":
+            return self._open_or_done()
+        self.stage = None
+        self.feedback_message = "clear"
+        return Status.SUCCESS
+
+
+class ClutterPick(Pick):
+    """Pick (grasp="down") for an object in clutter, where the objects lie close to each other
+    and to the bin's walls:
+
+    - grasps from above (down_grasp_candidates, leaning by PICK_TILTS_DEG), the fingers opened
+      only OPENING_MARGIN wider than the object each side;
+    - each grasp screened by IK without clearance at the grasp and at the pre-grasp above it
+      (the far side of a bin is at the edge of the arm's reach, and the pre-grasp is higher
+      still), then tried in order, those with CLUTTER_MIN_DISTANCE of room first;
+    - planned as Pick plans (approach, insert, close, lift) but from the screened
+      configurations, with CLUTTER_MIN_DISTANCE instead of Pick's 1 cm at every IK knot (the
+      paths are still checked for PATH_CLEARANCE), and lifted until the object's lowest point
+      is at `lift_to` (m, in W: clear above the bins' rims), or where that is out of reach by
+      LIFT_HEIGHT."""
+
+    def __init__(self, robot_model: RobotModel, object: str, *, lift_to: float | None = None,
+                 **options):
+        options.setdefault("opening", ik.WSG_OPENING)
+        options.setdefault("max_grasps", PICK_MAX_GRASPS)
+        super().__init__(robot_model, object, grasp="down", **options)
+        self.max_opening = self.opening
+        self.lift_to = lift_to
+        self._seeds = {}
+
+    def opening_for(self, X_WG: RigidTransform, X_WO: RigidTransform) -> float:
+        """How far to open the fingers for grasp X_WG of the object at X_WO."""
+        width = object_extent(self.model, X_WO.rotation(), X_WG.rotation().col(0))
+        return float(min(self.max_opening, width + 2 * OPENING_MARGIN))
+
+    def candidates(self, X_WO: RigidTransform, q):
+        robot = self.robot
+        scored, self._seeds, closings = [], {}, {}
+        for i, (X, label) in enumerate(down_grasp_candidates(
+                self.model, X_WO, opening=self.max_opening, tilts_deg=PICK_TILTS_DEG,
+                shifts=PICK_SHIFTS)):
+            # The first few closings of each tilt (a closing, its shifts and turns count as
+            # one).
+            tilt = label.split(",")[1]
+            key = (tilt, label.split(" closing at ")[1].split(" deg")[0])
+            closings.setdefault(tilt, set()).add(key)
+            if len(closings[tilt]) > PICK_CLOSINGS:
+                continue
+            robot.set_fingers(self.opening_for(X, X_WO))
+            grasp = ik.SolveGraspIK(robot.plant, X, q, plant_context=robot.context,
+                                    ignore_object=self.object, min_distance=None)
+            if not grasp.success:
+                yield None, label, f"grasp: {grasp.message}"
+                continue
+            # The gripper's pose is the grasp's: if the gripper itself is in something there,
+            # no arm configuration can help.
+            room = robot.clearance(grasp.q, ignore=(self.object,))
+            if room.robot < CLUTTER_MIN_DISTANCE and room.robot_pair.startswith("wsg::"):
+                yield None, label, (f"grasp: the gripper would be {1000 * room.robot:.1f} mm "
+                                    f"from a collision ({room.robot_pair})")
+                continue
+            pre = ik.SolveGraspIK(robot.plant, ik.lift_pose(X, PREGRASP_DISTANCE), grasp.q,
+                                  plant_context=robot.context, min_distance=None)
+            if not pre.success:
+                yield None, label, f"pre-grasp: {pre.message}"
+                continue
+            above = robot.clearance(pre.q)
+            if above.robot < CLUTTER_MIN_DISTANCE and above.robot_pair.startswith("wsg::"):
+                yield None, label, (f"pre-grasp: the gripper would be {1000 * above.robot:.1f} "
+                                    f"mm from a collision ({above.robot_pair})")
+                continue
+            self._seeds[_key(X)] = (grasp.q, pre.q)
+            scored.append((min(room.robot, above.robot) < CLUTTER_MIN_DISTANCE, i, X, label))
+        for *_, X, label in sorted(scored, key=lambda s: s[:2]):
+            yield X, label, ""
+
+    def _plan_grasp(self, q, X_WG: RigidTransform, X_WO: RigidTransform):
+        robot, name = self.robot, self.object
+        # Pick opens the fingers to `self.opening` on the approach: this grasp's.
+        self.opening = self.opening_for(X_WG, X_WO)
+        robot.set_fingers(self.opening)
+        q_grasp, q_pre = self._seeds.get(_key(X_WG), (q, q))
+        X_pre = ik.lift_pose(X_WG, PREGRASP_DISTANCE)
+        pre = robot.solve_ik(X_pre, q_pre, min_distance=CLUTTER_MIN_DISTANCE)
+        if not pre.success:
+            return f"pre-grasp: {pre.message}"
+        approach, why = self.path_to(pre.q)
+        if approach is None:
+            return f"approach: {why}"
+        line = self.line_knots(pre.q, X_pre, X_WG, name, CLUTTER_MIN_DISTANCE)
+        if isinstance(line, ik.IkResult):
+            return f"grasp: {line.message}"
+        knots, lengths = line
+        insert = robot.joint_plan(knots, lengths)
+        why = robot.check_plan(insert, ignore=(name,))
+        if why:
+            return f"insert: {why}"
+        # Up until the object clears the rims, or (a tall object, out of reach up there) by
+        # LIFT_HEIGHT, and the transit takes it over the rim.
+        heights = [LIFT_HEIGHT]
+        if self.lift_to is not None:
+            bottom = X_WO.translation()[2] - object_extent(self.model, X_WO.rotation(), Z_W) / 2
+            if self.lift_to - bottom > LIFT_HEIGHT:
+                heights.insert(0, self.lift_to - bottom)
+        X_GO = X_WG.inverse() @ X_WO
+        robot.set_fingers(object_extent(self.model, X_WO.rotation(), X_WG.rotation().col(0)))
+        why = ""
+        try:
+            for height in heights:
+                line = self.line_knots(knots[-1], X_WG, ik.lift_pose(X_WG, height), name,
+                                       CLUTTER_MIN_DISTANCE)
+                if isinstance(line, ik.IkResult):
+                    why = why or line.message
+                    continue
+                lift = robot.joint_plan(*line)
+                problem = robot.check_plan(lift, held=(name, X_GO))
+                if not problem:
+                    return {"approach": approach, "insert": insert, "lift": lift}
+                why = why or problem
+        finally:
+            robot.set_object_pose(name, X_WO)
+            robot.set_fingers(self.opening)
+        return f"lift: {why}"
+
+
+def _key(X: RigidTransform) -> tuple:
+    return tuple(np.round(X.GetAsMatrix34().reshape(-1), 9))
+
+
+class BinPlace(Place):
+    """Place into a bin: as Place, but at each spot the gripper may also turn about the
+    vertical (PLACE_TURNS_DEG, in order) with the object in it (a grasp from above leans away
+    from the robot at bin1, which is the wrong way at bin2; in a bin the object's yaw does not
+    matter); and when the bin's floor has no free spot left, onto the pile, where it is lowest
+    (its top under the object's footprint, PILE_CLEARANCE above it)."""
+
+    def spots(self, X_WO: RigidTransform) -> list[np.ndarray]:
+        spots = super().spots(X_WO)
+        if spots:
+            return spots
+        s = self.surface
+        radius = footprint_radius(self.model, X_WO)
+        margin = radius + 0.01    # inside the walls
+        out = []
+        for x in np.arange(-s.half_x + margin, s.half_x - margin + 1e-9, PILE_STEP):
+            for y in np.arange(-s.half_y + margin, s.half_y - margin + 1e-9, PILE_STEP):
+                p_W = s.X_WS @ np.array([x, y, 0.0])
+                height = self._pile_top(p_W[:2], radius) - s.z
+                out.append((round(height, 2), round(abs(np.linalg.norm(p_W[:2]) - 0.5), 2),
+                            p_W[:2]))
+        out.sort(key=lambda o: o[:2])
+        return [o[2] for o in out]
+
+    def _pile_top(self, p_xy, radius: float) -> float:
+        """The highest top (z in W) of the other objects in the bin that a circle of `radius`
+        at p_xy overlaps; the floor's if none."""
+        s, top = self.surface, self.surface.z
+        for name, X in self.read("poses").items():
+            if name == self.object or name not in self.robot.objects:
+                continue
+            model = self.robot.objects[name]
+            p = X.translation()
+            if s.contains_xy(p, margin=-0.1) and np.linalg.norm(p[:2] - p_xy) < (
+                    radius + footprint_radius(model, X)):
+                top = max(top, p[2] + object_extent(model, X.rotation(), Z_W) / 2)
+        return float(top)
+
+    def _plan_spot(self, q, X_WG, X_GO, X_WO, p_xy):
+        surface = self.surface
+        top = self._pile_top(p_xy, footprint_radius(self.model, X_WO))
+        if top > surface.z + 1e-6:
+            # Place puts the object down on its surface: here, the pile's top.
+            raised = surface.X_WS.translation() + [0.0, 0.0, top + PILE_CLEARANCE - surface.z]
+            self.surface = dataclasses.replace(
+                surface, X_WS=RigidTransform(surface.X_WS.rotation(), raised))
+        first = None
+        try:
+            for turn in PLACE_TURNS_DEG:
+                R_WG = RotationMatrix.MakeZRotation(np.radians(turn)) @ X_WG.rotation()
+                plans = super()._plan_spot(q, RigidTransform(R_WG, X_WG.translation()), X_GO,
+                                           X_WO, p_xy)
+                if not isinstance(plans, str):
+                    return plans
+                first = first or plans
+        finally:
+            self.surface = surface
+        return f"{first} (and {len(PLACE_TURNS_DEG) - 1} turns of the gripper)"
+
+
+def _failure_reason(behaviour: py_trees.behaviour.Behaviour) -> str:
+    """The reason of the failed action in `behaviour`'s subtree (the deepest one that has it)."""
+    reasons = [b.failure_reason for b in behaviour.iterate()
+               if b.status == Status.FAILURE and getattr(b, "failure_reason", "")]
+    return reasons[-1] if reasons else "failed without a reason"
+
+
+class RecordAttempt(py_trees.decorators.Decorator):
+    """Runs one attempt on `object` (its child: Pick, then Place) and records it in the ledger:
+    "cleared" on SUCCESS, and on FAILURE its cause (failure_cause of the failing action's
+    reason; a Place that ends with the object in bin2, on top of another, is "cleared"). It
+    returns SUCCESS either way, so that the tree goes on to the next object; an attempt still
+    running after `timeout` s is stopped (the arm holds still) and recorded as
+    "attempt_timeout"."""
+
+    def __init__(self, child, object: str, ledger: ClutterLedger, timeout: float = ATTEMPT_TIMEOUT,
+                 name: str | None = None):
+        super().__init__(name or f"RecordAttempt({object})", child)
+        self.object, self.ledger, self.timeout = object, ledger, float(timeout)
+        self.blackboard = self.attach_blackboard_client(name=self.name)
+        for key in ("poses", "time", "holding"):
+            self.blackboard.register_key(key, access=Access.READ)
+        self.blackboard.register_key("plan", access=Access.WRITE)
+
+    def initialise(self):
+        self.ledger.start(Attempt(self.object, float(self.blackboard.time)))
+
+    def update(self) -> Status:
+        t, poses = float(self.blackboard.time), self.blackboard.poses
+        attempt = self.ledger.current
+        status = self.decorated.status
+        pick = next((b for b in self.decorated.iterate() if isinstance(b, Pick)), None)
+        if pick is not None and pick.chosen is not None:
+            attempt.grasp = pick.chosen[0]
+        if status == Status.RUNNING:
+            if t - attempt.t_start <= self.timeout:
+                return Status.RUNNING
+            self.blackboard.plan = None   # stop where it is; the child is stopped on return
+            self.ledger.finish("attempt_timeout", f"not done after {self.timeout:.0f} s", t,
+                               poses)
+            return Status.SUCCESS
+        if status == Status.SUCCESS:
+            self.ledger.finish("cleared", "", t, poses)
+            return Status.SUCCESS
+        reason = _failure_reason(self.decorated).removeprefix("(unchanged) ")
+        cause = failure_cause(reason)
+        if where(self.ledger.bins, poses.get(self.object)) == TARGET_BIN and (
+                self.blackboard.holding != self.object):
+            # Let go of in bin2 all the same (it slipped on the way down, or it lies on
+            # another object and not on the floor, as Place wants).
+            cause, reason = "cleared", f"in {TARGET_BIN}, though: {reason}"
+        self.ledger.finish(cause, reason, t, poses)
+        return Status.SUCCESS
+
+
+def MakeClutterTree(robot_model: RobotModel, ledger: ClutterLedger | None = None,
+                    objects=None) -> py_trees.behaviour.Behaviour:
+    """The clutter-clearing tree (module docstring; run once: a OneShot decorator at the root)
+    for `objects` (default: every manipuland), sharing `ledger` (default: a new one, reachable
+    as `root.ledger`)."""
+    objects = [robot_model.resolve_object(o) for o in (
+        robot_model.objects if objects is None else objects)]
+    if ledger is None:
+        ledger = ClutterLedger(robot_model, objects)
+    rim_z = max(v.rim_z for v in ledger.bins.values())
+    branches = []
+    for o in objects:
+        attempt = py_trees.composites.Sequence(f"Move {o}", memory=True, children=[
+            ClutterPick(robot_model, o, lift_to=rim_z + LIFT_CLEARANCE),
+            BinPlace(robot_model, o, TARGET_BIN)])
+        branches.append(py_trees.composites.Sequence(f"If {o}", memory=True, children=[
+            IsTarget(o), RecordAttempt(attempt, o, ledger)]))
+    move_one = py_trees.composites.Sequence("Move one object", memory=True, children=[
+        Recover(robot_model, ledger), ChooseNext(ledger),
+        py_trees.composites.Selector("The chosen one", memory=True, children=branches)])
+    keep_going = py_trees.decorators.FailureIsRunning(
+        name="Keep going", child=py_trees.decorators.SuccessIsRunning(
+            name="Next", child=move_one))
+    task = py_trees.composites.Sequence("Clear bin1", memory=True, children=[
+        WaitUntilSettled(),
+        py_trees.composites.Selector("Until bin1 is done", memory=False, children=[
+            Bin1Done(ledger), keep_going]),
+        MoveHome(robot_model),
+    ])
+    # Once: when it is over it stays over (ticked again, the task would start afresh).
+    root = py_trees.decorators.OneShot(
+        name="Once", child=task, policy=py_trees.common.OneShotPolicy.ON_COMPLETION)
+    root.ledger = ledger
+    return root
+
+
+# --- The task run ---------------------------------------------------------------------------------
+
+
+@dataclasses.dataclass
+class ClutterResult:
+    """What one run of run_clutter_clearing saw.
+
+    `cleared_objects`: the objects in bin2 at the end (the simulator's poses); `locations`:
+    where each object is then ("bin1", "bin2", "elsewhere"). `finished`: the tree ended (SUCCESS,
+    or FAILURE of its last MoveHome) before `max_time`; `task_time` (s, simulated) is when it
+    did, else max_time. `failures`: the failed attempts by cause (FAILURE_CAUSES; an attempt
+    running at max_time counts as "timeout"); `uncleared`: each object not in bin2 at the end
+    and why (its last attempt's cause; "timeout" if time ran out before it was done;
+    "knocked_out" if it left bin1 without an attempt of its own). `pose_errors` (perception
+    other than ground truth): each object's pose error (manipulation.perception.pose_error,
+    ADD-S) at the start of its first attempt. `wall_time` (s) is the only number that is not
+    the same on every run of the same seed."""
+
+    seed: int
+    perception: str
+    objects: tuple
+    cleared_objects: list
+    locations: dict
+    finished: bool
+    task_time: float
+    failures: dict
+    uncleared: dict
+    attempts: list
+    wall_time: float
+    pose_errors: dict | None
+    message: str
+    tree: str = ""
+
+    @property
+    def num_objects(self) -> int:
+        return len(self.objects)
+
+    @property
+    def cleared(self) -> int:
+        return len(self.cleared_objects)
+
+    @property
+    def cleared_fraction(self) -> float:
+        return self.cleared / self.num_objects if self.objects else 0.0
+
+    def numbers(self) -> dict:
+        """Every deterministic result, as plain data (no wall time, no tree text)."""
+        return {
+            "seed": self.seed, "perception": self.perception, "objects": list(self.objects),
+            "cleared": self.cleared, "cleared_objects": list(self.cleared_objects),
+            "locations": dict(self.locations), "finished": self.finished,
+            "task_time": round(self.task_time, 6), "failures": dict(self.failures),
+            "uncleared": dict(self.uncleared),
+            "attempts": [dataclasses.asdict(a) for a in self.attempts],
+            "pose_errors": self.pose_errors,
+        }
+
+
+def clutter_scenario(seed: int = 0, *, cameras=()):
+    """The shipped clutter_bins scenario (thesis fig. 3-4) with `seed` (the objects' drop
+    poses), without cameras by default (`cameras=None` keeps the setup's three)."""
+    from manipulation.station import LoadScenario
+
+    scenario = LoadScenario(filename="clutter_bins")
+    scenario = dataclasses.replace(scenario, seed=int(seed))
+    if cameras is not None:
+        scenario.cameras = list(cameras)
+    return scenario
+
+
+def _check_arguments(seed, perception, max_time):
+    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
+        raise ValueError(f"seed must be a non-negative integer, got {seed!r}")
+    if perception not in PERCEPTIONS:
+        raise ValueError(f"perception must be one of {list(PERCEPTIONS)}, got {perception!r}")
+    if not (isinstance(max_time, (int, float)) and np.isfinite(max_time) and max_time > 0):
+        raise ValueError(f"max_time must be a positive number of seconds, got {max_time!r}")
+
+
+def _build(scenario, perception, make_root, meshcat, tick_period):
+    """(diagram, station, behavior tree System) of the task's diagram for `perception`."""
+    if perception == "ground_truth":
+        from manipulation.integration.ground_truth import BuildGroundTruthPlanningDiagram
+
+        built = BuildGroundTruthPlanningDiagram(scenario, make_root, meshcat, tick_period)
+    else:
+        try:
+            from manipulation.integration.full_stack import BuildFullStackDiagram
+        except ImportError as error:
+            raise NotImplementedError(
+                "perception='full' needs manipulation.integration.full_stack."
+                f"BuildFullStackDiagram (the full stack of thesis fig. 6-1): {error}") from None
+        built = BuildFullStackDiagram(scenario, make_root, meshcat, tick_period=tick_period)
+    return built.diagram, built.station, built.behavior_tree
+
+
+def run_clutter_clearing(seed: int = 0, *, perception: str = "ground_truth",
+                         max_time: float = MAX_TIME, meshcat=None, tick_period: float = 0.1,
+                         check_period: float = 0.1) -> ClutterResult:
+    """Runs the clutter-clearing tree (MakeClutterTree) on the clutter_bins scenario dropped
+    with `seed`, until the tree ends (then SETTLE_TIME more) or `max_time` s of simulated time.
+
+    `perception`: "ground_truth" (the simulator's poses, thesis fig. 6-3,
+    BuildGroundTruthPlanningDiagram) or "full" (cameras, pose estimator, refinement and tracker,
+    fig. 6-1, BuildFullStackDiagram). With `meshcat`, the run is drawn and recorded there (in
+    real time). Every `check_period` the runner looks at the tree's status and, with
+    perception, at the pose errors of a newly started attempt."""
+    _check_arguments(seed, perception, max_time)
+    ground_truth = perception == "ground_truth"
+    scenario = clutter_scenario(seed, cameras=() if ground_truth else None)
+    made = {}
+
+    def make_root(robot_model):
+        made["root"] = MakeClutterTree(robot_model)
+        return made["root"]
+
+    diagram, station, tree = _build(scenario, perception, make_root, meshcat, tick_period)
+    ledger = made["root"].ledger
+    simulator = Simulator(diagram)
+    root_context = simulator.get_context()
+    tree_context = tree.GetMyContextFromRoot(root_context)
+    plant = station.plant()
+    plant_context = plant.GetMyContextFromRoot(root_context)
+    bodies = {n: ledger.robot._bodies[n] for n in ledger.objects}
+
+    def truth():
+        return {n: plant.EvalBodyPoseInWorld(plant_context, b) for n, b in bodies.items()}
+
+    if meshcat is not None:
+        simulator.set_target_realtime_rate(1.0)
+        meshcat.StartRecording()
+    start = time.perf_counter()
+    simulator.Initialize()
+    errors, seen = ({} if not ground_truth else None), 0
+    status, t_end, t = 1, None, 0.0
+    while t < max_time - 1e-9:
+        t = min(t + check_period, max_time)
+        simulator.AdvanceTo(t)
+        if errors is not None and len(ledger.attempts) > seen:
+            from manipulation.integration.full_stack import pose_errors
+
+            estimated = tree.GetInputPort("pose_bundle").Eval(tree_context)
+            for a in ledger.attempts[seen:]:
+                if a.object not in errors and a.object in estimated:
+                    errors[a.object] = pose_errors({a.object: estimated[a.object]},
+                                                   {a.object: truth()[a.object]})[a.object]
+            seen = len(ledger.attempts)
+        if t_end is None:
+            status = int(tree.GetOutputPort("status").Eval(tree_context)[0])
+            if status in (SUCCESS, FAILURE):
+                t_end = t
+        if t_end is not None and t >= t_end + SETTLE_TIME:
+            break
+    wall = time.perf_counter() - start
+    if meshcat is not None:
+        meshcat.StopRecording()
+        meshcat.PublishRecording()
+    return _result(seed, perception, ledger, truth(), t_end, max_time, status, wall, errors,
+                   tree.tree_string())
+
+
+def _result(seed, perception, ledger, poses, t_end, max_time, status, wall, errors, tree_text):
+    locations = {n: where(ledger.bins, poses[n]) for n in ledger.objects}
+    cleared = [n for n in ledger.objects if locations[n] == TARGET_BIN]
+    failures = {}
+    for a in ledger.attempts:
+        outcome = "timeout" if a.outcome == "running" else a.outcome
+        if outcome != "cleared":
+            failures[outcome] = failures.get(outcome, 0) + 1
+    uncleared = {}
+    for n in ledger.objects:
+        if n in cleared:
+            continue
+        mine = [a for a in ledger.attempts if a.object == n]
+        if mine and mine[-1].outcome == "running":
+            uncleared[n] = "timeout"
+        elif mine and mine[-1].outcome == "cleared":
+            uncleared[n] = "knocked_out"      # it was put in bin2 and left it
+        elif locations[n] != SOURCE_BIN and not (mine and locations[n] == "elsewhere" and
+                                                 mine[-1].outcome != "cleared"):
+            uncleared[n] = "knocked_out"
+        elif t_end is None and (not mine or ledger.failures(n) < MAX_ATTEMPTS):
+            uncleared[n] = "timeout"
+        elif not mine and n in ledger.unseen:
+            uncleared[n] = "not_perceived"
+        else:
+            uncleared[n] = mine[-1].outcome if mine else "other"
+    finished = t_end is not None
+    text = f"{len(cleared)} of {len(ledger.objects)} objects in {TARGET_BIN}"
+    if finished:
+        text += f"; the tree {'ended' if status == SUCCESS else 'failed'} at t = {t_end:.1f} s"
+    else:
+        text += f"; not done after {max_time:.0f} s"
+    if uncleared:
+        text += "; not cleared: " + ", ".join(f"{n} ({c})" for n, c in uncleared.items())
+    return ClutterResult(int(seed), perception, tuple(ledger.objects), cleared, locations,
+                         finished, float(t_end if finished else max_time), failures, uncleared,
+                         [dataclasses.replace(a) for a in ledger.attempts], wall, errors, text,
+                         tree_text)
+
+
+__all__ = ["ATTEMPT_TIMEOUT", "Attempt", "Bin1Done", "BinPlace", "BinVolume", "ChooseNext",
+           "ClutterLedger", "ClutterPick", "ClutterResult", "FAILURE_CAUSES", "IsTarget",
+           "MAX_ATTEMPTS", "MAX_TIME", "MakeClutterTree", "PERCEPTIONS", "RecordAttempt", "Recover",
+           "WaitUntilSettled", "bin_volumes", "clutter_scenario", "failure_cause",
+           "run_clutter_clearing", "where"]

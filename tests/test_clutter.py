@@ -1,0 +1,220 @@
+"""Clutter clearing (thesis 6.2.1, fig. 3-4) and its benchmark: the tree's shape, grasps from
+above, a run on ground-truth poses (seed 0), the benchmark's numbers reproduced exactly with 2
+pool workers, 1 pool worker and a Dask LocalCluster of 2 worker processes, the files it writes,
+and clear errors for bad options. Real simulation throughout; the runs are cut short
+(max_time) to keep the file within a few minutes."""
+
+import json
+
+import numpy as np
+import py_trees
+import pytest
+from pydrake.math import RigidTransform, RollPitchYaw
+
+from manipulation.integration import benchmark
+from manipulation.integration.clutter import (
+    FAILURE_CAUSES,
+    PERCEPTIONS,
+    BinPlace,
+    ClutterPick,
+    IsTarget,
+    RecordAttempt,
+    bin_volumes,
+    clutter_scenario,
+    failure_cause,
+    run_clutter_clearing,
+    where,
+)
+from manipulation.planning.behaviors import RobotModel, down_grasp_candidates, object_extent
+
+RUN_TIME = 30.0     # s simulated, seed 0 in this process: the drop and the first objects
+SWEEP_TIME = 8.0    # s simulated per benchmark run: the drop and the first attempts
+SWEEP_SEEDS = [0, 1]
+
+
+@pytest.fixture(scope="module")
+def robot():
+    return RobotModel(clutter_scenario(0))
+
+
+def test_the_tree_has_one_attempt_per_object(robot):
+    from manipulation.integration.clutter import MakeClutterTree
+
+    root = MakeClutterTree(robot)
+    ids = [b.id for b in root.iterate()]
+    assert len(ids) == len(set(ids))     # one parent per behaviour
+    targets = [b.object for b in root.iterate() if isinstance(b, IsTarget)]
+    assert sorted(targets) == sorted(robot.objects)
+    records = [b for b in root.iterate() if isinstance(b, RecordAttempt)]
+    assert len(records) == len(robot.objects)
+    for r in records:
+        pick, place = r.decorated.children
+        assert isinstance(pick, ClutterPick) and pick.object == r.object and pick.grasp == "down"
+        assert isinstance(place, BinPlace) and place.surface.name == "bin2"
+    text = py_trees.display.unicode_tree(root)
+    for name in ("WaitUntilSettled", "Bin1Done?", "Recover", "ChooseNext", "MoveHome"):
+        assert name in text
+
+
+def test_failure_causes_come_from_the_actions_reasons():
+    assert failure_cause("no grasp fits 003_cracker_box (003_cracker_box)") == "no_grasp"
+    assert failure_cause("no feasible grasp of x (3 planned, 1 out of the arm's reach)") == \
+        "ik_infeasible"
+    assert failure_cause("x is not held after closing: the fingers are 1.0 mm apart") == \
+        "grasp_missed"
+    assert failure_cause("x slipped out of the gripper during the lift") == "slipped"
+    assert failure_cause("x left the gripper during 'transit'") == "dropped_in_transit"
+    assert failure_cause("x is not on bin2 after the release (it is on None)") == \
+        "placed_outside_bin2"
+    assert failure_cause("no reachable spot on bin2: ...") == "place_infeasible"
+    assert failure_cause("stage 'insert' did not finish: 5.1 s after it was issued") == \
+        "stage_timeout"
+    assert failure_cause("something new") == "other"
+    assert set(c for _, c in __import__("manipulation.integration.clutter", fromlist=["_"])
+               ._REASONS) <= set(FAILURE_CAUSES)
+
+
+def test_grasps_from_above_fit_the_object_at_its_orientation():
+    # A cracker box lying flat is 158 x 210 mm across: nothing fits between the fingers.
+    flat = RigidTransform(RollPitchYaw(0, 0, 0.3), [0.0, -0.6, 0.12])
+    assert down_grasp_candidates("003_cracker_box", flat, opening=0.11) == []
+    # A soup can lying tilted: the first grasps are straight down, across its axis (66 mm).
+    X_WO = RigidTransform(RollPitchYaw(np.radians(80), 0.2, 0.5), [-0.1, -0.6, 0.13])
+    candidates = down_grasp_candidates("005_tomato_soup_can", X_WO, opening=0.11)
+    assert candidates
+    X_WG, label = candidates[0]
+    assert np.allclose(X_WG.rotation().col(1), [0, 0, -1], atol=1e-9)   # approach down
+    assert abs(X_WG.rotation().col(0)[2]) < 1e-9                       # fingers close level
+    width = object_extent("005_tomato_soup_can", X_WO.rotation(), X_WG.rotation().col(0))
+    assert width == pytest.approx(0.066, abs=0.01) and "tilt 0" in label
+    for X, _ in candidates:
+        assert object_extent("005_tomato_soup_can", X_WO.rotation(),
+                             X.rotation().col(0)) <= 0.11 - 2 * 0.005 + 1e-9
+
+
+def test_pick_takes_grasps_from_above_and_a_wider_opening(robot):
+    from manipulation.planning.behaviors import Pick
+
+    pick = Pick(robot, "005_tomato_soup_can", grasp="down", opening=0.11)
+    assert pick.grasp == "down" and pick.opening == 0.11
+    assert Pick(robot, "005_tomato_soup_can").opening == 0.100   # as before: WSG_OPEN
+    with pytest.raises(ValueError, match="'side', 'top', 'any' or 'down'"):
+        Pick(robot, "005_tomato_soup_can", grasp="sideways")
+    with pytest.raises(ValueError, match="opening must be in"):
+        Pick(robot, "005_tomato_soup_can", opening=0.2)
+    clutter = ClutterPick(robot, "005_tomato_soup_can")
+    X_WO = RigidTransform(RollPitchYaw(np.radians(90), 0, 0), [-0.1, -0.6, 0.123])
+    X_WG, _ = down_grasp_candidates("005_tomato_soup_can", X_WO, opening=0.11)[0]
+    # Open only a little wider than the can (66 mm), not the full stroke.
+    assert clutter.opening_for(X_WG, X_WO) == pytest.approx(0.066 + 2 * 0.008, abs=1e-3)
+
+
+def test_bins_contain_what_lies_in_them(robot):
+    bins = bin_volumes(robot)
+    assert bins["bin1"].rim_z == pytest.approx(0.285, abs=1e-6)
+    assert where(bins, RigidTransform([-0.145, -0.63, 0.12])) == "bin1"
+    assert where(bins, RigidTransform([0.5, -0.1, 0.2])) == "bin2"
+    assert where(bins, RigidTransform([0.3, 0.4, 0.0])) == "elsewhere"
+    assert where(bins, None) == "elsewhere"
+
+
+@pytest.fixture(scope="module")
+def seed0():
+    return run_clutter_clearing(0, max_time=RUN_TIME)
+
+
+def test_clutter_clearing_on_ground_truth_clears_objects_and_says_why_not(seed0):
+    r = seed0
+    print(f"\nclutter seed 0: {r.message}; failed attempts {r.failures}; simulated "
+          f"{r.task_time:.1f} s in {r.wall_time:.1f} s wall")
+    assert r.perception == "ground_truth" and r.pose_errors is None
+    assert r.num_objects == 6 and r.cleared >= 1
+    assert set(r.cleared_objects) <= set(r.objects)
+    assert all(r.locations[o] == "bin2" for o in r.cleared_objects)
+    # Every object not cleared has a cause, every failed attempt too.
+    assert set(r.uncleared) == set(r.objects) - set(r.cleared_objects)
+    assert set(r.uncleared.values()) | set(r.failures) <= set(FAILURE_CAUSES) | {"knocked_out"}
+    assert sum(r.failures.values()) == sum(a.outcome not in ("cleared",) for a in r.attempts)
+    assert [a.outcome for a in r.attempts].count("cleared") >= 1
+    for a in r.attempts:
+        assert a.t_end is None or a.t_end >= a.t_start
+
+
+@pytest.fixture(scope="module")
+def sweeps():
+    two = benchmark.run_sweep(SWEEP_SEEDS, workers=2, max_time=SWEEP_TIME, progress=False)
+    one = benchmark.run_sweep(SWEEP_SEEDS, workers=1, max_time=SWEEP_TIME, progress=False)
+    return one, two
+
+
+def test_the_benchmark_numbers_are_reproduced_exactly_with_1_and_2_workers(sweeps):
+    one, two = sweeps
+    assert [r["seed"] for r in two.records] == SWEEP_SEEDS
+    assert all(r["error"] is None for r in one.records + two.records), one.records
+    assert [benchmark.deterministic(r) for r in one.records] == \
+        [benchmark.deterministic(r) for r in two.records]
+    print(f"\nsweep of {SWEEP_SEEDS}: {one.wall_time:.1f} s with 1 worker, "
+          f"{two.wall_time:.1f} s with 2")
+
+
+def test_the_dask_cluster_gives_the_same_numbers(sweeps):
+    pytest.importorskip("dask.distributed")
+    _, two = sweeps
+    dask = benchmark.run_sweep(SWEEP_SEEDS, workers=2, dask="local", max_time=SWEEP_TIME,
+                               progress=False)
+    assert dask.backend == "dask"
+    assert [benchmark.deterministic(r) for r in dask.records] == \
+        [benchmark.deterministic(r) for r in two.records]
+
+
+def test_the_results_are_written_as_csv_markdown_json_and_a_plot(sweeps, tmp_path):
+    _, two = sweeps
+    paths = benchmark.write_results(two.records, tmp_path, {"seeds": "0-1"})
+    assert {p.name for p in tmp_path.iterdir()} == {"results.csv", "results.md",
+                                                    "results.json", "cleared.png"}
+    rows = paths["csv"].read_text().splitlines()
+    assert rows[0].startswith("seed,perception,num_objects,cleared,cleared_fraction")
+    assert len(rows) == 1 + len(SWEEP_SEEDS)
+    text = paths["markdown"].read_text()
+    assert "## Summary" in text and "mean cleared %" in text and "| 1 | ground_truth |" in text
+    data = json.loads(paths["json"].read_text())
+    assert data["summary"]["ground_truth"]["runs"] == len(SWEEP_SEEDS)
+    assert paths["plot"].read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    # Both variants side by side (the records relabelled: the table, not the runs, is tested).
+    full = [dict(r, perception="full") for r in two.records]
+    assert "side by side" in benchmark.markdown(two.records + full, {})
+
+
+def test_the_command_runs_and_writes_its_files(tmp_path, capsys):
+    assert benchmark.main(["--seeds", "2", "--max-time", "2", "--out", str(tmp_path),
+                           "--no-progress"]) == 0
+    out = capsys.readouterr().out
+    assert "ground_truth: " in out and "results.csv" in out
+    assert (tmp_path / "results.md").exists() and (tmp_path / "cleared.png").exists()
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["--seeds", "3-1"], "runs backwards"),
+    (["--seeds", "a"], "is not a seed"),
+    (["--num-seeds", "0"], "at least 1"),
+    (["--workers", "0"], "positive whole number"),
+    (["--max-time", "-5"], "must be positive"),
+    (["--perception", "lidar"], "invalid choice"),
+    (["--seeds", "0", "--num-seeds", "3"], "not allowed with"),
+    (["--speedup", "--dask"], "without --dask"),
+])
+def test_bad_options_are_clear_errors(argv, message, capsys):
+    with pytest.raises(SystemExit) as exit_:
+        benchmark.main(argv + ["--no-progress"])
+    assert exit_.value.code == 2
+    assert message in capsys.readouterr().err
+
+
+def test_bad_arguments_to_the_runner_are_clear_errors():
+    with pytest.raises(ValueError, match="perception must be one of"):
+        run_clutter_clearing(0, perception="lidar")
+    with pytest.raises(ValueError, match="seed must be a non-negative integer"):
+        run_clutter_clearing(-1)
+    with pytest.raises(ValueError, match="max_time must be a positive"):
+        run_clutter_clearing(0, max_time=0)
+    assert PERCEPTIONS == ("ground_truth", "full")
