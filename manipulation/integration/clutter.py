@@ -327,8 +327,8 @@ class Bin1Done(_Condition):
 
 
 class ChooseNext(_Behaviour):
-    """Writes the next object to move (ClutterLedger.order) to the blackboard's
-    `clutter_target`: SUCCESS; FAILURE (and None) when nothing is left."""
+    """Writes the next object to move (ClutterLedger.order; an object still held, first) to the
+    blackboard's `clutter_target`: SUCCESS; FAILURE (and None) when nothing is left."""
 
     def __init__(self, ledger: ClutterLedger, name: str = "ChooseNext"):
         super().__init__(name)
@@ -337,6 +337,11 @@ class ChooseNext(_Behaviour):
 
     def _update(self) -> Status:
         order = self.ledger.order(self.read("poses"))
+        held = self.read("holding")
+        if held in self.ledger.objects and self.ledger.failures(held) < MAX_ATTEMPTS:
+            # Still in the hand (Recover could not shake it off): it goes first, straight to
+            # its Place (Pick succeeds at once on a held object).
+            order = [held] + [o for o in order if o != held]
         target = order[0] if order else None
         setattr(self.blackboard, TARGET_KEY, target)
         if target is None:

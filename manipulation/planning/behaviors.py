@@ -1187,8 +1187,9 @@ class Pick(_Action):
 
     `grasp`: "side" (side_grasp_candidates: the gripper slightly behind the object, as
     PickDrake; the one kind that can later be put on a shelf), "top" (ik.grasp_candidates:
-    from above first), "any" (side, then top), or "down" (down_grasp_candidates: straight
-    down onto an object at any orientation, as in clutter); see `candidates` for the order.
+    from above first), "any" (side, then top), or "down" (down_grasp_candidates: from above,
+    straight down or leaning, onto an object at any orientation, as in clutter); see
+    `candidates` for the order.
     `surface`, where the object is, is only a name (the PDDL action's second argument).
     `max_grasps` bounds how many grasps are planned in full. `opening` (m) is how far the
     fingers open for the approach (up to the WSG's stroke, ik.WSG_OPENING).
