@@ -54,11 +54,14 @@ Layout:
     inputs/          the seeded inputs (public: the sandbox may read them)
     references/      the reference outputs (secret: hidden from the sandbox)
 
-Adding an exercise (segmentation, icp, plan_runner, place_behaviour, pose_estimator_swap):
-write `solutions/<area>/<name>.ipynb` (a maker in solutions/_make/, the student's part between
+The exercises (`python -m autograder list`): perception/depth_to_point_cloud,
+perception/point_cloud_concatenation, perception/segmentation, perception/icp,
+planning/plan_runner, planning/place_behaviour and integration/pose_estimator_swap.
+
+Adding an exercise: write `solutions/<area>/<name>.ipynb` (a maker in solutions/_make/, the student's part between
 `# BEGIN SOLUTION` and `# END SOLUTION`, a self-check cell), add `autograder/exercises/<name>.py`
 with a subclass of `Exercise` (its checks, `make_input_sets`, `reference`, `probe`, `reduce`,
-`grade`; see the two perception exercises), then run `python -m autograder references --inputs
+`grade`; see the exercises there), then run `python -m autograder references --inputs
 --exercise <area>/<name>` and `python -m autograder exercises`. The tests pick it up: its
 solution must score full marks and its unmodified exercise zero.
 

@@ -136,7 +136,8 @@ class Exercise:
         student's object, it is implemented, and it is the student's own. Returns the checks
         (exactly the declared ones, scores clamped) and notebook-level messages."""
         probe = outputs.probe
-        what = f"{'System' if self.kind == 'system' else 'function'} `{self.student_object}`"
+        kind = {"system": "System", "behaviour": "behaviour"}.get(self.kind, "function")
+        what = f"{kind} `{self.student_object}`"
         if probe is None:
             return self.zero(f"Not graded: the grader could not take your {what} out of the "
                              "notebook (see the messages above)."), []

@@ -26,6 +26,7 @@ import contextlib
 import importlib
 import sys
 import types
+import warnings
 
 from autograder.exercise import ProbeReport, describe_exception
 
@@ -47,9 +48,12 @@ def _code_objects(code: types.CodeType):
 
 
 def _functions_of(obj):
-    """The Python functions that make up `obj` (a class's methods, or the function itself)."""
+    """The Python functions that make up `obj` (a class's methods, the function itself, or
+    the functions of a dict of them)."""
     if isinstance(obj, types.FunctionType):
         return [obj]
+    if isinstance(obj, dict):
+        return [f for value in obj.values() for f in _functions_of(value)]
     found = []
     if isinstance(obj, type):
         for klass in obj.__mro__:
@@ -70,7 +74,11 @@ def _reaches(module, names, ref, depth=3) -> bool:
     if depth == 0:
         return False
     for a in names:
-        value = getattr(module, a, None)
+        with warnings.catch_warnings():
+            # numpy warns on the names it retired (np.object, np.str), which a method's
+            # attribute names (self.object) may match.
+            warnings.simplefilter("ignore")
+            value = getattr(module, a, None)
         if value is ref:
             return True
         if isinstance(value, types.ModuleType) and _reaches(value, names, ref, depth - 1):
@@ -180,10 +188,17 @@ def take(namespace: dict, exercise, report: ProbeReport):
     elif exercise.kind == "function" and not callable(obj):
         report.gate("wrong_kind", f"it is a {type(obj).__name__}, not a function")
         return None
+    elif exercise.kind == "functions" and not (
+            isinstance(obj, dict) and obj and all(callable(v) for v in obj.values())):
+        report.gate("wrong_kind", f"it is a {type(obj).__name__}, not a dict of functions "
+                                  f"({{object name: function}})")
+        return None
     forbidden = forbidden_objects(exercise)
     evidence = static_uses(obj, forbidden)
-    if getattr(obj, "__module__", None) != "__main__" and not evidence:
-        evidence = [f"it is not defined in the notebook (it comes from {obj.__module__})"]
+    for part in (obj.values() if exercise.kind == "functions" else [obj]):
+        module = getattr(part, "__module__", None)
+        if module != "__main__" and not evidence:
+            evidence = [f"it is not defined in the notebook (it comes from {module})"]
     if evidence:
         report.gate("forbidden", "; ".join(evidence))
         return None

@@ -67,8 +67,10 @@ class Limits:
     """Resource limits of one sandbox. RLIMIT_AS is address space, not memory in use: Drake,
     VTK and the kernel's threads reserve far more than they touch. Measured on the perception
     solutions (their kernel, after the probe): 2.9 GB of address space, 0.77 GB resident, 23
-    threads; the defaults leave twice that, and 128 processes for the kernel, the runner and
-    what a notebook starts (Graphviz's dot)."""
+    threads; with torch imported (integration/pose_estimator_swap, whose probe looks up the
+    DOPE estimator), 3.5 GB of address space, 0.96 GB resident, 25 threads. The defaults leave
+    about twice the torch-free figure, and 128 processes for the kernel, the runner and what a
+    notebook starts (Graphviz's dot)."""
 
     wall: float = 600.0                # s, the whole sandbox
     cpu: int = 600                     # s of CPU, per process

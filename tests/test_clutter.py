@@ -193,6 +193,19 @@ def test_the_command_runs_and_writes_its_files(tmp_path, capsys):
     assert (tmp_path / "results.md").exists() and (tmp_path / "cleared.png").exists()
 
 
+def test_the_speedup_on_a_subset_then_the_rest_of_the_sweep(tmp_path, capsys):
+    """--speedup-seeds times 1 and 2 workers on a subset, then runs the other seeds: one table
+    of every seed, in order, with the speed-up in its header."""
+    assert benchmark.main(["--seeds", "2-3", "--max-time", "1", "--speedup", "--speedup-seeds",
+                           "3", "--out", str(tmp_path), "--no-progress"]) == 0
+    out = capsys.readouterr().out
+    assert "wall time of seeds 3: " in out and "same numbers: True" in out
+    data = json.loads((tmp_path / "results.json").read_text())
+    assert [r["seed"] for r in data["runs"]] == [2, 3]
+    assert data["sweep"]["speedup_seeds"] == "3" and "speedup_2_over_1" in data["sweep"]
+    assert "- speedup_2_over_1: " in (tmp_path / "results.md").read_text()
+
+
 @pytest.mark.parametrize("argv, message", [
     (["--seeds", "3-1"], "runs backwards"),
     (["--seeds", "a"], "is not a seed"),
@@ -202,6 +215,8 @@ def test_the_command_runs_and_writes_its_files(tmp_path, capsys):
     (["--perception", "lidar"], "invalid choice"),
     (["--seeds", "0", "--num-seeds", "3"], "not allowed with"),
     (["--speedup", "--dask"], "without --dask"),
+    (["--speedup-seeds", "0-1"], "needs --speedup"),
+    (["--seeds", "0-3", "--speedup", "--speedup-seeds", "2-5"], "must be among the seeds"),
 ])
 def test_bad_options_are_clear_errors(argv, message, capsys):
     with pytest.raises(SystemExit) as exit_:

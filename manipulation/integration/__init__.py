@@ -11,6 +11,9 @@
   held object carried with the hand.
 - `wiring`: the pieces the three builders share (`AddStation`, `AddPerception`, `AddPlanning`).
 - `tasks`: `run_stowing_with_perception`, the stowing task on the full stack.
+- `clutter`: `run_clutter_clearing`, the clutter-clearing task (thesis 6.2.1) on ground truth or
+  on the full stack; `benchmark`, its seeded sweep (`python -m manipulation.integration.benchmark`).
+- `demo`: the headless full-stack stowing demo (`python -m manipulation.integration.demo`).
 
 `import manipulation.integration` does not load torch: the DOPE estimator is imported when a
 builder first makes one.
@@ -36,13 +39,18 @@ __all__ = ["BuildFullStackDiagram", "BuildGroundTruthPlanningDiagram", "BuildPer
            "CheckModulePorts", "FullStackDiagram", "GroundTruthPlanningDiagram",
            "GroundTruthPoseBundle", "MODULE_PORTS", "MakeStationPoseEstimator",
            "MakeStationPoseRefinement", "ModulePortError", "ObjectPoseTracker",
-           "PERCEPTION_PERIOD", "PerceptionDiagram", "run_stowing_with_perception"]
+           "PERCEPTION_PERIOD", "PerceptionDiagram", "run_clutter_clearing",
+           "run_stowing_with_perception"]
 
 
 def __getattr__(name):
-    # tasks imports planning.stowing; load it on first use.
+    # tasks imports planning.stowing, clutter the planning behaviours; load them on first use.
     if name == "run_stowing_with_perception":
         from manipulation.integration.tasks import run_stowing_with_perception
 
         return run_stowing_with_perception
+    if name == "run_clutter_clearing":
+        from manipulation.integration.clutter import run_clutter_clearing
+
+        return run_clutter_clearing
     raise AttributeError(f"module 'manipulation.integration' has no attribute {name!r}")

@@ -426,6 +426,9 @@ def _parser() -> argparse.ArgumentParser:
                         help=f"simulated seconds per run (default {MAX_TIME:g})")
     parser.add_argument("--speedup", action="store_true",
                         help="run the seeds with 1 and then 2 workers, and report the speed-up")
+    parser.add_argument("--speedup-seeds", metavar="SEEDS",
+                        help="with --speedup: time 1 and 2 workers on these seeds only (a "
+                             "subset, e.g. 0-3), then run all the seeds with --workers")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
     return parser
 
@@ -444,6 +447,14 @@ def main(argv=None) -> int:
         if args.speedup and args.dask is not None:
             raise BenchmarkError("--speedup compares 1 and 2 local worker processes; run it "
                                  "without --dask")
+        timed = seeds
+        if args.speedup_seeds is not None:
+            if not args.speedup:
+                raise BenchmarkError("--speedup-seeds needs --speedup")
+            timed = parse_seeds(args.speedup_seeds)
+            if not set(timed) <= set(seeds):
+                raise BenchmarkError(f"--speedup-seeds {args.speedup_seeds} must be among the "
+                                     f"seeds of the sweep ({_seed_text(seeds)})")
         _check(seeds, perceptions, args.workers, args.max_time)
     except BenchmarkError as error:
         parser.error(str(error))
@@ -453,17 +464,27 @@ def main(argv=None) -> int:
         sys.argv[1:] if argv is None else argv), "seeds": _seed_text(seeds),
         "perception": ", ".join(perceptions), "max_time_s": args.max_time}
     if args.speedup:
-        one = run_sweep(seeds, perceptions, workers=1, max_time=args.max_time,
+        one = run_sweep(timed, perceptions, workers=1, max_time=args.max_time,
                         progress=progress)
-        two = run_sweep(seeds, perceptions, workers=2, max_time=args.max_time,
+        two = run_sweep(timed, perceptions, workers=2, max_time=args.max_time,
                         progress=progress)
         same = [deterministic(a) for a in one.records] == [deterministic(b) for b in
                                                             two.records]
-        sweep = two
-        info.update({"backend": "processes", "wall_time_1_worker_s": round(one.wall_time, 1),
+        info.update({"backend": "processes", "speedup_seeds": _seed_text(timed),
+                     "wall_time_1_worker_s": round(one.wall_time, 1),
                      "wall_time_2_workers_s": round(two.wall_time, 1),
                      "speedup_2_over_1": round(one.wall_time / two.wall_time, 2),
                      "same_numbers_with_1_and_2_workers": same})
+        sweep = two
+        if set(timed) != set(seeds):
+            # The rest of the sweep, with --workers; the timed runs are not run again.
+            rest = run_sweep([s for s in seeds if s not in timed], perceptions,
+                             workers=args.workers, max_time=args.max_time, progress=progress)
+            records = sorted(two.records + rest.records,
+                             key=lambda r: (perceptions.index(r["perception"]), r["seed"]))
+            sweep = dataclasses.replace(rest, records=records,
+                                        wall_time=two.wall_time + rest.wall_time)
+            info.update({"workers": args.workers, "wall_time_s": round(sweep.wall_time, 1)})
     else:
         sweep = run_sweep(seeds, perceptions, workers=args.workers, dask=args.dask,
                           max_time=args.max_time, progress=progress)
@@ -476,7 +497,8 @@ def main(argv=None) -> int:
               f"(mean {v['mean_cleared_percent']:.1f} % over {v['runs']} runs); failed "
               f"attempts: {_causes(v['failed_attempts'])}; left: {_causes(v['uncleared'])}")
     if args.speedup:
-        print(f"wall time: {info['wall_time_1_worker_s']} s with 1 worker, "
+        print(f"wall time of seeds {info['speedup_seeds']}: "
+              f"{info['wall_time_1_worker_s']} s with 1 worker, "
               f"{info['wall_time_2_workers_s']} s with 2: speed-up "
               f"{info['speedup_2_over_1']}; same numbers: "
               f"{info['same_numbers_with_1_and_2_workers']}")

@@ -73,9 +73,14 @@ MAX_ATTEMPTS = 3            # per object
 # meat can lying flat are 89 and 82 mm wide, too wide for room either side of Pick's 100 mm.
 OPENING_MARGIN = 0.008      # m between each open finger and the object, for a pick
 PICK_SHIFTS = (0.0, 0.025, -0.025)   # m off the object's centre (down_grasp_candidates)
-PICK_TILTS_DEG = (0.0, 20.0, -20.0, 40.0)   # the approach's lean (down_grasp_candidates)
-PICK_MAX_GRASPS = 6         # grasps planned in full, of those that pass the IK screen
-PICK_CLOSINGS = 3           # closing directions screened per tilt, the best first
+# The approach's lean (down_grasp_candidates; positive: the palm towards the robot). The steep
+# leans reach the far side of bin1, beyond a vertical approach, and keep the palm off the wall
+# that an object lies against: on settled seeds 0-4 they took the objects with a grasp that
+# passes the IK screen from 20 to 26 of 30 (only the cracker box lying flat, too wide for the
+# stroke every way, and one can in a corner had none).
+PICK_TILTS_DEG = (0.0, 20.0, -20.0, 40.0, 55.0, 70.0)
+PICK_MAX_GRASPS = 8         # grasps planned in full, of those that pass the IK screen
+PICK_CLOSINGS = 8           # closing directions screened per tilt, the best first
 CLUTTER_MIN_DISTANCE = 0.004   # m, robot to everything, at every IK knot of a pick in clutter
 LIFT_CLEARANCE = 0.05       # m: a picked object is lifted until it is this far above the rims
 PLACE_TURNS_DEG = (0.0, 90.0, -90.0, 180.0)
@@ -410,9 +415,10 @@ class ClutterPick(Pick):
 
     - grasps from above (down_grasp_candidates, leaning by PICK_TILTS_DEG), the fingers opened
       only OPENING_MARGIN wider than the object each side;
-    - each grasp screened by IK without clearance at the grasp and at the pre-grasp above it
-      (the far side of a bin is at the edge of the arm's reach, and the pre-grasp is higher
-      still), then tried in order, those with CLUTTER_MIN_DISTANCE of room first;
+    - each grasp screened by IK without clearance at the grasp, at the pre-grasp above it and
+      at the lift's end (the far side of a bin is at the edge of the arm's reach, and the
+      pre-grasp and the lift are higher still), then tried in order, those with
+      CLUTTER_MIN_DISTANCE of room first, then those that lift the object clear of the rims;
     - planned as Pick plans (approach, insert, close, lift) but from the screened
       configurations, with CLUTTER_MIN_DISTANCE instead of Pick's 1 cm at every IK knot (the
       paths are still checked for PATH_CLEARANCE), and lifted until the object's lowest point
@@ -469,10 +475,33 @@ class ClutterPick(Pick):
                 yield None, label, (f"pre-grasp: the gripper would be {1000 * above.robot:.1f} "
                                     f"mm from a collision ({above.robot_pair})")
                 continue
+            # And the lift's end: far out in bin1, a vertical gripper cannot reach far above
+            # the grasp, and a grasp whose object cannot be lifted out is no use.
+            lifted = None
+            for height in self._lift_heights(X_WO):
+                lift = ik.SolveGraspIK(robot.plant, ik.lift_pose(X, height), pre.q,
+                                       plant_context=robot.context, min_distance=None)
+                if lift.success:
+                    lifted = height
+                    break
+            if lifted is None:
+                yield None, label, f"lift: {lift.message}"
+                continue
             self._seeds[_key(X)] = (grasp.q, pre.q)
-            scored.append((min(room.robot, above.robot) < CLUTTER_MIN_DISTANCE, i, X, label))
-        for *_, X, label in sorted(scored, key=lambda s: s[:2]):
+            scored.append((min(room.robot, above.robot) < CLUTTER_MIN_DISTANCE,
+                           lifted < self._lift_heights(X_WO)[0], i, X, label))
+        for *_, X, label in sorted(scored, key=lambda s: s[:3]):
             yield X, label, ""
+
+    def _lift_heights(self, X_WO: RigidTransform) -> list[float]:
+        """How far up from the grasp a lift goes (m), in order: until the object clears the
+        rims (`lift_to`), or else by LIFT_HEIGHT."""
+        heights = [LIFT_HEIGHT]
+        if self.lift_to is not None:
+            bottom = X_WO.translation()[2] - object_extent(self.model, X_WO.rotation(), Z_W) / 2
+            if self.lift_to - bottom > LIFT_HEIGHT:
+                heights.insert(0, self.lift_to - bottom)
+        return heights
 
     def _plan_grasp(self, q, X_WG: RigidTransform, X_WO: RigidTransform):
         robot, name = self.robot, self.object
@@ -497,11 +526,7 @@ class ClutterPick(Pick):
             return f"insert: {why}"
         # Up until the object clears the rims, or (a tall object, out of reach up there) by
         # LIFT_HEIGHT, and the transit takes it over the rim.
-        heights = [LIFT_HEIGHT]
-        if self.lift_to is not None:
-            bottom = X_WO.translation()[2] - object_extent(self.model, X_WO.rotation(), Z_W) / 2
-            if self.lift_to - bottom > LIFT_HEIGHT:
-                heights.insert(0, self.lift_to - bottom)
+        heights = self._lift_heights(X_WO)
         X_GO = X_WG.inverse() @ X_WO
         robot.set_fingers(object_extent(self.model, X_WO.rotation(), X_WG.rotation().col(0)))
         why = ""

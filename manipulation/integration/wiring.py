@@ -14,6 +14,7 @@ from __future__ import annotations
 import dataclasses
 from pathlib import Path
 
+import numpy as np
 import py_trees
 from pydrake.systems.framework import DiagramBuilder, OutputPort, System
 from pydrake.systems.primitives import ConstantVectorSource
@@ -168,13 +169,60 @@ REFINEMENT_MODEL_POINTS = 1000
 
 
 def MakeStationPoseRefinement(station, num_points: int = REFINEMENT_MODEL_POINTS) -> System:
-    """The default refinement: PoseRefinement (MakePoseRefinement, the thesis's default
-    segmentation and ICP) with a model of every object of the station's scenario, of
-    `num_points` points each."""
-    from manipulation.perception import MakePoseRefinement
+    """The default refinement: PoseRefinement (MakePoseRefinement) with a model of every object
+    of the station's scenario, of `num_points` points each. In the cabinet setup, with the
+    thesis's default segmentation and ICP. In the clutter setup the objects lie in a pile in a
+    bin: each is segmented without the bins' points (`segment_box_off_static`) and aligned by
+    trimmed ICP (`align_trimmed`), which ignores the neighbours' points that the box keeps."""
+    import functools
 
-    return MakePoseRefinement(list(dict.fromkeys(m.model for m in station.scenario.manipulands)),
-                              num_points=num_points)
+    from manipulation.perception import (
+        MakePoseRefinement,
+        align_trimmed,
+        segment_box_off_static,
+        snap_along_ray,
+    )
+
+    names = list(dict.fromkeys(m.model for m in station.scenario.manipulands))
+    if station.scenario.setup != "clutter_bins":
+        return MakePoseRefinement(names, num_points=num_points)
+    boxes = static_boxes(station, ("bin1", "bin2"))
+    segment = functools.partial(segment_box_off_static, static_boxes=boxes)
+    # The estimator's camera is 1.2 m from bin1, where a few pixels of keypoint error are
+    # centimetres of depth: the guesses are moved along its line of sight onto the surface the
+    # cloud shows there first.
+    from manipulation.perception.dope import ESTIMATOR_CAMERA
+
+    corrections = {}
+    if ESTIMATOR_CAMERA in station.camera_names():
+        correct = functools.partial(snap_along_ray, static_boxes=boxes,
+                                    p_WC=station.camera_pose(ESTIMATOR_CAMERA).translation())
+        corrections = {n: correct for n in names}
+    return MakePoseRefinement(names, segmentations={n: segment for n in names},
+                              alignments={n: align_trimmed for n in names},
+                              corrections=corrections, num_points=num_points)
+
+
+def static_boxes(station, model_instances) -> list:
+    """The box collision geometries of the (welded) `model_instances` of the station's plant,
+    as [(X_WB, half sizes)] in the world frame."""
+    from pydrake.geometry import Box
+
+    plant = station.plant()
+    inspector = station.scene_graph().model_inspector()
+    context = plant.CreateDefaultContext()
+    boxes = []
+    for name in model_instances:
+        instance = plant.GetModelInstanceByName(name)
+        for index in plant.GetBodyIndices(instance):
+            body = plant.get_body(index)
+            X_WB = plant.EvalBodyPoseInWorld(context, body)
+            for g in plant.GetCollisionGeometriesForBody(body):
+                shape = inspector.GetShape(g)
+                if isinstance(shape, Box):
+                    boxes.append((X_WB @ inspector.GetPoseInFrame(g),
+                                  np.array([shape.width(), shape.depth(), shape.height()]) / 2))
+    return boxes
 
 
 def _add_named(builder: DiagramBuilder, default_name: str, system: System) -> System:

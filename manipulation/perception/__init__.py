@@ -39,26 +39,31 @@ from manipulation.perception.pose_refinement import (
     ObjectModel,
     PoseRefinement,
     align_point_to_point,
+    align_trimmed,
     pose_error,
 )
 from manipulation.perception.segmentation import (
     CABINET_SHELF_TOPS_Z,
+    distance_to_boxes,
     is_yellow,
     remove_statistical_outliers,
     segment_box_around_guess,
+    segment_box_off_static,
     segment_mustard_by_colour,
     segment_potted_meat_near_shelf,
+    snap_along_ray,
 )
 
 __all__ = [
     "IcpResult", "best_fit_transform", "estimate_normals_pca", "icp_point_to_plane",
     "icp_point_to_point", "icp_ransac", "icp_trimmed", "nearest_neighbours",
     "AddPointCloudPipeline", "BENCHMARK_ADD_THRESHOLD", "CABINET_SHELF_TOPS_Z",
-    "MakePoseRefinement", "ObjectModel", "PoseRefinement", "align_point_to_point", "camera_info",
-    "crop", "downsample", "estimate_normals", "is_yellow", "make_point_cloud", "model_extent",
+    "MakePoseRefinement", "ObjectModel", "PoseRefinement", "align_point_to_point",
+    "align_trimmed", "camera_info", "crop", "distance_to_boxes", "downsample",
+    "estimate_normals", "is_yellow", "make_point_cloud", "model_extent",
     "model_mesh", "model_point_cloud", "pose_error", "remove_invalid",
-    "remove_statistical_outliers", "segment_box_around_guess", "segment_mustard_by_colour",
-    "segment_potted_meat_near_shelf",
+    "remove_statistical_outliers", "segment_box_around_guess", "segment_box_off_static",
+    "segment_mustard_by_colour", "segment_potted_meat_near_shelf", "snap_along_ray",
 ]
 
 # The estimator needs torch (a second or two to import); load it only when it is asked for.

@@ -54,14 +54,31 @@ def align_point_to_point(p_W_segmented, colors_segmented, p_M, X_WM_init,
                               max_correspondence_distance=max_correspondence_distance).X
 
 
+def align_trimmed(p_W_segmented, colors_segmented, p_M, X_WM_init, inlier_fraction=0.6,
+                  max_correspondence_distance=0.01) -> RigidTransform:
+    """The alignment for objects among others (a pile in a bin): trimmed ICP (`icp_trimmed`),
+    which fits only the shortest `inlier_fraction` of the model's matches, so the neighbours'
+    points in the segmentation do not drag the model into them; then, as the default, the
+    matches shorter than `max_correspondence_distance` (m) only."""
+    from manipulation.perception.icp import icp_trimmed
+
+    X_WM = icp_trimmed(p_W_segmented, p_M, X_WM_init, inlier_fraction=inlier_fraction).X
+    return icp_point_to_point(p_W_segmented, p_M, X_WM,
+                              max_correspondence_distance=max_correspondence_distance).X
+
+
 @dataclass
 class ObjectModel:
     """What PoseRefinement knows of one object: its model points p_M (3, N) in its body frame M,
-    and optionally its own segmentation and alignment functions (None: the defaults)."""
+    and optionally its own segmentation and alignment functions (None: the defaults), and a
+    correction of the initial guess, `correct(p_W, colors, p_M, X_WM_init) -> X_WM_init`,
+    applied before both (None: the guess as it is; e.g. `snap_along_ray`, for an estimator that
+    is unsure how far away an object is)."""
 
     model_points: np.ndarray
     segment: Callable | None = None
     align: Callable | None = None
+    correct: Callable | None = None
 
 
 class PoseRefinement(LeafSystem):
@@ -102,7 +119,7 @@ class PoseRefinement(LeafSystem):
             if p_M.ndim != 2 or p_M.shape[0] != 3:
                 raise ValueError(f"{name}: model_points must be a (3, N) array, got {p_M.shape}")
             self._objects[name] = ObjectModel(p_M, model.segment or segment_box_around_guess,
-                                              model.align or align_point_to_point)
+                                              model.align or align_point_to_point, model.correct)
 
         self._pose_bundle = self.DeclareAbstractInputPort("pose_bundle", AbstractValue.Make({}))
         self._point_cloud = self.DeclareAbstractInputPort(
@@ -144,6 +161,8 @@ class PoseRefinement(LeafSystem):
 
     def _refine(self, name, X_WM_init, p_W, colors):
         model = self._objects[name]
+        if model.correct is not None and p_W.shape[1]:
+            X_WM_init = model.correct(p_W, colors, model.model_points, X_WM_init)
         p_seg, colors_seg = model.segment(p_W, colors, model.model_points, X_WM_init)
         segmented = _cloud(p_seg, colors_seg)
         if p_seg.shape[1] < MIN_SEGMENTED_POINTS:
@@ -155,19 +174,21 @@ class PoseRefinement(LeafSystem):
 
 
 def MakePoseRefinement(object_names, segmentations=None, alignments=None,
-                       num_points=2000) -> PoseRefinement:
+                       num_points=2000, corrections=None) -> PoseRefinement:
     """A PoseRefinement for the YCB objects `object_names`, with model points sampled from their
-    meshes (`model_point_cloud`) and, per name, the segmentation and alignment functions given
-    in the dicts `segmentations` and `alignments` (the defaults for names not in them)."""
+    meshes (`model_point_cloud`) and, per name, the segmentation, alignment and guess-correction
+    functions given in the dicts `segmentations`, `alignments` and `corrections` (the defaults
+    for names not in them)."""
     segmentations = segmentations or {}
     alignments = alignments or {}
-    unknown = (set(segmentations) | set(alignments)) - set(object_names)
+    corrections = corrections or {}
+    unknown = (set(segmentations) | set(alignments) | set(corrections)) - set(object_names)
     if unknown:
-        raise ValueError(f"segmentations or alignments for {sorted(unknown)}, which are not in "
-                         f"object_names {list(object_names)}")
+        raise ValueError(f"segmentations, alignments or corrections for {sorted(unknown)}, "
+                         f"which are not in object_names {list(object_names)}")
     return PoseRefinement({
         name: ObjectModel(model_point_cloud(name, num_points), segmentations.get(name),
-                          alignments.get(name))
+                          alignments.get(name), corrections.get(name))
         for name in object_names})
 
 

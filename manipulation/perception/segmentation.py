@@ -103,3 +103,61 @@ def segment_potted_meat_near_shelf(p_W, colors, p_M, X_WM_init: RigidTransform, 
     z = p_W[2]
     on_shelf = (z > shelf_z + clearance) & (z < shelf_z + extent)
     return p_W[:, on_shelf], colors[:, on_shelf]
+
+
+def distance_to_boxes(p_W: np.ndarray, boxes) -> np.ndarray:
+    """Each point's (3, N) distance (m) to the nearest of `boxes`, [(X_WB, half sizes (3,))]:
+    zero inside one."""
+    nearest = np.full(p_W.shape[1], np.inf)
+    for X_WB, half in boxes:
+        p_B = X_WB.inverse() @ p_W
+        outside = np.maximum(np.abs(p_B) - np.reshape(half, (3, 1)), 0.0)
+        nearest = np.minimum(nearest, np.linalg.norm(outside, axis=0))
+    return nearest
+
+
+def snap_along_ray(p_W, colors, p_M, X_WM_init: RigidTransform, p_WC, radius=0.01,
+                   min_points=20, static_boxes=(), clearance=0.004) -> RigidTransform:
+    """The guess moved along the line of sight from a camera at p_WC until the object's near
+    side meets the first surface the scene's points show on that line.
+
+    An estimator that works from one colour image (DOPE's keypoints and PnP) places an object
+    well across the line of sight (where it appears in the image) but badly along it (how far
+    away it is: a few pixels of keypoint error at 1.2 m are centimetres of depth). The points
+    within `radius` (m) of the ray through the guessed centre show where the object's surface
+    is; its centre lies half the model's depth along the ray (with the guessed orientation)
+    beyond that. Points within `clearance` of `static_boxes` (a bin's walls) do not count.
+    Returns the guess unchanged when fewer than `min_points` lie near the ray. (The signature
+    of a PoseRefinement guess correction, with p_WC and the rest fixed by functools.partial.)"""
+    if static_boxes:
+        p_W = p_W[:, distance_to_boxes(p_W, static_boxes) > clearance]
+    p_WC = np.asarray(p_WC, dtype=float)
+    centre = X_WM_init.translation()
+    ray = centre - p_WC
+    ray /= np.linalg.norm(ray)
+    d = p_W - p_WC[:, None]
+    along = ray @ d
+    across = np.linalg.norm(d - np.outer(ray, along), axis=0)
+    near = (across < radius) & (along > 0.1)
+    if np.count_nonzero(near) < min_points:
+        return X_WM_init
+    surface = float(np.percentile(along[near], 5))    # the first surface, not a speck
+    depth = ray @ (X_WM_init.rotation().matrix() @ p_M)
+    # From the centre to the near side of the model along the ray.
+    to_near_side = -float(depth.min())
+    return RigidTransform(X_WM_init.rotation(), p_WC + (surface + to_near_side) * ray)
+
+
+def segment_box_off_static(p_W, colors, p_M, X_WM_init: RigidTransform, static_boxes=(),
+                           clearance=0.004, half_width=None):
+    """For objects in a bin or in a pile: the default box around the guess, without the points
+    within `clearance` (m) of the scene's fixed geometry `static_boxes` ([(X_WB, half sizes)],
+    e.g. a bin's floor and walls, which would hold ICP's model against them), and without
+    statistical outliers. What is left are the object's points and those of its neighbours,
+    which a trimmed alignment (`align_trimmed`) ignores."""
+    p_W, colors = segment_box_around_guess(p_W, colors, p_M, X_WM_init, half_width)
+    if static_boxes and p_W.shape[1]:
+        off = distance_to_boxes(p_W, static_boxes) > clearance
+        p_W, colors = p_W[:, off], colors[:, off]
+    keep = remove_statistical_outliers(p_W)
+    return p_W[:, keep], colors[:, keep]

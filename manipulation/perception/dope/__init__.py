@@ -1,15 +1,17 @@
 """A DOPE-like deep pose estimator (thesis 4.2.3; Tremblay et al. 2018), in plain torch.
 
-- `data`: seeded rendered scenes of the cabinet workstation with exact keypoint labels
-  (`python -m manipulation.perception.dope.data`).
+- `data`: seeded rendered scenes of a station setup (the cabinet, or the clutter bins) with
+  exact keypoint labels (`python -m manipulation.perception.dope.data`).
 - `network`: the belief-map network (8 cuboid corners and the centroid per object).
-- `train`: renders the data and trains the shipped `weights.pt`
-  (`python -m manipulation.perception.dope.train`).
+- `train`: renders the data and trains the shipped weights, one file per setup: `weights.pt`
+  (cabinet) and `weights_clutter_bins.pt` (`python -m manipulation.perception.dope.train
+  [--setup clutter_bins]`).
 - `estimator`: the `DopePoseEstimator` System (`rgb_image` in; `pose_bundle`, world-frame
   poses of the objects found in the image, and `annotated_image` out), and
   `MakeDopePoseEstimator(station, camera_name)`.
 
-The weights are trained for the cabinet station's camera `ESTIMATOR_CAMERA`.
+The weights are trained for each setup's camera `ESTIMATOR_CAMERA`; `MakeDopePoseEstimator`
+picks the station's setup's (`weights_for_setup`).
 """
 
 from manipulation.perception.dope import data
@@ -20,9 +22,10 @@ from manipulation.perception.dope.estimator import (
     DopeDetector,
     DopePoseEstimator,
     MakeDopePoseEstimator,
+    weights_for_setup,
 )
 
 __all__ = [
     "DEFAULT_WEIGHTS", "Detection", "DopeDetector", "DopePoseEstimator", "ESTIMATOR_CAMERA",
-    "MakeDopePoseEstimator", "OBJECT_NAMES", "data",
+    "MakeDopePoseEstimator", "OBJECT_NAMES", "data", "weights_for_setup",
 ]

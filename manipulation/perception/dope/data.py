@@ -1,9 +1,11 @@
-"""Seeded training and test data for the DOPE-like pose estimator: rendered cabinet scenes
-with exact keypoint labels.
+"""Seeded training and test data for the DOPE-like pose estimator: rendered scenes of a
+station setup with exact keypoint labels.
 
-Each sample is one image of the cabinet workstation from (near) the estimator's camera,
-rendered by Drake's VTK RgbdSensor with that camera's intrinsics. The six YCB objects rest on
-the table, the cabinet floor and its shelves (some float at random poses); the iiwa and WSG
+Each sample is one image of the workstation (`setup`: "cabinet" or "clutter_bins") from (near)
+the estimator's camera, rendered by Drake's VTK RgbdSensor with that camera's intrinsics. In
+the cabinet setup the six YCB objects rest on the table, the cabinet floor and its shelves; in
+the clutter setup they lie in the bins, dropped on each other in piles, tilted against each
+other and against the walls (`_drop_into_bin`). Some float at random poses; the iiwa and WSG
 stand in random joint configurations as occluders. Domain randomisation, as in DOPE's
 training data: distractor shapes with random colours and generated textures, random lights
 (number, type, direction, intensity, colour), a random background colour, and a few cm and
@@ -11,6 +13,7 @@ degrees of camera jitter. Every sample's labels are exact: per object its pose X
 corners and the centroid of its cuboid projected to pixels, and how much of it is visible.
 
     python -m manipulation.perception.dope.data --out /tmp/dope_data --images 100 --seed 1
+    python -m manipulation.perception.dope.data --out /tmp/bins --images 100 --setup clutter_bins
 
 The same seed and image count give the same files (on one machine). Pixel coordinates are
 "continuous": the pixel in column i and row j covers [i, i + 1) x [j, j + 1), and a point p_C
@@ -60,12 +63,20 @@ from tqdm import tqdm
 
 import manipulation.station
 from manipulation.models import YCB_OBJECTS, add_package_paths, models_dir, ycb_url
-from manipulation.station.scenario import Camera, default_cameras
+from manipulation.station.scenario import DEFAULT_IIWA_POSITION, SETUPS, Camera, default_cameras
 
-# The cabinet station's camera the estimator is trained for: camera 0 looks across the table
-# into the open cabinet and sees the table, the cabinet floor and both shelves (camera 1 sees
-# the cabinet past the arm's elbow, and camera 2 looks down on the table only).
+# The camera the estimator is trained for, in each setup. In the cabinet setup camera 0 looks
+# across the table into the open cabinet and sees the table, the cabinet floor and both shelves
+# (camera 1 sees the cabinet past the arm's elbow, and camera 2 looks down on the table only);
+# in the clutter setup camera 0 looks down into bin1 from behind the robot and sees all of it.
 ESTIMATOR_CAMERA = "0"
+# Where the spot lights of the randomised scenes point, in each setup.
+_LIGHT_TARGET = {"cabinet": (0.9, 0.0, 0.2), "clutter_bins": (-0.15, -0.63, 0.1)}
+# The inside of a bin's floor in its frame (bin.sdf: walls 5 cm thick at x = +-0.22 and
+# y = +-0.29, the slope in front from x = 0.13 on, the floor's top at z = 0.015), and the
+# share of the objects dropped into each bin (the clutter lies in bin1).
+_BIN_FLOOR = dict(x=(-0.195, 0.13), y=(-0.265, 0.265), z=0.015)
+_BIN_WEIGHTS = {"bin1": 0.8, "bin2": 0.2}
 # The objects, in the order of the network's belief-map channels.
 OBJECT_NAMES = tuple(YCB_OBJECTS)
 NUM_KEYPOINTS = 9
@@ -112,12 +123,14 @@ class Randomization:
 # --- Geometry of the labels ---------------------------------------------------------------------
 
 
-def estimator_camera(name: str = ESTIMATOR_CAMERA) -> Camera:
-    """The cabinet setup's default camera `name` (pose and intrinsics)."""
-    for camera in default_cameras("cabinet"):
+def estimator_camera(name: str = ESTIMATOR_CAMERA, setup: str = "cabinet") -> Camera:
+    """The default camera `name` (pose and intrinsics) of `setup`."""
+    if setup not in SETUPS:
+        raise ValueError(f"unknown setup {setup!r}; the setups are {list(SETUPS)}")
+    for camera in default_cameras(setup):
         if camera.name == name:
             return camera
-    raise KeyError(f"the cabinet setup has no camera '{name}'")
+    raise KeyError(f"the {setup} setup has no camera '{name}'")
 
 
 def make_camera_info(camera: Camera) -> CameraInfo:
@@ -314,6 +327,39 @@ def _support_surfaces(plant, scene_graph, context) -> list[_Surface]:
     return surfaces
 
 
+def _bin_surfaces(plant, context) -> list[_Surface]:
+    """The floors of the clutter setup's bins (their insides, `_BIN_FLOOR`), in the world."""
+    surfaces = []
+    for name, weight in _BIN_WEIGHTS.items():
+        body = plant.GetBodyByName("bin_base", plant.GetModelInstanceByName(name))
+        X_WB = plant.EvalBodyPoseInWorld(context, body)
+        corners = np.array([[x, y, _BIN_FLOOR["z"]] for x in _BIN_FLOOR["x"]
+                            for y in _BIN_FLOOR["y"]])
+        p_W = (X_WB.rotation().matrix() @ corners.T).T + X_WB.translation()
+        lo, hi = p_W.min(0), p_W.max(0)
+        surfaces.append(_Surface(name, (lo[0], hi[0]), (lo[1], hi[1]), float(lo[2]), 0.3,
+                                 weight))
+    return surfaces
+
+
+def _dropped_rotation(rng, dims) -> tuple[RotationMatrix, float, float]:
+    """How an object dropped into a bin lies: on a face (likelier a large one), at a random yaw,
+    and half the time tilted by up to 35 degrees (on another object, against a wall). Returns
+    (R_WO, half height, footprint radius), those of the untilted face."""
+    dims = np.asarray(dims)
+    keys = list(_DOWN)
+    area = np.array([np.prod(np.delete(dims, _AXIS[a])) for a, _ in keys])
+    axis, sign = keys[rng.choice(len(keys), p=area / area.sum())]
+    R = RotationMatrix.MakeZRotation(rng.uniform(-np.pi, np.pi)).multiply(_DOWN[(axis, sign)])
+    if rng.random() < 0.5:
+        heading = rng.uniform(0, 2 * np.pi)
+        tilt = AngleAxis(np.radians(rng.uniform(-35, 35)),
+                         np.array([np.cos(heading), np.sin(heading), 0.0]))
+        R = RotationMatrix(tilt.rotation()).multiply(R)
+    horizontal = np.delete(dims, _AXIS[axis])
+    return R, dims[_AXIS[axis]] / 2, 0.5 * float(np.hypot(*horizontal))
+
+
 def _random_textures(folder: Path, rng: np.random.Generator, n: int = 24,
                      size: int = 128) -> list[str]:
     """Writes `n` random textures (smooth noise, stripes, checkers, blobs) as PNG files."""
@@ -348,7 +394,8 @@ def _random_textures(folder: Path, rng: np.random.Generator, n: int = 24,
     return paths
 
 
-def _random_light_params(rng, r: Randomization) -> RenderEngineVtkParams:
+def _random_light_params(rng, r: Randomization, target=_LIGHT_TARGET["cabinet"]
+                         ) -> RenderEngineVtkParams:
     if rng.random() < r.p_default_look:
         return RenderEngineVtkParams()  # the station's renderer: one head lamp
     # VTK's Phong shading has no ambient light, so a surface that faces no light is black:
@@ -371,7 +418,7 @@ def _random_light_params(rng, r: Randomization) -> RenderEngineVtkParams:
                                        rng.uniform(0.5, 2.0)])
             light.attenuation_values = np.array([1.0, rng.uniform(0, 0.3), 0.0])
         if kind == "spot":
-            light.direction = np.array([0.9, 0.0, 0.2]) - light.position  # at the cabinet
+            light.direction = np.array(target) - light.position  # at the setup's objects
             light.cone_angle = float(rng.uniform(25, 70))
         lights.append(light)
     return RenderEngineVtkParams(lights=lights, default_clear_color=list(rng.uniform(0, 1, 3)))
@@ -394,17 +441,19 @@ def _distractor_shape(rng, r: Randomization):
 
 
 class _SceneRenderer:
-    """One diagram of the cabinet workstation with a fixed renderer (lights, background) and a
+    """One diagram of the workstation `setup` with a fixed renderer (lights, background) and a
     fixed set of distractors; each `render` call places everything anew."""
 
-    def __init__(self, rng, r: Randomization, textures: list[str], camera: Camera):
+    def __init__(self, rng, r: Randomization, textures: list[str], camera: Camera,
+                 setup: str = "cabinet"):
         builder = DiagramBuilder()
         plant, scene_graph = AddMultibodyPlant(MultibodyPlantConfig(time_step=0.0), builder)
         parser = Parser(plant)
         add_package_paths(parser)
-        # The station's own setup files, so the table and the cabinet stand where it has them.
+        # The station's own setup files, so the table, the cabinet and the bins stand where it
+        # has them.
         setups = Path(manipulation.station.__file__).parent / "setups"
-        text = (setups / "robot.dmd.yaml").read_text() + (setups / "cabinet.dmd.yaml").read_text()
+        text = (setups / "robot.dmd.yaml").read_text() + (setups / f"{setup}.dmd.yaml").read_text()
         ProcessModelDirectives(LoadModelDirectivesFromString(text), plant, parser)
         self.objects = {}
         for name in OBJECT_NAMES:
@@ -426,7 +475,8 @@ class _SceneRenderer:
             plant.RegisterVisualGeometry(body, geometry)
             self.distractors.append((body, (radius, half_height)))
         plant.Finalize()
-        scene_graph.AddRenderer("vtk", MakeRenderEngineVtk(_random_light_params(rng, r)))
+        scene_graph.AddRenderer("vtk", MakeRenderEngineVtk(
+            _random_light_params(rng, r, _LIGHT_TARGET[setup])))
         self.camera_info = make_camera_info(camera)
         k = camera.intrinsics
         core = RenderCameraCore("vtk", self.camera_info, ClippingRange(*k.clipping),
@@ -443,9 +493,16 @@ class _SceneRenderer:
         self.sensor_context = self.sensor.GetMyMutableContextFromRoot(self.context)
         self.iiwa = plant.GetModelInstanceByName("iiwa")
         self.wsg = plant.GetModelInstanceByName("wsg")
-        self.q_iiwa_default = plant.GetPositions(self.plant_context, self.iiwa)
-        self.doors = [plant.GetJointByName(n) for n in ("left_door_hinge", "right_door_hinge")]
-        self.surfaces = _support_surfaces(plant, scene_graph, self.context)
+        self.setup = setup
+        if setup == "cabinet":
+            self.q_iiwa_default = plant.GetPositions(self.plant_context, self.iiwa)
+            self.doors = [plant.GetJointByName(n) for n in ("left_door_hinge",
+                                                            "right_door_hinge")]
+            self.surfaces = _support_surfaces(plant, scene_graph, self.context)
+        else:
+            self.q_iiwa_default = np.array(DEFAULT_IIWA_POSITION[setup])
+            self.doors = []
+            self.surfaces = _bin_surfaces(plant, self.plant_context)
         self.labels = {name: int(body.index()) for name, body in self.objects.items()}
 
     # Sampling ---------------------------------------------------------------------------------
@@ -493,12 +550,35 @@ class _SceneRenderer:
             x = rng.uniform(s.x[0] + rad, s.x[1] - rad)
             y = rng.uniform(s.y[0] + rad, s.y[1] - rad)
             if any(n == s.name and np.hypot(x - px, y - py) < rad + pr + 0.005
-                   for n, px, py, pr in placed):
+                   for n, px, py, pr, *_ in placed):
                 continue
             p = np.array([x, y, s.z + half_height + 0.0005])
             if not self._in_view(X_WC, p):
                 continue
-            placed.append((s.name, x, y, rad))
+            placed.append((s.name, x, y, rad, p[2] + half_height))
+            return RigidTransform(R, p)
+        return None
+
+    def _drop_into_bin(self, rng, X_WC, placed, dims):
+        """A pose in a bin as if dropped there (`_dropped_rotation`): anywhere on the floor up
+        to the walls, and on top of what lies there already (its top, where the footprints
+        overlap); None if nothing fits in view after a few tries."""
+        weights = np.array([s.weight for s in self.surfaces])
+        for _ in range(30):
+            s = self.surfaces[rng.choice(len(self.surfaces), p=weights / weights.sum())]
+            R, half_height, rad = _dropped_rotation(rng, dims)
+            # The centre at least the smaller half-side from the walls (a face against one).
+            margin = min(0.5 * min(np.delete(np.asarray(dims), np.argmax(dims))), rad)
+            x = rng.uniform(s.x[0] + margin, s.x[1] - margin)
+            y = rng.uniform(s.y[0] + margin, s.y[1] - margin)
+            z = s.z
+            for n, px, py, pr, top in placed:
+                if n == s.name and np.hypot(x - px, y - py) < 0.8 * (rad + pr):
+                    z = max(z, top)
+            p = np.array([x, y, z + half_height + 0.0005])
+            if z + 2 * half_height > s.z + s.clearance or not self._in_view(X_WC, p):
+                continue
+            placed.append((s.name, x, y, rad, p[2] + half_height))
             return RigidTransform(R, p)
         return None
 
@@ -513,16 +593,20 @@ class _SceneRenderer:
             hi = self.plant.GetPositionsFromArray(self.iiwa, self.plant.GetPositionUpperLimits())
             q = rng.uniform(0.8 * lo, 0.8 * hi)
         half = rng.uniform(0, 0.055)
-        doors = ([90.0, 90.0] if rng.random() < r.p_doors_wide_open
-                 else list(rng.uniform(*r.door_open_deg, 2)))
+        doors = []
+        if self.doors:
+            doors = ([90.0, 90.0] if rng.random() < r.p_doors_wide_open
+                     else list(rng.uniform(*r.door_open_deg, 2)))
         placed, objects = [], {}
         for name in OBJECT_NAMES:
             X_WO = None
             if rng.random() < r.p_object_present:
                 if rng.random() < r.p_object_floating:
                     X_WO = self._floating_pose(rng, X_WC)
-                else:
+                elif self.setup == "cabinet":
                     X_WO = self._place_on_surface(rng, X_WC, placed, dims=YCB_OBJECTS[name]["dims"])
+                else:
+                    X_WO = self._drop_into_bin(rng, X_WC, placed, YCB_OBJECTS[name]["dims"])
             objects[name] = X_WO
         distractors = []
         n = int(rng.integers(r.num_distractors[0], r.num_distractors[1] + 1))
@@ -586,11 +670,11 @@ class _SceneRenderer:
 
 def _render_chunk(args) -> list[dict]:
     """Renders samples [first, last) of chunk `c` into `out` (one process's share)."""
-    out, seed, c, first, last, r, textures, camera_name = args
+    out, seed, c, first, last, r, textures, camera_name, setup = args
     rng = np.random.default_rng([seed, c])
     # One renderer (lights, background, distractor set) per chunk: building it is the slow
     # part, placing things is not.
-    renderer = _SceneRenderer(rng, r, textures, estimator_camera(camera_name))
+    renderer = _SceneRenderer(rng, r, textures, estimator_camera(camera_name, setup), setup)
     samples = []
     for i in range(first, last):
         scene = renderer.sample(rng)
@@ -606,7 +690,7 @@ def _render_chunk(args) -> list[dict]:
 def generate(out: str | Path, num_images: int, seed: int = 0, *,
              camera_name: str = ESTIMATOR_CAMERA, chunk: int = 16,
              randomization: Randomization | None = None, workers: int = 1,
-             progress: bool = True) -> dict:
+             progress: bool = True, setup: str = "cabinet") -> dict:
     """Renders `num_images` samples into `out`: `images/{i:06d}.png` (RGB),
     `labels/{i:06d}.png` (the label image, 16-bit) and `labels.json` (camera, object order,
     per sample X_WC and per object its labels). Sample i depends only on `seed`, `chunk` and
@@ -617,7 +701,7 @@ def generate(out: str | Path, num_images: int, seed: int = 0, *,
     (out / "labels").mkdir(parents=True, exist_ok=True)
     textures = _random_textures(out / "textures", np.random.default_rng([seed, 1 << 30]))
     jobs = [(out, seed, c, c * chunk, min(num_images, (c + 1) * chunk), r, textures,
-             camera_name) for c in range((num_images + chunk - 1) // chunk)]
+             camera_name, setup) for c in range((num_images + chunk - 1) // chunk)]
     start = time.perf_counter()
     samples, labels = [], None
     with tqdm(total=num_images, desc="rendering scenes", unit="img",
@@ -635,7 +719,7 @@ def generate(out: str | Path, num_images: int, seed: int = 0, *,
                 chunk_samples, labels = _render_chunk(job)
                 samples += chunk_samples
                 bar.update(len(chunk_samples))
-    info = make_camera_info(estimator_camera(camera_name))
+    info = make_camera_info(estimator_camera(camera_name, setup))
     data = {"meta": {"version": DATA_VERSION, "seed": seed, "num_images": num_images,
                      "chunk": chunk, "camera_name": camera_name,
                      "camera_info": [info.width(), info.height(), info.focal_x(),
@@ -643,10 +727,18 @@ def generate(out: str | Path, num_images: int, seed: int = 0, *,
                      "object_names": list(OBJECT_NAMES), "render_labels": labels,
                      "randomization": dataclasses.asdict(r)},
             "samples": samples}
+    if setup != "cabinet":
+        # (Only then: the cabinet's labels, and its cache, stay as they were before setups.)
+        data["meta"]["setup"] = setup
     (out / "labels.json").write_text(json.dumps(data))
     # Kept out of labels.json, which is the same for the same seed.
     data["seconds"] = round(time.perf_counter() - start, 1)
     return data
+
+
+def dataset_setup(data: dict) -> str:
+    """The setup a dataset (`generate`'s labels) was rendered in."""
+    return data["meta"].get("setup", "cabinet")
 
 
 def load(folder: str | Path) -> dict:
@@ -660,8 +752,9 @@ def main():
     parser.add_argument("--images", type=int, default=100)
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--workers", type=int, default=1)
+    parser.add_argument("--setup", choices=SETUPS, default="cabinet")
     args = parser.parse_args()
-    data = generate(args.out, args.images, args.seed, workers=args.workers)
+    data = generate(args.out, args.images, args.seed, workers=args.workers, setup=args.setup)
     print(f"wrote {args.images} samples to {args.out} in {data['seconds']} s")
 
 

@@ -49,6 +49,18 @@ from manipulation.perception.dope.network import (
 )
 
 DEFAULT_WEIGHTS = Path(__file__).parent / "weights.pt"
+
+
+def weights_for_setup(setup: str = "cabinet") -> Path:
+    """The shipped weights trained on the scenes of station setup `setup`: `weights.pt` for the
+    cabinet, `weights_<setup>.pt` for the others (`python -m manipulation.perception.dope.train
+    --setup <setup>` writes them)."""
+    from manipulation.station.scenario import SETUPS
+
+    if setup not in SETUPS:
+        raise ValueError(f"unknown setup {setup!r}; the setups are {list(SETUPS)}")
+    return DEFAULT_WEIGHTS if setup == "cabinet" else DEFAULT_WEIGHTS.with_name(
+        f"weights_{setup}.pt")
 # Cuboid edges between corners (corner 4 i + 2 j + k at (+-x, +-y, +-z)), for drawing.
 CUBOID_EDGES = [(0, 1), (2, 3), (4, 5), (6, 7), (0, 2), (1, 3), (4, 6), (5, 7),
                 (0, 4), (1, 5), (2, 6), (3, 7)]
@@ -160,9 +172,13 @@ class DopeDetector:
         if network is None:
             weights = Path(weights or DEFAULT_WEIGHTS)
             if not weights.exists():
+                setup = weights.stem.removeprefix("weights_") if weights.stem != "weights" \
+                    else "cabinet"
                 raise FileNotFoundError(
-                    f"no weights at {weights}; the shipped ones are {DEFAULT_WEIGHTS}, which "
-                    "`python -m manipulation.perception.dope.train` writes")
+                    f"no weights at {weights}; the shipped ones are {DEFAULT_WEIGHTS} (cabinet) "
+                    f"and {weights_for_setup('clutter_bins').name} (clutter_bins), which "
+                    "`python -m manipulation.perception.dope.train --setup "
+                    f"{setup if setup in ('cabinet', 'clutter_bins') else '<setup>'}` writes")
             self.net, trained_names, self.weights_info = load_weights(weights)
         else:
             (self.net, trained_names), self.weights_info = network, {}
@@ -303,9 +319,13 @@ def project_cuboid(name: str, X_CO: RigidTransform, camera_info: CameraInfo) -> 
 def MakeDopePoseEstimator(station, camera_name: str = ESTIMATOR_CAMERA, object_names=None,
                           weights=None, **kwargs) -> DopePoseEstimator:
     """A DopePoseEstimator for camera `camera_name` of `station`, with the intrinsics of the
-    station's scenario and the camera's calibrated pose `station.camera_pose(camera_name)`.
+    station's scenario and the camera's calibrated pose `station.camera_pose(camera_name)`,
+    and by default the weights trained on the station's setup (`weights_for_setup`).
     Connect `station.GetOutputPort(f"camera_{camera_name}_rgb_image")` to its `rgb_image`."""
     from manipulation.station.scenario import scenario_cameras
+
+    if weights is None:
+        weights = weights_for_setup(station.scenario.setup)
 
     cameras = {c.name: c for c in scenario_cameras(station.scenario)}
     if camera_name not in cameras:

@@ -1,6 +1,7 @@
 """Trains the belief-map network on rendered scenes and writes the shipped weights.
 
     python -m manipulation.perception.dope.train                 # the shipped weights.pt
+    python -m manipulation.perception.dope.train --setup clutter_bins   # weights_clutter_bins.pt
     python -m manipulation.perception.dope.train --images 400 --epochs 2 --out /tmp/w.pt
 
 It renders the training and validation scenes (`data.py`) into a cache folder outside the
@@ -61,7 +62,8 @@ def cache_dir() -> Path:
     return Path(root).expanduser() / "dope"
 
 
-def ensure_data(folder: Path, num_images: int, seed: int, workers: int) -> dict:
+def ensure_data(folder: Path, num_images: int, seed: int, workers: int,
+                setup: str = "cabinet") -> dict:
     """The dataset in `folder`, rendered unless an identical one (same version, seed and
     randomisation, at least as many images) is there already."""
     labels = folder / "labels.json"
@@ -69,13 +71,14 @@ def ensure_data(folder: Path, num_images: int, seed: int, workers: int) -> dict:
         data = dope_data.load(folder)
         meta = data["meta"]
         if (meta["version"] == dope_data.DATA_VERSION and meta["seed"] == seed
+                and dope_data.dataset_setup(data) == setup
                 and meta["num_images"] >= num_images
                 and meta["randomization"] == json.loads(json.dumps(
                     dataclasses.asdict(dope_data.Randomization())))):
             print(f"reusing {meta['num_images']} rendered scenes in {folder}")
             data["samples"] = data["samples"][:num_images]
             return data
-    return dope_data.generate(folder, num_images, seed, workers=workers)
+    return dope_data.generate(folder, num_images, seed, workers=workers, setup=setup)
 
 
 def load_arrays(folder: Path, data: dict):
@@ -213,7 +216,8 @@ def evaluate(net: BeliefNet, folder: Path, data: dict, images: np.ndarray,
     from pydrake.math import RigidTransform
 
     net.eval()
-    info = dope_data.make_camera_info(dope_data.estimator_camera(data["meta"]["camera_name"]))
+    info = dope_data.make_camera_info(dope_data.estimator_camera(
+        data["meta"]["camera_name"], dope_data.dataset_setup(data)))
     detector = DopeDetector(info, network=(net, OBJECT_NAMES))
     losses, found, total, dp, dR, false_positives = [], 0, 0, [], [], 0
     with torch.inference_mode():
@@ -253,9 +257,15 @@ def evaluate(net: BeliefNet, folder: Path, data: dict, images: np.ndarray,
             "within_20deg": float((dR < 20).mean()) if len(dR) else 0.0}
 
 
-def train(seed: int = 0, num_images: int = 2000, epochs: int = 26, out: Path = DEFAULT_OUT,
+def train(seed: int = 0, num_images: int = 2000, epochs: int = 26, out: Path | None = None,
           num_val: int = 120, batch_size: int = 16, lr: float = 4e-3, width: int = 48,
-          workers: int = 2, threads: int = 1, bf16: bool | None = None) -> dict:
+          workers: int = 2, threads: int = 1, bf16: bool | None = None,
+          setup: str = "cabinet") -> dict:
+    """Renders (or reuses) the scenes of `setup` and trains; writes the weights to `out`
+    (default: the shipped weights of the setup, `estimator.weights_for_setup`)."""
+    from manipulation.perception.dope.estimator import weights_for_setup
+
+    out = weights_for_setup(setup) if out is None else out
     t0 = time.perf_counter()
     if bf16 is None:
         # bfloat16 convolutions (AVX-512 BF16 / AMX) train about twice as fast; elsewhere
@@ -268,10 +278,11 @@ def train(seed: int = 0, num_images: int = 2000, epochs: int = 26, out: Path = D
     torch.set_flush_denormal(True)
 
     root = cache_dir()
-    train_folder = root / f"train_seed{seed}"
-    val_folder = root / f"val_seed{seed + 1000}"
-    train_data = ensure_data(train_folder, num_images, seed, workers)
-    val_data = ensure_data(val_folder, num_val, seed + 1000, workers)
+    prefix = "" if setup == "cabinet" else f"{setup}_"
+    train_folder = root / f"{prefix}train_seed{seed}"
+    val_folder = root / f"{prefix}val_seed{seed + 1000}"
+    train_data = ensure_data(train_folder, num_images, seed, workers, setup)
+    val_data = ensure_data(val_folder, num_val, seed + 1000, workers, setup)
     t_data = time.perf_counter() - t0
     images, keypoints, role = load_arrays(train_folder, train_data)
     val_arrays = load_arrays(val_folder, val_data)
@@ -317,8 +328,8 @@ def train(seed: int = 0, num_images: int = 2000, epochs: int = 26, out: Path = D
     final_loss = float(np.mean(running[-max(1, steps_per_epoch // 4):]))
     metrics = evaluate(net, val_folder, val_data, *val_arrays)
     total = time.perf_counter() - t0
-    report = {"seed": seed, "images": num_images, "epochs": epochs, "batch_size": batch_size,
-              "threads": threads, "bf16": bool(bf16),
+    report = {"setup": setup, "seed": seed, "images": num_images, "epochs": epochs,
+              "batch_size": batch_size, "threads": threads, "bf16": bool(bf16),
               "final_training_loss": final_loss, "epoch_losses": epoch_losses,
               "validation": metrics, "seconds_rendering": round(t_data, 1),
               "seconds_training": round(t_train, 1), "seconds_total": round(total, 1)}
@@ -339,7 +350,10 @@ def main():
     parser.add_argument("--images", type=int, default=2000, help="training scenes to render")
     parser.add_argument("--epochs", type=int, default=26)
     parser.add_argument("--val-images", type=int, default=120)
-    parser.add_argument("--out", type=Path, default=DEFAULT_OUT)
+    parser.add_argument("--setup", choices=dope_data.SETUPS, default="cabinet",
+                        help="the station setup whose scenes it trains on")
+    parser.add_argument("--out", type=Path, default=None,
+                        help="where to write the weights (default: the setup's shipped file)")
     parser.add_argument("--workers", type=int, default=2, help="rendering processes")
     parser.add_argument("--threads", type=int, default=1, help="torch CPU threads")
     parser.add_argument("--lr", type=float, default=4e-3)
@@ -347,7 +361,7 @@ def main():
     args = parser.parse_args()
     train(args.seed, args.images, args.epochs, args.out, args.val_images, lr=args.lr,
           workers=args.workers, threads=args.threads,
-          bf16={"auto": None, "bf16": True, "fp32": False}[args.precision])
+          bf16={"auto": None, "bf16": True, "fp32": False}[args.precision], setup=args.setup)
 
 
 if __name__ == "__main__":

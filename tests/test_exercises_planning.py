@@ -1,0 +1,158 @@
+"""The planning exercises (planning/plan_runner, planning/place_behaviour) end to end: real
+notebooks, executed by a real kernel in the sandbox.
+
+One batch (one worker) grades, once for the module: both solution notebooks, both unmodified
+exercise notebooks, two plausible wrong submissions of each exercise (the solution's System
+with one mistake), and one submission of each that wraps the course's own implementation.
+The tests read the batch's per-submission JSON. (tests/test_autograder.py checks, for every
+exercise, that the notebooks and references exist, that the references reproduce exactly and
+that exercises/ is up to date.)
+"""
+
+import json
+import shutil
+import time
+
+import nbformat
+import pytest
+
+from autograder.batch import run_batch
+from autograder.exercises import get
+from autograder.testing import (EXERCISES, SOLUTIONS, imports_cell, load_json, mutate, notebook,
+                                student_cell)
+
+RUNNER = "planning/plan_runner"
+PLACE = "planning/place_behaviour"
+
+# name: (exercise, replacements in the solution's student cell, check that loses, words of its
+# feedback)
+WRONG = {
+    # The plan played at the simulation's time, not from its arrival.
+    "runner_ignores_start_time": (
+        RUNNER, [("t_plan = t - start", "t_plan = t")],
+        "follows", "a plan's own time starts when it arrives"),
+    # After the plan's end, the command follows the measured position instead of holding.
+    "runner_no_hold_after_end": (
+        RUNNER, [("q = plan.q(plan.duration())   # the plan is over: hold its last position",
+                  "q = self._q_measured.Eval(context)")],
+        "holds_last", "goes back to the measured position"),
+    # The fingers open straight after the entry, 2 cm above the shelf: the can drops.
+    "place_releases_before_down": (
+        PLACE, [('if stage.name == "enter":\n'
+                 '            return self.issue("lower", self.from_here(self.plans["lower"]))',
+                 'if stage.name == "enter":\n'
+                 '            return self.hold("release", WSG_OPEN)')],
+        "release", "the fingers opened before the 'lower' stage"),
+    # The can's centre a whole can height above the shelf: the gripper no longer fits in.
+    "place_wrong_height": (
+        PLACE, [("s.z + half_height + PLACE_RELEASE_HEIGHT])",
+                 "s.z + 2 * half_height + PLACE_RELEASE_HEIGHT])")],
+        "place_poses", "a whole can height above"),
+}
+
+# name: (exercise, the student's cell: a wrapper or a subclass of the course's implementation)
+FORBIDDEN = {
+    "runner_subclass": (RUNNER, '''
+from manipulation.planning import plan_runner as course_runner
+
+
+class RobotPlanRunner(course_runner.RobotPlanRunner):
+    """The course's runner, under my name."""
+'''),
+    "place_wrapper": (PLACE, '''
+from manipulation.planning import behaviors
+
+
+class Place(py_trees.behaviour.Behaviour):
+    """The course's Place, ticked from inside mine."""
+
+    def __init__(self, robot_model, object, surface, name=None):
+        super().__init__(name or "Place")
+        self._inner = behaviors.Place(robot_model, object, surface)
+
+    def update(self):
+        self._inner.tick_once()
+        return self._inner.status
+'''),
+}
+
+
+def short(name):
+    return name.rsplit("/", 1)[1]
+
+
+@pytest.fixture(scope="module")
+def batch(tmp_path_factory):
+    root = tmp_path_factory.mktemp("planning")
+    subs = root / "submissions"
+    for name in (RUNNER, PLACE):
+        for folder, source in (("solution", SOLUTIONS), ("unmodified", EXERCISES)):
+            (subs / folder).mkdir(parents=True, exist_ok=True)
+            shutil.copy(source / f"{name}.ipynb", subs / folder / f"{short(name)}.ipynb")
+    for label, (name, replacements, _, _) in WRONG.items():
+        notebook(subs / label / f"{short(name)}.ipynb", imports_cell(name),
+                 mutate(student_cell(name), *replacements), exercise=name)
+    for label, (name, cell) in FORBIDDEN.items():
+        notebook(subs / label / f"{short(name)}.ipynb", imports_cell(name), cell, exercise=name)
+    out = root / "grades.csv"
+    start = time.monotonic()
+    rows = run_batch(subs, out, workers=1, progress=False)
+    seconds = time.monotonic() - start
+    results = {r["submission"]: load_json(out.parent / r["feedback"]) for r in rows}
+    print(f"\nplanning exercises: {len(rows)} notebooks in {seconds:.0f} s: "
+          + ", ".join(f"{r['submission']} {r['score']}" for r in rows))
+    return dict(rows=rows, results=results, seconds=seconds)
+
+
+def result(batch, submission):
+    return batch["results"][submission]
+
+
+def checks(r):
+    return {c["name"]: c for c in r["checks"]}
+
+
+def test_every_submission_was_graded(batch):
+    assert len(batch["rows"]) == 4 + len(WRONG) + len(FORBIDDEN)
+    assert all(r["status"] == "graded" for r in batch["rows"]), batch["rows"]
+
+
+@pytest.mark.parametrize("name", [RUNNER, PLACE])
+def test_solutions_score_full_marks(batch, name):
+    r = result(batch, f"solution/{short(name)}.ipynb")
+    assert r["score"] == r["max_score"] == 10, json.dumps(r, indent=1)
+    assert all(c["status"] == "ok" for c in r["cells"]), r["cells"]
+
+
+@pytest.mark.parametrize("name", [RUNNER, PLACE])
+def test_unmodified_exercise_scores_zero_and_says_what_to_implement(batch, name):
+    r = result(batch, f"unmodified/{short(name)}.ipynb")
+    assert r["score"] == 0 and r["max_score"] == 10
+    first = r["messages"][0]
+    assert "is not implemented yet" in first and get(name).todo in first, first
+    # The exercise runs up to the student's part: every cell before it runs cleanly, and the
+    # first failure is the stub's NotImplementedError.
+    nb = nbformat.read(EXERCISES / f"{name}.ipynb", as_version=4)
+    student = next(i for i, c in enumerate(nb.cells) if "exercise" in c.metadata.get("tags", []))
+    before = [c for c in r["cells"] if c["index"] <= student]
+    assert before and all(c["status"] == "ok" for c in before), r["cells"]
+    failed = [c for c in r["cells"] if c["status"] != "ok"]
+    assert failed and failed[0]["error"].startswith("NotImplementedError"), failed
+
+
+@pytest.mark.parametrize("label", sorted(WRONG))
+def test_wrong_submissions_get_partial_credit_and_name_the_mistake(batch, label):
+    name, _, lost, words = WRONG[label]
+    r = result(batch, f"{label}/{short(name)}.ipynb")
+    assert 0 < r["score"] < r["max_score"], json.dumps(r, indent=1)
+    c = checks(r)[lost]
+    assert c["score"] < c["weight"], c
+    assert words in c["feedback"], c["feedback"]
+
+
+@pytest.mark.parametrize("label", sorted(FORBIDDEN))
+def test_wrapping_the_reference_gets_no_credit(batch, label):
+    name, _ = FORBIDDEN[label]
+    r = result(batch, f"{label}/{short(name)}.ipynb")
+    assert r["score"] == 0, json.dumps(r, indent=1)
+    assert any("uses the reference implementation" in m for m in r["messages"]), r["messages"]
