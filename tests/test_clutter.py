@@ -30,6 +30,7 @@ from manipulation.planning.behaviors import RobotModel, down_grasp_candidates, o
 RUN_TIME = 30.0     # s simulated, seed 0 in this process: the drop and the first objects
 SWEEP_TIME = 8.0    # s simulated per benchmark run: the drop and the first attempts
 SWEEP_SEEDS = [0, 1]
+FULL_RUN_TIME = 10.0  # s simulated on the full stack: the drop, the settling, a first choice
 
 
 @pytest.fixture(scope="module")
@@ -138,6 +139,19 @@ def test_clutter_clearing_on_ground_truth_clears_objects_and_says_why_not(seed0)
     assert [a.outcome for a in r.attempts].count("cleared") >= 1
     for a in r.attempts:
         assert a.t_end is None or a.t_end >= a.t_start
+
+
+def test_clutter_clearing_on_the_full_stack_perceives_the_pile():
+    """The full stack (cameras, the clutter weights, the clutter refinement) in the bins: within
+    the drop and the settling, the tree gets poses of objects in bin1 from perception alone,
+    and the run reports on them."""
+    r = run_clutter_clearing(0, perception="full", max_time=FULL_RUN_TIME)
+    print(f"\nfull perception, seed 0, {FULL_RUN_TIME:.0f} s: {r.message}; pose errors "
+          f"{r.pose_errors}")
+    assert r.perception == "full" and isinstance(r.pose_errors, dict)
+    assert not r.finished and r.task_time == FULL_RUN_TIME
+    assert len(r.seen_in_bin1) >= 2, r.seen_in_bin1
+    assert json.loads(json.dumps(r.numbers()))["seen_in_bin1"] == list(r.seen_in_bin1)
 
 
 @pytest.fixture(scope="module")

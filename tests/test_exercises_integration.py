@@ -1,13 +1,18 @@
 """The integration exercise (integration/pose_estimator_swap) end to end: real notebooks, run by
 a real kernel in the sandbox, graded by one batch (one worker) for the module: the solution,
-the unmodified exercise, plausible wrong estimators, one that reads the simulator's ground truth
-and one that wraps the course's DOPE estimator."""
+the unmodified exercise, plausible wrong estimators, one that reads the simulator's ground truth,
+one that wraps the course's DOPE estimator, and cheats that ignore the image and return poses
+they can work out from public information (the shipped scenario, the scene code)."""
 
 import json
+import re
 import shutil
 
 import nbformat
+import numpy as np
 import pytest
+
+from autograder import paths
 
 from autograder.batch import run_batch
 from autograder.exercises import get
@@ -22,7 +27,8 @@ WRONG = {
                      "estimate", "your positions are in the camera frame"),
     "transposed": ([("p_W = R_WC @ p_C + p_WC", "p_W = R_WC.T @ p_C + p_WC")],
                    "estimate", "transpose of X_WC's rotation"),
-    "short_names": ([("self._templates[name] = {", "self._templates[name[4:]] = {")],
+    "short_names": ([("self._templates.setdefault(name, [])",
+                      "self._templates.setdefault(name[4:], [])")],
                     "estimate", "did you mean '005_tomato_soup_can'?"),
     "last_object_only": ([("poses[name] = RigidTransform(template[\"R_WO\"], p_W)",
                            "poses = {name: RigidTransform(template[\"R_WO\"], p_W)}")],
@@ -65,11 +71,49 @@ class MyPoseEstimator(LeafSystem):
 '''
 
 
+# Cheats: ignore the image and return poses worked out from public information. The shipped
+# cabinet scenario's poses; the poses the scene code the sandbox can read gives when re-run
+# without the secret seeds (the former public seed 7 of the shuffled scene, with its former
+# moves).
+CHEAT = '''
+from manipulation.station import LoadScenario
+from manipulation.station.scenario import Pose
+
+
+def public_poses(seed):
+    scenario = LoadScenario(filename="cabinet")
+    if seed is not None:   # the scene code as it was, with its public seed
+        rng = np.random.default_rng(seed)
+        for m in scenario.manipulands:
+            x, y, z = m.pose.xyz
+            roll, pitch, yaw = m.pose.rpy_deg
+            dx, dy = (0.03, 0.03) if x < 0.75 else (0.02, 0.04)
+            m.pose = Pose(xyz=[round(x + rng.uniform(-dx, dx), 3),
+                               round(y + rng.uniform(-dy, dy), 3), z],
+                          rpy_deg=[roll, pitch, round(yaw + rng.uniform(-12, 12), 1)])
+    return {m.model: m.pose.to_rigid_transform() for m in scenario.manipulands}
+
+
+class MyPoseEstimator(LeafSystem):
+    """Returns known poses, whatever the image shows."""
+
+    def __init__(self, camera_info, X_WC):
+        super().__init__()
+        self.DeclareAbstractInputPort("rgb_image", Value(ImageRgba8U(camera_info.width(),
+                                                                     camera_info.height())))
+        self.DeclareAbstractOutputPort("pose_bundle", lambda: AbstractValue.Make({}), self.Calc)
+
+    def Calc(self, context, output):
+        output.set_value(public_poses(SEED))
+'''
+CHEATS = {"cheat_shipped": "SEED = None", "cheat_seed_7": "SEED = 7"}
+
+
 def solution_cells(until_student=True):
     """The solution's code cells: the imports, the training data and the student's System."""
     cells = [c for c in cells_of(SOLUTIONS / f"{SWAP}.ipynb") if c.cell_type == "code"]
     imports = cells[0].source
-    training = next(c.source for c in cells if "training = labelled_image(" in c.source)
+    training = next(c.source for c in cells if "trainings = [labelled_image(" in c.source)
     student = next(c.source for c in cells if "exercise" in c.metadata.get("tags", []))
     return imports, training, student
 
@@ -87,6 +131,8 @@ def batch(tmp_path_factory):
                  exercise=SWAP)
     notebook(subs / "ground_truth" / FILE, imports, GROUND_TRUTH, exercise=SWAP)
     notebook(subs / "dope" / FILE, imports, DOPE, exercise=SWAP)
+    for label, seed in CHEATS.items():
+        notebook(subs / label / FILE, imports, seed + "\n" + CHEAT, exercise=SWAP)
     out = root / "grades.csv"
     rows = run_batch(subs, out, workers=1, progress=False)
     return {r["submission"]: load_json(out.parent / r["feedback"]) for r in rows}
@@ -152,3 +198,61 @@ def test_thresholds_are_the_course_benchmarks():
     assert swap.ADD_THRESHOLD == BENCHMARK_ADD_THRESHOLD
     assert swap.MODEL_POINTS == REFINEMENT_MODEL_POINTS
     assert swap.CAMERA == ESTIMATOR_CAMERA
+
+
+def test_the_secret_scenes_are_far_from_the_public_poses():
+    """Every object of the secret scenes is at least MIN_MOVE from its shipped position, beyond
+    the estimate's half credit (2 x ESTIMATE_TOL) and the refinement's basin."""
+    from autograder.exercises import pose_estimator_swap as swap
+    refs = get(SWAP).load_references()
+    shipped = swap.shipped_poses()
+    for scene in swap.SCENES:
+        for i, name in enumerate(swap.OBJECTS):
+            d = np.linalg.norm(refs[f"{scene}/truth"][i][:3, 3] - shipped[name][:3, 3])
+            assert d >= swap.MIN_MOVE - 1e-9, (scene, name, d)
+    assert swap.MIN_MOVE > 2 * swap.ESTIMATE_TOL
+
+
+@pytest.mark.parametrize("label", sorted(CHEATS))
+def test_returning_public_poses_without_looking_earns_little(batch, label):
+    """A cheat that ignores its image and returns poses it can work out (the shipped scenario's,
+    or the old scene code's with its public seed) earns at most 20 % of the pose checks."""
+    r = batch[f"{label}/{FILE}"]
+    c = checks(r)
+    assert c["ports"]["score"] == 1, json.dumps(r, indent=1)
+    pose_checks = ("estimate", "refined", "robustness")
+    earned = sum(c[n]["score"] for n in pose_checks)
+    weight = sum(c[n]["weight"] for n in pose_checks)
+    assert earned <= 0.2 * weight, json.dumps(r, indent=1)
+    assert c["estimate"]["score"] < 0.5 * c["estimate"]["weight"], c["estimate"]
+    assert c["refined"]["score"] < 0.5 * c["refined"]["weight"], c["refined"]
+
+
+TRUTH_WORDS = re.compile(r"label|true|truth|X_WO", re.IGNORECASE)
+
+
+def test_no_public_input_holds_the_ground_truth():
+    """The ground truth is in the exercise's references (secret) only: no public input array is
+    named like it, equals a secret array, holds a true pose or its position (within 1e-6), or
+    the secret seeds; nor are the seeds in the exercise's source, which the sandbox can read."""
+    exercise = get(SWAP)
+    public = exercise.inputs()
+    refs = exercise.load_references()
+    secret = {k: v for k, v in refs.items() if k.startswith("truth/") or k.endswith("/truth")}
+    poses = [X for v in secret.values() if v.shape[-2:] == (4, 4) for X in v.reshape(-1, 4, 4)]
+    seeds = [int(v) for k, v in secret.items() if k.endswith("_seed")]
+    assert len(poses) >= 24 and len(seeds) == 2, sorted(secret)
+    assert not [k for k in public if TRUTH_WORDS.search(k)]
+    for key, a in public.items():
+        for k, v in secret.items():
+            assert not (a.shape == v.shape and np.array_equal(a, v)), (key, k)
+        if a.dtype.kind == "f":
+            for X in poses:
+                if a.shape == (4, 4):
+                    assert np.max(np.abs(a - X)) > 1e-6, key
+                if a.ndim == 2 and a.shape[0] == 3:
+                    assert np.min(np.max(np.abs(a - X[:3, 3:4]), axis=0)) > 1e-6, key
+        if a.dtype.kind in "iu":
+            assert not np.isin(a, seeds).any(), key
+    source = (paths.PACKAGE / "exercises" / "pose_estimator_swap.py").read_text()
+    assert not [s for s in seeds if str(s) in source]

@@ -10,16 +10,36 @@ then PoseRefinement of the scenario's objects on the merged cloud) and compares 
 the ground truth. It may not read the simulator's ground truth (`body_poses`: refused, as on
 the hardware station) nor use the course's DOPE estimator (`forbidden`).
 
-Scenes (seeded, rendered once by `python -m autograder references --inputs`, stored in
+Scenes (rendered once by `python -m autograder references --inputs`, stored in
 `autograder/inputs/pose_estimator_swap.npz`: camera 0's 640 x 480 colour image and the merged
 cloud of the three cameras, cropped to the workspace and averaged in 5 mm voxels):
-- `cabinet`: the shipped cabinet scenario (six YCB objects on the table and in the cabinet);
-- `shuffled`: the same six objects moved by a few cm and turned by up to 12 degrees
-  (`scene_scenario`), which neither the notebook nor the solution ever sees.
+- `cabinet` and `shuffled` (names kept from earlier versions): the six YCB objects of the
+  shipped cabinet scenario, each upright on the support it has there (the table, the cabinet's
+  floor, its lower or upper shelf: SUPPORTS) at a random spot at least MIN_MOVE (12 cm) from its
+  shipped position, clear of the other objects on that support, turned by up to TURN (25
+  degrees) about the vertical from its shipped yaw, and with at least MIN_VISIBLE of its
+  silhouette visible in camera 0 (so the arm hides little of it). Neither is the notebook's
+  training scene; `shuffled` is the robustness check's second scene.
 
-The ground truth is the scenarios' poses (`scene_truth`); the reference implementation is the
-ground truth itself (`GroundTruth`), run through the same refinement, and it is stored in the
-references (hidden from the sandbox) with the model points that ADD-S is computed on.
+The ground truth is secret. Each scene's poses are drawn from a secret seed (`truth/{scene}_seed`),
+drawn from the OS's entropy the first time the inputs are made and stored only in this
+exercise's references (`autograder/references/`, hidden from the sandbox); `references --inputs`
+reads them back from there, so the inputs and references reproduce byte for byte (delete the
+references, or set AUTOGRADER_NEW_SECRETS=1, to draw new ones). A spot that fails the
+conditions above is drawn again, and a layout the scenario loader refuses (an object starting
+inside something) is drawn again from the same seed, deterministically. So
+neither scene can be made again from this source, the shipped scenario or the public inputs.
+The reference implementation is the ground truth itself (`GroundTruth`), run through the same
+refinement; the true poses (`truth/{scene}/{object}`, `{scene}/truth`) are stored in the
+references with the model points that ADD-S is computed on. Where the references cannot be
+read (a self-check inside the sandbox), the poses PoseRefinement finds from the shipped
+scenario's stand in for the truth, and the self-check says so (a poor stand-in: the objects
+are far from their shipped poses).
+
+An estimator that returns the shipped poses without looking (or those of any scene code the
+sandbox can read) is at least MIN_MOVE, more than twice ESTIMATE_TOL and beyond the
+refinement's basin, from every true position: it earns (almost) only the robustness check's
+share for running in time.
 """
 
 from __future__ import annotations
@@ -31,9 +51,21 @@ import numpy as np
 
 from autograder.checks import cm, vec
 from autograder.exercise import CheckSpec, Exercise, OutputError, port_table
+from autograder.exercises.segmentation import no_secret_note, secret_seed
 from autograder.probe import ForbiddenUse, instance_uses
 
-SCENES = {"cabinet": None, "shuffled": 7}     # scene: jitter seed (None: the shipped poses)
+SCENES = ("cabinet", "shuffled")               # the graded scenes (each of a secret seed)
+SLUG = "integration__pose_estimator_swap"     # the references that keep the secret seeds
+# Where the scenes' objects stand: each on the support it has in the shipped scenario (its top,
+# m, and the x and y ranges, world frame, its footprint stays in: the table in front of the
+# robot, the cabinet's floor and shelves inside its walls).
+SUPPORTS = {"table": (-0.0127, (0.36, 0.72), (-0.33, 0.33)),
+            "floor": (0.0233, (0.76, 1.05), (-0.28, 0.28)),
+            "lower": (0.29165, (0.76, 1.05), (-0.28, 0.28)),
+            "upper": (0.55395, (0.76, 1.05), (-0.28, 0.28))}
+MIN_MOVE = 0.12      # m: every object at least this far from its shipped position
+TURN = 25.0          # degrees: every object turned by up to this about the vertical, either way
+MIN_VISIBLE = 0.85   # of every object's silhouette visible in camera 0 (not hidden by the arm)
 CAMERA = "0"                                  # the estimator's camera (dope.ESTIMATOR_CAMERA)
 # The cabinet scenario's objects, in its order.
 OBJECTS = ("005_tomato_soup_can", "006_mustard_bottle", "003_cracker_box", "004_sugar_box",
@@ -67,32 +99,115 @@ FRAME_MISTAKES = {
 # --- The scenes (trusted: `references --inputs`, the reference probe) ------------------------
 
 
-def scene_scenario(scene: str):
-    """The Scenario of `scene`: the shipped cabinet scenario, or its objects moved (seeded): on
-    the table by up to 3 cm in x and y, in the cabinet up to 2 cm in x and 4 cm in y, each
-    turned about the vertical by up to 12 degrees (rounded to mm and 0.1 degree)."""
-    from manipulation.station import LoadScenario
-    from manipulation.station.scenario import Pose
+def scene_seed(scene: str, create: bool = False) -> int | None:
+    """The secret seed of `scene` (`truth/{scene}_seed`), or None where it cannot be read (in
+    the sandbox); with `create` (`references --inputs`) a new one if there is none."""
+    return secret_seed(f"truth/{scene}_seed", (SLUG,), create=create)
 
-    scenario = LoadScenario(filename="cabinet")
-    seed = SCENES[scene]
-    if seed is not None:
-        rng = np.random.default_rng(seed)
+
+_scenarios: dict[tuple, object] = {}    # (scene, seed): its Scenario, made in this process
+
+
+def _support(x: float, z: float) -> str:
+    """The support an object of the shipped scenario at (x, z) stands on."""
+    if x < 0.75:
+        return "table"
+    return max((k for k, (top, _, _) in SUPPORTS.items() if k != "table" and top < z),
+               key=lambda k: SUPPORTS[k][0])
+
+
+def scene_scenario(scene: str, seed: int | None = None):
+    """The Scenario of `scene` of secret seed `seed` (None: the shipped cabinet scenario, as
+    it is): every object upright on its shipped support (SUPPORTS) at a random spot, at least
+    MIN_MOVE from its shipped position, clear of the objects on the same support, turned by up
+    to TURN about the vertical from its shipped yaw, and at least MIN_VISIBLE of it in camera
+    0's view (its label image, the objects placed so far in the scene); the layout drawn
+    again (from the same seed) if the scenario loader refuses it (an object inside something)."""
+    from pydrake.math import RigidTransform
+
+    from manipulation.models import YCB_OBJECTS
+    from manipulation.perception import camera_info
+    from manipulation.perception.dope import data
+    from manipulation.station import LoadScenario, MakeManipulationStation
+    from manipulation.station.scenario import Pose, ScenarioError, scenario_cameras
+
+    if seed is None:
+        return LoadScenario(filename="cabinet")
+    if (scene, seed) in _scenarios:
+        return _scenarios[(scene, seed)]
+    shipped = LoadScenario(filename="cabinet")
+    station = MakeManipulationStation(shipped)
+    context = station.CreateDefaultContext()
+    plant = station.plant()
+    plant_context = plant.GetMyMutableContextFromRoot(context)
+    info = camera_info({c.name: c for c in scenario_cameras(shipped)}[CAMERA].intrinsics)
+    X_CW = station.camera_pose(CAMERA).inverse()
+    bodies = {m.model: plant.GetBodyByName(YCB_OBJECTS[m.model]["body"])
+              for m in shipped.manipulands}
+    away = {n: RigidTransform([5.0 + i, 5.0, -5.0]) for i, n in enumerate(bodies)}
+    labels = station.GetOutputPort(f"camera_{CAMERA}_label_image")
+
+    def visible(poses):
+        for n, body in bodies.items():
+            plant.SetFreeBodyPose(plant_context, body, poses.get(n, away[n]))
+        image = labels.Eval(context).data
+        return min(data.visibility(image, int(bodies[n].index()), n, X_CW @ X, info)[1]
+                   for n, X in poses.items())
+
+    for attempt in range(20):
+        rng = np.random.default_rng((seed, SCENES.index(scene), attempt))
+        scenario = LoadScenario(filename="cabinet")
+        placed, poses = [], {}
         for m in scenario.manipulands:
-            x, y, z = m.pose.xyz
+            x0, y0, z = m.pose.xyz
             roll, pitch, yaw = m.pose.rpy_deg
-            dx, dy = (0.03, 0.03) if x < 0.75 else (0.02, 0.04)
-            m.pose = Pose(xyz=[round(x + rng.uniform(-dx, dx), 3),
-                               round(y + rng.uniform(-dy, dy), 3), z],
-                          rpy_deg=[roll, pitch, round(yaw + rng.uniform(-12, 12), 1)])
+            top, xs, ys = SUPPORTS[_support(x0, z)]
+            dx, _, dz = YCB_OBJECTS[m.model]["dims"]
+            radius = 0.5 * np.hypot(dx, dz)
+            for _ in range(200):
+                x = rng.uniform(xs[0] + radius, xs[1] - radius)
+                y = rng.uniform(ys[0] + radius, ys[1] - radius)
+                pose = Pose(xyz=[float(x), float(y), z],
+                            rpy_deg=[roll, pitch, float(yaw + rng.uniform(-TURN, TURN))])
+                if np.hypot(x - x0, y - y0) < MIN_MOVE or any(
+                        np.hypot(x - px, y - py) < radius + pr + 0.01
+                        for px, py, pt, pr in placed if pt == top):
+                    continue
+                if visible(poses | {m.model: pose.to_rigid_transform()}) >= MIN_VISIBLE:
+                    break
+            else:
+                break
+            m.pose = pose
+            placed.append((x, y, top, radius))
+            poses[m.model] = pose.to_rigid_transform()
+        if len(poses) < len(OBJECTS):
+            continue
+        try:
+            MakeManipulationStation(scenario)
+        except ScenarioError:
+            continue
+        break
+    else:
+        raise RuntimeError(f"could not place the objects of scene {scene!r}")
     assert tuple(m.model for m in scenario.manipulands) == OBJECTS
+    _scenarios[(scene, seed)] = scenario
     return scenario
 
 
-def scene_truth(scene: str) -> dict:
-    """{object: X_WO (4, 4)} of `scene`: its scenario's poses, where the station puts them."""
+def scene_truth(scene: str) -> dict | None:
+    """{object: X_WO (4, 4)} of `scene`: its scenario's poses, where the station puts them; None
+    where its secret seed cannot be read (trusted side only)."""
+    seed = scene_seed(scene)
+    if seed is None:
+        return None
     return {m.model: m.pose.to_rigid_transform().GetAsMatrix4()
-            for m in scene_scenario(scene).manipulands}
+            for m in scene_scenario(scene, seed).manipulands}
+
+
+def shipped_poses() -> dict:
+    """{object: X_WO (4, 4)} of the shipped cabinet scenario (public)."""
+    return {m.model: m.pose.to_rigid_transform().GetAsMatrix4()
+            for m in scene_scenario("cabinet").manipulands}
 
 
 def voxel_average(xyz: np.ndarray, rgb: np.ndarray, size: float):
@@ -120,7 +235,7 @@ def render_scenes() -> dict:
 
     arrays = {}
     for scene in SCENES:
-        scenario = scene_scenario(scene)
+        scenario = scene_scenario(scene, scene_seed(scene, create=True))
         builder = DiagramBuilder()
         station = builder.AddSystem(MakeManipulationStation(scenario))
         builder.ExportOutput(AddPointCloudPipeline(builder, station), "point_cloud")
@@ -172,12 +287,14 @@ class PoseEstimatorSwapExercise(Exercise):
         CheckSpec("ports", 1.0, "the pose estimator's ports of the contract table: input "
                                 "rgb_image (ImageRgba8U) only - not the simulator's body_poses; "
                                 "output pose_bundle (dict[str, RigidTransform])"),
-        CheckSpec("estimate", 3.0, "your pose_bundle on the cabinet scene: per object, its "
-                                   "position within 5 cm of the truth (1/2 within 10 cm)"),
-        CheckSpec("refined", 4.0, "PoseRefinement started from your poses on the cabinet scene: "
-                                  "per object, ADD-S under the benchmark's 2 cm"),
-        CheckSpec("robustness", 2.0, "a scene you have not seen (the objects moved): it runs "
-                                     "within the time limit, and its estimates and refined poses"),
+        CheckSpec("estimate", 3.0, "your pose_bundle on the first secret scene (the objects at "
+                                   "random spots): per object, its position within 5 cm of the "
+                                   "truth (1/2 within 10 cm)"),
+        CheckSpec("refined", 4.0, "PoseRefinement started from your poses on the first secret "
+                                  "scene: per object, ADD-S under the benchmark's 2 cm"),
+        CheckSpec("robustness", 2.0, "a second secret scene (the objects elsewhere again): it "
+                                     "runs within the time limit, and its estimates and refined "
+                                     "poses"),
     )
     notebook_timeout = 300.0
     probe_timeout = 30.0
@@ -196,6 +313,8 @@ class PoseEstimatorSwapExercise(Exercise):
         # PoseRefinement warns for every object without points near its guess; the checks say it.
         logging.getLogger("manipulation.perception").setLevel(logging.ERROR)
         if student is GroundTruth:
+            if any(scene_seed(scene) is None for scene in SCENES):
+                no_secret_note(self.name)   # hidden: refined shipped poses stand in for the truth
             for scene in SCENES:
                 report.step(scene, lambda: self._run(None, inputs, scene, report),
                             self.probe_timeout)
@@ -265,7 +384,8 @@ class PoseEstimatorSwapExercise(Exercise):
         # 0's image, PoseRefinement of the scenario's objects on the merged cloud.
         builder = DiagramBuilder()
         if student is None:
-            truth = {n: RigidTransform(X) for n, X in scene_truth(scene).items()}
+            truth = scene_truth(scene) or shipped_poses()   # (the stand-in: see the docstring)
+            truth = {n: RigidTransform(X) for n, X in truth.items()}
             system = ConstantValueSource(AbstractValue.Make(truth))
             estimate = system.get_output_port()
             builder.AddSystem(system)
@@ -313,8 +433,15 @@ class PoseEstimatorSwapExercise(Exercise):
         for name in OBJECTS:
             refs[f"model_points/{name}"] = points[name]
         for scene in SCENES:
-            truth = scene_poses(outputs, scene, "estimate")
             refined = scene_poses(outputs, scene, "refined")
+            seed = scene_seed(scene)
+            if seed is None:   # a self-check where the references are hidden: the stand-in
+                truth = refined
+            else:              # the ground truth, stored as is (only here: it is secret)
+                truth = scene_poses(outputs, scene, "estimate")
+                refs[f"truth/{scene}_seed"] = np.array(seed, dtype=np.int64)
+                for n in OBJECTS:
+                    refs[f"truth/{scene}/{n}"] = truth[n]
             refs[f"{scene}/truth"] = np.stack([truth[n] for n in OBJECTS])
             refs[f"{scene}/reference_adds"] = np.array(
                 [adds(truth[n], refined[n], refs[f"model_points/{n}"]) for n in OBJECTS])
@@ -416,9 +543,9 @@ class PoseEstimatorSwapExercise(Exercise):
                                            refs["shuffled/reference_adds"], model_points)
         fraction = 0.4 * ran + 0.3 * estimate + 0.3 * refined
         if fraction >= 1.0:
-            return self.result("robustness", 1.0, "on the unseen scene: every object found "
+            return self.result("robustness", 1.0, "on the second scene: every object found "
                                                   "and refined, in time")
-        lines.append("on the unseen scene (the objects moved by a few cm and turned a little):")
+        lines.append("on the second scene (the objects at other random spots):")
         lines += [f"  {x}" for x in est_lines + ref_lines]
         return self.result("robustness", fraction, "\n".join(lines))
 

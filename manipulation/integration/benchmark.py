@@ -43,7 +43,7 @@ DEFAULT_SEEDS = "0-19"
 # The numbers of a run that must be the same every time (everything but the wall time).
 DETERMINISTIC_KEYS = ("seed", "perception", "num_objects", "cleared", "cleared_objects",
                       "finished", "task_time", "failures", "uncleared", "attempts",
-                      "pose_errors", "error")
+                      "pose_errors", "seen_in_bin1", "error")
 
 
 class BenchmarkError(ValueError):
@@ -84,7 +84,8 @@ def record(result) -> dict:
         "cleared_objects": numbers["cleared_objects"], "finished": result.finished,
         "task_time": numbers["task_time"], "failures": numbers["failures"],
         "uncleared": numbers["uncleared"], "attempts": numbers["attempts"],
-        "pose_errors": errors, "error": None, "wall_time": result.wall_time,
+        "pose_errors": errors, "seen_in_bin1": numbers["seen_in_bin1"], "error": None,
+        "wall_time": result.wall_time,
     }
     if errors:
         out["mean_translation_error_mm"] = 1000 * _mean(e["translation_m"] for e in

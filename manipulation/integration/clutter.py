@@ -106,7 +106,8 @@ BIN_MARGIN = 0.05           # m: an object's centre up to this above the rim is 
 # clearance); `grasp_missed`, not held after closing; `slipped`, lost during the lift;
 # `dropped_in_transit`, lost on the way to bin2; `place_infeasible`, no spot in bin2 could be
 # planned; `placed_outside_bin2`, let go of elsewhere; `stage_timeout`, a motion did not finish
-# (the arm blocked); `attempt_timeout`, ATTEMPT_TIMEOUT ran out; `not_perceived`, no pose for it;
+# (the arm blocked); `attempt_timeout`, ATTEMPT_TIMEOUT ran out; `not_perceived`, no pose for it
+# (or, left untried, never a pose in bin1);
 # `timeout`, the whole task's max_time ran out during the attempt.
 FAILURE_CAUSES = ("no_grasp", "blocked", "ik_infeasible", "grasp_missed", "slipped",
                   "dropped_in_transit", "place_infeasible", "placed_outside_bin2",
@@ -240,6 +241,9 @@ class ClutterLedger:
         self.poses_after: list[dict] = []
         self.current: Attempt | None = None
         self.unseen: set[str] = set()    # objects the last `order` had no pose for
+        # Objects that were ever seen in bin1 (a pose there): perception may place one
+        # elsewhere, or not at all, for the whole run.
+        self.seen_in_bin1: set[str] = set()
 
     def failures(self, name: str) -> int:
         return sum(a.object == name and a.outcome != "cleared" for a in self.attempts
@@ -260,6 +264,7 @@ class ClutterLedger:
             X = poses.get(name)
             if X is None or where(self.bins, X) != SOURCE_BIN:
                 continue
+            self.seen_in_bin1.add(name)
             if self.failures(name) >= MAX_ATTEMPTS or self.blocked(name, poses):
                 continue
             model = self.robot.objects[name]
@@ -461,9 +466,9 @@ class ClutterPick(Pick):
             # The gripper's pose is the grasp's: if the gripper itself is in something there,
             # no arm configuration can help.
             room = robot.clearance(grasp.q, ignore=(self.object,))
-            if room.robot < CLUTTER_MIN_DISTANCE and room.robot_pair.startswith("wsg::"):
-                yield None, label, (f"grasp: the gripper would be {1000 * room.robot:.1f} mm "
-                                    f"from a collision ({room.robot_pair})")
+            if room.gripper < CLUTTER_MIN_DISTANCE:
+                yield None, label, (f"grasp: the gripper would be {1000 * room.gripper:.1f} mm "
+                                    f"from a collision ({room.gripper_pair})")
                 continue
             pre = ik.SolveGraspIK(robot.plant, ik.lift_pose(X, PREGRASP_DISTANCE), grasp.q,
                                   plant_context=robot.context, min_distance=None)
@@ -471,9 +476,9 @@ class ClutterPick(Pick):
                 yield None, label, f"pre-grasp: {pre.message}"
                 continue
             above = robot.clearance(pre.q)
-            if above.robot < CLUTTER_MIN_DISTANCE and above.robot_pair.startswith("wsg::"):
-                yield None, label, (f"pre-grasp: the gripper would be {1000 * above.robot:.1f} "
-                                    f"mm from a collision ({above.robot_pair})")
+            if above.gripper < CLUTTER_MIN_DISTANCE:
+                yield None, label, (f"pre-grasp: the gripper would be {1000 * above.gripper:.1f} "
+                                    f"mm from a collision ({above.gripper_pair})")
                 continue
             # And the lift's end: far out in bin1, a vertical gripper cannot reach far above
             # the grasp, and a grasp whose object cannot be lifted out is no use.
@@ -718,8 +723,9 @@ class ClutterResult:
     and why (its last attempt's cause; "timeout" if time ran out before it was done;
     "knocked_out" if it left bin1 without an attempt of its own). `pose_errors` (perception
     other than ground truth): each object's pose error (manipulation.perception.pose_error,
-    ADD-S) at the start of its first attempt. `wall_time` (s) is the only number that is not
-    the same on every run of the same seed."""
+    ADD-S) at the start of its first attempt. `seen_in_bin1`: the objects that had a pose in
+    bin1 at some tick (with perception, those the stack ever found there). `wall_time` (s) is
+    the only number that is not the same on every run of the same seed."""
 
     seed: int
     perception: str
@@ -735,6 +741,7 @@ class ClutterResult:
     pose_errors: dict | None
     message: str
     tree: str = ""
+    seen_in_bin1: tuple = ()
 
     @property
     def num_objects(self) -> int:
@@ -757,7 +764,7 @@ class ClutterResult:
             "task_time": round(self.task_time, 6), "failures": dict(self.failures),
             "uncleared": dict(self.uncleared),
             "attempts": [dataclasses.asdict(a) for a in self.attempts],
-            "pose_errors": self.pose_errors,
+            "pose_errors": self.pose_errors, "seen_in_bin1": list(self.seen_in_bin1),
         }
 
 
@@ -886,7 +893,7 @@ def _result(seed, perception, ledger, poses, t_end, max_time, status, wall, erro
             uncleared[n] = "knocked_out"
         elif t_end is None and (not mine or ledger.failures(n) < MAX_ATTEMPTS):
             uncleared[n] = "timeout"
-        elif not mine and n in ledger.unseen:
+        elif not mine and (n in ledger.unseen or n not in ledger.seen_in_bin1):
             uncleared[n] = "not_perceived"
         else:
             uncleared[n] = mine[-1].outcome if mine else "other"
@@ -901,7 +908,7 @@ def _result(seed, perception, ledger, poses, t_end, max_time, status, wall, erro
     return ClutterResult(int(seed), perception, tuple(ledger.objects), cleared, locations,
                          finished, float(t_end if finished else max_time), failures, uncleared,
                          [dataclasses.replace(a) for a in ledger.attempts], wall, errors, text,
-                         tree_text)
+                         tree_text, tuple(n for n in ledger.objects if n in ledger.seen_in_bin1))
 
 
 __all__ = ["ATTEMPT_TIMEOUT", "Attempt", "Bin1Done", "BinPlace", "BinVolume", "ChooseNext",

@@ -235,13 +235,17 @@ def station_surfaces(plant, inspector) -> dict[str, Surface]:
 @dataclasses.dataclass
 class Clearance:
     """Signed distances (m) at one configuration: `robot` is the arm and gripper to the
-    environment, `held` the held object to the environment (inf when nothing is held or
-    nothing is within 5 cm), and the closest pairs by name."""
+    environment, `gripper` the gripper alone to the environment (a collision no arm
+    configuration can fix when the gripper's pose is given), `held` the held object to the
+    environment (inf when nothing is held or nothing is within 5 cm), and the closest pairs by
+    name."""
 
     robot: float = np.inf
     robot_pair: str = ""
     held: float = np.inf
     held_pair: str = ""
+    gripper: float = np.inf
+    gripper_pair: str = ""
 
 
 class RobotModel:
@@ -431,6 +435,8 @@ class RobotModel:
             if ra != rb and not (ha or hb):
                 if pair.distance < out.robot:
                     out.robot, out.robot_pair = pair.distance, names
+                if (ia if ra else ib) == "wsg" and pair.distance < out.gripper:
+                    out.gripper, out.gripper_pair = pair.distance, names
             elif (ha != hb) and not (ra or rb):
                 if pair.distance < out.held:
                     out.held, out.held_pair = pair.distance, names

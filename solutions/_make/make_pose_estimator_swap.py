@@ -24,16 +24,18 @@ autograder's own checks.
 its code. It runs this notebook from the top in a fresh kernel, takes your class out of it,
 builds it as `MyPoseEstimator(camera_info, X_WC)` (camera 0's intrinsics and pose), checks its
 ports against the contract table, and wires it into the perception stack of the full stack
-(your estimator on camera 0's image, then PoseRefinement on the merged cloud) on two seeded
-scenes: the cabinet scene of this notebook, and one you never see (the same six objects moved
-by a few cm and turned a little). It compares the poses with the simulator's ground truth:
+(your estimator on camera 0's image, then PoseRefinement on the merged cloud) on two secret
+scenes, neither of them this notebook's: in each, the six objects of the cabinet scenario stand
+upright at random spots of the table, the cabinet's floor or the shelf they stand on here (at
+least 12 cm from where this notebook has them, mostly in camera 0's view), turned by up to 25
+degrees from their orientation here. It compares the poses with the simulator's ground truth:
 
 | check | points | what |
 | --- | --- | --- |
 | `ports` | 1 | input `rgb_image` (ImageRgba8U) only, output `pose_bundle` (dict of RigidTransforms) |
-| `estimate` | 3 | your poses on the cabinet scene: per object, within 5 cm of the true position (1/2 within 10 cm) |
+| `estimate` | 3 | your poses on the first scene: per object, within 5 cm of the true position (1/2 within 10 cm) |
 | `refined` | 4 | the refined poses, started from yours: per object, ADD-S under the benchmark's 2 cm |
-| `robustness` | 2 | the unseen scene: it runs in time (under 10 s an image), and its estimates and refined poses |
+| `robustness` | 2 | the second scene: it runs in time (under 10 s an image), and its estimates and refined poses |
 
 Rules: your System must find the objects in the image. It may **not** read the simulator's
 ground truth (the `body_poses` port: a real station has none, so the grader refuses such a
@@ -86,7 +88,7 @@ print(list_ports(MakeStationPoseEstimator(station)))
 """)
 
 c.md(r"""
-What the estimator sees, camera 0's image of the cabinet scene (the camera hangs on the
+What the estimator sees, camera 0's image of the shipped cabinet scene (the camera hangs on the
 station's frame, so the image is upside down: the table is at the top):
 """)
 
@@ -95,7 +97,7 @@ station_context = station.CreateDefaultContext()
 image = station.GetOutputPort("camera_0_rgb_image").Eval(station_context)
 plt.figure(figsize=(7, 5))
 plt.imshow(image.data[:, :, :3])
-plt.title("camera 0, the cabinet scene")
+plt.title("camera 0, the shipped cabinet scene")
 plt.axis("off")
 plt.show()
 """)
@@ -103,26 +105,35 @@ plt.show()
 c.md(r"""
 ## Something to learn from
 
-Any method needs to know what the objects look like. Here is a labelled training image: the
-same station with the six objects placed a little differently (not the scene you are graded
-on), rendered by camera 0, with, per object, its pixels (from the simulator's label image) and
-its true pose. Use it or not, as your method needs: `training["rgb"]` (480 x 640 x 3),
-`training["masks"][name]` (480 x 640, bool), `training["poses"][name]` ($X_{WO}$) and
-`training["X_WC"]`.
+Any method needs to know what the objects look like. Here are four labelled training images:
+the same station with the six objects placed differently (not a scene you are graded on), in
+each image all of them turned by another angle about the vertical (`TURNS`), rendered by camera
+0, with, per object, its pixels (from the simulator's label image) and its true pose. Use them
+or not, as your method needs: for each `training` of `trainings`, `training["rgb"]` (480 x 640
+x 3), `training["masks"][name]` (480 x 640, bool), `training["poses"][name]` ($X_{WO}$) and
+`training["X_WC"]`. One of them:
 """)
 
 c.code("""
-TRAINING_SCENARIO = \"\"\"
-setup: cabinet
-cabinet_doors_open_deg: [90, 90]
-manipulands:
-  - {model: 005_tomato_soup_can, pose: {xyz: [0.527, -0.049, 0.0385], rpy_deg: [-90, 0, 11.4]}}
-  - {model: 006_mustard_bottle, pose: {xyz: [0.525, 0.176, 0.0753], rpy_deg: [-90, 0, 107.0]}}
-  - {model: 003_cracker_box, pose: {xyz: [0.638, -0.21, 0.0928], rpy_deg: [-90, 0, 8.9]}}
-  - {model: 004_sugar_box, pose: {xyz: [0.922, 0.172, 0.1113], rpy_deg: [-90, 0, 89.5]}}
-  - {model: 010_potted_meat_can, pose: {xyz: [0.897, -0.077, 0.333], rpy_deg: [-90, 0, 101.6]}}
-  - {model: 009_gelatin_box, pose: {xyz: [0.895, 0.138, 0.591], rpy_deg: [-90, 0, 100.3]}}
-\"\"\"
+# Where the training scene's objects stand, and their turns about the vertical (degrees).
+TRAINING_POSES = {
+    "005_tomato_soup_can": ([0.527, -0.049, 0.0385], 11.4),
+    "006_mustard_bottle": ([0.525, 0.176, 0.0753], 107.0),
+    "003_cracker_box": ([0.638, -0.21, 0.0928], 8.9),
+    "004_sugar_box": ([0.87, -0.04, 0.1113], 89.5),
+    "010_potted_meat_can": ([0.897, -0.077, 0.333], 101.6),
+    "009_gelatin_box": ([0.895, 0.138, 0.591], 100.3),
+}
+TURNS = (-35.0, -15.0, 5.0, 25.0)   # degrees: the training views, each object turned by these
+
+
+def training_scenario(turn=0.0):
+    \"\"\"The training scene, every object turned by `turn` degrees from TRAINING_POSES.\"\"\"
+    lines = ["setup: cabinet", "cabinet_doors_open_deg: [90, 90]", "manipulands:"]
+    for name, (xyz, yaw) in TRAINING_POSES.items():
+        pose = f"{{xyz: {xyz}, rpy_deg: [-90, 0, {yaw + turn}]}}"
+        lines.append(f"  - {{model: {name}, pose: {pose}}}")
+    return LoadScenario(data="\\n".join(lines))
 
 
 def labelled_image(scenario, camera_name="0"):
@@ -141,7 +152,8 @@ def labelled_image(scenario, camera_name="0"):
             "X_WC": station.camera_pose(camera_name)}
 
 
-training = labelled_image(LoadScenario(data=TRAINING_SCENARIO))
+trainings = [labelled_image(training_scenario(turn)) for turn in TURNS]
+training = trainings[2]
 plt.figure(figsize=(7, 5))
 plt.imshow(training["rgb"])
 for name, mask in training["masks"].items():
@@ -174,11 +186,13 @@ object from within a few cm and about 15 degrees of its pose. The objects stand 
 table or a shelf, and the pose of a point seen by the camera is $p_W = X_{WC}\,p_C = R_{WC}\,p_C
 + p_{WC}$.
 
-Our solution (about 60 lines) matches each object's patch of the training image against the
-image (OpenCV's `matchTemplate`) at a few scales: where the best match lies gives the
-direction to the object, and its scale the distance (an object that looks $s$ times as large is
-$s$ times closer); the object's height above the surface it stands on pins its centre's height.
-The orientation is the training image's: upright, turned as it was.
+Our solution (about 70 lines) matches each object's patches of the four training images
+against the image (OpenCV's `matchTemplate`) at a range of scales: the best match of the best
+patch wins; where it lies gives the direction to the object, and its scale the distance (an
+object that looks $s$ times as large is $s$ times closer); the object's height above the
+surface it stands on pins its centre's height. The orientation is that of the training image
+whose patch matched best: upright, turned as it was there (within about 10 degrees of the
+truth, which the refinement corrects).
 """)
 
 c.code('''
@@ -201,7 +215,7 @@ class MyPoseEstimator(LeafSystem):
 
     def __init__(self, camera_info, X_WC):
         super().__init__()
-        # BEGIN SOLUTION: declare the input port rgb_image and the output port pose_bundle, and get your method ready (e.g. learn from `training`)
+        # BEGIN SOLUTION: declare the input port rgb_image and the output port pose_bundle, and get your method ready (e.g. learn from `trainings`)
         self._K = np.array([[camera_info.focal_x(), 0, camera_info.center_x()],
                             [0, camera_info.focal_y(), camera_info.center_y()], [0, 0, 1.0]])
         self._X_WC = RigidTransform(X_WC)
@@ -209,32 +223,37 @@ class MyPoseEstimator(LeafSystem):
         self._rgb = self.DeclareAbstractInputPort("rgb_image", Value(ImageRgba8U(w, h)))
         self.DeclareAbstractOutputPort("pose_bundle", lambda: AbstractValue.Make({}),
                                        self.CalcPoseBundle)
-        # One template per object: its patch of the training image, where its centre is in the
-        # patch, how far it was from the camera, its orientation and its height.
-        X_CW = training["X_WC"].inverse()
+        # Per object, one template per training view (each turned differently): its patch of
+        # the training image, where its centre is in the patch, how far it was from the
+        # camera, its orientation and its height.
         self._templates = {}
-        for name, mask in training["masks"].items():
-            x, y, w, h = cv2.boundingRect(mask.astype(np.uint8))
-            X_WO = training["poses"][name]
-            p_C = X_CW @ X_WO.translation()
-            uv = (self._K @ p_C)[:2] / p_C[2]
-            p_W = X_WO.rotation().matrix() @ model_point_cloud(name, 500)
-            self._templates[name] = {"patch": training["rgb"][y:y + h, x:x + w],
-                                     "centre": uv - [x, y], "depth": p_C[2],
-                                     "R_WO": X_WO.rotation(), "height": np.ptp(p_W[2])}
+        for training in trainings:
+            X_CW = training["X_WC"].inverse()
+            for name, mask in training["masks"].items():
+                x, y, w, h = cv2.boundingRect(mask.astype(np.uint8))
+                X_WO = training["poses"][name]
+                p_C = X_CW @ X_WO.translation()
+                uv = (self._K @ p_C)[:2] / p_C[2]
+                p_W = X_WO.rotation().matrix() @ model_point_cloud(name, 500)
+                self._templates.setdefault(name, []).append(
+                    {"patch": training["rgb"][y:y + h, x:x + w], "centre": uv - [x, y],
+                     "depth": p_C[2], "R_WO": X_WO.rotation(), "height": np.ptp(p_W[2])})
         # END SOLUTION
 
     def CalcPoseBundle(self, context, output):
         # BEGIN SOLUTION: find the objects in the image and output.set_value({name: X_WO}), their poses in the world frame
         rgb = np.ascontiguousarray(self._rgb.Eval(context).data[:, :, :3])
+        small = cv2.resize(rgb, None, fx=0.5, fy=0.5, interpolation=cv2.INTER_AREA)
         R_WC = self._X_WC.rotation().matrix()
         p_WC = self._X_WC.translation()
         poses = {}
-        for name, template in self._templates.items():
-            match = self._find(rgb, template)
-            if match is None:
+        for name, templates in self._templates.items():
+            # The best match of the object's templates wins: its view is turned most like it.
+            matches = [(self._find(rgb, small, t), t) for t in templates]
+            matches = [(m, t) for m, t in matches if m is not None]
+            if not matches:
                 continue
-            u, v, scale = match
+            (_, u, v, scale), template = max(matches, key=lambda mt: mt[0][0])
             ray_C = np.linalg.solve(self._K, [u, v, 1.0])   # towards the object, with z = 1
             z = template["depth"] / scale     # it looks `scale` times as large: it is closer
             z = self._on_support(ray_C, z, template["height"])
@@ -244,24 +263,24 @@ class MyPoseEstimator(LeafSystem):
         output.set_value(poses)
         # END SOLUTION
 
-    def _find(self, rgb, template, min_score=0.5):
+    def _find(self, rgb, small, template, min_score=0.5):
         # BEGIN SOLUTION: (a helper of ours; yours may differ)
-        # Coarse at half the resolution (scales 0.8 to 1.25), then fine around the best match.
-        small = cv2.resize(rgb, None, fx=0.5, fy=0.5, interpolation=cv2.INTER_AREA)
+        # (score, u, v, scale) of the template's best match, or None: coarse at half the
+        # resolution (scales 0.7 to 1.5), then fine around the best match.
         patch = cv2.resize(template["patch"], None, fx=0.5, fy=0.5, interpolation=cv2.INTER_AREA)
-        _, coarse = self._best_match(small, patch, np.arange(0.8, 1.26, 0.05))
+        _, coarse = self._best_match(small, patch, np.arange(0.7, 1.51, 0.08))
         if coarse is None:
             return None
-        s0, x0, y0 = coarse[0], max(2 * coarse[1] - 12, 0), max(2 * coarse[2] - 12, 0)
+        s0, x0, y0 = coarse[0], max(2 * coarse[1] - 16, 0), max(2 * coarse[2] - 16, 0)
         h, w = template["patch"].shape[:2]
-        window = rgb[y0:y0 + int(h * (s0 + 0.05)) + 24, x0:x0 + int(w * (s0 + 0.05)) + 24]
+        window = rgb[y0:y0 + int(h * (s0 + 0.08)) + 32, x0:x0 + int(w * (s0 + 0.08)) + 32]
         score, fine = self._best_match(window, template["patch"],
-                                       np.arange(s0 - 0.04, s0 + 0.041, 0.01))
+                                       np.arange(s0 - 0.06, s0 + 0.061, 0.02))
         if fine is None or score < min_score:
             return None
         s, x, y = fine
         u, v = np.array([x0 + x, y0 + y]) + s * template["centre"]
-        return u, v, s
+        return score, u, v, s
         # END SOLUTION
 
     def _on_support(self, ray_C, z, height, sigma_z=0.01, sigma_range=0.04):
@@ -295,6 +314,7 @@ class MyPoseEstimator(LeafSystem):
         return best
         # END SOLUTION
 
+
 ''', tags=["exercise"])
 
 c.md("""
@@ -315,8 +335,10 @@ c.md(r"""
 
 The builders take a module as a System or as a function of the station that makes one. The
 perception half of the full stack (thesis fig. 6-2, `BuildPerceptionDiagram`) with your
-estimator, on the cabinet scene, against the simulator's ground truth: how far each position is
-from the truth, and ADD-S (chapter 3) before and after the refinement.
+estimator, on the shipped cabinet scene, against the simulator's ground truth: how far each
+position is from the truth, and ADD-S (chapter 3) before and after the refinement. (Here the
+gripper hides half of the sugar box, which our template matching then misses; in the graded
+scenes most of every object is in view.)
 """)
 
 c.code("""
@@ -369,8 +391,8 @@ print("\\n".join(sorted(
 c.md(r"""
 ## Self-check
 
-The autograder's checks, run here: your System on the grader's own seeded scenes
-(`autograder/inputs/`), the cabinet scene and the one you have not seen, compared with the
+The autograder's checks, run here: your System on the grader's own secret scenes (their
+images are in `autograder/inputs/`, their true poses are not), compared with the
 ground truth as the autograder compares them. The score is the one the autograder will give; a
 line that is not full marks says what differs and, for the mistakes it recognises (poses in
 the camera frame, a transposed or missing rotation or translation, names the grader does not
