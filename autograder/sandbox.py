@@ -169,6 +169,31 @@ def detect(requested: str = "auto") -> tuple[str, list[str]]:
 # --- Uids and scratch folders -------------------------------------------------------------------
 
 
+def leftover_processes() -> dict:
+    """{uid: pids} of the sandbox uids that no running grader holds (their lock is free) but
+    that still have processes: what a finished sandbox left behind. The uids of sandboxes that
+    are running right now (another grader, another test worker) are not looked at."""
+    lock_dir = Path(tempfile.gettempdir()) / "autograder-uids"
+    found = {}
+    for uid in range(UID_BASE, UID_BASE + UID_SLOTS):
+        lock = lock_dir / f"{uid}.lock"
+        if not lock.exists():
+            pids = processes_of(uid)
+        else:
+            fd = os.open(lock, os.O_RDWR)
+            try:
+                try:
+                    fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+                except OSError:
+                    continue  # in use by a running sandbox
+                pids = processes_of(uid)
+            finally:
+                os.close(fd)
+        if pids:
+            found[uid] = pids
+    return found
+
+
 @contextlib.contextmanager
 def sandbox_uid():
     """A uid no other running sandbox has (flock on a lock file per uid), without a passwd

@@ -29,8 +29,9 @@ def grade(path, **kw):
 
 
 def no_processes_left():
-    for uid in range(sandbox.UID_BASE, sandbox.UID_BASE + sandbox.UID_SLOTS):
-        assert not sandbox.processes_of(uid), f"processes of sandbox uid {uid} survived"
+    # Only the uids no grader holds: another test worker may be grading at the same time.
+    left = sandbox.leftover_processes()
+    assert not left, f"processes of finished sandboxes survived: {left}"
 
 
 def test_infinite_loop_that_ignores_interrupts(tmp_path):
