@@ -58,3 +58,29 @@ def stub(name: str) -> str:
 
 def load_json(path: Path):
     return json.loads(Path(path).read_text())
+
+
+# --- The assertions every exercise's tests make on a graded notebook (its JSON result) -------
+
+
+def assert_full_marks(r: dict):
+    """A solution: 10 of 10, and every cell ran."""
+    assert r["score"] == r["max_score"] == 10, json.dumps(r, indent=1)
+    assert all(c["status"] == "ok" for c in r["cells"]), r["cells"]
+
+
+def assert_unmodified_scores_zero(r: dict, name: str):
+    """An unmodified exercise: 0 of 10, a first message that says what to implement, every
+    cell up to the student's part run cleanly, and the stub's NotImplementedError the first
+    failure."""
+    from autograder.exercises import get
+
+    assert r["score"] == 0 and r["max_score"] == 10, json.dumps(r, indent=1)
+    first = r["messages"][0]
+    assert "is not implemented yet" in first and get(name).todo in first, first
+    nb = nbformat.read(EXERCISES / f"{name}.ipynb", as_version=4)
+    student = next(i for i, c in enumerate(nb.cells) if "exercise" in c.metadata.get("tags", []))
+    before = [c for c in r["cells"] if c["index"] <= student]
+    assert before and all(c["status"] == "ok" for c in before), r["cells"]
+    failed = [c for c in r["cells"] if c["status"] != "ok"]
+    assert failed and failed[0]["error"].startswith("NotImplementedError"), failed

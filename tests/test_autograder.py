@@ -23,7 +23,8 @@ from autograder.batch import run_batch
 from autograder.exercises import all_exercises, get
 from autograder.generate import MarkerError, strip_solution
 from autograder.results import VISIBILITIES
-from autograder.testing import (CONCAT, DEPTH, EXERCISES, SOLUTIONS, load_json, mutate, notebook,
+from autograder.testing import (assert_full_marks, assert_unmodified_scores_zero,
+                                CONCAT, DEPTH, EXERCISES, SOLUTIONS, load_json, mutate, notebook,
                                 small_solution, imports_cell, student_cell)
 
 # name: (exercise, replacements in the solution's System, check that loses, words of the feedback)
@@ -85,25 +86,13 @@ def checks(r):
 @pytest.mark.parametrize("name", [DEPTH, CONCAT])
 def test_solutions_score_full_marks(batch, name):
     r = result(batch, f"solution/{name.rsplit('/', 1)[1]}.ipynb")
-    assert r["score"] == r["max_score"] == 10, json.dumps(r, indent=1)
-    assert all(c["status"] == "ok" for c in r["cells"]), r["cells"]
+    assert_full_marks(r)
 
 
 @pytest.mark.parametrize("name", [DEPTH, CONCAT])
 def test_unmodified_exercise_scores_zero_and_says_what_to_implement(batch, name):
     r = result(batch, f"unmodified/{name.rsplit('/', 1)[1]}.ipynb")
-    assert r["score"] == 0 and r["max_score"] == 10
-    first = r["messages"][0]
-    assert "is not implemented yet" in first and get(name).todo in first, first
-    # The exercise runs up to the student's part: every cell before it runs cleanly, and the
-    # first failure is the stub's NotImplementedError.
-    import nbformat
-    nb = nbformat.read(EXERCISES / f"{name}.ipynb", as_version=4)
-    student = next(i for i, c in enumerate(nb.cells) if "exercise" in c.metadata.get("tags", []))
-    before = [c for c in r["cells"] if c["index"] <= student]
-    assert before and all(c["status"] == "ok" for c in before), r["cells"]
-    failed = [c for c in r["cells"] if c["status"] != "ok"]
-    assert failed and failed[0]["error"].startswith("NotImplementedError"), failed
+    assert_unmodified_scores_zero(r, name)
 
 
 @pytest.mark.parametrize("label", sorted(WRONG))

@@ -8,7 +8,6 @@ import json
 import re
 import shutil
 
-import nbformat
 import numpy as np
 import pytest
 
@@ -16,7 +15,9 @@ from autograder import paths
 
 from autograder.batch import run_batch
 from autograder.exercises import get
-from autograder.testing import EXERCISES, SOLUTIONS, cells_of, load_json, mutate, notebook
+from autograder.testing import (EXERCISES, SOLUTIONS, assert_full_marks,
+                                assert_unmodified_scores_zero, cells_of, load_json, mutate,
+                                notebook)
 
 SWAP = "integration/pose_estimator_swap"
 FILE = "pose_estimator_swap.ipynb"
@@ -144,21 +145,12 @@ def checks(r):
 
 def test_solution_scores_full_marks(batch):
     r = batch[f"solution/{FILE}"]
-    assert r["score"] == r["max_score"] == 10, json.dumps(r, indent=1)
-    assert all(c["status"] == "ok" for c in r["cells"]), r["cells"]
+    assert_full_marks(r)
 
 
 def test_unmodified_exercise_scores_zero_and_says_what_to_implement(batch):
     r = batch[f"unmodified/{FILE}"]
-    assert r["score"] == 0 and r["max_score"] == 10
-    first = r["messages"][0]
-    assert "is not implemented yet" in first and get(SWAP).todo in first, first
-    nb = nbformat.read(EXERCISES / f"{SWAP}.ipynb", as_version=4)
-    student = next(i for i, c in enumerate(nb.cells) if "exercise" in c.metadata.get("tags", []))
-    before = [c for c in r["cells"] if c["index"] <= student]
-    assert before and all(c["status"] == "ok" for c in before), r["cells"]
-    failed = [c for c in r["cells"] if c["status"] != "ok"]
-    assert failed and failed[0]["error"].startswith("NotImplementedError"), failed
+    assert_unmodified_scores_zero(r, SWAP)
 
 
 @pytest.mark.parametrize("label", sorted(WRONG))

@@ -13,14 +13,14 @@ import json
 import re
 import shutil
 
-import nbformat
 import numpy as np
 import pytest
 
 from autograder import paths
 from autograder.batch import run_batch
 from autograder.exercises import get
-from autograder.testing import (EXERCISES, SOLUTIONS, imports_cell, load_json, mutate, notebook,
+from autograder.testing import (assert_full_marks, assert_unmodified_scores_zero,
+                                EXERCISES, SOLUTIONS, imports_cell, load_json, mutate, notebook,
                                 student_cell)
 
 SEG = "perception/segmentation"
@@ -194,22 +194,13 @@ def checks(r):
 @pytest.mark.parametrize("name", [SEG, ICP])
 def test_solution_scores_full_marks(batch, name):
     r = batch[f"solution/{short(name)}.ipynb"]
-    assert r["score"] == r["max_score"] == 10, json.dumps(r, indent=1)
-    assert all(c["status"] == "ok" for c in r["cells"]), r["cells"]
+    assert_full_marks(r)
 
 
 @pytest.mark.parametrize("name", [SEG, ICP])
 def test_unmodified_exercise_scores_zero_and_says_what_to_implement(batch, name):
     r = batch[f"unmodified/{short(name)}.ipynb"]
-    assert r["score"] == 0 and r["max_score"] == 10, json.dumps(r, indent=1)
-    first = r["messages"][0]
-    assert "is not implemented yet" in first and get(name).todo in first, first
-    nb = nbformat.read(EXERCISES / f"{name}.ipynb", as_version=4)
-    student = next(i for i, c in enumerate(nb.cells) if "exercise" in c.metadata.get("tags", []))
-    before = [c for c in r["cells"] if c["index"] <= student]
-    assert before and all(c["status"] == "ok" for c in before), r["cells"]
-    failed = [c for c in r["cells"] if c["status"] != "ok"]
-    assert failed and failed[0]["error"].startswith("NotImplementedError"), failed
+    assert_unmodified_scores_zero(r, name)
 
 
 @pytest.mark.parametrize("label", sorted(WRONG))

@@ -13,12 +13,11 @@ import json
 import shutil
 import time
 
-import nbformat
 import pytest
 
 from autograder.batch import run_batch
-from autograder.exercises import get
-from autograder.testing import (EXERCISES, SOLUTIONS, imports_cell, load_json, mutate, notebook,
+from autograder.testing import (assert_full_marks, assert_unmodified_scores_zero,
+                                EXERCISES, SOLUTIONS, imports_cell, load_json, mutate, notebook,
                                 student_cell)
 
 RUNNER = "planning/plan_runner"
@@ -120,24 +119,13 @@ def test_every_submission_was_graded(batch):
 @pytest.mark.parametrize("name", [RUNNER, PLACE])
 def test_solutions_score_full_marks(batch, name):
     r = result(batch, f"solution/{short(name)}.ipynb")
-    assert r["score"] == r["max_score"] == 10, json.dumps(r, indent=1)
-    assert all(c["status"] == "ok" for c in r["cells"]), r["cells"]
+    assert_full_marks(r)
 
 
 @pytest.mark.parametrize("name", [RUNNER, PLACE])
 def test_unmodified_exercise_scores_zero_and_says_what_to_implement(batch, name):
     r = result(batch, f"unmodified/{short(name)}.ipynb")
-    assert r["score"] == 0 and r["max_score"] == 10
-    first = r["messages"][0]
-    assert "is not implemented yet" in first and get(name).todo in first, first
-    # The exercise runs up to the student's part: every cell before it runs cleanly, and the
-    # first failure is the stub's NotImplementedError.
-    nb = nbformat.read(EXERCISES / f"{name}.ipynb", as_version=4)
-    student = next(i for i, c in enumerate(nb.cells) if "exercise" in c.metadata.get("tags", []))
-    before = [c for c in r["cells"] if c["index"] <= student]
-    assert before and all(c["status"] == "ok" for c in before), r["cells"]
-    failed = [c for c in r["cells"] if c["status"] != "ok"]
-    assert failed and failed[0]["error"].startswith("NotImplementedError"), failed
+    assert_unmodified_scores_zero(r, name)
 
 
 @pytest.mark.parametrize("label", sorted(WRONG))
