@@ -55,6 +55,84 @@ def test_the_tree_has_one_attempt_per_object(robot):
     text = py_trees.display.unicode_tree(root)
     for name in ("WaitUntilSettled", "Bin1Done?", "Recover", "ChooseNext", "MoveHome"):
         assert name in text
+    assert "LookAtBin1" not in text     # ground truth needs no look; perception does
+    looking = py_trees.display.unicode_tree(MakeClutterTree(robot, look_time=1.3))
+    assert "LookAtBin1" in looking and looking.index("Recover") < looking.index("LookAtBin1") \
+        < looking.index("ChooseNext")
+
+
+# Seed 0's pile where it settled (roll-pitch-yaw in rad, then p_WO in m): the soup can lies
+# against the potted meat can near bin1's back wall, the cracker box flat under the others.
+SETTLED_0 = {
+    "003_cracker_box": ([-3.1416, 0.0, -0.8133], [-0.1185, -0.6658, 0.12]),
+    "004_sugar_box": ([-0.2778, -0.0679, 0.2809], [-0.1478, -0.5732, 0.1899]),
+    "005_tomato_soup_can": ([2.2225, -0.3315, -1.7311], [-0.057, -0.7763, 0.1497]),
+    "006_mustard_bottle": ([0.0, 0.0, -2.3715], [-0.2813, -0.7245, 0.115]),
+    "009_gelatin_box": ([0.0, 0.0001, 2.0844], [-0.1267, -0.6411, 0.164]),
+    "010_potted_meat_can": ([-2.9374, -0.8694, 2.6945], [0.0217, -0.769, 0.1482]),
+}
+
+
+def _screened(robot, name, poses):
+    from manipulation.integration import clutter
+
+    q = np.array(robot.q_home)
+    robot.set_world(q, 0.107, poses)
+    pick = ClutterPick(robot, name, lift_to=0.335)
+    found = []
+    for X_WG, label, why in pick.candidates(poses[name], q):
+        if X_WG is not None:
+            found.append((label, pick._seeds[clutter._key(X_WG)][0],
+                          pick.opening_for(X_WG, poses[name])))
+    return found
+
+
+def test_a_grasp_may_push_a_neighbour_aside_but_never_a_wall(robot, monkeypatch):
+    """In seed 0's settled pile the soup can lies against the potted meat can: with
+    NEIGHBOUR_OVERLAP, grasps whose fingers overlap only neighbours, and by that much at most,
+    are tried (after the clean ones); without it, none is."""
+    from manipulation.integration import clutter
+
+    poses = {n: RigidTransform(RollPitchYaw(rpy), p) for n, (rpy, p) in SETTLED_0.items()}
+    soup = "005_tomato_soup_can"
+    found = _screened(robot, soup, poses)
+    assert any(f[0].endswith("pushing a neighbour") for f in found), [f[0] for f in found]
+    others = tuple(n for n in robot.objects if n != soup)
+    for label, q, opening in found:
+        robot.set_world(q, 0.107, poses)
+        robot.set_fingers(opening)
+        clear_of_bins = robot.clearance(q, ignore=others + (soup,))
+        assert clear_of_bins.gripper >= clutter.CLUTTER_MIN_DISTANCE - 1e-3, label
+        near = robot.clearance(q, ignore=(soup,))
+        assert near.gripper >= -clutter.NEIGHBOUR_OVERLAP - 1e-3, label
+    labels = [f[0] for f in found]
+    first_push = min(i for i, label in enumerate(labels) if label.endswith("neighbour"))
+    assert all(label.endswith("neighbour") for label in labels[first_push:])
+    monkeypatch.setattr(clutter, "NEIGHBOUR_OVERLAP", -clutter.CLUTTER_MIN_DISTANCE)
+    assert not any(f[0].endswith("neighbour") for f in _screened(robot, soup, poses))
+
+
+def test_bin1_is_done_only_after_a_look_since_the_last_attempt(robot):
+    """Bin1Done waits for a LookAtBin1 after each attempt (perception may see new objects once
+    one is gone); with nothing worth a try and a fresh look, it is done."""
+    from manipulation.integration.clutter import Attempt, Bin1Done, ClutterLedger
+
+    ledger = ClutterLedger(robot, robot.objects)
+    done = Bin1Done(ledger)
+    board = py_trees.blackboard.Client(name="test_bin1_done")
+    for key, value in (("poses", {}), ("holding", None), ("time", 0.0)):
+        board.register_key(key, access=py_trees.common.Access.WRITE)
+        setattr(board, key, value)
+    assert done.check()[0] is False and "not looked" in done.check()[1]
+    ledger.last_look = 1.0
+    assert done.check() == (True, "nothing left to try")
+    ledger.start(Attempt("004_sugar_box", 2.0))
+    assert done.check()[0] is False and "moving" in done.check()[1]
+    ledger.finish("cleared", "", 20.0, {})
+    assert done.check()[0] is False and "not looked" in done.check()[1]
+    ledger.last_look = 21.3
+    assert done.check()[0] is True
+    assert Bin1Done(ledger, need_look=False).check()[0] is True
 
 
 def test_failure_causes_come_from_the_actions_reasons():
@@ -247,3 +325,23 @@ def test_bad_arguments_to_the_runner_are_clear_errors():
     with pytest.raises(ValueError, match="max_time must be a positive"):
         run_clutter_clearing(0, max_time=0)
     assert PERCEPTIONS == ("ground_truth", "full")
+
+
+def test_objects_without_a_pose_are_parked_out_of_the_planning_world():
+    """With perception the scenario's poses are the drop poses above bin1: parked, an object
+    is no obstacle until set_world gives it a pose."""
+    robot = RobotModel(clutter_scenario(0))
+    plant = robot.plant
+    soup = "005_tomato_soup_can"
+    dropped = plant.EvalBodyPoseInWorld(robot.context, robot._bodies[soup]).translation()
+    assert dropped[2] > bin_volumes(robot)["bin1"].floor_z + 0.1    # in the air above bin1
+    robot.park_objects()
+    parked = {n: plant.EvalBodyPoseInWorld(robot.context, robot._bodies[n]).translation()
+              for n in robot.objects}
+    assert all(p[2] < -10 for p in parked.values())
+    assert len({tuple(np.round(p, 3)) for p in parked.values()}) == len(parked)   # apart
+    X = RigidTransform([-0.145, -0.63, 0.14])
+    robot.set_world(robot.q_home, 0.1, {soup: X})
+    assert plant.EvalBodyPoseInWorld(robot.context, robot._bodies[soup]).IsNearlyEqualTo(X, 1e-12)
+    assert plant.EvalBodyPoseInWorld(robot.context, robot._bodies["004_sugar_box"]
+                                     ).translation()[2] < -10

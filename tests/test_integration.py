@@ -134,6 +134,40 @@ def test_the_tracker_carries_the_held_object_with_the_hand():
     assert bundle()["right_door"].IsNearlyEqualTo(far, 1e-12)
 
 
+def test_the_tracker_can_look_only_while_the_arm_stands_still():
+    """With only_when_still, a sample due while the arm moves waits until it stands still (the
+    later ones keep to the period); without, samples keep to the period."""
+    from pydrake.math import RigidTransform
+
+    from manipulation.planning.behaviors import RobotModel
+
+    robot = RobotModel(stowing_scenario())
+    runs = {}
+    for still_only in (False, True):
+        tracker = ObjectPoseTracker(robot, perception_period=0.5, update_period=0.1,
+                                    only_when_still=still_only)
+        context = tracker.CreateDefaultContext()
+        q = robot.q_home.copy()
+        for name, value in {"pose_bundle": {SOUP: RigidTransform([0.6, 0.2, 0.04])},
+                            "iiwa_position": q, "wsg_state": [0.1, 0.0],
+                            "door_poses": {}}.items():
+            tracker.GetInputPort(name).FixValue(context, value)
+        simulator = Simulator(tracker, context)
+        samples = []
+        for k in range(1, 21):       # the arm moves from 0.3 s to 1.2 s, then stands still
+            if 3 <= k <= 12:
+                q = q + 0.01
+                tracker.GetInputPort("iiwa_position").FixValue(simulator.get_mutable_context(), q)
+            simulator.AdvanceTo(0.1 * k + 0.05)
+            samples.append(tracker.tracked(simulator.get_context()).samples)
+        runs[still_only] = samples
+    # Samples at 0 (initialization), 0.5, 1.0, 1.5 and 2.0 s, moving or not.
+    assert runs[False][-1] == 5 and runs[False][5] == 2
+    # At 0 s, then not until the arm has stood still for a tick (at 1.3 s), then 1.5 and 2.0 s.
+    assert runs[True][:12] == [1] * 12 and runs[True][12:15] == [2, 2, 3]
+    assert runs[True][-1] == 4
+
+
 @pytest.mark.parametrize("setup", SETUPS)
 def test_each_builder_builds_and_simulates(setup):
     scenario = LoadScenario(filename=setup)

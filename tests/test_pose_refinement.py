@@ -22,6 +22,7 @@ from manipulation.perception import (
     ObjectModel,
     PoseRefinement,
     align_point_to_point,
+    fits_the_cloud,
     model_extent,
     model_point_cloud,
     pose_error,
@@ -64,6 +65,7 @@ def scene():
         "custom": MakePoseRefinement(
             OBJECTS, segmentations={MUSTARD: segment_mustard_by_colour,
                                     MEAT: segment_potted_meat_near_shelf}),
+        "checked": MakePoseRefinement(OBJECTS, checks={n: fits_the_cloud for n in OBJECTS}),
     }
     for name, refinement in refinements.items():
         builder.AddNamedSystem(f"pose_refinement_{name}", refinement)
@@ -80,7 +82,11 @@ def scene():
                                              plant.GetBodyByName(YCB_OBJECTS[name]["body"]))
              for name in OBJECTS}
     return dict(diagram=diagram, context=context, refinements=refinements, truth=truth,
-                counter=counter)
+                counter=counter, cloud=cloud.Eval(cloud_context(diagram, context, cloud)))
+
+
+def cloud_context(diagram, context, port):
+    return port.get_system().GetMyContextFromRoot(context)
 
 
 def refine(scene, which, bundle, port="refined_pose_bundle"):
@@ -156,6 +162,30 @@ def test_empty_segmentation_keeps_the_initial_pose_and_warns(scene, caplog):
     assert refined[MUSTARD].IsExactlyEqualTo(X_init)
     assert any(MUSTARD in r.getMessage() and r.name == "manipulation.perception"
                for r in caplog.records)
+
+
+def test_a_check_leaves_out_a_pose_the_cloud_does_not_bear_out(scene, caplog):
+    """fits_the_cloud: the true poses have most of their model points on the merged cloud, a
+    pose 10 cm off has few; in PoseRefinement a rejected object is left out, with a warning,
+    and a right one is refined as without the check."""
+    p_W = scene["cloud"].xyzs().astype(float)
+    p_W = p_W[:, np.all(np.isfinite(p_W), axis=0)]
+    for name in OBJECTS:
+        p_M = model_point_cloud(name, 1000)
+        X = scene["truth"][name]
+        assert fits_the_cloud(p_W, None, p_M, X) == ""
+        off = RigidTransform(X.rotation(), X.translation() + [0.0, 0.1, 0.0])
+        assert "of its model points" in fits_the_cloud(p_W, None, p_M, off, min_fraction=0.45)
+    assert "no scene point" in fits_the_cloud(p_W, None, model_point_cloud(SOUP, 100),
+                                              RigidTransform([0.5, 0.0, 1.5]))
+    bundle = {SOUP: perturbed(scene["truth"][SOUP], 0), MUSTARD: RigidTransform([0.5, 0.0, 1.5])}
+    with caplog.at_level(logging.WARNING, logger="manipulation.perception"):
+        refined = refine(scene, "checked", bundle)
+    assert set(refined) == {SOUP}
+    assert refined[SOUP].IsNearlyEqualTo(refine(scene, "default", bundle)[SOUP], 1e-9)
+    assert any("leaving out '006_mustard_bottle'" in r.getMessage() for r in caplog.records)
+    with pytest.raises(ValueError, match="checks for"):
+        MakePoseRefinement([SOUP], checks={MUSTARD: fits_the_cloud})
 
 
 def test_objects_absent_from_the_bundle_are_absent_from_the_output(scene):

@@ -5,10 +5,13 @@ others were not.
     Sequence "Clear bin1"                             (memory=True)
     ├── WaitUntilSettled                              (the objects are dropped at t = 0)
     ├── Selector "Until bin1 is done"                 (memory=False: checked every tick)
-    │   ├── Bin1Done?                                 (nothing left that is worth a try)
+    │   ├── Bin1Done?                                 (nothing left that is worth a try;
+    │   │                                              with perception, after a fresh look)
     │   └── Keep going (FAILURE, SUCCESS -> RUNNING)
     │       └── Sequence "Move one object"            (memory=True)
     │           ├── Recover                           (gripper open, empty, clear above)
+    │           ├── LookAtBin1                        (with perception: home, out of the
+    │           │                                      cameras' way, and still)
     │           ├── ChooseNext                        (writes `clutter_target`)
     │           └── Selector "The chosen one"         (memory=True)
     │               ├── Sequence: IsTarget(o1)? -> RecordAttempt(o1):
@@ -82,12 +85,19 @@ PICK_TILTS_DEG = (0.0, 20.0, -20.0, 40.0, 55.0, 70.0)
 PICK_MAX_GRASPS = 8         # grasps planned in full, of those that pass the IK screen
 PICK_CLOSINGS = 8           # closing directions screened per tilt, the best first
 CLUTTER_MIN_DISTANCE = 0.004   # m, robot to everything, at every IK knot of a pick in clutter
+# m: a grasp whose fingers would overlap the target's neighbours (never the bins) by up to this
+# is still tried, after every grasp that does not: going down, the fingers push them aside.
+# In a pile two objects that lie against each other otherwise block each other for good.
+NEIGHBOUR_OVERLAP = 0.012
 LIFT_CLEARANCE = 0.05       # m: a picked object is lifted until it is this far above the rims
 PLACE_TURNS_DEG = (0.0, 90.0, -90.0, 180.0)
 PILE_STEP = 0.04            # m between the spots tried on the pile, once bin2's floor is full
 PILE_CLEARANCE = 0.01       # m above the pile's top where the object is let go of
 ATTEMPT_TIMEOUT = 90.0      # s of simulated time for one pick and place
 MAX_TIME = 300.0            # s of simulated time for the whole task (six objects)
+# s the arm stands still at home before each choice, with perception: the tracker samples once
+# a period (PERCEPTION_PERIOD, 1 s) while the arm is still, and the tree reads it a tick later.
+LOOK_TIME = 1.3
 SETTLE_TIME = 1.0           # s simulated after the tree's SUCCESS, for the last object to rest
 # The objects are at rest when none moved more than this between two ticks for SETTLE_WINDOW
 # (or after SETTLE_LIMIT s, whatever they do).
@@ -244,6 +254,15 @@ class ClutterLedger:
         # Objects that were ever seen in bin1 (a pose there): perception may place one
         # elsewhere, or not at all, for the whole run.
         self.seen_in_bin1: set[str] = set()
+        # When LookAtBin1 last finished (s): the poses read after it are a fresh look.
+        self.last_look: float | None = None
+
+    def looked_since_last_attempt(self) -> bool:
+        """Whether the tree has looked at the bins (LookAtBin1) since the last attempt ended."""
+        if self.last_look is None:
+            return False
+        ends = [a.t_end for a in self.attempts if a.t_end is not None]
+        return not ends or self.last_look >= max(ends) - 1e-9
 
     def failures(self, name: str) -> int:
         return sum(a.object == name and a.outcome != "cleared" for a in self.attempts
@@ -321,17 +340,22 @@ class WaitUntilSettled(_Behaviour):
 
 
 class Bin1Done(_Condition):
-    """SUCCESS when no attempt runs, the gripper is empty and no object in bin1 is worth a try."""
+    """SUCCESS when no attempt runs, the gripper is empty, the tree has looked at the bins since
+    the last attempt (with `need_look`: what perception sees after a pick may be new) and no
+    object in bin1 is worth a try."""
 
-    def __init__(self, ledger: ClutterLedger, name: str = "Bin1Done?"):
+    def __init__(self, ledger: ClutterLedger, name: str = "Bin1Done?", need_look: bool = True):
         super().__init__(name)
         self.ledger = ledger
+        self.need_look = need_look
 
     def check(self):
         if self.ledger.current is not None:
             return False, f"moving {self.ledger.current.object}"
         if self.read("holding") is not None:
             return False, f"holding {self.read('holding')}"
+        if self.need_look and not self.ledger.looked_since_last_attempt():
+            return False, "not looked at the bins since the last attempt"
         left = self.ledger.order(self.read("poses"))
         return not left, f"left to try: {left}" if left else "nothing left to try"
 
@@ -414,6 +438,41 @@ class Recover(_Action):
         return Status.SUCCESS
 
 
+class Look(_Behaviour):
+    """Stands still for `wait` s (at least a perception period: the full stack's tracker samples
+    only while the arm is still), then notes the look in the ledger: SUCCESS."""
+
+    def __init__(self, ledger: ClutterLedger, wait: float, name: str = "Look"):
+        super().__init__(name)
+        self.ledger, self.wait = ledger, float(wait)
+        self._since = None
+
+    def initialise(self):
+        self._since = None
+
+    def _update(self) -> Status:
+        t = float(self.read("time"))
+        if self._since is None:
+            self._since = t
+        if t - self._since < self.wait - 1e-9:
+            self.feedback_message = f"looking ({t - self._since:.1f} of {self.wait:.1f} s)"
+            return Status.RUNNING
+        self.ledger.last_look = t
+        self.feedback_message = f"looked at t = {t:.1f} s"
+        return Status.SUCCESS
+
+
+def LookAtBin1(robot_model: RobotModel, ledger: ClutterLedger,
+               wait: float) -> py_trees.behaviour.Behaviour:
+    """A fresh look at the pile before the next choice: the arm goes home (its home pose is clear
+    of the cameras' view of bin1), then Look. A home that cannot be reached (no clear path) is
+    skipped, and the look taken from where the arm is, so that the task goes on."""
+    home = py_trees.decorators.FailureIsSuccess(name="Home, if it can",
+                                                child=MoveHome(robot_model))
+    return py_trees.composites.Sequence("LookAtBin1", memory=True,
+                                        children=[home, Look(ledger, wait)])
+
+
 class ClutterPick(Pick):
     """Pick (grasp="down") for an object in clutter, where the objects lie close to each other
     and to the bin's walls:
@@ -423,7 +482,9 @@ class ClutterPick(Pick):
     - each grasp screened by IK without clearance at the grasp, at the pre-grasp above it and
       at the lift's end (the far side of a bin is at the edge of the arm's reach, and the
       pre-grasp and the lift are higher still), then tried in order, those with
-      CLUTTER_MIN_DISTANCE of room first, then those that lift the object clear of the rims;
+      CLUTTER_MIN_DISTANCE of room first, then those that lift the object clear of the rims,
+      and last those whose fingers push a neighbour aside (they overlap other objects, by
+      NEIGHBOUR_OVERLAP at most, and nothing else);
     - planned as Pick plans (approach, insert, close, lift) but from the screened
       configurations, with CLUTTER_MIN_DISTANCE instead of Pick's 1 cm at every IK knot (the
       paths are still checked for PATH_CLEARANCE), and lifted until the object's lowest point
@@ -437,7 +498,7 @@ class ClutterPick(Pick):
         super().__init__(robot_model, object, grasp="down", **options)
         self.max_opening = self.opening
         self.lift_to = lift_to
-        self._seeds = {}
+        self._seeds, self._pushing = {}, {}
 
     def opening_for(self, X_WG: RigidTransform, X_WO: RigidTransform) -> float:
         """How far to open the fingers for grasp X_WG of the object at X_WO."""
@@ -447,6 +508,7 @@ class ClutterPick(Pick):
     def candidates(self, X_WO: RigidTransform, q):
         robot = self.robot
         scored, self._seeds, closings = [], {}, {}
+        self._pushing = {}
         for i, (X, label) in enumerate(down_grasp_candidates(
                 self.model, X_WO, opening=self.max_opening, tilts_deg=PICK_TILTS_DEG,
                 shifts=PICK_SHIFTS)):
@@ -464,9 +526,10 @@ class ClutterPick(Pick):
                 yield None, label, f"grasp: {grasp.message}"
                 continue
             # The gripper's pose is the grasp's: if the gripper itself is in something there,
-            # no arm configuration can help.
+            # no arm configuration can help (but a neighbour can be pushed aside a little).
             room = robot.clearance(grasp.q, ignore=(self.object,))
-            if room.gripper < CLUTTER_MIN_DISTANCE:
+            push = room.gripper < CLUTTER_MIN_DISTANCE
+            if push and not self._pushes_only_neighbours(grasp.q, room):
                 yield None, label, (f"grasp: the gripper would be {1000 * room.gripper:.1f} mm "
                                     f"from a collision ({room.gripper_pair})")
                 continue
@@ -493,10 +556,23 @@ class ClutterPick(Pick):
                 yield None, label, f"lift: {lift.message}"
                 continue
             self._seeds[_key(X)] = (grasp.q, pre.q)
-            scored.append((min(room.robot, above.robot) < CLUTTER_MIN_DISTANCE,
-                           lifted < self._lift_heights(X_WO)[0], i, X, label))
-        for *_, X, label in sorted(scored, key=lambda s: s[:3]):
+            self._pushing[_key(X)] = push
+            scored.append((push, min(room.robot, above.robot) < CLUTTER_MIN_DISTANCE,
+                           lifted < self._lift_heights(X_WO)[0], i, X,
+                           label + (", pushing a neighbour" if push else "")))
+        for *_, X, label in sorted(scored, key=lambda s: s[:4]):
             yield X, label, ""
+
+    def _others(self) -> tuple:
+        return tuple(o for o in self.robot.objects if o != self.object)
+
+    def _pushes_only_neighbours(self, q, room) -> bool:
+        """Whether the gripper at q overlaps only other objects (never the bins or the robot's
+        surroundings), by NEIGHBOUR_OVERLAP at most."""
+        if room.gripper < -NEIGHBOUR_OVERLAP:
+            return False
+        fixed = self.robot.clearance(q, ignore=self._others() + (self.object,))
+        return fixed.gripper >= CLUTTER_MIN_DISTANCE
 
     def _lift_heights(self, X_WO: RigidTransform) -> list[float]:
         """How far up from the grasp a lift goes (m), in order: until the object clears the
@@ -521,12 +597,18 @@ class ClutterPick(Pick):
         approach, why = self.path_to(pre.q)
         if approach is None:
             return f"approach: {why}"
-        line = self.line_knots(pre.q, X_pre, X_WG, name, CLUTTER_MIN_DISTANCE)
+        push = self._pushing.get(_key(X_WG), False)
+        # A grasp that pushes a neighbour aside goes down through it: no clearance from the
+        # neighbours at the knots, but the path is checked twice, clear of everything else and
+        # into the neighbours by NEIGHBOUR_OVERLAP at most.
+        line = self.line_knots(pre.q, X_pre, X_WG, name, None if push else CLUTTER_MIN_DISTANCE)
         if isinstance(line, ik.IkResult):
             return f"grasp: {line.message}"
         knots, lengths = line
         insert = robot.joint_plan(knots, lengths)
-        why = robot.check_plan(insert, ignore=(name,))
+        why = robot.check_plan(insert, ignore=(name,) + (self._others() if push else ()))
+        if not why and push:
+            why = robot.check_plan(insert, ignore=(name,), robot_clearance=-NEIGHBOUR_OVERLAP)
         if why:
             return f"insert: {why}"
         # Up until the object clears the rims, or (a tall object, out of reach up there) by
@@ -538,12 +620,18 @@ class ClutterPick(Pick):
         try:
             for height in heights:
                 line = self.line_knots(knots[-1], X_WG, ik.lift_pose(X_WG, height), name,
-                                       CLUTTER_MIN_DISTANCE)
+                                       None if push else CLUTTER_MIN_DISTANCE)
                 if isinstance(line, ik.IkResult):
                     why = why or line.message
                     continue
                 lift = robot.joint_plan(*line)
-                problem = robot.check_plan(lift, held=(name, X_GO))
+                if push:   # it starts among the neighbours it pushed
+                    problem = robot.check_plan(lift, ignore=self._others(), held=(name, X_GO)) \
+                        or robot.check_plan(lift, held=(name, X_GO),
+                                            robot_clearance=-NEIGHBOUR_OVERLAP,
+                                            held_clearance=-NEIGHBOUR_OVERLAP)
+                else:
+                    problem = robot.check_plan(lift, held=(name, X_GO))
                 if not problem:
                     return {"approach": approach, "insert": insert, "lift": lift}
                 why = why or problem
@@ -673,10 +761,13 @@ class RecordAttempt(py_trees.decorators.Decorator):
 
 
 def MakeClutterTree(robot_model: RobotModel, ledger: ClutterLedger | None = None,
-                    objects=None) -> py_trees.behaviour.Behaviour:
+                    objects=None, look_time: float | None = None) -> py_trees.behaviour.Behaviour:
     """The clutter-clearing tree (module docstring; run once: a OneShot decorator at the root)
     for `objects` (default: every manipuland), sharing `ledger` (default: a new one, reachable
-    as `root.ledger`)."""
+    as `root.ledger`). With `look_time` (s; with perception, longer than its period), before
+    each choice the arm goes home and stands still that long (LookAtBin1), and bin1 is done
+    only after such a look; without, the tree chooses from where the arm is (ground truth needs
+    no look)."""
     objects = [robot_model.resolve_object(o) for o in (
         robot_model.objects if objects is None else objects)]
     if ledger is None:
@@ -689,8 +780,9 @@ def MakeClutterTree(robot_model: RobotModel, ledger: ClutterLedger | None = None
             BinPlace(robot_model, o, TARGET_BIN)])
         branches.append(py_trees.composites.Sequence(f"If {o}", memory=True, children=[
             IsTarget(o), RecordAttempt(attempt, o, ledger)]))
+    look = [] if look_time is None else [LookAtBin1(robot_model, ledger, look_time)]
     move_one = py_trees.composites.Sequence("Move one object", memory=True, children=[
-        Recover(robot_model, ledger), ChooseNext(ledger),
+        Recover(robot_model, ledger), *look, ChooseNext(ledger),
         py_trees.composites.Selector("The chosen one", memory=True, children=branches)])
     keep_going = py_trees.decorators.FailureIsRunning(
         name="Keep going", child=py_trees.decorators.SuccessIsRunning(
@@ -698,7 +790,7 @@ def MakeClutterTree(robot_model: RobotModel, ledger: ClutterLedger | None = None
     task = py_trees.composites.Sequence("Clear bin1", memory=True, children=[
         WaitUntilSettled(),
         py_trees.composites.Selector("Until bin1 is done", memory=False, children=[
-            Bin1Done(ledger), keep_going]),
+            Bin1Done(ledger, need_look=look_time is not None), keep_going]),
         MoveHome(robot_model),
     ])
     # Once: when it is over it stays over (ticked again, the task would start afresh).
@@ -802,7 +894,10 @@ def _build(scenario, perception, make_root, meshcat, tick_period):
             raise NotImplementedError(
                 "perception='full' needs manipulation.integration.full_stack."
                 f"BuildFullStackDiagram (the full stack of thesis fig. 6-1): {error}") from None
-        built = BuildFullStackDiagram(scenario, make_root, meshcat, tick_period=tick_period)
+        # The tracker looks only while the arm stands still (LookAtBin1 makes it stand still
+        # at home before each choice): the pick's views of the pile are mostly the arm's.
+        built = BuildFullStackDiagram(scenario, make_root, meshcat, tick_period=tick_period,
+                                      perceive_only_when_still=True)
     return built.diagram, built.station, built.behavior_tree
 
 
@@ -823,7 +918,11 @@ def run_clutter_clearing(seed: int = 0, *, perception: str = "ground_truth",
     made = {}
 
     def make_root(robot_model):
-        made["root"] = MakeClutterTree(robot_model)
+        if not ground_truth:
+            # The scenario's poses are where the objects were dropped from: until perception
+            # finds one, it is nowhere in the planning world (not a phantom above the pile).
+            robot_model.park_objects()
+        made["root"] = MakeClutterTree(robot_model, look_time=None if ground_truth else LOOK_TIME)
         return made["root"]
 
     diagram, station, tree = _build(scenario, perception, make_root, meshcat, tick_period)

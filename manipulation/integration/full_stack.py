@@ -157,7 +157,8 @@ def BuildFullStackDiagram(scenario, root=None, meshcat=None, *,
                           hardware: bool = False, lcm=None, wait_for_robot: float = 10.0,
                           show_point_cloud: bool = False,
                           wsg_force_limit: float = WSG_FORCE_LIMIT,
-                          keep_history: bool = False) -> FullStackDiagram:
+                          keep_history: bool = False,
+                          perceive_only_when_still: bool = False) -> FullStackDiagram:
     """Thesis fig. 6-1 (module docstring): station, perception, tracker, tree, runner.
 
     - `scenario`: a Scenario or a scenario file name. `hardware=True` builds the station's LCM
@@ -176,7 +177,9 @@ def BuildFullStackDiagram(scenario, root=None, meshcat=None, *,
       a deliberate simplification: the perception does not look at the doors.
     - `perception_period` (s): how often the tracker samples the refined bundle (see
       PERCEPTION_PERIOD for why 1 s); the tracker updates the held object every tick.
-      `keep_history` records the perceived bundles (ObjectPoseTracker.history).
+      `keep_history` records the perceived bundles (ObjectPoseTracker.history);
+      `perceive_only_when_still` holds a sample while the arm moves (the tracker's
+      `only_when_still`).
     - With `meshcat`, the simulated station draws the scene and its contact forces there, and
       `show_point_cloud` adds the merged cloud, published at the perception period.
 
@@ -194,7 +197,7 @@ def BuildFullStackDiagram(scenario, root=None, meshcat=None, *,
                                point_cloud=show_point_cloud and meshcat is not None)
     tracker = builder.AddNamedSystem("object_pose_tracker", ObjectPoseTracker(
         robot_model, perception_period, tick_period, sample_at_initialization=not hardware,
-        keep_history=keep_history))
+        keep_history=keep_history, only_when_still=perceive_only_when_still))
     builder.Connect(perception.pose_bundle, tracker.GetInputPort("pose_bundle"))
     builder.Connect(station.GetOutputPort("iiwa_position_measured"),
                     tracker.GetInputPort("iiwa_position"))

@@ -23,6 +23,11 @@ X_WO = X_WG(q) X_GO from the measured arm position q, ignoring perception for th
 - While the open hand is around an object (between the fingers, on the way in to grasp it or
   on the way out after placing it), new estimates of it are ignored too, for the same reason
   as in the hand: what the cameras see there is mostly fingers.
+
+With `only_when_still`, a sample that falls due while the arm moves waits until the arm stands
+still. In clutter the arm is in front of the pile for most of a pick, so samples taken then
+see mostly the arm; the clutter task looks at the pile from a pose clear of the cameras' view,
+standing still, and perception costs nothing while the arm moves.
 """
 
 from __future__ import annotations
@@ -37,17 +42,22 @@ from pydrake.systems.framework import LeafSystem
 
 from manipulation.planning.behaviors import RobotModel
 
+# rad: no joint moved more than this since the last update (a tick) means the arm stands still.
+STILL_MOTION = 1e-3
+
 
 @dataclasses.dataclass(frozen=True)
 class TrackedPoses:
     """The tracker's abstract state: the last pose of every object (`poses`), the held object
     and its pose in the gripper (`held` = (name, X_GO), or None), when the next perception
-    sample is due (`next_sample`, s) and how many there have been (`samples`)."""
+    sample is due (`next_sample`, s), how many there have been (`samples`), and the arm's
+    position at the last update (`q`, to tell whether it stands still)."""
 
     poses: dict
     held: tuple | None = None
     next_sample: float = 0.0
     samples: int = 0
+    q: tuple | None = None
 
     def __deepcopy__(self, memo):   # immutable: Drake's copies may share it
         return self
@@ -83,7 +93,9 @@ class ObjectPoseTracker(LeafSystem):
     longer hold it. Perception is sampled at the updates at k `perception_period` (and at
     initialization if `sample_at_initialization`: on a hardware station the first images
     arrive only after the simulation starts, so it waits for the first period). An object the
-    estimator did not find in a sample keeps its last pose.
+    estimator did not find in a sample keeps its last pose. With `only_when_still`, a sample
+    due while the arm moves (a joint moved more than STILL_MOTION since the last update) waits
+    for the first update at which it stands still.
 
     `perception_wall_time` (s) and `history` ([(t, perceived bundle)], with `keep_history`)
     record the samples, for measurements; they are not state.
@@ -91,7 +103,7 @@ class ObjectPoseTracker(LeafSystem):
 
     def __init__(self, robot_model: RobotModel, perception_period: float = 1.0,
                  update_period: float = 0.1, *, sample_at_initialization: bool = True,
-                 keep_history: bool = False):
+                 keep_history: bool = False, only_when_still: bool = False):
         super().__init__()
         if not isinstance(robot_model, RobotModel):
             raise TypeError(f"robot_model must be a RobotModel, got {type(robot_model).__name__}")
@@ -105,6 +117,7 @@ class ObjectPoseTracker(LeafSystem):
         self._update_period = float(update_period)
         self._sample_at_initialization = bool(sample_at_initialization)
         self._keep_history = bool(keep_history)
+        self._only_when_still = bool(only_when_still)
         self.perception_wall_time = 0.0
         self.history: list[tuple[float, dict]] = []
 
@@ -132,7 +145,8 @@ class ObjectPoseTracker(LeafSystem):
     def _Initialize(self, context, state):
         self.history.clear()
         t = context.get_time()
-        track = TrackedPoses({}, None, next_sample=t, samples=0)
+        track = TrackedPoses({}, None, next_sample=t, samples=0,
+                             q=tuple(float(x) for x in self._q.Eval(context)))
         if self._sample_at_initialization:
             track = self._look(context, track, self._hand(context))
         else:
@@ -141,9 +155,13 @@ class ObjectPoseTracker(LeafSystem):
 
     def _Update(self, context, state):
         track, hand = self.tracked(context), self._hand(context)
-        if context.get_time() >= track.next_sample - 1e-9:
+        q = tuple(float(x) for x in self._q.Eval(context))
+        still = track.q is not None and max(abs(a - b) for a, b in zip(q, track.q)) <= STILL_MOTION
+        if context.get_time() >= track.next_sample - 1e-9 and (
+                still or not self._only_when_still):
             track = self._look(context, track, hand)
-        state.get_mutable_abstract_state(self._state).set_value(self._grasp(track, hand))
+        track = dataclasses.replace(self._grasp(track, hand), q=q)
+        state.get_mutable_abstract_state(self._state).set_value(track)
 
     def _hand(self, context) -> tuple[RigidTransform, float]:
         """(X_WG, finger separation) now."""
@@ -171,7 +189,8 @@ class ObjectPoseTracker(LeafSystem):
         next_sample = track.next_sample
         while next_sample <= t + 1e-9:
             next_sample += self._perception_period
-        return TrackedPoses(poses, track.held, next_sample, track.samples + 1)
+        return dataclasses.replace(track, poses=poses, next_sample=next_sample,
+                                   samples=track.samples + 1)
 
     def _grasp(self, track: TrackedPoses, hand) -> TrackedPoses:
         """Latches an object the fingers have closed on; releases one they no longer hold."""

@@ -173,12 +173,15 @@ def MakeStationPoseRefinement(station, num_points: int = REFINEMENT_MODEL_POINTS
     of the station's scenario, of `num_points` points each. In the cabinet setup, with the
     thesis's default segmentation and ICP. In the clutter setup the objects lie in a pile in a
     bin: each is segmented without the bins' points (`segment_box_off_static`) and aligned by
-    trimmed ICP (`align_trimmed`), which ignores the neighbours' points that the box keeps."""
+    trimmed ICP (`align_trimmed`), which ignores the neighbours' points that the box keeps; a
+    pose the cloud does not bear out (`fits_the_cloud`: in a pile the estimator's misses are
+    tens of centimetres off, where nothing is segmented) is left out rather than passed on."""
     import functools
 
     from manipulation.perception import (
         MakePoseRefinement,
         align_trimmed,
+        fits_the_cloud,
         segment_box_off_static,
         snap_along_ray,
     )
@@ -200,7 +203,8 @@ def MakeStationPoseRefinement(station, num_points: int = REFINEMENT_MODEL_POINTS
         corrections = {n: correct for n in names}
     return MakePoseRefinement(names, segmentations={n: segment for n in names},
                               alignments={n: align_trimmed for n in names},
-                              corrections=corrections, num_points=num_points)
+                              corrections=corrections, num_points=num_points,
+                              checks={n: fits_the_cloud for n in names})
 
 
 def static_boxes(station, model_instances) -> list:

@@ -40,6 +40,7 @@ from manipulation.perception.pose_refinement import (
     PoseRefinement,
     align_point_to_point,
     align_trimmed,
+    fits_the_cloud,
     pose_error,
 )
 from manipulation.perception.segmentation import (
@@ -59,7 +60,7 @@ __all__ = [
     "icp_point_to_point", "icp_ransac", "icp_trimmed", "nearest_neighbours",
     "AddPointCloudPipeline", "BENCHMARK_ADD_THRESHOLD", "CABINET_SHELF_TOPS_Z",
     "MakePoseRefinement", "ObjectModel", "PoseRefinement", "align_point_to_point",
-    "align_trimmed", "camera_info", "crop", "distance_to_boxes", "downsample",
+    "align_trimmed", "fits_the_cloud", "camera_info", "crop", "distance_to_boxes", "downsample",
     "estimate_normals", "is_yellow", "make_point_cloud", "model_extent",
     "model_mesh", "model_point_cloud", "pose_error", "remove_invalid",
     "remove_statistical_outliers", "segment_box_around_guess", "segment_box_off_static",

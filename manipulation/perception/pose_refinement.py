@@ -8,7 +8,11 @@ scene cloud with a *segmentation* function, then fits the object's model points 
     align(p_W_segmented, colors_segmented, p_M, X_WM_init) -> X_WM (a RigidTransform)
 
 The defaults are the thesis's: `segment_box_around_guess` and point-to-point ICP from the guess
-(`align_point_to_point`, which adds a second, outlier-rejecting pass). `pose_error` scores a
+(`align_point_to_point`, which adds a second, outlier-rejecting pass). An optional per-object
+*check* of the result leaves out a pose the cloud does not bear out (`fits_the_cloud`):
+
+    check(p_W, colors, p_M, X_WM) -> "" (keep it) or why not (leave the object out)
+ `pose_error` scores a
 pose against the ground truth with the pose estimation benchmarks' ADD (or ADD-S) metric.
 """
 
@@ -73,12 +77,15 @@ class ObjectModel:
     and optionally its own segmentation and alignment functions (None: the defaults), and a
     correction of the initial guess, `correct(p_W, colors, p_M, X_WM_init) -> X_WM_init`,
     applied before both (None: the guess as it is; e.g. `snap_along_ray`, for an estimator that
-    is unsure how far away an object is)."""
+    is unsure how far away an object is), and a check of the result on the whole scene cloud,
+    `check(p_W, colors, p_M, X_WM) -> reason` (None: every result is kept; a non-empty reason
+    leaves the object out of the refined bundle, e.g. `fits_the_cloud`)."""
 
     model_points: np.ndarray
     segment: Callable | None = None
     align: Callable | None = None
     correct: Callable | None = None
+    check: Callable | None = None
 
 
 class PoseRefinement(LeafSystem):
@@ -103,7 +110,8 @@ class PoseRefinement(LeafSystem):
       object of the input bundle that this system has a model of; objects the estimator did not
       see (absent from the input) are absent here too, and objects without a model pass through
       unchanged. An object whose segmentation is empty keeps its initial pose (with a warning
-      on the logger "manipulation.perception").
+      on the logger "manipulation.perception"). An object whose model has a `check` that
+      rejects its pose (the refined one, or the kept initial one) is left out, with a warning.
     - `segmented_point_cloud_{name}` (abstract, PointCloud), one per object model: the points
       its segmentation kept (empty when the object is not in the input bundle), to inspect.
 
@@ -119,7 +127,8 @@ class PoseRefinement(LeafSystem):
             if p_M.ndim != 2 or p_M.shape[0] != 3:
                 raise ValueError(f"{name}: model_points must be a (3, N) array, got {p_M.shape}")
             self._objects[name] = ObjectModel(p_M, model.segment or segment_box_around_guess,
-                                              model.align or align_point_to_point, model.correct)
+                                              model.align or align_point_to_point, model.correct,
+                                              model.check)
 
         self._pose_bundle = self.DeclareAbstractInputPort("pose_bundle", AbstractValue.Make({}))
         self._point_cloud = self.DeclareAbstractInputPort(
@@ -156,7 +165,13 @@ class PoseRefinement(LeafSystem):
             if name not in self._objects:
                 poses[name] = X_init  # no model of it: pass it through unchanged
                 continue
-            poses[name], clouds[name] = self._refine(name, X_init, p_W, colors)
+            X_WM, clouds[name] = self._refine(name, X_init, p_W, colors)
+            check = self._objects[name].check
+            why = check(p_W, colors, self._objects[name].model_points, X_WM) if check else ""
+            if why:
+                logger.warning("PoseRefinement: leaving out '%s': %s", name, why)
+                continue
+            poses[name] = X_WM
         value.set_value({"poses": poses, "clouds": clouds})
 
     def _refine(self, name, X_WM_init, p_W, colors):
@@ -174,22 +189,46 @@ class PoseRefinement(LeafSystem):
 
 
 def MakePoseRefinement(object_names, segmentations=None, alignments=None,
-                       num_points=2000, corrections=None) -> PoseRefinement:
+                       num_points=2000, corrections=None, checks=None) -> PoseRefinement:
     """A PoseRefinement for the YCB objects `object_names`, with model points sampled from their
-    meshes (`model_point_cloud`) and, per name, the segmentation, alignment and guess-correction
-    functions given in the dicts `segmentations`, `alignments` and `corrections` (the defaults
-    for names not in them)."""
+    meshes (`model_point_cloud`) and, per name, the segmentation, alignment, guess-correction
+    and check functions given in the dicts `segmentations`, `alignments`, `corrections` and
+    `checks` (the defaults, no correction and no check, for names not in them)."""
     segmentations = segmentations or {}
     alignments = alignments or {}
     corrections = corrections or {}
-    unknown = (set(segmentations) | set(alignments) | set(corrections)) - set(object_names)
+    checks = checks or {}
+    unknown = (set(segmentations) | set(alignments) | set(corrections)
+               | set(checks)) - set(object_names)
     if unknown:
-        raise ValueError(f"segmentations, alignments or corrections for {sorted(unknown)}, "
-                         f"which are not in object_names {list(object_names)}")
+        raise ValueError(f"segmentations, alignments, corrections or checks for "
+                         f"{sorted(unknown)}, which are not in object_names {list(object_names)}")
     return PoseRefinement({
         name: ObjectModel(model_point_cloud(name, num_points), segmentations.get(name),
-                          alignments.get(name), corrections.get(name))
+                          alignments.get(name), corrections.get(name), checks.get(name))
         for name in object_names})
+
+
+def fits_the_cloud(p_W, colors, p_M, X_WM: RigidTransform, *, min_fraction: float = 0.3,
+                   distance: float = 0.01) -> str:
+    """A check for PoseRefinement: "" when at least `min_fraction` of the model's points at X_WM
+    lie within `distance` (m) of a scene point, else why not. The cameras see about half of an
+    object's surface, so a right pose has 45-90 % of its points on the cloud (settled clutter
+    piles, the clutter refinement); an estimate that neither segmentation nor ICP could bring
+    onto the object (one the estimator put tens of centimetres off along its line of sight)
+    has almost none."""
+    p_WM = X_WM @ np.asarray(p_M, dtype=float)
+    lo, hi = p_WM.min(axis=1) - distance, p_WM.max(axis=1) + distance
+    near = np.all((p_W >= lo[:, None]) & (p_W <= hi[:, None]), axis=0)
+    if not near.any():
+        return f"no scene point within {1000 * distance:.0f} mm of it"
+    d, _ = cKDTree(p_W[:, near].T).query(p_WM.T, distance_upper_bound=distance)
+    fraction = float(np.mean(d <= distance))
+    if fraction < min_fraction:
+        return (f"only {100 * fraction:.0f} % of its model points are within "
+                f"{1000 * distance:.0f} mm of the cloud (at least {100 * min_fraction:.0f} % "
+                f"needed)")
+    return ""
 
 
 def _empty_cloud() -> PointCloud:

@@ -388,6 +388,15 @@ class RobotModel:
     def set_object_pose(self, name: str, X_WO: RigidTransform):
         self.plant.SetFreeBodyPose(self.context, self._bodies[name], X_WO)
 
+    def park_objects(self, names=None):
+        """Moves objects (default: every one) out of the scratch world, each far below the floor
+        and apart from the others, until set_world gives it a pose: an object the tree has no
+        pose for is then no obstacle, instead of one where the scenario put it (in clutter, the
+        pose it was dropped from, not where it lies)."""
+        for i, name in enumerate(self.objects if names is None else names):
+            self.set_object_pose(self.resolve_object(name),
+                                 RigidTransform([10.0 * (i + 1), 0.0, -50.0]))
+
     def set_fingers(self, width: float):
         half = float(np.clip(width, 0.0, ik.WSG_OPENING)) / 2
         self.plant.SetPositions(self.context, self.wsg, [-half, half])
