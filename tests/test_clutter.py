@@ -324,7 +324,7 @@ def test_bad_arguments_to_the_runner_are_clear_errors():
         run_clutter_clearing(-1)
     with pytest.raises(ValueError, match="max_time must be a positive"):
         run_clutter_clearing(0, max_time=0)
-    assert PERCEPTIONS == ("ground_truth", "full")
+    assert PERCEPTIONS == ("ground_truth", "full", "cloud")
 
 
 def test_objects_without_a_pose_are_parked_out_of_the_planning_world():

@@ -11,8 +11,10 @@
   held object carried with the hand.
 - `wiring`: the pieces the three builders share (`AddStation`, `AddPerception`, `AddPlanning`).
 - `tasks`: `run_stowing_with_perception`, the stowing task on the full stack.
-- `clutter`: `run_clutter_clearing`, the clutter-clearing task (thesis 6.2.1) on ground truth or
-  on the full stack; `benchmark`, its seeded sweep (`python -m manipulation.integration.benchmark`).
+- `clutter`: `run_clutter_clearing`, the clutter-clearing task (thesis 6.2.1) on ground truth,
+  on the full stack, or from the point cloud alone (`cloud_clearing`: grasps chosen on the
+  merged cloud, nothing recognised); `benchmark`, its seeded sweep
+  (`python -m manipulation.integration.benchmark`).
 - `demo`: the headless full-stack stowing demo (`python -m manipulation.integration.demo`).
 
 `import manipulation.integration` does not load torch: the DOPE estimator is imported when a

@@ -304,7 +304,8 @@ def write_csv(records, path: Path):
 
 
 def markdown(records, sweep_info: dict) -> str:
-    """The per-run table, the summary, and (with both variants) the side-by-side table."""
+    """The per-run table, the summary, and (with two variants or more) the side-by-side
+    table."""
     s = summary(records)
     lines = ["# Clutter clearing benchmark", ""]
     lines += [f"- {k}: {v}" for k, v in sweep_info.items()] + [""]
@@ -321,21 +322,29 @@ def markdown(records, sweep_info: dict) -> str:
                      f"{_fmt(v['mean_cleared_percent'])} | {v['finished']} | "
                      f"{_causes(v['failed_attempts'])} | {_causes(v['uncleared'])} | "
                      f"{_fmt(v['mean_task_time'])} | {_fmt(v['mean_wall_time'])} | {pose} |")
-    if len(s) > 1 and {"ground_truth", "full"} <= set(s):
-        lines += ["", "## Ground truth and full perception, side by side", "",
-                  "| seed | ground truth cleared | full perception cleared | full: pose error "
-                  "(mm / deg) |", "| ---: | ---: | ---: | ---: |"]
+    variants = [p for p in PERCEPTIONS if p in s]
+    if len(variants) > 1:
+        names = {"ground_truth": "ground truth", "full": "full perception",
+                 "cloud": "cloud grasps"}
+        title = " and ".join(names[p] for p in variants)
+        lines += ["", f"## {title[0].upper() + title[1:]}, side by side", "",
+                  "| seed | " + " | ".join(f"{names[p]} cleared" for p in variants)
+                  + (" | full: pose error (mm / deg) |" if "full" in variants else " |"),
+                  "| ---: | " + " | ".join("---:" for _ in variants)
+                  + (" | ---: |" if "full" in variants else " |")]
         by = {(r["seed"], r["perception"]): r for r in records}
         for seed in dict.fromkeys(r["seed"] for r in records):
             cells = []
-            for p in ("ground_truth", "full"):
+            for p in variants:
                 r = by.get((seed, p))
                 cells.append("-" if r is None else "error" if r.get("error") else
                              f"{r['cleared']}/{r['num_objects']}")
-            r = by.get((seed, "full"))
-            pose = ("-" if r is None or "mean_translation_error_mm" not in r else
-                    f"{r['mean_translation_error_mm']:.1f} / {r['mean_rotation_error_deg']:.1f}")
-            lines.append(f"| {seed} | {cells[0]} | {cells[1]} | {pose} |")
+            if "full" in variants:
+                r = by.get((seed, "full"))
+                cells.append("-" if r is None or "mean_translation_error_mm" not in r else
+                             f"{r['mean_translation_error_mm']:.1f} / "
+                             f"{r['mean_rotation_error_deg']:.1f}")
+            lines.append(f"| {seed} | " + " | ".join(cells) + " |")
     lines += ["", "## Runs", "",
               "| seed | perception | cleared | task time (s) | finished | failed attempts by "
               "cause | objects left (cause) | pose error (mm / deg) | wall time (s) |",
@@ -414,8 +423,11 @@ def _parser() -> argparse.ArgumentParser:
                                        f"{DEFAULT_SEEDS})")
     which.add_argument("--num-seeds", type=int, metavar="N", help="run seeds 0 to N-1")
     parser.add_argument("--perception", default="ground_truth",
-                        choices=list(PERCEPTIONS) + ["both"],
-                        help="the poses the tree plans on (default ground_truth)")
+                        choices=list(PERCEPTIONS) + ["both", "all"],
+                        help="what the tree plans on: ground_truth (the simulator's poses), "
+                             "full (the cameras, pose estimator and refinement), cloud (grasps "
+                             "from the merged point cloud, no objects recognised); both: "
+                             "ground_truth and full; all: the three (default ground_truth)")
     parser.add_argument("--workers", type=int, default=1,
                         help="worker processes (default 1); with --dask local, the cluster's")
     parser.add_argument("--dask", nargs="?", const="local", metavar="SCHEDULER_ADDRESS|local",
@@ -444,7 +456,8 @@ def main(argv=None) -> int:
             seeds = list(range(args.num_seeds))
         else:
             seeds = parse_seeds(args.seeds if args.seeds is not None else DEFAULT_SEEDS)
-        perceptions = list(PERCEPTIONS) if args.perception == "both" else [args.perception]
+        perceptions = {"both": ["ground_truth", "full"], "all": list(PERCEPTIONS)}.get(
+            args.perception, [args.perception])
         if args.speedup and args.dask is not None:
             raise BenchmarkError("--speedup compares 1 and 2 local worker processes; run it "
                                  "without --dask")

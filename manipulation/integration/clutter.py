@@ -31,8 +31,10 @@ the failing action's reason), and turns it into SUCCESS: the tree moves on to th
 instead of stopping. An attempt that takes longer than ATTEMPT_TIMEOUT is cut off. Recover then
 lifts the gripper out of the bin and opens it before the next choice.
 
-`run_clutter_clearing` runs the task on ground-truth poses (thesis fig. 6-3) or on the full
-perception stack (fig. 6-1) and returns a ClutterResult. Everything is seeded and the tree runs
+`run_clutter_clearing` runs the task on ground-truth poses (thesis fig. 6-3), on the full
+perception stack (fig. 6-1), or from the point cloud alone (perception "cloud": the tree of
+cloud_clearing.py, which grasps what the cloud shows without telling the objects apart) and
+returns a ClutterResult. Everything is seeded and the tree runs
 on simulated time, so the same seed gives the same numbers.
 """
 
@@ -70,7 +72,7 @@ from manipulation.planning.behaviors import (
 logger = logging.getLogger("manipulation.integration")
 
 SOURCE_BIN, TARGET_BIN = "bin1", "bin2"
-PERCEPTIONS = ("ground_truth", "full")
+PERCEPTIONS = ("ground_truth", "full", "cloud")
 MAX_ATTEMPTS = 3            # per object
 # The fingers open up to the WSG's full stroke to grasp from above: the sugar box and the potted
 # meat can lying flat are 89 and 82 mm wide, too wide for room either side of Pick's 100 mm.
@@ -117,11 +119,13 @@ BIN_MARGIN = 0.05           # m: an object's centre up to this above the rim is 
 # `dropped_in_transit`, lost on the way to bin2; `place_infeasible`, no spot in bin2 could be
 # planned; `placed_outside_bin2`, let go of elsewhere; `stage_timeout`, a motion did not finish
 # (the arm blocked); `attempt_timeout`, ATTEMPT_TIMEOUT ran out; `not_perceived`, no pose for it
-# (or, left untried, never a pose in bin1);
+# (or, left untried, never a pose in bin1); `not_picked` (perception "cloud", which does not
+# tell the objects apart), still in bin1 when the tree gave up;
 # `timeout`, the whole task's max_time ran out during the attempt.
 FAILURE_CAUSES = ("no_grasp", "blocked", "ik_infeasible", "grasp_missed", "slipped",
                   "dropped_in_transit", "place_infeasible", "placed_outside_bin2",
-                  "stage_timeout", "attempt_timeout", "not_perceived", "other", "timeout")
+                  "stage_timeout", "attempt_timeout", "not_perceived", "not_picked", "other",
+                  "timeout")
 # The first phrase of a failure reason (behaviors.py's messages) that names its cause.
 _REASONS = (
     ("no grasp fits", "no_grasp"),
@@ -887,6 +891,10 @@ def _build(scenario, perception, make_root, meshcat, tick_period):
         from manipulation.integration.ground_truth import BuildGroundTruthPlanningDiagram
 
         built = BuildGroundTruthPlanningDiagram(scenario, make_root, meshcat, tick_period)
+    elif perception == "cloud":
+        from manipulation.integration.cloud_clearing import BuildCloudClearingDiagram
+
+        built = BuildCloudClearingDiagram(scenario, make_root, meshcat, tick_period)
     else:
         try:
             from manipulation.integration.full_stack import BuildFullStackDiagram
@@ -908,16 +916,25 @@ def run_clutter_clearing(seed: int = 0, *, perception: str = "ground_truth",
     with `seed`, until the tree ends (then SETTLE_TIME more) or `max_time` s of simulated time.
 
     `perception`: "ground_truth" (the simulator's poses, thesis fig. 6-3,
-    BuildGroundTruthPlanningDiagram) or "full" (cameras, pose estimator, refinement and tracker,
-    fig. 6-1, BuildFullStackDiagram). With `meshcat`, the run is drawn and recorded there (in
+    BuildGroundTruthPlanningDiagram), "full" (cameras, pose estimator, refinement and tracker,
+    fig. 6-1, BuildFullStackDiagram) or "cloud" (cameras and the merged cloud only,
+    cloud_clearing.BuildCloudClearingDiagram; the runner names the objects each attempt moved
+    into bin2, from the simulator). With `meshcat`, the run is drawn and recorded there (in
     real time). Every `check_period` the runner looks at the tree's status and, with
     perception, at the pose errors of a newly started attempt."""
     _check_arguments(seed, perception, max_time)
-    ground_truth = perception == "ground_truth"
+    ground_truth, cloud = perception == "ground_truth", perception == "cloud"
     scenario = clutter_scenario(seed, cameras=() if ground_truth else None)
     made = {}
 
     def make_root(robot_model):
+        if cloud:
+            from manipulation.integration.cloud_clearing import MakeCloudClearingTree
+
+            robot_model.park_objects()   # nothing is recognised: the cloud stands for them
+            made["root"] = MakeCloudClearingTree(robot_model)
+            made["root"].ledger.objects = tuple(robot_model.objects)
+            return made["root"]
         if not ground_truth:
             # The scenario's poses are where the objects were dropped from: until perception
             # finds one, it is nowhere in the planning world (not a phantom above the pile).
@@ -942,11 +959,19 @@ def run_clutter_clearing(seed: int = 0, *, perception: str = "ground_truth",
         meshcat.StartRecording()
     start = time.perf_counter()
     simulator.Initialize()
-    errors, seen = ({} if not ground_truth else None), 0
+    errors, seen = ({} if perception == "full" else None), 0
     status, t_end, t = 1, None, 0.0
+    in_bin2, named = set(), 0
     while t < max_time - 1e-9:
         t = min(t + check_period, max_time)
         simulator.AdvanceTo(t)
+        if cloud:
+            # Which objects each finished attempt moved into bin2 (the tree does not know).
+            while named < len(ledger.attempts) and ledger.attempts[named].t_end is not None:
+                now = {n for n, X in truth().items()
+                       if where(ledger.bins, X) == TARGET_BIN}
+                ledger.attempts[named].object = ", ".join(sorted(now - in_bin2))
+                in_bin2, named = now, named + 1
         if errors is not None and len(ledger.attempts) > seen:
             from manipulation.integration.full_stack import pose_errors
 
@@ -982,6 +1007,11 @@ def _result(seed, perception, ledger, poses, t_end, max_time, status, wall, erro
     for n in ledger.objects:
         if n in cleared:
             continue
+        if perception == "cloud":
+            # Attempts are not on an object: what is left is where it is.
+            uncleared[n] = ("knocked_out" if locations[n] != SOURCE_BIN else
+                            "timeout" if t_end is None else "not_picked")
+            continue
         mine = [a for a in ledger.attempts if a.object == n]
         if mine and mine[-1].outcome == "running":
             uncleared[n] = "timeout"
@@ -1007,7 +1037,8 @@ def _result(seed, perception, ledger, poses, t_end, max_time, status, wall, erro
     return ClutterResult(int(seed), perception, tuple(ledger.objects), cleared, locations,
                          finished, float(t_end if finished else max_time), failures, uncleared,
                          [dataclasses.replace(a) for a in ledger.attempts], wall, errors, text,
-                         tree_text, tuple(n for n in ledger.objects if n in ledger.seen_in_bin1))
+                         tree_text, tuple(n for n in ledger.objects
+                                          if n in getattr(ledger, "seen_in_bin1", ())))
 
 
 __all__ = ["ATTEMPT_TIMEOUT", "Attempt", "Bin1Done", "BinPlace", "BinVolume", "ChooseNext",

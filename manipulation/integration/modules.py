@@ -106,7 +106,7 @@ MODULE_PORTS: dict[str, ModuleSpec] = {
     "behavior_tree": ModuleSpec(
         inputs={"iiwa_position": Vector(7), "iiwa_velocity": Vector(7),
                 "iiwa_torque_external": Vector(7), "wsg_state": Vector(2),
-                "wsg_force": Vector(1), "pose_bundle": POSE_BUNDLE},
+                "wsg_force": Vector(1), "pose_bundle": POSE_BUNDLE, "point_cloud": POINT_CLOUD},
         outputs={"plan_data": PLAN_DATA, "status": Vector(1), "wsg_position": Vector(1)},
         required_outputs=("plan_data", "wsg_position")),
     "plan_runner": ModuleSpec(

@@ -78,7 +78,8 @@ def AddPlanning(builder: DiagramBuilder, station, robot_model: RobotModel,
                 pose_bundle: OutputPort, root=None, *, object_names=None,
                 tick_period: float = 0.1, behavior_tree=None, plan_runner=None,
                 control_period: float = 0.005,
-                wsg_force_limit: float = WSG_FORCE_LIMIT) -> PlanningStack:
+                wsg_force_limit: float = WSG_FORCE_LIMIT,
+                point_cloud: OutputPort | None = None) -> PlanningStack:
     """Adds the planning stack: the planner (default: a BehaviorTree ticking `root` every
     `tick_period`, about `object_names`, default every manipuland), reading the station's arm
     and gripper state and `pose_bundle`; a RobotPlanRunner (default: on the robot model's
@@ -90,7 +91,8 @@ def AddPlanning(builder: DiagramBuilder, station, robot_model: RobotModel,
     `root`: a py_trees Behaviour, or a function robot_model -> Behaviour. `behavior_tree` and
     `plan_runner`: a System, or a function robot_model -> System, in place of the defaults
     (then `root` is not used); their ports are checked against the contract table. A runner
-    without `iiwa_torque_command` gets zero feed-forward torque."""
+    without `iiwa_torque_command` gets zero feed-forward torque. A tree with a `point_cloud`
+    input reads `point_cloud` (the merged cloud's port)."""
     simulation = not station.hardware
     names = list(robot_model.objects) if object_names is None else list(object_names)
     if behavior_tree is None:
@@ -115,6 +117,8 @@ def AddPlanning(builder: DiagramBuilder, station, robot_model: RobotModel,
     builder.AddNamedSystem("plan_runner", runner)
 
     sources = {port: station.GetOutputPort(name) for port, name in TREE_STATION_INPUTS.items()}
+    if point_cloud is not None:
+        sources["point_cloud"] = point_cloud
     ConnectModule(builder, "behavior_tree", tree, {**sources, "pose_bundle": pose_bundle})
     ConnectPlanRunner(builder, station, runner, tree.GetOutputPort("plan_data"))
     ConnectGripper(builder, station, tree.GetOutputPort("wsg_position"), wsg_force_limit)

@@ -9,6 +9,8 @@
 - `dope`: the DOPE-like deep pose estimator, `DopePoseEstimator` and `MakeDopePoseEstimator`
   (exported here too; imported on first use, so `import manipulation.perception` does not load
   torch).
+- `grasp_selection`: grasps from above chosen on a point cloud alone (`bin_grasp_candidates`),
+  for picking out of a bin without knowing what is in it.
 - `icp`: iterative closest point and its variants (point-to-point, point-to-plane, trimmed,
   RANSAC), each a function to read in one screen.
 """

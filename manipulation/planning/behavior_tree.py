@@ -17,6 +17,7 @@ import numpy as np
 import py_trees
 from py_trees.common import Access, Status
 from pydrake.common.value import AbstractValue
+from pydrake.perception import PointCloud
 from pydrake.systems.framework import LeafSystem
 
 from manipulation.planning.behaviors import (
@@ -87,6 +88,10 @@ class BehaviorTree(LeafSystem):
     - `wsg_state` (2): finger separation (m) and its rate; `wsg_force` (1): grip force (N).
     - `pose_bundle` (abstract, a mapping name -> RigidTransform X_WO): the objects' poses and,
       if known, the doors' (`left_door`, `right_door`).
+    - `point_cloud` (abstract, PointCloud; only with `point_cloud=True`): what the cameras see,
+      in W (the merged cloud), for actions that grasp from the cloud. The blackboard's
+      `point_cloud` is then a function that evaluates the port: the cameras render only when
+      an action looks, not at every tick.
     - `plan_data` (abstract, PlanData): the latest plan an action wrote; `PlanData.NoPlan()`
       before any, and after an action wrote None (the runner then holds still).
     - `status` (1): the root's status after the last tick: 0 SUCCESS, 1 RUNNING, 2 FAILURE
@@ -118,7 +123,7 @@ class BehaviorTree(LeafSystem):
 
     def __init__(self, root: py_trees.behaviour.Behaviour, object_names, tick_period: float = 0.1,
                  robot_model: RobotModel | None = None, *,
-                 initial_wsg_position: float = WSG_OPEN):
+                 initial_wsg_position: float = WSG_OPEN, point_cloud: bool = False):
         super().__init__()
         if not isinstance(root, py_trees.behaviour.Behaviour):
             raise TypeError(f"root must be a py_trees Behaviour, got {type(root).__name__}")
@@ -154,6 +159,11 @@ class BehaviorTree(LeafSystem):
         self._wsg_state = self.DeclareVectorInputPort("wsg_state", 2)
         self._wsg_force = self.DeclareVectorInputPort("wsg_force", 1)
         self._poses = self.DeclareAbstractInputPort("pose_bundle", AbstractValue.Make({}))
+        self._cloud = None
+        if point_cloud:
+            self._blackboard.register_key(CLOUD_KEY, access=Access.WRITE)
+            self._cloud = self.DeclareAbstractInputPort("point_cloud",
+                                                        AbstractValue.Make(PointCloud()))
 
         self._state = self.DeclareAbstractState(AbstractValue.Make(
             _Outputs(PlanData.NoPlan(), wsg_position=self._initial_wsg)))
@@ -200,6 +210,9 @@ class BehaviorTree(LeafSystem):
         self._blackboard.plan = None
         self._blackboard.wsg_command = self._initial_wsg
         self._warned.clear()
+        if self._cloud is None:
+            # The blackboard outlives trees: no reader of another tree's cloud (and context).
+            py_trees.blackboard.Blackboard.unset("/" + CLOUD_KEY)
         state.get_mutable_abstract_state(self._state).set_value(
             _Outputs(PlanData.NoPlan(), wsg_position=self._initial_wsg))
 
@@ -321,6 +334,21 @@ class BehaviorTree(LeafSystem):
         bb.on = on
         bb.door_open = door_open
         bb.plan_finished = bool(finished)
+        if self._cloud is not None:
+            bb.point_cloud = self._cloud_reader(context)
+
+    def _cloud_reader(self, context):
+        port = self._cloud
+
+        def read():
+            # Valid only during this tick (the context is the tick's).
+            if not port.HasValue(context):
+                raise RuntimeError("BehaviorTree: input port 'point_cloud' is not connected")
+            return port.Eval(context)
+        return read
 
 
-__all__ = ["BehaviorTree", "FAILURE", "RUNNING", "STATUS_CODES", "SUCCESS"]
+# The blackboard key of the point-cloud reader (BehaviorTree(point_cloud=True)).
+CLOUD_KEY = "point_cloud"
+
+__all__ = ["BehaviorTree", "CLOUD_KEY", "FAILURE", "RUNNING", "STATUS_CODES", "SUCCESS"]

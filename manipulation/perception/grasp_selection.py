@@ -1,0 +1,299 @@
+"""Grasps from a point cloud alone, for picking out of a bin without knowing what is in it (the
+model-free end of clutter perception, thesis 6.2.1: "recognizing that there is a pile").
+
+`bin_grasp_candidates` samples grasps from above on the cloud of a bin's contents and scores
+each against the WSG's box geometry (the model's finger and body boxes, ik.PALM_FACE_Y ...
+ik.FINGERTIP_Y), in the gripper frame G (x: the fingers close along it, y: the approach, the
+fingers pointing +y):
+
+- a grasp is a closing direction (level, every `yaw_step_deg`), an approach straight down or
+  leaning away from the robot (`tilts_deg`), and a point of the cloud that the gripper's
+  centre line goes through, the highest between the fingers (within TOP_TOLERANCE);
+- the open fingers come down along the approach until they would touch a point of the cloud
+  (FINGER_CLEARANCE short of it; a point of the pile, not of the walls, they may push into by
+  FINGER_PUSH), the floor, or go GRASP_DEPTH past the first point between them; the body
+  behind them must stay clear too;
+- it is kept if at least MIN_POINTS points lie between the fingers' pads, at least
+  MIN_HOLD deep, and what lies there is narrower than the opening; with normals, only if the
+  points where each finger will touch (within CONTACT_BAND of the outermost ones) span
+  CONTACT_SPREAD across the pad (a face, not an edge at the pad's rim) and face
+  along the closing direction (antipodal: a finger on a slanted face squeezes the object
+  out);
+  and not if what is held widens towards the fingertips by more than WIDENING (the fingers
+  would touch a face that looks up, above the widest part of a can lying on its side, and
+  squeeze it down and out);
+- and only if the pads reach PAST_WIDEST of the held width below its top (past a can's
+  widest part), unless both touched faces are seen flat (FLAT_FACE) down the pads' length;
+- its score prefers the top of the pile, a grasp held deep, the points centred between the
+  fingers, faces square to the fingers, a narrow grasp and an upright approach.
+
+The bin's walls and floor are not in the cloud (crop it to the inside): the planner checks
+the gripper against them.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+from pydrake.math import RigidTransform, RotationMatrix
+
+# The WSG's geometry in G (manipulation/models/wsg/schunk_wsg_50.sdf), m.
+PALM_FACE_Y = 0.03625        # the body's face, where the fingers start
+FINGERTIP_Y = 0.118133       # the fingertips
+FINGER_LENGTH = FINGERTIP_Y - PALM_FACE_Y
+FINGER_THICKNESS = 0.012     # along x
+FINGER_HALF_WIDTH = 0.010    # along z
+BODY_HALF_X = 0.073
+BODY_HALF_Z = 0.025
+OPENING = 0.107              # m between the open fingers' inner faces (a little under 110)
+# The openings tried for each grasp, widest first: a narrower one leaves a neighbour under
+# the fingers (which then stop on it) instead of between them.
+OPENINGS = (0.107, 0.085, 0.065, 0.05)
+
+FINGER_CLEARANCE = 0.006     # m the fingers stop short of a point of the cloud
+FINGER_PUSH = 0.010          # m past a point of the pile the fingers may go (pushing it aside)
+FLOOR_CLEARANCE = 0.012      # m the fingertips stay above the bin's floor
+GRASP_DEPTH = 0.060          # m past the first point between the fingers that they go down
+MIN_HOLD = 0.018             # m of the object the pads must hold, along the approach
+MIN_POINTS = 12              # points between the pads
+WIDTH_MARGIN = 0.006         # m: what lies between the fingers is this much narrower each side
+CONTACT_BAND = 0.006         # m: the points this close to the outermost ones are touched
+CONTACT_SPREAD = 0.006       # m the touched points span across the pad (along z), each side
+FACING_UP = 0.7              # |n_z| of the points the centres are drawn from, with normals
+TOP_TOLERANCE = 0.01         # m: nothing between the fingers this far above the centre point
+PAST_WIDEST = 0.6            # the pads reach this fraction of the held width below its top
+FLAT_FACE = 0.95             # mean |cos| of a face seen square to the closing axis
+MIN_WIDTH = 0.015            # m: anything thinner between the fingers is an edge
+ANTIPODAL_MIN = 0.75         # mean |cos| of the touched points' normals to the closing axis
+WIDENING = 0.004             # m: wider than this nearer the tips, and the object is refused
+TILTS_DEG = (0.0, 20.0, 40.0)
+YAW_STEP_DEG = 15.0
+NUM_CENTERS = 120
+
+
+@dataclasses.dataclass
+class CloudGrasp:
+    """A grasp from the cloud: the gripper's pose X_WG at the grasp, its score (higher is
+    better), the width of what lies between the fingers (m, along x), how deep the pads hold it
+    (m), a label for logs, and how far apart the fingers open for it (m, inner faces)."""
+
+    X_WG: RigidTransform
+    score: float
+    width: float
+    hold: float
+    label: str
+    opening: float = OPENING
+    face_yaw: float | None = None   # rad: the closing direction square to the touched faces
+    square: float = 1.0             # mean |cos| of the touched points' normals to x
+
+
+def grasp_rotation(yaw: float, tilt: float, p_W, base_xy=(0.0, 0.0)) -> RotationMatrix:
+    """R_WG of a grasp from above: x level at `yaw` (rad); the approach y straight down, leaned
+    by `tilt` (rad) about x, away from the robot's base for a positive tilt (the side of x
+    pointing away from `base_xy` seen from p_W)."""
+    x = np.array([np.cos(yaw), np.sin(yaw), 0.0])
+    side = np.cross([0.0, 0.0, 1.0], x)          # level, across x
+    radial = np.asarray(p_W[:2], dtype=float) - np.asarray(base_xy, dtype=float)
+    if side[:2] @ radial < 0:
+        side = -side
+    y = -np.cos(tilt) * np.array([0.0, 0.0, 1.0]) + np.sin(tilt) * side
+    z = np.cross(x, y)
+    return RotationMatrix(np.column_stack([x, y, z]))
+
+
+def bin_grasp_candidates(p_W: np.ndarray, *, floor_z: float, normals_W: np.ndarray | None = None,
+                         obstacles_W: np.ndarray | None = None, base_xy=(0.0, 0.0),
+                         seed: int = 0, num_centers: int = NUM_CENTERS,
+                         tilts_deg=TILTS_DEG, yaw_step_deg: float = YAW_STEP_DEG,
+                         avoid=(), avoid_radius: float = 0.03,
+                         max_candidates: int | None = None) -> list[CloudGrasp]:
+    """Grasps from above on the points `p_W` (3 x N, in W: the cloud of a bin's contents, its
+    walls and floor cropped away; about 5 mm apart is plenty), best first (module docstring).
+    `normals_W` (3 x N, unit, any sign; NaN where unknown): the points' normals, for the
+    antipodal test; without them, the test is skipped. `obstacles_W` (3 x M): points the
+    gripper must not touch that are not to be grasped (the bin's walls, as the cameras see
+    them).
+
+    `floor_z`: the bin's floor (m, in W). `base_xy`: the robot's base, which positive tilts
+    lean away from. `seed`: the centres are drawn from the points at random, the higher
+    ones more often. `avoid`: points (W) near which grasps failed before; centres within
+    `avoid_radius` of one are not drawn."""
+    p_W = np.asarray(p_W, dtype=float)
+    if p_W.ndim != 2 or p_W.shape[0] != 3:
+        raise ValueError(f"p_W must be 3 x N points, got shape {p_W.shape}")
+    if normals_W is not None:
+        normals_W = np.asarray(normals_W, dtype=float)
+        if normals_W.shape != p_W.shape:
+            raise ValueError(f"normals_W must be the shape of p_W {p_W.shape}, got "
+                             f"{normals_W.shape}")
+    finite = np.all(np.isfinite(p_W), axis=0)
+    p_W = p_W[:, finite]
+    if normals_W is not None:
+        normals_W = np.nan_to_num(normals_W[:, finite])
+    obstacles = np.zeros((3, 0)) if obstacles_W is None else np.asarray(obstacles_W, float)
+    obstacles = obstacles[:, np.all(np.isfinite(obstacles), axis=0)]
+    if p_W.shape[1] < MIN_POINTS:
+        return []
+    rng = np.random.default_rng(seed)
+    z = p_W[2]
+    weights = np.clip(z - floor_z, 0.005, None) ** 2
+    if normals_W is not None:
+        # Centres on faces that look up: a grasp's centre is the top of what it holds.
+        weights[np.abs(normals_W[2]) < FACING_UP] = 0.0
+    for a in avoid:
+        near = np.linalg.norm(p_W[:2].T - np.asarray(a, dtype=float)[:2], axis=1) < avoid_radius
+        weights[near] = 0.0
+    if not weights.sum() > 0:
+        return []
+    count = min(num_centers, int(np.count_nonzero(weights)))
+    centers = p_W[:, rng.choice(p_W.shape[1], size=count, replace=False, p=weights / weights.sum())]
+    out = []
+    for c in centers.T:
+        for tilt in np.radians(tilts_deg):
+            for yaw in np.radians(np.arange(0.0, 180.0, yaw_step_deg)):
+                grasp = _widest(p_W, c, grasp_rotation(yaw, tilt, c, base_xy), floor_z,
+                                normals_W, obstacles)
+                if grasp is not None and grasp.face_yaw is not None:
+                    # Turned to close square to the faces it touches: a pad at an angle to a
+                    # face touches it at a corner, and the object turns out of the grip.
+                    turned = _widest(p_W, c, grasp_rotation(grasp.face_yaw, tilt, c, base_xy),
+                                     floor_z, normals_W, obstacles)
+                    if turned is not None and turned.square >= ANTIPODAL_MIN:
+                        grasp, yaw = turned, grasp.face_yaw
+                    elif grasp.square < ANTIPODAL_MIN:
+                        grasp = None      # at a corner or on a slant, and no square grasp there
+                if grasp is not None:
+                    grasp.label = (f"cloud grasp at ({c[0]:.3f}, {c[1]:.3f}, {c[2]:.3f}), "
+                                   f"closing at {np.degrees(yaw) % 180:.0f} deg, tilt "
+                                   f"{np.degrees(tilt):.0f} deg, width "
+                                   f"{1000 * grasp.width:.0f} mm, opening "
+                                   f"{1000 * grasp.opening:.0f} mm")
+                    out.append(grasp)
+    out.sort(key=lambda g: -g.score)
+    return out if max_candidates is None else out[:max_candidates]
+
+
+def _widest(p_W, c_W, R_WG, floor_z, normals_W, obstacles_W) -> CloudGrasp | None:
+    """_evaluate with the widest of OPENINGS that gives a grasp."""
+    for opening in OPENINGS:
+        grasp = _evaluate(p_W, c_W, R_WG, floor_z, normals_W, obstacles_W, opening)
+        if grasp is not None:
+            return grasp
+    return None
+
+
+def _evaluate(p_W, c_W, R_WG: RotationMatrix, floor_z: float,
+              normals_W=None, obstacles_W=None, opening: float = OPENING) -> CloudGrasp | None:
+    """The grasp whose centre line (G's y through x = z = 0) goes through c_W, with the
+    rotation R_WG, as deep as the cloud lets it go; None if it holds nothing."""
+    R = R_WG.matrix()
+    # The points in a frame at c_W with G's axes: the fingertips at y = s after a descent s.
+    n = p_W.shape[1]
+    if obstacles_W is not None and obstacles_W.shape[1]:
+        p_W = np.hstack([p_W, obstacles_W])
+    u = R.T @ (p_W - c_W[:, None])
+    x, y, zz = u
+    half = opening / 2
+    in_z = np.abs(zz) <= FINGER_HALF_WIDTH + FINGER_CLEARANCE
+    # Obstacles block the fingers and the body; only the points of the pile are grasped.
+    fingers = in_z & (np.abs(x) >= half - 1e-9) & (
+        np.abs(x) <= half + FINGER_THICKNESS + FINGER_CLEARANCE)
+    between = (np.abs(zz) <= FINGER_HALF_WIDTH) & (np.abs(x) < half)
+    fingers |= between & (np.arange(x.size) >= n)
+    between[n:] = False
+    body = (np.abs(x) <= BODY_HALF_X + FINGER_CLEARANCE) & (
+        np.abs(zz) <= BODY_HALF_Z + FINGER_CLEARANCE)
+    if not np.any(between):
+        return None
+    top = float(np.min(y[between]))            # the first point between the fingers
+    if top < -TOP_TOLERANCE:
+        # Something between the fingers lies higher than the centre: grasp that instead (a
+        # grasp on two objects, one above the other, holds neither).
+        return None
+    limits = [top + GRASP_DEPTH]
+    if np.any(fingers):
+        # The fingers may push into a neighbour by FINGER_PUSH (it gives way), never into a
+        # wall.
+        pile = fingers & (np.arange(x.size) < n)
+        walls = fingers & ~pile
+        if np.any(pile):
+            limits.append(float(np.min(y[pile])) - FINGER_CLEARANCE + FINGER_PUSH)
+        if np.any(walls):
+            limits.append(float(np.min(y[walls])) - FINGER_CLEARANCE)
+    if np.any(body):
+        limits.append(float(np.min(y[body])) + FINGER_LENGTH - FINGER_CLEARANCE)
+    # The floor: the lower fingertip corner stays FLOOR_CLEARANCE above it.
+    y_W = R[:, 1]
+    down = -y_W[2]
+    corner = FINGER_HALF_WIDTH * abs(R[2, 2]) + (half + FINGER_THICKNESS) * abs(R[2, 0])
+    limits.append((c_W[2] - floor_z - FLOOR_CLEARANCE - corner) / max(down, 1e-6))
+    s = min(limits)
+    held = between & (y <= s) & (y >= s - FINGER_LENGTH)
+    hold = s - top
+    if hold < MIN_HOLD or np.count_nonzero(held) < MIN_POINTS:
+        return None
+    lo, hi = float(np.min(x[held])), float(np.max(x[held]))
+    width = hi - lo
+    if width > opening - 2 * WIDTH_MARGIN or width < MIN_WIDTH:
+        return None
+    centring = abs(lo + hi) / 2
+    face_yaw = None
+    near_tips = held & (y > s - hold / 3)
+    if np.count_nonzero(near_tips) >= 3 and np.count_nonzero(held & ~near_tips) >= 3:
+        def extent(mask):
+            return float(np.max(x[mask]) - np.min(x[mask]))
+        if extent(near_tips) > extent(held & ~near_tips) + WIDENING:
+            return None
+    square = 1.0
+    if normals_W is not None:
+        n_x = np.abs(R[:, 0] @ normals_W)
+        held, x = held[:n], x[:n]
+        touched = [held & (x <= lo + CONTACT_BAND), held & (x >= hi - CONTACT_BAND)]
+        for t in touched:
+            # A face against the pad, not an edge or a corner at the pad's rim.
+            if np.ptp(zz[:n][t]) < CONTACT_SPREAD:
+                return None
+        # Not refused here when low: bin_grasp_candidates turns the grasp square first.
+        square = min(float(np.mean(n_x[t])) for t in touched)
+        # The turn about the vertical that brings x square to the faces touched: the median
+        # level angle of their normals from x, among the larger group of one sign (at a
+        # corner two faces are touched, at opposite angles: the one more seen wins).
+        n_t = normals_W[:, touched[0] | touched[1]]
+        x_W = np.array([R[0, 0], R[1, 0], 0.0])
+        x_W /= max(np.linalg.norm(x_W), 1e-9)
+        across = np.cross([0.0, 0.0, 1.0], x_W)
+        a, b = x_W @ n_t, across @ n_t
+        level = np.hypot(a, b) > 0.5             # faces more vertical than 30 degrees
+        if np.any(level):
+            phi = np.arctan2(b * np.sign(a), np.abs(a))[level]
+            side = phi[phi >= 0] if np.count_nonzero(phi >= 0) >= phi.size / 2 else phi[phi < 0]
+            face_yaw = float(np.arctan2(x_W[1], x_W[0]) + np.median(side))
+        # Past the widest part (a can's middle, which the cameras above do not see), unless
+        # both faces are seen flat and square down the pads' length.
+        faces = square >= FLAT_FACE and all(np.ptp(y[:n][t]) >= 0.6 * hold for t in touched)
+        if hold < min(PAST_WIDEST * width, GRASP_DEPTH) and not faces:
+            return None
+    p_tip = c_W + R @ np.array([0.0, s, 0.0])
+    X_WG = RigidTransform(R_WG, p_tip - R[:, 1] * FINGERTIP_Y)
+    height = float(c_W[2] + R[2, 1] * top)     # of the first point between the fingers
+    score = (2.0 * (height - floor_z) + 1.0 * min(hold, GRASP_DEPTH) - 2.0 * centring
+             + 0.1 * square - 0.3 * width + 0.02 * down)
+    return CloudGrasp(X_WG, float(score), width, float(hold), "", float(opening), face_yaw,
+                      square)
+
+
+__all__ = ["ANTIPODAL_MIN", "CloudGrasp", "FINGERTIP_Y", "GRASP_DEPTH", "MIN_HOLD", "MIN_POINTS", "OPENING", "OPENINGS", "outside_boxes",
+           "bin_grasp_candidates", "grasp_rotation"]
+
+
+def outside_boxes(p_W: np.ndarray, boxes, margin: float = 0.0) -> np.ndarray:
+    """A mask of the points `p_W` (3 x N) that are outside every box (X_WB, half sizes),
+    each box grown by `margin` (m): to crop a bin's walls and floor out of a cloud."""
+    p_W = np.asarray(p_W, dtype=float)
+    keep = np.ones(p_W.shape[1], dtype=bool)
+    for X_WB, half in boxes:
+        p_B = X_WB.inverse().multiply(p_W)
+        inside = np.all(np.abs(p_B) <= (np.asarray(half, dtype=float) + margin)[:, None], axis=0)
+        keep &= ~inside
+    return keep
