@@ -147,3 +147,55 @@ def test_clearing_from_the_cloud_picks_on_the_simulated_station_and_repeats_exac
     assert first["perception"] == "cloud" and first["pose_errors"] is None
     assert set(first["uncleared"].values()) | set(first["failures"]) <= set(FAILURE_CAUSES) | {
         "knocked_out"}
+
+
+def test_the_benchmark_puts_an_earlier_sweep_beside_its_own(tmp_path, capsys):
+    """--include adds an earlier sweep's runs (here its own, relabelled as ground truth: the
+    tables, not the runs, are tested) for the variants this sweep does not run."""
+    import json
+
+    first = tmp_path / "first"
+    argv = ["--seeds", "0", "--perception", "cloud", "--max-time", "1", "--no-progress"]
+    assert benchmark.main(argv + ["--out", str(first)]) == 0
+    data = json.loads((first / "results.json").read_text())
+    data["runs"] = [dict(r, perception="ground_truth") for r in data["runs"]]
+    earlier = tmp_path / "earlier.json"
+    earlier.write_text(json.dumps(data))
+    both = tmp_path / "both"
+    assert benchmark.main(argv + ["--out", str(both), "--include", str(earlier)]) == 0
+    text = (both / "results.md").read_text()
+    assert "## Ground truth and cloud grasps, side by side" in text
+    assert f"- included: {earlier}" in text
+    runs = json.loads((both / "results.json").read_text())["runs"]
+    assert [(r["perception"], r.get("included_from")) for r in runs] == [
+        ("ground_truth", str(earlier)), ("cloud", None)]
+    capsys.readouterr()
+    with pytest.raises(SystemExit):
+        benchmark.main(argv + ["--out", str(both), "--include", str(tmp_path / "nothing.json")])
+    assert "cannot read it" in capsys.readouterr().err
+    (tmp_path / "bad.json").write_text(json.dumps({"runs": [{"seed": 0}]}))
+    with pytest.raises(SystemExit):
+        benchmark.main(argv + ["--out", str(both), "--include", str(tmp_path / "bad.json")])
+    assert "not a benchmark's results.json" in capsys.readouterr().err
+
+
+def test_a_simulation_that_blows_up_ends_the_run_with_what_it_had(monkeypatch):
+    """A contact blow-up (Drake stops on a non-finite pose) ends the run there: the objects
+    left are 'simulation_failed', the poses are the last good ones, and nothing is raised."""
+    from manipulation.integration import clutter
+
+    class Blowing(clutter.Simulator):
+        def AdvanceTo(self, t):
+            if t > 3.45:
+                raise RuntimeError("SceneGraph encountered a non-finite value (e.g., NaN or "
+                                   "infinity) on a pose input port.\nmore")
+            return super().AdvanceTo(t)
+
+    monkeypatch.setattr(clutter, "Simulator", Blowing)
+    r = run_clutter_clearing(0, perception="cloud", max_time=10.0)
+    assert not r.finished and r.task_time == pytest.approx(3.4)
+    assert set(r.uncleared.values()) == {"simulation_failed"}
+    assert "the simulation failed after t = 3.4 s (SceneGraph encountered" in r.message
+    assert all(loc == "bin1" for loc in r.locations.values())
+    running = [a for a in r.attempts if a.t_end == pytest.approx(3.4)]
+    assert all(a.outcome == "simulation_failed" for a in running)

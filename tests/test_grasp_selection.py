@@ -5,6 +5,8 @@ import numpy as np
 import pytest
 
 from manipulation.perception.grasp_selection import (
+    RELAXED,
+    STRICT,
     FINGERTIP_Y,
     MIN_HOLD,
     OPENING,
@@ -136,3 +138,18 @@ def test_bad_input_is_a_clear_error():
     with pytest.raises(ValueError, match="normals_W must be the shape"):
         bin_grasp_candidates(p, floor_z=FLOOR_Z, normals_W=n[:, :5])
     assert bin_grasp_candidates(np.zeros((3, 0)), floor_z=0.0) == []
+
+
+def test_the_relaxed_rules_push_deeper_into_a_tight_pile():
+    """A 36 mm box with neighbours all round it, 12 mm away (less than a finger and its
+    clearance) and their tops 10 mm under its top: the strict rules' fingers cannot get down
+    beside it far enough; the relaxed ones push into the neighbours."""
+    p, n = box_cloud((0.036, 0.09, 0.12))
+    xs = np.arange(-0.12, 0.12 + 1e-9, STEP)
+    ring = np.array([[x, y, FLOOR_Z + 0.11] for x in xs for y in xs
+                     if abs(x) >= 0.018 + 0.012 or abs(y) >= 0.045 + 0.012]).T
+    around = np.hstack([p, ring])
+    normals = np.hstack([n, np.tile([[0.0], [0.0], [1.0]], ring.shape[1])])
+    assert bin_grasp_candidates(around, floor_z=FLOOR_Z, normals_W=normals, rules=STRICT) == []
+    relaxed = bin_grasp_candidates(around, floor_z=FLOOR_Z, normals_W=normals, rules=RELAXED)
+    assert relaxed and all(g.hold >= MIN_HOLD and g.width < 0.04 for g in relaxed)

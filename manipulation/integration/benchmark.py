@@ -19,7 +19,8 @@ same numbers wherever it runs; only the wall times differ. `--speedup` runs the 
 Files written to `--out` (default `clutter_benchmark/`): `results.csv` (one row per seed and
 variant), `results.md` (that table, and a summary: mean cleared %, failures by cause, ground
 truth and full perception side by side), `results.json` (everything, the attempts included) and
-`cleared.png` (the cleared fraction per seed).
+`cleared.png` (the cleared fraction per seed). `--include earlier/results.json` adds the runs
+of an earlier sweep (other variants, other seeds) to the tables.
 """
 
 from __future__ import annotations
@@ -409,6 +410,39 @@ def write_results(records, out: Path, sweep_info: dict | None = None) -> dict[st
     return paths
 
 
+def load_runs(path) -> tuple[Path, str, list[dict]]:
+    """(path, its command, its runs) of an earlier sweep's results.json."""
+    path = Path(path)
+    try:
+        data = json.loads(path.read_text())
+    except OSError as error:
+        raise BenchmarkError(f"--include {path}: cannot read it ({error.strerror})") from None
+    except ValueError as error:
+        raise BenchmarkError(f"--include {path}: not JSON ({error})") from None
+    runs = data.get("runs") if isinstance(data, dict) else None
+    if not isinstance(runs, list) or not all(
+            isinstance(r, dict) and {"seed", "perception"} <= set(r) for r in runs):
+        raise BenchmarkError(f"--include {path}: not a benchmark's results.json (it has no "
+                             "'runs' with a seed and a perception each)")
+    unknown = sorted({r["perception"] for r in runs} - set(PERCEPTIONS))
+    if unknown:
+        raise BenchmarkError(f"--include {path}: unknown perception variants {unknown}")
+    return path, str(data.get("sweep", {}).get("command", "command unknown")), runs
+
+
+def merge_runs(records, included) -> list[dict]:
+    """`records` and the included sweeps' runs (load_runs) of the (seed, perception) pairs
+    `records` does not have, in (perception, seed) order; each included run names its file."""
+    have = {(r["seed"], r["perception"]) for r in records}
+    out = list(records)
+    for path, _, runs in included:
+        for r in runs:
+            if (r["seed"], r["perception"]) not in have:
+                have.add((r["seed"], r["perception"]))
+                out.append(dict(r, included_from=str(path)))
+    return sorted(out, key=lambda r: (PERCEPTIONS.index(r["perception"]), r["seed"]))
+
+
 # --- The command ----------------------------------------------------------------------------------
 
 
@@ -442,6 +476,11 @@ def _parser() -> argparse.ArgumentParser:
     parser.add_argument("--speedup-seeds", metavar="SEEDS",
                         help="with --speedup: time 1 and 2 workers on these seeds only (a "
                              "subset, e.g. 0-3), then run all the seeds with --workers")
+    parser.add_argument("--include", type=Path, action="append", default=[],
+                        metavar="RESULTS_JSON",
+                        help="add the runs of an earlier sweep (its results.json) to the "
+                             "tables, for the seeds and variants this sweep does not run "
+                             "(repeatable)")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
     return parser
 
@@ -470,6 +509,7 @@ def main(argv=None) -> int:
                 raise BenchmarkError(f"--speedup-seeds {args.speedup_seeds} must be among the "
                                      f"seeds of the sweep ({_seed_text(seeds)})")
         _check(seeds, perceptions, args.workers, args.max_time)
+        included = [load_runs(path) for path in args.include]
     except BenchmarkError as error:
         parser.error(str(error))
     os.environ.setdefault("OMP_NUM_THREADS", "1")   # the workers inherit it: one core each
@@ -505,8 +545,12 @@ def main(argv=None) -> int:
         info.update({"backend": sweep.backend if args.dask is None else
                      f"dask ({args.dask})", "workers": args.workers,
                      "wall_time_s": round(sweep.wall_time, 1)})
-    paths = write_results(sweep.records, args.out, info)
-    for p, v in summary(sweep.records).items():
+    records = sweep.records
+    if included:
+        records = merge_runs(records, included)
+        info["included"] = "; ".join(f"{path} ({command})" for path, command, _ in included)
+    paths = write_results(records, args.out, info)
+    for p, v in summary(records).items():
         print(f"{p}: {v['cleared']}/{v['objects']} objects cleared "
               f"(mean {v['mean_cleared_percent']:.1f} % over {v['runs']} runs); failed "
               f"attempts: {_causes(v['failed_attempts'])}; left: {_causes(v['uncleared'])}")
@@ -528,7 +572,8 @@ def _seed_text(seeds) -> str:
     return ",".join(map(str, seeds))
 
 
-__all__ = ["BenchmarkError", "Sweep", "deterministic", "main", "markdown", "parse_seeds",
+__all__ = ["BenchmarkError", "Sweep", "deterministic", "load_runs", "main", "markdown",
+           "merge_runs", "parse_seeds",
            "plot", "record", "run_one", "run_sweep", "summary", "write_results"]
 
 

@@ -19,11 +19,13 @@ pile in front of the robot [4] to recognizing each object").
     │           └── RecordCloudAttempt: CloudPick -> DropInBin2
     └── MoveHome
 
-CloudPick plans the candidates of `bin_grasp_candidates` best first (the planning world has
+CloudPick plans the candidates of `bin_grasp_candidates` best first (with the RELAXED rules
+when none passes the STRICT ones; the planning world has
 the bins and the robot, no objects: the cloud stood for them when the grasp was chosen) and
 holds what the fingers closed on: they stop short of closing (HELD_WIDTH). DropInBin2 carries
 it straight over to bin2, high enough for any YCB object to clear the rims, and opens.
-A failed grasp's point is avoided by the next choices.
+A failed grasp's point (missed, slipped or out of reach) is avoided by the next choices, until
+an attempt succeeds.
 
 The runner (clutter.run_clutter_clearing(perception="cloud")) counts what ends in bin2 from
 the simulator, as for the other variants, and names the objects each attempt moved.
@@ -41,7 +43,12 @@ from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.primitives import ConstantValueSource
 from pydrake.common.value import Value
 
-from manipulation.perception.grasp_selection import bin_grasp_candidates, outside_boxes
+from manipulation.perception.grasp_selection import (
+    RELAXED,
+    STRICT,
+    bin_grasp_candidates,
+    outside_boxes,
+)
 from manipulation.planning import ik
 from manipulation.planning.behavior_tree import CLOUD_KEY, BehaviorTree
 from manipulation.planning.behaviors import (
@@ -266,11 +273,19 @@ class CloudPick(_Action):
             return self.fail("no grasp fits: bin1 has not been looked at")
         self.sync_world()
         robot.park_objects()
-        grasps = bin_grasp_candidates(points, floor_z=ledger.source.floor_z,
-                                      normals_W=ledger.bin1_normals,
-                                      obstacles_W=ledger.bin1_walls,
-                                      base_xy=ledger.base_xy, seed=len(ledger.attempts),
-                                      avoid=ledger.avoid)
+        grasps = []
+        for rules in (STRICT, RELAXED):
+            # The relaxed thresholds only when nothing passes the strict ones.
+            grasps = bin_grasp_candidates(points, floor_z=ledger.source.floor_z,
+                                          normals_W=ledger.bin1_normals,
+                                          obstacles_W=ledger.bin1_walls,
+                                          base_xy=ledger.base_xy, seed=len(ledger.attempts),
+                                          avoid=ledger.avoid, rules=rules)
+            if grasps:
+                if rules is RELAXED:
+                    for g in grasps:
+                        g.label = "relaxed " + g.label
+                break
         if not grasps:
             return self.fail(f"no grasp fits what the cloud shows in bin1 ({points.shape[1]} "
                              "points)")
@@ -286,12 +301,12 @@ class CloudPick(_Action):
                 # Screened out (IK alone) costs little; a planned one counts.
                 tried += not plans.startswith("screen")
                 continue
-            self.chosen = (g.label, g.X_WG)
+            self.chosen = (g.label, g.X_WG, g.center)
             self._plans = plans
             logger.info("%s: %s", self.name, g.label)
             return self.issue("approach", plans["approach"], ik.WSG_OPENING)
         # The best grasp's point is avoided next time: it cannot be taken from here.
-        self.ledger.avoid.append(self._tip(grasps[0].X_WG))
+        self.ledger.avoid.append(grasps[0].center)
         failures.sort(key=lambda f: "screen" in f)
         return self.fail(f"no feasible grasp of the pile ({tried} planned, "
                          f"{len(failures) - tried} screened out): " + " | ".join(failures[:3])
@@ -342,8 +357,13 @@ class CloudPick(_Action):
 
     def during(self, stage) -> Status | None:
         if stage.name == "lift" and not _held(float(self.read("wsg_width"))):
-            return self.fail("what was grasped slipped out of the gripper during the lift")
+            return self._slipped()
         return None
+
+    def _slipped(self) -> Status:
+        # Not the same grasp again: the next ones are centred elsewhere (until one succeeds).
+        self.ledger.avoid.append(self.chosen[2])
+        return self.fail("what was grasped slipped out of the gripper during the lift")
 
     def next_stage(self, stage) -> Status:
         if stage.name == "approach":
@@ -353,7 +373,7 @@ class CloudPick(_Action):
         width = float(self.read("wsg_width"))
         if stage.name == "close":
             if not _held(width):
-                self.ledger.avoid.append(self._tip(self.chosen[1]))
+                self.ledger.avoid.append(self.chosen[2])
                 return self.fail(f"nothing is held: not held after closing (the fingers are "
                                  f"{1000 * width:.1f} mm apart)")
             return self.issue("lift", self.from_here(self._plans["lift"]))
@@ -361,7 +381,7 @@ class CloudPick(_Action):
             self.stage = None
             self.feedback_message = f"holding something {1000 * width:.0f} mm wide"
             return Status.SUCCESS
-        return self.fail("what was grasped slipped out of the gripper during the lift")
+        return self._slipped()
 
 
 class DropInBin2(_Action):
@@ -458,6 +478,7 @@ class RecordCloudAttempt(py_trees.decorators.Decorator):
             return Status.SUCCESS
         if status == Status.SUCCESS:
             self.ledger.finish("cleared", "", t)
+            self.ledger.avoid.clear()     # the pile has changed: every place is worth a try
             return Status.SUCCESS
         reason = _failure_reason(self.decorated).removeprefix("(unchanged) ")
         self.ledger.finish(failure_cause(reason), reason, t)

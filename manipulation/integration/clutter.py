@@ -121,11 +121,12 @@ BIN_MARGIN = 0.05           # m: an object's centre up to this above the rim is 
 # (the arm blocked); `attempt_timeout`, ATTEMPT_TIMEOUT ran out; `not_perceived`, no pose for it
 # (or, left untried, never a pose in bin1); `not_picked` (perception "cloud", which does not
 # tell the objects apart), still in bin1 when the tree gave up;
-# `timeout`, the whole task's max_time ran out during the attempt.
+# `timeout`, the whole task's max_time ran out during the attempt; `simulation_failed`, the
+# simulation stopped on a non-finite state (the run ends there, with what it had cleared).
 FAILURE_CAUSES = ("no_grasp", "blocked", "ik_infeasible", "grasp_missed", "slipped",
                   "dropped_in_transit", "place_infeasible", "placed_outside_bin2",
                   "stage_timeout", "attempt_timeout", "not_perceived", "not_picked", "other",
-                  "timeout")
+                  "timeout", "simulation_failed")
 # The first phrase of a failure reason (behaviors.py's messages) that names its cause.
 _REASONS = (
     ("no grasp fits", "no_grasp"),
@@ -962,9 +963,21 @@ def run_clutter_clearing(seed: int = 0, *, perception: str = "ground_truth",
     errors, seen = ({} if perception == "full" else None), 0
     status, t_end, t = 1, None, 0.0
     in_bin2, named = set(), 0
+    broke, last = "", truth()
     while t < max_time - 1e-9:
-        t = min(t + check_period, max_time)
-        simulator.AdvanceTo(t)
+        t_last, t = t, min(t + check_period, max_time)
+        try:
+            simulator.AdvanceTo(t)
+        except RuntimeError as error:
+            if "non-finite" not in str(error):
+                raise
+            # The contact solver blew up (the fingers deep in a squeezed object): the run
+            # ends there, with what the last good state shows.
+            broke, t = str(error).splitlines()[0], t_last
+            logger.warning("clutter run seed %d: the simulation failed after t = %.1f s: %s",
+                           seed, t_last, broke)
+            break
+        last = truth()
         if cloud:
             # Which objects each finished attempt moved into bin2 (the tree does not know).
             while named < len(ledger.attempts) and ledger.attempts[named].t_end is not None:
@@ -991,8 +1004,16 @@ def run_clutter_clearing(seed: int = 0, *, perception: str = "ground_truth",
     if meshcat is not None:
         meshcat.StopRecording()
         meshcat.PublishRecording()
-    return _result(seed, perception, ledger, truth(), t_end, max_time, status, wall, errors,
-                   tree.tree_string())
+    if broke and ledger.current is not None:
+        ledger.current.outcome, ledger.current.reason = "simulation_failed", broke
+        ledger.current.t_end = float(t)
+    result = _result(seed, perception, ledger, last, t_end, max_time, status, wall, errors,
+                     tree.tree_string())
+    if broke:
+        result.uncleared = {n: "simulation_failed" for n in result.uncleared}
+        result.task_time = float(t)
+        result.message += f"; the simulation failed after t = {t:.1f} s ({broke})"
+    return result
 
 
 def _result(seed, perception, ledger, poses, t_end, max_time, status, wall, errors, tree_text):

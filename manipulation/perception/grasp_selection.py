@@ -72,6 +72,21 @@ YAW_STEP_DEG = 15.0
 NUM_CENTERS = 120
 
 
+@dataclasses.dataclass(frozen=True)
+class GraspRules:
+    """The thresholds a grasp must pass (module docstring): STRICT by default; RELAXED for when
+    nothing passes STRICT (a riskier grasp is better than none)."""
+
+    antipodal_min: float = ANTIPODAL_MIN
+    past_widest: float = PAST_WIDEST
+    finger_push: float = FINGER_PUSH
+    top_tolerance: float = TOP_TOLERANCE
+
+
+STRICT = GraspRules()
+RELAXED = GraspRules(antipodal_min=0.6, past_widest=0.45, finger_push=0.02, top_tolerance=0.02)
+
+
 @dataclasses.dataclass
 class CloudGrasp:
     """A grasp from the cloud: the gripper's pose X_WG at the grasp, its score (higher is
@@ -86,6 +101,7 @@ class CloudGrasp:
     opening: float = OPENING
     face_yaw: float | None = None   # rad: the closing direction square to the touched faces
     square: float = 1.0             # mean |cos| of the touched points' normals to x
+    center: np.ndarray | None = None  # the point of the cloud the grasp was centred on (W)
 
 
 def grasp_rotation(yaw: float, tilt: float, p_W, base_xy=(0.0, 0.0)) -> RotationMatrix:
@@ -107,7 +123,8 @@ def bin_grasp_candidates(p_W: np.ndarray, *, floor_z: float, normals_W: np.ndarr
                          seed: int = 0, num_centers: int = NUM_CENTERS,
                          tilts_deg=TILTS_DEG, yaw_step_deg: float = YAW_STEP_DEG,
                          avoid=(), avoid_radius: float = 0.03,
-                         max_candidates: int | None = None) -> list[CloudGrasp]:
+                         max_candidates: int | None = None,
+                         rules: GraspRules = STRICT) -> list[CloudGrasp]:
     """Grasps from above on the points `p_W` (3 x N, in W: the cloud of a bin's contents, its
     walls and floor cropped away; about 5 mm apart is plenty), best first (module docstring).
     `normals_W` (3 x N, unit, any sign; NaN where unknown): the points' normals, for the
@@ -118,7 +135,7 @@ def bin_grasp_candidates(p_W: np.ndarray, *, floor_z: float, normals_W: np.ndarr
     `floor_z`: the bin's floor (m, in W). `base_xy`: the robot's base, which positive tilts
     lean away from. `seed`: the centres are drawn from the points at random, the higher
     ones more often. `avoid`: points (W) near which grasps failed before; centres within
-    `avoid_radius` of one are not drawn."""
+    `avoid_radius` of one are not drawn. `rules`: the thresholds (STRICT, or RELAXED)."""
     p_W = np.asarray(p_W, dtype=float)
     if p_W.ndim != 2 or p_W.shape[0] != 3:
         raise ValueError(f"p_W must be 3 x N points, got shape {p_W.shape}")
@@ -152,16 +169,16 @@ def bin_grasp_candidates(p_W: np.ndarray, *, floor_z: float, normals_W: np.ndarr
     for c in centers.T:
         for tilt in np.radians(tilts_deg):
             for yaw in np.radians(np.arange(0.0, 180.0, yaw_step_deg)):
-                grasp = _widest(p_W, c, grasp_rotation(yaw, tilt, c, base_xy), floor_z,
-                                normals_W, obstacles)
+                grasp = _fitting(p_W, c, grasp_rotation(yaw, tilt, c, base_xy), floor_z,
+                                normals_W, obstacles, rules)
                 if grasp is not None and grasp.face_yaw is not None:
                     # Turned to close square to the faces it touches: a pad at an angle to a
                     # face touches it at a corner, and the object turns out of the grip.
-                    turned = _widest(p_W, c, grasp_rotation(grasp.face_yaw, tilt, c, base_xy),
-                                     floor_z, normals_W, obstacles)
-                    if turned is not None and turned.square >= ANTIPODAL_MIN:
+                    turned = _fitting(p_W, c, grasp_rotation(grasp.face_yaw, tilt, c, base_xy),
+                                     floor_z, normals_W, obstacles, rules)
+                    if turned is not None and turned.square >= rules.antipodal_min:
                         grasp, yaw = turned, grasp.face_yaw
-                    elif grasp.square < ANTIPODAL_MIN:
+                    elif grasp.square < rules.antipodal_min:
                         grasp = None      # at a corner or on a slant, and no square grasp there
                 if grasp is not None:
                     grasp.label = (f"cloud grasp at ({c[0]:.3f}, {c[1]:.3f}, {c[2]:.3f}), "
@@ -169,22 +186,24 @@ def bin_grasp_candidates(p_W: np.ndarray, *, floor_z: float, normals_W: np.ndarr
                                    f"{np.degrees(tilt):.0f} deg, width "
                                    f"{1000 * grasp.width:.0f} mm, opening "
                                    f"{1000 * grasp.opening:.0f} mm")
+                    grasp.center = c.copy()
                     out.append(grasp)
     out.sort(key=lambda g: -g.score)
     return out if max_candidates is None else out[:max_candidates]
 
 
-def _widest(p_W, c_W, R_WG, floor_z, normals_W, obstacles_W) -> CloudGrasp | None:
+def _fitting(p_W, c_W, R_WG, floor_z, normals_W, obstacles_W, rules) -> CloudGrasp | None:
     """_evaluate with the widest of OPENINGS that gives a grasp."""
     for opening in OPENINGS:
-        grasp = _evaluate(p_W, c_W, R_WG, floor_z, normals_W, obstacles_W, opening)
+        grasp = _evaluate(p_W, c_W, R_WG, floor_z, normals_W, obstacles_W, opening, rules)
         if grasp is not None:
             return grasp
     return None
 
 
 def _evaluate(p_W, c_W, R_WG: RotationMatrix, floor_z: float,
-              normals_W=None, obstacles_W=None, opening: float = OPENING) -> CloudGrasp | None:
+              normals_W=None, obstacles_W=None, opening: float = OPENING,
+              rules: GraspRules = None) -> CloudGrasp | None:
     """The grasp whose centre line (G's y through x = z = 0) goes through c_W, with the
     rotation R_WG, as deep as the cloud lets it go; None if it holds nothing."""
     R = R_WG.matrix()
@@ -207,7 +226,8 @@ def _evaluate(p_W, c_W, R_WG: RotationMatrix, floor_z: float,
     if not np.any(between):
         return None
     top = float(np.min(y[between]))            # the first point between the fingers
-    if top < -TOP_TOLERANCE:
+    rules = rules or GraspRules()
+    if top < -rules.top_tolerance:
         # Something between the fingers lies higher than the centre: grasp that instead (a
         # grasp on two objects, one above the other, holds neither).
         return None
@@ -218,7 +238,7 @@ def _evaluate(p_W, c_W, R_WG: RotationMatrix, floor_z: float,
         pile = fingers & (np.arange(x.size) < n)
         walls = fingers & ~pile
         if np.any(pile):
-            limits.append(float(np.min(y[pile])) - FINGER_CLEARANCE + FINGER_PUSH)
+            limits.append(float(np.min(y[pile])) - FINGER_CLEARANCE + rules.finger_push)
         if np.any(walls):
             limits.append(float(np.min(y[walls])) - FINGER_CLEARANCE)
     if np.any(body):
@@ -272,7 +292,7 @@ def _evaluate(p_W, c_W, R_WG: RotationMatrix, floor_z: float,
         # Past the widest part (a can's middle, which the cameras above do not see), unless
         # both faces are seen flat and square down the pads' length.
         faces = square >= FLAT_FACE and all(np.ptp(y[:n][t]) >= 0.6 * hold for t in touched)
-        if hold < min(PAST_WIDEST * width, GRASP_DEPTH) and not faces:
+        if hold < min(rules.past_widest * width, GRASP_DEPTH) and not faces:
             return None
     p_tip = c_W + R @ np.array([0.0, s, 0.0])
     X_WG = RigidTransform(R_WG, p_tip - R[:, 1] * FINGERTIP_Y)
@@ -283,7 +303,7 @@ def _evaluate(p_W, c_W, R_WG: RotationMatrix, floor_z: float,
                       square)
 
 
-__all__ = ["ANTIPODAL_MIN", "CloudGrasp", "FINGERTIP_Y", "GRASP_DEPTH", "MIN_HOLD", "MIN_POINTS", "OPENING", "OPENINGS", "outside_boxes",
+__all__ = ["ANTIPODAL_MIN", "CloudGrasp", "GraspRules", "RELAXED", "STRICT", "FINGERTIP_Y", "GRASP_DEPTH", "MIN_HOLD", "MIN_POINTS", "OPENING", "OPENINGS", "outside_boxes",
            "bin_grasp_candidates", "grasp_rotation"]
 
 
