@@ -199,3 +199,16 @@ def test_a_simulation_that_blows_up_ends_the_run_with_what_it_had(monkeypatch):
     assert all(loc == "bin1" for loc in r.locations.values())
     running = [a for a in r.attempts if a.t_end == pytest.approx(3.4)]
     assert all(a.outcome == "simulation_failed" for a in running)
+
+
+def test_the_cloud_reader_holds_no_context_after_its_tick():
+    """Kept past its tick, the reader would hold a Context that dies with its Simulator (and
+    pybind11 may hand that dead object out again for a new one): it refuses instead."""
+    counter = _CountPoints()
+    tree = BehaviorTree(counter, [], tick_period=0.1, point_cloud=True)
+    cloud = make_point_cloud(np.zeros((3, 4)))
+    Simulator(_tree_diagram(tree, cloud)).AdvanceTo(0.05)
+    assert counter.counts == [4]
+    reader = py_trees.blackboard.Blackboard.get("/" + CLOUD_KEY)
+    with pytest.raises(RuntimeError, match="only during a tick"):
+        reader()

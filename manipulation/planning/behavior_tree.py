@@ -159,7 +159,7 @@ class BehaviorTree(LeafSystem):
         self._wsg_state = self.DeclareVectorInputPort("wsg_state", 2)
         self._wsg_force = self.DeclareVectorInputPort("wsg_force", 1)
         self._poses = self.DeclareAbstractInputPort("pose_bundle", AbstractValue.Make({}))
-        self._cloud = None
+        self._cloud, self._ticking = None, []
         if point_cloud:
             self._blackboard.register_key(CLOUD_KEY, access=Access.WRITE)
             self._cloud = self.DeclareAbstractInputPort("point_cloud",
@@ -227,6 +227,8 @@ class BehaviorTree(LeafSystem):
                 f"BehaviorTree: the tree raised while ticking at t = {t:.3f} s (in behaviour "
                 f"{_culprit(error)}): {type(error).__name__}: {error}\n"
                 f"{self.tree_string()}") from error
+        finally:
+            self._ticking.clear()
         status = STATUS_CODES[self._root.status]
 
         plan, published_at = last.plan, last.published_at
@@ -338,13 +340,20 @@ class BehaviorTree(LeafSystem):
             bb.point_cloud = self._cloud_reader(context)
 
     def _cloud_reader(self, context):
-        port = self._cloud
+        port, ticking = self._cloud, [context]
+        # Dropped when the tick is over (_Tick): a context kept past the tick outlives its
+        # Simulator, and pybind11 may hand out the dead Python object for whatever C++ object
+        # is later made at its address (a crash far from here).
+        self._ticking = ticking
 
         def read():
-            # Valid only during this tick (the context is the tick's).
-            if not port.HasValue(context):
+            if not ticking:
+                raise RuntimeError("BehaviorTree: the point cloud can be read only during a "
+                                   "tick (call the blackboard's 'point_cloud' from a "
+                                   "behaviour's update)")
+            if not port.HasValue(ticking[0]):
                 raise RuntimeError("BehaviorTree: input port 'point_cloud' is not connected")
-            return port.Eval(context)
+            return port.Eval(ticking[0])
         return read
 
 
