@@ -33,6 +33,7 @@ the simulator, as for the other variants, and names the objects each attempt mov
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 
 import numpy as np
@@ -86,7 +87,7 @@ class CloudLedger:
     the cropped cloud of the last look (`bin1_points`, 3 x N) and when it was taken."""
 
     def __init__(self, robot_model: RobotModel):
-        from manipulation.integration.clutter import SOURCE_BIN, bin_volumes
+        from manipulation.integration.clutter import SOURCE_BIN, bin_boxes, bin_volumes
 
         self.robot = robot_model
         self.bins = bin_volumes(robot_model)
@@ -103,7 +104,8 @@ class CloudLedger:
         self.bin1_normals: np.ndarray | None = None
         self.bin1_walls: np.ndarray | None = None
         self.last_look: float | None = None
-        self.objects = ()
+        self.objects = tuple(robot_model.objects)
+        self.seen_in_bin1: set[str] = set()   # nothing is recognised, so none is ever seen
 
     def looked_since_last_attempt(self) -> bool:
         if self.last_look is None or self.bin1_points is None:
@@ -161,22 +163,6 @@ class CloudLedger:
         self.current = None
         logger.info("cloud attempt %d at t = %.1f-%.1f s: %s%s", len(self.attempts),
                     a.t_start, t, outcome, f" ({reason})" if reason else "")
-
-
-def bin_boxes(robot_model: RobotModel, name: str) -> list:
-    """The collision boxes of bin `name`'s walls and floor: [(X_WB, half sizes)]."""
-    plant = robot_model.plant
-    inspector = robot_model._query().inspector()
-    context = plant.CreateDefaultContext()
-    body = plant.GetBodyByName("bin_base", plant.GetModelInstanceByName(name))
-    X_WB = plant.EvalBodyPoseInWorld(context, body)
-    out = []
-    for g in plant.GetCollisionGeometriesForBody(body):
-        shape = inspector.GetShape(g)
-        if hasattr(shape, "width"):
-            out.append((X_WB @ inspector.GetPoseInFrame(g),
-                        np.array([shape.width(), shape.depth(), shape.height()]) / 2))
-    return out
 
 
 # --- Behaviours -----------------------------------------------------------------------------------
@@ -271,8 +257,8 @@ class CloudPick(_Action):
         self.chosen = None
         if points is None:
             return self.fail("no grasp fits: bin1 has not been looked at")
+        # The objects stay parked (run_clutter_clearing): the cloud stands for them.
         self.sync_world()
-        robot.park_objects()
         grasps = []
         for rules in (STRICT, RELAXED):
             # The relaxed thresholds only when nothing passes the strict ones.
@@ -401,7 +387,6 @@ class DropInBin2(_Action):
         if not _held(float(self.read("wsg_width"))):
             return self.fail("nothing is in the gripper: it left the gripper during the lift")
         self.sync_world()
-        self.robot.park_objects()
         q = self.q()
         X_now = self.robot.X_WG(q)
         # Straight down, the fingers closing along the same level direction as now.
@@ -513,13 +498,21 @@ def MakeCloudClearingTree(robot_model: RobotModel,
     return root
 
 
+@dataclasses.dataclass
+class CloudClearingDiagram:
+    """What BuildCloudClearingDiagram built."""
+
+    diagram: object
+    station: object
+    robot_model: RobotModel
+    behavior_tree: object
+    point_cloud: object
+
+
 def BuildCloudClearingDiagram(scenario, make_root, meshcat=None, tick_period: float = 0.1):
     """The station (with its cameras), the point-cloud pipeline, a BehaviorTree of
     `make_root(robot_model)` reading the merged cloud (and an empty pose bundle: nothing is
-    recognised), and the plan runner. Returns a FullStackDiagram-like record with `diagram`,
-    `station`, `robot_model`, `behavior_tree` and `point_cloud`."""
-    import dataclasses
-
+    recognised), and the plan runner: a CloudClearingDiagram."""
     from manipulation.integration.wiring import AddPlanning, AddStation
     from manipulation.perception import AddPointCloudPipeline
 
@@ -538,17 +531,9 @@ def BuildCloudClearingDiagram(scenario, make_root, meshcat=None, tick_period: fl
     diagram = builder.Build()
     diagram.set_name("cloud_clearing")
 
-    @dataclasses.dataclass
-    class CloudClearingDiagram:
-        diagram: object
-        station: object
-        robot_model: RobotModel
-        behavior_tree: object
-        point_cloud: object
-
     return CloudClearingDiagram(diagram, station, robot_model, planning.behavior_tree, cloud)
 
 
-__all__ = ["BuildCloudClearingDiagram", "Bin1LooksEmpty", "CloudLedger", "CloudPick",
+__all__ = ["BuildCloudClearingDiagram", "Bin1LooksEmpty", "CloudClearingDiagram", "CloudLedger", "CloudPick",
            "DropInBin2", "MakeCloudClearingTree", "ReadBin1Cloud", "RecordCloudAttempt",
-           "WaitUntil", "bin_boxes"]
+           "WaitUntil"]

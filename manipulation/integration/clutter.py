@@ -179,31 +179,34 @@ class BinVolume:
 def bin_volumes(robot_model: RobotModel) -> dict[str, BinVolume]:
     """The bins of the robot model's setup: their floors (`robot_model.surfaces`) and rims (the
     top of their collision geometry)."""
-    plant = robot_model.plant
-    inspector = robot_model._query().inspector()
-    context = plant.CreateDefaultContext()
     out = {}
+    corners = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)])
     for name in (SOURCE_BIN, TARGET_BIN):
         if name not in robot_model.surfaces:
             continue
-        body = plant.GetBodyByName("bin_base", plant.GetModelInstanceByName(name))
-        X_WB = plant.EvalBodyPoseInWorld(context, body)
-        rim = -np.inf
-        for g in plant.GetCollisionGeometriesForBody(body):
-            shape = inspector.GetShape(g)
-            if not hasattr(shape, "width"):
-                continue
-            X_WG = X_WB @ inspector.GetPoseInFrame(g)
-            half = np.array([shape.width(), shape.depth(), shape.height()]) / 2
-            corners = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1)
-                                for sz in (-1, 1)]) * half
-            rim = max(rim, max((X_WG @ c)[2] for c in corners))
+        rim = max(max((X_WB @ (c * half))[2] for c in corners)
+                  for X_WB, half in bin_boxes(robot_model, name))
         s = robot_model.surfaces[name]
         out[name] = BinVolume(name, s.z, float(rim), s.X_WS, s.half_x, s.half_y)
     if set(out) != {SOURCE_BIN, TARGET_BIN}:
         raise ValueError(f"clutter clearing needs the clutter_bins setup (bins {SOURCE_BIN} and "
                          f"{TARGET_BIN}); this station's surfaces are "
                          f"{list(robot_model.surfaces)}")
+    return out
+
+
+def bin_boxes(robot_model: RobotModel, name: str) -> list:
+    """The collision boxes of bin `name`'s walls and floor: [(X_WB, half sizes)]."""
+    plant = robot_model.plant
+    inspector = robot_model._query().inspector()
+    body = plant.GetBodyByName("bin_base", plant.GetModelInstanceByName(name))
+    X_WB = plant.EvalBodyPoseInWorld(plant.CreateDefaultContext(), body)
+    out = []
+    for g in plant.GetCollisionGeometriesForBody(body):
+        shape = inspector.GetShape(g)
+        if hasattr(shape, "width"):
+            out.append((X_WB @ inspector.GetPoseInFrame(g),
+                        np.array([shape.width(), shape.depth(), shape.height()]) / 2))
     return out
 
 
@@ -934,7 +937,6 @@ def run_clutter_clearing(seed: int = 0, *, perception: str = "ground_truth",
 
             robot_model.park_objects()   # nothing is recognised: the cloud stands for them
             made["root"] = MakeCloudClearingTree(robot_model)
-            made["root"].ledger.objects = tuple(robot_model.objects)
             return made["root"]
         if not ground_truth:
             # The scenario's poses are where the objects were dropped from: until perception
@@ -981,8 +983,7 @@ def run_clutter_clearing(seed: int = 0, *, perception: str = "ground_truth",
         if cloud:
             # Which objects each finished attempt moved into bin2 (the tree does not know).
             while named < len(ledger.attempts) and ledger.attempts[named].t_end is not None:
-                now = {n for n, X in truth().items()
-                       if where(ledger.bins, X) == TARGET_BIN}
+                now = {n for n, X in last.items() if where(ledger.bins, X) == TARGET_BIN}
                 ledger.attempts[named].object = ", ".join(sorted(now - in_bin2))
                 in_bin2, named = now, named + 1
         if errors is not None and len(ledger.attempts) > seen:
@@ -1058,12 +1059,11 @@ def _result(seed, perception, ledger, poses, t_end, max_time, status, wall, erro
     return ClutterResult(int(seed), perception, tuple(ledger.objects), cleared, locations,
                          finished, float(t_end if finished else max_time), failures, uncleared,
                          [dataclasses.replace(a) for a in ledger.attempts], wall, errors, text,
-                         tree_text, tuple(n for n in ledger.objects
-                                          if n in getattr(ledger, "seen_in_bin1", ())))
+                         tree_text, tuple(n for n in ledger.objects if n in ledger.seen_in_bin1))
 
 
 __all__ = ["ATTEMPT_TIMEOUT", "Attempt", "Bin1Done", "BinPlace", "BinVolume", "ChooseNext",
            "ClutterLedger", "ClutterPick", "ClutterResult", "FAILURE_CAUSES", "IsTarget",
            "MAX_ATTEMPTS", "MAX_TIME", "MakeClutterTree", "PERCEPTIONS", "RecordAttempt", "Recover",
-           "WaitUntilSettled", "bin_volumes", "clutter_scenario", "failure_cause",
+           "WaitUntilSettled", "bin_boxes", "bin_volumes", "clutter_scenario", "failure_cause",
            "run_clutter_clearing", "where"]

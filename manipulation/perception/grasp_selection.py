@@ -38,12 +38,12 @@ import dataclasses
 import numpy as np
 from pydrake.math import RigidTransform, RotationMatrix
 
-# The WSG's geometry in G (manipulation/models/wsg/schunk_wsg_50.sdf), m.
-PALM_FACE_Y = 0.03625        # the body's face, where the fingers start
-FINGERTIP_Y = 0.118133       # the fingertips
+from manipulation.planning.ik import FINGER_HALF_Z, FINGERTIP_Y, PALM_FACE_Y
+
+# The WSG's geometry in G (manipulation/models/wsg/schunk_wsg_50.sdf; the fingers' span and
+# width are ik's), m.
 FINGER_LENGTH = FINGERTIP_Y - PALM_FACE_Y
 FINGER_THICKNESS = 0.012     # along x
-FINGER_HALF_WIDTH = 0.010    # along z
 BODY_HALF_X = 0.073
 BODY_HALF_Z = 0.025
 OPENING = 0.107              # m between the open fingers' inner faces (a little under 110)
@@ -203,7 +203,7 @@ def _fitting(p_W, c_W, R_WG, floor_z, normals_W, obstacles_W, rules) -> CloudGra
 
 def _evaluate(p_W, c_W, R_WG: RotationMatrix, floor_z: float,
               normals_W=None, obstacles_W=None, opening: float = OPENING,
-              rules: GraspRules = None) -> CloudGrasp | None:
+              rules: GraspRules = STRICT) -> CloudGrasp | None:
     """The grasp whose centre line (G's y through x = z = 0) goes through c_W, with the
     rotation R_WG, as deep as the cloud lets it go; None if it holds nothing."""
     R = R_WG.matrix()
@@ -214,11 +214,11 @@ def _evaluate(p_W, c_W, R_WG: RotationMatrix, floor_z: float,
     u = R.T @ (p_W - c_W[:, None])
     x, y, zz = u
     half = opening / 2
-    in_z = np.abs(zz) <= FINGER_HALF_WIDTH + FINGER_CLEARANCE
+    in_z = np.abs(zz) <= FINGER_HALF_Z + FINGER_CLEARANCE
     # Obstacles block the fingers and the body; only the points of the pile are grasped.
     fingers = in_z & (np.abs(x) >= half - 1e-9) & (
         np.abs(x) <= half + FINGER_THICKNESS + FINGER_CLEARANCE)
-    between = (np.abs(zz) <= FINGER_HALF_WIDTH) & (np.abs(x) < half)
+    between = (np.abs(zz) <= FINGER_HALF_Z) & (np.abs(x) < half)
     fingers |= between & (np.arange(x.size) >= n)
     between[n:] = False
     body = (np.abs(x) <= BODY_HALF_X + FINGER_CLEARANCE) & (
@@ -226,7 +226,6 @@ def _evaluate(p_W, c_W, R_WG: RotationMatrix, floor_z: float,
     if not np.any(between):
         return None
     top = float(np.min(y[between]))            # the first point between the fingers
-    rules = rules or GraspRules()
     if top < -rules.top_tolerance:
         # Something between the fingers lies higher than the centre: grasp that instead (a
         # grasp on two objects, one above the other, holds neither).
@@ -246,7 +245,7 @@ def _evaluate(p_W, c_W, R_WG: RotationMatrix, floor_z: float,
     # The floor: the lower fingertip corner stays FLOOR_CLEARANCE above it.
     y_W = R[:, 1]
     down = -y_W[2]
-    corner = FINGER_HALF_WIDTH * abs(R[2, 2]) + (half + FINGER_THICKNESS) * abs(R[2, 0])
+    corner = FINGER_HALF_Z * abs(R[2, 2]) + (half + FINGER_THICKNESS) * abs(R[2, 0])
     limits.append((c_W[2] - floor_z - FLOOR_CLEARANCE - corner) / max(down, 1e-6))
     s = min(limits)
     held = between & (y <= s) & (y >= s - FINGER_LENGTH)
@@ -303,8 +302,9 @@ def _evaluate(p_W, c_W, R_WG: RotationMatrix, floor_z: float,
                       square)
 
 
-__all__ = ["ANTIPODAL_MIN", "CloudGrasp", "GraspRules", "RELAXED", "STRICT", "FINGERTIP_Y", "GRASP_DEPTH", "MIN_HOLD", "MIN_POINTS", "OPENING", "OPENINGS", "outside_boxes",
-           "bin_grasp_candidates", "grasp_rotation"]
+__all__ = ["ANTIPODAL_MIN", "CloudGrasp", "FINGERTIP_Y", "GRASP_DEPTH", "GraspRules", "MIN_HOLD",
+           "MIN_POINTS", "OPENING", "OPENINGS", "RELAXED", "STRICT", "bin_grasp_candidates",
+           "grasp_rotation", "outside_boxes"]
 
 
 def outside_boxes(p_W: np.ndarray, boxes, margin: float = 0.0) -> np.ndarray:
