@@ -16,10 +16,18 @@ from manipulation.integration import benchmark
 from manipulation.integration.cloud_clearing import (
     EMPTY_POINTS,
     MAX_FAILURES_IN_A_ROW,
+    MAX_STIRS,
+    STIR_AFTER_FAILURES,
+    STIR_DEPTH,
+    STIR_PRESS,
+    STIR_RUN_UP,
+    STIR_WALL_MARGIN,
     Bin1LooksEmpty,
     CloudLedger,
     MakeCloudClearingTree,
     ReadBin1Cloud,
+    StirCalledFor,
+    stir_strokes,
 )
 from manipulation.integration.clutter import (
     FAILURE_CAUSES,
@@ -127,7 +135,8 @@ def test_the_cloud_tree_has_its_parts(robot):
     root = MakeCloudClearingTree(robot)
     names = [b.name for b in root.iterate()]
     for name in ("WaitUntil(3 s)", "Bin1LooksEmpty?", "Recover", "LookAtBin1", "ReadBin1Cloud",
-                 "Bin1HasPoints?", "RecordCloudAttempt", "CloudPick", "DropInBin2", "MoveHome"):
+                 "Bin1HasPoints?", "RecordCloudAttempt", "CloudPick", "DropInBin2", "StirCalledFor?",
+                 "RecordStir", "StirBin1", "MoveHome"):
         assert name in names, names
     assert isinstance(root.ledger, CloudLedger)
 
@@ -212,3 +221,130 @@ def test_the_cloud_reader_holds_no_context_after_its_tick():
     reader = py_trees.blackboard.Blackboard.get("/" + CLOUD_KEY)
     with pytest.raises(RuntimeError, match="only during a tick"):
         reader()
+
+
+def _pile_at_one_end(source, top=0.1):
+    """Points (in W) of a mound in bin1's -x half (its frame S), `top` high in its middle."""
+    xs = np.arange(-source.half_x + 0.02, 0.0, 0.01)
+    ys = np.arange(-source.half_y + 0.02, source.half_y - 0.02, 0.01)
+    gx, gy = np.meshgrid(xs, ys, indexing="ij")
+    middle = np.array([-0.5 * source.half_x, 0.0])
+    r = np.hypot(gx - middle[0], gy - middle[1])
+    keep = r < 0.09
+    p_W = source.X_WS.multiply(np.vstack([gx[keep], gy[keep], np.zeros(keep.sum())]))
+    p_W[2] = source.floor_z + top * (1.0 - r[keep] / 0.12)
+    return p_W
+
+
+def test_a_stir_pushes_the_top_of_the_pile_towards_the_empty_part_of_the_bin(robot):
+    source = CloudLedger(robot).source
+    p_W = _pile_at_one_end(source)
+    strokes = stir_strokes(p_W, source)
+    assert strokes
+    first = strokes[0]
+    X_SW = source.X_WS.inverse()
+    top = p_W[:, np.argmax(p_W[2])]
+    assert np.allclose(first.target, top)
+    # At STIR_DEPTH below the top, level, from the pile's side towards the empty +x end.
+    assert first.start[2] == pytest.approx(top[2] - STIR_DEPTH)
+    assert first.end[2] == pytest.approx(first.start[2])
+    u_S = X_SW.rotation().multiply(first.direction)
+    assert u_S[0] > 0.9
+    for p in (first.start, first.end):
+        p_S = X_SW.multiply(p)
+        assert abs(p_S[0]) <= source.half_x - STIR_WALL_MARGIN + 1e-9
+        assert abs(p_S[1]) <= source.half_y - STIR_WALL_MARGIN + 1e-9
+    assert np.linalg.norm(first.end - first.start) > STIR_RUN_UP
+
+
+def test_a_stir_does_not_come_down_on_what_stands_at_its_start(robot):
+    source = CloudLedger(robot).source
+    p_W = _pile_at_one_end(source)
+    first = stir_strokes(p_W, source)[0]
+    # A column where the fingers would come down: that stroke is gone, others are turned.
+    column = np.array([first.start]).T + np.array([[0.0, 0.0, 0.0, 0.0],
+                                                   [0.0, 0.0, 0.0, 0.0],
+                                                   [0.0, 0.03, 0.06, 0.09]])
+    strokes = stir_strokes(np.hstack([p_W, column]), source)
+    # (A stroke that starts on its own target presses on it and rolls it from a wall.)
+    assert strokes and all(np.linalg.norm(s.start[:2] - first.start[:2]) > 0.01
+                           for s in strokes if not np.allclose(s.start[:2], s.target[:2]))
+    assert stir_strokes(np.zeros((3, 0)), source) == []
+    with pytest.raises(ValueError, match="3 x N"):
+        stir_strokes(np.zeros((2, 5)), source)
+
+
+def test_a_top_against_a_wall_is_rolled_away_from_it(robot):
+    source = CloudLedger(robot).source
+    X_SW = source.X_WS.inverse()
+    # A can lying along the +x wall (in S), 66 mm across.
+    ys = np.arange(-0.05, 0.05, 0.005)
+    xs = source.half_x - 0.035 + np.arange(-0.03, 0.031, 0.005)
+    gx, gy = np.meshgrid(xs, ys, indexing="ij")
+    p_W = source.X_WS.multiply(np.vstack([gx.ravel(), gy.ravel(), np.zeros(gx.size)]))
+    p_W[2] = source.floor_z + 0.033 + np.sqrt(np.clip(0.033 ** 2 - (gx.ravel() - xs[6]) ** 2,
+                                                      0.0, None))
+    first = stir_strokes(p_W, source)[0]
+    assert np.allclose(first.start[:2], first.target[:2], atol=1e-9)
+    assert first.start[2] == pytest.approx(first.target[2] - STIR_PRESS)
+    assert X_SW.rotation().multiply(first.direction)[0] < -0.99       # away from the +x wall
+
+
+def test_a_stir_is_called_for_after_no_grasp_or_repeated_failures_and_not_twice(robot):
+    ledger = CloudLedger(robot)
+    called = StirCalledFor(ledger)
+    assert called.check()[0] is False                        # nothing tried yet
+    ledger.start(Attempt("", 4.0))
+    ledger.finish("no_grasp", "no grasp fits", 4.0)
+    assert called.check()[0] is True
+    ledger.start(Attempt("", 5.0, kind="stir"))
+    ledger.finish("stirred", "", 12.0)
+    assert called.check()[0] is False                        # stirred since
+    assert ledger.failures_in_a_row() == 1 and len(ledger.picks()) == 1
+    for k in range(STIR_AFTER_FAILURES - 1):
+        ledger.start(Attempt("", 13.0 + k))
+        ledger.finish("slipped", "slipped out", 13.5 + k)
+        assert called.check()[0] is (k == STIR_AFTER_FAILURES - 2)
+    ledger.start(Attempt("", 20.0))
+    ledger.finish("cleared", "", 30.0)
+    assert called.check()[0] is False
+    for k in range(MAX_STIRS):
+        ledger.start(Attempt("", 31.0 + k))
+        ledger.finish("no_grasp", "no grasp fits", 31.0 + k)
+        ledger.start(Attempt("", 31.5 + k, kind="stir"))
+        ledger.finish("stir_failed", "no stir stroke", 31.5 + k)
+    ledger.start(Attempt("", 40.0))
+    ledger.finish("no_grasp", "no grasp fits", 40.0)
+    assert called.check() == (False, f"{MAX_STIRS} stirs made")
+
+
+def test_an_arm_that_falls_behind_its_plan_is_blocked_and_one_that_lags_is_not():
+    """Caught at BLOCKED_ERROR, before the runner's 0.1 rad limit on a plan's start: the next
+    plan, from where the arm is, is still taken."""
+    from manipulation.integration.cloud_clearing import BLOCKED_ERROR, _blocked
+    from manipulation.planning.behaviors import _Stage
+    from manipulation.planning.plan_data import MakeJointSpacePlan
+
+    assert BLOCKED_ERROR < 0.1
+    q0 = np.zeros(7)
+    q1 = q0.copy()
+    q1[1] = 0.6
+    plan = MakeJointSpacePlan([q0, q1], [0.0, 2.0], "linear")      # 0.3 rad/s
+    stage = _Stage("push", plan, t_issued=10.0)
+
+    class Arm:
+        def __init__(self, t, q):
+            self.t, self.at = t, q
+
+        def read(self, key):
+            assert key == "time"
+            return self.t
+
+        def q(self):
+            return self.at
+
+    assert not _blocked(Arm(11.0, plan.q(1.0)), stage)              # on the plan
+    assert not _blocked(Arm(11.0, plan.q(0.8)), stage)              # a tick or two behind
+    assert _blocked(Arm(11.0, plan.q(0.4)), stage)                  # 0.18 rad behind
+    assert _blocked(Arm(12.5, plan.q(1.7)), stage)                  # stopped short of its end
+    assert not _blocked(Arm(12.5, q1), stage)                       # there

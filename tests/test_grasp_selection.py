@@ -153,3 +153,21 @@ def test_the_relaxed_rules_push_deeper_into_a_tight_pile():
     assert bin_grasp_candidates(around, floor_z=FLOOR_Z, normals_W=normals, rules=STRICT) == []
     relaxed = bin_grasp_candidates(around, floor_z=FLOOR_Z, normals_W=normals, rules=RELAXED)
     assert relaxed and all(g.hold >= MIN_HOLD and g.width < 0.04 for g in relaxed)
+
+
+def test_a_thin_box_on_its_edge_is_grasped_across_from_its_ridge():
+    """A 28 x 90 x 74 mm box standing on its long edge: its top is a 28 mm ridge whose
+    normals (fit over a neighbourhood that takes in the sides too) do not look up. Its top
+    points are still centres (the highest around), and the best grasp is across the 28 mm,
+    in the middle of the box's length."""
+    p, n = box_cloud((0.028, 0.09, 0.074), center_xy=(0.0, -0.6))
+    top = p[2] > FLOOR_Z + 0.073
+    n[:, top] = np.array([[1.0], [0.0], [0.0]])
+    grasps = bin_grasp_candidates(p, floor_z=FLOOR_Z, normals_W=n, seed=0)
+    assert grasps, "no grasp of a box on its edge"
+    best = grasps[0]
+    assert abs(best.X_WG.rotation().col(0)[0]) > 0.95          # across the 28 mm
+    assert best.width == pytest.approx(0.028, abs=0.006)
+    # The box's middle lies between the pads, not off their ends.
+    p_G = best.X_WG.inverse().multiply(np.array([0.0, -0.6, FLOOR_Z + 0.037]))
+    assert abs(p_G[0]) < 0.005 and abs(p_G[2]) < 0.03

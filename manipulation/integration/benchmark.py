@@ -258,6 +258,7 @@ def summary(records) -> dict:
             "cleared": sum(r["cleared"] for r in ok),
             "mean_cleared_percent": 100 * _mean(r["cleared_fraction"] for r in ok),
             "finished": sum(bool(r["finished"]) for r in ok),
+            "stirs": sum(_stirs(r) for r in ok),
             "failed_attempts": _ordered(failures), "uncleared": _ordered(uncleared),
             "mean_task_time": _mean(r["task_time"] for r in ok),
             "mean_wall_time": _mean(r["wall_time"] for r in mine),
@@ -267,6 +268,11 @@ def summary(records) -> dict:
                                              if "mean_rotation_error_deg" in r),
         }
     return out
+
+
+def _stirs(record) -> int:
+    """The stirs of the pile in a run (cloud clearing): attempts of kind "stir"."""
+    return sum(a.get("kind") == "stir" for a in record.get("attempts") or [])
 
 
 def _ordered(counts: dict) -> dict:
@@ -285,14 +291,15 @@ def _fmt(x, digits=1):
 def write_csv(records, path: Path):
     causes = [c for c in FAILURE_CAUSES if any(c in (r.get("failures") or {}) for r in records)]
     fields = (["seed", "perception", "num_objects", "cleared", "cleared_fraction", "finished",
-               "task_time", "wall_time", "attempts"] + [f"failed_{c}" for c in causes]
+               "task_time", "wall_time", "attempts", "stirs"] + [f"failed_{c}" for c in causes]
               + ["uncleared", "mean_translation_error_mm", "mean_rotation_error_deg", "error"])
     with open(path, "w", newline="") as f:
         writer = csv.DictWriter(f, fieldnames=fields)
         writer.writeheader()
         for r in records:
             row = {k: r.get(k) for k in fields}
-            row["attempts"] = len(r.get("attempts") or [])
+            row["stirs"] = _stirs(r)
+            row["attempts"] = len(r.get("attempts") or []) - row["stirs"]
             for c in causes:
                 row[f"failed_{c}"] = (r.get("failures") or {}).get(c, 0)
             row["uncleared"] = "; ".join(f"{o}: {c}" for o, c in (r.get("uncleared") or {}
@@ -312,9 +319,9 @@ def markdown(records, sweep_info: dict) -> str:
     lines += [f"- {k}: {v}" for k, v in sweep_info.items()] + [""]
     lines += ["## Summary", "",
               "| perception | runs | cleared | mean cleared % | finished | failed attempts by "
-              "cause | objects left, by cause | mean task time (s) | mean wall time (s) | "
-              "pose error (mm / deg) |",
-              "| --- | ---: | ---: | ---: | ---: | --- | --- | ---: | ---: | ---: |"]
+              "cause | objects left, by cause | stirs | mean task time (s) | mean wall time (s) "
+              "| pose error (mm / deg) |",
+              "| --- | ---: | ---: | ---: | ---: | --- | --- | ---: | ---: | ---: | ---: |"]
     for p, v in s.items():
         pose = ("-" if v["mean_translation_error_mm"] != v["mean_translation_error_mm"] else
                 f"{v['mean_translation_error_mm']:.1f} / {v['mean_rotation_error_deg']:.1f}")
@@ -322,7 +329,7 @@ def markdown(records, sweep_info: dict) -> str:
         lines.append(f"| {p} | {v['runs']}{errors} | {v['cleared']}/{v['objects']} | "
                      f"{_fmt(v['mean_cleared_percent'])} | {v['finished']} | "
                      f"{_causes(v['failed_attempts'])} | {_causes(v['uncleared'])} | "
-                     f"{_fmt(v['mean_task_time'])} | {_fmt(v['mean_wall_time'])} | {pose} |")
+                     f"{v['stirs']} | {_fmt(v['mean_task_time'])} | {_fmt(v['mean_wall_time'])} | {pose} |")
     variants = [p for p in PERCEPTIONS if p in s]
     if len(variants) > 1:
         names = {"ground_truth": "ground truth", "full": "full perception",

@@ -16,7 +16,9 @@ pile in front of the robot [4] to recognizing each object").
     │           ├── LookAtBin1                        (home: out of the cameras' view; still)
     │           ├── ReadBin1Cloud                     (the cloud, cropped to bin1's inside)
     │           ├── Bin1HasPoints?
-    │           └── RecordCloudAttempt: CloudPick -> DropInBin2
+    │           └── Selector "Stir or pick"           (memory=True)
+    │               ├── Sequence: StirCalledFor? -> RecordStir: StirBin1
+    │               └── RecordCloudAttempt: CloudPick -> DropInBin2
     └── MoveHome
 
 CloudPick plans the candidates of `bin_grasp_candidates` best first (with the RELAXED rules
@@ -25,7 +27,13 @@ the bins and the robot, no objects: the cloud stood for them when the grasp was 
 holds what the fingers closed on: they stop short of closing (HELD_WIDTH). DropInBin2 carries
 it straight over to bin2, high enough for any YCB object to clear the rims, and opens.
 A failed grasp's point (missed, slipped or out of reach) is avoided by the next choices, until
-an attempt succeeds.
+an attempt succeeds. When no grasp fits (or none can be reached), or STIR_AFTER_FAILURES picks
+in a row failed, StirBin1 first pushes the closed fingertips through the top of the pile,
+towards the empty part of the bin, or rolls what lies against a wall away from it
+(stir_strokes; at most MAX_STIRS a run): a pile that offers no grasp offers another once it
+has moved. An action whose arm falls BLOCKED_ERROR behind its plan stops there (a stir rises
+from where it is): kept pushing, the arm's command would run ahead of it, and the plan runner
+takes no plan that starts 0.1 rad from its command.
 
 The runner (clutter.run_clutter_clearing(perception="cloud")) counts what ends in bin2 from
 the simulator, as for the other variants, and names the objects each attempt moved.
@@ -45,14 +53,17 @@ from pydrake.systems.primitives import ConstantValueSource
 from pydrake.common.value import Value
 
 from manipulation.perception.grasp_selection import (
+    FINGER_LENGTH,
     RELAXED,
     STRICT,
     bin_grasp_candidates,
     outside_boxes,
 )
+from manipulation.integration.wiring import WSG_FORCE_LIMIT
 from manipulation.planning import ik
 from manipulation.planning.behavior_tree import CLOUD_KEY, BehaviorTree
 from manipulation.planning.behaviors import (
+    LINE_SPEED,
     PREGRASP_DISTANCE,
     WSG_CLOSED,
     WSG_OPEN,
@@ -78,6 +89,18 @@ CLOUD_MAX_GRASPS = 10        # grasps planned in full per attempt, of those the 
 CLOUD_MAX_SCREENED = 60      # grasps screened by IK per attempt, best first
 CLOUD_MIN_DISTANCE = 0.004   # m, robot to the bins, at every IK knot
 HELD_WIDTH = 0.004           # m: fingers closed further than this hold nothing
+BLOCKED_ERROR = 0.06         # rad: the arm this far from its plan (allowing for lag) is blocked
+MAX_STIRS = 5                # stirs of the pile in a run
+STIR_AFTER_FAILURES = 3      # failed attempts in a row (of any cause) that call for a stir
+STIR_DEPTH = 0.035           # m below the top of the pile that the closed fingertips push
+STIR_FLOOR = 0.03            # m above bin1's floor that the fingertips stay, at least
+STIR_RUN_UP = 0.06           # m before the top point that the stroke starts
+STIR_FOLLOW = 0.09           # m past it that the stroke ends
+STIR_WALL_MARGIN = 0.03      # m the fingertips keep from bin1's walls (the planner checks the rest)
+STIR_CELL = 0.02             # m: the grid the empty part of bin1 is found on
+STIR_NEAR_WALL = 0.07        # m: a top this close to a wall is rolled away from it first
+STIR_PRESS = 0.005           # m into the top the fingertips press, rolling it
+STIR_SPEED = 0.04            # m/s along the stroke (a slow push moves objects, not the arm)
 CARRY_HEIGHT = 0.24          # m: the fingertips this far above the highest rim when carrying
 
 
@@ -107,6 +130,13 @@ class CloudLedger:
         self.objects = tuple(robot_model.objects)
         self.seen_in_bin1: set[str] = set()   # nothing is recognised, so none is ever seen
 
+    def picks(self) -> list:
+        """The pick attempts (not the stirs)."""
+        return [a for a in self.attempts if not _is_stir(a)]
+
+    def stirs(self) -> list:
+        return [a for a in self.attempts if _is_stir(a)]
+
     def looked_since_last_attempt(self) -> bool:
         if self.last_look is None or self.bin1_points is None:
             return False
@@ -116,7 +146,7 @@ class CloudLedger:
     def failures_in_a_row(self) -> int:
         n = 0
         for a in reversed(self.attempts):
-            if a.outcome == "running":
+            if a.outcome == "running" or _is_stir(a):
                 continue
             if a.outcome == "cleared":
                 break
@@ -227,12 +257,29 @@ class Bin1LooksEmpty(_Condition):
             return False, "an attempt is running"
         if ledger.failures_in_a_row() >= MAX_FAILURES_IN_A_ROW:
             return True, f"{ledger.failures_in_a_row()} failed attempts in a row"
-        if len(ledger.attempts) >= MAX_CLOUD_ATTEMPTS:
-            return True, f"{len(ledger.attempts)} attempts made"
+        if len(ledger.picks()) >= MAX_CLOUD_ATTEMPTS:
+            return True, f"{len(ledger.picks())} attempts made"
         if not ledger.looked_since_last_attempt():
             return False, "not looked since the last attempt"
         n = ledger.bin1_points.shape[1]
         return n < EMPTY_POINTS, f"{n} points in bin1"
+
+
+def _is_stir(attempt) -> bool:
+    return attempt.kind == "stir"
+
+
+def _blocked(action: _Action, stage) -> bool:
+    """Whether the arm is BLOCKED_ERROR from every point of `stage`'s plan of the last 0.3 s
+    (the runner starts a plan a tick or so after it is issued). Caught early, the runner's
+    command is still near the arm, so the next plan (which starts where the arm is) is taken:
+    the runner refuses a plan that starts 0.1 rad from its command."""
+    t = float(action.read("time")) - stage.t_issued
+    q = action.q()
+    behind = min(float(np.max(np.abs(q - stage.plan.q(min(max(t - lag, 0.0),
+                                                           stage.plan.duration())))))
+                 for lag in np.arange(0.0, 0.31, 0.05))
+    return behind > BLOCKED_ERROR
 
 
 def _held(width: float) -> bool:
@@ -344,6 +391,10 @@ class CloudPick(_Action):
     def during(self, stage) -> Status | None:
         if stage.name == "lift" and not _held(float(self.read("wsg_width"))):
             return self._slipped()
+        if stage.name != "close" and _blocked(self, stage):
+            if stage.name != "approach":
+                self.ledger.avoid.append(self.chosen[2])
+            return self.fail(f"stage '{stage.name}' did not finish: the arm is blocked")
         return None
 
     def _slipped(self) -> Status:
@@ -414,6 +465,8 @@ class DropInBin2(_Action):
     def during(self, stage) -> Status | None:
         if stage.name == "carry" and not _held(float(self.read("wsg_width"))):
             return self.fail("what was grasped left the gripper during the carry")
+        if stage.name == "carry" and _blocked(self, stage):
+            return self.fail("stage 'carry' did not finish: the arm is blocked")
         return None
 
     def next_stage(self, stage) -> Status:
@@ -424,6 +477,243 @@ class DropInBin2(_Action):
         return Status.SUCCESS
 
 
+@dataclasses.dataclass(frozen=True)
+class StirStroke:
+    """A straight push of the closed fingertips (points in W) from `start` to `end`, at one
+    height, through `target`, the top of the pile."""
+
+    start: np.ndarray
+    end: np.ndarray
+    target: np.ndarray
+
+    @property
+    def direction(self) -> np.ndarray:
+        d = self.end - self.start
+        return d / np.linalg.norm(d)
+
+
+def stir_strokes(p_W: np.ndarray, source, max_targets: int = 4) -> list[StirStroke]:
+    """Pushes that topple or spread the pile in `source` (a clutter.BinVolume) that the cloud
+    `p_W` (3 x N, in W, cropped to its inside) shows, best first: through its highest points
+    (at least 6 cm apart), STIR_DEPTH below them, towards the emptiest part of the bin (the
+    middle of the STIR_CELL cells with no points), or turned 45 or 90 degrees from there.
+    A stroke is kept if both its ends keep STIR_WALL_MARGIN from the walls, and nothing the
+    cloud shows stands where the fingers and the gripper's body come down at its start. A top
+    within STIR_NEAR_WALL of a wall is first pressed on (STIR_PRESS) and rolled or dragged
+    straight away from that wall."""
+    p_W = np.asarray(p_W, dtype=float)
+    if p_W.ndim != 2 or p_W.shape[0] != 3:
+        raise ValueError(f"stir_strokes: p_W must be 3 x N points, got shape {p_W.shape}")
+    if p_W.shape[1] == 0:
+        return []
+    X_SW = source.X_WS.inverse()
+    p_S = X_SW.multiply(p_W)
+    hx, hy = source.half_x - STIR_WALL_MARGIN, source.half_y - STIR_WALL_MARGIN
+    # The emptiest part: the middle of the cells (inside the margins) with no points.
+    xs = np.arange(-hx, hx + 1e-9, STIR_CELL)
+    ys = np.arange(-hy, hy + 1e-9, STIR_CELL)
+    gx, gy = np.meshgrid(xs, ys, indexing="ij")
+    cells = np.column_stack([gx.ravel(), gy.ravel()])
+    ix = np.floor((p_S[0] + hx) / STIR_CELL + 0.5).astype(int)
+    iy = np.floor((p_S[1] + hy) / STIR_CELL + 0.5).astype(int)
+    occupied = np.zeros(gx.shape, dtype=bool)
+    ok = (ix >= 0) & (ix < len(xs)) & (iy >= 0) & (iy < len(ys))
+    occupied[ix[ok], iy[ok]] = True
+    empty = cells[~occupied.ravel()]
+    empty_middle = empty.mean(axis=0) if len(empty) else np.zeros(2)
+    # The targets: the highest points, each at least 6 cm from the ones before.
+    targets = []
+    # (Heights are world heights, p_W[2]: the bin is level.)
+    for k in np.argsort(-p_W[2]):
+        if all(np.linalg.norm(p_S[:2, k] - p_S[:2, j]) > 0.06 for j in targets):
+            targets.append(k)
+            if len(targets) == max_targets:
+                break
+    strokes = []
+    for k in targets:
+        t = p_S[:, k]
+        # Against a wall, nothing fits between: the fingertips press on its top and roll or
+        # drag it away from the wall.
+        room = np.array([hx + STIR_WALL_MARGIN - abs(t[0]), hy + STIR_WALL_MARGIN - abs(t[1])])
+        wall = int(np.argmin(room))
+        if room[wall] < STIR_NEAR_WALL:
+            u = np.zeros(2)
+            u[wall] = -np.sign(t[wall])
+            start = np.clip(t[:2], [-hx, -hy], [hx, hy])
+            end = np.clip(start + STIR_FOLLOW * u, [-hx, -hy], [hx, hy])
+            if np.linalg.norm(end - start) >= 0.03:
+                ends = [source.X_WS.multiply(np.array([q[0], q[1], 0.0])) for q in (start, end)]
+                for e in ends:
+                    e[2] = max(source.floor_z + STIR_FLOOR, p_W[2, k] - STIR_PRESS)
+                strokes.append(StirStroke(ends[0], ends[1], p_W[:, k].copy()))
+        z_tip = max(source.floor_z + STIR_FLOOR, p_W[2, k] - STIR_DEPTH)
+        toward = empty_middle - t[:2]
+        if np.linalg.norm(toward) < 0.02:
+            toward = -t[:2]                    # towards the middle of the bin
+        if np.linalg.norm(toward) < 0.02:
+            toward = np.array([1.0, 0.0])
+        toward = toward / np.linalg.norm(toward)
+        for turn in np.radians([0.0, 45.0, -45.0, 90.0, -90.0]):
+            c, s_ = np.cos(turn), np.sin(turn)
+            u = np.array([c * toward[0] - s_ * toward[1], s_ * toward[0] + c * toward[1]])
+            start = t[:2] - STIR_RUN_UP * u
+            end = t[:2] + STIR_FOLLOW * u
+            if np.any(np.abs(start) > [hx, hy]):
+                continue
+            # The stroke stops at the margin.
+            for i in range(2):
+                if abs(end[i]) > (hx, hy)[i]:
+                    end = start + (end - start) * ((np.sign(end[i]) * (hx, hy)[i] - start[i])
+                                                   / (end[i] - start[i]))
+            if np.linalg.norm(end - t[:2]) < 0.03 or np.dot(end - t[:2], u) <= 0:
+                continue
+            # Nothing where the fingers (within 3 cm) or the body (146 x 50 mm, across the
+            # stroke, a finger's length up) come down.
+            d = p_S[:2] - start[:, None]
+            along, across = u @ d, np.array([-u[1], u[0]]) @ d
+            fingers = (np.hypot(along, across) < 0.03) & (p_W[2] > z_tip + 0.01)
+            body = ((np.abs(along) < 0.035) & (np.abs(across) < 0.08)
+                    & (p_W[2] > z_tip + FINGER_LENGTH - 0.01))
+            if np.any(fingers | body):
+                continue
+            ends = [source.X_WS.multiply(np.array([q[0], q[1], 0.0])) for q in (start, end)]
+            for e in ends:
+                e[2] = z_tip
+            strokes.append(StirStroke(ends[0], ends[1], p_W[:, k].copy()))
+    return strokes
+
+
+class StirBin1(_Action):
+    """Pushes the closed fingertips through the top of the pile (stir_strokes, the first that
+    can be planned): stages approach (above the stroke's start), descend, push (at
+    STIR_SPEED), rise. SUCCESS when the gripper is back up; FAILURE if no stroke can be
+    planned or the arm is blocked."""
+
+    def __init__(self, robot_model: RobotModel, ledger: CloudLedger, name: str = "StirBin1"):
+        super().__init__(robot_model, name)
+        self.ledger = ledger
+        self.chosen = None
+        self.blocked_at = None
+
+    @staticmethod
+    def _X_WG(stroke: StirStroke, p_tip, turn: float = 0.0) -> RigidTransform:
+        # Pointing down, the closing axis across the stroke (the fingers push side by side),
+        # or turned by `turn` (rad) about the vertical (the closed fingers push as well any
+        # way round; the arm reaches some turns and not others).
+        u = stroke.direction
+        a = np.arctan2(u[1], u[0]) + np.pi / 2 + turn
+        x = np.array([np.cos(a), np.sin(a), 0.0])
+        y = np.array([0.0, 0.0, -1.0])
+        R = RotationMatrix(np.column_stack([x, y, np.cross(x, y)]))
+        return RigidTransform(R, np.asarray(p_tip, dtype=float) - R.col(1) * ik.FINGERTIP_Y)
+
+    def start(self) -> Status:
+        ledger, robot = self.ledger, self.robot
+        self.chosen, self.blocked_at = None, None
+        if ledger.bin1_points is None:
+            return self.fail("no stir: bin1 has not been looked at")
+        self.sync_world()
+        strokes = stir_strokes(ledger.bin1_points, ledger.source)
+        if not strokes:
+            return self.fail("no stir stroke fits what the cloud shows in bin1")
+        q = self.q()
+        whys = []
+        for stroke in strokes[:CLOUD_MAX_GRASPS]:
+            for turn in np.radians([0.0, 90.0, 180.0, 270.0]):
+                plans = self._plan(q, stroke, turn)
+                if not isinstance(plans, str):
+                    break
+            if isinstance(plans, str):
+                whys.append(plans)
+                continue
+            self._plans = plans
+            self.chosen = stroke
+            self.feedback_message = (f"stir from {np.round(stroke.start, 3)} to "
+                                     f"{np.round(stroke.end, 3)}")
+            logger.info("%s: %s", self.name, self.feedback_message)
+            return self.issue("approach", plans["approach"], WSG_CLOSED)
+        return self.fail(f"no stir stroke can be planned ({len(whys)} tried): "
+                         + " | ".join(whys[:3]))
+
+    def _plan(self, q, stroke: StirStroke, turn: float):
+        robot = self.robot
+        X_start = self._X_WG(stroke, stroke.start, turn)
+        X_end = self._X_WG(stroke, stroke.end, turn)
+        X_above = ik.lift_pose(X_start, PREGRASP_DISTANCE)
+        pre = robot.solve_ik(X_above, q, min_distance=CLOUD_MIN_DISTANCE)
+        if not pre.success:
+            return f"above the start: {pre.message}"
+        approach, why = self.path_to(pre.q)
+        if approach is None:
+            return f"approach: {why}"
+        plans, last = {"approach": approach}, pre.q
+        slow = LINE_SPEED / STIR_SPEED
+        for name, X_a, X_b, room, scale in (
+                ("descend", X_above, X_start, CLOUD_MIN_DISTANCE, 1.0),
+                ("push", X_start, X_end, CLOUD_MIN_DISTANCE, slow),
+                ("rise", X_end, ik.lift_pose(X_end, PREGRASP_DISTANCE), None, 1.0)):
+            line = self.line_knots(last, X_a, X_b, None, room)
+            if isinstance(line, ik.IkResult):
+                return f"{name}: {line.message}"
+            knots, lengths = line
+            plan = robot.joint_plan(knots, [scale * x for x in lengths])
+            why = robot.check_plan(plan)
+            if why:
+                return f"{name}: {why}"
+            plans[name], last = plan, knots[-1]
+        return plans
+
+    def during(self, stage) -> Status | None:
+        if stage.name == "rise" or not _blocked(self, stage):
+            return None
+        if stage.name == "approach":
+            return self.fail("stage 'approach' did not finish: the arm is blocked")
+        # Pushed as far as it goes: up from here.
+        logger.info("%s: the %s is blocked; rising from here", self.name, stage.name)
+        q = self.q()
+        X = self.robot.X_WG(q)
+        line = self.line_knots(q, X, ik.lift_pose(X, PREGRASP_DISTANCE), None, None)
+        if isinstance(line, ik.IkResult):
+            return self.fail(f"stage '{stage.name}' did not finish: the arm is blocked, and "
+                             f"cannot rise: {line.message}")
+        self.blocked_at = stage.name
+        return self.issue("rise", self.robot.joint_plan(*line))
+
+    def next_stage(self, stage) -> Status:
+        following = {"approach": "descend", "descend": "push", "push": "rise"}
+        if stage.name in following:
+            name = following[stage.name]
+            return self.issue(name, self.from_here(self._plans[name]))
+        self.stage = None
+        self.feedback_message = ("stirred" if self.blocked_at is None else
+                                 f"stirred (the {self.blocked_at} was blocked)")
+        return Status.SUCCESS
+
+
+class StirCalledFor(_Condition):
+    """SUCCESS when the pile should be stirred before the next pick: the last pick failed
+    because no grasp fits (or none can be reached), or STIR_AFTER_FAILURES picks in a row
+    failed; and there has been no stir since, and fewer than MAX_STIRS in the run."""
+
+    def __init__(self, ledger: CloudLedger, name: str = "StirCalledFor?"):
+        super().__init__(name)
+        self.ledger = ledger
+
+    def check(self):
+        ledger = self.ledger
+        if len(ledger.stirs()) >= MAX_STIRS:
+            return False, f"{MAX_STIRS} stirs made"
+        done = [a for a in ledger.attempts if a.outcome != "running"]
+        if not done or _is_stir(done[-1]):
+            return False, "no pick since the last stir"
+        last = done[-1]
+        if last.outcome in ("no_grasp", "ik_infeasible", "blocked"):
+            return True, f"the last pick failed: {last.outcome}"
+        if ledger.failures_in_a_row() >= STIR_AFTER_FAILURES:
+            return True, f"{ledger.failures_in_a_row()} picks in a row failed"
+        return False, "the last pick did not call for it"
+
+
 class RecordCloudAttempt(py_trees.decorators.Decorator):
     """Runs one pick and drop (its child) and records it in the ledger: "cleared" on SUCCESS
     (the runner checks what really went into bin2), else the cause of the failing action's
@@ -431,11 +721,12 @@ class RecordCloudAttempt(py_trees.decorators.Decorator):
     `timeout` s is stopped and recorded as "attempt_timeout"."""
 
     def __init__(self, child, ledger: CloudLedger, timeout: float | None = None,
-                 name: str = "RecordCloudAttempt"):
+                 name: str = "RecordCloudAttempt", kind: str = "pick"):
         from manipulation.integration.clutter import ATTEMPT_TIMEOUT
 
         super().__init__(name, child)
         self.ledger = ledger
+        self.kind = kind
         self.timeout = float(ATTEMPT_TIMEOUT if timeout is None else timeout)
         self.blackboard = self.attach_blackboard_client(name=self.name)
         self.blackboard.register_key("time", access=Access.READ)
@@ -444,7 +735,7 @@ class RecordCloudAttempt(py_trees.decorators.Decorator):
     def initialise(self):
         from manipulation.integration.clutter import Attempt
 
-        self.ledger.start(Attempt("", float(self.blackboard.time)))
+        self.ledger.start(Attempt("", float(self.blackboard.time), kind=self.kind))
 
     def update(self) -> Status:
         from manipulation.integration.clutter import _failure_reason, failure_cause
@@ -454,7 +745,17 @@ class RecordCloudAttempt(py_trees.decorators.Decorator):
         pick = next((b for b in self.decorated.iterate() if isinstance(b, CloudPick)), None)
         if pick is not None and pick.chosen is not None:
             attempt.grasp = pick.chosen[0]
+        stir = next((b for b in self.decorated.iterate() if isinstance(b, StirBin1)), None)
+        if stir is not None and stir.chosen is not None:
+            attempt.grasp = (f"stir from {np.round(stir.chosen.start, 3).tolist()} to "
+                             f"{np.round(stir.chosen.end, 3).tolist()}")
         status = self.decorated.status
+        if self.kind == "stir" and status != Status.RUNNING:
+            reason = ("" if status == Status.SUCCESS else
+                      _failure_reason(self.decorated).removeprefix("(unchanged) "))
+            self.ledger.finish("stirred" if status == Status.SUCCESS else "stir_failed",
+                               reason, t)
+            return Status.SUCCESS
         if status == Status.RUNNING:
             if t - attempt.t_start <= self.timeout:
                 return Status.RUNNING
@@ -480,9 +781,15 @@ def MakeCloudClearingTree(robot_model: RobotModel,
         ledger = CloudLedger(robot_model)
     attempt = py_trees.composites.Sequence("Pick and drop", memory=True, children=[
         CloudPick(robot_model, ledger), DropInBin2(robot_model, ledger)])
+    stir = py_trees.composites.Sequence("Stir if called for", memory=True, children=[
+        StirCalledFor(ledger), RecordCloudAttempt(StirBin1(robot_model, ledger), ledger,
+                                                  name="RecordStir", kind="stir")])
     move_one = py_trees.composites.Sequence("Move what is on top", memory=True, children=[
         Recover(robot_model, ledger), LookAtBin1(robot_model, ledger, CLOUD_LOOK_WAIT),
-        ReadBin1Cloud(ledger), Bin1HasPoints(ledger), RecordCloudAttempt(attempt, ledger)])
+        ReadBin1Cloud(ledger), Bin1HasPoints(ledger),
+        # memory: a running stir is not cut short when its condition no longer holds.
+        py_trees.composites.Selector("Stir or pick", memory=True, children=[
+            stir, RecordCloudAttempt(attempt, ledger)])])
     keep_going = py_trees.decorators.FailureIsRunning(
         name="Keep going", child=py_trees.decorators.SuccessIsRunning(
             name="Next", child=move_one))
@@ -509,10 +816,12 @@ class CloudClearingDiagram:
     point_cloud: object
 
 
-def BuildCloudClearingDiagram(scenario, make_root, meshcat=None, tick_period: float = 0.1):
+def BuildCloudClearingDiagram(scenario, make_root, meshcat=None, tick_period: float = 0.1,
+                              wsg_force_limit: float = WSG_FORCE_LIMIT):
     """The station (with its cameras), the point-cloud pipeline, a BehaviorTree of
     `make_root(robot_model)` reading the merged cloud (and an empty pose bundle: nothing is
-    recognised), and the plan runner: a CloudClearingDiagram."""
+    recognised), and the plan runner, the gripper squeezing with `wsg_force_limit` (N): a
+    CloudClearingDiagram."""
     from manipulation.integration.wiring import AddPlanning, AddStation
     from manipulation.perception import AddPointCloudPipeline
 
@@ -526,7 +835,7 @@ def BuildCloudClearingDiagram(scenario, make_root, meshcat=None, tick_period: fl
     root = make_root(robot_model)
     planning = AddPlanning(
         builder, station, robot_model, nothing.get_output_port(), object_names=[],
-        tick_period=tick_period, point_cloud=cloud,
+        tick_period=tick_period, point_cloud=cloud, wsg_force_limit=wsg_force_limit,
         behavior_tree=lambda rm: BehaviorTree(root, [], tick_period, rm, point_cloud=True))
     diagram = builder.Build()
     diagram.set_name("cloud_clearing")
@@ -534,6 +843,7 @@ def BuildCloudClearingDiagram(scenario, make_root, meshcat=None, tick_period: fl
     return CloudClearingDiagram(diagram, station, robot_model, planning.behavior_tree, cloud)
 
 
-__all__ = ["BuildCloudClearingDiagram", "Bin1LooksEmpty", "CloudClearingDiagram", "CloudLedger", "CloudPick",
-           "DropInBin2", "MakeCloudClearingTree", "ReadBin1Cloud", "RecordCloudAttempt",
-           "WaitUntil"]
+__all__ = ["BuildCloudClearingDiagram", "Bin1LooksEmpty", "CloudClearingDiagram", "CloudLedger",
+           "CloudPick", "DropInBin2", "MakeCloudClearingTree", "ReadBin1Cloud",
+           "RecordCloudAttempt", "StirBin1", "StirCalledFor", "StirStroke", "WaitUntil",
+           "stir_strokes"]

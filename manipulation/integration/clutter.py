@@ -236,7 +236,9 @@ def _same_world(a: dict, b: dict) -> bool:
 @dataclasses.dataclass
 class Attempt:
     """One pick and place of `object`: simulated start and end times (s), `outcome` ("cleared",
-    "running", or a failure cause), the failing action's `reason`, and the grasp Pick chose."""
+    "running", or a failure cause), the failing action's `reason`, and the grasp Pick chose.
+    `kind` "stir" is a push through the pile (cloud clearing), not a pick: its outcome is
+    "stirred" or "stir_failed", and it is not counted among the failed attempts."""
 
     object: str
     t_start: float
@@ -244,6 +246,7 @@ class Attempt:
     outcome: str = "running"
     reason: str = ""
     grasp: str = ""
+    kind: str = "pick"
 
 
 class ClutterLedger:
@@ -1023,7 +1026,7 @@ def _result(seed, perception, ledger, poses, t_end, max_time, status, wall, erro
     failures = {}
     for a in ledger.attempts:
         outcome = "timeout" if a.outcome == "running" else a.outcome
-        if outcome != "cleared":
+        if outcome != "cleared" and a.kind == "pick":
             failures[outcome] = failures.get(outcome, 0) + 1
     uncleared = {}
     for n in ledger.objects:

@@ -8,7 +8,10 @@ fingers pointing +y):
 
 - a grasp is a closing direction (level, every `yaw_step_deg`), an approach straight down or
   leaning away from the robot (`tilts_deg`), and a point of the cloud that the gripper's
-  centre line goes through, the highest between the fingers (within TOP_TOLERANCE);
+  centre line goes through, the highest between the fingers (within TOP_TOLERANCE); the
+  points are drawn among those that face up or are the top of a ridge (TOP_RADIUS), and a
+  grasp off the middle of what lies between its fingers (RECENTRE) is tried again centred
+  on it (a point near one end of an object puts a finger on it);
 - the open fingers come down along the approach until they would touch a point of the cloud
   (FINGER_CLEARANCE short of it; a point of the pile, not of the walls, they may push into by
   FINGER_PUSH), the floor, or go GRASP_DEPTH past the first point between them; the body
@@ -70,6 +73,11 @@ WIDENING = 0.004             # m: wider than this nearer the tips, and the objec
 TILTS_DEG = (0.0, 20.0, 40.0)
 YAW_STEP_DEG = 15.0
 NUM_CENTERS = 120
+RECENTRE = 0.005             # m off the middle of what is held, and the centre is moved there
+RUN_GAP = 0.012              # m: a gap this wide along the closing axis separates two objects
+TOP_RADIUS = 0.01            # m: a point the highest this far around is a top (a centre)
+ALONG_PADS = 1.0             # score per m the middle of what is held is off along the pads
+NEIGHBOURHOOD = 0.2          # m across from a centre that the gripper reaches
 
 
 @dataclasses.dataclass(frozen=True)
@@ -102,19 +110,21 @@ class CloudGrasp:
     face_yaw: float | None = None   # rad: the closing direction square to the touched faces
     square: float = 1.0             # mean |cos| of the touched points' normals to x
     center: np.ndarray | None = None  # the point of the cloud the grasp was centred on (W)
+    centring: float = 0.0           # m the middle of what is held is off the centre line
 
 
 def grasp_rotation(yaw: float, tilt: float, p_W, base_xy=(0.0, 0.0)) -> RotationMatrix:
     """R_WG of a grasp from above: x level at `yaw` (rad); the approach y straight down, leaned
     by `tilt` (rad) about x, away from the robot's base for a positive tilt (the side of x
     pointing away from `base_xy` seen from p_W)."""
-    x = np.array([np.cos(yaw), np.sin(yaw), 0.0])
-    side = np.cross([0.0, 0.0, 1.0], x)          # level, across x
-    radial = np.asarray(p_W[:2], dtype=float) - np.asarray(base_xy, dtype=float)
-    if side[:2] @ radial < 0:
+    c, s = np.cos(yaw), np.sin(yaw)
+    x = np.array([c, s, 0.0])
+    side = np.array([-s, c, 0.0])                # level, across x (z_W cross x)
+    if side[0] * (p_W[0] - base_xy[0]) + side[1] * (p_W[1] - base_xy[1]) < 0:
         side = -side
-    y = -np.cos(tilt) * np.array([0.0, 0.0, 1.0]) + np.sin(tilt) * side
-    z = np.cross(x, y)
+    y = np.array([np.sin(tilt) * side[0], np.sin(tilt) * side[1], -np.cos(tilt)])
+    z = np.array([x[1] * y[2] - x[2] * y[1], x[2] * y[0] - x[0] * y[2],
+                  x[0] * y[1] - x[1] * y[0]])   # x cross y
     return RotationMatrix(np.column_stack([x, y, z]))
 
 
@@ -156,8 +166,10 @@ def bin_grasp_candidates(p_W: np.ndarray, *, floor_z: float, normals_W: np.ndarr
     z = p_W[2]
     weights = np.clip(z - floor_z, 0.005, None) ** 2
     if normals_W is not None:
-        # Centres on faces that look up: a grasp's centre is the top of what it holds.
-        weights[np.abs(normals_W[2]) < FACING_UP] = 0.0
+        # Centres on faces that look up: a grasp's centre is the top of what it holds. The
+        # top of a thin ridge (a box on its edge) counts too, though its normals, fit over
+        # its sides as well, do not look up.
+        weights[(np.abs(normals_W[2]) < FACING_UP) & ~_local_tops(p_W)] = 0.0
     for a in avoid:
         near = np.linalg.norm(p_W[:2].T - np.asarray(a, dtype=float)[:2], axis=1) < avoid_radius
         weights[near] = 0.0
@@ -166,16 +178,40 @@ def bin_grasp_candidates(p_W: np.ndarray, *, floor_z: float, normals_W: np.ndarr
     count = min(num_centers, int(np.count_nonzero(weights)))
     centers = p_W[:, rng.choice(p_W.shape[1], size=count, replace=False, p=weights / weights.sum())]
     out = []
-    for c in centers.T:
+    for c_drawn in centers.T:
+        # Only the points the gripper can reach from this centre matter (its body leans
+        # at most NEIGHBOURHOOD across).
+        near = np.hypot(*(p_W[:2] - c_drawn[:2, None])) <= NEIGHBOURHOOD
+        p, nrm = p_W[:, near], None if normals_W is None else normals_W[:, near]
+        obs = obstacles[:, np.hypot(*(obstacles[:2] - c_drawn[:2, None])) <= NEIGHBOURHOOD]
         for tilt in np.radians(tilts_deg):
             for yaw in np.radians(np.arange(0.0, 180.0, yaw_step_deg)):
-                grasp = _fitting(p_W, c, grasp_rotation(yaw, tilt, c, base_xy), floor_z,
-                                normals_W, obstacles, rules)
+                c = c_drawn
+                R_WG = grasp_rotation(yaw, tilt, c, base_xy)
+                grasp = _fitting(p, c, R_WG, floor_z, nrm, obs, rules)
+                if grasp is not None:
+                    grasp.score -= ALONG_PADS * _along_pads(p, c, R_WG)
+                if grasp is None or grasp.centring > RECENTRE or _along_pads(
+                        p, c, R_WG) > RECENTRE:
+                    # Centred on what lies between the fingers instead: a centre drawn near
+                    # one end of an object puts a finger on it, or holds it off its middle
+                    # (it turns about the closing axis, and out).
+                    c_mid = _recentred(p, c, R_WG)
+                    if c_mid is not None:
+                        R_mid = grasp_rotation(yaw, tilt, c_mid, base_xy)
+                        mid = _fitting(p, c_mid, R_mid, floor_z, nrm, obs, rules)
+                        if mid is not None:
+                            mid.score -= ALONG_PADS * _along_pads(p, c_mid, R_mid)
+                            if grasp is None or mid.score > grasp.score:
+                                grasp, c = mid, c_mid
                 if grasp is not None and grasp.face_yaw is not None:
                     # Turned to close square to the faces it touches: a pad at an angle to a
                     # face touches it at a corner, and the object turns out of the grip.
-                    turned = _fitting(p_W, c, grasp_rotation(grasp.face_yaw, tilt, c, base_xy),
-                                     floor_z, normals_W, obstacles, rules)
+                    turned = _fitting(p, c, grasp_rotation(grasp.face_yaw, tilt, c, base_xy),
+                                     floor_z, nrm, obs, rules)
+                    if turned is not None:
+                        turned.score -= ALONG_PADS * _along_pads(
+                            p, c, grasp_rotation(grasp.face_yaw, tilt, c, base_xy))
                     if turned is not None and turned.square >= rules.antipodal_min:
                         grasp, yaw = turned, grasp.face_yaw
                     elif grasp.square < rules.antipodal_min:
@@ -192,10 +228,90 @@ def bin_grasp_candidates(p_W: np.ndarray, *, floor_z: float, normals_W: np.ndarr
     return out if max_candidates is None else out[:max_candidates]
 
 
+def _local_tops(p_W: np.ndarray) -> np.ndarray:
+    """A mask of the points that are the highest (within 1 mm) of the cloud within
+    TOP_RADIUS of them, across."""
+    from scipy.spatial import cKDTree
+
+    tree = cKDTree(p_W[:2].T)
+    z = p_W[2]
+    tops = np.zeros(p_W.shape[1], dtype=bool)
+    for i, near in enumerate(tree.query_ball_point(p_W[:2].T, TOP_RADIUS)):
+        tops[i] = z[i] >= np.max(z[near]) - 0.001
+    return tops
+
+
+def _runs_middle(values: np.ndarray) -> tuple[float, float] | None:
+    """The middle and the width of the run of `values` (no gap wider than RUN_GAP) that
+    holds the one nearest 0."""
+    if values.size == 0:
+        return None
+    v = np.sort(values)
+    breaks = np.flatnonzero(np.diff(v) > RUN_GAP)
+    starts = np.concatenate([[0], breaks + 1])
+    ends = np.concatenate([breaks, [v.size - 1]])
+    k = int(np.argmin(np.abs(v)))
+    run = next(i for i in range(starts.size) if starts[i] <= k <= ends[i])
+    return 0.5 * (v[starts[run]] + v[ends[run]]), v[ends[run]] - v[starts[run]]
+
+
+def _column(p_W, c_W, R):
+    """The points in G's axes at c_W, and the mask of those below the centre (down to
+    GRASP_DEPTH) within the open fingers' span."""
+    x, y, z = R.T @ (p_W - c_W[:, None])
+    below = (y >= -TOP_TOLERANCE) & (y <= GRASP_DEPTH) & (np.abs(x) <= OPENING / 2)
+    return x, y, z, below
+
+
+def _along_pads(p_W, c_W, R_WG: RotationMatrix) -> float:
+    """How far (m) the middle of what lies under the centre, along the pads' width (G's z),
+    is from the centre line."""
+    x, y, z, below = _column(p_W, c_W, R_WG.matrix())
+    run = _runs_middle(z[below & (np.abs(x) <= FINGER_HALF_Z)])
+    return 0.0 if run is None else abs(run[0])
+
+
+def _recentred(p_W, c_W, R_WG: RotationMatrix) -> np.ndarray | None:
+    """The centre moved to the middle of the run of points (no gap wider than RUN_GAP)
+    through the centre line along the closing axis (in the slab between the pads) and along
+    the pads' width, down to GRASP_DEPTH below the centre; raised along the approach to the
+    run's top. None if it moves less than RECENTRE."""
+    R = R_WG.matrix()
+    x, y, z, below = _column(p_W, c_W, R)
+    across = _runs_middle(x[below & (np.abs(z) <= FINGER_HALF_Z)])
+    along = _runs_middle(z[below & (np.abs(x) <= FINGER_HALF_Z)])
+    if across is None or along is None:
+        return None
+    shift = np.array([across[0], along[0]])
+    if np.max(np.abs(shift)) < RECENTRE:
+        return None
+    x, y, z = x - shift[0], y, z - shift[1]
+    slab = below & (np.abs(x) <= FINGER_HALF_Z) & (np.abs(z) <= FINGER_HALF_Z)
+    if not np.any(slab):
+        return None
+    top = float(np.min(y[slab]))
+    return c_W + R[:, 0] * shift[0] + R[:, 2] * shift[1] + R[:, 1] * top
+
+
 def _fitting(p_W, c_W, R_WG, floor_z, normals_W, obstacles_W, rules) -> CloudGrasp | None:
     """_evaluate with the widest of OPENINGS that gives a grasp."""
+    # The points in a frame at c_W with G's axes, the pile's then the obstacles', once for
+    # all the openings.
+    # Only the points in the strip the fingers and the body sweep matter.
+    R = R_WG.matrix()
+    u = R.T @ (p_W - c_W[:, None])
+    keep = (np.abs(u[0]) <= BODY_HALF_X + FINGER_CLEARANCE) & (
+        np.abs(u[2]) <= BODY_HALF_Z + FINGER_CLEARANCE)
+    p_W, u = p_W[:, keep], u[:, keep]
+    if normals_W is not None:
+        normals_W = normals_W[:, keep]
+    if obstacles_W is not None and obstacles_W.shape[1]:
+        v = R.T @ (obstacles_W - c_W[:, None])
+        v = v[:, (np.abs(v[0]) <= BODY_HALF_X + FINGER_CLEARANCE) & (
+            np.abs(v[2]) <= BODY_HALF_Z + FINGER_CLEARANCE)]
+        u = np.hstack([u, v])
     for opening in OPENINGS:
-        grasp = _evaluate(p_W, c_W, R_WG, floor_z, normals_W, obstacles_W, opening, rules)
+        grasp = _evaluate(p_W, c_W, R_WG, floor_z, normals_W, None, opening, rules, u)
         if grasp is not None:
             return grasp
     return None
@@ -203,15 +319,16 @@ def _fitting(p_W, c_W, R_WG, floor_z, normals_W, obstacles_W, rules) -> CloudGra
 
 def _evaluate(p_W, c_W, R_WG: RotationMatrix, floor_z: float,
               normals_W=None, obstacles_W=None, opening: float = OPENING,
-              rules: GraspRules = STRICT) -> CloudGrasp | None:
+              rules: GraspRules = STRICT, u=None) -> CloudGrasp | None:
     """The grasp whose centre line (G's y through x = z = 0) goes through c_W, with the
     rotation R_WG, as deep as the cloud lets it go; None if it holds nothing."""
     R = R_WG.matrix()
     # The points in a frame at c_W with G's axes: the fingertips at y = s after a descent s.
     n = p_W.shape[1]
-    if obstacles_W is not None and obstacles_W.shape[1]:
-        p_W = np.hstack([p_W, obstacles_W])
-    u = R.T @ (p_W - c_W[:, None])
+    if u is None:
+        if obstacles_W is not None and obstacles_W.shape[1]:
+            p_W = np.hstack([p_W, obstacles_W])
+        u = R.T @ (p_W - c_W[:, None])
     x, y, zz = u
     half = opening / 2
     in_z = np.abs(zz) <= FINGER_HALF_Z + FINGER_CLEARANCE
@@ -299,7 +416,7 @@ def _evaluate(p_W, c_W, R_WG: RotationMatrix, floor_z: float,
     score = (2.0 * (height - floor_z) + 1.0 * min(hold, GRASP_DEPTH) - 2.0 * centring
              + 0.1 * square - 0.3 * width + 0.02 * down)
     return CloudGrasp(X_WG, float(score), width, float(hold), "", float(opening), face_yaw,
-                      square)
+                      square, centring=float(centring))
 
 
 __all__ = ["ANTIPODAL_MIN", "CloudGrasp", "FINGERTIP_Y", "GRASP_DEPTH", "GraspRules", "MIN_HOLD",
