@@ -90,6 +90,12 @@ CLOUD_MAX_SCREENED = 60      # grasps screened by IK per attempt, best first
 CLOUD_MIN_DISTANCE = 0.004   # m, robot to the bins, at every IK knot
 HELD_WIDTH = 0.004           # m: fingers closed further than this hold nothing
 BLOCKED_ERROR = 0.06         # rad: the arm this far from its plan (allowing for lag) is blocked
+# m: the finger separation CloudPick commands to close. The WSG controller's force is its
+# proportional gain (Drake's SchunkWsgPositionController: 200 N/m) times the distance to the
+# command, capped by the force limit: closing to 0 squeezes a 30 mm object with 6 N, and
+# cloud grasps, often off an object's middle, let it turn out. Closing to -0.2 m squeezes
+# anything with the full force limit (WSG_FORCE_LIMIT, 40 N).
+CLOUD_SQUEEZE = -0.2
 MAX_STIRS = 5                # stirs of the pile in a run
 STIR_AFTER_FAILURES = 3      # failed attempts in a row (of any cause) that call for a stir
 STIR_DEPTH = 0.035           # m below the top of the pile that the closed fingertips push
@@ -406,7 +412,7 @@ class CloudPick(_Action):
         if stage.name == "approach":
             return self.issue("insert", self.from_here(self._plans["insert"]))
         if stage.name == "insert":
-            return self.hold("close", WSG_CLOSED)
+            return self.hold("close", CLOUD_SQUEEZE)
         width = float(self.read("wsg_width"))
         if stage.name == "close":
             if not _held(width):
