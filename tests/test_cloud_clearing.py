@@ -348,3 +348,37 @@ def test_an_arm_that_falls_behind_its_plan_is_blocked_and_one_that_lags_is_not()
     assert _blocked(Arm(11.0, plan.q(0.4)), stage)                  # 0.18 rad behind
     assert _blocked(Arm(12.5, plan.q(1.7)), stage)                  # stopped short of its end
     assert not _blocked(Arm(12.5, q1), stage)                       # there
+
+
+def test_closing_on_cloud_squeeze_grips_with_the_force_limit_and_closing_on_zero_does_not():
+    """Drake's WSG controller pushes with its gain times the distance to the command, capped by
+    the force limit. Closed on 0, it hardly squeezes once the fingers get there (nor does it
+    squeeze an object a few centimetres wide much); closed on CLOUD_SQUEEZE, it squeezes with
+    the whole limit."""
+    from manipulation.integration.cloud_clearing import CLOUD_SQUEEZE
+    from manipulation.integration.wiring import WSG_FORCE_LIMIT
+    from manipulation.station import MakeManipulationStation
+    from manipulation.station.scenario import iiwa_initial_position
+
+    def closed_on(command):
+        scenario = clutter_scenario(0, cameras=None)
+        station = MakeManipulationStation(scenario)
+        builder = DiagramBuilder()
+        builder.AddSystem(station)
+        for name, value in (("iiwa_position", iiwa_initial_position(scenario)),
+                            ("iiwa_feedforward_torque", np.zeros(7)),
+                            ("wsg_position", [command]), ("wsg_force_limit", [WSG_FORCE_LIMIT])):
+            builder.Connect(builder.AddSystem(ConstantVectorSource(value)).get_output_port(),
+                            station.GetInputPort(name))
+        simulator = Simulator(builder.Build())
+        simulator.AdvanceTo(1.0)
+        context = station.GetMyContextFromRoot(simulator.get_context())
+        return (station.GetOutputPort("wsg_state_measured").Eval(context)[0],
+                abs(station.GetOutputPort("wsg_force_measured").Eval(context)[0]))
+
+    width, weak = closed_on(0.0)
+    print(f"\nclosed on 0: {1000 * width:.1f} mm, {weak:.1f} N")
+    assert width < 0.002 and weak < 0.2 * WSG_FORCE_LIMIT
+    width, full = closed_on(CLOUD_SQUEEZE)
+    print(f"closed on {CLOUD_SQUEEZE} m: {1000 * width:.1f} mm, {full:.1f} N")
+    assert width < 0.002 and full == pytest.approx(WSG_FORCE_LIMIT, rel=0.05)
