@@ -24,7 +24,8 @@ pile in front of the robot [4] to recognizing each object").
 CloudPick plans the candidates of `bin_grasp_candidates` best first (with the RELAXED rules
 when none passes the STRICT ones; the planning world has
 the bins and the robot, no objects: the cloud stood for them when the grasp was chosen) and
-holds what the fingers closed on: they stop short of closing (HELD_WIDTH). DropInBin2 carries
+holds what the fingers closed on (commanded to CLOUD_SQUEEZE, past closed, so that they squeeze
+with the whole force limit): they stop short of closing (HELD_WIDTH). DropInBin2 carries
 it straight over to bin2, high enough for any YCB object to clear the rims, and opens.
 A failed grasp's point (missed, slipped or out of reach) is avoided by the next choices, until
 an attempt succeeds. When no grasp fits (or none can be reached), or STIR_AFTER_FAILURES picks
