@@ -189,10 +189,10 @@ def bin_grasp_candidates(p_W: np.ndarray, *, floor_z: float, normals_W: np.ndarr
                 c = c_drawn
                 R_WG = grasp_rotation(yaw, tilt, c, base_xy)
                 grasp = _fitting(p, c, R_WG, floor_z, nrm, obs, rules)
+                off = _along_pads(p, c, R_WG)
                 if grasp is not None:
-                    grasp.score -= ALONG_PADS * _along_pads(p, c, R_WG)
-                if grasp is None or grasp.centring > RECENTRE or _along_pads(
-                        p, c, R_WG) > RECENTRE:
+                    grasp.score -= ALONG_PADS * off
+                if grasp is None or grasp.centring > RECENTRE or off > RECENTRE:
                     # Centred on what lies between the fingers instead: a centre drawn near
                     # one end of an object puts a finger on it, or holds it off its middle
                     # (it turns about the closing axis, and out).
@@ -241,9 +241,9 @@ def _local_tops(p_W: np.ndarray) -> np.ndarray:
     return tops
 
 
-def _runs_middle(values: np.ndarray) -> tuple[float, float] | None:
-    """The middle and the width of the run of `values` (no gap wider than RUN_GAP) that
-    holds the one nearest 0."""
+def _runs_middle(values: np.ndarray) -> float | None:
+    """The middle of the run of `values` (no gap wider than RUN_GAP) that holds the one
+    nearest 0."""
     if values.size == 0:
         return None
     v = np.sort(values)
@@ -252,7 +252,7 @@ def _runs_middle(values: np.ndarray) -> tuple[float, float] | None:
     ends = np.concatenate([breaks, [v.size - 1]])
     k = int(np.argmin(np.abs(v)))
     run = next(i for i in range(starts.size) if starts[i] <= k <= ends[i])
-    return 0.5 * (v[starts[run]] + v[ends[run]]), v[ends[run]] - v[starts[run]]
+    return 0.5 * (v[starts[run]] + v[ends[run]])
 
 
 def _column(p_W, c_W, R):
@@ -268,7 +268,7 @@ def _along_pads(p_W, c_W, R_WG: RotationMatrix) -> float:
     is from the centre line."""
     x, y, z, below = _column(p_W, c_W, R_WG.matrix())
     run = _runs_middle(z[below & (np.abs(x) <= FINGER_HALF_Z)])
-    return 0.0 if run is None else abs(run[0])
+    return 0.0 if run is None else abs(run)
 
 
 def _recentred(p_W, c_W, R_WG: RotationMatrix) -> np.ndarray | None:
@@ -282,7 +282,7 @@ def _recentred(p_W, c_W, R_WG: RotationMatrix) -> np.ndarray | None:
     along = _runs_middle(z[below & (np.abs(x) <= FINGER_HALF_Z)])
     if across is None or along is None:
         return None
-    shift = np.array([across[0], along[0]])
+    shift = np.array([across, along])
     if np.max(np.abs(shift)) < RECENTRE:
         return None
     x, y, z = x - shift[0], y, z - shift[1]

@@ -53,7 +53,10 @@ LINE_SPEED = 0.06            # m/s: the gripper's average speed on approach and 
 MIN_DURATION = 1.0           # s, of any motion
 VELOCITY_MARGIN = 0.8        # plans stay below this fraction of the joint velocity limits
 WSG_OPEN = 0.100             # m: finger separation when open
-WSG_CLOSED = 0.0             # m: the command that squeezes (the force limit stops the fingers)
+# m: the command that closes the fingers. Drake's WSG controller pushes with 200 N/m times
+# the distance to it (capped by the force limit): on an object w wide, 200 w N, well under the
+# limit (cloud_clearing.CLOUD_SQUEEZE closes past 0 to squeeze with the whole limit).
+WSG_CLOSED = 0.0
 WSG_TIME = 1.0               # s for the fingers to open or close
 
 # --- Geometry ----------------------------------------------------------------------------------
