@@ -167,6 +167,9 @@ def test_the_benchmark_puts_an_earlier_sweep_beside_its_own(tmp_path, capsys):
     argv = ["--seeds", "0", "--perception", "cloud", "--max-time", "1", "--no-progress"]
     assert benchmark.main(argv + ["--out", str(first)]) == 0
     data = json.loads((first / "results.json").read_text())
+    # Each run was kept as it ended, as it is in results.json.
+    kept = [json.loads(line) for line in (first / benchmark.RUNS_FILE).read_text().splitlines()]
+    assert kept == data["runs"]
     data["runs"] = [dict(r, perception="ground_truth") for r in data["runs"]]
     earlier = tmp_path / "earlier.json"
     earlier.write_text(json.dumps(data))
@@ -186,6 +189,24 @@ def test_the_benchmark_puts_an_earlier_sweep_beside_its_own(tmp_path, capsys):
     with pytest.raises(SystemExit):
         benchmark.main(argv + ["--out", str(both), "--include", str(tmp_path / "bad.json")])
     assert "not a benchmark's results.json" in capsys.readouterr().err
+
+
+def test_the_runs_of_a_stopped_sweep_can_be_included(tmp_path):
+    """A runs.jsonl whose last line the stop cut short gives the runs before it; a bad line
+    before the last is an error that names it."""
+    import json
+
+    runs = [{"seed": s, "perception": "cloud", "cleared": s} for s in (3, 4)]
+    path = tmp_path / benchmark.RUNS_FILE
+    path.write_text("".join(json.dumps(r) + "\n" for r in runs) + '{"seed": 5, "perc')
+    got, command, loaded = benchmark.load_runs(path)
+    assert got == path and loaded == runs and benchmark.RUNS_FILE in command
+    merged = benchmark.merge_runs([{"seed": 4, "perception": "cloud", "cleared": 9}],
+                                  [(got, command, loaded)])
+    assert [(r["seed"], r["cleared"]) for r in merged] == [(3, 3), (4, 9)]
+    path.write_text('{"seed": 3\n' + json.dumps(runs[1]) + "\n")
+    with pytest.raises(benchmark.BenchmarkError, match="line 1 is not JSON"):
+        benchmark.load_runs(path)
 
 
 def test_a_simulation_that_blows_up_ends_the_run_with_what_it_had(monkeypatch):

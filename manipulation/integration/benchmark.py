@@ -21,6 +21,10 @@ variant), `results.md` (that table, and a summary: mean cleared %, failures by c
 truth and full perception side by side), `results.json` (everything, the attempts included) and
 `cleared.png` (the cleared fraction per seed). `--include earlier/results.json` adds the runs
 of an earlier sweep (other variants, other seeds) to the tables.
+
+Each run is also appended to `runs.jsonl` in `--out` (one JSON record a line) the moment it
+ends: a sweep stopped part way (its runs take minutes each) keeps the runs it finished, and
+`--include earlier/runs.jsonl` puts them beside the runs of the seeds still to do.
 """
 
 from __future__ import annotations
@@ -165,8 +169,10 @@ def _progress(total, desc, enabled):
 
 
 def run_sweep(seeds, perceptions=("ground_truth",), *, workers: int = 1, dask=None,
-              max_time: float = MAX_TIME, progress: bool = True) -> Sweep:
+              max_time: float = MAX_TIME, progress: bool = True, on_record=None) -> Sweep:
     """Runs every (seed, perception) and returns the records, in (perception, seed) order.
+    `on_record(record)` is called with each record as soon as its run ends (in the order the
+    runs end).
 
     Without `dask`: a pool of `workers` processes (spawn; each run in a new process). With
     `dask`: "local" (a LocalCluster of `workers` single-threaded worker processes, closed
@@ -176,16 +182,17 @@ def run_sweep(seeds, perceptions=("ground_truth",), *, workers: int = 1, dask=No
     tasks = _tasks(seeds, perceptions)
     start = time.perf_counter()
     if dask is None:
-        records, backend = _run_pool(tasks, workers, max_time, progress), "processes"
+        records = _run_pool(tasks, workers, max_time, progress, on_record)
+        backend = "processes"
     else:
-        records, backend = _run_dask(tasks, dask, workers, max_time, progress)
+        records, backend = _run_dask(tasks, dask, workers, max_time, progress, on_record)
     wall = time.perf_counter() - start
     order = {t: i for i, t in enumerate(tasks)}
     records.sort(key=lambda r: order[(r["seed"], r["perception"])])
     return Sweep(records, wall, workers, backend)
 
 
-def _run_pool(tasks, workers, max_time, progress):
+def _run_pool(tasks, workers, max_time, progress, on_record=None):
     # Each run in a fresh process: nothing (a Drake diagram, py_trees' blackboard) carries over.
     context = multiprocessing.get_context("spawn")
     records = []
@@ -195,11 +202,13 @@ def _run_pool(tasks, workers, max_time, progress):
         with _progress(len(tasks), f"clutter runs ({workers} workers)", progress) as bar:
             for future in concurrent.futures.as_completed(futures):
                 records.append(future.result())
+                if on_record is not None:
+                    on_record(records[-1])
                 bar.update(1)
     return records
 
 
-def _run_dask(tasks, dask, workers, max_time, progress):
+def _run_dask(tasks, dask, workers, max_time, progress, on_record=None):
     try:
         from dask.distributed import Client, LocalCluster, as_completed
     except ImportError as error:
@@ -226,6 +235,8 @@ def _run_dask(tasks, dask, workers, max_time, progress):
         with _progress(len(tasks), f"clutter runs (dask {where})", progress) as bar:
             for future in as_completed(futures):
                 records.append(future.result())
+                if on_record is not None:
+                    on_record(records[-1])
                 bar.update(1)
     finally:
         if close:
@@ -417,20 +428,38 @@ def write_results(records, out: Path, sweep_info: dict | None = None) -> dict[st
     return paths
 
 
+RUNS_FILE = "runs.jsonl"   # in --out: each run's record, appended as the run ends
+
+
 def load_runs(path) -> tuple[Path, str, list[dict]]:
-    """(path, its command, its runs) of an earlier sweep's results.json."""
+    """(path, its command, its runs) of an earlier sweep's results.json, or of the runs.jsonl
+    of a sweep that may not have finished (a last line cut short by the stop is left out)."""
     path = Path(path)
     try:
-        data = json.loads(path.read_text())
+        text = path.read_text()
     except OSError as error:
         raise BenchmarkError(f"--include {path}: cannot read it ({error.strerror})") from None
-    except ValueError as error:
-        raise BenchmarkError(f"--include {path}: not JSON ({error})") from None
+    if path.suffix == ".jsonl":
+        lines = [line for line in text.splitlines() if line.strip()]
+        runs = []
+        for k, line in enumerate(lines):
+            try:
+                runs.append(json.loads(line))
+            except ValueError as error:
+                if k < len(lines) - 1:
+                    raise BenchmarkError(f"--include {path}: line {k + 1} is not JSON "
+                                         f"({error})") from None
+        data = {"runs": runs, "sweep": {"command": f"the runs in {path.name}"}}
+    else:
+        try:
+            data = json.loads(text)
+        except ValueError as error:
+            raise BenchmarkError(f"--include {path}: not JSON ({error})") from None
     runs = data.get("runs") if isinstance(data, dict) else None
     if not isinstance(runs, list) or not all(
             isinstance(r, dict) and {"seed", "perception"} <= set(r) for r in runs):
-        raise BenchmarkError(f"--include {path}: not a benchmark's results.json (it has no "
-                             "'runs' with a seed and a perception each)")
+        raise BenchmarkError(f"--include {path}: not a benchmark's results.json or "
+                             f"{RUNS_FILE} (it has no runs with a seed and a perception each)")
     unknown = sorted({r["perception"] for r in runs} - set(PERCEPTIONS))
     if unknown:
         raise BenchmarkError(f"--include {path}: unknown perception variants {unknown}")
@@ -485,9 +514,9 @@ def _parser() -> argparse.ArgumentParser:
                              "subset, e.g. 0-3), then run all the seeds with --workers")
     parser.add_argument("--include", type=Path, action="append", default=[],
                         metavar="RESULTS_JSON",
-                        help="add the runs of an earlier sweep (its results.json) to the "
-                             "tables, for the seeds and variants this sweep does not run "
-                             "(repeatable)")
+                        help="add the runs of an earlier sweep (its results.json, or the "
+                             f"{RUNS_FILE} of one that was stopped) to the tables, for the "
+                             "seeds and variants this sweep does not run (repeatable)")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
     return parser
 
@@ -521,6 +550,14 @@ def main(argv=None) -> int:
         parser.error(str(error))
     os.environ.setdefault("OMP_NUM_THREADS", "1")   # the workers inherit it: one core each
     progress = not args.no_progress
+    args.out.mkdir(parents=True, exist_ok=True)
+    runs_file = args.out / RUNS_FILE
+    runs_file.write_text("")
+
+    def keep(record):
+        # Written the moment the run ends: a sweep stopped later keeps it.
+        with runs_file.open("a") as f:
+            f.write(json.dumps(record, default=str) + "\n")
     info = {"command": "python -m manipulation.integration.benchmark " + " ".join(
         sys.argv[1:] if argv is None else argv), "seeds": _seed_text(seeds),
         "perception": ", ".join(perceptions), "max_time_s": args.max_time}
@@ -528,7 +565,7 @@ def main(argv=None) -> int:
         one = run_sweep(timed, perceptions, workers=1, max_time=args.max_time,
                         progress=progress)
         two = run_sweep(timed, perceptions, workers=2, max_time=args.max_time,
-                        progress=progress)
+                        progress=progress, on_record=keep)
         same = [deterministic(a) for a in one.records] == [deterministic(b) for b in
                                                             two.records]
         info.update({"backend": "processes", "speedup_seeds": _seed_text(timed),
@@ -540,7 +577,8 @@ def main(argv=None) -> int:
         if set(timed) != set(seeds):
             # The rest of the sweep, with --workers; the timed runs are not run again.
             rest = run_sweep([s for s in seeds if s not in timed], perceptions,
-                             workers=args.workers, max_time=args.max_time, progress=progress)
+                             workers=args.workers, max_time=args.max_time, progress=progress,
+                             on_record=keep)
             records = sorted(two.records + rest.records,
                              key=lambda r: (perceptions.index(r["perception"]), r["seed"]))
             sweep = dataclasses.replace(rest, records=records,
@@ -548,7 +586,7 @@ def main(argv=None) -> int:
             info.update({"workers": args.workers, "wall_time_s": round(sweep.wall_time, 1)})
     else:
         sweep = run_sweep(seeds, perceptions, workers=args.workers, dask=args.dask,
-                          max_time=args.max_time, progress=progress)
+                          max_time=args.max_time, progress=progress, on_record=keep)
         info.update({"backend": sweep.backend if args.dask is None else
                      f"dask ({args.dask})", "workers": args.workers,
                      "wall_time_s": round(sweep.wall_time, 1)})
@@ -579,7 +617,7 @@ def _seed_text(seeds) -> str:
     return ",".join(map(str, seeds))
 
 
-__all__ = ["BenchmarkError", "Sweep", "deterministic", "load_runs", "main", "markdown",
+__all__ = ["BenchmarkError", "RUNS_FILE", "Sweep", "deterministic", "load_runs", "main", "markdown",
            "merge_runs", "parse_seeds",
            "plot", "record", "run_one", "run_sweep", "summary", "write_results"]
 
