@@ -43,8 +43,17 @@ def load_npz(path: Path) -> dict:
         return {k: f[k] for k in f.files}
 
 
+# Floats that differ by no more than this (relative, and absolute near 0) are the same: numpy
+# and Eigen take other SIMD code paths on another CPU, and move the last bits of a result
+# (measured: at most 1e-15 between two x86 machines), while a change of Drake or of a scene
+# moves a reference by far more.
+FLOAT_RTOL = 1e-10
+FLOAT_ATOL = 1e-12
+
+
 def differences(old: dict, new: dict) -> list[str]:
-    """What differs between two sets of arrays (exactly: same keys, dtypes, shapes, values)."""
+    """What differs between two sets of arrays: keys, dtypes, shapes, and values (exactly, but
+    floats to FLOAT_RTOL / FLOAT_ATOL)."""
     out = []
     for key in sorted(set(old) | set(new)):
         if key not in old:
@@ -55,7 +64,10 @@ def differences(old: dict, new: dict) -> list[str]:
             a, b = old[key], new[key]
             if a.dtype != b.dtype or a.shape != b.shape:
                 out.append(f"{key}: {a.dtype}{a.shape} -> {b.dtype}{b.shape}")
-            elif not np.array_equal(a, b, equal_nan=a.dtype.kind == "f"):
+            elif a.dtype.kind in "fc":
+                if not np.allclose(a, b, rtol=FLOAT_RTOL, atol=FLOAT_ATOL, equal_nan=True):
+                    out.append(f"{key}: values differ")
+            elif not np.array_equal(a, b):
                 out.append(f"{key}: values differ")
     return out
 
@@ -92,8 +104,12 @@ def _write(path: Path, arrays: dict, check: bool, out) -> int:
     if path.exists() and path.read_bytes() == data:
         out(f"{path.relative_to(paths.ROOT)}: unchanged")
         return 0
+    diff = differences(load_npz(path), arrays) if path.exists() else ["missing"]
+    if not diff:
+        # Only the last bits of some floats (another CPU): the stored file stays as it is.
+        out(f"{path.relative_to(paths.ROOT)}: unchanged (to within rounding)")
+        return 0
     if check:
-        diff = differences(load_npz(path), arrays) if path.exists() else ["missing"]
         out(f"{path.relative_to(paths.ROOT)}: differs: " + "; ".join(diff[:10]))
         return 1
     path.parent.mkdir(parents=True, exist_ok=True)

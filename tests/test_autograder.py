@@ -234,3 +234,17 @@ def test_solution_markers():
                 "# BEGIN SOLUTION\n# BEGIN SOLUTION\n# END SOLUTION"):
         with pytest.raises(MarkerError):
             strip_solution(bad)
+
+
+def test_references_tolerate_the_last_bits_of_another_cpu_and_nothing_more():
+    """Another CPU moves the last bits of a float (numpy's and Eigen's SIMD code paths): that
+    is no difference; a change a grade could see is, and integers compare exactly."""
+    import numpy as np
+
+    X = np.array([[1.0, 0.2], [0.0, 54.0]])
+    assert references.differences({"X": X}, {"X": X + 4e-16}) == []
+    assert references.differences({"X": X}, {"X": X + 1e-7}) == ["X: values differ"]
+    assert references.differences({"n": np.arange(3)}, {"n": np.arange(3) + 1}) == [
+        "n: values differ"]
+    assert references.differences({"X": X}, {"X": X.astype(np.float32)}) == [
+        "X: float64(2, 2) -> float32(2, 2)"]
