@@ -191,7 +191,7 @@ def test_cli_grade_without_isolation_warns(tmp_path):
 
 def test_references_reproduce_exactly():
     """Rendering the seeded inputs again and running Drake's Systems on them gives the stored
-    files byte for byte."""
+    files (floats to within rounding: references.FLOAT_RTOL)."""
     lines = []
     assert references.run(check=True, inputs=True, out=lines.append) == 0, lines
 
