@@ -8,6 +8,7 @@ from manipulation.perception.grasp_selection import (
     RELAXED,
     STRICT,
     FINGERTIP_Y,
+    FLOOR_CLEARANCE,
     MIN_HOLD,
     OPENING,
     bin_grasp_candidates,
@@ -70,6 +71,62 @@ def test_a_standing_box_is_grasped_across_its_narrow_side_from_above():
 def test_a_box_wider_than_the_opening_every_way_has_no_grasp():
     p, n = box_cloud((0.16, 0.21, 0.06))     # the cracker box lying flat
     assert bin_grasp_candidates(p, floor_z=FLOOR_Z, normals_W=n) == []
+
+
+def test_a_thin_box_lying_flat_is_grasped_across_it():
+    # The gelatin box lying flat (83 x 67 x 29 mm): the band of points each pad touches holds
+    # more of the top face's rim than of the low sides, and the pads reach little below its
+    # top before the fingertips near the floor.
+    p, n = box_cloud((0.083, 0.067, 0.029), center_xy=(0.0, -0.6), yaw=0.3)
+    grasps = bin_grasp_candidates(p, floor_z=FLOOR_Z, normals_W=n, seed=1)
+    assert grasps, "no grasp of a thin box lying flat"
+    best = grasps[0]
+    x_W = best.X_WG.rotation().col(0)
+    sides = (np.array([np.cos(0.3), np.sin(0.3), 0.0]), np.array([-np.sin(0.3), np.cos(0.3), 0.0]))
+    assert max(abs(x_W @ a) for a in sides) > 0.95, x_W      # square to a pair of faces
+    assert best.square > 0.95
+    assert best.hold >= MIN_HOLD
+    tip = best.X_WG.translation() + best.X_WG.rotation().col(1) * FINGERTIP_Y
+    assert tip[2] >= FLOOR_Z + FLOOR_CLEARANCE - 1e-6
+
+
+def test_a_thin_box_lying_flat_whose_side_the_cameras_miss_is_grasped_across_it():
+    # The gelatin box flat again, its -y face not in the cloud (the cameras look down past
+    # it): across y, that pad's face is only the straight rim of the flat top, square to it.
+    p, n = box_cloud((0.083, 0.067, 0.029), center_xy=(0.0, -0.6))
+    seen = n[1] > -0.5
+    grasps = bin_grasp_candidates(p[:, seen], floor_z=FLOOR_Z, normals_W=n[:, seen], seed=1)
+    across = [g for g in grasps if abs(g.X_WG.rotation().col(0)[1]) > 0.95]
+    assert across, "no grasp across the side the cameras miss"
+    assert across[0].width == pytest.approx(0.067, abs=0.003)
+    assert all(g.square > 0.95 for g in across)
+
+
+def can_cloud(radius, length, lowest_deg, center_xy=(0.0, -0.6), floor_z=FLOOR_Z):
+    """Points and outward normals on the part of a can lying on its side (its axis along W's
+    y) that cameras above see: its surface from the top down to `lowest_deg` above the
+    level of its axis, each side."""
+    pts, nrm = [], []
+    for a in np.radians(np.arange(lowest_deg, 180.0 - lowest_deg + 1e-9, 5.0)):
+        for y in np.arange(-length / 2, length / 2 + 1e-9, STEP):
+            n = np.array([np.cos(a), 0.0, np.sin(a)])
+            pts.append(np.array([center_xy[0], center_xy[1] + y, floor_z + radius]) + radius * n)
+            nrm.append(n)
+    return np.array(pts).T, np.array(nrm).T
+
+
+def test_a_can_lying_on_its_side_is_held_past_its_widest_when_its_flanks_are_unseen():
+    # The soup can lying, seen only down to 40 degrees above its widest: the outermost points
+    # seen are on its rounded top, not a flat top's rim, so no grasp across it may stop above
+    # the widest part (it would squeeze the can down and out).
+    p, n = can_cloud(0.033, 0.10, 40.0)
+    across = [g for g in bin_grasp_candidates(p, floor_z=FLOOR_Z, normals_W=n, seed=2,
+                                              rules=RELAXED)
+              if abs(g.X_WG.rotation().col(0)[0]) > 0.9]
+    assert across, "no grasp across the can"
+    for g in across:
+        tip = g.X_WG.translation() + g.X_WG.rotation().col(1) * FINGERTIP_Y
+        assert tip[2] <= FLOOR_Z + 0.033 + 0.003, g.label
 
 
 def test_a_wall_beside_the_box_keeps_the_fingers_off_it():
@@ -152,7 +209,10 @@ def test_the_relaxed_rules_push_deeper_into_a_tight_pile():
     normals = np.hstack([n, np.tile([[0.0], [0.0], [1.0]], ring.shape[1])])
     assert bin_grasp_candidates(around, floor_z=FLOOR_Z, normals_W=normals, rules=STRICT) == []
     relaxed = bin_grasp_candidates(around, floor_z=FLOOR_Z, normals_W=normals, rules=RELAXED)
-    assert relaxed and all(g.hold >= MIN_HOLD and g.width < 0.04 for g in relaxed)
+    # Across the box or along it (its end faces are seen flat): the box alone, never with
+    # a neighbour.
+    assert relaxed and all(g.hold >= MIN_HOLD for g in relaxed)
+    assert all(min(abs(g.width - 0.036), abs(g.width - 0.09)) < 0.002 for g in relaxed)
 
 
 def test_a_thin_box_on_its_edge_is_grasped_across_from_its_ridge():

@@ -21,12 +21,16 @@ fingers pointing +y):
   points where each finger will touch (within CONTACT_BAND of the outermost ones) span
   CONTACT_SPREAD across the pad (a face, not an edge at the pad's rim) and face
   along the closing direction (antipodal: a finger on a slanted face squeezes the object
-  out);
+  out), judged on those that look sideways (the rim of the top face within the band is not
+  where the pad presses: on a thin box lying flat it is most of the band); a face the
+  cameras do not see (they look down past the side of a thin box) counts as square when
+  the flat top held runs out to a straight edge square to the closing direction;
   and not if what is held widens towards the fingertips by more than WIDENING (the fingers
   would touch a face that looks up, above the widest part of a can lying on its side, and
   squeeze it down and out);
 - and only if the pads reach PAST_WIDEST of the held width below its top (past a can's
-  widest part), unless both touched faces are seen flat (FLAT_FACE) down the pads' length;
+  widest part), unless both touched faces are seen flat (FLAT_FACE) down the pads' length
+  or are such edges of a flat top;
 - its score prefers the top of the pile, a grasp held deep, the points centred between the
   fingers, faces square to the fingers, a narrow grasp and an upright approach.
 
@@ -56,7 +60,7 @@ OPENINGS = (0.107, 0.085, 0.065, 0.05)
 
 FINGER_CLEARANCE = 0.006     # m the fingers stop short of a point of the cloud
 FINGER_PUSH = 0.010          # m past a point of the pile the fingers may go (pushing it aside)
-FLOOR_CLEARANCE = 0.012      # m the fingertips stay above the bin's floor
+FLOOR_CLEARANCE = 0.006      # m the fingertips stay above the bin's floor
 GRASP_DEPTH = 0.060          # m past the first point between the fingers that they go down
 MIN_HOLD = 0.018             # m of the object the pads must hold, along the approach
 MIN_POINTS = 12              # points between the pads
@@ -77,6 +81,7 @@ RECENTRE = 0.005             # m off the middle of what is held, and the centre 
 RUN_GAP = 0.012              # m: a gap this wide along the closing axis separates two objects
 TOP_RADIUS = 0.01            # m: a point the highest this far around is a top (a centre)
 ALONG_PADS = 1.0             # score per m the middle of what is held is off along the pads
+RIM_COLUMN = 0.005           # m: the columns across the pads an unseen face's edge is fit on
 NEIGHBOURHOOD = 0.2          # m across from a centre that the gripper reaches
 
 
@@ -390,8 +395,30 @@ def _evaluate(p_W, c_W, R_WG: RotationMatrix, floor_z: float,
             # A face against the pad, not an edge or a corner at the pad's rim.
             if np.ptp(zz[:n][t]) < CONTACT_SPREAD:
                 return None
+        # How square to x, and whether seen flat down the pads, each face the pads press on.
+        squares, flat = [], []
+        for t, outward in zip(touched, (-1.0, 1.0)):
+            # The faces that look sideways (within 30 degrees of level), not the rim of a top
+            # face that lies within CONTACT_BAND of the edge (on a thin box lying flat, most
+            # of the band), whose normals, fit over the edge, lean up.
+            sideways = t & (np.abs(normals_W[2]) < 0.5)
+            # The face is not seen (the cameras look down past it) if that leaves too few:
+            # then it is square if the flat top of what is held runs out to a straight edge
+            # square to x (not the top of a lower neighbour, which the pad would squeeze in
+            # too), and otherwise judged on all the points there (a can's rounded top).
+            seen = np.count_nonzero(sideways & (n_x >= 0.5)) >= 3
+            rim = None
+            if not seen and np.max(y[:n][t]) - top <= CONTACT_BAND:
+                rim = _rim_squareness(x[t], zz[:n][t], np.abs(normals_W[2][t]), outward)
+            if rim is not None:
+                squares.append(rim)
+                flat.append(True)
+            else:
+                face = sideways if seen else t
+                squares.append(float(np.mean(n_x[face])))
+                flat.append(np.ptp(y[:n][face]) >= 0.6 * hold)
         # Not refused here when low: bin_grasp_candidates turns the grasp square first.
-        square = min(float(np.mean(n_x[t])) for t in touched)
+        square = min(squares)
         # The turn about the vertical that brings x square to the faces touched: the median
         # level angle of their normals from x, among the larger group of one sign (at a
         # corner two faces are touched, at opposite angles: the one more seen wins).
@@ -406,8 +433,9 @@ def _evaluate(p_W, c_W, R_WG: RotationMatrix, floor_z: float,
             side = phi[phi >= 0] if np.count_nonzero(phi >= 0) >= phi.size / 2 else phi[phi < 0]
             face_yaw = float(np.arctan2(x_W[1], x_W[0]) + np.median(side))
         # Past the widest part (a can's middle, which the cameras above do not see), unless
-        # both faces are seen flat and square down the pads' length.
-        faces = square >= FLAT_FACE and all(np.ptp(y[:n][t]) >= 0.6 * hold for t in touched)
+        # both faces are seen flat and square down the pads' length (or are a flat top's
+        # square edges).
+        faces = square >= FLAT_FACE and all(flat)
         if hold < min(rules.past_widest * width, GRASP_DEPTH) and not faces:
             return None
     p_tip = c_W + R @ np.array([0.0, s, 0.0])
@@ -419,9 +447,29 @@ def _evaluate(p_W, c_W, R_WG: RotationMatrix, floor_z: float,
                       square, centring=float(centring))
 
 
-__all__ = ["ANTIPODAL_MIN", "CloudGrasp", "FINGERTIP_Y", "GRASP_DEPTH", "GraspRules", "MIN_HOLD",
-           "MIN_POINTS", "OPENING", "OPENINGS", "RELAXED", "STRICT", "bin_grasp_candidates",
-           "grasp_rotation", "outside_boxes"]
+def _rim_squareness(x, z, n_up, outward: float) -> float | None:
+    """How square to G's x (the cosine of its angle) the edge is that the points `x`, `z`
+    (G's axes; `n_up`: |n_z| of their normals) end at on the side `outward` (+1 or -1): the
+    outermost point of each column RIM_COLUMN wide across the pads, fit by a line. None if
+    they are no flat top's rim: not all of them look up (FLAT_FACE; the rounded top of a can
+    lying on its side looks less up), or they are too few."""
+    if x.size < 3 or np.min(n_up) < FLAT_FACE:
+        return None
+    columns = np.floor(z / RIM_COLUMN)
+    zs, xs = [], []
+    for k in np.unique(columns):
+        m = columns == k
+        zs.append(float(np.mean(z[m])))
+        xs.append(float(np.max(outward * x[m])))
+    if len(zs) < 3:
+        return None
+    slope = np.polyfit(zs, xs, 1)[0]
+    return float(1.0 / np.hypot(1.0, slope))
+
+
+__all__ = ["ANTIPODAL_MIN", "CloudGrasp", "FINGERTIP_Y", "FLOOR_CLEARANCE", "GRASP_DEPTH",
+           "GraspRules", "MIN_HOLD", "MIN_POINTS", "OPENING", "OPENINGS", "RELAXED", "STRICT",
+           "bin_grasp_candidates", "grasp_rotation", "outside_boxes"]
 
 
 def outside_boxes(p_W: np.ndarray, boxes, margin: float = 0.0) -> np.ndarray:
