@@ -41,6 +41,7 @@ the gripper against them.
 from __future__ import annotations
 
 import dataclasses
+import functools
 
 import numpy as np
 from pydrake.math import RigidTransform, RotationMatrix
@@ -123,9 +124,18 @@ def grasp_rotation(yaw: float, tilt: float, p_W, base_xy=(0.0, 0.0)) -> Rotation
     by `tilt` (rad) about x, away from the robot's base for a positive tilt (the side of x
     pointing away from `base_xy` seen from p_W)."""
     c, s = np.cos(yaw), np.sin(yaw)
+    # The side of x that is level and across it (z_W cross x), away from the base.
+    away = -s * (p_W[0] - base_xy[0]) + c * (p_W[1] - base_xy[1]) >= 0
+    return _grasp_rotation(float(yaw), float(tilt), bool(away))
+
+
+@functools.lru_cache(maxsize=4096)
+def _grasp_rotation(yaw: float, tilt: float, away: bool) -> RotationMatrix:
+    # The selection asks for the same few dozen rotations thousands of times a call.
+    c, s = np.cos(yaw), np.sin(yaw)
     x = np.array([c, s, 0.0])
     side = np.array([-s, c, 0.0])                # level, across x (z_W cross x)
-    if side[0] * (p_W[0] - base_xy[0]) + side[1] * (p_W[1] - base_xy[1]) < 0:
+    if not away:
         side = -side
     y = np.array([np.sin(tilt) * side[0], np.sin(tilt) * side[1], -np.cos(tilt)])
     z = np.array([x[1] * y[2] - x[2] * y[1], x[2] * y[0] - x[0] * y[2],
@@ -193,30 +203,33 @@ def bin_grasp_candidates(p_W: np.ndarray, *, floor_z: float, normals_W: np.ndarr
             for yaw in np.radians(np.arange(0.0, 180.0, yaw_step_deg)):
                 c = c_drawn
                 R_WG = grasp_rotation(yaw, tilt, c, base_xy)
-                grasp = _fitting(p, c, R_WG, floor_z, nrm, obs, rules)
-                off = _along_pads(p, c, R_WG)
+                u = _in_g(p, c, R_WG)
+                grasp = _fitting(u, c, R_WG, floor_z, nrm, obs, rules)
+                off = 0.0
                 if grasp is not None:
+                    off = _along_pads(u)
                     grasp.score -= ALONG_PADS * off
                 if grasp is None or grasp.centring > RECENTRE or off > RECENTRE:
                     # Centred on what lies between the fingers instead: a centre drawn near
                     # one end of an object puts a finger on it, or holds it off its middle
                     # (it turns about the closing axis, and out).
-                    c_mid = _recentred(p, c, R_WG)
+                    c_mid = _recentred(u, c, R_WG)
                     if c_mid is not None:
                         R_mid = grasp_rotation(yaw, tilt, c_mid, base_xy)
-                        mid = _fitting(p, c_mid, R_mid, floor_z, nrm, obs, rules)
+                        u_mid = _in_g(p, c_mid, R_mid)
+                        mid = _fitting(u_mid, c_mid, R_mid, floor_z, nrm, obs, rules)
                         if mid is not None:
-                            mid.score -= ALONG_PADS * _along_pads(p, c_mid, R_mid)
+                            mid.score -= ALONG_PADS * _along_pads(u_mid)
                             if grasp is None or mid.score > grasp.score:
                                 grasp, c = mid, c_mid
                 if grasp is not None and grasp.face_yaw is not None:
                     # Turned to close square to the faces it touches: a pad at an angle to a
                     # face touches it at a corner, and the object turns out of the grip.
-                    turned = _fitting(p, c, grasp_rotation(grasp.face_yaw, tilt, c, base_xy),
-                                     floor_z, nrm, obs, rules)
+                    R_turned = grasp_rotation(grasp.face_yaw, tilt, c, base_xy)
+                    u_turned = _in_g(p, c, R_turned)
+                    turned = _fitting(u_turned, c, R_turned, floor_z, nrm, obs, rules)
                     if turned is not None:
-                        turned.score -= ALONG_PADS * _along_pads(
-                            p, c, grasp_rotation(grasp.face_yaw, tilt, c, base_xy))
+                        turned.score -= ALONG_PADS * _along_pads(u_turned)
                     if turned is not None and turned.square >= rules.antipodal_min:
                         grasp, yaw = turned, grasp.face_yaw
                     elif grasp.square < rules.antipodal_min:
@@ -260,29 +273,34 @@ def _runs_middle(values: np.ndarray) -> float | None:
     return 0.5 * (v[starts[run]] + v[ends[run]])
 
 
-def _column(p_W, c_W, R):
-    """The points in G's axes at c_W, and the mask of those below the centre (down to
-    GRASP_DEPTH) within the open fingers' span."""
-    x, y, z = R.T @ (p_W - c_W[:, None])
+def _in_g(p_W, c_W, R_WG: RotationMatrix) -> np.ndarray:
+    """The points p_W in a frame at c_W with G's axes (3 x N)."""
+    return R_WG.matrix().T @ (p_W - c_W[:, None])
+
+
+def _column(u):
+    """The points `u` (in G's axes at the centre) and the mask of those below the centre
+    (down to GRASP_DEPTH) within the open fingers' span."""
+    x, y, z = u
     below = (y >= -TOP_TOLERANCE) & (y <= GRASP_DEPTH) & (np.abs(x) <= OPENING / 2)
     return x, y, z, below
 
 
-def _along_pads(p_W, c_W, R_WG: RotationMatrix) -> float:
+def _along_pads(u) -> float:
     """How far (m) the middle of what lies under the centre, along the pads' width (G's z),
-    is from the centre line."""
-    x, y, z, below = _column(p_W, c_W, R_WG.matrix())
+    is from the centre line (`u`: the points in G's axes at the centre)."""
+    x, y, z, below = _column(u)
     run = _runs_middle(z[below & (np.abs(x) <= FINGER_HALF_Z)])
     return 0.0 if run is None else abs(run)
 
 
-def _recentred(p_W, c_W, R_WG: RotationMatrix) -> np.ndarray | None:
+def _recentred(u, c_W, R_WG: RotationMatrix) -> np.ndarray | None:
     """The centre moved to the middle of the run of points (no gap wider than RUN_GAP)
     through the centre line along the closing axis (in the slab between the pads) and along
     the pads' width, down to GRASP_DEPTH below the centre; raised along the approach to the
-    run's top. None if it moves less than RECENTRE."""
+    run's top. None if it moves less than RECENTRE (`u`: the points in G's axes at c_W)."""
     R = R_WG.matrix()
-    x, y, z, below = _column(p_W, c_W, R)
+    x, y, z, below = _column(u)
     across = _runs_middle(x[below & (np.abs(z) <= FINGER_HALF_Z)])
     along = _runs_middle(z[below & (np.abs(x) <= FINGER_HALF_Z)])
     if across is None or along is None:
@@ -298,72 +316,82 @@ def _recentred(p_W, c_W, R_WG: RotationMatrix) -> np.ndarray | None:
     return c_W + R[:, 0] * shift[0] + R[:, 2] * shift[1] + R[:, 1] * top
 
 
-def _fitting(p_W, c_W, R_WG, floor_z, normals_W, obstacles_W, rules) -> CloudGrasp | None:
-    """_evaluate with the widest of OPENINGS that gives a grasp."""
-    # The points in a frame at c_W with G's axes, the pile's then the obstacles', once for
-    # all the openings.
+def _fitting(u, c_W, R_WG, floor_z, normals_W, obstacles_W, rules) -> CloudGrasp | None:
+    """_evaluate with the widest of OPENINGS that gives a grasp (`u`: the points in G's axes
+    at c_W, _in_g)."""
+    # The points in a frame at c_W with G's axes, the pile's and the obstacles', and what
+    # does not depend on the opening, once for all the openings (this is the inner loop of
+    # the selection: it runs some 30 000 times a call).
     # Only the points in the strip the fingers and the body sweep matter.
     R = R_WG.matrix()
-    u = R.T @ (p_W - c_W[:, None])
     keep = (np.abs(u[0]) <= BODY_HALF_X + FINGER_CLEARANCE) & (
         np.abs(u[2]) <= BODY_HALF_Z + FINGER_CLEARANCE)
-    p_W, u = p_W[:, keep], u[:, keep]
+    u = u[:, keep]
     if normals_W is not None:
         normals_W = normals_W[:, keep]
+    v = np.zeros((3, 0))
     if obstacles_W is not None and obstacles_W.shape[1]:
         v = R.T @ (obstacles_W - c_W[:, None])
         v = v[:, (np.abs(v[0]) <= BODY_HALF_X + FINGER_CLEARANCE) & (
             np.abs(v[2]) <= BODY_HALF_Z + FINGER_CLEARANCE)]
-        u = np.hstack([u, v])
+    if u.shape[1] == 0:
+        return None
+    strip = _Strip(u, v, R, normals_W)
     for opening in OPENINGS:
-        grasp = _evaluate(p_W, c_W, R_WG, floor_z, normals_W, None, opening, rules, u)
+        grasp = _evaluate(strip, c_W, R_WG, floor_z, opening, rules)
         if grasp is not None:
             return grasp
     return None
 
 
-def _evaluate(p_W, c_W, R_WG: RotationMatrix, floor_z: float,
-              normals_W=None, obstacles_W=None, opening: float = OPENING,
-              rules: GraspRules = STRICT, u=None) -> CloudGrasp | None:
+class _Strip:
+    """The points of the pile (`u`) and of the obstacles (`v`) in the strip a grasp sweeps,
+    in G's axes at its centre, with what _evaluate needs of them at every opening."""
+
+    def __init__(self, u, v, R, normals_W):
+        self.x, self.y, self.z = u
+        self.ax, self.az = np.abs(self.x), np.abs(self.z)
+        self.in_z = self.az <= FINGER_HALF_Z + FINGER_CLEARANCE
+        self.between_z = self.az <= FINGER_HALF_Z
+        self.obstacle_x, self.obstacle_y = np.abs(v[0]), v[1]
+        self.obstacle_in_z = np.abs(v[2]) <= FINGER_HALF_Z + FINGER_CLEARANCE
+        self.obstacle_between_z = np.abs(v[2]) <= FINGER_HALF_Z
+        # Every point of the strip is in the body's way (it is the body's strip).
+        self.body_limit = (float(min(self.y.min(), v[1].min() if v.shape[1] else np.inf))
+                           + FINGER_LENGTH - FINGER_CLEARANCE)
+        self.normals_W = normals_W
+        self.n_x = None if normals_W is None else np.abs(R[:, 0] @ normals_W)
+
+
+def _evaluate(strip: _Strip, c_W, R_WG: RotationMatrix, floor_z: float,
+              opening: float = OPENING, rules: GraspRules = STRICT) -> CloudGrasp | None:
     """The grasp whose centre line (G's y through x = z = 0) goes through c_W, with the
     rotation R_WG, as deep as the cloud lets it go; None if it holds nothing."""
     R = R_WG.matrix()
     # The points in a frame at c_W with G's axes: the fingertips at y = s after a descent s.
-    n = p_W.shape[1]
-    if u is None:
-        if obstacles_W is not None and obstacles_W.shape[1]:
-            p_W = np.hstack([p_W, obstacles_W])
-        u = R.T @ (p_W - c_W[:, None])
-    x, y, zz = u
+    x, y, zz, normals_W = strip.x, strip.y, strip.z, strip.normals_W
     half = opening / 2
-    in_z = np.abs(zz) <= FINGER_HALF_Z + FINGER_CLEARANCE
-    # Obstacles block the fingers and the body; only the points of the pile are grasped.
-    fingers = in_z & (np.abs(x) >= half - 1e-9) & (
-        np.abs(x) <= half + FINGER_THICKNESS + FINGER_CLEARANCE)
-    between = (np.abs(zz) <= FINGER_HALF_Z) & (np.abs(x) < half)
-    fingers |= between & (np.arange(x.size) >= n)
-    between[n:] = False
-    body = (np.abs(x) <= BODY_HALF_X + FINGER_CLEARANCE) & (
-        np.abs(zz) <= BODY_HALF_Z + FINGER_CLEARANCE)
-    if not np.any(between):
+    between = strip.between_z & (strip.ax < half)
+    if not between.any():
         return None
-    top = float(np.min(y[between]))            # the first point between the fingers
+    top = float(y[between].min())             # the first point between the fingers
     if top < -rules.top_tolerance:
         # Something between the fingers lies higher than the centre: grasp that instead (a
         # grasp on two objects, one above the other, holds neither).
         return None
-    limits = [top + GRASP_DEPTH]
-    if np.any(fingers):
-        # The fingers may push into a neighbour by FINGER_PUSH (it gives way), never into a
-        # wall.
-        pile = fingers & (np.arange(x.size) < n)
-        walls = fingers & ~pile
-        if np.any(pile):
-            limits.append(float(np.min(y[pile])) - FINGER_CLEARANCE + rules.finger_push)
-        if np.any(walls):
-            limits.append(float(np.min(y[walls])) - FINGER_CLEARANCE)
-    if np.any(body):
-        limits.append(float(np.min(y[body])) + FINGER_LENGTH - FINGER_CLEARANCE)
+    limits = [top + GRASP_DEPTH, strip.body_limit]
+    # The fingers may push into a neighbour by FINGER_PUSH (it gives way), never into a
+    # wall (nor into one between them).
+    pile = strip.in_z & (strip.ax >= half - 1e-9) & (
+        strip.ax <= half + FINGER_THICKNESS + FINGER_CLEARANCE)
+    if pile.any():
+        limits.append(float(y[pile].min()) - FINGER_CLEARANCE + rules.finger_push)
+    ox = strip.obstacle_x
+    walls = (strip.obstacle_in_z & (ox >= half - 1e-9) & (
+        ox <= half + FINGER_THICKNESS + FINGER_CLEARANCE)) | (
+        strip.obstacle_between_z & (ox < half))
+    if walls.any():
+        limits.append(float(strip.obstacle_y[walls].min()) - FINGER_CLEARANCE)
     # The floor: the lower fingertip corner stays FLOOR_CLEARANCE above it.
     y_W = R[:, 1]
     down = -y_W[2]
@@ -374,7 +402,8 @@ def _evaluate(p_W, c_W, R_WG: RotationMatrix, floor_z: float,
     hold = s - top
     if hold < MIN_HOLD or np.count_nonzero(held) < MIN_POINTS:
         return None
-    lo, hi = float(np.min(x[held])), float(np.max(x[held]))
+    x_held = x[held]
+    lo, hi = float(x_held.min()), float(x_held.max())
     width = hi - lo
     if width > opening - 2 * WIDTH_MARGIN or width < MIN_WIDTH:
         return None
@@ -388,12 +417,11 @@ def _evaluate(p_W, c_W, R_WG: RotationMatrix, floor_z: float,
             return None
     square = 1.0
     if normals_W is not None:
-        n_x = np.abs(R[:, 0] @ normals_W)
-        held, x = held[:n], x[:n]
+        n_x = strip.n_x
         touched = [held & (x <= lo + CONTACT_BAND), held & (x >= hi - CONTACT_BAND)]
         for t in touched:
             # A face against the pad, not an edge or a corner at the pad's rim.
-            if np.ptp(zz[:n][t]) < CONTACT_SPREAD:
+            if np.ptp(zz[t]) < CONTACT_SPREAD:
                 return None
         # How square to x, and whether seen flat down the pads, each face the pads press on.
         squares, flat = [], []
@@ -408,15 +436,15 @@ def _evaluate(p_W, c_W, R_WG: RotationMatrix, floor_z: float,
             # too), and otherwise judged on all the points there (a can's rounded top).
             seen = np.count_nonzero(sideways & (n_x >= 0.5)) >= 3
             rim = None
-            if not seen and np.max(y[:n][t]) - top <= CONTACT_BAND:
-                rim = _rim_squareness(x[t], zz[:n][t], np.abs(normals_W[2][t]), outward)
+            if not seen and np.max(y[t]) - top <= CONTACT_BAND:
+                rim = _rim_squareness(x[t], zz[t], np.abs(normals_W[2][t]), outward)
             if rim is not None:
                 squares.append(rim)
                 flat.append(True)
             else:
                 face = sideways if seen else t
                 squares.append(float(np.mean(n_x[face])))
-                flat.append(np.ptp(y[:n][face]) >= 0.6 * hold)
+                flat.append(np.ptp(y[face]) >= 0.6 * hold)
         # Not refused here when low: bin_grasp_candidates turns the grasp square first.
         square = min(squares)
         # The turn about the vertical that brings x square to the faces touched: the median
@@ -427,7 +455,7 @@ def _evaluate(p_W, c_W, R_WG: RotationMatrix, floor_z: float,
         x_W /= max(np.linalg.norm(x_W), 1e-9)
         across = np.cross([0.0, 0.0, 1.0], x_W)
         a, b = x_W @ n_t, across @ n_t
-        level = np.hypot(a, b) > 0.5             # faces more vertical than 30 degrees
+        level = np.hypot(a, b) > 0.5             # steeper than 30 deg: normals within 60 of level
         if np.any(level):
             phi = np.arctan2(b * np.sign(a), np.abs(a))[level]
             side = phi[phi >= 0] if np.count_nonzero(phi >= 0) >= phi.size / 2 else phi[phi < 0]
