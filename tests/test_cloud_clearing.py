@@ -23,6 +23,7 @@ from manipulation.integration.cloud_clearing import (
     STIR_RUN_UP,
     STIR_WALL_MARGIN,
     Bin1LooksEmpty,
+    CloudPick,
     CloudLedger,
     MakeCloudClearingTree,
     ReadBin1Cloud,
@@ -403,3 +404,22 @@ def test_closing_on_cloud_squeeze_grips_with_the_force_limit_and_closing_on_zero
     width, full = closed_on(CLOUD_SQUEEZE)
     print(f"closed on {CLOUD_SQUEEZE} m: {1000 * width:.1f} mm, {full:.1f} N")
     assert width < 0.002 and full == pytest.approx(WSG_FORCE_LIMIT, rel=0.05)
+
+
+def test_a_grasp_whose_arm_is_blocked_on_the_way_is_avoided_next(robot, monkeypatch):
+    """Blocked in the approach as well as in the insert: the planning world does not hold
+    what the arm ran into, so the next plan to the same place would meet it again."""
+    import manipulation.integration.cloud_clearing as cloud_clearing
+    from manipulation.planning.behaviors import _Stage
+    from manipulation.planning.plan_data import MakeJointSpacePlan
+
+    monkeypatch.setattr(cloud_clearing, "_blocked", lambda action, stage: True)
+    plan = MakeJointSpacePlan([np.zeros(7), np.ones(7)], [0.0, 2.0], "linear")
+    for name in ("approach", "insert"):
+        ledger = CloudLedger(robot)
+        pick = CloudPick(robot, ledger)
+        center = np.array([0.1, -0.6, 0.2])
+        pick.chosen = ("a grasp", None, center)
+        assert pick.during(_Stage(name, plan, t_issued=0.0)) == Status.FAILURE
+        assert "blocked" in pick.feedback_message
+        assert len(ledger.avoid) == 1 and np.array_equal(ledger.avoid[0], center)

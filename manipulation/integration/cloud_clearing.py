@@ -27,8 +27,9 @@ the bins and the robot, no objects: the cloud stood for them when the grasp was 
 holds what the fingers closed on (commanded to CLOUD_SQUEEZE, past closed, so that they squeeze
 with the whole force limit): they stop short of closing (HELD_WIDTH). DropInBin2 carries
 it straight over to bin2, high enough for any YCB object to clear the rims, and opens.
-A failed grasp's point (missed, slipped or out of reach) is avoided by the next choices, until
-an attempt succeeds. When no grasp fits (or none can be reached), or STIR_AFTER_FAILURES picks
+A failed grasp's point (missed, slipped, out of reach, or blocked on the way: the planning
+world does not hold what the arm ran into, and the next plan there meets it again) is avoided
+by the next choices, until an attempt succeeds. When no grasp fits (or none can be reached), or STIR_AFTER_FAILURES picks
 in a row failed, StirBin1 first pushes the closed fingertips through the top of the pile,
 towards the empty part of the bin, or rolls what lies against a wall away from it
 (stir_strokes; at most MAX_STIRS a run): a pile that offers no grasp offers another once it
@@ -399,8 +400,7 @@ class CloudPick(_Action):
         if stage.name == "lift" and not _held(float(self.read("wsg_width"))):
             return self._slipped()
         if stage.name != "close" and _blocked(self, stage):
-            if stage.name != "approach":
-                self.ledger.avoid.append(self.chosen[2])
+            self.ledger.avoid.append(self.chosen[2])
             return self.fail(f"stage '{stage.name}' did not finish: the arm is blocked")
         return None
 
