@@ -173,19 +173,6 @@ def test_points_near_a_failed_grasp_are_avoided():
                                 avoid_radius=0.2) == []
 
 
-def test_centring_does_not_bring_a_grasp_back_onto_an_avoided_place():
-    # Centres are drawn away from the box's middle, where a grasp failed, and centring
-    # moves them back to the middle of what lies between the fingers: those are dropped.
-    p, n = box_cloud((0.04, 0.09, 0.12), center_xy=(0.0, -0.6))
-    middle = [0.0, -0.6, FLOOR_Z + 0.12]
-    assert any(np.hypot(g.center[0], g.center[1] + 0.6) < 0.001 for g in
-               bin_grasp_candidates(p, floor_z=FLOOR_Z, normals_W=n, seed=1))
-    grasps = bin_grasp_candidates(p, floor_z=FLOOR_Z, normals_W=n, seed=1, avoid=[middle],
-                                  avoid_radius=0.02)
-    assert grasps, "the box's ends still offer grasps"
-    assert min(np.hypot(g.center[0], g.center[1] + 0.6) for g in grasps) >= 0.02 - 1e-9
-
-
 def test_tilted_grasps_lean_away_from_the_robot():
     R = grasp_rotation(0.0, np.radians(30), p_W=[0.0, -0.6, 0.2], base_xy=(0.0, 0.0))
     y = R.col(1)

@@ -160,7 +160,8 @@ def bin_grasp_candidates(p_W: np.ndarray, *, floor_z: float, normals_W: np.ndarr
     `floor_z`: the bin's floor (m, in W). `base_xy`: the robot's base, which positive tilts
     lean away from. `seed`: the centres are drawn from the points at random, the higher
     ones more often. `avoid`: points (W) near which grasps failed before; centres within
-    `avoid_radius` of one (across) are not drawn, nor kept after centring. `rules`: the
+    `avoid_radius` of one are not drawn, though centring may bring a grasp back near one (left
+    so on purpose: a grasp a little off one that slipped often holds). `rules`: the
     thresholds (STRICT, or RELAXED)."""
     p_W = np.asarray(p_W, dtype=float)
     if p_W.ndim != 2 or p_W.shape[0] != 3:
@@ -186,9 +187,8 @@ def bin_grasp_candidates(p_W: np.ndarray, *, floor_z: float, normals_W: np.ndarr
         # top of a thin ridge (a box on its edge) counts too, though its normals, fit over
         # its sides as well, do not look up.
         weights[(np.abs(normals_W[2]) < FACING_UP) & ~_local_tops(p_W)] = 0.0
-    avoided = np.array([np.asarray(a, dtype=float)[:2] for a in avoid]).reshape(-1, 2)
-    for a in avoided:
-        near = np.linalg.norm(p_W[:2].T - a, axis=1) < avoid_radius
+    for a in avoid:
+        near = np.linalg.norm(p_W[:2].T - np.asarray(a, dtype=float)[:2], axis=1) < avoid_radius
         weights[near] = 0.0
     if not weights.sum() > 0:
         return []
@@ -236,10 +236,6 @@ def bin_grasp_candidates(p_W: np.ndarray, *, floor_z: float, normals_W: np.ndarr
                         grasp, yaw = turned, grasp.face_yaw
                     elif grasp.square < rules.antipodal_min:
                         grasp = None      # at a corner or on a slant, and no square grasp there
-                if grasp is not None and avoided.size and np.min(
-                        np.linalg.norm(avoided - c[:2], axis=1)) < avoid_radius:
-                    # Centring moved it back onto a place where a grasp failed.
-                    grasp = None
                 if grasp is not None:
                     grasp.label = (f"cloud grasp at ({c[0]:.3f}, {c[1]:.3f}, {c[2]:.3f}), "
                                    f"closing at {np.degrees(yaw) % 180:.0f} deg, tilt "
