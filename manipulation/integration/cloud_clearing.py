@@ -29,13 +29,13 @@ with the whole force limit): they stop short of closing (HELD_WIDTH). DropInBin2
 it straight over to bin2, high enough for any YCB object to clear the rims, and opens.
 A failed grasp's point (missed, slipped, out of reach, or blocked on the way: the planning
 world does not hold what the arm ran into, and the next plan there meets it again) is avoided
-by the next choices, until an attempt succeeds. When no grasp fits (or none can be reached), or STIR_AFTER_FAILURES picks
-in a row failed, StirBin1 first pushes the closed fingertips through the top of the pile,
-towards the empty part of the bin, or rolls what lies against a wall away from it
-(stir_strokes; at most MAX_STIRS a run): a pile that offers no grasp offers another once it
-has moved. An action whose arm falls BLOCKED_ERROR behind its plan stops there (a stir rises
-from where it is): kept pushing, the arm's command would run ahead of it, and the plan runner
-takes no plan that starts 0.1 rad from its command.
+by the next choices, until an attempt succeeds. When no grasp fits (or none can be reached),
+or STIR_AFTER_FAILURES picks in a row failed, StirBin1 first pushes the closed fingertips
+through the top of the pile, towards the empty part of the bin, or rolls what lies against a
+wall away from it (stir_strokes; at most MAX_STIRS a run): a pile that offers no grasp offers
+another once it has moved. An action whose arm falls BLOCKED_ERROR behind its plan stops
+there (a stir rises from where it is): kept pushing, the arm's command would run ahead of it,
+and the plan runner takes no plan that starts 0.1 rad from its command.
 
 The runner (clutter.run_clutter_clearing(perception="cloud")) counts what ends in bin2 from
 the simulator, as for the other variants, and names the objects each attempt moved.
