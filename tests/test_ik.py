@@ -273,6 +273,30 @@ def test_solutions_are_deterministic(table):
         assert np.array_equal(qa, qb)
 
 
+def test_the_clearance_check_finds_the_closest_pair_near_or_far(table):
+    """_Clearance.closest asks SceneGraph for the pairs within NEAR_DISTANCE first (a fast
+    path): near the table or far above it, its answer is the closest of all the pairs."""
+    from manipulation.planning import ik
+
+    station, q0 = table
+    plant = station.plant()
+    context = plant.GetMyMutableContextFromRoot(station.CreateDefaultContext())
+    clearance = ik._Clearance(plant, context)
+    lower, upper = plant.GetPositionLowerLimits()[:7], plant.GetPositionUpperLimits()[:7]
+    rng = np.random.default_rng(0)
+    near = far = 0
+    for q in [q0] + [rng.uniform(lower, upper) for _ in range(40)]:
+        for gripper_only in (False, True):
+            pairs = [p for p in clearance.pairs(q, np.inf)
+                     if not gripper_only or p[1] in clearance.gripper]
+            d, g, _, _, e = min(pairs, key=lambda p: p[0])
+            assert clearance.closest(q, gripper_only=gripper_only) == (
+                d, f"{clearance.names[g]} vs {clearance.names[e]}")
+            near += d <= ik.NEAR_DISTANCE
+            far += d > ik.NEAR_DISTANCE
+    assert near >= 5 and far >= 5, (near, far)
+
+
 def test_a_door_resting_a_hair_past_its_limit_does_not_make_ik_infeasible():
     from manipulation.station import LoadScenario, MakeManipulationStation
     from manipulation.planning.ik import SolveGraspIK, grasp_pose_for_object

@@ -70,6 +70,8 @@ PAST_CENTRE = 0.010           # how far past the object's centre a top grasp's f
 
 # Pairs farther apart than min_distance + this do not enter the clearance constraint.
 INFLUENCE_OFFSET = 0.01
+# m: the clearance check (_Clearance.closest) asks for the pairs this near first.
+NEAR_DISTANCE = 0.1
 # Cost weights: (1 mm)^2 of position error costs as much as 1 rad^2 of arm motion, so the
 # solution sits on the goal, not on the edge of its tolerance box. (Much larger weights make
 # the problem stiff, and SNOPT then runs out of iterations from ordinary seeds.)
@@ -353,13 +355,18 @@ class _Clearance:
     def closest(self, q_iiwa, max_distance=1.0, gripper_only=False):
         """(distance, 'robot geometry vs environment geometry') of the closest pair; with
         `gripper_only`, of the closest pair with a geometry of the gripper."""
-        pairs = self.pairs(q_iiwa, max_distance)
-        if gripper_only:
-            pairs = [p for p in pairs if p[1] in self.gripper]
-        if not pairs:
-            return np.inf, "nothing within 1 m"
-        d, g, _, _, e = min(pairs, key=lambda p: p[0])
-        return d, f"{self.names[g]} vs {self.names[e]}"
+        # Asked for the pairs within 1 m, SceneGraph returns thousands (every pair of the
+        # objects' contact spheres, which are no concern of the robot's), and sorting them
+        # out took half of an IK's time. The closest pair is almost always within
+        # NEAR_DISTANCE, and then it is among the few pairs that near.
+        for bound in dict.fromkeys((min(NEAR_DISTANCE, max_distance), max_distance)):
+            pairs = self.pairs(q_iiwa, bound)
+            if gripper_only:
+                pairs = [p for p in pairs if p[1] in self.gripper]
+            if pairs:
+                d, g, _, _, e = min(pairs, key=lambda p: p[0])
+                return d, f"{self.names[g]} vs {self.names[e]}"
+        return np.inf, f"nothing within {max_distance:g} m"
 
 
 def _solver():
