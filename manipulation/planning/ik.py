@@ -359,7 +359,8 @@ class _Clearance:
         # objects' contact spheres, which are no concern of the robot's), and sorting them
         # out took half of an IK's time. The closest pair is almost always within
         # NEAR_DISTANCE, and then it is among the few pairs that near.
-        for bound in dict.fromkeys((min(NEAR_DISTANCE, max_distance), max_distance)):
+        bounds = (NEAR_DISTANCE, max_distance) if max_distance > NEAR_DISTANCE else (max_distance,)
+        for bound in bounds:
             pairs = self.pairs(q_iiwa, bound)
             if gripper_only:
                 pairs = [p for p in pairs if p[1] in self.gripper]
