@@ -17,6 +17,7 @@ from manipulation.integration.cloud_clearing import (
     EMPTY_POINTS,
     MAX_FAILURES_IN_A_ROW,
     MAX_STIRS,
+    OUTSIDE_REACH,
     STIR_AFTER_FAILURES,
     STIR_DEPTH,
     STIR_PRESS,
@@ -38,6 +39,7 @@ from manipulation.integration.clutter import (
 )
 from manipulation.integration.modules import CheckModulePorts
 from manipulation.perception import make_point_cloud
+from manipulation.perception.grasp_selection import bin_grasp_candidates
 from manipulation.planning.behavior_tree import CLOUD_KEY, BehaviorTree
 from manipulation.planning.behaviors import RobotModel
 
@@ -423,3 +425,34 @@ def test_a_grasp_whose_arm_is_blocked_on_the_way_is_avoided_next(robot, monkeypa
         assert pick.during(_Stage(name, plan, t_issued=0.0)) == Status.FAILURE
         assert "blocked" in pick.feedback_message
         assert len(ledger.avoid) == 1 and np.array_equal(ledger.avoid[0], center)
+
+
+def test_what_lies_over_bin1s_rim_stops_the_fingers_but_is_not_grasped(robot):
+    """A box dropped across bin1's corner, most of it outside: the crop keeps the part over the
+    bin as pile, and the rest (on or above the rim, within OUTSIDE_REACH) as what the gripper
+    must not touch, so no grasp closes on the sliver by the wall with a finger coming down on
+    the unseen rest. Things outside below the rim, or farther out, are neither."""
+    ledger = CloudLedger(robot)
+    b = ledger.source
+    # bin1's inside reaches x = 0.12 and y = -0.435 at this corner; the box, 6 cm thick, lies
+    # from inside it to 15 cm outside, its top and its inner end seen.
+    xs, ys = np.meshgrid(np.arange(0.06, 0.2701, 0.005), np.arange(-0.55, -0.3799, 0.005))
+    top = np.vstack([xs.ravel(), ys.ravel(), np.full(xs.size, b.rim_z + 0.06)])
+    zs, ys = np.meshgrid(np.arange(b.rim_z, b.rim_z + 0.06, 0.005),
+                         np.arange(-0.55, -0.3799, 0.005))
+    end = np.vstack([np.full(zs.size, 0.06), ys.ravel(), zs.ravel()])
+    low = np.array([[0.2, -0.6, b.floor_z + 0.05]]).T      # outside, below the rim
+    far = np.array([[0.12 + OUTSIDE_REACH + 0.03, -0.45, b.rim_z + 0.04]]).T
+    pile, walls = ledger.crop(make_point_cloud(np.hstack([top, end, low, far])))
+    assert pile.shape[1] > 0 and pile[0].max() < 0.12 + 0.031
+    assert walls[0].max() > 0.25 and walls[0].max() < 0.12 + OUTSIDE_REACH
+    assert walls[2].min() > b.rim_z - 0.021
+    kept = bin_grasp_candidates(pile, floor_z=b.floor_z, obstacles_W=walls,
+                                base_xy=ledger.base_xy)
+    unseen = bin_grasp_candidates(pile, floor_z=b.floor_z,
+                                  obstacles_W=walls[:, walls[0] < 0.12 + 0.031],
+                                  base_xy=ledger.base_xy)
+    # Without the outside part, grasps close on the sliver by (and over) the rim; with it,
+    # every grasp keeps 4 cm from the crop's edge there (x = 0.15, y = -0.405).
+    assert any(g.center[0] > 0.12 or g.center[1] > -0.435 for g in unseen)
+    assert kept and all(g.center[0] < 0.11 and g.center[1] < -0.445 for g in kept)

@@ -83,6 +83,7 @@ CLOUD_LOOK_WAIT = 0.3        # s the arm stands still at home before the cloud i
 VOXEL_SIZE = 0.005           # m between the cloud's points once it is downsampled
 WALL_MARGIN = 0.005          # m: points this close to the bin's walls and floor are the bin's
 ABOVE_RIM = 0.12             # m: points higher above bin1's rim are the robot's, not the pile's
+OUTSIDE_REACH = 0.15         # m outside bin1's walls that what lies on or over its rim is seen
 NORMAL_RADIUS = 0.012        # m: the normals are fit to the neighbours this close
 EMPTY_POINTS = 40            # fewer points than this in bin1: it is empty
 MAX_CLOUD_ATTEMPTS = 24      # attempts in a run
@@ -173,8 +174,9 @@ class CloudLedger:
 
     def crop(self, cloud) -> tuple[np.ndarray, np.ndarray]:
         """The points of `cloud` (a Drake PointCloud in W) inside bin1 clear of its walls and
-        floor, and those of its walls and floor (up to ABOVE_RIM over the rim), each
-        downsampled to VOXEL_SIZE: (3 x N, 3 x M)."""
+        floor, and those the gripper must not touch: its walls and floor (up to ABOVE_RIM over
+        the rim) and what lies on its rim or over it, up to OUTSIDE_REACH outside; each
+        downsampled to VOXEL_SIZE (the second, coarser): (3 x N, 3 x M)."""
         from manipulation.perception import downsample, make_point_cloud
 
         p = cloud.xyzs()
@@ -183,13 +185,20 @@ class CloudLedger:
         p_S = b.X_WS.inverse().multiply(p)
         inside = ((np.abs(p_S[0]) < b.half_x + 0.03) & (np.abs(p_S[1]) < b.half_y + 0.03)
                   & (p[2] < b.rim_z + ABOVE_RIM) & (p[2] > b.floor_z - 0.03))
+        # What lies on the rim or over it, outside: an object dropped there sticks out of the
+        # crop, and the fingers must not come down on the part they cannot see.
+        over_rim = (~inside & (np.abs(p_S[0]) < b.half_x + OUTSIDE_REACH)
+                    & (np.abs(p_S[1]) < b.half_y + OUTSIDE_REACH)
+                    & (p[2] < b.rim_z + ABOVE_RIM) & (p[2] > b.rim_z - 0.02))
+        outside = p[:, over_rim]
         p = p[:, inside]
         pile = outside_boxes(p, self.boxes, WALL_MARGIN)
 
         def thin(q, size):
             return downsample(make_point_cloud(q), size).xyzs() if q.shape[1] else q
         # The walls only stop the gripper: coarser points do.
-        return thin(p[:, pile], VOXEL_SIZE), thin(p[:, ~pile], 2 * VOXEL_SIZE)
+        return (thin(p[:, pile], VOXEL_SIZE),
+                thin(np.hstack([p[:, ~pile], outside]), 2 * VOXEL_SIZE))
 
     def start(self, attempt):
         self.current = attempt
