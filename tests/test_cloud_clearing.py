@@ -456,3 +456,36 @@ def test_what_lies_over_bin1s_rim_stops_the_fingers_but_is_not_grasped(robot):
     # every grasp keeps 4 cm from the crop's edge there (x = 0.15, y = -0.405).
     assert any(g.center[0] > 0.12 or g.center[1] > -0.435 for g in unseen)
     assert kept and all(g.center[0] < 0.11 and g.center[1] < -0.445 for g in kept)
+
+
+def test_a_look_with_the_arm_over_bin1_leaves_the_robot_out_of_the_pile(robot):
+    """When the arm cannot go home, the look is taken from where it is: the points the cameras
+    see of the gripper are the robot's, not the pile's (a grasp of the fingers holds nothing).
+    From home nothing is left out."""
+    from pydrake.math import RigidTransform, RollPitchYaw, RotationMatrix
+
+    from manipulation.planning import ik
+
+    ledger = CloudLedger(robot)
+    b = ledger.source
+    p_tip = np.array([-0.05, -0.6, b.rim_z + 0.1])          # the fingertips, over bin1
+    R_WG = RotationMatrix(RollPitchYaw(-np.pi / 2, 0.0, 0.0))   # y, the approach, down
+    assert np.allclose(R_WG.col(1), [0, 0, -1])
+    robot.set_world(robot.q_home, 0.05, {})
+    reached = robot.solve_ik(RigidTransform(R_WG, p_tip - R_WG.col(1) * ik.FINGERTIP_Y),
+                             robot.q_home, min_distance=None)
+    assert reached.success, reached.message
+    X_WG = robot.X_WG(reached.q)
+    # The fingers' outer faces, 5 cm apart inside, around the tip; the pile on bin1's floor.
+    fingers = np.array([X_WG.multiply([sx * 0.034, ik.FINGERTIP_Y - dy, 0.0])
+                        for sx in (-1, 1) for dy in (0.005, 0.02, 0.04)]).T
+    xs, ys = np.meshgrid(np.arange(-0.2, -0.1, 0.01), np.arange(-0.7, -0.6, 0.01))
+    pile = np.vstack([xs.ravel(), ys.ravel(), np.full(xs.size, b.floor_z + 0.05)])
+    cloud = make_point_cloud(np.hstack([pile, fingers]))
+    ledger.look(cloud, 1.0)
+    assert ledger.bin1_points[2].max() > b.rim_z + 0.05       # the fingers, taken for the pile
+    ledger.look(cloud, 2.0, q=reached.q, wsg_width=0.05)
+    assert ledger.bin1_points.shape[1] == pile.shape[1]
+    assert ledger.bin1_points[2].max() < b.floor_z + 0.051
+    ledger.look(cloud, 3.0, q=robot.q_home, wsg_width=0.05)
+    assert ledger.bin1_points[2].max() > b.rim_z + 0.05       # from home the arm is elsewhere

@@ -21,6 +21,9 @@ pile in front of the robot [4] to recognizing each object").
     │               └── RecordCloudAttempt: CloudPick -> DropInBin2
     └── MoveHome
 
+ReadBin1Cloud keeps what the cameras see in bin1 as the pile, and what the gripper must not
+touch apart: bin1's walls, and what lies on its rim or over it outside (a dropped object);
+points of the robot itself (in view when the arm could not go home) are neither.
 CloudPick plans the candidates of `bin_grasp_candidates` best first (with the RELAXED rules
 when none passes the STRICT ones; the planning world has
 the bins and the robot, no objects: the cloud stood for them when the grasp was chosen) and
@@ -84,6 +87,7 @@ VOXEL_SIZE = 0.005           # m between the cloud's points once it is downsampl
 WALL_MARGIN = 0.005          # m: points this close to the bin's walls and floor are the bin's
 ABOVE_RIM = 0.12             # m: points higher above bin1's rim are the robot's, not the pile's
 OUTSIDE_REACH = 0.15         # m outside bin1's walls that what lies on or over its rim is seen
+ROBOT_MARGIN = 0.03          # m: points this near the robot's collision shapes are the robot's
 NORMAL_RADIUS = 0.012        # m: the normals are fit to the neighbours this close
 EMPTY_POINTS = 40            # fewer points than this in bin1: it is empty
 MAX_CLOUD_ATTEMPTS = 24      # attempts in a run
@@ -162,12 +166,19 @@ class CloudLedger:
             n += 1
         return n
 
-    def look(self, cloud, t: float):
+    def look(self, cloud, t: float, q=None, wsg_width: float = 0.0):
         """Keeps what `cloud` (the merged cloud, in W) shows in bin1 (`crop`) and its normals
-        (NORMAL_RADIUS), as the look at time t."""
+        (NORMAL_RADIUS), as the look at time t. With the arm's configuration `q` (and the
+        fingers `wsg_width` apart), the points within ROBOT_MARGIN of the robot are left out:
+        when the arm cannot go home, the look is taken with it in view, and a grasp of its own
+        fingers would hold nothing."""
         from manipulation.perception import estimate_normals, make_point_cloud
 
         p, self.bin1_walls = self.crop(cloud)
+        if q is not None:
+            p = p[:, ~self.robot.near_robot(p, q, wsg_width, ROBOT_MARGIN)]
+            walls = self.bin1_walls
+            self.bin1_walls = walls[:, ~self.robot.near_robot(walls, q, wsg_width, ROBOT_MARGIN)]
         self.bin1_points, self.last_look = p, float(t)
         self.bin1_normals = (estimate_normals(make_point_cloud(p), NORMAL_RADIUS).normals()
                              if p.shape[1] else np.zeros((3, 0)))
@@ -186,7 +197,7 @@ class CloudLedger:
         inside = ((np.abs(p_S[0]) < b.half_x + 0.03) & (np.abs(p_S[1]) < b.half_y + 0.03)
                   & (p[2] < b.rim_z + ABOVE_RIM) & (p[2] > b.floor_z - 0.03))
         # What lies on the rim or over it, outside: an object dropped there sticks out of the
-        # crop, and the fingers must not come down on the part they cannot see.
+        # crop, and the fingers must not come down on the part the crop leaves out.
         over_rim = (~inside & (np.abs(p_S[0]) < b.half_x + OUTSIDE_REACH)
                     & (np.abs(p_S[1]) < b.half_y + OUTSIDE_REACH)
                     & (p[2] < b.rim_z + ABOVE_RIM) & (p[2] > b.rim_z - 0.02))
@@ -244,7 +255,8 @@ class ReadBin1Cloud(_Behaviour):
         except KeyError:
             return self._fail("no point cloud on the blackboard: build the BehaviorTree with "
                               "point_cloud=True and connect its 'point_cloud' input")
-        self.ledger.look(read(), float(self.read("time")))
+        self.ledger.look(read(), float(self.read("time")), q=self.read("q"),
+                         wsg_width=float(self.read("wsg_width")))
         self.feedback_message = f"{self.ledger.bin1_points.shape[1]} points in bin1"
         return Status.SUCCESS
 

@@ -404,6 +404,19 @@ class RobotModel:
         half = float(np.clip(width, 0.0, ik.WSG_OPENING)) / 2
         self.plant.SetPositions(self.context, self.wsg, [-half, half])
 
+    def near_robot(self, p_W, q, wsg_width: float, margin: float) -> np.ndarray:
+        """A mask of the points `p_W` (3 x N, in W) within `margin` (m) of the arm's or the
+        gripper's collision geometry, the arm at q and the fingers `wsg_width` apart: the robot
+        itself, as a camera sees it (its collision shapes are a little off its visual ones,
+        which `margin` covers). Uses the scratch context."""
+        p_W = np.asarray(p_W, dtype=float)
+        self.plant.SetPositions(self.context, self.iiwa, np.clip(q, self.q_lower, self.q_upper))
+        self.set_fingers(wsg_width)
+        query = self._query()
+        robot = self._robot_geometries
+        return np.array([any(d.id_G in robot for d in query.ComputeSignedDistanceToPoint(p, margin))
+                         for p in p_W.T], dtype=bool).reshape(-1)
+
     def solve_ik(self, X_WG: RigidTransform, q_seed, *, ignore: str | None = None,
                  min_distance: float = IK_MIN_DISTANCE, extra_seeds: bool = True) -> ik.IkResult:
         """ik.SolveGraspIK on the scratch context (set it first with `set_world`), from q_seed;
