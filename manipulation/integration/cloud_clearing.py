@@ -194,13 +194,14 @@ class CloudLedger:
         p = p[:, np.all(np.isfinite(p), axis=0)]
         b = self.source
         p_S = b.X_WS.inverse().multiply(p)
-        inside = ((np.abs(p_S[0]) < b.half_x + 0.03) & (np.abs(p_S[1]) < b.half_y + 0.03)
-                  & (p[2] < b.rim_z + ABOVE_RIM) & (p[2] > b.floor_z - 0.03))
+
+        def within(margin):   # bin1's footprint grown by margin, up to ABOVE_RIM over the rim
+            return ((np.abs(p_S[0]) < b.half_x + margin) & (np.abs(p_S[1]) < b.half_y + margin)
+                    & (p[2] < b.rim_z + ABOVE_RIM))
+        inside = within(0.03) & (p[2] > b.floor_z - 0.03)
         # What lies on the rim or over it, outside: an object dropped there sticks out of the
         # crop, and the fingers must not come down on the part the crop leaves out.
-        over_rim = (~inside & (np.abs(p_S[0]) < b.half_x + OUTSIDE_REACH)
-                    & (np.abs(p_S[1]) < b.half_y + OUTSIDE_REACH)
-                    & (p[2] < b.rim_z + ABOVE_RIM) & (p[2] > b.rim_z - 0.02))
+        over_rim = ~inside & within(OUTSIDE_REACH) & (p[2] > b.rim_z - 0.02)
         outside = p[:, over_rim]
         p = p[:, inside]
         pile = outside_boxes(p, self.boxes, WALL_MARGIN)
