@@ -489,3 +489,39 @@ def test_a_look_with_the_arm_over_bin1_leaves_the_robot_out_of_the_pile(robot):
     assert ledger.bin1_points[2].max() < b.floor_z + 0.051
     ledger.look(cloud, 3.0, q=robot.q_home, wsg_width=0.05)
     assert ledger.bin1_points[2].max() > b.rim_z + 0.05       # from home the arm is elsewhere
+
+
+def test_a_stir_along_bin1s_far_wall_is_planned_with_the_fingers_closed_and_leaned(robot):
+    """A stroke 4.5 cm from bin1's wall, in its corner farthest from the robot: straight down
+    the arm does not reach it, and planned with the fingers open (as they are after Recover)
+    an open finger goes into the wall. The stir pushes with them closed, leaned away from the
+    robot, and that plan is found."""
+    from manipulation.planning.behaviors import WSG_OPEN
+
+    from manipulation.integration.cloud_clearing import STIR_TILTS_DEG, StirBin1, StirStroke
+
+    robot.park_objects()
+    ledger = CloudLedger(robot)
+    b = ledger.source
+    x = -0.41 + 0.045                                   # bin1's inside starts at x = -0.41
+    z = b.floor_z + 0.05
+    stroke = StirStroke(np.array([x, -0.55, z]), np.array([x, -0.69, z]),
+                        np.array([x, -0.62, z + 0.03]))
+    stir = StirBin1(robot, ledger)
+    stir.q = lambda: robot.q_home                       # what the blackboard would say
+    turns = np.radians([0.0, 90.0, 180.0, 270.0])
+    robot.set_world(robot.q_home, WSG_OPEN, {})
+    assert all(isinstance(stir._plan(robot.q_home, stroke, turn, np.radians(tilt)), str)
+               for tilt in STIR_TILTS_DEG for turn in turns)
+    robot.set_fingers(0.0)
+    assert all(isinstance(stir._plan(robot.q_home, stroke, turn), str) for turn in turns)
+    robot.set_world(robot.q_home, WSG_OPEN, {})
+    found = stir.plan_stroke(robot.q_home, [stroke])
+    assert not isinstance(found, str), found
+    chosen, plans = found
+    assert chosen is stroke and list(plans) == ["approach", "descend", "push", "rise"]
+    X_WG = robot.X_WG(plans["push"].q(plans["push"].duration()))
+    assert X_WG.rotation().col(1)[2] > -np.cos(np.radians(10.0))        # leaned
+    # The push carries the gripper along the stroke.
+    assert np.linalg.norm(robot.X_WG(plans["push"].q(0.0)).translation()
+                          - X_WG.translation() - (stroke.start - stroke.end)) < 0.01

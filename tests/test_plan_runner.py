@@ -330,6 +330,41 @@ def test_plans_outside_the_limits_or_malformed_are_rejected():
         assert np.max(np.abs(commands - Q0[:, None])) == 0.0
 
 
+def test_a_plan_from_where_a_blocked_arm_stands_is_taken_and_a_stale_one_is_not():
+    """The arm held still by contact (its measurement fixed) while the command ran 0.3 rad
+    ahead of it: a plan from where the arm stands is taken, the command stepping back to it;
+    the same plan is refused while the arm moves, and so is one from nowhere near either."""
+    ahead = Q0 + [0, 0, 0, 0.3, 0, 0, 0]
+    back = Q0 + [0, 0, 0, -0.2, 0, 0, 0]
+    pushing = MakeJointSpacePlan([Q0, ahead], [0, 1.0])
+    for speed, elsewhere, taken in ((0.0, False, True), (0.3, False, False),
+                                    (0.0, True, False)):
+        start = Q0 + ([0.5, 0, 0, 0, 0, 0, 0] if elsewhere else 0.0)
+        retreat = MakeJointSpacePlan([start, back], [0, 1.0])
+        plant = make_station().plant()
+        builder = DiagramBuilder()
+        runner = builder.AddSystem(RobotPlanRunner(plant))
+        schedule = builder.AddSystem(PlanSchedule([(0.0, pushing), (1.5, retreat)]))
+        builder.Connect(schedule.get_output_port(), runner.GetInputPort("plan_data"))
+        simulator = Simulator(builder.Build())
+        context = runner.GetMyContextFromRoot(simulator.get_context())
+        runner.GetInputPort("iiwa_position_measured").FixValue(context, Q0)
+        runner.GetInputPort("iiwa_velocity_estimated").FixValue(context, np.full(7, speed))
+        runner.GetInputPort("iiwa_torque_external").FixValue(context, np.zeros(7))
+        simulator.AdvanceTo(1.4)
+        assert np.allclose(runner.GetOutputPort("iiwa_position_command").Eval(context), ahead)
+        simulator.AdvanceTo(3.0)
+        status = runner.GetOutputPort("plan_status").Eval(context)
+        command = runner.GetOutputPort("iiwa_position_command").Eval(context)
+        assert status.plan_id == retreat.plan_id
+        if taken:
+            assert status.state is PlanState.kFinished
+            assert np.allclose(command, back)
+        else:
+            assert status.state is PlanState.kRejected and "stale" in status.message
+            assert np.allclose(command, ahead)      # holding, no jump
+
+
 def test_the_start_up_position_is_latched_from_the_measurement():
     q_elsewhere = Q0 + 0.05
     status, commands = run_alone(None, q_measured=q_elsewhere)

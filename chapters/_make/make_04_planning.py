@@ -330,8 +330,9 @@ md(r"""
 The runner also protects the robot. A plan whose first knot is far from where
 the arm is commanded now (stale, or built for another start), that leaves the
 joint limits or their velocity limits, or is not finite, is **rejected**, and
-the arm holds still. Here is a plan that starts half a radian away on joint 1
-(the runner also logs a warning):
+the arm holds still. (One exception: an arm held back by contact stands still
+short of its command, and a plan that starts where it stands is taken.) Here is a
+plan that starts half a radian away on joint 1 (the runner also logs a warning):
 """)
 
 code("""

@@ -35,10 +35,12 @@ world does not hold what the arm ran into, and the next plan there meets it agai
 by the next choices, until an attempt succeeds. When no grasp fits (or none can be reached),
 or STIR_AFTER_FAILURES picks in a row failed, StirBin1 first pushes the closed fingertips
 through the top of the pile, towards the empty part of the bin, or rolls what lies against a
-wall away from it (stir_strokes; at most MAX_STIRS a run): a pile that offers no grasp offers
+wall away from it (stir_strokes; at most MAX_STIRS a run; the gripper upright or leaned away
+from the robot, which reaches the far side of bin1): a pile that offers no grasp offers
 another once it has moved. An action whose arm falls BLOCKED_ERROR behind its plan stops
-there (a stir rises from where it is): kept pushing, the arm's command would run ahead of it,
-and the plan runner takes no plan that starts 0.1 rad from its command.
+there (a stir rises from where it is): kept pushing, the arm's command would run ahead of it
+(the plan runner takes a plan that starts more than 0.1 rad from its command only where the
+arm stands still).
 
 The runner (clutter.run_clutter_clearing(perception="cloud")) counts what ends in bin2 from
 the simulator, as for the other variants, and names the objects each attempt moved.
@@ -62,6 +64,7 @@ from manipulation.perception.grasp_selection import (
     RELAXED,
     STRICT,
     bin_grasp_candidates,
+    grasp_rotation,
     outside_boxes,
 )
 from manipulation.integration.wiring import WSG_FORCE_LIMIT
@@ -90,8 +93,8 @@ OUTSIDE_REACH = 0.15         # m outside bin1's walls that what lies on or over 
 ROBOT_MARGIN = 0.03          # m: points this near the robot's collision shapes are the robot's
 NORMAL_RADIUS = 0.012        # m: the normals are fit to the neighbours this close
 EMPTY_POINTS = 40            # fewer points than this in bin1: it is empty
-MAX_CLOUD_ATTEMPTS = 24      # attempts in a run
-MAX_FAILURES_IN_A_ROW = 6    # failed attempts in a row, and bin1 is given up on
+MAX_CLOUD_ATTEMPTS = 30      # attempts in a run
+MAX_FAILURES_IN_A_ROW = 10   # failed attempts in a row, and bin1 is given up on
 CLOUD_MAX_GRASPS = 10        # grasps planned in full per attempt, of those the IK screen passes
 CLOUD_MAX_SCREENED = 60      # grasps screened by IK per attempt, best first
 CLOUD_MIN_DISTANCE = 0.004   # m, robot to the bins, at every IK knot
@@ -103,7 +106,7 @@ BLOCKED_ERROR = 0.06         # rad: the arm this far from its plan (allowing for
 # cloud grasps, often off an object's middle, let it turn out. Closing to -0.2 m squeezes
 # anything with the full force limit (WSG_FORCE_LIMIT, 40 N).
 CLOUD_SQUEEZE = -0.2
-MAX_STIRS = 5                # stirs of the pile in a run
+MAX_STIRS = 8                # stirs of the pile in a run
 STIR_AFTER_FAILURES = 3      # failed attempts in a row (of any cause) that call for a stir
 STIR_DEPTH = 0.035           # m below the top of the pile that the closed fingertips push
 STIR_FLOOR = 0.03            # m above bin1's floor that the fingertips stay, at least
@@ -113,6 +116,7 @@ STIR_WALL_MARGIN = 0.03      # m the fingertips keep from bin1's walls (the plan
 STIR_CELL = 0.02             # m: the grid the empty part of bin1 is found on
 STIR_NEAR_WALL = 0.07        # m: a top this close to a wall is rolled away from it first
 STIR_PRESS = 0.005           # m into the top the fingertips press, rolling it
+STIR_TILTS_DEG = (0.0, 20.0, 40.0)   # the stroke's approach leaned away from the robot
 STIR_SPEED = 0.04            # m/s along the stroke (a slow push moves objects, not the arm)
 CARRY_HEIGHT = 0.24          # m: the fingertips this far above the highest rim when carrying
 
@@ -624,20 +628,20 @@ class StirBin1(_Action):
         self.chosen = None
         self.blocked_at = None
 
-    @staticmethod
-    def _X_WG(stroke: StirStroke, p_tip, turn: float = 0.0) -> RigidTransform:
+    def _X_WG(self, stroke: StirStroke, p_tip, turn: float = 0.0,
+              tilt: float = 0.0) -> RigidTransform:
         # Pointing down, the closing axis across the stroke (the fingers push side by side),
         # or turned by `turn` (rad) about the vertical (the closed fingers push as well any
-        # way round; the arm reaches some turns and not others).
+        # way round; the arm reaches some turns and not others), the approach leaned by `tilt`
+        # (rad) about the closing axis, away from the robot's base (grasp_rotation): the far
+        # side of bin1 is out of reach straight down.
         u = stroke.direction
-        a = np.arctan2(u[1], u[0]) + np.pi / 2 + turn
-        x = np.array([np.cos(a), np.sin(a), 0.0])
-        y = np.array([0.0, 0.0, -1.0])
-        R = RotationMatrix(np.column_stack([x, y, np.cross(x, y)]))
+        R = grasp_rotation(np.arctan2(u[1], u[0]) + np.pi / 2 + turn, tilt, p_tip,
+                           self.ledger.base_xy)
         return RigidTransform(R, np.asarray(p_tip, dtype=float) - R.col(1) * ik.FINGERTIP_Y)
 
     def start(self) -> Status:
-        ledger, robot = self.ledger, self.robot
+        ledger = self.ledger
         self.chosen, self.blocked_at = None, None
         if ledger.bin1_points is None:
             return self.fail("no stir: bin1 has not been looked at")
@@ -645,29 +649,38 @@ class StirBin1(_Action):
         strokes = stir_strokes(ledger.bin1_points, ledger.source)
         if not strokes:
             return self.fail("no stir stroke fits what the cloud shows in bin1")
-        q = self.q()
+        found = self.plan_stroke(self.q(), strokes)
+        if isinstance(found, str):
+            return self.fail(found)
+        self.chosen, self._plans = found
+        self.feedback_message = (f"stir from {np.round(self.chosen.start, 3)} to "
+                                 f"{np.round(self.chosen.end, 3)}")
+        logger.info("%s: %s", self.name, self.feedback_message)
+        return self.issue("approach", self._plans["approach"], WSG_CLOSED)
+
+    def plan_stroke(self, q, strokes: list[StirStroke]):
+        """The first of `strokes` (up to CLOUD_MAX_GRASPS) that can be planned from q, the
+        gripper upright or leaned (STIR_TILTS_DEG) and turned any of four ways: (stroke, its
+        plans by stage), or why none can (str).
+        Uses the scratch world as it is set, the fingers closed."""
+        # The fingers close on the way (the approach commands WSG_CLOSED) and push closed:
+        # planned open, a stroke along a wall puts an open finger into it.
+        self.robot.set_fingers(WSG_CLOSED)
         whys = []
         for stroke in strokes[:CLOUD_MAX_GRASPS]:
-            for turn in np.radians([0.0, 90.0, 180.0, 270.0]):
-                plans = self._plan(q, stroke, turn)
-                if not isinstance(plans, str):
-                    break
-            if isinstance(plans, str):
-                whys.append(plans)
-                continue
-            self._plans = plans
-            self.chosen = stroke
-            self.feedback_message = (f"stir from {np.round(stroke.start, 3)} to "
-                                     f"{np.round(stroke.end, 3)}")
-            logger.info("%s: %s", self.name, self.feedback_message)
-            return self.issue("approach", plans["approach"], WSG_CLOSED)
-        return self.fail(f"no stir stroke can be planned ({len(whys)} tried): "
-                         + " | ".join(whys[:3]))
+            for tilt in np.radians(STIR_TILTS_DEG):
+                for turn in np.radians([0.0, 90.0, 180.0, 270.0]):
+                    plans = self._plan(q, stroke, turn, tilt)
+                    if not isinstance(plans, str):
+                        return stroke, plans
+            whys.append(plans)
+        return (f"no stir stroke can be planned ({len(whys)} tried): "
+                + " | ".join(whys[:3]))
 
-    def _plan(self, q, stroke: StirStroke, turn: float):
+    def _plan(self, q, stroke: StirStroke, turn: float, tilt: float = 0.0):
         robot = self.robot
-        X_start = self._X_WG(stroke, stroke.start, turn)
-        X_end = self._X_WG(stroke, stroke.end, turn)
+        X_start = self._X_WG(stroke, stroke.start, turn, tilt)
+        X_end = self._X_WG(stroke, stroke.end, turn, tilt)
         X_above = ik.lift_pose(X_start, PREGRASP_DISTANCE)
         pre = robot.solve_ik(X_above, q, min_distance=CLOUD_MIN_DISTANCE)
         if not pre.success:

@@ -39,10 +39,12 @@ from manipulation.planning.plan_data import (
 
 logger = logging.getLogger("manipulation.planning")
 
-# A plan must start where the arm is commanded now; farther than this it is stale or malformed.
+# A plan must start where the arm is commanded now, or where it stands still (blocked short
+# of its command); farther than this from both it is stale or malformed.
 MAX_START_JOINT_ERROR = 0.1         # rad, on any joint (joint-space plans)
 MAX_START_POSITION_ERROR = 0.02     # m, of G's origin (task-space plans)
 MAX_START_ROTATION_ERROR = 0.1      # rad, of G's orientation (task-space plans)
+STILL_SPEED = 0.02                  # rad/s: an arm slower than this on every joint stands still
 # Slack on the limits for round-off in the knots (e.g. a knot placed exactly on a limit).
 LIMIT_TOLERANCE = 1e-6
 
@@ -132,7 +134,10 @@ class RobotPlanRunner(LeafSystem):
     plan), names a frame the plant lacks, or starts farther than `max_start_joint_error` from
     the current command (joint space; `max_start_position_error` and
     `max_start_rotation_error` for G's pose in task space): such a plan is stale or malformed,
-    and following it would make the arm jump. If differential IK fails (no solution, or stuck
+    and following it would make the arm jump. A plan may also start where the arm stands still
+    (every joint slower than STILL_SPEED): held by contact, the arm stops short of its command,
+    and a plan from where it is (away from what blocks it) would otherwise never be taken; the
+    command then steps back to the arm, which is already there. If differential IK fails (no solution, or stuck
     at a singularity or a limit), the plan is aborted and the command holds. Rejections and
     aborts are logged as warnings on the logger "manipulation.planning".
     """
@@ -266,7 +271,7 @@ class RobotPlanRunner(LeafSystem):
         seen = value.plan_id if isinstance(value, PlanData) else (
             None if value is None else ("not a PlanData", type(value).__name__))
         if seen != run.last_seen:
-            run, status = self._Arrive(value, t, q_cmd, run, status)
+            run, status = self._Arrive(value, t, q_cmd, run, status, context)
             run = dataclasses.replace(run, last_seen=seen)
 
         if run.plan is not None and status.state is PlanState.kRunning:
@@ -279,7 +284,7 @@ class RobotPlanRunner(LeafSystem):
         state.get_mutable_abstract_state(self._run).set_value(run)
         state.get_mutable_abstract_state(self._status).set_value(status)
 
-    def _Arrive(self, value, t, q_cmd, run, status):
+    def _Arrive(self, value, t, q_cmd, run, status, context):
         """A new value on `plan_data`: judge it once, and start it or hold."""
         if value is None or (isinstance(value, PlanData) and
                              value.plan_type is PlanType.kNoPlan):
@@ -290,6 +295,14 @@ class RobotPlanRunner(LeafSystem):
             return self._Reject(run, None, t, f"plan_data must hold a PlanData (or None), got "
                                 f"a {type(value).__name__}")
         reason = self._Check(value, q_cmd)
+        if reason.startswith("stale"):
+            v = np.asarray(self._v_estimated.Eval(context), dtype=float)
+            q = np.asarray(self._q_measured.Eval(context), dtype=float)
+            if (np.all(np.isfinite(v)) and np.all(np.abs(v) < STILL_SPEED)
+                    and np.all(np.isfinite(q)) and not self._Check(value, q)):
+                logger.info("RobotPlanRunner: t = %.3f s: plan %s starts where the arm stands "
+                            "still, short of its command (%s)", t, value.plan_id, reason)
+                reason = ""
         if reason:
             return self._Reject(run, value.plan_id, t, reason)
         return (dataclasses.replace(run, plan=value, start_time=t),
