@@ -137,9 +137,9 @@ class RobotPlanRunner(LeafSystem):
     and following it would make the arm jump. A plan may also start where the arm stands still
     (every joint slower than STILL_SPEED): held by contact, the arm stops short of its command,
     and a plan from where it is (away from what blocks it) would otherwise never be taken; the
-    command then steps back to the arm, which is already there. If differential IK fails (no solution, or stuck
-    at a singularity or a limit), the plan is aborted and the command holds. Rejections and
-    aborts are logged as warnings on the logger "manipulation.planning".
+    command then steps back to the arm, which is already there. If differential IK fails (no
+    solution, or stuck at a singularity or a limit), the plan is aborted and the command
+    holds. Rejections and aborts are logged as warnings on the logger "manipulation.planning".
     """
 
     def __init__(self, plant: MultibodyPlant, control_period: float = 0.005,
@@ -294,15 +294,11 @@ class RobotPlanRunner(LeafSystem):
         if not isinstance(value, PlanData):
             return self._Reject(run, None, t, f"plan_data must hold a PlanData (or None), got "
                                 f"a {type(value).__name__}")
-        reason = self._Check(value, q_cmd)
-        if reason.startswith("stale"):
-            v = np.asarray(self._v_estimated.Eval(context), dtype=float)
-            q = np.asarray(self._q_measured.Eval(context), dtype=float)
-            if (np.all(np.isfinite(v)) and np.all(np.abs(v) < STILL_SPEED)
-                    and np.all(np.isfinite(q)) and not self._Check(value, q)):
-                logger.info("RobotPlanRunner: t = %.3f s: plan %s starts where the arm stands "
-                            "still, short of its command (%s)", t, value.plan_id, reason)
-                reason = ""
+        v = np.asarray(self._v_estimated.Eval(context), dtype=float)
+        q = np.asarray(self._q_measured.Eval(context), dtype=float)
+        still = (np.all(np.isfinite(v)) and np.all(np.abs(v) < STILL_SPEED)
+                 and np.all(np.isfinite(q)))
+        reason = self._Check(value, q_cmd, q if still else None)
         if reason:
             return self._Reject(run, value.plan_id, t, reason)
         return (dataclasses.replace(run, plan=value, start_time=t),
@@ -335,8 +331,10 @@ class RobotPlanRunner(LeafSystem):
 
     # --- Checks and kinematics --------------------------------------------------------------
 
-    def _Check(self, plan: PlanData, q_cmd: np.ndarray) -> str:
-        """Why `plan` must not run from q_cmd, or "" if it may."""
+    def _Check(self, plan: PlanData, q_cmd: np.ndarray, q_still=None) -> str:
+        """Why `plan` must not run from q_cmd, or "" if it may; it may also start at `q_still`
+        (where the arm stands still, or None)."""
+        starts = [q_cmd] if q_still is None else [q_cmd, q_still]
         if plan.plan_type is PlanType.kJointSpace:
             q_traj = plan.q_traj
             # Every command the plan would produce: one per control period, and the knots.
@@ -366,7 +364,8 @@ class RobotPlanRunner(LeafSystem):
                             f"rad/s: {dQ[i, k] / dt[k]:.3f} rad/s near t = {times[k]:.3f} s; "
                             "slow the plan down")
             error = np.abs(Q[:, 0] - q_cmd)
-            if np.max(error) > self._max_start_joint_error:
+            if min(np.max(np.abs(Q[:, 0] - q))
+                   for q in starts) > self._max_start_joint_error:
                 i = int(np.argmax(error))
                 return (f"stale or malformed: its first knot is {error[i]:.3f} rad from the "
                         f"current command on joint {i + 1} (at most "
@@ -379,14 +378,20 @@ class RobotPlanRunner(LeafSystem):
         X_WG_start = plan.X_WG(0.0)
         if not (np.all(np.isfinite(X_WG_start.GetAsMatrix4()))):
             return "the plan is not finite (NaN or inf)"
-        X_WG_now = self._Pose(q_cmd, frame)
-        distance = np.linalg.norm(X_WG_start.translation() - X_WG_now.translation())
-        angle = (X_WG_now.rotation().inverse() @ X_WG_start.rotation()).ToAngleAxis().angle()
-        if distance > self._max_start_position_error or angle > self._max_start_rotation_error:
+
+        def off(q):        # (m, rad) of the plan's first pose from G's pose at q
+            X_WG_now = self._Pose(q, frame)
+            return (np.linalg.norm(X_WG_start.translation() - X_WG_now.translation()),
+                    (X_WG_now.rotation().inverse() @ X_WG_start.rotation()).ToAngleAxis()
+                    .angle())
+        if not any(d <= self._max_start_position_error and a <= self._max_start_rotation_error
+                   for d, a in map(off, starts)):
+            distance, angle = off(q_cmd)
             return (f"stale or malformed: its first pose is {1000 * distance:.1f} mm and "
                     f"{angle:.3f} rad from the gripper's commanded pose (at most "
                     f"{1000 * self._max_start_position_error:.0f} mm and "
-                    f"{self._max_start_rotation_error} rad); start the plan where the gripper is")
+                    f"{self._max_start_rotation_error} rad); start the plan where the "
+                    "gripper is")
         return ""
 
     def _ResolveFrame(self, plan: PlanData):
