@@ -27,8 +27,8 @@ from manipulation.integration.clutter import (
 )
 from manipulation.planning.behaviors import RobotModel, down_grasp_candidates, object_extent
 
-RUN_TIME = 30.0     # s simulated, seed 0 in this process: the drop and the first objects
-SWEEP_TIME = 8.0    # s simulated per benchmark run: the drop and the first attempts
+RUN_TIME = 24.0     # s simulated, seed 0 in this process: the drop and the first object (~20 s)
+SWEEP_TIME = 4.0    # s simulated per benchmark run: the drop and the first attempt (~3 s)
 SWEEP_SEEDS = [0, 1]
 FULL_RUN_TIME = 10.0  # s simulated on the full stack: the drop, the settling, a first choice
 

@@ -1,6 +1,10 @@
 """The headless demo (`python -m manipulation.integration.demo`): one whole run on the default
 scene, and every file it writes checked; a run too short to finish exits 1; bad arguments
-exit 2 with a message that names them."""
+exit 2 with a message that names them.
+
+The demo's run is `run_stowing_with_perception` on the default scene, so its test is also the
+issue's check that the stowing task succeeds with perception in the loop (the can found within
+5 mm and 2 deg at the first look, the arm clear of the table, perception every period)."""
 
 import base64
 import json
@@ -52,6 +56,7 @@ def test_the_demo_stows_the_can_and_writes_every_file(tmp_path, capsys):
 
     summary = json.loads((out / "summary.json").read_text())
     assert summary["success"] is True and summary["on"] == "bottom_shelf"
+    assert summary["min_table_distance_mm"] > -1.0
     assert 5.0 < summary["task_time_s"] < 40.0
     assert summary["simulated_time_s"] >= summary["task_time_s"]
     assert summary["realtime_factor"] == pytest.approx(
@@ -62,6 +67,7 @@ def test_the_demo_stows_the_can_and_writes_every_file(tmp_path, capsys):
     assert set(first["found"]) == OBJECTS and set(first["objects"]) == OBJECTS
     can = first["objects"][SOUP]
     assert can["refined"]["translation_mm"] < 5.0 and can["estimate"]["translation_mm"] < 50.0
+    assert can["refined"]["rotation_deg"] < 2.0
     # The taps saw the run's own first look: run_stowing_with_perception's measure agrees.
     assert summary["first_pose_error"] == can["refined"]
     for name in ("replay.html", "first_look_annotated.png", "first_look_rgb.png"):

@@ -6,7 +6,8 @@ on the real station: real simulation, real rendering, the shipped estimator's we
   commands the same first plan as the ground-truth stack;
 - a replacement whose ports do not match is refused with a message naming them; a right one
   (a custom segmentation in the refinement) runs;
-- the stowing task succeeds with perception in the loop on the default scene;
+- the stowing task succeeds with perception in the loop on the default scene: that run is the
+  headless demo's, checked in tests/test_demo.py;
 - on the hardware station (LCM, answered by the simulated robot) the full stack runs: commands
   reach the robot, status and images come back.
 """
@@ -28,7 +29,6 @@ from manipulation.integration import (
     ObjectPoseTracker,
 )
 from manipulation.integration.full_stack import pose_errors
-from manipulation.integration.tasks import run_stowing_with_perception
 from manipulation.perception import MakePoseRefinement, segment_box_around_guess
 from manipulation.planning.behaviors import MoveHome
 from manipulation.planning.stowing import SOUP, MakeStowingTree, stowing_scenario
@@ -309,22 +309,6 @@ def test_a_custom_segmentation_runs_in_the_refinement():
     root = simulator.get_context()
     error = pose_errors(built.pose_bundle(root), _ground_truth(built.station, root))[SOUP]
     assert error["translation_m"] < 0.005, error
-
-
-def test_stowing_with_perception_succeeds_on_the_default_scene():
-    result = run_stowing_with_perception()
-    e = result.first_pose_error
-    print(f"\nstowing with perception: {result.message}; simulated {result.time:.2f} s in "
-          f"{result.wall_time:.1f} s wall ({result.perception_updates} perception updates, "
-          f"{result.perception_wall_time:.1f} s); can at the first update: "
-          f"{1000 * e['translation_m']:.1f} mm, axis {e['rotation_deg']:.2f} deg, ADD-S "
-          f"{1000 * e['add_m']:.1f} mm; closest robot-table "
-          f"{1000 * result.min_table_distance:.1f} mm")
-    assert result.success, result.message + "\n" + result.tree
-    assert result.on == "bottom_shelf" and result.status == 0
-    assert e["translation_m"] < 0.005 and e["rotation_deg"] < 2.0
-    assert result.min_table_distance > -1e-3
-    assert result.perception_updates >= result.time - 1
 
 
 def test_full_stack_on_the_hardware_station_exchanges_messages():
