@@ -378,20 +378,22 @@ def test_closing_on_cloud_squeeze_grips_with_the_force_limit_and_closing_on_zero
     """Drake's WSG controller pushes with its gain times the distance to the command, capped by
     the force limit. Closed on 0, it hardly squeezes once the fingers get there (nor does it
     squeeze an object a few centimetres wide much); closed on CLOUD_SQUEEZE, it squeezes with
-    the whole limit."""
-    from manipulation.integration.cloud_clearing import CLOUD_SQUEEZE
+    the whole limit, CLOUD_FORCE_LIMIT (the WSG 50's rated 80 N, which the finger model's effort
+    limit lets through), and the cloud run's gripper has that limit."""
+    from manipulation.integration.cloud_clearing import (CLOUD_FORCE_LIMIT, CLOUD_SQUEEZE,
+                                                         BuildCloudClearingDiagram)
     from manipulation.integration.wiring import WSG_FORCE_LIMIT
     from manipulation.station import MakeManipulationStation
     from manipulation.station.scenario import iiwa_initial_position
 
-    def closed_on(command):
+    def closed_on(command, limit):
         scenario = clutter_scenario(0, cameras=None)
         station = MakeManipulationStation(scenario)
         builder = DiagramBuilder()
         builder.AddSystem(station)
         for name, value in (("iiwa_position", iiwa_initial_position(scenario)),
                             ("iiwa_feedforward_torque", np.zeros(7)),
-                            ("wsg_position", [command]), ("wsg_force_limit", [WSG_FORCE_LIMIT])):
+                            ("wsg_position", [command]), ("wsg_force_limit", [limit])):
             builder.Connect(builder.AddSystem(ConstantVectorSource(value)).get_output_port(),
                             station.GetInputPort(name))
         simulator = Simulator(builder.Build())
@@ -400,12 +402,20 @@ def test_closing_on_cloud_squeeze_grips_with_the_force_limit_and_closing_on_zero
         return (station.GetOutputPort("wsg_state_measured").Eval(context)[0],
                 abs(station.GetOutputPort("wsg_force_measured").Eval(context)[0]))
 
-    width, weak = closed_on(0.0)
+    assert CLOUD_FORCE_LIMIT == 80.0 and WSG_FORCE_LIMIT == 40.0
+    width, weak = closed_on(0.0, CLOUD_FORCE_LIMIT)
     print(f"\nclosed on 0: {1000 * width:.1f} mm, {weak:.1f} N")
-    assert width < 0.002 and weak < 0.2 * WSG_FORCE_LIMIT
-    width, full = closed_on(CLOUD_SQUEEZE)
-    print(f"closed on {CLOUD_SQUEEZE} m: {1000 * width:.1f} mm, {full:.1f} N")
-    assert width < 0.002 and full == pytest.approx(WSG_FORCE_LIMIT, rel=0.05)
+    assert width < 0.002 and weak < 0.1 * CLOUD_FORCE_LIMIT
+    for limit in (WSG_FORCE_LIMIT, CLOUD_FORCE_LIMIT):
+        width, full = closed_on(CLOUD_SQUEEZE, limit)
+        print(f"closed on {CLOUD_SQUEEZE} m, limit {limit:.0f} N: {1000 * width:.1f} mm, "
+              f"{full:.1f} N")
+        assert width < 0.002 and full == pytest.approx(limit, rel=0.05)
+
+    built = BuildCloudClearingDiagram(clutter_scenario(0, cameras=None),
+                                      lambda robot_model: py_trees.behaviours.Running())
+    source = next(s for s in built.diagram.GetSystems() if s.get_name() == "wsg_force_limit")
+    assert source.get_output_port().Eval(source.CreateDefaultContext())[0] == CLOUD_FORCE_LIMIT
 
 
 def test_a_grasp_whose_arm_is_blocked_on_the_way_is_avoided_next(robot, monkeypatch):
@@ -525,3 +535,47 @@ def test_a_stir_along_bin1s_far_wall_is_planned_with_the_fingers_closed_and_lean
     # The push carries the gripper along the stroke.
     assert np.linalg.norm(robot.X_WG(plans["push"].q(0.0)).translation()
                           - X_WG.translation() - (stroke.start - stroke.end)) < 0.01
+
+
+def test_the_carry_to_bin2_goes_straight_over_at_carry_speed(robot):
+    """From where a lift out of bin1 ends, DropInBin2 plans the line over to bin2's middle (the
+    fingertips CARRY_HEIGHT above the rims, pointing down) at CARRY_SPEED: above the rims
+    nothing is near, and the carry takes a third of the time it took at the pile's LINE_SPEED.
+    The joints stay within VELOCITY_MARGIN of their limits."""
+    from pydrake.math import RigidTransform, RotationMatrix
+
+    from manipulation.integration.cloud_clearing import CARRY_HEIGHT, CARRY_SPEED, DropInBin2
+    from manipulation.planning import ik
+    from manipulation.planning.behaviors import LINE_SPEED, VELOCITY_MARGIN
+
+    robot.park_objects()
+    ledger = CloudLedger(robot)
+    drop = DropInBin2(robot, ledger)
+
+    def tip(q):
+        X = robot.X_WG(q)
+        return X.translation() + X.rotation().col(1) * ik.FINGERTIP_Y
+
+    # Over bin1's middle, 8 cm above the rims, pointing down.
+    R = RotationMatrix(np.column_stack([[1.0, 0.0, 0.0], [0.0, 0.0, -1.0], [0.0, 1.0, 0.0]]))
+    p_tip = ledger.source.X_WS.translation().copy()
+    p_tip[2] = drop.rim_z + 0.08
+    lifted = robot.solve_ik(RigidTransform(R, p_tip - R.col(1) * ik.FINGERTIP_Y), robot.q_home)
+    assert lifted.success, lifted.message
+    robot.set_world(lifted.q, 0.05, {})
+    plan, why = drop.plan_carry(lifted.q)
+    assert plan is not None and why == "", why
+
+    T = plan.duration()
+    tips = np.array([tip(plan.q(t)) for t in np.linspace(0.0, T, 40)])
+    goal = drop.target.X_WS.translation()
+    assert np.allclose(tips[0], p_tip, atol=1e-3)
+    assert np.allclose(tips[-1], [goal[0], goal[1], drop.rim_z + CARRY_HEIGHT], atol=5e-3)
+    length = np.linalg.norm(tips[-1] - tips[0])
+    along = (tips[-1] - tips[0]) / length
+    off = tips - tips[0] - np.outer((tips - tips[0]) @ along, along)
+    assert np.max(np.linalg.norm(off, axis=1)) < 0.005           # a straight line
+    print(f"\ncarry of {length:.2f} m in {T:.1f} s (at LINE_SPEED: {length / LINE_SPEED:.1f} s)")
+    assert length / CARRY_SPEED - 1e-6 <= T < length / LINE_SPEED / 3
+    qdot = plan.q_traj.derivative(1).vector_values(np.linspace(0.0, T, 200))
+    assert np.all(np.abs(qdot) <= VELOCITY_MARGIN * robot.v_upper[:, None] + 1e-9)

@@ -28,8 +28,9 @@ CloudPick plans the candidates of `bin_grasp_candidates` best first (with the RE
 when none passes the STRICT ones; the planning world has
 the bins and the robot, no objects: the cloud stood for them when the grasp was chosen) and
 holds what the fingers closed on (commanded to CLOUD_SQUEEZE, past closed, so that they squeeze
-with the whole force limit): they stop short of closing (HELD_WIDTH). DropInBin2 carries
-it straight over to bin2, high enough for any YCB object to clear the rims, and opens.
+with the whole CLOUD_FORCE_LIMIT, the WSG 50's rated 80 N): they stop short of closing
+(HELD_WIDTH). DropInBin2 carries it straight over to bin2 (at CARRY_SPEED, faster than the
+lines in the pile), high enough for any YCB object to clear the rims, and opens.
 A failed grasp's point (missed, slipped, out of reach, or blocked on the way: the planning
 world does not hold what the arm ran into, and the next plan there meets it again) is avoided
 by the next choices, until an attempt succeeds. When no grasp fits (or none can be reached),
@@ -67,7 +68,6 @@ from manipulation.perception.grasp_selection import (
     grasp_rotation,
     outside_boxes,
 )
-from manipulation.integration.wiring import WSG_FORCE_LIMIT
 from manipulation.planning import ik
 from manipulation.planning.behavior_tree import CLOUD_KEY, BehaviorTree
 from manipulation.planning.behaviors import (
@@ -81,6 +81,7 @@ from manipulation.planning.behaviors import (
     _Behaviour,
     _Condition,
 )
+from manipulation.planning.plan_data import PlanData
 
 logger = logging.getLogger("manipulation.integration")
 
@@ -93,20 +94,24 @@ OUTSIDE_REACH = 0.15         # m outside bin1's walls that what lies on or over 
 ROBOT_MARGIN = 0.03          # m: points this near the robot's collision shapes are the robot's
 NORMAL_RADIUS = 0.012        # m: the normals are fit to the neighbours this close
 EMPTY_POINTS = 40            # fewer points than this in bin1: it is empty
-MAX_CLOUD_ATTEMPTS = 30      # attempts in a run
-MAX_FAILURES_IN_A_ROW = 10   # failed attempts in a row, and bin1 is given up on
+MAX_CLOUD_ATTEMPTS = 40      # attempts in a run
+MAX_FAILURES_IN_A_ROW = 16   # failed attempts in a row, and bin1 is given up on
 CLOUD_MAX_GRASPS = 10        # grasps planned in full per attempt, of those the IK screen passes
 CLOUD_MAX_SCREENED = 60      # grasps screened by IK per attempt, best first
 CLOUD_MIN_DISTANCE = 0.004   # m, robot to the bins, at every IK knot
 HELD_WIDTH = 0.004           # m: fingers closed further than this hold nothing
 BLOCKED_ERROR = 0.06         # rad: the arm this far from its plan (allowing for lag) is blocked
+# N: the force limit the cloud run's gripper squeezes with, the WSG 50's rated grip force (the
+# model's finger effort limit). A cloud grasp is often off an object's middle or on a curved
+# flank; at the stations' 40 N (WSG_FORCE_LIMIT) one in three of them slipped during the lift.
+CLOUD_FORCE_LIMIT = 80.0
 # m: the finger separation CloudPick commands to close. The WSG controller's force is its
 # proportional gain (Drake's SchunkWsgPositionController: 200 N/m) times the distance to the
 # command, capped by the force limit: closing to 0 squeezes a 30 mm object with 6 N, and
-# cloud grasps, often off an object's middle, let it turn out. Closing to -0.2 m squeezes
-# anything with the full force limit (WSG_FORCE_LIMIT, 40 N).
-CLOUD_SQUEEZE = -0.2
-MAX_STIRS = 8                # stirs of the pile in a run
+# cloud grasps let it turn out. Closing to -0.45 m squeezes anything with the whole
+# CLOUD_FORCE_LIMIT (200 N/m x 0.45 m = 90 N, over it).
+CLOUD_SQUEEZE = -0.45
+MAX_STIRS = 16               # stirs of the pile in a run
 STIR_AFTER_FAILURES = 3      # failed attempts in a row (of any cause) that call for a stir
 STIR_DEPTH = 0.035           # m below the top of the pile that the closed fingertips push
 STIR_FLOOR = 0.03            # m above bin1's floor that the fingertips stay, at least
@@ -118,6 +123,7 @@ STIR_NEAR_WALL = 0.07        # m: a top this close to a wall is rolled away from
 STIR_PRESS = 0.005           # m into the top the fingertips press, rolling it
 STIR_TILTS_DEG = (0.0, 20.0, 40.0)   # the stroke's approach leaned away from the robot
 STIR_SPEED = 0.04            # m/s along the stroke (a slow push moves objects, not the arm)
+CARRY_SPEED = 0.2            # m/s: the gripper's average speed on the line over to bin2
 CARRY_HEIGHT = 0.24          # m: the fingertips this far above the highest rim when carrying
 
 
@@ -471,7 +477,15 @@ class DropInBin2(_Action):
         if not _held(float(self.read("wsg_width"))):
             return self.fail("nothing is in the gripper: it left the gripper during the lift")
         self.sync_world()
-        q = self.q()
+        plan, why = self.plan_carry(self.q())
+        if plan is None:
+            return self.fail(f"no reachable spot over bin2: {why}")
+        return self.issue("carry", plan)
+
+    def plan_carry(self, q) -> tuple[PlanData | None, str]:
+        """The carry from `q` to over bin2's middle, the fingertips CARRY_HEIGHT above the rims
+        and pointing down: the straight line there at CARRY_SPEED if it is clear, else a path
+        to its end; (None, why) if there is no way."""
         X_now = self.robot.X_WG(q)
         # Straight down, the fingers closing along the same level direction as now.
         x = X_now.rotation().col(0)
@@ -484,16 +498,15 @@ class DropInBin2(_Action):
         X_drop = RigidTransform(R, p_tip - R.col(1) * ik.FINGERTIP_Y)
         line = self.line_knots(q, X_now, X_drop, None, None)
         if not isinstance(line, ik.IkResult):
-            plan = self.robot.joint_plan(*line)
+            knots, lengths = line
+            # Above the rims nothing is near: faster than the lines into and out of the pile.
+            plan = self.robot.joint_plan(knots, [x * LINE_SPEED / CARRY_SPEED for x in lengths])
             if not self.robot.check_plan(plan):
-                return self.issue("carry", plan)
+                return plan, ""
         goal = self.robot.solve_ik(X_drop, q)
         if not goal.success:
-            return self.fail(f"no reachable spot over bin2: {goal.message}")
-        plan, why = self.path_to(goal.q)
-        if plan is None:
-            return self.fail(f"no reachable spot over bin2: {why}")
-        return self.issue("carry", plan)
+            return None, goal.message
+        return self.path_to(goal.q, q_start=q)
 
     def during(self, stage) -> Status | None:
         if stage.name == "carry" and not _held(float(self.read("wsg_width"))):
@@ -859,7 +872,7 @@ class CloudClearingDiagram:
 
 
 def BuildCloudClearingDiagram(scenario, make_root, meshcat=None, tick_period: float = 0.1,
-                              wsg_force_limit: float = WSG_FORCE_LIMIT):
+                              wsg_force_limit: float = CLOUD_FORCE_LIMIT):
     """The station (with its cameras), the point-cloud pipeline, a BehaviorTree of
     `make_root(robot_model)` reading the merged cloud (and an empty pose bundle: nothing is
     recognised), and the plan runner, the gripper squeezing with `wsg_force_limit` (N): a
