@@ -102,8 +102,10 @@ CLOUD_MIN_DISTANCE = 0.004   # m, robot to the bins, at every IK knot
 HELD_WIDTH = 0.004           # m: fingers closed further than this hold nothing
 BLOCKED_ERROR = 0.06         # rad: the arm this far from its plan (allowing for lag) is blocked
 # N: the force limit the cloud run's gripper squeezes with, the WSG 50's rated grip force (the
-# model's finger effort limit). A cloud grasp is often off an object's middle or on a curved
-# flank; at the stations' 40 N (WSG_FORCE_LIMIT) one in three of them slipped during the lift.
+# model's finger effort limit), not the stations' 40 N (WSG_FORCE_LIMIT). A cloud grasp is
+# often off an object's middle or on a curved flank: over 20 seeds at 40 N, 68 of the 171
+# grasps that held after closing slipped during the lift; at 80 N (and the faster carry),
+# 58 of 156. Most slips are of grasps that only the RELAXED rules let through.
 CLOUD_FORCE_LIMIT = 80.0
 # m: the finger separation CloudPick commands to close. The WSG controller's force is its
 # proportional gain (Drake's SchunkWsgPositionController: 200 N/m) times the distance to the
