@@ -502,7 +502,7 @@ class DropInBin2(_Action):
         if not isinstance(line, ik.IkResult):
             knots, lengths = line
             # Above the rims nothing is near: faster than the lines into and out of the pile.
-            plan = self.robot.joint_plan(knots, [x * LINE_SPEED / CARRY_SPEED for x in lengths])
+            plan = self.robot.joint_plan(knots, [d * LINE_SPEED / CARRY_SPEED for d in lengths])
             if not self.robot.check_plan(plan):
                 return plan, ""
         goal = self.robot.solve_ik(X_drop, q)

@@ -363,9 +363,9 @@ class RobotPlanRunner(LeafSystem):
                     return (f"joint {i + 1} exceeds its velocity limit {self._v_upper[i]:.3f} "
                             f"rad/s: {dQ[i, k] / dt[k]:.3f} rad/s near t = {times[k]:.3f} s; "
                             "slow the plan down")
-            error = np.abs(Q[:, 0] - q_cmd)
-            if min(np.max(np.abs(Q[:, 0] - q))
-                   for q in starts) > self._max_start_joint_error:
+            errors = [np.abs(Q[:, 0] - q) for q in starts]
+            if min(np.max(e) for e in errors) > self._max_start_joint_error:
+                error = errors[0]          # the message gives the error from the command
                 i = int(np.argmax(error))
                 return (f"stale or malformed: its first knot is {error[i]:.3f} rad from the "
                         f"current command on joint {i + 1} (at most "
