@@ -435,6 +435,9 @@ def test_a_grasp_whose_arm_is_blocked_on_the_way_is_avoided_next(robot, monkeypa
         assert pick.during(_Stage(name, plan, t_issued=0.0)) == Status.FAILURE
         assert "blocked" in pick.feedback_message
         assert len(ledger.avoid) == 1 and np.array_equal(ledger.avoid[0], center)
+        assert len(ledger.blocked) == 1 and np.array_equal(ledger.blocked[0], center)
+        assert ledger.near_blocked(center + [0.02, 0.0, 0.1])
+        assert not ledger.near_blocked(center + [0.04, 0.0, 0.0])
 
 
 def test_what_lies_over_bin1s_rim_stops_the_fingers_but_is_not_grasped(robot):
@@ -579,3 +582,123 @@ def test_the_carry_to_bin2_goes_straight_over_at_carry_speed(robot):
     assert length / CARRY_SPEED - 1e-6 <= T < length / LINE_SPEED / 3
     qdot = plan.q_traj.derivative(1).vector_values(np.linspace(0.0, T, 200))
     assert np.all(np.abs(qdot) <= VELOCITY_MARGIN * robot.v_upper[:, None] + 1e-9)
+
+
+def _corner_box_top(source):
+    """Points (in W) of the top of a box lying flat (87 x 170 mm, 39 mm high) along bin1's
+    back wall (-x in S; the front one, +x, is sloped), 1.5 cm from its +y wall, a little
+    higher in that corner."""
+    xs = np.arange(-source.half_x + 0.003, -source.half_x + 0.09, 0.005)
+    ys = np.arange(source.half_y - 0.185, source.half_y - 0.014, 0.005)
+    gx, gy = np.meshgrid(xs, ys, indexing="ij")
+    p_W = source.X_WS.multiply(np.vstack([gx.ravel(), gy.ravel(), np.zeros(gx.size)]))
+    p_W[2] = (source.floor_z + 0.039 + 0.002 * (gy.ravel() - ys[0]) / (ys[-1] - ys[0])
+              + 0.001 * (xs[-1] - gx.ravel()) / (xs[-1] - xs[0]))
+    return p_W
+
+
+def test_a_top_in_a_corner_is_also_rolled_from_where_the_gripper_fits(robot):
+    """A box in the corner of bin1's back wall and its side: pressed on where it is highest,
+    the gripper's body (146 mm across the stroke) meets the side wall. The same roll away from
+    the back wall is also offered pressed STIR_CORNER_ROOM from the side wall, where the box's
+    top reaches, right after the first; a stroke there is planned."""
+    from manipulation.integration.cloud_clearing import STIR_CORNER_ROOM
+
+    source = CloudLedger(robot).source
+    X_SW = source.X_WS.inverse()
+    p_W = _corner_box_top(source)
+    strokes = stir_strokes(p_W, source)
+    first, second = strokes[0], strokes[1]
+    for stroke in (first, second):
+        assert np.allclose(stroke.target, p_W[:, np.argmax(p_W[2])])
+        assert X_SW.rotation().multiply(stroke.direction)[0] > 0.99    # from the back wall
+        assert stroke.start[2] == pytest.approx(stroke.target[2] - STIR_PRESS)
+    hy = source.half_y - STIR_WALL_MARGIN
+    assert X_SW.multiply(first.start)[1] == pytest.approx(hy)
+    assert X_SW.multiply(second.start)[1] == pytest.approx(source.half_y - STIR_CORNER_ROOM)
+    # Not where the top does not reach: without its far half, only the corner's roll.
+    near = X_SW.multiply(p_W)[1] > source.half_y - STIR_CORNER_ROOM + 0.03
+    rolls = [s for s in stir_strokes(p_W[:, near], source)
+             if np.allclose(s.target, first.target)]
+    assert len(rolls) == 1 + sum(1 for s in strokes[2:] if np.allclose(s.target, first.target))
+    # Pressed in the corner, no way of holding the gripper fits; farther out, one does.
+    from manipulation.integration.cloud_clearing import StirBin1
+    from manipulation.planning.behaviors import WSG_OPEN
+
+    robot.park_objects()
+    stir = StirBin1(robot, CloudLedger(robot))
+    stir.q = lambda: robot.q_home                       # what the blackboard would say
+    robot.set_world(robot.q_home, WSG_OPEN, {})
+    assert isinstance(stir.plan_stroke(robot.q_home, [first]), str)
+    found = stir.plan_stroke(robot.q_home, [second])
+    assert not isinstance(found, str), found
+
+
+def test_a_top_stirred_since_the_last_cleared_pick_is_stirred_after_the_others(robot):
+    """Stirred again, the same top mostly stays put (a box too wide to grasp, a bottle the
+    fingertips slide over): the strokes of other tops are tried first, until a pick clears
+    something."""
+    from manipulation.integration.cloud_clearing import StirBin1
+
+    ledger = CloudLedger(robot)
+    ledger.bin1_points = _pile_at_one_end(ledger.source)
+    strokes = stir_strokes(ledger.bin1_points, ledger.source)
+    assert len({tuple(s.target) for s in strokes}) > 1
+    stir = StirBin1(robot, ledger)
+    stir.sync_world = lambda: None
+    stir.q = lambda: robot.q_home
+    tried = []
+
+    def plan_stroke(q, offered):
+        tried.append(offered)
+        return offered[0], {"approach": None}
+
+    stir.plan_stroke = plan_stroke
+    stir.issue = lambda name, plan, wsg=None: Status.RUNNING
+    assert stir.start() == Status.RUNNING
+    def key(s):
+        return tuple(np.concatenate([s.start, s.end]))
+
+    assert [key(s) for s in tried[0]] == [key(s) for s in strokes]
+    assert key(stir.chosen) == key(strokes[0])
+    assert len(ledger.stirred) == 1 and ledger.stirred_before(strokes[0].target)
+    again = [key(s) for s in strokes if ledger.stirred_before(s.target)]
+    assert 0 < len(again) < len(strokes)
+    assert stir.start() == Status.RUNNING
+    assert [key(s) for s in tried[1]] == [key(s) for s in strokes if key(s) not in again] + again
+    ledger.cleared()
+    assert ledger.stirred == [] and ledger.avoid == [] and ledger.blocked == []
+
+
+def test_no_grasp_is_tried_where_the_arm_was_blocked_until_a_pick_clears(robot, monkeypatch):
+    """Centring may bring a grasp back to an avoided point (a slipped grasp's neighbour often
+    holds), but not within BLOCKED_RADIUS of where the arm was blocked on the way."""
+    import manipulation.integration.cloud_clearing as cloud_clearing
+    from manipulation.integration.cloud_clearing import BLOCKED_RADIUS
+
+    class Grasp:
+        def __init__(self, center):
+            self.center, self.label = np.asarray(center, float), f"at {center}"
+            self.X_WG = center
+
+    blocked = np.array([0.0, -0.62, 0.14])
+    offered = [Grasp(blocked + [0.5 * BLOCKED_RADIUS, 0.0, 0.0]),
+               Grasp(blocked + [2.0 * BLOCKED_RADIUS, 0.0, 0.0])]
+    monkeypatch.setattr(cloud_clearing, "bin_grasp_candidates", lambda *a, **k: list(offered))
+    ledger = CloudLedger(robot)
+    ledger.bin1_points = np.zeros((3, 100))
+    pick = CloudPick(robot, ledger)
+    pick.sync_world = lambda: None
+    pick.q = lambda: robot.q_home
+    planned = []
+    pick._plan = lambda q, X_WG: planned.append(X_WG) or "screen: not here"
+    pick.start()
+    assert [tuple(p) for p in planned] == [tuple(g.center) for g in offered]
+    ledger.blocked.append(blocked)
+    planned.clear()
+    pick.start()
+    assert [tuple(p) for p in planned] == [tuple(offered[1].center)]
+    ledger.cleared()
+    planned.clear()
+    pick.start()
+    assert len(planned) == 2

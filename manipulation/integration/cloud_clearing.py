@@ -122,6 +122,16 @@ STIR_FOLLOW = 0.09           # m past it that the stroke ends
 STIR_WALL_MARGIN = 0.03      # m the fingertips keep from bin1's walls (the planner checks the rest)
 STIR_CELL = 0.02             # m: the grid the empty part of bin1 is found on
 STIR_NEAR_WALL = 0.07        # m: a top this close to a wall is rolled away from it first
+# m from the wall along which it rolls that a roll's start is also tried, when the top reaches
+# there: pressed in a corner, the gripper's body (146 mm across the stroke) meets that wall.
+STIR_CORNER_ROOM = 0.09
+# A stir's target this close across (m) and in height (m) to one stirred since the last
+# cleared pick is the same top again: the strokes of other tops go first.
+STIR_REPEAT_RADIUS = 0.06
+STIR_REPEAT_HEIGHT = 0.02
+# m: a grasp centred this close across to where the arm was blocked on the way to one (since
+# the last cleared pick) is not tried: the next plan there meets the same thing.
+BLOCKED_RADIUS = 0.03
 STIR_PRESS = 0.005           # m into the top the fingertips press, rolling it
 STIR_TILTS_DEG = (0.0, 20.0, 40.0)   # the stroke's approach leaned away from the robot
 STIR_SPEED = 0.04            # m/s along the stroke (a slow push moves objects, not the arm)
@@ -131,8 +141,10 @@ CARRY_HEIGHT = 0.24          # m: the fingertips this far above the highest rim 
 
 class CloudLedger:
     """The attempts of one cloud run, shared by the tree and read by the runner: `attempts`
-    (clutter.Attempt; the runner fills in `object`), the failed grasps' points (`avoid`),
-    the cropped cloud of the last look (`bin1_points`, 3 x N) and when it was taken."""
+    (clutter.Attempt; the runner fills in `object`), the failed grasps' points (`avoid`), those
+    where the arm was blocked on the way (`blocked`), the tops stirred (`stirred`; these three
+    since the last cleared pick), the cropped cloud of the last look (`bin1_points`, 3 x N)
+    and when it was taken."""
 
     def __init__(self, robot_model: RobotModel):
         from manipulation.integration.clutter import SOURCE_BIN, bin_boxes, bin_volumes
@@ -148,6 +160,8 @@ class CloudLedger:
         self.attempts: list = []
         self.current = None
         self.avoid: list[np.ndarray] = []
+        self.blocked: list[np.ndarray] = []
+        self.stirred: list[np.ndarray] = []
         self.bin1_points: np.ndarray | None = None
         self.bin1_normals: np.ndarray | None = None
         self.bin1_walls: np.ndarray | None = None
@@ -223,6 +237,22 @@ class CloudLedger:
         # The walls only stop the gripper: coarser points do.
         return (thin(p[:, pile], VOXEL_SIZE),
                 thin(np.hstack([p[:, ~pile], outside]), 2 * VOXEL_SIZE))
+
+    def near_blocked(self, p_W) -> bool:
+        """Whether `p_W` is within BLOCKED_RADIUS across of where the arm was blocked."""
+        return any(np.linalg.norm(np.asarray(p_W)[:2] - b[:2]) < BLOCKED_RADIUS
+                   for b in self.blocked)
+
+    def stirred_before(self, target) -> bool:
+        """Whether `target` (a stir's top, in W) is one stirred since the last cleared pick."""
+        return any(np.linalg.norm(target[:2] - t[:2]) < STIR_REPEAT_RADIUS
+                   and abs(target[2] - t[2]) < STIR_REPEAT_HEIGHT for t in self.stirred)
+
+    def cleared(self):
+        """A pick succeeded: the pile has changed, every place is worth a try again."""
+        self.avoid.clear()
+        self.blocked.clear()
+        self.stirred.clear()
 
     def start(self, attempt):
         self.current = attempt
@@ -356,6 +386,9 @@ class CloudPick(_Action):
                                           obstacles_W=ledger.bin1_walls,
                                           base_xy=ledger.base_xy, seed=len(ledger.attempts),
                                           avoid=ledger.avoid, rules=rules)
+            # Centring may bring a grasp back to an avoided point (which a slipped grasp's
+            # neighbour may well hold), but not to where the arm was blocked.
+            grasps = [g for g in grasps if not ledger.near_blocked(g.center)]
             if grasps:
                 if rules is RELAXED:
                     for g in grasps:
@@ -435,6 +468,7 @@ class CloudPick(_Action):
             return self._slipped()
         if stage.name != "close" and _blocked(self, stage):
             self.ledger.avoid.append(self.chosen[2])
+            self.ledger.blocked.append(np.asarray(self.chosen[2], dtype=float))
             return self.fail(f"stage '{stage.name}' did not finish: the arm is blocked")
         return None
 
@@ -548,7 +582,8 @@ def stir_strokes(p_W: np.ndarray, source, max_targets: int = 4) -> list[StirStro
     A stroke is kept if both its ends keep STIR_WALL_MARGIN from the walls, and nothing the
     cloud shows stands where the fingers and the gripper's body come down at its start. A top
     within STIR_NEAR_WALL of a wall is first pressed on (STIR_PRESS) and rolled or dragged
-    straight away from that wall."""
+    straight away from that wall; in a corner, also where it reaches STIR_CORNER_ROOM from the
+    other wall."""
     p_W = np.asarray(p_W, dtype=float)
     if p_W.ndim != 2 or p_W.shape[0] != 3:
         raise ValueError(f"stir_strokes: p_W must be 3 x N points, got shape {p_W.shape}")
@@ -588,8 +623,22 @@ def stir_strokes(p_W: np.ndarray, source, max_targets: int = 4) -> list[StirStro
             u = np.zeros(2)
             u[wall] = -np.sign(t[wall])
             start = np.clip(t[:2], [-hx, -hy], [hx, hy])
-            end = np.clip(start + STIR_FOLLOW * u, [-hx, -hy], [hx, hy])
-            if np.linalg.norm(end - start) >= 0.03:
+            starts = [start]
+            other = 1 - wall
+            if room[other] < STIR_CORNER_ROOM:
+                # In a corner: also pressed farther from the other wall, where the top
+                # reaches (cloud points as high within 15 mm there).
+                moved = start.copy()
+                moved[other] = np.sign(t[other]) * ((hx, hy)[other] + STIR_WALL_MARGIN
+                                                    - STIR_CORNER_ROOM)
+                under = ((np.hypot(*(p_S[:2] - moved[:, None])) < 0.015)
+                         & (p_W[2] > p_W[2, k] - 0.015))
+                if np.any(under):
+                    starts.append(moved)
+            for start in starts:
+                end = np.clip(start + STIR_FOLLOW * u, [-hx, -hy], [hx, hy])
+                if np.linalg.norm(end - start) < 0.03:
+                    continue
                 ends = [source.X_WS.multiply(np.array([q[0], q[1], 0.0])) for q in (start, end)]
                 for e in ends:
                     e[2] = max(source.floor_z + STIR_FLOOR, p_W[2, k] - STIR_PRESS)
@@ -664,10 +713,15 @@ class StirBin1(_Action):
         strokes = stir_strokes(ledger.bin1_points, ledger.source)
         if not strokes:
             return self.fail("no stir stroke fits what the cloud shows in bin1")
+        # A top stirred since the last cleared pick and stirred again mostly stays put (a
+        # box too wide to grasp, a bottle the fingertips slide over): other tops first.
+        strokes = ([s for s in strokes if not ledger.stirred_before(s.target)]
+                   + [s for s in strokes if ledger.stirred_before(s.target)])
         found = self.plan_stroke(self.q(), strokes)
         if isinstance(found, str):
             return self.fail(found)
         self.chosen, self._plans = found
+        ledger.stirred.append(self.chosen.target.copy())
         self.feedback_message = (f"stir from {np.round(self.chosen.start, 3)} to "
                                  f"{np.round(self.chosen.end, 3)}")
         logger.info("%s: %s", self.name, self.feedback_message)
@@ -821,7 +875,7 @@ class RecordCloudAttempt(py_trees.decorators.Decorator):
             return Status.SUCCESS
         if status == Status.SUCCESS:
             self.ledger.finish("cleared", "", t)
-            self.ledger.avoid.clear()     # the pile has changed: every place is worth a try
+            self.ledger.cleared()
             return Status.SUCCESS
         reason = _failure_reason(self.decorated).removeprefix("(unchanged) ")
         self.ledger.finish(failure_cause(reason), reason, t)
