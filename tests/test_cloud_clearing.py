@@ -435,9 +435,9 @@ def test_a_grasp_whose_arm_is_blocked_on_the_way_is_avoided_next(robot, monkeypa
         assert pick.during(_Stage(name, plan, t_issued=0.0)) == Status.FAILURE
         assert "blocked" in pick.feedback_message
         assert len(ledger.avoid) == 1 and np.array_equal(ledger.avoid[0], center)
-        assert len(ledger.blocked) == 1 and np.array_equal(ledger.blocked[0], center)
-        assert ledger.near_blocked(center + [0.02, 0.0, 0.1])
-        assert not ledger.near_blocked(center + [0.04, 0.0, 0.0])
+        assert len(ledger.no_go) == 1 and np.array_equal(ledger.no_go[0], center)
+        assert ledger.near_no_go(center + [0.02, 0.0, 0.1])
+        assert not ledger.near_no_go(center + [0.04, 0.0, 0.0])
 
 
 def test_what_lies_over_bin1s_rim_stops_the_fingers_but_is_not_grasped(robot):
@@ -667,14 +667,15 @@ def test_a_top_stirred_since_the_last_cleared_pick_is_stirred_after_the_others(r
     assert stir.start() == Status.RUNNING
     assert [key(s) for s in tried[1]] == [key(s) for s in strokes if key(s) not in again] + again
     ledger.cleared()
-    assert ledger.stirred == [] and ledger.avoid == [] and ledger.blocked == []
+    assert ledger.stirred == [] and ledger.avoid == [] and ledger.no_go == []
 
 
 def test_no_grasp_is_tried_where_the_arm_was_blocked_until_a_pick_clears(robot, monkeypatch):
     """Centring may bring a grasp back to an avoided point (a slipped grasp's neighbour often
-    holds), but not within BLOCKED_RADIUS of where the arm was blocked on the way."""
+    holds), but not within NO_GO_RADIUS of where the arm was blocked on the way, or the
+    fingers closed on nothing."""
     import manipulation.integration.cloud_clearing as cloud_clearing
-    from manipulation.integration.cloud_clearing import BLOCKED_RADIUS
+    from manipulation.integration.cloud_clearing import NO_GO_RADIUS
 
     class Grasp:
         def __init__(self, center):
@@ -682,8 +683,8 @@ def test_no_grasp_is_tried_where_the_arm_was_blocked_until_a_pick_clears(robot, 
             self.X_WG = center
 
     blocked = np.array([0.0, -0.62, 0.14])
-    offered = [Grasp(blocked + [0.5 * BLOCKED_RADIUS, 0.0, 0.0]),
-               Grasp(blocked + [2.0 * BLOCKED_RADIUS, 0.0, 0.0])]
+    offered = [Grasp(blocked + [0.5 * NO_GO_RADIUS, 0.0, 0.0]),
+               Grasp(blocked + [2.0 * NO_GO_RADIUS, 0.0, 0.0])]
     monkeypatch.setattr(cloud_clearing, "bin_grasp_candidates", lambda *a, **k: list(offered))
     ledger = CloudLedger(robot)
     ledger.bin1_points = np.zeros((3, 100))
@@ -694,7 +695,7 @@ def test_no_grasp_is_tried_where_the_arm_was_blocked_until_a_pick_clears(robot, 
     pick._plan = lambda q, X_WG: planned.append(X_WG) or "screen: not here"
     pick.start()
     assert [tuple(p) for p in planned] == [tuple(g.center) for g in offered]
-    ledger.blocked.append(blocked)
+    ledger.no_go.append(blocked)
     planned.clear()
     pick.start()
     assert [tuple(p) for p in planned] == [tuple(offered[1].center)]
@@ -702,3 +703,47 @@ def test_no_grasp_is_tried_where_the_arm_was_blocked_until_a_pick_clears(robot, 
     planned.clear()
     pick.start()
     assert len(planned) == 2
+    # Closed on nothing: no grasp there either.
+    from manipulation.planning.behaviors import _Stage
+    from manipulation.planning.plan_data import MakeJointSpacePlan
+
+    pick.chosen = ("a grasp", None, blocked)
+    pick.read = lambda key: 0.0                         # the fingers closed all the way
+    plan = MakeJointSpacePlan([np.zeros(7), np.zeros(7)], [0.0, 1.0], "linear")
+    assert pick.next_stage(_Stage("close", plan, t_issued=0.0)) == Status.FAILURE
+    assert "nothing is held" in pick.feedback_message
+    assert len(ledger.no_go) == 1 and np.array_equal(ledger.no_go[0], blocked)
+
+
+def test_a_wide_flat_top_is_one_stir_target_and_what_lies_beside_it_is_the_next(robot):
+    """A box too wide to grasp lying flat (207 x 158 mm, 66 mm high) and a can beside it, its
+    top 16 mm lower: the box's top is one target, not four points of it; the can is
+    another."""
+    source = CloudLedger(robot).source
+    gx, gy = np.meshgrid(np.arange(-0.15, 0.055, 0.005), np.arange(-0.1, 0.06, 0.005),
+                         indexing="ij")
+    box = np.vstack([gx.ravel(), gy.ravel(), np.full(gx.size, 0.066)])
+    box[2] += 0.0005 * np.sin(40 * box[0]) * np.cos(30 * box[1])     # a little uneven
+    cx, cy = np.meshgrid(np.arange(0.09, 0.15, 0.005), np.arange(-0.05, 0.05, 0.005),
+                         indexing="ij")
+    can = np.vstack([cx.ravel(), cy.ravel(),
+                     0.017 + np.sqrt(np.clip(0.033 ** 2 - (cx.ravel() - 0.12) ** 2, 0, None))])
+    p_S = np.hstack([box, can])
+    p_S[2] += source.floor_z - source.X_WS.translation()[2]
+    p_W = source.X_WS.multiply(p_S)
+    strokes = stir_strokes(p_W, source)
+    X_SW = source.X_WS.inverse()
+    on_box = [s for s in strokes if X_SW.multiply(s.target)[0] < 0.06]
+    on_can = [s for s in strokes if X_SW.multiply(s.target)[0] > 0.085]
+    # The can is a target though four points of the box, 6 cm apart, are higher.
+    assert on_can and len(on_box) + len(on_can) == len(strokes)
+    assert len({tuple(s.target) for s in on_box}) <= 1
+    from manipulation.integration.cloud_clearing import _top_of
+
+    highest = int(np.argmax(p_W[2]))
+    top = _top_of(p_W, highest)
+    assert top[:box.shape[1]].all() and not top[box.shape[1]:].any()    # the box's whole top
+    ledger = CloudLedger(robot)
+    ledger.stirred.append(p_W[:, top])
+    assert ledger.stirred_before(p_W[:, 0])                          # another corner of it
+    assert not ledger.stirred_before(on_can[0].target)

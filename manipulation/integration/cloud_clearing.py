@@ -33,12 +33,14 @@ with the whole CLOUD_FORCE_LIMIT, the WSG 50's rated 80 N): they stop short of c
 lines in the pile), high enough for any YCB object to clear the rims, and opens.
 A failed grasp's point (missed, slipped, out of reach, or blocked on the way: the planning
 world does not hold what the arm ran into, and the next plan there meets it again) is avoided
-by the next choices, until an attempt succeeds. When no grasp fits (or none can be reached),
-or STIR_AFTER_FAILURES picks in a row failed, StirBin1 first pushes the closed fingertips
-through the top of the pile, towards the empty part of the bin, or rolls what lies against a
-wall away from it (stir_strokes; at most MAX_STIRS a run; the gripper upright or leaned away
-from the robot, which reaches the far side of bin1): a pile that offers no grasp offers
-another once it has moved. An action whose arm falls BLOCKED_ERROR behind its plan stops
+by the next choices, until an attempt succeeds; where the arm was blocked or the fingers
+closed on nothing, no grasp is tried at all (NO_GO_RADIUS). When no grasp fits (or none can be
+reached), or STIR_AFTER_FAILURES picks in a row failed, StirBin1 first pushes the closed
+fingertips through a top of the pile, towards the empty part of the bin, or rolls what lies
+against a wall away from it (stir_strokes; at most MAX_STIRS a run; the gripper upright or
+leaned away from the robot, which reaches the far side of bin1): a pile that offers no grasp
+offers another once it has moved. A top stirred since the last cleared pick is stirred after
+the others: stirred again, it mostly stays put. An action whose arm falls BLOCKED_ERROR behind its plan stops
 there (a stir rises from where it is): kept pushing, the arm's command would run ahead of it
 (the plan runner takes a plan that starts more than 0.1 rad from its command only where the
 arm stands still).
@@ -125,13 +127,19 @@ STIR_NEAR_WALL = 0.07        # m: a top this close to a wall is rolled away from
 # m from the wall along which it rolls that a roll's start is also tried, when the top reaches
 # there: pressed in a corner, the gripper's body (146 mm across the stroke) meets that wall.
 STIR_CORNER_ROOM = 0.09
-# A stir's target this close across (m) and in height (m) to one stirred since the last
-# cleared pick is the same top again: the strokes of other tops go first.
-STIR_REPEAT_RADIUS = 0.06
+# A stir's top: the points less than STIR_TOP_HEIGHT (m) below its highest one, joined to it
+# by steps of at most STIR_TOP_STEP (m) across. The targets are the highest points of
+# different tops (a box's flat top is one target, not four), and a target this close across
+# (m) and in height (m) to a top stirred since the last cleared pick is that top again: the
+# strokes of other tops go first.
+STIR_TOP_HEIGHT = 0.01
+STIR_TOP_STEP = 0.012
+STIR_REPEAT_RADIUS = 0.02
 STIR_REPEAT_HEIGHT = 0.02
-# m: a grasp centred this close across to where the arm was blocked on the way to one (since
-# the last cleared pick) is not tried: the next plan there meets the same thing.
-BLOCKED_RADIUS = 0.03
+# m: a grasp centred this close across to where the arm was blocked on the way to one, or
+# the fingers closed on nothing (since the last cleared pick), is not tried: the next plan
+# there meets the same thing, or the cloud there shows what the fingers cannot hold.
+NO_GO_RADIUS = 0.03
 STIR_PRESS = 0.005           # m into the top the fingertips press, rolling it
 STIR_TILTS_DEG = (0.0, 20.0, 40.0)   # the stroke's approach leaned away from the robot
 STIR_SPEED = 0.04            # m/s along the stroke (a slow push moves objects, not the arm)
@@ -142,8 +150,8 @@ CARRY_HEIGHT = 0.24          # m: the fingertips this far above the highest rim 
 class CloudLedger:
     """The attempts of one cloud run, shared by the tree and read by the runner: `attempts`
     (clutter.Attempt; the runner fills in `object`), the failed grasps' points (`avoid`), those
-    where the arm was blocked on the way (`blocked`), the tops stirred (`stirred`; these three
-    since the last cleared pick), the cropped cloud of the last look (`bin1_points`, 3 x N)
+    where the arm was blocked on the way or the fingers closed on nothing (`no_go`), the tops
+    stirred (`stirred`, 3 x M points each; these three since the last cleared pick), the cropped cloud of the last look (`bin1_points`, 3 x N)
     and when it was taken."""
 
     def __init__(self, robot_model: RobotModel):
@@ -160,7 +168,7 @@ class CloudLedger:
         self.attempts: list = []
         self.current = None
         self.avoid: list[np.ndarray] = []
-        self.blocked: list[np.ndarray] = []
+        self.no_go: list[np.ndarray] = []
         self.stirred: list[np.ndarray] = []
         self.bin1_points: np.ndarray | None = None
         self.bin1_normals: np.ndarray | None = None
@@ -238,20 +246,24 @@ class CloudLedger:
         return (thin(p[:, pile], VOXEL_SIZE),
                 thin(np.hstack([p[:, ~pile], outside]), 2 * VOXEL_SIZE))
 
-    def near_blocked(self, p_W) -> bool:
-        """Whether `p_W` is within BLOCKED_RADIUS across of where the arm was blocked."""
-        return any(np.linalg.norm(np.asarray(p_W)[:2] - b[:2]) < BLOCKED_RADIUS
-                   for b in self.blocked)
+    def near_no_go(self, p_W) -> bool:
+        """Whether `p_W` is within NO_GO_RADIUS across of a place in `no_go`."""
+        return any(np.linalg.norm(np.asarray(p_W)[:2] - b[:2]) < NO_GO_RADIUS
+                   for b in self.no_go)
 
     def stirred_before(self, target) -> bool:
-        """Whether `target` (a stir's top, in W) is one stirred since the last cleared pick."""
-        return any(np.linalg.norm(target[:2] - t[:2]) < STIR_REPEAT_RADIUS
-                   and abs(target[2] - t[2]) < STIR_REPEAT_HEIGHT for t in self.stirred)
+        """Whether `target` (a stir's target, in W) lies on a top stirred since the last
+        cleared pick (within STIR_REPEAT_RADIUS across and STIR_REPEAT_HEIGHT in height of
+        one of its points)."""
+        target = np.asarray(target, dtype=float)
+        return any(np.any((np.hypot(*(top[:2] - target[:2, None])) < STIR_REPEAT_RADIUS)
+                          & (np.abs(top[2] - target[2]) < STIR_REPEAT_HEIGHT))
+                   for top in self.stirred)
 
     def cleared(self):
         """A pick succeeded: the pile has changed, every place is worth a try again."""
         self.avoid.clear()
-        self.blocked.clear()
+        self.no_go.clear()
         self.stirred.clear()
 
     def start(self, attempt):
@@ -387,8 +399,8 @@ class CloudPick(_Action):
                                           base_xy=ledger.base_xy, seed=len(ledger.attempts),
                                           avoid=ledger.avoid, rules=rules)
             # Centring may bring a grasp back to an avoided point (which a slipped grasp's
-            # neighbour may well hold), but not to where the arm was blocked.
-            grasps = [g for g in grasps if not ledger.near_blocked(g.center)]
+            # neighbour may well hold), but not to a no-go place.
+            grasps = [g for g in grasps if not ledger.near_no_go(g.center)]
             if grasps:
                 if rules is RELAXED:
                     for g in grasps:
@@ -468,7 +480,7 @@ class CloudPick(_Action):
             return self._slipped()
         if stage.name != "close" and _blocked(self, stage):
             self.ledger.avoid.append(self.chosen[2])
-            self.ledger.blocked.append(np.asarray(self.chosen[2], dtype=float))
+            self.ledger.no_go.append(np.asarray(self.chosen[2], dtype=float))
             return self.fail(f"stage '{stage.name}' did not finish: the arm is blocked")
         return None
 
@@ -486,6 +498,7 @@ class CloudPick(_Action):
         if stage.name == "close":
             if not _held(width):
                 self.ledger.avoid.append(self.chosen[2])
+                self.ledger.no_go.append(np.asarray(self.chosen[2], dtype=float))
                 return self.fail(f"nothing is held: not held after closing (the fingers are "
                                  f"{1000 * width:.1f} mm apart)")
             return self.issue("lift", self.from_here(self._plans["lift"]))
@@ -562,11 +575,17 @@ class DropInBin2(_Action):
 @dataclasses.dataclass(frozen=True)
 class StirStroke:
     """A straight push of the closed fingertips (points in W) from `start` to `end`, at one
-    height, through `target`, the top of the pile."""
+    height, through `target`, the highest point of a top of the pile; `top` (3 x M): the
+    points of that top (STIR_TOP_HEIGHT), the target alone if not given."""
 
     start: np.ndarray
     end: np.ndarray
     target: np.ndarray
+    top: np.ndarray | None = dataclasses.field(default=None, compare=False, repr=False)
+
+    def __post_init__(self):
+        if self.top is None:
+            object.__setattr__(self, "top", np.asarray(self.target, dtype=float)[:, None])
 
     @property
     def direction(self) -> np.ndarray:
@@ -576,9 +595,10 @@ class StirStroke:
 
 def stir_strokes(p_W: np.ndarray, source, max_targets: int = 4) -> list[StirStroke]:
     """Pushes that topple or spread the pile in `source` (a clutter.BinVolume) that the cloud
-    `p_W` (3 x N, in W, cropped to its inside) shows, best first: through its highest points
-    (at least 6 cm apart), STIR_DEPTH below them, towards the emptiest part of the bin (the
-    middle of the STIR_CELL cells with no points), or turned 45 or 90 degrees from there.
+    `p_W` (3 x N, in W, cropped to its inside) shows, best first: through the highest points
+    of its tops (STIR_TOP_HEIGHT; at least 6 cm apart), STIR_DEPTH below them, towards the
+    emptiest part of the bin (the middle of the STIR_CELL cells with no points), or turned 45
+    or 90 degrees from there.
     A stroke is kept if both its ends keep STIR_WALL_MARGIN from the walls, and nothing the
     cloud shows stands where the fingers and the gripper's body come down at its start. A top
     within STIR_NEAR_WALL of a wall is first pressed on (STIR_PRESS) and rolled or dragged
@@ -604,16 +624,22 @@ def stir_strokes(p_W: np.ndarray, source, max_targets: int = 4) -> list[StirStro
     occupied[ix[ok], iy[ok]] = True
     empty = cells[~occupied.ravel()]
     empty_middle = empty.mean(axis=0) if len(empty) else np.zeros(2)
-    # The targets: the highest points, each at least 6 cm from the ones before.
-    targets = []
+    # The targets: the highest points, each at least 6 cm from the ones before and not on
+    # their tops.
+    targets, tops = [], []
+    on_a_top = np.zeros(p_W.shape[1], dtype=bool)
     # (Heights are world heights, p_W[2]: the bin is level.)
     for k in np.argsort(-p_W[2]):
-        if all(np.linalg.norm(p_S[:2, k] - p_S[:2, j]) > 0.06 for j in targets):
+        if not on_a_top[k] and all(np.linalg.norm(p_S[:2, k] - p_S[:2, j]) > 0.06
+                                   for j in targets):
             targets.append(k)
+            top = _top_of(p_W, k)
+            on_a_top |= top
+            tops.append(p_W[:, top].copy())
             if len(targets) == max_targets:
                 break
     strokes = []
-    for k in targets:
+    for k, top in zip(targets, tops):
         t = p_S[:, k]
         # Against a wall, nothing fits between: the fingertips press on its top and roll or
         # drag it away from the wall.
@@ -642,7 +668,7 @@ def stir_strokes(p_W: np.ndarray, source, max_targets: int = 4) -> list[StirStro
                 ends = [source.X_WS.multiply(np.array([q[0], q[1], 0.0])) for q in (start, end)]
                 for e in ends:
                     e[2] = max(source.floor_z + STIR_FLOOR, p_W[2, k] - STIR_PRESS)
-                strokes.append(StirStroke(ends[0], ends[1], p_W[:, k].copy()))
+                strokes.append(StirStroke(ends[0], ends[1], p_W[:, k].copy(), top))
         z_tip = max(source.floor_z + STIR_FLOOR, p_W[2, k] - STIR_DEPTH)
         toward = empty_middle - t[:2]
         if np.linalg.norm(toward) < 0.02:
@@ -676,8 +702,30 @@ def stir_strokes(p_W: np.ndarray, source, max_targets: int = 4) -> list[StirStro
             ends = [source.X_WS.multiply(np.array([q[0], q[1], 0.0])) for q in (start, end)]
             for e in ends:
                 e[2] = z_tip
-            strokes.append(StirStroke(ends[0], ends[1], p_W[:, k].copy()))
+            strokes.append(StirStroke(ends[0], ends[1], p_W[:, k].copy(), top))
     return strokes
+
+
+def _top_of(p_W: np.ndarray, k: int) -> np.ndarray:
+    """The mask of the points of the top whose highest point is p_W[:, k]: those less than
+    STIR_TOP_HEIGHT below it, joined to it by steps of at most STIR_TOP_STEP across."""
+    from scipy.spatial import cKDTree
+
+    band = np.flatnonzero(p_W[2] > p_W[2, k] - STIR_TOP_HEIGHT)
+    tree = cKDTree(p_W[:2, band].T)
+    start = int(np.flatnonzero(band == k)[0])
+    seen = np.zeros(band.size, dtype=bool)
+    seen[start], frontier = True, [start]
+    while frontier:
+        nxt = []
+        for near in tree.query_ball_point(p_W[:2, band[frontier]].T, STIR_TOP_STEP):
+            fresh = [j for j in near if not seen[j]]
+            seen[fresh] = True
+            nxt.extend(fresh)
+        frontier = nxt
+    mask = np.zeros(p_W.shape[1], dtype=bool)
+    mask[band[seen]] = True
+    return mask
 
 
 class StirBin1(_Action):
@@ -721,7 +769,7 @@ class StirBin1(_Action):
         if isinstance(found, str):
             return self.fail(found)
         self.chosen, self._plans = found
-        ledger.stirred.append(self.chosen.target.copy())
+        ledger.stirred.append(self.chosen.top)
         self.feedback_message = (f"stir from {np.round(self.chosen.start, 3)} to "
                                  f"{np.round(self.chosen.end, 3)}")
         logger.info("%s: %s", self.name, self.feedback_message)
