@@ -40,10 +40,10 @@ fingertips through a top of the pile, towards the empty part of the bin, or roll
 against a wall away from it (stir_strokes; at most MAX_STIRS a run; the gripper upright or
 leaned away from the robot, which reaches the far side of bin1): a pile that offers no grasp
 offers another once it has moved. A top stirred since the last cleared pick is stirred after
-the others: stirred again, it mostly stays put. An action whose arm falls BLOCKED_ERROR behind its plan stops
-there (a stir rises from where it is): kept pushing, the arm's command would run ahead of it
-(the plan runner takes a plan that starts more than 0.1 rad from its command only where the
-arm stands still).
+the others: stirred again, it mostly stays put. An action whose arm falls BLOCKED_ERROR behind
+its plan stops there (a stir rises from where it is): kept pushing, the arm's command would
+run ahead of it (the plan runner takes a plan that starts more than 0.1 rad from its command
+only where the arm stands still).
 
 The runner (clutter.run_clutter_clearing(perception="cloud")) counts what ends in bin2 from
 the simulator, as for the other variants, and names the objects each attempt moved.
@@ -151,8 +151,8 @@ class CloudLedger:
     """The attempts of one cloud run, shared by the tree and read by the runner: `attempts`
     (clutter.Attempt; the runner fills in `object`), the failed grasps' points (`avoid`), those
     where the arm was blocked on the way or the fingers closed on nothing (`no_go`), the tops
-    stirred (`stirred`, 3 x M points each; these three since the last cleared pick), the cropped cloud of the last look (`bin1_points`, 3 x N)
-    and when it was taken."""
+    stirred (`stirred`, 3 x M points each; these three since the last cleared pick), the
+    cropped cloud of the last look (`bin1_points`, 3 x N) and when it was taken."""
 
     def __init__(self, robot_model: RobotModel):
         from manipulation.integration.clutter import SOURCE_BIN, bin_boxes, bin_volumes
