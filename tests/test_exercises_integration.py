@@ -135,7 +135,7 @@ def batch(tmp_path_factory):
     for label, seed in CHEATS.items():
         notebook(subs / label / FILE, imports, seed + "\n" + CHEAT, exercise=SWAP)
     out = root / "grades.csv"
-    rows = run_batch(subs, out, workers=1, progress=False)
+    rows = run_batch(subs, out, workers=2, progress=False)
     return {r["submission"]: load_json(out.parent / r["feedback"]) for r in rows}
 
 

@@ -183,7 +183,7 @@ def batch(tmp_path_factory):
         notebook(subs / label / f"{short(name)}.ipynb", imports_cell(name), student_cell(name),
                  cell, exercise=name)
     out = root / "grades.csv"
-    rows = run_batch(subs, out, workers=1, progress=False)
+    rows = run_batch(subs, out, workers=2, progress=False)
     return {r["submission"]: load_json(out.parent / r["feedback"]) for r in rows}
 
 

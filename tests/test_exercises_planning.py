@@ -95,7 +95,7 @@ def batch(tmp_path_factory):
         notebook(subs / label / f"{short(name)}.ipynb", imports_cell(name), cell, exercise=name)
     out = root / "grades.csv"
     start = time.monotonic()
-    rows = run_batch(subs, out, workers=1, progress=False)
+    rows = run_batch(subs, out, workers=2, progress=False)
     seconds = time.monotonic() - start
     results = {r["submission"]: load_json(out.parent / r["feedback"]) for r in rows}
     print(f"\nplanning exercises: {len(rows)} notebooks in {seconds:.0f} s: "
