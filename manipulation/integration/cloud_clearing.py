@@ -479,10 +479,14 @@ class CloudPick(_Action):
         if stage.name == "lift" and not _held(float(self.read("wsg_width"))):
             return self._slipped()
         if stage.name != "close" and _blocked(self, stage):
-            self.ledger.avoid.append(self.chosen[2])
-            self.ledger.no_go.append(np.asarray(self.chosen[2], dtype=float))
+            self._rule_out_here()
             return self.fail(f"stage '{stage.name}' did not finish: the arm is blocked")
         return None
+
+    def _rule_out_here(self):
+        # Blocked on the way, or closed on nothing: no grasp here again (until one succeeds).
+        self.ledger.avoid.append(self.chosen[2])
+        self.ledger.no_go.append(np.asarray(self.chosen[2], dtype=float))
 
     def _slipped(self) -> Status:
         # Not the same grasp again: the next ones are centred elsewhere (until one succeeds).
@@ -497,8 +501,7 @@ class CloudPick(_Action):
         width = float(self.read("wsg_width"))
         if stage.name == "close":
             if not _held(width):
-                self.ledger.avoid.append(self.chosen[2])
-                self.ledger.no_go.append(np.asarray(self.chosen[2], dtype=float))
+                self._rule_out_here()
                 return self.fail(f"nothing is held: not held after closing (the fingers are "
                                  f"{1000 * width:.1f} mm apart)")
             return self.issue("lift", self.from_here(self._plans["lift"]))
@@ -763,8 +766,9 @@ class StirBin1(_Action):
             return self.fail("no stir stroke fits what the cloud shows in bin1")
         # A top stirred since the last cleared pick and stirred again mostly stays put (a
         # box too wide to grasp, a bottle the fingertips slide over): other tops first.
-        strokes = ([s for s in strokes if not ledger.stirred_before(s.target)]
-                   + [s for s in strokes if ledger.stirred_before(s.target)])
+        again = [ledger.stirred_before(s.target) for s in strokes]
+        strokes = ([s for s, a in zip(strokes, again) if not a]
+                   + [s for s, a in zip(strokes, again) if a])
         found = self.plan_stroke(self.q(), strokes)
         if isinstance(found, str):
             return self.fail(found)
