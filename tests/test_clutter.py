@@ -345,3 +345,51 @@ def test_objects_without_a_pose_are_parked_out_of_the_planning_world():
     assert plant.EvalBodyPoseInWorld(robot.context, robot._bodies[soup]).IsNearlyEqualTo(X, 1e-12)
     assert plant.EvalBodyPoseInWorld(robot.context, robot._bodies["004_sugar_box"]
                                      ).translation()[2] < -10
+
+
+def test_what_still_reads_as_held_once_the_fingers_open_gets_the_full_stroke(robot):
+    """A box gripped skew, across its corners, can span more than the fingers open to let go
+    (WSG_OPEN) and so still read as held: on the full stack the tracker then carried the sugar
+    box's pose away in the hand, and every pick after failed ("the gripper already holds"; seed
+    14, for 240 s). BinPlace's release and Recover then open the fingers to the full stroke;
+    what no longer reads as held goes on as before."""
+    from manipulation.integration.clutter import ClutterLedger, Recover
+    from manipulation.planning import MakeJointSpacePlan, ik
+    from manipulation.planning.behaviors import READ_KEYS, WSG_OPEN, _Stage
+
+    py_trees.blackboard.Blackboard.clear()
+    board = py_trees.blackboard.Client(name="test_release")
+    for key in READ_KEYS + ("plan", "wsg_command"):
+        board.register_key(key, access=py_trees.common.Access.WRITE)
+    q = robot.q_home.copy()
+    board.q, board.v, board.tau_external = q, np.zeros(7), np.zeros(7)
+    board.wsg_width, board.wsg_force, board.time = WSG_OPEN, 0.0, 10.0
+    board.poses, board.robot_moving, board.on, board.door_open = {}, False, {}, {}
+    board.plan_finished, board.plan, board.wsg_command = True, None, WSG_OPEN
+    sugar = "004_sugar_box"
+
+    place = BinPlace(robot, sugar, "bin2")
+    place._plans = {"retreat": MakeJointSpacePlan([q, q + 0.1], [0.0, 2.0])}
+    released = _Stage("release", MakeJointSpacePlan([q, q], [0.0, 1.0]), 9.0)
+    board.holding = sugar
+    assert place.next_stage(released) == py_trees.common.Status.RUNNING
+    assert place.stage.name == "release wide" and board.wsg_command == ik.WSG_OPENING
+    assert place.next_stage(place.stage) == py_trees.common.Status.RUNNING
+    assert place.stage.name == "retreat"
+    board.holding = None
+    place.next_stage(released)
+    assert place.stage.name == "retreat"
+
+    recover = Recover(robot, ClutterLedger(robot, robot.objects))
+    robot.set_world(q, WSG_OPEN, {})
+    assert robot.X_WG(q).translation()[2] > recover.rim_z + 0.25   # home: no lift first
+    board.wsg_command = WSG_OPEN
+    board.holding = sugar
+    assert recover.start() == py_trees.common.Status.RUNNING
+    assert recover.stage.name == "open" and board.wsg_command == ik.WSG_OPENING
+    board.wsg_width = ik.WSG_OPENING
+    assert recover.start() == py_trees.common.Status.SUCCESS   # nothing wider to open to
+    board.holding, board.wsg_width = None, WSG_OPEN
+    assert recover.start() == py_trees.common.Status.SUCCESS
+    board.wsg_width = 0.05
+    assert recover.start() == py_trees.common.Status.RUNNING and board.wsg_command == WSG_OPEN

@@ -413,7 +413,8 @@ class Recover(_Action):
     """Leaves the gripper open, empty and clear for the next pick: if it is nearer than
     RECOVER_CLEARANCE to anything or holds something, straight up until G is RECOVER_HEIGHT
     above the highest bin rim (IK without clearance: it starts in contact); then, if the
-    fingers are not open, opens them (a held object drops). SUCCESS at once when all is well;
+    fingers are not open, opens them (a held object drops), and to the full stroke if what they
+    hold is still between them. SUCCESS at once when all is well;
     a lift that IK cannot do is skipped (logged), so that the task goes on."""
 
     def __init__(self, robot_model: RobotModel, ledger: ClutterLedger, name: str = "Recover"):
@@ -436,8 +437,13 @@ class Recover(_Action):
         return self._open_or_done()
 
     def _open_or_done(self) -> Status:
-        if float(self.read("wsg_width")) < WSG_OPEN - 0.01 or self.read("holding") is not None:
+        width, held = float(self.read("wsg_width")), self.read("holding")
+        if width < WSG_OPEN - 0.01:
             return self.hold("open", WSG_OPEN)
+        if held is not None and width < ik.WSG_OPENING - 0.005:
+            # Open and still holding: a box gripped skew, across its corners, spans more than
+            # WSG_OPEN. The full stroke lets it go.
+            return self.hold("open", ik.WSG_OPENING)
         self.feedback_message = "clear"
         return Status.SUCCESS
 
@@ -661,7 +667,8 @@ class BinPlace(Place):
     vertical (PLACE_TURNS_DEG, in order) with the object in it (a grasp from above leans away
     from the robot at bin1, which is the wrong way at bin2; in a bin the object's yaw does not
     matter); and when the bin's floor has no free spot left, onto the pile, where it is lowest
-    (its top under the object's footprint, PILE_CLEARANCE above it)."""
+    (its top under the object's footprint, PILE_CLEARANCE above it). If the object still reads
+    as held once the fingers have opened, they open to the full stroke before the retreat."""
 
     def spots(self, X_WO: RigidTransform) -> list[np.ndarray]:
         spots = super().spots(X_WO)
@@ -714,6 +721,16 @@ class BinPlace(Place):
         finally:
             self.surface = surface
         return f"{first} (and {len(PLACE_TURNS_DEG) - 1} turns of the gripper)"
+
+    def next_stage(self, stage) -> Status:
+        # A box gripped skew, across its corners, can span more than the fingers open to let
+        # go (WSG_OPEN) and still read as held after the release; the full stack's tracker
+        # would then carry it away with the hand. The fingers open to the full stroke first.
+        if stage.name == "release" and self.read("holding") == self.object:
+            return self.hold("release wide", ik.WSG_OPENING)
+        if stage.name == "release wide":
+            return self.issue("retreat", self.from_here(self._plans["retreat"]))
+        return super().next_stage(stage)
 
 
 def _failure_reason(behaviour: py_trees.behaviour.Behaviour) -> str:
