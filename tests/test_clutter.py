@@ -393,3 +393,85 @@ def test_what_still_reads_as_held_once_the_fingers_open_gets_the_full_stroke(rob
     assert recover.start() == py_trees.common.Status.SUCCESS
     board.wsg_width = 0.05
     assert recover.start() == py_trees.common.Status.RUNNING and board.wsg_command == WSG_OPEN
+
+
+def _box_cloud(robot, size=(0.05, 0.08, 0.06), spacing=0.005):
+    """The visible faces (top and sides) of a box standing in bin1's middle, as the merged
+    cloud would show it (in W)."""
+    from manipulation.perception import make_point_cloud
+
+    b = bin_volumes(robot)["bin1"]
+    hx, hy, hz = np.asarray(size) / 2
+    xs, ys, zs = (np.arange(-h, h + 1e-9, spacing) for h in (hx, hy, hz))
+    faces = [[(x, y, hz) for x in xs for y in ys]]
+    faces += [[(s * hx, y, z) for y in ys for z in zs] for s in (-1, 1)]
+    faces += [[(x, s * hy, z) for x in xs for z in zs] for s in (-1, 1)]
+    p_S = np.array([p for f in faces for p in f]).T
+    p_W = b.X_WS.multiply(p_S)
+    p_W[2] = b.floor_z + hz + p_S[2]
+    return make_point_cloud(p_W)
+
+
+def _run_tree(robot, root, cloud, seconds):
+    from pydrake.common.value import Value
+    from pydrake.systems.analysis import Simulator
+    from pydrake.systems.framework import DiagramBuilder
+    from pydrake.systems.primitives import ConstantValueSource, ConstantVectorSource
+
+    from manipulation.planning.behavior_tree import BehaviorTree
+    from manipulation.planning.behaviors import WSG_OPEN
+
+    tree = BehaviorTree(root, list(robot.objects), tick_period=0.1, robot_model=robot,
+                        point_cloud=True)
+    builder = DiagramBuilder()
+    builder.AddSystem(tree)
+    # The arm stands at home, the fingers open; nothing is perceived.
+    for name, value in (("iiwa_position", robot.q_home), ("iiwa_velocity", np.zeros(7)),
+                        ("iiwa_torque_external", np.zeros(7)), ("wsg_state", [WSG_OPEN, 0.0]),
+                        ("wsg_force", [0.0])):
+        source = builder.AddSystem(ConstantVectorSource(np.asarray(value, dtype=float)))
+        builder.Connect(source.get_output_port(), tree.GetInputPort(name))
+    for name, value in (("pose_bundle", {}), ("point_cloud", cloud)):
+        source = builder.AddSystem(ConstantValueSource(Value(value)))
+        builder.Connect(source.get_output_port(), tree.GetInputPort(name))
+    simulator = Simulator(builder.Build())
+    simulator.AdvanceTo(seconds)
+    return tree, simulator
+
+
+def test_on_the_full_stack_what_has_no_pose_is_grasped_from_the_cloud(robot):
+    """Full perception: when no object with a pose is worth a try (here none has a pose), the
+    tree grasps what bin1's cloud shows (cloud_clearing's pick), and it is done only when that
+    cloud looks empty too. Before, it ended as soon as it had no pose worth a try."""
+    from manipulation.integration.cloud_clearing import CloudLedger, CloudPick
+    from manipulation.integration.clutter import LOOK_TIME, MakeClutterTree
+    from manipulation.planning.behavior_tree import SUCCESS
+
+    text = py_trees.display.unicode_tree(MakeClutterTree(robot, look_time=LOOK_TIME,
+                                                         cloud=CloudLedger(robot)))
+    assert text.index("LookAtBin1") < text.index("ReadBin1Cloud") < text.index("ChooseNext") \
+        < text.index("What the cloud shows") < text.index("CloudPick")
+    assert "Bin1LooksEmpty?" in text
+    with pytest.raises(ValueError, match="look_time"):
+        MakeClutterTree(robot, cloud=CloudLedger(robot))
+
+    # A box in bin1 that perception does not recognise: a cloud pick is planned and started.
+    cloud = CloudLedger(robot)
+    root = MakeClutterTree(robot, look_time=LOOK_TIME, cloud=cloud)
+    tree, simulator = _run_tree(robot, root, _box_cloud(robot), 12.0)
+    assert root.ledger.attempts == [] and cloud.attempts, "no attempt from the cloud"
+    pick = next(b for b in root.iterate() if isinstance(b, CloudPick))
+    assert pick.chosen is not None and pick.chosen[0].startswith("cloud grasp at")
+    assert cloud.bin1_points.shape[1] > 100
+    context = tree.GetMyContextFromRoot(simulator.get_context())
+    assert int(tree.GetOutputPort("status").Eval(context)[0]) != SUCCESS
+
+    # Nothing with a pose and an empty cloud: the tree ends after one look, with no attempt.
+    from manipulation.perception import make_point_cloud
+
+    cloud = CloudLedger(robot)
+    root = MakeClutterTree(robot, look_time=LOOK_TIME, cloud=cloud)
+    tree, simulator = _run_tree(robot, root, make_point_cloud(np.zeros((3, 0))), 12.0)
+    context = tree.GetMyContextFromRoot(simulator.get_context())
+    assert int(tree.GetOutputPort("status").Eval(context)[0]) == SUCCESS
+    assert cloud.attempts == [] and root.ledger.attempts == [] and cloud.last_look is not None

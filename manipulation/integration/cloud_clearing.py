@@ -47,6 +47,10 @@ only where the arm stands still).
 
 The runner (clutter.run_clutter_clearing(perception="cloud")) counts what ends in bin2 from
 the simulator, as for the other variants, and names the objects each attempt moved.
+
+The full stack's clutter tree (clutter.MakeClutterTree with a CloudLedger) uses the same "Stir
+or pick" (MakeStirOrPick) for what it has no pose worth a try for. Its planning world holds the
+perceived objects; the actions here take them out of it (they are what is grasped or pushed).
 """
 
 from __future__ import annotations
@@ -370,7 +374,17 @@ def _held(width: float) -> bool:
     return width > HELD_WIDTH
 
 
-class CloudPick(_Action):
+class _CloudAction(_Action):
+    """An action on what the cloud shows: no object is in its planning world. On the full stack
+    (clutter.MakeClutterTree with a cloud ledger) the perceived objects would be, and the
+    grasp or the push is on them."""
+
+    def sync_world(self):
+        super().sync_world()
+        self.robot.park_objects()
+
+
+class CloudPick(_CloudAction):
     """Grasps what the cloud offers (module docstring): stages approach (fingers opening to
     the WSG's stroke), insert, close, lift (straight up until the fingertips are CARRY_HEIGHT
     above the highest rim, or as far as the arm reaches). SUCCESS when the fingers hold
@@ -512,7 +526,7 @@ class CloudPick(_Action):
         return self._slipped()
 
 
-class DropInBin2(_Action):
+class DropInBin2(_CloudAction):
     """Carries what the gripper holds over bin2's middle, the fingertips CARRY_HEIGHT above the
     highest rim and pointing down, along a straight line (or any clear path there), and opens
     the fingers: SUCCESS. FAILURE if it leaves the gripper on the way."""
@@ -731,7 +745,7 @@ def _top_of(p_W: np.ndarray, k: int) -> np.ndarray:
     return mask
 
 
-class StirBin1(_Action):
+class StirBin1(_CloudAction):
     """Pushes the closed fingertips through the top of the pile (stir_strokes, the first that
     can be planned): stages approach (above the stroke's start), descend, push (at
     STIR_SPEED), rise. SUCCESS when the gripper is back up; FAILURE if no stroke can be
@@ -934,6 +948,19 @@ class RecordCloudAttempt(py_trees.decorators.Decorator):
         return Status.SUCCESS
 
 
+def MakeStirOrPick(robot_model: RobotModel, ledger: CloudLedger) -> py_trees.behaviour.Behaviour:
+    """The tree's "Stir or pick" (module docstring) on `ledger`'s last look: a stir if one is
+    called for, else a pick and drop, each recorded in the ledger."""
+    attempt = py_trees.composites.Sequence("Pick and drop", memory=True, children=[
+        CloudPick(robot_model, ledger), DropInBin2(robot_model, ledger)])
+    stir = py_trees.composites.Sequence("Stir if called for", memory=True, children=[
+        StirCalledFor(ledger), RecordCloudAttempt(StirBin1(robot_model, ledger), ledger,
+                                                  name="RecordStir", kind="stir")])
+    # memory: a running stir is not cut short when its condition no longer holds.
+    return py_trees.composites.Selector("Stir or pick", memory=True, children=[
+        stir, RecordCloudAttempt(attempt, ledger)])
+
+
 def MakeCloudClearingTree(robot_model: RobotModel,
                           ledger: CloudLedger | None = None) -> py_trees.behaviour.Behaviour:
     """The cloud clearing tree (module docstring), run once (a OneShot root); its ledger is
@@ -942,17 +969,9 @@ def MakeCloudClearingTree(robot_model: RobotModel,
 
     if ledger is None:
         ledger = CloudLedger(robot_model)
-    attempt = py_trees.composites.Sequence("Pick and drop", memory=True, children=[
-        CloudPick(robot_model, ledger), DropInBin2(robot_model, ledger)])
-    stir = py_trees.composites.Sequence("Stir if called for", memory=True, children=[
-        StirCalledFor(ledger), RecordCloudAttempt(StirBin1(robot_model, ledger), ledger,
-                                                  name="RecordStir", kind="stir")])
     move_one = py_trees.composites.Sequence("Move what is on top", memory=True, children=[
         Recover(robot_model, ledger), LookAtBin1(robot_model, ledger, CLOUD_LOOK_WAIT),
-        ReadBin1Cloud(ledger), Bin1HasPoints(ledger),
-        # memory: a running stir is not cut short when its condition no longer holds.
-        py_trees.composites.Selector("Stir or pick", memory=True, children=[
-            stir, RecordCloudAttempt(attempt, ledger)])])
+        ReadBin1Cloud(ledger), Bin1HasPoints(ledger), MakeStirOrPick(robot_model, ledger)])
     keep_going = py_trees.decorators.FailureIsRunning(
         name="Keep going", child=py_trees.decorators.SuccessIsRunning(
             name="Next", child=move_one))
@@ -1007,6 +1026,6 @@ def BuildCloudClearingDiagram(scenario, make_root, meshcat=None, tick_period: fl
 
 
 __all__ = ["BuildCloudClearingDiagram", "Bin1LooksEmpty", "CloudClearingDiagram", "CloudLedger",
-           "CloudPick", "DropInBin2", "MakeCloudClearingTree", "ReadBin1Cloud",
+           "CloudPick", "DropInBin2", "MakeCloudClearingTree", "MakeStirOrPick", "ReadBin1Cloud",
            "RecordCloudAttempt", "StirBin1", "StirCalledFor", "StirStroke", "WaitUntil",
            "stir_strokes"]

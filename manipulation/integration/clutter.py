@@ -19,6 +19,15 @@ others were not.
     │               └── ... one branch per object
     └── MoveHome
 
+With full perception the tree also reads bin1's merged cloud at each look (ReadBin1Cloud),
+and ChooseNext and the chosen one become the first branch of a Selector "A known object, else
+the cloud": when no object with a pose is worth a try, the cloud clearing tree's "Stir or
+pick" (cloud_clearing.py) grasps what the cloud shows there (objects perception misses, or
+whose pose-based picks failed) and lets go of it over bin2. Bin1 is done only when, besides,
+the cloud looks empty (Bin1LooksEmpty?). Over 20 seeds the estimator finds 81 of the 120
+objects in bin1 at some look, with errors of about 50 mm and 28 degrees: on poses alone the
+tree was done after 35 s on average, with 7 of 120 cleared.
+
 The order (ChooseNext): the objects that a grasp from above fits first (Pick's grasp="down":
 down onto the object, across a side narrow enough for the WSG's 110 mm stroke), then the
 topmost first (its top highest: nothing lies on it). ClutterPick is Pick for clutter (grasps
@@ -32,7 +41,7 @@ instead of stopping. An attempt that takes longer than ATTEMPT_TIMEOUT is cut of
 lifts the gripper out of the bin and opens it before the next choice.
 
 `run_clutter_clearing` runs the task on ground-truth poses (thesis fig. 6-3), on the full
-perception stack (fig. 6-1), or from the point cloud alone (perception "cloud": the tree of
+perception stack (fig. 6-1, with the cloud for what has no pose), or from the point cloud alone (perception "cloud": the tree of
 cloud_clearing.py, which grasps what the cloud shows without telling the objects apart) and
 returns a ClutterResult. Everything is seeded and the tree runs
 on simulated time, so the same seed gives the same numbers.
@@ -267,6 +276,8 @@ class ClutterLedger:
         self.seen_in_bin1: set[str] = set()
         # When LookAtBin1 last finished (s): the poses read after it are a fresh look.
         self.last_look: float | None = None
+        # The cloud ledger of a tree that also grasps from the cloud (MakeClutterTree).
+        self.cloud = None
 
     def looked_since_last_attempt(self) -> bool:
         """Whether the tree has looked at the bins (LookAtBin1) since the last attempt ended."""
@@ -313,6 +324,8 @@ class ClutterLedger:
         a.outcome, a.reason, a.t_end = outcome, reason, t
         self.poses_after[-1] = dict(poses)
         self.current = None
+        if outcome == "cleared" and self.cloud is not None:
+            self.cloud.cleared()   # the pile has changed: every place is worth a try again
         logger.info("attempt on %s at t = %.1f-%.1f s: %s%s", a.object, a.t_start, t, outcome,
                     f" ({reason})" if reason else "")
 
@@ -789,17 +802,28 @@ class RecordAttempt(py_trees.decorators.Decorator):
 
 
 def MakeClutterTree(robot_model: RobotModel, ledger: ClutterLedger | None = None,
-                    objects=None, look_time: float | None = None) -> py_trees.behaviour.Behaviour:
+                    objects=None, look_time: float | None = None,
+                    cloud=None) -> py_trees.behaviour.Behaviour:
     """The clutter-clearing tree (module docstring; run once: a OneShot decorator at the root)
     for `objects` (default: every manipuland), sharing `ledger` (default: a new one, reachable
     as `root.ledger`). With `look_time` (s; with perception, longer than its period), before
     each choice the arm goes home and stands still that long (LookAtBin1), and bin1 is done
     only after such a look; without, the tree chooses from where the arm is (ground truth needs
-    no look)."""
+    no look).
+
+    With `cloud` (a cloud_clearing.CloudLedger; the tree's BehaviorTree then reads the merged
+    cloud) each look also reads bin1's cloud, and when no object with a pose is worth a try
+    the tree grasps from the cloud what it has no good pose for (cloud_clearing.MakeStirOrPick:
+    a pile perception misses, or an object whose pose-based picks failed); bin1 is done only
+    when the cloud also looks empty there (cloud_clearing.Bin1LooksEmpty)."""
     objects = [robot_model.resolve_object(o) for o in (
         robot_model.objects if objects is None else objects)]
     if ledger is None:
         ledger = ClutterLedger(robot_model, objects)
+    if cloud is not None and look_time is None:
+        raise ValueError("a clutter tree with a cloud ledger looks before each choice: give "
+                         "look_time (s, longer than the perception period)")
+    ledger.cloud = cloud
     rim_z = max(v.rim_z for v in ledger.bins.values())
     branches = []
     for o in objects:
@@ -809,16 +833,30 @@ def MakeClutterTree(robot_model: RobotModel, ledger: ClutterLedger | None = None
         branches.append(py_trees.composites.Sequence(f"If {o}", memory=True, children=[
             IsTarget(o), RecordAttempt(attempt, o, ledger)]))
     look = [] if look_time is None else [LookAtBin1(robot_model, ledger, look_time)]
+    choose = [ChooseNext(ledger),
+              py_trees.composites.Selector("The chosen one", memory=True, children=branches)]
+    done = Bin1Done(ledger, need_look=look_time is not None)
+    if cloud is not None:
+        from manipulation.integration.cloud_clearing import (
+            Bin1HasPoints, Bin1LooksEmpty, MakeStirOrPick, ReadBin1Cloud)
+
+        look.append(ReadBin1Cloud(cloud))
+        choose = [py_trees.composites.Selector("A known object, else the cloud", memory=True,
+                                               children=[
+            py_trees.composites.Sequence("A known object", memory=True, children=choose),
+            py_trees.composites.Sequence("What the cloud shows", memory=True, children=[
+                Bin1HasPoints(cloud), MakeStirOrPick(robot_model, cloud)])])]
+        done = py_trees.composites.Sequence("Bin1 done, and empty?", memory=False, children=[
+            done, Bin1LooksEmpty(cloud)])
     move_one = py_trees.composites.Sequence("Move one object", memory=True, children=[
-        Recover(robot_model, ledger), *look, ChooseNext(ledger),
-        py_trees.composites.Selector("The chosen one", memory=True, children=branches)])
+        Recover(robot_model, ledger), *look, *choose])
     keep_going = py_trees.decorators.FailureIsRunning(
         name="Keep going", child=py_trees.decorators.SuccessIsRunning(
             name="Next", child=move_one))
     task = py_trees.composites.Sequence("Clear bin1", memory=True, children=[
         WaitUntilSettled(),
         py_trees.composites.Selector("Until bin1 is done", memory=False, children=[
-            Bin1Done(ledger, need_look=look_time is not None), keep_going]),
+            done, keep_going]),
         MoveHome(robot_model),
     ])
     # Once: when it is over it stays over (ticked again, the task would start afresh).
@@ -926,10 +964,15 @@ def _build(scenario, perception, make_root, meshcat, tick_period):
             raise NotImplementedError(
                 "perception='full' needs manipulation.integration.full_stack."
                 f"BuildFullStackDiagram (the full stack of thesis fig. 6-1): {error}") from None
+        from manipulation.integration.cloud_clearing import CLOUD_FORCE_LIMIT
+
         # The tracker looks only while the arm stands still (LookAtBin1 makes it stand still
         # at home before each choice): the pick's views of the pile are mostly the arm's.
+        # The tree reads the merged cloud too, and grasps from it what it has no pose for,
+        # squeezing as cloud clearing does (a pick on a pose closes with less than 40 N).
         built = BuildFullStackDiagram(scenario, make_root, meshcat, tick_period=tick_period,
-                                      perceive_only_when_still=True)
+                                      perceive_only_when_still=True, tree_point_cloud=True,
+                                      wsg_force_limit=CLOUD_FORCE_LIMIT)
     return built.diagram, built.station, built.behavior_tree
 
 
@@ -941,7 +984,8 @@ def run_clutter_clearing(seed: int = 0, *, perception: str = "ground_truth",
 
     `perception`: "ground_truth" (the simulator's poses, thesis fig. 6-3,
     BuildGroundTruthPlanningDiagram), "full" (cameras, pose estimator, refinement and tracker,
-    fig. 6-1, BuildFullStackDiagram) or "cloud" (cameras and the merged cloud only,
+    fig. 6-1, BuildFullStackDiagram; the tree also grasps from the merged cloud what it has no
+    pose worth a try for, module docstring) or "cloud" (cameras and the merged cloud only,
     cloud_clearing.BuildCloudClearingDiagram; the runner names the objects each attempt moved
     into bin2, from the simulator). With `meshcat`, the run is drawn and recorded there (in
     real time). Every `check_period` the runner looks at the tree's status and, with
@@ -962,7 +1006,13 @@ def run_clutter_clearing(seed: int = 0, *, perception: str = "ground_truth",
             # The scenario's poses are where the objects were dropped from: until perception
             # finds one, it is nowhere in the planning world (not a phantom above the pile).
             robot_model.park_objects()
-        made["root"] = MakeClutterTree(robot_model, look_time=None if ground_truth else LOOK_TIME)
+        if ground_truth:
+            made["root"] = MakeClutterTree(robot_model)
+        else:
+            from manipulation.integration.cloud_clearing import CloudLedger
+
+            made["root"] = MakeClutterTree(robot_model, look_time=LOOK_TIME,
+                                           cloud=CloudLedger(robot_model))
         return made["root"]
 
     diagram, station, tree = _build(scenario, perception, make_root, meshcat, tick_period)
@@ -984,7 +1034,10 @@ def run_clutter_clearing(seed: int = 0, *, perception: str = "ground_truth",
     simulator.Initialize()
     errors, seen = ({} if perception == "full" else None), 0
     status, t_end, t = 1, None, 0.0
-    in_bin2, named = set(), 0
+    # The attempts on the cloud (perception "cloud", and "full" for what it has no pose for):
+    # the runner names what each moved into bin2, from the simulator (the tree does not know).
+    on_cloud = ledger.attempts if cloud else getattr(ledger.cloud, "attempts", None)
+    bin2_at_start, named = {}, 0
     broke, last = "", truth()
     while t < max_time - 1e-9:
         t_last, t = t, min(t + check_period, max_time)
@@ -1000,12 +1053,13 @@ def run_clutter_clearing(seed: int = 0, *, perception: str = "ground_truth",
                            seed, t_last, broke)
             break
         last = truth()
-        if cloud:
-            # Which objects each finished attempt moved into bin2 (the tree does not know).
-            while named < len(ledger.attempts) and ledger.attempts[named].t_end is not None:
-                now = {n for n, X in last.items() if where(ledger.bins, X) == TARGET_BIN}
-                ledger.attempts[named].object = ", ".join(sorted(now - in_bin2))
-                in_bin2, named = now, named + 1
+        if on_cloud is not None:
+            now = {n for n, X in last.items() if where(ledger.bins, X) == TARGET_BIN}
+            for i in range(named, len(on_cloud)):
+                bin2_at_start.setdefault(i, now)
+            while named < len(on_cloud) and on_cloud[named].t_end is not None:
+                on_cloud[named].object = ", ".join(sorted(now - bin2_at_start.pop(named)))
+                named += 1
         if errors is not None and len(ledger.attempts) > seen:
             from manipulation.integration.full_stack import pose_errors
 
@@ -1029,7 +1083,7 @@ def run_clutter_clearing(seed: int = 0, *, perception: str = "ground_truth",
         ledger.current.outcome, ledger.current.reason = "simulation_failed", broke
         ledger.current.t_end = float(t)
     result = _result(seed, perception, ledger, last, t_end, max_time, status, wall, errors,
-                     tree.tree_string())
+                     tree.tree_string(), on_cloud if not cloud else None)
     if broke:
         result.uncleared = {n: "simulation_failed" for n in result.uncleared}
         result.task_time = float(t)
@@ -1037,11 +1091,14 @@ def run_clutter_clearing(seed: int = 0, *, perception: str = "ground_truth",
     return result
 
 
-def _result(seed, perception, ledger, poses, t_end, max_time, status, wall, errors, tree_text):
+def _result(seed, perception, ledger, poses, t_end, max_time, status, wall, errors, tree_text,
+            on_cloud=None):
     locations = {n: where(ledger.bins, poses[n]) for n in ledger.objects}
     cleared = [n for n in ledger.objects if locations[n] == TARGET_BIN]
+    # Every attempt in the order they started: on poses, and (full perception) on the cloud.
+    attempts = sorted(ledger.attempts + list(on_cloud or []), key=lambda a: a.t_start)
     failures = {}
-    for a in ledger.attempts:
+    for a in attempts:
         outcome = "timeout" if a.outcome == "running" else a.outcome
         if outcome != "cleared" and a.kind == "pick":
             failures[outcome] = failures.get(outcome, 0) + 1
@@ -1054,7 +1111,7 @@ def _result(seed, perception, ledger, poses, t_end, max_time, status, wall, erro
             uncleared[n] = ("knocked_out" if locations[n] != SOURCE_BIN else
                             "timeout" if t_end is None else "not_picked")
             continue
-        mine = [a for a in ledger.attempts if a.object == n]
+        mine = [a for a in attempts if a.object == n]
         if mine and mine[-1].outcome == "running":
             uncleared[n] = "timeout"
         elif mine and mine[-1].outcome == "cleared":
@@ -1078,7 +1135,7 @@ def _result(seed, perception, ledger, poses, t_end, max_time, status, wall, erro
         text += "; not cleared: " + ", ".join(f"{n} ({c})" for n, c in uncleared.items())
     return ClutterResult(int(seed), perception, tuple(ledger.objects), cleared, locations,
                          finished, float(t_end if finished else max_time), failures, uncleared,
-                         [dataclasses.replace(a) for a in ledger.attempts], wall, errors, text,
+                         [dataclasses.replace(a) for a in attempts], wall, errors, text,
                          tree_text, tuple(n for n in ledger.objects if n in ledger.seen_in_bin1))
 
 

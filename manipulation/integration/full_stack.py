@@ -158,7 +158,8 @@ def BuildFullStackDiagram(scenario, root=None, meshcat=None, *,
                           show_point_cloud: bool = False,
                           wsg_force_limit: float = WSG_FORCE_LIMIT,
                           keep_history: bool = False,
-                          perceive_only_when_still: bool = False) -> FullStackDiagram:
+                          perceive_only_when_still: bool = False,
+                          tree_point_cloud: bool = False) -> FullStackDiagram:
     """Thesis fig. 6-1 (module docstring): station, perception, tracker, tree, runner.
 
     - `scenario`: a Scenario or a scenario file name. `hardware=True` builds the station's LCM
@@ -180,6 +181,8 @@ def BuildFullStackDiagram(scenario, root=None, meshcat=None, *,
       `keep_history` records the perceived bundles (ObjectPoseTracker.history);
       `perceive_only_when_still` holds a sample while the arm moves (the tracker's
       `only_when_still`).
+    - `tree_point_cloud`: the default BehaviorTree reads the merged cloud too (its
+      blackboard's `point_cloud`: the clutter tree grasps from it what it has no pose for).
     - With `meshcat`, the simulated station draws the scene and its contact forces there, and
       `show_point_cloud` adds the merged cloud, published at the perception period.
 
@@ -194,7 +197,8 @@ def BuildFullStackDiagram(scenario, root=None, meshcat=None, *,
                                       wait_for_robot=wait_for_robot)
     perception = AddPerception(builder, station, pose_estimator=pose_estimator,
                                refinement=refinement, estimator_camera=estimator_camera,
-                               point_cloud=show_point_cloud and meshcat is not None)
+                               point_cloud=(show_point_cloud and meshcat is not None)
+                               or tree_point_cloud)
     tracker = builder.AddNamedSystem("object_pose_tracker", ObjectPoseTracker(
         robot_model, perception_period, tick_period, sample_at_initialization=not hardware,
         keep_history=keep_history, only_when_still=perceive_only_when_still))
@@ -209,7 +213,8 @@ def BuildFullStackDiagram(scenario, root=None, meshcat=None, *,
     planning = AddPlanning(builder, station, robot_model, tracker.GetOutputPort("pose_bundle"),
                            root, object_names=object_names, tick_period=tick_period,
                            behavior_tree=behavior_tree, plan_runner=plan_runner,
-                           control_period=control_period, wsg_force_limit=wsg_force_limit)
+                           control_period=control_period, wsg_force_limit=wsg_force_limit,
+                           point_cloud=perception.point_cloud if tree_point_cloud else None)
     if show_point_cloud and meshcat is not None:
         AddPointCloudVisualizer(builder, meshcat, perception.point_cloud, perception_period)
     diagram = builder.Build()

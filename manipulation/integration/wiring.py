@@ -92,7 +92,8 @@ def AddPlanning(builder: DiagramBuilder, station, robot_model: RobotModel,
     `plan_runner`: a System, or a function robot_model -> System, in place of the defaults
     (then `root` is not used); their ports are checked against the contract table. A runner
     without `iiwa_torque_command` gets zero feed-forward torque. A tree with a `point_cloud`
-    input reads `point_cloud` (the merged cloud's port)."""
+    input reads `point_cloud` (the merged cloud's port); given one, the default tree has that
+    input (its blackboard's `point_cloud`)."""
     simulation = not station.hardware
     names = list(robot_model.objects) if object_names is None else list(object_names)
     if behavior_tree is None:
@@ -104,7 +105,8 @@ def AddPlanning(builder: DiagramBuilder, station, robot_model: RobotModel,
                 raise TypeError("root must be a py_trees Behaviour or a function robot_model "
                                 f"-> Behaviour, got {type(root).__name__}")
             root = root(robot_model)
-        behavior_tree = BehaviorTree(root, names, tick_period, robot_model)
+        behavior_tree = BehaviorTree(root, names, tick_period, robot_model,
+                                     point_cloud=point_cloud is not None)
     elif root is not None:
         raise TypeError("give either root (for the default BehaviorTree) or behavior_tree, "
                         "not both")
