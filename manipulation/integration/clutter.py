@@ -32,8 +32,9 @@ The order (ChooseNext): the objects that a grasp from above fits first (Pick's g
 down onto the object, across a side narrow enough for the WSG's 110 mm stroke), then the
 topmost first (its top highest: nothing lies on it). ClutterPick is Pick for clutter (grasps
 from above, screened for reach and for room around the fingers) and BinPlace is Place into a
-bin (the gripper may turn about the vertical). An object whose attempt failed is not tried again until something
-in the bin has moved (the same attempt would fail the same way), and not after MAX_ATTEMPTS.
+bin (the gripper may turn about the vertical). An object whose attempt failed is not tried
+again until something in the bin has moved (the same attempt would fail the same way), and
+not after MAX_ATTEMPTS.
 
 RecordAttempt records each attempt's outcome, a failure by its cause (FAILURE_CAUSES, from
 the failing action's reason), and turns it into SUCCESS: the tree moves on to the next object
@@ -41,10 +42,10 @@ instead of stopping. An attempt that takes longer than ATTEMPT_TIMEOUT is cut of
 lifts the gripper out of the bin and opens it before the next choice.
 
 `run_clutter_clearing` runs the task on ground-truth poses (thesis fig. 6-3), on the full
-perception stack (fig. 6-1, with the cloud for what has no pose), or from the point cloud alone (perception "cloud": the tree of
-cloud_clearing.py, which grasps what the cloud shows without telling the objects apart) and
-returns a ClutterResult. Everything is seeded and the tree runs
-on simulated time, so the same seed gives the same numbers.
+perception stack (fig. 6-1, with the cloud for what has no pose), or from the point cloud
+alone (perception "cloud": the tree of cloud_clearing.py, which grasps what the cloud shows
+without telling the objects apart) and returns a ClutterResult. Everything is seeded and the
+tree runs on simulated time, so the same seed gives the same numbers.
 """
 
 from __future__ import annotations
