@@ -412,7 +412,7 @@ def _box_cloud(robot, size=(0.05, 0.08, 0.06), spacing=0.005):
     return make_point_cloud(p_W)
 
 
-def _run_tree(robot, root, cloud, seconds):
+def _run_tree(robot, root, cloud, seconds, poses=None):
     from pydrake.common.value import Value
     from pydrake.systems.analysis import Simulator
     from pydrake.systems.framework import DiagramBuilder
@@ -425,13 +425,13 @@ def _run_tree(robot, root, cloud, seconds):
                         point_cloud=True)
     builder = DiagramBuilder()
     builder.AddSystem(tree)
-    # The arm stands at home, the fingers open; nothing is perceived.
+    # The arm stands at home, the fingers open; perception sees `poses` (default: nothing).
     for name, value in (("iiwa_position", robot.q_home), ("iiwa_velocity", np.zeros(7)),
                         ("iiwa_torque_external", np.zeros(7)), ("wsg_state", [WSG_OPEN, 0.0]),
                         ("wsg_force", [0.0])):
         source = builder.AddSystem(ConstantVectorSource(np.asarray(value, dtype=float)))
         builder.Connect(source.get_output_port(), tree.GetInputPort(name))
-    for name, value in (("pose_bundle", {}), ("point_cloud", cloud)):
+    for name, value in (("pose_bundle", poses or {}), ("point_cloud", cloud)):
         source = builder.AddSystem(ConstantValueSource(Value(value)))
         builder.Connect(source.get_output_port(), tree.GetInputPort(name))
     simulator = Simulator(builder.Build())
@@ -439,36 +439,57 @@ def _run_tree(robot, root, cloud, seconds):
     return tree, simulator
 
 
-def test_on_the_full_stack_what_has_no_pose_is_grasped_from_the_cloud(robot):
-    """Full perception: when no object with a pose is worth a try (here none has a pose), the
-    tree grasps what bin1's cloud shows (cloud_clearing's pick), and it is done only when that
-    cloud looks empty too. Before, it ended as soon as it had no pose worth a try."""
-    from manipulation.integration.cloud_clearing import CloudLedger, CloudPick
+def _a_gelatin_box_in_bin1(robot):
+    """A pose bundle with the gelatin box lying flat in bin1's middle."""
+    from pydrake.math import RotationMatrix
+
+    b = bin_volumes(robot)["bin1"]
+    p_WO = b.X_WS.translation().copy()
+    p_WO[2] = b.floor_z + object_extent("009_gelatin_box", RotationMatrix(),
+                                        np.array([0.0, 0.0, 1.0])) / 2 + 0.002
+    return {"009_gelatin_box": RigidTransform(p_WO)}
+
+
+def test_on_the_full_stack_the_cloud_goes_first_then_the_poses(robot):
+    """Full perception: the tree grasps what bin1's cloud shows (cloud_clearing's pick) before
+    any object by its estimated pose, turns to the poses when the cloud shows too little to
+    grasp, and is done only when that cloud looks empty too."""
+    from manipulation.integration.cloud_clearing import CloudLedger
     from manipulation.integration.clutter import LOOK_TIME, MakeClutterTree
+    from manipulation.perception import make_point_cloud
     from manipulation.planning.behavior_tree import SUCCESS
 
     text = py_trees.display.unicode_tree(MakeClutterTree(robot, look_time=LOOK_TIME,
                                                          cloud=CloudLedger(robot)))
-    assert text.index("LookAtBin1") < text.index("ReadBin1Cloud") < text.index("ChooseNext") \
-        < text.index("What the cloud shows") < text.index("CloudPick")
+    assert text.index("LookAtBin1") < text.index("ReadBin1Cloud") \
+        < text.index("What the cloud shows") < text.index("CloudPick") \
+        < text.index("A known object") < text.index("ChooseNext")
     assert "Bin1LooksEmpty?" in text
     with pytest.raises(ValueError, match="look_time"):
         MakeClutterTree(robot, cloud=CloudLedger(robot))
 
-    # A box in bin1 that perception does not recognise: a cloud pick is planned and started.
+    # A box in bin1's cloud, and a gelatin box with a pose: the cloud pick is planned and
+    # started, not the pick on the pose.
     cloud = CloudLedger(robot)
     root = MakeClutterTree(robot, look_time=LOOK_TIME, cloud=cloud)
-    tree, simulator = _run_tree(robot, root, _box_cloud(robot), 12.0)
+    tree, simulator = _run_tree(robot, root, _box_cloud(robot), 12.0,
+                                poses=_a_gelatin_box_in_bin1(robot))
+    # (The arm does not follow the plans here: the attempts end "blocked" one after another.)
     assert root.ledger.attempts == [] and cloud.attempts, "no attempt from the cloud"
-    pick = next(b for b in root.iterate() if isinstance(b, CloudPick))
-    assert pick.chosen is not None and pick.chosen[0].startswith("cloud grasp at")
+    assert cloud.attempts[0].grasp.startswith("cloud grasp at"), cloud.attempts[0]
     assert cloud.bin1_points.shape[1] > 100
     context = tree.GetMyContextFromRoot(simulator.get_context())
     assert int(tree.GetOutputPort("status").Eval(context)[0]) != SUCCESS
 
-    # Nothing with a pose and an empty cloud: the tree ends after one look, with no attempt.
-    from manipulation.perception import make_point_cloud
+    # An empty cloud and the gelatin box's pose: the tree picks it by its pose.
+    cloud = CloudLedger(robot)
+    root = MakeClutterTree(robot, look_time=LOOK_TIME, cloud=cloud)
+    tree, simulator = _run_tree(robot, root, make_point_cloud(np.zeros((3, 0))), 12.0,
+                                poses=_a_gelatin_box_in_bin1(robot))
+    assert cloud.attempts == [], "a cloud attempt on an empty cloud"
+    assert [a.object for a in root.ledger.attempts] == ["009_gelatin_box"]
 
+    # Nothing with a pose and an empty cloud: the tree ends after one look, with no attempt.
     cloud = CloudLedger(robot)
     root = MakeClutterTree(robot, look_time=LOOK_TIME, cloud=cloud)
     tree, simulator = _run_tree(robot, root, make_point_cloud(np.zeros((3, 0))), 12.0)

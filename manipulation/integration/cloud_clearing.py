@@ -49,7 +49,8 @@ The runner (clutter.run_clutter_clearing(perception="cloud")) counts what ends i
 the simulator, as for the other variants, and names the objects each attempt moved.
 
 The full stack's clutter tree (clutter.MakeClutterTree with a CloudLedger) uses the same "Stir
-or pick" (MakeStirOrPick) for what it has no pose worth a try for. Its planning world holds the
+or pick" (MakeStirOrPick) first, and the objects' poses when the cloud shows too little in bin1
+to grasp. Its planning world holds the
 perceived objects; the actions here take them out of it (they are what is grasped or pushed).
 """
 

@@ -19,14 +19,16 @@ others were not.
     │               └── ... one branch per object
     └── MoveHome
 
-With full perception the tree also reads bin1's merged cloud at each look (ReadBin1Cloud),
-and ChooseNext and the chosen one become the first branch of a Selector "A known object, else
-the cloud": when no object with a pose is worth a try, the cloud clearing tree's "Stir or
-pick" (cloud_clearing.py) grasps what the cloud shows there (objects perception misses, or
-whose pose-based picks failed) and lets go of it over bin2. Bin1 is done only when, besides,
-the cloud looks empty (Bin1LooksEmpty?). Over 20 seeds the estimator finds 81 of the 120
-objects in bin1 at some look, with errors of about 50 mm and 28 degrees: on poses alone the
-tree was done after 35 s on average, with 7 of 120 cleared.
+With full perception the tree also reads bin1's merged cloud at each look (ReadBin1Cloud), and
+a Selector "The cloud, else a known object" comes in place of ChooseNext and the chosen one:
+first the cloud clearing tree's "Stir or pick" (cloud_clearing.py) grasps what the cloud shows
+in bin1 and lets go of it over bin2; only when the cloud shows too little there to grasp
+(Bin1HasPoints? fails) does the tree choose an object by its estimated pose. Bin1 is done only
+when, besides, the cloud looks empty (Bin1LooksEmpty?). Why the cloud first: grasps on poses
+lose to grasps on the cloud even when the poses are exact (ground truth clears 77 of 120 over
+20 seeds, the cloud alone 96), and the estimator's poses are not exact (about 50 mm and 28
+degrees off, and 39 of the 120 objects never perceived in the pile): with poses first, 5 of the
+83 objects cleared came from them, at the cost of 296 attempts.
 
 The order (ChooseNext): the objects that a grasp from above fits first (Pick's grasp="down":
 down onto the object, across a side narrow enough for the WSG's 110 mm stroke), then the
@@ -813,10 +815,10 @@ def MakeClutterTree(robot_model: RobotModel, ledger: ClutterLedger | None = None
     no look).
 
     With `cloud` (a cloud_clearing.CloudLedger; the tree's BehaviorTree then reads the merged
-    cloud) each look also reads bin1's cloud, and when no object with a pose is worth a try
-    the tree grasps from the cloud what it has no good pose for (cloud_clearing.MakeStirOrPick:
-    a pile perception misses, or an object whose pose-based picks failed); bin1 is done only
-    when the cloud also looks empty there (cloud_clearing.Bin1LooksEmpty)."""
+    cloud) each look also reads bin1's cloud, and the tree grasps first what the cloud shows
+    there (cloud_clearing.MakeStirOrPick), turning to the objects' poses only when the cloud
+    shows too little to grasp (cloud_clearing.Bin1HasPoints); bin1 is done only when the cloud
+    also looks empty there (cloud_clearing.Bin1LooksEmpty)."""
     objects = [robot_model.resolve_object(o) for o in (
         robot_model.objects if objects is None else objects)]
     if ledger is None:
@@ -842,11 +844,11 @@ def MakeClutterTree(robot_model: RobotModel, ledger: ClutterLedger | None = None
             Bin1HasPoints, Bin1LooksEmpty, MakeStirOrPick, ReadBin1Cloud)
 
         look.append(ReadBin1Cloud(cloud))
-        choose = [py_trees.composites.Selector("A known object, else the cloud", memory=True,
+        choose = [py_trees.composites.Selector("The cloud, else a known object", memory=True,
                                                children=[
-            py_trees.composites.Sequence("A known object", memory=True, children=choose),
             py_trees.composites.Sequence("What the cloud shows", memory=True, children=[
-                Bin1HasPoints(cloud), MakeStirOrPick(robot_model, cloud)])])]
+                Bin1HasPoints(cloud), MakeStirOrPick(robot_model, cloud)]),
+            py_trees.composites.Sequence("A known object", memory=True, children=choose)])]
         done = py_trees.composites.Sequence("Bin1 done, and empty?", memory=False, children=[
             done, Bin1LooksEmpty(cloud)])
     move_one = py_trees.composites.Sequence("Move one object", memory=True, children=[
@@ -969,7 +971,7 @@ def _build(scenario, perception, make_root, meshcat, tick_period):
 
         # The tracker looks only while the arm stands still (LookAtBin1 makes it stand still
         # at home before each choice): the pick's views of the pile are mostly the arm's.
-        # The tree reads the merged cloud too, and grasps from it what it has no pose for,
+        # The tree reads the merged cloud too, and grasps first from it (then on the poses),
         # squeezing as cloud clearing does (a pick on a pose closes with less than 40 N).
         built = BuildFullStackDiagram(scenario, make_root, meshcat, tick_period=tick_period,
                                       perceive_only_when_still=True, tree_point_cloud=True,
@@ -1035,7 +1037,7 @@ def run_clutter_clearing(seed: int = 0, *, perception: str = "ground_truth",
     simulator.Initialize()
     errors, seen = ({} if perception == "full" else None), 0
     status, t_end, t = 1, None, 0.0
-    # The attempts on the cloud (perception "cloud", and "full" for what it has no pose for):
+    # The attempts on the cloud (perception "cloud", and "full" before it turns to poses):
     # the runner names what each moved into bin2, from the simulator (the tree does not know).
     on_cloud = ledger.attempts if cloud else getattr(ledger.cloud, "attempts", None)
     bin2_at_start, named = {}, 0

@@ -182,7 +182,7 @@ def BuildFullStackDiagram(scenario, root=None, meshcat=None, *,
       `perceive_only_when_still` holds a sample while the arm moves (the tracker's
       `only_when_still`).
     - `tree_point_cloud`: the default BehaviorTree reads the merged cloud too (its
-      blackboard's `point_cloud`: the clutter tree grasps from it what it has no pose for).
+      blackboard's `point_cloud`: the clutter tree grasps from it first, then on the poses).
     - With `meshcat`, the simulated station draws the scene and its contact forces there, and
       `show_point_cloud` adds the merged cloud, published at the perception period.
 
