@@ -222,13 +222,15 @@ def test_clutter_clearing_on_ground_truth_clears_objects_and_says_why_not(seed0)
 def test_clutter_clearing_on_the_full_stack_perceives_the_pile():
     """The full stack (cameras, the clutter weights, the clutter refinement) in the bins: within
     the drop and the settling, the tree gets poses of objects in bin1 from perception alone,
-    and the run reports on them."""
+    and the run reports their errors."""
     r = run_clutter_clearing(0, perception="full", max_time=FULL_RUN_TIME)
     print(f"\nfull perception, seed 0, {FULL_RUN_TIME:.0f} s: {r.message}; pose errors "
           f"{r.pose_errors}")
     assert r.perception == "full" and isinstance(r.pose_errors, dict)
     assert not r.finished and r.task_time == FULL_RUN_TIME
     assert len(r.seen_in_bin1) >= 2, r.seen_in_bin1
+    # Each object's error is taken when the tree first has it in bin1, picked or not.
+    assert set(r.pose_errors) == set(r.seen_in_bin1), (r.pose_errors, r.seen_in_bin1)
     assert json.loads(json.dumps(r.numbers()))["seen_in_bin1"] == list(r.seen_in_bin1)
 
 

@@ -884,7 +884,8 @@ class ClutterResult:
     and why (its last attempt's cause; "timeout" if time ran out before it was done;
     "knocked_out" if it left bin1 without an attempt of its own). `pose_errors` (perception
     other than ground truth): each object's pose error (manipulation.perception.pose_error,
-    ADD-S) at the start of its first attempt. `seen_in_bin1`: the objects that had a pose in
+    ADD-S) when the tree first had it in bin1 (at the first look that found it there).
+    `seen_in_bin1`: the objects that had a pose in
     bin1 at some tick (with perception, those the stack ever found there). `wall_time` (s) is
     the only number that is not the same on every run of the same seed."""
 
@@ -1035,7 +1036,7 @@ def run_clutter_clearing(seed: int = 0, *, perception: str = "ground_truth",
         meshcat.StartRecording()
     start = time.perf_counter()
     simulator.Initialize()
-    errors, seen = ({} if perception == "full" else None), 0
+    errors = {} if perception == "full" else None
     status, t_end, t = 1, None, 0.0
     # The attempts on the cloud (perception "cloud", and "full" before it turns to poses):
     # the runner names what each moved into bin2, from the simulator (the tree does not know).
@@ -1063,15 +1064,15 @@ def run_clutter_clearing(seed: int = 0, *, perception: str = "ground_truth",
             while named < len(on_cloud) and on_cloud[named].t_end is not None:
                 on_cloud[named].object = ", ".join(sorted(now - bin2_at_start.pop(named)))
                 named += 1
-        if errors is not None and len(ledger.attempts) > seen:
+        if errors is not None and len(ledger.seen_in_bin1) > len(errors):
+            # An object's pose error is taken when the tree first has it in bin1: the tree
+            # acts on that estimate (picks, and on the cloud first, may come much later).
             from manipulation.integration.full_stack import pose_errors
 
             estimated = tree.GetInputPort("pose_bundle").Eval(tree_context)
-            for a in ledger.attempts[seen:]:
-                if a.object not in errors and a.object in estimated:
-                    errors[a.object] = pose_errors({a.object: estimated[a.object]},
-                                                   {a.object: truth()[a.object]})[a.object]
-            seen = len(ledger.attempts)
+            for n in ledger.objects:
+                if n in ledger.seen_in_bin1 and n not in errors and n in estimated:
+                    errors[n] = pose_errors({n: estimated[n]}, {n: last[n]})[n]
         if t_end is None:
             status = int(tree.GetOutputPort("status").Eval(tree_context)[0])
             if status in (SUCCESS, FAILURE):
