@@ -50,8 +50,8 @@ the simulator, as for the other variants, and names the objects each attempt mov
 
 The full stack's clutter tree (clutter.MakeClutterTree with a CloudLedger) uses the same "Stir
 or pick" (MakeStirOrPick) first, and the objects' poses when the cloud shows too little in bin1
-to grasp. Its planning world holds the
-perceived objects; the actions here take them out of it (they are what is grasped or pushed).
+to grasp. Its planning world holds the perceived objects; the actions here take them out of it
+(they are what is grasped or pushed).
 """
 
 from __future__ import annotations

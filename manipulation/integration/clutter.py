@@ -28,7 +28,8 @@ when, besides, the cloud looks empty (Bin1LooksEmpty?). Why the cloud first: gra
 lose to grasps on the cloud even when the poses are exact (ground truth clears 77 of 120 over
 20 seeds, the cloud alone 96), and the estimator's poses are not exact (about 50 mm and 28
 degrees off, and 39 of the 120 objects never perceived in the pile): with poses first, 5 of the
-83 objects cleared came from them, at the cost of 296 attempts.
+83 objects cleared came from them, at the cost of 296 attempts; with the cloud first, 99 of 120
+are cleared.
 
 The order (ChooseNext): the objects that a grasp from above fits first (Pick's grasp="down":
 down onto the object, across a side narrow enough for the WSG's 110 mm stroke), then the
@@ -885,9 +886,9 @@ class ClutterResult:
     "knocked_out" if it left bin1 without an attempt of its own). `pose_errors` (perception
     other than ground truth): each object's pose error (manipulation.perception.pose_error,
     ADD-S) when the tree first had it in bin1 (at the first look that found it there).
-    `seen_in_bin1`: the objects that had a pose in
-    bin1 at some tick (with perception, those the stack ever found there). `wall_time` (s) is
-    the only number that is not the same on every run of the same seed."""
+    `seen_in_bin1`: the objects that had a pose in bin1 at some tick (with perception, those
+    the stack ever found there). `wall_time` (s) is the only number that is not the same on
+    every run of the same seed."""
 
     seed: int
     perception: str
