@@ -303,7 +303,7 @@ class OutputError(Exception):
     """An output file that is missing, malformed or not what the grader asked for."""
 
 
-def _read_untrusted(path: Path, max_bytes: int, owner: int | None) -> bytes:
+def read_untrusted(path: Path, max_bytes: int, owner: int | None) -> bytes:
     """The bytes of a regular file the sandbox wrote; never follows a symlink, never reads a
     file the sandbox's user does not own (a hard link to someone else's file), never reads more
     than `max_bytes`."""
@@ -328,7 +328,7 @@ def _read_untrusted(path: Path, max_bytes: int, owner: int | None) -> bytes:
 
 
 class Outputs:
-    """The probe's outputs in `out_dir`, read defensively (see `_read_untrusted`)."""
+    """The probe's outputs in `out_dir`, read defensively (see `read_untrusted`)."""
 
     def __init__(self, out_dir: str | os.PathLike, owner: int | None = None):
         self.dir = Path(out_dir)
@@ -337,7 +337,7 @@ class Outputs:
         self._arrays = {}
         self.problem = ""
         try:
-            data = json.loads(_read_untrusted(self.dir / "probe.json", MAX_PROBE_JSON, owner))
+            data = json.loads(read_untrusted(self.dir / "probe.json", MAX_PROBE_JSON, owner))
             if not isinstance(data, dict) or not isinstance(data.get("steps"), dict):
                 raise OutputError("malformed")
             self.probe = data
@@ -362,7 +362,7 @@ class Outputs:
         """The arrays of step `name` (raises OutputError if absent or malformed)."""
         if name in self._arrays:
             return self._arrays[name]
-        raw = _read_untrusted(self.dir / f"{name}.npz", self.budget, self.owner)
+        raw = read_untrusted(self.dir / f"{name}.npz", self.budget, self.owner)
         self.budget -= len(raw)
         try:
             with zipfile.ZipFile(io.BytesIO(raw)) as z:

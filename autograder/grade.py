@@ -270,8 +270,8 @@ def grade_notebook(path: str | os.PathLike, exercise: str | None = None,
             outputs = Outputs(scratch.out / "probe", owner=owner)
             status = None
             try:
-                from autograder.exercise import _read_untrusted
-                status = json.loads(_read_untrusted(scratch.out / "status.json", 1 << 20, owner))
+                from autograder.exercise import read_untrusted
+                status = json.loads(read_untrusted(scratch.out / "status.json", 1 << 20, owner))
             except Exception:  # noqa: BLE001 - a missing or forged status only loses messages
                 status = None
             try:

@@ -31,7 +31,8 @@ import time
 import numpy as np
 from tqdm import tqdm
 
-from manipulation.planning.stowing import SOUP, TREES, KnockOut, run_stowing, stowing_scenario
+from manipulation.planning.stowing import SOUP, TREES
+from manipulation.tasks.stowing import KnockOut, run_stowing, stowing_scenario
 
 
 def can_pose(seed: int) -> str:
@@ -47,7 +48,7 @@ def run_seed(seed: int, args) -> tuple[int, object, float]:
         logging.getLogger("manipulation").setLevel(logging.ERROR)
     cpu = time.process_time()
     if args.perception == "full":
-        from manipulation.integration import run_stowing_with_perception
+        from manipulation.tasks import run_stowing_with_perception
         r = run_stowing_with_perception(seed=seed, max_time=args.max_time)
     else:
         r = run_stowing(seed=seed, max_time=args.max_time, tree=args.tree,

@@ -25,7 +25,7 @@ from pydrake.systems.sensors import ImageDepth32F, ImageRgba8U
 
 from manipulation.station import LoadScenario, MakeManipulationStation
 from manipulation.station.scenario import iiwa_initial_position
-from manipulation.station.station import _add_models, _set_default_configuration, place_manipulands
+from manipulation.station.station import _set_default_configuration, add_models, place_manipulands
 
 
 class ImageGrabber(LeafSystem):
@@ -73,7 +73,7 @@ def bare_plant_diagram():
     plant, scene_graph = AddMultibodyPlant(
         MultibodyPlantConfig(time_step=scenario.time_step, contact_model="point",
                              discrete_contact_approximation="lagged"), builder)
-    _add_models(plant, scenario)
+    add_models(plant, scenario)
     plant.Finalize()
     _set_default_configuration(plant, scenario)
     place_manipulands(plant, scene_graph, scenario)

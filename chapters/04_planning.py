@@ -52,7 +52,6 @@ from pydrake.systems.primitives import ConstantVectorSource, LogVectorOutput
 
 from manipulation.integration import BuildGroundTruthPlanningDiagram
 from manipulation.planning import (
-    KnockOut,
     MakeFeedForwardStowingTree,
     MakeJointSpacePlan,
     MakePaBtStowingTree,
@@ -68,14 +67,15 @@ from manipulation.planning import (
     grasp_candidates,
     grow_tree,
     load_pddl,
-    run_stowing,
     solve,
     tick_tree,
 )
-from manipulation.planning.stowing import SOUP, stowing_scenario
+from manipulation.planning.stowing import SOUP
 from manipulation.planning.strips import STOWING_DOMAIN, STOWING_PROBLEM, Literal
 from manipulation.station import LoadScenario, MakeManipulationStation
 from manipulation.station.scenario import iiwa_initial_position
+from manipulation.tasks import KnockOut, run_stowing
+from manipulation.tasks.stowing import stowing_scenario
 from manipulation.visualization import StartMeshcat, show_port_graph
 
 SHORT = os.environ.get("MANIPULATION_SHORT") == "1"   # the tests run the chapter short

@@ -56,12 +56,13 @@ from manipulation.integration import (
     CheckModulePorts,
     GroundTruthPoseBundle,
     ModulePortError,
-    run_stowing_with_perception,
 )
 from manipulation.integration.wiring import REFINEMENT_MODEL_POINTS
 from manipulation.perception import MakePoseRefinement, segment_box_around_guess
 from manipulation.planning import MakeStowingTree
-from manipulation.planning.stowing import SOUP, stowing_scenario
+from manipulation.planning.stowing import SOUP
+from manipulation.tasks import run_stowing_with_perception
+from manipulation.tasks.stowing import stowing_scenario
 from manipulation.visualization import StartMeshcat, list_ports, show_port_graph
 
 SHORT = os.environ.get("MANIPULATION_SHORT") == "1"   # the tests run the chapter short
@@ -476,12 +477,12 @@ display(Markdown("\n".join(rows)))
 # parallel worker processes (or a Dask cluster, thesis 6.2.2: cloud simulation),
 # with ground truth, full perception or both:
 #
-#     .venv/bin/python -m manipulation.integration.benchmark --num-seeds 20 --workers 2 --perception both
+#     .venv/bin/python -m manipulation.tasks.benchmark --num-seeds 20 --workers 2 --perception both
 #
 # It writes a CSV file, a Markdown table and a plot of the cleared fraction per
 # seed (`--help` lists the options). A run takes minutes, so it is not run here.
 #
-# **The headless demo.** `.venv/bin/python -m manipulation.integration.demo`
+# **The headless demo.** `.venv/bin/python -m manipulation.tasks.demo`
 # runs section 4's task on the shipped scene without a display, with a progress
 # bar, and leaves the MeshCat replay, the estimator's annotated first look and a
 # summary in `output/demo/`.

@@ -194,7 +194,7 @@ def test_facts_from_the_robot_model(robot):
     context = robot.plant.CreateDefaultContext()
     doors = {d: robot.plant.EvalBodyPoseInWorld(context, robot.plant.GetBodyByName(d))
              for d in robot.doors}
-    X_on_table = robot.plant.EvalBodyPoseInWorld(context, robot._bodies[SOUP])
+    X_on_table = robot.plant.EvalBodyPoseInWorld(context, robot.object_bodies[SOUP])
     script = Script([Status.RUNNING])
     diagram, tree = rig(script, poses={SOUP: X_on_table, **doors}, robot_model=robot)
     run(diagram, tree, 0.0)
@@ -244,7 +244,7 @@ def test_ground_truth_pose_bundle(robot):
     bundle.GetInputPort("body_poses").FixValue(
         context, plant.get_body_poses_output_port().Eval(plant_context))
     poses = bundle.GetOutputPort("pose_bundle").Eval(context)
-    for name, body in ((SOUP, robot._bodies[SOUP]),
+    for name, body in ((SOUP, robot.object_bodies[SOUP]),
                        ("left_door", plant.GetBodyByName("left_door"))):
         np.testing.assert_allclose(poses[name].GetAsMatrix34(),
                                    plant.EvalBodyPoseInWorld(plant_context, body).GetAsMatrix34())

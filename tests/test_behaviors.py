@@ -65,7 +65,7 @@ class World:
             self.client.register_key(key, access=Access.WRITE)
         context = robot.plant.CreateDefaultContext()
         self.poses = {n: robot.plant.EvalBodyPoseInWorld(context, b)
-                      for n, b in robot._bodies.items()}
+                      for n, b in robot.object_bodies.items()}
         for d in robot.doors:
             self.poses[d] = robot.plant.EvalBodyPoseInWorld(context,
                                                             robot.plant.GetBodyByName(d))

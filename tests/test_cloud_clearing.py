@@ -6,14 +6,19 @@ import numpy as np
 import py_trees
 import pytest
 from py_trees.common import Access, Status
-from pydrake.perception import PointCloud
+from pydrake.common.value import Value
 from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.primitives import ConstantValueSource, ConstantVectorSource
-from pydrake.common.value import Value
 
-from manipulation.integration import benchmark
-from manipulation.integration.cloud_clearing import (
+from manipulation.integration.modules import CheckModulePorts
+from manipulation.perception import make_point_cloud
+from manipulation.perception.grasp_selection import bin_grasp_candidates
+from manipulation.planning.behavior_tree import CLOUD_KEY, BehaviorTree
+from manipulation.planning.behaviors import RobotModel
+from manipulation.station.gripper import GRIPPER
+from manipulation.tasks import benchmark
+from manipulation.tasks.clutter.cloud_clearing import (
     EMPTY_POINTS,
     MAX_FAILURES_IN_A_ROW,
     MAX_STIRS,
@@ -24,24 +29,19 @@ from manipulation.integration.cloud_clearing import (
     STIR_RUN_UP,
     STIR_WALL_MARGIN,
     Bin1LooksEmpty,
-    CloudPick,
     CloudLedger,
+    CloudPick,
     MakeCloudClearingTree,
     ReadBin1Cloud,
     StirCalledFor,
     stir_strokes,
 )
-from manipulation.integration.clutter import (
+from manipulation.tasks.clutter.clutter import (
     FAILURE_CAUSES,
     Attempt,
     clutter_scenario,
     run_clutter_clearing,
 )
-from manipulation.integration.modules import CheckModulePorts
-from manipulation.perception import make_point_cloud
-from manipulation.perception.grasp_selection import bin_grasp_candidates
-from manipulation.planning.behavior_tree import CLOUD_KEY, BehaviorTree
-from manipulation.planning.behaviors import RobotModel
 
 CLOUD_RUN_TIME = 14.0    # s: the settle, one look and most of a first pick
 
@@ -215,7 +215,7 @@ def test_the_runs_of_a_stopped_sweep_can_be_included(tmp_path):
 def test_a_simulation_that_blows_up_ends_the_run_with_what_it_had(monkeypatch):
     """A contact blow-up (Drake stops on a non-finite pose) ends the run there: the objects
     left are 'simulation_failed', the poses are the last good ones, and nothing is raised."""
-    from manipulation.integration import clutter
+    from manipulation.tasks.clutter import clutter
 
     class Blowing(clutter.Simulator):
         def AdvanceTo(self, t):
@@ -345,16 +345,16 @@ def test_a_stir_is_called_for_after_no_grasp_or_repeated_failures_and_not_twice(
 def test_an_arm_that_falls_behind_its_plan_is_blocked_and_one_that_lags_is_not():
     """Caught at BLOCKED_ERROR, before the runner's 0.1 rad limit on a plan's start: the next
     plan, from where the arm is, is still taken."""
-    from manipulation.integration.cloud_clearing import BLOCKED_ERROR, _blocked
-    from manipulation.planning.behaviors import _Stage
+    from manipulation.planning.behaviors import Stage
     from manipulation.planning.plan_data import MakeJointSpacePlan
+    from manipulation.tasks.clutter.cloud_clearing import BLOCKED_ERROR, _blocked
 
     assert BLOCKED_ERROR < 0.1
     q0 = np.zeros(7)
     q1 = q0.copy()
     q1[1] = 0.6
     plan = MakeJointSpacePlan([q0, q1], [0.0, 2.0], "linear")      # 0.3 rad/s
-    stage = _Stage("push", plan, t_issued=10.0)
+    stage = Stage("push", plan, t_issued=10.0)
 
     class Arm:
         def __init__(self, t, q):
@@ -380,11 +380,14 @@ def test_closing_on_cloud_squeeze_grips_with_the_force_limit_and_closing_on_zero
     squeeze an object a few centimetres wide much); closed on CLOUD_SQUEEZE, it squeezes with
     the whole limit, CLOUD_FORCE_LIMIT (the WSG 50's rated 80 N, which the finger model's effort
     limit lets through), and the cloud run's gripper has that limit."""
-    from manipulation.integration.cloud_clearing import (CLOUD_FORCE_LIMIT, CLOUD_SQUEEZE,
-                                                         BuildCloudClearingDiagram)
     from manipulation.integration.wiring import WSG_FORCE_LIMIT
     from manipulation.station import MakeManipulationStation
     from manipulation.station.scenario import iiwa_initial_position
+    from manipulation.tasks.clutter.cloud_clearing import (
+        CLOUD_FORCE_LIMIT,
+        CLOUD_SQUEEZE,
+        BuildCloudClearingDiagram,
+    )
 
     def closed_on(command, limit):
         scenario = clutter_scenario(0, cameras=None)
@@ -421,8 +424,8 @@ def test_closing_on_cloud_squeeze_grips_with_the_force_limit_and_closing_on_zero
 def test_a_grasp_whose_arm_is_blocked_on_the_way_is_avoided_next(robot, monkeypatch):
     """Blocked in the approach as well as in the insert: the planning world does not hold
     what the arm ran into, so the next plan to the same place would meet it again."""
-    import manipulation.integration.cloud_clearing as cloud_clearing
-    from manipulation.planning.behaviors import _Stage
+    import manipulation.tasks.clutter.cloud_clearing as cloud_clearing
+    from manipulation.planning.behaviors import Stage
     from manipulation.planning.plan_data import MakeJointSpacePlan
 
     monkeypatch.setattr(cloud_clearing, "_blocked", lambda action, stage: True)
@@ -432,7 +435,7 @@ def test_a_grasp_whose_arm_is_blocked_on_the_way_is_avoided_next(robot, monkeypa
         pick = CloudPick(robot, ledger)
         center = np.array([0.1, -0.6, 0.2])
         pick.chosen = ("a grasp", None, center)
-        assert pick.during(_Stage(name, plan, t_issued=0.0)) == Status.FAILURE
+        assert pick.during(Stage(name, plan, t_issued=0.0)) == Status.FAILURE
         assert "blocked" in pick.feedback_message
         assert len(ledger.avoid) == 1 and np.array_equal(ledger.avoid[0], center)
         assert len(ledger.no_go) == 1 and np.array_equal(ledger.no_go[0], center)
@@ -477,7 +480,6 @@ def test_a_look_with_the_arm_over_bin1_leaves_the_robot_out_of_the_pile(robot):
     From home nothing is left out."""
     from pydrake.math import RigidTransform, RollPitchYaw, RotationMatrix
 
-    from manipulation.planning import ik
 
     ledger = CloudLedger(robot)
     b = ledger.source
@@ -485,12 +487,12 @@ def test_a_look_with_the_arm_over_bin1_leaves_the_robot_out_of_the_pile(robot):
     R_WG = RotationMatrix(RollPitchYaw(-np.pi / 2, 0.0, 0.0))   # y, the approach, down
     assert np.allclose(R_WG.col(1), [0, 0, -1])
     robot.set_world(robot.q_home, 0.05, {})
-    reached = robot.solve_ik(RigidTransform(R_WG, p_tip - R_WG.col(1) * ik.FINGERTIP_Y),
+    reached = robot.solve_ik(RigidTransform(R_WG, p_tip - R_WG.col(1) * GRIPPER.fingertip_y),
                              robot.q_home, min_distance=None)
     assert reached.success, reached.message
     X_WG = robot.X_WG(reached.q)
     # The fingers' outer faces, 5 cm apart inside, around the tip; the pile on bin1's floor.
-    fingers = np.array([X_WG.multiply([sx * 0.034, ik.FINGERTIP_Y - dy, 0.0])
+    fingers = np.array([X_WG.multiply([sx * 0.034, GRIPPER.fingertip_y - dy, 0.0])
                         for sx in (-1, 1) for dy in (0.005, 0.02, 0.04)]).T
     xs, ys = np.meshgrid(np.arange(-0.2, -0.1, 0.01), np.arange(-0.7, -0.6, 0.01))
     pile = np.vstack([xs.ravel(), ys.ravel(), np.full(xs.size, b.floor_z + 0.05)])
@@ -510,8 +512,7 @@ def test_a_stir_along_bin1s_far_wall_is_planned_with_the_fingers_closed_and_lean
     an open finger goes into the wall. The stir pushes with them closed, leaned away from the
     robot, and that plan is found."""
     from manipulation.planning.behaviors import WSG_OPEN
-
-    from manipulation.integration.cloud_clearing import STIR_TILTS_DEG, StirBin1, StirStroke
+    from manipulation.tasks.clutter.cloud_clearing import STIR_TILTS_DEG, StirBin1, StirStroke
 
     robot.park_objects()
     ledger = CloudLedger(robot)
@@ -547,9 +548,8 @@ def test_the_carry_to_bin2_goes_straight_over_at_carry_speed(robot):
     The joints stay within VELOCITY_MARGIN of their limits."""
     from pydrake.math import RigidTransform, RotationMatrix
 
-    from manipulation.integration.cloud_clearing import CARRY_HEIGHT, CARRY_SPEED, DropInBin2
-    from manipulation.planning import ik
     from manipulation.planning.behaviors import LINE_SPEED, VELOCITY_MARGIN
+    from manipulation.tasks.clutter.cloud_clearing import CARRY_HEIGHT, CARRY_SPEED, DropInBin2
 
     robot.park_objects()
     ledger = CloudLedger(robot)
@@ -557,13 +557,13 @@ def test_the_carry_to_bin2_goes_straight_over_at_carry_speed(robot):
 
     def tip(q):
         X = robot.X_WG(q)
-        return X.translation() + X.rotation().col(1) * ik.FINGERTIP_Y
+        return X.translation() + X.rotation().col(1) * GRIPPER.fingertip_y
 
     # Over bin1's middle, 8 cm above the rims, pointing down.
     R = RotationMatrix(np.column_stack([[1.0, 0.0, 0.0], [0.0, 0.0, -1.0], [0.0, 1.0, 0.0]]))
     p_tip = ledger.source.X_WS.translation().copy()
     p_tip[2] = drop.rim_z + 0.08
-    lifted = robot.solve_ik(RigidTransform(R, p_tip - R.col(1) * ik.FINGERTIP_Y), robot.q_home)
+    lifted = robot.solve_ik(RigidTransform(R, p_tip - R.col(1) * GRIPPER.fingertip_y), robot.q_home)
     assert lifted.success, lifted.message
     robot.set_world(lifted.q, 0.05, {})
     plan, why = drop.plan_carry(lifted.q)
@@ -602,7 +602,7 @@ def test_a_top_in_a_corner_is_also_rolled_from_where_the_gripper_fits(robot):
     the gripper's body (146 mm across the stroke) meets the side wall. The same roll away from
     the back wall is also offered pressed STIR_CORNER_ROOM from the side wall, where the box's
     top reaches, right after the first; a stroke there is planned."""
-    from manipulation.integration.cloud_clearing import STIR_CORNER_ROOM
+    from manipulation.tasks.clutter.cloud_clearing import STIR_CORNER_ROOM
 
     source = CloudLedger(robot).source
     X_SW = source.X_WS.inverse()
@@ -622,8 +622,8 @@ def test_a_top_in_a_corner_is_also_rolled_from_where_the_gripper_fits(robot):
              if np.allclose(s.target, first.target)]
     assert len(rolls) == 1 + sum(1 for s in strokes[2:] if np.allclose(s.target, first.target))
     # Pressed in the corner, no way of holding the gripper fits; farther out, one does.
-    from manipulation.integration.cloud_clearing import StirBin1
     from manipulation.planning.behaviors import WSG_OPEN
+    from manipulation.tasks.clutter.cloud_clearing import StirBin1
 
     robot.park_objects()
     stir = StirBin1(robot, CloudLedger(robot))
@@ -638,7 +638,7 @@ def test_a_top_stirred_since_the_last_cleared_pick_is_stirred_after_the_others(r
     """Stirred again, the same top mostly stays put (a box too wide to grasp, a bottle the
     fingertips slide over): the strokes of other tops are tried first, until a pick clears
     something."""
-    from manipulation.integration.cloud_clearing import StirBin1
+    from manipulation.tasks.clutter.cloud_clearing import StirBin1
 
     ledger = CloudLedger(robot)
     ledger.bin1_points = _pile_at_one_end(ledger.source)
@@ -674,8 +674,8 @@ def test_no_grasp_is_tried_where_the_arm_was_blocked_until_a_pick_clears(robot, 
     """Centring may bring a grasp back to an avoided point (a slipped grasp's neighbour often
     holds), but not within NO_GO_RADIUS of where the arm was blocked on the way, or the
     fingers closed on nothing."""
-    import manipulation.integration.cloud_clearing as cloud_clearing
-    from manipulation.integration.cloud_clearing import NO_GO_RADIUS
+    import manipulation.tasks.clutter.cloud_clearing as cloud_clearing
+    from manipulation.tasks.clutter.cloud_clearing import NO_GO_RADIUS
 
     class Grasp:
         def __init__(self, center):
@@ -704,13 +704,13 @@ def test_no_grasp_is_tried_where_the_arm_was_blocked_until_a_pick_clears(robot, 
     pick.start()
     assert len(planned) == 2
     # Closed on nothing: no grasp there either.
-    from manipulation.planning.behaviors import _Stage
+    from manipulation.planning.behaviors import Stage
     from manipulation.planning.plan_data import MakeJointSpacePlan
 
     pick.chosen = ("a grasp", None, blocked)
     pick.read = lambda key: 0.0                         # the fingers closed all the way
     plan = MakeJointSpacePlan([np.zeros(7), np.zeros(7)], [0.0, 1.0], "linear")
-    assert pick.next_stage(_Stage("close", plan, t_issued=0.0)) == Status.FAILURE
+    assert pick.next_stage(Stage("close", plan, t_issued=0.0)) == Status.FAILURE
     assert "nothing is held" in pick.feedback_message
     assert len(ledger.no_go) == 1 and np.array_equal(ledger.no_go[0], blocked)
 
@@ -738,7 +738,7 @@ def test_a_wide_flat_top_is_one_stir_target_and_what_lies_beside_it_is_the_next(
     # The can is a target though four points of the box, 6 cm apart, are higher.
     assert on_can and len(on_box) + len(on_can) == len(strokes)
     assert len({tuple(s.target) for s in on_box}) <= 1
-    from manipulation.integration.cloud_clearing import _top_of
+    from manipulation.tasks.clutter.cloud_clearing import _top_of
 
     highest = int(np.argmax(p_W[2]))
     top = _top_of(p_W, highest)

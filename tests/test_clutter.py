@@ -11,8 +11,10 @@ import py_trees
 import pytest
 from pydrake.math import RigidTransform, RollPitchYaw
 
-from manipulation.integration import benchmark
-from manipulation.integration.clutter import (
+from manipulation.planning.behaviors import RobotModel, down_grasp_candidates, object_extent
+from manipulation.station.gripper import GRIPPER
+from manipulation.tasks import benchmark
+from manipulation.tasks.clutter.clutter import (
     FAILURE_CAUSES,
     PERCEPTIONS,
     BinPlace,
@@ -25,7 +27,6 @@ from manipulation.integration.clutter import (
     run_clutter_clearing,
     where,
 )
-from manipulation.planning.behaviors import RobotModel, down_grasp_candidates, object_extent
 
 RUN_TIME = 24.0     # s simulated, seed 0 in this process: the drop and the first object (~20 s)
 SWEEP_TIME = 4.0    # s simulated per benchmark run: the drop and the first attempt (~3 s)
@@ -39,7 +40,7 @@ def robot():
 
 
 def test_the_tree_has_one_attempt_per_object(robot):
-    from manipulation.integration.clutter import MakeClutterTree
+    from manipulation.tasks.clutter.clutter import MakeClutterTree
 
     root = MakeClutterTree(robot)
     ids = [b.id for b in root.iterate()]
@@ -74,7 +75,7 @@ SETTLED_0 = {
 
 
 def _screened(robot, name, poses):
-    from manipulation.integration import clutter
+    from manipulation.tasks.clutter import clutter
 
     q = np.array(robot.q_home)
     robot.set_world(q, 0.107, poses)
@@ -91,7 +92,7 @@ def test_a_grasp_may_push_a_neighbour_aside_but_never_a_wall(robot, monkeypatch)
     """In seed 0's settled pile the soup can lies against the potted meat can: with
     NEIGHBOUR_OVERLAP, grasps whose fingers overlap only neighbours, and by that much at most,
     are tried (after the clean ones); without it, none is."""
-    from manipulation.integration import clutter
+    from manipulation.tasks.clutter import clutter
 
     poses = {n: RigidTransform(RollPitchYaw(rpy), p) for n, (rpy, p) in SETTLED_0.items()}
     soup = "005_tomato_soup_can"
@@ -115,7 +116,7 @@ def test_a_grasp_may_push_a_neighbour_aside_but_never_a_wall(robot, monkeypatch)
 def test_bin1_is_done_only_after_a_look_since_the_last_attempt(robot):
     """Bin1Done waits for a LookAtBin1 after each attempt (perception may see new objects once
     one is gone); with nothing worth a try and a fresh look, it is done."""
-    from manipulation.integration.clutter import Attempt, Bin1Done, ClutterLedger
+    from manipulation.tasks.clutter.clutter import Attempt, Bin1Done, ClutterLedger
 
     ledger = ClutterLedger(robot, robot.objects)
     done = Bin1Done(ledger)
@@ -149,7 +150,7 @@ def test_failure_causes_come_from_the_actions_reasons():
     assert failure_cause("stage 'insert' did not finish: 5.1 s after it was issued") == \
         "stage_timeout"
     assert failure_cause("something new") == "other"
-    assert set(c for _, c in __import__("manipulation.integration.clutter", fromlist=["_"])
+    assert set(c for _, c in __import__("manipulation.tasks.clutter.clutter", fromlist=["_"])
                ._REASONS) <= set(FAILURE_CAUSES)
 
 
@@ -335,17 +336,17 @@ def test_objects_without_a_pose_are_parked_out_of_the_planning_world():
     robot = RobotModel(clutter_scenario(0))
     plant = robot.plant
     soup = "005_tomato_soup_can"
-    dropped = plant.EvalBodyPoseInWorld(robot.context, robot._bodies[soup]).translation()
+    dropped = plant.EvalBodyPoseInWorld(robot.context, robot.object_bodies[soup]).translation()
     assert dropped[2] > bin_volumes(robot)["bin1"].floor_z + 0.1    # in the air above bin1
     robot.park_objects()
-    parked = {n: plant.EvalBodyPoseInWorld(robot.context, robot._bodies[n]).translation()
+    parked = {n: plant.EvalBodyPoseInWorld(robot.context, robot.object_bodies[n]).translation()
               for n in robot.objects}
     assert all(p[2] < -10 for p in parked.values())
     assert len({tuple(np.round(p, 3)) for p in parked.values()}) == len(parked)   # apart
     X = RigidTransform([-0.145, -0.63, 0.14])
     robot.set_world(robot.q_home, 0.1, {soup: X})
-    assert plant.EvalBodyPoseInWorld(robot.context, robot._bodies[soup]).IsNearlyEqualTo(X, 1e-12)
-    assert plant.EvalBodyPoseInWorld(robot.context, robot._bodies["004_sugar_box"]
+    assert plant.EvalBodyPoseInWorld(robot.context, robot.object_bodies[soup]).IsNearlyEqualTo(X, 1e-12)
+    assert plant.EvalBodyPoseInWorld(robot.context, robot.object_bodies["004_sugar_box"]
                                      ).translation()[2] < -10
 
 
@@ -355,9 +356,9 @@ def test_what_still_reads_as_held_once_the_fingers_open_gets_the_full_stroke(rob
     box's pose away in the hand, and every pick after failed ("the gripper already holds"; seed
     14, for 240 s). BinPlace's release and Recover then open the fingers to the full stroke;
     what no longer reads as held goes on as before."""
-    from manipulation.integration.clutter import ClutterLedger, Recover
-    from manipulation.planning import MakeJointSpacePlan, ik
-    from manipulation.planning.behaviors import READ_KEYS, WSG_OPEN, _Stage
+    from manipulation.planning import MakeJointSpacePlan
+    from manipulation.planning.behaviors import READ_KEYS, WSG_OPEN, Stage
+    from manipulation.tasks.clutter.clutter import ClutterLedger, Recover
 
     py_trees.blackboard.Blackboard.clear()
     board = py_trees.blackboard.Client(name="test_release")
@@ -372,10 +373,10 @@ def test_what_still_reads_as_held_once_the_fingers_open_gets_the_full_stroke(rob
 
     place = BinPlace(robot, sugar, "bin2")
     place._plans = {"retreat": MakeJointSpacePlan([q, q + 0.1], [0.0, 2.0])}
-    released = _Stage("release", MakeJointSpacePlan([q, q], [0.0, 1.0]), 9.0)
+    released = Stage("release", MakeJointSpacePlan([q, q], [0.0, 1.0]), 9.0)
     board.holding = sugar
     assert place.next_stage(released) == py_trees.common.Status.RUNNING
-    assert place.stage.name == "release wide" and board.wsg_command == ik.WSG_OPENING
+    assert place.stage.name == "release wide" and board.wsg_command == GRIPPER.max_opening
     assert place.next_stage(place.stage) == py_trees.common.Status.RUNNING
     assert place.stage.name == "retreat"
     board.holding = None
@@ -388,8 +389,8 @@ def test_what_still_reads_as_held_once_the_fingers_open_gets_the_full_stroke(rob
     board.wsg_command = WSG_OPEN
     board.holding = sugar
     assert recover.start() == py_trees.common.Status.RUNNING
-    assert recover.stage.name == "open" and board.wsg_command == ik.WSG_OPENING
-    board.wsg_width = ik.WSG_OPENING
+    assert recover.stage.name == "open" and board.wsg_command == GRIPPER.max_opening
+    board.wsg_width = GRIPPER.max_opening
     assert recover.start() == py_trees.common.Status.SUCCESS   # nothing wider to open to
     board.holding, board.wsg_width = None, WSG_OPEN
     assert recover.start() == py_trees.common.Status.SUCCESS
@@ -456,10 +457,10 @@ def test_on_the_full_stack_the_cloud_goes_first_then_the_poses(robot):
     """Full perception: the tree grasps what bin1's cloud shows (cloud_clearing's pick) before
     any object by its estimated pose, turns to the poses when the cloud shows too little to
     grasp, and is done only when that cloud looks empty too."""
-    from manipulation.integration.cloud_clearing import CloudLedger
-    from manipulation.integration.clutter import LOOK_TIME, MakeClutterTree
     from manipulation.perception import make_point_cloud
     from manipulation.planning.behavior_tree import SUCCESS
+    from manipulation.tasks.clutter.cloud_clearing import CloudLedger
+    from manipulation.tasks.clutter.clutter import LOOK_TIME, MakeClutterTree
 
     text = py_trees.display.unicode_tree(MakeClutterTree(robot, look_time=LOOK_TIME,
                                                          cloud=CloudLedger(robot)))

@@ -1,4 +1,4 @@
-"""The headless demo (`python -m manipulation.integration.demo`): one whole run on the default
+"""The headless demo (`python -m manipulation.tasks.demo`): one whole run on the default
 scene, and every file it writes checked; a run too short to finish exits 1; bad arguments
 exit 2 with a message that names them.
 
@@ -14,8 +14,8 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from manipulation.integration import demo
 from manipulation.planning.stowing import SOUP
+from manipulation.tasks import demo
 
 OBJECTS = {"003_cracker_box", "004_sugar_box", "005_tomato_soup_can", "006_mustard_bottle",
            "009_gelatin_box", "010_potted_meat_can"}

@@ -3,19 +3,19 @@ whose right answers are known."""
 
 import numpy as np
 import pytest
+from pydrake.math import RigidTransform
 
 from manipulation.perception.grasp_selection import (
-    RELAXED,
-    STRICT,
-    FINGERTIP_Y,
     FLOOR_CLEARANCE,
     MIN_HOLD,
     OPENING,
+    RELAXED,
+    STRICT,
     bin_grasp_candidates,
     grasp_rotation,
     outside_boxes,
 )
-from pydrake.math import RigidTransform
+from manipulation.station.gripper import GRIPPER
 
 FLOOR_Z = 0.10
 STEP = 0.005
@@ -63,7 +63,7 @@ def test_a_standing_box_is_grasped_across_its_narrow_side_from_above():
     assert best.width == pytest.approx(0.04, abs=0.01)    # yaws every 15 degrees
     # From above: the approach points down; the pads hold at least MIN_HOLD of it, below its top.
     assert best.X_WG.rotation().col(1)[2] < -0.7
-    tip = best.X_WG.translation() + best.X_WG.rotation().col(1) * FINGERTIP_Y
+    tip = best.X_WG.translation() + best.X_WG.rotation().col(1) * GRIPPER.fingertip_y
     assert FLOOR_Z < tip[2] < FLOOR_Z + 0.12 - MIN_HOLD
     assert all(a.score >= b.score for a, b in zip(grasps, grasps[1:]))
 
@@ -86,7 +86,7 @@ def test_a_thin_box_lying_flat_is_grasped_across_it():
     assert max(abs(x_W @ a) for a in sides) > 0.95, x_W      # square to a pair of faces
     assert best.square > 0.95
     assert best.hold >= MIN_HOLD
-    tip = best.X_WG.translation() + best.X_WG.rotation().col(1) * FINGERTIP_Y
+    tip = best.X_WG.translation() + best.X_WG.rotation().col(1) * GRIPPER.fingertip_y
     assert tip[2] >= FLOOR_Z + FLOOR_CLEARANCE - 1e-6
 
 
@@ -125,7 +125,7 @@ def test_a_can_lying_on_its_side_is_held_past_its_widest_when_its_flanks_are_uns
               if abs(g.X_WG.rotation().col(0)[0]) > 0.9]
     assert across, "no grasp across the can"
     for g in across:
-        tip = g.X_WG.translation() + g.X_WG.rotation().col(1) * FINGERTIP_Y
+        tip = g.X_WG.translation() + g.X_WG.rotation().col(1) * GRIPPER.fingertip_y
         assert tip[2] <= FLOOR_Z + 0.033 + 0.003, g.label
 
 
@@ -143,7 +143,7 @@ def test_a_wall_beside_the_box_keeps_the_fingers_off_it():
         # Nothing of the wall is inside the open fingers' span at the grasp.
         p_G = g.X_WG.inverse().multiply(wall)
         inside = (np.abs(p_G[0]) < OPENING / 2 + 0.012) & (np.abs(p_G[2]) < 0.01) & (
-            p_G[1] > 0.036) & (p_G[1] < FINGERTIP_Y)
+            p_G[1] > 0.036) & (p_G[1] < GRIPPER.fingertip_y)
         assert not np.any(inside)
 
 

@@ -31,10 +31,11 @@ from manipulation.integration import (
 from manipulation.integration.full_stack import pose_errors
 from manipulation.perception import MakePoseRefinement, segment_box_around_guess
 from manipulation.planning.behaviors import MoveHome
-from manipulation.planning.stowing import SOUP, MakeStowingTree, stowing_scenario
+from manipulation.planning.stowing import SOUP, MakeStowingTree
 from manipulation.station import LoadScenario
 from manipulation.station.hardware import MakeSimulatedRobot
 from manipulation.station.scenario import default_cameras
+from manipulation.tasks.stowing import stowing_scenario
 
 SETUPS = ("cabinet", "clutter_bins")
 

@@ -13,7 +13,6 @@ from pydrake.math import RigidTransform, RotationMatrix
 from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import DiagramBuilder
 
-from manipulation.integration.clutter import bin_volumes, clutter_scenario, where
 from manipulation.integration.wiring import MakeStationPoseRefinement, static_boxes
 from manipulation.models import YCB_OBJECTS
 from manipulation.perception import AddPointCloudPipeline, pose_error
@@ -26,6 +25,7 @@ from manipulation.perception.dope import (
 from manipulation.perception.models import model_point_cloud
 from manipulation.planning.behaviors import RobotModel
 from manipulation.station import MakeManipulationStation
+from manipulation.tasks.clutter.clutter import bin_volumes, clutter_scenario, where
 
 UNOCCLUDED = 0.6
 SEEDS = (100, 101, 102, 103, 104, 105)      # clutter scenario seeds (the benchmark's are 0-19)

@@ -20,8 +20,9 @@ from manipulation.planning.behaviors import (
     Reachable,
     RobotModel,
 )
-from manipulation.planning.stowing import SOUP, MakeStowingTree, run_stowing, stowing_scenario
+from manipulation.planning.stowing import SOUP, MakeStowingTree
 from manipulation.station import LoadScenario
+from manipulation.tasks.stowing import run_stowing, stowing_scenario
 
 MAX_TIME = 40.0   # s of simulated time
 
@@ -106,7 +107,7 @@ def test_the_tree_recovers_when_the_can_is_knocked_out_of_the_gripper(caplog):
     plant = built.station.plant()
     plant_context = plant.GetMyMutableContextFromRoot(root)
     tree_context = built.behavior_tree.GetMyContextFromRoot(root)
-    can = built.robot_model._bodies[SOUP]
+    can = built.robot_model.object_bodies[SOUP]
     place = next(b for b in built.behavior_tree.root().iterate() if isinstance(b, Place))
     t = 0.0
     while not (place.stage is not None and place.stage.name == "transit") and t < 15.0:

@@ -7,13 +7,25 @@ import py_trees
 import pytest
 
 from manipulation.planning.behaviors import (
-    AtHome, GripperEmpty, Holding, MoveHome, On, OpenDoor, Pick, Place, Reachable, RobotModel,
+    AtHome,
+    GripperEmpty,
+    Holding,
+    MoveHome,
+    On,
+    OpenDoor,
+    Pick,
+    Place,
+    Reachable,
+    RobotModel,
 )
 from manipulation.planning.stowing import (
-    PLACE_STAGES, SOUP, KnockOut, MakeFeedForwardStowingTree, MakePaBtStowingTree,
-    run_stowing, stowing_scenario, stowing_state,
+    SOUP,
+    MakeFeedForwardStowingTree,
+    MakePaBtStowingTree,
+    stowing_state,
 )
 from manipulation.planning.strips import STOWING_DOMAIN, STOWING_PROBLEM, Literal, solve
+from manipulation.tasks.stowing import PLACE_STAGES, KnockOut, run_stowing, stowing_scenario
 
 MAX_TIME = 40.0   # s of simulated time
 

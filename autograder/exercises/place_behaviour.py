@@ -1,6 +1,6 @@
 """Exercise planning/place_behaviour: write the Place behaviour of the stowing tree.
 
-The student writes `Place(robot_model, object, surface)`, a py_trees behaviour (an `_Action` of
+The student writes `Place(robot_model, object, surface)`, a py_trees behaviour (an `Action` of
 `manipulation.planning.behaviors`, as the course's `Place`) that puts the held object down on a
 shelf of the cabinet: it refuses (FAILURE, the arm held still) when the object is not in the
 gripper or the shelf is shut; else it picks the first free spot on the shelf (the notebook's
@@ -89,7 +89,8 @@ def record_snapshot() -> dict:
 
     from manipulation.integration import BuildGroundTruthPlanningDiagram
     from manipulation.planning.behaviors import Place
-    from manipulation.planning.stowing import MakeStowingTree, stowing_scenario
+    from manipulation.planning.stowing import MakeStowingTree
+    from manipulation.tasks.stowing import stowing_scenario
 
     built = BuildGroundTruthPlanningDiagram(stowing_scenario(), MakeStowingTree)
     simulator = Simulator(built.diagram)
@@ -110,8 +111,8 @@ def snapshot_scenario(inputs: dict):
     """The stowing scenario (cabinet, both doors open, no cameras) at the snapshot."""
     import dataclasses
 
-    from manipulation.planning.stowing import stowing_scenario
     from manipulation.station import Pose
+    from manipulation.tasks.stowing import stowing_scenario
 
     scenario = stowing_scenario()
     scenario = dataclasses.replace(
@@ -202,7 +203,7 @@ class PlaceBehaviourExercise(Exercise):
         if not (isinstance(student, type) and issubclass(student, py_trees.behaviour.Behaviour)):
             what = student.__name__ if isinstance(student, type) else type(student).__name__
             report.gate("wrong_kind", f"{what} is not a py_trees behaviour; define `class "
-                                      "Place(_Action)`, as the notebook's cell does")
+                                      "Place(Action)`, as the notebook's cell does")
             return
         made = {}
 
@@ -249,7 +250,7 @@ class PlaceBehaviourExercise(Exercise):
 
         plant = robot.plant
         context = plant.CreateDefaultContext()
-        poses = {n: plant.EvalBodyPoseInWorld(context, robot._bodies[n]) for n in robot.objects}
+        poses = {n: plant.EvalBodyPoseInWorld(context, robot.object_bodies[n]) for n in robot.objects}
         for door in robot.doors:
             poses[door] = plant.EvalBodyPoseInWorld(context, plant.GetBodyByName(door))
         q = np.asarray(inputs["snapshot/q"], dtype=float)

@@ -2,9 +2,8 @@
 model-free end of clutter perception, thesis 6.2.1: "recognizing that there is a pile").
 
 `bin_grasp_candidates` samples grasps from above on the cloud of a bin's contents and scores
-each against the WSG's box geometry (the model's finger and body boxes, ik.PALM_FACE_Y ...
-ik.FINGERTIP_Y), in the gripper frame G (x: the fingers close along it, y: the approach, the
-fingers pointing +y):
+each against the WSG's box geometry (the model's finger and body boxes, station.gripper), in
+the gripper frame G (x: the fingers close along it, y: the approach, the fingers pointing +y):
 
 - a grasp is a closing direction (level, every `yaw_step_deg`), an approach straight down or
   leaning away from the robot (`tilts_deg`), and a point of the cloud that the gripper's
@@ -46,18 +45,14 @@ import functools
 import numpy as np
 from pydrake.math import RigidTransform, RotationMatrix
 
-from manipulation.planning.ik import FINGER_HALF_Z, FINGERTIP_Y, PALM_FACE_Y
+from manipulation.station.gripper import GRIPPER
 
-# The WSG's geometry in G (manipulation/models/wsg/schunk_wsg_50.sdf; the fingers' span and
-# width are ik's), m.
-FINGER_LENGTH = FINGERTIP_Y - PALM_FACE_Y
-FINGER_THICKNESS = 0.012     # along x
-BODY_HALF_X = 0.073
-BODY_HALF_Z = 0.025
-OPENING = 0.107              # m between the open fingers' inner faces (a little under 110)
+# The gripper's geometry is the station's GRIPPER (read from the WSG's model).
+OPENING_MARGIN = 0.0015      # m each side: a grasp counts on a little less than the full stroke
+OPENING = GRIPPER.max_opening - 2 * OPENING_MARGIN   # m between the open fingers' inner faces
 # The openings tried for each grasp, widest first: a narrower one leaves a neighbour under
 # the fingers (which then stop on it) instead of between them.
-OPENINGS = (0.107, 0.085, 0.065, 0.05)
+OPENINGS = (OPENING, 0.085, 0.065, 0.05)
 
 FINGER_CLEARANCE = 0.006     # m the fingers stop short of a point of the cloud
 FINGER_PUSH = 0.010          # m past a point of the pile the fingers may go (pushing it aside)
@@ -292,7 +287,7 @@ def _along_pads(u) -> float:
     """How far (m) the middle of what lies under the centre, along the pads' width (G's z),
     is from the centre line (`u`: the points in G's axes at the centre)."""
     x, y, z, below = _column(u)
-    run = _runs_middle(z[below & (np.abs(x) <= FINGER_HALF_Z)])
+    run = _runs_middle(z[below & (np.abs(x) <= GRIPPER.finger_half_z)])
     return 0.0 if run is None else abs(run)
 
 
@@ -303,15 +298,15 @@ def _recentred(u, c_W, R_WG: RotationMatrix) -> np.ndarray | None:
     run's top. None if it moves less than RECENTRE (`u`: the points in G's axes at c_W)."""
     R = R_WG.matrix()
     x, y, z, below = _column(u)
-    across = _runs_middle(x[below & (np.abs(z) <= FINGER_HALF_Z)])
-    along = _runs_middle(z[below & (np.abs(x) <= FINGER_HALF_Z)])
+    across = _runs_middle(x[below & (np.abs(z) <= GRIPPER.finger_half_z)])
+    along = _runs_middle(z[below & (np.abs(x) <= GRIPPER.finger_half_z)])
     if across is None or along is None:
         return None
     shift = np.array([across, along])
     if np.max(np.abs(shift)) < RECENTRE:
         return None
     x, y, z = x - shift[0], y, z - shift[1]
-    slab = below & (np.abs(x) <= FINGER_HALF_Z) & (np.abs(z) <= FINGER_HALF_Z)
+    slab = below & (np.abs(x) <= GRIPPER.finger_half_z) & (np.abs(z) <= GRIPPER.finger_half_z)
     if not np.any(slab):
         return None
     top = float(np.min(y[slab]))
@@ -326,16 +321,16 @@ def _fitting(u, c_W, R_WG, floor_z, normals_W, obstacles_W, rules) -> CloudGrasp
     # the selection: it runs some 30 000 times a call).
     # Only the points in the strip the fingers and the body sweep matter.
     R = R_WG.matrix()
-    keep = (np.abs(u[0]) <= BODY_HALF_X + FINGER_CLEARANCE) & (
-        np.abs(u[2]) <= BODY_HALF_Z + FINGER_CLEARANCE)
+    keep = (np.abs(u[0]) <= GRIPPER.body_half_x + FINGER_CLEARANCE) & (
+        np.abs(u[2]) <= GRIPPER.body_half_z + FINGER_CLEARANCE)
     u = u[:, keep]
     if normals_W is not None:
         normals_W = normals_W[:, keep]
     v = np.zeros((3, 0))
     if obstacles_W is not None and obstacles_W.shape[1]:
         v = R.T @ (obstacles_W - c_W[:, None])
-        v = v[:, (np.abs(v[0]) <= BODY_HALF_X + FINGER_CLEARANCE) & (
-            np.abs(v[2]) <= BODY_HALF_Z + FINGER_CLEARANCE)]
+        v = v[:, (np.abs(v[0]) <= GRIPPER.body_half_x + FINGER_CLEARANCE) & (
+            np.abs(v[2]) <= GRIPPER.body_half_z + FINGER_CLEARANCE)]
     if u.shape[1] == 0:
         return None
     strip = _Strip(u, v, R, normals_W)
@@ -353,14 +348,14 @@ class _Strip:
     def __init__(self, u, v, R, normals_W):
         self.x, self.y, self.z = u
         self.ax, self.az = np.abs(self.x), np.abs(self.z)
-        self.in_z = self.az <= FINGER_HALF_Z + FINGER_CLEARANCE
-        self.between_z = self.az <= FINGER_HALF_Z
+        self.in_z = self.az <= GRIPPER.finger_half_z + FINGER_CLEARANCE
+        self.between_z = self.az <= GRIPPER.finger_half_z
         self.obstacle_x, self.obstacle_y = np.abs(v[0]), v[1]
-        self.obstacle_in_z = np.abs(v[2]) <= FINGER_HALF_Z + FINGER_CLEARANCE
-        self.obstacle_between_z = np.abs(v[2]) <= FINGER_HALF_Z
+        self.obstacle_in_z = np.abs(v[2]) <= GRIPPER.finger_half_z + FINGER_CLEARANCE
+        self.obstacle_between_z = np.abs(v[2]) <= GRIPPER.finger_half_z
         # Every point of the strip is in the body's way (it is the body's strip).
         self.body_limit = (float(min(self.y.min(), v[1].min() if v.shape[1] else np.inf))
-                           + FINGER_LENGTH - FINGER_CLEARANCE)
+                           + GRIPPER.finger_length - FINGER_CLEARANCE)
         self.normals_W = normals_W
         self.n_x = None if normals_W is None else np.abs(R[:, 0] @ normals_W)
 
@@ -385,22 +380,22 @@ def _evaluate(strip: _Strip, c_W, R_WG: RotationMatrix, floor_z: float,
     # The fingers may push into a neighbour by FINGER_PUSH (it gives way), never into a
     # wall (nor into one between them).
     pile = strip.in_z & (strip.ax >= half - 1e-9) & (
-        strip.ax <= half + FINGER_THICKNESS + FINGER_CLEARANCE)
+        strip.ax <= half + GRIPPER.finger_thickness + FINGER_CLEARANCE)
     if pile.any():
         limits.append(float(y[pile].min()) - FINGER_CLEARANCE + rules.finger_push)
     ox = strip.obstacle_x
     walls = (strip.obstacle_in_z & (ox >= half - 1e-9) & (
-        ox <= half + FINGER_THICKNESS + FINGER_CLEARANCE)) | (
+        ox <= half + GRIPPER.finger_thickness + FINGER_CLEARANCE)) | (
         strip.obstacle_between_z & (ox < half))
     if walls.any():
         limits.append(float(strip.obstacle_y[walls].min()) - FINGER_CLEARANCE)
     # The floor: the lower fingertip corner stays FLOOR_CLEARANCE above it.
     y_W = R[:, 1]
     down = -y_W[2]
-    corner = FINGER_HALF_Z * abs(R[2, 2]) + (half + FINGER_THICKNESS) * abs(R[2, 0])
+    corner = GRIPPER.finger_half_z * abs(R[2, 2]) + (half + GRIPPER.finger_thickness) * abs(R[2, 0])
     limits.append((c_W[2] - floor_z - FLOOR_CLEARANCE - corner) / max(down, 1e-6))
     s = min(limits)
-    held = between & (y <= s) & (y >= s - FINGER_LENGTH)
+    held = between & (y <= s) & (y >= s - GRIPPER.finger_length)
     hold = s - top
     if hold < MIN_HOLD or np.count_nonzero(held) < MIN_POINTS:
         return None
@@ -469,7 +464,7 @@ def _evaluate(strip: _Strip, c_W, R_WG: RotationMatrix, floor_z: float,
         if hold < min(rules.past_widest * width, GRASP_DEPTH) and not faces:
             return None
     p_tip = c_W + R @ np.array([0.0, s, 0.0])
-    X_WG = RigidTransform(R_WG, p_tip - R[:, 1] * FINGERTIP_Y)
+    X_WG = RigidTransform(R_WG, p_tip - R[:, 1] * GRIPPER.fingertip_y)
     height = float(c_W[2] + R[2, 1] * top)     # of the first point between the fingers
     score = (2.0 * (height - floor_z) + 1.0 * min(hold, GRASP_DEPTH) - 2.0 * centring
              + 0.1 * square - 0.3 * width + 0.02 * down)
@@ -497,7 +492,7 @@ def _rim_squareness(x, z, n_up, outward: float) -> float | None:
     return float(1.0 / np.hypot(1.0, slope))
 
 
-__all__ = ["ANTIPODAL_MIN", "CloudGrasp", "FINGERTIP_Y", "FLOOR_CLEARANCE", "GRASP_DEPTH",
+__all__ = ["ANTIPODAL_MIN", "CloudGrasp", "FLOOR_CLEARANCE", "GRASP_DEPTH",
            "GraspRules", "MIN_HOLD", "MIN_POINTS", "OPENING", "OPENINGS", "RELAXED", "STRICT",
            "bin_grasp_candidates", "grasp_rotation", "outside_boxes"]
 

@@ -38,8 +38,10 @@ from pydrake.trajectories import PiecewisePolynomial
 from manipulation.models import YCB_OBJECTS
 from manipulation.planning import ik
 from manipulation.planning.door import OPEN_ANGLE, DoorAngle, OpenDoor
+from manipulation.planning.failure_causes import FailureCause
 from manipulation.planning.plan_data import MakeJointSpacePlan, PlanData
 from manipulation.planning.strips import YCB_MODELS
+from manipulation.station.gripper import GRIPPER
 
 logger = logging.getLogger("manipulation.planning")
 
@@ -300,7 +302,7 @@ class RobotModel:
                 name = plant.GetModelInstanceName(ModelInstanceIndex(i))
                 if name in YCB_OBJECTS:
                     self.objects[name] = name
-        self._bodies = {n: plant.get_body(plant.GetBodyIndices(
+        self.object_bodies = {n: plant.get_body(plant.GetBodyIndices(
             plant.GetModelInstanceByName(n))[0]) for n in self.objects}
         self.doors = tuple(d for d in DOORS if plant.HasBodyNamed(d))
         self.door_angles = {d: DoorAngle(d, plant) for d in self.doors}
@@ -378,8 +380,8 @@ class RobotModel:
         plant.SetPositions(context, self.iiwa, np.clip(q, self.q_lower, self.q_upper))
         self.set_fingers(wsg_width)
         for name, X in poses.items():
-            if name in self._bodies:
-                plant.SetFreeBodyPose(context, self._bodies[name], X)
+            if name in self.object_bodies:
+                plant.SetFreeBodyPose(context, self.object_bodies[name], X)
             elif name in self.door_angles:
                 # A door on its stop reads a hair past its limit in simulation; the IK holds
                 # every joint but the arm's inside its limits, so clip it.
@@ -389,7 +391,7 @@ class RobotModel:
                     hinge.position_upper_limits()[0])))
 
     def set_object_pose(self, name: str, X_WO: RigidTransform):
-        self.plant.SetFreeBodyPose(self.context, self._bodies[name], X_WO)
+        self.plant.SetFreeBodyPose(self.context, self.object_bodies[name], X_WO)
 
     def park_objects(self, names=None):
         """Moves objects (default: every one) out of the scratch world, each far below the floor
@@ -401,7 +403,7 @@ class RobotModel:
                                  RigidTransform([10.0 * (i + 1), 0.0, -50.0]))
 
     def set_fingers(self, width: float):
-        half = float(np.clip(width, 0.0, ik.WSG_OPENING)) / 2
+        half = float(np.clip(width, 0.0, GRIPPER.max_opening)) / 2
         self.plant.SetPositions(self.context, self.wsg, [-half, half])
 
     def near_robot(self, p_W, q, wsg_width: float, margin: float) -> np.ndarray:
@@ -445,7 +447,7 @@ class RobotModel:
         held_name = None
         if held is not None:
             held_name, X_GO = held
-            plant.SetFreeBodyPose(context, self._bodies[held_name],
+            plant.SetFreeBodyPose(context, self.object_bodies[held_name],
                                   self.G.CalcPoseInWorld(context) @ X_GO)
         ignored = set(ignore)
         out = Clearance()
@@ -604,10 +606,10 @@ class RobotModel:
         thickness = object_extent(model, R_WO, R_WG.col(2))
         # Centred between the fingers, overlapping them along the approach by a centimetre and
         # across their width, with the fingers no closer together than the object is wide.
-        overlap = (min(p_GO[1] + depth / 2, ik.FINGERTIP_Y)
-                   - max(p_GO[1] - depth / 2, ik.PALM_FACE_Y))
+        overlap = (min(p_GO[1] + depth / 2, GRIPPER.fingertip_y)
+                   - max(p_GO[1] - depth / 2, GRIPPER.palm_face_y))
         between = (abs(p_GO[0]) < 0.02 and overlap > 0.01
-                   and abs(p_GO[2]) < thickness / 2 + ik.FINGER_HALF_Z
+                   and abs(p_GO[2]) < thickness / 2 + GRIPPER.finger_half_z
                    and wsg_width > width - FINGER_GAP)
         gripped = between and 0.004 < wsg_width < width + FINGER_GAP / 2
         return bool(between), bool(gripped)
@@ -635,7 +637,7 @@ READ_KEYS = ("q", "v", "tau_external", "wsg_width", "wsg_force", "poses", "time"
 WRITE_KEYS = ("plan", "wsg_command")
 
 
-class _Behaviour(py_trees.behaviour.Behaviour):
+class Behavior(py_trees.behaviour.Behaviour):
     """A behaviour with a blackboard client for the System's keys; `read(key)` raises
     BlackboardError (caught into FAILURE by `update`) for a key never written."""
 
@@ -650,6 +652,7 @@ class _Behaviour(py_trees.behaviour.Behaviour):
             for key in WRITE_KEYS:
                 self.blackboard.register_key(key, access=Access.WRITE)
         self.failure_reason = ""
+        self.failure_cause: FailureCause | None = None
 
     def read(self, key: str):
         try:
@@ -664,8 +667,9 @@ class _Behaviour(py_trees.behaviour.Behaviour):
         except BlackboardError as error:
             return self._fail(str(error))
 
-    def _fail(self, reason: str) -> Status:
+    def _fail(self, reason: str, cause: FailureCause = FailureCause.OTHER) -> Status:
         self.failure_reason = self.feedback_message = reason
+        self.failure_cause = FailureCause(cause)
         logger.warning("%s: FAILURE: %s", self.name, reason)
         return Status.FAILURE
 
@@ -676,7 +680,7 @@ class _Behaviour(py_trees.behaviour.Behaviour):
 # --- Conditions ----------------------------------------------------------------------------------
 
 
-class _Condition(_Behaviour):
+class Condition(Behavior):
     def _update(self) -> Status:
         holds, why = self.check()
         self.feedback_message = why
@@ -694,7 +698,7 @@ def _object_name(name: str, robot_model: RobotModel | None) -> str:
     return YCB_MODELS.get(name, name)
 
 
-class RobotMoving(_Condition):
+class RobotMoving(Condition):
     """SUCCESS while the arm moves (‖v‖ > MOVING_SPEED, from `robot_moving`)."""
 
     def __init__(self, name: str = "RobotMoving?"):
@@ -705,7 +709,7 @@ class RobotMoving(_Condition):
         return moving, "moving" if moving else "still"
 
 
-class Holding(_Condition):
+class Holding(Condition):
     """SUCCESS while `object` is in the gripper (`holding`)."""
 
     def __init__(self, object: str, robot_model: RobotModel | None = None, name=None):
@@ -717,7 +721,7 @@ class Holding(_Condition):
         return held == self.object, f"holding {held}"
 
 
-class GripperEmpty(_Condition):
+class GripperEmpty(Condition):
     """SUCCESS while the gripper holds nothing (`gripper_empty`)."""
 
     def __init__(self, name: str = "GripperEmpty?"):
@@ -728,7 +732,7 @@ class GripperEmpty(_Condition):
         return empty, "empty" if empty else f"holding {self.read('holding')}"
 
 
-class On(_Condition):
+class On(Condition):
     """SUCCESS while `object` rests, free of the gripper, on `surface` (`on`)."""
 
     def __init__(self, object: str, surface: str, robot_model: RobotModel | None = None,
@@ -748,7 +752,7 @@ class On(_Condition):
         return on[self.object] == self.surface, f"on {on[self.object]}"
 
 
-class DoorOpen(_Condition):
+class DoorOpen(Condition):
     """SUCCESS while `door` is open (`door_open`); FAILURE with a message for a door the pose
     bundle does not have."""
 
@@ -767,7 +771,7 @@ class DoorOpen(_Condition):
         return bool(doors[self.door]), "open" if doors[self.door] else "shut"
 
 
-class Reachable(_Condition):
+class Reachable(Condition):
     """SUCCESS while the arm can get at `surface`: always for open surfaces, and for a shelf
     while a door in front of it is open."""
 
@@ -789,7 +793,7 @@ class Reachable(_Condition):
         return bool(open_), f"open: {open_}" if open_ else "every door in front of it is shut"
 
 
-class AtHome(_Condition):
+class AtHome(Condition):
     """SUCCESS while the arm is within AT_HOME_TOLERANCE of its home configuration."""
 
     def __init__(self, robot_model: RobotModel, name: str = "AtHome?"):
@@ -805,7 +809,7 @@ class AtHome(_Condition):
 
 
 @dataclasses.dataclass
-class _Stage:
+class Stage:
     """One motion of an action: its plan, where it ends, when it was issued, and what to
     check along it."""
 
@@ -814,7 +818,7 @@ class _Stage:
     t_issued: float
 
 
-class _Action(_Behaviour):
+class Action(Behavior):
     """An action that runs as a sequence of stages (one plan each). Subclasses implement
     `start()` (plan, then return `self.issue(...)` or a failure) and `next_stage(stage)` (called
     when a stage is over: issue the next, or return SUCCESS/FAILURE)."""
@@ -827,13 +831,14 @@ class _Action(_Behaviour):
                             f"{type(robot_model).__name__}")
         super().__init__(name)
         self.robot = robot_model
-        self.stage: _Stage | None = None
+        self.stage: Stage | None = None
         self.planning_times: list[float] = []   # wall time (s) of each planning step
-        self._failed_problem = None             # (problem, reason) of the last failed plan
+        self._failed_problem = None             # (problem, reason, cause) of the last failure
 
     def initialise(self):
         self.stage = None
         self.failure_reason = ""
+        self.failure_cause = None
 
     def terminate(self, new_status):
         if new_status == Status.INVALID and self.stage is not None:
@@ -851,14 +856,15 @@ class _Action(_Behaviour):
             problem = self.problem()
             if (problem is not None and self._failed_problem is not None and
                     _same_problem(problem, self._failed_problem[0])):
-                return self._fail(f"(unchanged) {self._failed_problem[1]}")
+                return self._fail(f"(unchanged) {self._failed_problem[1]}",
+                                  self._failed_problem[2])
             start = time.perf_counter()
             try:
                 status = self.start()
             finally:
                 self.planning_times.append(time.perf_counter() - start)
             if status == Status.FAILURE and self.stage is None and problem is not None:
-                self._failed_problem = (problem, self.failure_reason)
+                self._failed_problem = (problem, self.failure_reason, self.failure_cause)
             elif status != Status.FAILURE:
                 self._failed_problem = None
             return status
@@ -880,10 +886,10 @@ class _Action(_Behaviour):
             return self.fail(f"stage '{stage.name}' did not finish: {elapsed:.1f} s after it "
                              f"was issued (plan {stage.plan.duration():.1f} s) the arm is "
                              f"{error:.3f} rad from the plan's end (the runner may have rejected "
-                             "the plan, or the arm is blocked)")
+                             "the plan, or the arm is blocked)", FailureCause.STAGE_TIMEOUT)
         return Status.RUNNING
 
-    def during(self, stage: _Stage) -> Status | None:
+    def during(self, stage: Stage) -> Status | None:
         """Checked on every tick while `stage` runs: a status to end the action with, or None."""
         return None
 
@@ -896,7 +902,7 @@ class _Action(_Behaviour):
         return q
 
     def issue(self, name: str, plan: PlanData, wsg_command: float | None = None) -> Status:
-        self.stage = _Stage(name, plan, float(self.read("time")))
+        self.stage = Stage(name, plan, float(self.read("time")))
         self.blackboard.plan = plan
         if wsg_command is not None:
             self.blackboard.wsg_command = float(wsg_command)
@@ -910,11 +916,13 @@ class _Action(_Behaviour):
         return self.issue(name, MakeJointSpacePlan([q, q], [0.0, WSG_TIME], "linear"),
                           wsg_command)
 
-    def fail(self, reason: str) -> Status:
+    def fail(self, reason: str, cause: FailureCause = FailureCause.OTHER) -> Status:
+        """Ends the action with FAILURE for `reason` (a message) and `cause` (what reports
+        count), the arm holding still where it is."""
         # Stop where the arm is: a failed action must not leave a motion running.
         self.blackboard.plan = None
         self.stage = None
-        return self._fail(reason)
+        return self._fail(reason, cause)
 
     def sync_world(self):
         self.robot.set_world(self.q(), float(self.read("wsg_width")), self.read("poses"))
@@ -1096,11 +1104,11 @@ def side_grasp_candidates(model: str, X_WO: RigidTransform, support_z: float | N
             p_grip = p_WO + grip * Z_W
             # Back the palm off the object's near side along the approach.
             reach = object_extent(model, R_WO, y_G) / 2 - grip * np.sin(tilt)
-            offset = ik.PALM_FACE_Y + ik.PALM_CLEARANCE + reach
-            if ik.FINGERTIP_Y - offset < 0.01:
+            offset = GRIPPER.palm_face_y + ik.PALM_CLEARANCE + reach
+            if GRIPPER.fingertip_y - offset < 0.01:
                 continue   # the fingers would not reach the grip point
             p_WG = p_grip - offset * y_G
-            tip_z = (p_WG + ik.FINGERTIP_Y * y_G)[2] - ik.FINGER_HALF_Z
+            tip_z = (p_WG + GRIPPER.fingertip_y * y_G)[2] - GRIPPER.finger_half_z
             if tip_z < support_z + ik.SUPPORT_CLEARANCE:
                 continue   # the fingertips would scrape the support
             for sign in (1.0, -1.0):
@@ -1177,18 +1185,18 @@ def down_grasp_candidates(model: str, X_WO: RigidTransform, *, opening: float = 
             depth = object_extent(model, R_WO, y_G)
             # Palm short of the object's near side; back off until the fingertips' lowest
             # corner is clear of what the object lies on.
-            offset = depth / 2 + ik.PALM_CLEARANCE + ik.PALM_FACE_Y
-            tip = p_WO + (ik.FINGERTIP_Y - offset) * y_G
-            lowest = tip[2] - ik.FINGER_HALF_Z * abs(np.sin(tilt))
+            offset = depth / 2 + ik.PALM_CLEARANCE + GRIPPER.palm_face_y
+            tip = p_WO + (GRIPPER.fingertip_y - offset) * y_G
+            lowest = tip[2] - GRIPPER.finger_half_z * abs(np.sin(tilt))
             offset += max(0.0, bottom + DOWN_TIP_CLEARANCE - lowest) / np.cos(tilt)
             # The fingers (PALM_FACE_Y to FINGERTIP_Y along y) on the object (offset +-
             # depth / 2).
-            held = min(ik.FINGERTIP_Y, offset + depth / 2) - max(ik.PALM_FACE_Y,
+            held = min(GRIPPER.fingertip_y, offset + depth / 2) - max(GRIPPER.palm_face_y,
                                                                  offset - depth / 2)
             if held < 0.015:
                 continue
             across = np.cross(Z_W, x)
-            room = object_extent(model, R_WO, across) / 2 - ik.FINGER_HALF_Z - 0.005
+            room = object_extent(model, R_WO, across) / 2 - GRIPPER.finger_half_z - 0.005
             for shift in shifts:
                 if abs(shift) > max(room, 0.0):
                     continue
@@ -1203,7 +1211,7 @@ def down_grasp_candidates(model: str, X_WO: RigidTransform, *, opening: float = 
     return candidates
 
 
-class Pick(_Action):
+class Pick(Action):
     """PickDrake (thesis 5.2.2): pick up `object` from where it is.
 
     On its first tick it reads the object's pose from the blackboard and plans, from the
@@ -1223,7 +1231,7 @@ class Pick(_Action):
     `candidates` for the order.
     `surface`, where the object is, is only a name (the PDDL action's second argument).
     `max_grasps` bounds how many grasps are planned in full. `opening` (m) is how far the
-    fingers open for the approach (up to the WSG's stroke, ik.WSG_OPENING).
+    fingers open for the approach (up to the WSG's stroke, GRIPPER.max_opening).
     """
 
     def __init__(self, robot_model: RobotModel, object: str, surface: str | None = None, *,
@@ -1237,8 +1245,8 @@ class Pick(_Action):
         self.surface = surface
         self.grasp = grasp
         self.max_grasps = int(max_grasps)
-        if not 0.0 < opening <= ik.WSG_OPENING:
-            raise ValueError(f"opening must be in (0, {ik.WSG_OPENING}] m, got {opening!r}")
+        if not 0.0 < opening <= GRIPPER.max_opening:
+            raise ValueError(f"opening must be in (0, {GRIPPER.max_opening}] m, got {opening!r}")
         self.opening = float(opening)
         self.model = robot_model.objects[self.object]
         super().__init__(robot_model, name or f"Pick({self.object})")
@@ -1298,7 +1306,7 @@ class Pick(_Action):
         X_WO = self.pose_of(self.object)
         if X_WO is None:
             return self.fail(f"no pose for '{self.object}' on the blackboard (the pose bundle "
-                             f"has {sorted(self.read('poses'))})")
+                             f"has {sorted(self.read('poses'))})", FailureCause.NOT_PERCEIVED)
         self.sync_world()
         self.robot.set_fingers(self.opening)   # the fingers open during the approach
         q = self.q()
@@ -1319,12 +1327,13 @@ class Pick(_Action):
             logger.info("%s: %s", self.name, label)
             return self.issue("approach", plans["approach"], self.opening)
         if not failures:
-            return self.fail(f"no grasp fits {self.object} ({self.model})")
+            return self.fail(f"no grasp fits {self.object} ({self.model})", FailureCause.NO_GRASP)
         # The planned ones first: they say more than "the arm cannot take this pose".
         failures.sort(key=lambda f: "grasp: IK infeasible even without" in f)
         return self.fail(f"no feasible grasp of {self.object} ({tried} planned, "
                          f"{len(failures) - tried} out of the arm's reach): "
-                         + " | ".join(failures[:4]) + (" | ..." if len(failures) > 4 else ""))
+                         + " | ".join(failures[:4]) + (" | ..." if len(failures) > 4 else ""),
+                         FailureCause.BLOCKED if tried == 0 else FailureCause.IK_INFEASIBLE)
 
     def _plan_grasp(self, q, X_WG: RigidTransform, X_WO: RigidTransform):
         robot = self.robot
@@ -1361,12 +1370,12 @@ class Pick(_Action):
             return f"lift: {why}"
         return {"approach": approach, "insert": insert, "lift": lift}
 
-    def during(self, stage: _Stage) -> Status | None:
+    def during(self, stage: Stage) -> Status | None:
         if stage.name == "lift" and self.read("holding") != self.object:
-            return self.fail(f"{self.object} slipped out of the gripper during the lift")
+            return self.fail(f"{self.object} slipped out of the gripper during the lift", FailureCause.SLIPPED)
         return None
 
-    def next_stage(self, stage: _Stage) -> Status:
+    def next_stage(self, stage: Stage) -> Status:
         if stage.name == "approach":
             return self.issue("insert", self.from_here(self._plans["insert"]))
         if stage.name == "insert":
@@ -1376,7 +1385,7 @@ class Pick(_Action):
                 width = float(self.read("wsg_width"))
                 return self.fail(f"{self.object} is not held after closing: the fingers are "
                                  f"{1000 * width:.1f} mm apart (holding "
-                                 f"{self.read('holding')})")
+                                 f"{self.read('holding')})", FailureCause.GRASP_MISSED)
             return self.issue("lift", self.from_here(self._plans["lift"]))
         # lift
         if self.read("holding") == self.object:
@@ -1385,10 +1394,10 @@ class Pick(_Action):
             logger.info("%s: t = %.2f s: SUCCESS: %s", self.name, self.read("time"),
                         self.feedback_message)
             return Status.SUCCESS
-        return self.fail(f"{self.object} slipped out of the gripper during the lift")
+        return self.fail(f"{self.object} slipped out of the gripper during the lift", FailureCause.SLIPPED)
 
 
-class Place(_Action):
+class Place(Action):
     """Put the held `object` down on `surface`.
 
     A free spot on the surface (PLACE_MARGIN from its edges and from the other objects there;
@@ -1451,7 +1460,7 @@ class Place(_Action):
                 if clear < PLACE_MARGIN:
                     continue
                 if s.entry_W is not None and any(
-                        abs(c[1] - y) < r + ik.WSG_OPENING / 2 + 0.04 and c[0] > x
+                        abs(c[1] - y) < r + GRIPPER.max_opening / 2 + 0.04 and c[0] > x
                         for c, r in others):
                     continue   # something in front of it, in the gripper's way
                 out.append((p_W[:2], x, y, clear))
@@ -1473,19 +1482,19 @@ class Place(_Action):
     def start(self) -> Status:
         if self.read("holding") != self.object:
             return self.fail(f"{self.object} is not in the gripper (holding "
-                             f"{self.read('holding')})")
+                             f"{self.read('holding')})", FailureCause.DROPPED_IN_TRANSIT)
         s = self.surface
         if s.doors and not any(self.read("door_open").get(d, False) for d, _ in s.doors):
             return self.fail(f"{s.name} is shut in the cabinet: open a door first")
         X_WO = self.pose_of(self.object)
         if X_WO is None:
-            return self.fail(f"no pose for '{self.object}' on the blackboard")
+            return self.fail(f"no pose for '{self.object}' on the blackboard", FailureCause.NOT_PERCEIVED)
         q = self.q()
         X_WG = self.robot.X_WG(q)
         X_GO = X_WG.inverse() @ X_WO
         spots = self.spots(X_WO)
         if not spots:
-            return self.fail(f"no free spot on {s.name} for {self.object}")
+            return self.fail(f"no free spot on {s.name} for {self.object}", FailureCause.PLACE_INFEASIBLE)
         self.sync_world()
         held = (self.object, X_GO)
         lift = None
@@ -1494,11 +1503,11 @@ class Place(_Action):
             line = self.line_knots(q, X_WG, ik.lift_pose(X_WG, LIFT_HEIGHT), self.object,
                                    IK_MIN_DISTANCE)
             if isinstance(line, ik.IkResult):
-                return self.fail(f"cannot lift {self.object} off its support: {line.message}")
+                return self.fail(f"cannot lift {self.object} off its support: {line.message}", FailureCause.PLACE_INFEASIBLE)
             lift = self.robot.joint_plan(*line)
             why = self.robot.check_plan(lift, held=held)
             if why:
-                return self.fail(f"cannot lift {self.object} off its support: {why}")
+                return self.fail(f"cannot lift {self.object} off its support: {why}", FailureCause.PLACE_INFEASIBLE)
             q = line[0][-1]
             X_WG = self.robot.X_WG(q)
         failures = []
@@ -1512,7 +1521,7 @@ class Place(_Action):
                 return self.issue("lift", lift)
             return self.issue("transit", plans["transit"])
         return self.fail(f"no reachable spot on {s.name}: " + " | ".join(failures[:3])
-                         + (f" | ... ({len(failures)} spots tried)" if len(failures) > 3 else ""))
+                         + (f" | ... ({len(failures)} spots tried)" if len(failures) > 3 else ""), FailureCause.PLACE_INFEASIBLE)
 
     def _near_support(self, X_WO: RigidTransform) -> bool:
         """Whether the held object's bottom is within 3 cm above a surface under it."""
@@ -1582,13 +1591,13 @@ class Place(_Action):
             return f"retreat: {why}"
         return {"transit": transit, "enter": enter, "lower": lower, "retreat": retreat}
 
-    def during(self, stage: _Stage) -> Status | None:
+    def during(self, stage: Stage) -> Status | None:
         if stage.name in ("lift", "transit", "enter", "lower") and (
                 self.read("holding") != self.object):
-            return self.fail(f"{self.object} left the gripper during '{stage.name}'")
+            return self.fail(f"{self.object} left the gripper during '{stage.name}'", FailureCause.DROPPED_IN_TRANSIT)
         return None
 
-    def next_stage(self, stage: _Stage) -> Status:
+    def next_stage(self, stage: Stage) -> Status:
         follow = {"lift": "transit", "transit": "enter", "enter": "lower", "release": "retreat"}
         if stage.name in follow:
             return self.issue(follow[stage.name], self.from_here(self._plans[follow[stage.name]]))
@@ -1603,10 +1612,10 @@ class Place(_Action):
                         self.feedback_message)
             return Status.SUCCESS
         return self.fail(f"{self.object} is not on {self.surface.name} after the release "
-                         f"(it is on {on})")
+                         f"(it is on {on})", FailureCause.PLACED_OFF_TARGET)
 
 
-class MoveHome(_Action):
+class MoveHome(Action):
     """Drive the arm to its home configuration (a joint-space plan, checked for clearance, the
     held object included). SUCCESS at once if it is there; FAILURE if the path is not clear."""
 
@@ -1631,7 +1640,7 @@ class MoveHome(_Action):
             return self.fail(f"no clear path home: {why}")
         return self.issue("home", plan)
 
-    def next_stage(self, stage: _Stage) -> Status:
+    def next_stage(self, stage: Stage) -> Status:
         self.stage = None
         self.feedback_message = "at home"
         return Status.SUCCESS

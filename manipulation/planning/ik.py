@@ -54,16 +54,14 @@ from pydrake.solvers import (
 from pydrake.systems.framework import Diagram
 
 from manipulation.models import YCB_OBJECTS
+from manipulation.station.gripper import GRIPPER
 
-# --- The WSG-50's geometry in G (facts.md 2b, 2d; manipulation/models/wsg/schunk_wsg_50.sdf) ---
-PALM_FACE_Y = 0.03625        # the palm face, where the fingers start
-FINGERTIP_Y = 0.118133       # the fingertips
-WSG_OPENING = 0.110          # the widest finger separation
-FINGER_HALF_Z = 0.010        # half a finger's width along G's z
+# --- The arm's geometry (the gripper's is station.gripper.GRIPPER, read from its model) ---
 WRIST_RADIUS = 0.052         # half the iiwa link 7 collision box's width (0.10385 m)
 
 # --- The grasp rule's margins (m) ---
-MAX_GRASP_WIDTH = WSG_OPENING - 2 * 0.005   # 5 mm between each open finger and the object
+GRASP_MARGIN = 0.005          # between each open finger and the object
+MAX_GRASP_WIDTH = GRIPPER.max_opening - 2 * GRASP_MARGIN
 PALM_CLEARANCE = 0.009        # palm to the object's near face (the 6.881 soup-can grasp)
 SUPPORT_CLEARANCE = 0.010     # gripper to the surface the object stands on
 PAST_CENTRE = 0.010           # how far past the object's centre a top grasp's fingertips reach
@@ -132,10 +130,11 @@ def grasp_candidates(model_name: str, X_WO: RigidTransform) -> list[RigidTransfo
 
     top, side = [], []
     # Top grasp: approach down the object's up axis, palm just above the top; the fingers hold
-    # the upper FINGERTIP_Y - PALM_FACE_Y - PALM_CLEARANCE (73 mm) of the object, and stop
+    # the upper finger length less PALM_CLEARANCE (73 mm) of the object, and stop
     # SUPPORT_CLEARANCE above what it stands on.
     y_G = -u_W
-    centre_y = max(PALM_FACE_Y + h / 2 + PALM_CLEARANCE, FINGERTIP_Y + SUPPORT_CLEARANCE - h / 2)
+    centre_y = max(GRIPPER.palm_face_y + h / 2 + PALM_CLEARANCE,
+                   GRIPPER.fingertip_y + SUPPORT_CLEARANCE - h / 2)
     p_WG = p_WO - centre_y * y_G
     if round_about_u:
         closings = [np.cross(u_W, radial)] if dims[0] <= MAX_GRASP_WIDTH else []
@@ -152,7 +151,7 @@ def grasp_candidates(model_name: str, X_WO: RigidTransform) -> list[RigidTransfo
     # wrist (link 7, just behind the gripper) clears the support by SUPPORT_CLEARANCE; offered
     # only while the fingers' full width is still on the object.
     lift = max(0.0, WRIST_RADIUS + SUPPORT_CLEARANCE - h / 2)
-    if lift + FINGER_HALF_Z <= h / 2:
+    if lift + GRIPPER.finger_half_z <= h / 2:
         sides = []
         if round_about_u:
             if dims[0] <= MAX_GRASP_WIDTH:
@@ -166,13 +165,13 @@ def grasp_candidates(model_name: str, X_WO: RigidTransform) -> list[RigidTransfo
             # Most nearly along the line from the robot first.
             sides.sort(key=lambda s: -np.dot(s[0], radial))
         for y_G, x_G, depth in sides:
-            centre_y = PALM_FACE_Y + depth + PALM_CLEARANCE
+            centre_y = GRIPPER.palm_face_y + depth + PALM_CLEARANCE
             p_WG = p_WO + lift * u_W - centre_y * y_G
             side += _mirror_pair(x_G, y_G, p_WG, prefer_z=u_W)
 
     # A top grasp whose fingertips do not reach past the centre holds a tall object by its top:
     # possible, but a side grasp is better when there is one.
-    tall = PALM_FACE_Y + h / 2 + PALM_CLEARANCE > FINGERTIP_Y - PAST_CENTRE
+    tall = GRIPPER.palm_face_y + h / 2 + PALM_CLEARANCE > GRIPPER.fingertip_y - PAST_CENTRE
     candidates = side + top if tall else top + side
     if not candidates:
         raise ValueError(

@@ -1,5 +1,5 @@
-"""The stowing task (thesis fig. 5-1): pick the soup can up from the table and put it on a shelf of
-the cabinet, as a hand-designed reactive tree, and a run of it on ground-truth poses (fig. 6-3).
+"""The stowing trees (thesis fig. 5-1): pick the soup can up from the table and put it on a shelf
+of the cabinet, as a hand-designed reactive tree, grown by PA-BT, or planned by pyperplan.
 
     Selector "Stow"                       (memory=False: checked from the left every tick)
     ├── On(soup, shelf)?
@@ -19,34 +19,25 @@ Pick runs again.
 
 The same task from the planners of thesis 5.1 (the stowing PDDL, manipulation/planning/pddl/):
 `MakePaBtStowingTree` grows the tree by PA-BT in a symbolic model and rebuilds it from the
-robot's behaviours; `MakeFeedForwardStowingTree` runs pyperplan's plan open loop. `run_stowing`
-runs any of the three (`tree=`), optionally knocks the object out of the gripper on the way
-(`KnockOut`, the chapter's disturbance), and can replan a failed feed-forward plan from the
-state the world is in (`replan=True`).
+robot's behaviours; `MakeFeedForwardStowingTree` runs pyperplan's plan open loop
+(`PlanExecutor`). `manipulation.tasks.stowing.run_stowing` runs any of the three in simulation.
 """
 
 from __future__ import annotations
 
-import dataclasses
 import functools
 import logging
 import re
 import tempfile
-import time
 from pathlib import Path
 
 import numpy as np
 import py_trees
-from py_trees.common import Access, OneShotPolicy, Status
-from pydrake.math import RigidTransform
-from pydrake.multibody.math import SpatialVelocity
-from pydrake.systems.analysis import Simulator
+from py_trees.common import OneShotPolicy, Status
 
 from manipulation.planning import strips
-from manipulation.planning.behavior_tree import FAILURE, SUCCESS
 from manipulation.planning.behaviors import (
     AT_HOME_TOLERANCE,
-    Z_W,
     Holding,
     On,
     OpenDoor,
@@ -54,10 +45,8 @@ from manipulation.planning.behaviors import (
     Place,
     Reachable,
     RobotModel,
-    footprint_radius,
     make_action,
     make_condition,
-    object_extent,
 )
 from manipulation.planning.pa_bt import SymbolicWorld, grow_tree, load_pddl
 from manipulation.planning.strips import STOWING_DOMAIN, YCB_MODELS, GroundAction, Literal
@@ -65,42 +54,8 @@ from manipulation.planning.strips import STOWING_DOMAIN, YCB_MODELS, GroundActio
 logger = logging.getLogger("manipulation.planning")
 
 SOUP = "005_tomato_soup_can"
-# Where run_stowing(seed=...) draws the can on the table (the world's x, y, m): in reach and
-# clear of the shipped scenario's mustard bottle and cracker box.
-SOUP_RANDOM_REGION = ((0.42, 0.58), (-0.10, 0.06))
-# The open fingers of the arm at its start reach down to 8 cm above the table here (world x,
-# y, m); a can drawn under them would start inside the gripper.
-HOME_FINGERS_XY = ((0.45, -0.056), (0.45, 0.056))
-SETTLE_TIME = 0.5   # s simulated after SUCCESS, for the can to come to rest
-# Place's stages (behaviors.Place), in the order it runs them; "lift" only for an object Place
-# finds still down on its support.
-PLACE_STAGES = ("lift", "transit", "enter", "lower", "release", "retreat")
-# Where KnockOut drops the object by default (world x, y, m): on the table, in reach, clear of
-# the shipped scenario's other objects and of the arm's path to the cabinet.
-KNOCK_OUT_XY = (0.55, 0.02)
-MAX_REPLANS = 3     # a feed-forward plan that keeps failing is given up after this many replans
 # The surfaces the stowing domain knows: the problem's `table` and the domain's shelf constants.
 PDDL_SURFACES = ("table", "bottom_shelf", "middle_shelf", "top_shelf")
-
-
-@dataclasses.dataclass(frozen=True)
-class KnockOut:
-    """The disturbance of the planning chapter: when Place enters `stage` (default "transit"),
-    the object is knocked out of the gripper and lands back on the table at `xy` (world x, y,
-    m; default KNOCK_OUT_XY), upright as it started, at rest. Once per run."""
-
-    stage: str = "transit"
-    xy: tuple[float, float] | None = None
-
-    def __post_init__(self):
-        if self.stage not in PLACE_STAGES:
-            raise ValueError(f"KnockOut: unknown stage {self.stage!r}; Place's stages are "
-                             f"{list(PLACE_STAGES)}")
-        if self.xy is not None:
-            xy = np.asarray(self.xy, dtype=float)
-            if xy.shape != (2,) or not np.all(np.isfinite(xy)):
-                raise ValueError(f"KnockOut: xy must be the world's (x, y) in m, got {self.xy!r}")
-            object.__setattr__(self, "xy", (float(xy[0]), float(xy[1])))
 
 
 def MakeStowingTree(robot_model: RobotModel, object: str = SOUP, shelf: str = "bottom_shelf",
@@ -299,277 +254,6 @@ TREES = {"reactive": MakeStowingTree, "pa_bt": MakePaBtStowingTree,
          "feed_forward": MakeFeedForwardStowingTree}
 
 
-@dataclasses.dataclass
-class StowingResult:
-    """What run_stowing saw. `time` is the simulated time at SUCCESS (or at the end); `final_pose`
-    the object's pose X_WO at the end; `on` the surface it rests on then; `min_table_distance`
-    the smallest signed distance (m) between the robot (iiwa and WSG) and the table over the
-    run; `planning_time` each action's total planning wall time (s), over every tree a replan
-    swapped out too. `tree_kind` is run_stowing's `tree`, `disturbed` whether the KnockOut
-    happened, `replans` how many times a failed feed-forward plan was replanned,
-    `simulated_time` the simulated time at the end of the run (after SETTLE_TIME)."""
-
-    success: bool
-    time: float
-    final_pose: RigidTransform
-    on: str | None
-    status: int
-    message: str
-    wall_time: float
-    min_table_distance: float
-    planning_time: dict = dataclasses.field(default_factory=dict)
-    tree: str = ""
-    tree_kind: str = "reactive"
-    disturbed: bool = False
-    replans: int = 0
-    simulated_time: float = 0.0
-
-
-def stowing_scenario(scenario=None, seed: int | None = None, cameras=()):
-    """The cabinet scenario (or `scenario`), without cameras by default (`cameras=None` keeps
-    the scenario's); with `seed`, the can stands upright at a random spot of the table
-    (SOUP_RANDOM_REGION, any yaw) drawn with that seed. Returns a new Scenario."""
-    from manipulation.station import LoadScenario, Pose, Scenario
-
-    if scenario is None:
-        scenario = LoadScenario(filename="cabinet")
-    elif not isinstance(scenario, Scenario):
-        scenario = LoadScenario(filename=scenario)
-    scenario = dataclasses.replace(scenario, manipulands=[dataclasses.replace(m) for m in
-                                                          scenario.manipulands])
-    if cameras is not None:
-        scenario.cameras = list(cameras)
-    if seed is not None:
-        scenario.seed = int(seed)
-        rng = np.random.default_rng(seed)
-        for m in scenario.manipulands:
-            if m.model == SOUP:
-                # A fixed pose, not a RandomPose: "yaw" there turns the model's own frame
-                # about z, which for the can (its axis is its y) would lay it down.
-                while True:
-                    x = rng.uniform(*SOUP_RANDOM_REGION[0])
-                    y = rng.uniform(*SOUP_RANDOM_REGION[1])
-                    if min(np.hypot(x - f[0], y - f[1]) for f in HOME_FINGERS_XY) > 0.06:
-                        break
-                z = m.pose.xyz[2] if m.pose is not None else 0.0385
-                m.pose = Pose(xyz=[float(x), float(y), float(z)],
-                              rpy_deg=[-90.0, 0.0, float(rng.uniform(-180.0, 180.0))])
-                m.random_pose = None
-    return scenario
-
-
-def robot_table_distance(station, station_context, max_distance: float = 0.05) -> float:
-    """The smallest signed distance (m) between the robot's collision geometry (iiwa links 1-7
-    and the WSG) and the table's, max_distance if none is closer."""
-    plant = station.plant()
-    query = station.GetOutputPort("query_object").Eval(station_context)
-    inspector = query.inspector()
-    robot = set()
-    for name in ("iiwa", "wsg"):
-        for b in plant.GetBodyIndices(plant.GetModelInstanceByName(name)):
-            body = plant.get_body(b)
-            if body.name() != "iiwa_link_0":
-                robot.update(plant.GetCollisionGeometriesForBody(body))
-    table = set(plant.GetCollisionGeometriesForBody(plant.GetBodyByName("table_top")))
-    best = max_distance
-    for pair in query.ComputeSignedDistancePairwiseClosestPoints(max_distance):
-        if (pair.id_A in robot and pair.id_B in table) or (pair.id_B in robot and
-                                                           pair.id_A in table):
-            best = min(best, pair.distance)
-    del inspector
-    return float(best)
-
-
-def knocked_out_pose(robot_model: RobotModel, object: str, R_WO, xy=None) -> RigidTransform:
-    """Where KnockOut puts `object`: at rest on the table at `xy` (world x, y, m; default
-    KNOCK_OUT_XY) with orientation R_WO (the one it started in). Raises ValueError if the spot
-    is not on the table, all of the object's footprint inside it."""
-    name = robot_model.resolve_object(object)
-    table = robot_model.surfaces.get("table")
-    if table is None:
-        raise ValueError("KnockOut drops the object on the table, and this setup has none")
-    xy = KNOCK_OUT_XY if xy is None else xy
-    X = RigidTransform(R_WO, [xy[0], xy[1], table.z])
-    if not table.contains_xy(X.translation(), margin=footprint_radius(robot_model.objects[name],
-                                                                       X)):
-        raise ValueError(f"KnockOut: xy = ({xy[0]:.3f}, {xy[1]:.3f}) is not on the table")
-    # Half a millimetre above the top: it starts out of contact and settles at once.
-    height = object_extent(robot_model.objects[name], X.rotation(), Z_W)
-    return RigidTransform(R_WO, [xy[0], xy[1], table.z + height / 2 + 5e-4])
-
-
-def _in_place_stage(root, name: str, stage: str) -> bool:
-    return any(isinstance(b, Place) and b.object == name and b.stage is not None
-               and b.stage.name == stage for b in root.iterate())
-
-
-def _failure_reasons(root) -> str:
-    failed = [b for b in root.iterate() if b.status == py_trees.common.Status.FAILURE and
-              getattr(b, "failure_reason", "")]
-    return "; ".join(f"{b.name}: {b.failure_reason}" for b in failed)
-
-
-def _blackboard_facts() -> dict:
-    """The facts the BehaviorTree System last wrote to the blackboard."""
-    client = py_trees.blackboard.Client(name="run_stowing")
-    keys = ("q", "holding", "on", "door_open")
-    for key in keys:
-        client.register_key(key, access=Access.READ)
-    return {key: getattr(client, key) for key in keys}
-
-
-def stowing_outcome(robot, root, name: str, X_WO: RigidTransform, shelf: str,
-                    t_success: float | None, status: int, max_time: float,
-                    stopped: str | None = None) -> tuple[bool, str | None, str]:
-    """(success, the surface the object rests on, a message) at the end of a stowing run:
-    success is the tree's SUCCESS (at `t_success`) and the object `name`, at X_WO, resting on
-    `shelf`. `stopped` says why a run ended early; else a failure names the tree's failed
-    behaviours and why."""
-    on = robot.resting_on(name, X_WO)
-    success = t_success is not None and on == shelf
-    if success:
-        message = f"{name} on {shelf} at t = {t_success:.2f} s"
-    elif t_success is not None:
-        message = f"the tree reported SUCCESS at t = {t_success:.2f} s but {name} is on {on}"
-    elif stopped:
-        message = stopped
-    else:
-        reasons = _failure_reasons(root)
-        state = "FAILURE" if status == FAILURE else "RUNNING"
-        message = f"not done after {max_time:.0f} s (status {state})"
-        if reasons:
-            message += f": {reasons}"
-    return success, on, message
-
-
-def run_stowing(scenario=None, seed: int | None = None, meshcat=None, max_time: float = 40.0, *,
-                object: str = SOUP, shelf: str = "bottom_shelf", tick_period: float = 0.1,
-                check_period: float = 0.02, tree: str = "reactive",
-                disturbance: KnockOut | None = None, replan: bool = False) -> StowingResult:
-    """Runs a stowing tree on the ground-truth planning diagram (thesis fig. 6-3) until the
-    tree reports SUCCESS (then SETTLE_TIME more) or `max_time` (s) of simulated time.
-
-    `scenario`: a Scenario or file name (default: the shipped cabinet scenario, without
-    cameras); `seed`: draws the can's position on the table (see `stowing_scenario`). Every
-    `check_period` the robot-table distance is measured. Success means the tree's SUCCESS and
-    the object resting on the shelf, free of the gripper, at the end.
-
-    `tree`: "reactive" (MakeStowingTree, thesis fig. 5-1), "pa_bt" (MakePaBtStowingTree) or
-    "feed_forward" (MakeFeedForwardStowingTree, run once by a PlanExecutor: its FAILURE is
-    final, and ends the run). `disturbance`: a KnockOut, done at the first check after Place
-    enters its stage. `replan` (feed_forward only; a reactive tree recovers by itself, and the
-    flag is ignored): when the plan fails, the symbolic state is read from the world
-    (`stowing_state` of the blackboard's facts), pyperplan plans again from it and the new
-    plan is swapped in, at most MAX_REPLANS times.
-    """
-    from manipulation.integration.ground_truth import BuildGroundTruthPlanningDiagram
-
-    if tree not in TREES:
-        raise ValueError(f"unknown tree kind {tree!r}; the kinds are {list(TREES)}")
-    if disturbance is not None and not isinstance(disturbance, KnockOut):
-        raise TypeError(f"disturbance must be a KnockOut or None, got "
-                        f"{type(disturbance).__name__}")
-    if not check_period > 0:
-        raise ValueError(f"check_period must be positive (s), got {check_period}")
-    scenario = stowing_scenario(scenario, seed)
-    feed_forward = tree == "feed_forward"
-
-    def make_root(robot_model):
-        root = TREES[tree](robot_model, object, shelf)
-        return PlanExecutor(root) if feed_forward else root
-
-    built = BuildGroundTruthPlanningDiagram(scenario, make_root, meshcat, tick_period)
-    diagram, station, bt = built.diagram, built.station, built.behavior_tree
-    robot = built.robot_model
-    name = robot.resolve_object(object)
-    simulator = Simulator(diagram)
-    root_context = simulator.get_context()
-    station_context = station.GetMyContextFromRoot(root_context)
-    tree_context = bt.GetMyContextFromRoot(root_context)
-    plant = station.plant()
-    plant_context = plant.GetMyMutableContextFromRoot(root_context)
-    body = robot._bodies[name]
-    X_WO_knocked = None
-    if disturbance is not None:
-        X_WO_knocked = knocked_out_pose(robot, name, plant.EvalBodyPoseInWorld(
-            plant_context, body).rotation(), disturbance.xy)
-    if meshcat is not None:
-        simulator.set_target_realtime_rate(1.0)
-        meshcat.StartRecording()
-    start = time.perf_counter()
-    simulator.Initialize()
-    min_distance = robot_table_distance(station, station_context)
-    status, t_success, t_disturbed, stopped = 1, None, None, ""
-    retired, replans = [], 0
-    t = 0.0
-    while t < max_time - 1e-9:
-        t = min(t + check_period, max_time)
-        simulator.AdvanceTo(t)
-        min_distance = min(min_distance, robot_table_distance(station, station_context))
-        if (X_WO_knocked is not None and t_disturbed is None and
-                _in_place_stage(bt.root(), name, disturbance.stage)):
-            plant.SetFreeBodyPose(plant_context, body, X_WO_knocked)
-            plant.SetFreeBodySpatialVelocity(plant_context, body, SpatialVelocity(np.zeros(6)))
-            t_disturbed = t
-            logger.info("run_stowing: t = %.2f s: %s knocked out of the gripper (Place's %s)",
-                        t, name, disturbance.stage)
-        status = int(bt.GetOutputPort("status").Eval(tree_context)[0])
-        if status == SUCCESS and t_success is None:
-            t_success = t
-        if t_success is not None and t >= t_success + SETTLE_TIME:
-            break
-        executor = bt.root()
-        if feed_forward and executor.final_status == Status.FAILURE:
-            reasons = _failure_reasons(executor) or "no reason given"
-            if not replan:
-                stopped = (f"the feed-forward plan failed at t = {t:.2f} s ({reasons}); it is "
-                           "not replanned (replan=False)")
-                break
-            if replans >= MAX_REPLANS:
-                stopped = (f"the feed-forward plan failed at t = {t:.2f} s ({reasons}) after "
-                           f"{replans} replans (MAX_REPLANS)")
-                break
-            state = stowing_state(robot, name, _blackboard_facts())
-            try:
-                plan = MakeFeedForwardStowingTree(robot, object, shelf, state=state)
-            except strips.PlanningError as error:
-                stopped = (f"the feed-forward plan failed at t = {t:.2f} s ({reasons}), and "
-                           f"replanning from {{{', '.join(sorted(map(str, state)))}}} found no "
-                           f"plan: {error}")
-                break
-            retired.append(executor.plan)
-            executor.swap(plan)
-            replans += 1
-            logger.info("run_stowing: t = %.2f s: replan %d from {%s}: %s", t, replans,
-                        ", ".join(sorted(map(str, state))),
-                        ", ".join(c.name for c in plan.children))
-    wall = time.perf_counter() - start
-    if meshcat is not None:
-        meshcat.StopRecording()
-        meshcat.PublishRecording()
-
-    X_WO = plant.EvalBodyPoseInWorld(plant_context, body)
-    success, on, message = stowing_outcome(robot, bt.root(), name, X_WO, shelf, t_success,
-                                           status, max_time, stopped)
-    if t_disturbed is not None or replans:
-        notes = []
-        if t_disturbed is not None:
-            notes.append(f"knocked out of the gripper at t = {t_disturbed:.2f} s")
-        if replans:
-            notes.append(f"{replans} replan{'s' if replans > 1 else ''}")
-        message += f" ({'; '.join(notes)})"
-    planning = {}
-    for root in [*retired, bt.root()]:
-        for b in root.iterate():
-            if hasattr(b, "planning_times"):
-                planning[b.name] = planning.get(b.name, 0.0) + float(np.sum(b.planning_times))
-    return StowingResult(success, float(t_success if t_success is not None else t), X_WO, on,
-                         status, message, wall, min_distance, planning, bt.tree_string(),
-                         tree_kind=tree, disturbed=t_disturbed is not None, replans=replans,
-                         simulated_time=float(t))
-
-
-__all__ = ["stowing_outcome", "KNOCK_OUT_XY", "KnockOut", "MakeFeedForwardStowingTree", "MakePaBtStowingTree",
-           "MakeStowingTree", "PLACE_STAGES", "PlanExecutor", "SOUP", "StowingResult",
-           "knocked_out_pose", "pddl_object_name", "robot_table_distance", "run_stowing",
-           "TREES", "solve_stowing", "stowing_problem", "stowing_scenario", "stowing_state"]
+__all__ = ["MakeFeedForwardStowingTree", "MakePaBtStowingTree", "MakeStowingTree", "PDDL_SURFACES",
+           "PlanExecutor", "SOUP", "TREES", "pddl_object_name", "solve_stowing", "stowing_problem",
+           "stowing_state"]

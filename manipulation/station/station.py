@@ -108,7 +108,7 @@ def _setup_directives(scenario: Scenario) -> str:
     return text
 
 
-def _add_models(plant: MultibodyPlant, scenario: Scenario):
+def add_models(plant: MultibodyPlant, scenario: Scenario):
     parser = Parser(plant)
     parser.SetStrictParsing()
     add_package_paths(parser)
@@ -203,7 +203,7 @@ def MakeManipulationStation(scenario: Scenario | str | Path, meshcat=None, hardw
     plant, scene_graph = AddMultibodyPlant(
         MultibodyPlantConfig(time_step=scenario.time_step, contact_model="point",
                              discrete_contact_approximation="lagged"), builder)
-    _add_models(plant, scenario)
+    add_models(plant, scenario)
     plant.Finalize()
     _set_default_configuration(plant, scenario)
     place_manipulands(plant, scene_graph, scenario)

@@ -53,7 +53,7 @@
 #
 # Your behaviour must be your own: a class written in this notebook that neither derives from nor
 # uses the course's `Place` (`manipulation.planning.behaviors.Place`; one that does scores 0).
-# Deriving from `_Action`, the course's base class of actions, is how it is meant to be done.
+# Deriving from `Action`, the course's base class of actions, is how it is meant to be done.
 
 # %%
 import logging
@@ -80,14 +80,15 @@ from manipulation.planning.behaviors import (
     WRITE_KEYS,
     WSG_OPEN,
     Z_W,
+    Action,
     Holding,
     On,
     Pick,
-    _Action,
     footprint_radius,
     object_extent,
 )
 from manipulation.planning.stowing import SOUP
+from manipulation.station.gripper import GRIPPER
 from manipulation.station.scenario import DEFAULT_IIWA_POSITION
 from manipulation.visualization import show_port_graph
 
@@ -200,7 +201,7 @@ print(py_trees.display.unicode_tree(courses.behavior_tree.root()))
 # where the arm is: `self.from_here(self.plans[name])`. On every tick of a stage, **`during(stage)`**
 # may end the action: FAILURE if the can leaves the gripper before the release.
 #
-# The helpers of `_Action` (`manipulation/planning/behaviors.py`): `self.read(key)` (a blackboard
+# The helpers of `Action` (`manipulation/planning/behaviors.py`): `self.read(key)` (a blackboard
 # key: `q`, `holding`, `door_open`, `on`, `poses`, ...), `self.q()`, `self.pose_of(name)`,
 # `self.issue(name, plan, wsg_command=None)`, `self.hold(name, wsg_command)`, `self.fail(reason)`,
 # `self.from_here(plan)`, `self.sync_world()`; and of the robot model `self.robot`: `X_WG(q)`,
@@ -238,14 +239,14 @@ def free_spots(robot, surface, name, X_WO, poses, door_open):
                     default=np.inf)
         if clear < PLACE_MARGIN:
             continue
-        if any(abs(c[1] - y) < r + ik.WSG_OPENING / 2 + 0.04 and c[0] > x for c, r in others):
+        if any(abs(c[1] - y) < r + GRIPPER.max_opening / 2 + 0.04 and c[0] > x for c, r in others):
             continue   # something in front of it, in the gripper's way
         p_W = s.X_WS @ np.array([x, y, 0.0])
         found.append((round(np.linalg.norm(p_W[:2]), 2), -min(clear, 0.2), p_W[:2]))
     return [p for *_, p in sorted(found, key=lambda f: f[:2])]
 
 
-class Place(_Action):
+class Place(Action):
     """Put the held `object` down on `surface`, a shelf of the cabinet: stages transit, enter,
     lower, release, retreat. FAILURE, the arm held still, when the object is not held, the shelf
     is shut or no spot can be reached."""
@@ -392,7 +393,7 @@ class Place(_Action):
 robot = courses.robot_model   # the station's plant as a planning model (its own scratch context)
 plant = robot.plant
 context = plant.CreateDefaultContext()
-poses = {n: plant.EvalBodyPoseInWorld(context, robot._bodies[n]) for n in robot.objects}
+poses = {n: plant.EvalBodyPoseInWorld(context, robot.object_bodies[n]) for n in robot.objects}
 poses.update({d: plant.EvalBodyPoseInWorld(context, plant.GetBodyByName(d)) for d in robot.doors})
 q = np.array(scenario.iiwa_initial_position)
 

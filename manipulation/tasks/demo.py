@@ -1,6 +1,6 @@
 """The headless demo: the stowing task on the full stack (thesis fig. 6-1), recorded to files.
 
-    .venv/bin/python -m manipulation.integration.demo [--out output/demo] [--seed N] [--max-time S]
+    .venv/bin/python -m manipulation.tasks.demo [--out output/demo] [--seed N] [--max-time S]
 
 Runs `run_stowing_with_perception` (perception and planning in the loop: the DOPE estimator on
 camera 0, PoseRefinement on the three cameras' merged cloud, the stowing tree of fig. 5-1) on
@@ -261,7 +261,7 @@ def summary_markdown(summary: dict) -> str:
 
 def _arguments(argv):
     parser = argparse.ArgumentParser(
-        prog="python -m manipulation.integration.demo",
+        prog="python -m manipulation.tasks.demo",
         description="Runs the stowing task on the full stack (perception and planning, thesis "
                     "fig. 6-1) headless, and writes a MeshCat replay (HTML), the pose "
                     "estimator's annotated camera image (PNG) and a summary (JSON, Markdown).")
@@ -292,9 +292,10 @@ def run_demo(out=DEFAULT_OUT, seed: int | None = None, max_time: float = DEFAULT
     out.mkdir(parents=True, exist_ok=True)
 
     from manipulation.integration.full_stack import PERCEPTION_PERIOD
-    from manipulation.integration.tasks import run_stowing_with_perception
     from manipulation.planning.behavior_tree import SUCCESS
-    from manipulation.planning.stowing import SETTLE_TIME, SOUP
+    from manipulation.planning.stowing import SOUP
+    from manipulation.tasks.stowing import SETTLE_TIME
+    from manipulation.tasks.stowing_perception import run_stowing_with_perception
     from manipulation.visualization import StartMeshcat
 
     print("Stowing the soup can on the full stack (perception and planning in the loop).")

@@ -2,11 +2,11 @@
 over worker processes or a Dask cluster, and their results as a CSV file, a Markdown table and a
 plot.
 
-    python -m manipulation.integration.benchmark --num-seeds 20 --workers 2 --out results/
-    python -m manipulation.integration.benchmark --seeds 0-4,9 --perception both
-    python -m manipulation.integration.benchmark --seeds 0-3 --dask local --workers 2
-    python -m manipulation.integration.benchmark --seeds 0-3 --dask tcp://scheduler:8786
-    python -m manipulation.integration.benchmark --seeds 0-3 --speedup
+    python -m manipulation.tasks.benchmark --num-seeds 20 --workers 2 --out results/
+    python -m manipulation.tasks.benchmark --seeds 0-4,9 --perception both
+    python -m manipulation.tasks.benchmark --seeds 0-3 --dask local --workers 2
+    python -m manipulation.tasks.benchmark --seeds 0-3 --dask tcp://scheduler:8786
+    python -m manipulation.tasks.benchmark --seeds 0-3 --speedup
 
 Each run (one seed, one perception variant) is `run_clutter_clearing` on a fresh Drake diagram
 in a process of its own: a pool of `--workers` processes (the spawn start method, one run per
@@ -41,7 +41,7 @@ import sys
 import time
 from pathlib import Path
 
-from manipulation.integration.clutter import FAILURE_CAUSES, MAX_TIME, PERCEPTIONS
+from manipulation.tasks.clutter.clutter import FAILURE_CAUSES, MAX_TIME, PERCEPTIONS
 
 DEFAULT_OUT = Path("clutter_benchmark")
 DEFAULT_SEEDS = "0-19"
@@ -65,7 +65,7 @@ def run_one(seed: int, perception: str = "ground_truth", max_time: float = MAX_T
 
     # The tree logs every stage; a sweep's workers keep quiet but for errors.
     logging.getLogger("manipulation").setLevel(logging.ERROR)
-    from manipulation.integration.clutter import run_clutter_clearing
+    from manipulation.tasks.clutter.clutter import run_clutter_clearing
 
     start = time.perf_counter()
     try:
@@ -484,7 +484,7 @@ def merge_runs(records, included) -> list[dict]:
 
 def _parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
-        prog="python -m manipulation.integration.benchmark",
+        prog="python -m manipulation.tasks.benchmark",
         description="Run the clutter-clearing task (thesis 6.2.1) over many seeds, in parallel "
                     "processes or on a Dask cluster, and write its results (CSV, Markdown, "
                     "JSON, a plot).")
@@ -558,7 +558,7 @@ def main(argv=None) -> int:
         # Written the moment the run ends: a sweep stopped later keeps it.
         with runs_file.open("a") as f:
             f.write(json.dumps(record, default=str) + "\n")
-    info = {"command": "python -m manipulation.integration.benchmark " + " ".join(
+    info = {"command": "python -m manipulation.tasks.benchmark " + " ".join(
         sys.argv[1:] if argv is None else argv), "seeds": _seed_text(seeds),
         "perception": ", ".join(perceptions), "max_time_s": args.max_time}
     if args.speedup:

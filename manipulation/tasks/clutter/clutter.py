@@ -70,17 +70,19 @@ from manipulation.planning.behaviors import (
     PREGRASP_DISTANCE,
     WSG_OPEN,
     Z_W,
+    Action,
+    Behavior,
+    Condition,
     MoveHome,
     Pick,
     Place,
     RobotModel,
-    _Action,
-    _Behaviour,
-    _Condition,
     down_grasp_candidates,
     footprint_radius,
     object_extent,
 )
+from manipulation.planning.failure_causes import FailureCause, failed_action
+from manipulation.station.gripper import GRIPPER
 
 logger = logging.getLogger("manipulation.integration")
 
@@ -125,46 +127,10 @@ RECOVER_CLEARANCE = 0.01    # m: nearer than this to anything, Recover lifts the
 RECOVER_HEIGHT = 0.25       # m: ... until G is this far above the highest bin rim
 BIN_MARGIN = 0.05           # m: an object's centre up to this above the rim is still in the bin
 
-# The causes a failed attempt is recorded under: `no_grasp`, nothing fits between the fingers;
-# `blocked`, every grasp that fits puts the gripper into a wall or another object, or out of
-# reach (none could be planned); `ik_infeasible`, the planned ones failed (IK or a path with
-# clearance); `grasp_missed`, not held after closing; `slipped`, lost during the lift;
-# `dropped_in_transit`, lost on the way to bin2; `place_infeasible`, no spot in bin2 could be
-# planned; `placed_outside_bin2`, let go of elsewhere; `stage_timeout`, a motion did not finish
-# (the arm blocked); `attempt_timeout`, ATTEMPT_TIMEOUT ran out; `not_perceived`, no pose for it
-# (or, left untried, never a pose in bin1); `not_picked` (perception "cloud", which does not
-# tell the objects apart), still in bin1 when the tree gave up;
-# `timeout`, the whole task's max_time ran out during the attempt; `simulation_failed`, the
-# simulation stopped on a non-finite state (the run ends there, with what it had cleared).
-FAILURE_CAUSES = ("no_grasp", "blocked", "ik_infeasible", "grasp_missed", "slipped",
-                  "dropped_in_transit", "place_infeasible", "placed_outside_bin2",
-                  "stage_timeout", "attempt_timeout", "not_perceived", "not_picked", "other",
-                  "timeout", "simulation_failed")
-# The first phrase of a failure reason (behaviors.py's messages) that names its cause.
-_REASONS = (
-    ("no grasp fits", "no_grasp"),
-    ("(0 planned", "blocked"),
-    ("no feasible grasp", "ik_infeasible"),
-    ("not held after closing", "grasp_missed"),
-    ("slipped out of the gripper", "slipped"),
-    ("left the gripper during", "dropped_in_transit"),
-    ("is not in the gripper", "dropped_in_transit"),
-    ("no free spot", "place_infeasible"),
-    ("no reachable spot", "place_infeasible"),
-    ("cannot lift", "place_infeasible"),
-    ("after the release", "placed_outside_bin2"),
-    ("did not finish", "stage_timeout"),
-    ("no pose for", "not_perceived"),
-)
+# The causes a failed attempt is recorded under (planning.failure_causes.FailureCause, in its
+# order); an attempt's outcome is one of them, or "cleared".
+FAILURE_CAUSES = tuple(c.value for c in FailureCause)
 TARGET_KEY = "clutter_target"
-
-
-def failure_cause(reason: str) -> str:
-    """The cause (one of FAILURE_CAUSES) of a Pick or Place failure, from its reason."""
-    for phrase, cause in _REASONS:
-        if phrase in reason:
-            return cause
-    return "other"
 
 
 # --- The bins ------------------------------------------------------------------------------------
@@ -313,7 +279,7 @@ class ClutterLedger:
             if self.failures(name) >= MAX_ATTEMPTS or self.blocked(name, poses):
                 continue
             model = self.robot.objects[name]
-            graspable = bool(down_grasp_candidates(model, X, opening=ik.WSG_OPENING))
+            graspable = bool(down_grasp_candidates(model, X, opening=GRIPPER.max_opening))
             top = X.translation()[2] + object_extent(model, X.rotation(), Z_W) / 2
             ranked.append((not graspable, -round(float(top), 3), name))
         return [r[-1] for r in sorted(ranked)]
@@ -325,7 +291,7 @@ class ClutterLedger:
 
     def finish(self, outcome: str, reason: str, t: float, poses: dict):
         a = self.current
-        a.outcome, a.reason, a.t_end = outcome, reason, t
+        a.outcome, a.reason, a.t_end = str(outcome), reason, t
         self.poses_after[-1] = dict(poses)
         self.current = None
         if outcome == "cleared" and self.cloud is not None:
@@ -337,7 +303,7 @@ class ClutterLedger:
 # --- Behaviours -----------------------------------------------------------------------------------
 
 
-class WaitUntilSettled(_Behaviour):
+class WaitUntilSettled(Behavior):
     """RUNNING until the pose bundle has poses and none of them has moved more than SETTLE_MOTION
     from one tick to the next for SETTLE_WINDOW s (the objects were dropped into the bin; the
     window is longer than the full stack's perception period, between whose samples the poses
@@ -367,7 +333,7 @@ class WaitUntilSettled(_Behaviour):
         return Status.RUNNING
 
 
-class Bin1Done(_Condition):
+class Bin1Done(Condition):
     """SUCCESS when no attempt runs, the gripper is empty, the tree has looked at the bins since
     the last attempt (with `need_look`: what perception sees after a pick may be new) and no
     object in bin1 is worth a try."""
@@ -388,7 +354,7 @@ class Bin1Done(_Condition):
         return not left, f"left to try: {left}" if left else "nothing left to try"
 
 
-class ChooseNext(_Behaviour):
+class ChooseNext(Behavior):
     """Writes the next object to move (ClutterLedger.order; an object still held, first) to the
     blackboard's `clutter_target`: SUCCESS; FAILURE (and None) when nothing is left."""
 
@@ -413,7 +379,7 @@ class ChooseNext(_Behaviour):
         return Status.SUCCESS
 
 
-class IsTarget(_Condition):
+class IsTarget(Condition):
     """SUCCESS while `object` is the blackboard's `clutter_target`."""
 
     def __init__(self, object: str, name: str | None = None):
@@ -426,7 +392,7 @@ class IsTarget(_Condition):
         return target == self.object, f"the target is {target}"
 
 
-class Recover(_Action):
+class Recover(Action):
     """Leaves the gripper open, empty and clear for the next pick: if it is nearer than
     RECOVER_CLEARANCE to anything or holds something, straight up until G is RECOVER_HEIGHT
     above the highest bin rim (IK without clearance: it starts in contact); then, if the
@@ -457,10 +423,10 @@ class Recover(_Action):
         width, held = float(self.read("wsg_width")), self.read("holding")
         if width < WSG_OPEN - 0.01:
             return self.hold("open", WSG_OPEN)
-        if held is not None and width < ik.WSG_OPENING - 0.005:
+        if held is not None and width < GRIPPER.max_opening - 0.005:
             # Open and still holding: a box gripped skew, across its corners, spans more than
             # WSG_OPEN. The full stroke lets it go.
-            return self.hold("open", ik.WSG_OPENING)
+            return self.hold("open", GRIPPER.max_opening)
         self.feedback_message = "clear"
         return Status.SUCCESS
 
@@ -472,7 +438,7 @@ class Recover(_Action):
         return Status.SUCCESS
 
 
-class Look(_Behaviour):
+class Look(Behavior):
     """Stands still for `wait` s (at least a perception period: the full stack's tracker samples
     only while the arm is still), then notes the look in the ledger: SUCCESS."""
 
@@ -527,7 +493,7 @@ class ClutterPick(Pick):
 
     def __init__(self, robot_model: RobotModel, object: str, *, lift_to: float | None = None,
                  **options):
-        options.setdefault("opening", ik.WSG_OPENING)
+        options.setdefault("opening", GRIPPER.max_opening)
         options.setdefault("max_grasps", PICK_MAX_GRASPS)
         super().__init__(robot_model, object, grasp="down", **options)
         self.max_opening = self.opening
@@ -744,17 +710,10 @@ class BinPlace(Place):
         # go (WSG_OPEN) and still read as held after the release; the full stack's tracker
         # would then carry it away with the hand. The fingers open to the full stroke first.
         if stage.name == "release" and self.read("holding") == self.object:
-            return self.hold("release wide", ik.WSG_OPENING)
+            return self.hold("release wide", GRIPPER.max_opening)
         if stage.name == "release wide":
             return self.issue("retreat", self.from_here(self._plans["retreat"]))
         return super().next_stage(stage)
-
-
-def _failure_reason(behaviour: py_trees.behaviour.Behaviour) -> str:
-    """The reason of the failed action in `behaviour`'s subtree (the deepest one that has it)."""
-    reasons = [b.failure_reason for b in behaviour.iterate()
-               if b.status == Status.FAILURE and getattr(b, "failure_reason", "")]
-    return reasons[-1] if reasons else "failed without a reason"
 
 
 class RecordAttempt(py_trees.decorators.Decorator):
@@ -794,8 +753,7 @@ class RecordAttempt(py_trees.decorators.Decorator):
         if status == Status.SUCCESS:
             self.ledger.finish("cleared", "", t, poses)
             return Status.SUCCESS
-        reason = _failure_reason(self.decorated).removeprefix("(unchanged) ")
-        cause = failure_cause(reason)
+        reason, cause = failed_action(self.decorated)
         if where(self.ledger.bins, poses.get(self.object)) == TARGET_BIN and (
                 self.blackboard.holding != self.object):
             # Let go of in bin2 all the same (it slipped on the way down, or it lies on
@@ -841,8 +799,12 @@ def MakeClutterTree(robot_model: RobotModel, ledger: ClutterLedger | None = None
               py_trees.composites.Selector("The chosen one", memory=True, children=branches)]
     done = Bin1Done(ledger, need_look=look_time is not None)
     if cloud is not None:
-        from manipulation.integration.cloud_clearing import (
-            Bin1HasPoints, Bin1LooksEmpty, MakeStirOrPick, ReadBin1Cloud)
+        from manipulation.tasks.clutter.cloud_clearing import (
+            Bin1HasPoints,
+            Bin1LooksEmpty,
+            MakeStirOrPick,
+            ReadBin1Cloud,
+        )
 
         look.append(ReadBin1Cloud(cloud))
         choose = [py_trees.composites.Selector("The cloud, else a known object", memory=True,
@@ -959,7 +921,7 @@ def _build(scenario, perception, make_root, meshcat, tick_period):
 
         built = BuildGroundTruthPlanningDiagram(scenario, make_root, meshcat, tick_period)
     elif perception == "cloud":
-        from manipulation.integration.cloud_clearing import BuildCloudClearingDiagram
+        from manipulation.tasks.clutter.cloud_clearing import BuildCloudClearingDiagram
 
         built = BuildCloudClearingDiagram(scenario, make_root, meshcat, tick_period)
     else:
@@ -969,7 +931,7 @@ def _build(scenario, perception, make_root, meshcat, tick_period):
             raise NotImplementedError(
                 "perception='full' needs manipulation.integration.full_stack."
                 f"BuildFullStackDiagram (the full stack of thesis fig. 6-1): {error}") from None
-        from manipulation.integration.cloud_clearing import CLOUD_FORCE_LIMIT
+        from manipulation.tasks.clutter.cloud_clearing import CLOUD_FORCE_LIMIT
 
         # The tracker looks only while the arm stands still (LookAtBin1 makes it stand still
         # at home before each choice): the pick's views of the pile are mostly the arm's.
@@ -1002,7 +964,7 @@ def run_clutter_clearing(seed: int = 0, *, perception: str = "ground_truth",
 
     def make_root(robot_model):
         if cloud:
-            from manipulation.integration.cloud_clearing import MakeCloudClearingTree
+            from manipulation.tasks.clutter.cloud_clearing import MakeCloudClearingTree
 
             robot_model.park_objects()   # nothing is recognised: the cloud stands for them
             made["root"] = MakeCloudClearingTree(robot_model)
@@ -1014,7 +976,7 @@ def run_clutter_clearing(seed: int = 0, *, perception: str = "ground_truth",
         if ground_truth:
             made["root"] = MakeClutterTree(robot_model)
         else:
-            from manipulation.integration.cloud_clearing import CloudLedger
+            from manipulation.tasks.clutter.cloud_clearing import CloudLedger
 
             made["root"] = MakeClutterTree(robot_model, look_time=LOOK_TIME,
                                            cloud=CloudLedger(robot_model))
@@ -1027,7 +989,7 @@ def run_clutter_clearing(seed: int = 0, *, perception: str = "ground_truth",
     tree_context = tree.GetMyContextFromRoot(root_context)
     plant = station.plant()
     plant_context = plant.GetMyContextFromRoot(root_context)
-    bodies = {n: ledger.robot._bodies[n] for n in ledger.objects}
+    bodies = {n: ledger.robot.object_bodies[n] for n in ledger.objects}
 
     def truth():
         return {n: plant.EvalBodyPoseInWorld(plant_context, b) for n, b in bodies.items()}
@@ -1147,5 +1109,5 @@ def _result(seed, perception, ledger, poses, t_end, max_time, status, wall, erro
 __all__ = ["ATTEMPT_TIMEOUT", "Attempt", "Bin1Done", "BinPlace", "BinVolume", "ChooseNext",
            "ClutterLedger", "ClutterPick", "ClutterResult", "FAILURE_CAUSES", "IsTarget",
            "MAX_ATTEMPTS", "MAX_TIME", "MakeClutterTree", "PERCEPTIONS", "RecordAttempt", "Recover",
-           "WaitUntilSettled", "bin_boxes", "bin_volumes", "clutter_scenario", "failure_cause",
+           "WaitUntilSettled", "bin_boxes", "bin_volumes", "clutter_scenario",
            "run_clutter_clearing", "where"]

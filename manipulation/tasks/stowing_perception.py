@@ -1,6 +1,6 @@
 """Tasks on the full stack: the stowing task (thesis fig. 5-1) with perception in the loop.
 
-`run_stowing_with_perception` is `planning.stowing.run_stowing` on the full-stack diagram
+`run_stowing_with_perception` is `tasks.stowing.run_stowing` on the full-stack diagram
 (fig. 6-1) instead of the ground-truth one (fig. 6-3): the same tree (`MakeStowingTree`), the
 same scenario (`stowing_scenario`, here with the setup's three cameras) and the same
 measures (`StowingResult`, judged on the simulator's ground truth), plus how well the stack
@@ -21,10 +21,9 @@ from manipulation.integration.full_stack import (
     pose_errors,
 )
 from manipulation.planning.behavior_tree import SUCCESS
-from manipulation.planning.stowing import (
+from manipulation.planning.stowing import SOUP, MakeStowingTree
+from manipulation.tasks.stowing import (
     SETTLE_TIME,
-    SOUP,
-    MakeStowingTree,
     StowingResult,
     robot_table_distance,
     stowing_outcome,

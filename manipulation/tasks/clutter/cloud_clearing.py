@@ -62,13 +62,12 @@ import logging
 import numpy as np
 import py_trees
 from py_trees.common import Access, Status
+from pydrake.common.value import Value
 from pydrake.math import RigidTransform, RotationMatrix
 from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.primitives import ConstantValueSource
-from pydrake.common.value import Value
 
 from manipulation.perception.grasp_selection import (
-    FINGER_LENGTH,
     RELAXED,
     STRICT,
     bin_grasp_candidates,
@@ -82,13 +81,15 @@ from manipulation.planning.behaviors import (
     PREGRASP_DISTANCE,
     WSG_CLOSED,
     WSG_OPEN,
+    Action,
+    Behavior,
+    Condition,
     MoveHome,
     RobotModel,
-    _Action,
-    _Behaviour,
-    _Condition,
 )
+from manipulation.planning.failure_causes import FailureCause, failed_action
 from manipulation.planning.plan_data import PlanData
+from manipulation.station.gripper import GRIPPER
 
 logger = logging.getLogger("manipulation.integration")
 
@@ -160,7 +161,7 @@ class CloudLedger:
     cropped cloud of the last look (`bin1_points`, 3 x N) and when it was taken."""
 
     def __init__(self, robot_model: RobotModel):
-        from manipulation.integration.clutter import SOURCE_BIN, bin_boxes, bin_volumes
+        from manipulation.tasks.clutter.clutter import SOURCE_BIN, bin_boxes, bin_volumes
 
         self.robot = robot_model
         self.bins = bin_volumes(robot_model)
@@ -277,7 +278,7 @@ class CloudLedger:
 
     def finish(self, outcome: str, reason: str, t: float):
         a = self.current
-        a.outcome, a.reason, a.t_end = outcome, reason, t
+        a.outcome, a.reason, a.t_end = str(outcome), reason, t
         self.current = None
         logger.info("cloud attempt %d at t = %.1f-%.1f s: %s%s", len(self.attempts),
                     a.t_start, t, outcome, f" ({reason})" if reason else "")
@@ -286,7 +287,7 @@ class CloudLedger:
 # --- Behaviours -----------------------------------------------------------------------------------
 
 
-class WaitUntil(_Behaviour):
+class WaitUntil(Behavior):
     """RUNNING until the simulated time is `t` s, then SUCCESS."""
 
     def __init__(self, t: float, name: str | None = None):
@@ -300,7 +301,7 @@ class WaitUntil(_Behaviour):
         return Status.RUNNING
 
 
-class ReadBin1Cloud(_Behaviour):
+class ReadBin1Cloud(Behavior):
     """Reads the merged cloud (the blackboard's `point_cloud`), crops it to bin1 and keeps it in
     the ledger: SUCCESS."""
 
@@ -321,7 +322,7 @@ class ReadBin1Cloud(_Behaviour):
         return Status.SUCCESS
 
 
-class Bin1HasPoints(_Condition):
+class Bin1HasPoints(Condition):
     def __init__(self, ledger: CloudLedger, name: str = "Bin1HasPoints?"):
         super().__init__(name)
         self.ledger = ledger
@@ -331,7 +332,7 @@ class Bin1HasPoints(_Condition):
         return n >= EMPTY_POINTS, f"{n} points in bin1"
 
 
-class Bin1LooksEmpty(_Condition):
+class Bin1LooksEmpty(Condition):
     """SUCCESS when no attempt runs and either the last look (taken since the last attempt)
     found fewer than EMPTY_POINTS points in bin1, or MAX_FAILURES_IN_A_ROW attempts in a row
     failed, or MAX_CLOUD_ATTEMPTS were made."""
@@ -358,7 +359,7 @@ def _is_stir(attempt) -> bool:
     return attempt.kind == "stir"
 
 
-def _blocked(action: _Action, stage) -> bool:
+def _blocked(action: Action, stage) -> bool:
     """Whether the arm is BLOCKED_ERROR from every point of `stage`'s plan of the last 0.3 s
     (the runner starts a plan a tick or so after it is issued). Caught early, the runner's
     command is still near the arm, so the next plan (which starts where the arm is) is taken:
@@ -375,7 +376,7 @@ def _held(width: float) -> bool:
     return width > HELD_WIDTH
 
 
-class _CloudAction(_Action):
+class _CloudAction(Action):
     """An action on what the cloud shows: no object is in its planning world. On the full stack
     (clutter.MakeClutterTree with a cloud ledger) the perceived objects would be, and the
     grasp or the push is on them."""
@@ -402,7 +403,7 @@ class CloudPick(_CloudAction):
         points = ledger.bin1_points
         self.chosen = None
         if points is None:
-            return self.fail("no grasp fits: bin1 has not been looked at")
+            return self.fail("no grasp fits: bin1 has not been looked at", FailureCause.NO_GRASP)
         # The objects stay parked (run_clutter_clearing): the cloud stands for them.
         self.sync_world()
         grasps = []
@@ -423,9 +424,9 @@ class CloudPick(_CloudAction):
                 break
         if not grasps:
             return self.fail(f"no grasp fits what the cloud shows in bin1 ({points.shape[1]} "
-                             "points)")
+                             "points)", FailureCause.NO_GRASP)
         q = self.q()
-        robot.set_fingers(ik.WSG_OPENING)
+        robot.set_fingers(GRIPPER.max_opening)
         failures, tried = [], 0
         for g in grasps[:CLOUD_MAX_SCREENED]:
             if tried >= CLOUD_MAX_GRASPS:
@@ -439,17 +440,18 @@ class CloudPick(_CloudAction):
             self.chosen = (g.label, g.X_WG, g.center)
             self._plans = plans
             logger.info("%s: %s", self.name, g.label)
-            return self.issue("approach", plans["approach"], ik.WSG_OPENING)
+            return self.issue("approach", plans["approach"], GRIPPER.max_opening)
         # The best grasp's point is avoided next time: it cannot be taken from here.
         self.ledger.avoid.append(grasps[0].center)
         failures.sort(key=lambda f: "screen" in f)
         return self.fail(f"no feasible grasp of the pile ({tried} planned, "
                          f"{len(failures) - tried} screened out): " + " | ".join(failures[:3])
-                         + (" | ..." if len(failures) > 3 else ""))
+                         + (" | ..." if len(failures) > 3 else ""),
+                         FailureCause.BLOCKED if tried == 0 else FailureCause.IK_INFEASIBLE)
 
     @staticmethod
     def _tip(X_WG: RigidTransform) -> np.ndarray:
-        return X_WG.translation() + X_WG.rotation().col(1) * ik.FINGERTIP_Y
+        return X_WG.translation() + X_WG.rotation().col(1) * GRIPPER.fingertip_y
 
     def _plan(self, q, X_WG: RigidTransform):
         robot = self.robot
@@ -495,7 +497,7 @@ class CloudPick(_CloudAction):
             return self._slipped()
         if stage.name != "close" and _blocked(self, stage):
             self._rule_out_here()
-            return self.fail(f"stage '{stage.name}' did not finish: the arm is blocked")
+            return self.fail(f"stage '{stage.name}' did not finish: the arm is blocked", FailureCause.STAGE_TIMEOUT)
         return None
 
     def _rule_out_here(self):
@@ -506,7 +508,7 @@ class CloudPick(_CloudAction):
     def _slipped(self) -> Status:
         # Not the same grasp again: the next ones are centred elsewhere (until one succeeds).
         self.ledger.avoid.append(self.chosen[2])
-        return self.fail("what was grasped slipped out of the gripper during the lift")
+        return self.fail("what was grasped slipped out of the gripper during the lift", FailureCause.SLIPPED)
 
     def next_stage(self, stage) -> Status:
         if stage.name == "approach":
@@ -518,7 +520,7 @@ class CloudPick(_CloudAction):
             if not _held(width):
                 self._rule_out_here()
                 return self.fail(f"nothing is held: not held after closing (the fingers are "
-                                 f"{1000 * width:.1f} mm apart)")
+                                 f"{1000 * width:.1f} mm apart)", FailureCause.GRASP_MISSED)
             return self.issue("lift", self.from_here(self._plans["lift"]))
         if _held(width):
             self.stage = None
@@ -533,7 +535,7 @@ class DropInBin2(_CloudAction):
     the fingers: SUCCESS. FAILURE if it leaves the gripper on the way."""
 
     def __init__(self, robot_model: RobotModel, ledger: CloudLedger, name: str = "DropInBin2"):
-        from manipulation.integration.clutter import TARGET_BIN
+        from manipulation.tasks.clutter.clutter import TARGET_BIN
 
         super().__init__(robot_model, name)
         self.ledger = ledger
@@ -542,11 +544,11 @@ class DropInBin2(_CloudAction):
 
     def start(self) -> Status:
         if not _held(float(self.read("wsg_width"))):
-            return self.fail("nothing is in the gripper: it left the gripper during the lift")
+            return self.fail("nothing is in the gripper: it left the gripper during the lift", FailureCause.DROPPED_IN_TRANSIT)
         self.sync_world()
         plan, why = self.plan_carry(self.q())
         if plan is None:
-            return self.fail(f"no reachable spot over bin2: {why}")
+            return self.fail(f"no reachable spot over bin2: {why}", FailureCause.PLACE_INFEASIBLE)
         return self.issue("carry", plan)
 
     def plan_carry(self, q) -> tuple[PlanData | None, str]:
@@ -562,7 +564,7 @@ class DropInBin2(_CloudAction):
         R = RotationMatrix(np.column_stack([x, y, np.cross(x, y)]))
         p_tip = self.target.X_WS.translation().copy()
         p_tip[2] = self.rim_z + CARRY_HEIGHT
-        X_drop = RigidTransform(R, p_tip - R.col(1) * ik.FINGERTIP_Y)
+        X_drop = RigidTransform(R, p_tip - R.col(1) * GRIPPER.fingertip_y)
         line = self.line_knots(q, X_now, X_drop, None, None)
         if not isinstance(line, ik.IkResult):
             knots, lengths = line
@@ -577,9 +579,9 @@ class DropInBin2(_CloudAction):
 
     def during(self, stage) -> Status | None:
         if stage.name == "carry" and not _held(float(self.read("wsg_width"))):
-            return self.fail("what was grasped left the gripper during the carry")
+            return self.fail("what was grasped left the gripper during the carry", FailureCause.DROPPED_IN_TRANSIT)
         if stage.name == "carry" and _blocked(self, stage):
-            return self.fail("stage 'carry' did not finish: the arm is blocked")
+            return self.fail("stage 'carry' did not finish: the arm is blocked", FailureCause.STAGE_TIMEOUT)
         return None
 
     def next_stage(self, stage) -> Status:
@@ -714,7 +716,7 @@ def stir_strokes(p_W: np.ndarray, source, max_targets: int = 4) -> list[StirStro
             along, across = u @ d, np.array([-u[1], u[0]]) @ d
             fingers = (np.hypot(along, across) < 0.03) & (p_W[2] > z_tip + 0.01)
             body = ((np.abs(along) < 0.035) & (np.abs(across) < 0.08)
-                    & (p_W[2] > z_tip + FINGER_LENGTH - 0.01))
+                    & (p_W[2] > z_tip + GRIPPER.finger_length - 0.01))
             if np.any(fingers | body):
                 continue
             ends = [source.X_WS.multiply(np.array([q[0], q[1], 0.0])) for q in (start, end)]
@@ -768,7 +770,7 @@ class StirBin1(_CloudAction):
         u = stroke.direction
         R = grasp_rotation(np.arctan2(u[1], u[0]) + np.pi / 2 + turn, tilt, p_tip,
                            self.ledger.base_xy)
-        return RigidTransform(R, np.asarray(p_tip, dtype=float) - R.col(1) * ik.FINGERTIP_Y)
+        return RigidTransform(R, np.asarray(p_tip, dtype=float) - R.col(1) * GRIPPER.fingertip_y)
 
     def start(self) -> Status:
         ledger = self.ledger
@@ -845,7 +847,7 @@ class StirBin1(_CloudAction):
         if stage.name == "rise" or not _blocked(self, stage):
             return None
         if stage.name == "approach":
-            return self.fail("stage 'approach' did not finish: the arm is blocked")
+            return self.fail("stage 'approach' did not finish: the arm is blocked", FailureCause.STAGE_TIMEOUT)
         # Pushed as far as it goes: up from here.
         logger.info("%s: the %s is blocked; rising from here", self.name, stage.name)
         q = self.q()
@@ -853,7 +855,7 @@ class StirBin1(_CloudAction):
         line = self.line_knots(q, X, ik.lift_pose(X, PREGRASP_DISTANCE), None, None)
         if isinstance(line, ik.IkResult):
             return self.fail(f"stage '{stage.name}' did not finish: the arm is blocked, and "
-                             f"cannot rise: {line.message}")
+                             f"cannot rise: {line.message}", FailureCause.STAGE_TIMEOUT)
         self.blocked_at = stage.name
         return self.issue("rise", self.robot.joint_plan(*line))
 
@@ -868,7 +870,7 @@ class StirBin1(_CloudAction):
         return Status.SUCCESS
 
 
-class StirCalledFor(_Condition):
+class StirCalledFor(Condition):
     """SUCCESS when the pile should be stirred before the next pick: the last pick failed
     because no grasp fits (or none can be reached), or STIR_AFTER_FAILURES picks in a row
     failed; and there has been no stir since, and fewer than MAX_STIRS in the run."""
@@ -900,7 +902,7 @@ class RecordCloudAttempt(py_trees.decorators.Decorator):
 
     def __init__(self, child, ledger: CloudLedger, timeout: float | None = None,
                  name: str = "RecordCloudAttempt", kind: str = "pick"):
-        from manipulation.integration.clutter import ATTEMPT_TIMEOUT
+        from manipulation.tasks.clutter.clutter import ATTEMPT_TIMEOUT
 
         super().__init__(name, child)
         self.ledger = ledger
@@ -911,13 +913,11 @@ class RecordCloudAttempt(py_trees.decorators.Decorator):
         self.blackboard.register_key("plan", access=Access.WRITE)
 
     def initialise(self):
-        from manipulation.integration.clutter import Attempt
+        from manipulation.tasks.clutter.clutter import Attempt
 
         self.ledger.start(Attempt("", float(self.blackboard.time), kind=self.kind))
 
     def update(self) -> Status:
-        from manipulation.integration.clutter import _failure_reason, failure_cause
-
         t = float(self.blackboard.time)
         attempt = self.ledger.current
         pick = next((b for b in self.decorated.iterate() if isinstance(b, CloudPick)), None)
@@ -929,8 +929,7 @@ class RecordCloudAttempt(py_trees.decorators.Decorator):
                              f"{np.round(stir.chosen.end, 3).tolist()}")
         status = self.decorated.status
         if self.kind == "stir" and status != Status.RUNNING:
-            reason = ("" if status == Status.SUCCESS else
-                      _failure_reason(self.decorated).removeprefix("(unchanged) "))
+            reason = "" if status == Status.SUCCESS else failed_action(self.decorated)[0]
             self.ledger.finish("stirred" if status == Status.SUCCESS else "stir_failed",
                                reason, t)
             return Status.SUCCESS
@@ -944,8 +943,8 @@ class RecordCloudAttempt(py_trees.decorators.Decorator):
             self.ledger.finish("cleared", "", t)
             self.ledger.cleared()
             return Status.SUCCESS
-        reason = _failure_reason(self.decorated).removeprefix("(unchanged) ")
-        self.ledger.finish(failure_cause(reason), reason, t)
+        reason, cause = failed_action(self.decorated)
+        self.ledger.finish(cause, reason, t)
         return Status.SUCCESS
 
 
@@ -966,7 +965,7 @@ def MakeCloudClearingTree(robot_model: RobotModel,
                           ledger: CloudLedger | None = None) -> py_trees.behaviour.Behaviour:
     """The cloud clearing tree (module docstring), run once (a OneShot root); its ledger is
     `root.ledger`."""
-    from manipulation.integration.clutter import LookAtBin1, Recover
+    from manipulation.tasks.clutter.clutter import LookAtBin1, Recover
 
     if ledger is None:
         ledger = CloudLedger(robot_model)
