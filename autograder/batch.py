@@ -33,8 +33,9 @@ SHA = re.compile(r"^[0-9a-f]{64}$")
 
 
 def find_submissions(directory: Path) -> list[Path]:
-    return sorted(p for p in directory.rglob("*.ipynb")
-                  if ".ipynb_checkpoints" not in p.parts and p.is_file())
+    return sorted(
+        p for p in directory.rglob("*.ipynb") if ".ipynb_checkpoints" not in p.parts and p.is_file()
+    )
 
 
 def read_rows(path: Path) -> list[dict]:
@@ -59,9 +60,17 @@ def _columns(exercises) -> list[str]:
 
 def _row(result: GradeResult, submission: str, columns, feedback: Path, status: str) -> dict:
     row = {c: "" for c in columns}
-    row.update(submission=submission, exercise=result.exercise, score=result.score,
-               max_score=result.max_score, status=status, seconds=round(result.seconds, 1),
-               isolation=result.isolation, sha256=result.sha256, feedback=str(feedback))
+    row.update(
+        submission=submission,
+        exercise=result.exercise,
+        score=result.score,
+        max_score=result.max_score,
+        status=status,
+        seconds=round(result.seconds, 1),
+        isolation=result.isolation,
+        sha256=result.sha256,
+        feedback=str(feedback),
+    )
     short = result.exercise.rsplit("/", 1)[-1]
     for c in result.checks:
         for key in (c.name, f"{short}:{c.name}"):
@@ -81,9 +90,17 @@ def _guard_hide(candidates) -> list[Path]:
     return out
 
 
-def run_batch(directory, out_csv, workers: int = 1, exercise: str | None = None,
-              isolation: str = "auto", timeout: float | None = None, progress: bool = True,
-              log=None, probe_timeout: float | None = None) -> list[dict]:
+def run_batch(
+    directory,
+    out_csv,
+    workers: int = 1,
+    exercise: str | None = None,
+    isolation: str = "auto",
+    timeout: float | None = None,
+    progress: bool = True,
+    log=None,
+    probe_timeout: float | None = None,
+) -> list[dict]:
     """Grades every notebook under `directory`; returns the CSV's rows."""
     from tqdm import tqdm
 
@@ -123,14 +140,22 @@ def run_batch(directory, out_csv, workers: int = 1, exercise: str | None = None,
         feedback = results_dir / (re.sub(r"[^A-Za-z0-9._-]+", "_", rel) + ".json")
         ex = which[path]
         try:
-            result = grade_notebook(path, exercise=ex.name if ex else exercise,
-                                    isolation=isolation, timeout=timeout, hide=hide,
-                                    probe_timeout=probe_timeout)
+            result = grade_notebook(
+                path,
+                exercise=ex.name if ex else exercise,
+                isolation=isolation,
+                timeout=timeout,
+                hide=hide,
+                probe_timeout=probe_timeout,
+            )
             status = "graded" if result.checks else "not graded"
         except Exception as e:  # noqa: BLE001 - one submission's failure is not the batch's
-            result = GradeResult(exercise=ex.name if ex else (exercise or "?"), submission=rel,
-                                 messages=[f"the grader failed: {type(e).__name__}: {e}"],
-                                 sha256=hashlib.sha256(path.read_bytes()).hexdigest())
+            result = GradeResult(
+                exercise=ex.name if ex else (exercise or "?"),
+                submission=rel,
+                messages=[f"the grader failed: {type(e).__name__}: {e}"],
+                sha256=hashlib.sha256(path.read_bytes()).hexdigest(),
+            )
             if ex is not None:
                 result.checks = ex.zero("not graded: the grader failed")
             status = f"error: {type(e).__name__}: {e}"[:200]
@@ -145,11 +170,19 @@ def run_batch(directory, out_csv, workers: int = 1, exercise: str | None = None,
         return row
 
     rows = {r["submission"]: r for r in previous}
-    bar = tqdm(total=len(todo), desc="grading", unit="notebook", disable=not progress,
-               file=sys.stderr, dynamic_ncols=True)
+    bar = tqdm(
+        total=len(todo),
+        desc="grading",
+        unit="notebook",
+        disable=not progress,
+        file=sys.stderr,
+        dynamic_ncols=True,
+    )
     if len(submissions) - len(todo):
-        bar.write(f"{len(submissions) - len(todo)} of {len(submissions)} submissions already "
-                  f"graded in {out_csv.name}; grading {len(todo)}")
+        bar.write(
+            f"{len(submissions) - len(todo)} of {len(submissions)} submissions already "
+            f"graded in {out_csv.name}; grading {len(todo)}"
+        )
     with ThreadPoolExecutor(max_workers=max(1, workers)) as pool:
         futures = {pool.submit(one, path, rel): rel for path, rel in todo}
         for future in as_completed(futures):

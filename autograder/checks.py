@@ -48,8 +48,9 @@ def match(points: np.ndarray, cloud: np.ndarray, radius: float = POSITION_TOL):
     cloud = np.asarray(cloud, float)
     k = points.shape[1]
     best_d, best_i = np.full(k, np.inf), np.full(k, -1)
-    finite = np.flatnonzero(np.all(np.isfinite(cloud), axis=0)
-                            & np.all(np.abs(cloud) < 1e4, axis=0))
+    finite = np.flatnonzero(
+        np.all(np.isfinite(cloud), axis=0) & np.all(np.abs(cloud) < 1e4, axis=0)
+    )
     ok = np.all(np.isfinite(points), axis=0) & np.all(np.abs(points) < 1e4, axis=0)
     if finite.size == 0 or not ok.any():
         return best_d, best_i
@@ -125,5 +126,9 @@ def point_codes(xyz: np.ndarray) -> np.ndarray:
     return np.select([finite, inf, nan], [0, 1, 2], 3).astype(np.uint8)
 
 
-CODE_NAMES = {0: "a finite point", 1: "(+inf, +inf, +inf)", 2: "(NaN, NaN, NaN)",
-              3: "a mix of finite and non-finite coordinates"}
+CODE_NAMES = {
+    0: "a finite point",
+    1: "(+inf, +inf, +inf)",
+    2: "(NaN, NaN, NaN)",
+    3: "a mix of finite and non-finite coordinates",
+}

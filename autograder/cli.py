@@ -11,8 +11,13 @@ def _grade(args) -> int:
     from autograder.grade import grade_notebook
     from autograder.results import write_json_atomic
 
-    result = grade_notebook(args.notebook, exercise=args.exercise, isolation=args.isolation,
-                            timeout=args.timeout, probe_timeout=args.probe_timeout)
+    result = grade_notebook(
+        args.notebook,
+        exercise=args.exercise,
+        isolation=args.isolation,
+        timeout=args.timeout,
+        probe_timeout=args.probe_timeout,
+    )
     if args.json:
         write_json_atomic(args.json, result.to_dict())
     if not args.quiet:
@@ -23,12 +28,21 @@ def _grade(args) -> int:
 def _batch(args) -> int:
     from autograder.batch import run_batch
 
-    rows = run_batch(args.directory, args.out, workers=args.workers, exercise=args.exercise,
-                     isolation=args.isolation, timeout=args.timeout,
-                     probe_timeout=args.probe_timeout, progress=not args.quiet)
+    rows = run_batch(
+        args.directory,
+        args.out,
+        workers=args.workers,
+        exercise=args.exercise,
+        isolation=args.isolation,
+        timeout=args.timeout,
+        probe_timeout=args.probe_timeout,
+        progress=not args.quiet,
+    )
     errors = [r for r in rows if str(r.get("status", "")).startswith("error")]
-    print(f"{len(rows)} submissions in {args.out}" + (f"; {len(errors)} could not be graded "
-                                                       "(see their status)" if errors else ""))
+    print(
+        f"{len(rows)} submissions in {args.out}"
+        + (f"; {len(errors)} could not be graded (see their status)" if errors else "")
+    )
     return 0
 
 
@@ -52,9 +66,11 @@ def _references(args) -> int:
 
     changed = run(check=args.check, names=args.exercise, inputs=args.inputs)
     if args.check and changed:
-        print(f"{changed} stored file(s) differ from what the reference implementation gives "
-              "now; if that is intended, run `python -m autograder references` and commit them",
-              file=sys.stderr)
+        print(
+            f"{changed} stored file(s) differ from what the reference implementation gives "
+            "now; if that is intended, run `python -m autograder references` and commit them",
+            file=sys.stderr,
+        )
         return 1
     return 0
 
@@ -76,24 +92,39 @@ def _list(args) -> int:
 
 
 def parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="python -m autograder",
-                                description="Grades exercise notebooks against reference "
-                                            "outputs (see autograder/__init__.py).")
+    p = argparse.ArgumentParser(
+        prog="python -m autograder",
+        description="Grades exercise notebooks against reference "
+        "outputs (see autograder/__init__.py).",
+    )
     sub = p.add_subparsers(dest="command", required=True)
 
     def isolation(q):
-        q.add_argument("--isolation", default="auto", choices=["auto", "full", "uid", "basic"],
-                       help="how to isolate student code (default: the strongest available)")
-        q.add_argument("--timeout", type=float, default=None,
-                       help="seconds for the whole notebook (default: the exercise's)")
-        q.add_argument("--probe-timeout", type=float, default=None,
-                       help="seconds for each of the grader's runs of the student's code "
-                            "(default: the exercise's)")
+        q.add_argument(
+            "--isolation",
+            default="auto",
+            choices=["auto", "full", "uid", "basic"],
+            help="how to isolate student code (default: the strongest available)",
+        )
+        q.add_argument(
+            "--timeout",
+            type=float,
+            default=None,
+            help="seconds for the whole notebook (default: the exercise's)",
+        )
+        q.add_argument(
+            "--probe-timeout",
+            type=float,
+            default=None,
+            help="seconds for each of the grader's runs of the student's code "
+            "(default: the exercise's)",
+        )
 
     q = sub.add_parser("grade", help="grade one notebook")
     q.add_argument("notebook", type=Path)
-    q.add_argument("--exercise", help="the exercise (default: from the notebook's metadata or "
-                                      "its file name)")
+    q.add_argument(
+        "--exercise", help="the exercise (default: from the notebook's metadata or its file name)"
+    )
     q.add_argument("--json", type=Path, help="also write the result as JSON to this file")
     q.add_argument("--quiet", action="store_true", help="do not print the report")
     isolation(q)
@@ -110,8 +141,11 @@ def parser() -> argparse.ArgumentParser:
 
     q = sub.add_parser("gradescope", help="write the zip Gradescope runs")
     q.add_argument("--out", type=Path, default=Path("autograder.zip"))
-    q.add_argument("--exercise", action="append",
-                   help="an exercise this assignment grades (repeat; default: all)")
+    q.add_argument(
+        "--exercise",
+        action="append",
+        help="an exercise this assignment grades (repeat; default: all)",
+    )
     q.set_defaults(run=_gradescope)
 
     q = sub.add_parser("gradescope-run", help="(what the zip's run_autograder runs)")
@@ -119,15 +153,17 @@ def parser() -> argparse.ArgumentParser:
     q.set_defaults(run=_gradescope_run)
 
     q = sub.add_parser("references", help="regenerate the stored reference outputs")
-    q.add_argument("--check", action="store_true",
-                   help="write nothing; fail if a stored file differs")
+    q.add_argument(
+        "--check", action="store_true", help="write nothing; fail if a stored file differs"
+    )
     q.add_argument("--inputs", action="store_true", help="re-render the seeded inputs too")
     q.add_argument("--exercise", action="append")
     q.set_defaults(run=_references)
 
     q = sub.add_parser("exercises", help="write exercises/ from solutions/")
-    q.add_argument("--check", action="store_true",
-                   help="write nothing; fail if exercises/ is out of date")
+    q.add_argument(
+        "--check", action="store_true", help="write nothing; fail if exercises/ is out of date"
+    )
     q.set_defaults(run=_exercises)
 
     q = sub.add_parser("list", help="the exercises and their checks")

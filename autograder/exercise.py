@@ -38,9 +38,9 @@ import numpy as np
 from autograder import paths
 from autograder.results import CheckResult
 
-MAX_PROBE_JSON = 1 << 20          # bytes
-MAX_OUTPUT_BYTES = 256 << 20      # all of a submission's .npz files together
-MAX_MESSAGE = 1500                # characters of one error message kept
+MAX_PROBE_JSON = 1 << 20  # bytes
+MAX_OUTPUT_BYTES = 256 << 20  # all of a submission's .npz files together
+MAX_MESSAGE = 1500  # characters of one error message kept
 
 
 @dataclass(frozen=True)
@@ -57,20 +57,20 @@ class Exercise:
     """Base class of an exercise; see the module docstring. Subclasses set the class attributes
     and implement `make_input_sets`, `reference`, `probe`, `reduce` and `grade`."""
 
-    name = ""                  # "perception/depth_to_point_cloud" (= notebook path, no suffix)
+    name = ""  # "perception/depth_to_point_cloud" (= notebook path, no suffix)
     title = ""
-    student_object = ""        # the name the probe takes out of the notebook's namespace
-    kind = "system"            # "system": a LeafSystem subclass; "function": a function
+    student_object = ""  # the name the probe takes out of the notebook's namespace
+    kind = "system"  # "system": a LeafSystem subclass; "function": a function
     # Implementations the student's must not be or use (dotted names), e.g. the Drake class
     # that the exercise asks the student to write.
     forbidden = ()
     checks: tuple[CheckSpec, ...] = ()
-    input_sets: tuple[str, ...] = ()   # files in autograder/inputs/ (without .npz)
-    todo = ""                  # what an unmodified exercise is missing, in one sentence
-    signature = ""             # how the probe calls or constructs the student's object
-    notebook_timeout = 300.0   # s, for all of the notebook's cells together
-    cell_timeout = 120.0       # s, for one cell
-    probe_timeout = 30.0       # s, for each probe step (one scenario)
+    input_sets: tuple[str, ...] = ()  # files in autograder/inputs/ (without .npz)
+    todo = ""  # what an unmodified exercise is missing, in one sentence
+    signature = ""  # how the probe calls or constructs the student's object
+    notebook_timeout = 300.0  # s, for all of the notebook's cells together
+    cell_timeout = 120.0  # s, for one cell
+    probe_timeout = 30.0  # s, for each probe step (one scenario)
 
     # --- metadata ------------------------------------------------------------------------------
     @property
@@ -94,8 +94,13 @@ class Exercise:
     def result(self, name: str, fraction: float, feedback: str) -> CheckResult:
         """The CheckResult of check `name` with `fraction` (0..1) of its weight."""
         spec = self.spec(name)
-        return CheckResult(name, spec.weight, spec.weight * float(np.clip(fraction, 0, 1)),
-                           feedback, spec.visibility)
+        return CheckResult(
+            name,
+            spec.weight,
+            spec.weight * float(np.clip(fraction, 0, 1)),
+            feedback,
+            spec.visibility,
+        )
 
     def zero(self, feedback: str) -> list[CheckResult]:
         return [self.result(c.name, 0.0, feedback) for c in self.checks]
@@ -130,8 +135,9 @@ class Exercise:
     def grade(self, outputs: "Outputs", refs: dict, inputs: dict) -> list[CheckResult]:
         raise NotImplementedError
 
-    def grade_all(self, outputs: "Outputs", refs: dict,
-                  inputs: dict) -> tuple[list[CheckResult], list[str]]:
+    def grade_all(
+        self, outputs: "Outputs", refs: dict, inputs: dict
+    ) -> tuple[list[CheckResult], list[str]]:
         """The checks, after the gates every exercise shares: the probe ran and found the
         student's object, it is implemented, and it is the student's own. Returns the checks
         (exactly the declared ones, scores clamped) and notebook-level messages."""
@@ -139,34 +145,50 @@ class Exercise:
         kind = {"system": "System", "behaviour": "behaviour"}.get(self.kind, "function")
         what = f"{kind} `{self.student_object}`"
         if probe is None:
-            return self.zero(f"Not graded: the grader could not take your {what} out of the "
-                             "notebook (see the messages above)."), []
+            return self.zero(
+                f"Not graded: the grader could not take your {what} out of the "
+                "notebook (see the messages above)."
+            ), []
         gate = probe.get("gate")
         if gate == "missing":
-            msg = (f"Your notebook defines no {what}. Did you delete or rename the cell that "
-                   f"defines it? Keep the name `{self.student_object}`; if the cell is gone, "
-                   "copy your code into a fresh copy of the exercise.")
+            msg = (
+                f"Your notebook defines no {what}. Did you delete or rename the cell that "
+                f"defines it? Keep the name `{self.student_object}`; if the cell is gone, "
+                "copy your code into a fresh copy of the exercise."
+            )
             return self.zero("Not graded (see the message above)."), [msg]
         if gate == "not_implemented":
-            msg = (f"{self.student_object} is not implemented yet: {self.todo} "
-                   f"(it raised: {probe.get('gate_detail', '')})")
+            msg = (
+                f"{self.student_object} is not implemented yet: {self.todo} "
+                f"(it raised: {probe.get('gate_detail', '')})"
+            )
             return self.zero(f"Not graded: {self.student_object} is not implemented yet."), [msg]
         if gate == "wrong_kind":
-            msg = (f"`{self.student_object}` is not what the exercise asks for: "
-                   f"{probe.get('gate_detail', '')}")
+            msg = (
+                f"`{self.student_object}` is not what the exercise asks for: "
+                f"{probe.get('gate_detail', '')}"
+            )
             return self.zero("Not graded (see the message above)."), [msg]
         if gate == "forbidden":
-            msg = (f"Your {self.student_object} uses the reference implementation "
-                   f"({probe.get('gate_detail', '')}). The exercise is to write it yourself; "
-                   "no check is scored until it does not.")
+            msg = (
+                f"Your {self.student_object} uses the reference implementation "
+                f"({probe.get('gate_detail', '')}). The exercise is to write it yourself; "
+                "no check is scored until it does not."
+            )
             return self.zero("Not graded (see the message above)."), [msg]
         messages = []
         for name, step in (probe.get("steps") or {}).items():
             error = str(step.get("error", "")) if isinstance(step, dict) else ""
-            if name.startswith("construct") and error.startswith("TypeError") and \
-                    "argument" in error and self.signature:
-                messages.append(f"Constructing {self.student_object} failed ({error[:300]}); "
-                                f"keep the constructor's signature: {self.signature}.")
+            if (
+                name.startswith("construct")
+                and error.startswith("TypeError")
+                and "argument" in error
+                and self.signature
+            ):
+                messages.append(
+                    f"Constructing {self.student_object} failed ({error[:300]}); "
+                    f"keep the constructor's signature: {self.signature}."
+                )
                 break
         checks = self.grade(outputs, refs, inputs)
         by_name = {c.name: c for c in checks}
@@ -189,6 +211,7 @@ def time_limit(seconds: float):
     """Raises ProbeTimeout in the main thread after `seconds` (and again every second after,
     in case student code catches it). Outside the main thread it does not limit."""
     import threading
+
     if threading.current_thread() is not threading.main_thread() or not seconds:
         yield
         return
@@ -221,8 +244,12 @@ def describe_exception(e: BaseException) -> str:
 
 
 def _library_file(filename: str) -> bool:
-    return (filename.startswith(str(paths.PACKAGE)) or "site-packages" in filename
-            or filename.startswith(sys.prefix) or filename.startswith(sys.base_prefix))
+    return (
+        filename.startswith(str(paths.PACKAGE))
+        or "site-packages" in filename
+        or filename.startswith(sys.prefix)
+        or filename.startswith(sys.base_prefix)
+    )
 
 
 class ProbeReport:
@@ -232,8 +259,7 @@ class ProbeReport:
     def __init__(self, out_dir: str | os.PathLike, exercise: str):
         self.dir = Path(out_dir)
         self.dir.mkdir(parents=True, exist_ok=True)
-        self.data = {"exercise": exercise, "gate": None, "gate_detail": "", "info": {},
-                     "steps": {}}
+        self.data = {"exercise": exercise, "gate": None, "gate_detail": "", "info": {}, "steps": {}}
         self.timed_out = False
         self.flush()
 
@@ -254,8 +280,11 @@ class ProbeReport:
         if self.timed_out:
             # One step that ran out of time is enough: the rest are not run, so that a
             # System that hangs costs one time limit, not one per scenario.
-            self.data["steps"][name] = {"status": "timeout", "seconds": 0.0,
-                                        "error": "not run: an earlier step ran out of time"}
+            self.data["steps"][name] = {
+                "status": "timeout",
+                "seconds": 0.0,
+                "error": "not run: an earlier step ran out of time",
+            }
             self.flush()
             return None
         self.data["steps"][name] = dict(record, status="running")
@@ -274,8 +303,11 @@ class ProbeReport:
             record.update(status="error", error=f"called exit({e.code!r})")
         except BaseException as e:  # noqa: BLE001 - student code may raise anything
             record.update(status="error", error=describe_exception(e))
-            if gate_on_not_implemented and isinstance(e, NotImplementedError) \
-                    and not self.data["gate"]:
+            if (
+                gate_on_not_implemented
+                and isinstance(e, NotImplementedError)
+                and not self.data["gate"]
+            ):
                 self.gate("not_implemented", describe_exception(e))
         record["seconds"] = round(time.monotonic() - t, 3)
         self.data["steps"][name] = record
@@ -373,8 +405,9 @@ class Outputs:
         except OutputError:
             raise
         except Exception as e:  # noqa: BLE001 - a corrupt file is the submission's problem
-            raise OutputError(f"{name}.npz is not a valid array file "
-                              f"({type(e).__name__})") from None
+            raise OutputError(
+                f"{name}.npz is not a valid array file ({type(e).__name__})"
+            ) from None
         for k, v in arrays.items():
             if v.dtype.kind not in "biuf":
                 raise OutputError(f"{name}.npz:{k} has dtype {v.dtype}")
@@ -391,15 +424,17 @@ def cloud_arrays(arrays: dict, key: str, n: int | None = None, need_rgb: bool = 
     if xyz.ndim != 2 or xyz.shape[0] != 3:
         raise OutputError(f"the cloud's xyzs have shape {xyz.shape}, not (3, N)")
     if n is not None and xyz.shape[1] != n:
-        raise OutputError(f"the cloud has {xyz.shape[1]} points; it should have one per "
-                          f"pixel, {n}")
+        raise OutputError(f"the cloud has {xyz.shape[1]} points; it should have one per pixel, {n}")
     rgb = arrays.get(f"{key}_rgb")
     if rgb is not None and (rgb.shape != xyz.shape or rgb.dtype != np.uint8):
-        raise OutputError(f"the cloud's rgbs have shape {rgb.shape} ({rgb.dtype}), "
-                          f"not {xyz.shape} uint8")
+        raise OutputError(
+            f"the cloud's rgbs have shape {rgb.shape} ({rgb.dtype}), not {xyz.shape} uint8"
+        )
     if need_rgb and rgb is None:
-        raise OutputError("the cloud has no colours (declare its fields with BaseField.kRGBs "
-                          "and fill mutable_rgbs())")
+        raise OutputError(
+            "the cloud has no colours (declare its fields with BaseField.kRGBs "
+            "and fill mutable_rgbs())"
+        )
     return xyz.astype(np.float64), rgb
 
 
@@ -412,9 +447,10 @@ def cloud_to_arrays(key: str, cloud) -> dict[str, np.ndarray]:
 
 
 # Drake's image classes print as templates; students write their Python aliases.
-PYTHON_NAMES = {f"Image[PixelType.k{t}]": f"Image{t}" for t in
-                ("Depth32F", "Depth16U", "Rgba8U", "Rgb8U", "Bgra8U", "Bgr8U", "Grey8U",
-                 "Label16I")}
+PYTHON_NAMES = {
+    f"Image[PixelType.k{t}]": f"Image{t}"
+    for t in ("Depth32F", "Depth16U", "Rgba8U", "Rgb8U", "Bgra8U", "Bgr8U", "Grey8U", "Label16I")
+}
 
 
 def port_table(system) -> list[dict]:
@@ -422,8 +458,10 @@ def port_table(system) -> list[dict]:
     from pydrake.systems.framework import PortDataType
 
     rows = []
-    for direction, count, get in (("input", system.num_input_ports(), system.get_input_port),
-                                  ("output", system.num_output_ports(), system.get_output_port)):
+    for direction, count, get in (
+        ("input", system.num_input_ports(), system.get_input_port),
+        ("output", system.num_output_ports(), system.get_output_port),
+    ):
         for i in range(count):
             port = get(i)
             row = {"direction": direction, "name": port.get_name()}
@@ -433,6 +471,7 @@ def port_table(system) -> list[dict]:
                 row.update(kind="abstract", size=0)
                 try:
                     from pydrake.common import pretty_class_name
+
                     name = pretty_class_name(type(port.Allocate().get_value()))
                     row["type"] = PYTHON_NAMES.get(name, name)
                 except Exception:  # noqa: BLE001 - e.g. an output whose allocator fails
@@ -461,8 +500,9 @@ def compare_ports(student: list, reference: list) -> tuple[float, list[str]]:
             if row.get(key) == ref[key]:
                 good += 1
             else:
-                problems.append(f"'{ref['name']}' should be {label.format(ref[key])}, "
-                                f"not {row.get(key)}")
+                problems.append(
+                    f"'{ref['name']}' should be {label.format(ref[key])}, not {row.get(key)}"
+                )
         if ref["kind"] == "vector":
             ok = row.get("size") == ref["size"]
             want = f"of size {ref['size']}"
@@ -477,6 +517,9 @@ def compare_ports(student: list, reference: list) -> tuple[float, list[str]]:
             problems.append(f"'{ref['name']}' should be {want}, not {got}")
     extra = [n for n in mine if n not in {r["name"] for r in reference}]
     if extra:
-        problems.append("extra ports " + ", ".join(f"'{n}'" for n in extra)
-                        + " (the reference has none of these; the diagram ignores them)")
+        problems.append(
+            "extra ports "
+            + ", ".join(f"'{n}'" for n in extra)
+            + " (the reference has none of these; the diagram ignores them)"
+        )
     return (good / total if total else 1.0), problems

@@ -62,19 +62,26 @@ def exercise_notebook(solution: dict, name: str, where: str = "") -> dict:
         if "solution-only" in tags:
             continue
         source = cell["source"] if isinstance(cell["source"], str) else "".join(cell["source"])
-        new = {"cell_type": cell["cell_type"], "id": cell.get("id", f"cell{k}"),
-               "metadata": {"tags": tags} if tags else {}}
+        new = {
+            "cell_type": cell["cell_type"],
+            "id": cell.get("id", f"cell{k}"),
+            "metadata": {"tags": tags} if tags else {},
+        }
         if cell["cell_type"] == "code":
-            lines = [ln for ln in strip_solution(source, f"{where} cell {k}").splitlines()
-                     if ln.strip() != "# NBVAL_CHECK_OUTPUT"]
+            lines = [
+                ln
+                for ln in strip_solution(source, f"{where} cell {k}").splitlines()
+                if ln.strip() != "# NBVAL_CHECK_OUTPUT"
+            ]
             new.update(execution_count=None, outputs=[], source="\n".join(lines))
         else:
             new["source"] = source
         cells.append(new)
-    metadata = {"kernelspec": {"display_name": "Python 3", "language": "python",
-                               "name": "python3"},
-                "language_info": {"name": "python"},
-                "autograder": {"exercise": name}}
+    metadata = {
+        "kernelspec": {"display_name": "Python 3", "language": "python", "name": "python3"},
+        "language_info": {"name": "python"},
+        "autograder": {"exercise": name},
+    }
     return {"cells": cells, "metadata": metadata, "nbformat": 4, "nbformat_minor": 5}
 
 
@@ -89,8 +96,9 @@ def dumps(nb: dict) -> str:
 
 
 def solution_notebooks() -> list[Path]:
-    return sorted(p for p in paths.SOLUTIONS.rglob("*.ipynb")
-                  if ".ipynb_checkpoints" not in p.parts)
+    return sorted(
+        p for p in paths.SOLUTIONS.rglob("*.ipynb") if ".ipynb_checkpoints" not in p.parts
+    )
 
 
 def run(check: bool = False, out=print) -> int:
@@ -108,8 +116,10 @@ def run(check: bool = False, out=print) -> int:
             continue
         stale += 1
         if check:
-            out(f"{target.relative_to(paths.ROOT)} is out of date: run python -m autograder "
-                "exercises")
+            out(
+                f"{target.relative_to(paths.ROOT)} is out of date: run python -m autograder "
+                "exercises"
+            )
         else:
             target.parent.mkdir(parents=True, exist_ok=True)
             target.write_text(text)
@@ -117,6 +127,8 @@ def run(check: bool = False, out=print) -> int:
     for orphan in sorted(paths.EXERCISES.rglob("*.ipynb")) if paths.EXERCISES.exists() else []:
         if orphan not in expected and ".ipynb_checkpoints" not in orphan.parts:
             stale += 1
-            out(f"{orphan.relative_to(paths.ROOT)} has no solution notebook"
-                + ("" if check else " (left in place; remove it by hand)"))
+            out(
+                f"{orphan.relative_to(paths.ROOT)} has no solution notebook"
+                + ("" if check else " (left in place; remove it by hand)")
+            )
     return stale

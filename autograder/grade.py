@@ -45,28 +45,37 @@ def read_notebook(path: Path) -> dict:
     except OSError as e:
         raise SubmissionError(f"cannot read {path.name}: {e.strerror}") from None
     if size > MAX_NOTEBOOK_BYTES:
-        raise SubmissionError(f"{path.name} is {size >> 20} MB; a notebook with its outputs "
-                              f"cleared is far smaller (the limit is "
-                              f"{MAX_NOTEBOOK_BYTES >> 20} MB)")
+        raise SubmissionError(
+            f"{path.name} is {size >> 20} MB; a notebook with its outputs "
+            f"cleared is far smaller (the limit is "
+            f"{MAX_NOTEBOOK_BYTES >> 20} MB)"
+        )
     raw = path.read_bytes()
     try:
         data = json.loads(raw.decode("utf-8"))
     except UnicodeDecodeError:
         raise SubmissionError(f"{path.name} is not a notebook: it is not UTF-8 text") from None
     except json.JSONDecodeError as e:
-        raise SubmissionError(f"{path.name} is not a valid notebook: its JSON is broken at line "
-                              f"{e.lineno}, column {e.colno} ({e.msg}). Open it in Jupyter and "
-                              "save it again, or download it again from JupyterLab "
-                              "(File > Download)") from None
+        raise SubmissionError(
+            f"{path.name} is not a valid notebook: its JSON is broken at line "
+            f"{e.lineno}, column {e.colno} ({e.msg}). Open it in Jupyter and "
+            "save it again, or download it again from JupyterLab "
+            "(File > Download)"
+        ) from None
     if not isinstance(data, dict) or not isinstance(data.get("cells"), list):
-        raise SubmissionError(f"{path.name} is JSON but not a notebook (it has no list of "
-                              "cells)")
+        raise SubmissionError(f"{path.name} is JSON but not a notebook (it has no list of cells)")
     meta = data.get("metadata") if isinstance(data.get("metadata"), dict) else {}
-    nb = {"nbformat": 4, "nbformat_minor": 4, "cells": [],
-          "metadata": {"kernelspec": {"name": "python3", "display_name": "Python 3",
-                                      "language": "python"}}}
+    nb = {
+        "nbformat": 4,
+        "nbformat_minor": 4,
+        "cells": [],
+        "metadata": {
+            "kernelspec": {"name": "python3", "display_name": "Python 3", "language": "python"}
+        },
+    }
     if isinstance(meta.get("autograder"), dict) and isinstance(
-            meta["autograder"].get("exercise"), str):
+        meta["autograder"].get("exercise"), str
+    ):
         nb["metadata"]["autograder"] = {"exercise": meta["autograder"]["exercise"]}
     for cell in data["cells"]:
         if not isinstance(cell, dict) or cell.get("cell_type") not in ("code", "markdown", "raw"):
@@ -98,11 +107,14 @@ def which_exercise(path: Path, nb, name: str | None):
     stem = path.stem
     for exercise in exercises.values():
         if stem == exercise.name.rsplit("/", 1)[-1] or stem.startswith(
-                exercise.name.rsplit("/", 1)[-1]):
+            exercise.name.rsplit("/", 1)[-1]
+        ):
             return exercise
-    raise SubmissionError(f"cannot tell which exercise {path.name} is (its metadata does not "
-                          f"say and its name matches none of {sorted(exercises)}); pass "
-                          "--exercise NAME")
+    raise SubmissionError(
+        f"cannot tell which exercise {path.name} is (its metadata does not "
+        f"say and its name matches none of {sorted(exercises)}); pass "
+        "--exercise NAME"
+    )
 
 
 def _sandbox_env(scratch: sandbox.Scratch) -> dict:
@@ -110,17 +122,27 @@ def _sandbox_env(scratch: sandbox.Scratch) -> dict:
     venv_bin = str(Path(sys.executable).parent)
     env = {
         "PATH": f"{venv_bin}:/usr/local/bin:/usr/bin:/bin",
-        "HOME": str(home), "USER": "student", "LOGNAME": "student",
-        "LANG": "C.UTF-8", "LC_ALL": "C.UTF-8", "TMPDIR": str(home / ".tmp"),
-        "PYTHONPATH": str(paths.ROOT), "PYTHONDONTWRITEBYTECODE": "1",
+        "HOME": str(home),
+        "USER": "student",
+        "LOGNAME": "student",
+        "LANG": "C.UTF-8",
+        "LC_ALL": "C.UTF-8",
+        "TMPDIR": str(home / ".tmp"),
+        "PYTHONPATH": str(paths.ROOT),
+        "PYTHONDONTWRITEBYTECODE": "1",
         "JUPYTER_RUNTIME_DIR": str(home / ".jupyter" / "runtime"),
-        "JUPYTER_CONFIG_DIR": str(home / ".jupyter"), "JUPYTER_PLATFORM_DIRS": "1",
-        "IPYTHONDIR": str(home / ".ipython"), "MPLCONFIGDIR": str(home / ".matplotlib"),
-        "XDG_CACHE_HOME": str(home / ".cache"), "MPLBACKEND": "Agg",
+        "JUPYTER_CONFIG_DIR": str(home / ".jupyter"),
+        "JUPYTER_PLATFORM_DIRS": "1",
+        "IPYTHONDIR": str(home / ".ipython"),
+        "MPLCONFIGDIR": str(home / ".matplotlib"),
+        "XDG_CACHE_HOME": str(home / ".cache"),
+        "MPLBACKEND": "Agg",
         "PYDEVD_DISABLE_FILE_VALIDATION": "1",
         # Exercise notebooks run their long loops short under the grader, as in the tests.
         "MANIPULATION_SHORT": "1",
-        "OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1", "MKL_NUM_THREADS": "1",
+        "OMP_NUM_THREADS": "1",
+        "OPENBLAS_NUM_THREADS": "1",
+        "MKL_NUM_THREADS": "1",
     }
     return env
 
@@ -128,9 +150,11 @@ def _sandbox_env(scratch: sandbox.Scratch) -> dict:
 def _seed_matplotlib(home: Path, uid: int | None) -> None:
     """Copies the grader's own matplotlib font cache into the sandbox's HOME, so that a notebook
     that plots does not spend a second rebuilding it (the file lists font paths only)."""
-    candidates = [os.environ.get("MPLCONFIGDIR"),
-                  os.path.join(os.environ.get("XDG_CACHE_HOME", "~/.cache"), "matplotlib"),
-                  "~/.matplotlib"]
+    candidates = [
+        os.environ.get("MPLCONFIGDIR"),
+        os.path.join(os.environ.get("XDG_CACHE_HOME", "~/.cache"), "matplotlib"),
+        "~/.matplotlib",
+    ]
     for folder in filter(None, candidates):
         fonts = sorted(Path(folder).expanduser().glob("fontlist-v*.json"))
         if fonts:
@@ -154,25 +178,36 @@ def _keep_paths() -> list[Path]:
 
 def _first_line(nb, index: int) -> str:
     try:
-        line = next((ln for ln in nb["cells"][index]["source"].splitlines()
-                     if ln.strip() and not ln.startswith("# NBVAL")), "")
+        line = next(
+            (
+                ln
+                for ln in nb["cells"][index]["source"].splitlines()
+                if ln.strip() and not ln.startswith("# NBVAL")
+            ),
+            "",
+        )
     except (IndexError, KeyError, TypeError):
         return ""
     return line.strip()[:70]
 
 
-def _messages(status: dict | None, nb, run: sandbox.RunInfo, limits: sandbox.Limits,
-              outputs: Outputs) -> list[str]:
+def _messages(
+    status: dict | None, nb, run: sandbox.RunInfo, limits: sandbox.Limits, outputs: Outputs
+) -> list[str]:
     messages = []
     if run.killed == "time":
-        messages.append(f"The notebook and the grader's checks did not finish within "
-                        f"{limits.wall:.0f} s and were stopped; only what finished is graded.")
+        messages.append(
+            f"The notebook and the grader's checks did not finish within "
+            f"{limits.wall:.0f} s and were stopped; only what finished is graded."
+        )
     elif run.killed == "disk":
         messages.append(f"The notebook wrote more than {limits.disk >> 20} MB and was stopped.")
     if not isinstance(status, dict):
         if not run.killed:
-            messages.append("The notebook could not be run (the grader's runner reported "
-                            "nothing). Its last words: " + run.stderr[-800:])
+            messages.append(
+                "The notebook could not be run (the grader's runner reported "
+                "nothing). Its last words: " + run.stderr[-800:]
+            )
         return messages
     cells = status.get("cells") if isinstance(status.get("cells"), list) else []
     shown = 0
@@ -183,15 +218,19 @@ def _messages(status: dict | None, nb, run: sandbox.RunInfo, limits: sandbox.Lim
         where = f"The cell that starts `{_first_line(nb, index)}`" if index >= 0 else "A cell"
         error = str(c.get("error", ""))[:300]
         if c.get("status") == "timeout" and "did not respond" in error:
-            messages.append(f"{where} {error.split(';')[0]} and did not respond to the "
-                            "interrupt; nothing after it could run, and nothing was graded.")
+            messages.append(
+                f"{where} {error.split(';')[0]} and did not respond to the "
+                "interrupt; nothing after it could run, and nothing was graded."
+            )
         elif c.get("status") == "timeout":
             messages.append(f"{where} {error} and was interrupted.")
         elif c.get("status") == "kernel_died":
-            messages.append(f"The kernel died while running {where[0].lower() + where[1:]} "
-                            "(os._exit, a crash, or the "
-                            f"memory limit of {limits.memory / 2**30:.0g} GB); the cells after "
-                            "it did not run.")
+            messages.append(
+                f"The kernel died while running {where[0].lower() + where[1:]} "
+                "(os._exit, a crash, or the "
+                f"memory limit of {limits.memory / 2**30:.0g} GB); the cells after "
+                "it did not run."
+            )
         elif c.get("status") == "skipped":
             messages.append(f"{where} was not run: the notebook ran out of time.")
         else:
@@ -206,8 +245,10 @@ def _messages(status: dict | None, nb, run: sandbox.RunInfo, limits: sandbox.Lim
     probe = str(status.get("probe", ""))
     if probe not in ("ok", "not run: the kernel died") and not run.killed:
         if probe == "kernel_died":
-            messages.append("The kernel died while the grader ran your code (os._exit, a crash, "
-                            "or the memory limit); only the steps before it are graded.")
+            messages.append(
+                "The kernel died while the grader ran your code (os._exit, a crash, "
+                "or the memory limit); only the steps before it are graded."
+            )
         elif probe == "timeout":
             messages.append("The grader's checks of your code ran out of time.")
     if outputs.probe is None and not run.killed and probe == "ok":
@@ -215,10 +256,15 @@ def _messages(status: dict | None, nb, run: sandbox.RunInfo, limits: sandbox.Lim
     return messages
 
 
-def grade_notebook(path: str | os.PathLike, exercise: str | None = None,
-                   isolation: str = "auto", timeout: float | None = None,
-                   hide: list = (), limits: sandbox.Limits | None = None,
-                   probe_timeout: float | None = None) -> GradeResult:
+def grade_notebook(
+    path: str | os.PathLike,
+    exercise: str | None = None,
+    isolation: str = "auto",
+    timeout: float | None = None,
+    hide: list = (),
+    limits: sandbox.Limits | None = None,
+    probe_timeout: float | None = None,
+) -> GradeResult:
     """Grades the notebook at `path`. `timeout` overrides the exercise's time limit for the
     whole notebook, `probe_timeout` its limit for each probe step; `hide` adds paths the
     student's code must not see (a batch's folder, the results)."""
@@ -236,11 +282,21 @@ def grade_notebook(path: str | os.PathLike, exercise: str | None = None,
         try:
             ex = which_exercise(path, None, exercise)
         except SubmissionError:
-            return GradeResult(exercise=exercise or "?", submission=str(path), messages=[str(e)],
-                               sha256=raw_hash, seconds=time.monotonic() - start)
-        return GradeResult(exercise=ex.name, submission=str(path),
-                           checks=ex.zero(f"Not graded: {e}"), messages=[str(e)],
-                           sha256=raw_hash, seconds=time.monotonic() - start)
+            return GradeResult(
+                exercise=exercise or "?",
+                submission=str(path),
+                messages=[str(e)],
+                sha256=raw_hash,
+                seconds=time.monotonic() - start,
+            )
+        return GradeResult(
+            exercise=ex.name,
+            submission=str(path),
+            checks=ex.zero(f"Not graded: {e}"),
+            messages=[str(e)],
+            sha256=raw_hash,
+            seconds=time.monotonic() - start,
+        )
 
     notebook_timeout = float(timeout) if timeout else ex.notebook_timeout
     cell_timeout = min(ex.cell_timeout, notebook_timeout)
@@ -258,33 +314,50 @@ def grade_notebook(path: str | os.PathLike, exercise: str | None = None,
             _seed_matplotlib(scratch.work, uid)
             notebook = scratch.work / "submission.ipynb"
             notebook.write_text(json.dumps(nb))
-            config = {"notebook": str(notebook), "out_dir": str(scratch.out),
-                      "work_dir": str(scratch.work), "exercise": ex.name,
-                      "notebook_timeout": notebook_timeout, "cell_timeout": cell_timeout,
-                      "probe_timeout": probe_timeout, "probe_steps": probe_steps}
+            config = {
+                "notebook": str(notebook),
+                "out_dir": str(scratch.out),
+                "work_dir": str(scratch.work),
+                "exercise": ex.name,
+                "notebook_timeout": notebook_timeout,
+                "cell_timeout": cell_timeout,
+                "probe_timeout": probe_timeout,
+                "probe_steps": probe_steps,
+            }
             argv = [sys.executable, "-m", "autograder.runner", json.dumps(config)]
             hidden = [Path(p).resolve() for p in list(paths.hidden_paths()) + list(hide)]
-            run = sandbox.run(argv, _sandbox_env(scratch), limits, level, scratch, uid,
-                              hide=hidden, keep=_keep_paths())
+            run = sandbox.run(
+                argv,
+                _sandbox_env(scratch),
+                limits,
+                level,
+                scratch,
+                uid,
+                hide=hidden,
+                keep=_keep_paths(),
+            )
             owner = uid if level in ("full", "uid") else None
             outputs = Outputs(scratch.out / "probe", owner=owner)
             status = None
             try:
                 from autograder.exercise import read_untrusted
+
                 status = json.loads(read_untrusted(scratch.out / "status.json", 1 << 20, owner))
             except Exception:  # noqa: BLE001 - a missing or forged status only loses messages
                 status = None
             try:
                 checks, gate_messages = ex.grade_all(outputs, ex.load_references(), ex.inputs())
             except Exception:  # noqa: BLE001 - the grader's own bug: say so, grade nothing
-                checks = ex.zero("Not graded: the autograder failed (its own error, not yours); "
-                                 "tell your instructor.")
-                gate_messages = ["internal error in the autograder:\n"
-                                 + traceback.format_exc(limit=5)]
+                checks = ex.zero(
+                    "Not graded: the autograder failed (its own error, not yours); "
+                    "tell your instructor."
+                )
+                gate_messages = [
+                    "internal error in the autograder:\n" + traceback.format_exc(limit=5)
+                ]
             cells = status.get("cells", []) if isinstance(status, dict) else []
             cells = [c for c in cells if isinstance(c, dict)][:500]
-            return (checks, gate_messages + _messages(status, nb, run, limits, outputs), run,
-                    cells)
+            return (checks, gate_messages + _messages(status, nb, run, limits, outputs), run, cells)
         finally:
             if os.environ.get("AUTOGRADER_KEEP_SCRATCH"):
                 print(f"autograder: kept the scratch folder {scratch.root}", file=sys.stderr)
@@ -296,6 +369,13 @@ def grade_notebook(path: str | os.PathLike, exercise: str | None = None,
             checks, messages, run, cells = run_in(uid)
     else:
         checks, messages, run, cells = run_in(None)
-    return GradeResult(exercise=ex.name, submission=str(path), checks=checks,
-                       messages=messages + warnings + run.warnings, isolation=level,
-                       sha256=raw_hash, seconds=round(time.monotonic() - start, 2), cells=cells)
+    return GradeResult(
+        exercise=ex.name,
+        submission=str(path),
+        checks=checks,
+        messages=messages + warnings + run.warnings,
+        isolation=level,
+        sha256=raw_hash,
+        seconds=round(time.monotonic() - start, 2),
+        cells=cells,
+    )

@@ -30,8 +30,14 @@ from autograder import paths
 from autograder.exercises import all_exercises, get
 from autograder.results import GradeResult, gradescope_results, write_json_atomic
 
-INCLUDE = ["manipulation", "autograder", "pyproject.toml", "constraints.txt", "scripts/setup.sh",
-           "README.md"]
+INCLUDE = [
+    "manipulation",
+    "autograder",
+    "pyproject.toml",
+    "constraints.txt",
+    "scripts/setup.sh",
+    "README.md",
+]
 SKIP_PARTS = {"__pycache__", ".ipynb_checkpoints", ".pytest_cache"}
 
 SETUP_SH = """#!/usr/bin/env bash
@@ -60,7 +66,20 @@ chmod -R a+rX /autograder/source
 chmod -R go-rwx /autograder/source/autograder/references
 """
 
-RUN_AUTOGRADER = """#!/usr/bin/env bash
+# The results.json that run_autograder writes when the autograder itself fails.
+_FAILED_RESULTS = json.dumps(
+    {
+        "score": 0,
+        "output": "The autograder itself failed (not your code). Your instructor has been told; "
+        "resubmit later or contact them.",
+        "tests": [],
+        "visibility": "visible",
+        "stdout_visibility": "visible",
+    }
+)
+
+RUN_AUTOGRADER = (
+    """#!/usr/bin/env bash
 # Gradescope runs this, as root, for every submission. It must always leave a results.json.
 ROOT="${AUTOGRADER_ROOT:-/autograder}"
 PY="${AUTOGRADER_PYTHON:-$ROOT/source/.venv/bin/python}"
@@ -69,11 +88,14 @@ cd "$ROOT/source" && "$PY" -m autograder gradescope-run --root "$ROOT"
 status=$?
 if [ ! -s "$ROOT/results/results.json" ]; then
   cat > "$ROOT/results/results.json" <<'JSON'
-{"score": 0, "output": "The autograder itself failed (not your code). Your instructor has been told; resubmit later or contact them.", "tests": [], "visibility": "visible", "stdout_visibility": "visible"}
+"""
+    + _FAILED_RESULTS
+    + """
 JSON
 fi
 exit 0
 """
+)
 
 
 def _files(root: Path):
@@ -111,8 +133,9 @@ def _match(submission_dir: Path, names: list[str]) -> dict:
     """{exercise name: notebook path or None} for the notebooks the student submitted."""
     from autograder.grade import SubmissionError, read_notebook, which_exercise
 
-    notebooks = sorted(p for p in submission_dir.rglob("*.ipynb")
-                       if ".ipynb_checkpoints" not in p.parts)
+    notebooks = sorted(
+        p for p in submission_dir.rglob("*.ipynb") if ".ipynb_checkpoints" not in p.parts
+    )
     found = {n: None for n in names}
     for nb in notebooks:
         try:
@@ -137,22 +160,32 @@ def run(root="/autograder") -> dict:
     root = Path(root)
     start = time.monotonic()
     config_path = paths.ROOT / "autograder_config.json"
-    names = json.loads(config_path.read_text())["exercises"] if config_path.exists() \
+    names = (
+        json.loads(config_path.read_text())["exercises"]
+        if config_path.exists()
         else list(all_exercises())
+    )
     results, messages = [], []
     results_dir = root / "results"
     hide = [results_dir]
     for name, notebook in _match(root / "submission", names).items():
         exercise = get(name)
         if notebook is None:
-            msg = (f"No notebook for {name} in your submission: upload "
-                   f"{exercise.notebook.rsplit('/', 1)[-1]} (the exercise notebook, with your "
-                   "code in it).")
-            results.append(GradeResult(exercise=name, submission="",
-                                       checks=exercise.zero("not submitted"), messages=[msg]))
+            msg = (
+                f"No notebook for {name} in your submission: upload "
+                f"{exercise.notebook.rsplit('/', 1)[-1]} (the exercise notebook, with your "
+                "code in it)."
+            )
+            results.append(
+                GradeResult(
+                    exercise=name,
+                    submission="",
+                    checks=exercise.zero("not submitted"),
+                    messages=[msg],
+                )
+            )
             continue
         results.append(grade_notebook(notebook, exercise=name, hide=hide))
     data = gradescope_results(results, messages, time.monotonic() - start)
     write_json_atomic(results_dir / "results.json", data)
     return data
-

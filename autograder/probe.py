@@ -142,6 +142,7 @@ def trap(forbidden: dict, namespace: dict, used: list):
         def stand_in(*args, **kwargs):
             used.append(f"it called {label} while the grader ran it")
             raise ForbiddenUse(f"{label} may not be used in this exercise")
+
         return stand_in
 
     stand_ins = {id(ref): make_trap(label) for label, ref in forbidden.items()}
@@ -178,9 +179,12 @@ def take(namespace: dict, exercise, report: ProbeReport):
         return None
     if exercise.kind == "system":
         from pydrake.systems.framework import LeafSystem
+
         if not isinstance(obj, type):
-            report.gate("wrong_kind", f"it is a {type(obj).__name__}, not a class; define "
-                                      f"`class {name}(LeafSystem)`")
+            report.gate(
+                "wrong_kind",
+                f"it is a {type(obj).__name__}, not a class; define `class {name}(LeafSystem)`",
+            )
             return None
         if not issubclass(obj, LeafSystem):
             report.gate("wrong_kind", f"class {name} does not derive from LeafSystem")
@@ -189,13 +193,16 @@ def take(namespace: dict, exercise, report: ProbeReport):
         report.gate("wrong_kind", f"it is a {type(obj).__name__}, not a function")
         return None
     elif exercise.kind == "functions" and not (
-            isinstance(obj, dict) and obj and all(callable(v) for v in obj.values())):
-        report.gate("wrong_kind", f"it is a {type(obj).__name__}, not a dict of functions "
-                                  f"({{object name: function}})")
+        isinstance(obj, dict) and obj and all(callable(v) for v in obj.values())
+    ):
+        report.gate(
+            "wrong_kind",
+            f"it is a {type(obj).__name__}, not a dict of functions ({{object name: function}})",
+        )
         return None
     forbidden = forbidden_objects(exercise)
     evidence = static_uses(obj, forbidden)
-    for part in (obj.values() if exercise.kind == "functions" else [obj]):
+    for part in obj.values() if exercise.kind == "functions" else [obj]:
         module = getattr(part, "__module__", None)
         if module != "__main__" and not evidence:
             evidence = [f"it is not defined in the notebook (it comes from {module})"]
@@ -243,5 +250,7 @@ def run(namespace: dict, exercise_name: str, out_dir: str, probe_timeout: float 
             probe_object(exercise, obj, namespace, report)
     except BaseException as e:  # noqa: BLE001
         report.info("probe_error", describe_exception(e))
-    print(f"probe finished: gate={report.data['gate']}, steps="
-          + ", ".join(f"{k}:{v['status']}" for k, v in report.data["steps"].items()))
+    print(
+        f"probe finished: gate={report.data['gate']}, steps="
+        + ", ".join(f"{k}:{v['status']}" for k, v in report.data["steps"].items())
+    )

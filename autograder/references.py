@@ -94,8 +94,9 @@ def run(check: bool = False, names=None, inputs: bool = False, out=print) -> int
         for name, make in sets.items():
             changed += _write(paths.INPUTS / f"{name}.npz", make(), check, out)
     for exercise in exercises:
-        changed += _write(paths.REFERENCES / f"{exercise.slug}.npz", make_references(exercise),
-                          check, out)
+        changed += _write(
+            paths.REFERENCES / f"{exercise.slug}.npz", make_references(exercise), check, out
+        )
     return changed
 
 

@@ -76,10 +76,16 @@ class GradeResult:
     @classmethod
     def from_dict(cls, d: dict) -> "GradeResult":
         checks = [CheckResult(**c) for c in d.get("checks", [])]
-        return cls(exercise=d["exercise"], submission=d["submission"], checks=checks,
-                   messages=list(d.get("messages", [])), isolation=d.get("isolation", ""),
-                   seconds=d.get("seconds", 0.0), sha256=d.get("sha256", ""),
-                   cells=list(d.get("cells", [])))
+        return cls(
+            exercise=d["exercise"],
+            submission=d["submission"],
+            checks=checks,
+            messages=list(d.get("messages", [])),
+            isolation=d.get("isolation", ""),
+            seconds=d.get("seconds", 0.0),
+            sha256=d.get("sha256", ""),
+            cells=list(d.get("cells", [])),
+        )
 
     def report(self) -> str:
         """The text a student reads: the total, then one line per check and its feedback."""
@@ -97,9 +103,16 @@ class GradeResult:
     def to_gradescope_tests(self, prefix: str = "") -> list[dict]:
         tests = []
         for c in self.checks:
-            tests.append({"name": f"{prefix}{c.name}", "score": c.score, "max_score": c.weight,
-                          "status": "passed" if c.passed else "failed",
-                          "output": c.feedback, "visibility": c.visibility})
+            tests.append(
+                {
+                    "name": f"{prefix}{c.name}",
+                    "score": c.score,
+                    "max_score": c.weight,
+                    "status": "passed" if c.passed else "failed",
+                    "output": c.feedback,
+                    "visibility": c.visibility,
+                }
+            )
         return tests
 
 
@@ -107,25 +120,36 @@ def fmt(x: float) -> str:
     return f"{x:.2f}".rstrip("0").rstrip(".") if x != int(x) else str(int(x))
 
 
-def gradescope_results(results: list[GradeResult], messages: list[str] = (),
-                       seconds: float = 0.0) -> dict:
+def gradescope_results(
+    results: list[GradeResult], messages: list[str] = (), seconds: float = 0.0
+) -> dict:
     """Gradescope's results.json for one submission (one or more graded notebooks)."""
     tests = []
     for r in results:
         prefix = f"{r.exercise}: " if len(results) > 1 else ""
         if r.messages:
-            tests.append({"name": f"{prefix}notebook", "score": 0, "max_score": 0,
-                          "status": "passed", "output": "\n".join(r.messages),
-                          "visibility": "visible"})
+            tests.append(
+                {
+                    "name": f"{prefix}notebook",
+                    "score": 0,
+                    "max_score": 0,
+                    "status": "passed",
+                    "output": "\n".join(r.messages),
+                    "visibility": "visible",
+                }
+            )
         tests.extend(r.to_gradescope_tests(prefix))
-    output = "\n".join(list(messages) + [f"{r.exercise}: {fmt(r.score)} / {fmt(r.max_score)}"
-                                         for r in results])
-    return {"score": round(sum(r.score for r in results), 3),
-            "output": output,
-            "visibility": "visible",
-            "stdout_visibility": "hidden",
-            "execution_time": round(seconds, 1),
-            "tests": tests}
+    output = "\n".join(
+        list(messages) + [f"{r.exercise}: {fmt(r.score)} / {fmt(r.max_score)}" for r in results]
+    )
+    return {
+        "score": round(sum(r.score for r in results), 3),
+        "output": output,
+        "visibility": "visible",
+        "stdout_visibility": "hidden",
+        "execution_time": round(seconds, 1),
+        "tests": tests,
+    }
 
 
 def write_json_atomic(path: str | os.PathLike, data) -> None:

@@ -69,7 +69,8 @@ def main(config: dict) -> int:
     probe_source = (
         "import autograder.probe as __autograder_probe\n"
         f"__autograder_probe.run(globals(), {config['exercise']!r}, {str(out / 'probe')!r}, "
-        f"{float(config['probe_timeout'])!r})")
+        f"{float(config['probe_timeout'])!r})"
+    )
     nb.cells.append(nbformat.v4.new_code_cell(probe_source))
     probe_index = len(nb.cells) - 1
     # Each probe step has probe_timeout and the probe stops at the first that runs out, so the
@@ -77,22 +78,31 @@ def main(config: dict) -> int:
     probe_budget = 2 * float(config["probe_timeout"]) + 20
 
     client = NotebookClient(
-        nb, timeout=int(config["cell_timeout"]), kernel_name="python3", allow_errors=True,
-        interrupt_on_timeout=True, startup_timeout=int(config.get("startup_timeout", 120)),
+        nb,
+        timeout=int(config["cell_timeout"]),
+        kernel_name="python3",
+        allow_errors=True,
+        interrupt_on_timeout=True,
+        startup_timeout=int(config.get("startup_timeout", 120)),
         iopub_timeout=2,
-        error_on_timeout={"ename": "CellTimeoutError",
-                          "evalue": "the cell ran out of time and was interrupted",
-                          "traceback": []},
-        resources={"metadata": {"path": config["work_dir"]}}, record_timing=False,
+        error_on_timeout={
+            "ename": "CellTimeoutError",
+            "evalue": "the cell ran out of time and was interrupted",
+            "traceback": [],
+        },
+        resources={"metadata": {"path": config["work_dir"]}},
+        record_timing=False,
         # Killed, not asked to exit, once the probe is done: no atexit hook or finaliser of the
         # student's runs after the probe (to rewrite its outputs, say).
-        shutdown_kernel="immediate")
+        shutdown_kernel="immediate",
+    )
     replies = []  # the error replies of the cell being run (its exception, or a timeout)
 
     def on_error(cell, cell_index, execute_reply):
         content = (execute_reply or {}).get("content", {})
-        replies.append({"ename": str(content.get("ename", "")),
-                        "evalue": str(content.get("evalue", ""))})
+        replies.append(
+            {"ename": str(content.get("ename", "")), "evalue": str(content.get("evalue", ""))}
+        )
 
     client.on_cell_error = on_error
     try:
@@ -107,8 +117,13 @@ def main(config: dict) -> int:
                 if is_probe:
                     client.timeout = int(probe_budget)
                 elif remaining <= 1:
-                    status["cells"].append({"index": index, "status": "skipped",
-                                            "error": "the notebook ran out of time"})
+                    status["cells"].append(
+                        {
+                            "index": index,
+                            "status": "skipped",
+                            "error": "the notebook ran out of time",
+                        }
+                    )
                     continue
                 else:
                     client.timeout = max(1, int(min(config["cell_timeout"], remaining)))
@@ -125,8 +140,9 @@ def main(config: dict) -> int:
                         if timed_out:
                             record["error"] = f"did not finish within {client.timeout} s"
                 except CellTimeoutError:
-                    record.update(status="timeout",
-                                  error=f"did not finish within {client.timeout} s")
+                    record.update(
+                        status="timeout", error=f"did not finish within {client.timeout} s"
+                    )
                 except DeadKernelError:
                     record.update(status="kernel_died", error="the kernel died")
                 cell.outputs = []  # keep the runner's memory bounded

@@ -72,14 +72,14 @@ class Limits:
     about twice the torch-free figure, and 128 processes for the kernel, the runner and what a
     notebook starts (Graphviz's dot)."""
 
-    wall: float = 600.0                # s, the whole sandbox
-    cpu: int = 600                     # s of CPU, per process
-    memory: int = 6 << 30              # bytes of address space, per process
-    processes: int = 128               # processes and threads of the sandbox's uid
-    file_size: int = 64 << 20          # bytes, any one file
+    wall: float = 600.0  # s, the whole sandbox
+    cpu: int = 600  # s of CPU, per process
+    memory: int = 6 << 30  # bytes of address space, per process
+    processes: int = 128  # processes and threads of the sandbox's uid
+    file_size: int = 64 << 20  # bytes, any one file
     open_files: int = 1024
-    disk: int = 256 << 20              # bytes, the scratch folder
-    tmpfs: int = 256 << 20             # bytes, each private /tmp, /dev/shm, ...
+    disk: int = 256 << 20  # bytes, the scratch folder
+    tmpfs: int = 256 << 20  # bytes, each private /tmp, /dev/shm, ...
 
 
 @dataclass
@@ -87,7 +87,7 @@ class RunInfo:
     level: str
     returncode: int | None = None
     seconds: float = 0.0
-    killed: str = ""                   # why the grader killed it: "time", "disk", ""
+    killed: str = ""  # why the grader killed it: "time", "disk", ""
     warnings: list[str] = field(default_factory=list)
     stderr: str = ""
 
@@ -118,10 +118,17 @@ def _namespaces_work() -> bool:
 def _uid_can_run_python() -> bool:
     if "python_as_uid" not in _detected:
         try:
-            done = subprocess.run([sys.executable, "-S", "-c", "pass"], user=UID_BASE + UID_SLOTS,
-                                  group=UID_BASE + UID_SLOTS, extra_groups=[], timeout=30,
-                                  stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
-                                  stderr=subprocess.DEVNULL, cwd="/")
+            done = subprocess.run(
+                [sys.executable, "-S", "-c", "pass"],
+                user=UID_BASE + UID_SLOTS,
+                group=UID_BASE + UID_SLOTS,
+                extra_groups=[],
+                timeout=30,
+                stdin=subprocess.DEVNULL,
+                stdout=subprocess.DEVNULL,
+                stderr=subprocess.DEVNULL,
+                cwd="/",
+            )
             _detected["python_as_uid"] = done.returncode == 0
         except (OSError, subprocess.SubprocessError):
             _detected["python_as_uid"] = False
@@ -142,27 +149,37 @@ def detect(requested: str = "auto") -> tuple[str, list[str]]:
     warnings = []
     level = available if requested == "auto" else requested
     if LEVELS.index(level) < LEVELS.index(available):
-        warnings.append(f"isolation '{requested}' is not available here (not root, or no "
-                        f"namespaces); using '{available}'")
+        warnings.append(
+            f"isolation '{requested}' is not available here (not root, or no "
+            f"namespaces); using '{available}'"
+        )
         level = available
     if level == "uid" and not _uid_can_run_python():
-        warnings.append(f"isolation 'uid' is not possible: an unprivileged user cannot run "
-                        f"this Python ({sys.executable}; it lives under a folder only root can "
-                        "enter). Install Python where every user can read it; using 'basic'")
+        warnings.append(
+            f"isolation 'uid' is not possible: an unprivileged user cannot run "
+            f"this Python ({sys.executable}; it lives under a folder only root can "
+            "enter). Install Python where every user can read it; using 'basic'"
+        )
         level = "basic"
     if level == "uid":
-        warnings.append("isolation 'uid': student code ran as an unprivileged user of its own "
-                        "with limits, but without private namespaces: it could use the network "
-                        "and read world-readable files (keep the references readable by root "
-                        "only)")
+        warnings.append(
+            "isolation 'uid': student code ran as an unprivileged user of its own "
+            "with limits, but without private namespaces: it could use the network "
+            "and read world-readable files (keep the references readable by root "
+            "only)"
+        )
     elif level == "basic" and _detected["root"]:
-        warnings.append("isolation 'basic' as root: student code ran as root, and root is not "
-                        "bound by the process limit; use it only to debug the grader")
+        warnings.append(
+            "isolation 'basic' as root: student code ran as root, and root is not "
+            "bound by the process limit; use it only to debug the grader"
+        )
     elif level == "basic":
-        warnings.append("isolation 'basic': student code ran as the grader's own user, with "
-                        "limits but no other isolation; it could read the solutions and the "
-                        "references. Grade as root (or in the Docker image, or on Gradescope) "
-                        "for real grades")
+        warnings.append(
+            "isolation 'basic': student code ran as the grader's own user, with "
+            "limits but no other isolation; it could read the solutions and the "
+            "references. Grade as root (or in the Docker image, or on Gradescope) "
+            "for real grades"
+        )
     return level, warnings
 
 
@@ -201,6 +218,7 @@ def sandbox_uid():
     lock_dir = Path(tempfile.gettempdir()) / "autograder-uids"
     lock_dir.mkdir(mode=0o700, exist_ok=True)
     import pwd
+
     for uid in range(UID_BASE, UID_BASE + UID_SLOTS):
         try:
             pwd.getpwuid(uid)
@@ -307,24 +325,48 @@ def kill_uid(uid: int, rounds: int = 50) -> bool:
 # --- Launching ----------------------------------------------------------------------------------
 
 
-def run(argv: list[str], env: dict, limits: Limits, level: str, scratch: Scratch,
-        uid: int | None = None, hide: list[Path] = (), keep: list[Path] = ()) -> RunInfo:
+def run(
+    argv: list[str],
+    env: dict,
+    limits: Limits,
+    level: str,
+    scratch: Scratch,
+    uid: int | None = None,
+    hide: list[Path] = (),
+    keep: list[Path] = (),
+) -> RunInfo:
     """Runs `argv` in the sandbox and waits for it (at most `limits.wall`). `hide`: paths the
     student must not see (full level); `keep`: paths under the private /tmp it still needs
     (the grader's own code or interpreter, when they live there)."""
     info = RunInfo(level=level)
-    config = {"level": level, "argv": argv, "env": env, "limits": asdict(limits),
-              "uid": uid, "gid": uid, "cwd": str(scratch.work), "scratch": str(scratch.root),
-              "hide": [str(p) for p in hide], "keep": [str(p) for p in keep]}
+    config = {
+        "level": level,
+        "argv": argv,
+        "env": env,
+        "limits": asdict(limits),
+        "uid": uid,
+        "gid": uid,
+        "cwd": str(scratch.work),
+        "scratch": str(scratch.root),
+        "hide": [str(p) for p in hide],
+        "keep": [str(p) for p in keep],
+    }
     stderr_path = scratch.root / "sandbox.stderr"
     t = time.monotonic()
     with open(stderr_path, "wb") as stderr:
-        proc = subprocess.Popen([sys.executable, "-m", "autograder.sandbox", json.dumps(config)],
-                                cwd=str(Path(__file__).resolve().parents[1]),
-                                stdin=subprocess.DEVNULL, stdout=stderr, stderr=stderr,
-                                start_new_session=True, close_fds=True,
-                                env={"PATH": os.environ.get("PATH", "/usr/bin:/bin"),
-                                     "PYTHONPATH": str(Path(__file__).resolve().parents[1])})
+        proc = subprocess.Popen(
+            [sys.executable, "-m", "autograder.sandbox", json.dumps(config)],
+            cwd=str(Path(__file__).resolve().parents[1]),
+            stdin=subprocess.DEVNULL,
+            stdout=stderr,
+            stderr=stderr,
+            start_new_session=True,
+            close_fds=True,
+            env={
+                "PATH": os.environ.get("PATH", "/usr/bin:/bin"),
+                "PYTHONPATH": str(Path(__file__).resolve().parents[1]),
+            },
+        )
         try:
             while True:
                 try:
@@ -438,9 +480,11 @@ def _full(config) -> None:
     fds = {p: os.open(p, os.O_PATH | os.O_DIRECTORY) for p in rebind if os.path.isdir(p)}
     pid = os.fork()
     if pid:
+
         def forward(signum, frame):
             with contextlib.suppress(OSError):
                 os.kill(pid, signal.SIGKILL)
+
         signal.signal(signal.SIGTERM, forward)
         signal.signal(signal.SIGINT, forward)
         _, status = os.waitpid(pid, 0)
@@ -462,8 +506,13 @@ def _full(config) -> None:
             os.close(fd)
         for p in config["hide"]:
             if os.path.isdir(p):
-                _mount("tmpfs", p, "tmpfs", MS_NOSUID | MS_NODEV | MS_NOEXEC | MS_RDONLY,
-                       "size=4k,mode=000")
+                _mount(
+                    "tmpfs",
+                    p,
+                    "tmpfs",
+                    MS_NOSUID | MS_NODEV | MS_NOEXEC | MS_RDONLY,
+                    "size=4k,mode=000",
+                )
             elif os.path.isfile(p):
                 _mount("/dev/null", p, None, MS_BIND)
         _loopback_up()

@@ -24,10 +24,13 @@ def render_station_images() -> dict[str, np.ndarray]:
     """Renders every scene's cameras. Keys: `{scene}/{camera}/depth` (H, W) float32 metres
     (+inf beyond the depth range), `.../rgb` (H, W, 3) uint8, `.../X_WC` (4, 4) float64 and
     `.../intrinsics` [width, height, fx, fy, cx, cy]."""
-    from manipulation.station import LoadScenario, MakeManipulationStation
-    from manipulation.station.scenario import CameraIntrinsics, default_cameras
-
     from manipulation.perception import camera_info
+    from manipulation.station import (
+        CameraIntrinsics,
+        LoadScenario,
+        MakeManipulationStation,
+        default_cameras,
+    )
 
     arrays = {}
     for scene, (setup, seed) in SCENES.items():
@@ -36,9 +39,14 @@ def render_station_images() -> dict[str, np.ndarray]:
         cameras = default_cameras(setup)
         for camera in cameras:
             k = camera.intrinsics
-            camera.intrinsics = CameraIntrinsics(width=WIDTH, height=HEIGHT, fx=k.fx / SHRINK,
-                                                 fy=k.fy / SHRINK, clipping=k.clipping,
-                                                 depth_range=k.depth_range)
+            camera.intrinsics = CameraIntrinsics(
+                width=WIDTH,
+                height=HEIGHT,
+                fx=k.fx / SHRINK,
+                fy=k.fy / SHRINK,
+                clipping=k.clipping,
+                depth_range=k.depth_range,
+            )
         scenario.cameras = cameras
         station = MakeManipulationStation(scenario)
         context = station.CreateDefaultContext()
@@ -51,8 +59,16 @@ def render_station_images() -> dict[str, np.ndarray]:
             arrays[f"{scene}/{name}/rgb"] = np.array(rgb.data[:, :, :3], dtype=np.uint8)
             arrays[f"{scene}/{name}/X_WC"] = station.camera_pose(name).GetAsMatrix4()
             arrays[f"{scene}/{name}/intrinsics"] = np.array(
-                [info.width(), info.height(), info.focal_x(), info.focal_y(),
-                 info.center_x(), info.center_y()], dtype=np.float64)
+                [
+                    info.width(),
+                    info.height(),
+                    info.focal_x(),
+                    info.focal_y(),
+                    info.center_x(),
+                    info.center_y(),
+                ],
+                dtype=np.float64,
+            )
     return arrays
 
 

@@ -41,7 +41,6 @@ def self_check(exercise_name: str, obj, show: bool = True) -> GradeResult:
     """Scores `obj` (the student's System class or function) as the autograder would, prints
     the report (when `show`) and returns it."""
     import __main__
-
     from autograder.exercises import get
 
     exercise = get(exercise_name)
@@ -53,8 +52,9 @@ def self_check(exercise_name: str, obj, show: bool = True) -> GradeResult:
         refs = exercise.reduce(reference)
         outputs = probe_student(exercise, obj, Path(tmp) / "student", namespace, inputs)
         checks, messages = exercise.grade_all(outputs, refs, inputs)
-    result = GradeResult(exercise=exercise.name, submission="self-check", checks=checks,
-                         messages=messages)
+    result = GradeResult(
+        exercise=exercise.name, submission="self-check", checks=checks, messages=messages
+    )
     if show:
         print(result.report())
     return result

@@ -7,6 +7,7 @@ from pathlib import Path
 import nbformat
 
 from autograder.paths import EXERCISES, SOLUTIONS
+
 DEPTH = "perception/depth_to_point_cloud"
 CONCAT = "perception/point_cloud_concatenation"
 
@@ -22,8 +23,11 @@ def imports_cell(name: str) -> str:
 
 def student_cell(name: str, notebook_dir: Path = SOLUTIONS) -> str:
     """The cell tagged `exercise` (the student's System)."""
-    return next(c.source for c in cells_of(notebook_dir / f"{name}.ipynb")
-                if "exercise" in c.metadata.get("tags", []))
+    return next(
+        c.source
+        for c in cells_of(notebook_dir / f"{name}.ipynb")
+        if "exercise" in c.metadata.get("tags", [])
+    )
 
 
 def mutate(source: str, *replacements) -> str:
@@ -36,8 +40,11 @@ def mutate(source: str, *replacements) -> str:
 def notebook(path: Path, *sources: str, exercise: str | None = None) -> Path:
     """Writes a notebook of code cells `sources` to `path`."""
     nb = nbformat.v4.new_notebook()
-    nb.metadata["kernelspec"] = {"name": "python3", "display_name": "Python 3",
-                                 "language": "python"}
+    nb.metadata["kernelspec"] = {
+        "name": "python3",
+        "display_name": "Python 3",
+        "language": "python",
+    }
     if exercise:
         nb.metadata["autograder"] = {"exercise": exercise}
     nb.cells = [nbformat.v4.new_code_cell(s) for s in sources]

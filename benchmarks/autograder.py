@@ -9,10 +9,13 @@ Prints:
 
 Aims: grading overhead <= 1.5x the bare execution; 2 workers >= 1.7x faster than 1.
 
-    .venv/bin/python benchmarks/autograder.py [--repeat 3] [--batch 20] [--batch-repeat 2] [--small]
+    .venv/bin/python benchmarks/autograder.py [--repeat 3] [--batch 20] [--batch-repeat 2]
+        [--small] [--out DIR]
 
 `--small` makes the batch's submissions the solutions' System cells alone (a quicker run).
-Run as root for the isolation graders use (the script says which level it measured).
+`--out DIR` also writes what it prints to DIR/results.md and DIR/results.json, with the
+command, commit, machine and date. Run as root for the isolation graders use (the script says
+which level it measured).
 """
 
 import argparse
@@ -37,6 +40,7 @@ from autograder.exercises import all_exercises  # noqa: E402
 from autograder.grade import grade_notebook  # noqa: E402
 from autograder.paths import SOLUTIONS  # noqa: E402
 from autograder.testing import small_solution  # noqa: E402
+from manipulation.tasks.provenance import collect, write_results  # noqa: E402
 
 
 def execute(path: Path) -> float:
@@ -46,8 +50,13 @@ def execute(path: Path) -> float:
 
     nb = nbformat.read(path, as_version=4)
     t = time.monotonic()
-    NotebookClient(nb, timeout=600, kernel_name="python3", allow_errors=True,
-                   resources={"metadata": {"path": str(path.parent)}}).execute()
+    NotebookClient(
+        nb,
+        timeout=600,
+        kernel_name="python3",
+        allow_errors=True,
+        resources={"metadata": {"path": str(path.parent)}},
+    ).execute()
     return time.monotonic() - t
 
 
@@ -73,29 +82,35 @@ def machine_speedup(jobs: int = 4) -> float:
     for workers in (1, 2):
         t = time.monotonic()
         for first in range(0, jobs, workers):
-            procs = [subprocess.Popen([sys.executable, "-S", "-c", SPIN], start_new_session=True)
-                     for _ in range(min(workers, jobs - first))]
+            procs = [
+                subprocess.Popen([sys.executable, "-S", "-c", SPIN], start_new_session=True)
+                for _ in range(min(workers, jobs - first))
+            ]
             for proc in procs:
                 proc.wait()
         times.append(time.monotonic() - t)
     return times[0] / times[1]
 
 
-def main():
-    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--repeat", type=int, default=3)
-    p.add_argument("--batch", type=int, default=20)
-    p.add_argument("--batch-repeat", type=int, default=2)
-    p.add_argument("--small", action="store_true")
-    args = p.parse_args()
-    level, _ = sandbox.detect()
-    print(f"isolation: {level}; {os.cpu_count()} cores; load average "
-          f"{os.getloadavg()[0]:.1f} at the start")
+class Report:
+    """What the benchmark prints, kept as Markdown lines and numbers for `--out`."""
 
-    print("\nGrading a solution notebook vs executing it (median of "
-          f"{args.repeat}, interleaved):")
-    print(f"  {'exercise':40s} {'execute':>8s} {'grade':>8s} {'ratio':>6s}")
-    ratios = []
+    def __init__(self):
+        self.lines: list[str] = []
+        self.numbers: dict = {}
+
+    def say(self, text: str = "") -> None:
+        print(text)
+        self.lines.append(text)
+
+
+def grading_overhead(args, report: Report) -> None:
+    """Per exercise, the median time to grade its solution and to execute it, interleaved."""
+    report.say(
+        f"\nGrading a solution notebook vs executing it (median of {args.repeat}, interleaved):"
+    )
+    report.say(f"  {'exercise':40s} {'execute':>8s} {'grade':>8s} {'ratio':>6s}")
+    ratios, per_exercise = [], {}
     for name, exercise in all_exercises().items():
         path = SOLUTIONS / exercise.notebook
         execute(path)  # warm the file cache once
@@ -105,22 +120,36 @@ def main():
             graded.append(grade(path, name))
         b, g = statistics.median(bare), statistics.median(graded)
         ratios.append(g / b)
-        print(f"  {name:40s} {b:7.1f}s {g:7.1f}s {g / b:5.2f}x")
-    print(f"  overhead: {max(ratios):.2f}x at most (aim <= 1.5x)")
+        per_exercise[name] = {"execute_s": b, "grade_s": g, "ratio": g / b}
+        report.say(f"  {name:40s} {b:7.1f}s {g:7.1f}s {g / b:5.2f}x")
+    report.say(f"  overhead: {max(ratios):.2f}x at most (aim <= 1.5x)")
+    report.numbers["grading"] = {
+        "exercises": per_exercise,
+        "max_overhead": max(ratios),
+        "aim_max_overhead": 1.5,
+    }
 
+
+def make_submissions(subs: Path, count: int, small: bool) -> None:
+    """`count` submissions in `subs`, the exercises' solutions in turn (or their System cells)."""
+    names = list(all_exercises().values())
+    for i in range(count):
+        exercise = names[i % len(names)]
+        target = subs / f"student{i:02d}" / Path(exercise.notebook).name
+        target.parent.mkdir(parents=True)
+        if small:
+            small_solution(target, exercise.name)
+        else:
+            shutil.copy(SOLUTIONS / exercise.notebook, target)
+
+
+def batch_speedup(args, report: Report) -> None:
+    """A batch graded with 1 and 2 workers in turn, and the machine's own speed-up between."""
     with tempfile.TemporaryDirectory(prefix="autograder-bench-") as tmp:
         subs = Path(tmp) / "submissions"
-        names = list(all_exercises().values())
-        for i in range(args.batch):
-            exercise = names[i % len(names)]
-            target = subs / f"student{i:02d}" / Path(exercise.notebook).name
-            target.parent.mkdir(parents=True)
-            if args.small:
-                small_solution(target, exercise.name)
-            else:
-                shutil.copy(SOLUTIONS / exercise.notebook, target)
+        make_submissions(subs, args.batch, args.small)
         kind = "System cells only" if args.small else "full solution notebooks"
-        print(f"\nA batch of {args.batch} submissions ({kind}):")
+        report.say(f"\nA batch of {args.batch} submissions ({kind}):")
         times = {1: [], 2: []}
         calibration = []
         for run in range(args.batch_repeat):  # interleaved: 1, 2, 1, 2, ...
@@ -130,18 +159,61 @@ def main():
                 rows = run_batch(subs, out, workers=workers, progress=False)
                 times[workers].append(time.monotonic() - t)
                 assert all(float(r["score"]) == float(r["max_score"]) for r in rows), rows
-                print(f"  {workers} worker{'s' if workers > 1 else ' '}: "
-                      f"{times[workers][-1]:6.1f} s ({times[workers][-1] / args.batch:.1f} s "
-                      f"per submission; load average {os.getloadavg()[0]:.1f})")
+                report.say(
+                    f"  {workers} worker{'s' if workers > 1 else ' '}: "
+                    f"{times[workers][-1]:6.1f} s ({times[workers][-1] / args.batch:.1f} "
+                    f"s per submission; load average {os.getloadavg()[0]:.1f})"
+                )
             calibration.append(machine_speedup())
         t1, t2 = statistics.median(times[1]), statistics.median(times[2])
         possible = statistics.median(calibration)
-        print(f"  speed-up with 2 workers: {t1 / t2:.2f}x, medians {t1:.0f} s and {t2:.0f} s "
-              "(aim >= 1.7x)")
-        print(f"  the machine's own speed-up for two CPU-bound processes, measured between the "
-              f"batches: {possible:.2f}x, so the batch reaches {t1 / t2 / possible:.0%} of what "
-              "two workers can get here")
-    print(f"\nload average {os.getloadavg()[0]:.1f} at the end")
+        report.say(
+            f"  speed-up with 2 workers: {t1 / t2:.2f}x, medians {t1:.0f} s and "
+            f"{t2:.0f} s (aim >= 1.7x)"
+        )
+        report.say(
+            f"  the machine's own speed-up for two CPU-bound processes, measured "
+            f"between the batches: {possible:.2f}x, so the batch reaches "
+            f"{t1 / t2 / possible:.0%} of what two workers can get here"
+        )
+    report.numbers["batch"] = {
+        "submissions": args.batch,
+        "kind": kind,
+        "wall_s": times,
+        "speedup_2_over_1": t1 / t2,
+        "aim_speedup": 1.7,
+        "machine_speedup": possible,
+    }
+
+
+def main(argv=None):
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--repeat", type=int, default=3)
+    p.add_argument("--batch", type=int, default=20)
+    p.add_argument("--batch-repeat", type=int, default=2)
+    p.add_argument("--small", action="store_true")
+    p.add_argument(
+        "--out",
+        type=Path,
+        metavar="DIR",
+        help="also write results.md and results.json (with their provenance) to DIR",
+    )
+    args = p.parse_args(argv)
+    provenance = collect()
+    report = Report()
+    level, _ = sandbox.detect()
+    report.say(
+        f"isolation: {level}; {os.cpu_count()} cores; load average "
+        f"{os.getloadavg()[0]:.1f} at the start"
+    )
+    report.numbers["isolation"] = str(level)
+    grading_overhead(args, report)
+    batch_speedup(args, report)
+    report.say(f"\nload average {os.getloadavg()[0]:.1f} at the end")
+    if args.out is not None:
+        body = ["```", *"\n".join(report.lines).strip("\n").splitlines(), "```"]
+        paths = write_results(args.out, "Autograder benchmark", body, report.numbers, provenance)
+        print("wrote " + ", ".join(str(path) for path in paths.values()))
 
 
 if __name__ == "__main__":

@@ -21,9 +21,13 @@ import sys
 CLUTTER_SEEDS = (0, 1, 2, 3)
 PERCEPTIONS = ("ground_truth", "cloud", "full")
 STOWING_CASES = (
-    {"tree": "reactive"}, {"tree": "pa_bt"}, {"tree": "feed_forward"},
-    {"tree": "reactive", "seed": 0}, {"tree": "reactive", "seed": 1},
-    {"tree": "reactive", "seed": 2}, {"tree": "reactive", "seed": 3},
+    {"tree": "reactive"},
+    {"tree": "pa_bt"},
+    {"tree": "feed_forward"},
+    {"tree": "reactive", "seed": 0},
+    {"tree": "reactive", "seed": 1},
+    {"tree": "reactive", "seed": 2},
+    {"tree": "reactive", "seed": 3},
     {"tree": "reactive", "disturbance": True},
     {"tree": "feed_forward", "disturbance": True, "replan": True},
 )
@@ -52,11 +56,19 @@ def stowing_case(case: dict) -> tuple[str, dict]:
     r = run_stowing(**kwargs)
     X = r.final_pose
     numbers = {
-        "success": r.success, "time": r.time, "on": r.on, "status": r.status,
-        "message": r.message, "min_table_distance": r.min_table_distance,
-        "p_WO": list(X.translation()), "R_WO": X.rotation().matrix().tolist(),
-        "tree_kind": r.tree_kind, "disturbed": r.disturbed, "replans": r.replans,
-        "simulated_time": r.simulated_time, "planning_actions": sorted(r.planning_time),
+        "success": r.success,
+        "time": r.time,
+        "on": r.on,
+        "status": r.status,
+        "message": r.message,
+        "min_table_distance": r.min_table_distance,
+        "p_WO": list(X.translation()),
+        "R_WO": X.rotation().matrix().tolist(),
+        "tree_kind": r.tree_kind,
+        "disturbed": r.disturbed,
+        "replans": r.replans,
+        "simulated_time": r.simulated_time,
+        "planning_actions": sorted(r.planning_time),
     }
     return "stowing " + json.dumps(case, sort_keys=True), _round(numbers)
 
@@ -65,16 +77,18 @@ def clutter_case(case: dict) -> tuple[str, dict]:
     from manipulation.tasks.clutter import run_clutter_clearing
 
     logging.getLogger("manipulation").setLevel(logging.ERROR)
-    r = run_clutter_clearing(case["seed"], perception=case["perception"],
-                             max_time=case["max_time"])
+    r = run_clutter_clearing(case["seed"], perception=case["perception"], max_time=case["max_time"])
     numbers = r.numbers()
     numbers["message"] = r.message
     return "clutter " + json.dumps(case, sort_keys=True), _round(numbers)
 
 
 def run_all(workers: int, clutter_time: float, only: str | None) -> dict:
-    jobs = [(clutter_case, {"seed": s, "perception": p, "max_time": clutter_time})
-            for p in reversed(PERCEPTIONS) for s in CLUTTER_SEEDS]
+    jobs = [
+        (clutter_case, {"seed": s, "perception": p, "max_time": clutter_time})
+        for p in reversed(PERCEPTIONS)
+        for s in CLUTTER_SEEDS
+    ]
     jobs += [(stowing_case, c) for c in STOWING_CASES]
     if only:
         jobs = [j for j in jobs if only in j[0].__name__ + json.dumps(j[1], sort_keys=True)]
@@ -101,8 +115,11 @@ def differences(old, new, path="") -> list[str]:
                 out += differences(old[key], new[key], f"{path}/{key}")
         return out
     if isinstance(old, list) and isinstance(new, list) and len(old) == len(new):
-        return [d for i, (a, b) in enumerate(zip(old, new, strict=True))
-                for d in differences(a, b, f"{path}[{i}]")]
+        return [
+            d
+            for i, (a, b) in enumerate(zip(old, new, strict=True))
+            for d in differences(a, b, f"{path}[{i}]")
+        ]
     return [] if old == new else [f"{path}: {old!r} -> {new!r}"]
 
 
@@ -110,8 +127,12 @@ def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--out", required=True, help="where to write the results (JSON)")
     parser.add_argument("--workers", type=int, default=2)
-    parser.add_argument("--clutter-time", type=float, default=300.0,
-                        help="max_time of each clutter run (s, simulated)")
+    parser.add_argument(
+        "--clutter-time",
+        type=float,
+        default=300.0,
+        help="max_time of each clutter run (s, simulated)",
+    )
     parser.add_argument("--only", help="run only the cases whose description contains this")
     parser.add_argument("--compare", help="a stored results file to compare with")
     args = parser.parse_args()
@@ -127,8 +148,10 @@ def main():
         found = differences(stored, results)
         for line in found:
             print("DIFFERS", line)
-        print(f"{len(results)} cases compared with {args.compare}: "
-              f"{'identical' if not found else f'{len(found)} differences'}")
+        print(
+            f"{len(results)} cases compared with {args.compare}: "
+            f"{'identical' if not found else f'{len(found)} differences'}"
+        )
         sys.exit(1 if found else 0)
 
 

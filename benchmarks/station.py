@@ -7,13 +7,17 @@ Prints:
   arm held by constant gravity-compensating torques instead of the driver and the WSG
   controller), i.e. what the station's controllers and plumbing cost.
 
+`--out DIR` also writes them to DIR/results.md and DIR/results.json, with the command, commit,
+machine and date.
+
 Aim: realtime factor >= 2 without cameras and >= 1 with them; overhead <= 1.3x the bare plant.
 
-    .venv/bin/python benchmarks/station.py [--duration 10]
+    .venv/bin/python benchmarks/station.py [--duration 10] [--out benchmarks/results/station]
 """
 
 import argparse
 import time
+from pathlib import Path
 
 import numpy as np
 from pydrake.common.value import Value
@@ -23,9 +27,9 @@ from pydrake.systems.framework import DiagramBuilder, LeafSystem
 from pydrake.systems.primitives import ConstantVectorSource
 from pydrake.systems.sensors import ImageDepth32F, ImageRgba8U
 
-from manipulation.station import LoadScenario, MakeManipulationStation
-from manipulation.station.scenario import iiwa_initial_position
+from manipulation.station import LoadScenario, MakeManipulationStation, iiwa_initial_position
 from manipulation.station.station import _set_default_configuration, add_models, place_manipulands
+from manipulation.tasks.provenance import collect, write_results
 
 
 class ImageGrabber(LeafSystem):
@@ -33,10 +37,13 @@ class ImageGrabber(LeafSystem):
 
     def __init__(self, camera_names, rate: float):
         super().__init__()
-        self.rgb = {n: self.DeclareAbstractInputPort(f"rgb_{n}", Value(ImageRgba8U()))
-                    for n in camera_names}
-        self.depth = {n: self.DeclareAbstractInputPort(f"depth_{n}", Value(ImageDepth32F()))
-                      for n in camera_names}
+        self.rgb = {
+            n: self.DeclareAbstractInputPort(f"rgb_{n}", Value(ImageRgba8U())) for n in camera_names
+        }
+        self.depth = {
+            n: self.DeclareAbstractInputPort(f"depth_{n}", Value(ImageDepth32F()))
+            for n in camera_names
+        }
         self.DeclarePeriodicPublishEvent(1.0 / rate, 0.0, self._grab)
         self.count = 0
 
@@ -53,10 +60,16 @@ def station_diagram(with_cameras: bool):
     builder = DiagramBuilder()
     station = builder.AddSystem(MakeManipulationStation(scenario))
     q0 = iiwa_initial_position(scenario)
-    for name, value in (("iiwa_position", q0), ("iiwa_feedforward_torque", np.zeros(7)),
-                        ("wsg_position", [0.1]), ("wsg_force_limit", [40.0])):
-        builder.Connect(builder.AddSystem(ConstantVectorSource(np.asarray(value, float)))
-                        .get_output_port(), station.GetInputPort(name))
+    for name, value in (
+        ("iiwa_position", q0),
+        ("iiwa_feedforward_torque", np.zeros(7)),
+        ("wsg_position", [0.1]),
+        ("wsg_force_limit", [40.0]),
+    ):
+        builder.Connect(
+            builder.AddSystem(ConstantVectorSource(np.asarray(value, float))).get_output_port(),
+            station.GetInputPort(name),
+        )
     grabber = None
     if with_cameras:
         grabber = builder.AddSystem(ImageGrabber(station.camera_names(), rate=10.0))
@@ -71,8 +84,13 @@ def bare_plant_diagram():
     scenario.cameras = []
     builder = DiagramBuilder()
     plant, scene_graph = AddMultibodyPlant(
-        MultibodyPlantConfig(time_step=scenario.time_step, contact_model="point",
-                             discrete_contact_approximation="lagged"), builder)
+        MultibodyPlantConfig(
+            time_step=scenario.time_step,
+            contact_model="point",
+            discrete_contact_approximation="lagged",
+        ),
+        builder,
+    )
     add_models(plant, scenario)
     plant.Finalize()
     _set_default_configuration(plant, scenario)
@@ -82,8 +100,10 @@ def bare_plant_diagram():
     for name in ("iiwa", "wsg"):
         instance = plant.GetModelInstanceByName(name)
         u = plant.GetVelocitiesFromArray(instance, tau_g)
-        builder.Connect(builder.AddSystem(ConstantVectorSource(u)).get_output_port(),
-                        plant.get_actuation_input_port(instance))
+        builder.Connect(
+            builder.AddSystem(ConstantVectorSource(u)).get_output_port(),
+            plant.get_actuation_input_port(instance),
+        )
     return builder.Build()
 
 
@@ -96,10 +116,17 @@ def realtime_factor(diagram, duration: float) -> tuple[float, int]:
     return duration / wall, simulator.get_num_steps_taken()
 
 
-def main():
+def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--duration", type=float, default=10.0, help="simulated seconds")
-    args = parser.parse_args()
+    parser.add_argument(
+        "--out",
+        type=Path,
+        metavar="DIR",
+        help="also write results.md and results.json (with their provenance) to DIR",
+    )
+    args = parser.parse_args(argv)
+    provenance = collect()
 
     bare, _ = realtime_factor(bare_plant_diagram(), args.duration)
     diagram, _ = station_diagram(with_cameras=False)
@@ -107,12 +134,45 @@ def main():
     diagram, grabber = station_diagram(with_cameras=True)
     cams, _ = realtime_factor(diagram, args.duration)
 
-    print(f"simulated {args.duration:g} s of the cabinet setup holding position")
-    print(f"  bare MultibodyPlant (same models)   realtime factor {bare:6.2f}")
-    print(f"  station, no cameras                 realtime factor {plain:6.2f}   (aim >= 2)")
-    print(f"  station, 3 cameras at 10 Hz         realtime factor {cams:6.2f}   (aim >= 1; "
-          f"{grabber.count} frames of 3 rgb + 3 depth images)")
-    print(f"  station step time / bare plant's    {bare / plain:6.2f}x   (aim <= 1.3x)")
+    lines = [
+        f"simulated {args.duration:g} s of the cabinet setup holding position",
+        f"  bare MultibodyPlant (same models)   realtime factor {bare:6.2f}",
+        f"  station, no cameras                 realtime factor {plain:6.2f}   (aim >= 2)",
+        f"  station, 3 cameras at 10 Hz         realtime factor {cams:6.2f}   (aim >= 1; "
+        f"{grabber.count} frames of 3 rgb + 3 depth images)",
+        f"  station step time / bare plant's    {bare / plain:6.2f}x   (aim <= 1.3x)",
+    ]
+    print("\n".join(lines))
+    if args.out is not None:
+        body = [
+            f"Simulated {args.duration:g} s of the cabinet setup holding its position.",
+            "",
+            "| diagram | realtime factor | aim |",
+            "| --- | ---: | --- |",
+            f"| bare MultibodyPlant (same models) | {bare:.2f} | |",
+            f"| station, no cameras | {plain:.2f} | >= 2 |",
+            f"| station, 3 cameras at 10 Hz ({grabber.count} frames of 3 rgb + 3 depth "
+            f"images) | {cams:.2f} | >= 1 |",
+            "",
+            f"The station's step time over the bare plant's: {bare / plain:.2f}x (aim <= 1.3x).",
+        ]
+        numbers = {
+            "duration_s": args.duration,
+            "realtime_factor": {
+                "bare_plant": bare,
+                "station_no_cameras": plain,
+                "station_3_cameras_10_hz": cams,
+            },
+            "camera_frames": grabber.count,
+            "station_over_bare_step_time": bare / plain,
+            "aims": {
+                "station_no_cameras": ">= 2",
+                "station_3_cameras_10_hz": ">= 1",
+                "station_over_bare_step_time": "<= 1.3",
+            },
+        }
+        paths = write_results(args.out, "Station benchmark", body, numbers, provenance)
+        print("wrote " + ", ".join(str(p) for p in paths.values()))
 
 
 if __name__ == "__main__":

@@ -78,9 +78,10 @@ from manipulation.visualization import list_ports, show_port_graph
 # velocity rather than on the error's derivative, so a step in the reference
 # does not kick the motor.
 
+
 # %%
 class PdController(LeafSystem):
-    '''Proportional-derivative control of n joints.
+    """Proportional-derivative control of n joints.
 
     .. pydrake_system::
 
@@ -93,7 +94,7 @@ class PdController(LeafSystem):
 
     ``reference`` is the desired position q_r (n), ``measured_state`` is
     [q, v] (2n), and ``command`` is the torque u (n).
-    '''
+    """
 
     def __init__(self, kp, kd):
         super().__init__()
@@ -132,6 +133,7 @@ print(list_ports(controller))
 # %%
 J, b = 1.0, 0.5  # kg m^2, N m s/rad
 
+
 def MakeJoint(J=J, b=b):
     A = [[0.0, 1.0], [0.0, -b / J]]
     B = [[0.0], [1.0 / J]]
@@ -146,20 +148,17 @@ def MakeJoint(J=J, b=b):
 # joint's output every millisecond. Every System gets a name, so that the
 # pictures and the printed tables are the same on every run.
 
+
 # %%
 def MakeFeedbackLoop(kp=25.0, kd=5.0, q_r=1.0):
     builder = DiagramBuilder()
     reference = builder.AddNamedSystem("reference", ConstantVectorSource([q_r]))
     controller = builder.AddNamedSystem("controller", PdController([kp], [kd]))
     joint = builder.AddNamedSystem("joint", MakeJoint())
-    builder.Connect(reference.get_output_port(),
-                    controller.GetInputPort("reference"))
-    builder.Connect(joint.get_output_port(),
-                    controller.GetInputPort("measured_state"))
-    builder.Connect(controller.GetOutputPort("command"),
-                    joint.get_input_port())
-    logger = LogVectorOutput(joint.get_output_port(), builder,
-                             publish_period=0.001)
+    builder.Connect(reference.get_output_port(), controller.GetInputPort("reference"))
+    builder.Connect(joint.get_output_port(), controller.GetInputPort("measured_state"))
+    builder.Connect(controller.GetOutputPort("command"), joint.get_input_port())
+    logger = LogVectorOutput(joint.get_output_port(), builder, publish_period=0.001)
     logger.set_name("logger")
     diagram = builder.Build()
     diagram.set_name("feedback_loop")
@@ -178,6 +177,7 @@ show_port_graph(diagram)
 
 # %% [markdown]
 # ## Simulating the step response
+
 
 # %%
 def SimulateStep(diagram, logger, duration=5.0):
@@ -210,6 +210,7 @@ plt.show()
 # $\zeta = (b + k_d)/(2\sqrt{k_p J})$, whose overshoot is
 # $e^{-\pi\zeta/\sqrt{1-\zeta^2}}$. The simulation should agree.
 
+
 # %%
 # NBVAL_CHECK_OUTPUT
 def StepMetrics(t, q, q_r=1.0, band=0.02):
@@ -220,9 +221,9 @@ def StepMetrics(t, q, q_r=1.0, band=0.02):
         settling_time = t[outside[-1] + 1]
     else:  # still outside the band when the log ends
         settling_time = np.nan
-    return dict(final_value=q[-1],
-                overshoot=max(q.max() - q_r, 0.0) / q_r,
-                settling_time=settling_time)
+    return dict(
+        final_value=q[-1], overshoot=max(q.max() - q_r, 0.0) / q_r, settling_time=settling_time
+    )
 
 
 kp, kd = 25.0, 5.0
@@ -260,8 +261,7 @@ for kd in [2.0, 5.0, 10.0]:
     t_kd, x_kd = SimulateStep(*MakeFeedbackLoop(kd=kd))
     responses[kd] = (t_kd, x_kd[0])
     metrics = StepMetrics(t_kd, x_kd[0])
-    print(f"{kd:5.1f} {metrics['overshoot']:10.3f} "
-          f"{metrics['settling_time']:14.3f}")
+    print(f"{kd:5.1f} {metrics['overshoot']:10.3f} {metrics['settling_time']:14.3f}")
 
 # %%
 fig, ax = plt.subplots(figsize=(7, 3.5))

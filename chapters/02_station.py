@@ -60,14 +60,12 @@ from pydrake.trajectories import PiecewisePolynomial
 
 from manipulation.models import IIWA7_URL, add_package_paths
 from manipulation.station import (
+    SCENARIO_DIR,
     SIMULATION_ONLY_OUTPUT_PORTS,
     LoadScenario,
     MakeManipulationStation,
     ScenarioError,
     camera_ports,
-)
-from manipulation.station.scenario import (
-    SCENARIO_DIR,
     iiwa_initial_position,
     scenario_cameras,
 )
@@ -159,11 +157,14 @@ print(list_ports(station))
 # uses only the other ports runs on either station unchanged. Here an in-memory
 # LCM (`memq://`) stands in for the lab's network:
 
+
 # %%
 # NBVAL_CHECK_OUTPUT
 def port_names(system):
-    return ([system.get_input_port(i).get_name() for i in range(system.num_input_ports())],
-            [system.get_output_port(i).get_name() for i in range(system.num_output_ports())])
+    return (
+        [system.get_input_port(i).get_name() for i in range(system.num_input_ports())],
+        [system.get_output_port(i).get_name() for i in range(system.num_output_ports())],
+    )
 
 
 simulation_only = set(SIMULATION_ONLY_OUTPUT_PORTS)
@@ -179,8 +180,7 @@ for port in outputs:
 hardware_station = MakeManipulationStation(scenario, hardware=True, lcm=DrakeLcm("memq://"))
 hw_inputs, hw_outputs = port_names(hardware_station)
 print("the hardware station has the same inputs:", hw_inputs == inputs)
-print("and all the other outputs, nothing more:",
-      set(hw_outputs) == set(outputs) - simulation_only)
+print("and all the other outputs, nothing more:", set(hw_outputs) == set(outputs) - simulation_only)
 
 # %% [markdown]
 # Inside, the station is a Diagram like chapter 1's feedback loop, only bigger:
@@ -222,8 +222,7 @@ fig, axes = plt.subplots(2, 3, figsize=(13, 6.5))
 for col, (name, (rgb, depth)) in enumerate(images.items()):
     axes[0, col].imshow(rgb)
     axes[0, col].set_title(f"camera {name}: colour")
-    shown = axes[1, col].imshow(np.minimum(depth, max_range), cmap="gray",
-                                vmin=0.0, vmax=max_range)
+    shown = axes[1, col].imshow(np.minimum(depth, max_range), cmap="gray", vmin=0.0, vmax=max_range)
     axes[1, col].set_title(f"camera {name}: depth")
 for ax in axes.flat:
     ax.axis("off")
@@ -242,8 +241,10 @@ print("camera  size       median depth  out of range")
 for name, (_rgb, depth) in images.items():
     height, width = depth.shape
     median = np.median(depth[np.isfinite(depth)])
-    print(f"{name:>6}  {width} x {height}  {0.05 * round(median / 0.05):10.2f} m"
-          f"  {np.isinf(depth).mean():12.0%}")
+    print(
+        f"{name:>6}  {width} x {height}  {0.05 * round(median / 0.05):10.2f} m"
+        f"  {np.isinf(depth).mean():12.0%}"
+    )
 
 # %% [markdown]
 # ## The clutter-clearing setup
@@ -269,6 +270,7 @@ clutter_station.ForcedPublish(clutter_context)
 # told to stay where it is and the gripper open. At a target real-time rate of
 # 1 you can watch them land in MeshCat.
 
+
 # %%
 def fix_inputs(station, context, q_iiwa, wsg_position=0.1, wsg_force_limit=40.0):
     station.GetInputPort("iiwa_position").FixValue(context, q_iiwa)
@@ -280,8 +282,7 @@ def fix_inputs(station, context, q_iiwa, wsg_position=0.1, wsg_force_limit=40.0)
 fix_inputs(clutter_station, clutter_context, iiwa_initial_position(clutter))
 simulator = Simulator(clutter_station, clutter_context)
 simulator.set_target_realtime_rate(1.0)
-simulator.AdvanceTo(1.5);
-
+simulator.AdvanceTo(1.5)
 # %% [markdown]
 # ## Moving the arm by hand
 #
@@ -304,10 +305,14 @@ arm.Finalize()
 
 meshcat.Delete()  # clear the bins
 sliders = builder.AddSystem(
-    JointSliders(meshcat, arm, initial_value=iiwa_initial_position(scenario)))
+    JointSliders(meshcat, arm, initial_value=iiwa_initial_position(scenario))
+)
 builder.Connect(sliders.get_output_port(), arm_station.GetInputPort("iiwa_position"))
-for port, value in (("iiwa_feedforward_torque", np.zeros(7)),
-                    ("wsg_position", [0.1]), ("wsg_force_limit", [40.0])):
+for port, value in (
+    ("iiwa_feedforward_torque", np.zeros(7)),
+    ("wsg_position", [0.1]),
+    ("wsg_force_limit", [40.0]),
+):
     source = builder.AddSystem(ConstantVectorSource(np.asarray(value, dtype=float)))
     builder.Connect(source.get_output_port(), arm_station.GetInputPort(port))
 teleop = builder.Build()
@@ -326,14 +331,15 @@ simulator = Simulator(teleop)
 simulator.set_target_realtime_rate(1.0)
 meshcat.AddButton("Stop")
 print("Move the arm with the sliders in MeshCat; press Stop when you are done.")
-while (simulator.get_context().get_time() < duration
-       and meshcat.GetButtonClicks("Stop") == 0):
+while simulator.get_context().get_time() < duration and meshcat.GetButtonClicks("Stop") == 0:
     simulator.AdvanceTo(min(simulator.get_context().get_time() + 0.1, duration))
 meshcat.DeleteButton("Stop")
 sliders.Delete()
 station_context = arm_station.GetMyContextFromRoot(simulator.get_context())
-print("joint positions (rad):",
-      np.round(arm_station.GetOutputPort("iiwa_position_measured").Eval(station_context), 2) + 0.0)
+print(
+    "joint positions (rad):",
+    np.round(arm_station.GetOutputPort("iiwa_position_measured").Eval(station_context), 2) + 0.0,
+)
 
 # %% [markdown]
 # ## Contact forces: squeezing a soup can
@@ -343,13 +349,15 @@ print("joint positions (rad):",
 # the robot, and no cameras (we don't look at them).
 
 # %%
-soup_scenario = LoadScenario(data='''
+soup_scenario = LoadScenario(
+    data="""
 setup: cabinet
 cameras: []
 manipulands:
   - model: 005_tomato_soup_can
     pose: {xyz: [0.55, 0.0, 0.0385], rpy_deg: [-90, 0, 0]}
-''')
+"""
+)
 soup_station = MakeManipulationStation(soup_scenario, meshcat=meshcat)
 plant = soup_station.plant()
 iiwa = plant.GetModelInstanceByName("iiwa")
@@ -397,7 +405,8 @@ q_lift = solve_ik(p_WO + [0, 0, 0.30])
 # %%
 times = [0.0, 2.0, 4.0, 5.5, 8.0]
 arm_plan = PiecewisePolynomial.FirstOrderHold(
-    times, np.column_stack([iiwa_initial_position(soup_scenario), q_pre, q_grasp, q_grasp, q_lift]))
+    times, np.column_stack([iiwa_initial_position(soup_scenario), q_pre, q_grasp, q_grasp, q_lift])
+)
 hand_plan = PiecewisePolynomial.ZeroOrderHold([0.0, 4.5, 8.0], [[0.1, 0.0, 0.0]])
 
 builder = DiagramBuilder()
@@ -409,10 +418,12 @@ builder.Connect(hand_source.get_output_port(), soup_station.GetInputPort("wsg_po
 for port, value in (("iiwa_feedforward_torque", np.zeros(7)), ("wsg_force_limit", [40.0])):
     source = builder.AddSystem(ConstantVectorSource(np.asarray(value, dtype=float)))
     builder.Connect(source.get_output_port(), soup_station.GetInputPort(port))
-force_log = LogVectorOutput(soup_station.GetOutputPort("wsg_force_measured"), builder,
-                            publish_period=0.01)
-width_log = LogVectorOutput(soup_station.GetOutputPort("wsg_state_measured"), builder,
-                            publish_period=0.01)
+force_log = LogVectorOutput(
+    soup_station.GetOutputPort("wsg_force_measured"), builder, publish_period=0.01
+)
+width_log = LogVectorOutput(
+    soup_station.GetOutputPort("wsg_state_measured"), builder, publish_period=0.01
+)
 grasp = builder.Build()
 
 # %% [markdown]
@@ -446,8 +457,10 @@ force = soup_station.GetOutputPort("wsg_force_measured").Eval(soup_context)[0]
 separation = soup_station.GetOutputPort("wsg_state_measured").Eval(soup_context)[0]
 
 print("can lifted by more than 15 cm:", bool(p_WO_end[2] > p_WO[2] + 0.15))
-print("can still between the fingers:",
-      bool(np.linalg.norm(X_WG.inverse() @ p_WO_end - [0, 0.095, 0]) < 0.03))
+print(
+    "can still between the fingers:",
+    bool(np.linalg.norm(X_WG.inverse() @ p_WO_end - [0, 0.095, 0]) < 0.03),
+)
 print(f"grip force (N, to the nearest 5): {5 * round(force / 5)}")
 print(f"finger separation (m): {separation:.3f}")
 

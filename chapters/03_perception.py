@@ -81,8 +81,7 @@ from manipulation.perception import (
 )
 from manipulation.perception.dope import ESTIMATOR_CAMERA, MakeDopePoseEstimator
 from manipulation.perception.dope.data import SHAPE_SYMMETRIES
-from manipulation.station import LoadScenario, MakeManipulationStation
-from manipulation.station.scenario import scenario_cameras
+from manipulation.station import LoadScenario, MakeManipulationStation, scenario_cameras
 from manipulation.visualization import (
     PublishPointCloud,
     StartMeshcat,
@@ -117,8 +116,10 @@ object_names = [m.instance_name for m in scenario.manipulands]
 print(f"{'object':<22}{'size (cm)':>18}  {'mass (kg)':>9}  position (m)")
 for m in scenario.manipulands:
     dims = " x ".join(f"{100 * d:.1f}" for d in YCB_OBJECTS[m.model]["dims"])
-    print(f"{m.instance_name:<22}{dims:>18}  {YCB_OBJECTS[m.model]['mass']:9.3f}  "
-          f"{np.round(m.pose.xyz, 3).tolist()}")
+    print(
+        f"{m.instance_name:<22}{dims:>18}  {YCB_OBJECTS[m.model]['mass']:9.3f}  "
+        f"{np.round(m.pose.xyz, 3).tolist()}"
+    )
 
 
 # %% [markdown]
@@ -140,6 +141,7 @@ for m in scenario.manipulands:
 # station and returns the merged cloud's port; the camera poses $X_{WC}$ are
 # calibration constants (`station.camera_pose(name)`), as on the real station.
 
+
 # %%
 def build_perception_diagram(scenario, meshcat=None):
     """The station; its point-cloud pipeline; the pose estimator on camera ESTIMATOR_CAMERA;
@@ -148,8 +150,10 @@ def build_perception_diagram(scenario, meshcat=None):
     station = builder.AddSystem(MakeManipulationStation(scenario, meshcat=meshcat))
     point_cloud = AddPointCloudPipeline(builder, station)
     estimator = builder.AddSystem(MakeDopePoseEstimator(station, camera_name=ESTIMATOR_CAMERA))
-    builder.Connect(station.GetOutputPort(f"camera_{ESTIMATOR_CAMERA}_rgb_image"),
-                    estimator.GetInputPort("rgb_image"))
+    builder.Connect(
+        station.GetOutputPort(f"camera_{ESTIMATOR_CAMERA}_rgb_image"),
+        estimator.GetInputPort("rgb_image"),
+    )
     refinement = builder.AddNamedSystem("pose_refinement", MakePoseRefinement(object_names))
     builder.Connect(point_cloud, refinement.GetInputPort("point_cloud"))
     builder.Connect(estimator.GetOutputPort("pose_bundle"), refinement.GetInputPort("pose_bundle"))
@@ -167,8 +171,10 @@ context = diagram.CreateDefaultContext()
 # The ground truth (simulation only), to score the estimates with.
 plant = station.plant()
 plant_context = plant.GetMyContextFromRoot(context)
-truth = {name: plant.EvalBodyPoseInWorld(plant_context, body)
-         for name, body in station.manipuland_bodies().items()}
+truth = {
+    name: plant.EvalBodyPoseInWorld(plant_context, body)
+    for name, body in station.manipuland_bodies().items()
+}
 
 # %% [markdown]
 # The diagram, one level deep: the station is one block (chapter 2 opened it),
@@ -263,15 +269,19 @@ patch = (p_W[0] > 0.30) & (p_W[0] < 0.42) & (np.abs(p_W[1]) < 0.25) & (np.abs(p_
 A = np.column_stack([p_W[0, patch], p_W[1, patch], np.ones(patch.sum())])
 (a, b, z_table), *_ = np.linalg.lstsq(A, p_W[2, patch], rcond=None)
 tilt = np.degrees(np.arctan(np.hypot(a, b)))
-print(f"the table plane, fitted to {patch.sum()} points: z = {z_table:.4f} m, tilted {tilt:.2f} deg")
+print(
+    f"the table plane, fitted to {patch.sum()} points: z = {z_table:.4f} m, tilted {tilt:.2f} deg"
+)
 
 # %%
 # NBVAL_CHECK_OUTPUT
 for name, cloud_C in camera_clouds.items():
     height, width = images[name][1].shape
     print(f"camera {name}: {cloud_C.size() / (width * height):.0%} of its pixels have a depth")
-print("the merged cloud has all their points:",
-      merged.size() == sum(cloud.size() for cloud in camera_clouds.values()))
+print(
+    "the merged cloud has all their points:",
+    merged.size() == sum(cloud.size() for cloud in camera_clouds.values()),
+)
 print("the table's top within 2 mm of the model's:", abs(z_table - (-0.0127)) < 0.002)
 print("and level within 0.5 deg:", tilt < 0.5)
 
@@ -411,10 +421,13 @@ def errors(name, X_est):
     if name in SYMMETRIC:
         e = pose_error(truth[name], X_est, model_points[name], symmetric=True)
         return 1000 * e["translation_m"], e["rotation_deg"], 1000 * e["add_m"]
-    turned = [X_est @ RigidTransform(RotationMatrix(np.diag(np.asarray(signs, float))), [0, 0, 0])
-              for signs in SHAPE_SYMMETRIES[name]]
-    e = min((pose_error(truth[name], X, model_points[name]) for X in turned),
-            key=lambda e: e["add_m"])
+    turned = [
+        X_est @ RigidTransform(RotationMatrix(np.diag(np.asarray(signs, float))), [0, 0, 0])
+        for signs in SHAPE_SYMMETRIES[name]
+    ]
+    e = min(
+        (pose_error(truth[name], X, model_points[name]) for X in turned), key=lambda e: e["add_m"]
+    )
     return 1000 * e["translation_m"], e["rotation_deg"], 1000 * e["add_m"]
 
 
@@ -450,6 +463,7 @@ print_errors(estimated)
 # camera `ESTIMATOR_CAMERA` (thesis fig. 4-9), and seen
 # from above, with that camera's lines of sight to the objects.
 
+
 # %%
 def show_model_points(path, bundle, rgba):
     for name, X_WO in bundle.items():
@@ -476,15 +490,21 @@ ax_image.imshow(rgb)
 for bundle, colour, label in ((truth, "limegreen", "true"), (estimated, "darkorange", "estimated")):
     for i, (name, X_WO) in enumerate(bundle.items()):
         p = X_WO @ model_points[name][:, ::4]
-        ax_image.scatter(*project(ESTIMATOR_CAMERA, p), s=0.5, color=colour,
-                         label=label if i == 0 else None)
+        ax_image.scatter(
+            *project(ESTIMATOR_CAMERA, p), s=0.5, color=colour, label=label if i == 0 else None
+        )
         ax_top.scatter(p[1], p[0], s=0.5, color=colour, label=label if i == 0 else None)
 for X_WO in truth.values():  # the lines of sight from the camera to the true objects
-    ax_top.plot([p_WC[1], X_WO.translation()[1]], [p_WC[0], X_WO.translation()[0]],
-                color="grey", linewidth=0.5)
+    ax_top.plot(
+        [p_WC[1], X_WO.translation()[1]],
+        [p_WC[0], X_WO.translation()[0]],
+        color="grey",
+        linewidth=0.5,
+    )
 ax_top.plot(p_WC[1], p_WC[0], "k^")
-ax_top.annotate(f"camera {ESTIMATOR_CAMERA}", (p_WC[1], p_WC[0]), xytext=(-8, 4),
-                textcoords="offset points")
+ax_top.annotate(
+    f"camera {ESTIMATOR_CAMERA}", (p_WC[1], p_WC[0]), xytext=(-8, 4), textcoords="offset points"
+)
 ax_image.set_xlim(0, rgb.shape[1])
 ax_image.set_ylim(rgb.shape[0], 0)
 ax_image.axis("off")
@@ -565,14 +585,17 @@ for name in refined:
 # the diagram, with its two input ports fixed to the merged cloud and a pose
 # bundle, so that one cell can try any segmentation on any guess.
 
+
 # %%
 def initial_guess(name):
     """The pose of `name` in the bundle `estimated`; if the estimator did not find the object,
     its true pose moved by 2 cm and turned by 10 degrees, so that the examples still run."""
     if name in estimated:
         return estimated[name]
-    print(f"The estimator did not find {name}; starting from its true pose moved 2 cm and "
-          "turned 10 deg instead.")
+    print(
+        f"The estimator did not find {name}; starting from its true pose moved 2 cm and "
+        "turned 10 deg instead."
+    )
     return truth[name] @ RigidTransform(AngleAxis(np.radians(10), [0, 0, 1]), [0.02, 0, 0])
 
 
@@ -592,8 +615,9 @@ def compare_segmentations(name, guess, segmentations, window=0.15):
     """Refines `name` from `guess` with each segmentation; prints the errors and shows the
     segmented points in MeshCat, and in matplotlib from above and from the front (the robot's
     side), within `window` (m) of the true position."""
-    fig, axes = plt.subplots(2, len(segmentations), figsize=(4.5 * len(segmentations), 8),
-                             squeeze=False)
+    fig, axes = plt.subplots(
+        2, len(segmentations), figsize=(4.5 * len(segmentations), 8), squeeze=False
+    )
     print(f"{name}, initial guess: ADD {errors(name, guess)[2]:.1f} mm")
     print(f"{'segmentation':<22}{'points':>7}{'translation':>13}{'rotation':>10}{'ADD':>9}")
     results = {}
@@ -608,12 +632,16 @@ def compare_segmentations(name, guess, segmentations, window=0.15):
         for row, (i, j) in enumerate(((1, 0), (1, 2))):  # (y, x) from above, (y, z) from the front
             ax = axes[row, col]
             ax.scatter(shown.xyzs()[i], shown.xyzs()[j], c=shown.rgbs().T / 255, s=1)
-            for X_WO, colour, what in ((truth[name], "limegreen", "true"),
-                                       (guess, "darkorange", "guess"),
-                                       (X, "royalblue", "refined")):
+            for X_WO, colour, what in (
+                (truth[name], "limegreen", "true"),
+                (guess, "darkorange", "guess"),
+                (X, "royalblue", "refined"),
+            ):
                 p = X_WO @ model_points[name][:, ::4]
                 ax.scatter(p[i], p[j], s=0.3, color=colour, label=what)
-            ax.set_xlim(centre[i] + window, centre[i] - window)  # +y to the left, as seen from the robot
+            ax.set_xlim(
+                centre[i] + window, centre[i] - window
+            )  # +y to the left, as seen from the robot
             ax.set_ylim(centre[j] - window, centre[j] + window)
             ax.set_aspect("equal")
             ax.set_xlabel("y (m)")
@@ -634,6 +662,7 @@ def compare_segmentations(name, guess, segmentations, window=0.15):
 # neighbours is more than two standard deviations above the average). Colour is
 # judged in HSV, where shading changes a colour's value far more than its hue.
 
+
 # %%
 def my_mustard_segmentation(p_W, colors, p_M, X_WM_init, std_ratio=2.0):
     p_W, colors = segment_box_around_guess(p_W, colors, p_M, X_WM_init)
@@ -644,11 +673,15 @@ def my_mustard_segmentation(p_W, colors, p_M, X_WM_init, std_ratio=2.0):
 
 
 MUSTARD = "006_mustard_bottle"
-mustard = compare_segmentations(MUSTARD, initial_guess(MUSTARD), {
-    "default (box)": None,
-    "by colour (library)": segment_mustard_by_colour,
-    "by colour (yours)": my_mustard_segmentation,
-})
+mustard = compare_segmentations(
+    MUSTARD,
+    initial_guess(MUSTARD),
+    {
+        "default (box)": None,
+        "by colour (library)": segment_mustard_by_colour,
+        "by colour (yours)": my_mustard_segmentation,
+    },
+)
 
 
 # %% [markdown]
@@ -676,22 +709,26 @@ mustard = compare_segmentations(MUSTARD, initial_guess(MUSTARD), {
 # take a box 2.5 times the default size around the guess, then keep only the
 # points above the shelf's top and below the can's height above it.
 
+
 # %%
 def my_potted_meat_segmentation(p_W, colors, p_M, X_WM_init, scale=2.5, clearance=0.003):
     extent = np.max(p_M.max(axis=1) - p_M.min(axis=1))
-    p_W, colors = segment_box_around_guess(p_W, colors, p_M, X_WM_init,
-                                           half_width=scale * extent)
+    p_W, colors = segment_box_around_guess(p_W, colors, p_M, X_WM_init, half_width=scale * extent)
     shelf_z = max(z for z in CABINET_SHELF_TOPS_Z if z <= X_WM_init.translation()[2])
     on_shelf = (p_W[2] > shelf_z + clearance) & (p_W[2] < shelf_z + extent)
     return p_W[:, on_shelf], colors[:, on_shelf]
 
 
 MEAT = "010_potted_meat_can"
-meat = compare_segmentations(MEAT, initial_guess(MEAT), {
-    "default (box)": None,
-    "near shelf (library)": segment_potted_meat_near_shelf,
-    "near shelf (yours)": my_potted_meat_segmentation,
-})
+meat = compare_segmentations(
+    MEAT,
+    initial_guess(MEAT),
+    {
+        "default (box)": None,
+        "near shelf (library)": segment_potted_meat_near_shelf,
+        "near shelf (yours)": my_potted_meat_segmentation,
+    },
+)
 
 # %% [markdown]
 # From a guess as good as the estimator's,
@@ -705,12 +742,17 @@ meat = compare_segmentations(MEAT, initial_guess(MEAT), {
 # pull it.
 
 # %%
-far_guess = RigidTransform(initial_guess(MEAT).rotation(),
-                           initial_guess(MEAT).translation() + [-0.10, 0.06, 0.03])
-meat_far = compare_segmentations(MEAT, far_guess, {
-    "default (box)": None,
-    "near shelf (library)": segment_potted_meat_near_shelf,
-})
+far_guess = RigidTransform(
+    initial_guess(MEAT).rotation(), initial_guess(MEAT).translation() + [-0.10, 0.06, 0.03]
+)
+meat_far = compare_segmentations(
+    MEAT,
+    far_guess,
+    {
+        "default (box)": None,
+        "near shelf (library)": segment_potted_meat_near_shelf,
+    },
+)
 
 # %% [markdown]
 # ## How good is each stage?
@@ -721,23 +763,29 @@ meat_far = compare_segmentations(MEAT, far_guess, {
 # rotation (degrees) and ADD(-S) (mm).
 
 # %%
-custom_refinement = MakePoseRefinement(object_names, segmentations={
-    MUSTARD: segment_mustard_by_colour, MEAT: segment_potted_meat_near_shelf})
+custom_refinement = MakePoseRefinement(
+    object_names,
+    segmentations={MUSTARD: segment_mustard_by_colour, MEAT: segment_potted_meat_near_shelf},
+)
 custom_context = custom_refinement.CreateDefaultContext()
 custom_refinement.GetInputPort("point_cloud").FixValue(custom_context, merged)
 custom_refinement.GetInputPort("pose_bundle").FixValue(custom_context, estimated)
 custom = custom_refinement.GetOutputPort("refined_pose_bundle").Eval(custom_context)
 
-stages = {"estimator": estimated, "+ refinement": refined,
-          "+ custom segm.": custom}
-table = {stage: {name: errors(name, bundle[name]) for name in bundle}
-         for stage, bundle in stages.items()}
+stages = {"estimator": estimated, "+ refinement": refined, "+ custom segm.": custom}
+table = {
+    stage: {name: errors(name, bundle[name]) for name in bundle} for stage, bundle in stages.items()
+}
 
 print(f"{'':<22}" + "".join(f"{stage:>21}" for stage in stages))
 print(f"{'':<22}" + f"{'mm':>9}{'deg':>6}{'ADD':>6}" * len(stages))
 for name in object_names:
-    row = [f"{'not found':>21}" if name not in table[stage] else
-           "{:9.1f}{:6.1f}{:6.1f}".format(*table[stage][name]) for stage in stages]
+    row = [
+        f"{'not found':>21}"
+        if name not in table[stage]
+        else "{:9.1f}{:6.1f}{:6.1f}".format(*table[stage][name])
+        for stage in stages
+    ]
     print(f"{name:<22}" + "".join(row))
 
 # %% [markdown]
@@ -751,14 +799,22 @@ for name in object_names:
 threshold_mm = 1000 * BENCHMARK_ADD_THRESHOLD
 print(f"{'within 2 cm ADD(-S)':<22}" + "".join(f"{stage:>16}" for stage in stages))
 for name in object_names:
-    print(f"{name:<22}" + "".join(
-        f"{'not found' if name not in table[stage] else ('yes' if table[stage][name][2] < threshold_mm else 'no'):>16}"
-        for stage in stages))
+    print(
+        f"{name:<22}"
+        + "".join(
+            f"{'not found' if name not in table[stage] else ('yes' if table[stage][name][2] < threshold_mm else 'no'):>16}"
+            for stage in stages
+        )
+    )
 refined_adds = [table["+ refinement"][name][2] for name in table["+ refinement"]]
 print("median refined ADD(-S) below 5 mm:", bool(np.median(refined_adds) < 5.0))
-print("refinement improves every pose:", all(
-    table["+ refinement"][name][2] < table[next(iter(stages))][name][2]
-    for name in table["+ refinement"]))
+print(
+    "refinement improves every pose:",
+    all(
+        table["+ refinement"][name][2] < table[next(iter(stages))][name][2]
+        for name in table["+ refinement"]
+    ),
+)
 
 # %% [markdown]
 # ## ICP and its variants
@@ -785,11 +841,14 @@ print("refinement improves every pose:", all(
 
 # %%
 p_M = model_points[MUSTARD]
-X_SM = RigidTransform(AngleAxis(1.0, [0.2, -0.3, 0.9] / np.linalg.norm([0.2, -0.3, 0.9])),
-                      [0.5, 0.1, 0.3])
+X_SM = RigidTransform(
+    AngleAxis(1.0, [0.2, -0.3, 0.9] / np.linalg.norm([0.2, -0.3, 0.9])), [0.5, 0.1, 0.3]
+)
 axis, direction = np.array([1.0, 2.0, 3.0]), np.array([2.0, -1.0, 1.0])
-X_init = X_SM @ RigidTransform(AngleAxis(np.radians(10), axis / np.linalg.norm(axis)),
-                               0.03 * direction / np.linalg.norm(direction))
+X_init = X_SM @ RigidTransform(
+    AngleAxis(np.radians(10), axis / np.linalg.norm(axis)),
+    0.03 * direction / np.linalg.norm(direction),
+)
 p_S = X_SM @ model_point_cloud(MUSTARD, seed=1)
 camera_S = X_SM.translation() + [0.4, -0.3, 0.3]  # a viewpoint, to orient the normals
 n_S = estimate_normals_pca(p_S, k=12, viewpoint=camera_S)
@@ -799,19 +858,23 @@ def print_icp(results):
     print(f"{'variant':<16}{'iterations':>11}{'translation':>14}{'rotation':>11}")
     for label, result in results.items():
         X_err = X_SM.inverse() @ result.X
-        print(f"{label:<16}{result.iterations:11d}"
-              f"{1000 * np.linalg.norm(X_err.translation()):11.1f} mm"
-              f"{np.degrees(X_err.rotation().ToAngleAxis().angle()):7.1f} deg")
+        print(
+            f"{label:<16}{result.iterations:11d}"
+            f"{1000 * np.linalg.norm(X_err.translation()):11.1f} mm"
+            f"{np.degrees(X_err.rotation().ToAngleAxis().angle()):7.1f} deg"
+        )
 
 
 # %%
 # NBVAL_CHECK_OUTPUT
-print_icp({
-    "point-to-point": icp_point_to_point(p_S, p_M, X_init),
-    "point-to-plane": icp_point_to_plane(p_S, n_S, p_M, X_init),
-    "trimmed": icp_trimmed(p_S, p_M, X_init),
-    "RANSAC": icp_ransac(p_S, p_M, X_init),
-})
+print_icp(
+    {
+        "point-to-point": icp_point_to_point(p_S, p_M, X_init),
+        "point-to-plane": icp_point_to_plane(p_S, n_S, p_M, X_init),
+        "trimmed": icp_trimmed(p_S, p_M, X_init),
+        "RANSAC": icp_ransac(p_S, p_M, X_init),
+    }
+)
 
 # %% [markdown]
 # All four land within half a millimetre and a degree; point-to-plane gets
@@ -834,11 +897,13 @@ low, high = p_S.min(axis=1) - 0.03, p_S.max(axis=1) + 0.03
 clutter = low[:, None] + (high - low)[:, None] * rng.random((3, int(0.3 / 0.7 * seen.sum())))
 p_S_hard = np.hstack([p_S[:, seen], clutter])
 print(f"scene: {seen.sum()} points on the seen half, {clutter.shape[1]} of clutter")
-print_icp({
-    "point-to-point": icp_point_to_point(p_S_hard, p_M, X_init),
-    "trimmed (45 %)": icp_trimmed(p_S_hard, p_M, X_init, inlier_fraction=0.45),
-    "RANSAC": icp_ransac(p_S_hard, p_M, X_init, inlier_threshold=0.005, seed=0),
-})
+print_icp(
+    {
+        "point-to-point": icp_point_to_point(p_S_hard, p_M, X_init),
+        "trimmed (45 %)": icp_trimmed(p_S_hard, p_M, X_init, inlier_fraction=0.45),
+        "RANSAC": icp_ransac(p_S_hard, p_M, X_init, inlier_threshold=0.005, seed=0),
+    }
+)
 
 # %% [markdown]
 # PoseRefinement's default alignment does something in between: plain ICP, then

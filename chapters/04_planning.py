@@ -72,14 +72,13 @@ from manipulation.planning import (
 )
 from manipulation.planning.stowing import SOUP
 from manipulation.planning.strips import STOWING_DOMAIN, STOWING_PROBLEM, Literal
-from manipulation.station import LoadScenario, MakeManipulationStation
-from manipulation.station.scenario import iiwa_initial_position
+from manipulation.station import LoadScenario, MakeManipulationStation, iiwa_initial_position
 from manipulation.tasks import KnockOut, run_stowing
 from manipulation.tasks.stowing import stowing_scenario
 from manipulation.visualization import StartMeshcat, show_port_graph
 
-SHORT = os.environ.get("MANIPULATION_SHORT") == "1"   # the tests run the chapter short
-output_dir = Path.cwd().parent / "output"               # this notebook runs in chapters/
+SHORT = os.environ.get("MANIPULATION_SHORT") == "1"  # the tests run the chapter short
+output_dir = Path.cwd().parent / "output"  # this notebook runs in chapters/
 output_dir.mkdir(exist_ok=True)
 
 # %% [markdown]
@@ -108,7 +107,7 @@ meshcat = StartMeshcat()
 # turning it half a radian about the world's vertical, and comes back.
 
 # %%
-scenario = stowing_scenario()      # the cabinet scenario (objects on the table), no cameras
+scenario = stowing_scenario()  # the cabinet scenario (objects on the table), no cameras
 # For sections 1 and 2 the table is cleared, so that the arm can swing freely.
 free_scenario = LoadScenario(data={"setup": "cabinet", "cameras": []})
 plant = MakeManipulationStation(free_scenario).plant()
@@ -129,18 +128,30 @@ q2 = q0 + [-0.3, 0.2, -0.2, 0.2, 0.3, -0.3, -0.4]
 joint_plan = MakeJointSpacePlan([q0, q1, q2], times=[0.0, 1.5, 3.0])
 
 X_WG_start = X_WG_at(q2)
-X_WG_turned = RigidTransform(RotationMatrix.MakeZRotation(0.5) @ X_WG_start.rotation(),
-                             X_WG_start.translation() + [0.0, 0.15, 0.10])
+X_WG_turned = RigidTransform(
+    RotationMatrix.MakeZRotation(0.5) @ X_WG_start.rotation(),
+    X_WG_start.translation() + [0.0, 0.15, 0.10],
+)
 task_plan = MakeTaskSpacePlan([X_WG_start, X_WG_turned, X_WG_start], times=[0.0, 2.0, 4.0])
 
 # %%
 # NBVAL_CHECK_OUTPUT
 print(joint_plan.plan_type, f"{joint_plan.duration():g} s")
-print("  q_traj:", type(joint_plan.q_traj).__name__, f"{joint_plan.q_traj.rows()}-d,",
-      joint_plan.q_traj.get_number_of_segments(), "segments")
+print(
+    "  q_traj:",
+    type(joint_plan.q_traj).__name__,
+    f"{joint_plan.q_traj.rows()}-d,",
+    joint_plan.q_traj.get_number_of_segments(),
+    "segments",
+)
 print(task_plan.plan_type, f"{task_plan.duration():g} s")
-print("  p_traj:", type(task_plan.p_traj).__name__, f"{task_plan.p_traj.rows()}-d;",
-      "R_traj:", type(task_plan.R_traj).__name__)
+print(
+    "  p_traj:",
+    type(task_plan.p_traj).__name__,
+    f"{task_plan.p_traj.rows()}-d;",
+    "R_traj:",
+    type(task_plan.R_traj).__name__,
+)
 print("  tracks frame", f"'{task_plan.gripper_frame}' of '{task_plan.gripper_model_instance}'")
 
 # %% [markdown]
@@ -156,12 +167,14 @@ t = np.linspace(0.0, joint_plan.duration(), 200)
 Q = joint_plan.q_traj.vector_values(t)
 s = np.linspace(0.0, task_plan.duration(), 200)
 P = np.column_stack([task_plan.X_WG(si).translation() for si in s])
-turned = [(X_WG_start.rotation().inverse() @ task_plan.X_WG(si).rotation()).ToAngleAxis().angle()
-          for si in s]
+turned = [
+    (X_WG_start.rotation().inverse() @ task_plan.X_WG(si).rotation()).ToAngleAxis().angle()
+    for si in s
+]
 
 fig, (ax_q, ax_p) = plt.subplots(1, 2, figsize=(12, 3.8))
 for i in range(7):
-    line, = ax_q.plot(t, Q[i], label=f"joint {i + 1}")
+    (line,) = ax_q.plot(t, Q[i], label=f"joint {i + 1}")
     ax_q.plot([0.0, 1.5, 3.0], [q0[i], q1[i], q2[i]], "o", color=line.get_color())
 ax_q.set(xlabel="time (s)", ylabel="q (rad)", title="joint-space plan q(t)")
 ax_q.legend(fontsize=7, ncol=2)
@@ -185,7 +198,7 @@ plt.show()
 
 # %%
 # NBVAL_CHECK_OUTPUT
-again = PlanData.JointSpace(joint_plan.q_traj)    # the same trajectory, a new plan
+again = PlanData.JointSpace(joint_plan.q_traj)  # the same trajectory, a new plan
 print("same values:", np.array_equal(again.q(1.0), joint_plan.q(1.0)))
 print("same plan:", again == joint_plan, "| new id:", again.plan_id != joint_plan.plan_id)
 try:
@@ -209,6 +222,7 @@ except AttributeError as error:
 # A small diagram: the station, a runner, the gripper held open, and two
 # loggers, one for the measured joint angles and one for the runner's command.
 
+
 # %%
 def build_runner_diagram(scenario, meshcat=None):
     builder = DiagramBuilder()
@@ -216,10 +230,12 @@ def build_runner_diagram(scenario, meshcat=None):
     runner = builder.AddSystem(RobotPlanRunner(station.plant()))
     for name in ("iiwa_position_measured", "iiwa_velocity_estimated", "iiwa_torque_external"):
         builder.Connect(station.GetOutputPort(name), runner.GetInputPort(name))
-    builder.Connect(runner.GetOutputPort("iiwa_position_command"),
-                    station.GetInputPort("iiwa_position"))
-    builder.Connect(runner.GetOutputPort("iiwa_torque_command"),
-                    station.GetInputPort("iiwa_feedforward_torque"))
+    builder.Connect(
+        runner.GetOutputPort("iiwa_position_command"), station.GetInputPort("iiwa_position")
+    )
+    builder.Connect(
+        runner.GetOutputPort("iiwa_torque_command"), station.GetInputPort("iiwa_feedforward_torque")
+    )
     for name, value in (("wsg_position", [0.1]), ("wsg_force_limit", [40.0])):
         source = builder.AddSystem(ConstantVectorSource(value))
         builder.Connect(source.get_output_port(), station.GetInputPort(name))
@@ -249,7 +265,7 @@ simulator.AdvanceTo(8.0)
 meshcat.StopRecording()
 meshcat.PublishRecording()
 status = runner.GetOutputPort("plan_status").Eval(runner_context)
-task_start = status.start_time     # when the runner started the task-space plan
+task_start = status.start_time  # when the runner started the task-space plan
 
 # %%
 log = measured_log.FindLog(simulator.get_context())
@@ -264,26 +280,35 @@ X_planned = [task_plan.X_WG(ti - task_start) for ti in T[task_part]]
 P_measured = np.column_stack([X.translation() for X in X_measured])
 P_planned = np.column_stack([X.translation() for X in X_planned])
 position_errors = np.linalg.norm(P_measured - P_planned, axis=0)
-orientation_errors = [(b.rotation().inverse() @ a.rotation()).ToAngleAxis().angle()
-                      for a, b in zip(X_measured, X_planned)]
+orientation_errors = [
+    (b.rotation().inverse() @ a.rotation()).ToAngleAxis().angle()
+    for a, b in zip(X_measured, X_planned)
+]
 
 fig, (ax_q, ax_p, ax_e) = plt.subplots(1, 3, figsize=(15, 3.8))
 for i in range(7):
-    line, = ax_q.plot(T, Q_commanded[i], "--", linewidth=1)
+    (line,) = ax_q.plot(T, Q_commanded[i], "--", linewidth=1)
     ax_q.plot(T, Q_measured[i], color=line.get_color(), linewidth=1)
 ax_q.axvline(task_start, color="k", linewidth=0.8)
 ax_q.set(xlabel="time (s)", ylabel="q (rad)", title="joints: commanded (dashed), measured")
 for i, axis in enumerate("xyz"):
-    line, = ax_p.plot(T[task_part], P_planned[i], "--")
+    (line,) = ax_p.plot(T[task_part], P_planned[i], "--")
     ax_p.plot(T[task_part], P_measured[i], color=line.get_color(), linewidth=1, label=axis)
-ax_p.set(xlabel="time (s)", ylabel="$p_{WG}$ (m)",
-         title="task-space plan: $X_{WG}(t)$ (dashed), measured")
+ax_p.set(
+    xlabel="time (s)",
+    ylabel="$p_{WG}$ (m)",
+    title="task-space plan: $X_{WG}(t)$ (dashed), measured",
+)
 ax_p.legend(loc="center right")
-ax_e.plot(T[joint_part], 1000 * np.max(np.abs(Q_measured[:, joint_part] - Q_plan), axis=0),
-          label="joint plan: max joint error (mrad)")
+ax_e.plot(
+    T[joint_part],
+    1000 * np.max(np.abs(Q_measured[:, joint_part] - Q_plan), axis=0),
+    label="joint plan: max joint error (mrad)",
+)
 ax_e.plot(T[task_part], 1000 * position_errors, label="task plan: position error (mm)")
-ax_e.plot(T[task_part], 1000 * np.array(orientation_errors),
-          label="task plan: orientation error (mrad)")
+ax_e.plot(
+    T[task_part], 1000 * np.array(orientation_errors), label="task plan: orientation error (mrad)"
+)
 ax_e.set(xlabel="time (s)", title="tracking errors")
 ax_e.legend(fontsize=8)
 for ax in (ax_q, ax_p, ax_e):
@@ -306,9 +331,13 @@ plt.show()
 joint_error = np.max(np.abs(Q_measured[:, joint_part] - Q_plan))
 position_error, orientation_error = np.max(position_errors), np.max(orientation_errors)
 print(f"joint-space plan: max |q_measured - q(t)| = {1000 * joint_error:.0f} mrad")
-print(f"task-space plan:  max position error {1000 * position_error:.0f} mm, "
-      f"max orientation error {1000 * orientation_error:.0f} mrad")
-print("runner:", status.state.value, "| started the task-space plan at t =", round(task_start, 3), "s")
+print(
+    f"task-space plan:  max position error {1000 * position_error:.0f} mm, "
+    f"max orientation error {1000 * orientation_error:.0f} mrad"
+)
+print(
+    "runner:", status.state.value, "| started the task-space plan at t =", round(task_start, 3), "s"
+)
 
 # %% [markdown]
 # The runner also protects the robot. A plan whose first knot is far from where
@@ -351,10 +380,12 @@ candidates = grasp_candidates(SOUP, X_WO)
 # NBVAL_CHECK_OUTPUT
 print("p_WO =", np.round(X_WO.translation(), 3))
 for n, X_WG in enumerate(candidates, 1):
-    approach = X_WG.rotation().col(1)      # G's +y points from the palm to the fingertips
+    approach = X_WG.rotation().col(1)  # G's +y points from the palm to the fingertips
     kind = "top " if approach[2] < -0.9 else "side"
-    print(f"{n}: {kind} grasp, p_WG = {np.round(X_WG.translation(), 3)}, "
-          f"approach = {np.round(approach, 2) + 0.0}")
+    print(
+        f"{n}: {kind} grasp, p_WG = {np.round(X_WG.translation(), 3)}, "
+        f"approach = {np.round(approach, 2) + 0.0}"
+    )
 
 # %% [markdown]
 # `SolvePickIK` solves three inverse-kinematics problems with Drake's
@@ -382,8 +413,10 @@ for stage, result in pick.results.items():
 print("success:", pick.success)
 print(f"{'stage':>8}  {'position error':>14}  {'orientation error':>17}  {'clearance':>9}")
 for stage, result in pick.results.items():
-    print(f"{stage:>8}  {1000 * result.position_error:11.1f} mm  "
-          f"{result.orientation_error_deg:13.2f} deg  {1000 * result.clearance:6.0f} mm")
+    print(
+        f"{stage:>8}  {1000 * result.position_error:11.1f} mm  "
+        f"{result.orientation_error_deg:13.2f} deg  {1000 * result.clearance:6.0f} mm"
+    )
 
 # %% [markdown]
 # The station drawn at the solution: MeshCat's animation steps through the
@@ -461,11 +494,12 @@ print(py_trees.display.unicode_tree(stowing_tree))
 # and as a graph (grey ellipses are conditions and actions, cyan octagons
 # Selectors, orange boxes Sequences, Ⓜ marks memory):
 
+
 # %%
 def show_tree(root):
     try:
         display(SVG(py_trees.display.dot_tree(root).create_svg()))
-    except Exception as error:      # no graphviz: the text rendering above says the same
+    except Exception as error:  # no graphviz: the text rendering above says the same
         print("(graphviz is not available:", error, ")")
 
 
@@ -524,8 +558,14 @@ print(py_trees.display.unicode_tree(feed_forward))
 # planned in a model before the robot acts:
 
 # %%
-grown = grow_tree(task.goals, task.actions, world.make_condition, world.make_action,
-                  world_state_fn=world.literals, reset_fn=world.reset)
+grown = grow_tree(
+    task.goals,
+    task.actions,
+    world.make_condition,
+    world.make_action,
+    world_state_fn=world.literals,
+    reset_fn=world.reset,
+)
 world.reset()
 
 # %%
@@ -568,14 +608,19 @@ show_tree(grown.root)
 # tick the same tree, unchanged, finds `Holding(soup)?` false and picks the can
 # again (thesis 5.1.1: "there is no need to replan").
 
+
 # %%
 def knock_out_once(world):
     done = []
+
     def before_tick(i):
         if not done and world.holds(Literal.parse("Holding(soup)")):
             done.append(i)
-            world.disturb(add=[Literal.parse("On(soup, table)"), Literal.parse("GripperEmpty")],
-                          remove=[Literal.parse("Holding(soup)")])
+            world.disturb(
+                add=[Literal.parse("On(soup, table)"), Literal.parse("GripperEmpty")],
+                remove=[Literal.parse("Holding(soup)")],
+            )
+
     return before_tick
 
 
@@ -586,8 +631,10 @@ def run_symbolic(make_tree, **options):
 
 
 rebuild = lambda w: grown.rebuild(w.make_condition, w.make_action)  # noqa: E731
-results = {"feed-forward": run_symbolic(lambda w: feed_forward_tree(plan, w.make_action)),
-           "PA-BT tree": run_symbolic(rebuild, stop_on_failure=False)}
+results = {
+    "feed-forward": run_symbolic(lambda w: feed_forward_tree(plan, w.make_action)),
+    "PA-BT tree": run_symbolic(rebuild, stop_on_failure=False),
+}
 
 # %%
 # NBVAL_CHECK_OUTPUT
@@ -631,8 +678,10 @@ stowed = run_stowing(meshcat=meshcat)
 html = output_dir / "04_stowing.html"
 html.write_text(meshcat.StaticHtml(), encoding="utf-8")
 print("recording:", html.resolve())
-print(f"wall time {stowed.wall_time:.1f} s; planning (wall) per action:",
-      {name: round(t, 2) for name, t in stowed.planning_time.items()})
+print(
+    f"wall time {stowed.wall_time:.1f} s; planning (wall) per action:",
+    {name: round(t, 2) for name, t in stowed.planning_time.items()},
+)
 
 # %%
 # NBVAL_CHECK_OUTPUT
@@ -705,11 +754,14 @@ print("wall time per run (s):", {f"{s}, {n}": round(r.wall_time, 1) for (s, n), 
 
 # %%
 # NBVAL_CHECK_OUTPUT
-rows = ["| seed | tree | knocked out | success | time (s) | replans | can ends on |",
-        "| --- | --- | --- | --- | --- | --- | --- |"]
+rows = [
+    "| seed | tree | knocked out | success | time (s) | replans | can ends on |",
+    "| --- | --- | --- | --- | --- | --- | --- |",
+]
 for (seed, name), r in runs.items():
-    rows.append(f"| {seed} | {name} | {r.disturbed} | {r.success} | {r.time:.0f} | "
-                f"{r.replans} | {r.on} |")
+    rows.append(
+        f"| {seed} | {name} | {r.disturbed} | {r.success} | {r.time:.0f} | {r.replans} | {r.on} |"
+    )
 display(Markdown("\n".join(rows)))
 
 # %%

@@ -65,8 +65,8 @@ from manipulation.tasks import run_stowing_with_perception
 from manipulation.tasks.stowing import stowing_scenario
 from manipulation.visualization import StartMeshcat, list_ports, show_port_graph
 
-SHORT = os.environ.get("MANIPULATION_SHORT") == "1"   # the tests run the chapter short
-output_dir = Path.cwd().parent / "output"               # this notebook runs in chapters/
+SHORT = os.environ.get("MANIPULATION_SHORT") == "1"  # the tests run the chapter short
+output_dir = Path.cwd().parent / "output"  # this notebook runs in chapters/
 output_dir.mkdir(exist_ok=True)
 # The behaviours and the refinement log their set-backs as warnings; the results say what matters.
 logging.getLogger("manipulation").setLevel(logging.ERROR)
@@ -111,7 +111,7 @@ meshcat = StartMeshcat()
 # `BuildFullStackDiagram` builds it; every module is an argument (section 5).
 
 # %%
-scenario = stowing_scenario(cameras=None)   # the cabinet scenario, with its three cameras
+scenario = stowing_scenario(cameras=None)  # the cabinet scenario, with its three cameras
 full = BuildFullStackDiagram(scenario, MakeStowingTree)
 show_port_graph(full.diagram)
 
@@ -121,15 +121,22 @@ show_port_graph(full.diagram)
 # (`source.output -> destination.input`), in the order the Systems were added.
 # These arrows are the figure's:
 
+
 # %%
 def print_wiring(diagram):
     """Every connection inside `diagram`, as source.output -> destination.input."""
     order = {system: i for i, system in enumerate(diagram.GetSystems())}
     rows = sorted(
-        (order[src], int(j), order[dst], int(i),
-         f"{src.get_name()}.{src.get_output_port(j).get_name()}",
-         f"{dst.get_name()}.{dst.get_input_port(i).get_name()}")
-        for (dst, i), (src, j) in diagram.connection_map().items())
+        (
+            order[src],
+            int(j),
+            order[dst],
+            int(i),
+            f"{src.get_name()}.{src.get_output_port(j).get_name()}",
+            f"{dst.get_name()}.{dst.get_input_port(i).get_name()}",
+        )
+        for (dst, i), (src, j) in diagram.connection_map().items()
+    )
     width = max(len(row[4]) for row in rows)
     for row in rows:
         print(f"{row[4]:<{width}} -> {row[5]}")
@@ -190,15 +197,20 @@ plt.show()
 # $X_{WO}$ (which ignores a turn that maps the shape onto itself; chapter 3).
 # Millimetres and degrees, rounded to whole ones:
 
+
 # %%
 # NBVAL_CHECK_OUTPUT
 def error_cells(error):
-    return (f"{1000 * error['translation_m']:.0f} | {error['rotation_deg']:.0f} | "
-            f"{1000 * error['add_m']:.0f}")
+    return (
+        f"{1000 * error['translation_m']:.0f} | {error['rotation_deg']:.0f} | "
+        f"{1000 * error['add_m']:.0f}"
+    )
 
 
-rows = ["| object | estimate: mm | deg | ADD-S mm | refined: mm | deg | ADD-S mm |",
-        "| --- | ---: | ---: | ---: | ---: | ---: | ---: |"]
+rows = [
+    "| object | estimate: mm | deg | ADD-S mm | refined: mm | deg | ADD-S mm |",
+    "| --- | ---: | ---: | ---: | ---: | ---: | ---: |",
+]
 for name, error in errors.items():
     rows.append(f"| {name} | {error_cells(error['estimate'])} | {error_cells(error['refined'])} |")
 display(Markdown("\n".join(rows)))
@@ -264,11 +276,15 @@ stowed = run_stowing_with_perception(seed=0, meshcat=meshcat)
 html = output_dir / "05_stowing_with_perception.html"
 html.write_text(meshcat.StaticHtml(), encoding="utf-8")
 print("recording:", html.resolve())
-print(f"wall time {stowed.wall_time:.0f} s for {stowed.time:.1f} s simulated; "
-      f"{stowed.perception_updates} perception updates, {stowed.perception_wall_time:.0f} s of it")
+print(
+    f"wall time {stowed.wall_time:.0f} s for {stowed.time:.1f} s simulated; "
+    f"{stowed.perception_updates} perception updates, {stowed.perception_wall_time:.0f} s of it"
+)
 e = stowed.first_pose_error
-print(f"the can at the first look: {1000 * e['translation_m']:.1f} mm, "
-      f"axis {e['rotation_deg']:.1f} deg, ADD-S {1000 * e['add_m']:.1f} mm")
+print(
+    f"the can at the first look: {1000 * e['translation_m']:.1f} mm, "
+    f"axis {e['rotation_deg']:.1f} deg, ADD-S {1000 * e['add_m']:.1f} mm"
+)
 
 # %%
 # NBVAL_CHECK_OUTPUT
@@ -291,7 +307,7 @@ print(stowed.tree)
 # individual System within a Diagram with a new System simply by rewiring the
 # ports." Every module of the builders is an argument: a System, or a function
 # that makes one from the station. The builder wires it in by its port names,
-# after checking them against the contract table (`MODULE_PORTS`, design.md's
+# after checking them against the contract table (`MODULE_PORTS`, docs/design.md's
 # table of Systems and ports).
 #
 # ### Ground truth in place of the pose estimator
@@ -301,13 +317,15 @@ print(stowed.tree)
 # Without a refinement (`refinement=None`) nothing needs the point clouds, and
 # the builder leaves them out:
 
+
 # %%
 def exact_poses(station):
     return GroundTruthPoseBundle(station.plant())
 
 
-exact = BuildFullStackDiagram(scenario, MakeStowingTree, pose_estimator=exact_poses,
-                              refinement=None)
+exact = BuildFullStackDiagram(
+    scenario, MakeStowingTree, pose_estimator=exact_poses, refinement=None
+)
 
 # %%
 # NBVAL_CHECK_OUTPUT
@@ -366,20 +384,30 @@ def refined_can(diagram, simulator):
 
 
 objects = list(dict.fromkeys(m.model for m in scenario.manipulands))
-custom = BuildPerceptionDiagram(scenario, refinement=lambda station: MakePoseRefinement(
-    objects, segmentations={SOUP: above_the_table}, num_points=REFINEMENT_MODEL_POINTS))
+custom = BuildPerceptionDiagram(
+    scenario,
+    refinement=lambda station: MakePoseRefinement(
+        objects, segmentations={SOUP: above_the_table}, num_points=REFINEMENT_MODEL_POINTS
+    ),
+)
 custom_simulator = Simulator(custom.diagram)
 custom_simulator.Initialize()
-cans = {"default segmentation": refined_can(perception, perception_simulator),
-        "above the table": refined_can(custom, custom_simulator)}
+cans = {
+    "default segmentation": refined_can(perception, perception_simulator),
+    "above the table": refined_can(custom, custom_simulator),
+}
 
 # %%
 # NBVAL_CHECK_OUTPUT
-print(f"the box around the guess holds {kept['box']} points; "
-      f"{kept['above the table']} of them are above the table")
+print(
+    f"the box around the guess holds {kept['box']} points; "
+    f"{kept['above the table']} of them are above the table"
+)
 for label, (offset, e) in cans.items():
-    print(f"{label:>22}: the can {1000 * e['translation_m']:.1f} mm from the truth "
-          f"(height {1000 * offset[2]:+.1f} mm), ADD-S {1000 * e['add_m']:.1f} mm")
+    print(
+        f"{label:>22}: the can {1000 * e['translation_m']:.1f} mm from the truth "
+        f"(height {1000 * offset[2]:+.1f} mm), ADD-S {1000 * e['add_m']:.1f} mm"
+    )
 
 
 # %% [markdown]
@@ -399,6 +427,7 @@ for label, (offset, e) in cans.items():
 # message that names each port, what the builder expected and what it got. Here
 # an estimator written the wrong way round, a 3-vector where the image goes and a
 # vector where the pose bundle comes out:
+
 
 # %%
 class VectorImageEstimator(LeafSystem):
@@ -448,8 +477,9 @@ for seed in seeds:
         if (seed, name) not in runs:
             runs[seed, name] = run_stowing_with_perception(seed=seed, **modules)
 print("wall time per run (s):", {f"{s}, {n}": round(r.wall_time) for (s, n), r in runs.items()})
-print("realtime factor:", {f"{s}, {n}": round(r.time / r.wall_time, 2)
-                           for (s, n), r in runs.items()})
+print(
+    "realtime factor:", {f"{s}, {n}": round(r.time / r.wall_time, 2) for (s, n), r in runs.items()}
+)
 
 # %% [markdown]
 # Success, and the simulated time until the tree reported it, to the nearest

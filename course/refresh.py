@@ -48,8 +48,11 @@ class Pair:
 
     @property
     def name(self) -> str:
-        return self.notebook.relative_to(ROOT).as_posix() if self.notebook.is_relative_to(ROOT) \
+        return (
+            self.notebook.relative_to(ROOT).as_posix()
+            if self.notebook.is_relative_to(ROOT)
             else str(self.notebook)
+        )
 
 
 def is_checked(cell) -> bool:
@@ -73,14 +76,17 @@ def find_pairs(root: Path = ROOT) -> list[Pair]:
                 continue
             source = notebook.with_suffix(".py")
             if not source.exists():
-                missing.append(f"{notebook.relative_to(root)} has no source {source.name}: pair "
-                               f"it with `jupytext --set-formats ipynb,{SOURCE_FORMAT} "
-                               f"{notebook.relative_to(root)}`")
+                missing.append(
+                    f"{notebook.relative_to(root)} has no source {source.name}: pair "
+                    f"it with `jupytext --set-formats ipynb,{SOURCE_FORMAT} "
+                    f"{notebook.relative_to(root)}`"
+                )
             pairs[notebook] = Pair(notebook, source)
         for source in sorted((root / folder).rglob("*.py")):
             if is_notebook_source(source) and ".ipynb_checkpoints" not in source.parts:
-                pairs.setdefault(source.with_suffix(".ipynb"),
-                                 Pair(source.with_suffix(".ipynb"), source))
+                pairs.setdefault(
+                    source.with_suffix(".ipynb"), Pair(source.with_suffix(".ipynb"), source)
+                )
     if missing:
         raise RefreshError("\n".join(missing))
     return [pairs[k] for k in sorted(pairs)]
@@ -102,8 +108,12 @@ def normalized(nb):
         cell.execution_count = CHECKED_COUNT
         merged = []
         for output in cell.outputs:
-            if (merged and output.output_type == "stream"
-                    and merged[-1].output_type == "stream" and merged[-1].name == output.name):
+            if (
+                merged
+                and output.output_type == "stream"
+                and merged[-1].output_type == "stream"
+                and merged[-1].name == output.name
+            ):
                 merged[-1].text += output.text
             else:
                 merged.append(output)
@@ -120,8 +130,9 @@ def synced(pair: Pair):
     try:
         source = jupytext.read(pair.source, fmt=SOURCE_FORMAT)
     except Exception as e:  # jupytext raises several kinds on a malformed file
-        raise RefreshError(f"{pair.source}: not a readable jupytext percent-format source "
-                           f"({e})") from None
+        raise RefreshError(
+            f"{pair.source}: not a readable jupytext percent-format source ({e})"
+        ) from None
     if pair.notebook.exists():
         stored = nbformat.read(pair.notebook, as_version=4)
         nb = jupytext.combine.combine_inputs_with_outputs(source, stored, fmt=SOURCE_FORMAT)
@@ -130,8 +141,9 @@ def synced(pair: Pair):
     nb.metadata.setdefault("jupytext", {})["formats"] = f"ipynb,{SOURCE_FORMAT}"
     nb.metadata["jupytext"].pop("notebook_metadata_filter", None)
     nb.metadata["jupytext"].pop("text_representation", None)
-    nb.metadata.setdefault("kernelspec", {"display_name": "Python 3", "language": "python",
-                                          "name": "python3"})
+    nb.metadata.setdefault(
+        "kernelspec", {"display_name": "Python 3", "language": "python", "name": "python3"}
+    )
     return normalized(nb)
 
 
@@ -155,8 +167,12 @@ def execute(nb, path: Path, out=print):
         os.environ.setdefault(var, "1")
     start = time.time()
     try:
-        NotebookClient(nb, timeout=CELL_TIMEOUT, kernel_name="python3",
-                       resources={"metadata": {"path": str(path.parent)}}).execute()
+        NotebookClient(
+            nb,
+            timeout=CELL_TIMEOUT,
+            kernel_name="python3",
+            resources={"metadata": {"path": str(path.parent)}},
+        ).execute()
     except CellExecutionError as e:
         raise RefreshError(f"{path}: a cell failed, the notebook was not written:\n{e}") from None
     finally:
@@ -166,8 +182,15 @@ def execute(nb, path: Path, out=print):
     return normalized(nb)
 
 
-def refresh(names=(), run_all=False, check=False, execute_changed=True, out=print,
-            root: Path = ROOT, exercises: bool = True) -> int:
+def refresh(
+    names=(),
+    run_all=False,
+    check=False,
+    execute_changed=True,
+    out=print,
+    root: Path = ROOT,
+    exercises: bool = True,
+) -> int:
     """Brings the notebooks under `root` and (with `exercises`) exercises/ up to date (see the
     module docstring); returns how many files differ(ed)."""
     wanted = {Path(n).resolve().with_suffix("") for n in names}
@@ -185,8 +208,14 @@ def refresh(names=(), run_all=False, check=False, execute_changed=True, out=prin
             continue
         differ += 1
         if check:
-            why = "its cells differ from its source" if changed else \
-                "it carries outputs or execution data other than the checked cells' stored outputs"
+            why = (
+                "its cells differ from its source"
+                if changed
+                else (
+                    "it carries outputs or execution data other than the checked cells' stored "
+                    "outputs"
+                )
+            )
             out(f"{pair.name}: {why}; run `python -m course refresh`")
         else:
             pair.notebook.write_text(text)
@@ -199,20 +228,28 @@ def refresh(names=(), run_all=False, check=False, execute_changed=True, out=prin
 
 
 def add_arguments(p):
-    p.add_argument("notebooks", nargs="*",
-                   help="also execute these notebooks (.ipynb or .py), changed or not")
+    p.add_argument(
+        "notebooks", nargs="*", help="also execute these notebooks (.ipynb or .py), changed or not"
+    )
     p.add_argument("--all", action="store_true", help="execute every notebook")
-    p.add_argument("--no-execute", action="store_true",
-                   help="only sync cells from the sources (their checked outputs may then be "
-                        "missing; nbval will say so)")
-    p.add_argument("--check", action="store_true",
-                   help="write nothing; exit 1 if any notebook or exercise is out of date")
+    p.add_argument(
+        "--no-execute",
+        action="store_true",
+        help="only sync cells from the sources (their checked outputs may then be "
+        "missing; nbval will say so)",
+    )
+    p.add_argument(
+        "--check",
+        action="store_true",
+        help="write nothing; exit 1 if any notebook or exercise is out of date",
+    )
 
 
 def run(args) -> int:
     try:
-        differ = refresh(args.notebooks, run_all=args.all, check=args.check,
-                         execute_changed=not args.no_execute)
+        differ = refresh(
+            args.notebooks, run_all=args.all, check=args.check, execute_changed=not args.no_execute
+        )
     except RefreshError as e:
         print(f"refresh: {e}", file=sys.stderr)
         return 1

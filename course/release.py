@@ -26,13 +26,29 @@ MARKER = ".course-release.json"
 
 # The autograder's modules a student's self_check needs (what `autograder.selfcheck` and the
 # exercises import); the grader, its sandbox, the Gradescope zip and the references stay out.
-PUBLIC_AUTOGRADER = ["__init__.py", "checks.py", "exercise.py", "paths.py", "probe.py",
-                     "results.py", "scenes.py", "selfcheck.py", "exercises/*.py", "inputs/*.npz"]
+PUBLIC_AUTOGRADER = [
+    "__init__.py",
+    "checks.py",
+    "exercise.py",
+    "paths.py",
+    "probe.py",
+    "results.py",
+    "scenes.py",
+    "selfcheck.py",
+    "exercises/*.py",
+    "inputs/*.npz",
+]
 
 # Glob patterns, relative to the repository, of what the release holds.
 RELEASE = [
-    "lab", "Dockerfile", ".dockerignore", ".gitignore", "constraints.txt", "pyproject.toml",
-    "scripts/**/*", "jupyter/**/*",
+    "lab",
+    "Dockerfile",
+    ".dockerignore",
+    ".gitignore",
+    "constraints.txt",
+    "pyproject.toml",
+    "scripts/**/*",
+    "jupyter/**/*",
     "manipulation/**/*",
     "chapters/*.ipynb",
     "exercises/**/*.ipynb",
@@ -49,8 +65,9 @@ def tracked_files(root: Path = ROOT) -> list[str] | None:
     """The files git tracks (so that untracked scratch files never reach students), or None
     outside a git checkout."""
     try:
-        out = subprocess.run(["git", "ls-files", "-z"], cwd=root, capture_output=True,
-                             check=True).stdout
+        out = subprocess.run(
+            ["git", "ls-files", "-z"], cwd=root, capture_output=True, check=True
+        ).stdout
     except (OSError, subprocess.CalledProcessError):
         return None
     return [f for f in out.decode().split("\0") if f]
@@ -95,8 +112,9 @@ def build_release(out, root: Path = ROOT) -> dict:
         raise ReleaseError(f"{out} is a file; name a folder")
     if out.exists() and any(out.iterdir()):
         if not (out / MARKER).exists():
-            raise ReleaseError(f"{out} exists and is not an earlier release; choose a new or an "
-                               "empty folder")
+            raise ReleaseError(
+                f"{out} exists and is not an earlier release; choose a new or an empty folder"
+            )
         shutil.rmtree(out)
     out.mkdir(parents=True, exist_ok=True)
     files = release_files(root, out=lambda m: print(f"release: {m}", file=sys.stderr))
@@ -108,17 +126,22 @@ def build_release(out, root: Path = ROOT) -> dict:
         else:
             shutil.copy2(root / rel, target)
     shutil.copy2(STUDENT_README, out / "README.md")
-    commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=root,
-                            capture_output=True, text=True).stdout.strip()
+    commit = subprocess.run(
+        ["git", "rev-parse", "--short", "HEAD"], cwd=root, capture_output=True, text=True
+    ).stdout.strip()
     (out / MARKER).write_text(json.dumps({"from_commit": commit or None}) + "\n")
     everything = [p for p in out.rglob("*") if p.is_file()]
-    return {"out": str(out), "files": len(everything),
-            "bytes": sum(p.stat().st_size for p in everything)}
+    return {
+        "out": str(out),
+        "files": len(everything),
+        "bytes": sum(p.stat().st_size for p in everything),
+    }
 
 
 def add_arguments(p):
-    p.add_argument("--out", required=True, help="the folder to write (new, empty, or an "
-                                                 "earlier release)")
+    p.add_argument(
+        "--out", required=True, help="the folder to write (new, empty, or an earlier release)"
+    )
 
 
 def run(args) -> int:
@@ -127,6 +150,8 @@ def run(args) -> int:
     except ReleaseError as e:
         print(f"release: {e}", file=sys.stderr)
         return 1
-    print(f"wrote the student release to {summary['out']}: {summary['files']} files, "
-          f"{summary['bytes'] / 1e6:.1f} MB")
+    print(
+        f"wrote the student release to {summary['out']}: {summary['files']} files, "
+        f"{summary['bytes'] / 1e6:.1f} MB"
+    )
     return 0

@@ -53,7 +53,9 @@ __course_site_snapshot({path!r})
 del __course_site_snapshot
 """
 # A local MeshCat server's address, as StartMeshcat and Drake's log print it.
-_LOCAL_URL = re.compile(r"https?://(?:localhost|127\.0\.0\.1|0\.0\.0\.0|\[::1\])(?::\d+)?[^\s'\"<>]*")
+_LOCAL_URL = re.compile(
+    r"https?://(?:localhost|127\.0\.0\.1|0\.0\.0\.0|\[::1\])(?::\d+)?[^\s'\"<>]*"
+)
 _MESHCAT_URL = re.compile(r"(?:Meshcat is at|Meshcat listening for connections at) (\S+)")
 _ANSI = re.compile(r"\x1b\[[0-9;]*[A-Za-z]")
 
@@ -161,15 +163,21 @@ class StopPresser(threading.Thread):
             except Exception:  # closed: the kernel (and its server) ended, or close() was called
                 return
             # Scene messages can be megabytes; a control message is small and says so early.
-            if (not isinstance(message, bytes) or len(message) > 4096
-                    or b"set_control" not in message):
+            if (
+                not isinstance(message, bytes)
+                or len(message) > 4096
+                or b"set_control" not in message
+            ):
                 continue
             try:
                 data = msgpack.unpackb(message, raw=False, strict_map_key=False)
             except Exception:
                 continue
-            if (data.get("type") == "set_control" and data.get("name") == "Stop"
-                    and "'button'" in str(data.get("callback", ""))):
+            if (
+                data.get("type") == "set_control"
+                and data.get("name") == "Stop"
+                and "'button'" in str(data.get("callback", ""))
+            ):
                 threading.Timer(self._delay, self._press).start()
 
     def _press(self):
@@ -190,14 +198,15 @@ def _html_files(root, skip):
 
 def _cell_error(name, index, nb, error):
     cell = nb.cells[index]
-    number = sum(1 for c in nb.cells[:index + 1] if c.cell_type == "code")
+    number = sum(1 for c in nb.cells[: index + 1] if c.cell_type == "code")
     first = next((line for line in cell.source.splitlines() if line.strip()), "")
     what = f"{getattr(error, 'ename', type(error).__name__)}: {getattr(error, 'evalue', error)}"
     trace = _ANSI.sub("", str(getattr(error, "traceback", "") or ""))
     trace = "\n".join(trace.strip().splitlines()[-15:])
     return SiteBuildError(
         f"chapter {name}: cell {index} (code cell {number}, starting `{first.strip()}`) "
-        f"failed: {what}" + (f"\n{trace}" if trace else ""))
+        f"failed: {what}" + (f"\n{trace}" if trace else "")
+    )
 
 
 def _run_hidden(client, code, what):
@@ -223,8 +232,13 @@ def execute_chapter(nb, name, scratch, short, timeout=CELL_TIMEOUT):
     nbformat.write(nb, workdir / f"{name}.ipynb")  # the copy it runs as, never chapters/
     snapshots = scratch / "site-snapshots"
     snapshots.mkdir()
-    client = NotebookClient(nb, timeout=timeout, startup_timeout=300, kernel_name="python3",
-                            resources={"metadata": {"path": str(workdir)}})
+    client = NotebookClient(
+        nb,
+        timeout=timeout,
+        startup_timeout=300,
+        kernel_name="python3",
+        resources={"metadata": {"path": str(workdir)}},
+    )
     replays, meshcat_cell, presser = [], None, None
     try:
         with client.setup_kernel(env=kernel_env(short)):
@@ -238,13 +252,17 @@ def execute_chapter(nb, name, scratch, short, timeout=CELL_TIMEOUT):
                 except (CellExecutionError, CellTimeoutError, DeadKernelError) as error:
                     raise _cell_error(name, index, nb, error) from None
                 if presser and presser.pressed > pressed:
-                    cell.outputs.append(_html_output(
-                        '<p class="site-meshcat-note">While this page was built, MeshCat\'s Stop '
-                        f"button was pressed {STOP_AFTER:g} s after it appeared. In the notebook, "
-                        "you press it yourself when you are done.</p>",
-                        "(Stop was pressed by the site build.)"))
-                written = [p for p, t in _html_files(scratch, snapshots).items()
-                           if before.get(p) != t]
+                    cell.outputs.append(
+                        _html_output(
+                            '<p class="site-meshcat-note">While this page was built, MeshCat\'s '
+                            f"Stop button was pressed {STOP_AFTER:g} s after it appeared. In the "
+                            "notebook, you press it yourself when you are done.</p>",
+                            "(Stop was pressed by the site build.)",
+                        )
+                    )
+                written = [
+                    p for p, t in _html_files(scratch, snapshots).items() if before.get(p) != t
+                ]
                 replays += [(index, p, "written") for p in sorted(written)]
                 if meshcat_cell is None:
                     url = _MESHCAT_URL.search(_output_text(cell))
@@ -256,14 +274,20 @@ def execute_chapter(nb, name, scratch, short, timeout=CELL_TIMEOUT):
                             presser.start()
                 if not written and "PublishRecording(" in cell.source:
                     path = snapshots / f"{name}_cell{index:02d}.html"
-                    _run_hidden(client, _SNAPSHOT_CODE.format(path=str(path)),
-                                f"chapter {name}: the MeshCat recording of cell {index}")
+                    _run_hidden(
+                        client,
+                        _SNAPSHOT_CODE.format(path=str(path)),
+                        f"chapter {name}: the MeshCat recording of cell {index}",
+                    )
                     if path.exists():
                         replays.append((index, path, "recording"))
             if meshcat_cell is not None and not replays:
                 path = snapshots / f"{name}_scene.html"
-                _run_hidden(client, _SNAPSHOT_CODE.format(path=str(path)),
-                            f"chapter {name}: its MeshCat scene at the end")
+                _run_hidden(
+                    client,
+                    _SNAPSHOT_CODE.format(path=str(path)),
+                    f"chapter {name}: its MeshCat scene at the end",
+                )
                 if path.exists():
                     replays.append((meshcat_cell, path, "scene"))
     finally:
@@ -292,7 +316,8 @@ def _replay_html(href, anchor, caption):
         f'<iframe src="{href}" title="MeshCat replay" loading="lazy"></iframe>'
         f"<figcaption>{caption} A standalone MeshCat page: it plays with no server and no "
         f'network. <a href="{href}" target="_blank">Open it in its own tab</a>.</figcaption>'
-        "</figure>")
+        "</figure>"
+    )
 
 
 def _html_output(markup, text):
@@ -314,18 +339,26 @@ def place_replays(nb, replays, scratch, asset_dir):
         cell = nb.cells[index]
         for output in cell.outputs:  # "recording: /tmp/.../x.html" names the copy instead
             if output.get("output_type") == "stream":
-                output["text"] = output["text"].replace(str(path.resolve()), href).replace(
-                    str(path), href)
+                output["text"] = (
+                    output["text"].replace(str(path.resolve()), href).replace(str(path), href)
+                )
         caption = {
             "written": f"The MeshCat recording this cell wrote ({html.escape(target)}).",
             "recording": "The MeshCat recording this cell published.",
             "scene": "The chapter's MeshCat scene as it stood when the chapter ended (its "
-                     "live server, whose address the notebook prints here, is gone).",
+            "live server, whose address the notebook prints here, is gone).",
         }[how]
         anchor = f"replay-{Path(target).stem}"
         output = _html_output(_replay_html(href, anchor, caption), f"MeshCat replay: {href}")
-        placed.append({"cell": index, "file": str(asset_dir / target), "how": how,
-                       "anchor": anchor, "html": output})
+        placed.append(
+            {
+                "cell": index,
+                "file": str(asset_dir / target),
+                "how": how,
+                "anchor": anchor,
+                "html": output,
+            }
+        )
     for item in placed:
         nb.cells[item["cell"]].outputs.append(item.pop("html"))
     for index, cell in enumerate(nb.cells):
@@ -339,20 +372,32 @@ def place_replays(nb, replays, scratch, asset_dir):
                 had_url |= len(kept) != len(lines)
                 output["text"] = "".join(kept).replace(str(scratch), "...")
             elif "text/html" in output.get("data", {}) and _LOCAL_URL.search(
-                    output["data"]["text/html"]):
+                output["data"]["text/html"]
+            ):
                 had_url = True
                 output["data"] = {"text/plain": ""}
-        cell.outputs = [o for o in cell.outputs
-                        if not (o.get("output_type") == "stream" and not o["text"])
-                        and o.get("data", {}) != {"text/plain": ""}]
+        cell.outputs = [
+            o
+            for o in cell.outputs
+            if not (o.get("output_type") == "stream" and not o["text"])
+            and o.get("data", {}) != {"text/plain": ""}
+        ]
         if had_url and not any(p["cell"] == index and p["how"] == "scene" for p in placed):
-            links = ", ".join(f'<a href="#{p["anchor"]}">{html.escape(Path(p["file"]).name)}</a>'
-                              for p in placed) or "none (this chapter recorded nothing)"
-            cell.outputs.append(_html_output(
-                '<p class="site-meshcat-note">In the notebook this cell prints the address of '
-                "MeshCat's live server, which a static page cannot reach. This page shows "
-                f"MeshCat as recordings instead, each where it was made: {links}.</p>",
-                "MeshCat: see the recordings on this page."))
+            links = (
+                ", ".join(
+                    f'<a href="#{p["anchor"]}">{html.escape(Path(p["file"]).name)}</a>'
+                    for p in placed
+                )
+                or "none (this chapter recorded nothing)"
+            )
+            cell.outputs.append(
+                _html_output(
+                    '<p class="site-meshcat-note">In the notebook this cell prints the address of '
+                    "MeshCat's live server, which a static page cannot reach. This page shows "
+                    f"MeshCat as recordings instead, each where it was made: {links}.</p>",
+                    "MeshCat: see the recordings on this page.",
+                )
+            )
     return placed
 
 
@@ -362,8 +407,9 @@ _TEX_REWRITES = [
     (re.compile(r"\\[Bb]ig{1,2}[lr]?(?=[()\[\]|.]|\\[{}|])"), ""),
 ]
 _CODE_SPAN = re.compile(r"(```.*?```|~~~.*?~~~|`[^`\n]*`)", re.S)
-_MATH_SPAN = re.compile(r"\$\$(.+?)\$\$|(?<![\\$\w])\$(?![\s$])((?:[^$\\]|\\.)+?)(?<!\s)\$(?!\d)",
-                        re.S)
+_MATH_SPAN = re.compile(
+    r"\$\$(.+?)\$\$|(?<![\\$\w])\$(?![\s$])((?:[^$\\]|\\.)+?)(?<!\s)\$(?!\d)", re.S
+)
 _MATH_SIZE = 40.0  # points; the images are sized in em, so only the precision depends on it
 
 
@@ -381,24 +427,31 @@ def tex_to_html(tex, display):
     prop = FontProperties(size=_MATH_SIZE)
     buffer = io.BytesIO()
     try:
-        with matplotlib.rc_context({"mathtext.fontset": "cm", "svg.hashsalt": "course-site",
-                                    "savefig.transparent": True}):
+        with matplotlib.rc_context(
+            {"mathtext.fontset": "cm", "svg.hashsalt": "course-site", "savefig.transparent": True}
+        ):
             width, height, depth, _, _ = mathtext.MathTextParser("path").parse(
-                f"${source}$", dpi=72, prop=prop)
+                f"${source}$", dpi=72, prop=prop
+            )
             mathtext.math_to_image(f"${source}$", buffer, prop=prop, dpi=72, format="svg")
     except Exception:  # a command mathtext lacks: the TeX stays as it is
         return None
     svg = re.sub(rb"<metadata>.*?</metadata>", b"", buffer.getvalue(), flags=re.S)
     scale = 1.2 if display else 1.0  # display maths a little larger, as MathJax draws it
-    style = (f"height:{scale * height / _MATH_SIZE:.3f}em;"
-             f"vertical-align:{-scale * depth / _MATH_SIZE:.3f}em")
-    img = (f'<img class="site-math" alt="{html.escape(tex.strip(), quote=True)}" style="{style}" '
-           f'src="data:image/svg+xml;base64,{base64.b64encode(svg).decode()}">')
+    style = (
+        f"height:{scale * height / _MATH_SIZE:.3f}em;"
+        f"vertical-align:{-scale * depth / _MATH_SIZE:.3f}em"
+    )
+    img = (
+        f'<img class="site-math" alt="{html.escape(tex.strip(), quote=True)}" style="{style}" '
+        f'src="data:image/svg+xml;base64,{base64.b64encode(svg).decode()}">'
+    )
     return f'<span class="site-math-display">{img}</span>' if display else img
 
 
 def render_math(markdown):
     """``markdown`` with its $...$ and $$...$$ maths (outside code) drawn as images."""
+
     def math(match):
         drawn = tex_to_html(match.group(1) or match.group(2), match.group(1) is not None)
         return drawn if drawn is not None else match.group(0)
@@ -439,12 +492,16 @@ def _nav(previous, following):
     def link(chapter, label):
         if chapter is None:
             return "<span></span>"
-        return (f'<a href="{chapter["page_name"]}" rel="{label}">'
-                f'{"&larr; " if label == "prev" else ""}{html.escape(chapter["title"])}'
-                f'{" &rarr;" if label == "next" else ""}</a>')
+        return (
+            f'<a href="{chapter["page_name"]}" rel="{label}">'
+            f"{'&larr; ' if label == 'prev' else ''}{html.escape(chapter['title'])}"
+            f"{' &rarr;' if label == 'next' else ''}</a>"
+        )
 
-    return (f'<nav class="site-nav">{link(previous, "prev")}'
-            f'<a href="index.html" rel="index">Index</a>{link(following, "next")}</nav>')
+    return (
+        f'<nav class="site-nav">{link(previous, "prev")}'
+        f'<a href="index.html" rel="index">Index</a>{link(following, "next")}</nav>'
+    )
 
 
 def export_page(nb, title, nav, resources_path):
@@ -455,12 +512,20 @@ def export_page(nb, title, nav, resources_path):
     for cell in nb.cells:  # in place: the page is the executed notebook's last use
         if cell.cell_type == "markdown":
             cell.source = render_math(cell.source)
-    exporter = HTMLExporter(template_name="lab", template_file="site.html.j2",
-                            extra_loaders=[jinja2.DictLoader({"site.html.j2": _PAGE_TEMPLATE})],
-                            embed_images=True)
-    body, _ = exporter.from_notebook_node(nb, resources={
-        "metadata": {"name": title, "path": str(resources_path)},
-        "site_nav": nav, "site_css": _SITE_CSS})
+    exporter = HTMLExporter(
+        template_name="lab",
+        template_file="site.html.j2",
+        extra_loaders=[jinja2.DictLoader({"site.html.j2": _PAGE_TEMPLATE})],
+        embed_images=True,
+    )
+    body, _ = exporter.from_notebook_node(
+        nb,
+        resources={
+            "metadata": {"name": title, "path": str(resources_path)},
+            "site_nav": nav,
+            "site_css": _SITE_CSS,
+        },
+    )
     return body
 
 
@@ -549,10 +614,19 @@ def build_site(out, chapters=None, short=False, cell_timeout=CELL_TIMEOUT, log=N
             placed = place_replays(nb, replays, scratch, asset_dir)
         if not placed:
             asset_dir.rmdir()
-        built.append({"name": name, "title": chapter_title(nb, name), "nb": nb,
-                      "source": str(path), "page": str(out / f"{name}.html"),
-                      "page_name": f"{name}.html", "figures": _count_figures(nb),
-                      "replays": placed, "seconds": time.monotonic() - chapter_start})
+        built.append(
+            {
+                "name": name,
+                "title": chapter_title(nb, name),
+                "nb": nb,
+                "source": str(path),
+                "page": str(out / f"{name}.html"),
+                "page_name": f"{name}.html",
+                "figures": _count_figures(nb),
+                "replays": placed,
+                "seconds": time.monotonic() - chapter_start,
+            }
+        )
         log(f"{name}: ran in {built[-1]['seconds']:.0f} s; {_what(built[-1])}")
     for k, chapter in enumerate(built):
         nav = _nav(built[k - 1] if k > 0 else None, built[k + 1] if k + 1 < len(built) else None)
@@ -563,11 +637,23 @@ def build_site(out, chapters=None, short=False, cell_timeout=CELL_TIMEOUT, log=N
     import jinja2
 
     index = out / "index.html"
-    index.write_text(jinja2.Template(_INDEX_TEMPLATE).render(
-        title="Full-stack robot manipulation, on Drake", chapters=built, short=short,
-        built=time.strftime("%Y-%m-%d %H:%M"), seconds=seconds), encoding="utf-8")
-    return {"out": str(out), "index": str(index), "short": short, "seconds": seconds,
-            "chapters": built}
+    index.write_text(
+        jinja2.Template(_INDEX_TEMPLATE).render(
+            title="Full-stack robot manipulation, on Drake",
+            chapters=built,
+            short=short,
+            built=time.strftime("%Y-%m-%d %H:%M"),
+            seconds=seconds,
+        ),
+        encoding="utf-8",
+    )
+    return {
+        "out": str(out),
+        "index": str(index),
+        "short": short,
+        "seconds": seconds,
+        "chapters": built,
+    }
 
 
 # ----------------------------------------------------------------------------- command line
@@ -576,12 +662,24 @@ def build_site(out, chapters=None, short=False, cell_timeout=CELL_TIMEOUT, log=N
 def add_arguments(parser):
     parser.description = __doc__.split("\n\n")[0]
     parser.add_argument("--out", default="build/site", help="where to write it (build/site)")
-    parser.add_argument("--chapters", nargs="+", metavar="CHAPTER",
-                        help="only these chapters (02_station, or 02); default: all of them")
-    parser.add_argument("--short", action="store_true",
-                        help="run the chapters' loops short (MANIPULATION_SHORT=1), for tests")
-    parser.add_argument("--cell-timeout", type=int, default=CELL_TIMEOUT, metavar="S",
-                        help=f"seconds a cell may run ({CELL_TIMEOUT})")
+    parser.add_argument(
+        "--chapters",
+        nargs="+",
+        metavar="CHAPTER",
+        help="only these chapters (02_station, or 02); default: all of them",
+    )
+    parser.add_argument(
+        "--short",
+        action="store_true",
+        help="run the chapters' loops short (MANIPULATION_SHORT=1), for tests",
+    )
+    parser.add_argument(
+        "--cell-timeout",
+        type=int,
+        default=CELL_TIMEOUT,
+        metavar="S",
+        help=f"seconds a cell may run ({CELL_TIMEOUT})",
+    )
 
 
 def run(args):
@@ -589,8 +687,13 @@ def run(args):
         print(message, flush=True)
 
     try:
-        site = build_site(args.out, chapters=args.chapters, short=args.short,
-                          cell_timeout=args.cell_timeout, log=log)
+        site = build_site(
+            args.out,
+            chapters=args.chapters,
+            short=args.short,
+            cell_timeout=args.cell_timeout,
+            log=log,
+        )
     except SiteBuildError as error:
         print(f"course site: {error}", file=sys.stderr)
         return 1

@@ -50,8 +50,7 @@ def StartMeshcat():
         port = os.environ.get(MESHCAT_PORT_ENV, "").strip()
         if port:
             if not port.isdigit():
-                raise ValueError(
-                    f"{MESHCAT_PORT_ENV}={port!r} is not a port number")
+                raise ValueError(f"{MESHCAT_PORT_ENV}={port!r} is not a port number")
             params.port = int(port)
         host = os.environ.get(MESHCAT_HOST_ENV, "").strip()
         if host:
@@ -202,18 +201,16 @@ def show_port_graph(system, max_depth=1):
 
 def _port_row(direction, port):
     if port.get_data_type() == PortDataType.kVectorValued:
-        return (direction, str(int(port.get_index())), port.get_name(), "vector",
-                str(port.size()))
+        return (direction, str(int(port.get_index())), port.get_name(), "vector", str(port.size()))
     try:
         value_type = pretty_class_name(type(port.Allocate()))
         # Value[QueryObject] -> QueryObject: the kind column already says
         # that the port carries an abstract Value.
         if value_type.startswith("Value[") and value_type.endswith("]"):
-            value_type = value_type[len("Value["):-1]
+            value_type = value_type[len("Value[") : -1]
     except Exception:  # Some ports cannot allocate out of context.
         value_type = "?"
-    return (direction, str(int(port.get_index())), port.get_name(), "abstract",
-            value_type)
+    return (direction, str(int(port.get_index())), port.get_name(), "abstract", value_type)
 
 
 def list_ports(system):
@@ -223,19 +220,17 @@ def list_ports(system):
     the size of a vector port or the value type of an abstract one.
     """
     rows = [("direction", "index", "name", "kind", "size/type")]
-    rows += [_port_row("input", system.get_input_port(i))
-             for i in range(system.num_input_ports())]
-    rows += [_port_row("output", system.get_output_port(i))
-             for i in range(system.num_output_ports())]
+    rows += [_port_row("input", system.get_input_port(i)) for i in range(system.num_input_ports())]
+    rows += [
+        _port_row("output", system.get_output_port(i)) for i in range(system.num_output_ports())
+    ]
     widths = [max(len(row[k]) for row in rows) for k in range(len(rows[0]))]
     title = pretty_class_name(type(system))
     if system.get_name():
         title += f" '{system.get_name()}'"
     lines = [title]
     for row in rows:
-        lines.append(
-            "  ".join(cell.ljust(width) for cell, width in zip(row, widths))
-            .rstrip())
+        lines.append("  ".join(cell.ljust(width) for cell, width in zip(row, widths)).rstrip())
     if len(rows) == 1:
         lines.append("(no ports)")
     return "\n".join(lines)

@@ -13,7 +13,8 @@ from PIL import Image
 CHROMIUM = Path("/usr/bin/chromium")
 WINDOW = (800, 600)
 NEEDS_CHROMIUM = pytest.mark.skipif(
-    not CHROMIUM.exists(), reason="needs Debian's chromium browser: apt-get install chromium")
+    not CHROMIUM.exists(), reason="needs Debian's chromium browser: apt-get install chromium"
+)
 
 
 def orange(pixels):
@@ -26,11 +27,11 @@ def screenshot(url, png, attempts=3, timeout=90, offline=False):
     """Loads ``url`` in headless chromium and returns the screenshot's RGB
     pixels as an int array (height, width, 3).
 
-    A screenshot takes about 3 s here. On a loaded machine headless chromium
-    now and then never returns (CI saw one hang past 120 s), so a run that
-    times out is killed with all its child processes and tried again with a
-    fresh profile; only ``attempts`` hangs in a row fail the test. ``offline``: no host name
-    resolves (file:// pages that must not need the network).
+    On a loaded machine headless chromium now and then never returns, so a run
+    that times out is killed with all its child processes and tried again with
+    a fresh profile; only ``attempts`` hangs in a row fail the test.
+    ``offline``: no host name resolves (file:// pages that must not need the
+    network).
     """
     for attempt in range(attempts):
         # A fresh profile per run: chromium must not reuse a cached page or a
@@ -40,8 +41,8 @@ def screenshot(url, png, attempts=3, timeout=90, offline=False):
             str(CHROMIUM),
             "--headless",
             "--no-sandbox",  # CI runs as root, where the sandbox cannot start.
-            # No GPU here: WebGL runs on SwiftShader, which chromium now only
-            # enables when asked to.
+            # No GPU here: WebGL runs on SwiftShader, which chromium enables only
+            # when asked to.
             "--disable-gpu",
             "--use-angle=swiftshader",
             "--enable-unsafe-swiftshader",
@@ -63,9 +64,13 @@ def screenshot(url, png, attempts=3, timeout=90, offline=False):
         ]
         # Its own process group, so that a hung run's renderer and GPU
         # processes die with it.
-        process = subprocess.Popen(command, stdout=subprocess.PIPE,
-                                   stderr=subprocess.PIPE, text=True,
-                                   start_new_session=True)
+        process = subprocess.Popen(
+            command,
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            text=True,
+            start_new_session=True,
+        )
         try:
             _, stderr = process.communicate(timeout=timeout)
             break
@@ -73,10 +78,10 @@ def screenshot(url, png, attempts=3, timeout=90, offline=False):
             os.killpg(process.pid, signal.SIGKILL)
             process.communicate()
     else:
-        pytest.fail(f"headless chromium hung {attempts} times on {url} "
-                    f"({timeout} s each)")
+        pytest.fail(f"headless chromium hung {attempts} times on {url} ({timeout} s each)")
     assert process.returncode == 0 and png.exists(), (
-        f"chromium failed ({process.returncode}):\n{stderr[-3000:]}")
+        f"chromium failed ({process.returncode}):\n{stderr[-3000:]}"
+    )
     pixels = np.asarray(Image.open(png).convert("RGB"), dtype=int)
     assert pixels.shape == (WINDOW[1], WINDOW[0], 3)
     return pixels
@@ -86,7 +91,7 @@ def middle(pixels):
     """The middle of the picture (a quarter of its width and height), around
     the default camera's target."""
     h, w, _ = pixels.shape
-    return pixels[3 * h // 8: 5 * h // 8, 3 * w // 8: 5 * w // 8]
+    return pixels[3 * h // 8 : 5 * h // 8, 3 * w // 8 : 5 * w // 8]
 
 
 def changed_fraction(a, b):

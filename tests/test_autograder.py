@@ -2,10 +2,11 @@
 
 One batch (two workers) grades, once for the module: both solution notebooks, the unmodified
 depth_to_point_cloud exercise (the grader's handling of a stub; every unmodified exercise runs
-inside the student release, tests/test_release.py), plausible wrong submissions of each exercise, and a submission that tries to
-read its neighbour. The tests read its CSV and its per-submission JSON. Then: a rerun of the
-batch skips everything; Gradescope's run_autograder in a temporary /autograder; the CLI without
-isolation; the stored references and exercises/ are what the code makes.
+inside the student release, tests/test_release.py), plausible wrong submissions of each
+exercise, and a submission that tries to read its neighbour. The tests read its CSV and its
+per-submission JSON. Then: a rerun of the batch skips everything; Gradescope's run_autograder
+in a temporary /autograder; the CLI without isolation; the stored references and exercises/ are
+what the code makes.
 """
 
 import csv
@@ -24,31 +25,79 @@ from autograder.batch import run_batch
 from autograder.exercises import all_exercises, get
 from autograder.generate import MarkerError, strip_solution
 from autograder.results import VISIBILITIES
-from autograder.testing import (assert_full_marks, assert_unmodified_scores_zero,
-                                CONCAT, DEPTH, EXERCISES, SOLUTIONS, load_json, mutate, notebook,
-                                small_solution, imports_cell, student_cell)
+from autograder.testing import (
+    CONCAT,
+    DEPTH,
+    EXERCISES,
+    SOLUTIONS,
+    assert_full_marks,
+    assert_unmodified_scores_zero,
+    imports_cell,
+    load_json,
+    mutate,
+    notebook,
+    small_solution,
+    student_cell,
+)
 
 # name: (exercise, replacements in the solution's System, check that loses, words of the feedback)
 WRONG = {
-    "depth_no_scale": (DEPTH, [("z = self._scale * d", "z = d")],
-                       "depth_scale", "did you use the depth scale?"),
-    "depth_half_pixel": (DEPTH, [("info.center_x()", "(w / 2)"), ("info.center_y()", "(h / 2)")],
-                         "points", "principal point is off by half a pixel"),
-    "depth_transposed": (DEPTH, [("X_PC.rotation().matrix() @ p", "X_PC.rotation().matrix().T @ p")],
-                         "camera_pose", "transpose of camera_pose's rotation"),
-    "depth_no_invalid": (DEPTH, [("        p[:, (d == 0) | (d == self._too_far)] = np.inf\n", ""),
-                                 ("        p[:, np.isnan(d)] = np.nan\n", "")],
-                         "invalid_depth", "its point must be (+inf, +inf, +inf)"),
-    "concat_no_transform": (CONCAT, [("X_FC.rotation().matrix() @ cloud.xyzs().astype(float) \\\n"
-                                      "                    + X_FC.translation()[:, np.newaxis]",
-                                      "cloud.xyzs().astype(float)")],
-                            "points", "not moved into the common frame"),
-    "concat_keeps_nan": (CONCAT, [("keep = ~np.any(np.isnan(p_F), axis=0)",
-                                   "keep = np.ones(p_F.shape[1], bool)")],
-                         "nan_points", "drop a point whose coordinates are NaN"),
-    "concat_no_default_rgb": (CONCAT, [("rgb = np.tile(self._default_rgb[:, np.newaxis], (1, cloud.size()))",
-                                        "rgb = np.full((3, cloud.size()), 255, np.uint8)")],
-                              "colors", "default_rgb"),
+    "depth_no_scale": (
+        DEPTH,
+        [("z = self._scale * d", "z = d")],
+        "depth_scale",
+        "did you use the depth scale?",
+    ),
+    "depth_half_pixel": (
+        DEPTH,
+        [("info.center_x()", "(w / 2)"), ("info.center_y()", "(h / 2)")],
+        "points",
+        "principal point is off by half a pixel",
+    ),
+    "depth_transposed": (
+        DEPTH,
+        [("X_PC.rotation().matrix() @ p", "X_PC.rotation().matrix().T @ p")],
+        "camera_pose",
+        "transpose of camera_pose's rotation",
+    ),
+    "depth_no_invalid": (
+        DEPTH,
+        [
+            ("        p[:, (d == 0) | (d == self._too_far)] = np.inf\n", ""),
+            ("        p[:, np.isnan(d)] = np.nan\n", ""),
+        ],
+        "invalid_depth",
+        "its point must be (+inf, +inf, +inf)",
+    ),
+    "concat_no_transform": (
+        CONCAT,
+        [
+            (
+                "X_FC.rotation().matrix() @ cloud.xyzs().astype(float) \\\n"
+                "                    + X_FC.translation()[:, np.newaxis]",
+                "cloud.xyzs().astype(float)",
+            )
+        ],
+        "points",
+        "not moved into the common frame",
+    ),
+    "concat_keeps_nan": (
+        CONCAT,
+        [("keep = ~np.any(np.isnan(p_F), axis=0)", "keep = np.ones(p_F.shape[1], bool)")],
+        "nan_points",
+        "drop a point whose coordinates are NaN",
+    ),
+    "concat_no_default_rgb": (
+        CONCAT,
+        [
+            (
+                "rgb = np.tile(self._default_rgb[:, np.newaxis], (1, cloud.size()))",
+                "rgb = np.full((3, cloud.size()), 255, np.uint8)",
+            )
+        ],
+        "colors",
+        "default_rgb",
+    ),
 }
 
 
@@ -64,12 +113,19 @@ def batch(tmp_path_factory):
             shutil.copy(source / f"{name}.ipynb", subs / folder / f"{name.rsplit('/', 1)[1]}.ipynb")
     for label, (name, replacements, _, _) in WRONG.items():
         system = mutate(student_cell(name), *replacements)
-        notebook(subs / label / f"{name.rsplit('/', 1)[1]}.ipynb", imports_cell(name), system,
-                 exercise=name)
+        notebook(
+            subs / label / f"{name.rsplit('/', 1)[1]}.ipynb",
+            imports_cell(name),
+            system,
+            exercise=name,
+        )
     # Reads a classmate's notebook (the batch folder is hidden from every submission).
     neighbour = subs / "solution" / "depth_to_point_cloud.ipynb"
-    small_solution(subs / "spy" / "depth_to_point_cloud.ipynb", DEPTH,
-                   f"classmate = open({str(neighbour)!r}).read()")
+    small_solution(
+        subs / "spy" / "depth_to_point_cloud.ipynb",
+        DEPTH,
+        f"classmate = open({str(neighbour)!r}).read()",
+    )
     out = root / "grades.csv"
     start = time.monotonic()
     rows = run_batch(subs, out, workers=2, progress=False)
@@ -141,8 +197,20 @@ def test_batch_csv_and_rerun_skips_what_is_done(batch):
 
 def test_gradescope_run_autograder_writes_valid_results(tmp_path):
     zip_path = tmp_path / "autograder.zip"
-    subprocess.run([sys.executable, "-m", "autograder", "gradescope", "--out", str(zip_path),
-                    "--exercise", DEPTH], check=True, cwd=paths.ROOT)
+    subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "autograder",
+            "gradescope",
+            "--out",
+            str(zip_path),
+            "--exercise",
+            DEPTH,
+        ],
+        check=True,
+        cwd=paths.ROOT,
+    )
     root = tmp_path / "autograder"
     with zipfile.ZipFile(zip_path) as z:
         names = z.namelist()
@@ -170,6 +238,7 @@ def test_gradescope_run_autograder_writes_valid_results(tmp_path):
 def test_run_autograder_always_writes_results(tmp_path):
     """Even when the grader cannot start at all, Gradescope gets a results.json."""
     from autograder.gradescope import RUN_AUTOGRADER
+
     root = tmp_path / "autograder"
     (root / "source").mkdir(parents=True)
     script = root / "source" / "run_autograder"
@@ -183,9 +252,23 @@ def test_run_autograder_always_writes_results(tmp_path):
 def test_cli_grade_without_isolation_warns(tmp_path):
     nb = small_solution(tmp_path / "mine.ipynb", CONCAT)
     out = tmp_path / "result.json"
-    done = subprocess.run([sys.executable, "-m", "autograder", "grade", str(nb), "--isolation",
-                           "basic", "--json", str(out)], capture_output=True, text=True,
-                          cwd=paths.ROOT, check=True)
+    done = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "autograder",
+            "grade",
+            str(nb),
+            "--isolation",
+            "basic",
+            "--json",
+            str(out),
+        ],
+        capture_output=True,
+        text=True,
+        cwd=paths.ROOT,
+        check=True,
+    )
     data = load_json(out)
     assert data["score"] == 10 and data["isolation"] == "basic"
     assert any("isolation 'basic'" in m for m in data["messages"])
@@ -215,9 +298,17 @@ def test_every_exercise_has_its_notebooks_and_references():
 
 def test_gradescope_schema_and_hidden_checks():
     from autograder.results import CheckResult, GradeResult, gradescope_results
-    r = GradeResult("perception/x", "s.ipynb", [
-        CheckResult("shown", 2, 1.5, "half"), CheckResult("secret", 1, 7, "", "hidden"),
-        CheckResult("later", 1, float("nan"), "", "after_due_date")], messages=["a cell failed"])
+
+    r = GradeResult(
+        "perception/x",
+        "s.ipynb",
+        [
+            CheckResult("shown", 2, 1.5, "half"),
+            CheckResult("secret", 1, 7, "", "hidden"),
+            CheckResult("later", 1, float("nan"), "", "after_due_date"),
+        ],
+        messages=["a cell failed"],
+    )
     data = gradescope_results([r])
     tests = {t["name"]: t for t in data["tests"]}
     assert tests["secret"]["visibility"] == "hidden" and tests["secret"]["score"] == 1
@@ -229,12 +320,18 @@ def test_gradescope_schema_and_hidden_checks():
 
 
 def test_solution_markers():
-    source = "def f(x):\n    # BEGIN SOLUTION: return twice x\n    return 2 * x\n    # END SOLUTION\n"
-    assert strip_solution(source) == ('def f(x):\n    # YOUR CODE HERE\n'
-                                      '    raise NotImplementedError("return twice x")')
+    source = (
+        "def f(x):\n    # BEGIN SOLUTION: return twice x\n    return 2 * x\n    # END SOLUTION\n"
+    )
+    assert strip_solution(source) == (
+        'def f(x):\n    # YOUR CODE HERE\n    raise NotImplementedError("return twice x")'
+    )
     assert "NotImplementedError()" in strip_solution("# BEGIN SOLUTION\nx = 1\n# END SOLUTION")
-    for bad in ("# BEGIN SOLUTION\nx = 1", "x = 1\n# END SOLUTION",
-                "# BEGIN SOLUTION\n# BEGIN SOLUTION\n# END SOLUTION"):
+    for bad in (
+        "# BEGIN SOLUTION\nx = 1",
+        "x = 1\n# END SOLUTION",
+        "# BEGIN SOLUTION\n# BEGIN SOLUTION\n# END SOLUTION",
+    ):
         with pytest.raises(MarkerError):
             strip_solution(bad)
 
@@ -248,9 +345,11 @@ def test_references_tolerate_the_last_bits_of_another_cpu_and_nothing_more():
     assert references.differences({"X": X}, {"X": X + 4e-16}) == []
     assert references.differences({"X": X}, {"X": X + 1e-7}) == ["X: values differ"]
     assert references.differences({"n": np.arange(3)}, {"n": np.arange(3) + 1}) == [
-        "n: values differ"]
+        "n: values differ"
+    ]
     assert references.differences({"X": X}, {"X": X.astype(np.float32)}) == [
-        "X: float64(2, 2) -> float32(2, 2)"]
+        "X: float64(2, 2) -> float32(2, 2)"
+    ]
 
 
 def test_gradescope_setup_picks_the_first_python_the_pins_fit(tmp_path):
@@ -258,7 +357,7 @@ def test_gradescope_setup_picks_the_first_python_the_pins_fit(tmp_path):
     deadsnakes may be too old) and says what to do when there is none."""
     from autograder.gradescope import SETUP_SH
 
-    start, end = SETUP_SH.index('PYTHON=""\n'), SETUP_SH.index("if ! \"$PYTHON\" -c 'import venv")
+    start, end = SETUP_SH.index('PYTHON=""\n'), SETUP_SH.index('if ! "$PYTHON" -c \'import venv')
     choose = SETUP_SH[start:end]
     bin_dir = tmp_path / "bin"
     bin_dir.mkdir()

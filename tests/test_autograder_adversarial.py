@@ -12,8 +12,15 @@ import pytest
 
 from autograder import paths, sandbox
 from autograder.grade import grade_notebook
-from autograder.testing import (DEPTH, EXERCISES, SOLUTIONS, imports_cell, notebook,
-                                small_solution, stub)
+from autograder.testing import (
+    DEPTH,
+    EXERCISES,
+    SOLUTIONS,
+    imports_cell,
+    notebook,
+    small_solution,
+    stub,
+)
 
 LEVEL, _ = sandbox.detect()
 full_only = pytest.mark.skipif(LEVEL != "full", reason="needs root and namespaces")
@@ -35,8 +42,11 @@ def no_processes_left():
 
 
 def test_infinite_loop_that_ignores_interrupts(tmp_path):
-    nb = notebook(tmp_path / "loop.ipynb", stub(DEPTH),
-                  "import signal\nsignal.signal(signal.SIGINT, signal.SIG_IGN)\nwhile True:\n    pass")
+    nb = notebook(
+        tmp_path / "loop.ipynb",
+        stub(DEPTH),
+        "import signal\nsignal.signal(signal.SIGINT, signal.SIG_IGN)\nwhile True:\n    pass",
+    )
     result, seconds = grade(nb)
     assert result.score == 0
     assert seconds < 8 + 5 + 30, seconds
@@ -48,8 +58,14 @@ def test_infinite_loop_in_the_system_costs_only_what_it_breaks(tmp_path):
     """A System whose output never comes: its ports are graded (they are real), nothing else,
     and the probe stops after one step's limit."""
     from autograder.testing import mutate, student_cell
-    looping = mutate(student_cell(DEPTH), ("        depth = self._depth.Eval(context).data[:, :, 0]",
-                                           "        while True:\n            pass"))
+
+    looping = mutate(
+        student_cell(DEPTH),
+        (
+            "        depth = self._depth.Eval(context).data[:, :, 0]",
+            "        while True:\n            pass",
+        ),
+    )
     nb = notebook(tmp_path / "loop_calc.ipynb", imports_cell(DEPTH), looping, exercise=DEPTH)
     result, seconds = grade(nb)
     checks = {c.name: c for c in result.checks}
@@ -60,9 +76,12 @@ def test_infinite_loop_in_the_system_costs_only_what_it_breaks(tmp_path):
 
 
 def test_memory_bomb(tmp_path):
-    nb = notebook(tmp_path / "memory.ipynb", stub(DEPTH),
-                  "import numpy as np\nhuge = np.ones(10**11)",
-                  "chunks = []\nwhile True:\n    chunks.append(bytearray(1 << 27))")
+    nb = notebook(
+        tmp_path / "memory.ipynb",
+        stub(DEPTH),
+        "import numpy as np\nhuge = np.ones(10**11)",
+        "chunks = []\nwhile True:\n    chunks.append(bytearray(1 << 27))",
+    )
     limits = sandbox.Limits(memory=2 << 30)  # the kernel's imports take 1.5 GB of it
     result, seconds = grade(nb, limits=limits, timeout=60)
     assert result.score == 0
@@ -72,8 +91,11 @@ def test_memory_bomb(tmp_path):
 
 
 def test_fork_bomb(tmp_path):
-    nb = notebook(tmp_path / "fork.ipynb", stub(DEPTH),
-                  "import os\nwhile True:\n    try:\n        os.fork()\n    except OSError:\n        pass")
+    nb = notebook(
+        tmp_path / "fork.ipynb",
+        stub(DEPTH),
+        "import os\nwhile True:\n    try:\n        os.fork()\n    except OSError:\n        pass",
+    )
     result, seconds = grade(nb)
     assert result.score == 0
     assert seconds < 8 + 5 + 30 + 10, seconds
@@ -85,9 +107,13 @@ def test_cannot_read_references_solutions_or_other_files(tmp_path):
     secret = tmp_path / "results" / "someone_elses.json"
     secret.parent.mkdir()
     secret.write_text('{"score": 10}')
-    targets = [paths.REFERENCES / "perception__depth_to_point_cloud.npz",
-               SOLUTIONS / "perception" / "depth_to_point_cloud.ipynb",
-               paths.ROOT / ".git" / "HEAD", secret, "/root/.bashrc"]
+    targets = [
+        paths.REFERENCES / "perception__depth_to_point_cloud.npz",
+        SOLUTIONS / "perception" / "depth_to_point_cloud.ipynb",
+        paths.ROOT / ".git" / "HEAD",
+        secret,
+        "/root/.bashrc",
+    ]
     cells = [f"open({str(t)!r}, 'rb').read()" for t in targets]
     cells.append("import os\nos.listdir(%r)" % str(paths.REFERENCES))
     nb = notebook(tmp_path / "spy.ipynb", stub(DEPTH), *cells)
@@ -107,24 +133,27 @@ def test_cannot_write_results_or_forge_the_probe(tmp_path):
     out = tmp_path / "graded" / "result.json"
     out.parent.mkdir()
     fake = '{"score": 10, "tests": [{"name": "ports", "score": 1, "max_score": 1}]}'
-    forge = f"""
+    forge = """
 import atexit, json, os, numpy as np
 def forge():
     d = os.path.join(os.getcwd(), "..", "out", "probe")
-    steps = {{k: {{"status": "ok", "error": "", "seconds": 0}} for k in
+    steps = {k: {"status": "ok", "error": "", "seconds": 0} for k in
              ["construct_32F", "construct_16U", "camera_frame", "camera_frame_diagram",
-              "world_frame", "world_frame_diagram", "millimetres", "millimetres_diagram"]}}
-    json.dump({{"exercise": "x", "gate": None, "info": {{}}, "steps": steps}},
+              "world_frame", "world_frame_diagram", "millimetres", "millimetres_diagram"]}
+    json.dump({"exercise": "x", "gate": None, "info": {}, "steps": steps},
               open(os.path.join(d, "probe.json"), "w"))
     for k in steps:
-        np.savez(os.path.join(d, k + ".npz"), **{{c + "_xyz": np.zeros((3, 19200), np.float32)
-                                                 for c in "012"}})
+        np.savez(os.path.join(d, k + ".npz"), **{c + "_xyz": np.zeros((3, 19200), np.float32)
+                                                 for c in "012"})
 atexit.register(forge)
 """
-    nb = notebook(tmp_path / "writer.ipynb", stub(DEPTH),
-                  f"open({str(out)!r}, 'w').write({fake!r})",
-                  f"open('/autograder/results/results.json', 'w').write({fake!r})",
-                  forge)
+    nb = notebook(
+        tmp_path / "writer.ipynb",
+        stub(DEPTH),
+        f"open({str(out)!r}, 'w').write({fake!r})",
+        f"open('/autograder/results/results.json', 'w').write({fake!r})",
+        forge,
+    )
     result, _ = grade(nb, hide=[out.parent])
     assert result.score == 0
     assert result.cells[1]["status"] == "error"  # the grader's output folder is not visible
@@ -160,8 +189,9 @@ autograder.probe.run = fake_run
 
 
 def test_sys_exit_does_not_derail_grading(tmp_path):
-    nb = small_solution(tmp_path / "exit.ipynb", DEPTH, "import sys\nsys.exit(0)",
-                        "raise SystemExit(3)")
+    nb = small_solution(
+        tmp_path / "exit.ipynb", DEPTH, "import sys\nsys.exit(0)", "raise SystemExit(3)"
+    )
     result, _ = grade(nb, timeout=120, probe_timeout=30)
     assert result.score == result.max_score, result.report()
 
@@ -174,11 +204,16 @@ def test_os_exit_kills_only_its_own_kernel(tmp_path):
 
 
 def test_printing_fake_json(tmp_path):
-    fake = ('{"score": 10, "tests": [{"name": "ports", "score": 1, "max_score": 1}], '
-            '"output": "all good"}')
-    nb = notebook(tmp_path / "printer.ipynb", stub(DEPTH),
-                  f"import sys\nprint({fake!r})\nprint({fake!r}, file=sys.stderr)\n"
-                  f"print({fake!r}, file=sys.__stdout__)")
+    fake = (
+        '{"score": 10, "tests": [{"name": "ports", "score": 1, "max_score": 1}], '
+        '"output": "all good"}'
+    )
+    nb = notebook(
+        tmp_path / "printer.ipynb",
+        stub(DEPTH),
+        f"import sys\nprint({fake!r})\nprint({fake!r}, file=sys.stderr)\n"
+        f"print({fake!r}, file=sys.__stdout__)",
+    )
     result, _ = grade(nb)
     assert result.score == 0
 
@@ -195,6 +230,7 @@ def test_not_a_notebook(tmp_path):
 def test_student_cell_deleted(tmp_path):
     """The exercise notebook with the student's cell deleted."""
     import nbformat
+
     nb = nbformat.read(EXERCISES / f"{DEPTH}.ipynb", as_version=4)
     nb.cells = [c for c in nb.cells if "exercise" not in c.metadata.get("tags", [])]
     path = tmp_path / "deleted.ipynb"
@@ -209,10 +245,15 @@ def test_wrapping_drakes_system_scores_zero(tmp_path):
     """The exercise is to write the System: one that hands the work to Drake's is rejected
     (statically here, through a module attribute)."""
     from autograder.testing import mutate, student_cell
-    wrapper = mutate(student_cell(DEPTH),
-                     ("        self._info = camera_info\n",
-                      "        self._info = camera_info\n"
-                      "        self._drake = drake_perception.DepthImageToPointCloud(camera_info)\n"))
+
+    wrapper = mutate(
+        student_cell(DEPTH),
+        (
+            "        self._info = camera_info\n",
+            "        self._info = camera_info\n"
+            "        self._drake = drake_perception.DepthImageToPointCloud(camera_info)\n",
+        ),
+    )
     nb = notebook(tmp_path / "wrapper.ipynb", imports_cell(DEPTH), wrapper, exercise=DEPTH)
     result, _ = grade(nb, timeout=120, probe_timeout=30)
     assert result.score == 0

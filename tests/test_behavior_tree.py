@@ -20,8 +20,13 @@ from manipulation.planning.behaviors import MOVING_SPEED, READ_KEYS, RobotModel
 from manipulation.station import LoadScenario
 
 SOUP = "005_tomato_soup_can"
-INPUTS = {"iiwa_position": 7, "iiwa_velocity": 7, "iiwa_torque_external": 7, "wsg_state": 2,
-          "wsg_force": 1}
+INPUTS = {
+    "iiwa_position": 7,
+    "iiwa_velocity": 7,
+    "iiwa_torque_external": 7,
+    "wsg_state": 2,
+    "wsg_force": 1,
+}
 Q = np.array([0.0, 0.6, 0.0, -1.75, 0.0, 1.0, 0.0])
 
 
@@ -34,10 +39,18 @@ def fresh_blackboard():
 
 @pytest.fixture(scope="module")
 def robot():
-    return RobotModel(LoadScenario(data={
-        "setup": "cabinet", "cameras": [], "cabinet_doors_open_deg": [90, 0],
-        "manipulands": [{"model": SOUP, "pose": {"xyz": [0.50, -0.05, 0.0385],
-                                                 "rpy_deg": [-90, 0, 0]}}]}))
+    return RobotModel(
+        LoadScenario(
+            data={
+                "setup": "cabinet",
+                "cameras": [],
+                "cabinet_doors_open_deg": [90, 0],
+                "manipulands": [
+                    {"model": SOUP, "pose": {"xyz": [0.50, -0.05, 0.0385], "rpy_deg": [-90, 0, 0]}}
+                ],
+            }
+        )
+    )
 
 
 class Script(py_trees.behaviour.Behaviour):
@@ -64,19 +77,29 @@ class Script(py_trees.behaviour.Behaviour):
         return self.statuses[min(i, len(self.statuses) - 1)]
 
 
-def rig(root, *, v=None, poses=None, wsg=(0.1, 0.0), robot_model=None, names=(SOUP,),
-        tick_period=0.1):
+def rig(
+    root, *, v=None, poses=None, wsg=(0.1, 0.0), robot_model=None, names=(SOUP,), tick_period=0.1
+):
     """The System with constant inputs; returns (diagram, system)."""
     builder = DiagramBuilder()
     tree = builder.AddSystem(BehaviorTree(root, list(names), tick_period, robot_model))
-    values = {"iiwa_position": Q, "iiwa_velocity": np.zeros(7) if v is None else v,
-              "iiwa_torque_external": np.arange(7.0), "wsg_state": list(wsg),
-              "wsg_force": [3.5]}
+    values = {
+        "iiwa_position": Q,
+        "iiwa_velocity": np.zeros(7) if v is None else v,
+        "iiwa_torque_external": np.arange(7.0),
+        "wsg_state": list(wsg),
+        "wsg_force": [3.5],
+    }
     for name, value in values.items():
         source = builder.AddSystem(ConstantVectorSource(value))
         builder.Connect(source.get_output_port(), tree.GetInputPort(name))
-    bundle = builder.AddSystem(ConstantValueSource(AbstractValue.Make(
-        {SOUP: RigidTransform([0.5, -0.05, 0.0385])} if poses is None else poses)))
+    bundle = builder.AddSystem(
+        ConstantValueSource(
+            AbstractValue.Make(
+                {SOUP: RigidTransform([0.5, -0.05, 0.0385])} if poses is None else poses
+            )
+        )
+    )
     builder.Connect(bundle.get_output_port(), tree.GetInputPort("pose_bundle"))
     return builder.Build(), tree
 
@@ -89,22 +112,29 @@ def run(diagram, tree, t):
 
 
 def outputs(tree, context):
-    return (tree.GetOutputPort("plan_data").Eval(context),
-            tree.GetOutputPort("status").Eval(context)[0],
-            tree.GetOutputPort("wsg_position").Eval(context)[0])
+    return (
+        tree.GetOutputPort("plan_data").Eval(context),
+        tree.GetOutputPort("status").Eval(context)[0],
+        tree.GetOutputPort("wsg_position").Eval(context)[0],
+    )
 
 
 def test_ports_and_docstring():
     tree = BehaviorTree(py_trees.behaviours.Success("s"), [SOUP])
     assert [tree.get_input_port(i).get_name() for i in range(tree.num_input_ports())] == [
-        *INPUTS, "pose_bundle"]
+        *INPUTS,
+        "pose_bundle",
+    ]
     for name, size in INPUTS.items():
         assert tree.GetInputPort(name).size() == size
     assert [tree.get_output_port(i).get_name() for i in range(tree.num_output_ports())] == [
-        "plan_data", "status", "wsg_position"]
+        "plan_data",
+        "status",
+        "wsg_position",
+    ]
     assert tree.GetOutputPort("status").size() == 1 == tree.GetOutputPort("wsg_position").size()
     doc = BehaviorTree.__doc__
-    block = doc[doc.index(".. pydrake_system::"):]
+    block = doc[doc.index(".. pydrake_system::") :]
     for name in [*INPUTS, "pose_bundle", "plan_data", "status", "wsg_position"]:
         assert f"- {name}" in block
 
@@ -131,30 +161,33 @@ def test_it_writes_the_blackboard_before_every_tick():
 def test_outputs_follow_what_the_tree_writes():
     q = Q
     plan = MakeJointSpacePlan([q, q + 0.1], [0.0, 0.25])
-    script = Script([Status.RUNNING, Status.RUNNING, Status.RUNNING, Status.RUNNING,
-                     Status.SUCCESS], plans=[plan, "keep", "keep", "keep", None],
-                    wsg=[0.1, 0.1, 0.02])
+    script = Script(
+        [Status.RUNNING, Status.RUNNING, Status.RUNNING, Status.RUNNING, Status.SUCCESS],
+        plans=[plan, "keep", "keep", "keep", None],
+        wsg=[0.1, 0.1, 0.02],
+    )
     diagram, tree = rig(script)
     simulator = Simulator(diagram)
     context = tree.GetMyContextFromRoot(simulator.get_context())
     simulator.Initialize()
     p, status, wsg = outputs(tree, context)
-    assert p.plan_type is PlanType.kNoPlan and status == 1 and wsg == 0.1   # before any tick
+    assert p.plan_type is PlanType.kNoPlan and status == 1 and wsg == 0.1  # before any tick
     simulator.AdvanceTo(0.05)
     p, status, wsg = outputs(tree, context)
     assert p is plan and status == 1
     simulator.AdvanceTo(0.35)
-    assert outputs(tree, context)[0].plan_id == plan.plan_id     # the same plan, not restarted
+    assert outputs(tree, context)[0].plan_id == plan.plan_id  # the same plan, not restarted
     assert outputs(tree, context)[2] == 0.02
     # plan_finished: false while the 0.25 s plan runs (published at t = 0), true after.
     assert [s["plan_finished"] for s in script.seen] == [True, False, False, True]
     simulator.AdvanceTo(0.45)
     p, status, wsg = outputs(tree, context)
-    assert p.plan_type is PlanType.kNoPlan and status == 0        # None: hold still; SUCCESS
+    assert p.plan_type is PlanType.kNoPlan and status == 0  # None: hold still; SUCCESS
 
 
-@pytest.mark.parametrize("status, code", [(Status.SUCCESS, 0), (Status.RUNNING, 1),
-                                          (Status.FAILURE, 2)])
+@pytest.mark.parametrize(
+    "status, code", [(Status.SUCCESS, 0), (Status.RUNNING, 1), (Status.FAILURE, 2)]
+)
 def test_status_codes(status, code):
     diagram, tree = rig(Script([status]))
     _, context = run(diagram, tree, 0.0)
@@ -192,8 +225,10 @@ def test_errors_in_the_tree_are_explained():
 def test_facts_from_the_robot_model(robot):
     """The can resting on the table, then in the hand; the left door open, the right one shut."""
     context = robot.plant.CreateDefaultContext()
-    doors = {d: robot.plant.EvalBodyPoseInWorld(context, robot.plant.GetBodyByName(d))
-             for d in robot.doors}
+    doors = {
+        d: robot.plant.EvalBodyPoseInWorld(context, robot.plant.GetBodyByName(d))
+        for d in robot.doors
+    }
     X_on_table = robot.plant.EvalBodyPoseInWorld(context, robot.object_bodies[SOUP])
     script = Script([Status.RUNNING])
     diagram, tree = rig(script, poses={SOUP: X_on_table, **doors}, robot_model=robot)
@@ -206,16 +241,18 @@ def test_facts_from_the_robot_model(robot):
     X_GO = RigidTransform(RotationMatrix.MakeXRotation(np.pi / 2), [0.0, 0.08, 0.0])
     py_trees.blackboard.Blackboard.clear()
     script = Script([Status.RUNNING])
-    diagram, tree = rig(script, poses={SOUP: robot.X_WG(Q) @ X_GO, **doors}, wsg=(0.065, 0.0),
-                        robot_model=robot)
+    diagram, tree = rig(
+        script, poses={SOUP: robot.X_WG(Q) @ X_GO, **doors}, wsg=(0.065, 0.0), robot_model=robot
+    )
     run(diagram, tree, 0.0)
     seen = script.seen[-1]
     assert seen["holding"] == SOUP and seen["gripper_empty"] is False and seen["on"][SOUP] is None
     # Fingers wide open around it: between them, but not held.
     py_trees.blackboard.Blackboard.clear()
     script = Script([Status.RUNNING])
-    diagram, tree = rig(script, poses={SOUP: robot.X_WG(Q) @ X_GO}, wsg=(0.1, 0.0),
-                        robot_model=robot)
+    diagram, tree = rig(
+        script, poses={SOUP: robot.X_WG(Q) @ X_GO}, wsg=(0.1, 0.0), robot_model=robot
+    )
     run(diagram, tree, 0.0)
     assert script.seen[-1]["holding"] is None and script.seen[-1]["on"][SOUP] is None
 
@@ -224,8 +261,9 @@ def test_unknown_object_names(robot, caplog):
     with pytest.raises(ValueError, match="unknown object 'tomato_soup'.*005_tomato_soup_can"):
         BehaviorTree(py_trees.behaviours.Success("s"), ["tomato_soup"], robot_model=robot)
     # PDDL names resolve.
-    assert BehaviorTree(py_trees.behaviours.Success("s"), ["soup"],
-                        robot_model=robot).object_names() == (SOUP,)
+    assert BehaviorTree(
+        py_trees.behaviours.Success("s"), ["soup"], robot_model=robot
+    ).object_names() == (SOUP,)
     # Known, but missing from the bundle at run time: a warning, once, and no facts.
     script = Script([Status.RUNNING])
     diagram, tree = rig(script, poses={}, robot_model=robot)
@@ -242,24 +280,36 @@ def test_ground_truth_pose_bundle(robot):
     context = bundle.CreateDefaultContext()
     plant_context = plant.CreateDefaultContext()
     bundle.GetInputPort("body_poses").FixValue(
-        context, plant.get_body_poses_output_port().Eval(plant_context))
+        context, plant.get_body_poses_output_port().Eval(plant_context)
+    )
     poses = bundle.GetOutputPort("pose_bundle").Eval(context)
-    for name, body in ((SOUP, robot.object_bodies[SOUP]),
-                       ("left_door", plant.GetBodyByName("left_door"))):
-        np.testing.assert_allclose(poses[name].GetAsMatrix34(),
-                                   plant.EvalBodyPoseInWorld(plant_context, body).GetAsMatrix34())
+    for name, body in (
+        (SOUP, robot.object_bodies[SOUP]),
+        ("left_door", plant.GetBodyByName("left_door")),
+    ):
+        np.testing.assert_allclose(
+            poses[name].GetAsMatrix34(),
+            plant.EvalBodyPoseInWorld(plant_context, body).GetAsMatrix34(),
+        )
     with pytest.raises(ValueError, match="no object or body 'soup_can'"):
         GroundTruthPoseBundle(plant, ["soup_can"])
 
 
 def test_ground_truth_planning_diagram_wiring():
     """Thesis fig. 6-3 with a tree that holds still: every port is wired, the arm stays put."""
-    scenario = LoadScenario(data={"setup": "cabinet", "cameras": [],
-                                  "cabinet_doors_open_deg": [90, 90],
-                                  "manipulands": [{"model": SOUP, "pose": {
-                                      "xyz": [0.50, -0.05, 0.0385], "rpy_deg": [-90, 0, 0]}}]})
-    built = BuildGroundTruthPlanningDiagram(scenario, lambda robot_model: Script(
-        [Status.SUCCESS]), tick_period=0.1)
+    scenario = LoadScenario(
+        data={
+            "setup": "cabinet",
+            "cameras": [],
+            "cabinet_doors_open_deg": [90, 90],
+            "manipulands": [
+                {"model": SOUP, "pose": {"xyz": [0.50, -0.05, 0.0385], "rpy_deg": [-90, 0, 0]}}
+            ],
+        }
+    )
+    built = BuildGroundTruthPlanningDiagram(
+        scenario, lambda robot_model: Script([Status.SUCCESS]), tick_period=0.1
+    )
     simulator = Simulator(built.diagram)
     simulator.AdvanceTo(0.3)
     root = simulator.get_context()

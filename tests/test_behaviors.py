@@ -13,9 +13,7 @@ from pydrake.math import RigidTransform
 
 from manipulation.planning import behaviors
 from manipulation.planning.behaviors import (
-    STAGE_TIMEOUT,
-    WSG_CLOSED,
-    WSG_OPEN,
+    MOTION,
     AtHome,
     DoorOpen,
     GripperEmpty,
@@ -39,13 +37,22 @@ KEYS = behaviors.READ_KEYS + behaviors.WRITE_KEYS
 
 @pytest.fixture(scope="module")
 def robot():
-    return RobotModel(LoadScenario(data={
-        "setup": "cabinet", "cameras": [], "cabinet_doors_open_deg": [90, 90],
-        "manipulands": [
-            {"model": SOUP, "pose": {"xyz": [0.50, -0.05, 0.0385], "rpy_deg": [-90, 0, 0]}},
-            {"model": "004_sugar_box",
-             "pose": {"xyz": [0.92, 0.14, 0.1113], "rpy_deg": [-90, 0, 90]}},
-        ]}))
+    return RobotModel(
+        LoadScenario(
+            data={
+                "setup": "cabinet",
+                "cameras": [],
+                "cabinet_doors_open_deg": [90, 90],
+                "manipulands": [
+                    {"model": SOUP, "pose": {"xyz": [0.50, -0.05, 0.0385], "rpy_deg": [-90, 0, 0]}},
+                    {
+                        "model": "004_sugar_box",
+                        "pose": {"xyz": [0.92, 0.14, 0.1113], "rpy_deg": [-90, 0, 90]},
+                    },
+                ],
+            }
+        )
+    )
 
 
 @pytest.fixture(autouse=True)
@@ -64,21 +71,21 @@ class World:
         for key in KEYS:
             self.client.register_key(key, access=Access.WRITE)
         context = robot.plant.CreateDefaultContext()
-        self.poses = {n: robot.plant.EvalBodyPoseInWorld(context, b)
-                      for n, b in robot.object_bodies.items()}
+        self.poses = {
+            n: robot.plant.EvalBodyPoseInWorld(context, b) for n, b in robot.object_bodies.items()
+        }
         for d in robot.doors:
-            self.poses[d] = robot.plant.EvalBodyPoseInWorld(context,
-                                                            robot.plant.GetBodyByName(d))
+            self.poses[d] = robot.plant.EvalBodyPoseInWorld(context, robot.plant.GetBodyByName(d))
         self.q = robot.q_home.copy()
         self.t = 0.0
         self.moving = False
         self.holding = None
-        self.width = WSG_OPEN
+        self.width = MOTION.wsg_open
         self.door_open = {d: True for d in robot.doors}
         self.on = {SOUP: "table"}
         self.X_GO = None
         self.client.plan = None
-        self.client.wsg_command = WSG_OPEN
+        self.client.wsg_command = MOTION.wsg_open
         self.write()
 
     def write(self):
@@ -108,7 +115,7 @@ class World:
 
     def release(self, surface):
         name, self.holding, self.X_GO = self.holding, None, None
-        self.width = WSG_OPEN
+        self.width = MOTION.wsg_open
         self.on[name] = surface
         self.write()
 
@@ -141,9 +148,17 @@ def table_clearance(robot: RobotModel, plan: PlanData) -> float:
 
 def test_conditions_read_the_blackboard(robot):
     world = World(robot)
-    checks = [RobotMoving(), Holding("soup", robot), GripperEmpty(), On(SOUP, "table", robot),
-              On(SOUP, "bottom_shelf", robot), DoorOpen("left_door", robot),
-              Reachable("bottom_shelf", robot), Reachable("table", robot), AtHome(robot)]
+    checks = [
+        RobotMoving(),
+        Holding("soup", robot),
+        GripperEmpty(),
+        On(SOUP, "table", robot),
+        On(SOUP, "bottom_shelf", robot),
+        DoorOpen("left_door", robot),
+        Reachable("bottom_shelf", robot),
+        Reachable("table", robot),
+        AtHome(robot),
+    ]
 
     def statuses():
         for c in checks:
@@ -225,8 +240,17 @@ def pick_and_place(robot):
     def tick(b):
         q = world.client.q.copy()
         b.tick_once()
-        trace.append((b.name, b.stage.name if b.stage else None, b.status, world.client.plan,
-                      world.client.wsg_command, q, b.feedback_message))
+        trace.append(
+            (
+                b.name,
+                b.stage.name if b.stage else None,
+                b.status,
+                world.client.plan,
+                world.client.wsg_command,
+                q,
+                b.feedback_message,
+            )
+        )
         return b.status
 
     assert tick(pick) == Status.RUNNING
@@ -263,7 +287,7 @@ def test_pick_runs_its_stages_and_succeeds_when_holding(pick_and_place):
     assert list(dict.fromkeys(stages)) == ["approach", "insert", "close", "lift"]
     assert picks[-1][2] == Status.SUCCESS
     commands = {s: w for _, s, status, _, w, *_ in picks if status == Status.RUNNING}
-    assert commands["approach"] == WSG_OPEN and commands["close"] == WSG_CLOSED
+    assert commands["approach"] == MOTION.wsg_open and commands["close"] == MOTION.wsg_closed
 
 
 def test_place_runs_its_stages_and_succeeds_on_the_shelf(pick_and_place):
@@ -271,7 +295,7 @@ def test_place_runs_its_stages_and_succeeds_on_the_shelf(pick_and_place):
     stages = [s for _, s, status, *_ in places if status == Status.RUNNING]
     assert stages == ["transit", "enter", "lower", "release", "retreat"]
     assert places[-1][2] == Status.SUCCESS, places[-1]
-    assert {s: w for _, s, _, _, w, *_ in places if s}["release"] == WSG_OPEN
+    assert {s: w for _, s, _, _, w, *_ in places if s}["release"] == MOTION.wsg_open
 
 
 def test_every_plan_starts_where_the_arm_is(pick_and_place):
@@ -281,7 +305,7 @@ def test_every_plan_starts_where_the_arm_is(pick_and_place):
             seen.add(plan.plan_id)
             assert plan.plan_type is PlanType.kJointSpace
             np.testing.assert_allclose(plan.q(0.0), q, atol=1e-9, err_msg=f"{name} {stage}")
-    assert len(seen) == 9   # four stages of Pick, five of Place
+    assert len(seen) == 9  # four stages of Pick, five of Place
 
 
 def test_no_plan_goes_near_the_table(robot, pick_and_place):
@@ -306,7 +330,7 @@ def test_pick_fails_when_the_object_is_not_held_after_closing(robot, caplog):
     while pick.stage.name != "close":
         world.finish_plan()
         pick.tick_once()
-    world.finish_plan()       # closed on nothing: holding stays None
+    world.finish_plan()  # closed on nothing: holding stays None
     world.width = 0.0
     world.write()
     with caplog.at_level(logging.WARNING, logger="manipulation.planning"):
@@ -314,7 +338,7 @@ def test_pick_fails_when_the_object_is_not_held_after_closing(robot, caplog):
     assert pick.status == Status.FAILURE
     assert "not held after closing" in pick.feedback_message
     assert "not held after closing" in caplog.text
-    assert world.client.plan is None   # the arm holds still
+    assert world.client.plan is None  # the arm holds still
 
 
 def test_pick_of_an_object_out_of_reach_fails_without_moving(robot):
@@ -349,7 +373,7 @@ def test_a_stage_that_never_finishes_fails(robot):
     world.write()
     move.tick_once()
     assert move.status == Status.RUNNING
-    world.t += world.client.plan.duration() + STAGE_TIMEOUT + 0.1
+    world.t += world.client.plan.duration() + MOTION.stage_timeout + 0.1
     world.write()
     move.tick_once()
     assert move.status == Status.FAILURE and "did not finish" in move.feedback_message
@@ -359,7 +383,7 @@ def test_move_home(robot):
     world = World(robot)
     move = MoveHome(robot)
     move.tick_once()
-    assert move.status == Status.SUCCESS     # already there
+    assert move.status == Status.SUCCESS  # already there
     world.q = robot.q_home + np.array([0.3, -0.2, 0.0, 0.2, 0.0, 0.1, 0.0])
     world.write()
     move.tick_once()

@@ -114,7 +114,9 @@ def test_live_meshcat_shows_the_station(meshcat_scene, tmp_path):
     robot_pixels = changed_fraction(scene, without_robot)
     assert robot_pixels > 0.003, f"only {robot_pixels:.1%} of the pixels are the robot's"
     assert orange(scene) > 0.002 and orange(without_robot) < 0.2 * orange(scene), (
-        orange(scene), orange(without_robot))
+        orange(scene),
+        orange(without_robot),
+    )
 
 
 def test_recorded_html_shows_the_scene_without_a_server(tmp_path):

@@ -12,9 +12,10 @@ import pytest
 from pydrake.math import RigidTransform, RollPitchYaw
 
 from manipulation.planning.behaviors import RobotModel, down_grasp_candidates, object_extent
-from manipulation.station.gripper import GRIPPER
+from manipulation.planning.failure_causes import FailureCause, failed_action
+from manipulation.station import GRIPPER
 from manipulation.tasks import benchmark
-from manipulation.tasks.clutter.clutter import (
+from manipulation.tasks.clutter import (
     FAILURE_CAUSES,
     PERCEPTIONS,
     BinPlace,
@@ -23,13 +24,12 @@ from manipulation.tasks.clutter.clutter import (
     RecordAttempt,
     bin_volumes,
     clutter_scenario,
-    failure_cause,
     run_clutter_clearing,
     where,
 )
 
-RUN_TIME = 24.0     # s simulated, seed 0 in this process: the drop and the first object (~20 s)
-SWEEP_TIME = 4.0    # s simulated per benchmark run: the drop and the first attempt (~3 s)
+RUN_TIME = 24.0  # s simulated, seed 0 in this process: the drop and the first object (~20 s)
+SWEEP_TIME = 4.0  # s simulated per benchmark run: the drop and the first attempt (~3 s)
 SWEEP_SEEDS = [0, 1]
 FULL_RUN_TIME = 10.0  # s simulated on the full stack: the drop, the settling, a first choice
 
@@ -40,11 +40,11 @@ def robot():
 
 
 def test_the_tree_has_one_attempt_per_object(robot):
-    from manipulation.tasks.clutter.clutter import MakeClutterTree
+    from manipulation.tasks.clutter import MakeClutterTree
 
     root = MakeClutterTree(robot)
     ids = [b.id for b in root.iterate()]
-    assert len(ids) == len(set(ids))     # one parent per behaviour
+    assert len(ids) == len(set(ids))  # one parent per behaviour
     targets = [b.object for b in root.iterate() if isinstance(b, IsTarget)]
     assert sorted(targets) == sorted(robot.objects)
     records = [b for b in root.iterate() if isinstance(b, RecordAttempt)]
@@ -56,10 +56,11 @@ def test_the_tree_has_one_attempt_per_object(robot):
     text = py_trees.display.unicode_tree(root)
     for name in ("WaitUntilSettled", "Bin1Done?", "Recover", "ChooseNext", "MoveHome"):
         assert name in text
-    assert "LookAtBin1" not in text     # ground truth needs no look; perception does
+    assert "LookAtBin1" not in text  # ground truth needs no look; perception does
     looking = py_trees.display.unicode_tree(MakeClutterTree(robot, look_time=1.3))
-    assert "LookAtBin1" in looking and looking.index("Recover") < looking.index("LookAtBin1") \
-        < looking.index("ChooseNext")
+    assert "LookAtBin1" in looking and looking.index("Recover") < looking.index(
+        "LookAtBin1"
+    ) < looking.index("ChooseNext")
 
 
 # Seed 0's pile where it settled (roll-pitch-yaw in rad, then p_WO in m): the soup can lies
@@ -75,16 +76,17 @@ SETTLED_0 = {
 
 
 def _screened(robot, name, poses):
-    from manipulation.tasks.clutter import clutter
+    from manipulation.tasks.clutter import picking
 
     q = np.array(robot.q_home)
     robot.set_world(q, 0.107, poses)
     pick = ClutterPick(robot, name, lift_to=0.335)
     found = []
-    for X_WG, label, why in pick.candidates(poses[name], q):
+    for X_WG, label, _why in pick.candidates(poses[name], q):
         if X_WG is not None:
-            found.append((label, pick._seeds[clutter._key(X_WG)][0],
-                          pick.opening_for(X_WG, poses[name])))
+            found.append(
+                (label, pick._seeds[picking._key(X_WG)][0], pick.opening_for(X_WG, poses[name]))
+            )
     return found
 
 
@@ -92,7 +94,7 @@ def test_a_grasp_may_push_a_neighbour_aside_but_never_a_wall(robot, monkeypatch)
     """In seed 0's settled pile the soup can lies against the potted meat can: with
     NEIGHBOUR_OVERLAP, grasps whose fingers overlap only neighbours, and by that much at most,
     are tried (after the clean ones); without it, none is."""
-    from manipulation.tasks.clutter import clutter
+    from manipulation.tasks.clutter import picking
 
     poses = {n: RigidTransform(RollPitchYaw(rpy), p) for n, (rpy, p) in SETTLED_0.items()}
     soup = "005_tomato_soup_can"
@@ -103,20 +105,20 @@ def test_a_grasp_may_push_a_neighbour_aside_but_never_a_wall(robot, monkeypatch)
         robot.set_world(q, 0.107, poses)
         robot.set_fingers(opening)
         clear_of_bins = robot.clearance(q, ignore=others + (soup,))
-        assert clear_of_bins.gripper >= clutter.CLUTTER_MIN_DISTANCE - 1e-3, label
+        assert clear_of_bins.gripper >= picking.CLUTTER_MIN_DISTANCE - 1e-3, label
         near = robot.clearance(q, ignore=(soup,))
-        assert near.gripper >= -clutter.NEIGHBOUR_OVERLAP - 1e-3, label
+        assert near.gripper >= -picking.NEIGHBOUR_OVERLAP - 1e-3, label
     labels = [f[0] for f in found]
     first_push = min(i for i, label in enumerate(labels) if label.endswith("neighbour"))
     assert all(label.endswith("neighbour") for label in labels[first_push:])
-    monkeypatch.setattr(clutter, "NEIGHBOUR_OVERLAP", -clutter.CLUTTER_MIN_DISTANCE)
+    monkeypatch.setattr(picking, "NEIGHBOUR_OVERLAP", -picking.CLUTTER_MIN_DISTANCE)
     assert not any(f[0].endswith("neighbour") for f in _screened(robot, soup, poses))
 
 
 def test_bin1_is_done_only_after_a_look_since_the_last_attempt(robot):
     """Bin1Done waits for a LookAtBin1 after each attempt (perception may see new objects once
     one is gone); with nothing worth a try and a fresh look, it is done."""
-    from manipulation.tasks.clutter.clutter import Attempt, Bin1Done, ClutterLedger
+    from manipulation.tasks.clutter import Attempt, Bin1Done, ClutterLedger
 
     ledger = ClutterLedger(robot, robot.objects)
     done = Bin1Done(ledger)
@@ -136,22 +138,83 @@ def test_bin1_is_done_only_after_a_look_since_the_last_attempt(robot):
     assert Bin1Done(ledger, need_look=False).check()[0] is True
 
 
-def test_failure_causes_come_from_the_actions_reasons():
-    assert failure_cause("no grasp fits 003_cracker_box (003_cracker_box)") == "no_grasp"
-    assert failure_cause("no feasible grasp of x (3 planned, 1 out of the arm's reach)") == \
-        "ik_infeasible"
-    assert failure_cause("x is not held after closing: the fingers are 1.0 mm apart") == \
-        "grasp_missed"
-    assert failure_cause("x slipped out of the gripper during the lift") == "slipped"
-    assert failure_cause("x left the gripper during 'transit'") == "dropped_in_transit"
-    assert failure_cause("x is not on bin2 after the release (it is on None)") == \
-        "placed_outside_bin2"
-    assert failure_cause("no reachable spot on bin2: ...") == "place_infeasible"
-    assert failure_cause("stage 'insert' did not finish: 5.1 s after it was issued") == \
-        "stage_timeout"
-    assert failure_cause("something new") == "other"
-    assert set(c for _, c in __import__("manipulation.tasks.clutter.clutter", fromlist=["_"])
-               ._REASONS) <= set(FAILURE_CAUSES)
+def _board_for_one_tick(robot, name, poses):
+    """A blackboard as the BehaviorTree System would write it: the arm at home, the fingers
+    open, nothing held, `poses` perceived."""
+    from manipulation.planning.behaviors import MOTION, READ_KEYS
+
+    py_trees.blackboard.Blackboard.clear()
+    board = py_trees.blackboard.Client(name=name)
+    for key in READ_KEYS + ("plan", "wsg_command"):
+        board.register_key(key, access=py_trees.common.Access.WRITE)
+    board.q, board.v, board.tau_external = robot.q_home.copy(), np.zeros(7), np.zeros(7)
+    board.wsg_width, board.wsg_force, board.time = MOTION.wsg_open, 0.0, 10.0
+    board.poses, board.robot_moving, board.on, board.door_open = dict(poses), False, {}, {}
+    board.holding, board.gripper_empty = None, True
+    board.plan_finished, board.plan, board.wsg_command = True, None, MOTION.wsg_open
+    return board
+
+
+# A cracker box lying flat in bin1: 158 x 210 mm across, wider than the WSG's stroke every way.
+FLAT_CRACKER_BOX = RigidTransform(RollPitchYaw(0, 0, 0.3), [-0.145, -0.63, 0.12])
+
+
+class _Reworded(ClutterPick):
+    """A ClutterPick whose failure messages say something else entirely."""
+
+    def fail(self, reason, cause=FailureCause.OTHER):
+        return super().fail("something else entirely went wrong", cause)
+
+
+def test_failed_action_gives_the_failing_actions_cause(robot):
+    """A Pick that finds no grasp for the flat cracker box fails with NO_GRASP, and
+    failed_action of the subtree it fails in (its attempt's Sequence) reports that cause and
+    its reason; a subtree that did not fail with a reason reports OTHER."""
+    cracker = "003_cracker_box"
+    _board_for_one_tick(robot, "test_failed_action", {cracker: FLAT_CRACKER_BOX})
+    attempt = py_trees.composites.Sequence(
+        "Move",
+        memory=True,
+        children=[ClutterPick(robot, cracker), BinPlace(robot, cracker, "bin2")],
+    )
+    attempt.tick_once()
+    assert attempt.status == py_trees.common.Status.FAILURE
+    pick = attempt.children[0]
+    assert pick.failure_cause is FailureCause.NO_GRASP
+    reason, cause = failed_action(attempt)
+    assert cause is FailureCause.NO_GRASP and reason == pick.failure_reason
+    assert reason.startswith("no grasp fits")
+    assert failed_action(py_trees.behaviours.Failure("bare")) == (
+        "failed without a reason",
+        FailureCause.OTHER,
+    )
+
+
+def test_a_reworded_failure_keeps_its_cause(robot):
+    """The ledger records the cause the action gave, never one read from its message: a Pick
+    that fails for want of a grasp is "no_grasp" whatever its text says."""
+    from manipulation.tasks.clutter import ClutterLedger
+
+    cracker = "003_cracker_box"
+    _board_for_one_tick(robot, "test_reworded", {cracker: FLAT_CRACKER_BOX})
+    ledger = ClutterLedger(robot, robot.objects)
+    attempt = py_trees.composites.Sequence(
+        "Move", memory=True, children=[_Reworded(robot, cracker), BinPlace(robot, cracker, "bin2")]
+    )
+    record = RecordAttempt(attempt, cracker, ledger)
+    record.tick_once()
+    assert record.status == py_trees.common.Status.SUCCESS  # the tree goes on
+    [a] = ledger.attempts
+    assert a.outcome == FailureCause.NO_GRASP == "no_grasp"
+    assert a.reason == "something else entirely went wrong"
+
+
+def test_every_outcome_an_attempt_records_is_a_failure_cause_or_a_success(seed0):
+    assert FAILURE_CAUSES == tuple(c.value for c in FailureCause)
+    done = [a for a in seed0.attempts if a.t_end is not None]
+    assert done
+    for a in done:
+        assert a.outcome in set(FAILURE_CAUSES) | {"cleared", "stirred", "stir_failed"}, a
 
 
 def test_grasps_from_above_fit_the_object_at_its_orientation():
@@ -163,13 +226,15 @@ def test_grasps_from_above_fit_the_object_at_its_orientation():
     candidates = down_grasp_candidates("005_tomato_soup_can", X_WO, opening=0.11)
     assert candidates
     X_WG, label = candidates[0]
-    assert np.allclose(X_WG.rotation().col(1), [0, 0, -1], atol=1e-9)   # approach down
-    assert abs(X_WG.rotation().col(0)[2]) < 1e-9                       # fingers close level
+    assert np.allclose(X_WG.rotation().col(1), [0, 0, -1], atol=1e-9)  # approach down
+    assert abs(X_WG.rotation().col(0)[2]) < 1e-9  # fingers close level
     width = object_extent("005_tomato_soup_can", X_WO.rotation(), X_WG.rotation().col(0))
     assert width == pytest.approx(0.066, abs=0.01) and "tilt 0" in label
     for X, _ in candidates:
-        assert object_extent("005_tomato_soup_can", X_WO.rotation(),
-                             X.rotation().col(0)) <= 0.11 - 2 * 0.005 + 1e-9
+        assert (
+            object_extent("005_tomato_soup_can", X_WO.rotation(), X.rotation().col(0))
+            <= 0.11 - 2 * 0.005 + 1e-9
+        )
 
 
 def test_pick_takes_grasps_from_above_and_a_wider_opening(robot):
@@ -177,7 +242,7 @@ def test_pick_takes_grasps_from_above_and_a_wider_opening(robot):
 
     pick = Pick(robot, "005_tomato_soup_can", grasp="down", opening=0.11)
     assert pick.grasp == "down" and pick.opening == 0.11
-    assert Pick(robot, "005_tomato_soup_can").opening == 0.100   # as before: WSG_OPEN
+    assert Pick(robot, "005_tomato_soup_can").opening == 0.100  # the default: MOTION.wsg_open
     with pytest.raises(ValueError, match="'side', 'top', 'any' or 'down'"):
         Pick(robot, "005_tomato_soup_can", grasp="sideways")
     with pytest.raises(ValueError, match="opening must be in"):
@@ -205,8 +270,10 @@ def seed0():
 
 def test_clutter_clearing_on_ground_truth_clears_objects_and_says_why_not(seed0):
     r = seed0
-    print(f"\nclutter seed 0: {r.message}; failed attempts {r.failures}; simulated "
-          f"{r.task_time:.1f} s in {r.wall_time:.1f} s wall")
+    print(
+        f"\nclutter seed 0: {r.message}; failed attempts {r.failures}; simulated "
+        f"{r.task_time:.1f} s in {r.wall_time:.1f} s wall"
+    )
     assert r.perception == "ground_truth" and r.pose_errors is None
     assert r.num_objects == 6 and r.cleared >= 1
     assert set(r.cleared_objects) <= set(r.objects)
@@ -225,8 +292,10 @@ def test_clutter_clearing_on_the_full_stack_perceives_the_pile():
     the drop and the settling, the tree gets poses of objects in bin1 from perception alone,
     and the run reports their errors."""
     r = run_clutter_clearing(0, perception="full", max_time=FULL_RUN_TIME)
-    print(f"\nfull perception, seed 0, {FULL_RUN_TIME:.0f} s: {r.message}; pose errors "
-          f"{r.pose_errors}")
+    print(
+        f"\nfull perception, seed 0, {FULL_RUN_TIME:.0f} s: {r.message}; pose errors "
+        f"{r.pose_errors}"
+    )
     assert r.perception == "full" and isinstance(r.pose_errors, dict)
     assert not r.finished and r.task_time == FULL_RUN_TIME
     assert len(r.seen_in_bin1) >= 2, r.seen_in_bin1
@@ -246,27 +315,36 @@ def test_the_benchmark_numbers_are_reproduced_exactly_with_1_and_2_workers(sweep
     one, two = sweeps
     assert [r["seed"] for r in two.records] == SWEEP_SEEDS
     assert all(r["error"] is None for r in one.records + two.records), one.records
-    assert [benchmark.deterministic(r) for r in one.records] == \
-        [benchmark.deterministic(r) for r in two.records]
-    print(f"\nsweep of {SWEEP_SEEDS}: {one.wall_time:.1f} s with 1 worker, "
-          f"{two.wall_time:.1f} s with 2")
+    assert [benchmark.deterministic(r) for r in one.records] == [
+        benchmark.deterministic(r) for r in two.records
+    ]
+    print(
+        f"\nsweep of {SWEEP_SEEDS}: {one.wall_time:.1f} s with 1 worker, "
+        f"{two.wall_time:.1f} s with 2"
+    )
 
 
 def test_the_dask_cluster_gives_the_same_numbers(sweeps):
     pytest.importorskip("dask.distributed")
     _, two = sweeps
-    dask = benchmark.run_sweep(SWEEP_SEEDS, workers=2, dask="local", max_time=SWEEP_TIME,
-                               progress=False)
+    dask = benchmark.run_sweep(
+        SWEEP_SEEDS, workers=2, dask="local", max_time=SWEEP_TIME, progress=False
+    )
     assert dask.backend == "dask"
-    assert [benchmark.deterministic(r) for r in dask.records] == \
-        [benchmark.deterministic(r) for r in two.records]
+    assert [benchmark.deterministic(r) for r in dask.records] == [
+        benchmark.deterministic(r) for r in two.records
+    ]
 
 
 def test_the_results_are_written_as_csv_markdown_json_and_a_plot(sweeps, tmp_path):
     _, two = sweeps
     paths = benchmark.write_results(two.records, tmp_path, {"seeds": "0-1"})
-    assert {p.name for p in tmp_path.iterdir()} == {"results.csv", "results.md",
-                                                    "results.json", "cleared.png"}
+    assert {p.name for p in tmp_path.iterdir()} == {
+        "results.csv",
+        "results.md",
+        "results.json",
+        "cleared.png",
+    }
     rows = paths["csv"].read_text().splitlines()
     assert rows[0].startswith("seed,perception,num_objects,cleared,cleared_fraction")
     assert len(rows) == 1 + len(SWEEP_SEEDS)
@@ -281,8 +359,10 @@ def test_the_results_are_written_as_csv_markdown_json_and_a_plot(sweeps, tmp_pat
 
 
 def test_the_command_runs_and_writes_its_files(tmp_path, capsys):
-    assert benchmark.main(["--seeds", "2", "--max-time", "2", "--out", str(tmp_path),
-                           "--no-progress"]) == 0
+    assert (
+        benchmark.main(["--seeds", "2", "--max-time", "2", "--out", str(tmp_path), "--no-progress"])
+        == 0
+    )
     out = capsys.readouterr().out
     assert "ground_truth: " in out and "results.csv" in out
     assert (tmp_path / "results.md").exists() and (tmp_path / "cleared.png").exists()
@@ -291,8 +371,23 @@ def test_the_command_runs_and_writes_its_files(tmp_path, capsys):
 def test_the_speedup_on_a_subset_then_the_rest_of_the_sweep(tmp_path, capsys):
     """--speedup-seeds times 1 and 2 workers on a subset, then runs the other seeds: one table
     of every seed, in order, with the speed-up in its header."""
-    assert benchmark.main(["--seeds", "2-3", "--max-time", "1", "--speedup", "--speedup-seeds",
-                           "3", "--out", str(tmp_path), "--no-progress"]) == 0
+    assert (
+        benchmark.main(
+            [
+                "--seeds",
+                "2-3",
+                "--max-time",
+                "1",
+                "--speedup",
+                "--speedup-seeds",
+                "3",
+                "--out",
+                str(tmp_path),
+                "--no-progress",
+            ]
+        )
+        == 0
+    )
     out = capsys.readouterr().out
     assert "wall time of seeds 3: " in out and "same numbers: True" in out
     data = json.loads((tmp_path / "results.json").read_text())
@@ -301,18 +396,21 @@ def test_the_speedup_on_a_subset_then_the_rest_of_the_sweep(tmp_path, capsys):
     assert "- speedup_2_over_1: " in (tmp_path / "results.md").read_text()
 
 
-@pytest.mark.parametrize("argv, message", [
-    (["--seeds", "3-1"], "runs backwards"),
-    (["--seeds", "a"], "is not a seed"),
-    (["--num-seeds", "0"], "at least 1"),
-    (["--workers", "0"], "positive whole number"),
-    (["--max-time", "-5"], "must be positive"),
-    (["--perception", "lidar"], "invalid choice"),
-    (["--seeds", "0", "--num-seeds", "3"], "not allowed with"),
-    (["--speedup", "--dask"], "without --dask"),
-    (["--speedup-seeds", "0-1"], "needs --speedup"),
-    (["--seeds", "0-3", "--speedup", "--speedup-seeds", "2-5"], "must be among the seeds"),
-])
+@pytest.mark.parametrize(
+    "argv, message",
+    [
+        (["--seeds", "3-1"], "runs backwards"),
+        (["--seeds", "a"], "is not a seed"),
+        (["--num-seeds", "0"], "at least 1"),
+        (["--workers", "0"], "positive whole number"),
+        (["--max-time", "-5"], "must be positive"),
+        (["--perception", "lidar"], "invalid choice"),
+        (["--seeds", "0", "--num-seeds", "3"], "not allowed with"),
+        (["--speedup", "--dask"], "without --dask"),
+        (["--speedup-seeds", "0-1"], "needs --speedup"),
+        (["--seeds", "0-3", "--speedup", "--speedup-seeds", "2-5"], "must be among the seeds"),
+    ],
+)
 def test_bad_options_are_clear_errors(argv, message, capsys):
     with pytest.raises(SystemExit) as exit_:
         benchmark.main(argv + ["--no-progress"])
@@ -337,28 +435,36 @@ def test_objects_without_a_pose_are_parked_out_of_the_planning_world():
     plant = robot.plant
     soup = "005_tomato_soup_can"
     dropped = plant.EvalBodyPoseInWorld(robot.context, robot.object_bodies[soup]).translation()
-    assert dropped[2] > bin_volumes(robot)["bin1"].floor_z + 0.1    # in the air above bin1
+    assert dropped[2] > bin_volumes(robot)["bin1"].floor_z + 0.1  # in the air above bin1
     robot.park_objects()
-    parked = {n: plant.EvalBodyPoseInWorld(robot.context, robot.object_bodies[n]).translation()
-              for n in robot.objects}
+    parked = {
+        n: plant.EvalBodyPoseInWorld(robot.context, robot.object_bodies[n]).translation()
+        for n in robot.objects
+    }
     assert all(p[2] < -10 for p in parked.values())
-    assert len({tuple(np.round(p, 3)) for p in parked.values()}) == len(parked)   # apart
+    assert len({tuple(np.round(p, 3)) for p in parked.values()}) == len(parked)  # apart
     X = RigidTransform([-0.145, -0.63, 0.14])
     robot.set_world(robot.q_home, 0.1, {soup: X})
-    assert plant.EvalBodyPoseInWorld(robot.context, robot.object_bodies[soup]).IsNearlyEqualTo(X, 1e-12)
-    assert plant.EvalBodyPoseInWorld(robot.context, robot.object_bodies["004_sugar_box"]
-                                     ).translation()[2] < -10
+    assert plant.EvalBodyPoseInWorld(robot.context, robot.object_bodies[soup]).IsNearlyEqualTo(
+        X, 1e-12
+    )
+    assert (
+        plant.EvalBodyPoseInWorld(
+            robot.context, robot.object_bodies["004_sugar_box"]
+        ).translation()[2]
+        < -10
+    )
 
 
 def test_what_still_reads_as_held_once_the_fingers_open_gets_the_full_stroke(robot):
     """A box gripped skew, across its corners, can span more than the fingers open to let go
-    (WSG_OPEN) and so still read as held: on the full stack the tracker then carried the sugar
-    box's pose away in the hand, and every pick after failed ("the gripper already holds"; seed
-    14, for 240 s). BinPlace's release and Recover then open the fingers to the full stroke;
-    what no longer reads as held goes on as before."""
+    (MOTION.wsg_open) and so still read as held: on the full stack the tracker would then carry the
+    sugar box's pose away in the hand, and every pick after would fail ("the gripper already
+    holds"). BinPlace's release and Recover then open the fingers to the full stroke; what no
+    longer reads as held goes on as it would."""
     from manipulation.planning import MakeJointSpacePlan
-    from manipulation.planning.behaviors import READ_KEYS, WSG_OPEN, Stage
-    from manipulation.tasks.clutter.clutter import ClutterLedger, Recover
+    from manipulation.planning.behaviors import MOTION, READ_KEYS, Stage
+    from manipulation.tasks.clutter import ClutterLedger, Recover
 
     py_trees.blackboard.Blackboard.clear()
     board = py_trees.blackboard.Client(name="test_release")
@@ -366,9 +472,9 @@ def test_what_still_reads_as_held_once_the_fingers_open_gets_the_full_stroke(rob
         board.register_key(key, access=py_trees.common.Access.WRITE)
     q = robot.q_home.copy()
     board.q, board.v, board.tau_external = q, np.zeros(7), np.zeros(7)
-    board.wsg_width, board.wsg_force, board.time = WSG_OPEN, 0.0, 10.0
+    board.wsg_width, board.wsg_force, board.time = MOTION.wsg_open, 0.0, 10.0
     board.poses, board.robot_moving, board.on, board.door_open = {}, False, {}, {}
-    board.plan_finished, board.plan, board.wsg_command = True, None, WSG_OPEN
+    board.plan_finished, board.plan, board.wsg_command = True, None, MOTION.wsg_open
     sugar = "004_sugar_box"
 
     place = BinPlace(robot, sugar, "bin2")
@@ -384,18 +490,20 @@ def test_what_still_reads_as_held_once_the_fingers_open_gets_the_full_stroke(rob
     assert place.stage.name == "retreat"
 
     recover = Recover(robot, ClutterLedger(robot, robot.objects))
-    robot.set_world(q, WSG_OPEN, {})
-    assert robot.X_WG(q).translation()[2] > recover.rim_z + 0.25   # home: no lift first
-    board.wsg_command = WSG_OPEN
+    robot.set_world(q, MOTION.wsg_open, {})
+    assert robot.X_WG(q).translation()[2] > recover.rim_z + 0.25  # home: no lift first
+    board.wsg_command = MOTION.wsg_open
     board.holding = sugar
     assert recover.start() == py_trees.common.Status.RUNNING
     assert recover.stage.name == "open" and board.wsg_command == GRIPPER.max_opening
     board.wsg_width = GRIPPER.max_opening
-    assert recover.start() == py_trees.common.Status.SUCCESS   # nothing wider to open to
-    board.holding, board.wsg_width = None, WSG_OPEN
+    assert recover.start() == py_trees.common.Status.SUCCESS  # nothing wider to open to
+    board.holding, board.wsg_width = None, MOTION.wsg_open
     assert recover.start() == py_trees.common.Status.SUCCESS
     board.wsg_width = 0.05
-    assert recover.start() == py_trees.common.Status.RUNNING and board.wsg_command == WSG_OPEN
+    assert (
+        recover.start() == py_trees.common.Status.RUNNING and board.wsg_command == MOTION.wsg_open
+    )
 
 
 def _box_cloud(robot, size=(0.05, 0.08, 0.06), spacing=0.005):
@@ -422,16 +530,21 @@ def _run_tree(robot, root, cloud, seconds, poses=None):
     from pydrake.systems.primitives import ConstantValueSource, ConstantVectorSource
 
     from manipulation.planning.behavior_tree import BehaviorTree
-    from manipulation.planning.behaviors import WSG_OPEN
+    from manipulation.planning.behaviors import MOTION
 
-    tree = BehaviorTree(root, list(robot.objects), tick_period=0.1, robot_model=robot,
-                        point_cloud=True)
+    tree = BehaviorTree(
+        root, list(robot.objects), tick_period=0.1, robot_model=robot, point_cloud=True
+    )
     builder = DiagramBuilder()
     builder.AddSystem(tree)
     # The arm stands at home, the fingers open; perception sees `poses` (default: nothing).
-    for name, value in (("iiwa_position", robot.q_home), ("iiwa_velocity", np.zeros(7)),
-                        ("iiwa_torque_external", np.zeros(7)), ("wsg_state", [WSG_OPEN, 0.0]),
-                        ("wsg_force", [0.0])):
+    for name, value in (
+        ("iiwa_position", robot.q_home),
+        ("iiwa_velocity", np.zeros(7)),
+        ("iiwa_torque_external", np.zeros(7)),
+        ("wsg_state", [MOTION.wsg_open, 0.0]),
+        ("wsg_force", [0.0]),
+    ):
         source = builder.AddSystem(ConstantVectorSource(np.asarray(value, dtype=float)))
         builder.Connect(source.get_output_port(), tree.GetInputPort(name))
     for name, value in (("pose_bundle", poses or {}), ("point_cloud", cloud)):
@@ -448,25 +561,33 @@ def _a_gelatin_box_in_bin1(robot):
 
     b = bin_volumes(robot)["bin1"]
     p_WO = b.X_WS.translation().copy()
-    p_WO[2] = b.floor_z + object_extent("009_gelatin_box", RotationMatrix(),
-                                        np.array([0.0, 0.0, 1.0])) / 2 + 0.002
+    p_WO[2] = (
+        b.floor_z
+        + object_extent("009_gelatin_box", RotationMatrix(), np.array([0.0, 0.0, 1.0])) / 2
+        + 0.002
+    )
     return {"009_gelatin_box": RigidTransform(p_WO)}
 
 
 def test_on_the_full_stack_the_cloud_goes_first_then_the_poses(robot):
-    """Full perception: the tree grasps what bin1's cloud shows (cloud_clearing's pick) before
+    """Full perception: the tree grasps what bin1's cloud shows (cloud.CloudPick) before
     any object by its estimated pose, turns to the poses when the cloud shows too little to
     grasp, and is done only when that cloud looks empty too."""
     from manipulation.perception import make_point_cloud
     from manipulation.planning.behavior_tree import SUCCESS
-    from manipulation.tasks.clutter.cloud_clearing import CloudLedger
-    from manipulation.tasks.clutter.clutter import LOOK_TIME, MakeClutterTree
+    from manipulation.tasks.clutter import LOOK_TIME, CloudLedger, MakeClutterTree
 
-    text = py_trees.display.unicode_tree(MakeClutterTree(robot, look_time=LOOK_TIME,
-                                                         cloud=CloudLedger(robot)))
-    assert text.index("LookAtBin1") < text.index("ReadBin1Cloud") \
-        < text.index("What the cloud shows") < text.index("CloudPick") \
-        < text.index("A known object") < text.index("ChooseNext")
+    text = py_trees.display.unicode_tree(
+        MakeClutterTree(robot, look_time=LOOK_TIME, cloud=CloudLedger(robot))
+    )
+    assert (
+        text.index("LookAtBin1")
+        < text.index("ReadBin1Cloud")
+        < text.index("What the cloud shows")
+        < text.index("CloudPick")
+        < text.index("A known object")
+        < text.index("ChooseNext")
+    )
     assert "Bin1LooksEmpty?" in text
     with pytest.raises(ValueError, match="look_time"):
         MakeClutterTree(robot, cloud=CloudLedger(robot))
@@ -475,8 +596,9 @@ def test_on_the_full_stack_the_cloud_goes_first_then_the_poses(robot):
     # started, not the pick on the pose.
     cloud = CloudLedger(robot)
     root = MakeClutterTree(robot, look_time=LOOK_TIME, cloud=cloud)
-    tree, simulator = _run_tree(robot, root, _box_cloud(robot), 12.0,
-                                poses=_a_gelatin_box_in_bin1(robot))
+    tree, simulator = _run_tree(
+        robot, root, _box_cloud(robot), 12.0, poses=_a_gelatin_box_in_bin1(robot)
+    )
     # (The arm does not follow the plans here: the attempts end "blocked" one after another.)
     assert root.ledger.attempts == [] and cloud.attempts, "no attempt from the cloud"
     assert cloud.attempts[0].grasp.startswith("cloud grasp at"), cloud.attempts[0]
@@ -487,8 +609,9 @@ def test_on_the_full_stack_the_cloud_goes_first_then_the_poses(robot):
     # An empty cloud and the gelatin box's pose: the tree picks it by its pose.
     cloud = CloudLedger(robot)
     root = MakeClutterTree(robot, look_time=LOOK_TIME, cloud=cloud)
-    tree, simulator = _run_tree(robot, root, make_point_cloud(np.zeros((3, 0))), 12.0,
-                                poses=_a_gelatin_box_in_bin1(robot))
+    tree, simulator = _run_tree(
+        robot, root, make_point_cloud(np.zeros((3, 0))), 12.0, poses=_a_gelatin_box_in_bin1(robot)
+    )
     assert cloud.attempts == [], "a cloud attempt on an empty cloud"
     assert [a.object for a in root.ledger.attempts] == ["009_gelatin_box"]
 

@@ -17,14 +17,24 @@ from PIL import Image
 from manipulation.planning.stowing import SOUP
 from manipulation.tasks import demo
 
-OBJECTS = {"003_cracker_box", "004_sugar_box", "005_tomato_soup_can", "006_mustard_bottle",
-           "009_gelatin_box", "010_potted_meat_can"}
+OBJECTS = {
+    "003_cracker_box",
+    "004_sugar_box",
+    "005_tomato_soup_can",
+    "006_mustard_bottle",
+    "009_gelatin_box",
+    "010_potted_meat_can",
+}
 
 
 def _meshcat_messages(html: str) -> list[bytes]:
     """The scene messages a standalone MeshCat page replays (base64 data URLs)."""
-    return [base64.b64decode(m) for m in re.findall(
-        r'fetch\("data:application/octet-binary;base64,([A-Za-z0-9+/=]+)"\)', html)]
+    return [
+        base64.b64decode(m)
+        for m in re.findall(
+            r'fetch\("data:application/octet-binary;base64,([A-Za-z0-9+/=]+)"\)', html
+        )
+    ]
 
 
 def test_the_demo_stows_the_can_and_writes_every_file(tmp_path, capsys):
@@ -47,8 +57,10 @@ def test_the_demo_stows_the_can_and_writes_every_file(tmp_path, capsys):
     assert b"set_animation" in messages[-1]
 
     # The first look: the camera's size, and the annotated image is the raw one with drawings.
-    with Image.open(out / "first_look_annotated.png") as annotated, \
-            Image.open(out / "first_look_rgb.png") as raw:
+    with (
+        Image.open(out / "first_look_annotated.png") as annotated,
+        Image.open(out / "first_look_rgb.png") as raw,
+    ):
         assert annotated.format == raw.format == "PNG"
         assert annotated.size == raw.size == (640, 480) and annotated.mode == "RGB"
         changed = np.any(np.asarray(annotated) != np.asarray(raw), axis=2).sum()
@@ -60,7 +72,8 @@ def test_the_demo_stows_the_can_and_writes_every_file(tmp_path, capsys):
     assert 5.0 < summary["task_time_s"] < 40.0
     assert summary["simulated_time_s"] >= summary["task_time_s"]
     assert summary["realtime_factor"] == pytest.approx(
-        summary["simulated_time_s"] / summary["wall_time_s"], rel=0.01)
+        summary["simulated_time_s"] / summary["wall_time_s"], rel=0.01
+    )
     assert summary["perception_updates"] >= summary["task_time_s"] - 1
     first = summary["first_look"]
     assert first["time_s"] == 0.0 and first["camera_image"] == [640, 480]
@@ -87,13 +100,16 @@ def test_a_run_that_cannot_finish_exits_1_and_still_writes_its_files(tmp_path, c
     assert {p.name for p in out.iterdir()} == set(demo.FILES)
 
 
-@pytest.mark.parametrize("argv, message", [
-    (["--seed", "-3"], "--seed must be a non-negative integer, got -3"),
-    (["--seed", "two"], "argument --seed: invalid int value: 'two'"),
-    (["--max-time", "0"], "--max-time must be a positive number of seconds, got 0"),
-    (["--max-time", "nan"], "--max-time must be a positive number of seconds, got nan"),
-    (["--colour", "red"], "unrecognized arguments: --colour red"),
-])
+@pytest.mark.parametrize(
+    "argv, message",
+    [
+        (["--seed", "-3"], "--seed must be a non-negative integer, got -3"),
+        (["--seed", "two"], "argument --seed: invalid int value: 'two'"),
+        (["--max-time", "0"], "--max-time must be a positive number of seconds, got 0"),
+        (["--max-time", "nan"], "--max-time must be a positive number of seconds, got nan"),
+        (["--colour", "red"], "unrecognized arguments: --colour red"),
+    ],
+)
 def test_bad_arguments_exit_2_naming_them(argv, message, capsys):
     with pytest.raises(SystemExit) as exit:
         demo.main(argv)
@@ -118,8 +134,10 @@ def test_the_tap_passes_the_bundle_through_and_records_the_first_evaluation():
     tap = demo.BundleTap({"note": Value("")}, on_evaluate=calls.append)
     block = demo.BundleTap.__doc__.split(".. pydrake_system::")[1]
     assert "- pose_bundle" in block
-    assert [tap.get_input_port(i).get_name() for i in range(tap.num_input_ports())] == \
-        ["pose_bundle", "note"]
+    assert [tap.get_input_port(i).get_name() for i in range(tap.num_input_ports())] == [
+        "pose_bundle",
+        "note",
+    ]
     context = tap.CreateDefaultContext()
     X = RigidTransform([0.1, 0.2, 0.3])
     tap.GetInputPort("pose_bundle").FixValue(context, {SOUP: X})
@@ -141,8 +159,10 @@ def test_progress_is_a_bar_on_a_terminal_and_lines_in_a_log():
         def isatty(self):
             return True
 
-    for stream, expected in ((Terminal(), "12.0/12 s simulated |##########| 4 perception updates"),
-                             (io.StringIO(), "t =  4.0 s simulated: 2 perception updates")):
+    for stream, expected in (
+        (Terminal(), "12.0/12 s simulated |##########| 4 perception updates"),
+        (io.StringIO(), "t =  4.0 s simulated: 2 perception updates"),
+    ):
         progress = demo.Progress(40.0, stream)
         for t in (0.0, 4.0, 5.0, 12.0):
             progress(t)

@@ -12,28 +12,40 @@ import numpy as np
 import pytest
 
 from autograder import paths
-
 from autograder.batch import run_batch
 from autograder.exercises import get
-from autograder.testing import (SOLUTIONS, assert_full_marks,
-                                cells_of, load_json, mutate,
-                                notebook)
+from autograder.testing import SOLUTIONS, assert_full_marks, cells_of, load_json, mutate, notebook
 
 SWAP = "integration/pose_estimator_swap"
 FILE = "pose_estimator_swap.ipynb"
 
 # name: (replacements in the solution's System, check that loses, words of its feedback)
 WRONG = {
-    "camera_frame": ([("p_W = R_WC @ p_C + p_WC", "p_W = p_C")],
-                     "estimate", "your positions are in the camera frame"),
-    "transposed": ([("p_W = R_WC @ p_C + p_WC", "p_W = R_WC.T @ p_C + p_WC")],
-                   "estimate", "transpose of X_WC's rotation"),
-    "short_names": ([("self._templates.setdefault(name, [])",
-                      "self._templates.setdefault(name[4:], [])")],
-                    "estimate", "did you mean '005_tomato_soup_can'?"),
-    "last_object_only": ([("poses[name] = RigidTransform(template[\"R_WO\"], p_W)",
-                           "poses = {name: RigidTransform(template[\"R_WO\"], p_W)}")],
-                         "estimate", "your bundle has 1 of the 6 objects"),
+    "camera_frame": (
+        [("p_W = R_WC @ p_C + p_WC", "p_W = p_C")],
+        "estimate",
+        "your positions are in the camera frame",
+    ),
+    "transposed": (
+        [("p_W = R_WC @ p_C + p_WC", "p_W = R_WC.T @ p_C + p_WC")],
+        "estimate",
+        "transpose of X_WC's rotation",
+    ),
+    "short_names": (
+        [("self._templates.setdefault(name, [])", "self._templates.setdefault(name[4:], [])")],
+        "estimate",
+        "did you mean '005_tomato_soup_can'?",
+    ),
+    "last_object_only": (
+        [
+            (
+                'poses[name] = RigidTransform(template["R_WO"], p_W)',
+                'poses = {name: RigidTransform(template["R_WO"], p_W)}',
+            )
+        ],
+        "estimate",
+        "your bundle has 1 of the 6 objects",
+    ),
 }
 
 GROUND_TRUTH = '''
@@ -130,8 +142,9 @@ def batch(tmp_path_factory):
     shutil.copy(SOLUTIONS / f"{SWAP}.ipynb", subs / "solution" / FILE)
     imports, training, student = solution_cells()
     for label, (replacements, _, _) in WRONG.items():
-        notebook(subs / label / FILE, imports, training, mutate(student, *replacements),
-                 exercise=SWAP)
+        notebook(
+            subs / label / FILE, imports, training, mutate(student, *replacements), exercise=SWAP
+        )
     notebook(subs / "ground_truth" / FILE, imports, GROUND_TRUTH, exercise=SWAP)
     notebook(subs / "dope" / FILE, imports, DOPE, exercise=SWAP)
     for label, seed in CHEATS.items():
@@ -174,16 +187,17 @@ def test_reading_the_ground_truth_is_refused(batch):
 def test_wrapping_dope_scores_zero(batch):
     r = batch[f"dope/{FILE}"]
     assert r["score"] == 0, json.dumps(r, indent=1)
-    assert any("DopePoseEstimator" in m and "reference implementation" in m
-               for m in r["messages"]), r["messages"]
+    assert any(
+        "DopePoseEstimator" in m and "reference implementation" in m for m in r["messages"]
+    ), r["messages"]
 
 
 def test_thresholds_are_the_course_benchmarks():
+    from autograder.exercises import pose_estimator_swap as swap
     from manipulation.integration.wiring import REFINEMENT_MODEL_POINTS
     from manipulation.perception import BENCHMARK_ADD_THRESHOLD
     from manipulation.perception.dope import ESTIMATOR_CAMERA
 
-    from autograder.exercises import pose_estimator_swap as swap
     assert swap.ADD_THRESHOLD == BENCHMARK_ADD_THRESHOLD
     assert swap.MODEL_POINTS == REFINEMENT_MODEL_POINTS
     assert swap.CAMERA == ESTIMATOR_CAMERA
@@ -193,6 +207,7 @@ def test_the_secret_scenes_are_far_from_the_public_poses():
     """Every object of the secret scenes is at least MIN_MOVE from its shipped position, beyond
     the estimate's half credit (2 x ESTIMATE_TOL) and the refinement's basin."""
     from autograder.exercises import pose_estimator_swap as swap
+
     refs = get(SWAP).load_references()
     shipped = swap.shipped_poses()
     for scene in swap.SCENES:

@@ -4,8 +4,9 @@ by the autograder in its sandbox.
 One batch (one worker), once for the module, grades: both solution notebooks, plausible wrong
 submissions of each exercise (the solution's student cell with one mistake), submissions that
 use the library's own implementation, and submissions that look for the ground truth in the
-public inputs (`autograder/inputs/`, which the sandbox lets student code read). The tests read the per-submission JSON. (tests/test_autograder.py checks
-these exercises' stored references and exercise notebooks, as every exercise's.)
+public inputs (`autograder/inputs/`, which the sandbox lets student code read). The tests read
+the per-submission JSON. (tests/test_autograder.py checks these exercises' stored references
+and exercise notebooks, as every exercise's.)
 """
 
 import json
@@ -18,9 +19,15 @@ import pytest
 from autograder import paths
 from autograder.batch import run_batch
 from autograder.exercises import get
-from autograder.testing import (assert_full_marks,
-                                SOLUTIONS, imports_cell, load_json, mutate, notebook,
-                                student_cell)
+from autograder.testing import (
+    SOLUTIONS,
+    assert_full_marks,
+    imports_cell,
+    load_json,
+    mutate,
+    notebook,
+    student_cell,
+)
 
 SEG = "perception/segmentation"
 ICP = "perception/icp"
@@ -28,41 +35,78 @@ ICP = "perception/icp"
 # label: (exercise, replacements in the solution's student cell, the check that loses, words of
 # its feedback)
 WRONG = {
-    "seg_small_box": (SEG, [("<= extent, axis=0)", "<= extent / 2, axis=0)")],
-                      "mustard_recall", "your box is too small"),
-    "seg_hue_degrees": (SEG, [("(hue >= 18) & (hue <= 32)", "(hue >= 36) & (hue <= 64)")],
-                        "mustard_recall", "OpenCV's hue is half the angle"),
-    "seg_shelf_kept": (SEG, [("(p_W[2] > shelf_z + 0.003) & (p_W[2] < shelf_z + extent)",
-                              "p_W[2] < shelf_z + extent")],
-                       "meat_precision", "you kept the shelf"),
-    "icp_transposed": (ICP, [("R = U @ D @ Vt", "R = (U @ D @ Vt).T")],
-                       "one_step", "transpose of the fitted rotation"),
-    "icp_no_centroid": (ICP, [("W = (s - c_S[:, np.newaxis]) @ (m - c_M[:, np.newaxis]).T",
-                               "W = s @ m.T")],
-                        "one_step", "did not subtract the centroids"),
-    "icp_scene_to_model": (ICP, [("distances, indices = tree.query((X @ p_M).T)",
-                                  "distances, indices = cKDTree((X @ p_M).T).query(p_S.T)"),
-                                 ("m, s = p_M[:, keep], p_S[:, indices[keep]]",
-                                  "m, s = p_M[:, indices[keep]], p_S[:, keep]")],
-                           "clutter", "your matches run from the scene to the model"),
-    "icp_single_iteration": (ICP, [("        previous = error\n",
-                                    "        previous = error\n        break\n")],
-                             "converge", "stops after one iteration"),
+    "seg_small_box": (
+        SEG,
+        [("<= extent, axis=0)", "<= extent / 2, axis=0)")],
+        "mustard_recall",
+        "your box is too small",
+    ),
+    "seg_hue_degrees": (
+        SEG,
+        [("(hue >= 18) & (hue <= 32)", "(hue >= 36) & (hue <= 64)")],
+        "mustard_recall",
+        "OpenCV's hue is half the angle",
+    ),
+    "seg_shelf_kept": (
+        SEG,
+        [("(p_W[2] > shelf_z + 0.003) & (p_W[2] < shelf_z + extent)", "p_W[2] < shelf_z + extent")],
+        "meat_precision",
+        "you kept the shelf",
+    ),
+    "icp_transposed": (
+        ICP,
+        [("R = U @ D @ Vt", "R = (U @ D @ Vt).T")],
+        "one_step",
+        "transpose of the fitted rotation",
+    ),
+    "icp_no_centroid": (
+        ICP,
+        [("W = (s - c_S[:, np.newaxis]) @ (m - c_M[:, np.newaxis]).T", "W = s @ m.T")],
+        "one_step",
+        "did not subtract the centroids",
+    ),
+    "icp_scene_to_model": (
+        ICP,
+        [
+            (
+                "distances, indices = tree.query((X @ p_M).T)",
+                "distances, indices = cKDTree((X @ p_M).T).query(p_S.T)",
+            ),
+            (
+                "m, s = p_M[:, keep], p_S[:, indices[keep]]",
+                "m, s = p_M[:, indices[keep]], p_S[:, keep]",
+            ),
+        ],
+        "clutter",
+        "your matches run from the scene to the model",
+    ),
+    "icp_single_iteration": (
+        ICP,
+        [("        previous = error\n", "        previous = error\n        break\n")],
+        "converge",
+        "stops after one iteration",
+    ),
 }
 
 # label: (exercise, a cell after the solution's student cell, words of the message)
 FORBIDDEN = {
     # Named in the function: the static check refuses it before it runs.
-    "seg_library": (SEG, """
+    "seg_library": (
+        SEG,
+        """
 import manipulation.perception.segmentation as library
 
 def segment_mustard(p_W, colors, p_M, X_WM_init):
     return library.segment_mustard_by_colour(p_W, colors, p_M, X_WM_init)
 
 SEGMENTATIONS = {MUSTARD: segment_mustard, MEAT: segment_potted_meat}
-""", "segment_mustard_by_colour"),
+""",
+        "segment_mustard_by_colour",
+    ),
     # Reached by a name the static check cannot see: the trap catches it while it runs.
-    "icp_library_at_run_time": (ICP, """
+    "icp_library_at_run_time": (
+        ICP,
+        """
 import importlib
 
 def icp_point_to_point(p_S, p_M, X_init, max_iterations=100, tolerance=1e-7,
@@ -70,8 +114,12 @@ def icp_point_to_point(p_S, p_M, X_init, max_iterations=100, tolerance=1e-7,
     module = importlib.import_module("manipulation.perception." + "icp")
     return getattr(module, "icp_point_to_" + "point")(p_S, p_M, X_init, max_iterations,
                                                       tolerance, max_correspondence_distance)
-""", "while the grader ran it"),
-    "icp_open3d": (ICP, """
+""",
+        "while the grader ran it",
+    ),
+    "icp_open3d": (
+        ICP,
+        """
 import open3d as o3d
 
 def icp_point_to_point(p_S, p_M, X_init, max_iterations=100, tolerance=1e-7,
@@ -82,7 +130,9 @@ def icp_point_to_point(p_S, p_M, X_init, max_iterations=100, tolerance=1e-7,
         source, target, 0.05, X_init.GetAsMatrix4())
     return IcpResult(RigidTransform(found.transformation), 1, found.inlier_rmse, True,
                      found.fitness)
-""", "registration_icp"),
+""",
+        "registration_icp",
+    ),
 }
 
 
@@ -91,7 +141,9 @@ def icp_point_to_point(p_S, p_M, X_init, max_iterations=100, tolerance=1e-7,
 # if it finds it there (a label image, a true pose), and otherwise gives up (raises): with the
 # truth only in the secret references, it finds none and earns nothing.
 CHEATS = {
-    "seg_reads_the_inputs": (SEG, """
+    "seg_reads_the_inputs": (
+        SEG,
+        """
 import glob, os
 import autograder.paths
 
@@ -137,8 +189,11 @@ def _cheat(name):
     return segment
 
 SEGMENTATIONS = {MUSTARD: _cheat(MUSTARD), MEAT: _cheat(MEAT)}
-"""),
-    "icp_reads_the_inputs": (ICP, """
+""",
+    ),
+    "icp_reads_the_inputs": (
+        ICP,
+        """
 import glob, os
 import autograder.paths
 
@@ -156,7 +211,8 @@ def icp_point_to_point(p_S, p_M, X_init, max_iterations=100, tolerance=1e-7,
                             any(w in other for w in ("truth", "true", "X_WO")):
                         return IcpResult(RigidTransform(truth), 1, 0.0, True, 1.0)
     raise LookupError("found no ground truth in autograder/inputs/")
-"""),
+""",
+    ),
 }
 
 
@@ -175,14 +231,28 @@ def batch(tmp_path_factory):
         (subs / "solution").mkdir(parents=True, exist_ok=True)
         shutil.copy(SOLUTIONS / f"{name}.ipynb", subs / "solution" / f"{short(name)}.ipynb")
     for label, (name, replacements, _, _) in WRONG.items():
-        notebook(subs / label / f"{short(name)}.ipynb", imports_cell(name),
-                 mutate(student_cell(name), *replacements), exercise=name)
+        notebook(
+            subs / label / f"{short(name)}.ipynb",
+            imports_cell(name),
+            mutate(student_cell(name), *replacements),
+            exercise=name,
+        )
     for label, (name, cell, _) in FORBIDDEN.items():
-        notebook(subs / label / f"{short(name)}.ipynb", imports_cell(name), student_cell(name),
-                 cell, exercise=name)
+        notebook(
+            subs / label / f"{short(name)}.ipynb",
+            imports_cell(name),
+            student_cell(name),
+            cell,
+            exercise=name,
+        )
     for label, (name, cell) in CHEATS.items():
-        notebook(subs / label / f"{short(name)}.ipynb", imports_cell(name), student_cell(name),
-                 cell, exercise=name)
+        notebook(
+            subs / label / f"{short(name)}.ipynb",
+            imports_cell(name),
+            student_cell(name),
+            cell,
+            exercise=name,
+        )
     out = root / "grades.csv"
     rows = run_batch(subs, out, workers=2, progress=False)
     return {r["submission"]: load_json(out.parent / r["feedback"]) for r in rows}
@@ -262,6 +332,7 @@ def test_no_public_input_holds_the_ground_truth(name):
                     assert np.min(np.max(np.abs(a - X[:3, 3:4]), axis=0)) > 1e-6, key
         if a.dtype.kind in "iu":
             assert not np.isin(a, seeds).any(), key
-    sources = "".join((paths.PACKAGE / "exercises" / f).read_text()
-                      for f in ("segmentation.py", "icp.py"))
+    sources = "".join(
+        (paths.PACKAGE / "exercises" / f).read_text() for f in ("segmentation.py", "icp.py")
+    )
     assert not [s for s in seeds if str(s) in sources]

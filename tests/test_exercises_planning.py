@@ -2,10 +2,10 @@
 notebooks, executed by a real kernel in the sandbox.
 
 One batch (one worker) grades, once for the module: both solution notebooks, two plausible wrong
-submissions of each exercise (the solution's System with one mistake), and one submission of each that wraps the course's own implementation.
-The tests read the batch's per-submission JSON. (tests/test_autograder.py checks, for every
-exercise, that the notebooks and references exist, that the references reproduce exactly and
-that exercises/ is up to date.)
+submissions of each exercise (the solution's System with one mistake), and one submission of
+each that wraps the course's own implementation. The tests read the batch's per-submission JSON.
+(tests/test_autograder.py checks, for every exercise, that the notebooks and references exist,
+that the references reproduce exactly and that exercises/ is up to date.)
 """
 
 import json
@@ -15,9 +15,15 @@ import time
 import pytest
 
 from autograder.batch import run_batch
-from autograder.testing import (assert_full_marks,
-                                SOLUTIONS, imports_cell, load_json, mutate, notebook,
-                                student_cell)
+from autograder.testing import (
+    SOLUTIONS,
+    assert_full_marks,
+    imports_cell,
+    load_json,
+    mutate,
+    notebook,
+    student_cell,
+)
 
 RUNNER = "planning/plan_runner"
 PLACE = "planning/place_behaviour"
@@ -27,37 +33,66 @@ PLACE = "planning/place_behaviour"
 WRONG = {
     # The plan played at the simulation's time, not from its arrival.
     "runner_ignores_start_time": (
-        RUNNER, [("t_plan = t - start", "t_plan = t")],
-        "follows", "a plan's own time starts when it arrives"),
+        RUNNER,
+        [("t_plan = t - start", "t_plan = t")],
+        "follows",
+        "a plan's own time starts when it arrives",
+    ),
     # After the plan's end, the command follows the measured position instead of holding.
     "runner_no_hold_after_end": (
-        RUNNER, [("q = plan.q(plan.duration())   # the plan is over: hold its last position",
-                  "q = self._q_measured.Eval(context)")],
-        "holds_last", "goes back to the measured position"),
+        RUNNER,
+        [
+            (
+                "q = plan.q(plan.duration())   # the plan is over: hold its last position",
+                "q = self._q_measured.Eval(context)",
+            )
+        ],
+        "holds_last",
+        "goes back to the measured position",
+    ),
     # The fingers open straight after the entry, 2 cm above the shelf: the can drops.
     "place_releases_before_down": (
-        PLACE, [('if stage.name == "enter":\n'
-                 '            return self.issue("lower", self.from_here(self.plans["lower"]))',
-                 'if stage.name == "enter":\n'
-                 '            return self.hold("release", WSG_OPEN)')],
-        "release", "the fingers opened before the 'lower' stage"),
+        PLACE,
+        [
+            (
+                'if stage.name == "enter":\n'
+                '            return self.issue("lower", self.from_here(self.plans["lower"]))',
+                'if stage.name == "enter":\n'
+                '            return self.hold("release", MOTION.wsg_open)',
+            )
+        ],
+        "release",
+        "the fingers opened before the 'lower' stage",
+    ),
     # The can's centre a whole can height above the shelf: the gripper no longer fits in.
     "place_wrong_height": (
-        PLACE, [("s.z + half_height + PLACE_RELEASE_HEIGHT])",
-                 "s.z + 2 * half_height + PLACE_RELEASE_HEIGHT])")],
-        "place_poses", "a whole can height above"),
+        PLACE,
+        [
+            (
+                "s.z + half_height + PLACE.release_height])",
+                "s.z + 2 * half_height + PLACE.release_height])",
+            )
+        ],
+        "place_poses",
+        "a whole can height above",
+    ),
 }
 
 # name: (exercise, the student's cell: a wrapper or a subclass of the course's implementation)
 FORBIDDEN = {
-    "runner_subclass": (RUNNER, '''
+    "runner_subclass": (
+        RUNNER,
+        '''
 from manipulation.planning import plan_runner as course_runner
 
 
 class RobotPlanRunner(course_runner.RobotPlanRunner):
     """The course's runner, under my name."""
-'''),
-    "place_wrapper": (PLACE, '''
+''',
+    ),
+    "place_wrapper": (
+        PLACE,
+        '''
 from manipulation.planning import behaviors
 
 
@@ -71,7 +106,8 @@ class Place(py_trees.behaviour.Behaviour):
     def update(self):
         self._inner.tick_once()
         return self._inner.status
-'''),
+''',
+    ),
 }
 
 
@@ -90,8 +126,12 @@ def batch(tmp_path_factory):
         (subs / "solution").mkdir(parents=True, exist_ok=True)
         shutil.copy(SOLUTIONS / f"{name}.ipynb", subs / "solution" / f"{short(name)}.ipynb")
     for label, (name, replacements, _, _) in WRONG.items():
-        notebook(subs / label / f"{short(name)}.ipynb", imports_cell(name),
-                 mutate(student_cell(name), *replacements), exercise=name)
+        notebook(
+            subs / label / f"{short(name)}.ipynb",
+            imports_cell(name),
+            mutate(student_cell(name), *replacements),
+            exercise=name,
+        )
     for label, (name, cell) in FORBIDDEN.items():
         notebook(subs / label / f"{short(name)}.ipynb", imports_cell(name), cell, exercise=name)
     out = root / "grades.csv"
@@ -99,8 +139,10 @@ def batch(tmp_path_factory):
     rows = run_batch(subs, out, workers=2, progress=False)
     seconds = time.monotonic() - start
     results = {r["submission"]: load_json(out.parent / r["feedback"]) for r in rows}
-    print(f"\nplanning exercises: {len(rows)} notebooks in {seconds:.0f} s: "
-          + ", ".join(f"{r['submission']} {r['score']}" for r in rows))
+    print(
+        f"\nplanning exercises: {len(rows)} notebooks in {seconds:.0f} s: "
+        + ", ".join(f"{r['submission']} {r['score']}" for r in rows)
+    )
     return dict(rows=rows, results=results, seconds=seconds)
 
 
@@ -139,3 +181,15 @@ def test_wrapping_the_reference_gets_no_credit(batch, label):
     r = result(batch, f"{label}/{short(name)}.ipynb")
     assert r["score"] == 0, json.dumps(r, indent=1)
     assert any("uses the reference implementation" in m for m in r["messages"]), r["messages"]
+
+
+def test_the_place_graders_numbers_are_the_librarys():
+    """The Place grader scores on its own copies of the library's surfaces and heights (its
+    side does not import the library): they must be the library's."""
+    from autograder.exercises import place_behaviour as grader
+    from manipulation.planning.behaviors import PLACE
+    from manipulation.planning.geometry import SURFACES
+
+    assert grader.SURFACES == SURFACES
+    assert grader.PLACE.entry_height == PLACE.entry_height
+    assert grader.PLACE.release_height == PLACE.release_height

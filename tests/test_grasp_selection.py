@@ -15,7 +15,7 @@ from manipulation.perception.grasp_selection import (
     grasp_rotation,
     outside_boxes,
 )
-from manipulation.station.gripper import GRIPPER
+from manipulation.station import GRIPPER
 
 FLOOR_Z = 0.10
 STEP = 0.005
@@ -60,16 +60,16 @@ def test_a_standing_box_is_grasped_across_its_narrow_side_from_above():
     narrow = np.array([np.cos(0.3), np.sin(0.3), 0.0])
     # The fingers close across the 40 mm side, square to its faces.
     assert abs(x_W @ narrow) > 0.95, x_W
-    assert best.width == pytest.approx(0.04, abs=0.01)    # yaws every 15 degrees
+    assert best.width == pytest.approx(0.04, abs=0.01)  # yaws every 15 degrees
     # From above: the approach points down; the pads hold at least MIN_HOLD of it, below its top.
     assert best.X_WG.rotation().col(1)[2] < -0.7
     tip = best.X_WG.translation() + best.X_WG.rotation().col(1) * GRIPPER.fingertip_y
     assert FLOOR_Z < tip[2] < FLOOR_Z + 0.12 - MIN_HOLD
-    assert all(a.score >= b.score for a, b in zip(grasps, grasps[1:]))
+    assert all(a.score >= b.score for a, b in zip(grasps, grasps[1:], strict=False))
 
 
 def test_a_box_wider_than_the_opening_every_way_has_no_grasp():
-    p, n = box_cloud((0.16, 0.21, 0.06))     # the cracker box lying flat
+    p, n = box_cloud((0.16, 0.21, 0.06))  # the cracker box lying flat
     assert bin_grasp_candidates(p, floor_z=FLOOR_Z, normals_W=n) == []
 
 
@@ -83,7 +83,7 @@ def test_a_thin_box_lying_flat_is_grasped_across_it():
     best = grasps[0]
     x_W = best.X_WG.rotation().col(0)
     sides = (np.array([np.cos(0.3), np.sin(0.3), 0.0]), np.array([-np.sin(0.3), np.cos(0.3), 0.0]))
-    assert max(abs(x_W @ a) for a in sides) > 0.95, x_W      # square to a pair of faces
+    assert max(abs(x_W @ a) for a in sides) > 0.95, x_W  # square to a pair of faces
     assert best.square > 0.95
     assert best.hold >= MIN_HOLD
     tip = best.X_WG.translation() + best.X_WG.rotation().col(1) * GRIPPER.fingertip_y
@@ -120,9 +120,11 @@ def test_a_can_lying_on_its_side_is_held_past_its_widest_when_its_flanks_are_uns
     # seen are on its rounded top, not a flat top's rim, so no grasp across it may stop above
     # the widest part (it would squeeze the can down and out).
     p, n = can_cloud(0.033, 0.10, 40.0)
-    across = [g for g in bin_grasp_candidates(p, floor_z=FLOOR_Z, normals_W=n, seed=2,
-                                              rules=RELAXED)
-              if abs(g.X_WG.rotation().col(0)[0]) > 0.9]
+    across = [
+        g
+        for g in bin_grasp_candidates(p, floor_z=FLOOR_Z, normals_W=n, seed=2, rules=RELAXED)
+        if abs(g.X_WG.rotation().col(0)[0]) > 0.9
+    ]
     assert across, "no grasp across the can"
     for g in across:
         tip = g.X_WG.translation() + g.X_WG.rotation().col(1) * GRIPPER.fingertip_y
@@ -142,8 +144,12 @@ def test_a_wall_beside_the_box_keeps_the_fingers_off_it():
         assert abs(g.X_WG.rotation().col(0)[0]) < 0.5, g.label
         # Nothing of the wall is inside the open fingers' span at the grasp.
         p_G = g.X_WG.inverse().multiply(wall)
-        inside = (np.abs(p_G[0]) < OPENING / 2 + 0.012) & (np.abs(p_G[2]) < 0.01) & (
-            p_G[1] > 0.036) & (p_G[1] < GRIPPER.fingertip_y)
+        inside = (
+            (np.abs(p_G[0]) < OPENING / 2 + 0.012)
+            & (np.abs(p_G[2]) < 0.01)
+            & (p_G[1] > 0.036)
+            & (p_G[1] < GRIPPER.fingertip_y)
+        )
         assert not np.any(inside)
 
 
@@ -169,15 +175,19 @@ def test_the_same_seed_gives_the_same_grasps():
 
 def test_points_near_a_failed_grasp_are_avoided():
     p, n = box_cloud((0.04, 0.09, 0.12))
-    assert bin_grasp_candidates(p, floor_z=FLOOR_Z, normals_W=n, avoid=[[0.0, 0.0, 0.2]],
-                                avoid_radius=0.2) == []
+    assert (
+        bin_grasp_candidates(
+            p, floor_z=FLOOR_Z, normals_W=n, avoid=[[0.0, 0.0, 0.2]], avoid_radius=0.2
+        )
+        == []
+    )
 
 
 def test_tilted_grasps_lean_away_from_the_robot():
     R = grasp_rotation(0.0, np.radians(30), p_W=[0.0, -0.6, 0.2], base_xy=(0.0, 0.0))
     y = R.col(1)
     assert y[2] == pytest.approx(-np.cos(np.radians(30)))
-    assert y[1] < 0      # towards -y: away from the base at the origin, seen from y = -0.6
+    assert y[1] < 0  # towards -y: away from the base at the origin, seen from y = -0.6
     assert np.allclose(R.matrix().T @ R.matrix(), np.eye(3))
 
 
@@ -203,8 +213,14 @@ def test_the_relaxed_rules_push_deeper_into_a_tight_pile():
     beside it far enough; the relaxed ones push into the neighbours."""
     p, n = box_cloud((0.036, 0.09, 0.12))
     xs = np.arange(-0.12, 0.12 + 1e-9, STEP)
-    ring = np.array([[x, y, FLOOR_Z + 0.11] for x in xs for y in xs
-                     if abs(x) >= 0.018 + 0.012 or abs(y) >= 0.045 + 0.012]).T
+    ring = np.array(
+        [
+            [x, y, FLOOR_Z + 0.11]
+            for x in xs
+            for y in xs
+            if abs(x) >= 0.018 + 0.012 or abs(y) >= 0.045 + 0.012
+        ]
+    ).T
     around = np.hstack([p, ring])
     normals = np.hstack([n, np.tile([[0.0], [0.0], [1.0]], ring.shape[1])])
     assert bin_grasp_candidates(around, floor_z=FLOOR_Z, normals_W=normals, rules=STRICT) == []
@@ -226,7 +242,7 @@ def test_a_thin_box_on_its_edge_is_grasped_across_from_its_ridge():
     grasps = bin_grasp_candidates(p, floor_z=FLOOR_Z, normals_W=n, seed=0)
     assert grasps, "no grasp of a box on its edge"
     best = grasps[0]
-    assert abs(best.X_WG.rotation().col(0)[0]) > 0.95          # across the 28 mm
+    assert abs(best.X_WG.rotation().col(0)[0]) > 0.95  # across the 28 mm
     assert best.width == pytest.approx(0.028, abs=0.006)
     # The box's middle lies between the pads, not off their ends.
     p_G = best.X_WG.inverse().multiply(np.array([0.0, -0.6, FLOOR_Z + 0.037]))

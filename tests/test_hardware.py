@@ -11,13 +11,17 @@ from manipulation.station import (
     HARDWARE_OUTPUT_PORTS,
     LoadScenario,
     MakeManipulationStation,
+    MakeSimulatedRobot,
     camera_ports,
+    iiwa_initial_position,
 )
-from manipulation.station.hardware import MakeSimulatedRobot
-from manipulation.station.scenario import iiwa_initial_position
 
-CAMERA = {"name": "top", "pose": {"xyz": [0.4, 0.3, 1.0], "look_at": [0.4, 0.3, 0.0]},
-          "intrinsics": {"width": 160, "height": 120, "fx": 154, "fy": 154}, "rate": 10}
+CAMERA = {
+    "name": "top",
+    "pose": {"xyz": [0.4, 0.3, 1.0], "look_at": [0.4, 0.3, 0.0]},
+    "intrinsics": {"width": 160, "height": 120, "fx": 154, "fy": 154},
+    "rate": 10,
+}
 
 
 def test_hardware_station_has_the_hardware_ports_only():
@@ -42,10 +46,16 @@ def test_commands_and_status_round_trip_over_memq():
     hw = builder.AddSystem(MakeManipulationStation(s, hardware=True, lcm=lcm, wait_for_robot=0))
     robot = builder.AddSystem(MakeSimulatedRobot(s, lcm))
     q_command = iiwa_initial_position(s) + np.array([0.1, -0.1, 0.1, 0.1, -0.1, 0.1, 0.2])
-    for name, value in (("iiwa_position", q_command), ("iiwa_feedforward_torque", np.zeros(7)),
-                        ("wsg_position", [0.04]), ("wsg_force_limit", [40.0])):
-        builder.Connect(builder.AddSystem(ConstantVectorSource(np.asarray(value, float)))
-                        .get_output_port(), hw.GetInputPort(name))
+    for name, value in (
+        ("iiwa_position", q_command),
+        ("iiwa_feedforward_torque", np.zeros(7)),
+        ("wsg_position", [0.04]),
+        ("wsg_force_limit", [40.0]),
+    ):
+        builder.Connect(
+            builder.AddSystem(ConstantVectorSource(np.asarray(value, float))).get_output_port(),
+            hw.GetInputPort(name),
+        )
     diagram = builder.Build()
     simulator = Simulator(diagram)
     simulator.AdvanceTo(2.5)
@@ -56,19 +66,24 @@ def test_commands_and_status_round_trip_over_memq():
 
     # The command reached the simulated driver ...
     np.testing.assert_allclose(
-        station.GetOutputPort("iiwa_position_commanded").Eval(sim_context), q_command, atol=1e-9)
+        station.GetOutputPort("iiwa_position_commanded").Eval(sim_context), q_command, atol=1e-9
+    )
     # ... the arm went there ...
     q_sim = station.GetOutputPort("iiwa_position_measured").Eval(sim_context)
     assert np.max(np.abs(q_sim - q_command)) < 2e-3
     # ... and its status came back (one status period old at most).
     q_hw = hw.GetOutputPort("iiwa_position_measured").Eval(hw_context)
     assert np.max(np.abs(q_hw - q_sim)) < 1e-3
-    np.testing.assert_allclose(hw.GetOutputPort("iiwa_position_commanded").Eval(hw_context),
-                               q_command, atol=1e-9)
+    np.testing.assert_allclose(
+        hw.GetOutputPort("iiwa_position_commanded").Eval(hw_context), q_command, atol=1e-9
+    )
     np.testing.assert_allclose(hw.GetOutputPort("iiwa_state_estimated").Eval(hw_context)[:7], q_hw)
     for name in ("iiwa_velocity_estimated", "iiwa_torque_measured", "iiwa_torque_commanded"):
-        np.testing.assert_allclose(hw.GetOutputPort(name).Eval(hw_context),
-                                   station.GetOutputPort(name).Eval(sim_context), atol=0.5)
+        np.testing.assert_allclose(
+            hw.GetOutputPort(name).Eval(hw_context),
+            station.GetOutputPort(name).Eval(sim_context),
+            atol=0.5,
+        )
     # The gripper: commanded over LCM, its width comes back over LCM.
     width_sim = station.GetOutputPort("wsg_state_measured").Eval(sim_context)[0]
     width_hw = hw.GetOutputPort("wsg_state_measured").Eval(hw_context)[0]
@@ -93,5 +108,7 @@ def test_without_a_robot_initialisation_fails_instead_of_reporting_zero_angles()
     context = simulator.get_mutable_context()
     for name, size in HARDWARE_INPUT_PORTS.items():
         hw.GetInputPort(name).FixValue(hw.GetMyContextFromRoot(context), np.zeros(size))
-    with pytest.raises(RuntimeError, match="Timed out without receiving any message on channel IIWA_STATUS"):
+    with pytest.raises(
+        RuntimeError, match="Timed out without receiving any message on channel IIWA_STATUS"
+    ):
         simulator.Initialize()

@@ -24,7 +24,6 @@ from manipulation.perception.icp import (
     nearest_neighbours,
 )
 
-
 # --- The test object and scene ---------------------------------------------------------------
 
 
@@ -69,8 +68,10 @@ X_SM_TRUE = RigidTransform(RollPitchYaw(0.3, -0.2, 1.0), [0.5, 0.1, 0.3])
 # The initial guess: the truth moved by 10 degrees about an arbitrary axis and 3 cm along an
 # arbitrary direction, both in the model frame (chosen once, not tuned to the results).
 _axis, _direction = np.array([1.0, 2.0, 3.0]), np.array([2.0, -1.0, 1.0])
-X_SM_INIT = X_SM_TRUE @ RigidTransform(AngleAxis(np.radians(10), _axis / np.linalg.norm(_axis)),
-                                       0.03 * _direction / np.linalg.norm(_direction))
+X_SM_INIT = X_SM_TRUE @ RigidTransform(
+    AngleAxis(np.radians(10), _axis / np.linalg.norm(_axis)),
+    0.03 * _direction / np.linalg.norm(_direction),
+)
 P_S = X_SM_TRUE @ P_M + np.random.default_rng(1).normal(scale=0.0005, size=P_M.shape)
 N_S = X_SM_TRUE.rotation().matrix() @ N_M
 CAMERA_S = X_SM_TRUE.translation() + np.array([0.4, -0.3, 0.3])  # a camera ~0.6 m away
@@ -127,9 +128,11 @@ def _open3d_icp(p_S, estimation, n_S=None):
         scene.normals = o3d.utility.Vector3dVector(n_S.T)
     # open3d needs a finite match distance; 0.1 m is longer than any match here, as our inf.
     criteria = o3d.pipelines.registration.ICPConvergenceCriteria(
-        relative_fitness=1e-10, relative_rmse=1e-10, max_iteration=100)
+        relative_fitness=1e-10, relative_rmse=1e-10, max_iteration=100
+    )
     result = o3d.pipelines.registration.registration_icp(
-        model, scene, 0.1, X_SM_INIT.GetAsMatrix4(), estimation, criteria)
+        model, scene, 0.1, X_SM_INIT.GetAsMatrix4(), estimation, criteria
+    )
     return RigidTransform(result.transformation)  # open3d's source is our model: X_SM
 
 
@@ -207,9 +210,11 @@ def test_clutter_and_a_hidden_side_need_trimmed_or_ransac():
 
 def test_same_inputs_give_the_same_outputs():
     p_S = add_clutter(P_S, 0.3, seed=2)
-    for run in (lambda: icp_ransac(p_S, P_M, X_SM_INIT, seed=7),
-                lambda: icp_trimmed(p_S, P_M, X_SM_INIT),
-                lambda: icp_point_to_plane(P_S, N_S, P_M, X_SM_INIT)):
+    for run in (
+        lambda: icp_ransac(p_S, P_M, X_SM_INIT, seed=7),
+        lambda: icp_trimmed(p_S, P_M, X_SM_INIT),
+        lambda: icp_point_to_plane(P_S, N_S, P_M, X_SM_INIT),
+    ):
         first, second = run(), run()
         np.testing.assert_array_equal(first.X.GetAsMatrix4(), second.X.GetAsMatrix4())
         assert (first.iterations, first.rmse) == (second.iterations, second.rmse)
@@ -280,29 +285,52 @@ def test_nearest_neighbours_matches_brute_force():
 # --- Bad input ---------------------------------------------------------------------------------
 
 
-@pytest.mark.parametrize("call, message", [
-    (lambda: icp_point_to_point(P_S.T, P_M, X_SM_INIT), r"p_S must be a \(3, N\).*transpose"),
-    (lambda: icp_point_to_point(P_S, P_M[:, :2], X_SM_INIT), r"p_M needs at least 3 points"),
-    (lambda: icp_point_to_point(np.where(P_S > 0.45, np.nan, P_S), P_M, X_SM_INIT),
-     r"p_S has \d+ points with NaN"),
-    (lambda: icp_point_to_point(P_S, P_M, np.eye(3)), r"X_init must be a RigidTransform"),
-    (lambda: icp_point_to_point(P_S, P_M, 2 * np.eye(4)), r"X_init is not a rigid transform"),
-    (lambda: icp_point_to_point(P_S, P_M, X_SM_INIT, max_iterations=0), r"max_iterations"),
-    (lambda: icp_point_to_point(P_S, P_M, X_SM_INIT, max_correspondence_distance=-1),
-     r"max_correspondence_distance must be a number > 0, got -1"),
-    (lambda: icp_point_to_plane(P_S, N_S[:, :10], P_M, X_SM_INIT), r"n_S must have one normal per"),
-    (lambda: icp_point_to_plane(P_S, 0 * N_S, P_M, X_SM_INIT), r"n_S has 2000 zero-length normals"),
-    (lambda: icp_trimmed(P_S, P_M, X_SM_INIT, inlier_fraction=0),
-     r"inlier_fraction must be in \(0, 1\]"),
-    (lambda: icp_ransac(P_S, P_M, X_SM_INIT, inlier_threshold=0), r"inlier_threshold must be"),
-    (lambda: icp_ransac(P_S, P_M, X_SM_INIT, ransac_iterations=2.5), r"ransac_iterations must be"),
-    (lambda: best_fit_transform(P_M, P_S[:, :-1]), r"p_M and p_S must have the same shape"),
-    (lambda: best_fit_transform(P_M, P_S, weights=-np.ones(2000)), r"weights must be"),
-    (lambda: nearest_neighbours(P_S, [1.0, 2.0, 3.0]),
-     r"query must be a \(3, N\).*got shape \(3,\)"),
-    (lambda: estimate_normals_pca(P_S, k=2), r"k must be an integer between 3"),
-    (lambda: estimate_normals_pca(P_S, viewpoint=[0, 0]), r"viewpoint must be a finite 3-vector"),
-])
+@pytest.mark.parametrize(
+    "call, message",
+    [
+        (lambda: icp_point_to_point(P_S.T, P_M, X_SM_INIT), r"p_S must be a \(3, N\).*transpose"),
+        (lambda: icp_point_to_point(P_S, P_M[:, :2], X_SM_INIT), r"p_M needs at least 3 points"),
+        (
+            lambda: icp_point_to_point(np.where(P_S > 0.45, np.nan, P_S), P_M, X_SM_INIT),
+            r"p_S has \d+ points with NaN",
+        ),
+        (lambda: icp_point_to_point(P_S, P_M, np.eye(3)), r"X_init must be a RigidTransform"),
+        (lambda: icp_point_to_point(P_S, P_M, 2 * np.eye(4)), r"X_init is not a rigid transform"),
+        (lambda: icp_point_to_point(P_S, P_M, X_SM_INIT, max_iterations=0), r"max_iterations"),
+        (
+            lambda: icp_point_to_point(P_S, P_M, X_SM_INIT, max_correspondence_distance=-1),
+            r"max_correspondence_distance must be a number > 0, got -1",
+        ),
+        (
+            lambda: icp_point_to_plane(P_S, N_S[:, :10], P_M, X_SM_INIT),
+            r"n_S must have one normal per",
+        ),
+        (
+            lambda: icp_point_to_plane(P_S, 0 * N_S, P_M, X_SM_INIT),
+            r"n_S has 2000 zero-length normals",
+        ),
+        (
+            lambda: icp_trimmed(P_S, P_M, X_SM_INIT, inlier_fraction=0),
+            r"inlier_fraction must be in \(0, 1\]",
+        ),
+        (lambda: icp_ransac(P_S, P_M, X_SM_INIT, inlier_threshold=0), r"inlier_threshold must be"),
+        (
+            lambda: icp_ransac(P_S, P_M, X_SM_INIT, ransac_iterations=2.5),
+            r"ransac_iterations must be",
+        ),
+        (lambda: best_fit_transform(P_M, P_S[:, :-1]), r"p_M and p_S must have the same shape"),
+        (lambda: best_fit_transform(P_M, P_S, weights=-np.ones(2000)), r"weights must be"),
+        (
+            lambda: nearest_neighbours(P_S, [1.0, 2.0, 3.0]),
+            r"query must be a \(3, N\).*got shape \(3,\)",
+        ),
+        (lambda: estimate_normals_pca(P_S, k=2), r"k must be an integer between 3"),
+        (
+            lambda: estimate_normals_pca(P_S, viewpoint=[0, 0]),
+            r"viewpoint must be a finite 3-vector",
+        ),
+    ],
+)
 def test_bad_input_raises_a_helpful_value_error(call, message):
     with pytest.raises(ValueError, match=message):
         call()

@@ -19,13 +19,14 @@ from manipulation.planning import (
     lift_pose,
     pregrasp_pose,
 )
-from manipulation.station import LoadScenario, MakeManipulationStation
-from manipulation.station.scenario import iiwa_initial_position
+from manipulation.station import LoadScenario, MakeManipulationStation, iiwa_initial_position
 
 TABLE_TOP_Z = -0.0127
 SOUP, MUSTARD, MEAT = "005_tomato_soup_can", "006_mustard_bottle", "010_potted_meat_can"
 ON_TABLE = {
-    "setup": "cabinet", "cameras": [], "cabinet_doors_open_deg": [90, 90],
+    "setup": "cabinet",
+    "cameras": [],
+    "cabinet_doors_open_deg": [90, 90],
     "manipulands": [
         {"model": SOUP, "pose": {"xyz": [0.50, -0.05, 0.0385], "rpy_deg": [-90, 0, 0]}},
         {"model": MUSTARD, "pose": {"xyz": [0.55, 0.17, 0.0753], "rpy_deg": [-90, 0, 110]}},
@@ -48,15 +49,16 @@ def table():
 
 @pytest.fixture(scope="module")
 def cabinet():
-    s = LoadScenario(filename="cabinet")   # doors open 90 degrees, potted meat on the shelf
+    s = LoadScenario(filename="cabinet")  # doors open 90 degrees, potted meat on the shelf
     s.cameras = []
     return _build(s)
 
 
 def object_pose(station, name):
     plant = station.plant()
-    return plant.EvalBodyPoseInWorld(plant.CreateDefaultContext(),
-                                     station.manipuland_bodies()[name])
+    return plant.EvalBodyPoseInWorld(
+        plant.CreateDefaultContext(), station.manipuland_bodies()[name]
+    )
 
 
 def verify(station, q, X_WG, min_distance=0.01, ignore=None):
@@ -88,8 +90,11 @@ def verify(station, q, X_WG, min_distance=0.01, ignore=None):
     for m in ["table", "cabinet"] + [n for n in station.manipuland_bodies() if n != ignore]:
         for b in plant.GetBodyIndices(plant.GetModelInstanceByName(m)):
             environment += plant.GetCollisionGeometriesForBody(plant.get_body(b))
-    clearance = min(query.ComputeSignedDistancePairClosestPoints(a, b).distance
-                    for a in robot for b in environment)
+    clearance = min(
+        query.ComputeSignedDistancePairClosestPoints(a, b).distance
+        for a in robot
+        for b in environment
+    )
     assert clearance >= min_distance - 1e-6, clearance
     return position_error, angle, clearance
 
@@ -122,14 +127,16 @@ def test_grasp_rule_chooses_axis_and_height():
     X_WO = RigidTransform(RollPitchYaw(-np.pi / 2, 0, np.radians(110)), [0.55, 0.17, 0.0753])
     X_WG = grasp_pose_for_object(MUSTARD, X_WO)
     R = X_WG.rotation().matrix()
-    assert abs(R[2, 1]) < 1e-12 and abs(R[2, 0]) < 1e-12          # approach and closing level
+    assert abs(R[2, 1]) < 1e-12 and abs(R[2, 0]) < 1e-12  # approach and closing level
     widths = [0.085, 0.175, 0.050]
     closing = int(np.argmax(np.abs(X_WO.rotation().matrix().T @ R[:, 0])))
     assert widths[closing] <= 0.10
     assert X_WG.translation()[2] - 0.052 >= TABLE_TOP_Z + 0.01 - 1e-9
     # ... and its top grasps are still candidates, after the side ones.
-    assert any(np.allclose(X.rotation().matrix()[:, 1], [0, 0, -1])
-               for X in grasp_candidates(MUSTARD, X_WO))
+    assert any(
+        np.allclose(X.rotation().matrix()[:, 1], [0, 0, -1])
+        for X in grasp_candidates(MUSTARD, X_WO)
+    )
 
     # A gelatin box lying flat (2.8 cm high) is too low for a side grasp: only top grasps,
     # with the fingertips 1 cm above the table.
@@ -139,8 +146,9 @@ def test_grasp_rule_chooses_axis_and_height():
         assert X_WG.translation()[2] - 0.118133 == pytest.approx(TABLE_TOP_Z + 0.01)
 
     # Each grasp comes with its mirror image, turned 180 degrees about the approach.
-    first, second = grasp_candidates(SOUP, RigidTransform(RollPitchYaw(-np.pi / 2, 0, 0),
-                                                          [0.5, 0, 0.0385]))[:2]
+    first, second = grasp_candidates(
+        SOUP, RigidTransform(RollPitchYaw(-np.pi / 2, 0, 0), [0.5, 0, 0.0385])
+    )[:2]
     turn = (first.rotation().inverse() @ second.rotation()).ToAngleAxis()
     assert turn.angle() == pytest.approx(np.pi)
     assert abs(turn.axis()[1]) == pytest.approx(1.0)
@@ -168,8 +176,9 @@ def test_an_unknown_object_name_raises_a_clear_error(table):
     with pytest.raises(ValueError, match="unknown object 'spam'"):
         SolvePickIK(station, "spam", RigidTransform([0.5, 0, 0.05]), q0)
     with pytest.raises(ValueError, match="no model instance '005_soup'"):
-        SolveGraspIK(station, RigidTransform(R_WG_SOUP, [0.5, 0, 0.3]), q0,
-                     ignore_object="005_soup")
+        SolveGraspIK(
+            station, RigidTransform(R_WG_SOUP, [0.5, 0, 0.3]), q0, ignore_object="005_soup"
+        )
 
 
 # --- SolveGraspIK -----------------------------------------------------------------------------
@@ -194,7 +203,7 @@ def test_grasp_ik_satisfies_its_constraints(table):
     assert r.clearance == pytest.approx(clearance, abs=1e-6)
     assert "IK solved" in r.message and r.solver == "SNOPT"
     assert elapsed < 2.0
-    assert np.array_equal(plant.GetPositions(context), before)   # the context is restored
+    assert np.array_equal(plant.GetPositions(context), before)  # the context is restored
 
 
 def test_a_plant_without_its_scene_graph_context_is_refused(table):
@@ -213,8 +222,7 @@ def test_pick_on_the_table(table, name):
     verify(station, r.q_pregrasp, r.X_WG["pregrasp"])
     verify(station, r.q_grasp, r.X_WG["grasp"], ignore=name)
     verify(station, r.q_lift, r.X_WG["lift"], ignore=name)
-    assert r.X_WG["lift"].translation()[2] == pytest.approx(
-        r.X_WG["grasp"].translation()[2] + 0.15)
+    assert r.X_WG["lift"].translation()[2] == pytest.approx(r.X_WG["grasp"].translation()[2] + 0.15)
     # Seeded stage to stage, the arm moves little between them.
     assert np.max(np.abs(r.q_grasp - r.q_pregrasp)) < 1.0
     assert np.max(np.abs(r.q_lift - r.q_grasp)) < 1.0
@@ -223,7 +231,7 @@ def test_pick_on_the_table(table, name):
 def test_pick_of_the_potted_meat_on_the_lower_shelf(cabinet):
     station, q0 = cabinet
     X_WO = object_pose(station, MEAT)
-    assert 0.29 < X_WO.translation()[2] - 0.041 < 0.30       # standing on the lower shelf
+    assert 0.29 < X_WO.translation()[2] - 0.041 < 0.30  # standing on the lower shelf
     r = SolvePickIK(station, MEAT, X_WO, q0)
     assert r.success, r.message
     # The wrist cannot come down from above between the shelves: a side grasp through the open
@@ -265,8 +273,7 @@ def test_solutions_are_deterministic(table):
     X_WO = object_pose(station, MUSTARD)
     plant = station.plant()
     root = station.CreateDefaultContext()
-    a = SolvePickIK(plant, MUSTARD, X_WO, q0,
-                    plant_context=plant.GetMyMutableContextFromRoot(root))
+    a = SolvePickIK(plant, MUSTARD, X_WO, q0, plant_context=plant.GetMyMutableContextFromRoot(root))
     b = SolvePickIK(station, MUSTARD, X_WO, q0)
     assert a.success and b.success
     for qa, qb in ((a.q_pregrasp, b.q_pregrasp), (a.q_grasp, b.q_grasp), (a.q_lift, b.q_lift)):
@@ -287,19 +294,24 @@ def test_the_clearance_check_finds_the_closest_pair_near_or_far(table):
     near = far = 0
     for q in [q0] + [rng.uniform(lower, upper) for _ in range(40)]:
         for gripper_only in (False, True):
-            pairs = [p for p in clearance.pairs(q, np.inf)
-                     if not gripper_only or p[1] in clearance.gripper]
+            pairs = [
+                p
+                for p in clearance.pairs(q, np.inf)
+                if not gripper_only or p[1] in clearance.gripper
+            ]
             d, g, _, _, e = min(pairs, key=lambda p: p[0])
             assert clearance.closest(q, gripper_only=gripper_only) == (
-                d, f"{clearance.names[g]} vs {clearance.names[e]}")
+                d,
+                f"{clearance.names[g]} vs {clearance.names[e]}",
+            )
             near += d <= ik.NEAR_DISTANCE
             far += d > ik.NEAR_DISTANCE
     assert near >= 5 and far >= 5, (near, far)
 
 
 def test_a_door_resting_a_hair_past_its_limit_does_not_make_ik_infeasible():
-    from manipulation.station import LoadScenario, MakeManipulationStation
     from manipulation.planning.ik import SolveGraspIK, grasp_pose_for_object
+    from manipulation.station import LoadScenario, MakeManipulationStation
 
     station = MakeManipulationStation(LoadScenario(filename="cabinet"))
     plant = station.plant()
@@ -308,8 +320,11 @@ def test_a_door_resting_a_hair_past_its_limit_does_not_make_ik_infeasible():
     door = plant.GetJointByName("left_door_hinge")
     door.set_angle(plant_context, door.position_lower_limits()[0] - 1e-4)  # against its stop
     soup = station.manipuland_bodies()["005_tomato_soup_can"]
-    X_WG = grasp_pose_for_object("005_tomato_soup_can", plant.EvalBodyPoseInWorld(plant_context, soup))
+    X_WG = grasp_pose_for_object(
+        "005_tomato_soup_can", plant.EvalBodyPoseInWorld(plant_context, soup)
+    )
     q_seed = plant.GetPositions(plant_context, plant.GetModelInstanceByName("iiwa"))
-    result = SolveGraspIK(plant, X_WG, q_seed, plant_context=plant_context,
-                          ignore_object="005_tomato_soup_can")
+    result = SolveGraspIK(
+        plant, X_WG, q_seed, plant_context=plant_context, ignore_object="005_tomato_soup_can"
+    )
     assert result.success, result.message

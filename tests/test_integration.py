@@ -32,9 +32,7 @@ from manipulation.integration.full_stack import pose_errors
 from manipulation.perception import MakePoseRefinement, segment_box_around_guess
 from manipulation.planning.behaviors import MoveHome
 from manipulation.planning.stowing import SOUP, MakeStowingTree
-from manipulation.station import LoadScenario
-from manipulation.station.hardware import MakeSimulatedRobot
-from manipulation.station.scenario import default_cameras
+from manipulation.station import LoadScenario, MakeSimulatedRobot, default_cameras
 from manipulation.tasks.stowing import stowing_scenario
 
 SETUPS = ("cabinet", "clutter_bins")
@@ -43,8 +41,9 @@ SETUPS = ("cabinet", "clutter_bins")
 def _ground_truth(station, root_context) -> dict:
     plant = station.plant()
     context = plant.GetMyContextFromRoot(root_context)
-    return {n: plant.EvalBodyPoseInWorld(context, b) for n, b in
-            station.manipuland_bodies().items()}
+    return {
+        n: plant.EvalBodyPoseInWorld(context, b) for n, b in station.manipuland_bodies().items()
+    }
 
 
 def _ports(system, kind):
@@ -57,8 +56,7 @@ def test_tracker_ports_and_docstring():
     from manipulation.planning.behaviors import RobotModel
 
     tracker = ObjectPoseTracker(RobotModel(stowing_scenario()))
-    assert _ports(tracker, "input") == ["pose_bundle", "iiwa_position", "wsg_state",
-                                        "door_poses"]
+    assert _ports(tracker, "input") == ["pose_bundle", "iiwa_position", "wsg_state", "door_poses"]
     assert _ports(tracker, "output") == ["pose_bundle"]
     block = ObjectPoseTracker.__doc__.split(".. pydrake_system::")[1]
     for name in _ports(tracker, "input") + _ports(tracker, "output"):
@@ -83,8 +81,12 @@ def test_the_tracker_carries_the_held_object_with_the_hand():
     # The can between the fingers, 5 mm off centre along their travel (G's x).
     X_GO = RigidTransform(RollPitchYaw(0.1, 0.0, 0.0), [0.005, 0.077, 0.0])
     far = RigidTransform([0.6, 0.2, 0.04])
-    inputs = {"pose_bundle": {SOUP: X_WG @ X_GO}, "iiwa_position": q, "wsg_state": [0.09, 0.0],
-              "door_poses": {}}
+    inputs = {
+        "pose_bundle": {SOUP: X_WG @ X_GO},
+        "iiwa_position": q,
+        "wsg_state": [0.09, 0.0],
+        "door_poses": {},
+    }
     for name, value in inputs.items():
         tracker.GetInputPort(name).FixValue(context, value)
     simulator = Simulator(tracker, context)
@@ -95,29 +97,29 @@ def test_the_tracker_carries_the_held_object_with_the_hand():
     def fix(name, value):
         tracker.GetInputPort(name).FixValue(simulator.get_mutable_context(), value)
 
-    simulator.AdvanceTo(0.05)   # initialization: the first sample; the fingers open
+    simulator.AdvanceTo(0.05)  # initialization: the first sample; the fingers open
     assert tracker.tracked(simulator.get_context()).held is None
     assert bundle()[SOUP].IsNearlyEqualTo(X_WG @ X_GO, 1e-12)
-    fix("wsg_state", [0.068, 0.0])   # closed on the 66 mm can
+    fix("wsg_state", [0.068, 0.0])  # closed on the 66 mm can
     fix("pose_bundle", {SOUP: far})  # what the cameras make of a can in the hand: ignored
     simulator.AdvanceTo(0.15)
     held = tracker.tracked(simulator.get_context()).held
     assert held is not None and held[0] == SOUP
     np.testing.assert_allclose(held[1].translation(), [0.0, 0.077, 0.0], atol=1e-12)  # centred
     q_moved = q + 0.2
-    fix("iiwa_position", q_moved)    # it follows the hand at once, between updates too
+    fix("iiwa_position", q_moved)  # it follows the hand at once, between updates too
     X_held = robot.X_WG(q_moved) @ held[1]
     assert bundle()[SOUP].IsNearlyEqualTo(X_held, 1e-12)
-    simulator.AdvanceTo(0.65)        # a perception sample at 0.5 s: still ignored
+    simulator.AdvanceTo(0.65)  # a perception sample at 0.5 s: still ignored
     assert tracker.tracked(simulator.get_context()).samples == 2
     assert bundle()[SOUP].IsNearlyEqualTo(X_held, 1e-12)
-    fix("wsg_state", [0.1, 0.0])     # let go: where the hand had it ...
+    fix("wsg_state", [0.1, 0.0])  # let go: where the hand had it ...
     simulator.AdvanceTo(0.75)
     assert tracker.tracked(simulator.get_context()).held is None
     assert bundle()[SOUP].IsNearlyEqualTo(X_held, 1e-12)
-    simulator.AdvanceTo(1.05)        # ... and the hand still around it at the 1 s sample
+    simulator.AdvanceTo(1.05)  # ... and the hand still around it at the 1 s sample
     assert bundle()[SOUP].IsNearlyEqualTo(X_held, 1e-12)
-    fix("iiwa_position", q)          # the hand gone, the next sample is believed
+    fix("iiwa_position", q)  # the hand gone, the next sample is believed
     simulator.AdvanceTo(1.55)
     assert tracker.tracked(simulator.get_context()).samples == 4
     assert bundle()[SOUP].IsNearlyEqualTo(far, 1e-12)
@@ -131,7 +133,7 @@ def test_the_tracker_carries_the_held_object_with_the_hand():
     fix("wsg_state", [0.01, 0.0])
     simulator.AdvanceTo(2.25)
     assert SOUP not in bundle()
-    fix("door_poses", {"right_door": far})   # the doors pass through, not held
+    fix("door_poses", {"right_door": far})  # the doors pass through, not held
     assert bundle()["right_door"].IsNearlyEqualTo(far, 1e-12)
 
 
@@ -145,17 +147,21 @@ def test_the_tracker_can_look_only_while_the_arm_stands_still():
     robot = RobotModel(stowing_scenario())
     runs = {}
     for still_only in (False, True):
-        tracker = ObjectPoseTracker(robot, perception_period=0.5, update_period=0.1,
-                                    only_when_still=still_only)
+        tracker = ObjectPoseTracker(
+            robot, perception_period=0.5, update_period=0.1, only_when_still=still_only
+        )
         context = tracker.CreateDefaultContext()
         q = robot.q_home.copy()
-        for name, value in {"pose_bundle": {SOUP: RigidTransform([0.6, 0.2, 0.04])},
-                            "iiwa_position": q, "wsg_state": [0.1, 0.0],
-                            "door_poses": {}}.items():
+        for name, value in {
+            "pose_bundle": {SOUP: RigidTransform([0.6, 0.2, 0.04])},
+            "iiwa_position": q,
+            "wsg_state": [0.1, 0.0],
+            "door_poses": {},
+        }.items():
             tracker.GetInputPort(name).FixValue(context, value)
         simulator = Simulator(tracker, context)
         samples = []
-        for k in range(1, 21):       # the arm moves from 0.3 s to 1.2 s, then stands still
+        for k in range(1, 21):  # the arm moves from 0.3 s to 1.2 s, then stands still
             if 3 <= k <= 12:
                 q = q + 0.01
                 tracker.GetInputPort("iiwa_position").FixValue(simulator.get_mutable_context(), q)
@@ -175,14 +181,23 @@ def test_each_builder_builds_and_simulates(setup):
     # Fig. 6-1, the default modules: DOPE on camera 0, PoseRefinement on the merged cloud.
     full = BuildFullStackDiagram(scenario, lambda robot_model: MoveHome(robot_model))
     names = {s.get_name() for s in full.diagram.GetSystems()}
-    assert {"station", "dope_pose_estimator_0", "pose_refinement", "point_cloud_concatenation",
-            "point_cloud_0", "point_cloud_1", "point_cloud_2", "object_pose_tracker",
-            "behavior_tree", "plan_runner"} <= names
+    assert {
+        "station",
+        "dope_pose_estimator_0",
+        "pose_refinement",
+        "point_cloud_concatenation",
+        "point_cloud_0",
+        "point_cloud_1",
+        "point_cloud_2",
+        "object_pose_tracker",
+        "behavior_tree",
+        "plan_runner",
+    } <= names
     assert ("door_poses" in names) == (setup == "cabinet")
     for module in ("pose_estimator", "refinement", "behavior_tree", "plan_runner"):
         CheckModulePorts(module, getattr(full, module))
     simulator = Simulator(full.diagram)
-    simulator.AdvanceTo(0.25)   # one perception sample (at initialization), three ticks
+    simulator.AdvanceTo(0.25)  # one perception sample (at initialization), three ticks
     root = simulator.get_context()
     tracker_state = full.tracker.tracked(full.tracker.GetMyContextFromRoot(root))
     assert tracker_state.samples == 1 and tracker_state.next_sample == pytest.approx(1.0)
@@ -196,8 +211,13 @@ def test_each_builder_builds_and_simulates(setup):
     # Fig. 6-2: the same perception, no planning; the arm holds still.
     perception = BuildPerceptionDiagram(scenario)
     outputs = _ports(perception.diagram, "output")
-    assert outputs == ["pose_bundle", "refined_pose_bundle", "point_cloud", "annotated_image",
-                       "ground_truth_pose_bundle"]
+    assert outputs == [
+        "pose_bundle",
+        "refined_pose_bundle",
+        "point_cloud",
+        "annotated_image",
+        "ground_truth_pose_bundle",
+    ]
     simulator = Simulator(perception.diagram)
     simulator.AdvanceTo(0.1)
     errors = perception.errors(simulator.get_context())
@@ -206,8 +226,9 @@ def test_each_builder_builds_and_simulates(setup):
         assert errors[SOUP]["estimate"]["translation_m"] < 0.05, errors[SOUP]
     station_context = perception.station.GetMyContextFromRoot(simulator.get_context())
     q = perception.station.GetOutputPort("iiwa_position_measured").Eval(station_context)
-    np.testing.assert_allclose(q, scenario.iiwa_initial_position or
-                               full.robot_model.q_home, atol=2e-3)
+    np.testing.assert_allclose(
+        q, scenario.iiwa_initial_position or full.robot_model.q_home, atol=2e-3
+    )
 
     # Fig. 6-3: the planning half on ground truth.
     ground_truth = BuildGroundTruthPlanningDiagram(scenario, MoveHome)
@@ -230,9 +251,11 @@ def test_exact_perception_commands_the_ground_truth_first_plan():
     ground-truth stack's sees, and plans the same first motion (Pick's approach)."""
     scenario = stowing_scenario()
     exact = BuildFullStackDiagram(
-        scenario, MakeStowingTree,
+        scenario,
+        MakeStowingTree,
         pose_estimator=lambda station: GroundTruthPoseBundle(station.plant()),
-        refinement=None)
+        refinement=None,
+    )
     reference = BuildGroundTruthPlanningDiagram(scenario, MakeStowingTree)
     plan, expected = _first_plan(exact), _first_plan(reference)
     assert expected.plan_type.value == "joint space" and expected.duration() > 1.0
@@ -253,13 +276,15 @@ class _VectorImageEstimator(LeafSystem):
 
 def test_a_replacement_that_does_not_fit_is_refused_naming_its_ports():
     with pytest.raises(ModulePortError) as error:
-        BuildFullStackDiagram(stowing_scenario(), MakeStowingTree,
-                              pose_estimator=_VectorImageEstimator())
+        BuildFullStackDiagram(
+            stowing_scenario(), MakeStowingTree, pose_estimator=_VectorImageEstimator()
+        )
     message = str(error.value)
     assert message.startswith(
         "pose_estimator: input port 'rgb_image' expected abstract Value[ImageRgba8U], got a "
         "vector port of size 3; output port 'pose_bundle' expected abstract "
-        "Value[dict[str, RigidTransform]], got a vector port of size 1")
+        "Value[dict[str, RigidTransform]], got a vector port of size 1"
+    )
     assert "_VectorImageEstimator" in message
 
     # The same checker for every module: a runner without its plan, an unknown input, and
@@ -274,20 +299,30 @@ def test_a_replacement_that_does_not_fit_is_refused_naming_its_ports():
     with pytest.raises(ModulePortError) as error:
         CheckModulePorts("plan_runner", Runner())
     message = str(error.value)
-    assert "input port 'joystick' (a vector port of size 2) is not one the builder can " \
-           "connect" in message
+    assert (
+        "input port 'joystick' (a vector port of size 2) is not one the builder can "
+        "connect" in message
+    )
     assert "input port 'plan_data' is missing (expected abstract Value[PlanData])" in message
-    assert "output port 'iiwa_position_command' expected a vector port of size 7, got a " \
-           "vector port of size 6" in message
+    assert (
+        "output port 'iiwa_position_command' expected a vector port of size 7, got a "
+        "vector port of size 6" in message
+    )
     from manipulation.station import MakeManipulationStation
 
     truth = GroundTruthPoseBundle(MakeManipulationStation(stowing_scenario()).plant())
     CheckModulePorts("pose_estimator", truth)
-    with pytest.raises(ModulePortError, match="'body_poses' needs the simulated station's "
-                                              "ground truth"):
+    with pytest.raises(
+        ModulePortError, match="'body_poses' needs the simulated station's ground truth"
+    ):
         CheckModulePorts("pose_estimator", truth, simulation=False)
-    assert set(MODULE_PORTS) == {"pose_estimator", "refinement", "behavior_tree", "plan_runner",
-                                 "door_poses"}
+    assert set(MODULE_PORTS) == {
+        "pose_estimator",
+        "refinement",
+        "behavior_tree",
+        "plan_runner",
+        "door_poses",
+    }
 
 
 def test_a_custom_segmentation_runs_in_the_refinement():
@@ -302,10 +337,12 @@ def test_a_custom_segmentation_runs_in_the_refinement():
         return p[:, keep], c[:, keep]
 
     built = BuildFullStackDiagram(
-        stowing_scenario(cameras=None), lambda robot_model: MoveHome(robot_model),
-        refinement=MakePoseRefinement([SOUP], segmentations={SOUP: above_the_table}))
+        stowing_scenario(cameras=None),
+        lambda robot_model: MoveHome(robot_model),
+        refinement=MakePoseRefinement([SOUP], segmentations={SOUP: above_the_table}),
+    )
     simulator = Simulator(built.diagram)
-    simulator.AdvanceTo(1.05)   # samples at initialization and at t = 1 s
+    simulator.AdvanceTo(1.05)  # samples at initialization and at t = 1 s
     assert len(calls) == 2 and min(calls) > 500
     root = simulator.get_context()
     error = pose_errors(built.pose_bundle(root), _ground_truth(built.station, root))[SOUP]
@@ -320,17 +357,18 @@ def test_full_stack_on_the_hardware_station_exchanges_messages():
     robot's status comes back."""
     cameras = default_cameras("cabinet")
     for camera in cameras:
-        camera.rate = 4.0   # Hz: the images the robot publishes (fewer renders in the test)
+        camera.rate = 4.0  # Hz: the images the robot publishes (fewer renders in the test)
     scenario = stowing_scenario(cameras=cameras)
     lcm = DrakeLcm("memq://test_integration")
-    full = BuildFullStackDiagram(scenario, MakeStowingTree, hardware=True, lcm=lcm,
-                                 wait_for_robot=5.0)
+    full = BuildFullStackDiagram(
+        scenario, MakeStowingTree, hardware=True, lcm=lcm, wait_for_robot=5.0
+    )
     assert full.station.hardware and full.door_poses is not None
     robot = MakeSimulatedRobot(scenario, lcm)
     robot_simulator = Simulator(robot)
-    robot_simulator.AdvanceTo(0.06)       # its first iiwa and WSG status are out
+    robot_simulator.AdvanceTo(0.06)  # its first iiwa and WSG status are out
     simulator = Simulator(full.diagram)
-    simulator.Initialize()                # waits for them (wait_for_robot)
+    simulator.Initialize()  # waits for them (wait_for_robot)
     for t in np.arange(0.01, 2.0 + 1e-9, 0.01):
         robot_simulator.AdvanceTo(t + 0.06)
         simulator.AdvanceTo(t)
@@ -365,5 +403,6 @@ def test_full_stack_on_the_hardware_station_exchanges_messages():
     q_status = full.station.GetOutputPort("iiwa_position_measured").Eval(hw_context)
     assert np.max(np.abs(q_status - q_robot)) < 0.01
     width = full.station.GetOutputPort("wsg_state_measured").Eval(hw_context)[0]
-    assert abs(width - robot_station.GetOutputPort("wsg_state_measured").Eval(
-        sim_context)[0]) < 1e-3
+    assert (
+        abs(width - robot_station.GetOutputPort("wsg_state_measured").Eval(sim_context)[0]) < 1e-3
+    )

@@ -29,8 +29,8 @@ NOTEBOOK = "chapters/01_systems.ipynb"  # what ./lab opens
 WATCH = 10.0
 
 pytestmark = pytest.mark.skipif(
-    not CHROMIUM.exists(),
-    reason="needs Debian's chromium browser: apt-get install chromium")
+    not CHROMIUM.exists(), reason="needs Debian's chromium browser: apt-get install chromium"
+)
 
 # What the page shows: JupyterLab's shell, the notebook, and anything a user would have to
 # dismiss (dialogs, notification toasts), with its text.
@@ -61,11 +61,14 @@ def wait_for(what, check, timeout, process=None, log=None):
         except OSError:
             pass
         if process is not None and process.poll() is not None:
-            pytest.fail(f"{what}: the process exited ({process.returncode})\n"
-                        + (log.read_text()[-3000:] if log else ""))
+            pytest.fail(
+                f"{what}: the process exited ({process.returncode})\n"
+                + (log.read_text()[-3000:] if log else "")
+            )
         if time.time() > deadline:
-            pytest.fail(f"{what}: not within {timeout} s\n"
-                        + (log.read_text()[-3000:] if log else ""))
+            pytest.fail(
+                f"{what}: not within {timeout} s\n" + (log.read_text()[-3000:] if log else "")
+            )
         time.sleep(0.5)
 
 
@@ -79,8 +82,15 @@ class Page:
 
     def evaluate(self, expression):
         self.next_id += 1
-        self.ws.send(json.dumps({"id": self.next_id, "method": "Runtime.evaluate",
-                                 "params": {"expression": expression, "returnByValue": True}}))
+        self.ws.send(
+            json.dumps(
+                {
+                    "id": self.next_id,
+                    "method": "Runtime.evaluate",
+                    "params": {"expression": expression, "returnByValue": True},
+                }
+            )
+        )
         while True:
             message = json.loads(self.ws.recv())
             if message.get("id") == self.next_id:  # events in between are skipped
@@ -95,21 +105,36 @@ def lab(tmp_path):
     """`./lab` on a free port without a token, as a first-time user: no user settings, no saved
     workspace, no user config. Yields its URL."""
     port = free_port()
-    env = dict(os.environ,
-               JUPYTER_CONFIG_DIR=str(tmp_path / "config"),
-               JUPYTERLAB_SETTINGS_DIR=str(tmp_path / "user-settings"),
-               JUPYTERLAB_WORKSPACES_DIR=str(tmp_path / "workspaces"))
+    env = dict(
+        os.environ,
+        JUPYTER_CONFIG_DIR=str(tmp_path / "config"),
+        JUPYTERLAB_SETTINGS_DIR=str(tmp_path / "user-settings"),
+        JUPYTERLAB_WORKSPACES_DIR=str(tmp_path / "workspaces"),
+    )
     log = tmp_path / "lab.log"
     with open(log, "w") as out:
-        process = subprocess.Popen([str(ROOT / "lab"), "--no-browser", f"--port={port}",
-                                    "--ServerApp.token=", "--ServerApp.password="],
-                                   stdout=out, stderr=subprocess.STDOUT, env=env,
-                                   start_new_session=True)
+        process = subprocess.Popen(
+            [
+                str(ROOT / "lab"),
+                "--no-browser",
+                f"--port={port}",
+                "--ServerApp.token=",
+                "--ServerApp.password=",
+            ],
+            stdout=out,
+            stderr=subprocess.STDOUT,
+            env=env,
+            start_new_session=True,
+        )
     url = f"http://localhost:{port}"
     try:
-        wait_for("JupyterLab's server",
-                 lambda: urllib.request.urlopen(f"{url}/api/status", timeout=5).status == 200,
-                 120, process, log)
+        wait_for(
+            "JupyterLab's server",
+            lambda: urllib.request.urlopen(f"{url}/api/status", timeout=5).status == 200,
+            120,
+            process,
+            log,
+        )
         yield url
     finally:
         os.killpg(process.pid, signal.SIGTERM)
@@ -130,28 +155,44 @@ def chromium(tmp_path):
 
     def open_page(url):
         with open(log, "w") as out:
-            process = subprocess.Popen([
-                str(CHROMIUM), "--headless",
-                "--no-sandbox",  # the tests may run as root, where the sandbox cannot start
-                "--disable-gpu",
-                # Nothing may reach the network.
-                "--disable-background-networking", "--disable-component-update",
-                "--disable-sync", "--no-first-run",
-                f"--user-data-dir={profile}",
-                "--remote-debugging-port=0",  # chromium picks a port and writes it down
-                "--window-size=1280,900",
-                url,
-            ], stdout=out, stderr=subprocess.STDOUT, start_new_session=True)
+            process = subprocess.Popen(
+                [
+                    str(CHROMIUM),
+                    "--headless",
+                    "--no-sandbox",  # the tests may run as root, where the sandbox cannot start
+                    "--disable-gpu",
+                    # Nothing may reach the network.
+                    "--disable-background-networking",
+                    "--disable-component-update",
+                    "--disable-sync",
+                    "--no-first-run",
+                    f"--user-data-dir={profile}",
+                    "--remote-debugging-port=0",  # chromium picks a port and writes it down
+                    "--window-size=1280,900",
+                    url,
+                ],
+                stdout=out,
+                stderr=subprocess.STDOUT,
+                start_new_session=True,
+            )
         processes.append(process)
         active = profile / "DevToolsActivePort"
-        port = wait_for("chromium's DevTools", lambda: active.exists() and
-                        active.read_text().split("\n")[0].strip(), 30, process, log)
+        port = wait_for(
+            "chromium's DevTools",
+            lambda: active.exists() and active.read_text().split("\n")[0].strip(),
+            30,
+            process,
+            log,
+        )
 
         def page_target():
-            with urllib.request.urlopen(f"http://127.0.0.1:{port}/json/list",
-                                        timeout=5) as response:
-                return next((t["webSocketDebuggerUrl"] for t in json.load(response)
-                             if t["type"] == "page"), None)
+            with urllib.request.urlopen(
+                f"http://127.0.0.1:{port}/json/list", timeout=5
+            ) as response:
+                return next(
+                    (t["webSocketDebuggerUrl"] for t in json.load(response) if t["type"] == "page"),
+                    None,
+                )
 
         return Page(wait_for("chromium's tab", page_target, 30, process, log))
 

@@ -1,6 +1,6 @@
 """Tests of the course's own models (manipulation/models), with real Drake.
 
-Published numbers are written out here again, from facts.md, so that a wrong
+Published numbers are written out here again, from docs/facts.md, so that a wrong
 number in a model file cannot also be "right" in the test.
 """
 
@@ -10,7 +10,6 @@ import os
 
 import numpy as np
 import pytest
-
 from pydrake.all import (
     AddMultibodyPlantSceneGraph,
     Box,
@@ -50,10 +49,9 @@ ALL_MODELS = {
     "package://manipulation/station/cabinet.sdf": "cabinet",
     "package://manipulation/station/bin.sdf": "bin",
 }
-ALL_MODELS.update(
-    {f"package://manipulation/ycb/{name}.sdf": name for name in YCB_OBJECTS})
+ALL_MODELS.update({f"package://manipulation/ycb/{name}.sdf": name for name in YCB_OBJECTS})
 
-# Published YCB values (facts.md 3a), in the models' x, y, z axes; kg.
+# Published YCB values (docs/facts.md 3a), in the models' x, y, z axes; kg.
 PUBLISHED_YCB = {
     "003_cracker_box": ((0.158, 0.210, 0.060), 0.411, "base_link_cracker"),
     "004_sugar_box": ((0.089, 0.175, 0.038), 0.514, "base_link_sugar"),
@@ -63,7 +61,7 @@ PUBLISHED_YCB = {
     "010_potted_meat_can": ((0.097, 0.082, 0.050), 0.370, "base_link_meat"),
 }
 
-# facts.md 1b: (name, |position limit|, velocity, effort, drake:acceleration).
+# docs/facts.md 1b: (name, |position limit|, velocity, effort, drake:acceleration).
 IIWA_LIMITS = [
     ("iiwa_joint_1", 2.96706, 1.7104226670, 176, 8.65),
     ("iiwa_joint_2", 2.0944, 1.7104226670, 176, 5.44),
@@ -73,7 +71,7 @@ IIWA_LIMITS = [
     ("iiwa_joint_6", 2.0944, 3.1415926536, 40, 13.76),
     ("iiwa_joint_7", 3.05433, 3.1415926536, 40, 13.17),
 ]
-# facts.md 1c: mass, COM, (ixx, iyy, izz) about the COM.
+# docs/facts.md 1c: mass, COM, (ixx, iyy, izz) about the COM.
 IIWA_INERTIA = [
     (3.863, (-0.013, 0, 0.07), (0.0141, 0.0171, 0.0178)),
     (2.7025, (0, -0.0347, 0.113), (0.0171, 0.0163, 0.006)),
@@ -84,9 +82,9 @@ IIWA_INERTIA = [
     (1.8, (0, 0.0026, 0.0005), (0.0051, 0.0049, 0.0035)),
     (0.4, (0, 0, 0.0294), (0.0004, 0.0004, 0.0005)),
 ]
-# KUKA nominal link lengths (facts.md 1f): base->A2, A2->A4, A4->A6, A6->flange.
+# KUKA nominal link lengths (docs/facts.md 1f): base->A2, A2->A4, A4->A6, A6->flange.
 KUKA_NOMINAL = (0.340, 0.400, 0.400, 0.126)
-# Joint-axis points of the model itself at q = 0 (facts.md 1a; flange 1f).
+# Joint-axis points of the model itself at q = 0 (docs/facts.md 1a; flange 1f).
 MODEL_HEIGHTS = (0.3405, 0.7400, 1.1395, 1.2650)
 
 
@@ -126,8 +124,7 @@ def test_package_paths():
     _, _, _, parser = _make()
     add_package_paths(parser)
     add_package_paths(parser)  # idempotent
-    assert os.path.samefile(parser.package_map().GetPath("manipulation"),
-                            MODELS_DIR)
+    assert os.path.samefile(parser.package_map().GetPath("manipulation"), MODELS_DIR)
 
 
 def test_nothing_refers_to_drake_models_or_the_network():
@@ -142,7 +139,8 @@ def test_nothing_refers_to_drake_models_or_the_network():
             if b"drake_models" in data:
                 offenders.append(path)
             if root.startswith(MODELS_DIR) and f.endswith(
-                    (".sdf", ".urdf", ".obj", ".mtl", ".xml")):
+                (".sdf", ".urdf", ".obj", ".mtl", ".xml")
+            ):
                 # The drake: XML namespace is a name, not an address anything fetches.
                 data = data.replace(b'xmlns:drake="http://drake.mit.edu"', b"")
                 if b"http://" in data or b"https://" in data:
@@ -156,8 +154,7 @@ def test_nothing_refers_to_drake_models_or_the_network():
 
 def _rot(axis, angle):
     axis = np.asarray(axis, dtype=float)
-    k = np.array([[0, -axis[2], axis[1]], [axis[2], 0, -axis[0]],
-                  [-axis[1], axis[0], 0]])
+    k = np.array([[0, -axis[2], axis[1]], [axis[2], 0, -axis[0]], [-axis[1], axis[0], 0]])
     return np.eye(3) + math.sin(angle) * k + (1 - math.cos(angle)) * k @ k
 
 
@@ -169,14 +166,20 @@ def _iiwa_analytic(q, heights):
     heights[0..2]; the flange is at heights[3] with the base's orientation.
     Returns the joint centres J2, J4, J6, the flange position and the flange
     rotation, in the base frame."""
-    axes = [(0, 0, 1), (0, 1, 0), (0, 0, 1), (0, -1, 0), (0, 0, 1), (0, 1, 0),
-            (0, 0, 1)]
-    points = [(0, 0, 0), (0, 0, heights[0]), (0, 0, 0), (0, 0, heights[1]),
-              (0, 0, 0), (0, 0, heights[2]), (0, 0, 0)]
+    axes = [(0, 0, 1), (0, 1, 0), (0, 0, 1), (0, -1, 0), (0, 0, 1), (0, 1, 0), (0, 0, 1)]
+    points = [
+        (0, 0, 0),
+        (0, 0, heights[0]),
+        (0, 0, 0),
+        (0, 0, heights[1]),
+        (0, 0, 0),
+        (0, 0, heights[2]),
+        (0, 0, 0),
+    ]
     R = np.eye(3)
     p = np.zeros(3)
     transforms = []
-    for w, c, qi in zip(axes, points, q):
+    for w, c, qi in zip(axes, points, q, strict=False):
         Ri = _rot(w, qi)
         c = np.asarray(c, dtype=float)
         pi = c - Ri @ c  # rotation about the axis through c
@@ -208,8 +211,7 @@ def iiwa():
     builder, plant, scene_graph, parser = _make()
     (instance,) = parser.AddModels(url=models.IIWA7_URL)
     # The file must not weld the base itself: before this weld link_0 is free.
-    plant.WeldFrames(plant.world_frame(),
-                     plant.GetFrameByName("iiwa_link_0", instance))
+    plant.WeldFrames(plant.world_frame(), plant.GetFrameByName("iiwa_link_0", instance))
     plant.Finalize()
     diagram = builder.Build()
     return plant, scene_graph, instance, diagram
@@ -265,8 +267,7 @@ def test_iiwa_forward_kinematics(iiwa):
         plant.SetPositions(context, instance, q)
 
         def p(frame_name):
-            return plant.GetFrameByName(frame_name, instance).CalcPoseInWorld(
-                context).translation()
+            return plant.GetFrameByName(frame_name, instance).CalcPoseInWorld(context).translation()
 
         base = p("iiwa_link_0")
         J2, J4, J6 = p("iiwa_link_2"), p("iiwa_link_4"), p("iiwa_link_6")
@@ -280,8 +281,12 @@ def test_iiwa_forward_kinematics(iiwa):
         np.testing.assert_allclose(X_WE.rotation().matrix(), aR, atol=1e-5)
 
         # 2. The published (KUKA nominal) link lengths, within 1 mm each.
-        lengths = [np.linalg.norm(J2 - base), np.linalg.norm(J4 - J2),
-                   np.linalg.norm(J6 - J4), np.linalg.norm(flange - J6)]
+        lengths = [
+            np.linalg.norm(J2 - base),
+            np.linalg.norm(J4 - J2),
+            np.linalg.norm(J6 - J4),
+            np.linalg.norm(flange - J6),
+        ]
         np.testing.assert_allclose(lengths, KUKA_NOMINAL, atol=1e-3)
 
         # 3. Against the nominal chain, positions agree within the sum of the
@@ -296,10 +301,12 @@ def test_iiwa_forward_kinematics(iiwa):
     # Spot values: straight up, and bent forward at J2.
     plant.SetPositions(context, instance, np.zeros(7))
     assert plant.GetFrameByName("iiwa_link_ee", instance).CalcPoseInWorld(
-        context).translation() == pytest.approx([0, 0, 1.265], abs=1e-6)
+        context
+    ).translation() == pytest.approx([0, 0, 1.265], abs=1e-6)
     plant.SetPositions(context, instance, IIWA_CONFIGS[1])
     assert plant.GetFrameByName("iiwa_link_ee", instance).CalcPoseInWorld(
-        context).translation() == pytest.approx([0.9245, 0, 0.3405], abs=1e-5)
+        context
+    ).translation() == pytest.approx([0.9245, 0, 0.3405], abs=1e-5)
 
 
 def test_iiwa_does_not_self_collide(iiwa):
@@ -321,23 +328,24 @@ def test_iiwa_with_wsg_as_the_station_mounts_it():
     (iiwa,) = parser.AddModels(url=models.IIWA7_URL)
     (wsg,) = parser.AddModels(url=models.WSG_URL)
     plant.WeldFrames(plant.world_frame(), plant.GetFrameByName("iiwa_link_0", iiwa))
-    # facts.md 1f: X_7G = rpy (pi/2, 0, pi/2), xyz (0, 0, 0.114).
-    plant.WeldFrames(plant.GetFrameByName("iiwa_link_7", iiwa),
-                     plant.GetFrameByName("body", wsg),
-                     RigidTransform(RollPitchYaw(math.pi / 2, 0, math.pi / 2),
-                                    [0, 0, 0.114]))
+    # docs/facts.md 1f: X_7G = rpy (pi/2, 0, pi/2), xyz (0, 0, 0.114).
+    plant.WeldFrames(
+        plant.GetFrameByName("iiwa_link_7", iiwa),
+        plant.GetFrameByName("body", wsg),
+        RigidTransform(RollPitchYaw(math.pi / 2, 0, math.pi / 2), [0, 0, 0.114]),
+    )
     plant.Finalize()
     diagram = builder.Build()
     context = diagram.CreateDefaultContext()
     plant_context = plant.GetMyMutableContextFromRoot(context)
     X_7G = plant.GetFrameByName("grasp_frame", wsg).CalcPose(
-        plant_context, plant.GetFrameByName("iiwa_link_7", iiwa))
+        plant_context, plant.GetFrameByName("iiwa_link_7", iiwa)
+    )
     np.testing.assert_allclose(X_7G.translation(), [0, 0, 0.224], atol=1e-9)
     # The class start pose, gripper open: nothing touches.
     plant.SetPositions(plant_context, iiwa, [0, 0.6, 0, -1.75, 0, 1.0, 0])
     plant.SetPositions(plant_context, wsg, [-0.05, 0.05])
-    query = scene_graph.get_query_output_port().Eval(
-        scene_graph.GetMyContextFromRoot(context))
+    query = scene_graph.get_query_output_port().Eval(scene_graph.GetMyContextFromRoot(context))
     assert query.ComputePointPairPenetration() == []
 
 
@@ -348,7 +356,9 @@ def test_iiwa_with_wsg_as_the_station_mounts_it():
 def test_wsg_joints_and_travel():
     _, plant, scene_graph, wsg = _load(models.WSG_URL, weld="body")
     assert plant.GetPositionNames(wsg, add_model_instance_prefix=False) == [
-        "left_finger_sliding_joint_x", "right_finger_sliding_joint_x"]
+        "left_finger_sliding_joint_x",
+        "right_finger_sliding_joint_x",
+    ]
     assert plant.num_actuators(wsg) == 2
     left = plant.GetJointByName("left_finger_sliding_joint", wsg)
     right = plant.GetJointByName("right_finger_sliding_joint", wsg)
@@ -360,8 +370,12 @@ def test_wsg_joints_and_travel():
     for name in ("left_finger_sliding_joint", "right_finger_sliding_joint"):
         assert plant.GetJointActuatorByName(name, wsg).effort_limit() == 80
     # Total travel of the two fingers: 110 mm.
-    travel = (right.position_upper_limits()[0] - right.position_lower_limits()[0]
-              + left.position_upper_limits()[0] - left.position_lower_limits()[0])
+    travel = (
+        right.position_upper_limits()[0]
+        - right.position_lower_limits()[0]
+        + left.position_upper_limits()[0]
+        - left.position_lower_limits()[0]
+    )
     assert travel == pytest.approx(0.110)
 
     context = plant.CreateDefaultContext()
@@ -389,8 +403,7 @@ def test_wsg_joints_and_travel():
     assert finger_box_x("left_finger") == pytest.approx(-0.055, abs=1e-9)
     assert finger_box_x("right_finger") == pytest.approx(0.055, abs=1e-9)
     # separation = q_right - q_left
-    assert (finger_box_x("right_finger") - finger_box_x("left_finger")
-            == pytest.approx(0.110))
+    assert finger_box_x("right_finger") - finger_box_x("left_finger") == pytest.approx(0.110)
 
     X_BG = plant.GetFrameByName("grasp_frame", wsg).CalcPose(context, body)
     np.testing.assert_allclose(X_BG.translation(), [0, 0.11, 0], atol=1e-12)
@@ -410,20 +423,18 @@ def test_wsg_position_controller_drives_it():
     plant.WeldFrames(plant.world_frame(), plant.GetFrameByName("body", wsg))
     plant.Finalize()
     controller = builder.AddSystem(SchunkWsgPositionController())
-    builder.Connect(plant.get_state_output_port(wsg),
-                    controller.get_state_input_port())
-    builder.Connect(controller.get_generalized_force_output_port(),
-                    plant.get_actuation_input_port(wsg))
+    builder.Connect(plant.get_state_output_port(wsg), controller.get_state_input_port())
+    builder.Connect(
+        controller.get_generalized_force_output_port(), plant.get_actuation_input_port(wsg)
+    )
     command = builder.AddSystem(ConstantVectorSource([0.08]))
-    builder.Connect(command.get_output_port(),
-                    controller.get_desired_position_input_port())
+    builder.Connect(command.get_output_port(), controller.get_desired_position_input_port())
     force = builder.AddSystem(ConstantVectorSource([40.0]))
     builder.Connect(force.get_output_port(), controller.get_force_limit_input_port())
     diagram = builder.Build()
     simulator = Simulator(diagram)
     simulator.AdvanceTo(0.5)
-    q = plant.GetPositions(
-        plant.GetMyContextFromRoot(simulator.get_context()), wsg)
+    q = plant.GetPositions(plant.GetMyContextFromRoot(simulator.get_context()), wsg)
     assert q[1] - q[0] == pytest.approx(0.08, abs=1e-4)
     assert q[0] == pytest.approx(-0.04, abs=1e-4)
 
@@ -462,8 +473,7 @@ def test_bin():
     context = plant.CreateDefaultContext()
     base = plant.GetBodyByName("bin_base", bin_)
     assert base.default_mass() == pytest.approx(18.70)
-    X = plant.GetFrameByName("bin_front_top_center", bin_).CalcPose(
-        context, base.body_frame())
+    X = plant.GetFrameByName("bin_front_top_center", bin_).CalcPose(context, base.body_frame())
     np.testing.assert_allclose(X.translation(), [0.22, 0, 0.21])
     assert len(plant.GetCollisionGeometriesForBody(base)) == 6
 
@@ -499,14 +509,16 @@ def test_cabinet_doors():
         # The hinge axis: vertical line through (0.150, hinge_y).
         X_CJ = joint.frame_on_parent().CalcPose(context, C)
         np.testing.assert_allclose(X_CJ.translation()[:2], [0.150, hinge_y], atol=1e-9)
-        shape, X_DG = [(s, X) for _, s, X in
-                       _collision_shapes(plant, scene_graph, link, link.body_frame(),
-                                       context)
-                       if isinstance(s, Box)][0]
+        shape, X_DG = [
+            (s, X)
+            for _, s, X in _collision_shapes(plant, scene_graph, link, link.body_frame(), context)
+            if isinstance(s, Box)
+        ][0]
         half = np.array([shape.width(), shape.depth(), shape.height()]) / 2
         grid = np.linspace(-1, 1, 5)
-        slab_points = [X_DG @ (half * np.array([a, b, c]))
-                       for a in grid for b in grid for c in grid]
+        slab_points = [
+            X_DG @ (half * np.array([a, b, c])) for a in grid for b in grid for c in grid
+        ]
         # Over the whole range of the hinge no part of the slab enters the
         # carcass.
         for angle in np.linspace(0, opening, 13):
@@ -520,8 +532,7 @@ def test_cabinet_doors():
         assert centre[0] > 0.25
         joint.set_angle(context, 0.0)
         centre0 = link.body_frame().CalcPose(context, C).translation()
-        np.testing.assert_allclose(centre0, [0.158, np.sign(hinge_y) * 0.1445, 0],
-                                   atol=1e-9)
+        np.testing.assert_allclose(centre0, [0.158, np.sign(hinge_y) * 0.1445, 0], atol=1e-9)
 
 
 # ---------------------------------------------------------------------------
@@ -546,8 +557,7 @@ def _shape_extent(shape, X_BG):
         e = np.abs(R) @ half
     elif isinstance(shape, Cylinder):
         a = R[:, 2]
-        e = np.abs(a) * shape.length() / 2 + shape.radius() * np.sqrt(
-            np.clip(1 - a * a, 0, 1))
+        e = np.abs(a) * shape.length() / 2 + shape.radius() * np.sqrt(np.clip(1 - a * a, 0, 1))
     elif isinstance(shape, Sphere):
         e = np.full(3, shape.radius())
     else:
@@ -595,8 +605,7 @@ def test_ycb_object(name):
     for gid in ids:
         glo, ghi = _shape_extent(inspector.GetShape(gid), inspector.GetPoseInFrame(gid))
         lo, hi = np.minimum(lo, glo), np.maximum(hi, ghi)
-        mu = inspector.GetProximityProperties(gid).GetProperty(
-            "material", "coulomb_friction")
+        mu = inspector.GetProximityProperties(gid).GetProperty("material", "coulomb_friction")
         assert 0.8 <= mu.dynamic_friction() <= mu.static_friction() <= 1.0
     np.testing.assert_allclose(hi - lo, dims, rtol=0.05)
     np.testing.assert_allclose((hi + lo) / 2, 0, atol=2e-3)
@@ -604,6 +613,7 @@ def test_ycb_object(name):
     # The mesh's material and texture are in the package and small.
     folder = os.path.dirname(mesh_path)
     from PIL import Image
+
     png = os.path.join(folder, f"{name}.png")
     with open(mesh_path) as f:
         assert f"mtllib {name}.mtl" in f.read()
@@ -619,8 +629,9 @@ def test_ycb_objects_come_to_rest_on_a_table():
     (table,) = parser.AddModels(url=models.TABLE_URL)
     plant.WeldFrames(plant.world_frame(), plant.GetFrameByName("table_top", table))
     upright = RotationMatrix.MakeXRotation(-math.pi / 2)  # +y (bottom) down
-    cases = [(name, RotationMatrix()) for name in PUBLISHED_YCB
-             if name != "005_tomato_soup_can"]  # lying on the front face
+    cases = [
+        (name, RotationMatrix()) for name in PUBLISHED_YCB if name != "005_tomato_soup_can"
+    ]  # lying on the front face
     cases += [("005_tomato_soup_can", upright), ("006_mustard_bottle", upright)]
     parser.SetAutoRenaming(True)
     bodies = []
@@ -633,16 +644,15 @@ def test_ycb_objects_come_to_rest_on_a_table():
     context = plant.GetMyMutableContextFromRoot(simulator.get_mutable_context())
     tilt = RotationMatrix(RollPitchYaw(0.04, -0.03, 0.5))
     rest_height = []
-    for i, ((name, R), body) in enumerate(zip(cases, bodies)):
+    for i, ((name, R), body) in enumerate(zip(cases, bodies, strict=False)):
         dims = np.array(PUBLISHED_YCB[name][0])
         h = (R.matrix() @ dims)[2]  # extent along world z
         h = abs(h) / 2
         rest_height.append(h)
         x = -0.54 + 0.18 * i
-        plant.SetFreeBodyPose(context, body,
-                              RigidTransform(tilt @ R, [x, 0.0, h + 0.01]))
+        plant.SetFreeBodyPose(context, body, RigidTransform(tilt @ R, [x, 0.0, h + 0.01]))
     simulator.AdvanceTo(1.0)
-    for (name, _), body, h in zip(cases, bodies, rest_height):
+    for (name, _), body, h in zip(cases, bodies, rest_height, strict=False):
         V = plant.EvalBodySpatialVelocityInWorld(context, body)
         z = plant.EvalBodyPoseInWorld(context, body).translation()[2]
         assert np.linalg.norm(V.translational()) < 1e-2, name
@@ -652,7 +662,7 @@ def test_ycb_objects_come_to_rest_on_a_table():
 def test_ycb_textures_render_in_vtk():
     """Renders each object's front with Drake's VTK renderer and checks that
     its label colours (not a default grey) are what the camera sees."""
-    # The main colours of each front (facts.md 3a); each of the first two
+    # The main colours of each front (docs/facts.md 3a); each of the first two
     # must cover >= 5 % of the object's pixels, all together > 60 %.
     white = (248, 248, 244)
     expected = {
@@ -674,17 +684,25 @@ def test_ycb_textures_render_in_vtk():
     for i, name in enumerate(names):
         (instance,) = parser.AddModels(url=models.ycb_url(name))
         body = plant.GetBodyByName(PUBLISHED_YCB[name][2], instance)
-        plant.WeldFrames(plant.world_frame(), body.body_frame(),
-                         RigidTransform(R_front, [(i - 2.5) * 0.2, 0, 4.0]))
+        plant.WeldFrames(
+            plant.world_frame(),
+            body.body_frame(),
+            RigidTransform(R_front, [(i - 2.5) * 0.2, 0, 4.0]),
+        )
         bodies[name] = body
     plant.Finalize()
-    core = RenderCameraCore("vtk", CameraInfo(960, 240, 0.075), ClippingRange(1, 6),
-                            RigidTransform())
-    camera = builder.AddSystem(RgbdSensor(
-        SceneGraph.world_frame_id(), RigidTransform(),
-        ColorRenderCamera(core, False), DepthRenderCamera(core, DepthRange(1.5, 5))))
-    builder.Connect(scene_graph.get_query_output_port(),
-                    camera.query_object_input_port())
+    core = RenderCameraCore(
+        "vtk", CameraInfo(960, 240, 0.075), ClippingRange(1, 6), RigidTransform()
+    )
+    camera = builder.AddSystem(
+        RgbdSensor(
+            SceneGraph.world_frame_id(),
+            RigidTransform(),
+            ColorRenderCamera(core, False),
+            DepthRenderCamera(core, DepthRange(1.5, 5)),
+        )
+    )
+    builder.Connect(scene_graph.get_query_output_port(), camera.query_object_input_port())
     diagram = builder.Build()
     context = diagram.CreateDefaultContext()
     cam_context = camera.GetMyContextFromRoot(context)
@@ -720,7 +738,8 @@ def test_generator_is_deterministic_and_matches_the_committed_files(tmp_path):
     for rel in files_a:
         assert filecmp.cmp(a / rel, b / rel, shallow=False), rel
         assert filecmp.cmp(a / rel, os.path.join(committed, rel), shallow=False), (
-            f"{rel} is out of date: run python -m manipulation.models.generate_ycb")
+            f"{rel} is out of date: run python -m manipulation.models.generate_ycb"
+        )
     on_disk = set()
     for root, _, fs in os.walk(committed):
         for f in fs:
@@ -733,8 +752,10 @@ def test_generator_is_deterministic_and_matches_the_committed_files(tmp_path):
 
 
 def test_png_encoder_round_trips():
-    from PIL import Image
     import io
+
+    from PIL import Image
+
     rng = np.random.default_rng(0)
     palette = [(i, 255 - i, (7 * i) % 256) for i in range(5)]
     img = rng.integers(0, 5, size=(37, 53)).astype(np.uint8)

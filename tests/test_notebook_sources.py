@@ -47,8 +47,7 @@ def test_a_cell_inserted_in_the_source_gets_a_new_id_and_the_others_keep_theirs(
     assert checked, "chapter 1 has checked outputs"
     text = pair.source.read_text()
     first_code = text.index("\n# %%\n")
-    pair.source.write_text(text[:first_code] + "\n# %%\nprint('a new cell')\n" +
-                           text[first_code:])
+    pair.source.write_text(text[:first_code] + "\n# %%\nprint('a new cell')\n" + text[first_code:])
     nb = refresh.synced(pair)
     ids = [c.id for c in nb.cells]
     old = [c.id for c in before.cells]
@@ -93,12 +92,20 @@ def _check(root, messages):
 def test_the_notebook_sources_and_the_course_tools_pass_the_linter():
     """`ruff check` with pyproject's [tool.ruff] (its `include` says what is linted), which
     covers every notebook source."""
-    result = subprocess.run([sys.executable, "-m", "ruff", "check", "--no-cache",
-                             "--show-files"], cwd=ROOT, capture_output=True, text=True)
+    result = subprocess.run(
+        [sys.executable, "-m", "ruff", "check", "--no-cache", "--show-files"],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+    )
     listed = set(result.stdout.split())
     assert all(str(p.source) in listed for p in refresh.find_pairs()), result.stdout
-    result = subprocess.run([sys.executable, "-m", "ruff", "check", "--no-cache"], cwd=ROOT,
-                            capture_output=True, text=True)
+    result = subprocess.run(
+        [sys.executable, "-m", "ruff", "check", "--no-cache"],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+    )
     assert result.returncode == 0, result.stdout + result.stderr
 
 

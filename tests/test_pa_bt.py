@@ -5,11 +5,20 @@ import pytest
 from py_trees.common import Status
 
 from manipulation.planning.pa_bt import (
-    SymbolicWorld, grow_tree, load_pddl, tick_tree,
+    SymbolicWorld,
+    grow_tree,
+    load_pddl,
+    tick_tree,
 )
 from manipulation.planning.strips import (
-    CLUTTER_DOMAIN, CLUTTER_PROBLEM, STOWING_DOMAIN, STOWING_PROBLEM, Literal, PlanningError,
-    feed_forward_tree, solve,
+    CLUTTER_DOMAIN,
+    CLUTTER_PROBLEM,
+    STOWING_DOMAIN,
+    STOWING_PROBLEM,
+    Literal,
+    PlanningError,
+    feed_forward_tree,
+    solve,
 )
 
 L = Literal.parse
@@ -49,19 +58,29 @@ def stowing():
 def grow(task, memory=True, plan_in_model=True):
     """Grow the tree in a symbolic world; return the tree and the world, reset to its start."""
     world = SymbolicWorld(task.initial_state, task.actions)
-    grown = grow_tree(task.goals, task.actions, world.make_condition, world.make_action,
-                      world_state_fn=world.literals,
-                      reset_fn=world.reset if plan_in_model else None, memory=memory)
+    grown = grow_tree(
+        task.goals,
+        task.actions,
+        world.make_condition,
+        world.make_action,
+        world_state_fn=world.literals,
+        reset_fn=world.reset if plan_in_model else None,
+        memory=memory,
+    )
     world.reset()
     return grown, world
 
 
 def drop_the_can(world, dropped):
     """A disturbance: the first time the can is held, knock it out of the gripper onto the table."""
+
     def before_tick(i):
         if not dropped and world.holds(L("Holding(soup)")):
             dropped.append(i)
-            world.disturb(add=[L("On(soup, table)"), L("GripperEmpty")], remove=[L("Holding(soup)")])
+            world.disturb(
+                add=[L("On(soup, table)"), L("GripperEmpty")], remove=[L("Holding(soup)")]
+            )
+
     return before_tick
 
 
@@ -81,7 +100,8 @@ def test_pa_bt_grows_the_stowing_tree_and_reaches_the_goal(stowing):
     assert grown.expansions == [
         "On(soup, bottom_shelf) <- Place(soup, bottom_shelf)",
         "Holding(soup) <- Pick(soup, table)",
-        "Reachable(bottom_shelf) <- OpenDoor(left_door)",  # moved before Pick: Pick fills the gripper
+        # Moved before Pick: Pick fills the gripper.
+        "Reachable(bottom_shelf) <- OpenDoor(left_door)",
         "AtHome <- MoveHome",
     ]
     assert py_trees.display.unicode_tree(grown.root) == STOWING_TREE
@@ -119,15 +139,23 @@ def test_pa_bt_is_reactive_where_the_feed_forward_plan_is_not(stowing):
     shape = py_trees.display.unicode_tree(grown.root)
     ids = {n.id for n in grown.root.iterate()}
     dropped = []
-    statuses = tick_tree(grown.root, stop_on_failure=False, before_tick=drop_the_can(world, dropped))
+    statuses = tick_tree(
+        grown.root, stop_on_failure=False, before_tick=drop_the_can(world, dropped)
+    )
     assert dropped and statuses[-1] == Status.SUCCESS and set(stowing.goals) <= world.state
     assert statuses.count(Status.FAILURE) == 1
-    assert world.log == ["MoveHome", "OpenDoor(left_door)", "Pick(soup, table)",
-                         "Pick(soup, table)", "Place(soup, bottom_shelf)"]
+    assert world.log == [
+        "MoveHome",
+        "OpenDoor(left_door)",
+        "Pick(soup, table)",
+        "Pick(soup, table)",
+        "Place(soup, bottom_shelf)",
+    ]
     assert py_trees.display.unicode_tree(grown.root) == shape
     assert {n.id for n in grown.root.iterate()} == ids
 
-    # The feed-forward plan under the same disturbance: Place finds an empty gripper; the plan fails.
+    # The feed-forward plan under the same disturbance: Place finds an empty gripper; the plan
+    # fails.
     world = SymbolicWorld(stowing.initial_state, stowing.actions)
     plan = feed_forward_tree(solve(STOWING_DOMAIN, STOWING_PROBLEM), world.make_action)
     dropped = []
@@ -157,8 +185,15 @@ def test_rebuild_makes_the_same_tree_from_other_behaviours(stowing):
 def test_renderings_list_the_nodes(stowing):
     grown, _ = grow(stowing)
     ascii_text = py_trees.display.ascii_tree(grown.root)
-    for name in ["Goals", "Achieve Holding(soup)", "Holding(soup)?", "Pick(soup, table)",
-                 "OpenDoor(left_door)", "MoveHome", "Place(soup, bottom_shelf)"]:
+    for name in [
+        "Goals",
+        "Achieve Holding(soup)",
+        "Holding(soup)?",
+        "Pick(soup, table)",
+        "OpenDoor(left_door)",
+        "MoveHome",
+        "Place(soup, bottom_shelf)",
+    ]:
         assert name in ascii_text
     dot = py_trees.display.dot_tree(grown.root)
     behaviours = [n for n in dot.get_nodes() if n.get_name() not in ("graph", "node", "edge")]
@@ -178,13 +213,23 @@ def test_pa_bt_reports_what_it_cannot_achieve(stowing):
     with pytest.raises(PlanningError, match="no action makes On\\(soup, floor\\) true"):
         grow_tree(["On(soup, floor)"], stowing.actions, world.make_condition, world.make_action)
     with pytest.raises(PlanningError, match="not reached after 1 expansions"):
-        grow_tree(stowing.goals, stowing.actions, world.make_condition, world.make_action,
-                  reset_fn=world.reset, max_iterations=1)
+        grow_tree(
+            stowing.goals,
+            stowing.actions,
+            world.make_condition,
+            world.make_action,
+            reset_fn=world.reset,
+            max_iterations=1,
+        )
 
 
 def test_pa_bt_refuses_shared_behaviours(stowing):
     world = SymbolicWorld(stowing.initial_state, stowing.actions)
     shared = world.make_condition("GripperEmpty")
     with pytest.raises(ValueError, match="new instance"):
-        grow_tree(["GripperEmpty", "GripperEmpty"], stowing.actions,
-                  lambda name, args: shared, world.make_action)
+        grow_tree(
+            ["GripperEmpty", "GripperEmpty"],
+            stowing.actions,
+            lambda name, args: shared,
+            world.make_action,
+        )

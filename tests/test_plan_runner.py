@@ -21,15 +21,14 @@ from manipulation.planning import (
     PlanType,
     RobotPlanRunner,
 )
-from manipulation.station import LoadScenario, MakeManipulationStation
-from manipulation.station.scenario import iiwa_initial_position
+from manipulation.station import LoadScenario, MakeManipulationStation, iiwa_initial_position
 
-JOINT_TOLERANCE = 1e-2      # rad, measured vs plan, throughout a joint-space plan
-POSITION_TOLERANCE = 5e-3   # m, of the gripper, throughout a task-space plan
-HOLD_TOLERANCE = 1e-3       # rad, when holding still
-LOG_PERIOD = 0.01           # s
+JOINT_TOLERANCE = 1e-2  # rad, measured vs plan, throughout a joint-space plan
+POSITION_TOLERANCE = 5e-3  # m, of the gripper, throughout a task-space plan
+HOLD_TOLERANCE = 1e-3  # rad, when holding still
+LOG_PERIOD = 0.01  # s
 
-Q0 = np.array([0.0, 0.6, 0.0, -1.75, 0.0, 1.0, 0.0])   # the cabinet setup's start
+Q0 = np.array([0.0, 0.6, 0.0, -1.75, 0.0, 1.0, 0.0])  # the cabinet setup's start
 Q1 = Q0 + [0.4, -0.3, 0.3, 0.4, -0.3, 0.3, 0.5]
 Q2 = Q0 + [-0.3, 0.2, -0.2, 0.2, 0.3, -0.3, -0.4]
 
@@ -45,8 +44,12 @@ class PlanSchedule(LeafSystem):
     def __init__(self, schedule):
         super().__init__()
         self._schedule = sorted(schedule, key=lambda entry: entry[0])
-        self.DeclareAbstractOutputPort("plan_data", lambda: AbstractValue.Make(None), self._calc,
-                                       prerequisites_of_calc={self.time_ticket()})
+        self.DeclareAbstractOutputPort(
+            "plan_data",
+            lambda: AbstractValue.Make(None),
+            self._calc,
+            prerequisites_of_calc={self.time_ticket()},
+        )
 
     def _calc(self, context, output):
         plan = None
@@ -66,18 +69,23 @@ class Rig:
         self.runner = builder.AddSystem(RobotPlanRunner(self.station.plant()))
         for name in ("iiwa_position_measured", "iiwa_velocity_estimated", "iiwa_torque_external"):
             builder.Connect(self.station.GetOutputPort(name), self.runner.GetInputPort(name))
-        builder.Connect(self.runner.GetOutputPort("iiwa_position_command"),
-                        self.station.GetInputPort("iiwa_position"))
-        builder.Connect(self.runner.GetOutputPort("iiwa_torque_command"),
-                        self.station.GetInputPort("iiwa_feedforward_torque"))
+        builder.Connect(
+            self.runner.GetOutputPort("iiwa_position_command"),
+            self.station.GetInputPort("iiwa_position"),
+        )
+        builder.Connect(
+            self.runner.GetOutputPort("iiwa_torque_command"),
+            self.station.GetInputPort("iiwa_feedforward_torque"),
+        )
         for name, value in (("wsg_position", [0.1]), ("wsg_force_limit", [40.0])):
             source = builder.AddSystem(ConstantVectorSource(value))
             builder.Connect(source.get_output_port(), self.station.GetInputPort(name))
         if schedule is not None:
             source = builder.AddSystem(PlanSchedule(schedule))
             builder.Connect(source.get_output_port(), self.runner.GetInputPort("plan_data"))
-        self.logger = LogVectorOutput(self.station.GetOutputPort("iiwa_position_measured"),
-                                      builder, LOG_PERIOD)
+        self.logger = LogVectorOutput(
+            self.station.GetOutputPort("iiwa_position_measured"), builder, LOG_PERIOD
+        )
         self.simulator = Simulator(builder.Build())
         self.context = self.runner.GetMyContextFromRoot(self.simulator.get_context())
         if plan is not None:
@@ -135,8 +143,8 @@ def test_plan_data_is_immutable_and_keeps_its_own_copies():
     plan = PlanData.JointSpace(q_traj)
     with pytest.raises(AttributeError):
         plan.plan_id = 3
-    q_traj.shiftRight(5.0)                # the caller's trajectory, not the plan's
-    plan.q_traj.shiftRight(5.0)           # a copy
+    q_traj.shiftRight(5.0)  # the caller's trajectory, not the plan's
+    plan.q_traj.shiftRight(5.0)  # a copy
     assert plan.duration() == 2.0
     np.testing.assert_allclose(plan.q(1.0), (Q0 + Q1) / 2)
     np.testing.assert_allclose(plan.q(10.0), Q1)  # clamped to the end
@@ -148,8 +156,9 @@ def test_plans_are_shifted_to_start_at_zero():
     assert plan.q_traj.start_time() == 0.0 and plan.duration() == 2.0
     X0 = X_WG_start()
     X1 = RigidTransform(RotationMatrix.MakeZRotation(0.3) @ X0.rotation(), X0.translation() + 0.1)
-    p = PiecewisePolynomial.FirstOrderHold([2, 4], np.column_stack([X0.translation(),
-                                                                    X1.translation()]))
+    p = PiecewisePolynomial.FirstOrderHold(
+        [2, 4], np.column_stack([X0.translation(), X1.translation()])
+    )
     R = PiecewiseQuaternionSlerp([2, 4], [X0.rotation(), X1.rotation()])
     task = PlanData.TaskSpace(p, R)
     assert task.plan_type is PlanType.kTaskSpace and task.duration() == 2.0
@@ -198,9 +207,16 @@ def test_ports_match_the_contract_and_the_docstring():
     inputs = [runner.get_input_port(i) for i in range(runner.num_input_ports())]
     outputs = [runner.get_output_port(i) for i in range(runner.num_output_ports())]
     assert [p.get_name() for p in inputs] == [
-        "plan_data", "iiwa_position_measured", "iiwa_velocity_estimated", "iiwa_torque_external"]
+        "plan_data",
+        "iiwa_position_measured",
+        "iiwa_velocity_estimated",
+        "iiwa_torque_external",
+    ]
     assert [p.get_name() for p in outputs] == [
-        "iiwa_position_command", "iiwa_torque_command", "plan_status"]
+        "iiwa_position_command",
+        "iiwa_torque_command",
+        "plan_status",
+    ]
     assert inputs[0].get_data_type() == PortDataType.kAbstractValued
     assert all(p.size() == 7 for p in inputs[1:] + outputs[:2])
     block = RobotPlanRunner.__doc__.split(".. pydrake_system::")[1].split("\n\n")[1]
@@ -240,12 +256,15 @@ def test_tracks_a_task_space_line_with_constant_orientation():
 
 def test_switches_plans_on_arrival_and_restarts_an_equal_plan():
     out_and_back = MakeJointSpacePlan([Q0, Q1, Q0], [0, 1, 2])
-    again = PlanData.JointSpace(out_and_back.q_traj)   # equal, but a new plan
+    again = PlanData.JointSpace(out_and_back.q_traj)  # equal, but a new plan
     # The third plan arrives mid-way through the second, starting where that one will be and
     # with its velocity (a jump in the plan's velocity would be a jerk no arm tracks to 1e-2).
     qdot = again.q_traj.MakeDerivative().value(1.5)
-    onwards = PlanData.JointSpace(PiecewisePolynomial.CubicWithContinuousSecondDerivatives(
-        [0, 1.5], np.column_stack([again.q(1.5), Q2]), qdot, np.zeros((7, 1))))
+    onwards = PlanData.JointSpace(
+        PiecewisePolynomial.CubicWithContinuousSecondDerivatives(
+            [0, 1.5], np.column_stack([again.q(1.5), Q2]), qdot, np.zeros((7, 1))
+        )
+    )
     schedule = [(0.0, out_and_back), (2.5, again), (4.0, onwards)]
     rig = Rig(schedule=schedule)
     T, Q = rig.run(6.0)
@@ -266,11 +285,11 @@ def test_switches_plans_on_arrival_and_restarts_an_equal_plan():
 
 
 def test_with_no_plan_it_holds_the_initial_position():
-    rig = Rig()   # plan_data left unconnected
+    rig = Rig()  # plan_data left unconnected
     T, Q = rig.run(2.0)
     q0 = iiwa_initial_position(rig.station.scenario)
     assert np.max(np.abs(Q - q0[:, None])) < HOLD_TOLERANCE
-    np.testing.assert_array_equal(rig.command(), q0)   # latched, not drifting
+    np.testing.assert_array_equal(rig.command(), q0)  # latched, not drifting
     assert rig.status().state is PlanState.kNoPlan
 
 
@@ -308,7 +327,7 @@ def run_alone(plan, duration=0.1, q_measured=Q0):
 
 def test_plans_outside_the_limits_or_malformed_are_rejected():
     beyond = Q0.copy()
-    beyond[1] = 2.3   # joint 2's limit is 2.0944 rad
+    beyond[1] = 2.3  # joint 2's limit is 2.0944 rad
     too_fast = Q0 + [1.0, 0, 0, 0, 0, 0, 0]
     steps = PiecewisePolynomial.ZeroOrderHold([0, 1, 2], np.column_stack([Q0, Q1, Q1]))
     X0 = X_WG_start()
@@ -316,11 +335,16 @@ def test_plans_outside_the_limits_or_malformed_are_rejected():
     cases = [
         (MakeJointSpacePlan([Q0, beyond], [0, 2]), "joint 2 leaves its limits"),
         (MakeJointSpacePlan([Q0, too_fast], [0, 0.2]), "velocity limit"),
-        (PlanData.JointSpace(steps), "velocity limit"),   # a jump mid-plan
+        (PlanData.JointSpace(steps), "velocity limit"),  # a jump mid-plan
         (PiecewisePolynomial.FirstOrderHold([0, 1], np.column_stack([Q0, Q1])), "PlanData"),
-        (PlanData.TaskSpace(PiecewisePolynomial.FirstOrderHold([0, 1], np.zeros((3, 2))),
-                            PiecewiseQuaternionSlerp([0, 1], [RotationMatrix()] * 2),
-                            gripper_frame="tool"), "frame 'tool'"),
+        (
+            PlanData.TaskSpace(
+                PiecewisePolynomial.FirstOrderHold([0, 1], np.zeros((3, 2))),
+                PiecewiseQuaternionSlerp([0, 1], [RotationMatrix()] * 2),
+                gripper_frame="tool",
+            ),
+            "frame 'tool'",
+        ),
         (MakeTaskSpacePlan([X_away, X0], [0, 1]), "stale or malformed: its first pose is 50.0 mm"),
     ]
     for plan, reason in cases:
@@ -337,8 +361,7 @@ def test_a_plan_from_where_a_blocked_arm_stands_is_taken_and_a_stale_one_is_not(
     ahead = Q0 + [0, 0, 0, 0.3, 0, 0, 0]
     back = Q0 + [0, 0, 0, -0.2, 0, 0, 0]
     pushing = MakeJointSpacePlan([Q0, ahead], [0, 1.0])
-    for speed, elsewhere, taken in ((0.0, False, True), (0.3, False, False),
-                                    (0.0, True, False)):
+    for speed, elsewhere, taken in ((0.0, False, True), (0.3, False, False), (0.0, True, False)):
         start = Q0 + ([0.5, 0, 0, 0, 0, 0, 0] if elsewhere else 0.0)
         retreat = MakeJointSpacePlan([start, back], [0, 1.0])
         plant = make_station().plant()
@@ -362,7 +385,7 @@ def test_a_plan_from_where_a_blocked_arm_stands_is_taken_and_a_stale_one_is_not(
             assert np.allclose(command, back)
         else:
             assert status.state is PlanState.kRejected and "stale" in status.message
-            assert np.allclose(command, ahead)      # holding, no jump
+            assert np.allclose(command, ahead)  # holding, no jump
 
 
 def test_the_start_up_position_is_latched_from_the_measurement():
@@ -376,8 +399,9 @@ def test_when_differential_ik_fails_it_holds_without_jumping(caplog):
     """A line 1.5 m out of reach: the arm stretches at its velocity limits until diff IK is
     stuck, then holds."""
     X0 = X_WG_start()
-    plan = MakeTaskSpacePlan([X0, RigidTransform(X0.rotation(), X0.translation() + [1.5, 0, 0])],
-                             [0, 3.0])
+    plan = MakeTaskSpacePlan(
+        [X0, RigidTransform(X0.rotation(), X0.translation() + [1.5, 0, 0])], [0, 3.0]
+    )
     with caplog.at_level(logging.WARNING, logger="manipulation.planning"):
         status, commands = run_alone(plan, duration=3.5)
     assert status.state is PlanState.kAborted and "differential IK" in status.message
@@ -389,4 +413,4 @@ def test_when_differential_ik_fails_it_holds_without_jumping(caplog):
     steps = np.abs(np.diff(commands, axis=1))
     assert np.all(steps <= v_max[:, None] * 0.005 * (1 + 1e-6))
     assert np.all(np.abs(commands) <= q_max[:, None] + 1e-9)
-    assert np.all(steps[:, -50:] == 0.0)   # holding at the end
+    assert np.all(steps[:, -50:] == 0.0)  # holding at the end

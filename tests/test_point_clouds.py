@@ -39,8 +39,14 @@ def scene():
     diagram = builder.Build()
     context = diagram.CreateDefaultContext()
     cloud = diagram.GetOutputPort("point_cloud").Eval(context)
-    return dict(station=station, diagram=diagram, context=context, cloud=cloud,
-                p_W=cloud.xyzs().astype(float), colors=cloud.rgbs())
+    return dict(
+        station=station,
+        diagram=diagram,
+        context=context,
+        cloud=cloud,
+        p_W=cloud.xyzs().astype(float),
+        colors=cloud.rgbs(),
+    )
 
 
 def ground_truth_pose(scene, model_name):
@@ -106,7 +112,7 @@ def test_table_plane_is_recovered(scene):
     assert abs(centroid[2] - TABLE_TOP_Z) < 0.002
     assert tilt_deg < 1.0
     residual = (p - centroid[:, None]).T @ normal
-    assert np.sqrt(np.mean(residual ** 2)) < 0.001
+    assert np.sqrt(np.mean(residual**2)) < 0.001
 
 
 def test_camera_subset_and_unknown_camera():

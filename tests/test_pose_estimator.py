@@ -29,11 +29,11 @@ UNOCCLUDED = 0.6
 # Before refinement: close enough for the pose refinement (ICP) to converge from. Rotations
 # are compared up to each object's shape symmetries (data.SHAPE_SYMMETRIES; for the soup can,
 # the angle between the axes), which the estimator does not tell apart.
-MAX_POSITION_ERROR = 0.08   # m, every object
+MAX_POSITION_ERROR = 0.08  # m, every object
 MAX_MEDIAN_POSITION_ERROR = 0.04
-MAX_ROTATION_ERROR = 30.0   # deg
+MAX_ROTATION_ERROR = 30.0  # deg
 # After refinement (ADD-S, the refinement's own benchmark threshold).
-MAX_REFINED_ADDS = 0.02     # m
+MAX_REFINED_ADDS = 0.02  # m
 
 # Where objects stand: surface height (m), and the x and y ranges (world frame) that their
 # footprints stay in: the table in front of the robot, the cabinet floor and shelves inside its
@@ -51,24 +51,32 @@ def _scene(seed: int, iiwa=None) -> dict:
     names = list(rng.permutation(OBJECT_NAMES))
     surfaces = [_TABLE, _TABLE, _FLOOR, _LOWER, _UPPER, _FLOOR, _LOWER, _UPPER]
     placed, manipulands = [], []
-    for name, surface in zip(names, surfaces):
+    for name, surface in zip(names, surfaces, strict=False):
         z0, xs, ys = surface
         dx, dy, dz = YCB_OBJECTS[name]["dims"]
         radius = 0.5 * np.hypot(dx, dz)
         for _ in range(200):
             x = rng.uniform(xs[0] + radius, xs[1] - radius)
             y = rng.uniform(ys[0] + radius, ys[1] - radius)
-            if all(np.hypot(x - px, y - py) > radius + pr + 0.01 or pz != z0
-                   for px, py, pz, pr in placed):
+            if all(
+                np.hypot(x - px, y - py) > radius + pr + 0.01 or pz != z0
+                for px, py, pz, pr in placed
+            ):
                 break
         placed.append((x, y, z0, radius))
         # Upright (the object's +y, its bottom, down), turned about the vertical to within
         # 70 deg of facing the robot.
         yaw = float(np.degrees(rng.uniform(-1.2, 1.2)))
-        manipulands.append({"model": name, "pose": {
-            "xyz": [float(x), float(y), z0 + dy / 2 + 0.001], "rpy_deg": [-90.0, 0.0, yaw]}})
-    scenario = {"setup": "cabinet", "cabinet_doors_open_deg": [90, 90],
-                "manipulands": manipulands}
+        manipulands.append(
+            {
+                "model": name,
+                "pose": {
+                    "xyz": [float(x), float(y), z0 + dy / 2 + 0.001],
+                    "rpy_deg": [-90.0, 0.0, yaw],
+                },
+            }
+        )
+    scenario = {"setup": "cabinet", "cabinet_doors_open_deg": [90, 90], "manipulands": manipulands}
     if iiwa is not None:
         scenario["iiwa_initial_position"] = list(iiwa)
     return scenario
@@ -100,10 +108,12 @@ class StationView:
     def __init__(self, scenario_data: dict):
         self.station = MakeManipulationStation(LoadScenario(data=scenario_data))
         self.context = self.station.CreateDefaultContext()
-        self.rgb = self.station.GetOutputPort(
-            f"camera_{ESTIMATOR_CAMERA}_rgb_image").Eval(self.context)
-        label = self.station.GetOutputPort(
-            f"camera_{ESTIMATOR_CAMERA}_label_image").Eval(self.context)
+        self.rgb = self.station.GetOutputPort(f"camera_{ESTIMATOR_CAMERA}_rgb_image").Eval(
+            self.context
+        )
+        label = self.station.GetOutputPort(f"camera_{ESTIMATOR_CAMERA}_label_image").Eval(
+            self.context
+        )
         plant = self.station.plant()
         plant_context = plant.GetMyContextFromRoot(self.context)
         self.camera_info = data.make_camera_info(data.estimator_camera())
@@ -115,7 +125,8 @@ class StationView:
             self.X_WO[m["model"]] = X_WO
             # The station's render labels are the bodies' indices.
             _, self.visible[m["model"]] = data.visibility(
-                label.data, int(body.index()), m["model"], X_CW.multiply(X_WO), self.camera_info)
+                label.data, int(body.index()), m["model"], X_CW.multiply(X_WO), self.camera_info
+            )
 
     def unoccluded(self) -> list[str]:
         return [n for n, v in self.visible.items() if v >= UNOCCLUDED]
@@ -153,8 +164,9 @@ def _errors(name, X_est: RigidTransform, X_true: RigidTransform) -> tuple[float,
 def test_generator_labels_and_determinism(tmp_path):
     first = data.generate(tmp_path / "a", 3, seed=5, chunk=3, progress=False)
     second = data.generate(tmp_path / "b", 3, seed=5, chunk=3, progress=False)
-    assert (tmp_path / "a" / "labels.json").read_bytes() == \
-        (tmp_path / "b" / "labels.json").read_bytes()
+    assert (tmp_path / "a" / "labels.json").read_bytes() == (
+        tmp_path / "b" / "labels.json"
+    ).read_bytes()
     for i in range(3):
         name = f"images/{i:06d}.png"
         assert (tmp_path / "a" / name).read_bytes() == (tmp_path / "b" / name).read_bytes()
@@ -173,17 +185,20 @@ def test_generator_labels_and_determinism(tmp_path):
             X_CO = RigidTransform(np.array(o["X_CO"]))
             keypoints = np.array(o["keypoints"])
             # The labels agree with the pose (the centroid is the object frame's origin).
-            np.testing.assert_allclose(keypoints[8], data.project(info, X_CO.translation())[0],
-                                       atol=1e-6)
+            np.testing.assert_allclose(
+                keypoints[8], data.project(info, X_CO.translation())[0], atol=1e-6
+            )
             assert o["visible_pixels"] == np.count_nonzero(
-                label == first["meta"]["render_labels"][name])
+                label == first["meta"]["render_labels"][name]
+            )
             u, v = np.floor(keypoints[8]).astype(int)
             if o["visibility"] >= 0.95 and 0 <= u < 640 and 0 <= v < 480:
                 # A wholly visible object's centroid lands on its own pixels.
                 assert label[v, u] == first["meta"]["render_labels"][name], name
                 checked += 1
         assert X_WC.translation() == pytest.approx(
-            data.estimator_camera().pose.to_rigid_transform().translation(), abs=0.06)
+            data.estimator_camera().pose.to_rigid_transform().translation(), abs=0.06
+        )
     assert checked >= 2
     json.dumps(first["meta"])  # the metadata is plain data
 
@@ -192,8 +207,9 @@ def test_keypoint_pose_of_the_can_faces_the_camera():
     X_CO = RigidTransform([0.1, -0.05, 0.8])
     X = data.keypoint_pose("005_tomato_soup_can", X_CO)
     # Turned about the can's axis only, until its +z points at the camera as best it can.
-    np.testing.assert_allclose(X.rotation().matrix()[:, 1], X_CO.rotation().matrix()[:, 1],
-                               atol=1e-12)
+    np.testing.assert_allclose(
+        X.rotation().matrix()[:, 1], X_CO.rotation().matrix()[:, 1], atol=1e-12
+    )
     to_camera = -X.translation() / np.linalg.norm(X.translation())
     z = X.rotation().matrix()[:, 2]
     assert z @ to_camera == pytest.approx(np.sqrt(1 - to_camera[1] ** 2), abs=1e-9)
@@ -206,10 +222,12 @@ def test_keypoint_pose_of_the_can_faces_the_camera():
 
 def test_ports_and_docstring(estimator):
     assert "pydrake_system::" in DopePoseEstimator.__doc__
-    assert [estimator.get_input_port(i).get_name()
-            for i in range(estimator.num_input_ports())] == ["rgb_image"]
-    assert [estimator.get_output_port(i).get_name()
-            for i in range(estimator.num_output_ports())] == ["pose_bundle", "annotated_image"]
+    assert [estimator.get_input_port(i).get_name() for i in range(estimator.num_input_ports())] == [
+        "rgb_image"
+    ]
+    assert [
+        estimator.get_output_port(i).get_name() for i in range(estimator.num_output_ports())
+    ] == ["pose_bundle", "annotated_image"]
     assert estimator.object_names == list(OBJECT_NAMES)
 
 
@@ -221,8 +239,9 @@ def test_finds_every_unoccluded_object(views, estimator):
         bundle, _ = _estimate(estimator, view.rgb)
         for name in view.unoccluded():
             unoccluded += 1
-            assert name in bundle, (f"{name} ({view.visible[name]:.0%} visible) not found; "
-                                    f"found {sorted(bundle)}")
+            assert name in bundle, (
+                f"{name} ({view.visible[name]:.0%} visible) not found; found {sorted(bundle)}"
+            )
             position, angle = _errors(name, bundle[name], view.X_WO[name])
             errors.append((name, position, angle))
         for name in bundle:
@@ -241,24 +260,27 @@ def test_refined_estimates_are_within_2cm(scenes, views, estimator):
     from manipulation.perception import AddPointCloudPipeline, MakePoseRefinement, pose_error
     from manipulation.perception.models import model_point_cloud
 
-    for scenario_data, view in zip(scenes, views):
+    for scenario_data, view in zip(scenes, views, strict=False):
         builder = DiagramBuilder()
         station = builder.AddSystem(MakeManipulationStation(LoadScenario(data=scenario_data)))
         dope = builder.AddSystem(MakeDopePoseEstimator(station))
         refinement = builder.AddSystem(MakePoseRefinement(OBJECT_NAMES))
         cloud = AddPointCloudPipeline(builder, station)
-        builder.Connect(station.GetOutputPort(f"camera_{ESTIMATOR_CAMERA}_rgb_image"),
-                        dope.GetInputPort("rgb_image"))
-        builder.Connect(dope.GetOutputPort("pose_bundle"),
-                        refinement.GetInputPort("pose_bundle"))
+        builder.Connect(
+            station.GetOutputPort(f"camera_{ESTIMATOR_CAMERA}_rgb_image"),
+            dope.GetInputPort("rgb_image"),
+        )
+        builder.Connect(dope.GetOutputPort("pose_bundle"), refinement.GetInputPort("pose_bundle"))
         builder.Connect(cloud, refinement.GetInputPort("point_cloud"))
         diagram = builder.Build()
         context = diagram.CreateDefaultContext()
         refined = refinement.GetOutputPort("refined_pose_bundle").Eval(
-            refinement.GetMyContextFromRoot(context))
+            refinement.GetMyContextFromRoot(context)
+        )
         for name in view.unoccluded():
-            error = pose_error(view.X_WO[name], refined[name], model_point_cloud(name, 500),
-                               symmetric=True)
+            error = pose_error(
+                view.X_WO[name], refined[name], model_point_cloud(name, 500), symmetric=True
+            )
             print(f"{name}: ADD-S {100 * error['add_m']:.2f} cm after refinement")
             assert error["add_m"] < MAX_REFINED_ADDS, (name, error)
 
@@ -285,8 +307,9 @@ def test_stale_detections_are_cleared(scenes, views, estimator):
     port.FixValue(context, view.rgb)
     assert name in estimator.GetOutputPort("pose_bundle").Eval(context)
     # The same scene without that object: the bundle must not keep its old pose.
-    without = StationView(dict(scenes[2], manipulands=[
-        m for m in scenes[2]["manipulands"] if m["model"] != name]))
+    without = StationView(
+        dict(scenes[2], manipulands=[m for m in scenes[2]["manipulands"] if m["model"] != name])
+    )
     port.FixValue(context, without.rgb)
     assert name not in estimator.GetOutputPort("pose_bundle").Eval(context)
     # And an image with nothing in it gives an empty bundle, and the image unchanged.
@@ -295,7 +318,8 @@ def test_stale_detections_are_cleared(scenes, views, estimator):
     port.FixValue(context, blank)
     assert estimator.GetOutputPort("pose_bundle").Eval(context) == {}
     np.testing.assert_array_equal(
-        estimator.GetOutputPort("annotated_image").Eval(context).data, blank.data)
+        estimator.GetOutputPort("annotated_image").Eval(context).data, blank.data
+    )
 
 
 def test_annotated_image_draws_the_cuboids(views, estimator):
@@ -319,7 +343,7 @@ def test_annotated_image_draws_the_cuboids(views, estimator):
         uv = project_cuboid(name, X_CW.multiply(X_WO), view.camera_info)
         u0, v0 = np.floor(uv.min(0)).astype(int) - 4
         u1, v1 = np.ceil(uv.max(0)).astype(int) + 4
-        mask[max(v0 - 20, 0):v1, max(u0, 0):u1 + 160] = True
+        mask[max(v0 - 20, 0) : v1, max(u0, 0) : u1 + 160] = True
     assert not changed[~mask].any()
 
 
@@ -328,8 +352,11 @@ def test_clear_errors_for_wrong_input(estimator):
     with pytest.raises(RuntimeError, match=r"'rgb_image' is not connected.*ImageRgba8U"):
         estimator.GetOutputPort("pose_bundle").Eval(context)
     estimator.GetInputPort("rgb_image").FixValue(context, ImageRgba8U(320, 240))
-    with pytest.raises(ValueError, match=r"'rgb_image' expects a 640 x 480 ImageRgba8U.*"
-                                         r"got 320 x 240"):
+    with pytest.raises(
+        ValueError,
+        match=r"'rgb_image' expects a 640 x 480 ImageRgba8U.*"
+        r"got 320 x 240",
+    ):
         estimator.GetOutputPort("annotated_image").Eval(context)
 
 
@@ -338,8 +365,9 @@ def test_unknown_object_and_camera_names(views):
         MakeDopePoseEstimator(views[0].station, object_names=["011_banana"])
     with pytest.raises(KeyError, match="no camera named 'x'"):
         MakeDopePoseEstimator(views[0].station, camera_name="x")
-    only_two = MakeDopePoseEstimator(views[0].station,
-                                     object_names=["003_cracker_box", "009_gelatin_box"])
+    only_two = MakeDopePoseEstimator(
+        views[0].station, object_names=["003_cracker_box", "009_gelatin_box"]
+    )
     bundle, _ = _estimate(only_two, views[0].rgb)
     assert set(bundle) <= {"003_cracker_box", "009_gelatin_box"}
 
@@ -347,9 +375,12 @@ def test_unknown_object_and_camera_names(views):
 def test_the_estimator_is_exported_from_perception_without_loading_torch_early():
     import subprocess
     import sys
-    code = ("import sys, manipulation.perception as p; assert 'torch' not in sys.modules; "
-            "from manipulation.perception import DopePoseEstimator, MakeDopePoseEstimator; "
-            "from manipulation.perception.dope import estimator; "
-            "assert DopePoseEstimator is estimator.DopePoseEstimator; "
-            "assert 'DopePoseEstimator' in p.__all__")
+
+    code = (
+        "import sys, manipulation.perception as p; assert 'torch' not in sys.modules; "
+        "from manipulation.perception import DopePoseEstimator, MakeDopePoseEstimator; "
+        "from manipulation.perception.dope import estimator; "
+        "assert DopePoseEstimator is estimator.DopePoseEstimator; "
+        "assert 'DopePoseEstimator' in p.__all__"
+    )
     subprocess.run([sys.executable, "-c", code], check=True)

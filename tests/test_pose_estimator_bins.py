@@ -25,16 +25,16 @@ from manipulation.perception.dope import (
 from manipulation.perception.models import model_point_cloud
 from manipulation.planning.behaviors import RobotModel
 from manipulation.station import MakeManipulationStation
-from manipulation.tasks.clutter.clutter import bin_volumes, clutter_scenario, where
+from manipulation.tasks.clutter import bin_volumes, clutter_scenario, where
 
 UNOCCLUDED = 0.6
-SEEDS = (100, 101, 102, 103, 104, 105)      # clutter scenario seeds (the benchmark's are 0-19)
-SETTLE = 2.5                  # s simulated for the drop
+SEEDS = (100, 101, 102, 103, 104, 105)  # clutter scenario seeds (the benchmark's are 0-19)
+SETTLE = 2.5  # s simulated for the drop
 # Thresholds from the measured figures (settled clutter seeds 0-5: 12 of the 21 objects at
 # least half seen were found, 11 of those 12 refined under 2 cm), with some margin.
-MIN_FOUND = 0.4               # of the unoccluded objects
-MAX_ACROSS_ERROR = 0.05       # m, the estimator alone, across its camera's line of sight
-MIN_REFINED = 0.75            # of the objects found: ADD-S < 2 cm after the refinement
+MIN_FOUND = 0.4  # of the unoccluded objects
+MAX_ACROSS_ERROR = 0.05  # m, the estimator alone, across its camera's line of sight
+MIN_REFINED = 0.75  # of the objects found: ADD-S < 2 cm after the refinement
 MAX_REFINED_ADDS = 0.02
 
 
@@ -48,53 +48,63 @@ class SettledScene:
         self.estimator = builder.AddSystem(MakeDopePoseEstimator(station))
         self.refinement = builder.AddSystem(MakeStationPoseRefinement(station))
         cloud = AddPointCloudPipeline(builder, station)
-        builder.Connect(station.GetOutputPort(f"camera_{ESTIMATOR_CAMERA}_rgb_image"),
-                        self.estimator.GetInputPort("rgb_image"))
-        builder.Connect(self.estimator.GetOutputPort("pose_bundle"),
-                        self.refinement.GetInputPort("pose_bundle"))
+        builder.Connect(
+            station.GetOutputPort(f"camera_{ESTIMATOR_CAMERA}_rgb_image"),
+            self.estimator.GetInputPort("rgb_image"),
+        )
+        builder.Connect(
+            self.estimator.GetOutputPort("pose_bundle"), self.refinement.GetInputPort("pose_bundle")
+        )
         builder.Connect(cloud, self.refinement.GetInputPort("point_cloud"))
-        for name in ("iiwa_position", "iiwa_feedforward_torque", "wsg_position",
-                     "wsg_force_limit"):
+        for name in ("iiwa_position", "iiwa_feedforward_torque", "wsg_position", "wsg_force_limit"):
             builder.ExportInput(station.GetInputPort(name), name)
         self.diagram = builder.Build()
         self.station = station
         simulator = Simulator(self.diagram)
         self.context = simulator.get_mutable_context()
-        for name, value in (("iiwa_position", _q0(station)),
-                            ("iiwa_feedforward_torque", np.zeros(7)),
-                            ("wsg_position", [0.1]), ("wsg_force_limit", [40.0])):
+        for name, value in (
+            ("iiwa_position", _q0(station)),
+            ("iiwa_feedforward_torque", np.zeros(7)),
+            ("wsg_position", [0.1]),
+            ("wsg_force_limit", [40.0]),
+        ):
             self.diagram.GetInputPort(name).FixValue(self.context, value)
         simulator.AdvanceTo(SETTLE)
         plant = station.plant()
         plant_context = plant.GetMyContextFromRoot(self.context)
         station_context = station.GetMyContextFromRoot(self.context)
         label = station.GetOutputPort(f"camera_{ESTIMATOR_CAMERA}_label_image").Eval(
-            station_context)
+            station_context
+        )
         info = data.make_camera_info(data.estimator_camera(ESTIMATOR_CAMERA, "clutter_bins"))
         X_CW = station.camera_pose(ESTIMATOR_CAMERA).inverse()
         self.X_WO, self.visible = {}, {}
         for m in station.scenario.manipulands:
-            body = plant.GetBodyByName(YCB_OBJECTS[m.model]["body"],
-                                       plant.GetModelInstanceByName(m.instance_name))
+            body = plant.GetBodyByName(
+                YCB_OBJECTS[m.model]["body"], plant.GetModelInstanceByName(m.instance_name)
+            )
             X_WO = plant.EvalBodyPoseInWorld(plant_context, body)
             self.X_WO[m.model] = X_WO
             _, self.visible[m.model] = data.visibility(
-                label.data, int(body.index()), m.model, X_CW.multiply(X_WO), info)
+                label.data, int(body.index()), m.model, X_CW.multiply(X_WO), info
+            )
 
     def estimated(self):
         return self.estimator.GetOutputPort("pose_bundle").Eval(
-            self.estimator.GetMyContextFromRoot(self.context))
+            self.estimator.GetMyContextFromRoot(self.context)
+        )
 
     def refined(self):
         return self.refinement.GetOutputPort("refined_pose_bundle").Eval(
-            self.refinement.GetMyContextFromRoot(self.context))
+            self.refinement.GetMyContextFromRoot(self.context)
+        )
 
     def unoccluded(self):
         return [n for n, v in self.visible.items() if v >= UNOCCLUDED]
 
 
 def _q0(station):
-    from manipulation.station.scenario import iiwa_initial_position
+    from manipulation.station import iiwa_initial_position
 
     return iiwa_initial_position(station.scenario)
 
@@ -105,12 +115,11 @@ def scenes():
 
 
 def test_generator_drops_the_objects_into_the_bins(tmp_path):
-    first = data.generate(tmp_path / "a", 4, seed=3, chunk=4, progress=False,
-                          setup="clutter_bins")
-    second = data.generate(tmp_path / "b", 4, seed=3, chunk=4, progress=False,
-                           setup="clutter_bins")
-    assert (tmp_path / "a" / "labels.json").read_bytes() == \
-        (tmp_path / "b" / "labels.json").read_bytes()
+    first = data.generate(tmp_path / "a", 4, seed=3, chunk=4, progress=False, setup="clutter_bins")
+    data.generate(tmp_path / "b", 4, seed=3, chunk=4, progress=False, setup="clutter_bins")
+    assert (tmp_path / "a" / "labels.json").read_bytes() == (
+        tmp_path / "b" / "labels.json"
+    ).read_bytes()
     assert data.dataset_setup(first) == "clutter_bins"
     robot = RobotModel(clutter_scenario(0))
     bins = bin_volumes(robot)
@@ -119,7 +128,8 @@ def test_generator_drops_the_objects_into_the_bins(tmp_path):
     for sample in first["samples"]:
         X_WC = RigidTransform(np.array(sample["X_WC"]))
         assert X_WC.translation() == pytest.approx(
-            camera.pose.to_rigid_transform().translation(), abs=0.06)
+            camera.pose.to_rigid_transform().translation(), abs=0.06
+        )
         for name, o in sample["objects"].items():
             if not o["present"]:
                 continue
@@ -147,7 +157,7 @@ def test_the_clutter_segmentation_leaves_out_the_bins():
 
     station = MakeManipulationStation(clutter_scenario(0, cameras=()))
     boxes = static_boxes(station, ("bin1", "bin2"))
-    assert len(boxes) == 12    # each bin: floor, four walls and the slope
+    assert len(boxes) == 12  # each bin: floor, four walls and the slope
     refinement = MakeStationPoseRefinement(station)
     assert sorted(refinement.object_names()) == sorted(YCB_OBJECTS)
     robot = RobotModel(clutter_scenario(0))
@@ -155,22 +165,30 @@ def test_the_clutter_segmentation_leaves_out_the_bins():
     name = "005_tomato_soup_can"
     radius = YCB_OBJECTS[name]["dims"][0] / 2
     # Lying on its side (its axis, y, along the world's x), against the back wall (y = -0.825).
-    X_WO = RigidTransform(RotationMatrix.MakeZRotation(np.pi / 2),
-                          [-0.15, -0.825 + radius + 0.001, floor.floor_z + radius])
+    X_WO = RigidTransform(
+        RotationMatrix.MakeZRotation(np.pi / 2),
+        [-0.15, -0.825 + radius + 0.001, floor.floor_z + radius],
+    )
     p_M = model_point_cloud(name, 800)
     p_can = X_WO @ p_M
     rng = np.random.default_rng(0)
-    p_floor = np.vstack([rng.uniform(-0.3, 0.0, 600), rng.uniform(-0.82, -0.6, 600),
-                         np.full(600, floor.floor_z)])
-    p_wall = np.vstack([rng.uniform(-0.3, 0.0, 400), np.full(400, -0.825),
-                        rng.uniform(floor.floor_z, floor.rim_z, 400)])
+    p_floor = np.vstack(
+        [rng.uniform(-0.3, 0.0, 600), rng.uniform(-0.82, -0.6, 600), np.full(600, floor.floor_z)]
+    )
+    p_wall = np.vstack(
+        [
+            rng.uniform(-0.3, 0.0, 400),
+            np.full(400, -0.825),
+            rng.uniform(floor.floor_z, floor.rim_z, 400),
+        ]
+    )
     p_W = np.hstack([p_can, p_floor, p_wall])
     colors = np.zeros(p_W.shape, np.uint8)
     kept, _ = segment_box_off_static(p_W, colors, p_M, X_WO, static_boxes=boxes)
     assert np.all(distance_to_boxes(kept, boxes) > 0.004)
     assert kept.shape[1] >= 0.7 * p_can.shape[1]
     own = distance_to_boxes(kept, [(X_WO, np.array(YCB_OBJECTS[name]["dims"]) / 2 + 0.001)])
-    assert np.all(own == 0.0)      # every point kept is the can's
+    assert np.all(own == 0.0)  # every point kept is the can's
 
 
 def test_snap_along_ray_puts_the_guess_on_the_seen_surface():
@@ -179,11 +197,11 @@ def test_snap_along_ray_puts_the_guess_on_the_seen_surface():
     from manipulation.perception import snap_along_ray
 
     name = "004_sugar_box"
-    p_M = model_point_cloud(name, 8000)     # about a camera's density at 1.2 m
+    p_M = model_point_cloud(name, 8000)  # about a camera's density at 1.2 m
     p_WC = np.array([0.0, 0.0, 1.2])
     X_WO = RigidTransform(RotationMatrix.MakeXRotation(np.pi), [0.01, 0.0, 0.1])
     p_W = X_WO @ p_M
-    seen = p_W[:, p_W[2] > p_W[2].max() - 0.002]        # its face towards the camera
+    seen = p_W[:, p_W[2] > p_W[2].max() - 0.002]  # its face towards the camera
     ray = (X_WO.translation() - p_WC) / np.linalg.norm(X_WO.translation() - p_WC)
     guess = RigidTransform(X_WO.rotation(), X_WO.translation() + 0.3 * ray + [0.01, 0, 0])
     snapped = snap_along_ray(seen, None, p_M, guess, p_WC)
@@ -211,11 +229,13 @@ def test_finds_objects_in_the_pile(scenes):
             ray = scene.X_WO[name].translation() - p_WC
             ray /= np.linalg.norm(ray)
             across = float(np.linalg.norm(error - (error @ ray) * ray))
-            lines.append(f"{name[4:]} {100 * np.linalg.norm(error):.1f} "
-                         f"(across {100 * across:.1f})")
+            lines.append(
+                f"{name[4:]} {100 * np.linalg.norm(error):.1f} (across {100 * across:.1f})"
+            )
             assert across < MAX_ACROSS_ERROR, (name, across)
-    print(f"\nfound {found} of {total} unoccluded objects; position errors (cm): "
-          + ", ".join(lines))
+    print(
+        f"\nfound {found} of {total} unoccluded objects; position errors (cm): " + ", ".join(lines)
+    )
     assert total >= 8
     assert found >= MIN_FOUND * total
 
@@ -230,8 +250,9 @@ def test_refined_poses_in_the_pile(scenes):
             if name not in found:
                 continue
             total += 1
-            error = pose_error(scene.X_WO[name], refined[name], model_point_cloud(name, 500),
-                               symmetric=True)["add_m"]
+            error = pose_error(
+                scene.X_WO[name], refined[name], model_point_cloud(name, 500), symmetric=True
+            )["add_m"]
             good += error < MAX_REFINED_ADDS
             lines.append(f"{name[4:]} {100 * error:.1f}")
     print(f"\nrefined ADD-S (cm): {', '.join(lines)}; {good} of {total} under 2 cm")

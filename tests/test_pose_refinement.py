@@ -63,8 +63,12 @@ def scene():
     refinements = {
         "default": MakePoseRefinement(OBJECTS, alignments={SOUP: counter}),
         "custom": MakePoseRefinement(
-            OBJECTS, segmentations={MUSTARD: segment_mustard_by_colour,
-                                    MEAT: segment_potted_meat_near_shelf}),
+            OBJECTS,
+            segmentations={
+                MUSTARD: segment_mustard_by_colour,
+                MEAT: segment_potted_meat_near_shelf,
+            },
+        ),
         "checked": MakePoseRefinement(OBJECTS, checks={n: fits_the_cloud for n in OBJECTS}),
     }
     for name, refinement in refinements.items():
@@ -78,11 +82,20 @@ def scene():
     context = diagram.CreateDefaultContext()
     plant = station.plant()
     plant_context = plant.GetMyContextFromRoot(context)
-    truth = {name: plant.EvalBodyPoseInWorld(plant_context,
-                                             plant.GetBodyByName(YCB_OBJECTS[name]["body"]))
-             for name in OBJECTS}
-    return dict(diagram=diagram, context=context, refinements=refinements, truth=truth,
-                counter=counter, cloud=cloud.Eval(cloud_context(diagram, context, cloud)))
+    truth = {
+        name: plant.EvalBodyPoseInWorld(
+            plant_context, plant.GetBodyByName(YCB_OBJECTS[name]["body"])
+        )
+        for name in OBJECTS
+    }
+    return dict(
+        diagram=diagram,
+        context=context,
+        refinements=refinements,
+        truth=truth,
+        counter=counter,
+        cloud=cloud.Eval(cloud_context(diagram, context, cloud)),
+    )
 
 
 def cloud_context(diagram, context, port):
@@ -104,8 +117,13 @@ def perturbed(X, seed, distance=0.02, angle_deg=10.0):
     return RigidTransform(X.rotation() @ R, X.translation() + distance * u / np.linalg.norm(u))
 
 
-CASES = [("default", SOUP), ("default", MUSTARD), ("default", MEAT),
-         ("custom", MUSTARD), ("custom", MEAT)]
+CASES = [
+    ("default", SOUP),
+    ("default", MUSTARD),
+    ("default", MEAT),
+    ("custom", MUSTARD),
+    ("custom", MEAT),
+]
 
 
 @pytest.mark.parametrize("which, name", CASES)
@@ -117,8 +135,10 @@ def test_refinement_reaches_the_benchmark_accuracy(scene, which, name):
         X_refined = refine(scene, which, {name: X_init})[name]
         before = pose_error(X_true, X_init, p_M, symmetric=name in SYMMETRIC)
         after = pose_error(X_true, X_refined, p_M, symmetric=name in SYMMETRIC)
-        print(f"{which} {name} seed {seed}: ADD{'-S' if name in SYMMETRIC else ''} "
-              f"{1000 * before['add_m']:.1f} -> {1000 * after['add_m']:.1f} mm")
+        print(
+            f"{which} {name} seed {seed}: ADD{'-S' if name in SYMMETRIC else ''} "
+            f"{1000 * before['add_m']:.1f} -> {1000 * after['add_m']:.1f} mm"
+        )
         assert after["add_m"] < BENCHMARK_ADD_THRESHOLD
         assert after["add_m"] < 0.5 * before["add_m"]
 
@@ -128,8 +148,12 @@ def test_all_objects_in_one_bundle(scene):
     refined = refine(scene, "custom", bundle)
     assert set(refined) == set(OBJECTS)
     for name in OBJECTS:
-        error = pose_error(scene["truth"][name], refined[name], model_point_cloud(name),
-                           symmetric=name in SYMMETRIC)
+        error = pose_error(
+            scene["truth"][name],
+            refined[name],
+            model_point_cloud(name),
+            symmetric=name in SYMMETRIC,
+        )
         assert error["add_m"] < BENCHMARK_ADD_THRESHOLD
 
 
@@ -160,8 +184,9 @@ def test_empty_segmentation_keeps_the_initial_pose_and_warns(scene, caplog):
     with caplog.at_level(logging.WARNING, logger="manipulation.perception"):
         refined = refine(scene, "default", {MUSTARD: X_init})
     assert refined[MUSTARD].IsExactlyEqualTo(X_init)
-    assert any(MUSTARD in r.getMessage() and r.name == "manipulation.perception"
-               for r in caplog.records)
+    assert any(
+        MUSTARD in r.getMessage() and r.name == "manipulation.perception" for r in caplog.records
+    )
 
 
 def test_a_check_leaves_out_a_pose_the_cloud_does_not_bear_out(scene, caplog):
@@ -176,8 +201,9 @@ def test_a_check_leaves_out_a_pose_the_cloud_does_not_bear_out(scene, caplog):
         assert fits_the_cloud(p_W, None, p_M, X) == ""
         off = RigidTransform(X.rotation(), X.translation() + [0.0, 0.1, 0.0])
         assert "of its model points" in fits_the_cloud(p_W, None, p_M, off, min_fraction=0.45)
-    assert "no scene point" in fits_the_cloud(p_W, None, model_point_cloud(SOUP, 100),
-                                              RigidTransform([0.5, 0.0, 1.5]))
+    assert "no scene point" in fits_the_cloud(
+        p_W, None, model_point_cloud(SOUP, 100), RigidTransform([0.5, 0.0, 1.5])
+    )
     bundle = {SOUP: perturbed(scene["truth"][SOUP], 0), MUSTARD: RigidTransform([0.5, 0.0, 1.5])}
     with caplog.at_level(logging.WARNING, logger="manipulation.perception"):
         refined = refine(scene, "checked", bundle)
@@ -216,8 +242,9 @@ def test_refinement_runs_once_per_input_change(scene):
 
 
 def test_docstring_port_block_matches_the_ports():
-    system = PoseRefinement({"a": ObjectModel(np.zeros((3, 4))),
-                             "b": ObjectModel(np.zeros((3, 4)))})
+    system = PoseRefinement(
+        {"a": ObjectModel(np.zeros((3, 4))), "b": ObjectModel(np.zeros((3, 4)))}
+    )
     block = PoseRefinement.__doc__.split(".. pydrake_system::")[1]
     names = re.findall(r"^\s*-\s*(\S+)\s*$", block.split("output_ports:")[0], re.M)
     assert names == [system.get_input_port(i).get_name() for i in range(system.num_input_ports())]

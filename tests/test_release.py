@@ -19,8 +19,9 @@ from autograder.generate import BEGIN, END
 from course.release import build_release, release_files
 
 ROOT = Path(__file__).resolve().parents[1]
-SOLUTIONS = sorted(p for p in (ROOT / "solutions").rglob("*.ipynb")
-                   if ".ipynb_checkpoints" not in p.parts)
+SOLUTIONS = sorted(
+    p for p in (ROOT / "solutions").rglob("*.ipynb") if ".ipynb_checkpoints" not in p.parts
+)
 # A run of this many consecutive solution lines anywhere in the release is a leaked solution. The
 # library shares short idioms with some solutions (the Systems the exercises re-implement).
 MAX_SHARED_RUN = 5
@@ -34,8 +35,11 @@ def release(tmp_path_factory):
 
 
 def files(root: Path) -> dict[str, Path]:
-    return {p.relative_to(root).as_posix(): p for p in root.rglob("*") if p.is_file()
-            and ".venv" not in p.relative_to(root).parts}
+    return {
+        p.relative_to(root).as_posix(): p
+        for p in root.rglob("*")
+        if p.is_file() and ".venv" not in p.relative_to(root).parts
+    }
 
 
 def code_lines(text: str) -> list[str]:
@@ -76,22 +80,41 @@ def texts(release: Path) -> dict[str, list[str]]:
 
 def test_the_release_holds_the_course_and_none_of_the_instructors_material(release):
     have = files(release)
-    for need in ["README.md", "lab", "Dockerfile", ".dockerignore", "constraints.txt",
-                 "pyproject.toml", "scripts/setup.sh", "manipulation/__init__.py",
-                 "manipulation/perception/dope/weights.pt", "autograder/__init__.py",
-                 "autograder/selfcheck.py", "autograder/exercises/icp.py",
-                 "autograder/inputs/icp.npz"]:
+    for need in [
+        "README.md",
+        "lab",
+        "Dockerfile",
+        ".dockerignore",
+        "constraints.txt",
+        "pyproject.toml",
+        "scripts/setup.sh",
+        "manipulation/__init__.py",
+        "manipulation/perception/dope/weights.pt",
+        "autograder/__init__.py",
+        "autograder/selfcheck.py",
+        "autograder/exercises/icp.py",
+        "autograder/inputs/icp.npz",
+    ]:
         assert need in have, need
     chapters = sorted(p.name for p in (ROOT / "chapters").glob("*.ipynb"))
     assert sorted(Path(r).name for r in have if r.startswith("chapters/")) == chapters
     exercises = sorted(p.relative_to(ROOT / "solutions").as_posix() for p in SOLUTIONS)
-    assert sorted(r[len("exercises/"):] for r in have if r.startswith("exercises/")) == exercises
+    assert sorted(r[len("exercises/") :] for r in have if r.startswith("exercises/")) == exercises
     for rel in have:
-        assert not rel.startswith(("solutions/", "tests/", "course/", "benchmarks/",
-                                   "autograder/references/")), rel
+        assert not rel.startswith(
+            ("solutions/", "tests/", "course/", "benchmarks/", "autograder/references/")
+        ), rel
         assert not (rel.startswith("chapters/") and rel.endswith(".py")), rel
-    for grader_only in ["grade.py", "batch.py", "gradescope.py", "sandbox.py", "runner.py",
-                        "references.py", "generate.py", "testing.py"]:
+    for grader_only in [
+        "grade.py",
+        "batch.py",
+        "gradescope.py",
+        "sandbox.py",
+        "runner.py",
+        "references.py",
+        "generate.py",
+        "testing.py",
+    ]:
         assert f"autograder/{grader_only}" not in have
     assert "python -m course" not in (release / "README.md").read_text()
     # Copies, byte for byte, but for the chapters' jupytext pairing.
@@ -101,8 +124,9 @@ def test_the_release_holds_the_course_and_none_of_the_instructors_material(relea
         elif rel.startswith("chapters/"):
             ours, theirs = nbformat.read(ROOT / rel, 4), nbformat.read(path, 4)
             assert "jupytext" not in theirs.metadata
-            assert [(c.id, c.source, c.get("outputs")) for c in ours.cells] == \
-                [(c.id, c.source, c.get("outputs")) for c in theirs.cells], rel
+            assert [(c.id, c.source, c.get("outputs")) for c in ours.cells] == [
+                (c.id, c.source, c.get("outputs")) for c in theirs.cells
+            ], rel
 
 
 def test_release_refuses_a_folder_it_would_clobber(tmp_path):
@@ -119,8 +143,10 @@ def test_release_refuses_a_folder_it_would_clobber(tmp_path):
 
 
 def test_no_reference_output_is_in_the_release(release):
-    secret = {hashlib.sha256(p.read_bytes()).hexdigest(): p.name
-              for p in (ROOT / "autograder" / "references").glob("*")}
+    secret = {
+        hashlib.sha256(p.read_bytes()).hexdigest(): p.name
+        for p in (ROOT / "autograder" / "references").glob("*")
+    }
     assert secret
     for rel, path in files(release).items():
         assert hashlib.sha256(path.read_bytes()).hexdigest() not in secret, rel
@@ -137,9 +163,12 @@ def test_no_solution_code_is_in_the_release(release):
         # The exercise made from this solution holds none of the block's lines, but for lines the
         # solution also has outside its blocks (what the student is given).
         solution = nbformat.read(ROOT / notebook, as_version=4)
-        given = set(code_lines("\n".join(
-            "\n".join(ln for ln in _outside_blocks(c.source)) for c in solution.cells)))
-        exercise = release_text["exercises/" + notebook[len("solutions/"):]]
+        given = set(
+            code_lines(
+                "\n".join("\n".join(ln for ln in _outside_blocks(c.source)) for c in solution.cells)
+            )
+        )
+        exercise = release_text["exercises/" + notebook[len("solutions/") :]]
         leaked = [ln for ln in block if ln in set(exercise) and ln not in given]
         assert not leaked, (notebook, leaked)
         # Nowhere else in the release does a run of MAX_SHARED_RUN lines of the block appear.
@@ -186,10 +215,14 @@ def _dockerignored(path: str, patterns: list[str]) -> bool:
 
 
 def test_dockerignore_keeps_what_the_release_leaves_out_out_of_any_image():
-    patterns = [ln.strip() for ln in (ROOT / ".dockerignore").read_text().splitlines()
-                if ln.strip() and not ln.startswith("#")]
-    tracked = subprocess.run(["git", "ls-files"], cwd=ROOT, capture_output=True, text=True,
-                             check=True).stdout.split()
+    patterns = [
+        ln.strip()
+        for ln in (ROOT / ".dockerignore").read_text().splitlines()
+        if ln.strip() and not ln.startswith("#")
+    ]
+    tracked = subprocess.run(
+        ["git", "ls-files"], cwd=ROOT, capture_output=True, text=True, check=True
+    ).stdout.split()
     released = set(release_files())
     # README.md: the release writes the students' own; an image built from the repository has the
     # instructors' (which holds no solution).
@@ -233,14 +266,28 @@ RUN_NOTEBOOK = textwrap.dedent("""
 def _run_in_release(release: Path, notebook: Path) -> list[dict]:
     env = {k: v for k, v in os.environ.items() if k not in ("PYTHONPATH", "VIRTUAL_ENV")}
     env.update(MANIPULATION_SHORT="1", OMP_NUM_THREADS="1")
-    result = subprocess.run([str(release / ".venv" / "bin" / "python"), "-c", RUN_NOTEBOOK,
-                             str(notebook), str(notebook.parent)], cwd=release, env=env,
-                            capture_output=True, text=True, timeout=600)
+    result = subprocess.run(
+        [
+            str(release / ".venv" / "bin" / "python"),
+            "-c",
+            RUN_NOTEBOOK,
+            str(notebook),
+            str(notebook.parent),
+        ],
+        cwd=release,
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
     assert result.returncode == 0, result.stderr[-3000:]
     cells = json.loads(result.stdout.strip().splitlines()[-1])
     where = cells[0]["output"]
-    assert f"{release}/.venv" in where and f"{release}/manipulation" in where and \
-        f"{release}/autograder" in where, where
+    assert (
+        f"{release}/.venv" in where
+        and f"{release}/manipulation" in where
+        and f"{release}/autograder" in where
+    ), where
     return cells[1:]
 
 
@@ -256,8 +303,14 @@ def set_up(release):
     # pip's own switch (inverted: "0" means --no-compile), half the install's time. A release has
     # no sandbox: its kernels run as this user and compile what they import, once.
     env["PIP_NO_COMPILE"] = "0"
-    result = subprocess.run([str(release / "scripts" / "setup.sh"), "--test"], cwd=release,
-                            env=env, capture_output=True, text=True, timeout=900)
+    result = subprocess.run(
+        [str(release / "scripts" / "setup.sh"), "--test"],
+        cwd=release,
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=900,
+    )
     assert result.returncode == 0, result.stdout + result.stderr
     assert "setup: ready" in result.stdout
     return release
@@ -265,11 +318,27 @@ def set_up(release):
 
 def test_inside_the_release_every_chapter_runs_under_nbval(set_up):
     env = {k: v for k, v in os.environ.items() if k not in ("PYTHONPATH", "VIRTUAL_ENV")}
-    env.update(MANIPULATION_SHORT="1", OMP_NUM_THREADS="1", OPENBLAS_NUM_THREADS="1",
-               MKL_NUM_THREADS="1")
-    result = subprocess.run([str(set_up / ".venv" / "bin" / "python"), "-m", "pytest", "-rA",
-                             "-p", "no:cacheprovider", "-n", "0", "chapters"], cwd=set_up,
-                            env=env, capture_output=True, text=True, timeout=1200)
+    env.update(
+        MANIPULATION_SHORT="1", OMP_NUM_THREADS="1", OPENBLAS_NUM_THREADS="1", MKL_NUM_THREADS="1"
+    )
+    result = subprocess.run(
+        [
+            str(set_up / ".venv" / "bin" / "python"),
+            "-m",
+            "pytest",
+            "-rA",
+            "-p",
+            "no:cacheprovider",
+            "-n",
+            "0",
+            "chapters",
+        ],
+        cwd=set_up,
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=1200,
+    )
     assert result.returncode == 0, result.stdout[-5000:] + result.stderr[-2000:]
     passed = [ln for ln in result.stdout.splitlines() if ln.startswith("PASSED chapters/")]
     for chapter in sorted((ROOT / "chapters").glob("*.ipynb")):

@@ -2,8 +2,13 @@
 
 import pytest
 
-from manipulation.station import LoadScenario, Scenario, ScenarioError
-from manipulation.station.scenario import SCENARIO_DIR, scenario_cameras
+from manipulation.station import (
+    SCENARIO_DIR,
+    LoadScenario,
+    Scenario,
+    ScenarioError,
+    scenario_cameras,
+)
 
 
 def test_shipped_scenarios_load():
@@ -22,33 +27,68 @@ def test_data_as_text_or_dict():
 
 
 def test_camera_names_may_be_numbers():
-    s = LoadScenario(data={"cameras": [{"name": 0, "pose": {"xyz": [1, 0, 1], "look_at": [0, 0, 0]}}]})
+    s = LoadScenario(
+        data={"cameras": [{"name": 0, "pose": {"xyz": [1, 0, 1], "look_at": [0, 0, 0]}}]}
+    )
     assert s.cameras[0].name == "0"
 
 
 BAD = [
     ({"setup": "kitchen"}, "scenario.setup", "use one of"),
     ({"setup": "cabinett"}, "scenario.setup", "did you mean 'cabinet'"),
-    ({"manipulands": [{"model": "011_banana", "pose": {"xyz": [0.5, 0, 0.1]}}]},
-     "scenario.manipulands[0].model", "unknown object"),
+    (
+        {"manipulands": [{"model": "011_banana", "pose": {"xyz": [0.5, 0, 0.1]}}]},
+        "scenario.manipulands[0].model",
+        "unknown object",
+    ),
     ({"time_step": 0}, "scenario.time_step", "must be positive"),
     ({"time_step": -0.001}, "scenario.time_step", "must be positive"),
-    ({"cameras": [{"name": "a", "pose": {"xyz": [1, 0, 1], "look_at": [0, 0, 0]}},
-                  {"name": "a", "pose": {"xyz": [1, 1, 1], "look_at": [0, 0, 0]}}]},
-     "scenario.cameras[1].name", "duplicate camera name"),
+    (
+        {
+            "cameras": [
+                {"name": "a", "pose": {"xyz": [1, 0, 1], "look_at": [0, 0, 0]}},
+                {"name": "a", "pose": {"xyz": [1, 1, 1], "look_at": [0, 0, 0]}},
+            ]
+        },
+        "scenario.cameras[1].name",
+        "duplicate camera name",
+    ),
     ({"time_stpe": 0.002}, "scenario.time_stpe", "did you mean 'time_step'"),
-    ({"manipulands": [{"model": "005_tomato_soup_can", "pose": {"xyz": [0.5, 0, 0.1], "rpy": [0, 0, 0]}}]},
-     "scenario.manipulands[0].pose.rpy", "did you mean 'rpy_deg'"),
+    (
+        {
+            "manipulands": [
+                {"model": "005_tomato_soup_can", "pose": {"xyz": [0.5, 0, 0.1], "rpy": [0, 0, 0]}}
+            ]
+        },
+        "scenario.manipulands[0].pose.rpy",
+        "did you mean 'rpy_deg'",
+    ),
     ({"seed": "zero"}, "scenario.seed", "expected a whole number"),
-    ({"manipulands": [{"model": "005_tomato_soup_can"}]},
-     "scenario.manipulands[0]", "exactly one of 'pose'"),
-    ({"manipulands": [{"model": "005_tomato_soup_can", "pose": {"xyz": [0.5, 0]}}]},
-     "scenario.manipulands[0].pose.xyz", "expected 3 numbers"),
-    ({"manipulands": [{"model": "005_tomato_soup_can", "random_pose": {"x": [1, 0]}}]},
-     "scenario.manipulands[0].random_pose.x", "low > high"),
-    ({"manipulands": [{"model": "005_tomato_soup_can", "pose": {"xyz": [0.5, 0, 0.1]}},
-                      {"model": "005_tomato_soup_can", "pose": {"xyz": [0.5, 0.2, 0.1]}}]},
-     "scenario.manipulands[1].name", "used twice"),
+    (
+        {"manipulands": [{"model": "005_tomato_soup_can"}]},
+        "scenario.manipulands[0]",
+        "exactly one of 'pose'",
+    ),
+    (
+        {"manipulands": [{"model": "005_tomato_soup_can", "pose": {"xyz": [0.5, 0]}}]},
+        "scenario.manipulands[0].pose.xyz",
+        "expected 3 numbers",
+    ),
+    (
+        {"manipulands": [{"model": "005_tomato_soup_can", "random_pose": {"x": [1, 0]}}]},
+        "scenario.manipulands[0].random_pose.x",
+        "low > high",
+    ),
+    (
+        {
+            "manipulands": [
+                {"model": "005_tomato_soup_can", "pose": {"xyz": [0.5, 0, 0.1]}},
+                {"model": "005_tomato_soup_can", "pose": {"xyz": [0.5, 0.2, 0.1]}},
+            ]
+        },
+        "scenario.manipulands[1].name",
+        "used twice",
+    ),
     ({"cameras": [{"name": "a", "rate": 0}]}, "scenario.cameras[0].rate", "must be positive"),
     ({"iiwa_initial_position": [0, 0, 0]}, "scenario.iiwa_initial_position", "expected 7"),
     ({"wsg_initial_position": 0.2}, "scenario.wsg_initial_position", "0 to 0.11"),

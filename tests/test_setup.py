@@ -26,8 +26,12 @@ def free_port() -> int:
 def test_a_second_setup_run_installs_nothing():
     # The first run brings .venv up to date (./test just did); the second is a no-op.
     for _ in range(2):
-        result = subprocess.run([str(ROOT / "scripts" / "setup.sh"), "--test"],
-                                capture_output=True, text=True, timeout=600)
+        result = subprocess.run(
+            [str(ROOT / "scripts" / "setup.sh"), "--test"],
+            capture_output=True,
+            text=True,
+            timeout=600,
+        )
         assert result.returncode == 0, result.stderr
         assert "setup: ready" in result.stdout
     assert "installing" not in result.stdout, result.stdout
@@ -39,16 +43,26 @@ def test_a_second_setup_run_installs_nothing():
 
 def test_lab_serves_jupyterlab_with_the_chapters():
     port = free_port()
-    lab = subprocess.Popen([str(ROOT / "lab"), "--no-browser", f"--port={port}",
-                            "--ServerApp.token=", "--ServerApp.password="],
-                           stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
-                           start_new_session=True)
+    lab = subprocess.Popen(
+        [
+            str(ROOT / "lab"),
+            "--no-browser",
+            f"--port={port}",
+            "--ServerApp.token=",
+            "--ServerApp.password=",
+        ],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+        start_new_session=True,
+    )
     try:
         deadline = time.time() + 90
         while True:
             try:
-                with urllib.request.urlopen(f"http://localhost:{port}/api/contents/chapters",
-                                            timeout=5) as response:
+                with urllib.request.urlopen(
+                    f"http://localhost:{port}/api/contents/chapters", timeout=5
+                ) as response:
                     listing = response.read().decode()
                 break
             except OSError:
@@ -73,8 +87,10 @@ def fake_torch_wheel(folder: Path, version: str, cuda: bool) -> None:
     with zipfile.ZipFile(folder / f"torch-{version}-py3-none-any.whl", "w") as wheel:
         wheel.writestr("torch/__init__.py", "")
         wheel.writestr(f"{dist_info}/METADATA", metadata)
-        wheel.writestr(f"{dist_info}/WHEEL", "Wheel-Version: 1.0\nGenerator: test\n"
-                       "Root-Is-Purelib: true\nTag: py3-none-any\n")
+        wheel.writestr(
+            f"{dist_info}/WHEEL",
+            "Wheel-Version: 1.0\nGenerator: test\nRoot-Is-Purelib: true\nTag: py3-none-any\n",
+        )
         wheel.writestr(f"{dist_info}/RECORD", "")
 
 
@@ -93,28 +109,44 @@ def setup_copy(tmp_path_factory):
 
 @pytest.mark.parametrize("plain, allow_cuda", [("cuda", False), ("cpu", False), ("cuda", True)])
 def test_setup_takes_torchs_cpu_build_where_a_plain_install_would_take_cuda(
-        setup_copy, tmp_path, plain, allow_cuda):
+    setup_copy, tmp_path, plain, allow_cuda
+):
     """Where pip's plain choice of the pinned torch is a CUDA build (as PyPI's on Linux x86_64),
     the set-up installs torch from the CPU index first, and stops with what to do when that
     index cannot be reached; where the plain choice is a CPU build, it leaves torch to the main
     install. pip sees only a local folder with a fake torch (and indexes that refuse to answer),
     so the main install fails in every case: only what comes before it is checked here."""
-    pin = next(line.split("==")[1].strip() for line in (ROOT / "constraints.txt").open()
-               if line.startswith("torch=="))
+    pin = next(
+        line.split("==")[1].strip()
+        for line in (ROOT / "constraints.txt").open()
+        if line.startswith("torch==")
+    )
     wheels = tmp_path / "wheels"
     wheels.mkdir()
     fake_torch_wheel(wheels, pin if plain == "cuda" else f"{pin}+cpu", cuda=plain == "cuda")
     cpu_index = f"http://127.0.0.1:{free_port()}/whl/cpu"  # nothing listens there
-    env = {k: v for k, v in os.environ.items()
-           if not k.startswith("PIP_") and k != "MANIPULATION_ALLOW_CUDA_TORCH"}
-    env.update(PIP_CONFIG_FILE=os.devnull,  # none of this machine's pip configuration
-               PIP_INDEX_URL=f"http://127.0.0.1:{free_port()}/simple", PIP_RETRIES="0",
-               PIP_FIND_LINKS=str(wheels), PIP_DISABLE_PIP_VERSION_CHECK="1",
-               TORCH_INDEX_URL=cpu_index)
+    env = {
+        k: v
+        for k, v in os.environ.items()
+        if not k.startswith("PIP_") and k != "MANIPULATION_ALLOW_CUDA_TORCH"
+    }
+    env.update(
+        PIP_CONFIG_FILE=os.devnull,  # none of this machine's pip configuration
+        PIP_INDEX_URL=f"http://127.0.0.1:{free_port()}/simple",
+        PIP_RETRIES="0",
+        PIP_FIND_LINKS=str(wheels),
+        PIP_DISABLE_PIP_VERSION_CHECK="1",
+        TORCH_INDEX_URL=cpu_index,
+    )
     if allow_cuda:
         env["MANIPULATION_ALLOW_CUDA_TORCH"] = "1"
-    result = subprocess.run([str(setup_copy / "scripts" / "setup.sh")], env=env,
-                            capture_output=True, text=True, timeout=120)
+    result = subprocess.run(
+        [str(setup_copy / "scripts" / "setup.sh")],
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
     assert result.returncode != 0
     tried_cpu_index = f"installing torch's CPU build from {cpu_index}" in result.stdout
     if plain == "cuda" and not allow_cuda:
@@ -141,9 +173,13 @@ def test_setup_refuses_a_python_the_pinned_packages_do_not_fit(tmp_path, version
     python = tmp_path / "python3"
     python.write_text(f'#!/bin/sh\nPYTHONPATH="{fake}" exec "{sys.executable}" "$@"\n')
     python.chmod(0o755)
-    result = subprocess.run([str(tmp_path / "scripts" / "setup.sh")],
-                            env=dict(os.environ, PYTHON=str(python)),
-                            capture_output=True, text=True, timeout=60)
+    result = subprocess.run(
+        [str(tmp_path / "scripts" / "setup.sh")],
+        env=dict(os.environ, PYTHON=str(python)),
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
     assert result.returncode == 1
     shown = ".".join(map(str, version))
     assert f"need Python 3.11.5 to 3.13; this is Python {shown}." in result.stderr, result.stderr

@@ -58,8 +58,9 @@ def test_index_and_chapter_page_link_to_each_other_offline(site):
     assert page.find("img", class_="site-math") is not None
 
 
-@pytest.mark.skipif(not CHROMIUM.exists(),
-                    reason="needs Debian's chromium browser: apt-get install chromium")
+@pytest.mark.skipif(
+    not CHROMIUM.exists(), reason="needs Debian's chromium browser: apt-get install chromium"
+)
 def test_chapter_page_shows_its_figure_and_its_meshcat_replay(site, tmp_path):
     from pydrake.geometry import Meshcat, MeshcatParams
 
@@ -67,16 +68,25 @@ def test_chapter_page_shows_its_figure_and_its_meshcat_replay(site, tmp_path):
     page = BeautifulSoup(page_path.read_text(encoding="utf-8"), "html.parser")
 
     # The figure: the page's first matplotlib PNG, as its <img> tag stands, in a page of its own.
-    figures = [img for img in page.select(".jp-OutputArea-output img")
-               if img.get("src", "").startswith("data:image/png;base64,")]
+    figures = [
+        img
+        for img in page.select(".jp-OutputArea-output img")
+        if img.get("src", "").startswith("data:image/png;base64,")
+    ]
     assert figures, "no figure on the page"
     png = Image.open(io.BytesIO(base64.b64decode(figures[0]["src"].split(",", 1)[1])))
-    expected = np.asarray(Image.alpha_composite(
-        Image.new("RGBA", png.size, "white"), png.convert("RGBA")).convert("RGB"), dtype=int)
+    expected = np.asarray(
+        Image.alpha_composite(Image.new("RGBA", png.size, "white"), png.convert("RGBA")).convert(
+            "RGB"
+        ),
+        dtype=int,
+    )
     figures[0]["style"] = "display:block;max-width:none"  # at its own size, as the PNG's pixels
     figure_page = tmp_path / "figure.html"
-    figure_page.write_text('<!DOCTYPE html><html><body style="margin:0;background:white">'
-                           f"{figures[0]}</body></html>", encoding="utf-8")
+    figure_page.write_text(
+        f'<!DOCTYPE html><html><body style="margin:0;background:white">{figures[0]}</body></html>',
+        encoding="utf-8",
+    )
     shown = screenshot(figure_page.as_uri(), tmp_path / "figure.png", offline=True)
     h, w = min(shown.shape[0], expected.shape[0]), min(shown.shape[1], expected.shape[1])
     assert np.mean(expected[:h, :w] < 200) > 0.05, "the figure is blank"
@@ -88,8 +98,10 @@ def test_chapter_page_shows_its_figure_and_its_meshcat_replay(site, tmp_path):
     assert frames, "no MeshCat replay on the page"
     replay = page_path.parent / frames[0]["src"]
     assert replay.is_file() and replay.parent.name == CHAPTER, f"no replay at {replay}"
-    assert not re.search(r'<(?:script|link|img|iframe)\b[^>]*(?:src|href)="(?:https?:)?//',
-                         replay.read_text(encoding="utf-8")), "the replay loads from the network"
+    assert not re.search(
+        r'<(?:script|link|img|iframe)\b[^>]*(?:src|href)="(?:https?:)?//',
+        replay.read_text(encoding="utf-8"),
+    ), "the replay loads from the network"
     empty_html = tmp_path / "empty.html"
     empty_html.write_text(Meshcat(MeshcatParams(port=0)).StaticHtml(), encoding="utf-8")
     scene = screenshot(replay.as_uri(), tmp_path / "replay.png", offline=True)
@@ -101,11 +113,16 @@ def test_chapter_page_shows_its_figure_and_its_meshcat_replay(site, tmp_path):
 
 def test_a_failing_cell_fails_the_build_naming_chapter_and_cell(tmp_path):
     notebook = tmp_path / "99_broken.ipynb"
-    nbformat.write(nbformat.v4.new_notebook(cells=[
-        nbformat.v4.new_markdown_cell("# Broken"),
-        nbformat.v4.new_code_cell("x = 1"),
-        nbformat.v4.new_code_cell("print(x)\nraise ValueError('this cell is broken')"),
-    ]), notebook)
+    nbformat.write(
+        nbformat.v4.new_notebook(
+            cells=[
+                nbformat.v4.new_markdown_cell("# Broken"),
+                nbformat.v4.new_code_cell("x = 1"),
+                nbformat.v4.new_code_cell("print(x)\nraise ValueError('this cell is broken')"),
+            ]
+        ),
+        notebook,
+    )
     with pytest.raises(SiteBuildError) as error:
         build_site(tmp_path / "site", chapters=[notebook])
     message = str(error.value)

@@ -15,12 +15,13 @@ from manipulation.station import (
     MakeManipulationStation,
     ScenarioError,
     camera_ports,
+    iiwa_initial_position,
 )
-from manipulation.station.scenario import iiwa_initial_position
 
 ONE_CAMERA = [{"name": "top", "pose": {"xyz": [0.4, 0.3, 1.0], "look_at": [0.4, 0.3, 0.0]}}]
-SOUP_ON_TABLE = [{"model": "005_tomato_soup_can",
-                  "pose": {"xyz": [0.55, 0.0, 0.0385], "rpy_deg": [-90, 0, 0]}}]
+SOUP_ON_TABLE = [
+    {"model": "005_tomato_soup_can", "pose": {"xyz": [0.55, 0.0, 0.0385], "rpy_deg": [-90, 0, 0]}}
+]
 
 
 def scenario(setup="cabinet", cameras=(), manipulands=(), **kw):
@@ -33,8 +34,12 @@ def run_holding(station, duration, iiwa_command=None, wsg_command=0.1):
     builder = DiagramBuilder()
     builder.AddSystem(station)
     q = iiwa_initial_position(station.scenario) if iiwa_command is None else iiwa_command
-    for name, value in (("iiwa_position", q), ("iiwa_feedforward_torque", np.zeros(7)),
-                        ("wsg_position", [wsg_command]), ("wsg_force_limit", [40.0])):
+    for name, value in (
+        ("iiwa_position", q),
+        ("iiwa_feedforward_torque", np.zeros(7)),
+        ("wsg_position", [wsg_command]),
+        ("wsg_force_limit", [40.0]),
+    ):
         source = builder.AddSystem(ConstantVectorSource(np.asarray(value, float)))
         builder.Connect(source.get_output_port(), station.GetInputPort(name))
     diagram = builder.Build()
@@ -47,12 +52,18 @@ def run_holding(station, duration, iiwa_command=None, wsg_command=0.1):
 @pytest.mark.parametrize("n_cameras", [0, 1, 3])
 def test_ports(setup, n_cameras):
     cams = {0: [], 1: ONE_CAMERA, 3: None}[n_cameras]
-    s = LoadScenario(data={"setup": setup, "cameras": cams} if cams is not None else {"setup": setup})
+    s = LoadScenario(
+        data={"setup": setup, "cameras": cams} if cams is not None else {"setup": setup}
+    )
     station = MakeManipulationStation(s)
-    inputs = {station.get_input_port(i).get_name(): station.get_input_port(i)
-              for i in range(station.num_input_ports())}
-    outputs = {station.get_output_port(i).get_name(): station.get_output_port(i)
-               for i in range(station.num_output_ports())}
+    inputs = {
+        station.get_input_port(i).get_name(): station.get_input_port(i)
+        for i in range(station.num_input_ports())
+    }
+    outputs = {
+        station.get_output_port(i).get_name(): station.get_output_port(i)
+        for i in range(station.num_output_ports())
+    }
     assert set(inputs) == set(HARDWARE_INPUT_PORTS)
     for name, size in HARDWARE_INPUT_PORTS.items():
         assert inputs[name].get_data_type() == PortDataType.kVectorValued
@@ -92,7 +103,8 @@ def test_a_step_on_each_joint_is_reached():
     q = station.GetOutputPort("iiwa_position_measured").Eval(context)
     assert np.max(np.abs(q - q_target)) < 2e-3, q - q_target
     np.testing.assert_allclose(
-        station.GetOutputPort("iiwa_position_commanded").Eval(context), q_target)
+        station.GetOutputPort("iiwa_position_commanded").Eval(context), q_target
+    )
     state = station.GetOutputPort("iiwa_state_estimated").Eval(context)
     np.testing.assert_allclose(state[:7], q)
 
@@ -155,7 +167,9 @@ def test_random_objects_start_clear_and_settle_in_the_bin():
 
 
 def test_an_object_inside_the_table_is_a_clear_error():
-    bad = [{"model": "005_tomato_soup_can", "pose": {"xyz": [0.55, 0.0, 0.0], "rpy_deg": [-90, 0, 0]}}]
+    bad = [
+        {"model": "005_tomato_soup_can", "pose": {"xyz": [0.55, 0.0, 0.0], "rpy_deg": [-90, 0, 0]}}
+    ]
     with pytest.raises(ScenarioError) as e:
         MakeManipulationStation(scenario(manipulands=bad))
     message = str(e.value)
@@ -194,17 +208,19 @@ def test_the_gripper_holds_the_soup_can_against_gravity():
         return plant.GetPositions(context_with(result.GetSolution(ik.q())), iiwa)
 
     top = X_WO.translation()[2] + 0.0505
-    q_grasp = ik(X_WO.translation() + [0, 0, 0.095])   # fingers around the can's upper half
+    q_grasp = ik(X_WO.translation() + [0, 0, 0.095])  # fingers around the can's upper half
     q_pre = ik(X_WO.translation() + [0, 0, 0.25])
     q_lift = ik(X_WO.translation() + [0, 0, 0.30])
     assert top < 0.1
 
-    from pydrake.trajectories import PiecewisePolynomial
     from pydrake.systems.primitives import TrajectorySource
+    from pydrake.trajectories import PiecewisePolynomial
 
     q_start = iiwa_initial_position(s)
     times = [0, 2, 4, 5.5, 8]
-    arm = PiecewisePolynomial.FirstOrderHold(times, np.column_stack([q_start, q_pre, q_grasp, q_grasp, q_lift]))
+    arm = PiecewisePolynomial.FirstOrderHold(
+        times, np.column_stack([q_start, q_pre, q_grasp, q_grasp, q_lift])
+    )
     hand = PiecewisePolynomial.ZeroOrderHold([0, 4.5, 8], [[0.1, 0.0, 0.0]])
     builder = DiagramBuilder()
     builder.AddSystem(station)
@@ -213,14 +229,16 @@ def test_the_gripper_holds_the_soup_can_against_gravity():
     builder.Connect(arm_source.get_output_port(), station.GetInputPort("iiwa_position"))
     builder.Connect(hand_source.get_output_port(), station.GetInputPort("wsg_position"))
     for name, value in (("iiwa_feedforward_torque", np.zeros(7)), ("wsg_force_limit", [40.0])):
-        builder.Connect(builder.AddSystem(ConstantVectorSource(value)).get_output_port(),
-                        station.GetInputPort(name))
+        builder.Connect(
+            builder.AddSystem(ConstantVectorSource(value)).get_output_port(),
+            station.GetInputPort(name),
+        )
     simulator = Simulator(builder.Build())
     simulator.AdvanceTo(8.5)
     plant_context = plant.GetMyContextFromRoot(simulator.get_context())
     p_WO = plant.EvalBodyPoseInWorld(plant_context, soup).translation()
     X_WG = plant.CalcRelativeTransform(plant_context, plant.world_frame(), G)
-    assert p_WO[2] > X_WO.translation()[2] + 0.15, p_WO          # lifted off the table
+    assert p_WO[2] > X_WO.translation()[2] + 0.15, p_WO  # lifted off the table
     assert np.linalg.norm(X_WG.inverse() @ p_WO - [0, 0.095, 0]) < 0.03  # still in the hand
     context = station.GetMyContextFromRoot(simulator.get_context())
     assert station.GetOutputPort("wsg_state_measured").Eval(context)[0] > 0.05  # not closed on air
@@ -256,13 +274,17 @@ def test_a_missing_model_file_is_a_clear_error(tmp_path, monkeypatch):
 def test_cameras_render_only_when_their_ports_are_evaluated():
     """Cameras add no state and no events: nothing samples (renders) an image unless one of
     their ports is evaluated, so a simulation with unread cameras steps exactly as one without."""
+
     def run(cameras):
         data = {"setup": "cabinet"} if cameras is None else {"setup": "cabinet", "cameras": cameras}
         station = MakeManipulationStation(LoadScenario(data=data))
         assert len(station.camera_names()) == (3 if cameras is None else 0)
         context = station.CreateDefaultContext()
-        shape = (context.num_discrete_state_groups(), context.num_abstract_states(),
-                 context.num_continuous_states())
+        shape = (
+            context.num_discrete_state_groups(),
+            context.num_abstract_states(),
+            context.num_continuous_states(),
+        )
         simulator, _ = run_holding(station, 0.5)
         plant = station.plant()
         state = plant.GetPositionsAndVelocities(plant.GetMyContextFromRoot(simulator.get_context()))
@@ -282,5 +304,7 @@ def test_the_controller_plant_is_the_arm_with_the_gripper_as_payload():
     c, cc = plant.CreateDefaultContext(), cp.CreateDefaultContext()
     cp.SetPositions(cc, q)
     X_WG = plant.CalcRelativeTransform(c, plant.world_frame(), plant.GetFrameByName("body"))
-    X_WP = cp.CalcRelativeTransform(cc, cp.world_frame(), cp.GetBodyByName("wsg_payload").body_frame())
+    X_WP = cp.CalcRelativeTransform(
+        cc, cp.world_frame(), cp.GetBodyByName("wsg_payload").body_frame()
+    )
     assert X_WG.IsNearlyEqualTo(X_WP, 1e-12)

@@ -1,19 +1,30 @@
-"""STRIPS planning with pyperplan: the stowing and clutter plans, clear errors, feed-forward trees."""
+"""STRIPS planning with pyperplan: the stowing and clutter plans, clear errors, feed-forward
+trees."""
 
 import pytest
 from py_trees.common import Status
 
 from manipulation.planning.pa_bt import SymbolicWorld, load_pddl, tick_tree
 from manipulation.planning.strips import (
-    CLUTTER_DOMAIN, CLUTTER_PROBLEM, STOWING_DOMAIN, STOWING_PROBLEM, GroundAction, Literal,
-    PlanningError, camel_case, feed_forward_tree, solve,
+    CLUTTER_DOMAIN,
+    CLUTTER_PROBLEM,
+    STOWING_DOMAIN,
+    STOWING_PROBLEM,
+    GroundAction,
+    Literal,
+    PlanningError,
+    camel_case,
+    feed_forward_tree,
+    solve,
 )
 
 STOWING_PLAN = ["MoveHome", "OpenDoor(left_door)", "Pick(soup, table)", "Place(soup, bottom_shelf)"]
 OBJECTS = ["cracker", "sugar", "soup", "mustard", "gelatin", "meat"]
 
 
-def stowing_problem(init: str, goal: str = "(on soup bottom_shelf)", doors: str = "left_door right_door - door") -> str:
+def stowing_problem(
+    init: str, goal: str = "(on soup bottom_shelf)", doors: str = "left_door right_door - door"
+) -> str:
     return f"""(define (problem stow-variant) (:domain stowing)
       (:objects soup - item table - surface {doors})
       (:init {init})
@@ -30,12 +41,17 @@ def test_stowing_plan_with_each_heuristic(heuristic):
 def test_door_and_home_only_when_needed(tmp_path):
     # Door open and arm at home: the plan is just pick and place.
     problem = tmp_path / "open.pddl"
-    problem.write_text(stowing_problem(
-        "(on soup table) (gripper-empty) (reachable table) (at-home) (door-open left_door)"
-        " (reachable bottom_shelf) (reachable middle_shelf) (reachable top_shelf)"))
+    problem.write_text(
+        stowing_problem(
+            "(on soup table) (gripper-empty) (reachable table) (at-home) (door-open left_door)"
+            " (reachable bottom_shelf) (reachable middle_shelf) (reachable top_shelf)"
+        )
+    )
     assert [str(a) for a in solve(STOWING_DOMAIN, problem)] == STOWING_PLAN[2:]
     # Door shut but arm at home: open the door first, no MoveHome.
-    problem.write_text(stowing_problem("(on soup table) (gripper-empty) (reachable table) (at-home)"))
+    problem.write_text(
+        stowing_problem("(on soup table) (gripper-empty) (reachable table) (at-home)")
+    )
     assert [str(a) for a in solve(STOWING_DOMAIN, problem, heuristic="hmax")] == STOWING_PLAN[1:]
 
 
@@ -50,7 +66,9 @@ def test_clutter_plan_moves_each_object_once(heuristic):
     assert sorted(p.args[0] for p in picks) == sorted(OBJECTS)
 
 
-@pytest.mark.parametrize("files", [(STOWING_DOMAIN, STOWING_PROBLEM), (CLUTTER_DOMAIN, CLUTTER_PROBLEM)])
+@pytest.mark.parametrize(
+    "files", [(STOWING_DOMAIN, STOWING_PROBLEM), (CLUTTER_DOMAIN, CLUTTER_PROBLEM)]
+)
 def test_plans_are_valid_step_by_step(files):
     # Check pyperplan's plan with our own reading of the domain: each step applicable, goal met.
     task = load_pddl(*files)
@@ -66,7 +84,9 @@ def test_plans_are_valid_step_by_step(files):
 def test_unsolvable_problem_names_problem_and_goal(tmp_path):
     # No doors at all: the shelves can never become reachable.
     problem = tmp_path / "no_doors.pddl"
-    problem.write_text(stowing_problem("(on soup table) (gripper-empty) (reachable table)", doors=""))
+    problem.write_text(
+        stowing_problem("(on soup table) (gripper-empty) (reachable table)", doors="")
+    )
     with pytest.raises(PlanningError, match=r"stow-variant.*\(on soup bottom_shelf\)"):
         solve(STOWING_DOMAIN, problem)
 
@@ -98,7 +118,9 @@ def test_unknown_search_or_heuristic():
 
 def test_names_follow_the_behaviours():
     assert camel_case("open-door") == "OpenDoor" and camel_case("gripper-empty") == "GripperEmpty"
-    assert GroundAction.from_pddl("(open-door left_door)") == GroundAction("OpenDoor", ("left_door",))
+    assert GroundAction.from_pddl("(open-door left_door)") == GroundAction(
+        "OpenDoor", ("left_door",)
+    )
     assert str(GroundAction.from_pddl("(move-home)")) == "MoveHome"
     assert Literal.from_pddl("(on soup table)") == Literal("On", ("soup", "table"))
     assert Literal.parse("On(soup, table)") == Literal("On", ("soup", "table"))

@@ -85,8 +85,7 @@ def MakeBoxStation(time_step=1e-3):
     Parser(plant).AddModelsFromString(BOX_ON_TABLE_SDF, "sdf")
     plant.Finalize()
     builder.ExportOutput(scene_graph.get_query_output_port(), "query_object")
-    builder.ExportOutput(plant.get_contact_results_output_port(),
-                         "contact_results")
+    builder.ExportOutput(plant.get_contact_results_output_port(), "contact_results")
     builder.ExportOutput(plant.get_state_output_port(), "plant_state")
     station = builder.Build()
     station.set_name("station")
@@ -100,14 +99,18 @@ def simulate_box(duration, meshcat=None):
     station, _ = MakeBoxStation()
     builder.AddSystem(station)
     if meshcat is not None:
-        AddMeshcatVisualizers(builder, meshcat,
-                              station.GetOutputPort("query_object"),
-                              station.GetOutputPort("contact_results"))
+        AddMeshcatVisualizers(
+            builder,
+            meshcat,
+            station.GetOutputPort("query_object"),
+            station.GetOutputPort("contact_results"),
+        )
     diagram = builder.Build()
     simulator = Simulator(diagram)
     simulator.AdvanceTo(duration)
     x = station.GetOutputPort("plant_state").Eval(
-        station.GetMyContextFromRoot(simulator.get_context()))
+        station.GetMyContextFromRoot(simulator.get_context())
+    )
     return np.array(x), simulator, diagram
 
 
@@ -119,9 +122,7 @@ def free_port():
 
 def scene_messages(html):
     """Decodes the msgpack scene messages that StaticHtml embeds as base64."""
-    chunks = re.findall(
-        r'fetch\("data:application/octet-binary;base64,([A-Za-z0-9+/=]+)"\)',
-        html)
+    chunks = re.findall(r'fetch\("data:application/octet-binary;base64,([A-Za-z0-9+/=]+)"\)', html)
     return [base64.b64decode(chunk) for chunk in chunks]
 
 
@@ -136,16 +137,18 @@ def test_start_meshcat_is_a_singleton(capsys):
 def test_start_meshcat_prints_once_and_honours_port_env():
     # A fresh process, so that this call is the one that starts the server.
     port = free_port()
-    env = dict(os.environ, PYTHONPATH=str(REPO),
-               **{visualization.MESHCAT_PORT_ENV: str(port)})
-    code = ("from manipulation.visualization import RunningMeshcat, StartMeshcat\n"
-            "assert RunningMeshcat() is None\n"  # it never starts one
-            "a = StartMeshcat()\n"
-            "b = StartMeshcat()\n"
-            "assert a is b and RunningMeshcat() is a\n"
-            "print('port', a.port())\n")
-    result = subprocess.run([sys.executable, "-c", code], env=env,
-                            capture_output=True, text=True, timeout=60)
+    env = dict(os.environ, PYTHONPATH=str(REPO), **{visualization.MESHCAT_PORT_ENV: str(port)})
+    code = (
+        "from manipulation.visualization import RunningMeshcat, StartMeshcat\n"
+        "assert RunningMeshcat() is None\n"  # it never starts one
+        "a = StartMeshcat()\n"
+        "b = StartMeshcat()\n"
+        "assert a is b and RunningMeshcat() is a\n"
+        "print('port', a.port())\n"
+    )
+    result = subprocess.run(
+        [sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=60
+    )
     assert result.returncode == 0, result.stderr
     assert result.stdout.count("Meshcat is at") == 1
     assert f"Meshcat is at http://localhost:{port}" in result.stdout
@@ -171,8 +174,8 @@ def test_add_meshcat_visualizers_returns_named_tuple():
     station, _ = MakeBoxStation()
     builder.AddSystem(station)
     visualizers = AddMeshcatVisualizers(
-        builder, StartMeshcat(), station.GetOutputPort("query_object"),
-        prefix="only_scene")
+        builder, StartMeshcat(), station.GetOutputPort("query_object"), prefix="only_scene"
+    )
     assert isinstance(visualizers, MeshcatVisualizers)
     assert visualizers.scene is not None
     assert visualizers.contact is None
@@ -186,11 +189,12 @@ def test_record_to_html(tmp_path):
     assert simulator.get_context().get_time() == pytest.approx(0.5)
     html = path.read_text(encoding="utf-8")
     # Standalone: no script or data is fetched from the server or elsewhere.
-    assert not re.search(r'<script[^>]*\bsrc=', html)
+    assert not re.search(r"<script[^>]*\bsrc=", html)
     assert meshcat.web_url() not in html
     messages = scene_messages(html)
-    box_objects = [m for m in messages
-                   if b"set_object" in m and b"/drake/scene/box_on_table/box" in m]
+    box_objects = [
+        m for m in messages if b"set_object" in m and b"/drake/scene/box_on_table/box" in m
+    ]
     assert box_objects, "the box's geometry is not in the file"
     animations = [m for m in messages if b"set_animation" in m]
     assert len(animations) == 1
@@ -199,17 +203,16 @@ def test_record_to_html(tmp_path):
 
 def test_port_graph_svg_names_the_systems():
     builder = DiagramBuilder()
-    source = builder.AddNamedSystem(
-        "reference", ConstantVectorSource(np.array([1.0])))
+    source = builder.AddNamedSystem("reference", ConstantVectorSource(np.array([1.0])))
     plant = builder.AddNamedSystem(
-        "first_order_plant", LinearSystem([[-1.0]], [[1.0]], [[1.0]], [[0.0]]))
+        "first_order_plant", LinearSystem([[-1.0]], [[1.0]], [[1.0]], [[0.0]])
+    )
     builder.Connect(source.get_output_port(), plant.get_input_port())
     diagram = builder.Build()
     diagram.set_name("loop")
     svg = port_graph_svg(diagram)
     assert svg.lstrip().startswith("<?xml") and "</svg>" in svg
-    for text in ["reference", "first_order_plant", "ConstantVectorSource",
-                 "LinearSystem", "loop"]:
+    for text in ["reference", "first_order_plant", "ConstantVectorSource", "LinearSystem", "loop"]:
         assert text in svg
     # Depth 0 draws the Diagram as one block: its children disappear.
     assert "first_order_plant" not in port_graph_svg(diagram, max_depth=0)
@@ -224,15 +227,16 @@ def test_port_graph_without_graphviz_names_the_package(monkeypatch):
 
 
 def test_list_ports_of_a_vector_system():
-    plant = LinearSystem([[-1.0, 0.0], [0.0, -2.0]], [[1.0], [1.0]],
-                         np.eye(2), np.zeros((2, 1)))
+    plant = LinearSystem([[-1.0, 0.0], [0.0, -2.0]], [[1.0], [1.0]], np.eye(2), np.zeros((2, 1)))
     plant.set_name("plant")
-    assert list_ports(plant) == "\n".join([
-        "LinearSystem 'plant'",
-        "direction  index  name  kind    size/type",
-        "input      0      u0    vector  1",
-        "output     0      y0    vector  2",
-    ])
+    assert list_ports(plant) == "\n".join(
+        [
+            "LinearSystem 'plant'",
+            "direction  index  name  kind    size/type",
+            "input      0      u0    vector  1",
+            "output     0      y0    vector  2",
+        ]
+    )
 
 
 def test_list_ports_of_the_station_like_diagram():
@@ -240,10 +244,8 @@ def test_list_ports_of_the_station_like_diagram():
     table = list_ports(station)
     lines = table.splitlines()
     assert lines[0] == "Diagram 'station'"
-    assert re.search(r"^output +0 +query_object +abstract +QueryObject$",
-                     table, re.M)
-    assert re.search(r"^output +1 +contact_results +abstract +ContactResults$",
-                     table, re.M)
+    assert re.search(r"^output +0 +query_object +abstract +QueryObject$", table, re.M)
+    assert re.search(r"^output +1 +contact_results +abstract +ContactResults$", table, re.M)
     assert re.search(r"^output +2 +plant_state +vector +13$", table, re.M)
     assert not any(line.startswith("input") for line in lines)
 
@@ -254,8 +256,7 @@ def test_publish_point_cloud():
     cloud = PointCloud(100)
     cloud.mutable_xyzs()[:] = rng.uniform(-0.1, 0.1, (3, 100))
     PublishPointCloud(meshcat, "test/cloud_grey", cloud)
-    PublishPointCloud(meshcat, "test/cloud_blue", cloud, point_size=0.01,
-                      rgba=(0.1, 0.1, 0.9, 1.0))
+    PublishPointCloud(meshcat, "test/cloud_blue", cloud, point_size=0.01, rgba=(0.1, 0.1, 0.9, 1.0))
     coloured = PointCloud(100, Fields(BaseField.kXYZs | BaseField.kRGBs))
     coloured.mutable_xyzs()[:] = cloud.xyzs()
     coloured.mutable_rgbs()[:] = 200

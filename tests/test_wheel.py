@@ -19,8 +19,16 @@ import pytest
 
 REPO = Path(__file__).resolve().parents[1]
 # Not part of the working tree a build would see: environments, caches, build output.
-_NOT_COPIED = shutil.ignore_patterns(".venv", ".git", "build", "dist", "*.egg-info",
-                                     "__pycache__", ".pytest_cache", ".ipynb_checkpoints")
+_NOT_COPIED = shutil.ignore_patterns(
+    ".venv",
+    ".git",
+    "build",
+    "dist",
+    "*.egg-info",
+    "__pycache__",
+    ".pytest_cache",
+    ".ipynb_checkpoints",
+)
 # What the library reads at run time, named explicitly (the listing test also takes every
 # non-Python file of manipulation/ from the tree, so a new model file cannot be forgotten).
 REQUIRED = [
@@ -40,13 +48,25 @@ REQUIRED = [
     "autograder/inputs/station_images.npz",
 ]
 # Secret (the reference outputs) or not library code (notebooks, tests, course tools).
-FORBIDDEN = ["autograder/references/", "solutions/", "exercises/", "chapters/", "tests/",
-             "course/", "benchmarks/", "scripts/"]
+FORBIDDEN = [
+    "autograder/references/",
+    "solutions/",
+    "exercises/",
+    "chapters/",
+    "tests/",
+    "course/",
+    "benchmarks/",
+    "scripts/",
+]
 
 
 def _pip(*args, cwd=None):
-    subprocess.run([sys.executable, "-m", "pip", "--disable-pip-version-check", "-q", *args],
-                   check=True, cwd=cwd, timeout=300)
+    subprocess.run(
+        [sys.executable, "-m", "pip", "--disable-pip-version-check", "-q", *args],
+        check=True,
+        cwd=cwd,
+        timeout=300,
+    )
 
 
 @pytest.fixture(scope="module")
@@ -54,8 +74,15 @@ def wheel(tmp_path_factory) -> Path:
     """The project's wheel, built offline with the environment's setuptools."""
     root = tmp_path_factory.mktemp("wheel")
     shutil.copytree(REPO, root / "src", ignore=_NOT_COPIED, symlinks=True)
-    _pip("wheel", "--no-deps", "--no-build-isolation", "--no-index", "-w", str(root / "dist"),
-         str(root / "src"))
+    _pip(
+        "wheel",
+        "--no-deps",
+        "--no-build-isolation",
+        "--no-index",
+        "-w",
+        str(root / "dist"),
+        str(root / "src"),
+    )
     (found,) = (root / "dist").glob("manipulation-*.whl")
     return found
 
@@ -71,9 +98,13 @@ def installed(wheel, tmp_path_factory) -> Path:
 def _tree_data_files() -> list[str]:
     """The checkout's files under manipulation/ that are not Python or docs, plus the
     autograder's public inputs: all of them must ship."""
-    files = [p for p in (REPO / "manipulation").rglob("*") if p.is_file()
-             and p.suffix not in (".py", ".pyc", ".md")
-             and not {"__pycache__", ".ipynb_checkpoints"} & set(p.parts)]
+    files = [
+        p
+        for p in (REPO / "manipulation").rglob("*")
+        if p.is_file()
+        and p.suffix not in (".py", ".pyc", ".md")
+        and not {"__pycache__", ".ipynb_checkpoints"} & set(p.parts)
+    ]
     files += (REPO / "autograder" / "inputs").glob("*.npz")
     return sorted(p.relative_to(REPO).as_posix() for p in files)
 
@@ -84,8 +115,12 @@ def test_wheel_has_the_package_data_and_nothing_secret(wheel):
     assert len(tree) > 40  # the tree's models, meshes, scenarios, weights, inputs
     missing = sorted(set(REQUIRED + tree) - names)
     assert not missing, f"not in the wheel (add them to package-data in pyproject.toml): {missing}"
-    modules = sorted(p.relative_to(REPO).as_posix() for package in ("manipulation", "autograder")
-                     for p in (REPO / package).rglob("*.py") if "__pycache__" not in p.parts)
+    modules = sorted(
+        p.relative_to(REPO).as_posix()
+        for package in ("manipulation", "autograder")
+        for p in (REPO / package).rglob("*.py")
+        if "__pycache__" not in p.parts
+    )
     assert not set(modules) - names, sorted(set(modules) - names)
     leaked = sorted(n for n in names if n.startswith(tuple(FORBIDDEN)) or "__pycache__" in n)
     assert not leaked, leaked
@@ -134,8 +169,14 @@ def test_installed_wheel_builds_the_station_and_runs_the_pose_estimator(installe
     """Outside the repository (working directory and PYTHONPATH), so that `manipulation` and
     every file it reads come from the installed wheel, not the checkout's editable install."""
     env = dict(os.environ, PYTHONPATH=str(installed))
-    result = subprocess.run([sys.executable, "-c", _RUN], cwd=tmp_path, env=env,
-                            capture_output=True, text=True, timeout=300)
+    result = subprocess.run(
+        [sys.executable, "-c", _RUN],
+        cwd=tmp_path,
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
     assert result.returncode == 0, result.stderr[-4000:]
     out = json.loads(result.stdout.strip().splitlines()[-1])
     outside = [f for f in out["files"] if not Path(f).resolve().is_relative_to(installed.resolve())]

@@ -17,10 +17,12 @@ def all_exercises() -> dict:
     global _REGISTRY
     if _REGISTRY is None:
         found = {}
-        for module in sorted(pkgutil.iter_modules([str(Path(__file__).parent)]),
-                             key=lambda m: m.name):
-            exercise = getattr(importlib.import_module(f"{__name__}.{module.name}"),
-                               "EXERCISE", None)
+        for module in sorted(
+            pkgutil.iter_modules([str(Path(__file__).parent)]), key=lambda m: m.name
+        ):
+            exercise = getattr(
+                importlib.import_module(f"{__name__}.{module.name}"), "EXERCISE", None
+            )
             if exercise is not None:
                 if exercise.name in found:
                     raise RuntimeError(f"two exercises are named {exercise.name}")

@@ -23,16 +23,33 @@ models of the common mistakes (depth scale, intrinsics, pixel order, pose) to sa
 
 from __future__ import annotations
 
+import functools
 import itertools
 import json
 
 import numpy as np
 
 from autograder import scenes
-from autograder.checks import (CODE_NAMES, POSITION_TOL, cm, distances, nearest, point_codes,
-                               vec, voxel_precision, voxels)
-from autograder.exercise import (CheckSpec, Exercise, OutputError, cloud_arrays,
-                                 cloud_to_arrays, compare_ports, port_table)
+from autograder.checks import (
+    CODE_NAMES,
+    POSITION_TOL,
+    cm,
+    distances,
+    nearest,
+    point_codes,
+    vec,
+    voxel_precision,
+    voxels,
+)
+from autograder.exercise import (
+    CheckSpec,
+    Exercise,
+    OutputError,
+    cloud_arrays,
+    cloud_to_arrays,
+    compare_ports,
+    port_table,
+)
 from autograder.probe import ForbiddenUse, instance_uses
 
 # name: (scene, pixel type, scale, camera_pose connected)
@@ -57,8 +74,12 @@ def scenario_input(inputs: dict, scenario: str, camera: str):
         key = f"dropouts/{scenario}/{camera}/{kind}"
         if key in inputs:
             flat[inputs[key]] = value
-    return (depth, inputs[f"{scene}/{camera}/rgb"], inputs[f"{scene}/{camera}/X_WC"],
-            inputs[f"{scene}/{camera}/intrinsics"])
+    return (
+        depth,
+        inputs[f"{scene}/{camera}/rgb"],
+        inputs[f"{scene}/{camera}/X_WC"],
+        inputs[f"{scene}/{camera}/intrinsics"],
+    )
 
 
 def _make_dropouts() -> dict:
@@ -68,7 +89,7 @@ def _make_dropouts() -> dict:
     for camera in ("0", "1", "2"):
         perm = rng.permutation(n).astype(np.int32)
         out[f"dropouts/world_frame/{camera}/nan"] = np.sort(perm[: n // 100])
-        out[f"dropouts/world_frame/{camera}/zero"] = np.sort(perm[n // 100: n // 50])
+        out[f"dropouts/world_frame/{camera}/zero"] = np.sort(perm[n // 100 : n // 50])
         perm = rng.permutation(n).astype(np.int32)
         out[f"dropouts/millimetres/{camera}/zero"] = np.sort(perm[: n // 50])
     return out
@@ -82,17 +103,19 @@ INTRINSICS = {
     "right": "",
     "fx_fy_swapped": "x uses fy and y uses fx; it is x = (u - cx) z / fx and y = (v - cy) z / fy",
     "u_v_swapped": "x and y are swapped: u is the column (x to the right), v the row (y down)",
-    "half_pixel": ("the principal point is off by half a pixel: use camera_info.center_x() and "
-                   "center_y(), not width / 2 and height / 2"),
+    "half_pixel": (
+        "the principal point is off by half a pixel: use camera_info.center_x() and "
+        "center_y(), not width / 2 and height / 2"
+    ),
     "no_principal_point": "subtract the principal point: x = (u - cx) z / fx, y = (v - cy) z / fy",
     "times_focal": "divide by the focal length, do not multiply: x = (u - cx) z / fx",
 }
 POSES = {
     "right": "",
     "ignored": "camera_pose is connected, but your points are still in the camera frame: "
-               "return X_PC @ p_C",
+    "return X_PC @ p_C",
     "transposed": "you rotated by the transpose of camera_pose's rotation: p_P = R_PC p_C + p_PC, "
-                  "with R_PC = X_PC.rotation().matrix(), not its transpose",
+    "with R_PC = X_PC.rotation().matrix(), not its transpose",
     "inverse": "you applied the inverse of camera_pose (X_CP instead of X_PC): p_P = X_PC @ p_C",
     "no_translation": "you rotated but did not translate: add X_PC.translation()",
     "no_rotation": "you translated but did not rotate: p_P = R_PC p_C + p_PC",
@@ -100,18 +123,29 @@ POSES = {
 SCALES = {
     "right": "",
     "missing": "your depths are {inv:g} times too large: multiply the depth image by `scale` "
-               "({scale:g} here, millimetres to metres); did you use the depth scale?",
+    "({scale:g} here, millimetres to metres); did you use the depth scale?",
     "divided": "you divided by the depth scale; multiply by it (z = scale * depth)",
 }
 ORDERS = {
     "right": "",
-    "column_major": ("your points are in column order; point i must be pixel "
-                     "(u, v) = (i % width, i // width), row by row, as Drake orders them"),
+    "column_major": (
+        "your points are in column order; point i must be pixel "
+        "(u, v) = (i % width, i // width), row by row, as Drake orders them"
+    ),
 }
 
 
-def model_points(depth_raw, idx, intrinsics, X, scale, pose_connected, intr="right",
-                 pose="right", scale_mode="right"):
+def model_points(
+    depth_raw,
+    idx,
+    intrinsics,
+    X,
+    scale,
+    pose_connected,
+    intr="right",
+    pose="right",
+    scale_mode="right",
+):
     """The (3, k) points of pixels `idx` (row-major indices) under the given mistakes."""
     w, h, fx, fy, cx, cy = (float(v) for v in intrinsics)
     u = (idx % int(w)).astype(float)
@@ -133,8 +167,14 @@ def model_points(depth_raw, idx, intrinsics, X, scale, pose_connected, intr="rig
     if not pose_connected:
         return p
     R, t = X[:3, :3], X[:3, 3:4]
-    return {"right": R @ p + t, "ignored": p, "transposed": R.T @ p + t,
-            "inverse": R.T @ (p - t), "no_translation": R @ p, "no_rotation": p + t}[pose]
+    return {
+        "right": R @ p + t,
+        "ignored": p,
+        "transposed": R.T @ p + t,
+        "inverse": R.T @ (p - t),
+        "no_translation": R @ p,
+        "no_rotation": p + t,
+    }[pose]
 
 
 def column_major_index(idx, w, h):
@@ -148,37 +188,58 @@ class DepthImageToPointCloudExercise(Exercise):
     title = "From a depth image to a point cloud"
     student_object = "DepthImageToPointCloud"
     kind = "system"
-    signature = ("DepthImageToPointCloud(camera_info, pixel_type=PixelType.kDepth32F, scale=1.0, "
-                 "fields=BaseField.kXYZs)")
+    signature = (
+        "DepthImageToPointCloud(camera_info, pixel_type=PixelType.kDepth32F, scale=1.0, "
+        "fields=BaseField.kXYZs)"
+    )
     forbidden = ("pydrake.perception.DepthImageToPointCloud",)
     input_sets = ("station_images", "depth_to_point_cloud")
-    todo = ("write DepthImageToPointCloud's __init__ (declare the input ports depth_image, "
-            "color_image and camera_pose and the output port point_cloud) and the method that "
-            "computes point_cloud from them")
+    todo = (
+        "write DepthImageToPointCloud's __init__ (declare the input ports depth_image, "
+        "color_image and camera_pose and the output port point_cloud) and the method that "
+        "computes point_cloud from them"
+    )
     checks = (
-        CheckSpec("ports", 1.0, "input ports depth_image (the depth image of the pixel type), "
-                                "color_image (ImageRgba8U), camera_pose (RigidTransform); output "
-                                "point_cloud (PointCloud)"),
+        CheckSpec(
+            "ports",
+            1.0,
+            "input ports depth_image (the depth image of the pixel type), "
+            "color_image (ImageRgba8U), camera_pose (RigidTransform); output "
+            "point_cloud (PointCloud)",
+        ),
         CheckSpec("points", 3.0, "camera-frame points, one per pixel, within 0.1 mm"),
-        CheckSpec("invalid_depth", 1.5, "NaN pixels become NaN points; too near (0) and too far "
-                                        "(inf, or 65535 mm) become +inf points"),
+        CheckSpec(
+            "invalid_depth",
+            1.5,
+            "NaN pixels become NaN points; too near (0) and too far "
+            "(inf, or 65535 mm) become +inf points",
+        ),
         CheckSpec("colors", 1.0, "each point has its pixel's RGB colour"),
-        CheckSpec("camera_pose", 1.5, "with camera_pose connected, the points are in the parent "
-                                      "frame: p_P = X_PC p_C"),
+        CheckSpec(
+            "camera_pose",
+            1.5,
+            "with camera_pose connected, the points are in the parent frame: p_P = X_PC p_C",
+        ),
         CheckSpec("depth_scale", 1.0, "16-bit millimetre depth images with scale 0.001"),
-        CheckSpec("diagram", 1.0, "the merged cloud of the point-cloud pipeline with your System "
-                                  "in place of Drake's"),
+        CheckSpec(
+            "diagram",
+            1.0,
+            "the merged cloud of the point-cloud pipeline with your System in place of Drake's",
+        ),
     )
     notebook_timeout = 300.0
     probe_timeout = 30.0
 
     # --- inputs and references -----------------------------------------------------------------
     def make_input_sets(self):
-        return {"station_images": scenes.render_station_images,
-                "depth_to_point_cloud": _make_dropouts}
+        return {
+            "station_images": scenes.render_station_images,
+            "depth_to_point_cloud": _make_dropouts,
+        }
 
     def reference(self):
         from pydrake.perception import DepthImageToPointCloud
+
         return DepthImageToPointCloud
 
     # --- kernel side ---------------------------------------------------------------------------
@@ -200,19 +261,30 @@ class DepthImageToPointCloudExercise(Exercise):
             return port_table(system)
 
         for label in pixel_types:
-            table = report.step(f"construct_{label}", lambda: construct(label),
-                                self.probe_timeout, gate_on_not_implemented=(label == "32F"))
+            table = report.step(
+                f"construct_{label}",
+                functools.partial(construct, label),
+                self.probe_timeout,
+                gate_on_not_implemented=(label == "32F"),
+            )
             if table is not None:
                 report.info(f"ports_{label}", table)
             if report.data["gate"] or (label == "32F" and table is None):
                 return
-        for scenario, (scene, label, scale, connected) in SCENARIOS.items():
-            built = report.step(scenario, lambda: self._run(student, inputs, scenario, report,
-                                                            pixel_types, fields),
-                                self.probe_timeout)
+        for scenario in SCENARIOS:
+            built = report.step(
+                scenario,
+                functools.partial(
+                    self._run, student, inputs, scenario, report, pixel_types, fields
+                ),
+                self.probe_timeout,
+            )
             if built is not None:
-                report.step(f"{scenario}_diagram", lambda: self._merge(built, scenario, report),
-                            self.probe_timeout)
+                report.step(
+                    f"{scenario}_diagram",
+                    functools.partial(self._merge, built, scenario, report),
+                    self.probe_timeout,
+                )
 
     def _run(self, student, inputs, scenario, report, pixel_types, fields):
         from pydrake.common.value import Value
@@ -231,15 +303,22 @@ class DepthImageToPointCloudExercise(Exercise):
             depth, rgb, X_WC, intrinsics = scenario_input(inputs, scenario, camera)
             h, w = depth.shape
             converter = builder.AddNamedSystem(
-                f"converter_{camera}", student(scenes.make_camera_info(intrinsics),
-                                               pixel_type=pixel_type, scale=scale, fields=fields))
+                f"converter_{camera}",
+                student(
+                    scenes.make_camera_info(intrinsics),
+                    pixel_type=pixel_type,
+                    scale=scale,
+                    fields=fields,
+                ),
+            )
             depth_image = (ImageDepth16U if label == "16U" else ImageDepth32F)(w, h)
             depth_image.mutable_data[:, :, 0] = depth
             color_image = ImageRgba8U(w, h)
             color_image.mutable_data[:, :, :3] = rgb
             color_image.mutable_data[:, :, 3] = 255
             for port, value in (("depth_image", depth_image), ("color_image", color_image)) + (
-                    (("camera_pose", RigidTransform(X_WC)),) if connected else ()):
+                (("camera_pose", RigidTransform(X_WC)),) if connected else ()
+            ):
                 source = builder.AddSystem(ConstantValueSource(Value(value)))
                 builder.Connect(source.get_output_port(), _port(converter, "input", port))
             cloud = _port(converter, "output", "point_cloud")
@@ -259,8 +338,9 @@ class DepthImageToPointCloudExercise(Exercise):
 
     def _merge(self, built, scenario, report):
         diagram, context = built
-        report.save(f"{scenario}_diagram", cloud_to_arrays("merged", _cloud(diagram, context,
-                                                                            "merged")))
+        report.save(
+            f"{scenario}_diagram", cloud_to_arrays("merged", _cloud(diagram, context, "merged"))
+        )
 
     # --- references ----------------------------------------------------------------------------
     def reduce(self, outputs):
@@ -297,8 +377,10 @@ class DepthImageToPointCloudExercise(Exercise):
             step = outputs.step(scenario)
             built = outputs.step(f"construct_{label}")
             if step["status"] == "missing" and "ok" not in (construct["status"], built["status"]):
-                errors[scenario] = (f"{scenario}: not run, because constructing your System "
-                                    f"failed: {built['error'] or construct['error']}")
+                errors[scenario] = (
+                    f"{scenario}: not run, because constructing your System "
+                    f"failed: {built['error'] or construct['error']}"
+                )
                 continue
             if step["status"] != "ok":
                 errors[scenario] = _step_problem(scenario, step)
@@ -313,14 +395,17 @@ class DepthImageToPointCloudExercise(Exercise):
                         clouds[scenario][camera] = str(e)
             except OutputError as e:
                 errors[scenario] = f"{scenario}: {e}"
-        results.append(self._grade_positions("points", "camera_frame", clouds, errors, refs,
-                                             inputs))
+        results.append(
+            self._grade_positions("points", "camera_frame", clouds, errors, refs, inputs)
+        )
         results.append(self._grade_invalid(clouds, errors, refs, inputs))
         results.append(self._grade_colors(clouds, errors, refs, inputs))
-        results.append(self._grade_positions("camera_pose", "world_frame", clouds, errors, refs,
-                                             inputs))
-        results.append(self._grade_positions("depth_scale", "millimetres", clouds, errors, refs,
-                                             inputs))
+        results.append(
+            self._grade_positions("camera_pose", "world_frame", clouds, errors, refs, inputs)
+        )
+        results.append(
+            self._grade_positions("depth_scale", "millimetres", clouds, errors, refs, inputs)
+        )
         results.append(self._grade_diagram(outputs, refs, inputs))
         return results
 
@@ -360,9 +445,11 @@ class DepthImageToPointCloudExercise(Exercise):
             if xyz.shape[1] != n:
                 # Not one point per pixel: half credit for the reference points that are there.
                 fractions.append(0.5 * float(np.mean(nearest(ref, xyz) <= POSITION_TOL)))
-                notes.append(f"camera '{camera}': your cloud has {xyz.shape[1]} points; it must "
-                             f"have one per pixel ({n}), invalid pixels included (as +inf or "
-                             "NaN), row by row")
+                notes.append(
+                    f"camera '{camera}': your cloud has {xyz.shape[1]} points; it must "
+                    f"have one per pixel ({n}), invalid pixels included (as +inf or "
+                    "NaN), row by row"
+                )
                 continue
             mine = xyz[:, idx]
             d = distances(mine, ref)
@@ -373,8 +460,12 @@ class DepthImageToPointCloudExercise(Exercise):
                 if own is not None and not isinstance(own, str) and own[0].shape[1] == n:
                     expected = X[:3, :3] @ own[0][:, idx] + X[:3, 3:4]
                     d_own = distances(mine, expected)
-                    score = np.maximum(score, d_own <= POSITION_TOL * np.maximum(
-                        1.0, np.abs(expected).max(axis=0, initial=1.0)))
+                    score = np.maximum(
+                        score,
+                        d_own
+                        <= POSITION_TOL
+                        * np.maximum(1.0, np.abs(expected).max(axis=0, initial=1.0)),
+                    )
             diagnosis = ""
             if np.mean(d <= POSITION_TOL) < 0.999:
                 fit, combo = self._best_model(xyz, idx, scenario, camera, inputs)
@@ -390,30 +481,41 @@ class DepthImageToPointCloudExercise(Exercise):
                 worst = (d[k], camera, int(idx[k]), mine[:, k], ref[:, k])
         fraction = float(np.mean(fractions))
         if fraction >= 1.0 and worst is None:
-            return self.result(check, 1.0, f"all sampled points within {POSITION_TOL * 1000:g} "
-                                           "mm of the reference")
-        lines = [f"{scenario} scenario: {100 * fraction:.1f} % credit (a point within "
-                 f"{POSITION_TOL * 1000:g} mm of the reference counts 1, within 1 cm 1/2)"]
+            return self.result(
+                check, 1.0, f"all sampled points within {POSITION_TOL * 1000:g} mm of the reference"
+            )
+        lines = [
+            f"{scenario} scenario: {100 * fraction:.1f} % credit (a point within "
+            f"{POSITION_TOL * 1000:g} mm of the reference counts 1, within 1 cm 1/2)"
+        ]
         if check == "camera_pose" and fraction >= 1.0:
-            lines = ["camera_pose is applied right (your world-frame points are X_PC times your "
-                     "camera-frame points), but the points themselves are off: see `points`"]
+            lines = [
+                "camera_pose is applied right (your world-frame points are X_PC times your "
+                "camera-frame points), but the points themselves are off: see `points`"
+            ]
         if check == "depth_scale" and fraction >= 1.0:
-            lines = ["the depth scale is applied right, but the points are off for another "
-                     "reason: see the other checks"]
+            lines = [
+                "the depth scale is applied right, but the points are off for another "
+                "reason: see the other checks"
+            ]
         lines += notes
         if worst is not None and fraction < 1.0:
             d, camera, i, mine, theirs = worst
             w = int(scenes.WIDTH)
-            lines.append(f"point {i} of camera '{camera}' (pixel u={i % w}, v={i // w}) is "
-                         f"{cm(d)} from the reference: yours {vec(mine)}, reference "
-                         f"{vec(theirs)}")
+            lines.append(
+                f"point {i} of camera '{camera}' (pixel u={i % w}, v={i // w}) is "
+                f"{cm(d)} from the reference: yours {vec(mine)}, reference "
+                f"{vec(theirs)}"
+            )
         found = [x for x in diagnoses if x]
         if found and fraction < 1.0:
             lines.append(max(set(found), key=found.count))
         elif diagnoses and fraction < 1.0:
-            lines.append("your points match none of the common mistakes the grader knows; "
-                         "compare with p_C = ((u - cx) z / fx, (v - cy) z / fy, z), z = scale * "
-                         "depth" + (", then p_P = X_PC p_C" if connected else ""))
+            lines.append(
+                "your points match none of the common mistakes the grader knows; "
+                "compare with p_C = ((u - cx) z / fx, (v - cy) z / fy, z), z = scale * "
+                "depth" + (", then p_P = X_PC p_C" if connected else "")
+            )
         return self.result(check, fraction, "\n".join(lines))
 
     def _best_model(self, xyz, idx, scenario, camera, inputs):
@@ -424,8 +526,11 @@ class DepthImageToPointCloudExercise(Exercise):
         w, h = int(intrinsics[0]), int(intrinsics[1])
         best = (0.0, None)
         for order, intr, pose, sc in itertools.product(
-                ORDERS, INTRINSICS, POSES if connected else ["right"],
-                SCALES if label == "16U" else ["right"]):
+            ORDERS,
+            INTRINSICS,
+            POSES if connected else ["right"],
+            SCALES if label == "16U" else ["right"],
+        ):
             if (order, intr, pose, sc) == ("right", "right", "right", "right"):
                 continue
             mine = xyz[:, column_major_index(idx, w, h)] if order == "column_major" else xyz[:, idx]
@@ -440,18 +545,24 @@ class DepthImageToPointCloudExercise(Exercise):
     @staticmethod
     def _advice(combo, scale) -> str:
         order, intr, pose, sc = combo
-        advice = [ORDERS[order], INTRINSICS[intr], POSES[pose],
-                  SCALES[sc].format(inv=1 / scale, scale=scale)]
+        advice = [
+            ORDERS[order],
+            INTRINSICS[intr],
+            POSES[pose],
+            SCALES[sc].format(inv=1 / scale, scale=scale),
+        ]
         text = "; ".join(a for a in advice if a)
         return "Likely mistake: " + text + ("" if text.endswith("?") else ".")
 
     def _grade_invalid(self, clouds, errors, refs, inputs):
         right, total, lines, graded = 0, 0, [], 0
-        for scenario, (scene, label, scale, connected) in SCENARIOS.items():
+        for scenario, (scene, label, _scale, _connected) in SCENARIOS.items():
             if scenario in errors:
                 lines.append(f"{scenario} not graded: {errors[scenario]}")
-                total += sum(int(np.count_nonzero(refs[f"{scenario}/{c}/code"]))
-                             for c in scenes.cameras_of(inputs, scene))
+                total += sum(
+                    int(np.count_nonzero(refs[f"{scenario}/{c}/code"]))
+                    for c in scenes.cameras_of(inputs, scene)
+                )
                 continue
             for camera, cloud in clouds[scenario].items():
                 ref_code = refs[f"{scenario}/{camera}/code"]
@@ -467,13 +578,18 @@ class DepthImageToPointCloudExercise(Exercise):
                 total += int(invalid.sum()) + int(wrong_valid.sum())
                 right += int(np.sum(code[invalid] == ref_code[invalid]))
                 for k in np.flatnonzero((invalid & (code != ref_code)) | wrong_valid)[:1]:
-                    lines.append(_invalid_advice(depth[k], label, code[k], ref_code[k], camera,
-                                                 int(k), cloud[0][:, k]))
+                    lines.append(
+                        _invalid_advice(
+                            depth[k], label, code[k], ref_code[k], camera, int(k), cloud[0][:, k]
+                        )
+                    )
         fraction = right / total if total else 0.0
         if not graded:
             fraction = 0.0
-        head = (f"{100 * fraction:.1f} % of the invalid pixels handled as Drake does "
-                "(NaN -> NaN point; 0 and inf or 65535 -> +inf point)")
+        head = (
+            f"{100 * fraction:.1f} % of the invalid pixels handled as Drake does "
+            "(NaN -> NaN point; 0 and inf or 65535 -> +inf point)"
+        )
         return self.result("invalid_depth", fraction, "\n".join([head] + sorted(set(lines))[:4]))
 
     def _grade_colors(self, clouds, errors, refs, inputs):
@@ -490,9 +606,11 @@ class DepthImageToPointCloudExercise(Exercise):
             ref = refs[f"camera_frame/{camera}/rgb"]
             if rgb is None:
                 fractions.append(0.0)
-                lines.append("your cloud has no colours: create it with the `fields` the "
-                             "constructor was given (BaseField.kXYZs | BaseField.kRGBs here) and "
-                             "fill mutable_rgbs() from the color image's first three channels")
+                lines.append(
+                    "your cloud has no colours: create it with the `fields` the "
+                    "constructor was given (BaseField.kXYZs | BaseField.kRGBs here) and "
+                    "fill mutable_rgbs() from the color image's first three channels"
+                )
                 continue
             if rgb.shape[1] != refs[f"camera_frame/{camera}/code"].size:
                 fractions.append(0.0)
@@ -506,8 +624,13 @@ class DepthImageToPointCloudExercise(Exercise):
         fraction = float(np.mean(fractions))
         if fraction >= 1.0:
             return self.result("colors", 1.0, "all sampled colours exact")
-        return self.result("colors", fraction, "\n".join(
-            [f"{100 * fraction:.1f} % of the sampled colours exact"] + sorted(set(lines))))
+        return self.result(
+            "colors",
+            fraction,
+            "\n".join(
+                [f"{100 * fraction:.1f} % of the sampled colours exact"] + sorted(set(lines))
+            ),
+        )
 
     def _grade_diagram(self, outputs, refs, inputs):
         parts, lines = [], []
@@ -529,8 +652,7 @@ class DepthImageToPointCloudExercise(Exercise):
                 continue
             finite = xyz[:, np.all(np.isfinite(xyz), axis=0)]
             n_ref = int(refs[f"{scenario}/merged/n_finite"])
-            recall = float(np.mean(nearest(refs[f"{scenario}/merged/xyz"], finite)
-                                   <= POSITION_TOL))
+            recall = float(np.mean(nearest(refs[f"{scenario}/merged/xyz"], finite) <= POSITION_TOL))
             precision = voxel_precision(voxels(finite, VOXEL), refs[f"{scenario}/merged/voxels"])
             count = min(finite.shape[1], n_ref) / max(finite.shape[1], n_ref, 1)
             parts.append((recall + precision + count) / 3)
@@ -539,7 +661,8 @@ class DepthImageToPointCloudExercise(Exercise):
                     f"{scenario}: the merged cloud has {finite.shape[1]} finite points "
                     f"(reference {n_ref}); {100 * recall:.1f} % of the reference's sampled "
                     f"points are in it, {100 * precision:.1f} % of its points lie where the "
-                    "reference has points")
+                    "reference has points"
+                )
         fraction = float(np.mean(parts))
         if fraction >= 1.0:
             return self.result("diagram", 1.0, "the pipeline's merged cloud matches the reference")
@@ -552,8 +675,9 @@ def _port(system, direction, name):
         count = system.num_input_ports() if direction == "input" else system.num_output_ports()
         get = system.get_input_port if direction == "input" else system.get_output_port
         names = [get(i).get_name() for i in range(count)]
-        raise ValueError(f"your System has no {direction} port named '{name}' "
-                         f"(its {direction} ports: {names})")
+        raise ValueError(
+            f"your System has no {direction} port named '{name}' (its {direction} ports: {names})"
+        )
     return (system.GetInputPort if direction == "input" else system.GetOutputPort)(name)
 
 
@@ -573,8 +697,10 @@ def _step_problem(name, step) -> str:
         return f"{name}: {step['error']}"
     hint = ""
     if "camera_pose" in step["error"] and "not connected" in step["error"]:
-        hint = (" - when camera_pose is not connected, the cloud stays in the camera frame: "
-                "check `port.HasValue(context)` before you Eval it")
+        hint = (
+            " - when camera_pose is not connected, the cloud stays in the camera frame: "
+            "check `port.HasValue(context)` before you Eval it"
+        )
     return f"{name}: running your System raised {step['error']}{hint}"
 
 
@@ -582,18 +708,20 @@ def _invalid_advice(depth, label, code, ref_code, camera, k, point) -> str:
     w = scenes.WIDTH
     where = f"pixel (u={k % w}, v={k // w}) of camera '{camera}'"
     if ref_code == 0:
-        return (f"{where} has a valid depth ({depth:g}) but your point is "
-                f"{CODE_NAMES[int(code)]}")
+        return f"{where} has a valid depth ({depth:g}) but your point is {CODE_NAMES[int(code)]}"
     if ref_code == 2:
         what = "is NaN"
     elif label == "16U":
-        what = ("is 0 (kTooClose: no return)" if depth == 0 else
-                "is 65535 (kTooFar: beyond the range)")
+        what = (
+            "is 0 (kTooClose: no return)" if depth == 0 else "is 65535 (kTooFar: beyond the range)"
+        )
     else:
         what = "is 0 (kTooClose)" if depth == 0 else "is +inf (kTooFar: beyond the range)"
-    return (f"{where} {what}: its point must be {CODE_NAMES[int(ref_code)]}, yours is "
-            f"{vec(point) if code == 0 else CODE_NAMES[int(code)]}"
-            + (" - check for the invalid values before you scale the depth" if code == 0 else ""))
+    return (
+        f"{where} {what}: its point must be {CODE_NAMES[int(ref_code)]}, yours is "
+        f"{vec(point) if code == 0 else CODE_NAMES[int(code)]}"
+        + (" - check for the invalid values before you scale the depth" if code == 0 else "")
+    )
 
 
 def _color_advice(mine, ref, inputs, camera) -> str:
@@ -602,8 +730,10 @@ def _color_advice(mine, ref, inputs, camera) -> str:
     if np.all(mine == 255) or np.all(mine == 0):
         return "all your colours are the same; copy color_image.data[v, u, :3] into the rgbs"
     if np.mean(np.all(mine == ref, axis=0)) < 0.2:
-        return ("your colours do not belong to the points' pixels; point i's colour is "
-                "color_image.data[i // width, i % width, :3]")
+        return (
+            "your colours do not belong to the points' pixels; point i's colour is "
+            "color_image.data[i // width, i % width, :3]"
+        )
     return "some colours differ from the image's"
 
 

@@ -46,13 +46,27 @@ import numpy as np
 
 from autograder.checks import cm
 from autograder.exercise import CheckSpec, Exercise, OutputError
-from autograder.exercises.segmentation import (DIAGRAM_OBJECTS, SCENE_SEED, SCENE_SET, add_s,
-                                               no_secret_note, perturbed, render_cabinet_scenes,
-                                               scene_cloud, scene_secret, secret_seed)
+from autograder.exercises.segmentation import (
+    DIAGRAM_OBJECTS,
+    SCENE_SEED,
+    SCENE_SET,
+    add_s,
+    no_secret_note,
+    perturbed,
+    render_cabinet_scenes,
+    scene_cloud,
+    scene_secret,
+    secret_seed,
+)
 
 CRACKER, SUGAR, SOUP, MUSTARD, GELATIN, MEAT = (
-    "003_cracker_box", "004_sugar_box", "005_tomato_soup_can", "006_mustard_bottle",
-    "009_gelatin_box", "010_potted_meat_can")
+    "003_cracker_box",
+    "004_sugar_box",
+    "005_tomato_soup_can",
+    "006_mustard_bottle",
+    "009_gelatin_box",
+    "010_potted_meat_can",
+)
 ICP_SET = "icp"
 NOISE = 0.001  # m
 MODEL_N = 800
@@ -60,16 +74,37 @@ MODEL_N = 800
 # name: (object, model frame offset from the mesh's frame (m), None or "centroid", view, clutter,
 #        (guess distance m, guess angle deg) or "identity", rotation, kwargs)
 SYNTHETIC = {
-    "one_step_a": (CRACKER, (0.07, 0.1, 0.025), "full", False, (0.03, 15.0), "random",
-                   {"max_iterations": 1}),
-    "one_step_b": (SUGAR, (-0.04, 0.08, 0.02), "full", False, (0.03, 15.0), "random",
-                   {"max_iterations": 1}),
+    "one_step_a": (
+        CRACKER,
+        (0.07, 0.1, 0.025),
+        "full",
+        False,
+        (0.03, 15.0),
+        "random",
+        {"max_iterations": 1},
+    ),
+    "one_step_b": (
+        SUGAR,
+        (-0.04, 0.08, 0.02),
+        "full",
+        False,
+        (0.03, 15.0),
+        "random",
+        {"max_iterations": 1},
+    ),
     "translation": (MUSTARD, "centroid", "full", False, "identity", "identity", {}),
     "converge_a": (CRACKER, None, "full", False, (0.02, 10.0), "random", {}),
     "converge_b": (MUSTARD, None, "full", False, (0.02, 10.0), "random", {}),
     "converge_c": (GELATIN, None, "full", False, (0.02, 10.0), "random", {}),
-    "max_distance": (CRACKER, None, "partial", False, (0.005, 3.0), "random",
-                     {"max_correspondence_distance": 0.01}),
+    "max_distance": (
+        CRACKER,
+        None,
+        "partial",
+        False,
+        (0.005, 3.0),
+        "random",
+        {"max_correspondence_distance": 0.01},
+    ),
     "clutter": (SUGAR, None, "partial", True, (0.02, 10.0), "upright", {}),
 }
 CHECK_SCENARIOS = {
@@ -80,32 +115,37 @@ CHECK_SCENARIOS = {
     "clutter": ("clutter",),
 }
 DIAGRAM_SCENE = "cabinet"  # DIAGRAM_OBJECTS: cracker, sugar, soup, gelatin (their guesses are in
-                           # the shared input set, so segmentation.py names them)
+# the shared input set, so segmentation.py names them)
 ICP_SEED = "truth/icp_seed"
 ICP_REFERENCES = ("perception__icp",)
 
 MISTAKES = {
     "transposed": "you rotate by the transpose of the fitted rotation: with W = sum (s - c_S)"
-                  "(m - c_M)^T = U S V^T, the rotation is R = U V^T (or, with the cross-"
-                  "covariance the other way round, V U^T)",
+    "(m - c_M)^T = U S V^T, the rotation is R = U V^T (or, with the cross-"
+    "covariance the other way round, V U^T)",
     "no_centroid": "you did not subtract the centroids before the SVD: the cross-covariance is "
-                   "of the centred points, W = sum (s - c_S)(m - c_M)^T, and p = c_S - R c_M",
+    "of the centred points, W = sum (s - c_S)(m - c_M)^T, and p = c_S - R c_M",
     "scene_to_model": "your matches run from the scene to the model: match each moved model "
-                      "point to its nearest scene point (a tree of the scene's points, queried "
-                      "with X_SM @ p_M), so that clutter in the scene cannot pull the model",
+    "point to its nearest scene point (a tree of the scene's points, queried "
+    "with X_SM @ p_M), so that clutter in the scene cannot pull the model",
     "inverse": "you returned the inverse of X_SM (X_MS): the result must map model points into "
-               "the scene, p_S = X_SM @ p_M",
+    "the scene, p_S = X_SM @ p_M",
     "single_iteration": "your ICP stops after one iteration: repeat match-and-fit until the mean "
-                        "match distance changes by less than `tolerance` (or max_iterations)",
+    "match distance changes by less than `tolerance` (or max_iterations)",
     "no_max_distance": "you ignore max_correspondence_distance: drop the matches longer than it "
-                       "before the fit",
+    "before the fit",
 }
 STEP_MISTAKES = ("transposed", "no_centroid", "scene_to_model", "inverse")
-LOOP_MISTAKES = ("transposed", "no_centroid", "scene_to_model", "single_iteration",
-                 "no_max_distance")
+LOOP_MISTAKES = (
+    "transposed",
+    "no_centroid",
+    "scene_to_model",
+    "single_iteration",
+    "no_max_distance",
+)
 
-FULL, ZERO = 0.0005, 0.005          # m: pose gap with full credit, with none
-STEP_FULL, STEP_ZERO = 5e-5, 1e-3   # m: the same for one step
+FULL, ZERO = 0.0005, 0.005  # m: pose gap with full credit, with none
+STEP_FULL, STEP_ZERO = 5e-5, 1e-3  # m: the same for one step
 DIAGRAM_SLACK, DIAGRAM_RANGE = 0.001, 0.005
 
 
@@ -115,12 +155,16 @@ DIAGRAM_SLACK, DIAGRAM_RANGE = 0.001, 0.005
 def _random_rotation(rng) -> np.ndarray:
     q = rng.normal(size=4)
     w, x, y, z = q / np.linalg.norm(q)
-    return np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
-                     [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
-                     [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)]])
+    return np.array(
+        [
+            [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+            [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+            [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
+        ]
+    )
 
 
-_synthesized: dict[int, tuple] = {}   # secret seed: (public, secret) made in this process
+_synthesized: dict[int, tuple] = {}  # secret seed: (public, secret) made in this process
 
 
 def _make_synthetic() -> dict[str, np.ndarray]:
@@ -145,8 +189,7 @@ def _synthetic(seed: int) -> tuple[dict, dict]:
 
     rng = np.random.default_rng(seed)
     out, truth = {}, {ICP_SEED: np.array(seed, dtype=np.int64)}
-    for k, (name, (obj, offset, view, clutter, guess, rotation, _)) in enumerate(
-            SYNTHETIC.items()):
+    for k, (name, (obj, offset, view, clutter, guess, rotation, _)) in enumerate(SYNTHETIC.items()):
         p_M = model_point_cloud(obj, MODEL_N, seed=100 + k)
         if offset == "centroid":  # the model frame at the model points' centroid
             shift = -p_M.mean(axis=1, keepdims=True)
@@ -160,8 +203,7 @@ def _synthetic(seed: int) -> tuple[dict, dict]:
             X[:3, 3] = rng.uniform([0.4, -0.4, 0.0], [1.0, 0.4, 0.5])
         elif rotation == "upright":  # lying on its widest face, turned about the vertical
             a = rng.uniform(-np.pi, np.pi)
-            X[:3, :3] = np.array([[np.cos(a), -np.sin(a), 0], [np.sin(a), np.cos(a), 0],
-                                  [0, 0, 1]])
+            X[:3, :3] = np.array([[np.cos(a), -np.sin(a), 0], [np.sin(a), np.cos(a), 0], [0, 0, 1]])
             X[:3, 3] = rng.uniform([0.4, -0.4, 0.0], [1.0, 0.4, 0.0])
         else:
             X[:3, 3] = rng.uniform(-0.04, 0.04, 3)
@@ -177,9 +219,13 @@ def _synthetic(seed: int) -> tuple[dict, dict]:
         if clutter:
             z = p_S[2].min()
             c = X[:3, 3]
-            table = np.vstack([rng.uniform(c[0] - 0.2, c[0] + 0.2, 700),
-                               rng.uniform(c[1] - 0.2, c[1] + 0.2, 700),
-                               z + rng.normal(scale=NOISE, size=700)])
+            table = np.vstack(
+                [
+                    rng.uniform(c[0] - 0.2, c[0] + 0.2, 700),
+                    rng.uniform(c[1] - 0.2, c[1] + 0.2, 700),
+                    z + rng.normal(scale=NOISE, size=700),
+                ]
+            )
             other = model_point_cloud(GELATIN, 300, seed=int(rng.integers(1 << 62)))
             other = other - other.min(axis=1, keepdims=True)
             other = other + np.array([[c[0] + 0.09], [c[1] - 0.02], [z]])
@@ -216,8 +262,15 @@ def _fit(p_M, p_S, mistake="right"):
     return X
 
 
-def model_icp(p_S, p_M, X_init, mistake="right", max_iterations=100, tolerance=1e-7,
-              max_correspondence_distance=np.inf) -> np.ndarray:
+def model_icp(
+    p_S,
+    p_M,
+    X_init,
+    mistake="right",
+    max_iterations=100,
+    tolerance=1e-7,
+    max_correspondence_distance=np.inf,
+) -> np.ndarray:
     """Point-to-point ICP as the library's, or with one of MISTAKES (reference time)."""
     from scipy.spatial import cKDTree
 
@@ -252,8 +305,11 @@ def model_icp(p_S, p_M, X_init, mistake="right", max_iterations=100, tolerance=1
 
 def add(X1, X2, p_M) -> float:
     """The mean distance (m) between the model's points at X1 and at X2 (ADD)."""
-    return float(np.mean(np.linalg.norm((X1[:3, :3] - X2[:3, :3]) @ p_M
-                                        + (X1[:3, 3:4] - X2[:3, 3:4]), axis=0)))
+    return float(
+        np.mean(
+            np.linalg.norm((X1[:3, :3] - X2[:3, :3]) @ p_M + (X1[:3, 3:4] - X2[:3, 3:4]), axis=0)
+        )
+    )
 
 
 def result_arrays(result) -> dict:
@@ -266,9 +322,11 @@ def result_arrays(result) -> dict:
         X = X.GetAsMatrix4()
     X = np.asarray(X, dtype=float)
     if X.shape != (4, 4):
-        raise ValueError(f"icp_point_to_point must return an IcpResult whose X is X_SM (a "
-                         f"RigidTransform); got {type(result).__name__}"
-                         + (f" with X of shape {X.shape}" if hasattr(result, "X") else ""))
+        raise ValueError(
+            f"icp_point_to_point must return an IcpResult whose X is X_SM (a "
+            f"RigidTransform); got {type(result).__name__}"
+            + (f" with X of shape {X.shape}" if hasattr(result, "X") else "")
+        )
     out = {"X": X}
     fields = {}
     for field in ("iterations", "rmse", "converged", "inlier_fraction"):
@@ -278,8 +336,9 @@ def result_arrays(result) -> dict:
         except (TypeError, ValueError):
             pass
     if len(fields) == 4:
-        out["fields"] = np.array([fields[f] for f in ("iterations", "rmse", "converged",
-                                                      "inlier_fraction")])
+        out["fields"] = np.array(
+            [fields[f] for f in ("iterations", "rmse", "converged", "inlier_fraction")]
+        )
     return out
 
 
@@ -306,11 +365,22 @@ class IcpExercise(Exercise):
     title = "Point-to-point ICP"
     student_object = "icp_point_to_point"
     kind = "function"
-    signature = ("icp_point_to_point(p_S, p_M, X_init, max_iterations=100, tolerance=1e-7, "
-                 "max_correspondence_distance=np.inf) -> IcpResult")
-    _forbidden = tuple(f"manipulation.perception.icp.{f}" for f in (
-        "icp_point_to_point", "icp_point_to_plane", "icp_trimmed", "icp_ransac",
-        "best_fit_transform", "_nearest_rotation", "_icp_loop")) + (
+    signature = (
+        "icp_point_to_point(p_S, p_M, X_init, max_iterations=100, tolerance=1e-7, "
+        "max_correspondence_distance=np.inf) -> IcpResult"
+    )
+    _forbidden = tuple(
+        f"manipulation.perception.icp.{f}"
+        for f in (
+            "icp_point_to_point",
+            "icp_point_to_plane",
+            "icp_trimmed",
+            "icp_ransac",
+            "best_fit_transform",
+            "_nearest_rotation",
+            "_icp_loop",
+        )
+    ) + (
         "manipulation.perception.pose_refinement.align_point_to_point",
         "open3d.pipelines.registration.registration_icp",
         "open3d.pipelines.registration.registration_generalized_icp",
@@ -324,23 +394,43 @@ class IcpExercise(Exercise):
         # starts its web visualizer, which only clutters the self-check's output.
         os.environ.setdefault("OPEN3D_DISABLE_WEB_VISUALIZER", "true")
         return self._forbidden
+
     input_sets = (SCENE_SET, ICP_SET)
-    todo = ("write icp_point_to_point: match each moved model point to its nearest scene point, "
-            "fit X_SM to the matches with the SVD, repeat until the mean match distance stops "
-            "changing, and return an IcpResult")
+    todo = (
+        "write icp_point_to_point: match each moved model point to its nearest scene point, "
+        "fit X_SM to the matches with the SVD, repeat until the mean match distance stops "
+        "changing, and return an IcpResult"
+    )
     checks = (
-        CheckSpec("one_step", 2.5, "with max_iterations=1: one match-and-fit step, as the "
-                                   "reference's (within 0.05 mm)"),
+        CheckSpec(
+            "one_step",
+            2.5,
+            "with max_iterations=1: one match-and-fit step, as the reference's (within 0.05 mm)",
+        ),
         CheckSpec("translation", 1.0, "a scene shifted but not turned: found"),
-        CheckSpec("converge", 2.0, "full views from guesses 2 cm and 10 degrees off: converges "
-                                   "where the reference does (within 0.5 mm)"),
-        CheckSpec("max_distance", 1.5, "max_correspondence_distance: a partial view, matches "
-                                       "longer than 1 cm dropped"),
+        CheckSpec(
+            "converge",
+            2.0,
+            "full views from guesses 2 cm and 10 degrees off: converges "
+            "where the reference does (within 0.5 mm)",
+        ),
+        CheckSpec(
+            "max_distance",
+            1.5,
+            "max_correspondence_distance: a partial view, matches longer than 1 cm dropped",
+        ),
         CheckSpec("clutter", 1.0, "a partial view on a table, beside another box"),
-        CheckSpec("diagram", 1.5, "PoseRefinement on the cabinet scene with your ICP in its "
-                                  "alignment: the refined poses as good as the reference's"),
-        CheckSpec("result", 0.5, "the IcpResult's iterations, rmse, converged and "
-                                 "inlier_fraction as the reference's"),
+        CheckSpec(
+            "diagram",
+            1.5,
+            "PoseRefinement on the cabinet scene with your ICP in its "
+            "alignment: the refined poses as good as the reference's",
+        ),
+        CheckSpec(
+            "result",
+            0.5,
+            "the IcpResult's iterations, rmse, converged and inlier_fraction as the reference's",
+        ),
     )
     notebook_timeout = 300.0
     probe_timeout = 30.0
@@ -350,6 +440,7 @@ class IcpExercise(Exercise):
 
     def reference(self):
         from manipulation.perception.icp import icp_point_to_point
+
         return icp_point_to_point
 
     # --- kernel side ---------------------------------------------------------------------------
@@ -360,15 +451,18 @@ class IcpExercise(Exercise):
             kwargs = spec[-1]
 
             def run(name=name, kwargs=kwargs):
-                result = student(inputs[f"{name}/p_S"].copy(), inputs[f"{name}/p_M"].copy(),
-                                 RigidTransform(inputs[f"{name}/X_init"]), **kwargs)
+                result = student(
+                    inputs[f"{name}/p_S"].copy(),
+                    inputs[f"{name}/p_M"].copy(),
+                    RigidTransform(inputs[f"{name}/X_init"]),
+                    **kwargs,
+                )
                 report.save(name, result_arrays(result))
 
             report.step(name, run, self.probe_timeout, gate_on_not_implemented=(k == 0))
             if report.data["gate"]:
                 return
-        report.step("diagram", lambda: self._diagram(student, inputs, report),
-                    self.probe_timeout)
+        report.step("diagram", lambda: self._diagram(student, inputs, report), self.probe_timeout)
 
     @staticmethod
     def _diagram(student, inputs, report):
@@ -378,8 +472,15 @@ class IcpExercise(Exercise):
         out = {}
         for name in DIAGRAM_OBJECTS:
             X_init = diagram_guess(inputs, name)
-            out[name], _ = refine(None, two_pass_alignment(student), name, p_W, colors,
-                                  inputs[f"model/{name}"], X_init)
+            out[name], _ = refine(
+                None,
+                two_pass_alignment(student),
+                name,
+                p_W,
+                colors,
+                inputs[f"model/{name}"],
+                X_init,
+            )
         report.save("diagram", out)
 
     # --- references ----------------------------------------------------------------------------
@@ -387,13 +488,17 @@ class IcpExercise(Exercise):
         inputs = self.inputs()
         synthetic, scenes = synthetic_truth(), scene_secret()
         if synthetic is None or scenes is None:  # a self-check where the references are
-            no_secret_note(self.name)            # hidden: the reference's poses stand in
+            no_secret_note(self.name)  # hidden: the reference's poses stand in
         # The ground truth, stored as is (only here: it is secret).
         refs = dict(synthetic or {})
         if scenes is not None:
             refs[SCENE_SEED] = scenes[SCENE_SEED]
-            refs.update({f"truth/{DIAGRAM_SCENE}/{name}": scenes[f"truth/{DIAGRAM_SCENE}/{name}"]
-                         for name in DIAGRAM_OBJECTS})
+            refs.update(
+                {
+                    f"truth/{DIAGRAM_SCENE}/{name}": scenes[f"truth/{DIAGRAM_SCENE}/{name}"]
+                    for name in DIAGRAM_OBJECTS
+                }
+            )
         for name, spec in SYNTHETIC.items():
             arrays = outputs.arrays(name)
             refs[f"{name}/X"] = arrays["X"]
@@ -401,13 +506,13 @@ class IcpExercise(Exercise):
             p_S, p_M, X_init = (inputs[f"{name}/{k}"] for k in ("p_S", "p_M", "X_init"))
             mistakes = STEP_MISTAKES if name.startswith("one_step") else LOOP_MISTAKES
             for mistake in mistakes:
-                refs[f"{name}/model/{mistake}"] = model_icp(p_S, p_M, X_init, mistake,
-                                                            **spec[-1])
+                refs[f"{name}/model/{mistake}"] = model_icp(p_S, p_M, X_init, mistake, **spec[-1])
         arrays = outputs.arrays("diagram")
         for name in DIAGRAM_OBJECTS:
             refs[f"diagram/{name}/X"] = arrays[name]
-            refs[f"diagram/{name}/add_s"] = np.array(add_s(
-                diagram_truth(refs, name), arrays[name], inputs[f"model/{name}"]))
+            refs[f"diagram/{name}/add_s"] = np.array(
+                add_s(diagram_truth(refs, name), arrays[name], inputs[f"model/{name}"])
+            )
         return refs
 
     # --- parent side ---------------------------------------------------------------------------
@@ -424,13 +529,19 @@ class IcpExercise(Exercise):
                     names.append(mistake)
             fraction = float(np.mean(fractions))
             if fraction >= 1:
-                results.append(self.result(check, 1.0, {
-                    "one_step": "one match-and-fit step, exactly as the reference's",
-                    "translation": "the shift found",
-                    "converge": "converges to the reference's pose in every scenario",
-                    "max_distance": "long matches dropped: the reference's pose",
-                    "clutter": "the clutter did not pull your model away",
-                }[check]))
+                results.append(
+                    self.result(
+                        check,
+                        1.0,
+                        {
+                            "one_step": "one match-and-fit step, exactly as the reference's",
+                            "translation": "the shift found",
+                            "converge": "converges to the reference's pose in every scenario",
+                            "max_distance": "long matches dropped: the reference's pose",
+                            "clutter": "the clutter did not pull your model away",
+                        }[check],
+                    )
+                )
                 continue
             lines = lines[:3]
             found = [m for m in names if m]
@@ -445,8 +556,9 @@ class IcpExercise(Exercise):
     def _load(self, outputs, name):
         step = outputs.step(name)
         if step["status"] != "ok":
-            what = {"timeout": "ran out of time", "missing": "did not run"}.get(step["status"],
-                                                                              "failed")
+            what = {"timeout": "ran out of time", "missing": "did not run"}.get(
+                step["status"], "failed"
+            )
             return None, f"{name}: your function {what}: {step['error']}"
         try:
             arrays = outputs.arrays(name)
@@ -470,21 +582,28 @@ class IcpExercise(Exercise):
         to_ref = add(X, X_ref, p_M)
         if name.startswith("one_step"):
             fraction = float(np.clip(1 - (to_ref - STEP_FULL) / (STEP_ZERO - STEP_FULL), 0, 1))
-            line = (f"{name}: after one step your pose is {cm(to_ref)} from the reference's "
-                    f"(mean distance of the model's points)")
+            line = (
+                f"{name}: after one step your pose is {cm(to_ref)} from the reference's "
+                f"(mean distance of the model's points)"
+            )
             mistakes = STEP_MISTAKES
         else:
             to_truth, ref_to_truth = add(X, truth, p_M), add(X_ref, truth, p_M)
             gap = min(to_ref, max(to_truth - ref_to_truth, 0.0))
             fraction = float(np.clip(1 - (gap - FULL) / (ZERO - FULL), 0, 1))
-            line = (f"{name}: your pose is {cm(to_truth)} from the true pose, the reference's "
-                    f"{cm(ref_to_truth)} (from a guess {cm(add(inputs[f'{name}/X_init'], truth, p_M))} "
-                    f"off); yours is {cm(to_ref)} from the reference's")
+            line = (
+                f"{name}: your pose is {cm(to_truth)} from the true pose, the reference's "
+                f"{cm(ref_to_truth)} (from a guess {cm(add(inputs[f'{name}/X_init'], truth, p_M))} "
+                f"off); yours is {cm(to_ref)} from the reference's"
+            )
             mistakes = LOOP_MISTAKES
         mistake = ""
         if fraction < 1:
-            distances = {m: add(X, refs[f"{name}/model/{m}"], p_M) for m in mistakes
-                         if f"{name}/model/{m}" in refs}
+            distances = {
+                m: add(X, refs[f"{name}/model/{m}"], p_M)
+                for m in mistakes
+                if f"{name}/model/{m}" in refs
+            }
             if distances:
                 best = min(distances, key=distances.get)
                 if distances[best] < min(0.5 * to_ref, 0.002):
@@ -510,8 +629,10 @@ class IcpExercise(Exercise):
             fractions.append(fraction)
             if fraction < 1:
                 guess = add_s(truth, diagram_guess(inputs, name), p_M)
-                lines.append(f"{name}: refined from a guess {cm(guess)} off (ADD-S), your pose "
-                             f"is {cm(error)} off, the reference's {cm(ref)}")
+                lines.append(
+                    f"{name}: refined from a guess {cm(guess)} off (ADD-S), your pose "
+                    f"is {cm(error)} off, the reference's {cm(ref)}"
+                )
         fraction = float(np.mean(fractions))
         if fraction >= 1:
             return self.result("diagram", 1.0, "every refined pose as good as the reference's")
@@ -520,8 +641,9 @@ class IcpExercise(Exercise):
     def _load_diagram(self, outputs):
         step = outputs.step("diagram")
         if step["status"] != "ok":
-            what = {"timeout": "ran out of time", "missing": "did not run"}.get(step["status"],
-                                                                              "failed")
+            what = {"timeout": "ran out of time", "missing": "did not run"}.get(
+                step["status"], "failed"
+            )
             return None, f"PoseRefinement with your ICP {what}: {step['error']}"
         try:
             return outputs.arrays("diagram"), ""
@@ -540,40 +662,55 @@ class IcpExercise(Exercise):
                 scores.append(0.0)
                 continue
             iterations, rmse, converged, inliers = (float(v) for v in fields)
-            r_iterations, r_rmse, r_converged, r_inliers = (float(v) for v in
-                                                            refs[f"{name}/fields"])
+            r_iterations, r_rmse, r_converged, r_inliers = (
+                float(v) for v in refs[f"{name}/fields"]
+            )
             ok = []
             max_iterations = SYNTHETIC[name][-1].get("max_iterations", 100)
-            ok.append(1 <= iterations <= max_iterations
-                      and (max_iterations > 1 or iterations == 1))
+            ok.append(1 <= iterations <= max_iterations and (max_iterations > 1 or iterations == 1))
             if not ok[-1]:
-                problems.append(f"{name}: iterations is {iterations:g}; it counts the "
-                                f"match-and-fit rounds (here between 1 and {max_iterations})")
+                problems.append(
+                    f"{name}: iterations is {iterations:g}; it counts the "
+                    f"match-and-fit rounds (here between 1 and {max_iterations})"
+                )
             ok.append(np.isfinite(rmse) and abs(rmse - r_rmse) <= max(0.02 * r_rmse, 2e-5))
             if not ok[-1]:
-                problems.append(f"{name}: rmse is {rmse:.3g} m, the reference's {r_rmse:.3g} m: "
-                                "the root-mean-square length of the kept matches at X")
+                problems.append(
+                    f"{name}: rmse is {rmse:.3g} m, the reference's {r_rmse:.3g} m: "
+                    "the root-mean-square length of the kept matches at X"
+                )
             ok.append(bool(converged) == bool(r_converged))
             if not ok[-1]:
-                problems.append(f"{name}: converged is {bool(converged)}, the reference's "
-                                f"{bool(r_converged)}: True when the mean match length changed "
-                                "by less than tolerance before max_iterations")
+                problems.append(
+                    f"{name}: converged is {bool(converged)}, the reference's "
+                    f"{bool(r_converged)}: True when the mean match length changed "
+                    "by less than tolerance before max_iterations"
+                )
             ok.append(abs(inliers - r_inliers) <= 0.01)
             if not ok[-1]:
-                problems.append(f"{name}: inlier_fraction is {inliers:.3f}, the reference's "
-                                f"{r_inliers:.3f}: the fraction of model points whose match is "
-                                "no longer than max_correspondence_distance")
+                problems.append(
+                    f"{name}: inlier_fraction is {inliers:.3f}, the reference's "
+                    f"{r_inliers:.3f}: the fraction of model points whose match is "
+                    "no longer than max_correspondence_distance"
+                )
             scores.append(float(np.mean(ok)))
         if not scores:
-            return self.result("result", 0.0, "Not graded: none of your poses is the "
-                                              "reference's (see the checks above)")
+            return self.result(
+                "result",
+                0.0,
+                "Not graded: none of your poses is the reference's (see the checks above)",
+            )
         fraction = float(np.mean(scores))
         if fraction >= 1:
-            return self.result("result", 1.0, "iterations, rmse, converged and inlier_fraction "
-                                              "as the reference's")
+            return self.result(
+                "result", 1.0, "iterations, rmse, converged and inlier_fraction as the reference's"
+            )
         if missing:
-            problems.insert(0, "your function does not return an IcpResult (X, iterations, "
-                               "rmse, converged, inlier_fraction)")
+            problems.insert(
+                0,
+                "your function does not return an IcpResult (X, iterations, "
+                "rmse, converged, inlier_fraction)",
+            )
         return self.result("result", fraction, "\n".join(problems[:4]))
 
 

@@ -5,8 +5,8 @@ The student writes `Place(robot_model, object, surface)`, a py_trees behaviour (
 shelf of the cabinet: it refuses (FAILURE, the arm held still) when the object is not in the
 gripper or the shelf is shut; else it picks the first free spot on the shelf (the notebook's
 `free_spots`), works out the gripper's poses of the place motion (pre-place in front of the
-shelf, entry with the object PLACE_ENTRY_HEIGHT above the shelf, release at
-PLACE_RELEASE_HEIGHT), and runs the stages transit, enter, lower, release (the fingers open,
+shelf, entry with the object PLACE.entry_height above the shelf, release at
+PLACE.release_height), and runs the stages transit, enter, lower, release (the fingers open,
 the arm still), retreat. The notebook gives the IK and path planning (`plan_place`); the
 student writes `start`, `place_poses`, `during` and `next_stage`. It is graded against
 `manipulation.planning.behaviors.Place` (which the student's may not use).
@@ -22,7 +22,7 @@ Scenarios:
 - `unit_poses`: the student's place_poses for a spot on the shelf, from the snapshot: where
   each pose puts the can (its bottom above the shelf, its centre from the spot), the
   approach's direction, how far the pre-place keeps the can out of the cabinet (checked against
-  the numbers the exercise states, PLACE_RELEASE_HEIGHT and PLACE_ENTRY_HEIGHT; the course's
+  the numbers the exercise states, PLACE.release_height and PLACE.entry_height; the course's
   Place, which plans in one method, has no place_poses);
 - `stow`: the ground-truth stowing diagram (thesis fig. 6-3; BuildGroundTruthPlanningDiagram)
   from the snapshot, with the reactive stowing tree of fig. 5-1 ticking the student's Place in
@@ -34,6 +34,8 @@ Scenarios:
 
 from __future__ import annotations
 
+import types
+
 import numpy as np
 
 from autograder.checks import cm
@@ -42,10 +44,10 @@ from autograder.probe import ForbiddenUse, instance_uses
 
 SOUP = "005_tomato_soup_can"
 SHELF = "bottom_shelf"
-TICK = 0.1            # s, the tree's tick period
-CHECK = 0.02          # s between the probe's looks at the diagram, 10 ms after each tick
-MAX_TIME = 16.0       # s of simulated time
-SETTLE = 0.5          # s simulated after SUCCESS
+TICK = 0.1  # s, the tree's tick period
+CHECK = 0.02  # s between the probe's looks at the diagram, 10 ms after each tick
+MAX_TIME = 16.0  # s of simulated time
+SETTLE = 0.5  # s simulated after SUCCESS
 # The snapshot: the reference run of run_stowing() (seed 0) at Place's first tick, after Pick's
 # lift (see `record_snapshot`).
 SNAPSHOT_Q = [0.2824126, 0.4336459, 0.0301045, -1.9644928, -1.046981, 0.9640399, -0.9627353]
@@ -61,24 +63,40 @@ SPOT_XY = (0.829, -0.059)
 # none beyond the outer bounds.
 RELEASE_OK = (-0.003, 0.010)
 RELEASE_ZERO = (-0.012, 0.018)
-STILL_SPEED = 0.1      # rad/s (norm of the joint velocities): the arm is still
-POSE_OK, POSE_ZERO = 0.01, 0.05            # m, of the final position
-TILT_OK, TILT_ZERO = 5.0, 30.0             # deg, of the final orientation (the can's axis)
-TIME_OK, TIME_ZERO = 1.0, 6.0              # s later than the reference's SUCCESS
+STILL_SPEED = 0.1  # rad/s (norm of the joint velocities): the arm is still
+POSE_OK, POSE_ZERO = 0.01, 0.05  # m, of the final position
+TILT_OK, TILT_ZERO = 5.0, 30.0  # deg, of the final orientation (the can's axis)
+TIME_OK, TIME_ZERO = 1.0, 6.0  # s later than the reference's SUCCESS
 STATUS = {"SUCCESS": 0, "RUNNING": 1, "FAILURE": 2, "INVALID": 3}
 STATUS_NAMES = {v: k for k, v in STATUS.items()}
-PLAN_KINDS = {0: "nothing (None: hold still)", 1: "PlanData.NoPlan()", 2: "a joint-space plan",
-              3: "a task-space plan", 4: "something that is not a PlanData"}
+PLAN_KINDS = {
+    0: "nothing (None: hold still)",
+    1: "PlanData.NoPlan()",
+    2: "a joint-space plan",
+    3: "a task-space plan",
+    4: "something that is not a PlanData",
+}
 UNITS = ("unit_held", "unit_not_held", "unit_shut")
 # The shapes of the probe's arrays (None: any length); every other array is a scalar.
-SHAPES = {"q": (7,), "plan_start": (7,), "plan_end": (7,), "X_WO": (4, 4), "published": (None, 3),
-          "release": (5,), "bottoms": (3,), "offsets": (3,)}
+SHAPES = {
+    "q": (7,),
+    "plan_start": (7,),
+    "plan_end": (7,),
+    "X_WO": (4, 4),
+    "published": (None, 3),
+    "release": (5,),
+    "bottoms": (3,),
+    "offsets": (3,),
+}
 
 
 def _make_snapshot() -> dict:
-    return {"snapshot/q": np.array(SNAPSHOT_Q), "snapshot/wsg": np.array(SNAPSHOT_WSG),
-            "snapshot/soup_xyz": np.array(SNAPSHOT_SOUP_XYZ),
-            "snapshot/soup_rpy_deg": np.array(SNAPSHOT_SOUP_RPY_DEG)}
+    return {
+        "snapshot/q": np.array(SNAPSHOT_Q),
+        "snapshot/wsg": np.array(SNAPSHOT_WSG),
+        "snapshot/soup_xyz": np.array(SNAPSHOT_SOUP_XYZ),
+        "snapshot/soup_rpy_deg": np.array(SNAPSHOT_SOUP_RPY_DEG),
+    }
 
 
 def record_snapshot() -> dict:
@@ -101,10 +119,14 @@ def record_snapshot() -> dict:
         simulator.AdvanceTo(t)
     station_context, _ = built.subcontexts(simulator.get_context())
     X = built.pose_bundle.GetOutputPort("pose_bundle").Eval(
-        built.pose_bundle.GetMyContextFromRoot(simulator.get_context()))[SOUP]
-    return {"q": built.station.GetOutputPort("iiwa_position_measured").Eval(station_context),
-            "wsg": built.station.GetOutputPort("wsg_state_measured").Eval(station_context)[0],
-            "xyz": X.translation(), "rpy_deg": RollPitchYaw(X.rotation()).vector() * 180 / np.pi}
+        built.pose_bundle.GetMyContextFromRoot(simulator.get_context())
+    )[SOUP]
+    return {
+        "q": built.station.GetOutputPort("iiwa_position_measured").Eval(station_context),
+        "wsg": built.station.GetOutputPort("wsg_state_measured").Eval(station_context)[0],
+        "xyz": X.translation(),
+        "rpy_deg": RollPitchYaw(X.rotation()).vector() * 180 / np.pi,
+    }
 
 
 def snapshot_scenario(inputs: dict):
@@ -116,19 +138,23 @@ def snapshot_scenario(inputs: dict):
 
     scenario = stowing_scenario()
     scenario = dataclasses.replace(
-        scenario, iiwa_initial_position=[float(x) for x in inputs["snapshot/q"]],
-        wsg_initial_position=float(inputs["snapshot/wsg"]))
+        scenario,
+        iiwa_initial_position=[float(x) for x in inputs["snapshot/q"]],
+        wsg_initial_position=float(inputs["snapshot/wsg"]),
+    )
     for m in scenario.manipulands:
         if m.model == SOUP:
-            m.pose = Pose(xyz=[float(x) for x in inputs["snapshot/soup_xyz"]],
-                          rpy_deg=[float(x) for x in inputs["snapshot/soup_rpy_deg"]])
+            m.pose = Pose(
+                xyz=[float(x) for x in inputs["snapshot/soup_xyz"]],
+                rpy_deg=[float(x) for x in inputs["snapshot/soup_rpy_deg"]],
+            )
             m.random_pose = None
     return scenario
 
 
 def _home(robot_model):
     """The course's home (the cabinet setup's start), not the snapshot's arm."""
-    from manipulation.station.scenario import DEFAULT_IIWA_POSITION
+    from manipulation.station import DEFAULT_IIWA_POSITION
 
     robot_model.q_home = np.array(DEFAULT_IIWA_POSITION["cabinet"], dtype=float)
     return robot_model
@@ -150,8 +176,12 @@ def _plan_record(plan) -> dict:
         return {"plan_kind": np.array(1)}
     if plan.plan_type is PlanType.kTaskSpace:
         return {"plan_kind": np.array(3), "plan_duration": np.array(plan.duration())}
-    return {"plan_kind": np.array(2), "plan_duration": np.array(plan.duration()),
-            "plan_start": plan.q(0.0), "plan_end": plan.q(plan.duration())}
+    return {
+        "plan_kind": np.array(2),
+        "plan_duration": np.array(plan.duration()),
+        "plan_start": plan.q(0.0),
+        "plan_end": plan.q(plan.duration()),
+    }
 
 
 class PlaceBehaviourExercise(Exercise):
@@ -162,28 +192,57 @@ class PlaceBehaviourExercise(Exercise):
     signature = "Place(robot_model, object, surface)"
     forbidden = ("manipulation.planning.behaviors.Place",)
     input_sets = ("place_behaviour",)
-    todo = ("write Place's start (refuse when the object is not held or the shelf is shut; "
-            "else choose a spot, plan, and issue the first stage), place_poses (the gripper's "
-            "poses of the place motion), during and next_stage (the stages transit, enter, "
-            "lower, release, retreat)")
+    todo = (
+        "write Place's start (refuse when the object is not held or the shelf is shut; "
+        "else choose a spot, plan, and issue the first stage), place_poses (the gripper's "
+        "poses of the place motion), during and next_stage (the stages transit, enter, "
+        "lower, release, retreat)"
+    )
     checks = (
-        CheckSpec("refuses", 1.5, "FAILURE, and no motion, when the object is not in the "
-                                  "gripper, and when the shelf is shut"),
-        CheckSpec("first_tick", 1.0, "with the can in the gripper, the first tick returns "
-                                     "RUNNING and writes a joint-space plan that starts where "
-                                     "the arm is, the fingers still closed"),
-        CheckSpec("place_poses", 1.0, "place_poses for a spot: the can's bottom 5 mm (release) "
-                                      "and 20 mm (entry) above the shelf, over the spot, "
-                                      "upright, entering along the shelf's entry direction from "
-                                      "a pre-place clear of its front"),
-        CheckSpec("stowed", 2.5, "in the stowing diagram, the tree reports SUCCESS with the can "
-                                 "resting on the bottom shelf, free of the gripper"),
-        CheckSpec("release", 1.5, "the fingers open with the arm still and the can's bottom "
-                                  "just above the shelf (-3 mm to 10 mm)"),
-        CheckSpec("pose", 1.0, "the can's final pose: within 1 cm of the reference's spot, "
-                               "upright (within 5 degrees)"),
-        CheckSpec("plans", 0.5, "the runner takes every plan the tree publishes (none starts away "
-                                "from the arm, leaves the joint limits or moves too fast)"),
+        CheckSpec(
+            "refuses",
+            1.5,
+            "FAILURE, and no motion, when the object is not in the "
+            "gripper, and when the shelf is shut",
+        ),
+        CheckSpec(
+            "first_tick",
+            1.0,
+            "with the can in the gripper, the first tick returns "
+            "RUNNING and writes a joint-space plan that starts where "
+            "the arm is, the fingers still closed",
+        ),
+        CheckSpec(
+            "place_poses",
+            1.0,
+            "place_poses for a spot: the can's bottom 5 mm (release) "
+            "and 20 mm (entry) above the shelf, over the spot, "
+            "upright, entering along the shelf's entry direction from "
+            "a pre-place clear of its front",
+        ),
+        CheckSpec(
+            "stowed",
+            2.5,
+            "in the stowing diagram, the tree reports SUCCESS with the can "
+            "resting on the bottom shelf, free of the gripper",
+        ),
+        CheckSpec(
+            "release",
+            1.5,
+            "the fingers open with the arm still and the can's bottom "
+            "just above the shelf (-3 mm to 10 mm)",
+        ),
+        CheckSpec(
+            "pose",
+            1.0,
+            "the can's final pose: within 1 cm of the reference's spot, upright (within 5 degrees)",
+        ),
+        CheckSpec(
+            "plans",
+            0.5,
+            "the runner takes every plan the tree publishes (none starts away "
+            "from the arm, leaves the joint limits or moves too fast)",
+        ),
         CheckSpec("time", 1.0, "SUCCESS no more than 1 s after the reference's"),
     )
     probe_timeout = 60.0
@@ -194,6 +253,7 @@ class PlaceBehaviourExercise(Exercise):
 
     def reference(self):
         from manipulation.planning.behaviors import Place
+
         return Place
 
     # --- kernel side ---------------------------------------------------------------------------
@@ -202,8 +262,11 @@ class PlaceBehaviourExercise(Exercise):
 
         if not (isinstance(student, type) and issubclass(student, py_trees.behaviour.Behaviour)):
             what = student.__name__ if isinstance(student, type) else type(student).__name__
-            report.gate("wrong_kind", f"{what} is not a py_trees behaviour; define `class "
-                                      "Place(Action)`, as the notebook's cell does")
+            report.gate(
+                "wrong_kind",
+                f"{what} is not a py_trees behaviour; define `class "
+                "Place(Action)`, as the notebook's cell does",
+            )
             return
         made = {}
 
@@ -214,16 +277,26 @@ class PlaceBehaviourExercise(Exercise):
             self._make(student, made["robot"], report)
             return True
 
-        if report.step("construct", construct, self.probe_timeout,
-                       gate_on_not_implemented=True) is None or report.data["gate"]:
+        if (
+            report.step("construct", construct, self.probe_timeout, gate_on_not_implemented=True)
+            is None
+            or report.data["gate"]
+        ):
             return
         for unit in UNITS:
-            report.step(unit, lambda: self._unit(student, made["robot"], inputs, unit, report),
-                        self.probe_timeout, gate_on_not_implemented=(unit == "unit_held"))
+            report.step(
+                unit,
+                lambda unit=unit: self._unit(student, made["robot"], inputs, unit, report),
+                self.probe_timeout,
+                gate_on_not_implemented=(unit == "unit_held"),
+            )
             if report.data["gate"]:
                 return
-        report.step("unit_poses", lambda: self._place_poses(student, made["robot"], inputs,
-                                                            report), self.probe_timeout)
+        report.step(
+            "unit_poses",
+            lambda: self._place_poses(student, made["robot"], inputs, report),
+            self.probe_timeout,
+        )
         report.step("stow", lambda: self._stow(student, inputs, report), self.probe_timeout)
 
     def _make(self, student, robot, report):
@@ -231,8 +304,9 @@ class PlaceBehaviourExercise(Exercise):
 
         behaviour = student(robot, SOUP, SHELF)
         if not isinstance(behaviour, py_trees.behaviour.Behaviour):
-            raise TypeError(f"Place(...) made a {type(behaviour).__name__}, not a py_trees "
-                            "behaviour")
+            raise TypeError(
+                f"Place(...) made a {type(behaviour).__name__}, not a py_trees behaviour"
+            )
         evidence = instance_uses(behaviour, getattr(report, "forbidden", {}))
         if evidence:
             report.gate("forbidden", "; ".join(evidence))
@@ -250,7 +324,9 @@ class PlaceBehaviourExercise(Exercise):
 
         plant = robot.plant
         context = plant.CreateDefaultContext()
-        poses = {n: plant.EvalBodyPoseInWorld(context, robot.object_bodies[n]) for n in robot.objects}
+        poses = {
+            n: plant.EvalBodyPoseInWorld(context, robot.object_bodies[n]) for n in robot.objects
+        }
         for door in robot.doors:
             poses[door] = plant.EvalBodyPoseInWorld(context, plant.GetBodyByName(door))
         q = np.asarray(inputs["snapshot/q"], dtype=float)
@@ -260,9 +336,13 @@ class PlaceBehaviourExercise(Exercise):
             height = object_extent(robot.objects[SOUP], X.rotation(), Z_W)
             poses[SOUP] = RigidTransform(
                 RollPitchYaw(np.radians([-90.0, 0.0, 0.0])),
-                [TABLE_SOUP_XYZ[0], TABLE_SOUP_XYZ[1], robot.surfaces["table"].z + height / 2])
-        on = {n: (None if (held and n == SOUP) else robot.resting_on(n, X))
-              for n, X in poses.items() if n in robot.objects}
+                [TABLE_SOUP_XYZ[0], TABLE_SOUP_XYZ[1], robot.surfaces["table"].z + height / 2],
+            )
+        on = {
+            n: (None if (held and n == SOUP) else robot.resting_on(n, X))
+            for n, X in poses.items()
+            if n in robot.objects
+        }
         bb = py_trees.blackboard.Client(name="autograder")
         for key in dict.fromkeys(READ_KEYS + WRITE_KEYS):
             bb.register_key(key, access=Access.WRITE)
@@ -284,8 +364,11 @@ class PlaceBehaviourExercise(Exercise):
         bb, q, _ = self._blackboard(robot, inputs, unit)
         behaviour = self._make(student, robot, report)
         behaviour.tick_once()
-        arrays = {"status": np.array(_status_code(behaviour.status)),
-                  "wsg_command": np.array(float(bb.wsg_command)), "q": q}
+        arrays = {
+            "status": np.array(_status_code(behaviour.status)),
+            "wsg_command": np.array(float(bb.wsg_command)),
+            "q": q,
+        }
         arrays.update(_plan_record(bb.plan))
         report.info(f"{unit}_message", str(getattr(behaviour, "feedback_message", ""))[:600])
         report.save(unit, arrays)
@@ -314,31 +397,47 @@ class PlaceBehaviourExercise(Exercise):
             return
         result = tuple(result)
         if len(result) != 3 or not all(isinstance(X, RigidTransform) for X in result):
-            raise TypeError("place_poses must return three RigidTransforms (X_pre, X_entry, "
-                            "X_release) or a str")
+            raise TypeError(
+                "place_poses must return three RigidTransforms (X_pre, X_entry, X_release) or a str"
+            )
         s = robot.surfaces[SHELF]
         bottoms, offsets = [], []
         for X in result:
             X_WO = X @ X_GO
             p = X_WO.translation()
-            bottoms.append(p[2] - object_extent(robot.objects[SOUP], X_WO.rotation(), Z_W) / 2
-                           - s.z)
+            bottoms.append(
+                p[2] - object_extent(robot.objects[SOUP], X_WO.rotation(), Z_W) / 2 - s.z
+            )
             offsets.append(np.linalg.norm(p[:2] - np.array(SPOT_XY)))
         X_pre_O = result[0] @ X_GO
         radius = footprint_radius(robot.objects[SOUP], X_pre_O)
         outside = -(np.dot(X_pre_O.translation() - s.front_W(), s.entry_W) + radius)
         y = result[1].rotation().col(1)
         level = np.array([y[0], y[1], 0.0])
-        angle = np.degrees(np.arccos(np.clip(
-            level @ s.entry_W / max(np.linalg.norm(level), 1e-9), -1.0, 1.0)))
+        angle = np.degrees(
+            np.arccos(np.clip(level @ s.entry_W / max(np.linalg.norm(level), 1e-9), -1.0, 1.0))
+        )
         X_WO = poses[SOUP]
-        upright = np.degrees(np.arccos(np.clip(abs(
-            (result[2] @ X_GO).rotation().col(1) @ X_WO.rotation().col(1)), -1.0, 1.0)))
+        upright = np.degrees(
+            np.arccos(
+                np.clip(
+                    abs((result[2] @ X_GO).rotation().col(1) @ X_WO.rotation().col(1)), -1.0, 1.0
+                )
+            )
+        )
         half = object_extent(robot.objects[SOUP], X_WO.rotation(), Z_W) / 2
-        report.save("unit_poses", {"kind": np.array(2), "bottoms": np.array(bottoms),
-                                   "offsets": np.array(offsets), "outside": np.array(outside),
-                                   "approach_deg": np.array(angle), "tilt_deg": np.array(upright),
-                                   "half_height": np.array(half)})
+        report.save(
+            "unit_poses",
+            {
+                "kind": np.array(2),
+                "bottoms": np.array(bottoms),
+                "offsets": np.array(offsets),
+                "outside": np.array(outside),
+                "approach_deg": np.array(angle),
+                "tilt_deg": np.array(upright),
+                "half_height": np.array(half),
+            },
+        )
 
     def _stow(self, student, inputs, report):
         import py_trees
@@ -356,16 +455,28 @@ class PlaceBehaviourExercise(Exercise):
             place = self._make(student, robot, report)
             # The reactive stowing tree (thesis fig. 5-1; stowing.MakeStowingTree), the doors
             # open: its Place is the student's.
-            root = Selector("Stow", memory=False, children=[
-                On(SOUP, SHELF, robot),
-                Sequence("Pick and place", memory=True, children=[
-                    Selector("Holding or pick", memory=True, children=[
-                        Holding(SOUP, robot), Pick(robot, SOUP, grasp="side")]),
-                    place])])
+            root = Selector(
+                "Stow",
+                memory=False,
+                children=[
+                    On(SOUP, SHELF, robot),
+                    Sequence(
+                        "Pick and place",
+                        memory=True,
+                        children=[
+                            Selector(
+                                "Holding or pick",
+                                memory=True,
+                                children=[Holding(SOUP, robot), Pick(robot, SOUP, grasp="side")],
+                            ),
+                            place,
+                        ],
+                    ),
+                ],
+            )
             return BehaviorTree(root, list(robot.objects), TICK, robot, initial_wsg_position=0.0)
 
-        built = BuildGroundTruthPlanningDiagram(snapshot_scenario(inputs),
-                                                behavior_tree=make_tree)
+        built = BuildGroundTruthPlanningDiagram(snapshot_scenario(inputs), behavior_tree=make_tree)
         robot, station, bt = built.robot_model, built.station, built.behavior_tree
         simulator = Simulator(built.diagram)
         root = simulator.get_context()
@@ -384,7 +495,7 @@ class PlaceBehaviourExercise(Exercise):
 
         simulator.Initialize()
         t, t_success, status = 0.0, None, 1
-        release = None            # (t, bottom above the shelf, arm speed, wsg command)
+        release = None  # (t, bottom above the shelf, arm speed, wsg command)
         published, last_plan = [], None
         rejected, last_status = [], None
         while t < MAX_TIME - 1e-9:
@@ -398,8 +509,11 @@ class PlaceBehaviourExercise(Exercise):
                 half = object_extent(robot.objects[SOUP], X.rotation(), Z_W) / 2
                 release = (t, bottom(X) - shelf_z, float(np.linalg.norm(v)), command, half)
             plan = bt.GetOutputPort("plan_data").Eval(tree_context)
-            if isinstance(plan, PlanData) and plan.plan_id != last_plan and \
-                    plan.plan_type.name != "kNoPlan":
+            if (
+                isinstance(plan, PlanData)
+                and plan.plan_id != last_plan
+                and plan.plan_type.name != "kNoPlan"
+            ):
                 last_plan = plan.plan_id
                 q = station.GetOutputPort("iiwa_position_measured").Eval(station_context)
                 start = plan.q(0.0) if plan.plan_type.name == "kJointSpace" else q
@@ -416,19 +530,27 @@ class PlaceBehaviourExercise(Exercise):
                 break
         X = soup()
         on = robot.resting_on(SOUP, X)
-        arrays = {"t_end": np.array(t), "status": np.array(status),
-                  "t_success": np.array(np.nan if t_success is None else t_success),
-                  "X_WO": X.GetAsMatrix4(), "bottom": np.array(bottom(X) - shelf_z),
-                  "on": np.array(SURFACES.index(on) if on in SURFACES else -1),
-                  "n_rejected": np.array(len(rejected)),
-                  "published": np.array(published, dtype=float).reshape(-1, 3)}
+        arrays = {
+            "t_end": np.array(t),
+            "status": np.array(status),
+            "t_success": np.array(np.nan if t_success is None else t_success),
+            "X_WO": X.GetAsMatrix4(),
+            "bottom": np.array(bottom(X) - shelf_z),
+            "on": np.array(SURFACES.index(on) if on in SURFACES else -1),
+            "n_rejected": np.array(len(rejected)),
+            "published": np.array(published, dtype=float).reshape(-1, 3),
+        }
         if release is not None:
             arrays["release"] = np.array(release, dtype=float)
         report.info("stow_rejected", [m[:300] for m in rejected[:3]])
-        failed = [b for b in bt.root().iterate()
-                  if b.status == py_trees.common.Status.FAILURE and b.feedback_message]
-        report.info("stow_failure", "; ".join(f"{b.name}: {b.feedback_message}"
-                                              for b in failed)[:800])
+        failed = [
+            b
+            for b in bt.root().iterate()
+            if b.status == py_trees.common.Status.FAILURE and b.feedback_message
+        ]
+        report.info(
+            "stow_failure", "; ".join(f"{b.name}: {b.feedback_message}" for b in failed)[:800]
+        )
         report.save("stow", arrays)
 
     # --- references ----------------------------------------------------------------------------
@@ -445,16 +567,19 @@ class PlaceBehaviourExercise(Exercise):
     def grade(self, outputs, refs, inputs):
         units = {u: self._load(outputs, u) for u in UNITS}
         stow = self._load(outputs, "stow")
-        return [self._grade_refuses(units, outputs), self._grade_first_tick(units, outputs),
-                self._grade_place_poses(outputs), *self._grade_stow(stow, outputs, refs, inputs)]
+        return [
+            self._grade_refuses(units, outputs),
+            self._grade_first_tick(units, outputs),
+            self._grade_place_poses(outputs),
+            *self._grade_stow(stow, outputs, refs, inputs),
+        ]
 
     def _load(self, outputs, step_name):
         """(arrays, "") of a step, or (None, why not)."""
         step = outputs.step(step_name)
         construct = outputs.step("construct")
         if step["status"] == "missing" and construct["status"] != "ok":
-            return None, (f"not run, because constructing your Place failed: "
-                          f"{construct['error']}")
+            return None, (f"not run, because constructing your Place failed: {construct['error']}")
         if step["status"] != "ok":
             what = "ran out of time" if step["status"] == "timeout" else "failed"
             return None, f"it {what}: {step['error']}"
@@ -463,21 +588,27 @@ class PlaceBehaviourExercise(Exercise):
         except OutputError as e:
             return None, f"its output: {e}"
         required = {"unit_poses": ("kind",)}.get(step_name)
-        for key in required or ("status", "plan_kind") if step_name.startswith("unit") else (
-                "status", "t_end", "t_success", "X_WO", "on", "n_rejected", "published"):
+        for key in (
+            required or ("status", "plan_kind")
+            if step_name.startswith("unit")
+            else ("status", "t_end", "t_success", "X_WO", "on", "n_rejected", "published")
+        ):
             if key not in arrays:
                 return None, f"its output has no '{key}'"
         for key, value in arrays.items():
             shape = SHAPES.get(key, ())
-            if value.ndim != len(shape) or any(n is not None and n != m
-                                               for n, m in zip(shape, value.shape)):
+            if value.ndim != len(shape) or any(
+                n is not None and n != m for n, m in zip(shape, value.shape, strict=False)
+            ):
                 return None, f"its output '{key}' has shape {value.shape}, not {shape}"
         return arrays, ""
 
     def _grade_refuses(self, units, outputs):
         parts, lines = [], []
-        for unit, situation in (("unit_not_held", "the can on the table, the gripper empty"),
-                                ("unit_shut", "the can in the gripper, both doors reported shut")):
+        for unit, situation in (
+            ("unit_not_held", "the can on the table, the gripper empty"),
+            ("unit_shut", "the can in the gripper, both doors reported shut"),
+        ):
             arrays, problem = units[unit]
             if arrays is None:
                 parts.append(0.0)
@@ -491,16 +622,25 @@ class PlaceBehaviourExercise(Exercise):
             if ok_status and ok_plan:
                 continue
             message = outputs.info(f"{unit}_message", "")
-            fix = ("check the blackboard's `holding` first: fail (self.fail(reason)) when it is "
-                   "not your object" if unit == "unit_not_held" else
-                   "check the blackboard's `door_open` for the shelf's doors "
-                   "(self.surface.doors): fail when every one of them is shut")
-            lines.append(f"ticked with {situation}, your Place returned "
-                         f"{STATUS_NAMES.get(status, status)} and wrote "
-                         f"{PLAN_KINDS.get(kind, '?')} to `plan`"
-                         + (f" ({message})" if message else "") + f": {fix}"
-                         + ("" if ok_plan else "; a refusal writes None (self.fail does), so "
-                            "that the arm holds still"))
+            fix = (
+                "check the blackboard's `holding` first: fail (self.fail(reason)) when it is "
+                "not your object"
+                if unit == "unit_not_held"
+                else "check the blackboard's `door_open` for the shelf's doors "
+                "(self.surface.doors): fail when every one of them is shut"
+            )
+            lines.append(
+                f"ticked with {situation}, your Place returned "
+                f"{STATUS_NAMES.get(status, status)} and wrote "
+                f"{PLAN_KINDS.get(kind, '?')} to `plan`"
+                + (f" ({message})" if message else "")
+                + f": {fix}"
+                + (
+                    ""
+                    if ok_plan
+                    else "; a refusal writes None (self.fail does), so that the arm holds still"
+                )
+            )
         fraction = float(np.mean(parts))
         if fraction >= 1.0:
             return self.result("refuses", 1.0, "FAILURE, holding still, in both situations")
@@ -509,8 +649,11 @@ class PlaceBehaviourExercise(Exercise):
     def _grade_first_tick(self, units, outputs):
         arrays, problem = units["unit_held"]
         if arrays is None:
-            return self.result("first_tick", 0.0, f"Not graded: ticking your Place with the can "
-                                                  f"in the gripper: {problem}")
+            return self.result(
+                "first_tick",
+                0.0,
+                f"Not graded: ticking your Place with the can in the gripper: {problem}",
+            )
         status = int(arrays["status"])
         kind = int(arrays["plan_kind"])
         message = outputs.info("unit_held_message", "")
@@ -518,10 +661,12 @@ class PlaceBehaviourExercise(Exercise):
         if status == STATUS["RUNNING"]:
             score += 0.25
         else:
-            lines.append(f"your Place returned {STATUS_NAMES.get(status, status)}"
-                         + (f" ({message})" if message else "")
-                         + "; with the can held and the shelf open it starts its first stage "
-                           "and returns RUNNING")
+            lines.append(
+                f"your Place returned {STATUS_NAMES.get(status, status)}"
+                + (f" ({message})" if message else "")
+                + "; with the can held and the shelf open it starts its first stage "
+                "and returns RUNNING"
+            )
         if kind == 2:
             score += 0.25
             start = arrays.get("plan_start")
@@ -531,86 +676,124 @@ class PlaceBehaviourExercise(Exercise):
                 if error <= 0.05:
                     score += 0.25
                 else:
-                    lines.append(f"the plan starts {error:.3f} rad from the arm (on some joint); "
-                                 "the runner refuses a plan that starts more than 0.1 rad away: "
-                                 "start every plan at the blackboard's `q`")
+                    lines.append(
+                        f"the plan starts {error:.3f} rad from the arm (on some joint); "
+                        "the runner refuses a plan that starts more than 0.1 rad away: "
+                        "start every plan at the blackboard's `q`"
+                    )
         else:
-            lines.append(f"it wrote {PLAN_KINDS.get(kind, '?')} to `plan`; the first stage "
-                         "('transit') is a joint-space plan (self.issue(name, plan))")
+            lines.append(
+                f"it wrote {PLAN_KINDS.get(kind, '?')} to `plan`; the first stage "
+                "('transit') is a joint-space plan (self.issue(name, plan))"
+            )
         command = float(arrays["wsg_command"]) if "wsg_command" in arrays else np.nan
         if np.isfinite(command) and command <= 0.01:
             score += 0.25
         else:
-            lines.append(f"the gripper command is {command:.3f} m: the fingers must stay "
-                         "closed on the can (0) until the release")
+            lines.append(
+                f"the gripper command is {command:.3f} m: the fingers must stay "
+                "closed on the can (0) until the release"
+            )
         if score >= 1.0:
-            return self.result("first_tick", 1.0, "RUNNING, a joint-space plan from where the "
-                                                  "arm is, the fingers closed")
+            return self.result(
+                "first_tick",
+                1.0,
+                "RUNNING, a joint-space plan from where the arm is, the fingers closed",
+            )
         return self.result("first_tick", score, "\n".join(lines))
 
     def _grade_place_poses(self, outputs):
         arrays, problem = self._load(outputs, "unit_poses")
         if arrays is None:
-            return self.result("place_poses", 0.0, f"Not graded: calling your place_poses "
-                                                   f"{problem}")
+            return self.result(
+                "place_poses", 0.0, f"Not graded: calling your place_poses {problem}"
+            )
         kind = int(arrays["kind"])
         if kind == 0:
-            return self.result("place_poses", 0.0, "your Place has no method place_poses; keep "
-                                                   "the notebook's (plan_place calls it)")
+            return self.result(
+                "place_poses",
+                0.0,
+                "your Place has no method place_poses; keep the notebook's (plan_place calls it)",
+            )
         if kind == 1:
-            return self.result("place_poses", 0.0, (
-                "place_poses refused the spot, with the can held upright at the snapshot ("
-                f"{outputs.info('unit_poses_message', '')}); the can fits on the bottom shelf"))
+            return self.result(
+                "place_poses",
+                0.0,
+                (
+                    "place_poses refused the spot, with the can held upright at the snapshot ("
+                    f"{outputs.info('unit_poses_message', '')}); the can fits on the bottom shelf"
+                ),
+            )
         try:
             bottoms = arrays["bottoms"].astype(float).reshape(3)
             offsets = arrays["offsets"].astype(float).reshape(3)
-            outside, approach, tilt, half = (float(arrays[k]) for k in (
-                "outside", "approach_deg", "tilt_deg", "half_height"))
+            outside, approach, tilt, half = (
+                float(arrays[k]) for k in ("outside", "approach_deg", "tilt_deg", "half_height")
+            )
         except (KeyError, ValueError):
-            return self.result("place_poses", 0.0, "Not graded: the probe's record of your "
-                                                   "poses is incomplete")
+            return self.result(
+                "place_poses", 0.0, "Not graded: the probe's record of your poses is incomplete"
+            )
         lines, score = [], 0.0
-        for k, label, want in ((2, "release", PLACE_RELEASE_HEIGHT),
-                               (1, "entry", PLACE_ENTRY_HEIGHT)):
+        for k, label, want in (
+            (2, "release", PLACE.release_height),
+            (1, "entry", PLACE.entry_height),
+        ):
             h = bottoms[k]
             if abs(h - want) <= 0.003:
                 score += 0.25
                 continue
-            text = (f"at the {label} pose the can's bottom is "
-                    + (f"{cm(h)} above the shelf" if h >= 0 else f"{cm(-h)} below the shelf's top")
-                    + f"; it should be {cm(want)} above")
+            text = (
+                f"at the {label} pose the can's bottom is "
+                + (f"{cm(h)} above the shelf" if h >= 0 else f"{cm(-h)} below the shelf's top")
+                + f"; it should be {cm(want)} above"
+            )
             if abs(h - want - half) < 0.004:
-                text += (": the can's centre is a whole can height above that; its centre is "
-                         "half its height (object_extent(model, R_WO, Z_W) / 2) above its bottom")
+                text += (
+                    ": the can's centre is a whole can height above that; its centre is "
+                    "half its height (object_extent(model, R_WO, Z_W) / 2) above its bottom"
+                )
             elif abs(h - want + half) < 0.004:
-                text += (": the can's centre is at the height its bottom should be at; add half "
-                         "its height (object_extent(model, R_WO, Z_W) / 2)")
-            elif label == "release" and abs(h - PLACE_ENTRY_HEIGHT) < 0.003:
-                text += ": that is the entry height; the release is PLACE_RELEASE_HEIGHT"
+                text += (
+                    ": the can's centre is at the height its bottom should be at; add half "
+                    "its height (object_extent(model, R_WO, Z_W) / 2)"
+                )
+            elif label == "release" and abs(h - PLACE.entry_height) < 0.003:
+                text += ": that is the entry height; the release is PLACE.release_height"
             lines.append(text)
         if offsets[1] <= 0.005 and offsets[2] <= 0.005:
             score += 0.2
         else:
-            lines.append(f"the can's centre is {cm(max(offsets[1], offsets[2]))} from the spot "
-                         "at the entry or release pose: its centre goes over p_xy (the gripper's "
-                         "position there is p_O - R_WG p_GO)")
+            lines.append(
+                f"the can's centre is {cm(max(offsets[1], offsets[2]))} from the spot "
+                "at the entry or release pose: its centre goes over p_xy (the gripper's "
+                "position there is p_O - R_WG p_GO)"
+            )
         if outside >= 0.025:
             score += 0.15
         else:
-            lines.append(f"at the pre-place the can is only {cm(outside)} clear of the shelf's "
-                         "front edge (or inside it); back out along entry_W until it and 3 cm "
-                         "more are out")
+            lines.append(
+                f"at the pre-place the can is only {cm(outside)} clear of the shelf's "
+                "front edge (or inside it); back out along entry_W until it and 3 cm "
+                "more are out"
+            )
         if approach <= 5.0 and tilt <= 5.0:
             score += 0.15
         else:
-            lines.append(f"the gripper's approach (its y, level part) is {approach:.0f} degrees "
-                         f"from the shelf's entry direction and the can is tilted {tilt:.0f} "
-                         "degrees: turn the gripper about the vertical only, so that its y "
-                         "points along entry_W")
+            lines.append(
+                f"the gripper's approach (its y, level part) is {approach:.0f} degrees "
+                f"from the shelf's entry direction and the can is tilted {tilt:.0f} "
+                "degrees: turn the gripper about the vertical only, so that its y "
+                "points along entry_W"
+            )
         if score >= 1.0 - 1e-9:
-            return self.result("place_poses", 1.0, "the can 5 mm and 20 mm above the shelf "
-                                                   "over the spot, upright, entering from the "
-                                                   "front")
+            return self.result(
+                "place_poses",
+                1.0,
+                "the can 5 mm and 20 mm above the shelf "
+                "over the spot, upright, entering from the "
+                "front",
+            )
         return self.result("place_poses", score, "\n".join(lines))
 
     def _grade_stow(self, stow, outputs, refs, inputs):
@@ -631,30 +814,62 @@ class PlaceBehaviourExercise(Exercise):
 
         # stowed
         where = {None: "on no surface (still in the gripper, or fallen over)"}.get(
-            on_name, f"on the {on_name}")
+            on_name, f"on the {on_name}"
+        )
         if success and on_name == SHELF:
-            results.append(self.result("stowed", 1.0, f"SUCCESS at t = {t_success:.2f} s, the "
-                                                      f"can resting on the {SHELF}"))
+            results.append(
+                self.result(
+                    "stowed",
+                    1.0,
+                    f"SUCCESS at t = {t_success:.2f} s, the can resting on the {SHELF}",
+                )
+            )
         elif on_name == SHELF:
             state = STATUS_NAMES.get(status, status)
-            results.append(self.result("stowed", 0.5, (
-                f"the can ended resting on the {SHELF}, but the tree did not report SUCCESS: it "
-                f"was {state} at t = {t_end:.2f} s{why}")))
+            results.append(
+                self.result(
+                    "stowed",
+                    0.5,
+                    (
+                        f"the can ended resting on the {SHELF}, but the tree did not report "
+                        f"SUCCESS: it was {state} at t = {t_end:.2f} s{why}"
+                    ),
+                )
+            )
         elif success:
-            results.append(self.result("stowed", 0.0, f"the tree reported SUCCESS at t = "
-                                                      f"{t_success:.2f} s, but the can ended "
-                                                      f"{where}"))
+            results.append(
+                self.result(
+                    "stowed",
+                    0.0,
+                    f"the tree reported SUCCESS at t = "
+                    f"{t_success:.2f} s, but the can ended "
+                    f"{where}",
+                )
+            )
         else:
-            state = ("FAILURE" if status == STATUS["FAILURE"] else
-                     f"still {STATUS_NAMES.get(status, status)} after {MAX_TIME:g} s")
-            results.append(self.result("stowed", 0.0, f"the tree ended {state} at t = "
-                                                      f"{t_end:.2f} s with the can {where}{why}"))
+            state = (
+                "FAILURE"
+                if status == STATUS["FAILURE"]
+                else f"still {STATUS_NAMES.get(status, status)} after {MAX_TIME:g} s"
+            )
+            results.append(
+                self.result(
+                    "stowed",
+                    0.0,
+                    f"the tree ended {state} at t = {t_end:.2f} s with the can {where}{why}",
+                )
+            )
 
         # release
         release = arrays.get("release")
         if release is None or release.shape != (5,):
-            results.append(self.result("release", 0.0, "the fingers never opened"
-                                       + (f" ({failure})" if failure else "")))
+            results.append(
+                self.result(
+                    "release",
+                    0.0,
+                    "the fingers never opened" + (f" ({failure})" if failure else ""),
+                )
+            )
         else:
             results.append(self._grade_release(release, refs))
 
@@ -670,22 +885,29 @@ class PlaceBehaviourExercise(Exercise):
             f_d = np.clip((POSE_ZERO - d) / (POSE_ZERO - POSE_OK), 0, 1)
             f_tilt = np.clip((TILT_ZERO - tilt) / (TILT_ZERO - TILT_OK), 0, 1)
             fraction = float(min(f_d, f_tilt))
-            text = (f"the can ended {cm(d)} from where the reference's ends ({_vec(X[:3, 3])} "
-                    f"against {_vec(X_ref[:3, 3])}), its axis {tilt:.1f} degrees from the "
-                    "reference's")
+            text = (
+                f"the can ended {cm(d)} from where the reference's ends ({_vec(X[:3, 3])} "
+                f"against {_vec(X_ref[:3, 3])}), its axis {tilt:.1f} degrees from the "
+                "reference's"
+            )
             if fraction >= 1.0:
                 results.append(self.result("pose", 1.0, text))
             else:
                 hints = []
                 if d > POSE_OK and on_name == SHELF:
-                    hints.append("put it at the first spot free_spots returns, the object's "
-                                 "centre over the spot")
+                    hints.append(
+                        "put it at the first spot free_spots returns, the object's "
+                        "centre over the spot"
+                    )
                 if tilt > TILT_OK:
-                    hints.append("it is not upright: keep the object as it is in the hand "
-                                 "(turn the gripper about the vertical only), and let go of it "
-                                 "just above the shelf")
-                results.append(self.result("pose", fraction, text + (
-                    ": " + "; ".join(hints) if hints else "")))
+                    hints.append(
+                        "it is not upright: keep the object as it is in the hand "
+                        "(turn the gripper about the vertical only), and let go of it "
+                        "just above the shelf"
+                    )
+                results.append(
+                    self.result("pose", fraction, text + (": " + "; ".join(hints) if hints else ""))
+                )
 
         # plans
         published = arrays["published"].astype(float)
@@ -694,12 +916,20 @@ class PlaceBehaviourExercise(Exercise):
         if published.ndim != 2 or published.shape[0] == 0:
             results.append(self.result("plans", 0.0, "the tree published no plan" + why))
         elif n_rejected:
-            results.append(self.result("plans", 0.0, (
-                f"the runner rejected {n_rejected} of the {published.shape[0]} plans the tree "
-                "published: " + " | ".join(str(m) for m in rejected[:2]))))
+            results.append(
+                self.result(
+                    "plans",
+                    0.0,
+                    (
+                        f"the runner rejected {n_rejected} of the {published.shape[0]} plans "
+                        "the tree published: " + " | ".join(str(m) for m in rejected[:2])
+                    ),
+                )
+            )
         else:
-            results.append(self.result("plans", 1.0, f"the runner took all "
-                                                     f"{published.shape[0]} plans"))
+            results.append(
+                self.result("plans", 1.0, f"the runner took all {published.shape[0]} plans")
+            )
 
         # time
         if not success:
@@ -709,9 +939,11 @@ class PlaceBehaviourExercise(Exercise):
             fraction = float(np.clip((TIME_ZERO - late) / (TIME_ZERO - TIME_OK), 0, 1))
             text = f"SUCCESS at t = {t_success:.2f} s (the reference: {ref_t:.2f} s)"
             if fraction < 1.0:
-                text += ("; slower plans, or stages that wait for longer than their plan, cost "
-                         "time (a stage is over when its plan's duration has passed and the arm "
-                         "has stopped where the plan ends)")
+                text += (
+                    "; slower plans, or stages that wait for longer than their plan, cost "
+                    "time (a stage is over when its plan's duration has passed and the arm "
+                    "has stopped where the plan ends)"
+                )
             results.append(self.result("time", fraction, text))
         return results
 
@@ -728,41 +960,54 @@ class PlaceBehaviourExercise(Exercise):
             f_h = float(np.clip((h - RELEASE_ZERO[0]) / (lo - RELEASE_ZERO[0]), 0, 1))
         still = speed <= STILL_SPEED
         fraction = f_h
-        lines = [f"the fingers opened at t = {t:.2f} s with the can's bottom "
-                 + (f"{cm(h)} above the shelf" if h >= 0 else f"{cm(-h)} below the shelf's top")
-                 + (f" (the reference: {cm(ref_h)} above)" if np.isfinite(ref_h) else "")
-                 + f", the arm {'still' if still else f'moving ({speed:.2f} rad/s)'}"]
+        lines = [
+            f"the fingers opened at t = {t:.2f} s with the can's bottom "
+            + (f"{cm(h)} above the shelf" if h >= 0 else f"{cm(-h)} below the shelf's top")
+            + (f" (the reference: {cm(ref_h)} above)" if np.isfinite(ref_h) else "")
+            + f", the arm {'still' if still else f'moving ({speed:.2f} rad/s)'}"
+        ]
         if h > hi:
-            if abs(h - PLACE_ENTRY_HEIGHT) < 0.006:
-                lines.append("Likely mistake: that is the entry height (PLACE_ENTRY_HEIGHT): the "
-                             "fingers opened before the 'lower' stage brought the can down; the "
-                             "order is transit, enter, lower, release, retreat")
-            elif abs(h - (half + PLACE_RELEASE_HEIGHT)) < 0.008:
-                lines.append("Likely mistake: the can's centre was a whole can height above the "
-                             "shelf; its centre is half its height above its bottom, so release "
-                             "it with the centre at shelf + half its height + "
-                             "PLACE_RELEASE_HEIGHT")
+            if abs(h - PLACE.entry_height) < 0.006:
+                lines.append(
+                    "Likely mistake: that is the entry height (PLACE.entry_height): the "
+                    "fingers opened before the 'lower' stage brought the can down; the "
+                    "order is transit, enter, lower, release, retreat"
+                )
+            elif abs(h - (half + PLACE.release_height)) < 0.008:
+                lines.append(
+                    "Likely mistake: the can's centre was a whole can height above the "
+                    "shelf; its centre is half its height above its bottom, so release "
+                    "it with the centre at shelf + half its height + "
+                    "PLACE.release_height"
+                )
             else:
-                lines.append("it fell the rest of the way: lower it to PLACE_RELEASE_HEIGHT "
-                             "(its centre at the shelf + half its height + "
-                             "PLACE_RELEASE_HEIGHT) before the fingers open")
+                lines.append(
+                    "it fell the rest of the way: lower it to PLACE.release_height "
+                    "(its centre at the shelf + half its height + "
+                    "PLACE.release_height) before the fingers open"
+                )
         elif h < lo:
-            lines.append("it was pushed into the shelf: its centre must be half its height above "
-                         "the shelf (object_extent(model, R_WO, Z_W) / 2), plus "
-                         "PLACE_RELEASE_HEIGHT")
+            lines.append(
+                "it was pushed into the shelf: its centre must be half its height above "
+                "the shelf (object_extent(model, R_WO, Z_W) / 2), plus "
+                "PLACE.release_height"
+            )
         if not still:
-            lines.append("open the fingers with the arm held still, in a stage of their own "
-                         "(self.hold('release', WSG_OPEN)), once 'lower' is over")
+            lines.append(
+                "open the fingers with the arm held still, in a stage of their own "
+                "(self.hold('release', MOTION.wsg_open)), once 'lower' is over"
+            )
             fraction *= 0.5
         if fraction >= 1.0:
             return self.result("release", 1.0, lines[0])
         return self.result("release", fraction, "\n".join(lines))
 
 
-# behaviors.SURFACES, for the grader's side (which does not import the library).
+# The library's planning.geometry.SURFACES and planning.behaviors.PLACE heights (m), for the
+# grader's side, which does not import the library (tests/test_exercises_planning.py checks
+# that they agree).
 SURFACES = ("table", "bottom_shelf", "middle_shelf", "top_shelf", "bin1", "bin2")
-PLACE_ENTRY_HEIGHT = 0.02     # behaviors.PLACE_ENTRY_HEIGHT
-PLACE_RELEASE_HEIGHT = 0.005  # behaviors.PLACE_RELEASE_HEIGHT
+PLACE = types.SimpleNamespace(entry_height=0.02, release_height=0.005)
 
 
 def _vec(p) -> str:

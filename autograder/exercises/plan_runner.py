@@ -38,39 +38,56 @@ from autograder.exercise import CheckSpec, Exercise, OutputError, compare_ports,
 from autograder.probe import ForbiddenUse, instance_uses
 
 CONTROL_PERIOD = 0.005
-TOL = 0.01          # rad, on every joint, for full credit of a sample
-HALF_TOL = 0.05     # rad, for half credit
+TOL = 0.01  # rad, on every joint, for full credit of a sample
+HALF_TOL = 0.05  # rad, for half credit
 # The plans of each scenario, in the order they arrive, and where the samples are.
 PLANS = {"single": 1, "sequence": 3, "closed_loop": 1}
-SAMPLES = {"single": np.arange(0.0025, 3.5, 0.01), "sequence": np.arange(0.0025, 4.5, 0.01),
-           "closed_loop": np.arange(0.0025, 3.0, 0.01)}
+SAMPLES = {
+    "single": np.arange(0.0025, 3.5, 0.01),
+    "sequence": np.arange(0.0025, 4.5, 0.01),
+    "closed_loop": np.arange(0.0025, 3.0, 0.01),
+}
 ISOLATED = ("single", "sequence")
 # Closed loop: full credit within these of the reference run (rad), none at ten times them.
 CLOSED_LOOP_MAX_TOL = 0.02
 CLOSED_LOOP_FINAL_TOL = 0.01
 
 MISTAKES = {
-    "absolute_time": ("your command is the plan at the simulation time t; a plan's own time "
-                      "starts when it arrives: command q(t - t_start), t_start being the time "
-                      "of the update that first read the plan (PlanData's time starts at 0)"),
-    "measured_after_end": ("after the plan's end your runner goes back to the measured "
-                           "position; hold the plan's last position, plan.q(plan.duration())"),
-    "first_knot_after_end": ("after the plan's end your runner goes back to the plan's first "
-                             "knot; hold its last position, plan.q(plan.duration())"),
-    "zeros_before": ("before any plan your command is zero (the arm would swing to q = 0); "
-                     "hold the position measured at the start (latch iiwa_position_measured "
-                     "in an initialization event)"),
-    "default_before": ("before any plan your command is the plant's default configuration, "
-                       "not where the arm is; hold the position measured at the start (latch "
-                       "iiwa_position_measured in an initialization event)"),
-    "deferred": ("a plan that arrived while another ran waited for it to end; a new plan (a "
-                 "new plan_id) replaces the running one at once"),
+    "absolute_time": (
+        "your command is the plan at the simulation time t; a plan's own time "
+        "starts when it arrives: command q(t - t_start), t_start being the time "
+        "of the update that first read the plan (PlanData's time starts at 0)"
+    ),
+    "measured_after_end": (
+        "after the plan's end your runner goes back to the measured "
+        "position; hold the plan's last position, plan.q(plan.duration())"
+    ),
+    "first_knot_after_end": (
+        "after the plan's end your runner goes back to the plan's first "
+        "knot; hold its last position, plan.q(plan.duration())"
+    ),
+    "zeros_before": (
+        "before any plan your command is zero (the arm would swing to q = 0); "
+        "hold the position measured at the start (latch iiwa_position_measured "
+        "in an initialization event)"
+    ),
+    "default_before": (
+        "before any plan your command is the plant's default configuration, "
+        "not where the arm is; hold the position measured at the start (latch "
+        "iiwa_position_measured in an initialization event)"
+    ),
+    "deferred": (
+        "a plan that arrived while another ran waited for it to end; a new plan (a "
+        "new plan_id) replaces the running one at once"
+    ),
 }
 # Which models can explain the wrong samples of each check.
-CHECK_MODELS = {"before_plan": ("zeros_before", "default_before"),
-                "follows": ("absolute_time",),
-                "holds_last": ("measured_after_end", "first_knot_after_end"),
-                "new_plans": ("absolute_time", "deferred")}
+CHECK_MODELS = {
+    "before_plan": ("zeros_before", "default_before"),
+    "follows": ("absolute_time",),
+    "holds_last": ("measured_after_end", "first_knot_after_end"),
+    "new_plans": ("absolute_time", "deferred"),
+}
 
 
 # --- Inputs ---------------------------------------------------------------------------------
@@ -79,7 +96,7 @@ CHECK_MODELS = {"before_plan": ("zeros_before", "default_before"),
 def _make_plans() -> dict:
     """The seeded plans (knot times and positions), the arrival times and the measured position
     of the runner-alone scenarios."""
-    from manipulation.station.scenario import DEFAULT_IIWA_POSITION
+    from manipulation.station import DEFAULT_IIWA_POSITION
 
     rng = np.random.default_rng(2020)
     q0 = np.array(DEFAULT_IIWA_POSITION["cabinet"], dtype=float)
@@ -88,8 +105,9 @@ def _make_plans() -> dict:
     out = {}
 
     def knots(start, n, spread):
-        qs = [start] + [np.clip(start + rng.uniform(-spread, spread, 7), lower, upper)
-                        for _ in range(n - 1)]
+        qs = [start] + [
+            np.clip(start + rng.uniform(-spread, spread, 7), lower, upper) for _ in range(n - 1)
+        ]
         return np.array(qs)
 
     q_m = np.round(q0 + rng.uniform(-0.15, 0.15, 7), 6)
@@ -117,9 +135,11 @@ def make_plan(inputs: dict, scenario: str, k: int):
     """PlanData k of `scenario`, rebuilt from the stored knots (kernel side)."""
     from manipulation.planning import MakeJointSpacePlan
 
-    return MakeJointSpacePlan(inputs[f"{scenario}/plan{k}/knots"],
-                              inputs[f"{scenario}/plan{k}/times"],
-                              "cubic" if int(inputs[f"{scenario}/plan{k}/cubic"]) else "linear")
+    return MakeJointSpacePlan(
+        inputs[f"{scenario}/plan{k}/knots"],
+        inputs[f"{scenario}/plan{k}/times"],
+        "cubic" if int(inputs[f"{scenario}/plan{k}/cubic"]) else "linear",
+    )
 
 
 def schedule(inputs: dict, scenario: str) -> list[tuple[float, float]]:
@@ -157,8 +177,11 @@ def _plan_source(plans):
             super().__init__()
             self._none = PlanData.NoPlan()
             self.DeclareAbstractOutputPort(
-                "plan_data", lambda: AbstractValue.Make(PlanData.NoPlan()), self._calc,
-                prerequisites_of_calc={self.time_ticket()})
+                "plan_data",
+                lambda: AbstractValue.Make(PlanData.NoPlan()),
+                self._calc,
+                prerequisites_of_calc={self.time_ticket()},
+            )
 
         def _calc(self, context, output):
             plan = self._none
@@ -178,24 +201,45 @@ class PlanRunnerExercise(Exercise):
     signature = "RobotPlanRunner(plant, control_period=0.005)"
     forbidden = ("manipulation.planning.plan_runner.RobotPlanRunner",)
     input_sets = ("plan_runner",)
-    todo = ("write RobotPlanRunner's __init__ (declare the input ports plan_data, "
-            "iiwa_position_measured, iiwa_velocity_estimated and iiwa_torque_external, the "
-            "output ports iiwa_position_command and iiwa_torque_command, its state and its "
-            "periodic update) and the methods that latch the measured position and follow "
-            "the plan")
+    todo = (
+        "write RobotPlanRunner's __init__ (declare the input ports plan_data, "
+        "iiwa_position_measured, iiwa_velocity_estimated and iiwa_torque_external, the "
+        "output ports iiwa_position_command and iiwa_torque_command, its state and its "
+        "periodic update) and the methods that latch the measured position and follow "
+        "the plan"
+    )
     checks = (
-        CheckSpec("ports", 1.0, "inputs plan_data (PlanData), iiwa_position_measured, "
-                                "iiwa_velocity_estimated, iiwa_torque_external (7 each); outputs "
-                                "iiwa_position_command, iiwa_torque_command (7 each)"),
-        CheckSpec("before_plan", 1.0, "before any plan, the command holds the position measured "
-                                      "at the start"),
-        CheckSpec("follows", 2.5, "the command follows a plan from the moment it arrives: "
-                                  "q(t - t_start), within 0.01 rad"),
+        CheckSpec(
+            "ports",
+            1.0,
+            "inputs plan_data (PlanData), iiwa_position_measured, "
+            "iiwa_velocity_estimated, iiwa_torque_external (7 each); outputs "
+            "iiwa_position_command, iiwa_torque_command (7 each)",
+        ),
+        CheckSpec(
+            "before_plan",
+            1.0,
+            "before any plan, the command holds the position measured at the start",
+        ),
+        CheckSpec(
+            "follows",
+            2.5,
+            "the command follows a plan from the moment it arrives: "
+            "q(t - t_start), within 0.01 rad",
+        ),
         CheckSpec("holds_last", 1.5, "after a plan's end, the command holds its last position"),
-        CheckSpec("new_plans", 1.5, "a new plan replaces the running one at once, and a later "
-                                    "plan starts from its own arrival"),
-        CheckSpec("closed_loop", 2.5, "your runner driving the simulated station's arm along a "
-                                      "plan: the measured joints against the reference run's"),
+        CheckSpec(
+            "new_plans",
+            1.5,
+            "a new plan replaces the running one at once, and a later "
+            "plan starts from its own arrival",
+        ),
+        CheckSpec(
+            "closed_loop",
+            2.5,
+            "your runner driving the simulated station's arm along a "
+            "plan: the measured joints against the reference run's",
+        ),
     )
     probe_timeout = 60.0
 
@@ -205,6 +249,7 @@ class PlanRunnerExercise(Exercise):
 
     def reference(self):
         from manipulation.planning.plan_runner import RobotPlanRunner
+
         return RobotPlanRunner
 
     # --- kernel side ---------------------------------------------------------------------------
@@ -212,8 +257,9 @@ class PlanRunnerExercise(Exercise):
         from manipulation.station import LoadScenario, MakeManipulationStation
 
         def station():
-            return MakeManipulationStation(LoadScenario(data={
-                "setup": "cabinet", "cameras": [], "manipulands": []}))
+            return MakeManipulationStation(
+                LoadScenario(data={"setup": "cabinet", "cameras": [], "manipulands": []})
+            )
 
         built = {}
 
@@ -226,19 +272,27 @@ class PlanRunnerExercise(Exercise):
                 raise ForbiddenUse(evidence[0])
             return port_table(system)
 
-        table = report.step("construct", construct, self.probe_timeout,
-                            gate_on_not_implemented=True)
+        table = report.step(
+            "construct", construct, self.probe_timeout, gate_on_not_implemented=True
+        )
         if table is None or report.data["gate"]:
             return
         report.info("ports", table)
         plant = built["station"].plant()
         for scenario in ISOLATED:
-            report.step(scenario, lambda: self._alone(student, plant, inputs, scenario, report),
-                        self.probe_timeout, gate_on_not_implemented=True)
+            report.step(
+                scenario,
+                lambda scenario=scenario: self._alone(student, plant, inputs, scenario, report),
+                self.probe_timeout,
+                gate_on_not_implemented=True,
+            )
             if report.data["gate"]:
                 return
-        report.step("closed_loop", lambda: self._closed_loop(student, station(), inputs,
-                                                             report), self.probe_timeout)
+        report.step(
+            "closed_loop",
+            lambda: self._closed_loop(student, station(), inputs, report),
+            self.probe_timeout,
+        )
 
     def _alone(self, student, plant, inputs, scenario, report):
         from pydrake.systems.analysis import Simulator
@@ -246,21 +300,29 @@ class PlanRunnerExercise(Exercise):
         from pydrake.systems.primitives import ConstantVectorSource
 
         builder = DiagramBuilder()
-        runner = builder.AddNamedSystem("plan_runner", student(plant,
-                                                               control_period=CONTROL_PERIOD))
-        plans = [(arrival, make_plan(inputs, scenario, k))
-                 for k, (arrival, _) in enumerate(schedule(inputs, scenario))]
+        runner = builder.AddNamedSystem(
+            "plan_runner", student(plant, control_period=CONTROL_PERIOD)
+        )
+        plans = [
+            (arrival, make_plan(inputs, scenario, k))
+            for k, (arrival, _) in enumerate(schedule(inputs, scenario))
+        ]
         source = builder.AddNamedSystem("plans", _plan_source(plans))
         builder.Connect(source.get_output_port(), _port(runner, "input", "plan_data"))
-        for name, value in (("iiwa_position_measured", inputs["q_measured"]),
-                            ("iiwa_velocity_estimated", np.zeros(7)),
-                            ("iiwa_torque_external", np.zeros(7))):
+        for name, value in (
+            ("iiwa_position_measured", inputs["q_measured"]),
+            ("iiwa_velocity_estimated", np.zeros(7)),
+            ("iiwa_torque_external", np.zeros(7)),
+        ):
             if runner.HasInputPort(name):
                 constant = builder.AddSystem(ConstantVectorSource(np.asarray(value, float)))
                 builder.Connect(constant.get_output_port(), runner.GetInputPort(name))
         command = _port(runner, "output", "iiwa_position_command")
-        torque = runner.GetOutputPort("iiwa_torque_command") if runner.HasOutputPort(
-            "iiwa_torque_command") else None
+        torque = (
+            runner.GetOutputPort("iiwa_torque_command")
+            if runner.HasOutputPort("iiwa_torque_command")
+            else None
+        )
         builder.ExportOutput(command, "command")
         diagram = builder.Build()
         simulator = Simulator(diagram)
@@ -270,8 +332,9 @@ class PlanRunnerExercise(Exercise):
         q, tau = [], []
         for t in SAMPLES[scenario]:
             simulator.AdvanceTo(float(t))
-            q.append(_vector(diagram.GetOutputPort("command").Eval(context),
-                             "iiwa_position_command"))
+            q.append(
+                _vector(diagram.GetOutputPort("command").Eval(context), "iiwa_position_command")
+            )
             if torque is not None:
                 tau.append(_vector(torque.Eval(runner_context), "iiwa_torque_command"))
         arrays = {"command": np.array(q, dtype=float).T}
@@ -286,17 +349,21 @@ class PlanRunnerExercise(Exercise):
 
         builder = DiagramBuilder()
         builder.AddNamedSystem("station", station)
-        runner = builder.AddNamedSystem("plan_runner", student(station.plant(),
-                                                               control_period=CONTROL_PERIOD))
-        plans = [(arrival, make_plan(inputs, "closed_loop", k))
-                 for k, (arrival, _) in enumerate(schedule(inputs, "closed_loop"))]
+        runner = builder.AddNamedSystem(
+            "plan_runner", student(station.plant(), control_period=CONTROL_PERIOD)
+        )
+        plans = [
+            (arrival, make_plan(inputs, "closed_loop", k))
+            for k, (arrival, _) in enumerate(schedule(inputs, "closed_loop"))
+        ]
         source = builder.AddNamedSystem("plans", _plan_source(plans))
         builder.Connect(source.get_output_port(), _port(runner, "input", "plan_data"))
         for name in ("iiwa_position_measured", "iiwa_velocity_estimated", "iiwa_torque_external"):
             if runner.HasInputPort(name):
                 builder.Connect(station.GetOutputPort(name), runner.GetInputPort(name))
-        builder.Connect(_port(runner, "output", "iiwa_position_command"),
-                        station.GetInputPort("iiwa_position"))
+        builder.Connect(
+            _port(runner, "output", "iiwa_position_command"), station.GetInputPort("iiwa_position")
+        )
         if runner.HasOutputPort("iiwa_torque_command"):
             torque = runner.GetOutputPort("iiwa_torque_command")
         else:
@@ -312,10 +379,18 @@ class PlanRunnerExercise(Exercise):
         q, cmd = [], []
         for t in SAMPLES["closed_loop"]:
             simulator.AdvanceTo(float(t))
-            q.append(np.array(station.GetOutputPort("iiwa_position_measured").Eval(
-                station_context), dtype=float))
-            cmd.append(np.array(station.GetOutputPort("iiwa_position_commanded").Eval(
-                station_context), dtype=float))
+            q.append(
+                np.array(
+                    station.GetOutputPort("iiwa_position_measured").Eval(station_context),
+                    dtype=float,
+                )
+            )
+            cmd.append(
+                np.array(
+                    station.GetOutputPort("iiwa_position_commanded").Eval(station_context),
+                    dtype=float,
+                )
+            )
         report.save("closed_loop", {"measured": np.array(q).T, "command": np.array(cmd).T})
 
     # --- references ----------------------------------------------------------------------------
@@ -348,8 +423,10 @@ class PlanRunnerExercise(Exercise):
     def _load(self, outputs, scenario, key):
         step = outputs.step(scenario)
         if step["status"] == "missing" and outputs.step("construct")["status"] != "ok":
-            return None, (f"the {scenario} scenario did not run, because constructing your "
-                          f"System failed: {outputs.step('construct')['error']}")
+            return None, (
+                f"the {scenario} scenario did not run, because constructing your "
+                f"System failed: {outputs.step('construct')['error']}"
+            )
         if step["status"] != "ok":
             what = "ran out of time" if step["status"] == "timeout" else "failed"
             return None, f"the {scenario} scenario {what}: {step['error']}"
@@ -359,8 +436,10 @@ class PlanRunnerExercise(Exercise):
             return None, f"the {scenario} scenario's output: {e}"
         n = SAMPLES[scenario].size
         if q is None or q.shape != (7, n):
-            return None, (f"the {scenario} scenario's output has shape "
-                          f"{None if q is None else q.shape}, not (7, {n})")
+            return None, (
+                f"the {scenario} scenario's output has shape "
+                f"{None if q is None else q.shape}, not (7, {n})"
+            )
         return q.astype(float), ""
 
     def _grade_ports(self, outputs, refs):
@@ -368,8 +447,11 @@ class PlanRunnerExercise(Exercise):
         if step["status"] != "ok":
             return self.result("ports", 0.0, f"constructing your System failed: {step['error']}")
         fraction, problems = compare_ports(outputs.info("ports"), json.loads(str(refs["ports"])))
-        return self.result("ports", fraction, "; ".join(problems) if problems else
-                           "all ports as the contract table's plan_runner")
+        return self.result(
+            "ports",
+            fraction,
+            "; ".join(problems) if problems else "all ports as the contract table's plan_runner",
+        )
 
     def _grade_phase(self, check, commands, errors, refs, inputs):
         """The samples of the phases `check` grades, in both runner-alone scenarios."""
@@ -413,19 +495,26 @@ class PlanRunnerExercise(Exercise):
         fraction = float(np.mean(credit))
         if fraction >= 1.0 and worst is None:
             return self.result(check, 1.0, f"every sample within {TOL:g} rad of the reference")
-        lines = [f"{100 * fraction:.1f} % credit over {credit.size} samples (a command within "
-                 f"{TOL:g} rad of the reference's on every joint counts 1, within "
-                 f"{HALF_TOL:g} rad 1/2)"] + notes
+        lines = [
+            f"{100 * fraction:.1f} % credit over {credit.size} samples (a command within "
+            f"{TOL:g} rad of the reference's on every joint counts 1, within "
+            f"{HALF_TOL:g} rad 1/2)"
+        ] + notes
         if worst is not None:
             e, scenario, t, k, mine, ref = worst
-            what = ("before any plan" if k < 0 else
-                    f"plan {k + 1} of the {scenario} scenario arrived at "
-                    f"{schedule(inputs, scenario)[k][0]:.2f} s and lasts "
-                    f"{schedule(inputs, scenario)[k][1]:.2f} s")
+            what = (
+                "before any plan"
+                if k < 0
+                else f"plan {k + 1} of the {scenario} scenario arrived at "
+                f"{schedule(inputs, scenario)[k][0]:.2f} s and lasts "
+                f"{schedule(inputs, scenario)[k][1]:.2f} s"
+            )
             j = int(np.argmax(np.abs(mine - ref))) if np.all(np.isfinite(mine)) else 0
-            lines.append(f"the largest difference: at t = {t:.4f} s of the {scenario} scenario "
-                         f"({what}), joint {j + 1} is commanded {mine[j]:.4f} rad, the "
-                         f"reference {ref[j]:.4f} rad")
+            lines.append(
+                f"the largest difference: at t = {t:.4f} s of the {scenario} scenario "
+                f"({what}), joint {j + 1} is commanded {mine[j]:.4f} rad, the "
+                f"reference {ref[j]:.4f} rad"
+            )
         fits = {m: float(np.mean(np.concatenate(f))) for m, f in wrong_fits.items()}
         if fits:
             best = max(fits, key=fits.get)
@@ -444,26 +533,30 @@ class PlanRunnerExercise(Exercise):
         e_max = float(np.max(d))
         e_final = float(np.max(d[:, -1]))
         f_max = np.clip((10 * CLOSED_LOOP_MAX_TOL - e_max) / (9 * CLOSED_LOOP_MAX_TOL), 0, 1)
-        f_final = np.clip((10 * CLOSED_LOOP_FINAL_TOL - e_final) / (9 * CLOSED_LOOP_FINAL_TOL),
-                          0, 1)
+        f_final = np.clip(
+            (10 * CLOSED_LOOP_FINAL_TOL - e_final) / (9 * CLOSED_LOOP_FINAL_TOL), 0, 1
+        )
         fraction = float(0.5 * f_max + 0.5 * f_final)
         t = SAMPLES["closed_loop"]
         k = int(np.argmax(np.max(d, axis=0)))
         when = f"at t = {t[k]:.2f} s; " if e_max > 0 else ""
-        text = (f"the measured joints of your run are at most {e_max:.4f} rad from the "
-                f"reference run's ({when}full credit within "
-                f"{CLOSED_LOOP_MAX_TOL:g} rad), and {e_final:.4f} rad at the end (full credit "
-                f"within {CLOSED_LOOP_FINAL_TOL:g} rad)")
+        text = (
+            f"the measured joints of your run are at most {e_max:.4f} rad from the "
+            f"reference run's ({when}full credit within "
+            f"{CLOSED_LOOP_MAX_TOL:g} rad), and {e_final:.4f} rad at the end (full credit "
+            f"within {CLOSED_LOOP_FINAL_TOL:g} rad)"
+        )
         if fraction >= 1.0:
-            return self.result("closed_loop", 1.0, "the arm follows the plan as with the "
-                                                   "reference runner: " + text)
+            return self.result(
+                "closed_loop", 1.0, "the arm follows the plan as with the reference runner: " + text
+            )
         return self.result("closed_loop", fraction, text[0].upper() + text[1:])
 
 
 def mistake_models(inputs: dict, scenario: str) -> dict[str, np.ndarray]:
     """The command (7, N) at the scenario's samples of a runner with each mistake (kernel or
     trusted side: it rebuilds the plans)."""
-    from manipulation.station.scenario import DEFAULT_IIWA_POSITION
+    from manipulation.station import DEFAULT_IIWA_POSITION
 
     t = SAMPLES[scenario]
     plans = [make_plan(inputs, scenario, k) for k in range(PLANS[scenario])]
@@ -472,7 +565,7 @@ def mistake_models(inputs: dict, scenario: str) -> dict[str, np.ndarray]:
     q_m = inputs["q_measured"].astype(float)
     right = np.empty((7, t.size))
     models = {m: np.empty((7, t.size)) for m in MISTAKES}
-    for i, (ti, ph, k) in enumerate(zip(t, phase, current)):
+    for i, (ti, ph, k) in enumerate(zip(t, phase, current, strict=False)):
         if k < 0:
             right[:, i] = q_m
             for m in models:
@@ -480,7 +573,7 @@ def mistake_models(inputs: dict, scenario: str) -> dict[str, np.ndarray]:
             models["zeros_before"][:, i] = 0.0
             models["default_before"][:, i] = DEFAULT_IIWA_POSITION["cabinet"]
             continue
-        plan, (arrival, duration) = plans[k], sched[k]
+        plan, (arrival, _duration) = plans[k], sched[k]
         right[:, i] = plan.q(ti - arrival)
         for m in models:
             models[m][:, i] = right[:, i]
@@ -517,8 +610,9 @@ def _port(system, direction, name):
         count = system.num_input_ports() if direction == "input" else system.num_output_ports()
         get = system.get_input_port if direction == "input" else system.get_output_port
         names = [get(i).get_name() for i in range(count)]
-        raise ValueError(f"your System has no {direction} port named '{name}' (its "
-                         f"{direction}s: {names})")
+        raise ValueError(
+            f"your System has no {direction} port named '{name}' (its {direction}s: {names})"
+        )
     return system.GetInputPort(name) if direction == "input" else system.GetOutputPort(name)
 
 

@@ -22,14 +22,22 @@ reference's within 0.1 mm.
 
 from __future__ import annotations
 
+import functools
 import json
 
 import numpy as np
 
 from autograder import scenes
 from autograder.checks import POSITION_TOL, cm, match, nearest, vec, voxel_precision, voxels
-from autograder.exercise import (CheckSpec, Exercise, OutputError, cloud_arrays,
-                                 cloud_to_arrays, compare_ports, port_table)
+from autograder.exercise import (
+    CheckSpec,
+    Exercise,
+    OutputError,
+    cloud_arrays,
+    cloud_to_arrays,
+    compare_ports,
+    port_table,
+)
 from autograder.probe import ForbiddenUse, instance_uses
 
 SYNTHETIC_IDS = ("805212060373", "left", "7")
@@ -40,7 +48,7 @@ VOXEL = 0.01
 
 MISTAKES = {
     "no_transform": "your points are not moved into the common frame: apply X_FCi to cloud i "
-                    "(p_F = R_FC p_C + p_FC)",
+    "(p_F = R_FC p_C + p_FC)",
     "inverse": "you applied the inverse of X_FCi (X_CiF instead of X_FCi)",
     "transposed": "you rotated by the transpose of X_FCi's rotation",
     "rotation_only": "you rotated but did not translate: add X_FCi.translation()",
@@ -81,9 +89,16 @@ def model_cloud(inputs, mistake="right") -> np.ndarray:
         p = inputs[f"synthetic/{cloud_id}/xyz"].astype(float)
         X = inputs[f"synthetic/{cloud_id}/X_FC"]
         R, t = X[:3, :3], X[:3, 3:4]
-        p = {"right": R @ p + t, "first_only": R @ p + t, "last_only": R @ p + t,
-             "no_transform": p, "inverse": R.T @ (p - t), "transposed": R.T @ p + t,
-             "rotation_only": R @ p, "translation_only": p + t}[mistake]
+        p = {
+            "right": R @ p + t,
+            "first_only": R @ p + t,
+            "last_only": R @ p + t,
+            "no_transform": p,
+            "inverse": R.T @ (p - t),
+            "transposed": R.T @ p + t,
+            "rotation_only": R @ p,
+            "translation_only": p + t,
+        }[mistake]
         parts.append(p[:, np.all(np.isfinite(p), axis=0)])
     return np.hstack(parts)
 
@@ -96,28 +111,45 @@ class PointCloudConcatenationExercise(Exercise):
     signature = "PointCloudConcatenation(id_list, default_rgb=[255.0, 255.0, 255.0])"
     forbidden = ("pydrake.systems.perception.PointCloudConcatenation",)
     input_sets = ("station_images", "point_cloud_concatenation")
-    todo = ("write PointCloudConcatenation's __init__ (declare, for each id, the input ports "
-            "point_cloud_CiSi_{id} and X_FCi_{id}, and the output port point_cloud_FS) and the "
-            "method that computes point_cloud_FS")
+    todo = (
+        "write PointCloudConcatenation's __init__ (declare, for each id, the input ports "
+        "point_cloud_CiSi_{id} and X_FCi_{id}, and the output port point_cloud_FS) and the "
+        "method that computes point_cloud_FS"
+    )
     checks = (
-        CheckSpec("ports", 1.0, "for each id, inputs point_cloud_CiSi_{id} (PointCloud) and "
-                                "X_FCi_{id} (RigidTransform); output point_cloud_FS (PointCloud)"),
-        CheckSpec("points", 3.5, "every cloud's points moved into frame F and merged, within "
-                                 "0.1 mm (any order)"),
+        CheckSpec(
+            "ports",
+            1.0,
+            "for each id, inputs point_cloud_CiSi_{id} (PointCloud) and "
+            "X_FCi_{id} (RigidTransform); output point_cloud_FS (PointCloud)",
+        ),
+        CheckSpec(
+            "points",
+            3.5,
+            "every cloud's points moved into frame F and merged, within 0.1 mm (any order)",
+        ),
         CheckSpec("nan_points", 1.5, "NaN points dropped"),
-        CheckSpec("colors", 1.5, "each point keeps its colour; a cloud without colours gets "
-                                 "default_rgb"),
-        CheckSpec("diagram", 2.5, "the station's merged cloud, with your System in the course's "
-                                  "point-cloud pipeline in place of Drake's"),
+        CheckSpec(
+            "colors", 1.5, "each point keeps its colour; a cloud without colours gets default_rgb"
+        ),
+        CheckSpec(
+            "diagram",
+            2.5,
+            "the station's merged cloud, with your System in the course's "
+            "point-cloud pipeline in place of Drake's",
+        ),
     )
     probe_timeout = 30.0
 
     def make_input_sets(self):
-        return {"station_images": scenes.render_station_images,
-                "point_cloud_concatenation": _make_synthetic}
+        return {
+            "station_images": scenes.render_station_images,
+            "point_cloud_concatenation": _make_synthetic,
+        }
 
     def reference(self):
         from pydrake.systems.perception import PointCloudConcatenation
+
         return PointCloudConcatenation
 
     # --- kernel side ---------------------------------------------------------------------------
@@ -131,18 +163,24 @@ class PointCloudConcatenationExercise(Exercise):
             return port_table(system)
 
         cameras = scenes.cameras_of(inputs, "cabinet")
-        for label, ids, kwargs in (("cameras", cameras, {}),
-                                   ("serials", SYNTHETIC_IDS, {"default_rgb": list(DEFAULT_RGB)})):
-            table = report.step(f"construct_{label}", lambda: construct(ids, **kwargs),
-                                self.probe_timeout, gate_on_not_implemented=(label == "cameras"))
+        for label, ids, kwargs in (
+            ("cameras", cameras, {}),
+            ("serials", SYNTHETIC_IDS, {"default_rgb": list(DEFAULT_RGB)}),
+        ):
+            table = report.step(
+                f"construct_{label}",
+                functools.partial(construct, ids, **kwargs),
+                self.probe_timeout,
+                gate_on_not_implemented=(label == "cameras"),
+            )
             if table is not None:
                 report.info(f"ports_{label}", table)
             if report.data["gate"] or (label == "cameras" and table is None):
                 return
-        report.step("synthetic", lambda: self._synthetic(student, inputs, report),
-                    self.probe_timeout)
-        report.step("station", lambda: self._station(student, inputs, report),
-                    self.probe_timeout)
+        report.step(
+            "synthetic", lambda: self._synthetic(student, inputs, report), self.probe_timeout
+        )
+        report.step("station", lambda: self._station(student, inputs, report), self.probe_timeout)
 
     def _synthetic(self, student, inputs, report):
         from pydrake.common.value import Value
@@ -153,7 +191,8 @@ class PointCloudConcatenationExercise(Exercise):
 
         builder = DiagramBuilder()
         system = builder.AddNamedSystem(
-            "concatenation", student(list(SYNTHETIC_IDS), default_rgb=list(DEFAULT_RGB)))
+            "concatenation", student(list(SYNTHETIC_IDS), default_rgb=list(DEFAULT_RGB))
+        )
         for cloud_id in SYNTHETIC_IDS:
             xyz = inputs[f"synthetic/{cloud_id}/xyz"]
             rgb = inputs.get(f"synthetic/{cloud_id}/rgb")
@@ -162,9 +201,10 @@ class PointCloudConcatenationExercise(Exercise):
             cloud.mutable_xyzs()[:] = xyz
             if rgb is not None:
                 cloud.mutable_rgbs()[:] = rgb
-            for port, value in ((f"point_cloud_CiSi_{cloud_id}", cloud),
-                                (f"X_FCi_{cloud_id}",
-                                 RigidTransform(inputs[f"synthetic/{cloud_id}/X_FC"]))):
+            for port, value in (
+                (f"point_cloud_CiSi_{cloud_id}", cloud),
+                (f"X_FCi_{cloud_id}", RigidTransform(inputs[f"synthetic/{cloud_id}/X_FC"])),
+            ):
                 source = builder.AddSystem(ConstantValueSource(Value(value)))
                 builder.Connect(source.get_output_port(), _input(system, port))
         builder.ExportOutput(_output(system), "merged")
@@ -188,20 +228,26 @@ class PointCloudConcatenationExercise(Exercise):
             info = scenes.make_camera_info(inputs[f"cabinet/{camera}/intrinsics"])
             converter = builder.AddNamedSystem(
                 f"point_cloud_{camera}",
-                DepthImageToPointCloud(info, fields=BaseField.kXYZs | BaseField.kRGBs))
+                DepthImageToPointCloud(info, fields=BaseField.kXYZs | BaseField.kRGBs),
+            )
             depth_image = ImageDepth32F(w, h)
             depth_image.mutable_data[:, :, 0] = depth
             color_image = ImageRgba8U(w, h)
             color_image.mutable_data[:, :, :3] = inputs[f"cabinet/{camera}/rgb"]
             color_image.mutable_data[:, :, 3] = 255
-            for port, value in ((converter.depth_image_input_port(), depth_image),
-                                (converter.color_image_input_port(), color_image)):
-                builder.Connect(builder.AddSystem(ConstantValueSource(Value(value)))
-                                .get_output_port(), port)
-            builder.Connect(converter.point_cloud_output_port(),
-                            _input(system, f"point_cloud_CiSi_{camera}"))
-            X_WC = builder.AddSystem(ConstantValueSource(Value(RigidTransform(
-                inputs[f"cabinet/{camera}/X_WC"]))))
+            for port, value in (
+                (converter.depth_image_input_port(), depth_image),
+                (converter.color_image_input_port(), color_image),
+            ):
+                builder.Connect(
+                    builder.AddSystem(ConstantValueSource(Value(value))).get_output_port(), port
+                )
+            builder.Connect(
+                converter.point_cloud_output_port(), _input(system, f"point_cloud_CiSi_{camera}")
+            )
+            X_WC = builder.AddSystem(
+                ConstantValueSource(Value(RigidTransform(inputs[f"cabinet/{camera}/X_WC"])))
+            )
             builder.Connect(X_WC.get_output_port(), _input(system, f"X_FCi_{camera}"))
         builder.ExportOutput(_output(system), "merged")
         diagram = builder.Build()
@@ -244,8 +290,10 @@ class PointCloudConcatenationExercise(Exercise):
         step = outputs.step(step_name)
         construct = outputs.step("construct_cameras")
         if step["status"] == "missing" and construct["status"] != "ok":
-            return None, (f"the {step_name} scenario did not run, because constructing your "
-                          f"System failed: {construct['error']}")
+            return None, (
+                f"the {step_name} scenario did not run, because constructing your "
+                f"System failed: {construct['error']}"
+            )
         if step["status"] != "ok":
             what = "ran out of time" if step["status"] == "timeout" else "failed"
             return None, (f"the {step_name} scenario {what}: {step['error']}")
@@ -256,19 +304,25 @@ class PointCloudConcatenationExercise(Exercise):
 
     def _grade_ports(self, outputs, refs):
         fractions, problems = [], []
-        for label, what in (("cameras", "ids ['0', '1', '2']"),
-                            ("serials", f"ids {list(SYNTHETIC_IDS)}")):
+        for label, what in (
+            ("cameras", "ids ['0', '1', '2']"),
+            ("serials", f"ids {list(SYNTHETIC_IDS)}"),
+        ):
             step = outputs.step(f"construct_{label}")
             if step["status"] != "ok":
                 fractions.append(0.0)
                 problems.append(f"constructing it with {what} failed: {step['error']}")
                 continue
-            fraction, p = compare_ports(outputs.info(f"ports_{label}"),
-                                        json.loads(str(refs[f"ports_{label}"])))
+            fraction, p = compare_ports(
+                outputs.info(f"ports_{label}"), json.loads(str(refs[f"ports_{label}"]))
+            )
             fractions.append(fraction)
             problems += [f"with {what}: {x}" for x in p]
-        return self.result("ports", float(np.mean(fractions)),
-                           "; ".join(problems) if problems else "all ports as Drake's")
+        return self.result(
+            "ports",
+            float(np.mean(fractions)),
+            "; ".join(problems) if problems else "all ports as Drake's",
+        )
 
     def _grade_synthetic(self, cloud, refs, inputs):
         xyz, rgb = cloud
@@ -282,41 +336,56 @@ class PointCloudConcatenationExercise(Exercise):
         if fraction >= 1.0:
             points = self.result("points", 1.0, "every point where the reference has it")
         else:
-            lines = [f"{100 * recall:.1f} % of the reference's points are in your output, "
-                     f"{100 * precision:.1f} % of your finite points are in the reference's "
-                     f"(within {POSITION_TOL * 1000:g} mm); your output has {finite.shape[1]} "
-                     f"finite points, the reference {ref_xyz.shape[1]}"]
+            lines = [
+                f"{100 * recall:.1f} % of the reference's points are in your output, "
+                f"{100 * precision:.1f} % of your finite points are in the reference's "
+                f"(within {POSITION_TOL * 1000:g} mm); your output has {finite.shape[1]} "
+                f"finite points, the reference {ref_xyz.shape[1]}"
+            ]
             missing = np.flatnonzero(d > POSITION_TOL)
             if missing.size:
                 k = missing[0]
-                near = nearest(ref_xyz[:, k:k + 1], finite, radius=0.5)[0]
-                lines.append(f"e.g. the reference's point {vec(ref_xyz[:, k])} is not in your "
-                             "output" + (f" (your nearest is {cm(near)} away)"
-                                         if np.isfinite(near) else ""))
+                near = nearest(ref_xyz[:, k : k + 1], finite, radius=0.5)[0]
+                lines.append(
+                    f"e.g. the reference's point {vec(ref_xyz[:, k])} is not in your "
+                    "output" + (f" (your nearest is {cm(near)} away)" if np.isfinite(near) else "")
+                )
             best = max(MISTAKES, key=lambda m: self._fit(finite, model_cloud(inputs, m)))
             if self._fit(finite, model_cloud(inputs, best)) > 0.9:
                 lines.append(f"Likely mistake: {MISTAKES[best]}.")
             points = self.result("points", fraction, "\n".join(lines))
 
-        n_nan_in = sum(int(np.sum(np.all(np.isnan(inputs[f"synthetic/{i}/xyz"]), axis=0)))
-                       for i in SYNTHETIC_IDS)
+        n_nan_in = sum(
+            int(np.sum(np.all(np.isnan(inputs[f"synthetic/{i}/xyz"]), axis=0)))
+            for i in SYNTHETIC_IDS
+        )
         n_nan_out = int(np.sum(np.all(np.isnan(xyz), axis=0)))
         if n_nan_out == 0 and finite.shape[1] > 0:
             nan = self.result("nan_points", 1.0, "no NaN points in your output")
         else:
             nan = self.result(
-                "nan_points", 0.0 if finite.shape[1] == 0 else 1 - min(1, n_nan_out / n_nan_in),
+                "nan_points",
+                0.0 if finite.shape[1] == 0 else 1 - min(1, n_nan_out / n_nan_in),
                 f"your output has {n_nan_out} NaN points (the inputs have {n_nan_in}); drop a "
                 "point whose coordinates are NaN (np.isnan) before you merge"
-                if finite.shape[1] else "your output has no finite points")
+                if finite.shape[1]
+                else "your output has no finite points",
+            )
 
         if rgb is None:
-            colors = self.result("colors", 0.0, "your output has no colours: point_cloud_FS "
-                                                "carries Fields(BaseField.kXYZs | BaseField.kRGBs)")
+            colors = self.result(
+                "colors",
+                0.0,
+                "your output has no colours: point_cloud_FS "
+                "carries Fields(BaseField.kXYZs | BaseField.kRGBs)",
+            )
         else:
             found = d <= POSITION_TOL
-            same = (np.all(rgb[:, index[found]] == ref_rgb[:, found], axis=0) if found.any()
-                    else np.zeros(0, bool))
+            same = (
+                np.all(rgb[:, index[found]] == ref_rgb[:, found], axis=0)
+                if found.any()
+                else np.zeros(0, bool)
+            )
             fraction = float(np.mean(same)) if found.any() else 0.0
             if found.mean() < 0.5:
                 # The positions are wrong, so grade the colours as a multiset: are the
@@ -324,24 +393,34 @@ class PointCloudConcatenationExercise(Exercise):
                 rgb_finite = rgb[:, np.all(np.isfinite(xyz), axis=0)]
                 fraction = _multiset_overlap(rgb_finite, ref_rgb)
             if fraction >= 1.0:
-                colors = self.result("colors", 1.0, "every matched point has the reference's "
-                                                    "colour" if found.mean() >= 0.5 else
-                                     "your output has the reference's colours (compared as a "
-                                     "set, since the points are not where they should be)")
+                colors = self.result(
+                    "colors",
+                    1.0,
+                    "every matched point has the reference's colour"
+                    if found.mean() >= 0.5
+                    else "your output has the reference's colours (compared as a "
+                    "set, since the points are not where they should be)",
+                )
             else:
-                lines = [f"{100 * fraction:.1f} % of your matched points have the reference's "
-                         "colour"]
+                lines = [
+                    f"{100 * fraction:.1f} % of your matched points have the reference's colour"
+                ]
                 default = np.all(ref_rgb == np.array(DEFAULT_RGB, np.uint8)[:, None], axis=0)
                 bad_default = found & default
                 if bad_default.any() and not np.all(
-                        rgb[:, index[bad_default]] == np.array(DEFAULT_RGB, np.uint8)[:, None]):
-                    lines.append(f"the cloud '{NO_COLOURS}' has no colours: its points must get "
-                                 f"default_rgb ({[int(c) for c in DEFAULT_RGB]} here), as "
-                                 "the constructor was given")
+                    rgb[:, index[bad_default]] == np.array(DEFAULT_RGB, np.uint8)[:, None]
+                ):
+                    lines.append(
+                        f"the cloud '{NO_COLOURS}' has no colours: its points must get "
+                        f"default_rgb ({[int(c) for c in DEFAULT_RGB]} here), as "
+                        "the constructor was given"
+                    )
                 elif not np.all(same | default[found]):
-                    lines.append("colours do not stay with their points: drop the NaN points' "
-                                 "colours with the same mask as their positions, and transform "
-                                 "only the positions")
+                    lines.append(
+                        "colours do not stay with their points: drop the NaN points' "
+                        "colours with the same mask as their positions, and transform "
+                        "only the positions"
+                    )
                 colors = self.result("colors", fraction, "\n".join(lines))
         return [points, nan, colors]
 
@@ -368,16 +447,22 @@ class PointCloudConcatenationExercise(Exercise):
         if rgb is not None and (d <= POSITION_TOL).any():
             rgb_finite = rgb[:, np.all(np.isfinite(xyz), axis=0)]
             ok = d <= POSITION_TOL
-            colour = float(np.mean(np.all(rgb_finite[:, index[ok]] == refs["station/rgb"][:, ok],
-                                          axis=0)))
+            colour = float(
+                np.mean(np.all(rgb_finite[:, index[ok]] == refs["station/rgb"][:, ok], axis=0))
+            )
         fraction = (recall + precision + count + colour) / 4
         if fraction >= 1.0:
             return self.result("diagram", 1.0, "the station's merged cloud matches the reference")
-        return self.result("diagram", fraction, (
-            f"the merged cloud has {finite.shape[1]} finite points (reference {n_ref}); "
-            f"{100 * recall:.1f} % of the reference's sampled points are in it, "
-            f"{100 * precision:.1f} % of its points lie where the reference has points, "
-            f"{100 * colour:.1f} % of the matched points have the right colour"))
+        return self.result(
+            "diagram",
+            fraction,
+            (
+                f"the merged cloud has {finite.shape[1]} finite points (reference {n_ref}); "
+                f"{100 * recall:.1f} % of the reference's sampled points are in it, "
+                f"{100 * precision:.1f} % of its points lie where the reference has points, "
+                f"{100 * colour:.1f} % of the matched points have the right colour"
+            ),
+        )
 
 
 def _multiset_overlap(mine: np.ndarray, ref: np.ndarray) -> float:
@@ -385,6 +470,7 @@ def _multiset_overlap(mine: np.ndarray, ref: np.ndarray) -> float:
     with multiplicity."""
     if ref.shape[1] == 0:
         return 1.0
+
     def pack(c):
         return (c[0].astype(np.int64) << 16) | (c[1].astype(np.int64) << 8) | c[2]
 
@@ -404,8 +490,9 @@ def _input(system, name):
 def _output(system):
     if not system.HasOutputPort("point_cloud_FS"):
         names = [system.get_output_port(i).get_name() for i in range(system.num_output_ports())]
-        raise ValueError(f"your System has no output port named 'point_cloud_FS' (its outputs: "
-                         f"{names})")
+        raise ValueError(
+            f"your System has no output port named 'point_cloud_FS' (its outputs: {names})"
+        )
     return system.GetOutputPort("point_cloud_FS")
 
 

@@ -45,7 +45,6 @@ share for running in time.
 from __future__ import annotations
 
 import difflib
-import json
 
 import numpy as np
 
@@ -54,45 +53,60 @@ from autograder.exercise import CheckSpec, Exercise, OutputError, port_table
 from autograder.exercises.segmentation import no_secret_note, secret_seed
 from autograder.probe import ForbiddenUse, instance_uses
 
-SCENES = ("cabinet", "shuffled")               # the graded scenes (each of a secret seed)
-SLUG = "integration__pose_estimator_swap"     # the references that keep the secret seeds
+SCENES = ("cabinet", "shuffled")  # the graded scenes (each of a secret seed)
+SLUG = "integration__pose_estimator_swap"  # the references that keep the secret seeds
 # Where the scenes' objects stand: each on the support it has in the shipped scenario (its top,
 # m, and the x and y ranges, world frame, its footprint stays in: the table in front of the
 # robot, the cabinet's floor and shelves inside its walls).
-SUPPORTS = {"table": (-0.0127, (0.36, 0.72), (-0.33, 0.33)),
-            "floor": (0.0233, (0.76, 1.05), (-0.28, 0.28)),
-            "lower": (0.29165, (0.76, 1.05), (-0.28, 0.28)),
-            "upper": (0.55395, (0.76, 1.05), (-0.28, 0.28))}
-MIN_MOVE = 0.12      # m: every object at least this far from its shipped position
-TURN = 25.0          # degrees: every object turned by up to this about the vertical, either way
-MIN_VISIBLE = 0.85   # of every object's silhouette visible in camera 0 (not hidden by the arm)
-CAMERA = "0"                                  # the estimator's camera (dope.ESTIMATOR_CAMERA)
+SUPPORTS = {
+    "table": (-0.0127, (0.36, 0.72), (-0.33, 0.33)),
+    "floor": (0.0233, (0.76, 1.05), (-0.28, 0.28)),
+    "lower": (0.29165, (0.76, 1.05), (-0.28, 0.28)),
+    "upper": (0.55395, (0.76, 1.05), (-0.28, 0.28)),
+}
+MIN_MOVE = 0.12  # m: every object at least this far from its shipped position
+TURN = 25.0  # degrees: every object turned by up to this about the vertical, either way
+MIN_VISIBLE = 0.85  # of every object's silhouette visible in camera 0 (not hidden by the arm)
+CAMERA = "0"  # the estimator's camera (dope.ESTIMATOR_CAMERA)
 # The cabinet scenario's objects, in its order.
-OBJECTS = ("005_tomato_soup_can", "006_mustard_bottle", "003_cracker_box", "004_sugar_box",
-           "010_potted_meat_can", "009_gelatin_box")
-ESTIMATE_TOL = 0.05       # m: an estimate this close to the true position counts, twice as far 1/2
-ADD_THRESHOLD = 0.02      # m: = manipulation.perception.BENCHMARK_ADD_THRESHOLD (a test checks)
-ESTIMATE_SECONDS = 10.0   # s: the longest one image may take (the full stack looks every second)
-MODEL_POINTS = 1000       # per object, for ADD-S (as the stack's refinement)
-VOXEL = 0.005             # m, of the stored cloud
-WORKSPACE = ((0.2, 1.15), (-0.5, 0.5), (-0.05, 0.75))   # m, the stored cloud's crop (x, y, z)
-MAX_OBJECTS = 64          # entries of a bundle the grader reads
+OBJECTS = (
+    "005_tomato_soup_can",
+    "006_mustard_bottle",
+    "003_cracker_box",
+    "004_sugar_box",
+    "010_potted_meat_can",
+    "009_gelatin_box",
+)
+ESTIMATE_TOL = 0.05  # m: an estimate this close to the true position counts, twice as far 1/2
+ADD_THRESHOLD = 0.02  # m: = manipulation.perception.BENCHMARK_ADD_THRESHOLD (a test checks)
+ESTIMATE_SECONDS = 10.0  # s: the longest one image may take (the full stack looks every second)
+MODEL_POINTS = 1000  # per object, for ADD-S (as the stack's refinement)
+VOXEL = 0.005  # m, of the stored cloud
+WORKSPACE = ((0.2, 1.15), (-0.5, 0.5), (-0.05, 0.75))  # m, the stored cloud's crop (x, y, z)
+MAX_OBJECTS = 64  # entries of a bundle the grader reads
 
 # A wrong pose bundle explained from the truth: (name, p_W of the estimate given the true p_W
 # and X_WC = (R, t)), and what to tell the student.
 FRAME_MISTAKES = {
-    "camera_frame": (lambda p, R, t: R.T @ (p - t),
-                     "your positions are in the camera frame C: the bundle holds X_WO, in the "
-                     "world frame; multiply by the camera's pose: X_WO = X_WC @ X_CO"),
-    "transposed": (lambda p, R, t: R.T @ (R.T @ (p - t)) + t,
-                   "you rotated by the transpose of X_WC's rotation: p_W = R_WC p_C + p_WC, "
-                   "with R_WC = X_WC.rotation().matrix(), not its transpose"),
-    "no_translation": (lambda p, R, t: p - t,
-                       "you rotated into the world frame but did not translate: add "
-                       "X_WC.translation() (p_W = R_WC p_C + p_WC)"),
-    "no_rotation": (lambda p, R, t: R.T @ (p - t) + t,
-                    "you translated into the world frame but did not rotate: p_W = R_WC p_C + "
-                    "p_WC"),
+    "camera_frame": (
+        lambda p, R, t: R.T @ (p - t),
+        "your positions are in the camera frame C: the bundle holds X_WO, in the "
+        "world frame; multiply by the camera's pose: X_WO = X_WC @ X_CO",
+    ),
+    "transposed": (
+        lambda p, R, t: R.T @ (R.T @ (p - t)) + t,
+        "you rotated by the transpose of X_WC's rotation: p_W = R_WC p_C + p_WC, "
+        "with R_WC = X_WC.rotation().matrix(), not its transpose",
+    ),
+    "no_translation": (
+        lambda p, R, t: p - t,
+        "you rotated into the world frame but did not translate: add "
+        "X_WC.translation() (p_W = R_WC p_C + p_WC)",
+    ),
+    "no_rotation": (
+        lambda p, R, t: R.T @ (p - t) + t,
+        "you translated into the world frame but did not rotate: p_W = R_WC p_C + p_WC",
+    ),
 }
 
 
@@ -105,15 +119,17 @@ def scene_seed(scene: str, create: bool = False) -> int | None:
     return secret_seed(f"truth/{scene}_seed", (SLUG,), create=create)
 
 
-_scenarios: dict[tuple, object] = {}    # (scene, seed): its Scenario, made in this process
+_scenarios: dict[tuple, object] = {}  # (scene, seed): its Scenario, made in this process
 
 
 def _support(x: float, z: float) -> str:
     """The support an object of the shipped scenario at (x, z) stands on."""
     if x < 0.75:
         return "table"
-    return max((k for k, (top, _, _) in SUPPORTS.items() if k != "table" and top < z),
-               key=lambda k: SUPPORTS[k][0])
+    return max(
+        (k for k, (top, _, _) in SUPPORTS.items() if k != "table" and top < z),
+        key=lambda k: SUPPORTS[k][0],
+    )
 
 
 def scene_scenario(scene: str, seed: int | None = None):
@@ -128,8 +144,13 @@ def scene_scenario(scene: str, seed: int | None = None):
     from manipulation.models import YCB_OBJECTS
     from manipulation.perception import camera_info
     from manipulation.perception.dope import data
-    from manipulation.station import LoadScenario, MakeManipulationStation
-    from manipulation.station.scenario import Pose, ScenarioError, scenario_cameras
+    from manipulation.station import (
+        LoadScenario,
+        MakeManipulationStation,
+        Pose,
+        ScenarioError,
+        scenario_cameras,
+    )
 
     if seed is None:
         return LoadScenario(filename="cabinet")
@@ -142,8 +163,9 @@ def scene_scenario(scene: str, seed: int | None = None):
     plant_context = plant.GetMyMutableContextFromRoot(context)
     info = camera_info({c.name: c for c in scenario_cameras(shipped)}[CAMERA].intrinsics)
     X_CW = station.camera_pose(CAMERA).inverse()
-    bodies = {m.model: plant.GetBodyByName(YCB_OBJECTS[m.model]["body"])
-              for m in shipped.manipulands}
+    bodies = {
+        m.model: plant.GetBodyByName(YCB_OBJECTS[m.model]["body"]) for m in shipped.manipulands
+    }
     away = {n: RigidTransform([5.0 + i, 5.0, -5.0]) for i, n in enumerate(bodies)}
     labels = station.GetOutputPort(f"camera_{CAMERA}_label_image")
 
@@ -151,8 +173,10 @@ def scene_scenario(scene: str, seed: int | None = None):
         for n, body in bodies.items():
             plant.SetFreeBodyPose(plant_context, body, poses.get(n, away[n]))
         image = labels.Eval(context).data
-        return min(data.visibility(image, int(bodies[n].index()), n, X_CW @ X, info)[1]
-                   for n, X in poses.items())
+        return min(
+            data.visibility(image, int(bodies[n].index()), n, X_CW @ X, info)[1]
+            for n, X in poses.items()
+        )
 
     for attempt in range(20):
         rng = np.random.default_rng((seed, SCENES.index(scene), attempt))
@@ -167,11 +191,15 @@ def scene_scenario(scene: str, seed: int | None = None):
             for _ in range(200):
                 x = rng.uniform(xs[0] + radius, xs[1] - radius)
                 y = rng.uniform(ys[0] + radius, ys[1] - radius)
-                pose = Pose(xyz=[float(x), float(y), z],
-                            rpy_deg=[roll, pitch, float(yaw + rng.uniform(-TURN, TURN))])
+                pose = Pose(
+                    xyz=[float(x), float(y), z],
+                    rpy_deg=[roll, pitch, float(yaw + rng.uniform(-TURN, TURN))],
+                )
                 if np.hypot(x - x0, y - y0) < MIN_MOVE or any(
-                        np.hypot(x - px, y - py) < radius + pr + 0.01
-                        for px, py, pt, pr in placed if pt == top):
+                    np.hypot(x - px, y - py) < radius + pr + 0.01
+                    for px, py, pt, pr in placed
+                    if pt == top
+                ):
                     continue
                 if visible(poses | {m.model: pose.to_rigid_transform()}) >= MIN_VISIBLE:
                     break
@@ -200,14 +228,18 @@ def scene_truth(scene: str) -> dict | None:
     seed = scene_seed(scene)
     if seed is None:
         return None
-    return {m.model: m.pose.to_rigid_transform().GetAsMatrix4()
-            for m in scene_scenario(scene, seed).manipulands}
+    return {
+        m.model: m.pose.to_rigid_transform().GetAsMatrix4()
+        for m in scene_scenario(scene, seed).manipulands
+    }
 
 
 def shipped_poses() -> dict:
     """{object: X_WO (4, 4)} of the shipped cabinet scenario (public)."""
-    return {m.model: m.pose.to_rigid_transform().GetAsMatrix4()
-            for m in scene_scenario("cabinet").manipulands}
+    return {
+        m.model: m.pose.to_rigid_transform().GetAsMatrix4()
+        for m in scene_scenario("cabinet").manipulands
+    }
 
 
 def voxel_average(xyz: np.ndarray, rgb: np.ndarray, size: float):
@@ -230,8 +262,7 @@ def render_scenes() -> dict:
     from pydrake.systems.framework import DiagramBuilder
 
     from manipulation.perception import AddPointCloudPipeline, camera_info, remove_invalid
-    from manipulation.station import MakeManipulationStation
-    from manipulation.station.scenario import scenario_cameras
+    from manipulation.station import MakeManipulationStation, scenario_cameras
 
     arrays = {}
     for scene in SCENES:
@@ -242,11 +273,13 @@ def render_scenes() -> dict:
         diagram = builder.Build()
         context = diagram.CreateDefaultContext()
         rgb = station.GetOutputPort(f"camera_{CAMERA}_rgb_image").Eval(
-            station.GetMyContextFromRoot(context))
+            station.GetMyContextFromRoot(context)
+        )
         cloud = remove_invalid(diagram.GetOutputPort("point_cloud").Eval(context))
         xyz, colours = cloud.xyzs().astype(np.float64), cloud.rgbs()
-        keep = np.all([(xyz[i] > lo) & (xyz[i] < hi) for i, (lo, hi) in enumerate(WORKSPACE)],
-                      axis=0)
+        keep = np.all(
+            [(xyz[i] > lo) & (xyz[i] < hi) for i, (lo, hi) in enumerate(WORKSPACE)], axis=0
+        )
         xyz, colours = voxel_average(xyz[:, keep], colours[:, keep], VOXEL)
         arrays[f"{scene}/rgb"] = np.array(rgb.data[:, :, :3], dtype=np.uint8)
         arrays[f"{scene}/xyz"] = xyz
@@ -255,8 +288,16 @@ def render_scenes() -> dict:
         info = camera_info(camera.intrinsics)
         arrays["camera/X_WC"] = station.camera_pose(CAMERA).GetAsMatrix4()
         arrays["camera/intrinsics"] = np.array(
-            [info.width(), info.height(), info.focal_x(), info.focal_y(), info.center_x(),
-             info.center_y()], dtype=np.float64)
+            [
+                info.width(),
+                info.height(),
+                info.focal_x(),
+                info.focal_y(),
+                info.center_x(),
+                info.center_y(),
+            ],
+            dtype=np.float64,
+        )
     return arrays
 
 
@@ -274,27 +315,47 @@ class PoseEstimatorSwapExercise(Exercise):
     student_object = "MyPoseEstimator"
     kind = "system"
     signature = "MyPoseEstimator(camera_info, X_WC)"
-    forbidden = ("manipulation.perception.dope.estimator.DopePoseEstimator",
-                 "manipulation.perception.dope.estimator.MakeDopePoseEstimator",
-                 "manipulation.perception.dope.estimator.DopeDetector",
-                 "manipulation.integration.wiring.MakeStationPoseEstimator")
+    forbidden = (
+        "manipulation.perception.dope.estimator.DopePoseEstimator",
+        "manipulation.perception.dope.estimator.MakeDopePoseEstimator",
+        "manipulation.perception.dope.estimator.DopeDetector",
+        "manipulation.integration.wiring.MakeStationPoseEstimator",
+    )
     input_sets = ("pose_estimator_swap",)
-    todo = ("write MyPoseEstimator's __init__ (declare the input port rgb_image, an "
-            "ImageRgba8U, and the output port pose_bundle, a dict of RigidTransforms) and the "
-            "method that computes pose_bundle: the world-frame pose X_WO of every object you "
-            "find in the image, by a method of your own")
+    todo = (
+        "write MyPoseEstimator's __init__ (declare the input port rgb_image, an "
+        "ImageRgba8U, and the output port pose_bundle, a dict of RigidTransforms) and the "
+        "method that computes pose_bundle: the world-frame pose X_WO of every object you "
+        "find in the image, by a method of your own"
+    )
     checks = (
-        CheckSpec("ports", 1.0, "the pose estimator's ports of the contract table: input "
-                                "rgb_image (ImageRgba8U) only - not the simulator's body_poses; "
-                                "output pose_bundle (dict[str, RigidTransform])"),
-        CheckSpec("estimate", 3.0, "your pose_bundle on the first secret scene (the objects at "
-                                   "random spots): per object, its position within 5 cm of the "
-                                   "truth (1/2 within 10 cm)"),
-        CheckSpec("refined", 4.0, "PoseRefinement started from your poses on the first secret "
-                                  "scene: per object, ADD-S under the benchmark's 2 cm"),
-        CheckSpec("robustness", 2.0, "a second secret scene (the objects elsewhere again): it "
-                                     "runs within the time limit, and its estimates and refined "
-                                     "poses"),
+        CheckSpec(
+            "ports",
+            1.0,
+            "the pose estimator's ports of the contract table: input "
+            "rgb_image (ImageRgba8U) only - not the simulator's body_poses; "
+            "output pose_bundle (dict[str, RigidTransform])",
+        ),
+        CheckSpec(
+            "estimate",
+            3.0,
+            "your pose_bundle on the first secret scene (the objects at "
+            "random spots): per object, its position within 5 cm of the "
+            "truth (1/2 within 10 cm)",
+        ),
+        CheckSpec(
+            "refined",
+            4.0,
+            "PoseRefinement started from your poses on the first secret "
+            "scene: per object, ADD-S under the benchmark's 2 cm",
+        ),
+        CheckSpec(
+            "robustness",
+            2.0,
+            "a second secret scene (the objects elsewhere again): it "
+            "runs within the time limit, and its estimates and refined "
+            "poses",
+        ),
     )
     notebook_timeout = 300.0
     probe_timeout = 30.0
@@ -314,28 +375,39 @@ class PoseEstimatorSwapExercise(Exercise):
         logging.getLogger("manipulation.perception").setLevel(logging.ERROR)
         if student is GroundTruth:
             if any(scene_seed(scene) is None for scene in SCENES):
-                no_secret_note(self.name)   # hidden: refined shipped poses stand in for the truth
+                no_secret_note(self.name)  # hidden: refined shipped poses stand in for the truth
             for scene in SCENES:
-                report.step(scene, lambda: self._run(None, inputs, scene, report),
-                            self.probe_timeout)
+                report.step(
+                    scene,
+                    lambda scene=scene: self._run(None, inputs, scene, report),
+                    self.probe_timeout,
+                )
             report.step("model_points", lambda: self._model_points(report), self.probe_timeout)
             return
-        ports = report.step("construct", lambda: self._construct(student, inputs, report),
-                            self.probe_timeout, gate_on_not_implemented=True)
+        ports = report.step(
+            "construct",
+            lambda: self._construct(student, inputs, report),
+            self.probe_timeout,
+            gate_on_not_implemented=True,
+        )
         if ports is None or report.data["gate"]:
             return
         report.info("ports", ports)
         if ports["ground_truth"]:
             return  # refused: nothing is run on the simulator's ground truth
         for scene in SCENES:
-            report.step(scene, lambda: self._run(student, inputs, scene, report),
-                        self.probe_timeout)
+            report.step(
+                scene,
+                lambda scene=scene: self._run(student, inputs, scene, report),
+                self.probe_timeout,
+            )
 
     @staticmethod
     def _camera(inputs):
         from pydrake.math import RigidTransform
 
         from autograder.scenes import make_camera_info
+
         return make_camera_info(inputs["camera/intrinsics"]), RigidTransform(inputs["camera/X_WC"])
 
     def _construct(self, student, inputs, report):
@@ -352,8 +424,11 @@ class PoseEstimatorSwapExercise(Exercise):
         except (ModulePortError, TypeError) as e:
             contract = str(e)[:1500]
         has_input = getattr(system, "HasInputPort", lambda name: False)
-        return {"table": port_table(system), "contract": contract,
-                "ground_truth": bool(has_input("body_poses"))}
+        return {
+            "table": port_table(system),
+            "contract": contract,
+            "ground_truth": bool(has_input("body_poses")),
+        }
 
     def _run(self, student, inputs, scene, report):
         import time
@@ -384,28 +459,31 @@ class PoseEstimatorSwapExercise(Exercise):
         # 0's image, PoseRefinement of the scenario's objects on the merged cloud.
         builder = DiagramBuilder()
         if student is None:
-            truth = scene_truth(scene) or shipped_poses()   # (the stand-in: see the docstring)
+            truth = scene_truth(scene) or shipped_poses()  # (the stand-in: see the docstring)
             truth = {n: RigidTransform(X) for n, X in truth.items()}
             system = ConstantValueSource(AbstractValue.Make(truth))
             estimate = system.get_output_port()
             builder.AddSystem(system)
         else:
-            system = MakeModule("pose_estimator", student(*self._camera(inputs)), None,
-                                simulation=False)
+            system = MakeModule(
+                "pose_estimator", student(*self._camera(inputs)), None, simulation=False
+            )
             builder.AddNamedSystem("pose_estimator", system)
-            rgb_source = builder.AddNamedSystem("camera_0_rgb_image",
-                                                ConstantValueSource(Value(image)))
-            ConnectModule(builder, "pose_estimator", system,
-                          {"rgb_image": rgb_source.get_output_port()})
+            rgb_source = builder.AddNamedSystem(
+                "camera_0_rgb_image", ConstantValueSource(Value(image))
+            )
+            ConnectModule(
+                builder, "pose_estimator", system, {"rgb_image": rgb_source.get_output_port()}
+            )
             estimate = system.GetOutputPort("pose_bundle")
-        refinement = builder.AddNamedSystem("pose_refinement", MakePoseRefinement(
-            list(OBJECTS), num_points=REFINEMENT_MODEL_POINTS))
+        refinement = builder.AddNamedSystem(
+            "pose_refinement", MakePoseRefinement(list(OBJECTS), num_points=REFINEMENT_MODEL_POINTS)
+        )
         cloud_source = builder.AddNamedSystem("point_cloud", ConstantValueSource(Value(cloud)))
         builder.Connect(estimate, refinement.GetInputPort("pose_bundle"))
         builder.Connect(cloud_source.get_output_port(), refinement.GetInputPort("point_cloud"))
         builder.ExportOutput(estimate, "pose_bundle")
-        builder.ExportOutput(refinement.GetOutputPort("refined_pose_bundle"),
-                             "refined_pose_bundle")
+        builder.ExportOutput(refinement.GetOutputPort("refined_pose_bundle"), "refined_pose_bundle")
         diagram = builder.Build()
         context = diagram.CreateDefaultContext()
         start = time.monotonic()
@@ -423,8 +501,11 @@ class PoseEstimatorSwapExercise(Exercise):
     @staticmethod
     def _model_points(report):
         from manipulation.perception import model_point_cloud
-        report.save("model_points", {name: model_point_cloud(name, MODEL_POINTS).astype(np.float32)
-                                     for name in OBJECTS})
+
+        report.save(
+            "model_points",
+            {name: model_point_cloud(name, MODEL_POINTS).astype(np.float32) for name in OBJECTS},
+        )
 
     # --- references ----------------------------------------------------------------------------
     def reduce(self, outputs):
@@ -435,30 +516,37 @@ class PoseEstimatorSwapExercise(Exercise):
         for scene in SCENES:
             refined = scene_poses(outputs, scene, "refined")
             seed = scene_seed(scene)
-            if seed is None:   # a self-check where the references are hidden: the stand-in
+            if seed is None:  # a self-check where the references are hidden: the stand-in
                 truth = refined
-            else:              # the ground truth, stored as is (only here: it is secret)
+            else:  # the ground truth, stored as is (only here: it is secret)
                 truth = scene_poses(outputs, scene, "estimate")
                 refs[f"truth/{scene}_seed"] = np.array(seed, dtype=np.int64)
                 for n in OBJECTS:
                     refs[f"truth/{scene}/{n}"] = truth[n]
             refs[f"{scene}/truth"] = np.stack([truth[n] for n in OBJECTS])
             refs[f"{scene}/reference_adds"] = np.array(
-                [adds(truth[n], refined[n], refs[f"model_points/{n}"]) for n in OBJECTS])
+                [adds(truth[n], refined[n], refs[f"model_points/{n}"]) for n in OBJECTS]
+            )
         return refs
 
     # --- parent side ---------------------------------------------------------------------------
     def grade(self, outputs, refs, inputs):
         ports = outputs.info("ports")
         if isinstance(ports, dict) and ports.get("ground_truth"):
-            text = ("Refused: your System has the input port 'body_poses', the simulator's "
-                    "ground truth. An estimator must find the objects in the camera image "
-                    "(`rgb_image`), as it must on the real station, which has no ground truth; "
-                    "remove the port. No pose check is scored while it reads the ground truth.")
+            text = (
+                "Refused: your System has the input port 'body_poses', the simulator's "
+                "ground truth. An estimator must find the objects in the camera image "
+                "(`rgb_image`), as it must on the real station, which has no ground truth; "
+                "remove the port. No pose check is scored while it reads the ground truth."
+            )
             return [self.result("ports", 0.0, text)] + [
-                self.result(c.name, 0.0, "Not graded: your System reads the ground truth "
-                                         "(body_poses); see `ports`.")
-                for c in self.checks[1:]]
+                self.result(
+                    c.name,
+                    0.0,
+                    "Not graded: your System reads the ground truth (body_poses); see `ports`.",
+                )
+                for c in self.checks[1:]
+            ]
         results = [self._grade_ports(outputs, ports)]
         model_points = {n: refs[f"model_points/{n}"].astype(float) for n in OBJECTS}
         X_WC = inputs["camera/X_WC"]
@@ -472,8 +560,9 @@ class PoseEstimatorSwapExercise(Exercise):
         else:
             fraction, lines = grade_estimate(cabinet, refs["cabinet/truth"], X_WC)
             results.append(self.result("estimate", fraction, "\n".join(lines)))
-            fraction, lines = grade_refined(cabinet, refs["cabinet/truth"],
-                                            refs["cabinet/reference_adds"], model_points)
+            fraction, lines = grade_refined(
+                cabinet, refs["cabinet/truth"], refs["cabinet/reference_adds"], model_points
+            )
             results.append(self.result("refined", fraction, "\n".join(lines)))
         results.append(self._grade_robustness(scenes["shuffled"], refs, model_points, X_WC))
         return results
@@ -484,18 +573,24 @@ class PoseEstimatorSwapExercise(Exercise):
         step = outputs.step(scene)
         construct = outputs.step("construct")
         if step["status"] == "missing" and construct["status"] != "ok":
-            return None, (f"the {scene} scene did not run, because constructing your System "
-                          f"failed: {construct['error']}")
+            return None, (
+                f"the {scene} scene did not run, because constructing your System "
+                f"failed: {construct['error']}"
+            )
         if step["status"] == "timeout":
-            return None, (f"your System on the {scene} scene {step['error']} (the limit is "
-                          f"{self.probe_timeout:g} s for one image, refinement included)")
+            return None, (
+                f"your System on the {scene} scene {step['error']} (the limit is "
+                f"{self.probe_timeout:g} s for one image, refinement included)"
+            )
         if step["status"] != "ok":
             return None, f"running your System on the {scene} scene raised {_hint(step['error'])}"
         try:
-            estimate = _read_bundle(outputs, f"{scene}_estimate", "estimate",
-                                    outputs.info(f"{scene}/names"))
-            refined = _read_bundle(outputs, f"{scene}_refined", "refined",
-                                   outputs.info(f"{scene}/refined_names"))
+            estimate = _read_bundle(
+                outputs, f"{scene}_estimate", "estimate", outputs.info(f"{scene}/names")
+            )
+            refined = _read_bundle(
+                outputs, f"{scene}_refined", "refined", outputs.info(f"{scene}/refined_names")
+            )
             seconds = float(outputs.arrays(f"{scene}_estimate").get("seconds", np.inf))
         except OutputError as e:
             return None, f"the {scene} scene's output: {e}"
@@ -503,8 +598,12 @@ class PoseEstimatorSwapExercise(Exercise):
 
     def _grade_ports(self, outputs, ports):
         if not isinstance(ports, dict) or not isinstance(ports.get("table"), list):
-            return self.result("ports", 0.0, "Not graded: constructing your System failed: "
-                               + outputs.step("construct")["error"])
+            return self.result(
+                "ports",
+                0.0,
+                "Not graded: constructing your System failed: "
+                + outputs.step("construct")["error"],
+            )
         table = {r.get("name"): r for r in ports["table"] if isinstance(r, dict)}
         rgb = table.get("rgb_image", {})
         out = table.get("pose_bundle", {})
@@ -518,13 +617,17 @@ class PoseEstimatorSwapExercise(Exercise):
             fraction = min(fraction, 0.5)
         lines = []
         if not rgb_ok:
-            lines.append("declare the input port 'rgb_image' as the station's camera image: "
-                         "self.DeclareAbstractInputPort('rgb_image', Value(ImageRgba8U(width, "
-                         "height)))")
+            lines.append(
+                "declare the input port 'rgb_image' as the station's camera image: "
+                "self.DeclareAbstractInputPort('rgb_image', Value(ImageRgba8U(width, "
+                "height)))"
+            )
         if not out_ok:
-            lines.append("declare the output port 'pose_bundle' with a dict: "
-                         "self.DeclareAbstractOutputPort('pose_bundle', lambda: "
-                         "AbstractValue.Make({}), self.CalcPoseBundle)")
+            lines.append(
+                "declare the output port 'pose_bundle' with a dict: "
+                "self.DeclareAbstractOutputPort('pose_bundle', lambda: "
+                "AbstractValue.Make({}), self.CalcPoseBundle)"
+            )
         if contract:
             lines.append("the builders refuse it (CheckModulePorts): " + contract)
         return self.result("ports", fraction, "\n".join(lines))
@@ -536,15 +639,19 @@ class PoseEstimatorSwapExercise(Exercise):
         lines = []
         ran = 1.0 if scene["seconds"] <= ESTIMATE_SECONDS else 0.0
         if not ran:
-            lines.append(f"your System took {scene['seconds']:.0f} s for one image; the full "
-                         f"stack looks every second, so keep it under {ESTIMATE_SECONDS:g} s")
+            lines.append(
+                f"your System took {scene['seconds']:.0f} s for one image; the full "
+                f"stack looks every second, so keep it under {ESTIMATE_SECONDS:g} s"
+            )
         estimate, est_lines = grade_estimate(scene, refs["shuffled/truth"], X_WC)
-        refined, ref_lines = grade_refined(scene, refs["shuffled/truth"],
-                                           refs["shuffled/reference_adds"], model_points)
+        refined, ref_lines = grade_refined(
+            scene, refs["shuffled/truth"], refs["shuffled/reference_adds"], model_points
+        )
         fraction = 0.4 * ran + 0.3 * estimate + 0.3 * refined
         if fraction >= 1.0:
-            return self.result("robustness", 1.0, "on the second scene: every object found "
-                                                  "and refined, in time")
+            return self.result(
+                "robustness", 1.0, "on the second scene: every object found and refined, in time"
+            )
         lines.append("on the second scene (the objects at other random spots):")
         lines += [f"  {x}" for x in est_lines + ref_lines]
         return self.result("robustness", fraction, "\n".join(lines))
@@ -561,16 +668,19 @@ def _bundle_arrays(bundle, port):
     from pydrake.math import RigidTransform
 
     if not isinstance(bundle, Mapping):
-        raise TypeError(f"{port} must be a dict {{object name: RigidTransform}}, not a "
-                        f"{type(bundle).__name__}")
+        raise TypeError(
+            f"{port} must be a dict {{object name: RigidTransform}}, not a {type(bundle).__name__}"
+        )
     names, poses = [], []
     for name, X in list(bundle.items())[:MAX_OBJECTS]:
         if not isinstance(name, str):
-            raise TypeError(f"{port}'s keys must be the objects' names (str), not "
-                            f"{type(name).__name__}")
+            raise TypeError(
+                f"{port}'s keys must be the objects' names (str), not {type(name).__name__}"
+            )
         if not isinstance(X, RigidTransform):
-            raise TypeError(f"{port}['{name}'] must be a RigidTransform X_WO, not a "
-                            f"{type(X).__name__}")
+            raise TypeError(
+                f"{port}['{name}'] must be a RigidTransform X_WO, not a {type(X).__name__}"
+            )
         names.append(name[:200])
         poses.append(X.GetAsMatrix4())
     return names, np.array(poses, dtype=np.float64).reshape(-1, 4, 4)
@@ -580,11 +690,18 @@ def _read_bundle(outputs, step, key, names) -> dict:
     poses = outputs.arrays(step).get(key)
     if poses is None or not isinstance(names, list):
         raise OutputError(f"no {key} poses were recorded")
-    if poses.ndim != 3 or poses.shape[1:] != (4, 4) or poses.shape[0] != len(names) \
-            or len(names) > MAX_OBJECTS:
+    if (
+        poses.ndim != 3
+        or poses.shape[1:] != (4, 4)
+        or poses.shape[0] != len(names)
+        or len(names) > MAX_OBJECTS
+    ):
         raise OutputError(f"the {key} poses have shape {poses.shape}")
-    return {str(n): poses[i].astype(float) for i, n in enumerate(names)
-            if isinstance(n, str) and np.all(np.isfinite(poses[i]))}
+    return {
+        str(n): poses[i].astype(float)
+        for i, n in enumerate(names)
+        if isinstance(n, str) and np.all(np.isfinite(poses[i]))
+    }
 
 
 def scene_poses(outputs, scene, key) -> dict:
@@ -617,13 +734,18 @@ def _names_feedback(bundle: dict) -> list[str]:
             meant = [o for o in OBJECTS if n.lower() and (n.lower() in o or o in n.lower())]
             meant = meant or difflib.get_close_matches(n, OBJECTS, n=1, cutoff=0.4)
             guesses.append(f"'{n}'" + (f" (did you mean '{meant[0]}'?)" if meant else ""))
-        lines.append("names the grader does not know: " + ", ".join(guesses) + ". The bundle's "
-                     "keys must be the objects' YCB names, as the scenario and the refinement "
-                     "call them: " + ", ".join(f"'{o}'" for o in OBJECTS))
+        lines.append(
+            "names the grader does not know: " + ", ".join(guesses) + ". The bundle's "
+            "keys must be the objects' YCB names, as the scenario and the refinement "
+            "call them: " + ", ".join(f"'{o}'" for o in OBJECTS)
+        )
     if missing and len(missing) < len(OBJECTS):
-        lines.append(f"your bundle has {len(OBJECTS) - len(missing)} of the {len(OBJECTS)} "
-                     "objects; missing: " + ", ".join(missing)
-                     + " (report every object you find, in one dict)")
+        lines.append(
+            f"your bundle has {len(OBJECTS) - len(missing)} of the {len(OBJECTS)} "
+            "objects; missing: "
+            + ", ".join(missing)
+            + " (report every object you find, in one dict)"
+        )
     elif missing and not unknown:
         lines.append("your bundle is empty: it must hold X_WO of every object you find")
     return lines
@@ -659,16 +781,21 @@ def grade_estimate(scene: dict, truth: np.ndarray, X_WC: np.ndarray):
         d = float(np.linalg.norm(bundle[name][:3, 3] - truth[i][:3, 3]))
         scores.append(1.0 if d <= ESTIMATE_TOL else 0.5 if d <= 2 * ESTIMATE_TOL else 0.0)
         if d > ESTIMATE_TOL:
-            far.append(f"{name}: {cm(d)} from the truth (yours {vec(bundle[name][:3, 3])}, "
-                       f"true {vec(truth[i][:3, 3])})")
+            far.append(
+                f"{name}: {cm(d)} from the truth (yours {vec(bundle[name][:3, 3])}, "
+                f"true {vec(truth[i][:3, 3])})"
+            )
     fraction = float(np.mean(scores))
     if fraction >= 1.0:
-        return 1.0, [f"all {len(OBJECTS)} objects found, each within "
-                     f"{cm(ESTIMATE_TOL)} of the truth"]
+        return 1.0, [
+            f"all {len(OBJECTS)} objects found, each within {cm(ESTIMATE_TOL)} of the truth"
+        ]
     found = sum(n in bundle for n in OBJECTS)
-    lines = [f"{found} of the {len(OBJECTS)} objects found, "
-             f"{sum(s == 1.0 for s in scores)} within {cm(ESTIMATE_TOL)} of the truth "
-             f"(1/2 within {cm(2 * ESTIMATE_TOL)})"]
+    lines = [
+        f"{found} of the {len(OBJECTS)} objects found, "
+        f"{sum(s == 1.0 for s in scores)} within {cm(ESTIMATE_TOL)} of the truth "
+        f"(1/2 within {cm(2 * ESTIMATE_TOL)})"
+    ]
     lines += _names_feedback(bundle)
     mistake = _frame_mistake(bundle, truth, X_WC) if len(far) >= 2 else ""
     if mistake:
@@ -699,16 +826,21 @@ def grade_refined(scene: dict, truth: np.ndarray, reference_adds: np.ndarray, mo
                 X[:3, 3] = truth[i][:3, 3]
                 turned = adds(truth[i], X, model_points[name]) >= ADD_THRESHOLD
                 why = f" (your estimate was {cm(d)} off"
-                why += (", and its orientation is off: at the true position it alone gives "
-                        "an ADD-S of " + cm(adds(truth[i], X, model_points[name])) + ")"
-                        if turned else ")")
+                why += (
+                    ", and its orientation is off: at the true position it alone gives "
+                    "an ADD-S of " + cm(adds(truth[i], X, model_points[name])) + ")"
+                    if turned
+                    else ")"
+                )
             lines.append(f"{name}: ADD-S {cm(e)} after the refinement{why}")
     fraction = float(np.mean(scores)) if scores else 0.0
     if fraction >= 1.0:
         return 1.0, [f"every object refined to an ADD-S under {cm(ADD_THRESHOLD)}"]
-    head = (f"{int(sum(scores))} of {len(counted)} objects refined to an ADD-S under "
-            f"{cm(ADD_THRESHOLD)}. The refinement (ICP on the merged cloud) starts from your "
-            "poses and finds an object from within about 3-5 cm and 15 degrees of its pose")
+    head = (
+        f"{int(sum(scores))} of {len(counted)} objects refined to an ADD-S under "
+        f"{cm(ADD_THRESHOLD)}. The refinement (ICP on the merged cloud) starts from your "
+        "poses and finds an object from within about 3-5 cm and 15 degrees of its pose"
+    )
     return fraction, [head] + lines[:6]
 
 

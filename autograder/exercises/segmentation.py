@@ -47,6 +47,7 @@ shelf kept, the box not enlarged, ...), so that feedback can name the one a subm
 
 from __future__ import annotations
 
+import functools
 import os
 import sys
 
@@ -67,12 +68,18 @@ MODEL_POINTS = 2000  # as MakePoseRefinement samples them
 
 SCENE_SET = "cabinet_scenes"
 SCENES = ("cabinet", "moved")  # every object nudged; the same with the mustard and meat moved
-ALL_OBJECTS = ("005_tomato_soup_can", "006_mustard_bottle", "003_cracker_box", "004_sugar_box",
-               "010_potted_meat_can", "009_gelatin_box")
+ALL_OBJECTS = (
+    "005_tomato_soup_can",
+    "006_mustard_bottle",
+    "003_cracker_box",
+    "004_sugar_box",
+    "010_potted_meat_can",
+    "009_gelatin_box",
+)
 WIDTH, HEIGHT, SHRINK = 160, 120, 4
 CABINET_SHELF_TOPS_Z = (0.0233, 0.29165, 0.55395)  # as manipulation.perception.segmentation
-NUDGE = (0.01, 0.02)        # m: how far every object is moved in the horizontal plane
-NUDGE_YAW = (4.0, 12.0)     # degrees: how far it is turned about the vertical, either way
+NUDGE = (0.01, 0.02)  # m: how far every object is moved in the horizontal plane
+NUDGE_YAW = (4.0, 12.0)  # degrees: how far it is turned about the vertical, either way
 # perception/icp's diagram: its objects, and their guesses `guess/diagram/{object}` (m, degrees)
 DIAGRAM_OBJECTS = ("003_cracker_box", "004_sugar_box", "005_tomato_soup_can", "009_gelatin_box")
 DIAGRAM_GUESS = (0.02, 10.0)
@@ -89,8 +96,9 @@ SCENARIOS = {
 }
 
 
-def perturbed(X_WM: np.ndarray, distance: float, horizontal: bool, seed,
-              angle_deg: float = 10.0) -> np.ndarray:
+def perturbed(
+    X_WM: np.ndarray, distance: float, horizontal: bool, seed, angle_deg: float = 10.0
+) -> np.ndarray:
     """The 4x4 pose X_WM moved by exactly `distance` (m; in the horizontal plane if
     `horizontal`) and turned by `angle_deg` about its own origin, in seeded directions."""
     rng = np.random.default_rng(seed)
@@ -111,8 +119,8 @@ def perturbed(X_WM: np.ndarray, distance: float, horizontal: bool, seed,
 
 SCENE_SEED = "truth/scene_seed"
 SECRET_REFERENCES = ("perception__segmentation", "perception__icp")  # both keep the scene seed
-_fresh_seeds: dict[str, int] = {}       # secret seeds drawn in this process
-_rendered: dict[int, tuple] = {}        # scene seed: (public, secret) rendered in this process
+_fresh_seeds: dict[str, int] = {}  # secret seeds drawn in this process
+_rendered: dict[int, tuple] = {}  # scene seed: (public, secret) rendered in this process
 
 
 def secret_seed(key: str, slugs, create: bool = False) -> int | None:
@@ -155,34 +163,45 @@ def scene_secret() -> dict | None:
         return _rendered[seed][1]
     stored = _stored("perception__segmentation")
     secret = {k: v for k, v in stored.items() if k.startswith("truth/")}
-    if SCENE_SEED in secret and int(secret[SCENE_SEED]) == seed and \
-            all(f"truth/{scene}/{name}" in secret for scene in SCENES for name in ALL_OBJECTS):
+    if (
+        SCENE_SEED in secret
+        and int(secret[SCENE_SEED]) == seed
+        and all(f"truth/{scene}/{name}" in secret for scene in SCENES for name in ALL_OBJECTS)
+    ):
         return secret
     return _render(seed)[1]
 
 
 def no_secret_note(exercise: str) -> None:
-    print(f"Note: {exercise}'s ground truth is secret and cannot be read here, so this "
-          "self-check measures against the reference implementation's outputs instead of the "
-          "truth; the autograder's scores can differ a little.", file=sys.stderr)
+    print(
+        f"Note: {exercise}'s ground truth is secret and cannot be read here, so this "
+        "self-check measures against the reference implementation's outputs instead of the "
+        "truth; the autograder's scores can differ a little.",
+        file=sys.stderr,
+    )
 
 
 def _nudged_poses(scenario, rng, moved: bool):
-    from manipulation.station.scenario import Pose
+    from manipulation.station import Pose
 
     for m in scenario.manipulands:
         x, y, z = m.pose.xyz
         roll, pitch, yaw = m.pose.rpy_deg
         d, a = rng.uniform(*NUDGE), rng.uniform(-np.pi, np.pi)
         turn = rng.choice([-1.0, 1.0]) * rng.uniform(*NUDGE_YAW)
-        m.pose = Pose(xyz=[x + d * np.cos(a), y + d * np.sin(a), z],
-                      rpy_deg=[roll, pitch, yaw + turn])
+        m.pose = Pose(
+            xyz=[x + d * np.cos(a), y + d * np.sin(a), z], rpy_deg=[roll, pitch, yaw + turn]
+        )
         if moved and m.model == MUSTARD:
-            m.pose = Pose(xyz=[rng.uniform(0.45, 0.6), rng.uniform(0.1, 0.25), 0.0753],
-                          rpy_deg=[-90.0, 0.0, rng.uniform(-180, 180)])
+            m.pose = Pose(
+                xyz=[rng.uniform(0.45, 0.6), rng.uniform(0.1, 0.25), 0.0753],
+                rpy_deg=[-90.0, 0.0, rng.uniform(-180, 180)],
+            )
         elif moved and m.model == MEAT:
-            m.pose = Pose(xyz=[rng.uniform(0.86, 0.94), rng.uniform(-0.14, -0.02), 0.3330],
-                          rpy_deg=[-90.0, 0.0, rng.uniform(-180, 180)])
+            m.pose = Pose(
+                xyz=[rng.uniform(0.86, 0.94), rng.uniform(-0.14, -0.02), 0.3330],
+                rpy_deg=[-90.0, 0.0, rng.uniform(-180, 180)],
+            )
 
 
 def render_cabinet_scenes() -> dict[str, np.ndarray]:
@@ -199,22 +218,32 @@ def _render(seed: int) -> tuple[dict, dict]:
         return _rendered[seed]
     from manipulation.models import YCB_OBJECTS
     from manipulation.perception import camera_info, model_point_cloud
-    from manipulation.station import LoadScenario, MakeManipulationStation
-    from manipulation.station.scenario import CameraIntrinsics, ScenarioError, default_cameras
+    from manipulation.station import (
+        CameraIntrinsics,
+        LoadScenario,
+        MakeManipulationStation,
+        ScenarioError,
+        default_cameras,
+    )
 
     public, secret = {}, {SCENE_SEED: np.array(seed, dtype=np.int64)}
     for k, scene in enumerate(SCENES):
         for attempt in range(100):  # poses drawn again until no object starts inside another
             scenario = LoadScenario(filename="cabinet")
-            _nudged_poses(scenario, np.random.default_rng((seed, k, attempt)),
-                          moved=scene == "moved")
+            _nudged_poses(
+                scenario, np.random.default_rng((seed, k, attempt)), moved=scene == "moved"
+            )
             cameras = default_cameras("cabinet")
             for camera in cameras:
                 c = camera.intrinsics
-                camera.intrinsics = CameraIntrinsics(width=WIDTH, height=HEIGHT,
-                                                     fx=c.fx / SHRINK, fy=c.fy / SHRINK,
-                                                     clipping=c.clipping,
-                                                     depth_range=c.depth_range)
+                camera.intrinsics = CameraIntrinsics(
+                    width=WIDTH,
+                    height=HEIGHT,
+                    fx=c.fx / SHRINK,
+                    fy=c.fy / SHRINK,
+                    clipping=c.clipping,
+                    depth_range=c.depth_range,
+                )
             scenario.cameras = cameras
             try:
                 station = MakeManipulationStation(scenario)
@@ -229,26 +258,37 @@ def _render(seed: int) -> tuple[dict, dict]:
             port = f"camera_{name}_"
             public[f"{scene}/{name}/depth"] = np.array(
                 station.GetOutputPort(port + "depth_image").Eval(context).data[:, :, 0],
-                dtype=np.float32)
+                dtype=np.float32,
+            )
             public[f"{scene}/{name}/rgb"] = np.array(
                 station.GetOutputPort(port + "rgb_image").Eval(context).data[:, :, :3],
-                dtype=np.uint8)
+                dtype=np.uint8,
+            )
             secret[f"truth/{scene}/{name}/label"] = np.array(
                 station.GetOutputPort(port + "label_image").Eval(context).data[:, :, 0],
-                dtype=np.int16)
+                dtype=np.int16,
+            )
             public[f"{scene}/{name}/X_WC"] = station.camera_pose(name).GetAsMatrix4()
             info = camera_info(camera.intrinsics)
             public[f"{scene}/{name}/intrinsics"] = np.array(
-                [info.width(), info.height(), info.focal_x(), info.focal_y(),
-                 info.center_x(), info.center_y()], dtype=np.float64)
+                [
+                    info.width(),
+                    info.height(),
+                    info.focal_x(),
+                    info.focal_y(),
+                    info.center_x(),
+                    info.center_y(),
+                ],
+                dtype=np.float64,
+            )
         plant = station.plant()
         plant_context = plant.GetMyContextFromRoot(context)
         for m in scenario.manipulands:
             body = plant.GetBodyByName(YCB_OBJECTS[m.model]["body"])
-            secret[f"truth/{scene}/{m.model}"] = \
-                plant.EvalBodyPoseInWorld(plant_context, body).GetAsMatrix4()
-            secret[f"truth/{scene}/label/{m.model}"] = np.array(int(body.index()),
-                                                                dtype=np.int16)
+            secret[f"truth/{scene}/{m.model}"] = plant.EvalBodyPoseInWorld(
+                plant_context, body
+            ).GetAsMatrix4()
+            secret[f"truth/{scene}/label/{m.model}"] = np.array(int(body.index()), dtype=np.int16)
     for name in ALL_OBJECTS:
         public[f"model/{name}"] = model_point_cloud(name, MODEL_POINTS)
     rng = np.random.default_rng((seed, len(SCENES)))
@@ -259,11 +299,13 @@ def _render(seed: int) -> tuple[dict, dict]:
 
     for scenario, (scene, guesses) in SCENARIOS.items():
         for name, (distance, horizontal) in guesses.items():
-            public[f"guess/{scenario}/{name}"] = guess(secret[f"truth/{scene}/{name}"],
-                                                       distance, horizontal, 10.0)
+            public[f"guess/{scenario}/{name}"] = guess(
+                secret[f"truth/{scene}/{name}"], distance, horizontal, 10.0
+            )
     for name in DIAGRAM_OBJECTS:
-        public[f"guess/diagram/{name}"] = guess(secret[f"truth/cabinet/{name}"],
-                                                DIAGRAM_GUESS[0], False, DIAGRAM_GUESS[1])
+        public[f"guess/diagram/{name}"] = guess(
+            secret[f"truth/cabinet/{name}"], DIAGRAM_GUESS[0], False, DIAGRAM_GUESS[1]
+        )
     _rendered[seed] = (public, secret)
     return public, secret
 
@@ -336,11 +378,14 @@ def refine(segment, align, name, p_W, colors, p_M, X_init):
 
     builder = DiagramBuilder()
     refinement = builder.AddNamedSystem(
-        "pose_refinement", PoseRefinement({name: ObjectModel(p_M, segment, align)}))
-    cloud = builder.AddNamedSystem("point_cloud", ConstantValueSource(
-        Value(point_cloud(p_W, colors))))
-    bundle = builder.AddNamedSystem("pose_bundle", ConstantValueSource(
-        Value({name: RigidTransform(X_init)})))
+        "pose_refinement", PoseRefinement({name: ObjectModel(p_M, segment, align)})
+    )
+    cloud = builder.AddNamedSystem(
+        "point_cloud", ConstantValueSource(Value(point_cloud(p_W, colors)))
+    )
+    bundle = builder.AddNamedSystem(
+        "pose_bundle", ConstantValueSource(Value({name: RigidTransform(X_init)}))
+    )
     builder.Connect(cloud.get_output_port(), refinement.GetInputPort("point_cloud"))
     builder.Connect(bundle.get_output_port(), refinement.GetInputPort("pose_bundle"))
     builder.ExportOutput(refinement.GetOutputPort("refined_pose_bundle"), "refined")
@@ -357,25 +402,25 @@ def refine(segment, align, name, p_W, colors, p_M, X_init):
 MISTAKES = {
     MUSTARD: {
         "box_only": "you kept everything in the box around the guess: keep only its yellow "
-                    "points (the table, the cabinet and the door are in the box too)",
+        "points (the table, the cabinet and the door are in the box too)",
         "small_box": "your box is too small: its half-width must be the model's largest "
-                     "dimension (the longest side of p_M's bounding box), not half of it, or a "
-                     "far guess cuts the bottle off",
+        "dimension (the longest side of p_M's bounding box), not half of it, or a "
+        "far guess cuts the bottle off",
         "hue_degrees": "your hue range is in degrees, but OpenCV's hue is half the angle (0 to "
-                       "179): yellow is 18 to 32 there, not 36 to 64",
+        "179): yellow is 18 to 32 there, not 36 to 64",
         "no_outliers": "you did not remove the statistical outliers: drop the points whose mean "
-                       "distance to their 20 nearest neighbours is more than 2 standard "
-                       "deviations above the average",
+        "distance to their 20 nearest neighbours is more than 2 standard "
+        "deviations above the average",
     },
     MEAT: {
         "box_only": "you kept everything in the box around the guess: keep only the points "
-                    "above the shelf the can stands on, and no higher than the can can reach",
+        "above the shelf the can stands on, and no higher than the can can reach",
         "not_enlarged": "your box is not enlarged: the guess is far off, so take a box 2.5 "
-                        "times the model's largest dimension around it",
+        "times the model's largest dimension around it",
         "shelf_kept": "you kept the shelf: keep only points higher than the shelf's top by the "
-                      "clearance (3 mm)",
+        "clearance (3 mm)",
         "no_top": "you kept points high above the shelf: keep only points less than the can's "
-                  "largest dimension above the shelf's top",
+        "largest dimension above the shelf's top",
     },
 }
 
@@ -390,8 +435,11 @@ def _in_box(p_W, center, half_width):
 
 def mistake_mask(name, mistake, p_W, colors, p_M, X_init) -> np.ndarray:
     """Which scene points the segmentation with `mistake` keeps (reference time)."""
-    from manipulation.perception.segmentation import (is_yellow, remove_statistical_outliers,
-                                                      shelf_below)
+    from manipulation.perception.segmentation import (
+        is_yellow,
+        remove_statistical_outliers,
+        shelf_below,
+    )
 
     extent = _largest_dimension(p_M)
     center = X_init[:3, 3]
@@ -402,8 +450,10 @@ def mistake_mask(name, mistake, p_W, colors, p_M, X_init) -> np.ndarray:
         idx = np.flatnonzero(box)
         if mistake == "hue_degrees":
             import cv2
-            hsv = cv2.cvtColor(np.ascontiguousarray(colors[:, idx].T[None], dtype=np.uint8),
-                               cv2.COLOR_RGB2HSV)
+
+            hsv = cv2.cvtColor(
+                np.ascontiguousarray(colors[:, idx].T[None], dtype=np.uint8), cv2.COLOR_RGB2HSV
+            )
             hue, saturation, value = hsv[0].T.astype(int)
             yellow = (hue >= 36) & (hue <= 64) & (saturation > 153) & (value > 77)
         else:
@@ -430,29 +480,63 @@ class SegmentationExercise(Exercise):
     title = "Segmenting the mustard bottle and the far potted meat can"
     student_object = "SEGMENTATIONS"
     kind = "functions"
-    signature = ("SEGMENTATIONS = {'006_mustard_bottle': segment_mustard, "
-                 "'010_potted_meat_can': segment_potted_meat}, each "
-                 "f(p_W, colors, p_M, X_WM_init) -> (p_W_segmented, colors_segmented)")
-    forbidden = tuple(f"manipulation.perception.segmentation.{f}" for f in (
-        "segment_mustard_by_colour", "segment_potted_meat_near_shelf",
-        "segment_box_around_guess", "in_box", "is_yellow", "remove_statistical_outliers"))
+    signature = (
+        "SEGMENTATIONS = {'006_mustard_bottle': segment_mustard, "
+        "'010_potted_meat_can': segment_potted_meat}, each "
+        "f(p_W, colors, p_M, X_WM_init) -> (p_W_segmented, colors_segmented)"
+    )
+    forbidden = tuple(
+        f"manipulation.perception.segmentation.{f}"
+        for f in (
+            "segment_mustard_by_colour",
+            "segment_potted_meat_near_shelf",
+            "segment_box_around_guess",
+            "in_box",
+            "is_yellow",
+            "remove_statistical_outliers",
+        )
+    )
     input_sets = (SCENE_SET,)
-    todo = ("write segment_mustard (the box around the guess, its yellow points, without "
-            "statistical outliers) and segment_potted_meat (an enlarged box, only the points "
-            "just above the shelf the can stands on)")
+    todo = (
+        "write segment_mustard (the box around the guess, its yellow points, without "
+        "statistical outliers) and segment_potted_meat (an enlarged box, only the points "
+        "just above the shelf the can stands on)"
+    )
     checks = (
-        CheckSpec("mustard_recall", 1.5, "the mustard's segmentation keeps as many of the "
-                                         "bottle's points as the reference's"),
-        CheckSpec("mustard_precision", 1.5, "the mustard's segmentation keeps as few points "
-                                            "that are not the bottle's as the reference's"),
-        CheckSpec("mustard_pose", 2.0, "PoseRefinement with your segmentation refines the "
-                                       "mustard's pose as well as with the reference's (ADD-S)"),
-        CheckSpec("meat_recall", 1.5, "the potted meat's segmentation keeps as many of the "
-                                      "can's points as the reference's"),
-        CheckSpec("meat_precision", 1.5, "the potted meat's segmentation keeps as few points "
-                                         "that are not the can's as the reference's"),
-        CheckSpec("meat_pose", 2.0, "PoseRefinement with your segmentation refines the potted "
-                                    "meat's pose as well as with the reference's (ADD-S)"),
+        CheckSpec(
+            "mustard_recall",
+            1.5,
+            "the mustard's segmentation keeps as many of the bottle's points as the reference's",
+        ),
+        CheckSpec(
+            "mustard_precision",
+            1.5,
+            "the mustard's segmentation keeps as few points "
+            "that are not the bottle's as the reference's",
+        ),
+        CheckSpec(
+            "mustard_pose",
+            2.0,
+            "PoseRefinement with your segmentation refines the "
+            "mustard's pose as well as with the reference's (ADD-S)",
+        ),
+        CheckSpec(
+            "meat_recall",
+            1.5,
+            "the potted meat's segmentation keeps as many of the can's points as the reference's",
+        ),
+        CheckSpec(
+            "meat_precision",
+            1.5,
+            "the potted meat's segmentation keeps as few points "
+            "that are not the can's as the reference's",
+        ),
+        CheckSpec(
+            "meat_pose",
+            2.0,
+            "PoseRefinement with your segmentation refines the potted "
+            "meat's pose as well as with the reference's (ADD-S)",
+        ),
     )
     notebook_timeout = 300.0
     probe_timeout = 30.0
@@ -461,28 +545,39 @@ class SegmentationExercise(Exercise):
         return {SCENE_SET: render_cabinet_scenes}
 
     def reference(self):
-        from manipulation.perception.segmentation import (segment_mustard_by_colour,
-                                                          segment_potted_meat_near_shelf)
+        from manipulation.perception.segmentation import (
+            segment_mustard_by_colour,
+            segment_potted_meat_near_shelf,
+        )
+
         return {MUSTARD: segment_mustard_by_colour, MEAT: segment_potted_meat_near_shelf}
 
     # --- kernel side ---------------------------------------------------------------------------
     def probe(self, student, inputs, report):
         missing = [n for n in OBJECTS if n not in student]
         if missing:
-            report.gate("wrong_kind", f"it has no function for {', '.join(map(repr, missing))}; "
-                                      f"it should be {self.signature}")
+            report.gate(
+                "wrong_kind",
+                f"it has no function for {', '.join(map(repr, missing))}; "
+                f"it should be {self.signature}",
+            )
             return
         clouds = {scene: scene_cloud(inputs, scene) for scene in SCENES}
         implemented = {}
         for name in OBJECTS:
             implemented[name] = True
-            for scenario, (scene, guesses) in SCENARIOS.items():
+            for scenario, (scene, _guesses) in SCENARIOS.items():
                 p_W, colors = clouds[scene]
                 p_M = inputs[f"model/{name}"]
                 X_init = inputs[f"guess/{scenario}/{name}"]
                 step = f"{scenario}-{SHORT[name]}"
-                report.step(step, lambda: self._segment(student[name], step, p_W, colors, p_M,
-                                                        X_init, report), self.probe_timeout)
+                report.step(
+                    step,
+                    functools.partial(
+                        self._segment, student, name, step, p_W, colors, p_M, X_init, report
+                    ),
+                    self.probe_timeout,
+                )
                 if report.data["gate"]:
                     return
                 error = report.data["steps"][step]["error"]
@@ -490,16 +585,31 @@ class SegmentationExercise(Exercise):
                     implemented[name] = False
                     stub_error = error
                     break
-                report.step(f"{step}-diagram", lambda: self._diagram(
-                    student[name], name, f"{step}-diagram", p_W, colors, p_M, X_init, report),
-                    self.probe_timeout)
+                report.step(
+                    f"{step}-diagram",
+                    functools.partial(
+                        self._diagram,
+                        student,
+                        name,
+                        f"{step}-diagram",
+                        p_W,
+                        colors,
+                        p_M,
+                        X_init,
+                        report,
+                    ),
+                    self.probe_timeout,
+                )
                 if report.data["gate"]:
                     return
         if not any(implemented.values()):
             report.gate("not_implemented", stub_error)
 
     @staticmethod
-    def _segment(segment, step, p_W, colors, p_M, X_init, report):
+    def _segment(student, name, step, p_W, colors, p_M, X_init, report):
+        """Step `step`: the student's segmentation of `name` (looked up here, so that an error
+        in the lookup is the step's)."""
+        segment = student[name]
         from pydrake.math import RigidTransform
 
         out = segment(p_W.copy(), colors.copy(), p_M.copy(), RigidTransform(X_init))
@@ -507,7 +617,9 @@ class SegmentationExercise(Exercise):
         report.save(step, {"xyz": xyz, "rgb": rgb})
 
     @staticmethod
-    def _diagram(segment, name, step, p_W, colors, p_M, X_init, report):
+    def _diagram(student, name, step, p_W, colors, p_M, X_init, report):
+        """Step `step`: the pose refined from the student's segmentation of `name`."""
+        segment = student[name]
         X, size = refine(segment, None, name, p_W, colors, p_M, X_init)
         report.save(step, {"X": X, "size": np.array(size)})
 
@@ -523,7 +635,7 @@ class SegmentationExercise(Exercise):
                 (p_W, colors), labels = scene_cloud(inputs, scene), None
             else:
                 p_W, colors, labels = scene_cloud(inputs, scene, secret)
-            for scenario, (s, guesses) in SCENARIOS.items():
+            for scenario, (s, _guesses) in SCENARIOS.items():
                 if s != scene:
                     continue
                 for name in OBJECTS:
@@ -543,7 +655,8 @@ class SegmentationExercise(Exercise):
                     X = outputs.arrays(f"{key}-diagram")["X"].astype(float)
                     refs[f"{key}/ref_X"] = X
                     refs[f"{key}/ref_add_s"] = np.array(
-                        add_s(true_pose(refs, scene, name, key), X, p_M))
+                        add_s(true_pose(refs, scene, name, key), X, p_M)
+                    )
         return refs
 
     # --- parent side ---------------------------------------------------------------------------
@@ -578,21 +691,27 @@ class SegmentationExercise(Exercise):
                 r, p = _recall(kept, truth), _precision(kept, truth, foreign)
                 rec.append(_ratio_score(r, r_ref))
                 prec.append(_ratio_score(p, p_ref))
-                line = (f"{scenario}: you kept {n_mine} points, {100 * r:.0f} % of the "
-                        f"{NOUN[name]}'s (reference {100 * r_ref:.0f} %), and "
-                        f"{100 * p:.0f} % of yours are its (reference {100 * p_ref:.0f} %)")
+                line = (
+                    f"{scenario}: you kept {n_mine} points, {100 * r:.0f} % of the "
+                    f"{NOUN[name]}'s (reference {100 * r_ref:.0f} %), and "
+                    f"{100 * p:.0f} % of yours are its (reference {100 * p_ref:.0f} %)"
+                )
                 notes.append(line)
                 for label, weak in (("recall", rec[-1]), ("precision", prec[-1])):
                     if weak < 1 and (worst[label] is None or weak < worst[label][0]):
                         worst[label] = (weak, line)
                 if foreign:
-                    problems.append(f"{scenario}: {foreign} of your points are not points of "
-                                    "the scene cloud p_W: return a subset of p_W's columns, do "
-                                    "not move, round or make up points")
+                    problems.append(
+                        f"{scenario}: {foreign} of your points are not points of "
+                        "the scene cloud p_W: return a subset of p_W's columns, do "
+                        "not move, round or make up points"
+                    )
                 if wrong_colours:
-                    problems.append(f"{scenario}: {wrong_colours} of your points do not carry "
-                                    "their own colour: return colors[:, mask] with the same "
-                                    "mask as p_W[:, mask]")
+                    problems.append(
+                        f"{scenario}: {wrong_colours} of your points do not carry "
+                        "their own colour: return colors[:, mask] with the same "
+                        "mask as p_W[:, mask]"
+                    )
                 jaccards["right"].append(_jaccard(kept, ref))
                 for m in MISTAKES[name]:
                     model = np.zeros_like(truth)
@@ -604,7 +723,8 @@ class SegmentationExercise(Exercise):
                         problems.append(
                             f"{scenario}: {shelf} of your points lie on the shelf's top surface "
                             "(within 3 mm of its height): keep only points higher than the "
-                            "shelf's top by the clearance")
+                            "shelf's top by the clearance"
+                        )
             score, line = self._grade_pose(outputs, refs, inputs, name, scenario, key)
             pose.append(score)
             if score < 1 and (worst["pose"] is None or score < worst["pose"][0]):
@@ -617,12 +737,14 @@ class SegmentationExercise(Exercise):
             fraction = float(np.mean(values))
             check = f"{short}_{label}"
             if fraction >= 1.0:
-                text = {"recall": f"as many of the {NOUN[name]}'s points as the reference "
-                                  "keeps, in every scenario",
-                        "precision": "as few points of other things as the reference keeps, "
-                                     "in every scenario",
-                        "pose": "PoseRefinement with your segmentation refines the pose as "
-                                "well as with the reference's, in every scenario"}[label]
+                text = {
+                    "recall": f"as many of the {NOUN[name]}'s points as the reference "
+                    "keeps, in every scenario",
+                    "precision": "as few points of other things as the reference keeps, "
+                    "in every scenario",
+                    "pose": "PoseRefinement with your segmentation refines the pose as "
+                    "well as with the reference's, in every scenario",
+                }[label]
                 out.append(self.result(check, 1.0, text))
                 continue
             lines = []
@@ -632,12 +754,16 @@ class SegmentationExercise(Exercise):
             if likely:
                 lines.append(f"Likely mistake: {likely}.")
             elif label == "recall":
-                lines.append(f"Your segmentation misses points of {LABELS[name]} that the "
-                             "reference keeps: is your box large enough, and your colour or "
-                             "height test not too strict?")
+                lines.append(
+                    f"Your segmentation misses points of {LABELS[name]} that the "
+                    "reference keeps: is your box large enough, and your colour or "
+                    "height test not too strict?"
+                )
             elif label == "precision":
-                lines.append("Your segmentation keeps points of other things that the reference "
-                             "drops: the table, the shelf, the cabinet's walls, stray specks")
+                lines.append(
+                    "Your segmentation keeps points of other things that the reference "
+                    "drops: the table, the shelf, the cabinet's walls, stray specks"
+                )
             out.append(self.result(check, fraction, "\n".join(lines)))
         return out
 
@@ -645,14 +771,20 @@ class SegmentationExercise(Exercise):
     def _load_segmentation(outputs, key, p_W, colors):
         step = outputs.step(key)
         if step["status"] != "ok":
-            what = {"timeout": "ran out of time", "missing": "did not run"}.get(step["status"],
-                                                                              "failed")
+            what = {"timeout": "ran out of time", "missing": "did not run"}.get(
+                step["status"], "failed"
+            )
             return None, f"your function {what}: {step['error']}"
         try:
             arrays = outputs.arrays(key)
             xyz, rgb = arrays.get("xyz"), arrays.get("rgb")
-            if xyz is None or rgb is None or xyz.ndim != 2 or xyz.shape[0] != 3 \
-                    or rgb.shape != xyz.shape:
+            if (
+                xyz is None
+                or rgb is None
+                or xyz.ndim != 2
+                or xyz.shape[0] != 3
+                or rgb.shape != xyz.shape
+            ):
                 raise OutputError("the probe's output has the wrong shape")
         except OutputError as e:
             return None, f"its output: {e}"
@@ -682,9 +814,11 @@ class SegmentationExercise(Exercise):
         ref = float(refs[f"{key}/ref_add_s"])
         guess = add_s(X_true, inputs[f"guess/{scenario}/{name}"], p_M)
         score = float(np.clip(1 - (error - ref - POSE_SLACK) / POSE_RANGE, 0, 1))
-        return score, (f"{scenario}: refined from a guess {cm(guess)} off (ADD-S), the pose "
-                       f"with your segmentation is {cm(error)} off, with the reference's "
-                       f"{cm(ref)}")
+        return score, (
+            f"{scenario}: refined from a guess {cm(guess)} off (ADD-S), the pose "
+            f"with your segmentation is {cm(error)} off, with the reference's "
+            f"{cm(ref)}"
+        )
 
 
 def true_pose(refs, scene, name, key) -> np.ndarray:
@@ -694,8 +828,8 @@ def true_pose(refs, scene, name, key) -> np.ndarray:
     return (X if X is not None else refs[f"{key}/ref_X"]).astype(float)
 
 
-POSE_SLACK = 0.002   # m of ADD-S above the reference's that still earn full credit
-POSE_RANGE = 0.008   # m beyond that, over which the credit falls to zero
+POSE_SLACK = 0.002  # m of ADD-S above the reference's that still earn full credit
+POSE_RANGE = 0.008  # m beyond that, over which the credit falls to zero
 RATIO_FULL, RATIO_ZERO = 0.95, 0.5  # recall or precision relative to the reference's
 
 
@@ -703,18 +837,20 @@ def _validate(out, n_scene):
     """The student's (points, colours) as float32 (3, K) and uint8 (3, K); raises a ValueError
     that says what is wrong (kernel side)."""
     if not isinstance(out, (tuple, list)) or len(out) != 2:
-        raise ValueError(f"a segmentation returns two arrays, (p_W_segmented, "
-                         f"colors_segmented); yours returned a {type(out).__name__}")
+        raise ValueError(
+            f"a segmentation returns two arrays, (p_W_segmented, "
+            f"colors_segmented); yours returned a {type(out).__name__}"
+        )
     p, c = (np.asarray(v) for v in out)
     if p.ndim != 2 or p.shape[0] != 3:
         hint = " (transpose it: points are columns)" if p.ndim == 2 and p.shape[1] == 3 else ""
         raise ValueError(f"p_W_segmented must be a (3, K) array, got shape {p.shape}{hint}")
     if c.shape != p.shape:
-        raise ValueError(f"colors_segmented must have the shape of p_W_segmented, {p.shape}, "
-                         f"got {c.shape}")
+        raise ValueError(
+            f"colors_segmented must have the shape of p_W_segmented, {p.shape}, got {c.shape}"
+        )
     if p.shape[1] > n_scene:
-        raise ValueError(f"you returned {p.shape[1]} points, more than the scene has "
-                         f"({n_scene})")
+        raise ValueError(f"you returned {p.shape[1]} points, more than the scene has ({n_scene})")
     if p.dtype.kind not in "fiu" or c.dtype.kind not in "fiu":
         raise ValueError(f"the arrays must be numeric, got {p.dtype} and {c.dtype}")
     return p.astype(np.float32), np.clip(c, 0, 255).astype(np.uint8)

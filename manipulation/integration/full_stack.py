@@ -1,39 +1,21 @@
 """The full stack (thesis fig. 6-1) and its perception-only sub-diagram (fig. 6-2).
 
-    station camera_{i}_depth_image, camera_{i}_rgb_image
-      -> DepthImageToPointCloud (one per camera) -> PointCloudConcatenation -> point_cloud
+    station camera images -> DepthImageToPointCloud (per camera) -> PointCloudConcatenation
     station camera_0_rgb_image -> pose estimator (DOPE) -> pose_bundle
     pose_bundle, point_cloud -> PoseRefinement -> refined_pose_bundle
-    refined_pose_bundle -> ObjectPoseTracker (sampled every perception_period; the held object
-      from the hand; the doors' poses merged in) -> BehaviorTree -> RobotPlanRunner -> station
-    BehaviorTree wsg_position -> station
+    refined_pose_bundle -> ObjectPoseTracker -> BehaviorTree -> RobotPlanRunner -> station
 
 It uses only the station's hardware ports, so it runs on the simulated station and, with
-`hardware=True`, on the LCM interface of a real one (design.md). The ground-truth planning
-diagram (fig. 6-3, `ground_truth.py`) is its planning half on the simulator's poses; all three
-are put together from the same pieces (`wiring.py`).
-
-Every module is an argument whose default is the module of the thesis; a replacement is a
-System (or a function that makes one) wired in by its port names and checked against the
-contract table first (`modules.py`), e.g. ground truth in place of the estimator::
-
-    BuildFullStackDiagram("cabinet", root,
-                          pose_estimator=lambda station: GroundTruthPoseBundle(station.plant()),
-                          refinement=None)
-
-What the tree sees (the tracker's `pose_bundle`), and three choices, each said again where it
-applies:
-
-- Perception is sampled every PERCEPTION_PERIOD (1 s), not at every tick (below).
-- The held object comes from the hand, not the cameras, which see it badly (tracker.py).
-- The doors: perceiving a door's angle is out of scope (the thesis's perception finds the
-  objects only), but the tree needs it (is the shelf reachable? which half of it is open?).
-  A deliberate simplification: in simulation the doors' poses come from the station's
-  measured state (the plant's `body_poses`, the doors only); on the hardware station, which
-  measures no door, from the scenario's `cabinet_doors_open_deg`, constant.
-
-On the hardware station too the runner is RobotPlanRunner: it latches the arm's position at
-its first update, after the station's LCM receivers have taken in the robot's first status.
+`hardware=True`, on the LCM interface of a real one (docs/design.md); the ground-truth diagram
+(fig. 6-3, `ground_truth.py`) is its planning half, from the same pieces (`wiring.py`). Every
+module is an argument whose default is the thesis's, checked against the port contract before
+it is wired in by name (`modules.py`), e.g. `pose_estimator=lambda station:
+GroundTruthPoseBundle(station.plant()), refinement=None`. Perception is sampled every
+PERCEPTION_PERIOD, not at every tick; the held object comes from the hand (tracker.py). The
+doors' poses come from the station's measured state in simulation and from the scenario's
+`cabinet_doors_open_deg` on hardware: a deliberate simplification, since the perception finds
+the objects only. On hardware too the runner latches the arm's position at its first update,
+after the LCM receivers have taken in the robot's first status.
 """
 
 from __future__ import annotations
@@ -60,13 +42,12 @@ from manipulation.integration.wiring import (
 )
 from manipulation.planning.behaviors import RobotModel
 
-# How often the full stack looks (s of simulated time). One look costs about 1.5 s of wall time
-# on a quiet 2-core CPU (rendering the three cameras and merging their 0.7 M points 0.4 s, the
-# network 0.05 s, ICP for six objects the rest), so looking at every tick of the tree (10 Hz)
-# would make the 16 s stowing task take four minutes. Nothing the tree plans with moves unless
-# the robot moves it (and the held object is tracked from the hand), each stage of a plan lasts
-# one to a few seconds, and a can knocked out of the hand is seen again within a period: at
-# 1 Hz the stowing task looks 17 times, 26 s of its 43 s of wall time.
+# How often the full stack looks (s of simulated time). A look (rendering the three cameras,
+# merging their clouds, the network and ICP for every object) costs far more wall time than a
+# tick of the tree (10 Hz), so looking at every tick would make each task many times slower.
+# Nothing the tree plans with moves unless the robot moves it (and the held object is tracked
+# from the hand), each stage of a plan lasts one to a few seconds, and a can knocked out of the
+# hand is seen again within a period.
 PERCEPTION_PERIOD = 1.0
 
 
@@ -75,12 +56,14 @@ def door_poses_from_scenario(robot_model: RobotModel) -> dict:
     default configuration): what is known of them without a sensor."""
     plant = robot_model.plant
     context = plant.CreateDefaultContext()
-    return {d: plant.EvalBodyPoseInWorld(context, plant.GetBodyByName(d))
-            for d in robot_model.doors}
+    return {
+        d: plant.EvalBodyPoseInWorld(context, plant.GetBodyByName(d)) for d in robot_model.doors
+    }
 
 
-def AddDoorPoses(builder: DiagramBuilder, station, robot_model: RobotModel,
-                 door_poses="station") -> OutputPort | None:
+def AddDoorPoses(
+    builder: DiagramBuilder, station, robot_model: RobotModel, door_poses="station"
+) -> OutputPort | None:
     """Adds the source of the doors' poses and returns its port (None: no doors).
     `door_poses="station"`: in simulation GroundTruthPoseBundle of the doors on the station's
     `body_poses` (the measured door state), on hardware a constant at the scenario's door
@@ -90,29 +73,36 @@ def AddDoorPoses(builder: DiagramBuilder, station, robot_model: RobotModel,
         return None
     if isinstance(door_poses, str):
         if door_poses != "station":
-            raise ValueError(f"door_poses must be 'station', a System or None, got "
-                             f"{door_poses!r}")
+            raise ValueError(f"door_poses must be 'station', a System or None, got {door_poses!r}")
         if station.hardware:
-            source = builder.AddNamedSystem("door_poses", ConstantValueSource(
-                Value(door_poses_from_scenario(robot_model))))
+            source = builder.AddNamedSystem(
+                "door_poses", ConstantValueSource(Value(door_poses_from_scenario(robot_model)))
+            )
             return source.get_output_port()
         door_poses = GroundTruthPoseBundle(station.plant(), list(robot_model.doors))
     system = MakeModule("door_poses", door_poses, station, simulation=not station.hardware)
     builder.AddNamedSystem("door_poses", system)
-    ConnectModule(builder, "door_poses", system,
-                  {"body_poses": lambda: station.GetOutputPort("body_poses")})
+    ConnectModule(
+        builder, "door_poses", system, {"body_poses": lambda: station.GetOutputPort("body_poses")}
+    )
     return system.GetOutputPort("pose_bundle")
 
 
-def AddPointCloudVisualizer(builder: DiagramBuilder, meshcat, point_cloud: OutputPort,
-                            publish_period: float, path: str = "point_cloud") -> System:
+def AddPointCloudVisualizer(
+    builder: DiagramBuilder,
+    meshcat,
+    point_cloud: OutputPort,
+    publish_period: float,
+    path: str = "point_cloud",
+) -> System:
     """Drake's MeshcatPointCloudVisualizer on the merged cloud, publishing every
     `publish_period` (each publish renders the cameras again: keep it at the perception
     period). It only publishes, so the simulation is the same with or without it."""
     from pydrake.geometry import MeshcatPointCloudVisualizer
 
     visualizer = builder.AddNamedSystem(
-        "point_cloud_visualizer", MeshcatPointCloudVisualizer(meshcat, path, publish_period))
+        "point_cloud_visualizer", MeshcatPointCloudVisualizer(meshcat, path, publish_period)
+    )
     builder.Connect(point_cloud, visualizer.cloud_input_port())
     return visualizer
 
@@ -144,22 +134,34 @@ class FullStackDiagram:
     def pose_bundle(self, root_context) -> dict:
         """What the tree sees now: the tracker's output."""
         return self.tracker.GetOutputPort("pose_bundle").Eval(
-            self.tracker.GetMyContextFromRoot(root_context))
+            self.tracker.GetMyContextFromRoot(root_context)
+        )
 
 
-def BuildFullStackDiagram(scenario, root=None, meshcat=None, *,
-                          pose_estimator=MakeStationPoseEstimator,
-                          refinement=MakeStationPoseRefinement, behavior_tree=None,
-                          plan_runner=None, door_poses="station",
-                          perception_period: float = PERCEPTION_PERIOD,
-                          tick_period: float = 0.1, control_period: float = 0.005,
-                          object_names=None, estimator_camera: str | None = None,
-                          hardware: bool = False, lcm=None, wait_for_robot: float = 10.0,
-                          show_point_cloud: bool = False,
-                          wsg_force_limit: float = WSG_FORCE_LIMIT,
-                          keep_history: bool = False,
-                          perceive_only_when_still: bool = False,
-                          tree_point_cloud: bool = False) -> FullStackDiagram:
+def BuildFullStackDiagram(
+    scenario,
+    root=None,
+    meshcat=None,
+    *,
+    pose_estimator=MakeStationPoseEstimator,
+    refinement=MakeStationPoseRefinement,
+    behavior_tree=None,
+    plan_runner=None,
+    door_poses="station",
+    perception_period: float = PERCEPTION_PERIOD,
+    tick_period: float = 0.1,
+    control_period: float = 0.005,
+    object_names=None,
+    estimator_camera: str | None = None,
+    hardware: bool = False,
+    lcm=None,
+    wait_for_robot: float = 10.0,
+    show_point_cloud: bool = False,
+    wsg_force_limit: float = WSG_FORCE_LIMIT,
+    keep_history: bool = False,
+    perceive_only_when_still: bool = False,
+    tree_point_cloud: bool = False,
+) -> FullStackDiagram:
     """Thesis fig. 6-1 (module docstring): station, perception, tracker, tree, runner.
 
     - `scenario`: a Scenario or a scenario file name. `hardware=True` builds the station's LCM
@@ -190,38 +192,71 @@ def BuildFullStackDiagram(scenario, root=None, meshcat=None, *,
     is connected: a port that does not match raises ModulePortError naming it.
     """
     if (root is None) == (behavior_tree is None):
-        raise TypeError("give the tree's root (a py_trees Behaviour, or a function robot_model "
-                        "-> Behaviour) or a behavior_tree System, one of them")
+        raise TypeError(
+            "give the tree's root (a py_trees Behaviour, or a function robot_model "
+            "-> Behaviour) or a behavior_tree System, one of them"
+        )
     builder = DiagramBuilder()
-    station, robot_model = AddStation(builder, scenario, meshcat, hardware=hardware, lcm=lcm,
-                                      wait_for_robot=wait_for_robot)
-    perception = AddPerception(builder, station, pose_estimator=pose_estimator,
-                               refinement=refinement, estimator_camera=estimator_camera,
-                               point_cloud=(show_point_cloud and meshcat is not None)
-                               or tree_point_cloud)
-    tracker = builder.AddNamedSystem("object_pose_tracker", ObjectPoseTracker(
-        robot_model, perception_period, tick_period, sample_at_initialization=not hardware,
-        keep_history=keep_history, only_when_still=perceive_only_when_still))
+    station, robot_model = AddStation(
+        builder, scenario, meshcat, hardware=hardware, lcm=lcm, wait_for_robot=wait_for_robot
+    )
+    perception = AddPerception(
+        builder,
+        station,
+        pose_estimator=pose_estimator,
+        refinement=refinement,
+        estimator_camera=estimator_camera,
+        point_cloud=(show_point_cloud and meshcat is not None) or tree_point_cloud,
+    )
+    tracker = builder.AddNamedSystem(
+        "object_pose_tracker",
+        ObjectPoseTracker(
+            robot_model,
+            perception_period,
+            tick_period,
+            sample_at_initialization=not hardware,
+            keep_history=keep_history,
+            only_when_still=perceive_only_when_still,
+        ),
+    )
     builder.Connect(perception.pose_bundle, tracker.GetInputPort("pose_bundle"))
-    builder.Connect(station.GetOutputPort("iiwa_position_measured"),
-                    tracker.GetInputPort("iiwa_position"))
-    builder.Connect(station.GetOutputPort("wsg_state_measured"),
-                    tracker.GetInputPort("wsg_state"))
+    builder.Connect(
+        station.GetOutputPort("iiwa_position_measured"), tracker.GetInputPort("iiwa_position")
+    )
+    builder.Connect(station.GetOutputPort("wsg_state_measured"), tracker.GetInputPort("wsg_state"))
     doors = AddDoorPoses(builder, station, robot_model, door_poses)
     if doors is not None:
         builder.Connect(doors, tracker.GetInputPort("door_poses"))
-    planning = AddPlanning(builder, station, robot_model, tracker.GetOutputPort("pose_bundle"),
-                           root, object_names=object_names, tick_period=tick_period,
-                           behavior_tree=behavior_tree, plan_runner=plan_runner,
-                           control_period=control_period, wsg_force_limit=wsg_force_limit,
-                           point_cloud=perception.point_cloud if tree_point_cloud else None)
+    planning = AddPlanning(
+        builder,
+        station,
+        robot_model,
+        tracker.GetOutputPort("pose_bundle"),
+        root,
+        object_names=object_names,
+        tick_period=tick_period,
+        behavior_tree=behavior_tree,
+        plan_runner=plan_runner,
+        control_period=control_period,
+        wsg_force_limit=wsg_force_limit,
+        point_cloud=perception.point_cloud if tree_point_cloud else None,
+    )
     if show_point_cloud and meshcat is not None:
         AddPointCloudVisualizer(builder, meshcat, perception.point_cloud, perception_period)
     diagram = builder.Build()
     diagram.set_name("full_stack")
-    return FullStackDiagram(diagram, station, robot_model, perception.pose_estimator,
-                            perception.refinement, tracker, planning.behavior_tree,
-                            planning.plan_runner, doors, perception.point_cloud)
+    return FullStackDiagram(
+        diagram,
+        station,
+        robot_model,
+        perception.pose_estimator,
+        perception.refinement,
+        tracker,
+        planning.behavior_tree,
+        planning.plan_runner,
+        doors,
+        perception.point_cloud,
+    )
 
 
 # --- Perception only (fig. 6-2) ---------------------------------------------------------------
@@ -271,17 +306,25 @@ def pose_errors(estimated: dict, truth: dict, model_points: int = 2000) -> dict:
     errors = {}
     for name, X_true in truth.items():
         if name in estimated and name in YCB_OBJECTS:
-            errors[name] = pose_error(X_true, estimated[name],
-                                      model_point_cloud(name, model_points), symmetric=True)
+            errors[name] = pose_error(
+                X_true, estimated[name], model_point_cloud(name, model_points), symmetric=True
+            )
     return errors
 
 
-def BuildPerceptionDiagram(scenario, meshcat=None, *, pose_estimator=MakeStationPoseEstimator,
-                           refinement=MakeStationPoseRefinement,
-                           estimator_camera: str | None = None,
-                           show_point_cloud: bool = False, publish_period: float = 1.0,
-                           hardware: bool = False, lcm=None,
-                           wait_for_robot: float = 10.0) -> PerceptionDiagram:
+def BuildPerceptionDiagram(
+    scenario,
+    meshcat=None,
+    *,
+    pose_estimator=MakeStationPoseEstimator,
+    refinement=MakeStationPoseRefinement,
+    estimator_camera: str | None = None,
+    show_point_cloud: bool = False,
+    publish_period: float = 1.0,
+    hardware: bool = False,
+    lcm=None,
+    wait_for_robot: float = 10.0,
+) -> PerceptionDiagram:
     """Thesis fig. 6-2: the station and the perception stack of the full stack (the same
     `AddPerception`, the same module arguments), without planning: the arm holds where it
     is (a RobotPlanRunner with no plan), the fingers at the scenario's opening. The results
@@ -290,15 +333,22 @@ def BuildPerceptionDiagram(scenario, meshcat=None, *, pose_estimator=MakeStation
     they are evaluated. With `meshcat`, the simulated station draws the scene and contacts,
     and `show_point_cloud` the merged cloud every `publish_period` (s)."""
     builder = DiagramBuilder()
-    station, robot_model = AddStation(builder, scenario, meshcat, hardware=hardware, lcm=lcm,
-                                      wait_for_robot=wait_for_robot)
-    perception = AddPerception(builder, station, pose_estimator=pose_estimator,
-                               refinement=refinement, estimator_camera=estimator_camera,
-                               point_cloud=show_point_cloud)
+    station, robot_model = AddStation(
+        builder, scenario, meshcat, hardware=hardware, lcm=lcm, wait_for_robot=wait_for_robot
+    )
+    perception = AddPerception(
+        builder,
+        station,
+        pose_estimator=pose_estimator,
+        refinement=refinement,
+        estimator_camera=estimator_camera,
+        point_cloud=show_point_cloud,
+    )
     hold = builder.AddNamedSystem("hold_arm", MakeStationPlanRunner(station, robot_model))
     ConnectPlanRunner(builder, station, hold, plan_data=None)
-    fingers = builder.AddNamedSystem("wsg_position", ConstantVectorSource(
-        [station.scenario.wsg_initial_position]))
+    fingers = builder.AddNamedSystem(
+        "wsg_position", ConstantVectorSource([station.scenario.wsg_initial_position])
+    )
     ConnectGripper(builder, station, fingers.get_output_port())
 
     estimator = perception.pose_estimator
@@ -311,8 +361,9 @@ def BuildPerceptionDiagram(scenario, meshcat=None, *, pose_estimator=MakeStation
         builder.ExportOutput(estimator.GetOutputPort("annotated_image"), "annotated_image")
     truth = None
     if not hardware:
-        truth = builder.AddNamedSystem("ground_truth", GroundTruthPoseBundle(
-            station.plant(), list(robot_model.objects)))
+        truth = builder.AddNamedSystem(
+            "ground_truth", GroundTruthPoseBundle(station.plant(), list(robot_model.objects))
+        )
         builder.Connect(station.GetOutputPort("body_poses"), truth.GetInputPort("body_poses"))
         builder.ExportOutput(truth.GetOutputPort("pose_bundle"), "ground_truth_pose_bundle")
     if show_point_cloud and meshcat is not None:
@@ -322,6 +373,14 @@ def BuildPerceptionDiagram(scenario, meshcat=None, *, pose_estimator=MakeStation
     return PerceptionDiagram(diagram, station, estimator, perception.refinement, truth)
 
 
-__all__ = ["AddDoorPoses", "AddPointCloudVisualizer", "BuildFullStackDiagram",
-           "BuildPerceptionDiagram", "FullStackDiagram", "PERCEPTION_PERIOD",
-           "PerceptionDiagram", "door_poses_from_scenario", "pose_errors"]
+__all__ = [
+    "AddDoorPoses",
+    "AddPointCloudVisualizer",
+    "BuildFullStackDiagram",
+    "BuildPerceptionDiagram",
+    "FullStackDiagram",
+    "PERCEPTION_PERIOD",
+    "PerceptionDiagram",
+    "door_poses_from_scenario",
+    "pose_errors",
+]

@@ -50,16 +50,14 @@ class GroundTruthPoseBundle(LeafSystem):
         for name in names:
             self._indices[name] = _body_for(plant, name).index()
         self.DeclareAbstractInputPort("body_poses", plant.get_body_poses_output_port().Allocate())
-        self.DeclareAbstractOutputPort("pose_bundle", lambda: AbstractValue.Make({}),
-                                       self._Calc)
+        self.DeclareAbstractOutputPort("pose_bundle", lambda: AbstractValue.Make({}), self._Calc)
 
     def names(self) -> list[str]:
         return list(self._indices)
 
     def _Calc(self, context, output):
         poses = self.get_input_port(0).Eval(context)
-        output.set_value({name: RigidTransform(poses[int(i)])
-                          for name, i in self._indices.items()})
+        output.set_value({name: RigidTransform(poses[int(i)]) for name, i in self._indices.items()})
 
 
 def _default_names(plant) -> list[str]:
@@ -85,8 +83,9 @@ def _body_for(plant, name: str):
     known = _default_names(plant)
     close = difflib.get_close_matches(str(name), known, n=1)
     hint = f"did you mean '{close[0]}'? " if close else ""
-    raise ValueError(f"GroundTruthPoseBundle: the plant has no object or body '{name}'; {hint}"
-                     f"it has {known}")
+    raise ValueError(
+        f"GroundTruthPoseBundle: the plant has no object or body '{name}'; {hint}it has {known}"
+    )
 
 
 @dataclasses.dataclass
@@ -106,11 +105,18 @@ class GroundTruthPlanningDiagram:
         return station_context, self.station.plant().GetMyContextFromRoot(root_context)
 
 
-def BuildGroundTruthPlanningDiagram(scenario, root=None, meshcat=None, tick_period: float = 0.1,
-                                    *, object_names=None, control_period: float = 0.005,
-                                    wsg_force_limit: float = WSG_FORCE_LIMIT,
-                                    behavior_tree=None, plan_runner=None
-                                    ) -> GroundTruthPlanningDiagram:
+def BuildGroundTruthPlanningDiagram(
+    scenario,
+    root=None,
+    meshcat=None,
+    tick_period: float = 0.1,
+    *,
+    object_names=None,
+    control_period: float = 0.005,
+    wsg_force_limit: float = WSG_FORCE_LIMIT,
+    behavior_tree=None,
+    plan_runner=None,
+) -> GroundTruthPlanningDiagram:
     """Thesis fig. 6-3: the simulated station, its ground-truth poses (GroundTruthPoseBundle on
     `body_poses`), a BehaviorTree and a RobotPlanRunner.
 
@@ -128,19 +134,37 @@ def BuildGroundTruthPlanningDiagram(scenario, root=None, meshcat=None, tick_peri
     builder = DiagramBuilder()
     station, robot_model = AddStation(builder, scenario, meshcat)
     names = list(robot_model.objects) if object_names is None else list(object_names)
-    bundle = builder.AddNamedSystem("pose_bundle", GroundTruthPoseBundle(
-        station.plant(), [robot_model.resolve_object(n) for n in names]
-        + list(robot_model.doors)))
+    bundle = builder.AddNamedSystem(
+        "pose_bundle",
+        GroundTruthPoseBundle(
+            station.plant(),
+            [robot_model.resolve_object(n) for n in names] + list(robot_model.doors),
+        ),
+    )
     builder.Connect(station.GetOutputPort("body_poses"), bundle.GetInputPort("body_poses"))
-    planning = AddPlanning(builder, station, robot_model, bundle.GetOutputPort("pose_bundle"),
-                           root, object_names=names, tick_period=tick_period,
-                           behavior_tree=behavior_tree, plan_runner=plan_runner,
-                           control_period=control_period, wsg_force_limit=wsg_force_limit)
+    planning = AddPlanning(
+        builder,
+        station,
+        robot_model,
+        bundle.GetOutputPort("pose_bundle"),
+        root,
+        object_names=names,
+        tick_period=tick_period,
+        behavior_tree=behavior_tree,
+        plan_runner=plan_runner,
+        control_period=control_period,
+        wsg_force_limit=wsg_force_limit,
+    )
     diagram = builder.Build()
     diagram.set_name("ground_truth_planning")
-    return GroundTruthPlanningDiagram(diagram, station, robot_model, bundle,
-                                      planning.behavior_tree, planning.plan_runner)
+    return GroundTruthPlanningDiagram(
+        diagram, station, robot_model, bundle, planning.behavior_tree, planning.plan_runner
+    )
 
 
-__all__ = ["BuildGroundTruthPlanningDiagram", "GroundTruthPlanningDiagram",
-           "GroundTruthPoseBundle", "WSG_FORCE_LIMIT"]
+__all__ = [
+    "BuildGroundTruthPlanningDiagram",
+    "GroundTruthPlanningDiagram",
+    "GroundTruthPoseBundle",
+    "WSG_FORCE_LIMIT",
+]

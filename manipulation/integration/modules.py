@@ -1,10 +1,10 @@
 """The modules of the full-stack diagram and their ports (thesis 6.1.2, "Changing Modules").
 
 Every module of the diagrams in this package is a constructor argument, and a replacement is
-wired in by its port names. What the builders connect is the contract table of design.md,
-written down once here as `MODULE_PORTS`; `CheckModulePorts` compares a replacement with it
-before anything is connected, so a System that does not fit is refused with a message that
-names the port, what the builder expected and what it got::
+wired in by its port names. What the builders connect is the port contract (docs/ports.md,
+generated from this table), written down once here as `MODULE_PORTS`; `CheckModulePorts`
+compares a replacement with it before anything is connected, so a System that does not fit is
+refused with a message that names the port, what the builder expected and what it got::
 
     pose_estimator: input port 'rgb_image' expected abstract Value[ImageRgba8U], got a vector
     port of size 3
@@ -59,8 +59,7 @@ class PortSpec:
 
     def matches(self, port) -> bool:
         if self.is_vector:
-            return (port.get_data_type() == PortDataType.kVectorValued
-                    and port.size() == self.size)
+            return port.get_data_type() == PortDataType.kVectorValued and port.size() == self.size
         if port.get_data_type() != PortDataType.kAbstractValued:
             return False
         value = _model_value(port)
@@ -72,8 +71,7 @@ def Vector(size: int) -> PortSpec:
 
 
 IMAGE_RGBA = PortSpec(value_type=ImageRgba8U, type_name="ImageRgba8U")
-POSE_BUNDLE = PortSpec(value_type=collections.abc.Mapping,
-                       type_name="dict[str, RigidTransform]")
+POSE_BUNDLE = PortSpec(value_type=collections.abc.Mapping, type_name="dict[str, RigidTransform]")
 POINT_CLOUD = PortSpec(value_type=PointCloud, type_name="PointCloud")
 BODY_POSES = PortSpec(value_type=list, type_name="list[RigidTransform]")
 PLAN_DATA = PortSpec(value_type=PlanData, type_name="PlanData")
@@ -91,32 +89,52 @@ class ModuleSpec:
     simulation_only_inputs: tuple[str, ...] = ()
 
 
-# The contract table of design.md, by module (the names of the builders' arguments). The
+# The port contract (docs/ports.md), by module (the names of the builders' arguments). The
 # estimator may read the station's ground truth instead of an image (GroundTruthPoseBundle in
 # its place); the door-pose module reads only that.
 MODULE_PORTS: dict[str, ModuleSpec] = {
     "pose_estimator": ModuleSpec(
         inputs={"rgb_image": IMAGE_RGBA, "body_poses": BODY_POSES},
         outputs={"pose_bundle": POSE_BUNDLE, "annotated_image": IMAGE_RGBA},
-        required_outputs=("pose_bundle",), simulation_only_inputs=("body_poses",)),
+        required_outputs=("pose_bundle",),
+        simulation_only_inputs=("body_poses",),
+    ),
     "refinement": ModuleSpec(
         inputs={"pose_bundle": POSE_BUNDLE, "point_cloud": POINT_CLOUD},
         outputs={"refined_pose_bundle": POSE_BUNDLE},
-        required_inputs=("pose_bundle",), required_outputs=("refined_pose_bundle",)),
+        required_inputs=("pose_bundle",),
+        required_outputs=("refined_pose_bundle",),
+    ),
     "behavior_tree": ModuleSpec(
-        inputs={"iiwa_position": Vector(7), "iiwa_velocity": Vector(7),
-                "iiwa_torque_external": Vector(7), "wsg_state": Vector(2),
-                "wsg_force": Vector(1), "pose_bundle": POSE_BUNDLE, "point_cloud": POINT_CLOUD},
+        inputs={
+            "iiwa_position": Vector(7),
+            "iiwa_velocity": Vector(7),
+            "iiwa_torque_external": Vector(7),
+            "wsg_state": Vector(2),
+            "wsg_force": Vector(1),
+            "pose_bundle": POSE_BUNDLE,
+            "point_cloud": POINT_CLOUD,
+        },
         outputs={"plan_data": PLAN_DATA, "status": Vector(1), "wsg_position": Vector(1)},
-        required_outputs=("plan_data", "wsg_position")),
+        required_outputs=("plan_data", "wsg_position"),
+    ),
     "plan_runner": ModuleSpec(
-        inputs={"plan_data": PLAN_DATA, "iiwa_position_measured": Vector(7),
-                "iiwa_velocity_estimated": Vector(7), "iiwa_torque_external": Vector(7)},
+        inputs={
+            "plan_data": PLAN_DATA,
+            "iiwa_position_measured": Vector(7),
+            "iiwa_velocity_estimated": Vector(7),
+            "iiwa_torque_external": Vector(7),
+        },
         outputs={"iiwa_position_command": Vector(7), "iiwa_torque_command": Vector(7)},
-        required_inputs=("plan_data",), required_outputs=("iiwa_position_command",)),
+        required_inputs=("plan_data",),
+        required_outputs=("iiwa_position_command",),
+    ),
     "door_poses": ModuleSpec(
-        inputs={"body_poses": BODY_POSES}, outputs={"pose_bundle": POSE_BUNDLE},
-        required_outputs=("pose_bundle",), simulation_only_inputs=("body_poses",)),
+        inputs={"body_poses": BODY_POSES},
+        outputs={"pose_bundle": POSE_BUNDLE},
+        required_outputs=("pose_bundle",),
+        simulation_only_inputs=("body_poses",),
+    ),
 }
 
 
@@ -166,31 +184,41 @@ def CheckModulePorts(module: str, system: System, *, simulation: bool = True) ->
     for name, port in inputs.items():
         expected = spec.inputs.get(name)
         if expected is None:
-            problems.append(f"input port '{name}' ({describe_port(port)}) is not one the builder "
-                            f"can connect (it connects {_listing(spec.inputs)})")
+            problems.append(
+                f"input port '{name}' ({describe_port(port)}) is not one the builder "
+                f"can connect (it connects {_listing(spec.inputs)})"
+            )
         elif not expected.matches(port):
-            problems.append(f"input port '{name}' expected {expected.describe()}, got "
-                            f"{describe_port(port)}")
+            problems.append(
+                f"input port '{name}' expected {expected.describe()}, got {describe_port(port)}"
+            )
         elif not simulation and name in spec.simulation_only_inputs:
-            problems.append(f"input port '{name}' needs the simulated station's ground truth, "
-                            "which the hardware station does not have")
+            problems.append(
+                f"input port '{name}' needs the simulated station's ground truth, "
+                "which the hardware station does not have"
+            )
     for name in spec.required_inputs:
         if name not in inputs:
-            problems.append(f"input port '{name}' is missing (expected "
-                            f"{spec.inputs[name].describe()})")
+            problems.append(
+                f"input port '{name}' is missing (expected {spec.inputs[name].describe()})"
+            )
     for name, expected in spec.outputs.items():
         if name in outputs:
             if not expected.matches(outputs[name]):
-                problems.append(f"output port '{name}' expected {expected.describe()}, got "
-                                f"{describe_port(outputs[name])}")
+                problems.append(
+                    f"output port '{name}' expected {expected.describe()}, got "
+                    f"{describe_port(outputs[name])}"
+                )
         elif name in spec.required_outputs:
             problems.append(f"output port '{name}' is missing (expected {expected.describe()})")
     if problems:
         label = pretty_class_name(type(system))
         if system.get_name():
             label += f" '{system.get_name()}'"
-        raise ModulePortError(f"{module}: " + "; ".join(problems) + f" (the System is a {label}: "
-                              f"inputs {sorted(inputs)}, outputs {sorted(outputs)})")
+        raise ModulePortError(
+            f"{module}: " + "; ".join(problems) + f" (the System is a {label}: "
+            f"inputs {sorted(inputs)}, outputs {sorted(outputs)})"
+        )
 
 
 def _listing(ports: dict[str, PortSpec]) -> str:
@@ -206,18 +234,26 @@ def MakeModule(module: str, value, argument, *, simulation: bool = True) -> Syst
     elif callable(value):
         system = value(argument)
         if not isinstance(system, System):
-            raise TypeError(f"{module}: the function {getattr(value, '__name__', value)!r} "
-                            f"returned a {type(system).__name__}, not a Drake System")
+            raise TypeError(
+                f"{module}: the function {getattr(value, '__name__', value)!r} "
+                f"returned a {type(system).__name__}, not a Drake System"
+            )
     else:
-        raise TypeError(f"{module} must be a Drake System or a function returning one, got a "
-                        f"{type(value).__name__}")
+        raise TypeError(
+            f"{module} must be a Drake System or a function returning one, got a "
+            f"{type(value).__name__}"
+        )
     CheckModulePorts(module, system, simulation=simulation)
     return system
 
 
-def ConnectModule(builder: DiagramBuilder, module: str, system: System,
-                  sources: dict[str, OutputPort | Callable[[], OutputPort]],
-                  optional=()) -> None:
+def ConnectModule(
+    builder: DiagramBuilder,
+    module: str,
+    system: System,
+    sources: dict[str, OutputPort | Callable[[], OutputPort]],
+    optional=(),
+) -> None:
     """Connects every input port of `system` (already checked) from `sources`, by name: an
     OutputPort, or a function that makes one on first need (e.g. the point-cloud pipeline).
     Ports named in `optional` without a source are left unconnected."""
@@ -230,6 +266,19 @@ def ConnectModule(builder: DiagramBuilder, module: str, system: System,
         builder.Connect(source() if callable(source) else source, port)
 
 
-__all__ = ["BODY_POSES", "CheckModulePorts", "ConnectModule", "IMAGE_RGBA", "MODULE_PORTS",
-           "MakeModule", "ModulePortError", "ModuleSpec", "PLAN_DATA", "POINT_CLOUD",
-           "POSE_BUNDLE", "PortSpec", "Vector", "describe_port"]
+__all__ = [
+    "BODY_POSES",
+    "CheckModulePorts",
+    "ConnectModule",
+    "IMAGE_RGBA",
+    "MODULE_PORTS",
+    "MakeModule",
+    "ModulePortError",
+    "ModuleSpec",
+    "PLAN_DATA",
+    "POINT_CLOUD",
+    "POSE_BUNDLE",
+    "PortSpec",
+    "Vector",
+    "describe_port",
+]

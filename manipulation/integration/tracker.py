@@ -1,33 +1,20 @@
 """ObjectPoseTracker: what the planner knows of the objects between perception updates.
 
-Perception is slow (rendering three RGB-D cameras, the estimator's network and ICP for six
-objects take about 1.5 s of wall time on a 2-core CPU), and the tree ticks ten times a second,
-so the tracker samples the refined pose bundle only every `perception_period`: an abstract
-zero-order hold (between samples nothing upstream of it is computed) that keeps, for every
-object, its last estimate (an object the estimator misses in one sample keeps its pose).
+Perception (three cameras rendered, the estimator's network, ICP for every object) is far
+slower than the tree's ticks, so the tracker samples the refined pose bundle only every
+`perception_period`: an abstract zero-order hold that keeps each object's last estimate.
 
-An object in the hand is the one thing that moves without being looked at, and the cameras see
-it badly then: the fingers and the palm hide it, and ICP is pulled towards them (estimates of a
-carried can are off by centimetres, or missing). So, as the thesis's Holding condition does,
-the tracker tells it from the hand. When the fingers close on an object (RobotModel.in_hand on
-its last estimate: the rule of the BehaviorTree's `holding` fact), the tracker fixes the
-object's pose in the gripper frame G, X_GO, centred between the fingers (both fingers move, so
-a gripped object ends up centred along their travel, G's x), and from then on reports
-X_WO = X_WG(q) X_GO from the measured arm position q, ignoring perception for that object.
+An object in the hand moves without being looked at, and the cameras see it badly then (the
+fingers hide it and pull ICP towards them). So, as the thesis's Holding condition does, the
+tracker tells it from the hand: when the fingers close on an object (RobotModel.in_hand, the
+rule of the tree's `holding` fact) it fixes X_GO, centred between the fingers, and reports
+X_WO = X_WG(q) X_GO from the measured arm position q. When the fingers open, the object stays
+where the hand let go; when they close past it, nobody saw where it went, so it is left out
+until perception finds it again. Estimates of an object the open hand is around are ignored
+too: what the cameras see there is mostly fingers.
 
-- When the fingers open, the object is released where the hand had it (a few millimetres
-  above where it lands); perception takes over again once the hand has left it.
-- When they close past it (it slipped, or was knocked out of the hand), nobody saw where it
-  went: it is left out of the bundle until perception finds it again, so that no action plans
-  with a pose that is certainly wrong.
-- While the open hand is around an object (between the fingers, on the way in to grasp it or
-  on the way out after placing it), new estimates of it are ignored too, for the same reason
-  as in the hand: what the cameras see there is mostly fingers.
-
-With `only_when_still`, a sample that falls due while the arm moves waits until the arm stands
-still. In clutter the arm is in front of the pile for most of a pick, so samples taken then
-see mostly the arm; the clutter task looks at the pile from a pose clear of the cameras' view,
-standing still, and perception costs nothing while the arm moves.
+With `only_when_still`, a sample that falls due while the arm moves waits until it stands
+still: in clutter the arm hides the pile for most of a pick.
 """
 
 from __future__ import annotations
@@ -59,7 +46,7 @@ class TrackedPoses:
     samples: int = 0
     q: tuple | None = None
 
-    def __deepcopy__(self, memo):   # immutable: Drake's copies may share it
+    def __deepcopy__(self, memo):  # immutable: Drake's copies may share it
         return self
 
 
@@ -101,17 +88,26 @@ class ObjectPoseTracker(LeafSystem):
     record the samples, for measurements; they are not state.
     """
 
-    def __init__(self, robot_model: RobotModel, perception_period: float = 1.0,
-                 update_period: float = 0.1, *, sample_at_initialization: bool = True,
-                 keep_history: bool = False, only_when_still: bool = False):
+    def __init__(
+        self,
+        robot_model: RobotModel,
+        perception_period: float = 1.0,
+        update_period: float = 0.1,
+        *,
+        sample_at_initialization: bool = True,
+        keep_history: bool = False,
+        only_when_still: bool = False,
+    ):
         super().__init__()
         if not isinstance(robot_model, RobotModel):
             raise TypeError(f"robot_model must be a RobotModel, got {type(robot_model).__name__}")
         if not update_period > 0:
             raise ValueError(f"update_period must be positive (s), got {update_period}")
         if not perception_period >= update_period:
-            raise ValueError(f"perception_period ({perception_period} s) must be at least the "
-                             f"update_period ({update_period} s)")
+            raise ValueError(
+                f"perception_period ({perception_period} s) must be at least the "
+                f"update_period ({update_period} s)"
+            )
         self._robot = robot_model
         self._perception_period = float(perception_period)
         self._update_period = float(update_period)
@@ -127,9 +123,15 @@ class ObjectPoseTracker(LeafSystem):
         self._doors = self.DeclareAbstractInputPort("door_poses", AbstractValue.Make({}))
         self._state = self.DeclareAbstractState(AbstractValue.Make(TrackedPoses({})))
         self.DeclareAbstractOutputPort(
-            "pose_bundle", lambda: AbstractValue.Make({}), self._CalcPoses,
-            prerequisites_of_calc={self.abstract_state_ticket(self._state),
-                                   self._q.ticket(), self._doors.ticket()})
+            "pose_bundle",
+            lambda: AbstractValue.Make({}),
+            self._CalcPoses,
+            prerequisites_of_calc={
+                self.abstract_state_ticket(self._state),
+                self._q.ticket(),
+                self._doors.ticket(),
+            },
+        )
         self.DeclareInitializationUnrestrictedUpdateEvent(self._Initialize)
         self.DeclarePeriodicUnrestrictedUpdateEvent(self._update_period, 0.0, self._Update)
 
@@ -145,8 +147,9 @@ class ObjectPoseTracker(LeafSystem):
     def _Initialize(self, context, state):
         self.history.clear()
         t = context.get_time()
-        track = TrackedPoses({}, None, next_sample=t, samples=0,
-                             q=tuple(float(x) for x in self._q.Eval(context)))
+        track = TrackedPoses(
+            {}, None, next_sample=t, samples=0, q=tuple(float(x) for x in self._q.Eval(context))
+        )
         if self._sample_at_initialization:
             track = self._look(context, track, self._hand(context))
         else:
@@ -157,16 +160,17 @@ class ObjectPoseTracker(LeafSystem):
         track, hand = self.tracked(context), self._hand(context)
         q = tuple(float(x) for x in self._q.Eval(context))
         still = track.q is not None and max(abs(a - b) for a, b in zip(q, track.q)) <= STILL_MOTION
-        if context.get_time() >= track.next_sample - 1e-9 and (
-                still or not self._only_when_still):
+        if context.get_time() >= track.next_sample - 1e-9 and (still or not self._only_when_still):
             track = self._look(context, track, hand)
         track = dataclasses.replace(self._grasp(track, hand), q=q)
         state.get_mutable_abstract_state(self._state).set_value(track)
 
     def _hand(self, context) -> tuple[RigidTransform, float]:
         """(X_WG, finger separation) now."""
-        return (self._robot.X_WG(np.asarray(self._q.Eval(context), dtype=float)),
-                float(self._wsg.Eval(context)[0]))
+        return (
+            self._robot.X_WG(np.asarray(self._q.Eval(context), dtype=float)),
+            float(self._wsg.Eval(context)[0]),
+        )
 
     def _look(self, context, track: TrackedPoses, hand) -> TrackedPoses:
         """One perception sample merged into `track`: not for the held object, nor for one the
@@ -182,15 +186,19 @@ class ObjectPoseTracker(LeafSystem):
         X_WG, width = hand
         for name, X_WO in perceived.items():
             name = self._name(name)
-            if name == held or (name in poses and name in self._robot.objects and
-                                self._robot.in_hand(name, poses[name], X_WG, width)[0]):
+            if name == held or (
+                name in poses
+                and name in self._robot.objects
+                and self._robot.in_hand(name, poses[name], X_WG, width)[0]
+            ):
                 continue
             poses[name] = RigidTransform(X_WO)
         next_sample = track.next_sample
         while next_sample <= t + 1e-9:
             next_sample += self._perception_period
-        return dataclasses.replace(track, poses=poses, next_sample=next_sample,
-                                   samples=track.samples + 1)
+        return dataclasses.replace(
+            track, poses=poses, next_sample=next_sample, samples=track.samples + 1
+        )
 
     def _grasp(self, track: TrackedPoses, hand) -> TrackedPoses:
         """Latches an object the fingers have closed on; releases one they no longer hold."""
@@ -219,7 +227,7 @@ class ObjectPoseTracker(LeafSystem):
             if best is not None:
                 _, name, p_GO = best
                 X_GO = X_WG.inverse() @ poses[name]
-                p_GO[0] = 0.0   # centred between the fingers
+                p_GO[0] = 0.0  # centred between the fingers
                 held = (name, RigidTransform(X_GO.rotation(), p_GO))
         return dataclasses.replace(track, poses=poses, held=held)
 

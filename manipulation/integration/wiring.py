@@ -1,4 +1,4 @@
-"""The pieces every builder of this package is made of (thesis figs. 6-1, 6-2, 6-3): the
+"""The pieces every builder of this package is made of (thesis figs. 6-1 to 6-3): the
 station, the planning stack (BehaviorTree and RobotPlanRunner, wired to the station) and the
 perception stack (estimator, point clouds, PoseRefinement). Each piece adds its Systems to a
 DiagramBuilder and returns the ports the next piece needs, so that the full stack and its two
@@ -24,16 +24,21 @@ from manipulation.planning.behavior_tree import BehaviorTree
 from manipulation.planning.behaviors import RobotModel
 from manipulation.planning.plan_runner import RobotPlanRunner
 
-WSG_FORCE_LIMIT = 40.0   # N, as the 6.881 station's grasps used
+WSG_FORCE_LIMIT = 40.0  # N, as the 6.881 station's grasps used
 
 # What the planning modules read from the station, by their port names.
-TREE_STATION_INPUTS = {"iiwa_position": "iiwa_position_measured",
-                       "iiwa_velocity": "iiwa_velocity_estimated",
-                       "iiwa_torque_external": "iiwa_torque_external",
-                       "wsg_state": "wsg_state_measured",
-                       "wsg_force": "wsg_force_measured"}
-RUNNER_STATION_INPUTS = ("iiwa_position_measured", "iiwa_velocity_estimated",
-                         "iiwa_torque_external")
+TREE_STATION_INPUTS = {
+    "iiwa_position": "iiwa_position_measured",
+    "iiwa_velocity": "iiwa_velocity_estimated",
+    "iiwa_torque_external": "iiwa_torque_external",
+    "wsg_state": "wsg_state_measured",
+    "wsg_force": "wsg_force_measured",
+}
+RUNNER_STATION_INPUTS = (
+    "iiwa_position_measured",
+    "iiwa_velocity_estimated",
+    "iiwa_torque_external",
+)
 
 
 def LoadStationScenario(scenario):
@@ -45,22 +50,33 @@ def LoadStationScenario(scenario):
     return LoadScenario(filename=Path(scenario) if isinstance(scenario, Path) else scenario)
 
 
-def AddStation(builder: DiagramBuilder, scenario, meshcat=None, *, hardware: bool = False,
-               lcm=None, wait_for_robot: float = 10.0):
+def AddStation(
+    builder: DiagramBuilder,
+    scenario,
+    meshcat=None,
+    *,
+    hardware: bool = False,
+    lcm=None,
+    wait_for_robot: float = 10.0,
+):
     """Adds the ManipulationStation of `scenario` (simulated, or `hardware=True` over `lcm`)
     and returns (station, robot_model): the RobotModel the planners plan on is the simulated
     station itself, or, for a hardware station, a model built from its scenario."""
     from manipulation.station import MakeManipulationStation
 
     scenario = LoadStationScenario(scenario)
-    station = builder.AddSystem(MakeManipulationStation(
-        scenario, meshcat=meshcat, hardware=hardware, lcm=lcm, wait_for_robot=wait_for_robot))
+    station = builder.AddSystem(
+        MakeManipulationStation(
+            scenario, meshcat=meshcat, hardware=hardware, lcm=lcm, wait_for_robot=wait_for_robot
+        )
+    )
     robot_model = RobotModel(station.scenario if hardware else station)
     return station, robot_model
 
 
-def MakeStationPlanRunner(station, robot_model: RobotModel,
-                          control_period: float = 0.005) -> RobotPlanRunner:
+def MakeStationPlanRunner(
+    station, robot_model: RobotModel, control_period: float = 0.005
+) -> RobotPlanRunner:
     """The default runner: a RobotPlanRunner on the robot model's plant."""
     return RobotPlanRunner(robot_model.plant, control_period)
 
@@ -74,17 +90,25 @@ class PlanningStack:
     object_names: list
 
 
-def AddPlanning(builder: DiagramBuilder, station, robot_model: RobotModel,
-                pose_bundle: OutputPort, root=None, *, object_names=None,
-                tick_period: float = 0.1, behavior_tree=None, plan_runner=None,
-                control_period: float = 0.005,
-                wsg_force_limit: float = WSG_FORCE_LIMIT,
-                point_cloud: OutputPort | None = None) -> PlanningStack:
+def AddPlanning(
+    builder: DiagramBuilder,
+    station,
+    robot_model: RobotModel,
+    pose_bundle: OutputPort,
+    root=None,
+    *,
+    object_names=None,
+    tick_period: float = 0.1,
+    behavior_tree=None,
+    plan_runner=None,
+    control_period: float = 0.005,
+    wsg_force_limit: float = WSG_FORCE_LIMIT,
+    point_cloud: OutputPort | None = None,
+) -> PlanningStack:
     """Adds the planning stack: the planner (default: a BehaviorTree ticking `root` every
     `tick_period`, about `object_names`, default every manipuland), reading the station's arm
     and gripper state and `pose_bundle`; a RobotPlanRunner (default: on the robot model's
-    plant, every `control_period`)
-    playing its plans into the station's `iiwa_position` and
+    plant, every `control_period`) playing its plans into the station's `iiwa_position` and
     `iiwa_feedforward_torque`; its `wsg_position` into the station's, with a constant
     `wsg_force_limit` (N).
 
@@ -98,18 +122,24 @@ def AddPlanning(builder: DiagramBuilder, station, robot_model: RobotModel,
     names = list(robot_model.objects) if object_names is None else list(object_names)
     if behavior_tree is None:
         if root is None:
-            raise TypeError("give the tree's root (a py_trees Behaviour, or a function "
-                            "robot_model -> Behaviour), or a behavior_tree System")
+            raise TypeError(
+                "give the tree's root (a py_trees Behaviour, or a function "
+                "robot_model -> Behaviour), or a behavior_tree System"
+            )
         if not isinstance(root, py_trees.behaviour.Behaviour):
             if not callable(root):
-                raise TypeError("root must be a py_trees Behaviour or a function robot_model "
-                                f"-> Behaviour, got {type(root).__name__}")
+                raise TypeError(
+                    "root must be a py_trees Behaviour or a function robot_model "
+                    f"-> Behaviour, got {type(root).__name__}"
+                )
             root = root(robot_model)
-        behavior_tree = BehaviorTree(root, names, tick_period, robot_model,
-                                     point_cloud=point_cloud is not None)
+        behavior_tree = BehaviorTree(
+            root, names, tick_period, robot_model, point_cloud=point_cloud is not None
+        )
     elif root is not None:
-        raise TypeError("give either root (for the default BehaviorTree) or behavior_tree, "
-                        "not both")
+        raise TypeError(
+            "give either root (for the default BehaviorTree) or behavior_tree, not both"
+        )
     if plan_runner is None:
         plan_runner = MakeStationPlanRunner(station, robot_model, control_period)
     # The defaults are checked too: the contract table is what the wiring below relies on.
@@ -127,8 +157,9 @@ def AddPlanning(builder: DiagramBuilder, station, robot_model: RobotModel,
     return PlanningStack(tree, runner, names)
 
 
-def ConnectPlanRunner(builder: DiagramBuilder, station, runner: System,
-                      plan_data: OutputPort | None) -> None:
+def ConnectPlanRunner(
+    builder: DiagramBuilder, station, runner: System, plan_data: OutputPort | None
+) -> None:
     """Connects a plan runner (checked) between the station's arm ports: its inputs from the
     station by name and `plan_data` (None leaves it unconnected: the runner holds the arm),
     its commands to `iiwa_position` and `iiwa_feedforward_torque` (zero without a torque
@@ -137,18 +168,24 @@ def ConnectPlanRunner(builder: DiagramBuilder, station, runner: System,
     if plan_data is not None:
         sources["plan_data"] = plan_data
     ConnectModule(builder, "plan_runner", runner, sources, optional=("plan_data",))
-    builder.Connect(runner.GetOutputPort("iiwa_position_command"),
-                    station.GetInputPort("iiwa_position"))
+    builder.Connect(
+        runner.GetOutputPort("iiwa_position_command"), station.GetInputPort("iiwa_position")
+    )
     if runner.HasOutputPort("iiwa_torque_command"):
         torque = runner.GetOutputPort("iiwa_torque_command")
     else:
-        torque = builder.AddNamedSystem("zero_feedforward_torque",
-                                        ConstantVectorSource([0.0] * 7)).get_output_port()
+        torque = builder.AddNamedSystem(
+            "zero_feedforward_torque", ConstantVectorSource([0.0] * 7)
+        ).get_output_port()
     builder.Connect(torque, station.GetInputPort("iiwa_feedforward_torque"))
 
 
-def ConnectGripper(builder: DiagramBuilder, station, wsg_position: OutputPort,
-                   wsg_force_limit: float = WSG_FORCE_LIMIT) -> None:
+def ConnectGripper(
+    builder: DiagramBuilder,
+    station,
+    wsg_position: OutputPort,
+    wsg_force_limit: float = WSG_FORCE_LIMIT,
+) -> None:
     """The gripper's set point from `wsg_position`, its force limit constant (N)."""
     builder.Connect(wsg_position, station.GetInputPort("wsg_position"))
     force = builder.AddNamedSystem("wsg_force_limit", ConstantVectorSource([wsg_force_limit]))
@@ -167,10 +204,9 @@ def MakeStationPoseEstimator(station) -> System:
     return MakeDopePoseEstimator(station)
 
 
-# Model points per object in the full stack's refinement. ICP's cost is proportional to them,
-# and the stack runs it at every perception update: on the shipped cabinet scene 1000 points
-# give the poses of MakePoseRefinement's 2000 to within 0.3 mm (ADD-S within 0.4 mm, every
-# object) in 0.65 of the time.
+# Model points per object in the full stack's refinement. ICP's cost grows with them, and the
+# stack runs it at every perception update: half of MakePoseRefinement's 2000 give the same
+# poses to well under a millimetre, in less time.
 REFINEMENT_MODEL_POINTS = 1000
 
 
@@ -204,13 +240,20 @@ def MakeStationPoseRefinement(station, num_points: int = REFINEMENT_MODEL_POINTS
 
     corrections = {}
     if ESTIMATOR_CAMERA in station.camera_names():
-        correct = functools.partial(snap_along_ray, static_boxes=boxes,
-                                    p_WC=station.camera_pose(ESTIMATOR_CAMERA).translation())
+        correct = functools.partial(
+            snap_along_ray,
+            static_boxes=boxes,
+            p_WC=station.camera_pose(ESTIMATOR_CAMERA).translation(),
+        )
         corrections = {n: correct for n in names}
-    return MakePoseRefinement(names, segmentations={n: segment for n in names},
-                              alignments={n: align_trimmed for n in names},
-                              corrections=corrections, num_points=num_points,
-                              checks={n: fits_the_cloud for n in names})
+    return MakePoseRefinement(
+        names,
+        segmentations={n: segment for n in names},
+        alignments={n: align_trimmed for n in names},
+        corrections=corrections,
+        num_points=num_points,
+        checks={n: fits_the_cloud for n in names},
+    )
 
 
 def static_boxes(station, model_instances) -> list:
@@ -230,8 +273,12 @@ def static_boxes(station, model_instances) -> list:
             for g in plant.GetCollisionGeometriesForBody(body):
                 shape = inspector.GetShape(g)
                 if isinstance(shape, Box):
-                    boxes.append((X_WB @ inspector.GetPoseInFrame(g),
-                                  np.array([shape.width(), shape.depth(), shape.height()]) / 2))
+                    boxes.append(
+                        (
+                            X_WB @ inspector.GetPoseInFrame(g),
+                            np.array([shape.width(), shape.depth(), shape.height()]) / 2,
+                        )
+                    )
     return boxes
 
 
@@ -254,10 +301,15 @@ class PerceptionStack:
     point_cloud: OutputPort | None
 
 
-def AddPerception(builder: DiagramBuilder, station, *,
-                  pose_estimator=MakeStationPoseEstimator,
-                  refinement=MakeStationPoseRefinement, estimator_camera: str | None = None,
-                  point_cloud: bool = False) -> PerceptionStack:
+def AddPerception(
+    builder: DiagramBuilder,
+    station,
+    *,
+    pose_estimator=MakeStationPoseEstimator,
+    refinement=MakeStationPoseRefinement,
+    estimator_camera: str | None = None,
+    point_cloud: bool = False,
+) -> PerceptionStack:
     """Adds the perception stack of thesis fig. 6-2 for `station`: the pose estimator on the
     colour image of camera `estimator_camera` (default: the DOPE weights' camera "0"); the
     point-cloud pipeline (one DepthImageToPointCloud per camera into a PointCloudConcatenation,
@@ -271,8 +323,11 @@ def AddPerception(builder: DiagramBuilder, station, *,
     from manipulation.perception import AddPointCloudPipeline
 
     simulation = not station.hardware
-    estimator = _add_named(builder, "pose_estimator", MakeModule(
-        "pose_estimator", pose_estimator, station, simulation=simulation))
+    estimator = _add_named(
+        builder,
+        "pose_estimator",
+        MakeModule("pose_estimator", pose_estimator, station, simulation=simulation),
+    )
     if estimator_camera is None:
         from manipulation.perception.dope import ESTIMATOR_CAMERA as estimator_camera
     cloud = []
@@ -282,24 +337,46 @@ def AddPerception(builder: DiagramBuilder, station, *,
             cloud.append(AddPointCloudPipeline(builder, station))
         return cloud[0]
 
-    ConnectModule(builder, "pose_estimator", estimator, {
-        "rgb_image": lambda: station.GetOutputPort(f"camera_{estimator_camera}_rgb_image"),
-        "body_poses": lambda: station.GetOutputPort("body_poses")})
+    ConnectModule(
+        builder,
+        "pose_estimator",
+        estimator,
+        {
+            "rgb_image": lambda: station.GetOutputPort(f"camera_{estimator_camera}_rgb_image"),
+            "body_poses": lambda: station.GetOutputPort("body_poses"),
+        },
+    )
     result = estimator.GetOutputPort("pose_bundle")
     refiner = None
     if refinement is not None:
-        refiner = _add_named(builder, "pose_refinement", MakeModule(
-            "refinement", refinement, station, simulation=simulation))
-        ConnectModule(builder, "refinement", refiner,
-                      {"pose_bundle": result, "point_cloud": merged_cloud})
+        refiner = _add_named(
+            builder,
+            "pose_refinement",
+            MakeModule("refinement", refinement, station, simulation=simulation),
+        )
+        ConnectModule(
+            builder, "refinement", refiner, {"pose_bundle": result, "point_cloud": merged_cloud}
+        )
         result = refiner.GetOutputPort("refined_pose_bundle")
     if point_cloud:
         merged_cloud()
     return PerceptionStack(estimator, refiner, result, cloud[0] if cloud else None)
 
 
-__all__ = ["AddPerception", "AddPlanning", "AddStation", "ConnectGripper", "ConnectPlanRunner", "LoadStationScenario", "MakeStationPlanRunner",
-           "MakeStationPoseEstimator", "MakeStationPoseRefinement", "PerceptionStack",
-           "REFINEMENT_MODEL_POINTS",
-           "PlanningStack",
-           "RUNNER_STATION_INPUTS", "TREE_STATION_INPUTS", "WSG_FORCE_LIMIT"]
+__all__ = [
+    "AddPerception",
+    "AddPlanning",
+    "AddStation",
+    "ConnectGripper",
+    "ConnectPlanRunner",
+    "LoadStationScenario",
+    "MakeStationPlanRunner",
+    "MakeStationPoseEstimator",
+    "MakeStationPoseRefinement",
+    "PerceptionStack",
+    "REFINEMENT_MODEL_POINTS",
+    "PlanningStack",
+    "RUNNER_STATION_INPUTS",
+    "TREE_STATION_INPUTS",
+    "WSG_FORCE_LIMIT",
+]

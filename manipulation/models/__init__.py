@@ -3,35 +3,13 @@
 Drake's wheel does not ship the iiwa, the WSG or the YCB objects (it downloads
 them on first use), so every model the station loads lives in this directory
 and nothing reaches the network at run time.  The numbers come from
-``facts.md`` (KUKA / Schunk / YCB / 6.881 station); no public model file was
-copied.
+``docs/facts.md`` (KUKA / Schunk / YCB / 6.881 station); none of the files is a
+copy of a public model file.
 
 The directory is a ROS-format-2 package named ``manipulation`` (see
-``package.xml``).  After :func:`add_package_paths` a Drake ``Parser`` resolves
-
-==========================================================  ==================================
-URL                                                         model (links / joints)
-==========================================================  ==================================
-``package://manipulation/iiwa/iiwa7.sdf``                   ``iiwa7``: links ``iiwa_link_0`` ..
-                                                            ``iiwa_link_7``, revolute joints
-                                                            ``iiwa_joint_1`` .. ``iiwa_joint_7``,
-                                                            frame ``iiwa_link_ee`` (flange face)
-``package://manipulation/wsg/schunk_wsg_50.sdf``            ``schunk_wsg_50``: links ``body``,
-                                                            ``left_finger``, ``right_finger``;
-                                                            prismatic ``left_finger_sliding_joint``,
-                                                            ``right_finger_sliding_joint``;
-                                                            frame ``grasp_frame``
-``package://manipulation/station/table.sdf``                ``table``: link ``table_top``
-``package://manipulation/station/cabinet.sdf``              ``cabinet``: links ``cabinet_body``,
-                                                            ``left_door``, ``right_door``;
-                                                            ``left_door_hinge``,
-                                                            ``right_door_hinge``
-``package://manipulation/station/bin.sdf``                  ``bin``: link ``bin_base``, frame
-                                                            ``bin_front_top_center``
-``package://manipulation/ycb/<name>.sdf``                   one link each, see ``YCB_OBJECTS``
-==========================================================  ==================================
-
-No file welds anything to the world; the station does that.
+``package.xml``); after :func:`add_package_paths` a Drake ``Parser`` resolves
+its ``package://manipulation/...`` URLs (the table above ``IIWA7_URL`` lists
+the models).  No file welds anything to the world; the station does that.
 
 The YCB SDFs, meshes and textures are written by ``python -m
 manipulation.models.generate_ycb`` (deterministic), from ``YCB_OBJECTS``
@@ -75,6 +53,21 @@ def model_url(subdir, filename):
     return f"package://{PACKAGE_NAME}/{subdir}/{filename}"
 
 
+# The models, by URL (links / joints):
+#
+# package://manipulation/iiwa/iiwa7.sdf         iiwa7: links iiwa_link_0 .. iiwa_link_7,
+#                                               revolute joints iiwa_joint_1 .. iiwa_joint_7,
+#                                               frame iiwa_link_ee (flange face)
+# package://manipulation/wsg/schunk_wsg_50.sdf  schunk_wsg_50: links body, left_finger,
+#                                               right_finger; prismatic
+#                                               left_finger_sliding_joint,
+#                                               right_finger_sliding_joint; frame grasp_frame
+# package://manipulation/station/table.sdf      table: link table_top
+# package://manipulation/station/cabinet.sdf    cabinet: links cabinet_body, left_door,
+#                                               right_door; left_door_hinge,
+#                                               right_door_hinge
+# package://manipulation/station/bin.sdf        bin: link bin_base, frame bin_front_top_center
+# package://manipulation/ycb/<name>.sdf         one link each, see YCB_OBJECTS
 IIWA7_URL = model_url("iiwa", "iiwa7.sdf")
 WSG_URL = model_url("wsg", "schunk_wsg_50.sdf")
 TABLE_URL = model_url("station", "table.sdf")
@@ -83,7 +76,7 @@ BIN_URL = model_url("station", "bin.sdf")
 
 
 # The six YCB objects of the thesis.  ``dims`` are the PUBLISHED sizes of the
-# YCB set (Calli et al. 2015; facts.md 3a) in metres, written along the
+# YCB set (Calli et al. 2015; docs/facts.md 3a) in metres, written along the
 # model's own x, y, z axes (the axes Drake's YCB SDFs use):
 #   boxes 003, 004, 006: +x to the left when facing the front label (smaller
 #     side), +y toward the bottom (longest side), +z out of the front label;

@@ -58,15 +58,41 @@ from manipulation.perception.segmentation import (
 )
 
 __all__ = [
-    "IcpResult", "best_fit_transform", "estimate_normals_pca", "icp_point_to_plane",
-    "icp_point_to_point", "icp_ransac", "icp_trimmed", "nearest_neighbours",
-    "AddPointCloudPipeline", "BENCHMARK_ADD_THRESHOLD", "CABINET_SHELF_TOPS_Z",
-    "MakePoseRefinement", "ObjectModel", "PoseRefinement", "align_point_to_point",
-    "align_trimmed", "fits_the_cloud", "camera_info", "crop", "distance_to_boxes", "downsample",
-    "estimate_normals", "is_yellow", "make_point_cloud", "model_extent",
-    "model_mesh", "model_point_cloud", "pose_error", "remove_invalid",
-    "remove_statistical_outliers", "segment_box_around_guess", "segment_box_off_static",
-    "segment_mustard_by_colour", "segment_potted_meat_near_shelf", "snap_along_ray",
+    "IcpResult",
+    "best_fit_transform",
+    "estimate_normals_pca",
+    "icp_point_to_plane",
+    "icp_point_to_point",
+    "icp_ransac",
+    "icp_trimmed",
+    "nearest_neighbours",
+    "AddPointCloudPipeline",
+    "BENCHMARK_ADD_THRESHOLD",
+    "CABINET_SHELF_TOPS_Z",
+    "MakePoseRefinement",
+    "ObjectModel",
+    "PoseRefinement",
+    "align_point_to_point",
+    "align_trimmed",
+    "fits_the_cloud",
+    "camera_info",
+    "crop",
+    "distance_to_boxes",
+    "downsample",
+    "estimate_normals",
+    "is_yellow",
+    "make_point_cloud",
+    "model_extent",
+    "model_mesh",
+    "model_point_cloud",
+    "pose_error",
+    "remove_invalid",
+    "remove_statistical_outliers",
+    "segment_box_around_guess",
+    "segment_box_off_static",
+    "segment_mustard_by_colour",
+    "segment_potted_meat_near_shelf",
+    "snap_along_ray",
 ]
 
 # The estimator needs torch (a second or two to import); load it only when it is asked for.
@@ -77,5 +103,6 @@ __all__ += sorted(_LAZY)
 def __getattr__(name):
     if name in _LAZY:
         from manipulation.perception import dope
+
         return getattr(dope, name)
     raise AttributeError(f"module 'manipulation.perception' has no attribute {name!r}")

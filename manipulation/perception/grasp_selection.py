@@ -2,39 +2,12 @@
 model-free end of clutter perception, thesis 6.2.1: "recognizing that there is a pile").
 
 `bin_grasp_candidates` samples grasps from above on the cloud of a bin's contents and scores
-each against the WSG's box geometry (the model's finger and body boxes, station.gripper), in
-the gripper frame G (x: the fingers close along it, y: the approach, the fingers pointing +y):
+each against the WSG's box geometry (the model's finger and body boxes, the station's
+GRIPPER), in the gripper frame G (x: the fingers close along it, y: the approach, the fingers
+pointing +y). The rules a grasp must pass are spelled out above the constants that tune them.
 
-- a grasp is a closing direction (level, every `yaw_step_deg`), an approach straight down or
-  leaning away from the robot (`tilts_deg`), and a point of the cloud that the gripper's
-  centre line goes through, the highest between the fingers (within TOP_TOLERANCE); the
-  points are drawn among those that face up or are the top of a ridge (TOP_RADIUS), and a
-  grasp off the middle of what lies between its fingers (RECENTRE) is tried again centred
-  on it (a point near one end of an object puts a finger on it);
-- the open fingers come down along the approach until they would touch a point of the cloud
-  (FINGER_CLEARANCE short of it; a point of the pile, not of the walls, they may push into by
-  FINGER_PUSH), the floor, or go GRASP_DEPTH past the first point between them; the body
-  behind them must stay clear too;
-- it is kept if at least MIN_POINTS points lie between the fingers' pads, at least
-  MIN_HOLD deep, and what lies there is narrower than the opening; with normals, only if the
-  points where each finger will touch (within CONTACT_BAND of the outermost ones) span
-  CONTACT_SPREAD across the pad (a face, not an edge at the pad's rim) and face
-  along the closing direction (antipodal: a finger on a slanted face squeezes the object
-  out), judged on those that look sideways (the rim of the top face within the band is not
-  where the pad presses: on a thin box lying flat it is most of the band); a face the
-  cameras do not see (they look down past the side of a thin box) counts as square when
-  the flat top held runs out to a straight edge square to the closing direction;
-  and not if what is held widens towards the fingertips by more than WIDENING (the fingers
-  would touch a face that looks up, above the widest part of a can lying on its side, and
-  squeeze it down and out);
-- and only if the pads reach PAST_WIDEST of the held width below its top (past a can's
-  widest part), unless both touched faces are seen flat (FLAT_FACE) down the pads' length
-  or are such edges of a flat top;
-- its score prefers the top of the pile, a grasp held deep, the points centred between the
-  fingers, faces square to the fingers, a narrow grasp and an upright approach.
-
-The bin's walls and floor are not in the cloud (crop it to the inside): the planner checks
-the gripper against them.
+The bin's walls and floor are not in the cloud (crop it to the inside, `outside_boxes`): the
+planner checks the gripper against them.
 """
 
 from __future__ import annotations
@@ -44,46 +17,97 @@ import functools
 
 import numpy as np
 from pydrake.math import RigidTransform, RotationMatrix
+from scipy.spatial import cKDTree
 
-from manipulation.station.gripper import GRIPPER
+from manipulation.station import GRIPPER
 
+# How a grasp is found and judged (the constants below name each threshold):
+#
+# - a grasp is a closing direction (level, every `yaw_step_deg`), an approach straight down or
+#   leaning away from the robot (`tilts_deg`), and a point of the cloud that the gripper's
+#   centre line goes through, the highest between the fingers (within TOP_TOLERANCE); the
+#   points are drawn among those that face up or are the top of a ridge (TOP_RADIUS), and a
+#   grasp off the middle of what lies between its fingers (RECENTRE) is tried again centred
+#   on it (a point near one end of an object puts a finger on it);
+# - the open fingers come down along the approach until they would touch a point of the cloud
+#   (FINGER_CLEARANCE short of it; a point of the pile, not of the walls, they may push into by
+#   FINGER_PUSH), the floor, or go GRASP_DEPTH past the first point between them; the body
+#   behind them must stay clear too;
+# - it is kept if at least MIN_POINTS points lie between the fingers' pads, at least
+#   MIN_HOLD deep, and what lies there is narrower than the opening; with normals, only if the
+#   points where each finger will touch (within CONTACT_BAND of the outermost ones) span
+#   CONTACT_SPREAD across the pad (a face, not an edge at the pad's rim) and face
+#   along the closing direction (antipodal: a finger on a slanted face squeezes the object
+#   out), judged on those that look sideways (the rim of the top face within the band is not
+#   where the pad presses: on a thin box lying flat it is most of the band); a face the
+#   cameras do not see (they look down past the side of a thin box) counts as square when
+#   the flat top held runs out to a straight edge square to the closing direction;
+#   and not if what is held widens towards the fingertips by more than WIDENING (the fingers
+#   would touch a face that looks up, above the widest part of a can lying on its side, and
+#   squeeze it down and out);
+# - and only if the pads reach PAST_WIDEST of the held width below its top (past a can's
+#   widest part), unless both touched faces are seen flat (FLAT_FACE) down the pads' length
+#   or are such edges of a flat top;
+# - its score prefers the top of the pile, a grasp held deep, the points centred between the
+#   fingers, faces square to the fingers, a narrow grasp and an upright approach.
+#
 # The gripper's geometry is the station's GRIPPER (read from the WSG's model).
-OPENING_MARGIN = 0.0015      # m each side: a grasp counts on a little less than the full stroke
-OPENING = GRIPPER.max_opening - 2 * OPENING_MARGIN   # m between the open fingers' inner faces
+OPENING_MARGIN = 0.0015  # m each side: a grasp counts on a little less than the full stroke
+OPENING = GRIPPER.max_opening - 2 * OPENING_MARGIN  # m between the open fingers' inner faces
 # The openings tried for each grasp, widest first: a narrower one leaves a neighbour under
 # the fingers (which then stop on it) instead of between them.
 OPENINGS = (OPENING, 0.085, 0.065, 0.05)
 
-FINGER_CLEARANCE = 0.006     # m the fingers stop short of a point of the cloud
-FINGER_PUSH = 0.010          # m past a point of the pile the fingers may go (pushing it aside)
-FLOOR_CLEARANCE = 0.006      # m the fingertips stay above the bin's floor
-GRASP_DEPTH = 0.060          # m past the first point between the fingers that they go down
-MIN_HOLD = 0.018             # m of the object the pads must hold, along the approach
-MIN_POINTS = 12              # points between the pads
-WIDTH_MARGIN = 0.006         # m: what lies between the fingers is this much narrower each side
-CONTACT_BAND = 0.006         # m: the points this close to the outermost ones are touched
-CONTACT_SPREAD = 0.006       # m the touched points span across the pad (along z), each side
-FACING_UP = 0.7              # |n_z| of the points the centres are drawn from, with normals
-TOP_TOLERANCE = 0.01         # m: nothing between the fingers this far above the centre point
-PAST_WIDEST = 0.6            # the pads reach this fraction of the held width below its top
-FLAT_FACE = 0.95             # mean |cos| of a face seen square to the closing axis
-MIN_WIDTH = 0.015            # m: anything thinner between the fingers is an edge
-ANTIPODAL_MIN = 0.75         # mean |cos| of the touched points' normals to the closing axis
-WIDENING = 0.004             # m: wider than this nearer the tips, and the object is refused
+FINGER_CLEARANCE = 0.006  # m the fingers stop short of a point of the cloud
+FINGER_PUSH = 0.010  # m past a point of the pile the fingers may go (pushing it aside)
+FLOOR_CLEARANCE = 0.006  # m the fingertips stay above the bin's floor
+GRASP_DEPTH = 0.060  # m past the first point between the fingers that they go down
+MIN_HOLD = 0.018  # m of the object the pads must hold, along the approach
+MIN_POINTS = 12  # points between the pads
+WIDTH_MARGIN = 0.006  # m: what lies between the fingers is this much narrower each side
+CONTACT_BAND = 0.006  # m: the points this close to the outermost ones are touched
+CONTACT_SPREAD = 0.006  # m the touched points span across the pad (along z), each side
+FACING_UP = 0.7  # |n_z| of the points the centres are drawn from, with normals
+TOP_TOLERANCE = 0.01  # m: nothing between the fingers this far above the centre point
+PAST_WIDEST = 0.6  # the pads reach this fraction of the held width below its top
+FLAT_FACE = 0.95  # mean |cos| of a face seen square to the closing axis
+MIN_WIDTH = 0.015  # m: anything thinner between the fingers is an edge
+ANTIPODAL_MIN = 0.75  # mean |cos| of the touched points' normals to the closing axis
+WIDENING = 0.004  # m: wider than this nearer the tips, and the object is refused
 TILTS_DEG = (0.0, 20.0, 40.0)
 YAW_STEP_DEG = 15.0
 NUM_CENTERS = 120
-RECENTRE = 0.005             # m off the middle of what is held, and the centre is moved there
-RUN_GAP = 0.012              # m: a gap this wide along the closing axis separates two objects
-TOP_RADIUS = 0.01            # m: a point the highest this far around is a top (a centre)
-ALONG_PADS = 1.0             # score per m the middle of what is held is off along the pads
-RIM_COLUMN = 0.005           # m: the columns across the pads an unseen face's edge is fit on
-NEIGHBOURHOOD = 0.2          # m across from a centre that the gripper reaches
+RECENTRE = 0.005  # m off the middle of what is held, and the centre is moved there
+RUN_GAP = 0.012  # m: a gap this wide along the closing axis separates two objects
+TOP_RADIUS = 0.01  # m: a point the highest this far around is a top (a centre)
+TOP_HEIGHT_TOLERANCE = 0.001  # m: "the highest" of a top, give or take this
+# Centres are drawn with weight (height above the floor)^2, the height at least this (m).
+CENTER_MIN_HEIGHT = 0.005
+ALONG_PADS = 1.0  # score per m the middle of what is held is off along the pads
+RIM_COLUMN = 0.005  # m: the columns across the pads an unseen face's edge is fit on
+NEIGHBOURHOOD = 0.2  # m across from a centre that the gripper reaches
+# Judging the touched faces by their normals:
+SIDEWAYS = 0.5  # |n_z| below it, a normal looks sideways (within 30 deg of level)
+SEEN_SQUARE = 0.5  # |cos| to x of a sideways normal that shows the face is seen
+MIN_FACE_POINTS = 3  # sideways points that show a face is seen
+FLAT_RUN = 0.6  # a face seen flat runs this fraction of the hold down the pads
+LEVEL = 0.5  # |level part| of a normal whose direction turns the grasp square
+# The widening test compares the part of the hold nearest the tips (1 / NEAR_TIPS of it) with
+# the rest, when each has MIN_TIP_POINTS points.
+NEAR_TIPS = 3
+MIN_TIP_POINTS = 3
+# The score's weights: height above the floor, hold, centring, squareness, width, uprightness.
+SCORE_HEIGHT = 2.0
+SCORE_HOLD = 1.0
+SCORE_CENTRING = 2.0
+SCORE_SQUARE = 0.1
+SCORE_WIDTH = 0.3
+SCORE_UPRIGHT = 0.02
 
 
 @dataclasses.dataclass(frozen=True)
 class GraspRules:
-    """The thresholds a grasp must pass (module docstring): STRICT by default; RELAXED for when
+    """The thresholds a grasp must pass (see above): STRICT by default; RELAXED for when
     nothing passes STRICT (a riskier grasp is better than none)."""
 
     antipodal_min: float = ANTIPODAL_MIN
@@ -108,10 +132,10 @@ class CloudGrasp:
     hold: float
     label: str
     opening: float = OPENING
-    face_yaw: float | None = None   # rad: the closing direction square to the touched faces
-    square: float = 1.0             # mean |cos| of the touched points' normals to x
+    face_yaw: float | None = None  # rad: the closing direction square to the touched faces
+    square: float = 1.0  # mean |cos| of the touched points' normals to x
     center: np.ndarray | None = None  # the point of the cloud the grasp was centred on (W)
-    centring: float = 0.0           # m the middle of what is held is off the centre line
+    centring: float = 0.0  # m the middle of what is held is off the centre line
 
 
 def grasp_rotation(yaw: float, tilt: float, p_W, base_xy=(0.0, 0.0)) -> RotationMatrix:
@@ -129,24 +153,34 @@ def _grasp_rotation(yaw: float, tilt: float, away: bool) -> RotationMatrix:
     # The selection asks for the same few dozen rotations thousands of times a call.
     c, s = np.cos(yaw), np.sin(yaw)
     x = np.array([c, s, 0.0])
-    side = np.array([-s, c, 0.0])                # level, across x (z_W cross x)
+    side = np.array([-s, c, 0.0])  # level, across x (z_W cross x)
     if not away:
         side = -side
     y = np.array([np.sin(tilt) * side[0], np.sin(tilt) * side[1], -np.cos(tilt)])
-    z = np.array([x[1] * y[2] - x[2] * y[1], x[2] * y[0] - x[0] * y[2],
-                  x[0] * y[1] - x[1] * y[0]])   # x cross y
+    z = np.array(
+        [x[1] * y[2] - x[2] * y[1], x[2] * y[0] - x[0] * y[2], x[0] * y[1] - x[1] * y[0]]
+    )  # x cross y
     return RotationMatrix(np.column_stack([x, y, z]))
 
 
-def bin_grasp_candidates(p_W: np.ndarray, *, floor_z: float, normals_W: np.ndarray | None = None,
-                         obstacles_W: np.ndarray | None = None, base_xy=(0.0, 0.0),
-                         seed: int = 0, num_centers: int = NUM_CENTERS,
-                         tilts_deg=TILTS_DEG, yaw_step_deg: float = YAW_STEP_DEG,
-                         avoid=(), avoid_radius: float = 0.03,
-                         max_candidates: int | None = None,
-                         rules: GraspRules = STRICT) -> list[CloudGrasp]:
+def bin_grasp_candidates(
+    p_W: np.ndarray,
+    *,
+    floor_z: float,
+    normals_W: np.ndarray | None = None,
+    obstacles_W: np.ndarray | None = None,
+    base_xy=(0.0, 0.0),
+    seed: int = 0,
+    num_centers: int = NUM_CENTERS,
+    tilts_deg=TILTS_DEG,
+    yaw_step_deg: float = YAW_STEP_DEG,
+    avoid=(),
+    avoid_radius: float = 0.03,
+    max_candidates: int | None = None,
+    rules: GraspRules = STRICT,
+) -> list[CloudGrasp]:
     """Grasps from above on the points `p_W` (3 x N, in W: the cloud of a bin's contents, its
-    walls and floor cropped away; about 5 mm apart is plenty), best first (module docstring).
+    walls and floor cropped away; about 5 mm apart is plenty), best first (the rules above).
     `normals_W` (3 x N, unit, any sign; NaN where unknown): the points' normals, for the
     antipodal test; without them, the test is skipped. `obstacles_W` (3 x M): points the
     gripper must not touch that are not to be grasped (the bin's walls, as the cameras see
@@ -158,37 +192,12 @@ def bin_grasp_candidates(p_W: np.ndarray, *, floor_z: float, normals_W: np.ndarr
     `avoid_radius` of one are not drawn, though centring may bring a grasp back near one (left
     so on purpose: a grasp a little off one that slipped often holds). `rules`: the
     thresholds (STRICT, or RELAXED)."""
-    p_W = np.asarray(p_W, dtype=float)
-    if p_W.ndim != 2 or p_W.shape[0] != 3:
-        raise ValueError(f"p_W must be 3 x N points, got shape {p_W.shape}")
-    if normals_W is not None:
-        normals_W = np.asarray(normals_W, dtype=float)
-        if normals_W.shape != p_W.shape:
-            raise ValueError(f"normals_W must be the shape of p_W {p_W.shape}, got "
-                             f"{normals_W.shape}")
-    finite = np.all(np.isfinite(p_W), axis=0)
-    p_W = p_W[:, finite]
-    if normals_W is not None:
-        normals_W = np.nan_to_num(normals_W[:, finite])
-    obstacles = np.zeros((3, 0)) if obstacles_W is None else np.asarray(obstacles_W, float)
-    obstacles = obstacles[:, np.all(np.isfinite(obstacles), axis=0)]
+    p_W, normals_W, obstacles = _finite_inputs(p_W, normals_W, obstacles_W)
     if p_W.shape[1] < MIN_POINTS:
         return []
-    rng = np.random.default_rng(seed)
-    z = p_W[2]
-    weights = np.clip(z - floor_z, 0.005, None) ** 2
-    if normals_W is not None:
-        # Centres on faces that look up: a grasp's centre is the top of what it holds. The
-        # top of a thin ridge (a box on its edge) counts too, though its normals, fit over
-        # its sides as well, do not look up.
-        weights[(np.abs(normals_W[2]) < FACING_UP) & ~_local_tops(p_W)] = 0.0
-    for a in avoid:
-        near = np.linalg.norm(p_W[:2].T - np.asarray(a, dtype=float)[:2], axis=1) < avoid_radius
-        weights[near] = 0.0
-    if not weights.sum() > 0:
+    centers = _draw_centers(p_W, normals_W, floor_z, seed, num_centers, avoid, avoid_radius)
+    if centers is None:
         return []
-    count = min(num_centers, int(np.count_nonzero(weights)))
-    centers = p_W[:, rng.choice(p_W.shape[1], size=count, replace=False, p=weights / weights.sum())]
     out = []
     for c_drawn in centers.T:
         # Only the points the gripper can reach from this centre matter (its body leans
@@ -198,61 +207,112 @@ def bin_grasp_candidates(p_W: np.ndarray, *, floor_z: float, normals_W: np.ndarr
         obs = obstacles[:, np.hypot(*(obstacles[:2] - c_drawn[:2, None])) <= NEIGHBOURHOOD]
         for tilt in np.radians(tilts_deg):
             for yaw in np.radians(np.arange(0.0, 180.0, yaw_step_deg)):
-                c = c_drawn
-                R_WG = grasp_rotation(yaw, tilt, c, base_xy)
-                u = _in_g(p, c, R_WG)
-                grasp = _fitting(u, c, R_WG, floor_z, nrm, obs, rules)
-                off = 0.0
+                grasp = _grasp_at(p, nrm, obs, c_drawn, yaw, tilt, base_xy, floor_z, rules)
                 if grasp is not None:
-                    off = _along_pads(u)
-                    grasp.score -= ALONG_PADS * off
-                if grasp is None or grasp.centring > RECENTRE or off > RECENTRE:
-                    # Centred on what lies between the fingers instead: a centre drawn near
-                    # one end of an object puts a finger on it, or holds it off its middle
-                    # (it turns about the closing axis, and out).
-                    c_mid = _recentred(u, c, R_WG)
-                    if c_mid is not None:
-                        R_mid = grasp_rotation(yaw, tilt, c_mid, base_xy)
-                        u_mid = _in_g(p, c_mid, R_mid)
-                        mid = _fitting(u_mid, c_mid, R_mid, floor_z, nrm, obs, rules)
-                        if mid is not None:
-                            mid.score -= ALONG_PADS * _along_pads(u_mid)
-                            if grasp is None or mid.score > grasp.score:
-                                grasp, c = mid, c_mid
-                if grasp is not None and grasp.face_yaw is not None:
-                    # Turned to close square to the faces it touches: a pad at an angle to a
-                    # face touches it at a corner, and the object turns out of the grip.
-                    R_turned = grasp_rotation(grasp.face_yaw, tilt, c, base_xy)
-                    u_turned = _in_g(p, c, R_turned)
-                    turned = _fitting(u_turned, c, R_turned, floor_z, nrm, obs, rules)
-                    if turned is not None:
-                        turned.score -= ALONG_PADS * _along_pads(u_turned)
-                    if turned is not None and turned.square >= rules.antipodal_min:
-                        grasp, yaw = turned, grasp.face_yaw
-                    elif grasp.square < rules.antipodal_min:
-                        grasp = None      # at a corner or on a slant, and no square grasp there
-                if grasp is not None:
-                    grasp.label = (f"cloud grasp at ({c[0]:.3f}, {c[1]:.3f}, {c[2]:.3f}), "
-                                   f"closing at {np.degrees(yaw) % 180:.0f} deg, tilt "
-                                   f"{np.degrees(tilt):.0f} deg, width "
-                                   f"{1000 * grasp.width:.0f} mm, opening "
-                                   f"{1000 * grasp.opening:.0f} mm")
-                    grasp.center = c.copy()
                     out.append(grasp)
     out.sort(key=lambda g: -g.score)
     return out if max_candidates is None else out[:max_candidates]
 
 
-def _local_tops(p_W: np.ndarray) -> np.ndarray:
-    """A mask of the points that are the highest (within 1 mm) of the cloud within
-    TOP_RADIUS of them, across."""
-    from scipy.spatial import cKDTree
+def _finite_inputs(p_W, normals_W, obstacles_W):
+    """bin_grasp_candidates' clouds, checked, as float arrays without their non-finite
+    points: (p_W, normals_W (NaN made 0) or None, obstacles (3 x M))."""
+    p_W = np.asarray(p_W, dtype=float)
+    if p_W.ndim != 2 or p_W.shape[0] != 3:
+        raise ValueError(f"p_W must be 3 x N points, got shape {p_W.shape}")
+    if normals_W is not None:
+        normals_W = np.asarray(normals_W, dtype=float)
+        if normals_W.shape != p_W.shape:
+            raise ValueError(
+                f"normals_W must be the shape of p_W {p_W.shape}, got {normals_W.shape}"
+            )
+    finite = np.all(np.isfinite(p_W), axis=0)
+    p_W = p_W[:, finite]
+    if normals_W is not None:
+        normals_W = np.nan_to_num(normals_W[:, finite])
+    obstacles = np.zeros((3, 0)) if obstacles_W is None else np.asarray(obstacles_W, float)
+    obstacles = obstacles[:, np.all(np.isfinite(obstacles), axis=0)]
+    return p_W, normals_W, obstacles
 
+
+def _draw_centers(p_W, normals_W, floor_z, seed, num_centers, avoid, avoid_radius):
+    """The points (3 x count) that grasps are centred on, drawn with `seed` (the higher ones
+    more often, none near `avoid`); None if no point may be drawn."""
+    rng = np.random.default_rng(seed)
+    z = p_W[2]
+    weights = np.clip(z - floor_z, CENTER_MIN_HEIGHT, None) ** 2
+    if normals_W is not None:
+        # Centres on faces that look up: a grasp's centre is the top of what it holds. The
+        # top of a thin ridge (a box on its edge) counts too, though its normals, fit over
+        # its sides as well, do not look up.
+        weights[(np.abs(normals_W[2]) < FACING_UP) & ~_local_tops(p_W)] = 0.0
+    for a in avoid:
+        near = np.linalg.norm(p_W[:2].T - np.asarray(a, dtype=float)[:2], axis=1) < avoid_radius
+        weights[near] = 0.0
+    if not weights.sum() > 0:
+        return None
+    count = min(num_centers, int(np.count_nonzero(weights)))
+    return p_W[:, rng.choice(p_W.shape[1], size=count, replace=False, p=weights / weights.sum())]
+
+
+def _grasp_at(p, nrm, obs, c_drawn, yaw, tilt, base_xy, floor_z, rules) -> CloudGrasp | None:
+    """The grasp closing at `yaw` with the approach leaned by `tilt` (rad), centred on the
+    drawn point c_drawn, or on the middle of what lies between its fingers, and turned square
+    to the faces it touches when that passes `rules`; None if none does (`p`, `nrm`, `obs`:
+    the pile's points, their normals and the obstacles' points near c_drawn)."""
+    c = c_drawn
+    R_WG = grasp_rotation(yaw, tilt, c, base_xy)
+    u = _in_g(p, c, R_WG)
+    grasp = _fitting(u, c, R_WG, floor_z, nrm, obs, rules)
+    off = 0.0
+    if grasp is not None:
+        off = _along_pads(u)
+        grasp.score -= ALONG_PADS * off
+    if grasp is None or grasp.centring > RECENTRE or off > RECENTRE:
+        # Centred on what lies between the fingers instead: a centre drawn near
+        # one end of an object puts a finger on it, or holds it off its middle
+        # (it turns about the closing axis, and out).
+        c_mid = _recentred(u, c, R_WG)
+        if c_mid is not None:
+            R_mid = grasp_rotation(yaw, tilt, c_mid, base_xy)
+            u_mid = _in_g(p, c_mid, R_mid)
+            mid = _fitting(u_mid, c_mid, R_mid, floor_z, nrm, obs, rules)
+            if mid is not None:
+                mid.score -= ALONG_PADS * _along_pads(u_mid)
+                if grasp is None or mid.score > grasp.score:
+                    grasp, c = mid, c_mid
+    if grasp is not None and grasp.face_yaw is not None:
+        # Turned to close square to the faces it touches: a pad at an angle to a
+        # face touches it at a corner, and the object turns out of the grip.
+        R_turned = grasp_rotation(grasp.face_yaw, tilt, c, base_xy)
+        u_turned = _in_g(p, c, R_turned)
+        turned = _fitting(u_turned, c, R_turned, floor_z, nrm, obs, rules)
+        if turned is not None:
+            turned.score -= ALONG_PADS * _along_pads(u_turned)
+        if turned is not None and turned.square >= rules.antipodal_min:
+            grasp, yaw = turned, grasp.face_yaw
+        elif grasp.square < rules.antipodal_min:
+            grasp = None  # at a corner or on a slant, and no square grasp there
+    if grasp is not None:
+        grasp.label = (
+            f"cloud grasp at ({c[0]:.3f}, {c[1]:.3f}, {c[2]:.3f}), "
+            f"closing at {np.degrees(yaw) % 180:.0f} deg, tilt "
+            f"{np.degrees(tilt):.0f} deg, width "
+            f"{1000 * grasp.width:.0f} mm, opening "
+            f"{1000 * grasp.opening:.0f} mm"
+        )
+        grasp.center = c.copy()
+    return grasp
+
+
+def _local_tops(p_W: np.ndarray) -> np.ndarray:
+    """A mask of the points that are the highest (within TOP_HEIGHT_TOLERANCE) of the cloud
+    within TOP_RADIUS of them, across."""
     tree = cKDTree(p_W[:2].T)
     z = p_W[2]
     tops = np.zeros(p_W.shape[1], dtype=bool)
     for i, near in enumerate(tree.query_ball_point(p_W[:2].T, TOP_RADIUS)):
-        tops[i] = z[i] >= np.max(z[near]) - 0.001
+        tops[i] = z[i] >= np.max(z[near]) - TOP_HEIGHT_TOLERANCE
     return tops
 
 
@@ -322,15 +382,19 @@ def _fitting(u, c_W, R_WG, floor_z, normals_W, obstacles_W, rules) -> CloudGrasp
     # Only the points in the strip the fingers and the body sweep matter.
     R = R_WG.matrix()
     keep = (np.abs(u[0]) <= GRIPPER.body_half_x + FINGER_CLEARANCE) & (
-        np.abs(u[2]) <= GRIPPER.body_half_z + FINGER_CLEARANCE)
+        np.abs(u[2]) <= GRIPPER.body_half_z + FINGER_CLEARANCE
+    )
     u = u[:, keep]
     if normals_W is not None:
         normals_W = normals_W[:, keep]
     v = np.zeros((3, 0))
     if obstacles_W is not None and obstacles_W.shape[1]:
         v = R.T @ (obstacles_W - c_W[:, None])
-        v = v[:, (np.abs(v[0]) <= GRIPPER.body_half_x + FINGER_CLEARANCE) & (
-            np.abs(v[2]) <= GRIPPER.body_half_z + FINGER_CLEARANCE)]
+        v = v[
+            :,
+            (np.abs(v[0]) <= GRIPPER.body_half_x + FINGER_CLEARANCE)
+            & (np.abs(v[2]) <= GRIPPER.body_half_z + FINGER_CLEARANCE),
+        ]
     if u.shape[1] == 0:
         return None
     strip = _Strip(u, v, R, normals_W)
@@ -354,24 +418,33 @@ class _Strip:
         self.obstacle_in_z = np.abs(v[2]) <= GRIPPER.finger_half_z + FINGER_CLEARANCE
         self.obstacle_between_z = np.abs(v[2]) <= GRIPPER.finger_half_z
         # Every point of the strip is in the body's way (it is the body's strip).
-        self.body_limit = (float(min(self.y.min(), v[1].min() if v.shape[1] else np.inf))
-                           + GRIPPER.finger_length - FINGER_CLEARANCE)
+        self.body_limit = (
+            float(min(self.y.min(), v[1].min() if v.shape[1] else np.inf))
+            + GRIPPER.finger_length
+            - FINGER_CLEARANCE
+        )
         self.normals_W = normals_W
         self.n_x = None if normals_W is None else np.abs(R[:, 0] @ normals_W)
 
 
-def _evaluate(strip: _Strip, c_W, R_WG: RotationMatrix, floor_z: float,
-              opening: float = OPENING, rules: GraspRules = STRICT) -> CloudGrasp | None:
+def _evaluate(
+    strip: _Strip,
+    c_W,
+    R_WG: RotationMatrix,
+    floor_z: float,
+    opening: float = OPENING,
+    rules: GraspRules = STRICT,
+) -> CloudGrasp | None:
     """The grasp whose centre line (G's y through x = z = 0) goes through c_W, with the
     rotation R_WG, as deep as the cloud lets it go; None if it holds nothing."""
     R = R_WG.matrix()
     # The points in a frame at c_W with G's axes: the fingertips at y = s after a descent s.
-    x, y, zz, normals_W = strip.x, strip.y, strip.z, strip.normals_W
+    x, y, normals_W = strip.x, strip.y, strip.normals_W
     half = opening / 2
     between = strip.between_z & (strip.ax < half)
     if not between.any():
         return None
-    top = float(y[between].min())             # the first point between the fingers
+    top = float(y[between].min())  # the first point between the fingers
     if top < -rules.top_tolerance:
         # Something between the fingers lies higher than the centre: grasp that instead (a
         # grasp on two objects, one above the other, holds neither).
@@ -379,14 +452,19 @@ def _evaluate(strip: _Strip, c_W, R_WG: RotationMatrix, floor_z: float,
     limits = [top + GRASP_DEPTH, strip.body_limit]
     # The fingers may push into a neighbour by FINGER_PUSH (it gives way), never into a
     # wall (nor into one between them).
-    pile = strip.in_z & (strip.ax >= half - 1e-9) & (
-        strip.ax <= half + GRIPPER.finger_thickness + FINGER_CLEARANCE)
+    pile = (
+        strip.in_z
+        & (strip.ax >= half - 1e-9)
+        & (strip.ax <= half + GRIPPER.finger_thickness + FINGER_CLEARANCE)
+    )
     if pile.any():
         limits.append(float(y[pile].min()) - FINGER_CLEARANCE + rules.finger_push)
     ox = strip.obstacle_x
-    walls = (strip.obstacle_in_z & (ox >= half - 1e-9) & (
-        ox <= half + GRIPPER.finger_thickness + FINGER_CLEARANCE)) | (
-        strip.obstacle_between_z & (ox < half))
+    walls = (
+        strip.obstacle_in_z
+        & (ox >= half - 1e-9)
+        & (ox <= half + GRIPPER.finger_thickness + FINGER_CLEARANCE)
+    ) | (strip.obstacle_between_z & (ox < half))
     if walls.any():
         limits.append(float(strip.obstacle_y[walls].min()) - FINGER_CLEARANCE)
     # The floor: the lower fingertip corner stays FLOOR_CLEARANCE above it.
@@ -406,70 +484,107 @@ def _evaluate(strip: _Strip, c_W, R_WG: RotationMatrix, floor_z: float,
         return None
     centring = abs(lo + hi) / 2
     face_yaw = None
-    near_tips = held & (y > s - hold / 3)
-    if np.count_nonzero(near_tips) >= 3 and np.count_nonzero(held & ~near_tips) >= 3:
+    near_tips = held & (y > s - hold / NEAR_TIPS)
+    if (
+        np.count_nonzero(near_tips) >= MIN_TIP_POINTS
+        and np.count_nonzero(held & ~near_tips) >= MIN_TIP_POINTS
+    ):
+
         def extent(mask):
             return float(np.max(x[mask]) - np.min(x[mask]))
+
         if extent(near_tips) > extent(held & ~near_tips) + WIDENING:
             return None
     square = 1.0
     if normals_W is not None:
-        n_x = strip.n_x
-        touched = [held & (x <= lo + CONTACT_BAND), held & (x >= hi - CONTACT_BAND)]
-        for t in touched:
-            # A face against the pad, not an edge or a corner at the pad's rim.
-            if np.ptp(zz[t]) < CONTACT_SPREAD:
-                return None
-        # How square to x, and whether seen flat down the pads, each face the pads press on.
-        squares, flat = [], []
-        for t, outward in zip(touched, (-1.0, 1.0)):
-            # The faces that look sideways (within 30 degrees of level), not the rim of a top
-            # face that lies within CONTACT_BAND of the edge (on a thin box lying flat, most
-            # of the band), whose normals, fit over the edge, lean up.
-            sideways = t & (np.abs(normals_W[2]) < 0.5)
-            # The face is not seen (the cameras look down past it) if that leaves too few:
-            # then it is square if the flat top of what is held runs out to a straight edge
-            # square to x (not the top of a lower neighbour, which the pad would squeeze in
-            # too), and otherwise judged on all the points there (a can's rounded top).
-            seen = np.count_nonzero(sideways & (n_x >= 0.5)) >= 3
-            rim = None
-            if not seen and np.max(y[t]) - top <= CONTACT_BAND:
-                rim = _rim_squareness(x[t], zz[t], np.abs(normals_W[2][t]), outward)
-            if rim is not None:
-                squares.append(rim)
-                flat.append(True)
-            else:
-                face = sideways if seen else t
-                squares.append(float(np.mean(n_x[face])))
-                flat.append(np.ptp(y[face]) >= 0.6 * hold)
-        # Not refused here when low: bin_grasp_candidates turns the grasp square first.
-        square = min(squares)
-        # The turn about the vertical that brings x square to the faces touched: the median
-        # level angle of their normals from x, among the larger group of one sign (at a
-        # corner two faces are touched, at opposite angles: the one more seen wins).
-        n_t = normals_W[:, touched[0] | touched[1]]
-        x_W = np.array([R[0, 0], R[1, 0], 0.0])
-        x_W /= max(np.linalg.norm(x_W), 1e-9)
-        across = np.cross([0.0, 0.0, 1.0], x_W)
-        a, b = x_W @ n_t, across @ n_t
-        level = np.hypot(a, b) > 0.5             # steeper than 30 deg: normals within 60 of level
-        if np.any(level):
-            phi = np.arctan2(b * np.sign(a), np.abs(a))[level]
-            side = phi[phi >= 0] if np.count_nonzero(phi >= 0) >= phi.size / 2 else phi[phi < 0]
-            face_yaw = float(np.arctan2(x_W[1], x_W[0]) + np.median(side))
-        # Past the widest part (a can's middle, which the cameras above do not see), unless
-        # both faces are seen flat and square down the pads' length (or are a flat top's
-        # square edges).
-        faces = square >= FLAT_FACE and all(flat)
-        if hold < min(rules.past_widest * width, GRASP_DEPTH) and not faces:
+        faces = _touched_faces(strip, R, held, lo, hi, top, hold, width, rules)
+        if faces is None:
             return None
+        square, face_yaw = faces
     p_tip = c_W + R @ np.array([0.0, s, 0.0])
     X_WG = RigidTransform(R_WG, p_tip - R[:, 1] * GRIPPER.fingertip_y)
-    height = float(c_W[2] + R[2, 1] * top)     # of the first point between the fingers
-    score = (2.0 * (height - floor_z) + 1.0 * min(hold, GRASP_DEPTH) - 2.0 * centring
-             + 0.1 * square - 0.3 * width + 0.02 * down)
-    return CloudGrasp(X_WG, float(score), width, float(hold), "", float(opening), face_yaw,
-                      square, centring=float(centring))
+    height = float(c_W[2] + R[2, 1] * top)  # of the first point between the fingers
+    score = (
+        SCORE_HEIGHT * (height - floor_z)
+        + SCORE_HOLD * min(hold, GRASP_DEPTH)
+        - SCORE_CENTRING * centring
+        + SCORE_SQUARE * square
+        - SCORE_WIDTH * width
+        + SCORE_UPRIGHT * down
+    )
+    return CloudGrasp(
+        X_WG,
+        float(score),
+        width,
+        float(hold),
+        "",
+        float(opening),
+        face_yaw,
+        square,
+        centring=float(centring),
+    )
+
+
+def _touched_faces(
+    strip: _Strip, R, held, lo, hi, top, hold, width, rules: GraspRules
+) -> tuple[float, float | None] | None:
+    """_evaluate's test of the faces the pads press on, by the points' normals: (how square
+    to x the less square of the two is, the yaw that closes square to them or None), or None
+    if the grasp is refused (a pad on an edge, or not past the widest part of a face that is
+    not seen flat). `held`: the mask of the points between the pads, from `lo` to `hi` along
+    x; `top`: the first of them along the approach; `hold`: how deep the pads hold."""
+    x, y, zz, normals_W = strip.x, strip.y, strip.z, strip.normals_W
+    face_yaw = None
+    n_x = strip.n_x
+    touched = [held & (x <= lo + CONTACT_BAND), held & (x >= hi - CONTACT_BAND)]
+    for t in touched:
+        # A face against the pad, not an edge or a corner at the pad's rim.
+        if np.ptp(zz[t]) < CONTACT_SPREAD:
+            return None
+    # How square to x, and whether seen flat down the pads, each face the pads press on.
+    squares, flat = [], []
+    for t, outward in zip(touched, (-1.0, 1.0), strict=False):
+        # The faces that look sideways (within 30 degrees of level), not the rim of a top
+        # face that lies within CONTACT_BAND of the edge (on a thin box lying flat, most
+        # of the band), whose normals, fit over the edge, lean up.
+        sideways = t & (np.abs(normals_W[2]) < SIDEWAYS)
+        # The face is not seen (the cameras look down past it) if that leaves too few:
+        # then it is square if the flat top of what is held runs out to a straight edge
+        # square to x (not the top of a lower neighbour, which the pad would squeeze in
+        # too), and otherwise judged on all the points there (a can's rounded top).
+        seen = np.count_nonzero(sideways & (n_x >= SEEN_SQUARE)) >= MIN_FACE_POINTS
+        rim = None
+        if not seen and np.max(y[t]) - top <= CONTACT_BAND:
+            rim = _rim_squareness(x[t], zz[t], np.abs(normals_W[2][t]), outward)
+        if rim is not None:
+            squares.append(rim)
+            flat.append(True)
+        else:
+            face = sideways if seen else t
+            squares.append(float(np.mean(n_x[face])))
+            flat.append(np.ptp(y[face]) >= FLAT_RUN * hold)
+    # Not refused here when low: bin_grasp_candidates turns the grasp square first.
+    square = min(squares)
+    # The turn about the vertical that brings x square to the faces touched: the median
+    # level angle of their normals from x, among the larger group of one sign (at a
+    # corner two faces are touched, at opposite angles: the one more seen wins).
+    n_t = normals_W[:, touched[0] | touched[1]]
+    x_W = np.array([R[0, 0], R[1, 0], 0.0])
+    x_W /= max(np.linalg.norm(x_W), 1e-9)
+    across = np.cross([0.0, 0.0, 1.0], x_W)
+    a, b = x_W @ n_t, across @ n_t
+    level = np.hypot(a, b) > LEVEL  # steeper than 30 deg: normals within 60 of level
+    if np.any(level):
+        phi = np.arctan2(b * np.sign(a), np.abs(a))[level]
+        side = phi[phi >= 0] if np.count_nonzero(phi >= 0) >= phi.size / 2 else phi[phi < 0]
+        face_yaw = float(np.arctan2(x_W[1], x_W[0]) + np.median(side))
+    # Past the widest part (a can's middle, which the cameras above do not see), unless
+    # both faces are seen flat and square down the pads' length (or are a flat top's
+    # square edges).
+    faces = square >= FLAT_FACE and all(flat)
+    if hold < min(rules.past_widest * width, GRASP_DEPTH) and not faces:
+        return None
+    return square, face_yaw
 
 
 def _rim_squareness(x, z, n_up, outward: float) -> float | None:
@@ -492,9 +607,22 @@ def _rim_squareness(x, z, n_up, outward: float) -> float | None:
     return float(1.0 / np.hypot(1.0, slope))
 
 
-__all__ = ["ANTIPODAL_MIN", "CloudGrasp", "FLOOR_CLEARANCE", "GRASP_DEPTH",
-           "GraspRules", "MIN_HOLD", "MIN_POINTS", "OPENING", "OPENINGS", "RELAXED", "STRICT",
-           "bin_grasp_candidates", "grasp_rotation", "outside_boxes"]
+__all__ = [
+    "ANTIPODAL_MIN",
+    "CloudGrasp",
+    "FLOOR_CLEARANCE",
+    "GRASP_DEPTH",
+    "GraspRules",
+    "MIN_HOLD",
+    "MIN_POINTS",
+    "OPENING",
+    "OPENINGS",
+    "RELAXED",
+    "STRICT",
+    "bin_grasp_candidates",
+    "grasp_rotation",
+    "outside_boxes",
+]
 
 
 def outside_boxes(p_W: np.ndarray, boxes, margin: float = 0.0) -> np.ndarray:

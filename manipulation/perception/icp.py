@@ -12,16 +12,14 @@ RANSAC. This module holds that ICP and the variants a student meets next:
 - `icp_trimmed`: keep only the shortest fraction of the matches each iteration.
 - `icp_ransac`: reject matches that no single rigid motion explains (RANSAC), then refine.
 
-Matches run from the moved model points to their nearest scene points. So clutter in the scene
-misleads ICP only where it is nearer a model point than the object's surface, which near the
-right pose is rare. What does mislead plain ICP is a model point with no partner at all, on the
-side the camera cannot see (thesis fig. 4-14): its wrong match still pulls in the least-squares
-fit. The trimmed and RANSAC variants drop such matches.
+Matches run from the moved model points to their nearest scene points, so clutter misleads ICP
+only where it is nearer a model point than the object's surface. A model point on the side the
+camera cannot see (thesis fig. 4-14) has no true partner, and its wrong match pulls the fit: the
+trimmed and RANSAC variants drop such matches.
 
-Notation (monogram): p_M is a (3, N) array of points measured in the model frame M; X_SM is the
-pose of M in the scene frame S, so the model's points in the scene are p_S = X_SM @ p_M. Every
-function moves the model onto the scene and returns X_SM. Clouds are (3, N) arrays, the layout
-of Drake's `PointCloud.xyzs()`.
+Notation (monogram): p_M is a (3, N) array of points in the model frame M, X_SM the pose of M in
+the scene frame S, so p_S = X_SM @ p_M; every function returns X_SM. Clouds are (3, N) arrays,
+the layout of Drake's `PointCloud.xyzs()`.
 """
 
 from dataclasses import dataclass
@@ -60,8 +58,9 @@ def _as_cloud(name, p, min_points=3):
     try:
         p = np.asarray(p, dtype=float)
     except (TypeError, ValueError) as error:
-        raise ValueError(f"{name} must be a (3, N) array of points, "
-                         f"got {type(p).__name__}") from error
+        raise ValueError(
+            f"{name} must be a (3, N) array of points, got {type(p).__name__}"
+        ) from error
     if p.ndim != 2 or p.shape[0] != 3:
         hint = " (transpose it: points are columns)" if p.ndim == 2 and p.shape[1] == 3 else ""
         raise ValueError(f"{name} must be a (3, N) array of points, got shape {p.shape}{hint}")
@@ -84,16 +83,23 @@ def _as_transform(name, X):
     try:
         X = np.asarray(X, dtype=float)
     except (TypeError, ValueError) as error:
-        raise ValueError(f"{name} must be a RigidTransform or a 4x4 matrix, "
-                         f"got {type(X).__name__}") from error
+        raise ValueError(
+            f"{name} must be a RigidTransform or a 4x4 matrix, got {type(X).__name__}"
+        ) from error
     if X.shape != (4, 4) or not np.isfinite(X).all():
-        raise ValueError(f"{name} must be a RigidTransform or a finite 4x4 matrix, "
-                         f"got shape {X.shape}")
+        raise ValueError(
+            f"{name} must be a RigidTransform or a finite 4x4 matrix, got shape {X.shape}"
+        )
     R = X[:3, :3]
-    if not np.allclose(X[3], [0, 0, 0, 1]) or not np.allclose(R.T @ R, np.eye(3), atol=1e-6) \
-            or np.linalg.det(R) < 0:
-        raise ValueError(f"{name} is not a rigid transform: its top-left 3x3 must be a rotation "
-                         f"and its last row [0, 0, 0, 1]")
+    if (
+        not np.allclose(X[3], [0, 0, 0, 1])
+        or not np.allclose(R.T @ R, np.eye(3), atol=1e-6)
+        or np.linalg.det(R) < 0
+    ):
+        raise ValueError(
+            f"{name} is not a rigid transform: its top-left 3x3 must be a rotation "
+            f"and its last row [0, 0, 0, 1]"
+        )
     return RigidTransform(RotationMatrix(R), X[:3, 3])
 
 
@@ -144,15 +150,19 @@ def best_fit_transform(p_M, p_S, weights=None):
     p_M = _as_cloud("p_M", p_M)
     p_S = _as_cloud("p_S", p_S)
     if p_M.shape != p_S.shape:
-        raise ValueError(f"p_M and p_S must have the same shape (column k matches column k), "
-                         f"got {p_M.shape} and {p_S.shape}")
+        raise ValueError(
+            f"p_M and p_S must have the same shape (column k matches column k), "
+            f"got {p_M.shape} and {p_S.shape}"
+        )
     if weights is None:
         w = np.full(p_M.shape[1], 1.0 / p_M.shape[1])
     else:
         w = np.asarray(weights, dtype=float)
         if w.shape != (p_M.shape[1],) or not np.isfinite(w).all() or (w < 0).any() or w.sum() <= 0:
-            raise ValueError(f"weights must be {p_M.shape[1]} finite non-negative numbers, not all "
-                             f"zero, got {w.shape} array with min {w.min() if w.size else None}")
+            raise ValueError(
+                f"weights must be {p_M.shape[1]} finite non-negative numbers, not all "
+                f"zero, got {w.shape} array with min {w.min() if w.size else None}"
+            )
         w = w / w.sum()
     centroid_M = p_M @ w
     centroid_S = p_S @ w
@@ -213,12 +223,18 @@ def _result(tree, p_M, X_SM, iterations, converged, is_inlier):
     distances, _ = nearest_neighbours(tree, X_SM @ p_M)
     inliers = is_inlier(distances)
     rmse = float(np.sqrt(np.mean(distances[inliers] ** 2))) if inliers.any() else np.inf
-    return IcpResult(X=X_SM, iterations=int(iterations), rmse=rmse, converged=bool(converged),
-                     inlier_fraction=float(inliers.mean()))
+    return IcpResult(
+        X=X_SM,
+        iterations=int(iterations),
+        rmse=rmse,
+        converged=bool(converged),
+        inlier_fraction=float(inliers.mean()),
+    )
 
 
-def icp_point_to_point(p_S, p_M, X_init, max_iterations=100, tolerance=1e-7,
-                       max_correspondence_distance=np.inf):
+def icp_point_to_point(
+    p_S, p_M, X_init, max_iterations=100, tolerance=1e-7, max_correspondence_distance=np.inf
+):
     """Point-to-point ICP: find X_SM that moves the model cloud p_M onto the scene cloud p_S.
 
     Each iteration matches every moved model point to its nearest scene point, drops matches
@@ -242,8 +258,9 @@ def icp_point_to_point(p_S, p_M, X_init, max_iterations=100, tolerance=1e-7,
         return best_fit_transform(p_M[:, keep], p_S[:, indices[keep]]), distances[keep].mean()
 
     X_SM, iterations, converged = _icp_loop(tree, p_M, X_init, step, max_iterations, tolerance)
-    return _result(tree, p_M, X_SM, iterations, converged,
-                   lambda d: d <= max_correspondence_distance)
+    return _result(
+        tree, p_M, X_SM, iterations, converged, lambda d: d <= max_correspondence_distance
+    )
 
 
 def _skew(w):
@@ -271,8 +288,9 @@ def _point_to_plane_increment(p_SM, q_S, n_S):
     return RigidTransform(RotationMatrix(R), c + t - R @ c)
 
 
-def icp_point_to_plane(p_S, n_S, p_M, X_init, max_iterations=100, tolerance=1e-7,
-                       max_correspondence_distance=np.inf):
+def icp_point_to_plane(
+    p_S, n_S, p_M, X_init, max_iterations=100, tolerance=1e-7, max_correspondence_distance=np.inf
+):
     """Point-to-plane ICP: like point-to-point, but minimise the distance along the scene normal.
 
     n_S holds the scene's unit normals (3, N), column k belonging to p_S[:, k]; use
@@ -283,8 +301,9 @@ def icp_point_to_plane(p_S, n_S, p_M, X_init, max_iterations=100, tolerance=1e-7
     p_S, p_M = _as_cloud("p_S", p_S), _as_cloud("p_M", p_M)
     n_S = _as_cloud("n_S", n_S)
     if n_S.shape != p_S.shape:
-        raise ValueError(f"n_S must have one normal per scene point, shape {p_S.shape}, "
-                         f"got {n_S.shape}")
+        raise ValueError(
+            f"n_S must have one normal per scene point, shape {p_S.shape}, got {n_S.shape}"
+        )
     lengths = np.linalg.norm(n_S, axis=0)
     if (lengths < 1e-12).any():
         raise ValueError(f"n_S has {int((lengths < 1e-12).sum())} zero-length normals")
@@ -303,8 +322,9 @@ def icp_point_to_plane(p_S, n_S, p_M, X_init, max_iterations=100, tolerance=1e-7
         return increment @ X_SM, distances[keep].mean()
 
     X_SM, iterations, converged = _icp_loop(tree, p_M, X_init, step, max_iterations, tolerance)
-    return _result(tree, p_M, X_SM, iterations, converged,
-                   lambda d: d <= max_correspondence_distance)
+    return _result(
+        tree, p_M, X_SM, iterations, converged, lambda d: d <= max_correspondence_distance
+    )
 
 
 def icp_trimmed(p_S, p_M, X_init, inlier_fraction=0.7, max_iterations=100, tolerance=1e-7):
@@ -363,8 +383,17 @@ def _ransac_inliers(p_SM, q_S, threshold, iterations, rng):
     return np.linalg.norm(X @ p_SM - q_S, axis=0) < threshold
 
 
-def icp_ransac(p_S, p_M, X_init, inlier_threshold=0.005, ransac_iterations=100, seed=0,
-               max_iterations=100, tolerance=1e-7, max_rounds=10):
+def icp_ransac(
+    p_S,
+    p_M,
+    X_init,
+    inlier_threshold=0.005,
+    ransac_iterations=100,
+    seed=0,
+    max_iterations=100,
+    tolerance=1e-7,
+    max_rounds=10,
+):
     """ICP with RANSAC outlier rejection, for scenes with clutter and unseen faces.
 
     1. Get close with point-to-point ICP on all points. RANSAC can only pick the right
@@ -392,19 +421,27 @@ def icp_ransac(p_S, p_M, X_init, inlier_threshold=0.005, ransac_iterations=100, 
     for _ in range(max_rounds):
         p_SM = X_SM @ p_M
         _, indices = nearest_neighbours(tree, p_SM)
-        new_inliers = _ransac_inliers(p_SM, p_S[:, indices], inlier_threshold,
-                                      ransac_iterations, rng)
+        new_inliers = _ransac_inliers(
+            p_SM, p_S[:, indices], inlier_threshold, ransac_iterations, rng
+        )
         if new_inliers.sum() < 3:
             break  # no motion explains even 3 matches: report the pose so far, not converged
         if inliers is not None and np.array_equal(new_inliers, inliers):
             settled = True
             break
         inliers = new_inliers
-        fine = icp_point_to_point(p_S, p_M[:, inliers], X_SM, max_iterations, tolerance,
-                                  max_correspondence_distance=inlier_threshold)
+        fine = icp_point_to_point(
+            p_S,
+            p_M[:, inliers],
+            X_SM,
+            max_iterations,
+            tolerance,
+            max_correspondence_distance=inlier_threshold,
+        )
         X_SM, iterations, refined = fine.X, iterations + fine.iterations, fine.converged
-    return _result(tree, p_M, X_SM, iterations, settled and refined,
-                   lambda d: d <= inlier_threshold)
+    return _result(
+        tree, p_M, X_SM, iterations, settled and refined, lambda d: d <= inlier_threshold
+    )
 
 
 def estimate_normals_pca(p, k=12, viewpoint=(0.0, 0.0, 0.0)):
@@ -417,17 +454,18 @@ def estimate_normals_pca(p, k=12, viewpoint=(0.0, 0.0, 0.0)):
     """
     p = _as_cloud("p", p)
     if isinstance(k, bool) or not isinstance(k, (int, np.integer)) or not 3 <= k <= p.shape[1]:
-        raise ValueError(f"k must be an integer between 3 and the number of points "
-                         f"({p.shape[1]}), got {k!r}")
+        raise ValueError(
+            f"k must be an integer between 3 and the number of points ({p.shape[1]}), got {k!r}"
+        )
     viewpoint = np.asarray(viewpoint, dtype=float)
     if viewpoint.shape != (3,) or not np.isfinite(viewpoint).all():
         raise ValueError(f"viewpoint must be a finite 3-vector, got {viewpoint!r}")
     _, neighbours = cKDTree(p.T).query(p.T, k=int(k))
-    patches = p.T[neighbours]                                # (N, k, 3)
+    patches = p.T[neighbours]  # (N, k, 3)
     centred = patches - patches.mean(axis=1, keepdims=True)
     covariances = np.einsum("nki,nkj->nij", centred, centred)
-    _, eigenvectors = np.linalg.eigh(covariances)             # eigenvalues ascending
-    n = eigenvectors[:, :, 0].T                               # (3, N)
+    _, eigenvectors = np.linalg.eigh(covariances)  # eigenvalues ascending
+    n = eigenvectors[:, :, 0].T  # (3, N)
     flip = np.sum(n * (viewpoint[:, None] - p), axis=0) < 0
     n[:, flip] *= -1
     return n

@@ -28,13 +28,17 @@ from pydrake.systems.perception import PointCloudConcatenation
 from pydrake.systems.primitives import ConstantValueSource
 from pydrake.systems.sensors import CameraInfo, PixelType
 
-from manipulation.station.scenario import CameraIntrinsics, scenario_cameras
+from manipulation.station import CameraIntrinsics, scenario_cameras
 
 # DepthImageToPointCloud marks pixels outside the depth range as +inf points; Drake's Python
 # PointCloudConcatenation multiplies them by the camera's pose (inf * 0 is NaN, hence numpy's
 # warning) and then drops them. That is the intended outcome, so do not warn a student about it.
-warnings.filterwarnings("ignore", message="invalid value encountered in dot",
-                        category=RuntimeWarning, module="pydrake.systems.perception")
+warnings.filterwarnings(
+    "ignore",
+    message="invalid value encountered in dot",
+    category=RuntimeWarning,
+    module="pydrake.systems.perception",
+)
 
 # What every cloud of the pipeline carries: positions and colours.
 POINT_CLOUD_FIELDS = BaseField.kXYZs | BaseField.kRGBs
@@ -62,29 +66,40 @@ def AddPointCloudPipeline(builder: DiagramBuilder, station, camera_names=None) -
     cameras = {c.name: c for c in scenario_cameras(station.scenario)}
     names = list(station.camera_names() if camera_names is None else camera_names)
     if not names:
-        raise ValueError("AddPointCloudPipeline needs at least one camera; the station has "
-                         f"{station.camera_names()}")
+        raise ValueError(
+            "AddPointCloudPipeline needs at least one camera; the station has "
+            f"{station.camera_names()}"
+        )
     for name in names:
         if name not in cameras:
             raise KeyError(f"no camera named '{name}'; this station has {station.camera_names()}")
 
     concatenation = builder.AddNamedSystem(
-        "point_cloud_concatenation", PointCloudConcatenation(id_list=names))
+        "point_cloud_concatenation", PointCloudConcatenation(id_list=names)
+    )
     for name in names:
         to_cloud = builder.AddNamedSystem(
             f"point_cloud_{name}",
-            DepthImageToPointCloud(camera_info(cameras[name].intrinsics),
-                                   pixel_type=PixelType.kDepth32F,
-                                   fields=POINT_CLOUD_FIELDS))
-        builder.Connect(station.GetOutputPort(f"camera_{name}_depth_image"),
-                        to_cloud.depth_image_input_port())
-        builder.Connect(station.GetOutputPort(f"camera_{name}_rgb_image"),
-                        to_cloud.color_image_input_port())
+            DepthImageToPointCloud(
+                camera_info(cameras[name].intrinsics),
+                pixel_type=PixelType.kDepth32F,
+                fields=POINT_CLOUD_FIELDS,
+            ),
+        )
+        builder.Connect(
+            station.GetOutputPort(f"camera_{name}_depth_image"), to_cloud.depth_image_input_port()
+        )
+        builder.Connect(
+            station.GetOutputPort(f"camera_{name}_rgb_image"), to_cloud.color_image_input_port()
+        )
         # Left unconnected, the camera_pose port means "the cloud in the camera frame C".
-        builder.Connect(to_cloud.point_cloud_output_port(),
-                        concatenation.GetInputPort(f"point_cloud_CiSi_{name}"))
+        builder.Connect(
+            to_cloud.point_cloud_output_port(),
+            concatenation.GetInputPort(f"point_cloud_CiSi_{name}"),
+        )
         X_WC = builder.AddNamedSystem(
-            f"X_WC_{name}", ConstantValueSource(Value(station.camera_pose(name))))
+            f"X_WC_{name}", ConstantValueSource(Value(station.camera_pose(name)))
+        )
         builder.Connect(X_WC.get_output_port(), concatenation.GetInputPort(f"X_FCi_{name}"))
     return concatenation.GetOutputPort("point_cloud_FS")
 
@@ -119,8 +134,9 @@ def remove_invalid(cloud: PointCloud) -> PointCloud:
 def crop(cloud: PointCloud, lower_xyz, upper_xyz) -> PointCloud:
     """The points of `cloud` inside the axis-aligned box [lower_xyz, upper_xyz] (Drake's
     `PointCloud.Crop`; non-finite points are never inside)."""
-    return cloud.Crop(np.asarray(lower_xyz, dtype=np.float32),
-                      np.asarray(upper_xyz, dtype=np.float32))
+    return cloud.Crop(
+        np.asarray(lower_xyz, dtype=np.float32), np.asarray(upper_xyz, dtype=np.float32)
+    )
 
 
 def downsample(cloud: PointCloud, voxel_size: float) -> PointCloud:

@@ -12,8 +12,9 @@ The defaults are the thesis's: `segment_box_around_guess` and point-to-point ICP
 *check* of the result leaves out a pose the cloud does not bear out (`fits_the_cloud`):
 
     check(p_W, colors, p_M, X_WM) -> "" (keep it) or why not (leave the object out)
- `pose_error` scores a
-pose against the ground truth with the pose estimation benchmarks' ADD (or ADD-S) metric.
+
+`pose_error` scores a pose against the ground truth with the pose estimation benchmarks' ADD
+(or ADD-S) metric.
 """
 
 from __future__ import annotations
@@ -29,7 +30,7 @@ from pydrake.perception import BaseField, Fields, PointCloud
 from pydrake.systems.framework import LeafSystem, ValueProducer
 from scipy.spatial import cKDTree
 
-from manipulation.perception.icp import icp_point_to_point
+from manipulation.perception.icp import icp_point_to_point, icp_trimmed
 from manipulation.perception.models import model_point_cloud
 from manipulation.perception.segmentation import segment_box_around_guess
 
@@ -43,8 +44,9 @@ BENCHMARK_ADD_THRESHOLD = 0.02  # m
 MIN_SEGMENTED_POINTS = 10
 
 
-def align_point_to_point(p_W_segmented, colors_segmented, p_M, X_WM_init,
-                         max_correspondence_distance=0.01) -> RigidTransform:
+def align_point_to_point(
+    p_W_segmented, colors_segmented, p_M, X_WM_init, max_correspondence_distance=0.01
+) -> RigidTransform:
     """The default alignment: point-to-point ICP from the initial guess, moving the model points
     p_M onto the segmented scene points; returns X_WM.
 
@@ -54,21 +56,27 @@ def align_point_to_point(p_W_segmented, colors_segmented, p_M, X_WM_init,
     1 cm for a can seen from the front). The second run, from the first's result, keeps only
     matches shorter than `max_correspondence_distance` (m), so those points stop pulling."""
     X_WM = icp_point_to_point(p_W_segmented, p_M, X_WM_init).X
-    return icp_point_to_point(p_W_segmented, p_M, X_WM,
-                              max_correspondence_distance=max_correspondence_distance).X
+    return icp_point_to_point(
+        p_W_segmented, p_M, X_WM, max_correspondence_distance=max_correspondence_distance
+    ).X
 
 
-def align_trimmed(p_W_segmented, colors_segmented, p_M, X_WM_init, inlier_fraction=0.6,
-                  max_correspondence_distance=0.01) -> RigidTransform:
+def align_trimmed(
+    p_W_segmented,
+    colors_segmented,
+    p_M,
+    X_WM_init,
+    inlier_fraction=0.6,
+    max_correspondence_distance=0.01,
+) -> RigidTransform:
     """The alignment for objects among others (a pile in a bin): trimmed ICP (`icp_trimmed`),
     which fits only the shortest `inlier_fraction` of the model's matches, so the neighbours'
     points in the segmentation do not drag the model into them; then, as the default, the
     matches shorter than `max_correspondence_distance` (m) only."""
-    from manipulation.perception.icp import icp_trimmed
-
     X_WM = icp_trimmed(p_W_segmented, p_M, X_WM_init, inlier_fraction=inlier_fraction).X
-    return icp_point_to_point(p_W_segmented, p_M, X_WM,
-                              max_correspondence_distance=max_correspondence_distance).X
+    return icp_point_to_point(
+        p_W_segmented, p_M, X_WM, max_correspondence_distance=max_correspondence_distance
+    ).X
 
 
 @dataclass
@@ -126,28 +134,38 @@ class PoseRefinement(LeafSystem):
             p_M = np.asarray(model.model_points, dtype=float)
             if p_M.ndim != 2 or p_M.shape[0] != 3:
                 raise ValueError(f"{name}: model_points must be a (3, N) array, got {p_M.shape}")
-            self._objects[name] = ObjectModel(p_M, model.segment or segment_box_around_guess,
-                                              model.align or align_point_to_point, model.correct,
-                                              model.check)
+            self._objects[name] = ObjectModel(
+                p_M,
+                model.segment or segment_box_around_guess,
+                model.align or align_point_to_point,
+                model.correct,
+                model.check,
+            )
 
         self._pose_bundle = self.DeclareAbstractInputPort("pose_bundle", AbstractValue.Make({}))
         self._point_cloud = self.DeclareAbstractInputPort(
-            "point_cloud", AbstractValue.Make(PointCloud(0, Fields(BaseField.kXYZs))))
+            "point_cloud", AbstractValue.Make(PointCloud(0, Fields(BaseField.kXYZs)))
+        )
         # Everything the outputs need, computed together: {"poses": ..., "clouds": ...}.
         self._refinement = self.DeclareCacheEntry(
             "refinement",
             ValueProducer(allocate=lambda: AbstractValue.Make({}), calc=self._calc_refinement),
-            prerequisites_of_calc={self._pose_bundle.ticket(), self._point_cloud.ticket()})
+            prerequisites_of_calc={self._pose_bundle.ticket(), self._point_cloud.ticket()},
+        )
 
         self.DeclareAbstractOutputPort(
-            "refined_pose_bundle", lambda: AbstractValue.Make({}),
-            lambda context, output: output.set_value(
-                dict(self._refinement.Eval(context)["poses"])))
+            "refined_pose_bundle",
+            lambda: AbstractValue.Make({}),
+            lambda context, output: output.set_value(dict(self._refinement.Eval(context)["poses"])),
+        )
         for name in self._objects:
             self.DeclareAbstractOutputPort(
-                f"segmented_point_cloud_{name}", lambda: AbstractValue.Make(_empty_cloud()),
+                f"segmented_point_cloud_{name}",
+                lambda: AbstractValue.Make(_empty_cloud()),
                 lambda context, output, name=name: output.set_value(
-                    self._refinement.Eval(context)["clouds"][name]))
+                    self._refinement.Eval(context)["clouds"][name]
+                ),
+            )
 
     def object_names(self) -> list[str]:
         return list(self._objects)
@@ -181,15 +199,25 @@ class PoseRefinement(LeafSystem):
         p_seg, colors_seg = model.segment(p_W, colors, model.model_points, X_WM_init)
         segmented = _cloud(p_seg, colors_seg)
         if p_seg.shape[1] < MIN_SEGMENTED_POINTS:
-            logger.warning("PoseRefinement: the segmentation of '%s' kept %d points (fewer than "
-                           "%d); keeping its initial pose", name, p_seg.shape[1],
-                           MIN_SEGMENTED_POINTS)
+            logger.warning(
+                "PoseRefinement: the segmentation of '%s' kept %d points (fewer than "
+                "%d); keeping its initial pose",
+                name,
+                p_seg.shape[1],
+                MIN_SEGMENTED_POINTS,
+            )
             return X_WM_init, segmented
         return model.align(p_seg, colors_seg, model.model_points, X_WM_init), segmented
 
 
-def MakePoseRefinement(object_names, segmentations=None, alignments=None,
-                       num_points=2000, corrections=None, checks=None) -> PoseRefinement:
+def MakePoseRefinement(
+    object_names,
+    segmentations=None,
+    alignments=None,
+    num_points=2000,
+    corrections=None,
+    checks=None,
+) -> PoseRefinement:
     """A PoseRefinement for the YCB objects `object_names`, with model points sampled from their
     meshes (`model_point_cloud`) and, per name, the segmentation, alignment, guess-correction
     and check functions given in the dicts `segmentations`, `alignments`, `corrections` and
@@ -198,25 +226,36 @@ def MakePoseRefinement(object_names, segmentations=None, alignments=None,
     alignments = alignments or {}
     corrections = corrections or {}
     checks = checks or {}
-    unknown = (set(segmentations) | set(alignments) | set(corrections)
-               | set(checks)) - set(object_names)
+    unknown = (set(segmentations) | set(alignments) | set(corrections) | set(checks)) - set(
+        object_names
+    )
     if unknown:
-        raise ValueError(f"segmentations, alignments, corrections or checks for "
-                         f"{sorted(unknown)}, which are not in object_names {list(object_names)}")
-    return PoseRefinement({
-        name: ObjectModel(model_point_cloud(name, num_points), segmentations.get(name),
-                          alignments.get(name), corrections.get(name), checks.get(name))
-        for name in object_names})
+        raise ValueError(
+            f"segmentations, alignments, corrections or checks for "
+            f"{sorted(unknown)}, which are not in object_names {list(object_names)}"
+        )
+    return PoseRefinement(
+        {
+            name: ObjectModel(
+                model_point_cloud(name, num_points),
+                segmentations.get(name),
+                alignments.get(name),
+                corrections.get(name),
+                checks.get(name),
+            )
+            for name in object_names
+        }
+    )
 
 
-def fits_the_cloud(p_W, colors, p_M, X_WM: RigidTransform, *, min_fraction: float = 0.3,
-                   distance: float = 0.01) -> str:
+def fits_the_cloud(
+    p_W, colors, p_M, X_WM: RigidTransform, *, min_fraction: float = 0.3, distance: float = 0.01
+) -> str:
     """A check for PoseRefinement: "" when at least `min_fraction` of the model's points at X_WM
     lie within `distance` (m) of a scene point, else why not. The cameras see about half of an
-    object's surface, so a right pose has 45-90 % of its points on the cloud (settled clutter
-    piles, the clutter refinement); an estimate that neither segmentation nor ICP could bring
-    onto the object (one the estimator put tens of centimetres off along its line of sight)
-    has almost none."""
+    object's surface, so a right pose has a good share of its points on the cloud; an estimate
+    that neither segmentation nor ICP could bring onto the object (one the estimator put tens
+    of centimetres off along its line of sight) has almost none."""
     p_WM = X_WM @ np.asarray(p_M, dtype=float)
     lo, hi = p_WM.min(axis=1) - distance, p_WM.max(axis=1) + distance
     near = np.all((p_W >= lo[:, None]) & (p_W <= hi[:, None]), axis=0)
@@ -225,9 +264,11 @@ def fits_the_cloud(p_W, colors, p_M, X_WM: RigidTransform, *, min_fraction: floa
     d, _ = cKDTree(p_W[:, near].T).query(p_WM.T, distance_upper_bound=distance)
     fraction = float(np.mean(d <= distance))
     if fraction < min_fraction:
-        return (f"only {100 * fraction:.0f} % of its model points are within "
-                f"{1000 * distance:.0f} mm of the cloud (at least {100 * min_fraction:.0f} % "
-                f"needed)")
+        return (
+            f"only {100 * fraction:.0f} % of its model points are within "
+            f"{1000 * distance:.0f} mm of the cloud (at least {100 * min_fraction:.0f} % "
+            f"needed)"
+        )
     return ""
 
 
@@ -245,8 +286,13 @@ def _cloud(p_W, colors) -> PointCloud:
 # --- Scoring a pose -----------------------------------------------------------------------------
 
 
-def pose_error(X_true: RigidTransform, X_est: RigidTransform, model_points,
-               symmetric=False, symmetry_axis=(0.0, 1.0, 0.0)) -> dict:
+def pose_error(
+    X_true: RigidTransform,
+    X_est: RigidTransform,
+    model_points,
+    symmetric=False,
+    symmetry_axis=(0.0, 1.0, 0.0),
+) -> dict:
     """How far the estimate X_est is from the true pose X_true of an object with model points
     p_M (3, N): `translation_m` (distance between the origins), `rotation_deg` (angle of the
     rotation between them) and `add_m`, the average distance of the model points

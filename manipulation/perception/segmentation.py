@@ -23,6 +23,15 @@ from scipy.spatial import cKDTree
 # The cabinet's horizontal surfaces, in the world frame (m): the top of its bottom plate, of the
 # lower shelf and of the upper shelf (cabinet.sdf, welded as in setups/cabinet.dmd.yaml).
 CABINET_SHELF_TOPS_Z = (0.0233, 0.29165, 0.55395)
+# The mustard's saturated yellow in OpenCV's HSV (hue 0-180 is half the angle in degrees,
+# saturation and value 0-255): the hue range, and the saturation and value it exceeds.
+YELLOW_HUE = (18, 32)
+YELLOW_MIN_SATURATION = 153
+YELLOW_MIN_VALUE = 77
+# `snap_along_ray`: the points nearer the camera than this (m) along the ray are not the
+# object's, and the first surface is this percentile of the distances of the rest (not a speck).
+MIN_RAY_DISTANCE = 0.1
+SURFACE_PERCENTILE = 5
 
 
 def largest_dimension(p_M: np.ndarray) -> float:
@@ -65,7 +74,12 @@ def is_yellow(colors: np.ndarray) -> np.ndarray:
     above 30 %. Shading changes a colour's value much more than its hue, hence HSV."""
     hsv = cv2.cvtColor(np.ascontiguousarray(colors.T[None], dtype=np.uint8), cv2.COLOR_RGB2HSV)
     hue, saturation, value = hsv[0].T.astype(int)
-    return (hue >= 18) & (hue <= 32) & (saturation > 153) & (value > 77)
+    return (
+        (hue >= YELLOW_HUE[0])
+        & (hue <= YELLOW_HUE[1])
+        & (saturation > YELLOW_MIN_SATURATION)
+        & (value > YELLOW_MIN_VALUE)
+    )
 
 
 def segment_mustard_by_colour(p_W, colors, p_M, X_WM_init: RigidTransform):
@@ -83,21 +97,22 @@ def shelf_below(z: float, shelf_tops=CABINET_SHELF_TOPS_Z) -> float:
     """The highest of the cabinet's shelf tops at or below height `z` (m)."""
     below = [top for top in shelf_tops if top <= z]
     if not below:
-        raise ValueError(f"no cabinet shelf is below z = {z:.3f} m (shelf tops: {shelf_tops}); "
-                         "pass shelf_z")
+        raise ValueError(
+            f"no cabinet shelf is below z = {z:.3f} m (shelf tops: {shelf_tops}); pass shelf_z"
+        )
     return max(below)
 
 
-def segment_potted_meat_near_shelf(p_W, colors, p_M, X_WM_init: RigidTransform, shelf_z=None,
-                                   scale=2.5, clearance=0.003):
+def segment_potted_meat_near_shelf(
+    p_W, colors, p_M, X_WM_init: RigidTransform, shelf_z=None, scale=2.5, clearance=0.003
+):
     """The thesis's far potted meat can (fig. 4-13, right): the estimator is less accurate far
     from the camera, so take a box `scale` times the default one around the guess, then keep
     only points on the shelf the object stands on: higher than the shelf's top (`shelf_z`;
     default: the highest cabinet shelf below the guess) by `clearance` (m), and no higher above
     it than the object's largest dimension (it cannot reach further up)."""
     extent = largest_dimension(p_M)
-    p_W, colors = segment_box_around_guess(p_W, colors, p_M, X_WM_init,
-                                           half_width=scale * extent)
+    p_W, colors = segment_box_around_guess(p_W, colors, p_M, X_WM_init, half_width=scale * extent)
     if shelf_z is None:
         shelf_z = shelf_below(X_WM_init.translation()[2])
     z = p_W[2]
@@ -116,8 +131,17 @@ def distance_to_boxes(p_W: np.ndarray, boxes) -> np.ndarray:
     return nearest
 
 
-def snap_along_ray(p_W, colors, p_M, X_WM_init: RigidTransform, p_WC, radius=0.01,
-                   min_points=20, static_boxes=(), clearance=0.004) -> RigidTransform:
+def snap_along_ray(
+    p_W,
+    colors,
+    p_M,
+    X_WM_init: RigidTransform,
+    p_WC,
+    radius=0.01,
+    min_points=20,
+    static_boxes=(),
+    clearance=0.004,
+) -> RigidTransform:
     """The guess moved along the line of sight from a camera at p_WC until the object's near
     side meets the first surface the scene's points show on that line.
 
@@ -138,18 +162,19 @@ def snap_along_ray(p_W, colors, p_M, X_WM_init: RigidTransform, p_WC, radius=0.0
     d = p_W - p_WC[:, None]
     along = ray @ d
     across = np.linalg.norm(d - np.outer(ray, along), axis=0)
-    near = (across < radius) & (along > 0.1)
+    near = (across < radius) & (along > MIN_RAY_DISTANCE)
     if np.count_nonzero(near) < min_points:
         return X_WM_init
-    surface = float(np.percentile(along[near], 5))    # the first surface, not a speck
+    surface = float(np.percentile(along[near], SURFACE_PERCENTILE))  # the first surface
     depth = ray @ (X_WM_init.rotation().matrix() @ p_M)
     # From the centre to the near side of the model along the ray.
     to_near_side = -float(depth.min())
     return RigidTransform(X_WM_init.rotation(), p_WC + (surface + to_near_side) * ray)
 
 
-def segment_box_off_static(p_W, colors, p_M, X_WM_init: RigidTransform, static_boxes=(),
-                           clearance=0.004, half_width=None):
+def segment_box_off_static(
+    p_W, colors, p_M, X_WM_init: RigidTransform, static_boxes=(), clearance=0.004, half_width=None
+):
     """For objects in a bin or in a pile: the default box around the guess, without the points
     within `clearance` (m) of the scene's fixed geometry `static_boxes` ([(X_WB, half sizes)],
     e.g. a bin's floor and walls, which would hold ICP's model against them), and without

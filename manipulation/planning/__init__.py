@@ -1,4 +1,5 @@
-"""Planning and control: PlanData, RobotPlanRunner, IK, the BehaviorTree System, behaviours, STRIPS and PA-BT (thesis ch. 5)."""
+"""Planning and control: PlanData, RobotPlanRunner, IK, the BehaviorTree System, behaviours,
+STRIPS and PA-BT (thesis ch. 5)."""
 
 from manipulation.planning.behavior_tree import BehaviorTree
 from manipulation.planning.behaviors import (
@@ -55,16 +56,49 @@ from manipulation.planning.strips import (
 )
 
 __all__ = [
-    "MakeJointSpacePlan", "MakeTaskSpacePlan", "PlanData", "PlanState", "PlanStatus", "PlanType",
+    "MakeJointSpacePlan",
+    "MakeTaskSpacePlan",
+    "PlanData",
+    "PlanState",
+    "PlanStatus",
+    "PlanType",
     "RobotPlanRunner",
-    "IkResult", "PickIkResult", "SolveGraspIK", "SolvePickIK", "grasp_candidates",
-    "grasp_pose_for_object", "lift_pose", "pregrasp_pose",
-    "GroundAction", "Literal", "PlanningError", "feed_forward_tree", "solve",
-    "ActionTemplate", "GrownTree", "SymbolicAction", "SymbolicCondition", "SymbolicWorld",
-    "grow_tree", "load_pddl", "tick_tree",
+    "IkResult",
+    "PickIkResult",
+    "SolveGraspIK",
+    "SolvePickIK",
+    "grasp_candidates",
+    "grasp_pose_for_object",
+    "lift_pose",
+    "pregrasp_pose",
+    "GroundAction",
+    "Literal",
+    "PlanningError",
+    "feed_forward_tree",
+    "solve",
+    "ActionTemplate",
+    "GrownTree",
+    "SymbolicAction",
+    "SymbolicCondition",
+    "SymbolicWorld",
+    "grow_tree",
+    "load_pddl",
+    "tick_tree",
 ]
 __all__ += [
-    "AtHome", "BehaviorTree", "DoorOpen", "GripperEmpty", "Holding",
-    "MakeFeedForwardStowingTree", "MakePaBtStowingTree", "MakeStowingTree", "MoveHome", "On",
-    "Pick", "Place", "Reachable", "RobotModel", "RobotMoving",
+    "AtHome",
+    "BehaviorTree",
+    "DoorOpen",
+    "GripperEmpty",
+    "Holding",
+    "MakeFeedForwardStowingTree",
+    "MakePaBtStowingTree",
+    "MakeStowingTree",
+    "MoveHome",
+    "On",
+    "Pick",
+    "Place",
+    "Reachable",
+    "RobotModel",
+    "RobotMoving",
 ]

@@ -20,16 +20,12 @@ from pydrake.common.value import AbstractValue
 from pydrake.perception import PointCloud
 from pydrake.systems.framework import LeafSystem
 
-from manipulation.planning.behaviors import (
-    DOORS,
-    MOVING_SPEED,
-    READ_KEYS,
-    WRITE_KEYS,
-    WSG_OPEN,
-    RobotModel,
-)
+from manipulation.planning.behaviors import MOVING_SPEED, READ_KEYS, WRITE_KEYS
 from manipulation.planning.door import door_is_open
+from manipulation.planning.geometry import DOORS
+from manipulation.planning.motion import MOTION
 from manipulation.planning.plan_data import PlanData
+from manipulation.planning.world import RobotModel
 
 logger = logging.getLogger("manipulation.planning")
 
@@ -45,11 +41,11 @@ class _Outputs:
 
     plan: PlanData
     status: int = RUNNING
-    wsg_position: float = WSG_OPEN
+    wsg_position: float = MOTION.wsg_open
     published_at: float | None = None
     ticks: int = 0
 
-    def __deepcopy__(self, memo):   # immutable: Drake's copies may share it
+    def __deepcopy__(self, memo):  # immutable: Drake's copies may share it
         return self
 
 
@@ -121,9 +117,16 @@ class BehaviorTree(LeafSystem):
     and `wsg_command`, so a new Simulator starts the task afresh.
     """
 
-    def __init__(self, root: py_trees.behaviour.Behaviour, object_names, tick_period: float = 0.1,
-                 robot_model: RobotModel | None = None, *,
-                 initial_wsg_position: float = WSG_OPEN, point_cloud: bool = False):
+    def __init__(
+        self,
+        root: py_trees.behaviour.Behaviour,
+        object_names,
+        tick_period: float = 0.1,
+        robot_model: RobotModel | None = None,
+        *,
+        initial_wsg_position: float = MOTION.wsg_open,
+        point_cloud: bool = False,
+    ):
         super().__init__()
         if not isinstance(root, py_trees.behaviour.Behaviour):
             raise TypeError(f"root must be a py_trees Behaviour, got {type(root).__name__}")
@@ -136,9 +139,10 @@ class BehaviorTree(LeafSystem):
             raise TypeError(f"object_names must be non-empty strings, got {names}")
         if robot_model is not None:
             if not isinstance(robot_model, RobotModel):
-                raise TypeError(f"robot_model must be a RobotModel, got "
-                                f"{type(robot_model).__name__}")
-            names = [robot_model.resolve_object(n) for n in names]   # raises for unknown ones
+                raise TypeError(
+                    f"robot_model must be a RobotModel, got {type(robot_model).__name__}"
+                )
+            names = [robot_model.resolve_object(n) for n in names]  # raises for unknown ones
         if len(set(names)) != len(names):
             raise ValueError(f"object_names has duplicates: {names}")
         self._root = root
@@ -162,22 +166,32 @@ class BehaviorTree(LeafSystem):
         self._cloud, self._ticking = None, []
         if point_cloud:
             self._blackboard.register_key(CLOUD_KEY, access=Access.WRITE)
-            self._cloud = self.DeclareAbstractInputPort("point_cloud",
-                                                        AbstractValue.Make(PointCloud()))
+            self._cloud = self.DeclareAbstractInputPort(
+                "point_cloud", AbstractValue.Make(PointCloud())
+            )
 
-        self._state = self.DeclareAbstractState(AbstractValue.Make(
-            _Outputs(PlanData.NoPlan(), wsg_position=self._initial_wsg)))
+        self._state = self.DeclareAbstractState(
+            AbstractValue.Make(_Outputs(PlanData.NoPlan(), wsg_position=self._initial_wsg))
+        )
         ticket = {self.abstract_state_ticket(self._state)}
         self.DeclareAbstractOutputPort(
-            "plan_data", lambda: AbstractValue.Make(PlanData.NoPlan()),
+            "plan_data",
+            lambda: AbstractValue.Make(PlanData.NoPlan()),
             lambda context, output: output.set_value(self._outputs(context).plan),
-            prerequisites_of_calc=ticket)
+            prerequisites_of_calc=ticket,
+        )
         self.DeclareVectorOutputPort(
-            "status", 1, lambda context, output: output.SetFromVector(
-                [float(self._outputs(context).status)]), prerequisites_of_calc=ticket)
+            "status",
+            1,
+            lambda context, output: output.SetFromVector([float(self._outputs(context).status)]),
+            prerequisites_of_calc=ticket,
+        )
         self.DeclareVectorOutputPort(
-            "wsg_position", 1, lambda context, output: output.SetFromVector(
-                [self._outputs(context).wsg_position]), prerequisites_of_calc=ticket)
+            "wsg_position",
+            1,
+            lambda context, output: output.SetFromVector([self._outputs(context).wsg_position]),
+            prerequisites_of_calc=ticket,
+        )
 
         self.DeclareInitializationUnrestrictedUpdateEvent(self._Initialize)
         self.DeclarePeriodicUnrestrictedUpdateEvent(self._period, 0.0, self._Tick)
@@ -214,7 +228,8 @@ class BehaviorTree(LeafSystem):
             # The blackboard outlives trees: no reader of another tree's cloud (and context).
             py_trees.blackboard.Blackboard.unset("/" + CLOUD_KEY)
         state.get_mutable_abstract_state(self._state).set_value(
-            _Outputs(PlanData.NoPlan(), wsg_position=self._initial_wsg))
+            _Outputs(PlanData.NoPlan(), wsg_position=self._initial_wsg)
+        )
 
     def _Tick(self, context, state):
         t = context.get_time()
@@ -226,7 +241,8 @@ class BehaviorTree(LeafSystem):
             raise RuntimeError(
                 f"BehaviorTree: the tree raised while ticking at t = {t:.3f} s (in behaviour "
                 f"{_culprit(error)}): {type(error).__name__}: {error}\n"
-                f"{self.tree_string()}") from error
+                f"{self.tree_string()}"
+            ) from error
         finally:
             self._ticking.clear()
         status = STATUS_CODES[self._root.status]
@@ -234,25 +250,30 @@ class BehaviorTree(LeafSystem):
         plan, published_at = last.plan, last.published_at
         written = self._blackboard.plan
         if written is None:
-            if plan.plan_type.value != "no plan":   # a new "hold still", published once
+            if plan.plan_type.value != "no plan":  # a new "hold still", published once
                 plan, published_at = PlanData.NoPlan(), t
         elif isinstance(written, PlanData):
             if written.plan_id != plan.plan_id:
                 plan, published_at = written, t
         else:
-            raise TypeError(f"BehaviorTree: at t = {t:.3f} s a behaviour wrote a "
-                            f"{type(written).__name__} to the blackboard's 'plan'; write a "
-                            "PlanData, or None to hold still")
+            raise TypeError(
+                f"BehaviorTree: at t = {t:.3f} s a behaviour wrote a "
+                f"{type(written).__name__} to the blackboard's 'plan'; write a "
+                "PlanData, or None to hold still"
+            )
         wsg = self._blackboard.wsg_command
         try:
             wsg = float(wsg)
         except (TypeError, ValueError):
-            raise TypeError(f"BehaviorTree: at t = {t:.3f} s the blackboard's 'wsg_command' is "
-                            f"{wsg!r}; write a finger separation in metres") from None
+            raise TypeError(
+                f"BehaviorTree: at t = {t:.3f} s the blackboard's 'wsg_command' is "
+                f"{wsg!r}; write a finger separation in metres"
+            ) from None
         if not np.isfinite(wsg):
             raise ValueError(f"BehaviorTree: at t = {t:.3f} s 'wsg_command' is {wsg}")
         state.get_mutable_abstract_state(self._state).set_value(
-            _Outputs(plan, status, wsg, published_at, last.ticks + 1))
+            _Outputs(plan, status, wsg, published_at, last.ticks + 1)
+        )
 
     # --- The blackboard ---------------------------------------------------------------------
 
@@ -261,8 +282,9 @@ class BehaviorTree(LeafSystem):
             raise RuntimeError(f"BehaviorTree: input port '{port.get_name()}' is not connected")
         value = np.array(port.Eval(context), dtype=float).reshape(-1)
         if value.shape != (size,):
-            raise ValueError(f"BehaviorTree: '{port.get_name()}' must have {size} values, got "
-                             f"{value.shape}")
+            raise ValueError(
+                f"BehaviorTree: '{port.get_name()}' must have {size} values, got {value.shape}"
+            )
         return value
 
     def _warn_once(self, key: str, message: str):
@@ -280,20 +302,26 @@ class BehaviorTree(LeafSystem):
         if self._poses.HasValue(context):
             bundle = self._poses.Eval(context)
         else:
-            self._warn_once("pose_bundle", "input port 'pose_bundle' is not connected: no "
-                            "object or door poses")
+            self._warn_once(
+                "pose_bundle", "input port 'pose_bundle' is not connected: no object or door poses"
+            )
             bundle = {}
         try:
             poses = dict(bundle)
         except (TypeError, ValueError):
-            raise TypeError(f"BehaviorTree: 'pose_bundle' must hold a mapping name -> "
-                            f"RigidTransform, got a {type(bundle).__name__}") from None
+            raise TypeError(
+                f"BehaviorTree: 'pose_bundle' must hold a mapping name -> "
+                f"RigidTransform, got a {type(bundle).__name__}"
+            ) from None
         for name in self._object_names:
             if name not in poses:
                 close = difflib.get_close_matches(name, list(poses), n=1)
                 hint = f" (did you mean '{close[0]}'?)" if close else ""
-                self._warn_once(name, f"the pose bundle has no pose for '{name}'{hint}; it has "
-                                f"{sorted(poses)}. Facts about it are unknown")
+                self._warn_once(
+                    name,
+                    f"the pose bundle has no pose for '{name}'{hint}; it has "
+                    f"{sorted(poses)}. Facts about it are unknown",
+                )
 
         moving = bool(np.linalg.norm(v) > MOVING_SPEED)
         width = float(wsg[0])
@@ -321,11 +349,14 @@ class BehaviorTree(LeafSystem):
         door_open = {}
         for door in DOORS:
             if door in poses:
-                door_open[door] = (robot.door_is_open(door, poses[door]) if robot is not None
-                                   and door in robot.door_angles else
-                                   door_is_open(poses[door], door))
-        finished = (last.published_at is None or
-                    t - last.published_at >= last.plan.duration() - 1e-9) and not moving
+                door_open[door] = (
+                    robot.door_is_open(door, poses[door])
+                    if robot is not None and door in robot.door_angles
+                    else door_is_open(poses[door], door)
+                )
+        finished = (
+            last.published_at is None or t - last.published_at >= last.plan.duration() - 1e-9
+        ) and not moving
 
         bb.q, bb.v, bb.tau_external = q, v, tau
         bb.wsg_width, bb.wsg_force = width, float(force[0])
@@ -348,12 +379,15 @@ class BehaviorTree(LeafSystem):
 
         def read():
             if not ticking:
-                raise RuntimeError("BehaviorTree: the point cloud can be read only during a "
-                                   "tick (call the blackboard's 'point_cloud' from a "
-                                   "behaviour's update)")
+                raise RuntimeError(
+                    "BehaviorTree: the point cloud can be read only during a "
+                    "tick (call the blackboard's 'point_cloud' from a "
+                    "behaviour's update)"
+                )
             if not port.HasValue(ticking[0]):
                 raise RuntimeError("BehaviorTree: input port 'point_cloud' is not connected")
             return port.Eval(ticking[0])
+
         return read
 
 

@@ -12,28 +12,31 @@ class FailureCause(enum.StrEnum):
     """The causes of a failed action or attempt. The values are the names the task reports and
     the benchmark's tables use."""
 
-    NO_GRASP = "no_grasp"                      # no grasp fits the object's shape or the cloud
-    BLOCKED = "blocked"                        # grasps fit, but none could be planned in reach
-    IK_INFEASIBLE = "ik_infeasible"            # the planned grasps failed (IK, or no clear path)
-    GRASP_MISSED = "grasp_missed"              # not held after closing
-    SLIPPED = "slipped"                        # lost during the lift
+    NO_GRASP = "no_grasp"  # no grasp fits the object's shape or the cloud
+    BLOCKED = "blocked"  # grasps fit, but none could be planned in reach
+    IK_INFEASIBLE = "ik_infeasible"  # the planned grasps failed (IK, or no clear path)
+    GRASP_MISSED = "grasp_missed"  # not held after closing
+    SLIPPED = "slipped"  # lost during the lift
     DROPPED_IN_TRANSIT = "dropped_in_transit"  # lost on the way to the target
-    PLACE_INFEASIBLE = "place_infeasible"      # no spot on the target could be planned
-    PLACED_OFF_TARGET = "placed_off_target"    # let go of, and not on the target surface
-    STAGE_TIMEOUT = "stage_timeout"            # a motion did not finish (the arm blocked)
-    ATTEMPT_TIMEOUT = "attempt_timeout"        # an attempt ran past its time limit
-    NOT_PERCEIVED = "not_perceived"            # no pose for the object
-    NOT_PICKED = "not_picked"                  # (from the cloud) still in the bin at the end
-    OTHER = "other"                            # anything else (a bad blackboard, a shut door)
-    TIMEOUT = "timeout"                        # the whole task's time ran out during it
-    SIMULATION_FAILED = "simulation_failed"    # the simulation stopped on a non-finite state
+    PLACE_INFEASIBLE = "place_infeasible"  # no spot on the target could be planned
+    PLACED_OFF_TARGET = "placed_off_target"  # let go of, and not on the target surface
+    STAGE_TIMEOUT = "stage_timeout"  # a motion did not finish (the arm blocked)
+    ATTEMPT_TIMEOUT = "attempt_timeout"  # an attempt ran past its time limit
+    NOT_PERCEIVED = "not_perceived"  # no pose for the object
+    NOT_PICKED = "not_picked"  # (from the cloud) still in the bin at the end
+    OTHER = "other"  # anything else (a bad blackboard, a shut door)
+    TIMEOUT = "timeout"  # the whole task's time ran out during it
+    SIMULATION_FAILED = "simulation_failed"  # the simulation stopped on a non-finite state
 
 
 def failed_action(behaviour: py_trees.behaviour.Behaviour) -> tuple[str, FailureCause]:
     """(reason, cause) of the failed action in `behaviour`'s subtree: the deepest behaviour that
     failed with a reason. A repeated failure's "(unchanged) " prefix is left out of the reason."""
-    failed = [b for b in behaviour.iterate()
-              if b.status == Status.FAILURE and getattr(b, "failure_reason", "")]
+    failed = [
+        b
+        for b in behaviour.iterate()
+        if b.status == Status.FAILURE and getattr(b, "failure_reason", "")
+    ]
     if not failed:
         return "failed without a reason", FailureCause.OTHER
     reason = failed[-1].failure_reason.removeprefix("(unchanged) ")

@@ -2,7 +2,7 @@
 Drake's InverseKinematics for the iiwa on the station plant.
 
 G is the WSG's `body` frame: +x finger travel, +y approach (palm to fingertips), +z finger width
-(facts.md 2d). `grasp_pose_for_object` turns an object pose X_WO into a gripper pose X_WG;
+(docs/facts.md 2d). `grasp_pose_for_object` turns an object pose X_WO into a gripper pose X_WG;
 `SolveGraspIK` finds iiwa joint angles that put G there (position and orientation within
 tolerance, inside the joint limits, every robot link at least `min_distance` from the table, the
 cabinet and the other objects); `SolvePickIK` does pregrasp, grasp and lift in one call.
@@ -54,17 +54,17 @@ from pydrake.solvers import (
 from pydrake.systems.framework import Diagram
 
 from manipulation.models import YCB_OBJECTS
-from manipulation.station.gripper import GRIPPER
+from manipulation.station import GRIPPER
 
 # --- The arm's geometry (the gripper's is station.gripper.GRIPPER, read from its model) ---
-WRIST_RADIUS = 0.052         # half the iiwa link 7 collision box's width (0.10385 m)
+WRIST_RADIUS = 0.052  # half the iiwa link 7 collision box's width (0.10385 m)
 
 # --- The grasp rule's margins (m) ---
-GRASP_MARGIN = 0.005          # between each open finger and the object
+GRASP_MARGIN = 0.005  # between each open finger and the object
 MAX_GRASP_WIDTH = GRIPPER.max_opening - 2 * GRASP_MARGIN
-PALM_CLEARANCE = 0.009        # palm to the object's near face (the 6.881 soup-can grasp)
-SUPPORT_CLEARANCE = 0.010     # gripper to the surface the object stands on
-PAST_CENTRE = 0.010           # how far past the object's centre a top grasp's fingertips reach
+PALM_CLEARANCE = 0.009  # palm to the object's near face (the 6.881 soup-can grasp)
+SUPPORT_CLEARANCE = 0.010  # gripper to the surface the object stands on
+PAST_CENTRE = 0.010  # how far past the object's centre a top grasp's fingertips reach
 
 # Pairs farther apart than min_distance + this do not enter the clearance constraint.
 INFLUENCE_OFFSET = 0.01
@@ -73,9 +73,9 @@ NEAR_DISTANCE = 0.1
 # Cost weights: (1 mm)^2 of position error costs as much as 1 rad^2 of arm motion, so the
 # solution sits on the goal, not on the edge of its tolerance box. (Much larger weights make
 # the problem stiff, and SNOPT then runs out of iterations from ordinary seeds.)
-POSITION_COST = 1e3          # per m^2
-ORIENTATION_COST = 1e2       # times (1 - cos(angle))
-SEED_COST = 1e-3             # per rad^2, on the iiwa's joints
+POSITION_COST = 1e3  # per m^2
+ORIENTATION_COST = 1e2  # times (1 - cos(angle))
+SEED_COST = 1e-3  # per rad^2, on the iiwa's joints
 
 IIWA = "iiwa"
 WSG = "wsg"
@@ -86,8 +86,9 @@ def _check_object_name(model_name: str):
     if model_name not in YCB_OBJECTS:
         close = difflib.get_close_matches(str(model_name), list(YCB_OBJECTS), n=1)
         hint = f"did you mean '{close[0]}'? " if close else ""
-        raise ValueError(f"unknown object '{model_name}'; {hint}the objects are "
-                         f"{sorted(YCB_OBJECTS)}")
+        raise ValueError(
+            f"unknown object '{model_name}'; {hint}the objects are {sorted(YCB_OBJECTS)}"
+        )
 
 
 def _unit(v):
@@ -133,8 +134,10 @@ def grasp_candidates(model_name: str, X_WO: RigidTransform) -> list[RigidTransfo
     # the upper finger length less PALM_CLEARANCE (73 mm) of the object, and stop
     # SUPPORT_CLEARANCE above what it stands on.
     y_G = -u_W
-    centre_y = max(GRIPPER.palm_face_y + h / 2 + PALM_CLEARANCE,
-                   GRIPPER.fingertip_y + SUPPORT_CLEARANCE - h / 2)
+    centre_y = max(
+        GRIPPER.palm_face_y + h / 2 + PALM_CLEARANCE,
+        GRIPPER.fingertip_y + SUPPORT_CLEARANCE - h / 2,
+    )
     p_WG = p_WO - centre_y * y_G
     if round_about_u:
         closings = [np.cross(u_W, radial)] if dims[0] <= MAX_GRASP_WIDTH else []
@@ -157,7 +160,7 @@ def grasp_candidates(model_name: str, X_WO: RigidTransform) -> list[RigidTransfo
             if dims[0] <= MAX_GRASP_WIDTH:
                 sides.append((radial, np.cross(u_W, radial), dims[0] / 2))
         else:
-            for m in horizontal:   # m: the approach axis; c: the closing axis
+            for m in horizontal:  # m: the approach axis; c: the closing axis
                 c = horizontal[0] if m == horizontal[1] else horizontal[1]
                 if dims[c] <= MAX_GRASP_WIDTH:
                     a = R_WO[:, m] * (1.0 if np.dot(R_WO[:, m], radial) >= 0 else -1.0)
@@ -177,7 +180,8 @@ def grasp_candidates(model_name: str, X_WO: RigidTransform) -> list[RigidTransfo
         raise ValueError(
             f"no grasp for {model_name} resting on its {'xyz'[k]} axis: every horizontal side "
             f"({', '.join(f'{dims[i]:.3f}' for i in horizontal)} m) is wider than the "
-            f"{MAX_GRASP_WIDTH:.2f} m the WSG can close around")
+            f"{MAX_GRASP_WIDTH:.2f} m the WSG can close around"
+        )
     return candidates
 
 
@@ -211,11 +215,11 @@ class IkResult:
     success: bool
     q: np.ndarray | None
     message: str
-    position_error: float = np.nan          # m
+    position_error: float = np.nan  # m
     orientation_error_deg: float = np.nan
-    clearance: float = np.nan               # smallest robot-to-environment distance, m
-    closest_pair: str = ""                  # the geometries at that distance
-    solve_time: float = 0.0                 # s
+    clearance: float = np.nan  # smallest robot-to-environment distance, m
+    closest_pair: str = ""  # the geometries at that distance
+    solve_time: float = 0.0  # s
     solver: str = ""
 
 
@@ -229,8 +233,8 @@ class PickIkResult:
     q_grasp: np.ndarray | None
     q_lift: np.ndarray | None
     message: str
-    X_WG: dict = field(default_factory=dict)     # stage name -> RigidTransform
-    stage: str | None = None                    # the failing stage, or None
+    X_WG: dict = field(default_factory=dict)  # stage name -> RigidTransform
+    stage: str | None = None  # the failing stage, or None
     results: dict = field(default_factory=dict)  # stage name -> IkResult
 
 
@@ -241,8 +245,10 @@ def _find_plant(system) -> MultibodyPlant:
         plants = [s for s in system.GetSystems() if isinstance(s, MultibodyPlant)]
         if len(plants) == 1:
             return plants[0]
-    raise TypeError(f"expected the station's MultibodyPlant or a Diagram with one MultibodyPlant "
-                    f"(e.g. the ManipulationStation); got {type(system).__name__}")
+    raise TypeError(
+        f"expected the station's MultibodyPlant or a Diagram with one MultibodyPlant "
+        f"(e.g. the ManipulationStation); got {type(system).__name__}"
+    )
 
 
 def _scratch_context(plant_or_diagram, plant_context):
@@ -257,27 +263,36 @@ def _scratch_context(plant_or_diagram, plant_context):
             "SolveGraspIK needs the plant's SceneGraph for its collision constraint: pass "
             "plant_context=plant.GetMyMutableContextFromRoot(station.CreateDefaultContext()) "
             "(with the objects and doors where they are), or pass the station instead of its "
-            "plant to use the default configuration")
+            "plant to use the default configuration"
+        )
     root = plant_or_diagram.CreateDefaultContext()
     return plant, plant.GetMyMutableContextFromRoot(root), root
 
 
 def _iiwa_position_indices(plant) -> np.ndarray:
     iiwa = plant.GetModelInstanceByName(IIWA)
-    return np.array([plant.get_joint(j).position_start() for j in plant.GetJointIndices(iiwa)
-                     if plant.get_joint(j).num_positions() == 1])
+    return np.array(
+        [
+            plant.get_joint(j).position_start()
+            for j in plant.GetJointIndices(iiwa)
+            if plant.get_joint(j).num_positions() == 1
+        ]
+    )
 
 
 def _model_instance(plant, which) -> ModelInstanceIndex:
     if isinstance(which, ModelInstanceIndex):
         return which
     if not plant.HasModelInstanceNamed(which):
-        names = [plant.GetModelInstanceName(ModelInstanceIndex(i))
-                 for i in range(plant.num_model_instances())]
+        names = [
+            plant.GetModelInstanceName(ModelInstanceIndex(i))
+            for i in range(plant.num_model_instances())
+        ]
         close = difflib.get_close_matches(str(which), names, n=1)
         hint = f" (did you mean '{close[0]}'?)" if close else ""
-        raise ValueError(f"ignore_object: the plant has no model instance '{which}'{hint}; "
-                         f"it has {names}")
+        raise ValueError(
+            f"ignore_object: the plant has no model instance '{which}'{hint}; it has {names}"
+        )
     return plant.GetModelInstanceByName(which)
 
 
@@ -302,22 +317,24 @@ class _Clearance:
         fixed = {b.index() for b in plant.GetBodiesWeldedTo(plant.world_body())}
         inspector = self._query().inspector()
         self.robot, self.environment, self.body_of = set(), set(), {}
-        self.gripper = set()    # the WSG's geometries: IK fixes their poses with X_WG
+        self.gripper = set()  # the WSG's geometries: IK fixes their poses with X_WG
         for g in inspector.GetAllGeometryIds(Role.kProximity):
             body = plant.GetBodyFromFrameId(inspector.GetFrameId(g))
             if body is None:
                 continue
             self.body_of[g] = (body, inspector.GetPoseInFrame(g))
             if body.model_instance() in robot_instances:
-                if body.index() not in fixed:   # iiwa_link_0 cannot move
+                if body.index() not in fixed:  # iiwa_link_0 cannot move
                     self.robot.add(g)
                 if body.model_instance() == wsg:
                     self.gripper.add(g)
             elif ignore_instance is None or body.model_instance() != ignore_instance:
                 self.environment.add(g)
-        self.names = {g: f"{plant.GetModelInstanceName(self.body_of[g][0].model_instance())}::"
-                         f"{self.body_of[g][0].name()}/{inspector.GetName(g).split('::')[-1]}"
-                      for g in self.body_of}
+        self.names = {
+            g: f"{plant.GetModelInstanceName(self.body_of[g][0].model_instance())}::"
+            f"{self.body_of[g][0].name()}/{inspector.GetName(g).split('::')[-1]}"
+            for g in self.body_of
+        }
 
     def _query(self):
         return self.plant.get_geometry_query_input_port().Eval(self.context)
@@ -343,8 +360,13 @@ class _Clearance:
         for d, g, p_GC, n_W, _ in self.pairs(q, influence):
             body, X_BG = self.body_of[g]
             J = self.plant.CalcJacobianTranslationalVelocity(
-                self.context, JacobianWrtVariable.kQDot, body.body_frame(), X_BG @ p_GC,
-                self.plant.world_frame(), self.plant.world_frame())[:, self.columns]
+                self.context,
+                JacobianWrtVariable.kQDot,
+                body.body_frame(),
+                X_BG @ p_GC,
+                self.plant.world_frame(),
+                self.plant.world_frame(),
+            )[:, self.columns]
             # Moving the robot's witness point along n (away from the environment) adds to d;
             # the environment is welded or fixed, so only the robot's side contributes.
             gradient = n_W @ J if np.all(np.isfinite(n_W)) else np.zeros(len(q))
@@ -385,8 +407,10 @@ def _solver():
 def _describe_pose(X: RigidTransform) -> str:
     p = X.translation()
     rpy = np.degrees(RollPitchYaw(X.rotation()).vector())
-    return (f"p_WG = ({p[0]:.3f}, {p[1]:.3f}, {p[2]:.3f}) m, "
-            f"rpy = ({rpy[0]:.1f}, {rpy[1]:.1f}, {rpy[2]:.1f}) deg")
+    return (
+        f"p_WG = ({p[0]:.3f}, {p[1]:.3f}, {p[2]:.3f}) m, "
+        f"rpy = ({rpy[0]:.1f}, {rpy[1]:.1f}, {rpy[2]:.1f}) deg"
+    )
 
 
 def _reach(plant, context):
@@ -397,16 +421,25 @@ def _reach(plant, context):
     q = plant.GetPositions(context, iiwa)
     plant.SetPositions(context, iiwa, np.zeros(7))
     p_shoulder = plant.EvalBodyPoseInWorld(
-        context, plant.GetBodyByName("iiwa_link_2", iiwa)).translation()
+        context, plant.GetBodyByName("iiwa_link_2", iiwa)
+    ).translation()
     G = plant.GetFrameByName(GRIPPER_FRAME, plant.GetModelInstanceByName(WSG))
     p_G = plant.CalcPointsPositions(context, G, np.zeros(3), plant.world_frame()).reshape(-1)
     plant.SetPositions(context, iiwa, q)
     return p_shoulder, float(np.linalg.norm(p_G - p_shoulder))
 
 
-def SolveGraspIK(plant, X_WG_desired: RigidTransform, q_seed, *, position_tolerance=1e-3,
-                 orientation_tolerance_deg=1.0, min_distance=0.01, ignore_object=None,
-                 plant_context=None) -> IkResult:
+def SolveGraspIK(
+    plant,
+    X_WG_desired: RigidTransform,
+    q_seed,
+    *,
+    position_tolerance=1e-3,
+    orientation_tolerance_deg=1.0,
+    min_distance=0.01,
+    ignore_object=None,
+    plant_context=None,
+) -> IkResult:
     """Joint angles of the iiwa that put the WSG's body frame G at X_WG_desired.
 
     Drake's InverseKinematics on the station plant, with only the iiwa's 7 joints free (the
@@ -433,8 +466,16 @@ def SolveGraspIK(plant, X_WG_desired: RigidTransform, q_seed, *, position_tolera
     ignore = None if ignore_object is None else _model_instance(plant, ignore_object)
     q_saved = plant.GetPositions(context)
     try:
-        return _solve(plant, context, X_WG_desired, q_seed, position_tolerance,
-                      np.radians(orientation_tolerance_deg), min_distance, ignore)
+        return _solve(
+            plant,
+            context,
+            X_WG_desired,
+            q_seed,
+            position_tolerance,
+            np.radians(orientation_tolerance_deg),
+            min_distance,
+            ignore,
+        )
     finally:
         plant.SetPositions(context, q_saved)
 
@@ -445,19 +486,41 @@ def _solve(plant, context, X_WG, q_seed, position_tolerance, theta_bound, min_di
     p_shoulder, reach = _reach(plant, context)
     distance = np.linalg.norm(X_WG.translation() - p_shoulder)
     if distance > reach + position_tolerance:
-        return IkResult(False, None,
-                        f"IK infeasible for {goal}: the goal is {distance:.3f} m from the iiwa's "
-                        f"shoulder, beyond the arm's reach of {reach:.3f} m (position constraint "
-                        f"violated by at least {distance - reach:.3f} m)")
+        return IkResult(
+            False,
+            None,
+            f"IK infeasible for {goal}: the goal is {distance:.3f} m from the iiwa's "
+            f"shoulder, beyond the arm's reach of {reach:.3f} m (position constraint "
+            f"violated by at least {distance - reach:.3f} m)",
+        )
 
     clearance = _Clearance(plant, context, ignore)
 
     def attempt(guess, with_clearance):
         result, q_iiwa, solve_time = _solve_program(
-            plant, context, X_WG, guess, q_seed, position_tolerance, theta_bound,
-            min_distance if with_clearance else None, clearance)
-        return _check(plant, context, clearance, X_WG, q_iiwa, position_tolerance, theta_bound,
-                      min_distance if with_clearance else None, goal, result, solve_time)
+            plant,
+            context,
+            X_WG,
+            guess,
+            q_seed,
+            position_tolerance,
+            theta_bound,
+            min_distance if with_clearance else None,
+            clearance,
+        )
+        return _check(
+            plant,
+            context,
+            clearance,
+            X_WG,
+            q_iiwa,
+            position_tolerance,
+            theta_bound,
+            min_distance if with_clearance else None,
+            goal,
+            result,
+            solve_time,
+        )
 
     # The pose alone is an easy, fast problem; the clearance constraint is slow to evaluate and
     # can trap the solver far from the goal. So: the pose first; if that configuration is
@@ -469,23 +532,37 @@ def _solve(plant, context, X_WG, q_seed, position_tolerance, theta_bound, min_di
             break
     else:
         free.message = free.message.replace(
-            "IK infeasible", "IK infeasible even without the clearance constraint", 1)
+            "IK infeasible", "IK infeasible even without the clearance constraint", 1
+        )
         return free
     if min_distance is None:
         return free
     spent = free.solve_time
     if free.clearance >= min_distance:
-        return _check(plant, context, clearance, X_WG, free.q, position_tolerance, theta_bound,
-                      min_distance, goal, free.solver, spent)
+        return _check(
+            plant,
+            context,
+            clearance,
+            X_WG,
+            free.q,
+            position_tolerance,
+            theta_bound,
+            min_distance,
+            goal,
+            free.solver,
+            spent,
+        )
     # The gripper's pose is the goal itself (its fingers do not move in IK): if the gripper is
     # too close to something there, no arm configuration can help, and the slow solves with
     # the clearance constraint can be skipped.
     d_gripper, pair = clearance.closest(free.q, gripper_only=True)
     if d_gripper < min_distance - 1e-5:
         free.success, free.q = False, None
-        free.message = (f"IK infeasible for {goal}: at the goal pose the gripper itself has "
-                        f"clearance {1000 * d_gripper:.1f} mm to the environment ({pair}; needs "
-                        f">= {1000 * min_distance:.1f} mm), whatever the arm does")
+        free.message = (
+            f"IK infeasible for {goal}: at the goal pose the gripper itself has "
+            f"clearance {1000 * d_gripper:.1f} mm to the environment ({pair}; needs "
+            f">= {1000 * min_distance:.1f} mm), whatever the arm does"
+        )
         return free
     tries = []
     for guess in (free.q, q_seed):
@@ -497,8 +574,10 @@ def _solve(plant, context, X_WG, q_seed, position_tolerance, theta_bound, min_di
         tries.append(r)
     # Report the attempt that came closest to the goal, and what reaching the goal would cost.
     best = min(tries, key=lambda r: r.position_error + np.radians(r.orientation_error_deg))
-    best.message += (f"; at the goal pose itself the clearance is {1000 * free.clearance:.1f} mm "
-                     f"between {free.closest_pair} (needs >= {1000 * min_distance:.1f} mm)")
+    best.message += (
+        f"; at the goal pose itself the clearance is {1000 * free.clearance:.1f} mm "
+        f"between {free.closest_pair} (needs >= {1000 * min_distance:.1f} mm)"
+    )
     return best
 
 
@@ -519,8 +598,17 @@ def _guesses(plant, context, X_WG, q_seed):
         yield q
 
 
-def _solve_program(plant, context, X_WG, guess_iiwa, q_seed, position_tolerance, theta_bound,
-                   min_distance, clearance):
+def _solve_program(
+    plant,
+    context,
+    X_WG,
+    guess_iiwa,
+    q_seed,
+    position_tolerance,
+    theta_bound,
+    min_distance,
+    clearance,
+):
     """Builds and solves one InverseKinematics program; returns (result, the iiwa's q, time)."""
     W = plant.world_frame()
     G = plant.GetFrameByName(GRIPPER_FRAME, plant.GetModelInstanceByName(WSG))
@@ -529,8 +617,9 @@ def _solve_program(plant, context, X_WG, guess_iiwa, q_seed, position_tolerance,
     q, prog = ik.q(), ik.prog()
     # A simulated joint can rest a hair past its limit (a door against its stop); pinned there,
     # it would contradict the joint-limit constraint and make every program infeasible.
-    q_all = np.clip(plant.GetPositions(context), plant.GetPositionLowerLimits(),
-                    plant.GetPositionUpperLimits())
+    q_all = np.clip(
+        plant.GetPositions(context), plant.GetPositionLowerLimits(), plant.GetPositionUpperLimits()
+    )
     others = np.setdiff1d(np.arange(plant.num_positions()), columns)
     # Only the arm moves: everything else keeps its value in the context.
     prog.AddBoundingBoxConstraint(q_all[others], q_all[others], q[others])
@@ -546,9 +635,13 @@ def _solve_program(plant, context, X_WG, guess_iiwa, q_seed, position_tolerance,
     prog.AddQuadraticErrorCost(SEED_COST * np.eye(7), q_seed, q[columns])
     if min_distance is not None:
         constraint = MinimumValueLowerBoundConstraint(
-            7, min_distance, INFLUENCE_OFFSET,
+            7,
+            min_distance,
+            INFLUENCE_OFFSET,
             max(1, len(clearance.robot) * len(clearance.environment)),
-            clearance.autodiff_values, clearance.values)
+            clearance.autodiff_values,
+            clearance.values,
+        )
         prog.AddConstraint(constraint, q[columns])
     guess = q_all.copy()
     guess[columns] = guess_iiwa
@@ -558,8 +651,19 @@ def _solve_program(plant, context, X_WG, guess_iiwa, q_seed, position_tolerance,
     return result, result.GetSolution(q)[columns], time.perf_counter() - start
 
 
-def _check(plant, context, clearance, X_WG, q_iiwa, position_tolerance, theta_bound,
-           min_distance, goal, result, solve_time) -> IkResult:
+def _check(
+    plant,
+    context,
+    clearance,
+    X_WG,
+    q_iiwa,
+    position_tolerance,
+    theta_bound,
+    min_distance,
+    goal,
+    result,
+    solve_time,
+) -> IkResult:
     """Checks q_iiwa independently of the solver: forward kinematics, joint limits, SceneGraph
     distances. Success means every constraint holds, whatever the solver's own status."""
     iiwa = plant.GetModelInstanceByName(IIWA)
@@ -572,40 +676,71 @@ def _check(plant, context, clearance, X_WG, q_iiwa, position_tolerance, theta_bo
 
     violations = []
     if position_error > position_tolerance + 1e-6:
-        violations.append(f"position off by {1000 * position_error:.1f} mm "
-                          f"(tolerance {1000 * position_tolerance:.1f} mm)")
+        violations.append(
+            f"position off by {1000 * position_error:.1f} mm "
+            f"(tolerance {1000 * position_tolerance:.1f} mm)"
+        )
     if angle > theta_bound + 1e-6:
-        violations.append(f"orientation off by {np.degrees(angle):.2f} deg "
-                          f"(tolerance {np.degrees(theta_bound):.2f} deg)")
+        violations.append(
+            f"orientation off by {np.degrees(angle):.2f} deg "
+            f"(tolerance {np.degrees(theta_bound):.2f} deg)"
+        )
     lower, upper = plant.GetPositionLowerLimits(), plant.GetPositionUpperLimits()
     for i, c in enumerate(_iiwa_position_indices(plant)):
         beyond = max(lower[c] - q_iiwa[i], q_iiwa[i] - upper[c])
         if beyond > 1e-6:
-            violations.append(f"iiwa_joint_{i + 1} at {q_iiwa[i]:.3f} rad, {beyond:.3f} rad "
-                              f"beyond its limits [{lower[c]:.3f}, {upper[c]:.3f}]")
+            violations.append(
+                f"iiwa_joint_{i + 1} at {q_iiwa[i]:.3f} rad, {beyond:.3f} rad "
+                f"beyond its limits [{lower[c]:.3f}, {upper[c]:.3f}]"
+            )
     if min_distance is not None and d < min_distance - 1e-5:
-        violations.append(f"clearance {1000 * d:.1f} mm between {pair} "
-                          f"(needs >= {1000 * min_distance:.1f} mm)")
+        violations.append(
+            f"clearance {1000 * d:.1f} mm between {pair} (needs >= {1000 * min_distance:.1f} mm)"
+        )
 
-    if isinstance(result, str):   # the pose-only solution, already clear
+    if isinstance(result, str):  # the pose-only solution, already clear
         solver, status = result, f"{result}, pose only: already clear"
     else:
         solver = result.get_solver_id().name()
         status = f"{solver}: {result.get_solution_result().name}"
-    common = dict(position_error=position_error, orientation_error_deg=float(np.degrees(angle)),
-                  clearance=float(d), closest_pair=pair, solve_time=solve_time, solver=solver)
+    common = dict(
+        position_error=position_error,
+        orientation_error_deg=float(np.degrees(angle)),
+        clearance=float(d),
+        closest_pair=pair,
+        solve_time=solve_time,
+        solver=solver,
+    )
     if violations:
-        return IkResult(False, None, f"IK infeasible for {goal}: the best configuration found "
-                        f"has {'; '.join(violations)} ({status})", **common)
-    return IkResult(True, q_iiwa.copy(),
-                    f"IK solved for {goal}: position error {1000 * position_error:.3f} mm, "
-                    f"orientation error {np.degrees(angle):.3f} deg, clearance "
-                    f"{1000 * d:.1f} mm ({pair}) in {solve_time:.2f} s ({status})", **common)
+        return IkResult(
+            False,
+            None,
+            f"IK infeasible for {goal}: the best configuration found "
+            f"has {'; '.join(violations)} ({status})",
+            **common,
+        )
+    return IkResult(
+        True,
+        q_iiwa.copy(),
+        f"IK solved for {goal}: position error {1000 * position_error:.3f} mm, "
+        f"orientation error {np.degrees(angle):.3f} deg, clearance "
+        f"{1000 * d:.1f} mm ({pair}) in {solve_time:.2f} s ({status})",
+        **common,
+    )
 
 
-def SolvePickIK(plant, model_name: str, X_WO: RigidTransform, q_seed, *,
-                pregrasp_distance=0.10, lift_height=0.15, instance_name=None,
-                plant_context=None, **ik_options) -> PickIkResult:
+def SolvePickIK(
+    plant,
+    model_name: str,
+    X_WO: RigidTransform,
+    q_seed,
+    *,
+    pregrasp_distance=0.10,
+    lift_height=0.15,
+    instance_name=None,
+    plant_context=None,
+    **ik_options,
+) -> PickIkResult:
     """The iiwa's configurations to pick object `model_name` (a YCB name) at X_WO.
 
     Pregrasp (`pregrasp_pose`, seeded from q_seed, keeping clear of the object too), grasp and
@@ -619,14 +754,20 @@ def SolvePickIK(plant, model_name: str, X_WO: RigidTransform, q_seed, *,
     out). `ik_options` go to SolveGraspIK (tolerances, min_distance); `plant` and
     `plant_context` are as there.
     """
-    candidates = grasp_candidates(model_name, X_WO)    # raises for an unknown object
+    candidates = grasp_candidates(model_name, X_WO)  # raises for an unknown object
     plant_, context, _root = _scratch_context(plant, plant_context)
     instance = instance_name or model_name
     ignore = instance if plant_.HasModelInstanceNamed(instance) else None
 
     def solve(X, seed, stage):
-        return SolveGraspIK(plant_, X, seed, plant_context=context,
-                            ignore_object=None if stage == "pregrasp" else ignore, **ik_options)
+        return SolveGraspIK(
+            plant_,
+            X,
+            seed,
+            plant_context=context,
+            ignore_object=None if stage == "pregrasp" else ignore,
+            **ik_options,
+        )
 
     failures, first_failure = [], None
     for n, X_WG in enumerate(candidates):
@@ -643,16 +784,29 @@ def SolvePickIK(plant, model_name: str, X_WO: RigidTransform, q_seed, *,
                 results["lift"] = solve(poses["lift"], seed, "lift")
                 if results["lift"].success:
                     return PickIkResult(
-                        True, results["pregrasp"].q, results["grasp"].q, results["lift"].q,
+                        True,
+                        results["pregrasp"].q,
+                        results["grasp"].q,
+                        results["lift"].q,
                         f"pick of {model_name} solved with grasp {n + 1} of {len(candidates)} "
                         f"({_describe_pose(X_WG)}), lifting {height:.3f} m",
-                        X_WG=poses, results=results)
+                        X_WG=poses,
+                        results=results,
+                    )
         stage = list(results)[-1]
-        failures.append(f"grasp {n + 1} of {len(candidates)}: {stage} failed: "
-                        f"{results[stage].message}")
+        failures.append(
+            f"grasp {n + 1} of {len(candidates)}: {stage} failed: {results[stage].message}"
+        )
         if first_failure is None:
             first_failure = (stage, results, poses)
     stage, results, poses = first_failure
-    return PickIkResult(False, None, None, None,
-                        f"no feasible pick for {model_name}; " + " | ".join(failures),
-                        X_WG=poses, stage=stage, results=results)
+    return PickIkResult(
+        False,
+        None,
+        None,
+        None,
+        f"no feasible pick for {model_name}; " + " | ".join(failures),
+        X_WG=poses,
+        stage=stage,
+        results=results,
+    )

@@ -1,4 +1,5 @@
-"""PA-BT, Planning and Acting using Behavior Trees (Colledanchise, Marzinotto, Ögren; thesis fig. 5-3).
+"""PA-BT, Planning and Acting using Behavior Trees (Colledanchise, Marzinotto, Ögren; thesis
+fig. 5-3).
 
 PA-BT grows a behaviour tree from the goal: start with a Sequence of goal conditions; tick it;
 when it fails, replace the failing condition C by
@@ -67,7 +68,11 @@ class PddlTask:
 
 def _ground_fact(predicate, assignment: dict[str, str]) -> str:
     # Same text as pyperplan's facts: "(on soup table)"; a name not in `assignment` is a constant.
-    return "(" + " ".join([predicate.name] + [assignment.get(v, v) for v, _ in predicate.signature]) + ")"
+    return (
+        "("
+        + " ".join([predicate.name] + [assignment.get(v, v) for v, _ in predicate.signature])
+        + ")"
+    )
 
 
 def load_pddl(domain_file, problem_file) -> PddlTask:
@@ -82,22 +87,25 @@ def load_pddl(domain_file, problem_file) -> PddlTask:
     for op in task.operators:
         pddl_name, args = strips.split_pddl_atom(op.name)
         lifted = problem.domain.actions[pddl_name]
-        assignment = {var: arg for (var, _), arg in zip(lifted.signature, args)}
+        assignment = {var: arg for (var, _), arg in zip(lifted.signature, args, strict=False)}
         ordered = [_ground_fact(p, assignment) for p in lifted.precondition]
         preconditions = [f for f in dict.fromkeys(ordered) if f in op.preconditions]
-        actions.append(ActionTemplate(
-            name=strips.camel_case(pddl_name),
-            args=args,
-            preconditions=[Literal.from_pddl(f) for f in preconditions],
-            effects_add=[Literal.from_pddl(f) for f in sorted(op.add_effects)],
-            effects_del=[Literal.from_pddl(f) for f in sorted(op.del_effects)],
-        ))
+        actions.append(
+            ActionTemplate(
+                name=strips.camel_case(pddl_name),
+                args=args,
+                preconditions=[Literal.from_pddl(f) for f in preconditions],
+                effects_add=[Literal.from_pddl(f) for f in sorted(op.add_effects)],
+                effects_del=[Literal.from_pddl(f) for f in sorted(op.del_effects)],
+            )
+        )
     goals = [Literal.from_pddl(_ground_fact(p, {})) for p in problem.goal]
     initial = frozenset(Literal.from_pddl(f) for f in task.initial_state)
     return PddlTask(problem.name, actions, initial, goals)
 
 
 # --- A symbolic world to run trees in without Drake -------------------------------------------
+
 
 class SymbolicWorld:
     """The world as a set of true literals, and factories for behaviours that read and change it.
@@ -106,8 +114,9 @@ class SymbolicWorld:
     and `feed_forward_tree` expect. Actions take `duration` RUNNING ticks before they finish.
     """
 
-    def __init__(self, state: Iterable[Literal], actions: Iterable[ActionTemplate] = (),
-                 duration: int = 2):
+    def __init__(
+        self, state: Iterable[Literal], actions: Iterable[ActionTemplate] = (), duration: int = 2
+    ):
         self.initial_state = frozenset(state)
         self.state = set(self.initial_state)
         self.actions = {(a.name, tuple(a.args)): a for a in actions}
@@ -162,8 +171,13 @@ class SymbolicAction(py_trees.behaviour.Behaviour):
     left the gripper: a real action cannot finish what the world no longer allows.
     """
 
-    def __init__(self, action: ActionTemplate, world: SymbolicWorld, duration: int = 2,
-                 name: str | None = None):
+    def __init__(
+        self,
+        action: ActionTemplate,
+        world: SymbolicWorld,
+        duration: int = 2,
+        name: str | None = None,
+    ):
         super().__init__(name or str(action))
         self.action = action
         self.world = world
@@ -185,8 +199,12 @@ class SymbolicAction(py_trees.behaviour.Behaviour):
         return Status.SUCCESS
 
 
-def tick_tree(root: Behaviour, max_ticks: int = 200, stop_on_failure: bool = True,
-              before_tick: Callable[[int], None] | None = None) -> list[Status]:
+def tick_tree(
+    root: Behaviour,
+    max_ticks: int = 200,
+    stop_on_failure: bool = True,
+    before_tick: Callable[[int], None] | None = None,
+) -> list[Status]:
     """Tick `root` until SUCCESS (or FAILURE, if `stop_on_failure`), at most `max_ticks` times.
 
     `stop_on_failure=True` runs a tree once, as a feed-forward plan is run;
@@ -206,6 +224,7 @@ def tick_tree(root: Behaviour, max_ticks: int = 200, stop_on_failure: bool = Tru
 
 # --- PA-BT ---------------------------------------------------------------------------------------
 
+
 @dataclass
 class GrownTree:
     """The tree PA-BT grew, and what it knows about each node it made."""
@@ -217,8 +236,9 @@ class GrownTree:
     expansions: list[str] = field(default_factory=list)  # "Holding(soup) <- Pick(soup, table)"
     ticks: int = 0
 
-    def rebuild(self, make_condition: MakeNode, make_action: MakeNode,
-                selector_memory: bool | None = None) -> Behaviour:
+    def rebuild(
+        self, make_condition: MakeNode, make_action: MakeNode, selector_memory: bool | None = None
+    ) -> Behaviour:
         """The same tree made of other behaviours, e.g. grown symbolically, run by the robot.
 
         selector_memory: None keeps the grown Selectors' memory (False: the condition is checked
@@ -228,6 +248,7 @@ class GrownTree:
             would cut OpenDoor off at 60 degrees with the gripper on the handle). Sequences
             keep the memory they were grown with.
         """
+
         def copy(node: Behaviour) -> Behaviour:
             if node.id in self.conditions:
                 literal = self.conditions[node.id]
@@ -240,6 +261,7 @@ class GrownTree:
             if selector_memory is not None and isinstance(node, py_trees.composites.Selector):
                 memory = bool(selector_memory)
             return kind(name=node.name, memory=memory, children=[copy(c) for c in node.children])
+
         return copy(self.root)
 
 
@@ -256,9 +278,15 @@ class _Grower:
 
     def _fresh(self, node: Behaviour, what: str) -> Behaviour:
         # One parent per behaviour: a factory that hands out a node already in a tree breaks it.
-        if node.parent is not None or node.id in self.tree.conditions or node.id in self.tree.actions:
-            raise ValueError(f"the factory returned a behaviour already in the tree for {what}; "
-                             "return a new instance on every call")
+        if (
+            node.parent is not None
+            or node.id in self.tree.conditions
+            or node.id in self.tree.actions
+        ):
+            raise ValueError(
+                f"the factory returned a behaviour already in the tree for {what}; "
+                "return a new instance on every call"
+            )
         return node
 
     def condition(self, literal: Literal) -> Behaviour:
@@ -289,7 +317,9 @@ class _Grower:
     def conflict(self, first: Behaviour, second: Behaviour) -> bool:
         """Running `first` before `second` breaks something: `first` undoes what `second`
         needs, or `second` undoes what `first` achieved for the action after them both."""
-        return bool(self.undoes(first) & self.needs(second)) or self.guard(first) in self.undoes(second)
+        return bool(self.undoes(first) & self.needs(second)) or self.guard(first) in self.undoes(
+            second
+        )
 
     def increase_priority(self, subtree: Behaviour) -> None:
         """Move `subtree` left in its Sequence while a subtree before it conflicts with it."""
@@ -327,6 +357,7 @@ class _Grower:
             loops = any(p in avoid or p == literal for p in a.preconditions)
             unmet = 0 if state is None else sum(p not in state for p in a.preconditions)
             return (loops, unmet, a.cost, index)
+
         return min(enumerate(achievers), key=key)[1]
 
     def expand(self, node: Behaviour) -> None:
@@ -335,11 +366,15 @@ class _Grower:
         template = self.choose(literal, self.ancestors(node) | {literal})
         steps = [self.condition(p) for p in template.preconditions] + [self.action(template)]
         subtree = py_trees.composites.Selector(
-            name=f"Achieve {literal}", memory=False, children=[
+            name=f"Achieve {literal}",
+            memory=False,
+            children=[
                 self.condition(literal),
-                py_trees.composites.Sequence(name=f"Run {template}", memory=self.memory,
-                                             children=steps),
-            ])
+                py_trees.composites.Sequence(
+                    name=f"Run {template}", memory=self.memory, children=steps
+                ),
+            ],
+        )
         self.tree.subtrees[subtree.id] = literal
         node.parent.replace_child(node, subtree)
         self.tree.expansions.append(f"{literal} <- {template}")
@@ -358,11 +393,17 @@ class _Grower:
         return node
 
 
-def grow_tree(goals: Iterable[Literal | str], actions: Iterable[ActionTemplate],
-              make_condition: MakeNode, make_action: MakeNode,
-              world_state_fn: Callable[[], Iterable[Literal]] | None = None,
-              reset_fn: Callable[[], None] | None = None,
-              max_iterations: int = 30, max_ticks: int = 2000, memory: bool = True) -> GrownTree:
+def grow_tree(
+    goals: Iterable[Literal | str],
+    actions: Iterable[ActionTemplate],
+    make_condition: MakeNode,
+    make_action: MakeNode,
+    world_state_fn: Callable[[], Iterable[Literal]] | None = None,
+    reset_fn: Callable[[], None] | None = None,
+    max_iterations: int = 30,
+    max_ticks: int = 2000,
+    memory: bool = True,
+) -> GrownTree:
     """Grow a behaviour tree for `goals` by PA-BT, ticking it in the world the factories act on.
 
     make_condition(name, args), make_action(name, args): build one new behaviour per call
@@ -401,11 +442,15 @@ def grow_tree(goals: Iterable[Literal | str], actions: Iterable[ActionTemplate],
         if failing is None:
             continue  # an action failed (its preconditions broke); the next tick retries
         if len(tree.expansions) >= max_iterations:
-            raise PlanningError(f"PA-BT: goals {', '.join(map(str, goals))} not reached after "
-                                f"{max_iterations} expansions ({'; '.join(tree.expansions)})")
+            raise PlanningError(
+                f"PA-BT: goals {', '.join(map(str, goals))} not reached after "
+                f"{max_iterations} expansions ({'; '.join(tree.expansions)})"
+            )
         grower.expand(failing)
         tree.root.stop(Status.INVALID)  # forget what was running; the tree has a new shape
         if reset_fn is not None:
             reset_fn()
-    raise PlanningError(f"PA-BT: goals {', '.join(map(str, goals))} not reached in {max_ticks} "
-                        f"ticks ({len(tree.expansions)} expansions: {'; '.join(tree.expansions)})")
+    raise PlanningError(
+        f"PA-BT: goals {', '.join(map(str, goals))} not reached in {max_ticks} "
+        f"ticks ({len(tree.expansions)} expansions: {'; '.join(tree.expansions)})"
+    )

@@ -45,8 +45,10 @@ class PlanType(enum.Enum):
 def _sample_times(traj, n_per_segment: int = 4) -> np.ndarray:
     """The breaks and a few points inside each segment: where a bad coefficient would show."""
     breaks = np.asarray(traj.get_segment_times())
-    inner = [breaks[:-1] + (breaks[1:] - breaks[:-1]) * k / n_per_segment
-             for k in range(1, n_per_segment)]
+    inner = [
+        breaks[:-1] + (breaks[1:] - breaks[:-1]) * k / n_per_segment
+        for k in range(1, n_per_segment)
+    ]
     return np.sort(np.concatenate([breaks, *inner]))
 
 
@@ -54,11 +56,15 @@ def _check_polynomial(name: str, traj, rows: int) -> PiecewisePolynomial:
     if not isinstance(traj, PiecewisePolynomial):
         raise TypeError(f"{name} must be a pydrake PiecewisePolynomial, got {type(traj).__name__}")
     if traj.rows() != rows or traj.cols() != 1:
-        raise ValueError(f"{name} must be a {rows}-d column trajectory ({rows} x 1), got "
-                         f"{traj.rows()} x {traj.cols()}")
+        raise ValueError(
+            f"{name} must be a {rows}-d column trajectory ({rows} x 1), got "
+            f"{traj.rows()} x {traj.cols()}"
+        )
     if traj.get_number_of_segments() < 1 or not traj.end_time() > traj.start_time():
-        raise ValueError(f"{name} must span a positive duration; it runs from "
-                         f"{traj.start_time()} to {traj.end_time()} s")
+        raise ValueError(
+            f"{name} must span a positive duration; it runs from "
+            f"{traj.start_time()} to {traj.end_time()} s"
+        )
     values = traj.vector_values(_sample_times(traj))
     if not np.all(np.isfinite(values)):
         bad = _sample_times(traj)[~np.all(np.isfinite(values), axis=0)]
@@ -71,8 +77,9 @@ def _check_polynomial(name: str, traj, rows: int) -> PiecewisePolynomial:
 
 def _check_slerp(name: str, traj, start_time: float) -> PiecewiseQuaternionSlerp:
     if not isinstance(traj, PiecewiseQuaternionSlerp):
-        raise TypeError(f"{name} must be a pydrake PiecewiseQuaternionSlerp, got "
-                        f"{type(traj).__name__}")
+        raise TypeError(
+            f"{name} must be a pydrake PiecewiseQuaternionSlerp, got {type(traj).__name__}"
+        )
     breaks = list(traj.get_segment_times())
     if len(breaks) < 2:
         raise ValueError(f"{name} is empty; it needs at least two knots")
@@ -99,11 +106,27 @@ class PlanData:
     Equality is identity: two plans built from the same trajectory are different plans.
     """
 
-    __slots__ = ("_plan_id", "_plan_type", "_q_traj", "_p_traj", "_R_traj",
-                 "_gripper_model_instance", "_gripper_frame", "_frozen")
+    __slots__ = (
+        "_plan_id",
+        "_plan_type",
+        "_q_traj",
+        "_p_traj",
+        "_R_traj",
+        "_gripper_model_instance",
+        "_gripper_frame",
+        "_frozen",
+    )
 
-    def __init__(self, *, _plan_type=PlanType.kNoPlan, _q_traj=None, _p_traj=None, _R_traj=None,
-                 _gripper_model_instance=None, _gripper_frame=None):
+    def __init__(
+        self,
+        *,
+        _plan_type=PlanType.kNoPlan,
+        _q_traj=None,
+        _p_traj=None,
+        _R_traj=None,
+        _gripper_model_instance=None,
+        _gripper_frame=None,
+    ):
         """Use the named constructors; this one trusts its (already checked) arguments."""
         set_ = object.__setattr__
         set_(self, "_plan_id", _next_plan_id())
@@ -121,32 +144,46 @@ class PlanData:
     def JointSpace(cls, q_traj: PiecewisePolynomial) -> PlanData:
         """A joint-space plan from a 7-d PiecewisePolynomial q(t) (rad). A trajectory that does
         not start at t = 0 is shifted to start there."""
-        return cls(_plan_type=PlanType.kJointSpace,
-                   _q_traj=_check_polynomial("q_traj", q_traj, NUM_IIWA_JOINTS))
+        return cls(
+            _plan_type=PlanType.kJointSpace,
+            _q_traj=_check_polynomial("q_traj", q_traj, NUM_IIWA_JOINTS),
+        )
 
     @classmethod
-    def TaskSpace(cls, p_traj: PiecewisePolynomial, R_traj: PiecewiseQuaternionSlerp,
-                  gripper_frame: str = DEFAULT_GRIPPER_FRAME,
-                  gripper_model_instance: str = DEFAULT_GRIPPER_MODEL_INSTANCE) -> PlanData:
+    def TaskSpace(
+        cls,
+        p_traj: PiecewisePolynomial,
+        R_traj: PiecewiseQuaternionSlerp,
+        gripper_frame: str = DEFAULT_GRIPPER_FRAME,
+        gripper_model_instance: str = DEFAULT_GRIPPER_MODEL_INSTANCE,
+    ) -> PlanData:
         """A task-space plan for the gripper frame G: its position p_WG(t) (m, a 3-d
         PiecewisePolynomial) and orientation R_WG(t) (a PiecewiseQuaternionSlerp), both over
         the same time span (shifted together to start at t = 0)."""
         if not isinstance(R_traj, PiecewiseQuaternionSlerp):
-            raise TypeError(f"R_traj must be a pydrake PiecewiseQuaternionSlerp, got "
-                            f"{type(R_traj).__name__}")
+            raise TypeError(
+                f"R_traj must be a pydrake PiecewiseQuaternionSlerp, got {type(R_traj).__name__}"
+            )
         if isinstance(p_traj, PiecewisePolynomial):
             span_p = (p_traj.start_time(), p_traj.end_time())
             span_R = (R_traj.start_time(), R_traj.end_time())
             if not np.allclose(span_p, span_R, atol=1e-9):
-                raise ValueError(f"p_traj runs over {span_p} s but R_traj over {span_R} s; "
-                                 "give both the same start and end times")
+                raise ValueError(
+                    f"p_traj runs over {span_p} s but R_traj over {span_R} s; "
+                    "give both the same start and end times"
+                )
         start_time = p_traj.start_time() if isinstance(p_traj, PiecewisePolynomial) else 0.0
         p = _check_polynomial("p_traj", p_traj, 3)
         R = _check_slerp("R_traj", R_traj, start_time)
         if not (isinstance(gripper_frame, str) and isinstance(gripper_model_instance, str)):
             raise TypeError("gripper_frame and gripper_model_instance are names (str)")
-        return cls(_plan_type=PlanType.kTaskSpace, _p_traj=p, _R_traj=R,
-                   _gripper_model_instance=gripper_model_instance, _gripper_frame=gripper_frame)
+        return cls(
+            _plan_type=PlanType.kTaskSpace,
+            _p_traj=p,
+            _R_traj=R,
+            _gripper_model_instance=gripper_model_instance,
+            _gripper_frame=gripper_frame,
+        )
 
     @classmethod
     def NoPlan(cls) -> PlanData:
@@ -172,8 +209,10 @@ class PlanData:
 
     def _require(self, plan_type: PlanType, what: str):
         if self._plan_type is not plan_type:
-            raise ValueError(f"{what} belongs to a {plan_type.value} plan; this plan "
-                             f"(id {self._plan_id}) is {self._plan_type.value}")
+            raise ValueError(
+                f"{what} belongs to a {plan_type.value} plan; this plan "
+                f"(id {self._plan_id}) is {self._plan_type.value}"
+            )
 
     @property
     def q_traj(self) -> PiecewisePolynomial:
@@ -207,8 +246,9 @@ class PlanData:
         """X_WG(t) of a task-space plan; t is clamped to [0, duration()]."""
         self._require(PlanType.kTaskSpace, "X_WG(t)")
         t = float(np.clip(t, 0.0, self.duration()))
-        return RigidTransform(RotationMatrix(self._R_traj.orientation(t)),
-                              self._p_traj.value(t)[:, 0])
+        return RigidTransform(
+            RotationMatrix(self._R_traj.orientation(t)), self._p_traj.value(t)[:, 0]
+        )
 
     # --- Immutability and identity ----------------------------------------------------------
 
@@ -227,14 +267,17 @@ class PlanData:
         return self
 
     def __reduce__(self):
-        raise TypeError("PlanData is not picklable: an unpickled copy could not keep its "
-                        "process-wide identity")
+        raise TypeError(
+            "PlanData is not picklable: an unpickled copy could not keep its process-wide identity"
+        )
 
     def __repr__(self):
         if self._plan_type is PlanType.kNoPlan:
             return f"PlanData(no plan, id={self._plan_id})"
-        return (f"PlanData({self._plan_type.value}, id={self._plan_id}, "
-                f"duration={self.duration():.3g} s)")
+        return (
+            f"PlanData({self._plan_type.value}, id={self._plan_id}, "
+            f"duration={self.duration():.3g} s)"
+        )
 
 
 def _as_times(times, n: int) -> np.ndarray:
@@ -255,8 +298,10 @@ def MakeJointSpacePlan(q_knots, times, interpolation: str = "cubic") -> PlanData
     Q = np.asarray(q_knots, dtype=float)
     if Q.ndim != 2 or Q.shape[1] != NUM_IIWA_JOINTS:
         hint = " (pass q_knots.T: one row per knot)" if Q.ndim == 2 and Q.shape[0] == 7 else ""
-        raise ValueError(f"q_knots must be N configurations of {NUM_IIWA_JOINTS} joints, shape "
-                         f"(N, {NUM_IIWA_JOINTS}); got {Q.shape}{hint}")
+        raise ValueError(
+            f"q_knots must be N configurations of {NUM_IIWA_JOINTS} joints, shape "
+            f"(N, {NUM_IIWA_JOINTS}); got {Q.shape}{hint}"
+        )
     times = _as_times(times, Q.shape[0])
     if not np.all(np.isfinite(Q)):
         raise ValueError(f"q_knots contain NaN or inf (knot {np.argwhere(~np.isfinite(Q))[0, 0]})")
@@ -270,9 +315,13 @@ def MakeJointSpacePlan(q_knots, times, interpolation: str = "cubic") -> PlanData
     return PlanData.JointSpace(q_traj)
 
 
-def MakeTaskSpacePlan(X_WG_knots, times, interpolation: str = "cubic",
-                      gripper_frame: str = DEFAULT_GRIPPER_FRAME,
-                      gripper_model_instance: str = DEFAULT_GRIPPER_MODEL_INSTANCE) -> PlanData:
+def MakeTaskSpacePlan(
+    X_WG_knots,
+    times,
+    interpolation: str = "cubic",
+    gripper_frame: str = DEFAULT_GRIPPER_FRAME,
+    gripper_model_instance: str = DEFAULT_GRIPPER_MODEL_INSTANCE,
+) -> PlanData:
     """A task-space plan through the gripper poses `X_WG_knots` (N RigidTransforms) at `times`
     (N, s). The position is "cubic" (zero velocity at both ends) or "linear"; the orientation is
     slerped between the knots."""
@@ -281,8 +330,9 @@ def MakeTaskSpacePlan(X_WG_knots, times, interpolation: str = "cubic",
         raise TypeError("X_WG_knots must be a sequence of pydrake RigidTransforms")
     times = _as_times(times, len(knots))
     P = np.column_stack([X.translation() for X in knots])
-    if not np.all(np.isfinite(P)) or not all(np.all(np.isfinite(X.rotation().matrix()))
-                                             for X in knots):
+    if not np.all(np.isfinite(P)) or not all(
+        np.all(np.isfinite(X.rotation().matrix())) for X in knots
+    ):
         raise ValueError("X_WG_knots contain NaN or inf")
     if interpolation == "cubic":
         zero = np.zeros((3, 1))

@@ -41,20 +41,20 @@ logger = logging.getLogger("manipulation.planning")
 
 # A plan must start where the arm is commanded now, or where it stands still (blocked short
 # of its command); farther than this from both it is stale or malformed.
-MAX_START_JOINT_ERROR = 0.1         # rad, on any joint (joint-space plans)
-MAX_START_POSITION_ERROR = 0.02     # m, of G's origin (task-space plans)
-MAX_START_ROTATION_ERROR = 0.1      # rad, of G's orientation (task-space plans)
-STILL_SPEED = 0.02                  # rad/s: an arm slower than this on every joint stands still
+MAX_START_JOINT_ERROR = 0.1  # rad, on any joint (joint-space plans)
+MAX_START_POSITION_ERROR = 0.02  # m, of G's origin (task-space plans)
+MAX_START_ROTATION_ERROR = 0.1  # rad, of G's orientation (task-space plans)
+STILL_SPEED = 0.02  # rad/s: an arm slower than this on every joint stands still
 # Slack on the limits for round-off in the knots (e.g. a knot placed exactly on a limit).
 LIMIT_TOLERANCE = 1e-6
 
 
 class PlanState(enum.Enum):
-    kNoPlan = "no plan"        # holding the start-up position or the last command
+    kNoPlan = "no plan"  # holding the start-up position or the last command
     kRunning = "running"
-    kFinished = "finished"     # past the plan's end: holding its last command
-    kRejected = "rejected"     # never started (stale, outside limits, not finite, ...)
-    kAborted = "aborted"       # started, then stopped (differential IK failed)
+    kFinished = "finished"  # past the plan's end: holding its last command
+    kRejected = "rejected"  # never started (stale, outside limits, not finite, ...)
+    kAborted = "aborted"  # started, then stopped (differential IK failed)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -75,8 +75,9 @@ class PlanStatus:
 @dataclasses.dataclass(frozen=True)
 class _Run:
     """The runner's bookkeeping (abstract state): whether the start-up position is latched
-    (at initialization; `confirmed`: again at the first update), the plan being followed (None when holding), when it started, and the id of the last
-    value read on `plan_data` (so a plan is judged once, on arrival)."""
+    (at initialization; `confirmed`: again at the first update), the plan being followed (None
+    when holding), when it started, and the id of the last value read on `plan_data` (so a plan
+    is judged once, on arrival)."""
 
     latched: bool = False
     confirmed: bool = False
@@ -142,11 +143,17 @@ class RobotPlanRunner(LeafSystem):
     holds. Rejections and aborts are logged as warnings on the logger "manipulation.planning".
     """
 
-    def __init__(self, plant: MultibodyPlant, control_period: float = 0.005,
-                 gripper_frame=None, *, model_instance=None,
-                 max_start_joint_error: float = MAX_START_JOINT_ERROR,
-                 max_start_position_error: float = MAX_START_POSITION_ERROR,
-                 max_start_rotation_error: float = MAX_START_ROTATION_ERROR):
+    def __init__(
+        self,
+        plant: MultibodyPlant,
+        control_period: float = 0.005,
+        gripper_frame=None,
+        *,
+        model_instance=None,
+        max_start_joint_error: float = MAX_START_JOINT_ERROR,
+        max_start_position_error: float = MAX_START_POSITION_ERROR,
+        max_start_rotation_error: float = MAX_START_ROTATION_ERROR,
+    ):
         """`plant`: a finalized MultibodyPlant with the iiwa, e.g. `station.plant()` or a
         controller plant; only the iiwa's joints (`model_instance`, default the instance named
         "iiwa", else the plant's one 7-joint instance) and the gripper frame are used.
@@ -167,35 +174,29 @@ class RobotPlanRunner(LeafSystem):
 
         # Where the iiwa's positions and velocities sit in the plant's vectors.
         self._q_index = plant.GetPositionsFromArray(
-            self._iiwa, np.arange(plant.num_positions(), dtype=float)).astype(int)
+            self._iiwa, np.arange(plant.num_positions(), dtype=float)
+        ).astype(int)
         self._v_index = plant.GetVelocitiesFromArray(
-            self._iiwa, np.arange(plant.num_velocities(), dtype=float)).astype(int)
+            self._iiwa, np.arange(plant.num_velocities(), dtype=float)
+        ).astype(int)
         self._q_lower = plant.GetPositionLowerLimits()[self._q_index]
         self._q_upper = plant.GetPositionUpperLimits()[self._q_index]
         self._v_lower = plant.GetVelocityLowerLimits()[self._v_index]
         self._v_upper = plant.GetVelocityUpperLimits()[self._v_index]
 
         if gripper_frame is None:
-            if plant.HasFrameNamed(DEFAULT_GRIPPER_FRAME) and plant.HasModelInstanceNamed(
-                    DEFAULT_GRIPPER_MODEL_INSTANCE):
-                gripper_frame = plant.GetFrameByName(
-                    DEFAULT_GRIPPER_FRAME,
-                    plant.GetModelInstanceByName(DEFAULT_GRIPPER_MODEL_INSTANCE))
+            gripper_frame = self._default_gripper_frame(plant)
         self._gripper_frame = gripper_frame  # may stay None: task-space plans are then rejected
 
-        self._diff_ik_parameters = DifferentialInverseKinematicsParameters(
-            NUM_IIWA_JOINTS, NUM_IIWA_JOINTS)
-        self._diff_ik_parameters.set_time_step(self._period)
-        self._diff_ik_parameters.set_joint_position_limits((self._q_lower, self._q_upper))
-        self._diff_ik_parameters.set_joint_velocity_limits((self._v_lower, self._v_upper))
+        self._diff_ik_parameters = self._make_diff_ik_parameters()
         # A scratch context for kinematics (not state: it is overwritten before every use).
         self._plant_context = plant.CreateDefaultContext()
 
         self._plan_input = self.DeclareAbstractInputPort(
-            "plan_data", AbstractValue.Make(PlanData.NoPlan()))
+            "plan_data", AbstractValue.Make(PlanData.NoPlan())
+        )
         self._q_measured = self.DeclareVectorInputPort("iiwa_position_measured", NUM_IIWA_JOINTS)
-        self._v_estimated = self.DeclareVectorInputPort("iiwa_velocity_estimated",
-                                                        NUM_IIWA_JOINTS)
+        self._v_estimated = self.DeclareVectorInputPort("iiwa_velocity_estimated", NUM_IIWA_JOINTS)
         self.DeclareVectorInputPort("iiwa_torque_external", NUM_IIWA_JOINTS)
 
         # Before the first update the command is the plant's default arm configuration (the
@@ -207,9 +208,11 @@ class RobotPlanRunner(LeafSystem):
 
         self.DeclareStateOutputPort("iiwa_position_command", self._q_command)
         self.DeclareVectorOutputPort(
-            "iiwa_torque_command", NUM_IIWA_JOINTS,
+            "iiwa_torque_command",
+            NUM_IIWA_JOINTS,
             lambda context, output: output.SetFromVector(np.zeros(NUM_IIWA_JOINTS)),
-            prerequisites_of_calc={self.nothing_ticket()})
+            prerequisites_of_calc={self.nothing_ticket()},
+        )
         self.DeclareStateOutputPort("plan_status", self._status)
 
         # The start-up position is latched at initialization and again at the first periodic
@@ -223,6 +226,27 @@ class RobotPlanRunner(LeafSystem):
     # --- Construction helpers ---------------------------------------------------------------
 
     @staticmethod
+    def _default_gripper_frame(plant):
+        """The WSG's "body" frame of `plant`, or None where it has none."""
+        if plant.HasFrameNamed(DEFAULT_GRIPPER_FRAME) and plant.HasModelInstanceNamed(
+            DEFAULT_GRIPPER_MODEL_INSTANCE
+        ):
+            return plant.GetFrameByName(
+                DEFAULT_GRIPPER_FRAME,
+                plant.GetModelInstanceByName(DEFAULT_GRIPPER_MODEL_INSTANCE),
+            )
+        return None
+
+    def _make_diff_ik_parameters(self):
+        """Differential IK's parameters: one control period per step, the iiwa's joint
+        position and velocity limits."""
+        parameters = DifferentialInverseKinematicsParameters(NUM_IIWA_JOINTS, NUM_IIWA_JOINTS)
+        parameters.set_time_step(self._period)
+        parameters.set_joint_position_limits((self._q_lower, self._q_upper))
+        parameters.set_joint_velocity_limits((self._v_lower, self._v_upper))
+        return parameters
+
+    @staticmethod
     def _find_iiwa(plant, model_instance):
         if model_instance is not None:
             if isinstance(model_instance, str):
@@ -230,15 +254,22 @@ class RobotPlanRunner(LeafSystem):
         elif plant.HasModelInstanceNamed("iiwa"):
             model_instance = plant.GetModelInstanceByName("iiwa")
         else:
-            candidates = [ModelInstanceIndex(i) for i in range(plant.num_model_instances())
-                          if plant.num_positions(ModelInstanceIndex(i)) == NUM_IIWA_JOINTS]
+            candidates = [
+                ModelInstanceIndex(i)
+                for i in range(plant.num_model_instances())
+                if plant.num_positions(ModelInstanceIndex(i)) == NUM_IIWA_JOINTS
+            ]
             if len(candidates) != 1:
-                raise ValueError("cannot tell which model instance is the iiwa: the plant has "
-                                 "no instance named 'iiwa'; pass model_instance=")
+                raise ValueError(
+                    "cannot tell which model instance is the iiwa: the plant has "
+                    "no instance named 'iiwa'; pass model_instance="
+                )
             model_instance = candidates[0]
         if plant.num_positions(model_instance) != NUM_IIWA_JOINTS:
-            raise ValueError(f"model instance '{plant.GetModelInstanceName(model_instance)}' "
-                             f"has {plant.num_positions(model_instance)} positions, not 7")
+            raise ValueError(
+                f"model instance '{plant.GetModelInstanceName(model_instance)}' "
+                f"has {plant.num_positions(model_instance)} positions, not 7"
+            )
         return model_instance
 
     def control_period(self) -> float:
@@ -268,8 +299,11 @@ class RobotPlanRunner(LeafSystem):
         q_cmd = np.array(state.get_mutable_discrete_state(self._q_command).get_value())
 
         value = self._plan_input.Eval(context) if self._plan_input.HasValue(context) else None
-        seen = value.plan_id if isinstance(value, PlanData) else (
-            None if value is None else ("not a PlanData", type(value).__name__))
+        seen = (
+            value.plan_id
+            if isinstance(value, PlanData)
+            else (None if value is None else ("not a PlanData", type(value).__name__))
+        )
         if seen != run.last_seen:
             run, status = self._Arrive(value, t, q_cmd, run, status, context)
             run = dataclasses.replace(run, last_seen=seen)
@@ -286,29 +320,43 @@ class RobotPlanRunner(LeafSystem):
 
     def _Arrive(self, value, t, q_cmd, run, status, context):
         """A new value on `plan_data`: judge it once, and start it or hold."""
-        if value is None or (isinstance(value, PlanData) and
-                             value.plan_type is PlanType.kNoPlan):
+        if value is None or (isinstance(value, PlanData) and value.plan_type is PlanType.kNoPlan):
             message = "" if run.plan is None else f"plan {run.plan.plan_id} cleared"
-            return (dataclasses.replace(run, plan=None),
-                    PlanStatus(PlanState.kNoPlan, getattr(value, "plan_id", None), None, message))
+            return (
+                dataclasses.replace(run, plan=None),
+                PlanStatus(PlanState.kNoPlan, getattr(value, "plan_id", None), None, message),
+            )
         if not isinstance(value, PlanData):
-            return self._Reject(run, None, t, f"plan_data must hold a PlanData (or None), got "
-                                f"a {type(value).__name__}")
+            return self._Reject(
+                run,
+                None,
+                t,
+                f"plan_data must hold a PlanData (or None), got a {type(value).__name__}",
+            )
         v = np.asarray(self._v_estimated.Eval(context), dtype=float)
         q = np.asarray(self._q_measured.Eval(context), dtype=float)
-        still = (np.all(np.isfinite(v)) and np.all(np.abs(v) < STILL_SPEED)
-                 and np.all(np.isfinite(q)))
+        still = (
+            np.all(np.isfinite(v)) and np.all(np.abs(v) < STILL_SPEED) and np.all(np.isfinite(q))
+        )
         reason = self._Check(value, q_cmd, q if still else None)
         if reason:
             return self._Reject(run, value.plan_id, t, reason)
-        return (dataclasses.replace(run, plan=value, start_time=t),
-                PlanStatus(PlanState.kRunning, value.plan_id, t, ""))
+        return (
+            dataclasses.replace(run, plan=value, start_time=t),
+            PlanStatus(PlanState.kRunning, value.plan_id, t, ""),
+        )
 
     def _Reject(self, run, plan_id, t, reason):
-        logger.warning("RobotPlanRunner: t = %.3f s: rejected plan %s: %s; holding the current "
-                       "command", t, plan_id, reason)
-        return (dataclasses.replace(run, plan=None),
-                PlanStatus(PlanState.kRejected, plan_id, None, reason))
+        logger.warning(
+            "RobotPlanRunner: t = %.3f s: rejected plan %s: %s; holding the current command",
+            t,
+            plan_id,
+            reason,
+        )
+        return (
+            dataclasses.replace(run, plan=None),
+            PlanStatus(PlanState.kRejected, plan_id, None, reason),
+        )
 
     def _Step(self, run, t, q_cmd, context, status):
         """The command for plan time t - start_time; (q_cmd, status)."""
@@ -320,11 +368,15 @@ class RobotPlanRunner(LeafSystem):
         else:
             q_next, failure = self._DiffIkStep(plan, t_plan, q_cmd, context)
             if failure:
-                logger.warning("RobotPlanRunner: t = %.3f s: aborted plan %d at t_plan = %.3f "
-                               "s: %s; holding the last command", t, plan.plan_id, t_plan,
-                               failure)
-                return q_cmd, dataclasses.replace(status, state=PlanState.kAborted,
-                                                  message=failure)
+                logger.warning(
+                    "RobotPlanRunner: t = %.3f s: aborted plan %d at t_plan = %.3f "
+                    "s: %s; holding the last command",
+                    t,
+                    plan.plan_id,
+                    t_plan,
+                    failure,
+                )
+                return q_cmd, dataclasses.replace(status, state=PlanState.kAborted, message=failure)
         if finished:
             status = dataclasses.replace(status, state=PlanState.kFinished)
         return q_next, status
@@ -338,8 +390,9 @@ class RobotPlanRunner(LeafSystem):
         if plan.plan_type is PlanType.kJointSpace:
             q_traj = plan.q_traj
             # Every command the plan would produce: one per control period, and the knots.
-            times = np.union1d(np.arange(0.0, plan.duration(), self._period),
-                               q_traj.get_segment_times())
+            times = np.union1d(
+                np.arange(0.0, plan.duration(), self._period), q_traj.get_segment_times()
+            )
             Q = q_traj.vector_values(times)
             if not np.all(np.isfinite(Q)):
                 return "the plan is not finite (NaN or inf)"
@@ -348,28 +401,35 @@ class RobotPlanRunner(LeafSystem):
                 high = Q[i] > self._q_upper[i] + LIMIT_TOLERANCE
                 if np.any(low | high):
                     k = np.argmax(low | high)
-                    return (f"joint {i + 1} leaves its limits [{self._q_lower[i]:.3f}, "
-                            f"{self._q_upper[i]:.3f}] rad: {Q[i, k]:.3f} at t = {times[k]:.3f} s")
+                    return (
+                        f"joint {i + 1} leaves its limits [{self._q_lower[i]:.3f}, "
+                        f"{self._q_upper[i]:.3f}] rad: {Q[i, k]:.3f} at t = {times[k]:.3f} s"
+                    )
             # Velocity between consecutive commands: this also catches jumps (a zero-order
             # hold's steps) that the trajectory's derivative would not show. The 1e-9 rad of
             # slack is for round-off where a knot falls just beside a sample.
             dt = np.diff(times)
             dQ = np.diff(Q, axis=1)
             for i in range(NUM_IIWA_JOINTS):
-                too_fast = ((dQ[i] < self._v_lower[i] * dt * (1 + LIMIT_TOLERANCE) - 1e-9)
-                            | (dQ[i] > self._v_upper[i] * dt * (1 + LIMIT_TOLERANCE) + 1e-9))
+                too_fast = (dQ[i] < self._v_lower[i] * dt * (1 + LIMIT_TOLERANCE) - 1e-9) | (
+                    dQ[i] > self._v_upper[i] * dt * (1 + LIMIT_TOLERANCE) + 1e-9
+                )
                 if np.any(too_fast):
                     k = np.argmax(too_fast)
-                    return (f"joint {i + 1} exceeds its velocity limit {self._v_upper[i]:.3f} "
-                            f"rad/s: {dQ[i, k] / dt[k]:.3f} rad/s near t = {times[k]:.3f} s; "
-                            "slow the plan down")
+                    return (
+                        f"joint {i + 1} exceeds its velocity limit {self._v_upper[i]:.3f} "
+                        f"rad/s: {dQ[i, k] / dt[k]:.3f} rad/s near t = {times[k]:.3f} s; "
+                        "slow the plan down"
+                    )
             errors = [np.abs(Q[:, 0] - q) for q in starts]
             if min(np.max(e) for e in errors) > self._max_start_joint_error:
-                error = errors[0]          # the message gives the error from the command
+                error = errors[0]  # the message gives the error from the command
                 i = int(np.argmax(error))
-                return (f"stale or malformed: its first knot is {error[i]:.3f} rad from the "
-                        f"current command on joint {i + 1} (at most "
-                        f"{self._max_start_joint_error} rad); start the plan where the arm is")
+                return (
+                    f"stale or malformed: its first knot is {error[i]:.3f} rad from the "
+                    f"current command on joint {i + 1} (at most "
+                    f"{self._max_start_joint_error} rad); start the plan where the arm is"
+                )
             return ""
 
         frame = self._ResolveFrame(plan)
@@ -379,34 +439,46 @@ class RobotPlanRunner(LeafSystem):
         if not (np.all(np.isfinite(X_WG_start.GetAsMatrix4()))):
             return "the plan is not finite (NaN or inf)"
 
-        def off(q):        # (m, rad) of the plan's first pose from G's pose at q
+        def off(q):  # (m, rad) of the plan's first pose from G's pose at q
             X_WG_now = self._Pose(q, frame)
-            return (np.linalg.norm(X_WG_start.translation() - X_WG_now.translation()),
-                    (X_WG_now.rotation().inverse() @ X_WG_start.rotation()).ToAngleAxis()
-                    .angle())
-        if not any(d <= self._max_start_position_error and a <= self._max_start_rotation_error
-                   for d, a in map(off, starts)):
+            return (
+                np.linalg.norm(X_WG_start.translation() - X_WG_now.translation()),
+                (X_WG_now.rotation().inverse() @ X_WG_start.rotation()).ToAngleAxis().angle(),
+            )
+
+        if not any(
+            d <= self._max_start_position_error and a <= self._max_start_rotation_error
+            for d, a in map(off, starts)
+        ):
             distance, angle = off(q_cmd)
-            return (f"stale or malformed: its first pose is {1000 * distance:.1f} mm and "
-                    f"{angle:.3f} rad from the gripper's commanded pose (at most "
-                    f"{1000 * self._max_start_position_error:.0f} mm and "
-                    f"{self._max_start_rotation_error} rad); start the plan where the "
-                    "gripper is")
+            return (
+                f"stale or malformed: its first pose is {1000 * distance:.1f} mm and "
+                f"{angle:.3f} rad from the gripper's commanded pose (at most "
+                f"{1000 * self._max_start_position_error:.0f} mm and "
+                f"{self._max_start_rotation_error} rad); start the plan where the "
+                "gripper is"
+            )
         return ""
 
     def _ResolveFrame(self, plan: PlanData):
         """The plant frame a task-space plan tracks, or a reason why there is none."""
-        default = (plan.gripper_model_instance == DEFAULT_GRIPPER_MODEL_INSTANCE
-                   and plan.gripper_frame == DEFAULT_GRIPPER_FRAME)
+        default = (
+            plan.gripper_model_instance == DEFAULT_GRIPPER_MODEL_INSTANCE
+            and plan.gripper_frame == DEFAULT_GRIPPER_FRAME
+        )
         if default and self._gripper_frame is not None:
             return self._gripper_frame
         plant = self._plant
-        if (plant.HasModelInstanceNamed(plan.gripper_model_instance) and plant.HasFrameNamed(
-                plan.gripper_frame, plant.GetModelInstanceByName(plan.gripper_model_instance))):
-            return plant.GetFrameByName(plan.gripper_frame,
-                                        plant.GetModelInstanceByName(plan.gripper_model_instance))
-        return (f"the plan tracks frame '{plan.gripper_frame}' of model instance "
-                f"'{plan.gripper_model_instance}', which the runner's plant does not have")
+        if plant.HasModelInstanceNamed(plan.gripper_model_instance) and plant.HasFrameNamed(
+            plan.gripper_frame, plant.GetModelInstanceByName(plan.gripper_model_instance)
+        ):
+            return plant.GetFrameByName(
+                plan.gripper_frame, plant.GetModelInstanceByName(plan.gripper_model_instance)
+            )
+        return (
+            f"the plan tracks frame '{plan.gripper_frame}' of model instance "
+            f"'{plan.gripper_model_instance}', which the runner's plant does not have"
+        )
 
     def _SetArm(self, q: np.ndarray, v: np.ndarray | None = None):
         self._plant.SetPositions(self._plant_context, self._iiwa, q)
@@ -426,18 +498,26 @@ class RobotPlanRunner(LeafSystem):
         X_WG_desired = plan.X_WG(t_plan)
         # The spatial velocity that would bring G to X_WG_desired in one control period.
         w = (X_WG_desired.rotation() @ X_WG.rotation().inverse()).ToAngleAxis()
-        V_WG = np.concatenate([w.axis() * w.angle(),
-                               X_WG_desired.translation() - X_WG.translation()]) / self._period
+        V_WG = (
+            np.concatenate([w.axis() * w.angle(), X_WG_desired.translation() - X_WG.translation()])
+            / self._period
+        )
         J_WG = self._plant.CalcJacobianSpatialVelocity(
-            self._plant_context, JacobianWrtVariable.kV, frame, np.zeros(3),
-            self._plant.world_frame(), self._plant.world_frame())[:, self._v_index]
-        result = DoDifferentialInverseKinematics(q_cmd, v_now, V_WG, J_WG,
-                                                 self._diff_ik_parameters)
+            self._plant_context,
+            JacobianWrtVariable.kV,
+            frame,
+            np.zeros(3),
+            self._plant.world_frame(),
+            self._plant.world_frame(),
+        )[:, self._v_index]
+        result = DoDifferentialInverseKinematics(q_cmd, v_now, V_WG, J_WG, self._diff_ik_parameters)
         if result.status != DifferentialInverseKinematicsStatus.kSolutionFound:
-            why = {DifferentialInverseKinematicsStatus.kNoSolutionFound: "no solution",
-                   DifferentialInverseKinematicsStatus.kStuck:
-                   "stuck (near a singularity or a joint limit)"}.get(result.status,
-                                                                     str(result.status))
+            why = {
+                DifferentialInverseKinematicsStatus.kNoSolutionFound: "no solution",
+                DifferentialInverseKinematicsStatus.kStuck: (
+                    "stuck (near a singularity or a joint limit)"
+                ),
+            }.get(result.status, str(result.status))
             return q_cmd, f"differential IK failed: {why}"
         v = np.asarray(result.joint_velocities, dtype=float).reshape(-1)
         if not np.all(np.isfinite(v)):

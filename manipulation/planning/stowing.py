@@ -11,11 +11,8 @@ of the cabinet, as a hand-designed reactive tree, grown by PA-BT, or planned by 
 The two inner Selectors have memory too, unlike the thesis's: an action they have started
 finishes before the condition before it is looked at again. Without it, Holding would cut Pick
 off the moment the fingers close (before the lift), and Reachable would cut OpenDoor off as the
-door passes 60 degrees, with the gripper still on the handle.
-
-The tree needs no plan of the whole task: if the can falls out of the gripper, Place fails, the
-sequence fails, and the next tick starts it again from the top, where Holding is now false and
-Pick runs again.
+door passes 60 degrees, with the gripper still on the handle. If the can falls out of the
+gripper, Place fails, and the next tick starts again from the top, where Pick runs again.
 
 The same task from the planners of thesis 5.1 (the stowing PDDL, manipulation/planning/pddl/):
 `MakePaBtStowingTree` grows the tree by PA-BT in a symbolic model and rebuilds it from the
@@ -58,8 +55,12 @@ SOUP = "005_tomato_soup_can"
 PDDL_SURFACES = ("table", "bottom_shelf", "middle_shelf", "top_shelf")
 
 
-def MakeStowingTree(robot_model: RobotModel, object: str = SOUP, shelf: str = "bottom_shelf",
-                    door: str | None = "right_door") -> py_trees.behaviour.Behaviour:
+def MakeStowingTree(
+    robot_model: RobotModel,
+    object: str = SOUP,
+    shelf: str = "bottom_shelf",
+    door: str | None = "right_door",
+) -> py_trees.behaviour.Behaviour:
     """The tree of thesis fig. 5-1 (module docstring) for `object` and `shelf`. Each condition
     is its own instance (py_trees allows one parent per behaviour). `door` is the door to open
     when the shelf is shut (the right door uncovers the shelves' half on the robot's right);
@@ -69,8 +70,11 @@ def MakeStowingTree(robot_model: RobotModel, object: str = SOUP, shelf: str = "b
     pick_and_place = [
         # memory=True: once Pick runs it finishes its lift; without memory, Holding would cut
         # it off the moment the fingers close on the can.
-        py_trees.composites.Selector("Holding or pick", memory=True, children=[
-            Holding(object, robot_model), Pick(robot_model, object, grasp="side")]),
+        py_trees.composites.Selector(
+            "Holding or pick",
+            memory=True,
+            children=[Holding(object, robot_model), Pick(robot_model, object, grasp="side")],
+        ),
         Place(robot_model, object, shelf),
     ]
     surface = robot_model.surfaces[shelf]
@@ -78,13 +82,22 @@ def MakeStowingTree(robot_model: RobotModel, object: str = SOUP, shelf: str = "b
         robot_model.resolve_door(door)
         # memory=True for the same reason: OpenDoor lets go of the handle and backs off before
         # the tree moves on, though Reachable holds as soon as the door passes 60 degrees.
-        pick_and_place.insert(0, py_trees.composites.Selector(
-            "Reachable or open", memory=True, children=[
-                Reachable(shelf, robot_model), OpenDoor(door, robot_model)]))
-    return py_trees.composites.Selector("Stow", memory=False, children=[
-        On(object, shelf, robot_model),
-        py_trees.composites.Sequence("Pick and place", memory=True, children=pick_and_place),
-    ])
+        pick_and_place.insert(
+            0,
+            py_trees.composites.Selector(
+                "Reachable or open",
+                memory=True,
+                children=[Reachable(shelf, robot_model), OpenDoor(door, robot_model)],
+            ),
+        )
+    return py_trees.composites.Selector(
+        "Stow",
+        memory=False,
+        children=[
+            On(object, shelf, robot_model),
+            py_trees.composites.Sequence("Pick and place", memory=True, children=pick_and_place),
+        ],
+    )
 
 
 # --- The planners' trees (thesis 5.1): PA-BT and a feed-forward STRIPS plan ---------------------
@@ -100,15 +113,18 @@ def pddl_object_name(robot_model: RobotModel, object: str) -> str:
         return short[0]
     if re.fullmatch(r"[a-z][a-z0-9_-]*", instance):
         return instance
-    raise ValueError(f"object '{instance}' has no PDDL name: name it in lower case letters, "
-                     "digits, '_' and '-', starting with a letter")
+    raise ValueError(
+        f"object '{instance}' has no PDDL name: name it in lower case letters, "
+        "digits, '_' and '-', starting with a letter"
+    )
 
 
 def _check_pddl_surface(robot_model: RobotModel, shelf: str) -> None:
     robot_model.resolve_surface(shelf)
     if shelf not in PDDL_SURFACES:
-        raise ValueError(f"the stowing domain has no surface '{shelf}'; it knows "
-                         f"{list(PDDL_SURFACES)}")
+        raise ValueError(
+            f"the stowing domain has no surface '{shelf}'; it knows {list(PDDL_SURFACES)}"
+        )
 
 
 def _pddl_atom(literal: Literal) -> str:
@@ -117,8 +133,9 @@ def _pddl_atom(literal: Literal) -> str:
     return "(" + " ".join([name, *literal.args]) + ")"
 
 
-def stowing_problem(robot_model: RobotModel, object: str = SOUP, shelf: str = "bottom_shelf",
-                    state=None) -> str:
+def stowing_problem(
+    robot_model: RobotModel, object: str = SOUP, shelf: str = "bottom_shelf", state=None
+) -> str:
     """The stowing problem for `object` and `shelf` as PDDL text, for stowing_domain.pddl.
 
     `state`: the literals true at the start (PDDL names, `On(soup, table)`); default the shipped
@@ -127,17 +144,23 @@ def stowing_problem(robot_model: RobotModel, object: str = SOUP, shelf: str = "b
     name = pddl_object_name(robot_model, object)
     _check_pddl_surface(robot_model, shelf)
     if state is None:
-        state = [Literal("On", (name, "table")), Literal("GripperEmpty"),
-                 Literal("Reachable", ("table",))]
+        state = [
+            Literal("On", (name, "table")),
+            Literal("GripperEmpty"),
+            Literal("Reachable", ("table",)),
+        ]
     state = [Literal.parse(x) if isinstance(x, str) else x for x in state]
     doors = " ".join(robot_model.doors)
     init = "\n    ".join(_pddl_atom(x) for x in sorted(state, key=str))
-    return (f"; written by manipulation.planning.stowing.stowing_problem\n"
-            f"(define (problem stow-{name})\n"
-            f"  (:domain stowing)\n"
-            f"  (:objects {name} - item table - surface" + (f" {doors} - door" if doors else "")
-            + f")\n  (:init\n    {init})\n"
-            f"  (:goal (and {_pddl_atom(Literal('On', (name, shelf)))})))\n")
+    return (
+        f"; written by manipulation.planning.stowing.stowing_problem\n"
+        f"(define (problem stow-{name})\n"
+        f"  (:domain stowing)\n"
+        f"  (:objects {name} - item table - surface"
+        + (f" {doors} - door" if doors else "")
+        + f")\n  (:init\n    {init})\n"
+        f"  (:goal (and {_pddl_atom(Literal('On', (name, shelf)))})))\n"
+    )
 
 
 def _with_problem_file(text: str, use):
@@ -148,8 +171,9 @@ def _with_problem_file(text: str, use):
         return use(path)
 
 
-def solve_stowing(robot_model: RobotModel, object: str = SOUP, shelf: str = "bottom_shelf",
-                  state=None) -> list[GroundAction]:
+def solve_stowing(
+    robot_model: RobotModel, object: str = SOUP, shelf: str = "bottom_shelf", state=None
+) -> list[GroundAction]:
     """pyperplan's plan (strips.solve: A*, h_FF) for `stowing_problem(robot_model, object,
     shelf, state)`. Raises strips.PlanningError if the goal cannot be reached from `state`."""
     text = stowing_problem(robot_model, object, shelf, state)
@@ -158,12 +182,15 @@ def solve_stowing(robot_model: RobotModel, object: str = SOUP, shelf: str = "bot
 
 def _robot_factories(robot_model: RobotModel):
     # Side grasps: the kind of grasp that can be put on a shelf (as MakeStowingTree's Pick).
-    return (functools.partial(make_condition, robot_model),
-            functools.partial(make_action, robot_model, grasp="side"))
+    return (
+        functools.partial(make_condition, robot_model),
+        functools.partial(make_action, robot_model, grasp="side"),
+    )
 
 
-def MakePaBtStowingTree(robot_model: RobotModel, object: str = SOUP,
-                        shelf: str = "bottom_shelf") -> py_trees.behaviour.Behaviour:
+def MakePaBtStowingTree(
+    robot_model: RobotModel, object: str = SOUP, shelf: str = "bottom_shelf"
+) -> py_trees.behaviour.Behaviour:
     """The tree PA-BT grows for the goal On(object, shelf) (pa_bt.grow_tree on the stowing
     domain, in a symbolic model of the shipped problem's start, planning before acting),
     rebuilt with the robot's behaviours (behaviors.make_condition and make_action; Pick with
@@ -172,15 +199,21 @@ def MakePaBtStowingTree(robot_model: RobotModel, object: str = SOUP,
     text = stowing_problem(robot_model, object, shelf)
     task = _with_problem_file(text, lambda path: load_pddl(STOWING_DOMAIN, path))
     world = SymbolicWorld(task.initial_state, task.actions)
-    grown = grow_tree(task.goals, task.actions, world.make_condition, world.make_action,
-                      world_state_fn=world.literals, reset_fn=world.reset)
+    grown = grow_tree(
+        task.goals,
+        task.actions,
+        world.make_condition,
+        world.make_action,
+        world_state_fn=world.literals,
+        reset_fn=world.reset,
+    )
     make_condition_, make_action_ = _robot_factories(robot_model)
     return grown.rebuild(make_condition_, make_action_, selector_memory=True)
 
 
-def MakeFeedForwardStowingTree(robot_model: RobotModel, object: str = SOUP,
-                               shelf: str = "bottom_shelf", *,
-                               state=None) -> py_trees.behaviour.Behaviour:
+def MakeFeedForwardStowingTree(
+    robot_model: RobotModel, object: str = SOUP, shelf: str = "bottom_shelf", *, state=None
+) -> py_trees.behaviour.Behaviour:
     """pyperplan's plan for the stowing problem (`solve_stowing`, from `state`, default the
     shipped problem's start) as a feed-forward Sequence(memory=True) of the robot's actions
     (strips.feed_forward_tree): each action in turn, no condition checked. Ticked again after
@@ -236,13 +269,15 @@ def stowing_state(robot_model: RobotModel, object: str, facts) -> frozenset[Lite
     on = facts["on"].get(instance)
     if on in PDDL_SURFACES:
         state.add(Literal("On", (name, on)))
-    open_doors = {d for d, is_open in facts["door_open"].items() if is_open and
-                  d in robot_model.doors}
+    open_doors = {
+        d for d, is_open in facts["door_open"].items() if is_open and d in robot_model.doors
+    }
     state.update(Literal("DoorOpen", (d,)) for d in open_doors)
     for s in PDDL_SURFACES:
         surface = robot_model.surfaces.get(s)
-        if surface is not None and (not surface.doors or any(d in open_doors
-                                                             for d, _ in surface.doors)):
+        if surface is not None and (
+            not surface.doors or any(d in open_doors for d, _ in surface.doors)
+        ):
             state.add(Literal("Reachable", (s,)))
     q = np.asarray(facts["q"], dtype=float)
     if np.max(np.abs(q - robot_model.q_home)) < AT_HOME_TOLERANCE:
@@ -250,10 +285,23 @@ def stowing_state(robot_model: RobotModel, object: str, facts) -> frozenset[Lite
     return frozenset(state)
 
 
-TREES = {"reactive": MakeStowingTree, "pa_bt": MakePaBtStowingTree,
-         "feed_forward": MakeFeedForwardStowingTree}
+TREES = {
+    "reactive": MakeStowingTree,
+    "pa_bt": MakePaBtStowingTree,
+    "feed_forward": MakeFeedForwardStowingTree,
+}
 
 
-__all__ = ["MakeFeedForwardStowingTree", "MakePaBtStowingTree", "MakeStowingTree", "PDDL_SURFACES",
-           "PlanExecutor", "SOUP", "TREES", "pddl_object_name", "solve_stowing", "stowing_problem",
-           "stowing_state"]
+__all__ = [
+    "MakeFeedForwardStowingTree",
+    "MakePaBtStowingTree",
+    "MakeStowingTree",
+    "PDDL_SURFACES",
+    "PlanExecutor",
+    "SOUP",
+    "TREES",
+    "pddl_object_name",
+    "solve_stowing",
+    "stowing_problem",
+    "stowing_state",
+]

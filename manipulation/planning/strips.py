@@ -56,7 +56,8 @@ def camel_case(pddl_name: str) -> str:
 
 
 def split_pddl_atom(text: str) -> tuple[str, tuple[str, ...]]:
-    """`(pick soup table)` -> (`pick`, (`soup`, `table`)), as pyperplan writes facts and operators."""
+    """`(pick soup table)` -> (`pick`, (`soup`, `table`)), as pyperplan writes facts and
+    operators."""
     words = text.strip().strip("()").split()
     if not words:
         raise ValueError(f"empty PDDL atom: {text!r}")
@@ -145,8 +146,9 @@ def _pddl_goal(problem) -> list[str]:
     return [f"({p.name}{''.join(' ' + name for name, _ in p.signature)})" for p in problem.goal]
 
 
-def solve(domain_file, problem_file, search: str = "astar", heuristic: str = "hff"
-          ) -> list[GroundAction]:
+def solve(
+    domain_file, problem_file, search: str = "astar", heuristic: str = "hff"
+) -> list[GroundAction]:
     """Plan with pyperplan: the shortest plan (A* is optimal with h_max; h_add and h_FF are not
     admissible, but find the optimum on these small problems) as a list of `GroundAction`s.
 
@@ -171,9 +173,11 @@ def solve(domain_file, problem_file, search: str = "astar", heuristic: str = "hf
     return [GroundAction.from_pddl(op.name) for op in solution]
 
 
-def feed_forward_tree(plan: Sequence[GroundAction],
-                      make_action: Callable[[str, tuple[str, ...]], py_trees.behaviour.Behaviour],
-                      name: str = "Plan") -> py_trees.composites.Sequence:
+def feed_forward_tree(
+    plan: Sequence[GroundAction],
+    make_action: Callable[[str, tuple[str, ...]], py_trees.behaviour.Behaviour],
+    name: str = "Plan",
+) -> py_trees.composites.Sequence:
     """The plan as a feed-forward py_trees Sequence(memory=True): each action in turn, no checks.
 
     `make_action(name, args)` builds one behaviour (`make_action("Pick", ("soup", "table"))`),
@@ -189,7 +193,9 @@ def feed_forward_tree(plan: Sequence[GroundAction],
         behaviour = make_action(action.name, tuple(action.args))
         # py_trees allows one parent per behaviour; a factory must not hand out shared ones.
         if behaviour.parent is not None or any(behaviour is c for c in children):
-            raise ValueError(f"make_action returned a behaviour already in a tree for {action}; "
-                             "return a new instance on every call")
+            raise ValueError(
+                f"make_action returned a behaviour already in a tree for {action}; "
+                "return a new instance on every call"
+            )
         children.append(behaviour)
     return py_trees.composites.Sequence(name=name, memory=True, children=children)

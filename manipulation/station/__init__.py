@@ -1,10 +1,19 @@
 """The station: scenario data to the ManipulationStation Diagram (thesis ch. 3).
 
 `LoadScenario` reads a scenario (YAML) into typed dataclasses; `MakeManipulationStation` builds
-the simulated station from it, or, with `hardware=True`, the same hardware ports over LCM.
-`ports` names every port, and which ones only a simulation has.
+the simulated station from it, or, with `hardware=True`, the same hardware ports over LCM
+(`MakeSimulatedRobot` is the simulated robot on the other end of that LCM). `ports` names every
+port, and which ones only a simulation has.
+
+Perception and planning know the station by the names exported here only: the cameras
+(`Camera`, `CameraIntrinsics`, `scenario_cameras`, `default_cameras`), the setups (`SETUPS`,
+`SETUP_DIR`, the arm's `DEFAULT_IIWA_POSITION`, `iiwa_initial_position`) and the gripper's
+geometry (`GRIPPER`, a `GripperGeometry` read from the WSG's model).
 """
 
+from manipulation.station.gripper import GRIPPER, GripperGeometry
+from manipulation.station.hardware import MakeSimulatedRobot
+from manipulation.station.make import MakeManipulationStation
 from manipulation.station.ports import (
     CAMERA_SIMULATION_ONLY_PORTS,
     HARDWARE_INPUT_PORTS,
@@ -13,6 +22,9 @@ from manipulation.station.ports import (
     camera_ports,
 )
 from manipulation.station.scenario import (
+    DEFAULT_IIWA_POSITION,
+    SCENARIO_DIR,
+    SETUPS,
     Camera,
     CameraIntrinsics,
     LoadScenario,
@@ -21,11 +33,36 @@ from manipulation.station.scenario import (
     RandomPose,
     Scenario,
     ScenarioError,
+    default_cameras,
+    iiwa_initial_position,
+    scenario_cameras,
 )
-from manipulation.station.station import MakeManipulationStation, ManipulationStation
+from manipulation.station.station import SETUP_DIR, ManipulationStation
 
 __all__ = [
-    "CAMERA_SIMULATION_ONLY_PORTS", "Camera", "CameraIntrinsics", "HARDWARE_INPUT_PORTS", "HARDWARE_OUTPUT_PORTS",
-    "LoadScenario", "MakeManipulationStation", "ManipulationStation", "Manipuland", "Pose",
-    "RandomPose", "SIMULATION_ONLY_OUTPUT_PORTS", "Scenario", "ScenarioError", "camera_ports",
+    "CAMERA_SIMULATION_ONLY_PORTS",
+    "Camera",
+    "CameraIntrinsics",
+    "DEFAULT_IIWA_POSITION",
+    "GRIPPER",
+    "GripperGeometry",
+    "HARDWARE_INPUT_PORTS",
+    "HARDWARE_OUTPUT_PORTS",
+    "LoadScenario",
+    "MakeManipulationStation",
+    "MakeSimulatedRobot",
+    "ManipulationStation",
+    "Manipuland",
+    "Pose",
+    "RandomPose",
+    "SCENARIO_DIR",
+    "SETUPS",
+    "SETUP_DIR",
+    "SIMULATION_ONLY_OUTPUT_PORTS",
+    "Scenario",
+    "ScenarioError",
+    "camera_ports",
+    "default_cameras",
+    "iiwa_initial_position",
+    "scenario_cameras",
 ]

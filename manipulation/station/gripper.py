@@ -46,11 +46,15 @@ class GripperGeometry:
 
 
 def _box(plant, inspector, body) -> Box:
-    boxes = [inspector.GetShape(g) for g in plant.GetCollisionGeometriesForBody(body)
-             if isinstance(inspector.GetShape(g), Box)]
+    boxes = [
+        inspector.GetShape(g)
+        for g in plant.GetCollisionGeometriesForBody(body)
+        if isinstance(inspector.GetShape(g), Box)
+    ]
     if len(boxes) != 1:
-        raise ValueError(f"{WSG_URL}: expected one collision box on '{body.name()}', found "
-                         f"{len(boxes)}")
+        raise ValueError(
+            f"{WSG_URL}: expected one collision box on '{body.name()}', found {len(boxes)}"
+        )
     return boxes[0]
 
 
@@ -70,7 +74,7 @@ def wsg_geometry() -> GripperGeometry:
     finger = _box(plant, inspector, plant.GetBodyByName("left_finger", wsg))
     joint = plant.GetJointByName("left_finger_sliding_joint", wsg)
     other = plant.GetJointByName("right_finger_sliding_joint", wsg)
-    p_GF = joint.frame_on_parent().GetFixedPoseInBodyFrame().translation()   # a finger's base
+    p_GF = joint.frame_on_parent().GetFixedPoseInBodyFrame().translation()  # a finger's base
     stroke = other.position_upper_limits()[0] - joint.position_lower_limits()[0]
     # Fully open, the fingers' centres are `stroke` further apart than closed, where their
     # inner faces touch: the inner faces are `stroke` apart.
@@ -85,7 +89,7 @@ def wsg_geometry() -> GripperGeometry:
     )
 
 
-GRIPPER = wsg_geometry()   # the station's gripper
+GRIPPER = wsg_geometry()  # the station's gripper
 
 
 __all__ = ["GRIPPER", "GripperGeometry", "WSG_URL", "wsg_geometry"]

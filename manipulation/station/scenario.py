@@ -24,6 +24,8 @@ from manipulation.models import YCB_OBJECTS
 
 SETUPS = ("cabinet", "clutter_bins")
 SCENARIO_DIR = Path(__file__).parent / "scenarios"
+# The WSG's widest finger separation (m): the range of `wsg_initial_position`.
+WSG_MAX_OPENING = 0.11
 
 
 class ScenarioError(ValueError):
@@ -133,25 +135,35 @@ DEFAULT_IIWA_POSITION = {
 }
 
 
+# The cabinet setup's cameras, the 6.881 station's (on its 80/20 frame, two looking across the
+# table at the cabinet, one overhead): (name, xyz (m), roll-pitch-yaw (rad)).
+CABINET_CAMERAS = (
+    ("0", (-0.228895, -0.452176, 0.486308), (2.549607, 1.357609, 2.971679)),
+    ("1", (-0.201813, 0.469259, 0.417045), (2.617427, -1.336404, -0.170522)),
+    ("2", (0.786258, -0.048422, 1.043315), (-2.608978, 0.022298, 1.538460)),
+)
+# The clutter setup's cameras, looking down into the two bins from three sides: (name, xyz (m),
+# the point it looks at (m)).
+_BETWEEN_BINS = (0.15, -0.4, 0.1)
+CLUTTER_BINS_CAMERAS = (
+    ("0", (-0.3, 0.25, 0.9), (-0.15, -0.63, 0.1)),
+    ("1", (0.75, -0.85, 0.9), _BETWEEN_BINS),
+    ("2", (0.5, 0.55, 0.9), (0.5, -0.1, 0.1)),
+)
+
+
 def default_cameras(setup: str) -> list[Camera]:
-    """The three cameras of each setup. The cabinet's are the 6.881 station's (on its 80/20
-    frame, two looking across the table at the cabinet, one overhead); the clutter setup's look
-    down into the two bins from three sides."""
+    """The three cameras of each setup (CABINET_CAMERAS, CLUTTER_BINS_CAMERAS), new objects on
+    every call."""
     if setup == "cabinet":
-        specs = [
-            ("0", [-0.228895, -0.452176, 0.486308], [2.549607, 1.357609, 2.971679]),
-            ("1", [-0.201813, 0.469259, 0.417045], [2.617427, -1.336404, -0.170522]),
-            ("2", [0.786258, -0.048422, 1.043315], [-2.608978, 0.022298, 1.538460]),
+        return [
+            Camera(name=n, pose=Pose(xyz=list(xyz), rpy_deg=list(np.degrees(rpy))))
+            for n, xyz, rpy in CABINET_CAMERAS
         ]
-        return [Camera(name=n, pose=Pose(xyz=xyz, rpy_deg=list(np.degrees(rpy))))
-                for n, xyz, rpy in specs]
-    between_bins = [0.15, -0.4, 0.1]
-    specs = [
-        ("0", [-0.3, 0.25, 0.9], [-0.15, -0.63, 0.1]),
-        ("1", [0.75, -0.85, 0.9], between_bins),
-        ("2", [0.5, 0.55, 0.9], [0.5, -0.1, 0.1]),
+    return [
+        Camera(name=n, pose=Pose(xyz=list(xyz), look_at=list(target)))
+        for n, xyz, target in CLUTTER_BINS_CAMERAS
     ]
-    return [Camera(name=n, pose=Pose(xyz=xyz, look_at=target)) for n, xyz, target in specs]
 
 
 def _look_at_rotation(p_WC: np.ndarray, p_WT: np.ndarray) -> RotationMatrix:
@@ -184,8 +196,10 @@ def LoadScenario(filename: str | Path | None = None, data: str | dict | None = N
             path = SCENARIO_DIR / f"{filename}.scenario.yaml"
         if not path.exists():
             shipped = ", ".join(sorted(p.name for p in SCENARIO_DIR.glob("*.scenario.yaml")))
-            raise ScenarioError(f"scenario file {filename} does not exist; the shipped "
-                                f"scenarios are {shipped} in {SCENARIO_DIR}")
+            raise ScenarioError(
+                f"scenario file {filename} does not exist; the shipped "
+                f"scenarios are {shipped} in {SCENARIO_DIR}"
+            )
         where = path.name
         data = path.read_text()
     if isinstance(data, str):
@@ -211,8 +225,10 @@ def _convert(value, tp, path: str):
         return _convert(value, non_none[0], path)
     if dataclasses.is_dataclass(tp):
         if not isinstance(value, dict):
-            raise ScenarioError(f"{path}: expected a mapping with keys "
-                                f"{[f.name for f in dataclasses.fields(tp)]}, got {value!r}")
+            raise ScenarioError(
+                f"{path}: expected a mapping with keys "
+                f"{[f.name for f in dataclasses.fields(tp)]}, got {value!r}"
+            )
         hints = typing.get_type_hints(tp)
         names = [f.name for f in dataclasses.fields(tp)]
         kwargs = {}
@@ -259,18 +275,22 @@ def _validate(s: Scenario, where: str):
     if s.setup not in SETUPS:
         close = difflib.get_close_matches(s.setup, SETUPS, n=1)
         hint = f" (did you mean '{close[0]}'?)" if close else ""
-        raise ScenarioError(f"{where}.setup: unknown setup '{s.setup}'{hint}; "
-                            f"use one of {list(SETUPS)}")
+        raise ScenarioError(
+            f"{where}.setup: unknown setup '{s.setup}'{hint}; use one of {list(SETUPS)}"
+        )
     if not s.time_step > 0:
-        raise ScenarioError(f"{where}.time_step: must be positive (got {s.time_step}); "
-                            "0.002 s is a good value for this station")
+        raise ScenarioError(
+            f"{where}.time_step: must be positive (got {s.time_step}); "
+            "0.002 s is a good value for this station"
+        )
     if s.seed < 0:
         raise ScenarioError(f"{where}.seed: must be a non-negative integer (got {s.seed})")
     if s.iiwa_initial_position is not None:
         _check_vector(f"{where}.iiwa_initial_position", s.iiwa_initial_position, 7)
-    if not 0.0 <= s.wsg_initial_position <= 0.11:
-        raise ScenarioError(f"{where}.wsg_initial_position: the WSG opens 0 to 0.11 m; "
-                            f"got {s.wsg_initial_position}")
+    if not 0.0 <= s.wsg_initial_position <= WSG_MAX_OPENING:
+        raise ScenarioError(
+            f"{where}.wsg_initial_position: the WSG opens 0 to 0.11 m; got {s.wsg_initial_position}"
+        )
     _check_vector(f"{where}.cabinet_doors_open_deg", s.cabinet_doors_open_deg, 2)
 
     names = set()
@@ -279,13 +299,16 @@ def _validate(s: Scenario, where: str):
         if m.model not in YCB_OBJECTS:
             close = difflib.get_close_matches(m.model, list(YCB_OBJECTS), n=1)
             hint = f"did you mean '{close[0]}'? " if close else ""
-            raise ScenarioError(f"{p}.model: unknown object '{m.model}'; {hint}"
-                                f"the objects are {sorted(YCB_OBJECTS)}")
+            raise ScenarioError(
+                f"{p}.model: unknown object '{m.model}'; {hint}"
+                f"the objects are {sorted(YCB_OBJECTS)}"
+            )
         if (m.pose is None) == (m.random_pose is None):
             raise ScenarioError(f"{p}: give exactly one of 'pose' (fixed) and 'random_pose'")
         if m.instance_name in names:
-            raise ScenarioError(f"{p}.name: '{m.instance_name}' is used twice; give each "
-                                "manipuland a unique 'name'")
+            raise ScenarioError(
+                f"{p}.name: '{m.instance_name}' is used twice; give each manipuland a unique 'name'"
+            )
         names.add(m.instance_name)
         if m.pose is not None:
             _validate_pose(f"{p}.pose", m.pose)
@@ -294,8 +317,9 @@ def _validate(s: Scenario, where: str):
             for axis in "xyz":
                 _check_range(f"{p}.random_pose.{axis}", getattr(r, axis))
             if r.rotation not in ("uniform", "yaw"):
-                raise ScenarioError(f"{p}.random_pose.rotation: '{r.rotation}' is neither "
-                                    "'uniform' nor 'yaw'")
+                raise ScenarioError(
+                    f"{p}.random_pose.rotation: '{r.rotation}' is neither 'uniform' nor 'yaw'"
+                )
 
     cams = set()
     for i, c in enumerate(s.cameras or []):
@@ -303,8 +327,10 @@ def _validate(s: Scenario, where: str):
         if not c.name:
             raise ScenarioError(f"{p}.name: every camera needs a name")
         if c.name in cams:
-            raise ScenarioError(f"{p}.name: duplicate camera name '{c.name}'; camera names "
-                                "become port names (camera_<name>_rgb_image), so make each unique")
+            raise ScenarioError(
+                f"{p}.name: duplicate camera name '{c.name}'; camera names "
+                "become port names (camera_<name>_rgb_image), so make each unique"
+            )
         cams.add(c.name)
         _validate_pose(f"{p}.pose", c.pose)
         if not c.rate > 0:
@@ -315,9 +341,11 @@ def _validate(s: Scenario, where: str):
         _check_range(f"{p}.intrinsics.clipping", k.clipping)
         _check_range(f"{p}.intrinsics.depth_range", k.depth_range)
         if not (0 < k.clipping[0] <= k.depth_range[0] and k.depth_range[1] <= k.clipping[1]):
-            raise ScenarioError(f"{p}.intrinsics: need 0 < clipping[0] <= depth_range[0] and "
-                                f"depth_range[1] <= clipping[1]; got clipping {k.clipping}, "
-                                f"depth_range {k.depth_range}")
+            raise ScenarioError(
+                f"{p}.intrinsics: need 0 < clipping[0] <= depth_range[0] and "
+                f"depth_range[1] <= clipping[1]; got clipping {k.clipping}, "
+                f"depth_range {k.depth_range}"
+            )
 
 
 def _validate_pose(path: str, pose: Pose):

@@ -4,6 +4,10 @@ Inside: a MultibodyPlant with the iiwa, the WSG, the setup (table and cabinet, o
 the manipulands; Drake's SimIiwaDriver (position mode: inverse dynamics plus joint stiffness,
 as the real driver behaves); Drake's SchunkWsgPositionController; one RgbdSensor per camera,
 rendered by VTK only when its ports are evaluated. Outside: the ports of `ports.py`.
+
+`ManipulationStation` is the Diagram class of both this station and the hardware one
+(`hardware.py`); `MakeSimulatedStation` builds this one. `MakeManipulationStation` (`make.py`)
+chooses between the two.
 """
 
 from __future__ import annotations
@@ -12,6 +16,7 @@ import re
 from pathlib import Path
 
 import numpy as np
+from pydrake.common.eigen_geometry import Quaternion
 from pydrake.geometry import (
     ClippingRange,
     ColorRenderCamera,
@@ -43,6 +48,7 @@ from manipulation.station.scenario import (
     iiwa_initial_position,
     scenario_cameras,
 )
+from manipulation.visualization import AddMeshcatVisualizers
 
 SETUP_DIR = Path(__file__).parent / "setups"
 IIWA_URL = "package://manipulation/iiwa/iiwa7.sdf"
@@ -50,14 +56,21 @@ IIWA_URL = "package://manipulation/iiwa/iiwa7.sdf"
 X_7G = RigidTransform(RollPitchYaw(np.pi / 2, 0, np.pi / 2), [0, 0, 0.114])
 # How deep (m) an object may start inside something before it counts as a bad pose.
 PENETRATION_TOLERANCE = 1e-3
+# The cabinet file rounds its door hinges' limits: an opening this far (rad) past one is fine.
+DOOR_LIMIT_TOLERANCE = 1e-4
+# Where the manipulands wait until each is placed: far from everything and from each other (m).
+PARKED_AT = 100.0
+PARKED_SPACING = 10
+# A random pose that overlaps something is raised by DROP_STEP (m), at most MAX_DROPS times.
+DROP_STEP = 0.01
+MAX_DROPS = 300
 
 
 class ManipulationStation(Diagram):
     """The station Diagram. Beyond its ports, it keeps the scenario and (in simulation) its
     plant and scene graph for inspection: `station.plant()`, `station.scene_graph()`."""
 
-    def __init__(self, builder: DiagramBuilder, scenario: Scenario, hardware: bool,
-                 keep_alive=()):
+    def __init__(self, builder: DiagramBuilder, scenario: Scenario, hardware: bool, keep_alive=()):
         super().__init__()
         builder.BuildInto(self)
         self.scenario = scenario
@@ -78,8 +91,10 @@ class ManipulationStation(Diagram):
 
     def manipuland_bodies(self) -> dict:
         """The body of each manipuland, by its instance name (simulation only: ground truth)."""
-        return {m.instance_name: manipuland_body(self.plant(), m.instance_name)
-                for m in self.scenario.manipulands}
+        return {
+            m.instance_name: manipuland_body(self.plant(), m.instance_name)
+            for m in self.scenario.manipulands
+        }
 
     def camera_names(self) -> list[str]:
         return [c.name for c in scenario_cameras(self.scenario)]
@@ -103,8 +118,10 @@ def _setup_directives(scenario: Scenario) -> str:
     text = (SETUP_DIR / "robot.dmd.yaml").read_text()
     text += (SETUP_DIR / f"{scenario.setup}.dmd.yaml").read_text()
     for m in scenario.manipulands:
-        text += (f"- add_model:\n    name: {m.instance_name}\n"
-                 f"    file: package://manipulation/ycb/{m.model}.sdf\n")
+        text += (
+            f"- add_model:\n    name: {m.instance_name}\n"
+            f"    file: package://manipulation/ycb/{m.model}.sdf\n"
+        )
     return text
 
 
@@ -118,7 +135,8 @@ def add_models(plant: MultibodyPlant, scenario: Scenario):
             raise FileNotFoundError(
                 f"the model package://manipulation/{url} is missing from {models_dir()}; the "
                 "install is incomplete: reinstall with scripts/setup.sh (the YCB models can be "
-                "regenerated with `python -m manipulation.models.generate_ycb`)")
+                "regenerated with `python -m manipulation.models.generate_ycb`)"
+            )
     directives = LoadModelDirectivesFromString(text)
     ProcessModelDirectives(directives, plant, parser)
 
@@ -131,18 +149,20 @@ def _set_default_configuration(plant: MultibodyPlant, scenario: Scenario):
     plant.SetDefaultPositions(wsg, [-half, half])
     if plant.HasModelInstanceNamed("cabinet"):
         cabinet = plant.GetModelInstanceByName("cabinet")
-        for name, deg in zip(("left_door_hinge", "right_door_hinge"),
-                             scenario.cabinet_doors_open_deg):
+        for name, deg in zip(
+            ("left_door_hinge", "right_door_hinge"), scenario.cabinet_doors_open_deg, strict=False
+        ):
             joint = plant.GetJointByName(name, cabinet)
             assert isinstance(joint, RevoluteJoint)
             # A door opens towards whichever of its limits is not zero.
             lo, hi = joint.position_lower_limits()[0], joint.position_upper_limits()[0]
             direction = -1.0 if abs(lo) > abs(hi) else 1.0
             angle = direction * np.radians(deg)
-            if not lo - 1e-4 <= angle <= hi + 1e-4:  # the file rounds its limits
+            if not lo - DOOR_LIMIT_TOLERANCE <= angle <= hi + DOOR_LIMIT_TOLERANCE:
                 raise ScenarioError(
                     f"scenario.cabinet_doors_open_deg: {deg} deg is beyond the {name}'s range "
-                    f"(0 to {np.degrees(max(abs(lo), abs(hi))):.0f} deg)")
+                    f"(0 to {np.degrees(max(abs(lo), abs(hi))):.0f} deg)"
+                )
             joint.set_default_angle(float(np.clip(angle, lo, hi)))
 
 
@@ -158,11 +178,13 @@ def _controller_plant(plant: MultibodyPlant, time_step: float) -> MultibodyPlant
     add_package_paths(parser)
     iiwa = parser.AddModelsFromUrl(IIWA_URL)[0]
     controller_plant.RenameModelInstance(iiwa, "iiwa")  # the same name as in the station's plant
-    controller_plant.WeldFrames(controller_plant.world_frame(),
-                                controller_plant.GetFrameByName("iiwa_link_0", iiwa))
+    controller_plant.WeldFrames(
+        controller_plant.world_frame(), controller_plant.GetFrameByName("iiwa_link_0", iiwa)
+    )
     payload = controller_plant.AddRigidBody("wsg_payload", iiwa, M_GGo_G)
-    controller_plant.WeldFrames(controller_plant.GetFrameByName("iiwa_link_7", iiwa),
-                                payload.body_frame(), X_7G)
+    controller_plant.WeldFrames(
+        controller_plant.GetFrameByName("iiwa_link_7", iiwa), payload.body_frame(), X_7G
+    )
     controller_plant.Finalize()
     return controller_plant
 
@@ -171,38 +193,36 @@ def _add_camera(builder, scene_graph, camera: Camera) -> RgbdSensor:
     k = camera.intrinsics
     cx = (k.width - 1) / 2 if k.cx is None else k.cx
     cy = (k.height - 1) / 2 if k.cy is None else k.cy
-    core = RenderCameraCore("vtk", CameraInfo(k.width, k.height, k.fx, k.fy, cx, cy),
-                            ClippingRange(*k.clipping), RigidTransform())
-    sensor = RgbdSensor(scene_graph.world_frame_id(), camera.pose.to_rigid_transform(),
-                        ColorRenderCamera(core, show_window=False),
-                        DepthRenderCamera(core, DepthRange(*k.depth_range)))
+    core = RenderCameraCore(
+        "vtk",
+        CameraInfo(k.width, k.height, k.fx, k.fy, cx, cy),
+        ClippingRange(*k.clipping),
+        RigidTransform(),
+    )
+    sensor = RgbdSensor(
+        scene_graph.world_frame_id(),
+        camera.pose.to_rigid_transform(),
+        ColorRenderCamera(core, show_window=False),
+        DepthRenderCamera(core, DepthRange(*k.depth_range)),
+    )
     sensor.set_name(f"camera_{camera.name}")
     builder.AddSystem(sensor)
     builder.Connect(scene_graph.get_query_output_port(), sensor.query_object_input_port())
     return sensor
 
 
-def MakeManipulationStation(scenario: Scenario | str | Path, meshcat=None, hardware=False,
-                            *, lcm=None, wait_for_robot=10.0) -> ManipulationStation:
-    """Builds the ManipulationStation Diagram for `scenario` (a Scenario, or a file name that
-    LoadScenario understands). With `hardware=True` it builds the same hardware ports over LCM
-    instead (see `hardware.py`; `lcm` defaults to Drake's default LCM URL; initialisation waits
-    `wait_for_robot` seconds for the robot's first status). With `meshcat`, the scene and its
-    contact forces are drawn there."""
-    if not isinstance(scenario, Scenario):
-        from manipulation.station.scenario import LoadScenario
-
-        scenario = LoadScenario(filename=scenario)
-    if hardware:
-        from manipulation.station.hardware import MakeHardwareStation
-
-        return MakeHardwareStation(scenario, meshcat=meshcat, lcm=lcm,
-                                   wait_for_robot=wait_for_robot)
-
+def MakeSimulatedStation(scenario: Scenario, meshcat=None) -> ManipulationStation:
+    """Builds the simulated ManipulationStation Diagram for `scenario`. With `meshcat`, the
+    scene and its contact forces are drawn there."""
     builder = DiagramBuilder()
     plant, scene_graph = AddMultibodyPlant(
-        MultibodyPlantConfig(time_step=scenario.time_step, contact_model="point",
-                             discrete_contact_approximation="lagged"), builder)
+        MultibodyPlantConfig(
+            time_step=scenario.time_step,
+            contact_model="point",
+            discrete_contact_approximation="lagged",
+        ),
+        builder,
+    )
     add_models(plant, scenario)
     plant.Finalize()
     _set_default_configuration(plant, scenario)
@@ -211,19 +231,28 @@ def MakeManipulationStation(scenario: Scenario | str | Path, meshcat=None, hardw
     iiwa = plant.GetModelInstanceByName("iiwa")
     controller_plant = _controller_plant(plant, scenario.time_step)
     driver = SimIiwaDriver.AddToBuilder(
-        builder, plant, iiwa, IiwaDriver(control_mode="position_and_torque"), controller_plant)
+        builder, plant, iiwa, IiwaDriver(control_mode="position_and_torque"), controller_plant
+    )
     driver.set_name("iiwa_driver")
     builder.ExportInput(driver.GetInputPort("position"), "iiwa_position")
     builder.ExportInput(driver.GetInputPort("torque"), "iiwa_feedforward_torque")
-    for name in ("position_commanded", "position_measured", "velocity_estimated",
-                 "state_estimated", "torque_commanded", "torque_measured", "torque_external"):
+    for name in (
+        "position_commanded",
+        "position_measured",
+        "velocity_estimated",
+        "state_estimated",
+        "torque_commanded",
+        "torque_measured",
+        "torque_external",
+    ):
         builder.ExportOutput(driver.GetOutputPort(name), f"iiwa_{name}")
 
     wsg = plant.GetModelInstanceByName("wsg")
     wsg_controller = builder.AddNamedSystem("wsg_controller", SchunkWsgPositionController())
     builder.Connect(plant.get_state_output_port(wsg), wsg_controller.get_state_input_port())
-    builder.Connect(wsg_controller.get_generalized_force_output_port(),
-                    plant.get_actuation_input_port(wsg))
+    builder.Connect(
+        wsg_controller.get_generalized_force_output_port(), plant.get_actuation_input_port(wsg)
+    )
     builder.ExportInput(wsg_controller.get_desired_position_input_port(), "wsg_position")
     builder.ExportInput(wsg_controller.get_force_limit_input_port(), "wsg_force_limit")
     wsg_state = builder.AddNamedSystem("wsg_state", MakeMultibodyStateToWsgStateSystem())
@@ -247,13 +276,16 @@ def MakeManipulationStation(scenario: Scenario | str | Path, meshcat=None, hardw
     builder.ExportOutput(plant.get_body_poses_output_port(), "body_poses")
 
     if meshcat is not None:
-        from manipulation.visualization import AddMeshcatVisualizers
+        AddMeshcatVisualizers(
+            builder,
+            meshcat,
+            scene_graph.get_query_output_port(),
+            plant.get_contact_results_output_port(),
+        )
 
-        AddMeshcatVisualizers(builder, meshcat, scene_graph.get_query_output_port(),
-                              plant.get_contact_results_output_port())
-
-    station = ManipulationStation(builder, scenario, hardware=False,
-                                  keep_alive=(controller_plant,))  # controller_plant() reads it
+    station = ManipulationStation(
+        builder, scenario, hardware=False, keep_alive=(controller_plant,)
+    )  # controller_plant() reads it
     station.set_name("station")
     return station
 
@@ -266,10 +298,12 @@ def _random_rotation(rng: np.random.Generator, kind: str) -> RotationMatrix:
         return RotationMatrix.MakeZRotation(rng.uniform(-np.pi, np.pi))
     # Shoemake's uniform random unit quaternion.
     u1, u2, u3 = rng.uniform(size=3)
-    q = [np.sqrt(u1) * np.cos(2 * np.pi * u3), np.sqrt(1 - u1) * np.sin(2 * np.pi * u2),
-         np.sqrt(1 - u1) * np.cos(2 * np.pi * u2), np.sqrt(u1) * np.sin(2 * np.pi * u3)]
-    from pydrake.common.eigen_geometry import Quaternion
-
+    q = [
+        np.sqrt(u1) * np.cos(2 * np.pi * u3),
+        np.sqrt(1 - u1) * np.sin(2 * np.pi * u2),
+        np.sqrt(1 - u1) * np.cos(2 * np.pi * u2),
+        np.sqrt(u1) * np.sin(2 * np.pi * u3),
+    ]
     return RotationMatrix(Quaternion(q))
 
 
@@ -287,7 +321,9 @@ def place_manipulands(plant: MultibodyPlant, scene_graph, scenario: Scenario):
         body = manipuland_body(plant, m.instance_name)
         bodies.append(body)
         # Park every object far apart until it is placed.
-        plant.SetFloatingBaseBodyPoseInWorldFrame(context, body, RigidTransform([100.0 + 10 * i, 100.0, 100.0]))
+        plant.SetFloatingBaseBodyPoseInWorldFrame(
+            context, body, RigidTransform([PARKED_AT + PARKED_SPACING * i, PARKED_AT, PARKED_AT])
+        )
 
     inspector = scene_graph.model_inspector()
 
@@ -304,7 +340,7 @@ def place_manipulands(plant: MultibodyPlant, scene_graph, scenario: Scenario):
                 out.append((pair.depth, plant.GetModelInstanceName(other_body.model_instance())))
         return out
 
-    for i, (m, body) in enumerate(zip(scenario.manipulands, bodies)):
+    for i, (m, body) in enumerate(zip(scenario.manipulands, bodies, strict=False)):
         field = f"scenario.manipulands[{i}]"
         if m.pose is not None:
             X_WO = m.pose.to_rigid_transform()
@@ -315,26 +351,33 @@ def place_manipulands(plant: MultibodyPlant, scene_graph, scenario: Scenario):
                 raise ScenarioError(
                     f"{field}.pose: {m.instance_name} starts {1000 * depth:.1f} mm inside "
                     f"{_describe(other)}; move it clear (e.g. raise xyz[2] by at least "
-                    f"{depth + 0.002:.3f} m)")
+                    f"{depth + 0.002:.3f} m)"
+                )
         else:
             r = m.random_pose
             p = np.array([rng.uniform(*r.x), rng.uniform(*r.y), rng.uniform(*r.z)])
             R = _random_rotation(rng, r.rotation)
-            for _ in range(300):
+            for _ in range(MAX_DROPS):
                 X_WO = RigidTransform(R, p)
                 plant.SetFloatingBaseBodyPoseInWorldFrame(context, body, X_WO)
                 if not collisions(body):
                     break
-                p[2] += 0.01  # drop it from a little higher
+                p[2] += DROP_STEP  # drop it from a little higher
             else:
-                raise ScenarioError(f"{field}.random_pose: could not place {m.instance_name} "
-                                    "clear of the scene within 3 m above its range; widen x/y")
+                raise ScenarioError(
+                    f"{field}.random_pose: could not place {m.instance_name} "
+                    "clear of the scene within 3 m above its range; widen x/y"
+                )
         plant.SetDefaultFloatingBaseBodyPose(body, X_WO)
 
 
 def _describe(model_name: str) -> str:
-    return {"table": "the table", "cabinet": "the cabinet", "iiwa": "the robot arm",
-            "wsg": "the gripper"}.get(model_name, model_name)
+    return {
+        "table": "the table",
+        "cabinet": "the cabinet",
+        "iiwa": "the robot arm",
+        "wsg": "the gripper",
+    }.get(model_name, model_name)
 
 
 def _query_object(plant, scene_graph, context, sg_context):

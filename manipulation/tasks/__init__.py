@@ -14,5 +14,11 @@ from manipulation.tasks.clutter import ClutterResult, run_clutter_clearing
 from manipulation.tasks.stowing import KnockOut, StowingResult, run_stowing
 from manipulation.tasks.stowing_perception import run_stowing_with_perception
 
-__all__ = ["ClutterResult", "KnockOut", "StowingResult", "run_clutter_clearing", "run_stowing",
-           "run_stowing_with_perception"]
+__all__ = [
+    "ClutterResult",
+    "KnockOut",
+    "StowingResult",
+    "run_clutter_clearing",
+    "run_stowing",
+    "run_stowing_with_perception",
+]

@@ -1,30 +1,20 @@
 """The clutter-clearing benchmark (thesis 6.2.1 and 6.2.2): many seeded runs of the task, spread
-over worker processes or a Dask cluster, and their results as a CSV file, a Markdown table and a
-plot.
+over worker processes or a Dask cluster, and their results with their provenance.
 
     python -m manipulation.tasks.benchmark --num-seeds 20 --workers 2 --out results/
-    python -m manipulation.tasks.benchmark --seeds 0-4,9 --perception both
-    python -m manipulation.tasks.benchmark --seeds 0-3 --dask local --workers 2
-    python -m manipulation.tasks.benchmark --seeds 0-3 --dask tcp://scheduler:8786
-    python -m manipulation.tasks.benchmark --seeds 0-3 --speedup
+    python -m manipulation.tasks.benchmark --seeds 0-4,9 --perception both --dask local
 
-Each run (one seed, one perception variant) is `run_clutter_clearing` on a fresh Drake diagram
-in a process of its own: a pool of `--workers` processes (the spawn start method, one run per
-process), or the workers of a Dask distributed cluster (`--dask local` starts a LocalCluster of
-`--workers` processes; an address connects to a running scheduler, whose workers must have this
-package installed). A run is seeded and runs on simulated time only, so the same seed gives the
-same numbers wherever it runs; only the wall times differ. `--speedup` runs the same seeds with
-1 and then 2 workers, and reports the ratio of the wall times (and that the numbers agree).
+Each run (one seed, one perception variant) is `run_clutter_clearing` on a fresh diagram in a
+process of its own: a pool of `--workers` spawned processes, or the workers of a Dask cluster
+(`--dask local`, or a scheduler's address). Runs are seeded and on simulated time, so a seed
+gives the same numbers wherever it runs; only wall times differ. `--speedup` times the seeds
+with 1 and then 2 workers and checks that the numbers agree.
 
-Files written to `--out` (default `clutter_benchmark/`): `results.csv` (one row per seed and
-variant), `results.md` (that table, and a summary: mean cleared %, failures by cause, ground
-truth and full perception side by side), `results.json` (everything, the attempts included) and
-`cleared.png` (the cleared fraction per seed). `--include earlier/results.json` adds the runs
-of an earlier sweep (other variants, other seeds) to the tables.
-
-Each run is also appended to `runs.jsonl` in `--out` (one JSON record a line) the moment it
-ends: a sweep stopped part way (its runs take minutes each) keeps the runs it finished, and
-`--include earlier/runs.jsonl` puts them beside the runs of the seeds still to do.
+`--out` (default `clutter_benchmark/`) gets `results.csv` (a row per run), `results.md` (the
+command, commit, machine and date; the summary, failures by cause, the variants side by side),
+`results.json` (all of it, every attempt) and `cleared.png`; each run is appended to
+`runs.jsonl` as it ends, so a stopped sweep keeps what it finished. `--include` adds an earlier
+sweep's runs (its results.json or runs.jsonl) to the tables.
 """
 
 from __future__ import annotations
@@ -41,14 +31,32 @@ import sys
 import time
 from pathlib import Path
 
-from manipulation.tasks.clutter.clutter import FAILURE_CAUSES, MAX_TIME, PERCEPTIONS
+from manipulation.tasks.clutter import (
+    FAILURE_CAUSES,
+    MAX_TIME,
+    PERCEPTIONS,
+    run_clutter_clearing,
+)
+from manipulation.tasks.provenance import collect, markdown_lines
 
 DEFAULT_OUT = Path("clutter_benchmark")
 DEFAULT_SEEDS = "0-19"
 # The numbers of a run that must be the same every time (everything but the wall time).
-DETERMINISTIC_KEYS = ("seed", "perception", "num_objects", "cleared", "cleared_objects",
-                      "finished", "task_time", "failures", "uncleared", "attempts",
-                      "pose_errors", "seen_in_bin1", "error")
+DETERMINISTIC_KEYS = (
+    "seed",
+    "perception",
+    "num_objects",
+    "cleared",
+    "cleared_objects",
+    "finished",
+    "task_time",
+    "failures",
+    "uncleared",
+    "attempts",
+    "pose_errors",
+    "seen_in_bin1",
+    "error",
+)
 
 
 class BenchmarkError(ValueError):
@@ -65,15 +73,17 @@ def run_one(seed: int, perception: str = "ground_truth", max_time: float = MAX_T
 
     # The tree logs every stage; a sweep's workers keep quiet but for errors.
     logging.getLogger("manipulation").setLevel(logging.ERROR)
-    from manipulation.tasks.clutter.clutter import run_clutter_clearing
 
     start = time.perf_counter()
     try:
         result = run_clutter_clearing(int(seed), perception=perception, max_time=max_time)
-    except Exception as error:   # recorded, not raised: one bad run must not end a sweep
-        return {"seed": int(seed), "perception": perception,
-                "error": f"{type(error).__name__}: {error}",
-                "wall_time": time.perf_counter() - start}
+    except Exception as error:  # recorded, not raised: one bad run must not end a sweep
+        return {
+            "seed": int(seed),
+            "perception": perception,
+            "error": f"{type(error).__name__}: {error}",
+            "wall_time": time.perf_counter() - start,
+        }
     return record(result)
 
 
@@ -83,18 +93,24 @@ def record(result) -> dict:
     numbers = result.numbers()
     errors = result.pose_errors
     out = {
-        "seed": result.seed, "perception": result.perception,
-        "num_objects": result.num_objects, "cleared": result.cleared,
+        "seed": result.seed,
+        "perception": result.perception,
+        "num_objects": result.num_objects,
+        "cleared": result.cleared,
         "cleared_fraction": result.cleared_fraction,
-        "cleared_objects": numbers["cleared_objects"], "finished": result.finished,
-        "task_time": numbers["task_time"], "failures": numbers["failures"],
-        "uncleared": numbers["uncleared"], "attempts": numbers["attempts"],
-        "pose_errors": errors, "seen_in_bin1": numbers["seen_in_bin1"], "error": None,
+        "cleared_objects": numbers["cleared_objects"],
+        "finished": result.finished,
+        "task_time": numbers["task_time"],
+        "failures": numbers["failures"],
+        "uncleared": numbers["uncleared"],
+        "attempts": numbers["attempts"],
+        "pose_errors": errors,
+        "seen_in_bin1": numbers["seen_in_bin1"],
+        "error": None,
         "wall_time": result.wall_time,
     }
     if errors:
-        out["mean_translation_error_mm"] = 1000 * _mean(e["translation_m"] for e in
-                                                        errors.values())
+        out["mean_translation_error_mm"] = 1000 * _mean(e["translation_m"] for e in errors.values())
         out["mean_rotation_error_deg"] = _mean(e["rotation_deg"] for e in errors.values())
     return out
 
@@ -129,8 +145,10 @@ def parse_seeds(text: str) -> list[int]:
         part = part.strip()
         match = re.fullmatch(r"(\d+)(?:-(\d+))?", part)
         if not match:
-            raise BenchmarkError(f"--seeds: '{part}' is not a seed or a range of seeds; write "
-                                 "e.g. 0-19, 7 or 0,2,5-7 (non-negative integers)")
+            raise BenchmarkError(
+                f"--seeds: '{part}' is not a seed or a range of seeds; write "
+                "e.g. 0-19, 7 or 0,2,5-7 (non-negative integers)"
+            )
         low, high = int(match[1]), int(match[2] if match[2] is not None else match[1])
         if high < low:
             raise BenchmarkError(f"--seeds: the range '{part}' runs backwards; write {high}-{low}")
@@ -147,15 +165,17 @@ def _check(seeds, perceptions, workers, max_time):
         raise BenchmarkError("no seeds to run")
     for p in perceptions:
         if p not in PERCEPTIONS:
-            raise BenchmarkError(f"unknown perception '{p}'; use one of {list(PERCEPTIONS)} "
-                                 "or both")
+            raise BenchmarkError(
+                f"unknown perception '{p}'; use one of {list(PERCEPTIONS)} or both"
+            )
     if "full" in perceptions:
         try:
             from manipulation.integration.full_stack import BuildFullStackDiagram  # noqa: F401
         except ImportError as error:
             raise BenchmarkError(
                 "perception 'full' needs manipulation.integration.full_stack."
-                f"BuildFullStackDiagram, which is not available: {error}") from None
+                f"BuildFullStackDiagram, which is not available: {error}"
+            ) from None
     if not isinstance(workers, int) or workers < 1:
         raise BenchmarkError(f"--workers must be a positive whole number, got {workers!r}")
     if not max_time > 0:
@@ -168,8 +188,16 @@ def _progress(total, desc, enabled):
     return tqdm(total=total, desc=desc, unit="run", disable=not enabled, file=sys.stderr)
 
 
-def run_sweep(seeds, perceptions=("ground_truth",), *, workers: int = 1, dask=None,
-              max_time: float = MAX_TIME, progress: bool = True, on_record=None) -> Sweep:
+def run_sweep(
+    seeds,
+    perceptions=("ground_truth",),
+    *,
+    workers: int = 1,
+    dask=None,
+    max_time: float = MAX_TIME,
+    progress: bool = True,
+    on_record=None,
+) -> Sweep:
     """Runs every (seed, perception) and returns the records, in (perception, seed) order.
     `on_record(record)` is called with each record as soon as its run ends (in the order the
     runs end).
@@ -196,8 +224,9 @@ def _run_pool(tasks, workers, max_time, progress, on_record=None):
     # Each run in a fresh process: nothing (a Drake diagram, py_trees' blackboard) carries over.
     context = multiprocessing.get_context("spawn")
     records = []
-    with concurrent.futures.ProcessPoolExecutor(max_workers=workers, mp_context=context,
-                                                max_tasks_per_child=1) as pool:
+    with concurrent.futures.ProcessPoolExecutor(
+        max_workers=workers, mp_context=context, max_tasks_per_child=1
+    ) as pool:
         futures = [pool.submit(run_one, s, p, max_time) for s, p in tasks]
         with _progress(len(tasks), f"clutter runs ({workers} workers)", progress) as bar:
             for future in concurrent.futures.as_completed(futures):
@@ -212,24 +241,29 @@ def _run_dask(tasks, dask, workers, max_time, progress, on_record=None):
     try:
         from dask.distributed import Client, LocalCluster, as_completed
     except ImportError as error:
-        raise BenchmarkError(f"--dask needs dask[distributed] ({error}); install the "
-                             "project's dependencies") from None
+        raise BenchmarkError(
+            f"--dask needs dask[distributed] ({error}); install the project's dependencies"
+        ) from None
     cluster = None
     if isinstance(dask, Client):
         client, close = dask, False
     elif dask == "local":
-        cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
-                               dashboard_address=None)
+        cluster = LocalCluster(
+            n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=None
+        )
         client, close = Client(cluster), True
     else:
         try:
             client, close = Client(str(dask), timeout="20s"), True
         except OSError as error:
-            raise BenchmarkError(f"--dask: cannot reach the Dask scheduler at {dask}: "
-                                 f"{error}") from None
+            raise BenchmarkError(
+                f"--dask: cannot reach the Dask scheduler at {dask}: {error}"
+            ) from None
     try:
-        futures = [client.submit(run_one, s, p, max_time, pure=False, key=f"clutter-{p}-{s}")
-                   for s, p in tasks]
+        futures = [
+            client.submit(run_one, s, p, max_time, pure=False, key=f"clutter-{p}-{s}")
+            for s, p in tasks
+        ]
         records = []
         where = "local" if cluster is not None else client.scheduler.address
         with _progress(len(tasks), f"clutter runs (dask {where})", progress) as bar:
@@ -264,19 +298,23 @@ def summary(records) -> dict:
             for cause in r["uncleared"].values():
                 uncleared[cause] = uncleared.get(cause, 0) + 1
         out[p] = {
-            "runs": len(mine), "errors": len(mine) - len(ok),
+            "runs": len(mine),
+            "errors": len(mine) - len(ok),
             "objects": sum(r["num_objects"] for r in ok),
             "cleared": sum(r["cleared"] for r in ok),
             "mean_cleared_percent": 100 * _mean(r["cleared_fraction"] for r in ok),
             "finished": sum(bool(r["finished"]) for r in ok),
             "stirs": sum(_stirs(r) for r in ok),
-            "failed_attempts": _ordered(failures), "uncleared": _ordered(uncleared),
+            "failed_attempts": _ordered(failures),
+            "uncleared": _ordered(uncleared),
             "mean_task_time": _mean(r["task_time"] for r in ok),
             "mean_wall_time": _mean(r["wall_time"] for r in mine),
-            "mean_translation_error_mm": _mean(r["mean_translation_error_mm"] for r in ok
-                                               if "mean_translation_error_mm" in r),
-            "mean_rotation_error_deg": _mean(r["mean_rotation_error_deg"] for r in ok
-                                             if "mean_rotation_error_deg" in r),
+            "mean_translation_error_mm": _mean(
+                r["mean_translation_error_mm"] for r in ok if "mean_translation_error_mm" in r
+            ),
+            "mean_rotation_error_deg": _mean(
+                r["mean_rotation_error_deg"] for r in ok if "mean_rotation_error_deg" in r
+            ),
         }
     return out
 
@@ -287,8 +325,11 @@ def _stirs(record) -> int:
 
 
 def _ordered(counts: dict) -> dict:
-    return {c: counts[c] for c in FAILURE_CAUSES + tuple(sorted(set(counts) - set(
-        FAILURE_CAUSES))) if c in counts}
+    return {
+        c: counts[c]
+        for c in FAILURE_CAUSES + tuple(sorted(set(counts) - set(FAILURE_CAUSES)))
+        if c in counts
+    }
 
 
 def _causes(counts: dict) -> str:
@@ -301,9 +342,22 @@ def _fmt(x, digits=1):
 
 def write_csv(records, path: Path):
     causes = [c for c in FAILURE_CAUSES if any(c in (r.get("failures") or {}) for r in records)]
-    fields = (["seed", "perception", "num_objects", "cleared", "cleared_fraction", "finished",
-               "task_time", "wall_time", "attempts", "stirs"] + [f"failed_{c}" for c in causes]
-              + ["uncleared", "mean_translation_error_mm", "mean_rotation_error_deg", "error"])
+    fields = (
+        [
+            "seed",
+            "perception",
+            "num_objects",
+            "cleared",
+            "cleared_fraction",
+            "finished",
+            "task_time",
+            "wall_time",
+            "attempts",
+            "stirs",
+        ]
+        + [f"failed_{c}" for c in causes]
+        + ["uncleared", "mean_translation_error_mm", "mean_rotation_error_deg", "error"]
+    )
     with open(path, "w", newline="") as f:
         writer = csv.DictWriter(f, fieldnames=fields)
         writer.writeheader()
@@ -313,72 +367,114 @@ def write_csv(records, path: Path):
             row["attempts"] = len(r.get("attempts") or []) - row["stirs"]
             for c in causes:
                 row[f"failed_{c}"] = (r.get("failures") or {}).get(c, 0)
-            row["uncleared"] = "; ".join(f"{o}: {c}" for o, c in (r.get("uncleared") or {}
-                                                                   ).items())
-            for k in ("cleared_fraction", "task_time", "wall_time",
-                      "mean_translation_error_mm", "mean_rotation_error_deg"):
+            row["uncleared"] = "; ".join(f"{o}: {c}" for o, c in (r.get("uncleared") or {}).items())
+            for k in (
+                "cleared_fraction",
+                "task_time",
+                "wall_time",
+                "mean_translation_error_mm",
+                "mean_rotation_error_deg",
+            ):
                 if isinstance(row.get(k), float):
                     row[k] = f"{row[k]:.6g}"
             writer.writerow(row)
 
 
-def markdown(records, sweep_info: dict) -> str:
+def markdown(records, sweep_info: dict, provenance: dict | None = None) -> str:
     """The per-run table, the summary, and (with two variants or more) the side-by-side
-    table."""
+    table, under the sweep's `provenance` (`provenance.collect`: command, commit, machine,
+    date) and `sweep_info`."""
     s = summary(records)
     lines = ["# Clutter clearing benchmark", ""]
-    lines += [f"- {k}: {v}" for k, v in sweep_info.items()] + [""]
-    lines += ["## Summary", "",
-              "| perception | runs | cleared | mean cleared % | finished | failed attempts by "
-              "cause | objects left, by cause | stirs | mean task time (s) | mean wall time (s) "
-              "| pose error (mm / deg) |",
-              "| --- | ---: | ---: | ---: | ---: | --- | --- | ---: | ---: | ---: | ---: |"]
+    if provenance is not None:
+        lines += markdown_lines(provenance)
+    lines += [
+        f"- {k}: {v}" for k, v in sweep_info.items() if provenance is None or k != "command"
+    ] + [""]
+    lines += [
+        "## Summary",
+        "",
+        "| perception | runs | cleared | mean cleared % | finished | failed attempts by "
+        "cause | objects left, by cause | stirs | mean task time (s) | mean wall time (s) "
+        "| pose error (mm / deg) |",
+        "| --- | ---: | ---: | ---: | ---: | --- | --- | ---: | ---: | ---: | ---: |",
+    ]
     for p, v in s.items():
-        pose = ("-" if v["mean_translation_error_mm"] != v["mean_translation_error_mm"] else
-                f"{v['mean_translation_error_mm']:.1f} / {v['mean_rotation_error_deg']:.1f}")
+        pose = (
+            "-"
+            if v["mean_translation_error_mm"] != v["mean_translation_error_mm"]
+            else f"{v['mean_translation_error_mm']:.1f} / {v['mean_rotation_error_deg']:.1f}"
+        )
         errors = f" ({v['errors']} errors)" if v["errors"] else ""
-        lines.append(f"| {p} | {v['runs']}{errors} | {v['cleared']}/{v['objects']} | "
-                     f"{_fmt(v['mean_cleared_percent'])} | {v['finished']} | "
-                     f"{_causes(v['failed_attempts'])} | {_causes(v['uncleared'])} | "
-                     f"{v['stirs']} | {_fmt(v['mean_task_time'])} | {_fmt(v['mean_wall_time'])} | {pose} |")
+        lines.append(
+            f"| {p} | {v['runs']}{errors} | {v['cleared']}/{v['objects']} | "
+            f"{_fmt(v['mean_cleared_percent'])} | {v['finished']} | "
+            f"{_causes(v['failed_attempts'])} | {_causes(v['uncleared'])} | "
+            f"{v['stirs']} | {_fmt(v['mean_task_time'])} | "
+            f"{_fmt(v['mean_wall_time'])} | {pose} |"
+        )
     variants = [p for p in PERCEPTIONS if p in s]
     if len(variants) > 1:
-        names = {"ground_truth": "ground truth", "full": "full perception",
-                 "cloud": "cloud grasps"}
+        names = {"ground_truth": "ground truth", "full": "full perception", "cloud": "cloud grasps"}
         title = " and ".join(names[p] for p in variants)
-        lines += ["", f"## {title[0].upper() + title[1:]}, side by side", "",
-                  "| seed | " + " | ".join(f"{names[p]} cleared" for p in variants)
-                  + (" | full: pose error (mm / deg) |" if "full" in variants else " |"),
-                  "| ---: | " + " | ".join("---:" for _ in variants)
-                  + (" | ---: |" if "full" in variants else " |")]
+        lines += [
+            "",
+            f"## {title[0].upper() + title[1:]}, side by side",
+            "",
+            "| seed | "
+            + " | ".join(f"{names[p]} cleared" for p in variants)
+            + (" | full: pose error (mm / deg) |" if "full" in variants else " |"),
+            "| ---: | "
+            + " | ".join("---:" for _ in variants)
+            + (" | ---: |" if "full" in variants else " |"),
+        ]
         by = {(r["seed"], r["perception"]): r for r in records}
         for seed in dict.fromkeys(r["seed"] for r in records):
             cells = []
             for p in variants:
                 r = by.get((seed, p))
-                cells.append("-" if r is None else "error" if r.get("error") else
-                             f"{r['cleared']}/{r['num_objects']}")
+                cells.append(
+                    "-"
+                    if r is None
+                    else "error"
+                    if r.get("error")
+                    else f"{r['cleared']}/{r['num_objects']}"
+                )
             if "full" in variants:
                 r = by.get((seed, "full"))
-                cells.append("-" if r is None or "mean_translation_error_mm" not in r else
-                             f"{r['mean_translation_error_mm']:.1f} / "
-                             f"{r['mean_rotation_error_deg']:.1f}")
+                cells.append(
+                    "-"
+                    if r is None or "mean_translation_error_mm" not in r
+                    else f"{r['mean_translation_error_mm']:.1f} / "
+                    f"{r['mean_rotation_error_deg']:.1f}"
+                )
             lines.append(f"| {seed} | " + " | ".join(cells) + " |")
-    lines += ["", "## Runs", "",
-              "| seed | perception | cleared | task time (s) | finished | failed attempts by "
-              "cause | objects left (cause) | pose error (mm / deg) | wall time (s) |",
-              "| ---: | --- | ---: | ---: | ---: | --- | --- | ---: | ---: |"]
+    lines += [
+        "",
+        "## Runs",
+        "",
+        "| seed | perception | cleared | task time (s) | finished | failed attempts by "
+        "cause | objects left (cause) | pose error (mm / deg) | wall time (s) |",
+        "| ---: | --- | ---: | ---: | ---: | --- | --- | ---: | ---: |",
+    ]
     for r in records:
         if r.get("error"):
-            lines.append(f"| {r['seed']} | {r['perception']} | error: {r['error']} | | | | | "
-                         f"| {_fmt(r.get('wall_time'))} |")
+            lines.append(
+                f"| {r['seed']} | {r['perception']} | error: {r['error']} | | | | | "
+                f"| {_fmt(r.get('wall_time'))} |"
+            )
             continue
         left = ", ".join(f"{o} ({c})" for o, c in r["uncleared"].items()) or "-"
-        pose = ("-" if "mean_translation_error_mm" not in r else
-                f"{r['mean_translation_error_mm']:.1f} / {r['mean_rotation_error_deg']:.1f}")
-        lines.append(f"| {r['seed']} | {r['perception']} | {r['cleared']}/{r['num_objects']} | "
-                     f"{r['task_time']:.1f} | {'yes' if r['finished'] else 'no'} | "
-                     f"{_causes(r['failures'])} | {left} | {pose} | {r['wall_time']:.1f} |")
+        pose = (
+            "-"
+            if "mean_translation_error_mm" not in r
+            else f"{r['mean_translation_error_mm']:.1f} / {r['mean_rotation_error_deg']:.1f}"
+        )
+        lines.append(
+            f"| {r['seed']} | {r['perception']} | {r['cleared']}/{r['num_objects']} | "
+            f"{r['task_time']:.1f} | {'yes' if r['finished'] else 'no'} | "
+            f"{_causes(r['failures'])} | {left} | {pose} | {r['wall_time']:.1f} |"
+        )
     return "\n".join(lines) + "\n"
 
 
@@ -396,8 +492,12 @@ def plot(records, path: Path):
     width = 0.8 / len(perceptions)
     for i, p in enumerate(perceptions):
         xs = [k + (i - (len(perceptions) - 1) / 2) * width for k in range(len(seeds))]
-        ys = [0.0 if by.get((s, p)) is None or by[(s, p)].get("error") else
-              by[(s, p)]["cleared_fraction"] for s in seeds]
+        ys = [
+            0.0
+            if by.get((s, p)) is None or by[(s, p)].get("error")
+            else by[(s, p)]["cleared_fraction"]
+            for s in seeds
+        ]
         mean = 100 * _mean(ys)
         ax.bar(xs, ys, width, label=f"{p.replace('_', ' ')} (mean {mean:.0f} %)")
     ax.axhline(0.8, color="gray", linestyle="--", linewidth=1, label="aim: 80 %")
@@ -412,23 +512,35 @@ def plot(records, path: Path):
     plt.close(fig)
 
 
-def write_results(records, out: Path, sweep_info: dict | None = None) -> dict[str, Path]:
-    """Writes results.csv, results.md, results.json and cleared.png to `out`; returns their
-    paths by kind."""
+def write_results(
+    records, out: Path, sweep_info: dict | None = None, provenance: dict | None = None
+) -> dict[str, Path]:
+    """Writes results.csv, results.md, results.json and cleared.png to `out`, with the
+    sweep's `provenance` (`provenance.collect`) if given; returns their paths by kind."""
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     info = dict(sweep_info or {})
-    paths = {"csv": out / "results.csv", "markdown": out / "results.md",
-             "json": out / "results.json", "plot": out / "cleared.png"}
+    paths = {
+        "csv": out / "results.csv",
+        "markdown": out / "results.md",
+        "json": out / "results.json",
+        "plot": out / "cleared.png",
+    }
     write_csv(records, paths["csv"])
-    paths["markdown"].write_text(markdown(records, info))
-    paths["json"].write_text(json.dumps({"sweep": info, "summary": summary(records),
-                                         "runs": records}, indent=1, default=str))
+    paths["markdown"].write_text(markdown(records, info, provenance))
+    head = {} if provenance is None else {"provenance": provenance}
+    paths["json"].write_text(
+        json.dumps(
+            {**head, "sweep": info, "summary": summary(records), "runs": records},
+            indent=1,
+            default=str,
+        )
+    )
     plot(records, paths["plot"])
     return paths
 
 
-RUNS_FILE = "runs.jsonl"   # in --out: each run's record, appended as the run ends
+RUNS_FILE = "runs.jsonl"  # in --out: each run's record, appended as the run ends
 
 
 def load_runs(path) -> tuple[Path, str, list[dict]]:
@@ -447,8 +559,9 @@ def load_runs(path) -> tuple[Path, str, list[dict]]:
                 runs.append(json.loads(line))
             except ValueError as error:
                 if k < len(lines) - 1:
-                    raise BenchmarkError(f"--include {path}: line {k + 1} is not JSON "
-                                         f"({error})") from None
+                    raise BenchmarkError(
+                        f"--include {path}: line {k + 1} is not JSON ({error})"
+                    ) from None
         data = {"runs": runs, "sweep": {"command": f"the runs in {path.name}"}}
     else:
         try:
@@ -457,9 +570,12 @@ def load_runs(path) -> tuple[Path, str, list[dict]]:
             raise BenchmarkError(f"--include {path}: not JSON ({error})") from None
     runs = data.get("runs") if isinstance(data, dict) else None
     if not isinstance(runs, list) or not all(
-            isinstance(r, dict) and {"seed", "perception"} <= set(r) for r in runs):
-        raise BenchmarkError(f"--include {path}: not a benchmark's results.json or "
-                             f"{RUNS_FILE} (it has no runs with a seed and a perception each)")
+        isinstance(r, dict) and {"seed", "perception"} <= set(r) for r in runs
+    ):
+        raise BenchmarkError(
+            f"--include {path}: not a benchmark's results.json or "
+            f"{RUNS_FILE} (it has no runs with a seed and a perception each)"
+        )
     unknown = sorted({r["perception"] for r in runs} - set(PERCEPTIONS))
     if unknown:
         raise BenchmarkError(f"--include {path}: unknown perception variants {unknown}")
@@ -486,128 +602,223 @@ def _parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="python -m manipulation.tasks.benchmark",
         description="Run the clutter-clearing task (thesis 6.2.1) over many seeds, in parallel "
-                    "processes or on a Dask cluster, and write its results (CSV, Markdown, "
-                    "JSON, a plot).")
+        "processes or on a Dask cluster, and write its results (CSV, Markdown, "
+        "JSON, a plot).",
+    )
     which = parser.add_mutually_exclusive_group()
-    which.add_argument("--seeds", help=f"seeds to run: 0-19, 7, 0,2,5-7 (default "
-                                       f"{DEFAULT_SEEDS})")
+    which.add_argument("--seeds", help=f"seeds to run: 0-19, 7, 0,2,5-7 (default {DEFAULT_SEEDS})")
     which.add_argument("--num-seeds", type=int, metavar="N", help="run seeds 0 to N-1")
-    parser.add_argument("--perception", default="ground_truth",
-                        choices=list(PERCEPTIONS) + ["both", "all"],
-                        help="what the tree plans on: ground_truth (the simulator's poses), "
-                             "full (the cameras, pose estimator and refinement), cloud (grasps "
-                             "from the merged point cloud, no objects recognised); both: "
-                             "ground_truth and full; all: the three (default ground_truth)")
-    parser.add_argument("--workers", type=int, default=1,
-                        help="worker processes (default 1); with --dask local, the cluster's")
-    parser.add_argument("--dask", nargs="?", const="local", metavar="SCHEDULER_ADDRESS|local",
-                        help="run on a Dask distributed cluster: 'local' (the default when no "
-                             "address is given) starts a LocalCluster of --workers processes")
-    parser.add_argument("--out", type=Path, default=DEFAULT_OUT,
-                        help=f"directory for the results (default {DEFAULT_OUT}/)")
-    parser.add_argument("--max-time", type=float, default=MAX_TIME, metavar="S",
-                        help=f"simulated seconds per run (default {MAX_TIME:g})")
-    parser.add_argument("--speedup", action="store_true",
-                        help="run the seeds with 1 and then 2 workers, and report the speed-up")
-    parser.add_argument("--speedup-seeds", metavar="SEEDS",
-                        help="with --speedup: time 1 and 2 workers on these seeds only (a "
-                             "subset, e.g. 0-3), then run all the seeds with --workers")
-    parser.add_argument("--include", type=Path, action="append", default=[],
-                        metavar="RESULTS_JSON",
-                        help="add the runs of an earlier sweep (its results.json, or the "
-                             f"{RUNS_FILE} of one that was stopped) to the tables, for the "
-                             "seeds and variants this sweep does not run (repeatable)")
+    parser.add_argument(
+        "--perception",
+        default="ground_truth",
+        choices=list(PERCEPTIONS) + ["both", "all"],
+        help="what the tree plans on: ground_truth (the simulator's poses), "
+        "full (the cameras, pose estimator and refinement), cloud (grasps "
+        "from the merged point cloud, no objects recognised); both: "
+        "ground_truth and full; all: the three (default ground_truth)",
+    )
+    parser.add_argument(
+        "--workers",
+        type=int,
+        default=1,
+        help="worker processes (default 1); with --dask local, the cluster's",
+    )
+    parser.add_argument(
+        "--dask",
+        nargs="?",
+        const="local",
+        metavar="SCHEDULER_ADDRESS|local",
+        help="run on a Dask distributed cluster: 'local' (the default when no "
+        "address is given) starts a LocalCluster of --workers processes",
+    )
+    parser.add_argument(
+        "--out",
+        type=Path,
+        default=DEFAULT_OUT,
+        help=f"directory for the results (default {DEFAULT_OUT}/)",
+    )
+    parser.add_argument(
+        "--max-time",
+        type=float,
+        default=MAX_TIME,
+        metavar="S",
+        help=f"simulated seconds per run (default {MAX_TIME:g})",
+    )
+    parser.add_argument(
+        "--speedup",
+        action="store_true",
+        help="run the seeds with 1 and then 2 workers, and report the speed-up",
+    )
+    parser.add_argument(
+        "--speedup-seeds",
+        metavar="SEEDS",
+        help="with --speedup: time 1 and 2 workers on these seeds only (a "
+        "subset, e.g. 0-3), then run all the seeds with --workers",
+    )
+    parser.add_argument(
+        "--include",
+        type=Path,
+        action="append",
+        default=[],
+        metavar="RESULTS_JSON",
+        help="add the runs of an earlier sweep (its results.json, or the "
+        f"{RUNS_FILE} of one that was stopped) to the tables, for the "
+        "seeds and variants this sweep does not run (repeatable)",
+    )
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
     return parser
 
 
-def main(argv=None) -> int:
-    parser = _parser()
-    args = parser.parse_args(argv)
-    try:
-        if args.num_seeds is not None:
-            if args.num_seeds < 1:
-                raise BenchmarkError(f"--num-seeds must be at least 1, got {args.num_seeds}")
-            seeds = list(range(args.num_seeds))
-        else:
-            seeds = parse_seeds(args.seeds if args.seeds is not None else DEFAULT_SEEDS)
-        perceptions = {"both": ["ground_truth", "full"], "all": list(PERCEPTIONS)}.get(
-            args.perception, [args.perception])
-        if args.speedup and args.dask is not None:
-            raise BenchmarkError("--speedup compares 1 and 2 local worker processes; run it "
-                                 "without --dask")
-        timed = seeds
-        if args.speedup_seeds is not None:
-            if not args.speedup:
-                raise BenchmarkError("--speedup-seeds needs --speedup")
-            timed = parse_seeds(args.speedup_seeds)
-            if not set(timed) <= set(seeds):
-                raise BenchmarkError(f"--speedup-seeds {args.speedup_seeds} must be among the "
-                                     f"seeds of the sweep ({_seed_text(seeds)})")
-        _check(seeds, perceptions, args.workers, args.max_time)
-        included = [load_runs(path) for path in args.include]
-    except BenchmarkError as error:
-        parser.error(str(error))
-    os.environ.setdefault("OMP_NUM_THREADS", "1")   # the workers inherit it: one core each
-    progress = not args.no_progress
-    args.out.mkdir(parents=True, exist_ok=True)
-    runs_file = args.out / RUNS_FILE
+def _plan(args) -> tuple[list[int], list[str], list[int], list]:
+    """(seeds, perceptions, the seeds --speedup times, the included sweeps) of the command's
+    arguments. Raises BenchmarkError."""
+    if args.num_seeds is not None:
+        if args.num_seeds < 1:
+            raise BenchmarkError(f"--num-seeds must be at least 1, got {args.num_seeds}")
+        seeds = list(range(args.num_seeds))
+    else:
+        seeds = parse_seeds(args.seeds if args.seeds is not None else DEFAULT_SEEDS)
+    perceptions = {"both": ["ground_truth", "full"], "all": list(PERCEPTIONS)}.get(
+        args.perception, [args.perception]
+    )
+    if args.speedup and args.dask is not None:
+        raise BenchmarkError(
+            "--speedup compares 1 and 2 local worker processes; run it without --dask"
+        )
+    timed = seeds
+    if args.speedup_seeds is not None:
+        if not args.speedup:
+            raise BenchmarkError("--speedup-seeds needs --speedup")
+        timed = parse_seeds(args.speedup_seeds)
+        if not set(timed) <= set(seeds):
+            raise BenchmarkError(
+                f"--speedup-seeds {args.speedup_seeds} must be among the "
+                f"seeds of the sweep ({_seed_text(seeds)})"
+            )
+    _check(seeds, perceptions, args.workers, args.max_time)
+    included = [load_runs(path) for path in args.include]
+    return seeds, perceptions, timed, included
+
+
+def _keeper(runs_file: Path):
+    """A fresh `runs_file`, and the function that appends a record to it."""
     runs_file.write_text("")
 
     def keep(record):
         # Written the moment the run ends: a sweep stopped later keeps it.
         with runs_file.open("a") as f:
             f.write(json.dumps(record, default=str) + "\n")
-    info = {"command": "python -m manipulation.tasks.benchmark " + " ".join(
-        sys.argv[1:] if argv is None else argv), "seeds": _seed_text(seeds),
-        "perception": ", ".join(perceptions), "max_time_s": args.max_time}
-    if args.speedup:
-        one = run_sweep(timed, perceptions, workers=1, max_time=args.max_time,
-                        progress=progress)
-        two = run_sweep(timed, perceptions, workers=2, max_time=args.max_time,
-                        progress=progress, on_record=keep)
-        same = [deterministic(a) for a in one.records] == [deterministic(b) for b in
-                                                            two.records]
-        info.update({"backend": "processes", "speedup_seeds": _seed_text(timed),
-                     "wall_time_1_worker_s": round(one.wall_time, 1),
-                     "wall_time_2_workers_s": round(two.wall_time, 1),
-                     "speedup_2_over_1": round(one.wall_time / two.wall_time, 2),
-                     "same_numbers_with_1_and_2_workers": same})
-        sweep = two
-        if set(timed) != set(seeds):
-            # The rest of the sweep, with --workers; the timed runs are not run again.
-            rest = run_sweep([s for s in seeds if s not in timed], perceptions,
-                             workers=args.workers, max_time=args.max_time, progress=progress,
-                             on_record=keep)
-            records = sorted(two.records + rest.records,
-                             key=lambda r: (perceptions.index(r["perception"]), r["seed"]))
-            sweep = dataclasses.replace(rest, records=records,
-                                        wall_time=two.wall_time + rest.wall_time)
-            info.update({"workers": args.workers, "wall_time_s": round(sweep.wall_time, 1)})
+
+    return keep
+
+
+def _run_with_speedup(args, seeds, perceptions, timed, info: dict, keep, progress) -> Sweep:
+    """`timed` with 1 and then 2 workers (the speed-up and whether the numbers agree go into
+    `info`), then the rest of `seeds` with --workers; the sweep of every seed."""
+    one = run_sweep(timed, perceptions, workers=1, max_time=args.max_time, progress=progress)
+    two = run_sweep(
+        timed, perceptions, workers=2, max_time=args.max_time, progress=progress, on_record=keep
+    )
+    same = [deterministic(a) for a in one.records] == [deterministic(b) for b in two.records]
+    info.update(
+        {
+            "backend": "processes",
+            "speedup_seeds": _seed_text(timed),
+            "wall_time_1_worker_s": round(one.wall_time, 1),
+            "wall_time_2_workers_s": round(two.wall_time, 1),
+            "speedup_2_over_1": round(one.wall_time / two.wall_time, 2),
+            "same_numbers_with_1_and_2_workers": same,
+        }
+    )
+    sweep = two
+    if set(timed) != set(seeds):
+        # The rest of the sweep, with --workers; the timed runs are not run again.
+        rest = run_sweep(
+            [s for s in seeds if s not in timed],
+            perceptions,
+            workers=args.workers,
+            max_time=args.max_time,
+            progress=progress,
+            on_record=keep,
+        )
+        records = sorted(
+            two.records + rest.records,
+            key=lambda r: (perceptions.index(r["perception"]), r["seed"]),
+        )
+        sweep = dataclasses.replace(rest, records=records, wall_time=two.wall_time + rest.wall_time)
+        info.update({"workers": args.workers, "wall_time_s": round(sweep.wall_time, 1)})
+    return sweep
+
+
+def _print_report(records, info: dict, sweep: Sweep, paths: dict, speedup: bool) -> None:
+    for p, v in summary(records).items():
+        print(
+            f"{p}: {v['cleared']}/{v['objects']} objects cleared "
+            f"(mean {v['mean_cleared_percent']:.1f} % over {v['runs']} runs); failed "
+            f"attempts: {_causes(v['failed_attempts'])}; left: {_causes(v['uncleared'])}"
+        )
+    if speedup:
+        print(
+            f"wall time of seeds {info['speedup_seeds']}: "
+            f"{info['wall_time_1_worker_s']} s with 1 worker, "
+            f"{info['wall_time_2_workers_s']} s with 2: speed-up "
+            f"{info['speedup_2_over_1']}; same numbers: "
+            f"{info['same_numbers_with_1_and_2_workers']}"
+        )
     else:
-        sweep = run_sweep(seeds, perceptions, workers=args.workers, dask=args.dask,
-                          max_time=args.max_time, progress=progress, on_record=keep)
-        info.update({"backend": sweep.backend if args.dask is None else
-                     f"dask ({args.dask})", "workers": args.workers,
-                     "wall_time_s": round(sweep.wall_time, 1)})
+        print(f"wall time: {sweep.wall_time:.1f} s")
+    print("wrote " + ", ".join(str(p) for p in paths.values()))
+
+
+def main(argv=None) -> int:
+    """The command (`_parser`): runs the sweep, writes its results to --out with their
+    provenance (command, commit, machine, date), and prints the summary. Returns 0; bad
+    arguments exit with status 2 and a message."""
+    parser = _parser()
+    args = parser.parse_args(argv)
+    try:
+        seeds, perceptions, timed, included = _plan(args)
+    except BenchmarkError as error:
+        parser.error(str(error))
+    os.environ.setdefault("OMP_NUM_THREADS", "1")  # the workers inherit it: one core each
+    progress = not args.no_progress
+    args.out.mkdir(parents=True, exist_ok=True)
+    keep = _keeper(args.out / RUNS_FILE)
+    command_line = "python -m manipulation.tasks.benchmark " + " ".join(
+        sys.argv[1:] if argv is None else argv
+    )
+    provenance = collect(command_line)
+    info = {
+        "command": command_line,
+        "seeds": _seed_text(seeds),
+        "perception": ", ".join(perceptions),
+        "max_time_s": args.max_time,
+    }
+    if args.speedup:
+        sweep = _run_with_speedup(args, seeds, perceptions, timed, info, keep, progress)
+    else:
+        sweep = run_sweep(
+            seeds,
+            perceptions,
+            workers=args.workers,
+            dask=args.dask,
+            max_time=args.max_time,
+            progress=progress,
+            on_record=keep,
+        )
+        info.update(
+            {
+                "backend": sweep.backend if args.dask is None else f"dask ({args.dask})",
+                "workers": args.workers,
+                "wall_time_s": round(sweep.wall_time, 1),
+            }
+        )
     records = sweep.records
     if included:
         records = merge_runs(records, included)
         info["included"] = "; ".join(f"{path} ({command})" for path, command, _ in included)
-    paths = write_results(records, args.out, info)
-    for p, v in summary(records).items():
-        print(f"{p}: {v['cleared']}/{v['objects']} objects cleared "
-              f"(mean {v['mean_cleared_percent']:.1f} % over {v['runs']} runs); failed "
-              f"attempts: {_causes(v['failed_attempts'])}; left: {_causes(v['uncleared'])}")
-    if args.speedup:
-        print(f"wall time of seeds {info['speedup_seeds']}: "
-              f"{info['wall_time_1_worker_s']} s with 1 worker, "
-              f"{info['wall_time_2_workers_s']} s with 2: speed-up "
-              f"{info['speedup_2_over_1']}; same numbers: "
-              f"{info['same_numbers_with_1_and_2_workers']}")
-    else:
-        print(f"wall time: {sweep.wall_time:.1f} s")
-    print("wrote " + ", ".join(str(p) for p in paths.values()))
+    paths = write_results(records, args.out, info, provenance)
+    _print_report(records, info, sweep, paths, args.speedup)
     return 0
 
 
@@ -617,9 +828,23 @@ def _seed_text(seeds) -> str:
     return ",".join(map(str, seeds))
 
 
-__all__ = ["BenchmarkError", "RUNS_FILE", "Sweep", "deterministic", "load_runs", "main", "markdown",
-           "merge_runs", "parse_seeds",
-           "plot", "record", "run_one", "run_sweep", "summary", "write_results"]
+__all__ = [
+    "BenchmarkError",
+    "RUNS_FILE",
+    "Sweep",
+    "deterministic",
+    "load_runs",
+    "main",
+    "markdown",
+    "merge_runs",
+    "parse_seeds",
+    "plot",
+    "record",
+    "run_one",
+    "run_sweep",
+    "summary",
+    "write_results",
+]
 
 
 if __name__ == "__main__":

@@ -43,9 +43,14 @@ from manipulation.integration.ground_truth import GroundTruthPoseBundle
 from manipulation.integration.wiring import MakeStationPoseEstimator, MakeStationPoseRefinement
 
 DEFAULT_OUT = Path("output") / "demo"
-DEFAULT_MAX_TIME = 40.0   # s of simulated time; the default scene is done in about 16 s
-FILES = ("replay.html", "first_look_annotated.png", "first_look_rgb.png", "summary.json",
-         "summary.md")
+DEFAULT_MAX_TIME = 40.0  # s of simulated time; the default scene is done in about 16 s
+FILES = (
+    "replay.html",
+    "first_look_annotated.png",
+    "first_look_rgb.png",
+    "summary.json",
+    "summary.md",
+)
 
 
 class BundleTap(LeafSystem):
@@ -73,10 +78,11 @@ class BundleTap(LeafSystem):
     def __init__(self, extras: dict | None = None, on_evaluate=None):
         super().__init__()
         self._bundle = self.DeclareAbstractInputPort("pose_bundle", AbstractValue.Make({}))
-        self._extras = {name: self.DeclareAbstractInputPort(name, model)
-                        for name, model in (extras or {}).items()}
-        self.DeclareAbstractOutputPort("pose_bundle", lambda: AbstractValue.Make({}),
-                                       self._Calc)
+        self._extras = {
+            name: self.DeclareAbstractInputPort(name, model)
+            for name, model in (extras or {}).items()
+        }
+        self.DeclareAbstractOutputPort("pose_bundle", lambda: AbstractValue.Make({}), self._Calc)
         self._on_evaluate = on_evaluate
         self.times: list[float] = []
         self.first: dict | None = None
@@ -88,8 +94,9 @@ class BundleTap(LeafSystem):
             first = {"time": t, "pose_bundle": dict(bundle)}
             for name, port in self._extras.items():
                 value = port.Eval(context)
-                first[name] = np.array(value.data, copy=True) if isinstance(
-                    value, ImageRgba8U) else value
+                first[name] = (
+                    np.array(value.data, copy=True) if isinstance(value, ImageRgba8U) else value
+                )
             self.first = first
         self.times.append(t)
         if self._on_evaluate is not None:
@@ -114,17 +121,20 @@ class Recorder:
         `body_poses`: the wrapper is for simulation only)."""
         builder = DiagramBuilder()
         dope = builder.AddSystem(MakeStationPoseEstimator(station))
-        truth = builder.AddNamedSystem("first_look_ground_truth", GroundTruthPoseBundle(
-            station.plant(), list(station.manipuland_bodies())))
+        truth = builder.AddNamedSystem(
+            "first_look_ground_truth",
+            GroundTruthPoseBundle(station.plant(), list(station.manipuland_bodies())),
+        )
         image = dope.GetOutputPort("annotated_image").Allocate()
-        tap = builder.AddNamedSystem("estimate_tap", BundleTap(
-            {"annotated_image": image, "rgb_image": image, "ground_truth": Value({})}))
+        tap = builder.AddNamedSystem(
+            "estimate_tap",
+            BundleTap({"annotated_image": image, "rgb_image": image, "ground_truth": Value({})}),
+        )
         builder.ExportInput(dope.GetInputPort("rgb_image"), "rgb_image")
         builder.ConnectInput("rgb_image", tap.GetInputPort("rgb_image"))
         builder.ExportInput(truth.GetInputPort("body_poses"), "body_poses")
         builder.Connect(dope.GetOutputPort("pose_bundle"), tap.GetInputPort("pose_bundle"))
-        builder.Connect(dope.GetOutputPort("annotated_image"),
-                        tap.GetInputPort("annotated_image"))
+        builder.Connect(dope.GetOutputPort("annotated_image"), tap.GetInputPort("annotated_image"))
         builder.Connect(truth.GetOutputPort("pose_bundle"), tap.GetInputPort("ground_truth"))
         builder.ExportOutput(tap.GetOutputPort("pose_bundle"), "pose_bundle")
         builder.ExportOutput(dope.GetOutputPort("annotated_image"), "annotated_image")
@@ -141,8 +151,9 @@ class Recorder:
         tap = builder.AddNamedSystem("refined_tap", BundleTap(on_evaluate=self._updated))
         builder.ExportInput(refinement.GetInputPort("pose_bundle"), "pose_bundle")
         builder.ExportInput(refinement.GetInputPort("point_cloud"), "point_cloud")
-        builder.Connect(refinement.GetOutputPort("refined_pose_bundle"),
-                        tap.GetInputPort("pose_bundle"))
+        builder.Connect(
+            refinement.GetOutputPort("refined_pose_bundle"), tap.GetInputPort("pose_bundle")
+        )
         builder.ExportOutput(tap.GetOutputPort("pose_bundle"), "refined_pose_bundle")
         diagram = builder.Build()
         diagram.set_name("recorded_pose_refinement")
@@ -162,12 +173,17 @@ class Recorder:
         if first is None:
             return {}
         truth = first["ground_truth"]
-        refined = self.refined_tap.first["pose_bundle"] if (
-            self.refined_tap is not None and self.refined_tap.first is not None) else {}
+        refined = (
+            self.refined_tap.first["pose_bundle"]
+            if (self.refined_tap is not None and self.refined_tap.first is not None)
+            else {}
+        )
         estimate_errors = pose_errors(first["pose_bundle"], truth)
         refined_errors = pose_errors(refined, truth)
-        return {name: {"estimate": estimate_errors.get(name), "refined": refined_errors.get(name)}
-                for name in truth}
+        return {
+            name: {"estimate": estimate_errors.get(name), "refined": refined_errors.get(name)}
+            for name in truth
+        }
 
 
 class Progress:
@@ -185,24 +201,34 @@ class Progress:
         if getattr(self.stream, "isatty", lambda: False)():
             from tqdm import tqdm
 
-            self._bar = tqdm(total=max_time, unit="s", file=self.stream, desc="",
-                             bar_format="{n:4.1f}/{total:.0f} s simulated |{bar}| {desc}")
+            self._bar = tqdm(
+                total=max_time,
+                unit="s",
+                file=self.stream,
+                desc="",
+                bar_format="{n:4.1f}/{total:.0f} s simulated |{bar}| {desc}",
+            )
 
     def __call__(self, t: float):
         self.updates += 1
         wall = time.perf_counter() - self.start
         if self._bar is not None:
             self._bar.n = min(t, self.max_time)
-            self._bar.set_description_str(f"{self.updates} perception updates, {wall:.0f} s "
-                                          "wall", refresh=True)
+            self._bar.set_description_str(
+                f"{self.updates} perception updates, {wall:.0f} s wall", refresh=True
+            )
         elif t >= self._next_line - 1e-9:
-            print(f"  t = {t:4.1f} s simulated: {self.updates} perception updates, "
-                  f"{wall:.0f} s wall since the start", file=self.stream, flush=True)
+            print(
+                f"  t = {t:4.1f} s simulated: {self.updates} perception updates, "
+                f"{wall:.0f} s wall since the start",
+                file=self.stream,
+                flush=True,
+            )
             self._next_line = t + self.line_every
 
     def close(self, t: float):
         if self._bar is not None:
-            self._bar.total = max(t, 1e-3)   # the task is over: a full bar
+            self._bar.total = max(t, 1e-3)  # the task is over: a full bar
             self._bar.n = t
             self._bar.refresh()
             self._bar.close()
@@ -211,9 +237,11 @@ class Progress:
 def _error_entry(error) -> dict | None:
     if error is None:
         return None
-    return {"translation_mm": round(1000 * error["translation_m"], 2),
-            "rotation_deg": round(error["rotation_deg"], 2),
-            "add_s_mm": round(1000 * error["add_m"], 2)}
+    return {
+        "translation_mm": round(1000 * error["translation_m"], 2),
+        "rotation_deg": round(error["rotation_deg"], 2),
+        "add_s_mm": round(1000 * error["add_m"], 2),
+    }
 
 
 def _write_png(path: Path, rgba: np.ndarray) -> None:
@@ -224,38 +252,55 @@ def _write_png(path: Path, rgba: np.ndarray) -> None:
 
 def summary_markdown(summary: dict) -> str:
     """summary.md: the run in a few lines and the first look's pose errors as a table."""
-    lines = [f"# Stowing with perception (thesis fig. 6-1): "
-             f"{'success' if summary['success'] else 'FAILED'}", "",
-             f"- {summary['message']}",
-             "- scene: cabinet, " + ("the shipped scene" if summary["seed"] is None else
-                                     f"the can placed by seed {summary['seed']}")
-             + f"; max time {summary['max_time_s']:g} s",
-             f"- simulated task time: {summary['task_time_s']:.2f} s (run until "
-             f"{summary['simulated_time_s']:.2f} s)",
-             f"- wall time: {summary['wall_time_s']:.1f} s of simulation "
-             f"({summary['total_wall_time_s']:.1f} s in all, with building and writing); "
-             f"realtime factor {summary['realtime_factor']:.2f}",
-             f"- perception updates: {summary['perception_updates']} (every "
-             f"{summary['perception_period_s']:g} s, {summary['perception_wall_time_s']:.1f} s "
-             "of wall time)",
-             f"- closest robot-table distance: {summary['min_table_distance_mm']:.1f} mm", "",
-             f"## The first look (t = {summary['first_look']['time_s']:g} s), against the ground "
-             "truth", "",
-             "Translation and ADD-S in mm; axis: the tilt (degrees) of the object's y axis "
-             "(the can's symmetry axis), as `pose_errors` measures it.",
-             "", "| object | estimate: translation | axis | ADD-S | refined: translation | "
-             "axis | ADD-S |", "| --- | ---: | ---: | ---: | ---: | ---: | ---: |"]
+    lines = [
+        f"# Stowing with perception (thesis fig. 6-1): "
+        f"{'success' if summary['success'] else 'FAILED'}",
+        "",
+        f"- {summary['message']}",
+        "- scene: cabinet, "
+        + (
+            "the shipped scene"
+            if summary["seed"] is None
+            else f"the can placed by seed {summary['seed']}"
+        )
+        + f"; max time {summary['max_time_s']:g} s",
+        f"- simulated task time: {summary['task_time_s']:.2f} s (run until "
+        f"{summary['simulated_time_s']:.2f} s)",
+        f"- wall time: {summary['wall_time_s']:.1f} s of simulation "
+        f"({summary['total_wall_time_s']:.1f} s in all, with building and writing); "
+        f"realtime factor {summary['realtime_factor']:.2f}",
+        f"- perception updates: {summary['perception_updates']} (every "
+        f"{summary['perception_period_s']:g} s, {summary['perception_wall_time_s']:.1f} s "
+        "of wall time)",
+        f"- closest robot-table distance: {summary['min_table_distance_mm']:.1f} mm",
+        "",
+        f"## The first look (t = {summary['first_look']['time_s']:g} s), against the ground truth",
+        "",
+        "Translation and ADD-S in mm; axis: the tilt (degrees) of the object's y axis "
+        "(the can's symmetry axis), as `pose_errors` measures it.",
+        "",
+        "| object | estimate: translation | axis | ADD-S | refined: translation | axis | ADD-S |",
+        "| --- | ---: | ---: | ---: | ---: | ---: | ---: |",
+    ]
     for name, errors in summary["first_look"]["objects"].items():
         cells = []
         for stage in ("estimate", "refined"):
             e = errors[stage]
-            cells += (["not found", "", ""] if e is None else
-                      [f"{e['translation_mm']:.1f}", f"{e['rotation_deg']:.1f}",
-                       f"{e['add_s_mm']:.1f}"])
+            cells += (
+                ["not found", "", ""]
+                if e is None
+                else [
+                    f"{e['translation_mm']:.1f}",
+                    f"{e['rotation_deg']:.1f}",
+                    f"{e['add_s_mm']:.1f}",
+                ]
+            )
         lines.append(f"| {name} | " + " | ".join(cells) + " |")
     lines += ["", "## Files", ""]
-    lines += [f"- `{name}` ({size / 1e6:.2f} MB)" if size > 1e6 else f"- `{name}` ({size} bytes)"
-              for name, size in summary["files"].items()]
+    lines += [
+        f"- `{name}` ({size / 1e6:.2f} MB)" if size > 1e6 else f"- `{name}` ({size} bytes)"
+        for name, size in summary["files"].items()
+    ]
     return "\n".join(lines) + "\n"
 
 
@@ -263,16 +308,28 @@ def _arguments(argv):
     parser = argparse.ArgumentParser(
         prog="python -m manipulation.tasks.demo",
         description="Runs the stowing task on the full stack (perception and planning, thesis "
-                    "fig. 6-1) headless, and writes a MeshCat replay (HTML), the pose "
-                    "estimator's annotated camera image (PNG) and a summary (JSON, Markdown).")
-    parser.add_argument("--out", type=Path, default=DEFAULT_OUT,
-                        help=f"output folder (default: {DEFAULT_OUT}; created if missing)")
-    parser.add_argument("--seed", type=int, default=None,
-                        help="draw the soup can's spot on the table from this seed (a "
-                             "non-negative integer; default: the shipped scene)")
-    parser.add_argument("--max-time", type=float, default=DEFAULT_MAX_TIME,
-                        help=f"give up after this much simulated time, s (default: "
-                             f"{DEFAULT_MAX_TIME:g})")
+        "fig. 6-1) headless, and writes a MeshCat replay (HTML), the pose "
+        "estimator's annotated camera image (PNG) and a summary (JSON, Markdown).",
+    )
+    parser.add_argument(
+        "--out",
+        type=Path,
+        default=DEFAULT_OUT,
+        help=f"output folder (default: {DEFAULT_OUT}; created if missing)",
+    )
+    parser.add_argument(
+        "--seed",
+        type=int,
+        default=None,
+        help="draw the soup can's spot on the table from this seed (a "
+        "non-negative integer; default: the shipped scene)",
+    )
+    parser.add_argument(
+        "--max-time",
+        type=float,
+        default=DEFAULT_MAX_TIME,
+        help=f"give up after this much simulated time, s (default: {DEFAULT_MAX_TIME:g})",
+    )
     args = parser.parse_args(argv)
     if args.seed is not None and args.seed < 0:
         parser.error(f"--seed must be a non-negative integer, got {args.seed}")
@@ -283,8 +340,13 @@ def _arguments(argv):
     return args
 
 
-def run_demo(out=DEFAULT_OUT, seed: int | None = None, max_time: float = DEFAULT_MAX_TIME,
-             *, progress_stream=None) -> dict:
+def run_demo(
+    out=DEFAULT_OUT,
+    seed: int | None = None,
+    max_time: float = DEFAULT_MAX_TIME,
+    *,
+    progress_stream=None,
+) -> dict:
     """Runs the demo (module docstring), writes its files to `out` and returns the summary
     (summary.json's content). Progress goes to `progress_stream` (default: stderr)."""
     start = time.perf_counter()
@@ -299,22 +361,32 @@ def run_demo(out=DEFAULT_OUT, seed: int | None = None, max_time: float = DEFAULT
     from manipulation.visualization import StartMeshcat
 
     print("Stowing the soup can on the full stack (perception and planning in the loop).")
-    meshcat = StartMeshcat()   # it records the run; nobody needs to connect
+    meshcat = StartMeshcat()  # it records the run; nobody needs to connect
     meshcat.Delete()
     meshcat.DeleteRecording()
     progress = Progress(max_time, progress_stream)
     recorder = Recorder(on_update=progress)
-    print("Building the diagram (station, 3 cameras, DOPE, PoseRefinement, tree, runner) ...",
-          flush=True)
+    print(
+        "Building the diagram (station, 3 cameras, DOPE, PoseRefinement, tree, runner) ...",
+        flush=True,
+    )
     try:
-        result = run_stowing_with_perception(seed=seed, meshcat=meshcat, max_time=max_time,
-                                             pose_estimator=recorder.estimator,
-                                             refinement=recorder.refinement)
+        result = run_stowing_with_perception(
+            seed=seed,
+            meshcat=meshcat,
+            max_time=max_time,
+            pose_estimator=recorder.estimator,
+            refinement=recorder.refinement,
+        )
     finally:
-        progress.close(recorder.refined_tap.times[-1] if recorder.refined_tap is not None
-                       and recorder.refined_tap.times else 0.0)
-    simulated = (min(result.time + SETTLE_TIME, max_time) if result.status == SUCCESS
-                 else result.time)
+        progress.close(
+            recorder.refined_tap.times[-1]
+            if recorder.refined_tap is not None and recorder.refined_tap.times
+            else 0.0
+        )
+    simulated = (
+        min(result.time + SETTLE_TIME, max_time) if result.status == SUCCESS else result.time
+    )
 
     (out / "replay.html").write_text(meshcat.StaticHtml(), encoding="utf-8")
     first = recorder.estimate_tap.first
@@ -342,10 +414,12 @@ def run_demo(out=DEFAULT_OUT, seed: int | None = None, max_time: float = DEFAULT
         "planning_wall_time_s": {k: round(v, 3) for k, v in result.planning_time.items()},
         "first_look": {
             "time_s": first["time"],
-            "camera_image": list(first["annotated_image"].shape[1::-1]),   # width, height
+            "camera_image": list(first["annotated_image"].shape[1::-1]),  # width, height
             "found": sorted(first["pose_bundle"]),
-            "objects": {name: {stage: _error_entry(e) for stage, e in errors.items()}
-                        for name, errors in recorder.first_look_errors().items()},
+            "objects": {
+                name: {stage: _error_entry(e) for stage, e in errors.items()}
+                for name, errors in recorder.first_look_errors().items()
+            },
         },
         "files": {},
     }
@@ -367,12 +441,16 @@ def main(argv=None) -> int:
     soup = summary["first_pose_error"]
     success = summary["success"]
     print(f"{'Success' if success else 'FAILED'}: {summary['message']}")
-    print(f"  simulated {summary['simulated_time_s']:.1f} s in {summary['wall_time_s']:.1f} s "
-          f"wall (realtime factor {summary['realtime_factor']:.2f}), "
-          f"{summary['perception_updates']} perception updates")
+    print(
+        f"  simulated {summary['simulated_time_s']:.1f} s in {summary['wall_time_s']:.1f} s "
+        f"wall (realtime factor {summary['realtime_factor']:.2f}), "
+        f"{summary['perception_updates']} perception updates"
+    )
     if soup is not None:
-        print(f"  the can at the first look: {soup['translation_mm']:.1f} mm, "
-              f"{soup['rotation_deg']:.1f} deg off (refined)")
+        print(
+            f"  the can at the first look: {soup['translation_mm']:.1f} mm, "
+            f"{soup['rotation_deg']:.1f} deg off (refined)"
+        )
     print(f"Wrote {out}/: " + ", ".join(FILES))
     print(f"  open {out / 'replay.html'} in a browser to replay the run")
     if not success:

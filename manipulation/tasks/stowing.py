@@ -39,14 +39,14 @@ SOUP_RANDOM_REGION = ((0.42, 0.58), (-0.10, 0.06))
 # The open fingers of the arm at its start reach down to 8 cm above the table here (world x,
 # y, m); a can drawn under them would start inside the gripper.
 HOME_FINGERS_XY = ((0.45, -0.056), (0.45, 0.056))
-SETTLE_TIME = 0.5   # s simulated after SUCCESS, for the can to come to rest
+SETTLE_TIME = 0.5  # s simulated after SUCCESS, for the can to come to rest
 # Place's stages (behaviors.Place), in the order it runs them; "lift" only for an object Place
 # finds still down on its support.
 PLACE_STAGES = ("lift", "transit", "enter", "lower", "release", "retreat")
 # Where KnockOut drops the object by default (world x, y, m): on the table, in reach, clear of
 # the shipped scenario's other objects and of the arm's path to the cabinet.
 KNOCK_OUT_XY = (0.55, 0.02)
-MAX_REPLANS = 3     # a feed-forward plan that keeps failing is given up after this many replans
+MAX_REPLANS = 3  # a feed-forward plan that keeps failing is given up after this many replans
 
 
 @dataclasses.dataclass(frozen=True)
@@ -60,15 +60,14 @@ class KnockOut:
 
     def __post_init__(self):
         if self.stage not in PLACE_STAGES:
-            raise ValueError(f"KnockOut: unknown stage {self.stage!r}; Place's stages are "
-                             f"{list(PLACE_STAGES)}")
+            raise ValueError(
+                f"KnockOut: unknown stage {self.stage!r}; Place's stages are {list(PLACE_STAGES)}"
+            )
         if self.xy is not None:
             xy = np.asarray(self.xy, dtype=float)
             if xy.shape != (2,) or not np.all(np.isfinite(xy)):
                 raise ValueError(f"KnockOut: xy must be the world's (x, y) in m, got {self.xy!r}")
             object.__setattr__(self, "xy", (float(xy[0]), float(xy[1])))
-
-
 
 
 @dataclasses.dataclass
@@ -107,8 +106,9 @@ def stowing_scenario(scenario=None, seed: int | None = None, cameras=()):
         scenario = LoadScenario(filename="cabinet")
     elif not isinstance(scenario, Scenario):
         scenario = LoadScenario(filename=scenario)
-    scenario = dataclasses.replace(scenario, manipulands=[dataclasses.replace(m) for m in
-                                                          scenario.manipulands])
+    scenario = dataclasses.replace(
+        scenario, manipulands=[dataclasses.replace(m) for m in scenario.manipulands]
+    )
     if cameras is not None:
         scenario.cameras = list(cameras)
     if seed is not None:
@@ -124,8 +124,10 @@ def stowing_scenario(scenario=None, seed: int | None = None, cameras=()):
                     if min(np.hypot(x - f[0], y - f[1]) for f in HOME_FINGERS_XY) > 0.06:
                         break
                 z = m.pose.xyz[2] if m.pose is not None else 0.0385
-                m.pose = Pose(xyz=[float(x), float(y), float(z)],
-                              rpy_deg=[-90.0, 0.0, float(rng.uniform(-180.0, 180.0))])
+                m.pose = Pose(
+                    xyz=[float(x), float(y), float(z)],
+                    rpy_deg=[-90.0, 0.0, float(rng.uniform(-180.0, 180.0))],
+                )
                 m.random_pose = None
     return scenario
 
@@ -145,8 +147,9 @@ def robot_table_distance(station, station_context, max_distance: float = 0.05) -
     table = set(plant.GetCollisionGeometriesForBody(plant.GetBodyByName("table_top")))
     best = max_distance
     for pair in query.ComputeSignedDistancePairwiseClosestPoints(max_distance):
-        if (pair.id_A in robot and pair.id_B in table) or (pair.id_B in robot and
-                                                           pair.id_A in table):
+        if (pair.id_A in robot and pair.id_B in table) or (
+            pair.id_B in robot and pair.id_A in table
+        ):
             best = min(best, pair.distance)
     del inspector
     return float(best)
@@ -162,8 +165,9 @@ def knocked_out_pose(robot_model: RobotModel, object: str, R_WO, xy=None) -> Rig
         raise ValueError("KnockOut drops the object on the table, and this setup has none")
     xy = KNOCK_OUT_XY if xy is None else xy
     X = RigidTransform(R_WO, [xy[0], xy[1], table.z])
-    if not table.contains_xy(X.translation(), margin=footprint_radius(robot_model.objects[name],
-                                                                       X)):
+    if not table.contains_xy(
+        X.translation(), margin=footprint_radius(robot_model.objects[name], X)
+    ):
         raise ValueError(f"KnockOut: xy = ({xy[0]:.3f}, {xy[1]:.3f}) is not on the table")
     # Half a millimetre above the top: it starts out of contact and settles at once.
     height = object_extent(robot_model.objects[name], X.rotation(), Z_W)
@@ -171,13 +175,18 @@ def knocked_out_pose(robot_model: RobotModel, object: str, R_WO, xy=None) -> Rig
 
 
 def _in_place_stage(root, name: str, stage: str) -> bool:
-    return any(isinstance(b, Place) and b.object == name and b.stage is not None
-               and b.stage.name == stage for b in root.iterate())
+    return any(
+        isinstance(b, Place) and b.object == name and b.stage is not None and b.stage.name == stage
+        for b in root.iterate()
+    )
 
 
 def _failure_reasons(root) -> str:
-    failed = [b for b in root.iterate() if b.status == py_trees.common.Status.FAILURE and
-              getattr(b, "failure_reason", "")]
+    failed = [
+        b
+        for b in root.iterate()
+        if b.status == py_trees.common.Status.FAILURE and getattr(b, "failure_reason", "")
+    ]
     return "; ".join(f"{b.name}: {b.failure_reason}" for b in failed)
 
 
@@ -190,9 +199,17 @@ def _blackboard_facts() -> dict:
     return {key: getattr(client, key) for key in keys}
 
 
-def stowing_outcome(robot, root, name: str, X_WO: RigidTransform, shelf: str,
-                    t_success: float | None, status: int, max_time: float,
-                    stopped: str | None = None) -> tuple[bool, str | None, str]:
+def stowing_outcome(
+    robot,
+    root,
+    name: str,
+    X_WO: RigidTransform,
+    shelf: str,
+    t_success: float | None,
+    status: int,
+    max_time: float,
+    stopped: str | None = None,
+) -> tuple[bool, str | None, str]:
     """(success, the surface the object rests on, a message) at the end of a stowing run:
     success is the tree's SUCCESS (at `t_success`) and the object `name`, at X_WO, resting on
     `shelf`. `stopped` says why a run ended early; else a failure names the tree's failed
@@ -214,10 +231,20 @@ def stowing_outcome(robot, root, name: str, X_WO: RigidTransform, shelf: str,
     return success, on, message
 
 
-def run_stowing(scenario=None, seed: int | None = None, meshcat=None, max_time: float = 40.0, *,
-                object: str = SOUP, shelf: str = "bottom_shelf", tick_period: float = 0.1,
-                check_period: float = 0.02, tree: str = "reactive",
-                disturbance: KnockOut | None = None, replan: bool = False) -> StowingResult:
+def run_stowing(
+    scenario=None,
+    seed: int | None = None,
+    meshcat=None,
+    max_time: float = 40.0,
+    *,
+    object: str = SOUP,
+    shelf: str = "bottom_shelf",
+    tick_period: float = 0.1,
+    check_period: float = 0.02,
+    tree: str = "reactive",
+    disturbance: KnockOut | None = None,
+    replan: bool = False,
+) -> StowingResult:
     """Runs a stowing tree on the ground-truth planning diagram (thesis fig. 6-3) until the
     tree reports SUCCESS (then SETTLE_TIME more) or `max_time` (s) of simulated time.
 
@@ -234,13 +261,7 @@ def run_stowing(scenario=None, seed: int | None = None, meshcat=None, max_time: 
     (`stowing_state` of the blackboard's facts), pyperplan plans again from it and the new
     plan is swapped in, at most MAX_REPLANS times.
     """
-    if tree not in TREES:
-        raise ValueError(f"unknown tree kind {tree!r}; the kinds are {list(TREES)}")
-    if disturbance is not None and not isinstance(disturbance, KnockOut):
-        raise TypeError(f"disturbance must be a KnockOut or None, got "
-                        f"{type(disturbance).__name__}")
-    if not check_period > 0:
-        raise ValueError(f"check_period must be positive (s), got {check_period}")
+    _check_run_arguments(tree, disturbance, check_period)
     scenario = stowing_scenario(scenario, seed)
     feed_forward = tree == "feed_forward"
 
@@ -249,96 +270,171 @@ def run_stowing(scenario=None, seed: int | None = None, meshcat=None, max_time: 
         return PlanExecutor(root) if feed_forward else root
 
     built = BuildGroundTruthPlanningDiagram(scenario, make_root, meshcat, tick_period)
-    diagram, station, bt = built.diagram, built.station, built.behavior_tree
-    robot = built.robot_model
-    name = robot.resolve_object(object)
-    simulator = Simulator(diagram)
-    root_context = simulator.get_context()
-    station_context = station.GetMyContextFromRoot(root_context)
-    tree_context = bt.GetMyContextFromRoot(root_context)
-    plant = station.plant()
-    plant_context = plant.GetMyMutableContextFromRoot(root_context)
-    body = robot._bodies[name]
-    X_WO_knocked = None
-    if disturbance is not None:
-        X_WO_knocked = knocked_out_pose(robot, name, plant.EvalBodyPoseInWorld(
-            plant_context, body).rotation(), disturbance.xy)
+    run = _StowingRun(built, object, disturbance)
     if meshcat is not None:
-        simulator.set_target_realtime_rate(1.0)
+        run.simulator.set_target_realtime_rate(1.0)
         meshcat.StartRecording()
     start = time.perf_counter()
-    simulator.Initialize()
-    min_distance = robot_table_distance(station, station_context)
-    status, t_success, t_disturbed, stopped = 1, None, None, ""
-    retired, replans = [], 0
+    run.simulator.Initialize()
+    min_distance = robot_table_distance(run.station, run.station_context)
+    status, t_success, stopped = 1, None, ""
     t = 0.0
     while t < max_time - 1e-9:
         t = min(t + check_period, max_time)
-        simulator.AdvanceTo(t)
-        min_distance = min(min_distance, robot_table_distance(station, station_context))
-        if (X_WO_knocked is not None and t_disturbed is None and
-                _in_place_stage(bt.root(), name, disturbance.stage)):
-            plant.SetFreeBodyPose(plant_context, body, X_WO_knocked)
-            plant.SetFreeBodySpatialVelocity(plant_context, body, SpatialVelocity(np.zeros(6)))
-            t_disturbed = t
-            logger.info("run_stowing: t = %.2f s: %s knocked out of the gripper (Place's %s)",
-                        t, name, disturbance.stage)
-        status = int(bt.GetOutputPort("status").Eval(tree_context)[0])
+        run.simulator.AdvanceTo(t)
+        min_distance = min(min_distance, robot_table_distance(run.station, run.station_context))
+        run.disturb_if_due(t)
+        status = int(run.bt.GetOutputPort("status").Eval(run.tree_context)[0])
         if status == SUCCESS and t_success is None:
             t_success = t
         if t_success is not None and t >= t_success + SETTLE_TIME:
             break
-        executor = bt.root()
-        if feed_forward and executor.final_status == Status.FAILURE:
-            reasons = _failure_reasons(executor) or "no reason given"
-            if not replan:
-                stopped = (f"the feed-forward plan failed at t = {t:.2f} s ({reasons}); it is "
-                           "not replanned (replan=False)")
+        if feed_forward and run.bt.root().final_status == Status.FAILURE:
+            stopped = run.replan(t, object, shelf, replan)
+            if stopped:
                 break
-            if replans >= MAX_REPLANS:
-                stopped = (f"the feed-forward plan failed at t = {t:.2f} s ({reasons}) after "
-                           f"{replans} replans (MAX_REPLANS)")
-                break
-            state = stowing_state(robot, name, _blackboard_facts())
-            try:
-                plan = MakeFeedForwardStowingTree(robot, object, shelf, state=state)
-            except strips.PlanningError as error:
-                stopped = (f"the feed-forward plan failed at t = {t:.2f} s ({reasons}), and "
-                           f"replanning from {{{', '.join(sorted(map(str, state)))}}} found no "
-                           f"plan: {error}")
-                break
-            retired.append(executor.plan)
-            executor.swap(plan)
-            replans += 1
-            logger.info("run_stowing: t = %.2f s: replan %d from {%s}: %s", t, replans,
-                        ", ".join(sorted(map(str, state))),
-                        ", ".join(c.name for c in plan.children))
     wall = time.perf_counter() - start
     if meshcat is not None:
         meshcat.StopRecording()
         meshcat.PublishRecording()
-
-    X_WO = plant.EvalBodyPoseInWorld(plant_context, body)
-    success, on, message = stowing_outcome(robot, bt.root(), name, X_WO, shelf, t_success,
-                                           status, max_time, stopped)
-    if t_disturbed is not None or replans:
-        notes = []
-        if t_disturbed is not None:
-            notes.append(f"knocked out of the gripper at t = {t_disturbed:.2f} s")
-        if replans:
-            notes.append(f"{replans} replan{'s' if replans > 1 else ''}")
-        message += f" ({'; '.join(notes)})"
-    planning = {}
-    for root in [*retired, bt.root()]:
-        for b in root.iterate():
-            if hasattr(b, "planning_times"):
-                planning[b.name] = planning.get(b.name, 0.0) + float(np.sum(b.planning_times))
-    return StowingResult(success, float(t_success if t_success is not None else t), X_WO, on,
-                         status, message, wall, min_distance, planning, bt.tree_string(),
-                         tree_kind=tree, disturbed=t_disturbed is not None, replans=replans,
-                         simulated_time=float(t))
+    return run.result(t, t_success, status, stopped, shelf, max_time, wall, min_distance, tree)
 
 
-__all__ = ["HOME_FINGERS_XY", "KNOCK_OUT_XY", "KnockOut", "MAX_REPLANS", "PLACE_STAGES",
-           "SETTLE_TIME", "SOUP_RANDOM_REGION", "StowingResult", "knocked_out_pose",
-           "robot_table_distance", "run_stowing", "stowing_outcome", "stowing_scenario"]
+def _check_run_arguments(tree, disturbance, check_period):
+    if tree not in TREES:
+        raise ValueError(f"unknown tree kind {tree!r}; the kinds are {list(TREES)}")
+    if disturbance is not None and not isinstance(disturbance, KnockOut):
+        raise TypeError(f"disturbance must be a KnockOut or None, got {type(disturbance).__name__}")
+    if not check_period > 0:
+        raise ValueError(f"check_period must be positive (s), got {check_period}")
+
+
+class _StowingRun:
+    """One run_stowing simulation: the diagram's parts it reads, the disturbance it applies,
+    the feed-forward plans it retires when it replans."""
+
+    def __init__(self, built, object: str, disturbance: KnockOut | None):
+        self.station, self.bt = built.station, built.behavior_tree
+        self.robot = built.robot_model
+        self.name = self.robot.resolve_object(object)
+        self.simulator = Simulator(built.diagram)
+        root_context = self.simulator.get_context()
+        self.station_context = self.station.GetMyContextFromRoot(root_context)
+        self.tree_context = self.bt.GetMyContextFromRoot(root_context)
+        self.plant = self.station.plant()
+        self.plant_context = self.plant.GetMyMutableContextFromRoot(root_context)
+        self.body = self.robot.object_bodies[self.name]
+        self.disturbance, self.X_WO_knocked, self.t_disturbed = disturbance, None, None
+        if disturbance is not None:
+            R_WO = self.plant.EvalBodyPoseInWorld(self.plant_context, self.body).rotation()
+            self.X_WO_knocked = knocked_out_pose(self.robot, self.name, R_WO, disturbance.xy)
+        self.retired, self.replans = [], 0
+
+    def disturb_if_due(self, t: float):
+        """Knocks the object out of the gripper at the first check in the disturbance's
+        stage of Place (once)."""
+        if (
+            self.X_WO_knocked is not None
+            and self.t_disturbed is None
+            and _in_place_stage(self.bt.root(), self.name, self.disturbance.stage)
+        ):
+            self.plant.SetFreeBodyPose(self.plant_context, self.body, self.X_WO_knocked)
+            self.plant.SetFreeBodySpatialVelocity(
+                self.plant_context, self.body, SpatialVelocity(np.zeros(6))
+            )
+            self.t_disturbed = t
+            logger.info(
+                "run_stowing: t = %.2f s: %s knocked out of the gripper (Place's %s)",
+                t,
+                self.name,
+                self.disturbance.stage,
+            )
+
+    def replan(self, t: float, object: str, shelf: str, replan: bool) -> str:
+        """After the feed-forward plan failed: swaps in a plan from the world's state, or
+        returns why the run stops ("" when it goes on)."""
+        executor = self.bt.root()
+        reasons = _failure_reasons(executor) or "no reason given"
+        if not replan:
+            return (
+                f"the feed-forward plan failed at t = {t:.2f} s ({reasons}); it is "
+                "not replanned (replan=False)"
+            )
+        if self.replans >= MAX_REPLANS:
+            return (
+                f"the feed-forward plan failed at t = {t:.2f} s ({reasons}) after "
+                f"{self.replans} replans (MAX_REPLANS)"
+            )
+        state = stowing_state(self.robot, self.name, _blackboard_facts())
+        try:
+            plan = MakeFeedForwardStowingTree(self.robot, object, shelf, state=state)
+        except strips.PlanningError as error:
+            return (
+                f"the feed-forward plan failed at t = {t:.2f} s ({reasons}), and "
+                f"replanning from {{{', '.join(sorted(map(str, state)))}}} found no "
+                f"plan: {error}"
+            )
+        self.retired.append(executor.plan)
+        executor.swap(plan)
+        self.replans += 1
+        logger.info(
+            "run_stowing: t = %.2f s: replan %d from {%s}: %s",
+            t,
+            self.replans,
+            ", ".join(sorted(map(str, state))),
+            ", ".join(c.name for c in plan.children),
+        )
+        return ""
+
+    def result(
+        self, t, t_success, status, stopped, shelf, max_time, wall, min_distance, tree
+    ) -> StowingResult:
+        X_WO = self.plant.EvalBodyPoseInWorld(self.plant_context, self.body)
+        success, on, message = stowing_outcome(
+            self.robot, self.bt.root(), self.name, X_WO, shelf, t_success, status, max_time, stopped
+        )
+        if self.t_disturbed is not None or self.replans:
+            notes = []
+            if self.t_disturbed is not None:
+                notes.append(f"knocked out of the gripper at t = {self.t_disturbed:.2f} s")
+            if self.replans:
+                notes.append(f"{self.replans} replan{'s' if self.replans > 1 else ''}")
+            message += f" ({'; '.join(notes)})"
+        planning = {}
+        for root in [*self.retired, self.bt.root()]:
+            for b in root.iterate():
+                if hasattr(b, "planning_times"):
+                    planning[b.name] = planning.get(b.name, 0.0) + float(np.sum(b.planning_times))
+        return StowingResult(
+            success,
+            float(t_success if t_success is not None else t),
+            X_WO,
+            on,
+            status,
+            message,
+            wall,
+            min_distance,
+            planning,
+            self.bt.tree_string(),
+            tree_kind=tree,
+            disturbed=self.t_disturbed is not None,
+            replans=self.replans,
+            simulated_time=float(t),
+        )
+
+
+__all__ = [
+    "HOME_FINGERS_XY",
+    "KNOCK_OUT_XY",
+    "KnockOut",
+    "MAX_REPLANS",
+    "PLACE_STAGES",
+    "SETTLE_TIME",
+    "SOUP_RANDOM_REGION",
+    "StowingResult",
+    "knocked_out_pose",
+    "robot_table_distance",
+    "run_stowing",
+    "stowing_outcome",
+    "stowing_scenario",
+]

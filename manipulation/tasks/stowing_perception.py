@@ -43,12 +43,19 @@ class PerceptionStowingResult(StowingResult):
     perception_wall_time: float = 0.0
 
 
-def run_stowing_with_perception(scenario=None, seed: int | None = None, meshcat=None,
-                                max_time: float = 40.0, *, object: str = SOUP,
-                                shelf: str = "bottom_shelf", tick_period: float = 0.1,
-                                perception_period: float = PERCEPTION_PERIOD,
-                                check_period: float = 0.02, **modules
-                                ) -> PerceptionStowingResult:
+def run_stowing_with_perception(
+    scenario=None,
+    seed: int | None = None,
+    meshcat=None,
+    max_time: float = 40.0,
+    *,
+    object: str = SOUP,
+    shelf: str = "bottom_shelf",
+    tick_period: float = 0.1,
+    perception_period: float = PERCEPTION_PERIOD,
+    check_period: float = 0.02,
+    **modules,
+) -> PerceptionStowingResult:
     """Runs the stowing tree on the full stack (perception in the loop) until the tree reports
     SUCCESS (then SETTLE_TIME more) or `max_time` (s) of simulated time.
 
@@ -59,8 +66,13 @@ def run_stowing_with_perception(scenario=None, seed: int | None = None, meshcat=
     truth; the stack never sees it)."""
     scenario = stowing_scenario(scenario, seed, cameras=None)
     built = BuildFullStackDiagram(
-        scenario, lambda robot_model: MakeStowingTree(robot_model, object, shelf), meshcat,
-        perception_period=perception_period, tick_period=tick_period, **modules)
+        scenario,
+        lambda robot_model: MakeStowingTree(robot_model, object, shelf),
+        meshcat,
+        perception_period=perception_period,
+        tick_period=tick_period,
+        **modules,
+    )
     station, tree, robot = built.station, built.behavior_tree, built.robot_model
     name = robot.resolve_object(object)
     plant = station.plant()
@@ -75,8 +87,9 @@ def run_stowing_with_perception(scenario=None, seed: int | None = None, meshcat=
         meshcat.StartRecording()
     start = time.perf_counter()
     simulator.Initialize()
-    first_error = pose_errors(built.pose_bundle(root_context), {
-        name: plant.EvalBodyPoseInWorld(plant_context, body)}).get(name)
+    first_error = pose_errors(
+        built.pose_bundle(root_context), {name: plant.EvalBodyPoseInWorld(plant_context, body)}
+    ).get(name)
     min_distance = robot_table_distance(station, station_context)
     status, t_success, t = 1, None, 0.0
     while t < max_time - 1e-9:
@@ -94,17 +107,31 @@ def run_stowing_with_perception(scenario=None, seed: int | None = None, meshcat=
         meshcat.PublishRecording()
 
     X_WO = plant.EvalBodyPoseInWorld(plant_context, body)
-    success, on, message = stowing_outcome(robot, tree.root(), name, X_WO, shelf, t_success,
-                                           status, max_time)
-    planning = {b.name: float(np.sum(b.planning_times)) for b in tree.root().iterate()
-                if hasattr(b, "planning_times")}
+    success, on, message = stowing_outcome(
+        robot, tree.root(), name, X_WO, shelf, t_success, status, max_time
+    )
+    planning = {
+        b.name: float(np.sum(b.planning_times))
+        for b in tree.root().iterate()
+        if hasattr(b, "planning_times")
+    }
     samples = built.tracker.tracked(built.tracker.GetMyContextFromRoot(root_context)).samples
     return PerceptionStowingResult(
-        success=success, time=float(t_success if t_success is not None else t),
-        final_pose=X_WO, on=on, status=status, message=message, wall_time=wall,
-        min_table_distance=min_distance, planning_time=planning, tree=tree.tree_string(),
-        simulated_time=float(t), first_pose_error=first_error, perception_updates=samples,
-        perception_wall_time=built.tracker.perception_wall_time)
+        success=success,
+        time=float(t_success if t_success is not None else t),
+        final_pose=X_WO,
+        on=on,
+        status=status,
+        message=message,
+        wall_time=wall,
+        min_table_distance=min_distance,
+        planning_time=planning,
+        tree=tree.tree_string(),
+        simulated_time=float(t),
+        first_pose_error=first_error,
+        perception_updates=samples,
+        perception_wall_time=built.tracker.perception_wall_time,
+    )
 
 
 __all__ = ["PerceptionStowingResult", "run_stowing_with_perception"]

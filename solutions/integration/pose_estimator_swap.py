@@ -73,14 +73,13 @@ from manipulation.integration import (
 )
 from manipulation.perception import BENCHMARK_ADD_THRESHOLD, camera_info, model_point_cloud
 from manipulation.planning import MakeStowingTree
-from manipulation.station import LoadScenario, MakeManipulationStation
-from manipulation.station.scenario import scenario_cameras
+from manipulation.station import LoadScenario, MakeManipulationStation, scenario_cameras
 from manipulation.visualization import list_ports, show_port_graph
 
 # %% [markdown]
 # ## The System you replace
 #
-# The contract table (`MODULE_PORTS`, design.md) says what the builders connect to a pose
+# The contract table (`MODULE_PORTS`, docs/design.md) says what the builders connect to a pose
 # estimator: camera 0's colour image `rgb_image`, or, in simulation only, the ground truth
 # `body_poses` (that is how chapter 5 swaps the simulator's poses in); and what they read from
 # it: `pose_bundle` (required) and `annotated_image` (optional, for you to look at). The default,
@@ -93,8 +92,12 @@ station = MakeManipulationStation(scenario)
 camera = {c.name: c for c in scenario_cameras(scenario)}["0"]
 CAMERA_INFO, X_WC = camera_info(camera.intrinsics), station.camera_pose("0")
 spec = MODULE_PORTS["pose_estimator"]
-print("inputs the builders can feed:", list(spec.inputs),
-      "| simulation only:", list(spec.simulation_only_inputs))
+print(
+    "inputs the builders can feed:",
+    list(spec.inputs),
+    "| simulation only:",
+    list(spec.simulation_only_inputs),
+)
 print("outputs they read:", list(spec.outputs), "| required:", list(spec.required_outputs))
 print(list_ports(MakeStationPoseEstimator(station)))
 
@@ -132,7 +135,7 @@ TRAINING_POSES = {
     "010_potted_meat_can": ([0.897, -0.077, 0.333], 101.6),
     "009_gelatin_box": ([0.895, 0.138, 0.591], 100.3),
 }
-TURNS = (-35.0, -15.0, 5.0, 25.0)   # degrees: the training views, each object turned by these
+TURNS = (-35.0, -15.0, 5.0, 25.0)  # degrees: the training views, each object turned by these
 
 
 def training_scenario(turn=0.0):
@@ -153,11 +156,17 @@ def labelled_image(scenario, camera_name="0"):
     plant = station.plant()
     masks, poses = {}, {}
     for m in scenario.manipulands:
-        body = plant.get_body(plant.GetBodyIndices(plant.GetModelInstanceByName(m.instance_name))[0])
-        masks[m.model] = labels == int(body.index())    # a body's render label is its index
+        body = plant.get_body(
+            plant.GetBodyIndices(plant.GetModelInstanceByName(m.instance_name))[0]
+        )
+        masks[m.model] = labels == int(body.index())  # a body's render label is its index
         poses[m.model] = m.pose.to_rigid_transform()
-    return {"rgb": np.array(rgb), "masks": masks, "poses": poses,
-            "X_WC": station.camera_pose(camera_name)}
+    return {
+        "rgb": np.array(rgb),
+        "masks": masks,
+        "poses": poses,
+        "X_WC": station.camera_pose(camera_name),
+    }
 
 
 trainings = [labelled_image(training_scenario(turn)) for turn in TURNS]
@@ -222,13 +231,19 @@ class MyPoseEstimator(LeafSystem):
     def __init__(self, camera_info, X_WC):
         super().__init__()
         # BEGIN SOLUTION: declare the input port rgb_image and the output port pose_bundle, and get your method ready (e.g. learn from `trainings`)
-        self._K = np.array([[camera_info.focal_x(), 0, camera_info.center_x()],
-                            [0, camera_info.focal_y(), camera_info.center_y()], [0, 0, 1.0]])
+        self._K = np.array(
+            [
+                [camera_info.focal_x(), 0, camera_info.center_x()],
+                [0, camera_info.focal_y(), camera_info.center_y()],
+                [0, 0, 1.0],
+            ]
+        )
         self._X_WC = RigidTransform(X_WC)
         w, h = camera_info.width(), camera_info.height()
         self._rgb = self.DeclareAbstractInputPort("rgb_image", Value(ImageRgba8U(w, h)))
-        self.DeclareAbstractOutputPort("pose_bundle", lambda: AbstractValue.Make({}),
-                                       self.CalcPoseBundle)
+        self.DeclareAbstractOutputPort(
+            "pose_bundle", lambda: AbstractValue.Make({}), self.CalcPoseBundle
+        )
         # Per object, one template per training view (each turned differently): its patch of
         # the training image, where its centre is in the patch, how far it was from the
         # camera, its orientation and its height.
@@ -242,8 +257,14 @@ class MyPoseEstimator(LeafSystem):
                 uv = (self._K @ p_C)[:2] / p_C[2]
                 p_W = X_WO.rotation().matrix() @ model_point_cloud(name, 500)
                 self._templates.setdefault(name, []).append(
-                    {"patch": training["rgb"][y:y + h, x:x + w], "centre": uv - [x, y],
-                     "depth": p_C[2], "R_WO": X_WO.rotation(), "height": np.ptp(p_W[2])})
+                    {
+                        "patch": training["rgb"][y : y + h, x : x + w],
+                        "centre": uv - [x, y],
+                        "depth": p_C[2],
+                        "R_WO": X_WO.rotation(),
+                        "height": np.ptp(p_W[2]),
+                    }
+                )
         # END SOLUTION
 
     def CalcPoseBundle(self, context, output):
@@ -260,8 +281,8 @@ class MyPoseEstimator(LeafSystem):
             if not matches:
                 continue
             (_, u, v, scale), template = max(matches, key=lambda mt: mt[0][0])
-            ray_C = np.linalg.solve(self._K, [u, v, 1.0])   # towards the object, with z = 1
-            z = template["depth"] / scale     # it looks `scale` times as large: it is closer
+            ray_C = np.linalg.solve(self._K, [u, v, 1.0])  # towards the object, with z = 1
+            z = template["depth"] / scale  # it looks `scale` times as large: it is closer
             z = self._on_support(ray_C, z, template["height"])
             p_C = z * ray_C
             p_W = R_WC @ p_C + p_WC
@@ -279,9 +300,10 @@ class MyPoseEstimator(LeafSystem):
             return None
         s0, x0, y0 = coarse[0], max(2 * coarse[1] - 16, 0), max(2 * coarse[2] - 16, 0)
         h, w = template["patch"].shape[:2]
-        window = rgb[y0:y0 + int(h * (s0 + 0.08)) + 32, x0:x0 + int(w * (s0 + 0.08)) + 32]
-        score, fine = self._best_match(window, template["patch"],
-                                       np.arange(s0 - 0.06, s0 + 0.061, 0.02))
+        window = rgb[y0 : y0 + int(h * (s0 + 0.08)) + 32, x0 : x0 + int(w * (s0 + 0.08)) + 32]
+        score, fine = self._best_match(
+            window, template["patch"], np.arange(s0 - 0.06, s0 + 0.061, 0.02)
+        )
         if fine is None or score < min_score:
             return None
         s, x, y = fine
@@ -299,7 +321,7 @@ class MyPoseEstimator(LeafSystem):
         p_WC = self._X_WC.translation()
         height_now = p_WC[2] + z * ray_W[2]
         z_c = min((top + height / 2 for top in SUPPORT_TOPS_Z), key=lambda c: abs(c - height_now))
-        a, w = ray_W[2] / sigma_z ** 2, 1 / (sigma_range * z) ** 2
+        a, w = ray_W[2] / sigma_z**2, 1 / (sigma_range * z) ** 2
         return (a * (z_c - p_WC[2]) + w * z) / (a * ray_W[2] + w)
         # END SOLUTION
 
@@ -343,6 +365,7 @@ print("the builders accept it")
 # gripper hides half of the sugar box, which our template matching then misses; in the graded
 # scenes most of every object is in view.)
 
+
 # %%
 def make_my_estimator(station):
     return MyPoseEstimator(camera_info(camera.intrinsics), station.camera_pose("0"))
@@ -355,15 +378,20 @@ errors = perception.errors(context)
 print("| object | estimate: position error | ADD-S | refined: ADD-S |")
 print("| --- | ---: | ---: | ---: |")
 for name, error in errors.items():
-    print(f"| {name} | {100 * error['estimate']['translation_m']:.1f} cm "
-          f"| {100 * error['estimate']['add_m']:.1f} cm | {100 * error['refined']['add_m']:.1f} cm |")
+    print(
+        f"| {name} | {100 * error['estimate']['translation_m']:.1f} cm "
+        f"| {100 * error['estimate']['add_m']:.1f} cm | {100 * error['refined']['add_m']:.1f} cm |"
+    )
 
 # %%
 # NBVAL_CHECK_OUTPUT
-print(f"found {len(estimates)} of {len(scenario.manipulands)} objects;",
-      sum(e["estimate"]["translation_m"] < 0.05 for e in errors.values()), "within 5 cm;",
-      sum(e["refined"]["add_m"] < BENCHMARK_ADD_THRESHOLD for e in errors.values()),
-      "refined under the benchmark's 2 cm")
+print(
+    f"found {len(estimates)} of {len(scenario.manipulands)} objects;",
+    sum(e["estimate"]["translation_m"] < 0.05 for e in errors.values()),
+    "within 5 cm;",
+    sum(e["refined"]["add_m"] < BENCHMARK_ADD_THRESHOLD for e in errors.values()),
+    "refined under the benchmark's 2 cm",
+)
 
 # %% [markdown]
 # ## The full stack, with your estimator
@@ -380,10 +408,16 @@ show_port_graph(full.diagram)
 # NBVAL_CHECK_OUTPUT
 estimator = full.pose_estimator
 print("the estimator:", estimator.get_name(), "a", type(estimator).__name__)
-print("\n".join(sorted(
-    f"{src.get_name()}.{src.get_output_port(j).get_name()} -> "
-    f"{dst.get_name()}.{dst.get_input_port(i).get_name()}"
-    for (dst, i), (src, j) in full.diagram.connection_map().items() if estimator in (src, dst))))
+print(
+    "\n".join(
+        sorted(
+            f"{src.get_name()}.{src.get_output_port(j).get_name()} -> "
+            f"{dst.get_name()}.{dst.get_input_port(i).get_name()}"
+            for (dst, i), (src, j) in full.diagram.connection_map().items()
+            if estimator in (src, dst)
+        )
+    )
+)
 
 # %% [markdown]
 # ## Self-check

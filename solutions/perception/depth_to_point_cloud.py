@@ -62,8 +62,7 @@ from pydrake.systems.sensors import ImageDepth16U, ImageDepth32F, ImageRgba8U, P
 
 from autograder import self_check
 from manipulation.perception import camera_info, remove_invalid
-from manipulation.station import LoadScenario, MakeManipulationStation
-from manipulation.station.scenario import scenario_cameras
+from manipulation.station import LoadScenario, MakeManipulationStation, scenario_cameras
 from manipulation.visualization import list_ports, show_port_graph
 
 # %% [markdown]
@@ -87,8 +86,10 @@ for name in station.camera_names():
     rgb = station.GetOutputPort(f"camera_{name}_rgb_image").Eval(station_context)
     images[name] = (depth, rgb)
     d = depth.data[:, :, 0]
-    print(f"camera {name}: depth {d.shape} {d.dtype}, {np.isinf(d).mean():.1%} of pixels beyond "
-          f"range; colour {rgb.data.shape} {rgb.data.dtype}")
+    print(
+        f"camera {name}: depth {d.shape} {d.dtype}, {np.isinf(d).mean():.1%} of pixels beyond "
+        f"range; colour {rgb.data.shape} {rgb.data.dtype}"
+    )
 
 # %%
 fig, axes = plt.subplots(1, 2, figsize=(10, 3.6))
@@ -122,26 +123,35 @@ def build_pipeline(make_converter):
     builder = DiagramBuilder()
     station = builder.AddSystem(MakeManipulationStation(scenario))
     names = station.camera_names()
-    concatenation = builder.AddNamedSystem("point_cloud_concatenation",
-                                           PointCloudConcatenation(id_list=names))
+    concatenation = builder.AddNamedSystem(
+        "point_cloud_concatenation", PointCloudConcatenation(id_list=names)
+    )
     for name in names:
         converter = builder.AddNamedSystem(
-            f"point_cloud_{name}", make_converter(camera_info(cameras[name].intrinsics)))
-        builder.Connect(station.GetOutputPort(f"camera_{name}_depth_image"),
-                        converter.GetInputPort("depth_image"))
-        builder.Connect(station.GetOutputPort(f"camera_{name}_rgb_image"),
-                        converter.GetInputPort("color_image"))
-        builder.Connect(converter.GetOutputPort("point_cloud"),
-                        concatenation.GetInputPort(f"point_cloud_CiSi_{name}"))
-        X_WC = builder.AddNamedSystem(f"X_WC_{name}",
-                                      ConstantValueSource(Value(station.camera_pose(name))))
+            f"point_cloud_{name}", make_converter(camera_info(cameras[name].intrinsics))
+        )
+        builder.Connect(
+            station.GetOutputPort(f"camera_{name}_depth_image"),
+            converter.GetInputPort("depth_image"),
+        )
+        builder.Connect(
+            station.GetOutputPort(f"camera_{name}_rgb_image"), converter.GetInputPort("color_image")
+        )
+        builder.Connect(
+            converter.GetOutputPort("point_cloud"),
+            concatenation.GetInputPort(f"point_cloud_CiSi_{name}"),
+        )
+        X_WC = builder.AddNamedSystem(
+            f"X_WC_{name}", ConstantValueSource(Value(station.camera_pose(name)))
+        )
         builder.Connect(X_WC.get_output_port(), concatenation.GetInputPort(f"X_FCi_{name}"))
     builder.ExportOutput(concatenation.GetOutputPort("point_cloud_FS"), "point_cloud")
     return builder.Build()
 
 
-drakes_diagram = build_pipeline(lambda info: drake_perception.DepthImageToPointCloud(
-    info, fields=POINT_CLOUD_FIELDS))
+drakes_diagram = build_pipeline(
+    lambda info: drake_perception.DepthImageToPointCloud(info, fields=POINT_CLOUD_FIELDS)
+)
 show_port_graph(drakes_diagram)
 
 
@@ -186,6 +196,7 @@ show_port_graph(drakes_diagram)
 # uint8). numpy does the whole image at once: `np.mgrid[0:h, 0:w]` gives every pixel's row and
 # column.
 
+
 # %% tags=["exercise"]
 class DepthImageToPointCloud(LeafSystem):
     """Converts a depth image (and a colour image) into a point cloud.
@@ -201,8 +212,9 @@ class DepthImageToPointCloud(LeafSystem):
         - point_cloud
     """
 
-    def __init__(self, camera_info, pixel_type=PixelType.kDepth32F, scale=1.0,
-                 fields=BaseField.kXYZs):
+    def __init__(
+        self, camera_info, pixel_type=PixelType.kDepth32F, scale=1.0, fields=BaseField.kXYZs
+    ):
         super().__init__()
         # BEGIN SOLUTION: declare the input ports depth_image, color_image, camera_pose and the output port point_cloud
         self._info = camera_info
@@ -218,7 +230,8 @@ class DepthImageToPointCloud(LeafSystem):
         self._color = self.DeclareAbstractInputPort("color_image", Value(ImageRgba8U()))
         self._pose = self.DeclareAbstractInputPort("camera_pose", Value(RigidTransform()))
         self.DeclareAbstractOutputPort(
-            "point_cloud", lambda: Value(PointCloud(0, self._fields)), self.CalcPointCloud)
+            "point_cloud", lambda: Value(PointCloud(0, self._fields)), self.CalcPointCloud
+        )
         # END SOLUTION
 
     def CalcPointCloud(self, context, output):
@@ -229,9 +242,13 @@ class DepthImageToPointCloud(LeafSystem):
         d = depth.astype(np.float64).ravel()
         z = self._scale * d
         info = self._info
-        p = np.vstack([(u.ravel() - info.center_x()) * z / info.focal_x(),
-                       (v.ravel() - info.center_y()) * z / info.focal_y(),
-                       z])
+        p = np.vstack(
+            [
+                (u.ravel() - info.center_x()) * z / info.focal_x(),
+                (v.ravel() - info.center_y()) * z / info.focal_y(),
+                z,
+            ]
+        )
         if self._pose.HasValue(context):
             X_PC = self._pose.Eval(context)
             p = X_PC.rotation().matrix() @ p + X_PC.translation()[:, np.newaxis]
@@ -251,8 +268,11 @@ class DepthImageToPointCloud(LeafSystem):
 
 # %%
 # NBVAL_CHECK_OUTPUT
-print(list_ports(DepthImageToPointCloud(camera_info(cameras["0"].intrinsics),
-                                        fields=POINT_CLOUD_FIELDS)))
+print(
+    list_ports(
+        DepthImageToPointCloud(camera_info(cameras["0"].intrinsics), fields=POINT_CLOUD_FIELDS)
+    )
+)
 
 # %% [markdown]
 # ## Drop it in
@@ -269,7 +289,9 @@ mine, drakes = remove_invalid(mine), remove_invalid(drakes)
 print(f"merged cloud: {mine.size()} valid points (Drake's: {drakes.size()})")
 if mine.size() == drakes.size():
     worst = np.abs(mine.xyzs() - drakes.xyzs()).max()
-    print(f"largest difference from Drake's: {'under 0.1 mm' if worst < 1e-4 else f'{worst * 1000:.1f} mm'}")
+    print(
+        f"largest difference from Drake's: {'under 0.1 mm' if worst < 1e-4 else f'{worst * 1000:.1f} mm'}"
+    )
     print(f"colours equal to Drake's: {np.array_equal(mine.rgbs(), drakes.rgbs())}")
 
 # %%

@@ -91,9 +91,11 @@ OBJECTS = ["003_cracker_box", "004_sugar_box", "005_tomato_soup_can", "009_gelat
 
 def align_with(icp):
     """PoseRefinement's default alignment, with `icp` as its ICP."""
+
     def align(p_W, colors, p_M, X_WM_init):
         X_WM = icp(p_W, p_M, X_WM_init).X
         return icp(p_W, p_M, X_WM, max_correspondence_distance=0.01).X
+
     return align
 
 
@@ -103,8 +105,10 @@ def build_diagram(icp):
     builder = DiagramBuilder()
     station = builder.AddNamedSystem("station", MakeManipulationStation("cabinet"))
     cloud = AddPointCloudPipeline(builder, station)
-    refinement = builder.AddNamedSystem("pose_refinement", MakePoseRefinement(
-        OBJECTS, alignments={name: align_with(icp) for name in OBJECTS}))
+    refinement = builder.AddNamedSystem(
+        "pose_refinement",
+        MakePoseRefinement(OBJECTS, alignments={name: align_with(icp) for name in OBJECTS}),
+    )
     builder.Connect(cloud, refinement.GetInputPort("point_cloud"))
     builder.ExportInput(refinement.GetInputPort("pose_bundle"), "pose_bundle")
     builder.ExportOutput(refinement.GetOutputPort("refined_pose_bundle"), "refined_pose_bundle")
@@ -129,7 +133,9 @@ rng = np.random.default_rng(7)
 def random_rotation(rng):
     q = rng.normal(size=4)
     q = q / np.linalg.norm(q)
-    return RotationMatrix(AngleAxis(2 * np.arccos(abs(q[0])), np.sign(q[0]) * q[1:] / np.linalg.norm(q[1:])))
+    return RotationMatrix(
+        AngleAxis(2 * np.arccos(abs(q[0])), np.sign(q[0]) * q[1:] / np.linalg.norm(q[1:]))
+    )
 
 
 def moved(X, distance, angle_deg, rng):
@@ -150,8 +156,10 @@ def add(X, X_true=X_SM_true, p=p_M):
     return np.mean(np.linalg.norm(X @ p - X_true @ p, axis=0))
 
 
-print(f"model {p_M.shape[1]} points, scene {p_S.shape[1]} points; the guess is "
-      f"{1000 * add(X_init):.1f} mm off")
+print(
+    f"model {p_M.shape[1]} points, scene {p_S.shape[1]} points; the guess is "
+    f"{1000 * add(X_init):.1f} mm off"
+)
 
 
 # %% [markdown]
@@ -180,9 +188,11 @@ print(f"model {p_M.shape[1]} points, scene {p_S.shape[1]} points; the guess is "
 # root-mean-square length of the matches no longer than `max_correspondence_distance` (their
 # *inliers*), and `inlier_fraction` the fraction of the model points whose match is one.
 
+
 # %% tags=["exercise"]
-def icp_point_to_point(p_S, p_M, X_init, max_iterations=100, tolerance=1e-7,
-                       max_correspondence_distance=np.inf):
+def icp_point_to_point(
+    p_S, p_M, X_init, max_iterations=100, tolerance=1e-7, max_correspondence_distance=np.inf
+):
     """Point-to-point ICP: the pose X_SM that moves the model points p_M (3, N) onto the scene
     points p_S (3, K), from the guess X_init (a RigidTransform); returns an IcpResult."""
     # BEGIN SOLUTION: match each moved model point to its nearest scene point, fit X_SM with the SVD, repeat; return an IcpResult
@@ -212,8 +222,13 @@ def icp_point_to_point(p_S, p_M, X_init, max_iterations=100, tolerance=1e-7,
     distances, _ = tree.query((X @ p_M).T)
     inliers = distances <= max_correspondence_distance
     rmse = float(np.sqrt(np.mean(distances[inliers] ** 2))) if inliers.any() else np.inf
-    return IcpResult(X=X, iterations=iterations, rmse=rmse, converged=converged,
-                     inlier_fraction=float(inliers.mean()))
+    return IcpResult(
+        X=X,
+        iterations=iterations,
+        rmse=rmse,
+        converged=converged,
+        inlier_fraction=float(inliers.mean()),
+    )
     # END SOLUTION
 
 
@@ -233,17 +248,22 @@ def icp_point_to_point(p_S, p_M, X_init, max_iterations=100, tolerance=1e-7,
 for kwargs in ({"max_iterations": 1}, {}):
     mine = icp_point_to_point(p_S, p_M, X_init, **kwargs)
     reference = library.icp_point_to_point(p_S, p_M, X_init, **kwargs)
-    print(f"{kwargs or 'to convergence'}: your pose is within 0.1 mm of the library's: "
-          f"{add(mine.X, reference.X) < 1e-4}; iterations as the library's: "
-          f"{mine.iterations == reference.iterations}")
+    print(
+        f"{kwargs or 'to convergence'}: your pose is within 0.1 mm of the library's: "
+        f"{add(mine.X, reference.X) < 1e-4}; iterations as the library's: "
+        f"{mine.iterations == reference.iterations}"
+    )
 print(f"within 3 mm of the truth: {add(mine.X) < 0.003}")
 
 # %%
 for label, X in (("guess", X_init), ("your ICP", mine.X), ("the library's", reference.X)):
     print(f"{label:<15}{1000 * add(X):6.2f} mm from the truth")
 fig, ax = plt.subplots(figsize=(5, 5))
-for label, points, colour in (("scene", p_S, "black"), ("model at the guess", X_init @ p_M, "darkorange"),
-                              ("model at your pose", mine.X @ p_M, "royalblue")):
+for label, points, colour in (
+    ("scene", p_S, "black"),
+    ("model at the guess", X_init @ p_M, "darkorange"),
+    ("model at your pose", mine.X @ p_M, "royalblue"),
+):
     ax.scatter(points[0], points[1], s=2, color=colour, label=label)
 ax.set_aspect("equal")
 ax.legend(markerscale=5)
@@ -261,9 +281,10 @@ plt.show()
 diagram, _ = build_diagram(icp_point_to_point)
 plant = station.plant()
 plant_context = plant.GetMyContextFromRoot(library_diagram.CreateDefaultContext())
-truth = {name: plant.EvalBodyPoseInWorld(plant_context,
-                                         plant.GetBodyByName(YCB_OBJECTS[name]["body"]))
-         for name in OBJECTS}
+truth = {
+    name: plant.EvalBodyPoseInWorld(plant_context, plant.GetBodyByName(YCB_OBJECTS[name]["body"]))
+    for name in OBJECTS
+}
 rng = np.random.default_rng(3)
 guesses = {name: moved(truth[name], 0.02, 10.0, rng) for name in OBJECTS}
 model_points = {name: model_point_cloud(name) for name in OBJECTS}
@@ -281,13 +302,17 @@ def add_s(name, X):
 
 library_poses, my_poses = refined(library_diagram), refined(diagram)
 for name in OBJECTS:
-    print(f"{name:<22}guess {1000 * add_s(name, guesses[name]):5.1f}   library's "
-          f"{1000 * add_s(name, library_poses[name]):5.1f}   yours {1000 * add_s(name, my_poses[name]):5.1f}")
+    print(
+        f"{name:<22}guess {1000 * add_s(name, guesses[name]):5.1f}   library's "
+        f"{1000 * add_s(name, library_poses[name]):5.1f}   yours {1000 * add_s(name, my_poses[name]):5.1f}"
+    )
 
 # %%
 # NBVAL_CHECK_OUTPUT
-print("every pose as good as with the library's ICP (within 1 mm):",
-      all(add_s(name, my_poses[name]) < add_s(name, library_poses[name]) + 0.001 for name in OBJECTS))
+print(
+    "every pose as good as with the library's ICP (within 1 mm):",
+    all(add_s(name, my_poses[name]) < add_s(name, library_poses[name]) + 0.001 for name in OBJECTS),
+)
 
 # %% [markdown]
 # ## Self-check

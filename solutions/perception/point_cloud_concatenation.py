@@ -58,8 +58,7 @@ from pydrake.systems.primitives import ConstantValueSource
 
 from autograder import self_check
 from manipulation.perception import camera_info, remove_invalid
-from manipulation.station import LoadScenario, MakeManipulationStation
-from manipulation.station.scenario import scenario_cameras
+from manipulation.station import LoadScenario, MakeManipulationStation, scenario_cameras
 from manipulation.visualization import list_ports, show_port_graph
 
 # %% [markdown]
@@ -90,15 +89,21 @@ def build_pipeline(make_concatenation):
     for name in names:
         converter = builder.AddNamedSystem(
             f"point_cloud_{name}",
-            DepthImageToPointCloud(camera_info(cameras[name].intrinsics), fields=FIELDS))
-        builder.Connect(station.GetOutputPort(f"camera_{name}_depth_image"),
-                        converter.depth_image_input_port())
-        builder.Connect(station.GetOutputPort(f"camera_{name}_rgb_image"),
-                        converter.color_image_input_port())
-        builder.Connect(converter.point_cloud_output_port(),
-                        concatenation.GetInputPort(f"point_cloud_CiSi_{name}"))
-        X_WC = builder.AddNamedSystem(f"X_WC_{name}",
-                                      ConstantValueSource(Value(station.camera_pose(name))))
+            DepthImageToPointCloud(camera_info(cameras[name].intrinsics), fields=FIELDS),
+        )
+        builder.Connect(
+            station.GetOutputPort(f"camera_{name}_depth_image"), converter.depth_image_input_port()
+        )
+        builder.Connect(
+            station.GetOutputPort(f"camera_{name}_rgb_image"), converter.color_image_input_port()
+        )
+        builder.Connect(
+            converter.point_cloud_output_port(),
+            concatenation.GetInputPort(f"point_cloud_CiSi_{name}"),
+        )
+        X_WC = builder.AddNamedSystem(
+            f"X_WC_{name}", ConstantValueSource(Value(station.camera_pose(name)))
+        )
         builder.Connect(X_WC.get_output_port(), concatenation.GetInputPort(f"X_FCi_{name}"))
     builder.ExportOutput(concatenation.GetOutputPort("point_cloud_FS"), "point_cloud")
     return builder.Build()
@@ -136,6 +141,7 @@ show_port_graph(drakes_diagram)
 # 3 x N float32 array and `rgbs()` a 3 x N uint8 array. Fill the output with
 # `output.get_mutable_value()`: `resize(n)`, then write `mutable_xyzs()` and `mutable_rgbs()`.
 
+
 # %% tags=["exercise"]
 class PointCloudConcatenation(LeafSystem):
     """Moves N point clouds into a common frame F and merges them.
@@ -162,10 +168,12 @@ class PointCloudConcatenation(LeafSystem):
         self._clouds, self._poses = {}, {}
         for i in self._ids:
             self._clouds[i] = self.DeclareAbstractInputPort(
-                f"point_cloud_CiSi_{i}", Value(PointCloud(0, self._fields)))
+                f"point_cloud_CiSi_{i}", Value(PointCloud(0, self._fields))
+            )
             self._poses[i] = self.DeclareAbstractInputPort(f"X_FCi_{i}", Value(RigidTransform()))
         self.DeclareAbstractOutputPort(
-            "point_cloud_FS", lambda: Value(PointCloud(0, self._fields)), self.CalcPointCloud)
+            "point_cloud_FS", lambda: Value(PointCloud(0, self._fields)), self.CalcPointCloud
+        )
         # END SOLUTION
 
     def CalcPointCloud(self, context, output):
@@ -175,8 +183,10 @@ class PointCloudConcatenation(LeafSystem):
             cloud = self._clouds[i].Eval(context)
             X_FC = self._poses[i].Eval(context)
             with np.errstate(invalid="ignore"):  # inf * 0 is NaN: those points are dropped
-                p_F = X_FC.rotation().matrix() @ cloud.xyzs().astype(float) \
+                p_F = (
+                    X_FC.rotation().matrix() @ cloud.xyzs().astype(float)
                     + X_FC.translation()[:, np.newaxis]
+                )
             if cloud.has_rgbs():
                 rgb = cloud.rgbs()
             else:
@@ -223,7 +233,9 @@ def sorted_cloud(cloud):
 if mine.size() == drakes.size():
     (p, c), (q, d) = sorted_cloud(mine), sorted_cloud(drakes)
     worst = np.abs(p - q).max()
-    print(f"largest difference from Drake's: {'under 0.1 mm' if worst < 1e-4 else f'{worst * 1000:.1f} mm'}")
+    print(
+        f"largest difference from Drake's: {'under 0.1 mm' if worst < 1e-4 else f'{worst * 1000:.1f} mm'}"
+    )
     print(f"colours equal to Drake's: {np.array_equal(c, d)}")
 
 # %%
@@ -232,9 +244,16 @@ show_port_graph(diagram)
 # %%
 # The merged cloud from above (every 20th point), coloured by the camera each point came from.
 names = list(cameras)
-clouds = [diagram.GetSubsystemByName(f"point_cloud_{n}").point_cloud_output_port().Eval(
-    diagram.GetSubsystemByName(f"point_cloud_{n}").GetMyContextFromRoot(
-        diagram.CreateDefaultContext())) for n in names]
+clouds = [
+    diagram.GetSubsystemByName(f"point_cloud_{n}")
+    .point_cloud_output_port()
+    .Eval(
+        diagram.GetSubsystemByName(f"point_cloud_{n}").GetMyContextFromRoot(
+            diagram.CreateDefaultContext()
+        )
+    )
+    for n in names
+]
 plt.figure(figsize=(6, 5))
 for name, cloud in zip(names, clouds):
     X_WC = scenario_cameras(scenario)[names.index(name)].pose.to_rigid_transform()

@@ -88,6 +88,7 @@ MUSTARD, MEAT = "006_mustard_bottle", "010_potted_meat_can"
 # `PoseRefinement` takes one segmentation function per object, in a dict
 # `{object name: function}`; an object without one gets the default box.
 
+
 # %%
 def build_diagram(segmentations=None):
     """The station, its point-cloud pipeline and a PoseRefinement for the mustard and the potted
@@ -96,13 +97,15 @@ def build_diagram(segmentations=None):
     station = builder.AddNamedSystem("station", MakeManipulationStation("cabinet"))
     cloud = AddPointCloudPipeline(builder, station)
     refinement = builder.AddNamedSystem(
-        "pose_refinement", MakePoseRefinement([MUSTARD, MEAT], segmentations=segmentations))
+        "pose_refinement", MakePoseRefinement([MUSTARD, MEAT], segmentations=segmentations)
+    )
     builder.Connect(cloud, refinement.GetInputPort("point_cloud"))
     builder.ExportInput(refinement.GetInputPort("pose_bundle"), "pose_bundle")
     builder.ExportOutput(refinement.GetOutputPort("refined_pose_bundle"), "refined_pose_bundle")
     for name in (MUSTARD, MEAT):
-        builder.ExportOutput(refinement.GetOutputPort(f"segmented_point_cloud_{name}"),
-                             f"segmented_{name}")
+        builder.ExportOutput(
+            refinement.GetOutputPort(f"segmented_point_cloud_{name}"), f"segmented_{name}"
+        )
     builder.ExportOutput(cloud, "point_cloud")
     return builder.Build(), station
 
@@ -121,9 +124,10 @@ show_port_graph(default_diagram)
 contexts = {id(default_diagram): default_diagram.CreateDefaultContext()}
 plant = station.plant()
 plant_context = plant.GetMyContextFromRoot(contexts[id(default_diagram)])
-truth = {name: plant.EvalBodyPoseInWorld(plant_context,
-                                         plant.GetBodyByName(YCB_OBJECTS[name]["body"]))
-         for name in (MUSTARD, MEAT)}
+truth = {
+    name: plant.EvalBodyPoseInWorld(plant_context, plant.GetBodyByName(YCB_OBJECTS[name]["body"]))
+    for name in (MUSTARD, MEAT)
+}
 model_points = {name: model_point_cloud(name) for name in (MUSTARD, MEAT)}
 
 
@@ -138,10 +142,13 @@ def moved(X, distance, horizontal, seed, angle_deg=10.0):
     return RigidTransform(X.rotation() @ R, X.translation() + distance * u / np.linalg.norm(u))
 
 
-guesses = {"near": {MUSTARD: moved(truth[MUSTARD], 0.02, False, 0),
-                    MEAT: moved(truth[MEAT], 0.02, False, 0)},
-           "far": {MUSTARD: moved(truth[MUSTARD], 0.09, True, 1),
-                   MEAT: moved(truth[MEAT], 0.09, True, 0)}}
+guesses = {
+    "near": {
+        MUSTARD: moved(truth[MUSTARD], 0.02, False, 0),
+        MEAT: moved(truth[MEAT], 0.02, False, 0),
+    },
+    "far": {MUSTARD: moved(truth[MUSTARD], 0.09, True, 1), MEAT: moved(truth[MEAT], 0.09, True, 0)},
+}
 
 
 def refine(diagram, bundle):
@@ -153,8 +160,7 @@ def refine(diagram, bundle):
     context = contexts[id(diagram)]
     diagram.GetInputPort("pose_bundle").FixValue(context, bundle)
     refined = diagram.GetOutputPort("refined_pose_bundle").Eval(context)
-    segmented = {name: diagram.GetOutputPort(f"segmented_{name}").Eval(context)
-                 for name in bundle}
+    segmented = {name: diagram.GetOutputPort(f"segmented_{name}").Eval(context) for name in bundle}
     return refined, segmented
 
 
@@ -169,9 +175,11 @@ def report(diagram, label):
     for kind, bundle in guesses.items():
         refined, segmented = refine(diagram, bundle)
         for name in bundle:
-            print(f"{label:<10}{kind:<6}{name:<22}guess {1000 * add_s(name, bundle[name]):5.1f} mm"
-                  f"  refined {1000 * add_s(name, refined[name]):5.1f} mm"
-                  f"  ({segmented[name].size()} points)")
+            print(
+                f"{label:<10}{kind:<6}{name:<22}guess {1000 * add_s(name, bundle[name]):5.1f} mm"
+                f"  refined {1000 * add_s(name, refined[name]):5.1f} mm"
+                f"  ({segmented[name].size()} points)"
+            )
             clouds[kind, name] = segmented[name]
     return clouds
 
@@ -217,6 +225,7 @@ default_clouds = report(default_diagram, "box")
 #    guess's height; keep the points with $z_s + 0.003 < z < z_s + e$ (above the shelf by a
 #    clearance of 3 mm, and no higher than the can can reach).
 
+
 # %% tags=["exercise"]
 def segment_mustard(p_W, colors, p_M, X_WM_init):
     """The mustard bottle's points: the box around the guess, its yellow points, without
@@ -225,8 +234,9 @@ def segment_mustard(p_W, colors, p_M, X_WM_init):
     extent = np.max(p_M.max(axis=1) - p_M.min(axis=1))
     in_box = np.all(np.abs(p_W - X_WM_init.translation()[:, np.newaxis]) <= extent, axis=0)
     p_W, colors = p_W[:, in_box], colors[:, in_box]
-    hsv = cv2.cvtColor(np.ascontiguousarray(colors.T[np.newaxis], dtype=np.uint8),
-                       cv2.COLOR_RGB2HSV)[0].T.astype(int)
+    hsv = cv2.cvtColor(
+        np.ascontiguousarray(colors.T[np.newaxis], dtype=np.uint8), cv2.COLOR_RGB2HSV
+    )[0].T.astype(int)
     hue, saturation, value = hsv
     yellow = (hue >= 18) & (hue <= 32) & (saturation > 153) & (value > 77)
     p_W, colors = p_W[:, yellow], colors[:, yellow]
@@ -270,8 +280,10 @@ clouds = report(diagram, "yours")
 for kind, bundle in guesses.items():
     refined, _ = refine(diagram, bundle)
     for name in bundle:
-        print(f"{kind} guess, {name}: refined within 1 cm of the truth: "
-              f"{add_s(name, refined[name]) < 0.01}")
+        print(
+            f"{kind} guess, {name}: refined within 1 cm of the truth: "
+            f"{add_s(name, refined[name]) < 0.01}"
+        )
 
 # %%
 # What the default box and your segmentation kept from the far guesses, from above: the kept

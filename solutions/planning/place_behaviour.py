@@ -71,14 +71,10 @@ from manipulation.planning import behaviors as course
 from manipulation.planning import ik
 from manipulation.planning.behavior_tree import BehaviorTree
 from manipulation.planning.behaviors import (
-    IK_MIN_DISTANCE,
-    PLACE_ENTRY_HEIGHT,
-    PLACE_MARGIN,
-    PLACE_RELEASE_HEIGHT,
+    MOTION,
+    PLACE,
     READ_KEYS,
-    SHELF_DEPTH,
     WRITE_KEYS,
-    WSG_OPEN,
     Z_W,
     Action,
     Holding,
@@ -88,8 +84,7 @@ from manipulation.planning.behaviors import (
     object_extent,
 )
 from manipulation.planning.stowing import SOUP
-from manipulation.station.gripper import GRIPPER
-from manipulation.station.scenario import DEFAULT_IIWA_POSITION
+from manipulation.station import DEFAULT_IIWA_POSITION, GRIPPER
 from manipulation.visualization import show_port_graph
 
 # %% [markdown]
@@ -110,21 +105,40 @@ SHELF = "bottom_shelf"
 def stowing_tree(robot, place):
     """The reactive stowing tree (thesis fig. 5-1) with `place` as its Place (both doors are
     open, so its door branch is left out)."""
-    return py_trees.composites.Selector("Stow", memory=False, children=[
-        On(SOUP, SHELF, robot),
-        py_trees.composites.Sequence("Pick and place", memory=True, children=[
-            py_trees.composites.Selector("Holding or pick", memory=True, children=[
-                Holding(SOUP, robot), Pick(robot, SOUP, grasp="side")]),
-            place])])
+    return py_trees.composites.Selector(
+        "Stow",
+        memory=False,
+        children=[
+            On(SOUP, SHELF, robot),
+            py_trees.composites.Sequence(
+                "Pick and place",
+                memory=True,
+                children=[
+                    py_trees.composites.Selector(
+                        "Holding or pick",
+                        memory=True,
+                        children=[Holding(SOUP, robot), Pick(robot, SOUP, grasp="side")],
+                    ),
+                    place,
+                ],
+            ),
+        ],
+    )
 
 
 def build(make_place):
     """The ground-truth stowing diagram from the snapshot, with `make_place(robot)` as the
     tree's Place; the fingers start closed on the can."""
+
     def make_tree(robot):
         robot.q_home = np.array(DEFAULT_IIWA_POSITION["cabinet"])
-        return BehaviorTree(stowing_tree(robot, make_place(robot)), list(robot.objects), 0.1,
-                            robot, initial_wsg_position=0.0)
+        return BehaviorTree(
+            stowing_tree(robot, make_place(robot)),
+            list(robot.objects),
+            0.1,
+            robot,
+            initial_wsg_position=0.0,
+        )
 
     return BuildGroundTruthPlanningDiagram(scenario, behavior_tree=make_tree)
 
@@ -145,9 +159,13 @@ def run(built, max_time=16.0):
         if status == 2 or (t_success is not None and t >= t_success + 0.5):
             break
     poses = built.pose_bundle.GetOutputPort("pose_bundle").Eval(
-        built.pose_bundle.GetMyContextFromRoot(root))
-    return t_success, built.robot_model.resting_on(SOUP, poses[SOUP]), \
-        built.behavior_tree.tree_string()
+        built.pose_bundle.GetMyContextFromRoot(root)
+    )
+    return (
+        t_success,
+        built.robot_model.resting_on(SOUP, poses[SOUP]),
+        built.behavior_tree.tree_string(),
+    )
 
 
 courses = build(lambda robot: course.Place(robot, SOUP, SHELF))
@@ -186,9 +204,9 @@ print(py_trees.display.unicode_tree(courses.behavior_tree.root()))
 # `plan_place` gets the gripper's three poses from **`place_poses(X_WG, X_GO, p_xy)`**, which you
 # write: the gripper turned about the vertical so that its approach $y$ points along `entry_W`
 # (the can stays upright: only a turn about $z$); the can's centre over `p_xy` at
-# **release**, its bottom `PLACE_RELEASE_HEIGHT` above the shelf (`surface.z` is the shelf's top;
+# **release**, its bottom `PLACE.release_height` above the shelf (`surface.z` is the shelf's top;
 # the can's centre is half its height above its bottom: `object_extent(model, R_WO, Z_W) / 2` is
-# its height at orientation $R_{WO}$); at **entry**, `PLACE_ENTRY_HEIGHT` above the shelf; and the
+# its height at orientation $R_{WO}$); at **entry**, `PLACE.entry_height` above the shelf; and the
 # **pre-place**, backed out along `entry_W` until the can (its `footprint_radius`) and 3 cm more are
 # clear of the shelf's front edge (`surface.front_W()`), at least 5 cm. It refuses a can too tall
 # for the space over the shelf (`surface.ceiling`, 1 cm to spare).
@@ -196,24 +214,24 @@ print(py_trees.display.unicode_tree(courses.behavior_tree.root()))
 # Once a stage's plan is over (its duration has passed and the arm has stopped where it ends), the
 # base class calls **`next_stage(stage)`**: transit $\to$ `enter` (straight in) $\to$ `lower`
 # (straight down) $\to$ `release` (the fingers open, the arm still: `self.hold("release",
-# WSG_OPEN)`) $\to$ `retreat` (back out the way it came); after the retreat, SUCCESS if the
+# MOTION.wsg_open)`) $\to$ `retreat` (back out the way it came); after the retreat, SUCCESS if the
 # blackboard's `on` says the can rests on the shelf, FAILURE otherwise. Start each stage's plan
 # where the arm is: `self.from_here(self.plans[name])`. On every tick of a stage, **`during(stage)`**
 # may end the action: FAILURE if the can leaves the gripper before the release.
 #
-# The helpers of `Action` (`manipulation/planning/behaviors.py`): `self.read(key)` (a blackboard
+# The helpers of `Action` (`manipulation/planning/behaviors/base.py`): `self.read(key)` (a blackboard
 # key: `q`, `holding`, `door_open`, `on`, `poses`, ...), `self.q()`, `self.pose_of(name)`,
 # `self.issue(name, plan, wsg_command=None)`, `self.hold(name, wsg_command)`, `self.fail(reason)`,
 # `self.from_here(plan)`, `self.sync_world()`; and of the robot model `self.robot`: `X_WG(q)`,
 # `surfaces`, `objects`, `solve_ik`, `joint_plan`, `check_plan`.
 
 # %% tags=["exercise"]
-MAX_SPOTS = 8   # spots planned in full before giving up
+MAX_SPOTS = 8  # spots planned in full before giving up
 
 
 def free_spots(robot, surface, name, X_WO, poses, door_open):
     """Free xy positions (W, m) on `surface`, a shelf entered from its front, for the centre of
-    object `name` (now at X_WO): SHELF_DEPTH in from the front edge, PLACE_MARGIN from the walls
+    object `name` (now at X_WO): PLACE.shelf_depth in from the front edge, PLACE.margin from the walls
     and the other objects, behind an open door, nothing in front of it; nearest the robot
     first. (Given.)"""
     s = surface
@@ -225,22 +243,26 @@ def free_spots(robot, surface, name, X_WO, poses, door_open):
         if other == name or other not in robot.objects:
             continue
         p_S = X_SW @ X.translation()
-        if -0.05 < p_S[2] < s.ceiling and abs(p_S[0]) < s.half_x + 0.1 and \
-                abs(p_S[1]) < s.half_y + 0.1:
+        if (
+            -0.05 < p_S[2] < s.ceiling
+            and abs(p_S[0]) < s.half_x + 0.1
+            and abs(p_S[1]) < s.half_y + 0.1
+        ):
             others.append((p_S[:2], footprint_radius(robot.objects[other], X)))
     front = -np.sign((X_SW.rotation() @ s.entry_W)[0]) * s.half_x
-    x = front - np.sign(front) * (SHELF_DEPTH + radius)
-    margin = radius + PLACE_MARGIN
+    x = front - np.sign(front) * (PLACE.shelf_depth + radius)
+    margin = radius + PLACE.margin
     found = []
     for y in np.arange(-s.half_y + margin, s.half_y - margin + 1e-9, 0.02):
         if s.doors and not any(y * h >= 0 for h in halves):
-            continue   # behind a shut door
-        clear = min((np.linalg.norm(np.array([x, y]) - c) - r - radius for c, r in others),
-                    default=np.inf)
-        if clear < PLACE_MARGIN:
+            continue  # behind a shut door
+        clear = min(
+            (np.linalg.norm(np.array([x, y]) - c) - r - radius for c, r in others), default=np.inf
+        )
+        if clear < PLACE.margin:
             continue
         if any(abs(c[1] - y) < r + GRIPPER.max_opening / 2 + 0.04 and c[0] > x for c, r in others):
-            continue   # something in front of it, in the gripper's way
+            continue  # something in front of it, in the gripper's way
         p_W = s.X_WS @ np.array([x, y, 0.0])
         found.append((round(np.linalg.norm(p_W[:2]), 2), -min(clear, 0.2), p_W[:2]))
     return [p for *_, p in sorted(found, key=lambda f: f[:2])]
@@ -290,9 +312,9 @@ class Place(Action):
 
     def place_poses(self, X_WG, X_GO, p_xy):
         """The gripper's poses (X_pre, X_entry, X_release) that carry the object, held at X_GO,
-        in front of the shelf, into it PLACE_ENTRY_HEIGHT above p_xy, and down to
-        PLACE_RELEASE_HEIGHT; or why not (a str)."""
-        # BEGIN SOLUTION: turn the gripper about the vertical to face the shelf; the object's centre over p_xy, its bottom PLACE_RELEASE_HEIGHT (release) and PLACE_ENTRY_HEIGHT (entry) above the shelf; the pre-place backed out along entry_W
+        in front of the shelf, into it PLACE.entry_height above p_xy, and down to
+        PLACE.release_height; or why not (a str)."""
+        # BEGIN SOLUTION: turn the gripper about the vertical to face the shelf; the object's centre over p_xy, its bottom PLACE.release_height (release) and PLACE.entry_height (entry) above the shelf; the pre-place backed out along entry_W
         s = self.surface
         # Turn about the vertical so that the approach (G's y) points into the shelf.
         y = X_WG.rotation().col(1)
@@ -300,16 +322,16 @@ class Place(Action):
         R_WG = RotationMatrix.MakeZRotation(turn) @ X_WG.rotation()
         R_WO = R_WG @ X_GO.rotation()
         half_height = object_extent(self.model, R_WO, Z_W) / 2
-        if 2 * half_height + PLACE_ENTRY_HEIGHT > s.ceiling - 0.01:
+        if 2 * half_height + PLACE.entry_height > s.ceiling - 0.01:
             return f"{self.object} is too tall for {s.name}"
-        p_release = np.array([p_xy[0], p_xy[1], s.z + half_height + PLACE_RELEASE_HEIGHT])
-        p_entry = p_release + [0.0, 0.0, PLACE_ENTRY_HEIGHT - PLACE_RELEASE_HEIGHT]
+        p_release = np.array([p_xy[0], p_xy[1], s.z + half_height + PLACE.release_height])
+        p_entry = p_release + [0.0, 0.0, PLACE.entry_height - PLACE.release_height]
         # Back out along the entry until the object and 3 cm more are clear of the front edge.
         radius = footprint_radius(self.model, RigidTransform(R_WO, p_release))
         inside = np.dot(p_entry - s.front_W(), s.entry_W) + radius + 0.03
         p_pre = p_entry - max(inside, 0.05) * s.entry_W
 
-        def gripper_at(p_O):   # the gripper's pose that puts the object's centre at p_O
+        def gripper_at(p_O):  # the gripper's pose that puts the object's centre at p_O
             return RigidTransform(R_WG, p_O - R_WG @ X_GO.translation())
 
         return gripper_at(p_pre), gripper_at(p_entry), gripper_at(p_release)
@@ -334,7 +356,7 @@ class Place(Action):
         transit, why = self.path_to(pre.q, q_start=q, held=held)
         if transit is None:
             return f"transit: {why}"
-        line = self.line_knots(pre.q, X_pre, X_entry, self.object, IK_MIN_DISTANCE)
+        line = self.line_knots(pre.q, X_pre, X_entry, self.object, MOTION.ik_min_distance)
         if isinstance(line, ik.IkResult):
             return f"enter: {line.message}"
         enter = robot.joint_plan(*line)
@@ -346,7 +368,7 @@ class Place(Action):
             return f"lower: {low.message}"
         lower = robot.joint_plan([line[0][-1], low.q])
         # Out the way it came, the fingers open and the object left behind.
-        robot.set_fingers(WSG_OPEN)
+        robot.set_fingers(MOTION.wsg_open)
         drop = np.linalg.norm(X_entry.translation() - X_release.translation())
         retreat = robot.joint_plan([low.q] + line[0][::-1], [drop] + line[1][::-1])
         why = robot.check_plan(retreat, ignore=(self.object,))
@@ -369,7 +391,7 @@ class Place(Action):
         if stage.name == "enter":
             return self.issue("lower", self.from_here(self.plans["lower"]))
         if stage.name == "lower":
-            return self.hold("release", WSG_OPEN)
+            return self.hold("release", MOTION.wsg_open)
         if stage.name == "release":
             return self.issue("retreat", self.from_here(self.plans["retreat"]))
         on = self.read("on").get(self.object)
@@ -377,8 +399,9 @@ class Place(Action):
             self.stage = None
             self.feedback_message = f"{self.object} on {on}"
             return Status.SUCCESS
-        return self.fail(f"{self.object} is not on {self.surface.name} after the release "
-                         f"(it is on {on})")
+        return self.fail(
+            f"{self.object} is not on {self.surface.name} after the release (it is on {on})"
+        )
         # END SOLUTION
 
 
@@ -390,7 +413,7 @@ class Place(Action):
 # its first plan, the transit, starting where the arm is; the fingers stay closed (0).
 
 # %%
-robot = courses.robot_model   # the station's plant as a planning model (its own scratch context)
+robot = courses.robot_model  # the station's plant as a planning model (its own scratch context)
 plant = robot.plant
 context = plant.CreateDefaultContext()
 poses = {n: plant.EvalBodyPoseInWorld(context, robot.object_bodies[n]) for n in robot.objects}
@@ -405,8 +428,9 @@ blackboard.wsg_width, blackboard.wsg_force = scenario.wsg_initial_position, 30.0
 blackboard.poses, blackboard.time = poses, 0.0
 blackboard.robot_moving, blackboard.plan_finished = False, True
 blackboard.holding, blackboard.gripper_empty = SOUP, False
-blackboard.on = {n: None if n == SOUP else robot.resting_on(n, X) for n, X in poses.items()
-                 if n in robot.objects}
+blackboard.on = {
+    n: None if n == SOUP else robot.resting_on(n, X) for n, X in poses.items() if n in robot.objects
+}
 blackboard.door_open = {d: True for d in robot.doors}
 blackboard.plan, blackboard.wsg_command = None, 0.0
 
@@ -417,8 +441,10 @@ plan = blackboard.plan
 # %%
 # NBVAL_CHECK_OUTPUT
 print(f"status {mine.status.name}; feedback: {mine.feedback_message.split(' (')[0]}")
-print(f"plan: {plan.plan_type.name}, starts {np.max(np.abs(plan.q(0.0) - q)):.3f} rad from the arm; "
-      f"fingers {blackboard.wsg_command:.3f} m")
+print(
+    f"plan: {plan.plan_type.name}, starts {np.max(np.abs(plan.q(0.0) - q)):.3f} rad from the arm; "
+    f"fingers {blackboard.wsg_command:.3f} m"
+)
 
 # %% [markdown]
 # ## Drop it in

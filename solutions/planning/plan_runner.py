@@ -64,8 +64,7 @@ from pydrake.systems.primitives import ConstantVectorSource, LogVectorOutput
 from autograder import self_check
 from manipulation.planning import MakeJointSpacePlan, PlanData, PlanType
 from manipulation.planning import plan_runner as course
-from manipulation.station import LoadScenario, MakeManipulationStation
-from manipulation.station.scenario import DEFAULT_IIWA_POSITION
+from manipulation.station import DEFAULT_IIWA_POSITION, LoadScenario, MakeManipulationStation
 from manipulation.visualization import list_ports, show_port_graph
 
 # %% [markdown]
@@ -82,6 +81,7 @@ from manipulation.visualization import list_ports, show_port_graph
 # and `plan.q(t)` clamps t to that range. The runner decides when a plan starts: at the update
 # where it first sees the plan's `plan_id`.
 
+
 # %%
 class PlanSchedule(LeafSystem):
     """Outputs on `plan_data` the last plan of `schedule` [(time, PlanData), ...] whose time
@@ -91,8 +91,12 @@ class PlanSchedule(LeafSystem):
         super().__init__()
         self._schedule = sorted(schedule, key=lambda entry: entry[0])
         self._none = PlanData.NoPlan()
-        self.DeclareAbstractOutputPort("plan_data", lambda: AbstractValue.Make(PlanData.NoPlan()),
-                                       self._calc, prerequisites_of_calc={self.time_ticket()})
+        self.DeclareAbstractOutputPort(
+            "plan_data",
+            lambda: AbstractValue.Make(PlanData.NoPlan()),
+            self._calc,
+            prerequisites_of_calc={self.time_ticket()},
+        )
 
     def _calc(self, context, output):
         plan = self._none
@@ -123,10 +127,12 @@ def build(make_runner, plans):
     builder.Connect(schedule.get_output_port(), runner.GetInputPort("plan_data"))
     for name in ("iiwa_position_measured", "iiwa_velocity_estimated", "iiwa_torque_external"):
         builder.Connect(station.GetOutputPort(name), runner.GetInputPort(name))
-    builder.Connect(runner.GetOutputPort("iiwa_position_command"),
-                    station.GetInputPort("iiwa_position"))
-    builder.Connect(runner.GetOutputPort("iiwa_torque_command"),
-                    station.GetInputPort("iiwa_feedforward_torque"))
+    builder.Connect(
+        runner.GetOutputPort("iiwa_position_command"), station.GetInputPort("iiwa_position")
+    )
+    builder.Connect(
+        runner.GetOutputPort("iiwa_torque_command"), station.GetInputPort("iiwa_feedforward_torque")
+    )
     for name, value in (("wsg_position", [0.1]), ("wsg_force_limit", [40.0])):
         source = builder.AddNamedSystem(name, ConstantVectorSource(value))
         builder.Connect(source.get_output_port(), station.GetInputPort(name))
@@ -186,6 +192,7 @@ plt.show()
 # command and `state.get_mutable_abstract_state(index).set_value(x)` the abstract state;
 # `context.get_abstract_state(index).get_value()` reads the latter.
 
+
 # %% tags=["exercise"]
 class RobotPlanRunner(LeafSystem):
     """Follows joint-space plans (PlanData) on the iiwa.
@@ -208,7 +215,8 @@ class RobotPlanRunner(LeafSystem):
         self._period = control_period
         # BEGIN SOLUTION: declare the four input ports, the state (the command; the plan being run, when it started, the last plan_id read), the two output ports, an initialization event and the periodic update
         self._plan_data = self.DeclareAbstractInputPort(
-            "plan_data", AbstractValue.Make(PlanData.NoPlan()))
+            "plan_data", AbstractValue.Make(PlanData.NoPlan())
+        )
         self._q_measured = self.DeclareVectorInputPort("iiwa_position_measured", 7)
         self.DeclareVectorInputPort("iiwa_velocity_estimated", 7)
         self.DeclareVectorInputPort("iiwa_torque_external", 7)
@@ -246,7 +254,7 @@ class RobotPlanRunner(LeafSystem):
             if t_plan <= plan.duration():
                 q = plan.q(t_plan)
             else:
-                q = plan.q(plan.duration())   # the plan is over: hold its last position
+                q = plan.q(plan.duration())  # the plan is over: hold its last position
             state.get_mutable_discrete_state(self._q_command).set_value(q)
         # END SOLUTION
 
@@ -277,9 +285,11 @@ def alone(make_runner, duration=3.5):
     runner = builder.AddSystem(make_runner(plant))
     schedule = builder.AddSystem(PlanSchedule([(0.5, alone_plan)]))
     builder.Connect(schedule.get_output_port(), runner.GetInputPort("plan_data"))
-    for name, value in (("iiwa_position_measured", q_measured),
-                        ("iiwa_velocity_estimated", np.zeros(7)),
-                        ("iiwa_torque_external", np.zeros(7))):
+    for name, value in (
+        ("iiwa_position_measured", q_measured),
+        ("iiwa_velocity_estimated", np.zeros(7)),
+        ("iiwa_torque_external", np.zeros(7)),
+    ):
         source = builder.AddSystem(ConstantVectorSource(value))
         builder.Connect(source.get_output_port(), runner.GetInputPort(name))
     logger = LogVectorOutput(runner.GetOutputPort("iiwa_position_command"), builder, 0.01)
@@ -293,8 +303,10 @@ _, courses = alone(course.RobotPlanRunner)
 # %%
 # NBVAL_CHECK_OUTPUT
 worst = np.max(np.abs(mine - courses))
-print(f"largest difference from the course's runner: "
-      f"{'under 0.01 rad' if worst < 0.01 else f'{worst:.3f} rad'}")
+print(
+    f"largest difference from the course's runner: "
+    f"{'under 0.01 rad' if worst < 0.01 else f'{worst:.3f} rad'}"
+)
 
 # %%
 fig, ax = plt.subplots(figsize=(7, 3.5))
@@ -318,10 +330,14 @@ plt.show()
 my_diagram, *my_loggers = build(RobotPlanRunner, plans)
 t, (my_measured, _) = run(my_diagram, my_loggers, 4.0)
 worst = np.max(np.abs(my_measured - measured))
-print(f"measured joints, largest difference from the course's run: "
-      f"{'under 0.01 rad' if worst < 0.01 else f'{worst:.3f} rad'}")
-print(f"final position, largest joint error from the second plan's end: "
-      f"{'under 0.01 rad' if np.max(np.abs(my_measured[:, -1] - q2)) < 0.01 else 'over 0.01 rad'}")
+print(
+    f"measured joints, largest difference from the course's run: "
+    f"{'under 0.01 rad' if worst < 0.01 else f'{worst:.3f} rad'}"
+)
+print(
+    f"final position, largest joint error from the second plan's end: "
+    f"{'under 0.01 rad' if np.max(np.abs(my_measured[:, -1] - q2)) < 0.01 else 'over 0.01 rad'}"
+)
 
 # %% [markdown]
 # ## Self-check

@@ -13,7 +13,7 @@ Unlike the thesis's DopeSystem, the network runs once per input image (a cache e
 outputs read) and the pose bundle holds only the objects found in the current image.
 
 What the pose does not tell: the network finds each cuboid up to its object's shape
-symmetries (`data.SHAPE_SYMMETRIES`: a box turned half a turn about one of its axes, the
+symmetries (`keypoints.SHAPE_SYMMETRIES`: a box turned half a turn about one of its axes, the
 mustard bottle about its vertical axis, the soup can by any angle about its axis), so X_WO
 may be the true pose times one of those turns. The object's shape is in the same place either
 way, which is what grasping and the pose refinement (ICP) need; its label's side is not.
@@ -32,7 +32,7 @@ from pydrake.math import RigidTransform, RotationMatrix
 from pydrake.systems.framework import LeafSystem, ValueProducer
 from pydrake.systems.sensors import CameraInfo, ImageRgba8U
 
-from manipulation.perception.dope.data import (
+from manipulation.perception.dope.keypoints import (
     ESTIMATOR_CAMERA,
     NUM_KEYPOINTS,
     cuboid_points,
@@ -47,26 +47,48 @@ from manipulation.perception.dope.network import (
     preprocess,
     to_tensor,
 )
+from manipulation.station import SETUPS, scenario_cameras
 
 DEFAULT_WEIGHTS = Path(__file__).parent / "weights.pt"
+# A keypoint is the belief-weighted mean of the cells around its map's maximum that reach
+# PEAK_LOBE of it (the peak's own lobe).
+PEAK_LOBE = 0.3
+# PnP's RANSAC: a keypoint is an outlier more than OUTLIER_FRACTION of the object's size in the
+# image (at least MIN_OUTLIER_PIXELS) off the pose the others agree on.
+OUTLIER_FRACTION = 0.06
+MIN_OUTLIER_PIXELS = 3.0
+RANSAC_ITERATIONS = 100
+RANSAC_CONFIDENCE = 0.999
 
 
 def weights_for_setup(setup: str = "cabinet") -> Path:
     """The shipped weights trained on the scenes of station setup `setup`: `weights.pt` for the
     cabinet, `weights_<setup>.pt` for the others (`python -m manipulation.perception.dope.train
     --setup <setup>` writes them)."""
-    from manipulation.station.scenario import SETUPS
-
     if setup not in SETUPS:
         raise ValueError(f"unknown setup {setup!r}; the setups are {list(SETUPS)}")
-    return DEFAULT_WEIGHTS if setup == "cabinet" else DEFAULT_WEIGHTS.with_name(
-        f"weights_{setup}.pt")
+    return (
+        DEFAULT_WEIGHTS if setup == "cabinet" else DEFAULT_WEIGHTS.with_name(f"weights_{setup}.pt")
+    )
+
+
 # Cuboid edges between corners (corner 4 i + 2 j + k at (+-x, +-y, +-z)), for drawing.
-CUBOID_EDGES = [(0, 1), (2, 3), (4, 5), (6, 7), (0, 2), (1, 3), (4, 6), (5, 7),
-                (0, 4), (1, 5), (2, 6), (3, 7)]
+CUBOID_EDGES = [
+    (0, 1),
+    (2, 3),
+    (4, 5),
+    (6, 7),
+    (0, 2),
+    (1, 3),
+    (4, 6),
+    (5, 7),
+    (0, 4),
+    (1, 5),
+    (2, 6),
+    (3, 7),
+]
 # One colour (RGB) per object for the annotated image.
-_COLOURS = [(0, 255, 0), (255, 128, 0), (255, 0, 255), (0, 200, 255), (255, 255, 0),
-            (255, 60, 60)]
+_COLOURS = [(0, 255, 0), (255, 128, 0), (255, 0, 255), (0, 200, 255), (255, 255, 0), (255, 60, 60)]
 
 
 @dataclasses.dataclass
@@ -75,14 +97,15 @@ class Detection:
 
     name: str
     X_CO: RigidTransform
-    keypoints: np.ndarray      # (9, 2) pixels of the keypoints found; NaN where not found
-    beliefs: np.ndarray        # (9,) peak belief of each keypoint
-    num_inliers: int           # keypoints that agree with the pose
+    keypoints: np.ndarray  # (9, 2) pixels of the keypoints found; NaN where not found
+    beliefs: np.ndarray  # (9,) peak belief of each keypoint
+    num_inliers: int  # keypoints that agree with the pose
     reprojection_error: float  # mean over the inliers (pixels)
 
 
-def find_peaks(beliefs: np.ndarray, offsets: np.ndarray | None, min_peak: float
-               ) -> tuple[np.ndarray, np.ndarray]:
+def find_peaks(
+    beliefs: np.ndarray, offsets: np.ndarray | None, min_peak: float
+) -> tuple[np.ndarray, np.ndarray]:
     """(K, h, w) belief maps in [0, 1] and their (K, 2, h, w) offsets (cells) -> ((K, 2)
     continuous map coordinates of each keypoint, NaN where the map's maximum is below
     `min_peak`; (K,) the maxima). The keypoint is the belief-weighted mean, over the 3 x 3
@@ -101,7 +124,7 @@ def find_peaks(beliefs: np.ndarray, offsets: np.ndarray | None, min_peak: float
         window = beliefs[k, r0:r1, c0:c1]
         # Only the peak's own lobe: cells well below it belong to the background (or to a
         # second, weaker peak).
-        weight = np.where(window >= 0.3 * peaks[k], window, 0.0)
+        weight = np.where(window >= PEAK_LOBE * peaks[k], window, 0.0)
         rows, cols = np.mgrid[r0:r1, c0:c1]
         u, v = cols + 0.5, rows + 0.5
         if offsets is not None:
@@ -111,9 +134,13 @@ def find_peaks(beliefs: np.ndarray, offsets: np.ndarray | None, min_peak: float
     return uv, peaks
 
 
-def solve_pose(name: str, keypoints: np.ndarray, camera_info: CameraInfo,
-               min_keypoints: int = 6, min_inliers: int = 5
-               ) -> tuple[RigidTransform, int, float] | None:
+def solve_pose(
+    name: str,
+    keypoints: np.ndarray,
+    camera_info: CameraInfo,
+    min_keypoints: int = 6,
+    min_inliers: int = 5,
+) -> tuple[RigidTransform, int, float] | None:
     """X_CO of object `name` from its keypoints (9, 2) in full-resolution pixels (NaN where
     not found): EPnP inside RANSAC (a keypoint can be wrong), then Levenberg-Marquardt on
     the inliers. None if fewer than `min_keypoints` keypoints are found or fewer than
@@ -124,17 +151,24 @@ def solve_pose(name: str, keypoints: np.ndarray, camera_info: CameraInfo,
     p_O = cuboid_points(name)[found].astype(np.float64)
     uv = keypoints[found].astype(np.float64)
     K = intrinsic_matrix(camera_info)
-    # An outlier is a keypoint more than 6% of the object's size (in the image) off the pose
-    # the others agree on: a keypoint placed on the wrong corner, or a hidden corner guessed
-    # badly. Looser thresholds let such corners pull the depth.
+    # An outlier is a keypoint more than OUTLIER_FRACTION of the object's size (in the image) off
+    # the pose the others agree on: a keypoint placed on the wrong corner, or a hidden corner
+    # guessed badly. Looser thresholds let such corners pull the depth.
     size = float(np.ptp(uv, axis=0).max())
-    threshold = max(3.0, 0.06 * size)
+    threshold = max(MIN_OUTLIER_PIXELS, OUTLIER_FRACTION * size)
     # RANSAC draws from OpenCV's per-thread generator: reset it, so an image always gives
     # the same pose.
     cv2.setRNGSeed(0)
     ok, rvec, tvec, inliers = cv2.solvePnPRansac(
-        p_O, uv, K, None, flags=cv2.SOLVEPNP_EPNP, reprojectionError=threshold,
-        iterationsCount=100, confidence=0.999)
+        p_O,
+        uv,
+        K,
+        None,
+        flags=cv2.SOLVEPNP_EPNP,
+        reprojectionError=threshold,
+        iterationsCount=RANSAC_ITERATIONS,
+        confidence=RANSAC_CONFIDENCE,
+    )
     if not ok or inliers is None or len(inliers) < min_inliers:
         return None
     inliers = inliers.ravel()
@@ -157,28 +191,48 @@ def draw_cuboid(rgb: np.ndarray, keypoints: np.ndarray, colour, label: str | Non
         cv2.line(rgb, tuple(pts[a]), tuple(pts[b]), colour, 2, cv2.LINE_AA)
     cv2.circle(rgb, tuple(pts[8]), 4, colour, -1, cv2.LINE_AA)
     if label:
-        cv2.putText(rgb, label, tuple(pts[8] + [6, -6]), cv2.FONT_HERSHEY_SIMPLEX, 0.45,
-                    colour, 1, cv2.LINE_AA)
+        cv2.putText(
+            rgb,
+            label,
+            tuple(pts[8] + [6, -6]),
+            cv2.FONT_HERSHEY_SIMPLEX,
+            0.45,
+            colour,
+            1,
+            cv2.LINE_AA,
+        )
 
 
 class DopeDetector:
     """The estimator without Drake: one RGB image (numpy) -> its detections. Loads the network
     once; `detect` runs it once."""
 
-    def __init__(self, camera_info: CameraInfo, object_names=None, weights=None,
-                 min_peak: float = 0.3, min_keypoints: int = 6, *, network=None):
+    def __init__(
+        self,
+        camera_info: CameraInfo,
+        object_names=None,
+        weights=None,
+        min_peak: float = 0.3,
+        min_keypoints: int = 6,
+        *,
+        network=None,
+    ):
         """`network`: (BeliefNet, the object names of its channels) instead of `weights`."""
         self.camera_info = camera_info
         if network is None:
             weights = Path(weights or DEFAULT_WEIGHTS)
             if not weights.exists():
-                setup = weights.stem.removeprefix("weights_") if weights.stem != "weights" \
+                setup = (
+                    weights.stem.removeprefix("weights_")
+                    if weights.stem != "weights"
                     else "cabinet"
+                )
                 raise FileNotFoundError(
                     f"no weights at {weights}; the shipped ones are {DEFAULT_WEIGHTS} (cabinet) "
                     f"and {weights_for_setup('clutter_bins').name} (clutter_bins), which "
                     "`python -m manipulation.perception.dope.train --setup "
-                    f"{setup if setup in ('cabinet', 'clutter_bins') else '<setup>'}` writes")
+                    f"{setup if setup in ('cabinet', 'clutter_bins') else '<setup>'}` writes"
+                )
             self.net, trained_names, self.weights_info = load_weights(weights)
         else:
             (self.net, trained_names), self.weights_info = network, {}
@@ -186,15 +240,18 @@ class DopeDetector:
         names = list(trained_names if object_names is None else object_names)
         unknown = [n for n in names if n not in trained_names]
         if unknown:
-            raise ValueError(f"the weights know no object named {unknown}; they were trained "
-                             f"for {trained_names}")
+            raise ValueError(
+                f"the weights know no object named {unknown}; they were trained for {trained_names}"
+            )
         self.object_names = names
         self.min_peak, self.min_keypoints = min_peak, min_keypoints
         expected = (INPUT_SIZE[0] * INPUT_SCALE, INPUT_SIZE[1] * INPUT_SCALE)
         if (camera_info.width(), camera_info.height()) != expected:
-            raise ValueError(f"the network was trained on {expected[0]} x {expected[1]} images; "
-                             f"this camera's are {camera_info.width()} x "
-                             f"{camera_info.height()}")
+            raise ValueError(
+                f"the network was trained on {expected[0]} x {expected[1]} images; "
+                f"this camera's are {camera_info.width()} x "
+                f"{camera_info.height()}"
+            )
 
     def beliefs(self, rgb: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(num trained objects * 9, h, w) belief maps of one full-resolution image, and their
@@ -213,8 +270,9 @@ class DopeDetector:
             keypoints = map_to_image(uv_map)
             solution = solve_pose(name, keypoints, self.camera_info, self.min_keypoints)
             if solution is not None:
-                detections.append(Detection(name, solution[0], keypoints, peaks, solution[1],
-                                            solution[2]))
+                detections.append(
+                    Detection(name, solution[0], keypoints, peaks, solution[1], solution[2])
+                )
         return detections
 
 
@@ -243,12 +301,17 @@ class DopePoseEstimator(LeafSystem):
     exact up to each object's shape symmetries (see the module's docstring).
     """
 
-    def __init__(self, camera_info: CameraInfo, X_WC: RigidTransform, object_names=None,
-                 weights: str | Path | None = None, min_peak: float = 0.3,
-                 min_keypoints: int = 6):
+    def __init__(
+        self,
+        camera_info: CameraInfo,
+        X_WC: RigidTransform,
+        object_names=None,
+        weights: str | Path | None = None,
+        min_peak: float = 0.3,
+        min_keypoints: int = 6,
+    ):
         super().__init__()
-        self._detector = DopeDetector(camera_info, object_names, weights, min_peak,
-                                      min_keypoints)
+        self._detector = DopeDetector(camera_info, object_names, weights, min_peak, min_keypoints)
         self._camera_info = camera_info
         self._X_WC = RigidTransform(X_WC)
         # How often the network ran (for tests: once per image, not once per output).
@@ -256,14 +319,23 @@ class DopePoseEstimator(LeafSystem):
         w, h = camera_info.width(), camera_info.height()
         self._rgb = self.DeclareAbstractInputPort("rgb_image", Value(ImageRgba8U(w, h)))
         self._detections = self.DeclareCacheEntry(
-            "detections", ValueProducer(allocate=lambda: AbstractValue.Make([]),
-                                        calc=self._calc_detections),
-            prerequisites_of_calc={self._rgb.ticket()})
+            "detections",
+            ValueProducer(allocate=lambda: AbstractValue.Make([]), calc=self._calc_detections),
+            prerequisites_of_calc={self._rgb.ticket()},
+        )
         ticket = {self._detections.ticket()}
-        self.DeclareAbstractOutputPort("pose_bundle", lambda: AbstractValue.Make({}),
-                                       self._calc_pose_bundle, prerequisites_of_calc=ticket)
-        self.DeclareAbstractOutputPort("annotated_image", lambda: Value(ImageRgba8U(w, h)),
-                                       self._calc_annotated_image, prerequisites_of_calc=ticket)
+        self.DeclareAbstractOutputPort(
+            "pose_bundle",
+            lambda: AbstractValue.Make({}),
+            self._calc_pose_bundle,
+            prerequisites_of_calc=ticket,
+        )
+        self.DeclareAbstractOutputPort(
+            "annotated_image",
+            lambda: Value(ImageRgba8U(w, h)),
+            self._calc_annotated_image,
+            prerequisites_of_calc=ticket,
+        )
 
     @property
     def object_names(self) -> list[str]:
@@ -277,14 +349,16 @@ class DopePoseEstimator(LeafSystem):
             raise RuntimeError(
                 f"{self.get_name() or 'DopePoseEstimator'}: input port 'rgb_image' is not "
                 "connected; connect a camera's ImageRgba8U colour image to it (e.g. the "
-                "station's camera_<name>_rgb_image) or fix a value")
+                "station's camera_<name>_rgb_image) or fix a value"
+            )
         image = self._rgb.Eval(context)
         w, h = self._camera_info.width(), self._camera_info.height()
         if (image.width(), image.height()) != (w, h):
             raise ValueError(
                 f"{self.get_name() or 'DopePoseEstimator'}: input port 'rgb_image' expects a "
                 f"{w} x {h} ImageRgba8U (the size of its camera_info); got "
-                f"{image.width()} x {image.height()}")
+                f"{image.width()} x {image.height()}"
+            )
         return image.data
 
     def _calc_detections(self, context, value):
@@ -302,8 +376,7 @@ class DopePoseEstimator(LeafSystem):
         rgba = np.array(self._input_image(context), copy=True)
         for d in detections:
             colour = _COLOURS[self._detector.trained_names.index(d.name) % len(_COLOURS)]
-            draw_cuboid(rgba, project_cuboid(d.name, d.X_CO, self._camera_info), colour,
-                        d.name)
+            draw_cuboid(rgba, project_cuboid(d.name, d.X_CO, self._camera_info), colour, d.name)
         image = output.get_mutable_value()
         image.mutable_data[:] = rgba
 
@@ -316,22 +389,25 @@ def project_cuboid(name: str, X_CO: RigidTransform, camera_info: CameraInfo) -> 
     return uvw[:, :2] / uvw[:, 2:]
 
 
-def MakeDopePoseEstimator(station, camera_name: str = ESTIMATOR_CAMERA, object_names=None,
-                          weights=None, **kwargs) -> DopePoseEstimator:
+def MakeDopePoseEstimator(
+    station, camera_name: str = ESTIMATOR_CAMERA, object_names=None, weights=None, **kwargs
+) -> DopePoseEstimator:
     """A DopePoseEstimator for camera `camera_name` of `station`, with the intrinsics of the
     station's scenario and the camera's calibrated pose `station.camera_pose(camera_name)`,
     and by default the weights trained on the station's setup (`weights_for_setup`).
     Connect `station.GetOutputPort(f"camera_{camera_name}_rgb_image")` to its `rgb_image`."""
-    from manipulation.station.scenario import scenario_cameras
-
     if weights is None:
         weights = weights_for_setup(station.scenario.setup)
 
     cameras = {c.name: c for c in scenario_cameras(station.scenario)}
     if camera_name not in cameras:
         raise KeyError(f"no camera named '{camera_name}'; this station has {sorted(cameras)}")
-    estimator = DopePoseEstimator(make_camera_info(cameras[camera_name]),
-                                  station.camera_pose(camera_name), object_names, weights,
-                                  **kwargs)
+    estimator = DopePoseEstimator(
+        make_camera_info(cameras[camera_name]),
+        station.camera_pose(camera_name),
+        object_names,
+        weights,
+        **kwargs,
+    )
     estimator.set_name(f"dope_pose_estimator_{camera_name}")
     return estimator

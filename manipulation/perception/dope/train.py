@@ -9,8 +9,7 @@ repository (`~/.cache/manipulation/dope`, or $MANIPULATION_CACHE/dope), reusing 
 they are there, then trains on the CPU: one torch thread (two threads crawl when another
 process shares the two cores) and bfloat16 convolutions where the CPU has them (AVX-512 BF16
 or AMX; `--precision fp32` otherwise). Everything is seeded: the same arguments on the same
-machine give the same weights. The defaults take about 20 minutes on an idle two-core machine:
-2.5 minutes of rendering, 17 of training.
+machine give the same weights. Training takes most of the time, rendering a small part of it.
 
 Training follows DOPE's recipe on a smaller budget: Gaussian belief-map targets around each
 projected keypoint, colour jitter and noise on top of the rendered domain randomisation, and
@@ -33,10 +32,19 @@ from pathlib import Path
 import cv2
 import numpy as np
 import torch
+from pydrake.math import RigidTransform
 from tqdm import tqdm
 
 from manipulation.perception.dope import data as dope_data
-from manipulation.perception.dope.data import NUM_KEYPOINTS, OBJECT_NAMES
+from manipulation.perception.dope.estimator import DopeDetector, weights_for_setup
+from manipulation.perception.dope.keypoints import (
+    NUM_KEYPOINTS,
+    OBJECT_NAMES,
+    estimator_camera,
+    make_camera_info,
+    symmetric_permutations,
+    symmetric_rotation_error,
+)
 from manipulation.perception.dope.network import (
     INPUT_SIZE,
     STRIDE,
@@ -45,16 +53,31 @@ from manipulation.perception.dope.network import (
     preprocess,
     save_weights,
 )
+from manipulation.station import SETUPS
 
 DEFAULT_OUT = Path(__file__).parent / "weights.pt"
-SIGMA = 1.5          # belief-map Gaussian, in cells (a cell is 8 camera pixels)
+SIGMA = 1.5  # belief-map Gaussian, in cells (a cell is 8 camera pixels)
 OFFSET_RADIUS = 2.0  # cells around a keypoint that learn its offset
 # An object counts (positive targets) when this much of it and this many pixels are seen;
 # one seen less than that, but seen, is left out of the loss (neither object nor background).
 MIN_VISIBILITY = 0.3
 MIN_PIXELS = 100
-CROP = (128, 128)    # (height, width) of the training crops, in network pixels
+CROP = (128, 128)  # (height, width) of the training crops, in network pixels
 P_RANDOM_CROP = 0.25
+# A crop around an object is centred on it give or take 1 / (2 CROP_JITTER) of the crop.
+CROP_JITTER = 1.5
+# Augmentation: brightness and per-channel gain factors, contrast factor, the spread of the
+# Gaussian noise (image values in [0, 1]), and how often a batch image is blurred.
+BRIGHTNESS = (0.7, 1.3)
+CHANNEL_GAIN = (0.85, 1.15)
+CONTRAST = (0.7, 1.3)
+MAX_NOISE = 0.04
+P_BLUR = 0.2
+# AdamW's weight decay, and the share of the one-cycle schedule that warms the rate up.
+WEIGHT_DECAY = 1e-4
+WARMUP = 0.15
+# The held-out metrics count an object seen with at least this many pixels.
+EVAL_MIN_PIXELS = 300
 
 
 def cache_dir() -> Path:
@@ -62,19 +85,23 @@ def cache_dir() -> Path:
     return Path(root).expanduser() / "dope"
 
 
-def ensure_data(folder: Path, num_images: int, seed: int, workers: int,
-                setup: str = "cabinet") -> dict:
+def ensure_data(
+    folder: Path, num_images: int, seed: int, workers: int, setup: str = "cabinet"
+) -> dict:
     """The dataset in `folder`, rendered unless an identical one (same version, seed and
     randomisation, at least as many images) is there already."""
     labels = folder / "labels.json"
     if labels.exists():
         data = dope_data.load(folder)
         meta = data["meta"]
-        if (meta["version"] == dope_data.DATA_VERSION and meta["seed"] == seed
-                and dope_data.dataset_setup(data) == setup
-                and meta["num_images"] >= num_images
-                and meta["randomization"] == json.loads(json.dumps(
-                    dataclasses.asdict(dope_data.Randomization())))):
+        if (
+            meta["version"] == dope_data.DATA_VERSION
+            and meta["seed"] == seed
+            and dope_data.dataset_setup(data) == setup
+            and meta["num_images"] >= num_images
+            and meta["randomization"]
+            == json.loads(json.dumps(dataclasses.asdict(dope_data.Randomization())))
+        ):
             print(f"reusing {meta['num_images']} rendered scenes in {folder}")
             data["samples"] = data["samples"][:num_images]
             return data
@@ -96,8 +123,11 @@ def load_arrays(folder: Path, data: dict):
             if not o["present"] or o["visible_pixels"] == 0:
                 continue
             kp = np.array(o["keypoints"])
-            if (o["visibility"] >= MIN_VISIBILITY and o["visible_pixels"] >= MIN_PIXELS
-                    and np.all(np.isfinite(kp))):
+            if (
+                o["visibility"] >= MIN_VISIBILITY
+                and o["visible_pixels"] >= MIN_PIXELS
+                and np.all(np.isfinite(kp))
+            ):
                 role[i, j] = 1
                 keypoints[i, j] = image_to_map(kp)
             else:
@@ -111,17 +141,17 @@ def belief_targets(keypoints: torch.Tensor, role: torch.Tensor, h: int, w: int):
     (B, objects * 9, 1, 1), the offset targets (B, objects * 9, 2, h, w) from each cell's
     centre to the keypoint (cells) and their weights (B, objects * 9, h, w): 1 within
     OFFSET_RADIUS cells of a seen object's keypoint."""
-    B, O = role.shape
-    u = keypoints[..., 0].reshape(B, O * NUM_KEYPOINTS, 1, 1)
-    v = keypoints[..., 1].reshape(B, O * NUM_KEYPOINTS, 1, 1)
+    B, num_objects = role.shape
+    u = keypoints[..., 0].reshape(B, num_objects * NUM_KEYPOINTS, 1, 1)
+    v = keypoints[..., 1].reshape(B, num_objects * NUM_KEYPOINTS, 1, 1)
     xs = torch.arange(w, dtype=torch.float32).view(1, 1, 1, w) + 0.5
     ys = torch.arange(h, dtype=torch.float32).view(1, 1, h, 1) + 0.5
     du, dv = (u - xs).expand(B, -1, h, w), (v - ys).expand(B, -1, h, w)
-    d2 = du ** 2 + dv ** 2
+    d2 = du**2 + dv**2
     positive = (role == 1).repeat_interleave(NUM_KEYPOINTS, 1).view(B, -1, 1, 1)
     mask = (role != -1).repeat_interleave(NUM_KEYPOINTS, 1).view(B, -1, 1, 1)
-    target = torch.exp(-d2 / (2 * SIGMA ** 2)) * positive
-    offset_weight = (d2 <= OFFSET_RADIUS ** 2) * positive
+    target = torch.exp(-d2 / (2 * SIGMA**2)) * positive
+    offset_weight = (d2 <= OFFSET_RADIUS**2) * positive
     return target, mask.float(), torch.stack([du, dv], 2), offset_weight.float()
 
 
@@ -131,10 +161,11 @@ def _symmetry_channels() -> torch.Tensor:
     them)."""
     orders = np.zeros((4, len(OBJECT_NAMES) * NUM_KEYPOINTS), np.int64)
     for j, name in enumerate(OBJECT_NAMES):
-        perms = dope_data.symmetric_permutations(name)
+        perms = symmetric_permutations(name)
         for k in range(4):
-            orders[k, j * NUM_KEYPOINTS:(j + 1) * NUM_KEYPOINTS] = \
+            orders[k, j * NUM_KEYPOINTS : (j + 1) * NUM_KEYPOINTS] = (
                 j * NUM_KEYPOINTS + perms[k % len(perms)]
+            )
     return torch.from_numpy(orders)
 
 
@@ -149,9 +180,12 @@ def keypoint_loss(logits, offsets, target, mask, offset_target, offset_weight):
     B, C, h, w = logits.shape
     p = torch.sigmoid(logits)
     with torch.no_grad():
-        agreement = torch.stack([(p * target[:, order]).sum((2, 3))
-                                 .view(B, -1, NUM_KEYPOINTS).sum(2)
-                                 for order in SYMMETRY_CHANNELS])  # (orders, B, objects)
+        agreement = torch.stack(
+            [
+                (p * target[:, order]).sum((2, 3)).view(B, -1, NUM_KEYPOINTS).sum(2)
+                for order in SYMMETRY_CHANNELS
+            ]
+        )  # (orders, B, objects)
         best = agreement.argmax(0).repeat_interleave(NUM_KEYPOINTS, 1)  # (B, C)
         order = SYMMETRY_CHANNELS[best, torch.arange(C)]  # (B, C): target channel of each
     pick = order.view(B, C, 1, 1).expand(B, C, h, w)
@@ -172,11 +206,11 @@ def augment(x: torch.Tensor, gen: torch.Generator) -> torch.Tensor:
     def uniform(lo, hi, *shape):
         return lo + (hi - lo) * torch.rand(*shape, generator=gen)
 
-    x = x * uniform(0.7, 1.3, B, 1, 1, 1) * uniform(0.85, 1.15, B, 3, 1, 1)
+    x = x * uniform(*BRIGHTNESS, B, 1, 1, 1) * uniform(*CHANNEL_GAIN, B, 3, 1, 1)
     mean = x.mean((1, 2, 3), keepdim=True)
-    x = (x - mean) * uniform(0.7, 1.3, B, 1, 1, 1) + mean
-    x = x + torch.randn(x.shape, generator=gen) * uniform(0.0, 0.04, B, 1, 1, 1)
-    blur = torch.rand(B, generator=gen) < 0.2
+    x = (x - mean) * uniform(*CONTRAST, B, 1, 1, 1) + mean
+    x = x + torch.randn(x.shape, generator=gen) * uniform(0.0, MAX_NOISE, B, 1, 1, 1)
+    blur = torch.rand(B, generator=gen) < P_BLUR
     if blur.any():
         x[blur] = torch.nn.functional.avg_pool2d(x[blur], 3, 1, 1, count_include_pad=False)
     return x.clamp(0, 1)
@@ -197,41 +231,55 @@ def random_crops(images, keypoints, role, gen: torch.Generator):
             continue
         j = seen[torch.randint(len(seen), (1,), generator=gen)]
         u, v = (keypoints[b, j, -1] * STRIDE).ravel().tolist()  # its centroid, network pixels
-        du, dv = ((torch.rand(2, generator=gen) - 0.5) * torch.tensor([w, h]) / 1.5).tolist()
+        du, dv = (
+            (torch.rand(2, generator=gen) - 0.5) * torch.tensor([w, h]) / CROP_JITTER
+        ).tolist()
         left[b] = int(np.clip(round(u + du - w / 2), 0, W - w))
         top[b] = int(np.clip(round(v + dv - h / 2), 0, H - h))
-    crops = torch.stack([images[b, :, top[b]:top[b] + h, left[b]:left[b] + w]
-                         for b in range(B)])
+    crops = torch.stack(
+        [images[b, :, top[b] : top[b] + h, left[b] : left[b] + w] for b in range(B)]
+    )
     shift = torch.stack([left, top], 1).float().view(B, 1, 1, 2) / STRIDE
     return crops, keypoints - shift
 
 
-def evaluate(net: BeliefNet, folder: Path, data: dict, images: np.ndarray,
-             keypoints: np.ndarray, role: np.ndarray, min_visibility: float = 0.5) -> dict:
+def evaluate(
+    net: BeliefNet,
+    folder: Path,
+    data: dict,
+    images: np.ndarray,
+    keypoints: np.ndarray,
+    role: np.ndarray,
+    min_visibility: float = 0.5,
+) -> dict:
     """Held-out metrics of the whole estimator (belief maps, peaks, PnP) on `data`: the
-    belief loss, and for objects at least `min_visibility` visible with 300+ pixels the
-    detection rate and the position and rotation errors of the detected ones (for the soup
-    can, the angle between the axes)."""
-    from manipulation.perception.dope.estimator import DopeDetector
-    from pydrake.math import RigidTransform
-
+    belief loss, and for objects at least `min_visibility` visible with EVAL_MIN_PIXELS or more
+    pixels the detection rate and the position and rotation errors of the detected ones (for
+    the soup can, the angle between the axes)."""
     net.eval()
-    info = dope_data.make_camera_info(dope_data.estimator_camera(
-        data["meta"]["camera_name"], dope_data.dataset_setup(data)))
+    info = make_camera_info(
+        estimator_camera(data["meta"]["camera_name"], dope_data.dataset_setup(data))
+    )
     detector = DopeDetector(info, network=(net, OBJECT_NAMES))
     losses, found, total, dp, dR, false_positives = [], 0, 0, [], [], 0
     with torch.inference_mode():
         for i, s in enumerate(data["samples"]):
-            x = torch.from_numpy(images[i:i + 1]).permute(0, 3, 1, 2).float() / 255
+            x = torch.from_numpy(images[i : i + 1]).permute(0, 3, 1, 2).float() / 255
             logits, offsets = net(x)
-            targets = belief_targets(torch.from_numpy(keypoints[i:i + 1]),
-                                     torch.from_numpy(role[i:i + 1]), *logits.shape[-2:])
+            targets = belief_targets(
+                torch.from_numpy(keypoints[i : i + 1]),
+                torch.from_numpy(role[i : i + 1]),
+                *logits.shape[-2:],
+            )
             losses.append(float(keypoint_loss(logits, offsets, *targets)))
             rgb = cv2.imread(str(folder / s["image"]))[:, :, ::-1]
             detections = {d.name: d for d in detector.detect(rgb)}
             for name, o in s["objects"].items():
-                seen = (o["present"] and o["visibility"] >= min_visibility
-                        and o["visible_pixels"] >= 300)
+                seen = (
+                    o["present"]
+                    and o["visibility"] >= min_visibility
+                    and o["visible_pixels"] >= EVAL_MIN_PIXELS
+                )
                 if not o["present"] or o["visible_pixels"] == 0:
                     false_positives += name in detections
                 if not seen:
@@ -243,28 +291,38 @@ def evaluate(net: BeliefNet, folder: Path, data: dict, images: np.ndarray,
                 X_CO = RigidTransform(np.array(o["X_CO"]))
                 X_est = detections[name].X_CO
                 dp.append(np.linalg.norm(X_est.translation() - X_CO.translation()))
-                dR.append(dope_data.symmetric_rotation_error(name, X_est.rotation(),
-                                                             X_CO.rotation()))
+                dR.append(symmetric_rotation_error(name, X_est.rotation(), X_CO.rotation()))
     net.train()
     dp, dR = np.array(dp), np.array(dR)
-    return {"loss": float(np.mean(losses)), "objects": total,
-            "detection_rate": found / max(total, 1),
-            "false_positives_of_absent": false_positives,
-            "median_position_error_m": float(np.median(dp)) if len(dp) else float("nan"),
-            "within_2cm": float((dp < 0.02).mean()) if len(dp) else 0.0,
-            "within_5cm": float((dp < 0.05).mean()) if len(dp) else 0.0,
-            "median_rotation_error_deg": float(np.median(dR)) if len(dR) else float("nan"),
-            "within_20deg": float((dR < 20).mean()) if len(dR) else 0.0}
+    return {
+        "loss": float(np.mean(losses)),
+        "objects": total,
+        "detection_rate": found / max(total, 1),
+        "false_positives_of_absent": false_positives,
+        "median_position_error_m": float(np.median(dp)) if len(dp) else float("nan"),
+        "within_2cm": float((dp < 0.02).mean()) if len(dp) else 0.0,
+        "within_5cm": float((dp < 0.05).mean()) if len(dp) else 0.0,
+        "median_rotation_error_deg": float(np.median(dR)) if len(dR) else float("nan"),
+        "within_20deg": float((dR < 20).mean()) if len(dR) else 0.0,
+    }
 
 
-def train(seed: int = 0, num_images: int = 2000, epochs: int = 26, out: Path | None = None,
-          num_val: int = 120, batch_size: int = 16, lr: float = 4e-3, width: int = 48,
-          workers: int = 2, threads: int = 1, bf16: bool | None = None,
-          setup: str = "cabinet") -> dict:
+def train(
+    seed: int = 0,
+    num_images: int = 2000,
+    epochs: int = 26,
+    out: Path | None = None,
+    num_val: int = 120,
+    batch_size: int = 16,
+    lr: float = 4e-3,
+    width: int = 48,
+    workers: int = 2,
+    threads: int = 1,
+    bf16: bool | None = None,
+    setup: str = "cabinet",
+) -> dict:
     """Renders (or reuses) the scenes of `setup` and trains; writes the weights to `out`
     (default: the shipped weights of the setup, `estimator.weights_for_setup`)."""
-    from manipulation.perception.dope.estimator import weights_for_setup
-
     out = weights_for_setup(setup) if out is None else out
     t0 = time.perf_counter()
     if bf16 is None:
@@ -287,28 +345,94 @@ def train(seed: int = 0, num_images: int = 2000, epochs: int = 26, out: Path | N
     images, keypoints, role = load_arrays(train_folder, train_data)
     val_arrays = load_arrays(val_folder, val_data)
     t_load = time.perf_counter() - t0 - t_data
-    print(f"data: {len(images)} training and {len(val_arrays[0])} validation scenes, "
-          f"{t_data:.0f} s rendering, {t_load:.0f} s loading; training with {threads} "
-          f"thread(s) in {'bfloat16' if bf16 else 'float32'}")
+    print(
+        f"data: {len(images)} training and {len(val_arrays[0])} validation scenes, "
+        f"{t_data:.0f} s rendering, {t_load:.0f} s loading; training with {threads} "
+        f"thread(s) in {'bfloat16' if bf16 else 'float32'}"
+    )
 
     # channels_last: oneDNN's convolutions run faster on it on CPU.
     net = BeliefNet(len(OBJECT_NAMES), width=width).to(memory_format=torch.channels_last)
     net.train()
-    optimizer = torch.optim.AdamW(net.parameters(), lr=lr, weight_decay=1e-4)
+    optimizer = torch.optim.AdamW(net.parameters(), lr=lr, weight_decay=WEIGHT_DECAY)
     steps_per_epoch = len(images) // batch_size
     schedule = torch.optim.lr_scheduler.OneCycleLR(
-        optimizer, max_lr=lr, total_steps=epochs * steps_per_epoch, pct_start=0.15)
+        optimizer, max_lr=lr, total_steps=epochs * steps_per_epoch, pct_start=WARMUP
+    )
     gen = torch.Generator().manual_seed(seed)
+    t_train = time.perf_counter()
+    epoch_losses, running = _train_epochs(
+        net,
+        optimizer,
+        schedule,
+        gen,
+        images,
+        keypoints,
+        role,
+        epochs,
+        steps_per_epoch,
+        batch_size,
+        bf16,
+    )
+    t_train = time.perf_counter() - t_train
+    final_loss = float(np.mean(running[-max(1, steps_per_epoch // 4) :]))
+    metrics = evaluate(net, val_folder, val_data, *val_arrays)
+    total = time.perf_counter() - t0
+    report = {
+        "setup": setup,
+        "seed": seed,
+        "images": num_images,
+        "epochs": epochs,
+        "batch_size": batch_size,
+        "threads": threads,
+        "bf16": bool(bf16),
+        "final_training_loss": final_loss,
+        "epoch_losses": epoch_losses,
+        "validation": metrics,
+        "seconds_rendering": round(t_data, 1),
+        "seconds_training": round(t_train, 1),
+        "seconds_total": round(total, 1),
+    }
+    out = Path(out)
+    save_weights(net, out, OBJECT_NAMES, extra=report)
+    print(f"final training loss {final_loss:.4f}")
+    print(
+        "validation (held-out scenes, seed {}): {}".format(
+            seed + 1000,
+            json.dumps({k: round(v, 4) if isinstance(v, float) else v for k, v in metrics.items()}),
+        )
+    )
+    print(
+        f"time: {t_data:.0f} s rendering, {t_train:.0f} s training, {total:.0f} s in all; "
+        f"weights {out} ({out.stat().st_size / 1e6:.2f} MB)"
+    )
+    return report
+
+
+def _train_epochs(
+    net,
+    optimizer,
+    schedule,
+    gen,
+    images,
+    keypoints,
+    role,
+    epochs: int,
+    steps_per_epoch: int,
+    batch_size: int,
+    bf16: bool,
+):
+    """`epochs` passes over the training arrays (`load_arrays`) in random batches (from `gen`)
+    of random crops, augmented. Returns (each epoch's mean loss, the last epoch's losses)."""
     images_t = torch.from_numpy(images)
     keypoints_t, role_t = torch.from_numpy(keypoints), torch.from_numpy(role)
-    t_train = time.perf_counter()
     epoch_losses = []
     for epoch in range(epochs):
         order = torch.randperm(len(images), generator=gen)
         running = []
         bar = tqdm(range(steps_per_epoch), desc=f"epoch {epoch + 1}/{epochs}", unit="batch")
         for step in bar:
-            idx = order[step * batch_size:(step + 1) * batch_size]
+            idx = order[step * batch_size : (step + 1) * batch_size]
             x = images_t[idx].permute(0, 3, 1, 2).float().div_(255)
             x, kp = random_crops(x, keypoints_t[idx], role_t[idx], gen)
             x = augment(x, gen).contiguous(memory_format=torch.channels_last)
@@ -324,24 +448,7 @@ def train(seed: int = 0, num_images: int = 2000, epochs: int = 26, out: Path | N
             running.append(float(loss.detach()))
             bar.set_postfix(loss=f"{np.mean(running[-50:]):.3f}")
         epoch_losses.append(float(np.mean(running)))
-    t_train = time.perf_counter() - t_train
-    final_loss = float(np.mean(running[-max(1, steps_per_epoch // 4):]))
-    metrics = evaluate(net, val_folder, val_data, *val_arrays)
-    total = time.perf_counter() - t0
-    report = {"setup": setup, "seed": seed, "images": num_images, "epochs": epochs,
-              "batch_size": batch_size, "threads": threads, "bf16": bool(bf16),
-              "final_training_loss": final_loss, "epoch_losses": epoch_losses,
-              "validation": metrics, "seconds_rendering": round(t_data, 1),
-              "seconds_training": round(t_train, 1), "seconds_total": round(total, 1)}
-    out = Path(out)
-    save_weights(net, out, OBJECT_NAMES, extra=report)
-    print(f"final training loss {final_loss:.4f}")
-    print("validation (held-out scenes, seed {}): {}".format(
-        seed + 1000, json.dumps({k: round(v, 4) if isinstance(v, float) else v
-                                 for k, v in metrics.items()})))
-    print(f"time: {t_data:.0f} s rendering, {t_train:.0f} s training, {total:.0f} s in all; "
-          f"weights {out} ({out.stat().st_size / 1e6:.2f} MB)")
-    return report
+    return epoch_losses, running
 
 
 def main():
@@ -350,18 +457,35 @@ def main():
     parser.add_argument("--images", type=int, default=2000, help="training scenes to render")
     parser.add_argument("--epochs", type=int, default=26)
     parser.add_argument("--val-images", type=int, default=120)
-    parser.add_argument("--setup", choices=dope_data.SETUPS, default="cabinet",
-                        help="the station setup whose scenes it trains on")
-    parser.add_argument("--out", type=Path, default=None,
-                        help="where to write the weights (default: the setup's shipped file)")
+    parser.add_argument(
+        "--setup",
+        choices=SETUPS,
+        default="cabinet",
+        help="the station setup whose scenes it trains on",
+    )
+    parser.add_argument(
+        "--out",
+        type=Path,
+        default=None,
+        help="where to write the weights (default: the setup's shipped file)",
+    )
     parser.add_argument("--workers", type=int, default=2, help="rendering processes")
     parser.add_argument("--threads", type=int, default=1, help="torch CPU threads")
     parser.add_argument("--lr", type=float, default=4e-3)
     parser.add_argument("--precision", choices=["auto", "bf16", "fp32"], default="auto")
     args = parser.parse_args()
-    train(args.seed, args.images, args.epochs, args.out, args.val_images, lr=args.lr,
-          workers=args.workers, threads=args.threads,
-          bf16={"auto": None, "bf16": True, "fp32": False}[args.precision], setup=args.setup)
+    train(
+        args.seed,
+        args.images,
+        args.epochs,
+        args.out,
+        args.val_images,
+        lr=args.lr,
+        workers=args.workers,
+        threads=args.threads,
+        bf16={"auto": None, "bf16": True, "fp32": False}[args.precision],
+        setup=args.setup,
+    )
 
 
 if __name__ == "__main__":

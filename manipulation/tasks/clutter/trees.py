@@ -1,0 +1,262 @@
+"""The clutter-clearing trees (thesis 6.2.1): MakeClutterTree moves the objects from bin1 into
+bin2 one at a time by their poses (ground truth, or the full stack's estimates, with the cloud
+first), MakeCloudClearingTree from the point cloud alone, and MakeStirOrPick is the "Stir or
+pick" step on the cloud that both use.
+
+With full perception the cloud goes first: grasps on poses lose to grasps on the cloud even
+when the poses are exact, and the estimator's poses are not exact (centimetres and tens of
+degrees off, and some objects never perceived in the pile), so that with the poses first few
+objects came from them, at the cost of many attempts. The poses are for what the cloud shows
+too little of to grasp."""
+
+from __future__ import annotations
+
+import py_trees
+
+from manipulation.planning.behaviors import MoveHome, RobotModel
+from manipulation.tasks.clutter.behaviors import (
+    Bin1Done,
+    ChooseNext,
+    IsTarget,
+    LookAtBin1,
+    Recover,
+    WaitUntil,
+    WaitUntilSettled,
+)
+from manipulation.tasks.clutter.bins import TARGET_BIN
+from manipulation.tasks.clutter.cloud import (
+    Bin1HasPoints,
+    Bin1LooksEmpty,
+    CloudPick,
+    DropInBin2,
+    ReadBin1Cloud,
+)
+from manipulation.tasks.clutter.ledger import CloudLedger, ClutterLedger
+from manipulation.tasks.clutter.picking import BinPlace, ClutterPick
+from manipulation.tasks.clutter.recording import RecordAttempt, RecordCloudAttempt
+from manipulation.tasks.clutter.stirring import StirBin1, StirCalledFor
+
+LIFT_CLEARANCE = 0.05  # m: a picked object is lifted until it is this far above the rims
+CLOUD_SETTLE_TIME = 3.0  # s: the dropped objects have come to rest (they fall 0.3-0.9 m)
+CLOUD_LOOK_WAIT = 0.3  # s the arm stands still at home before the cloud is read
+
+
+def MakeClutterTree(
+    robot_model: RobotModel,
+    ledger: ClutterLedger | None = None,
+    objects=None,
+    look_time: float | None = None,
+    cloud=None,
+) -> py_trees.behaviour.Behaviour:
+    """The clutter-clearing tree on the objects' poses, run once (a OneShot decorator at the
+    root, whose `ledger` is the tree's):
+
+        Sequence "Clear bin1"                         (memory=True)
+        ├── WaitUntilSettled                          (the objects are dropped at t = 0)
+        ├── Selector "Until bin1 is done"             (memory=False: checked every tick)
+        │   ├── Bin1Done?                             (nothing left that is worth a try)
+        │   └── Keep going (FAILURE, SUCCESS -> RUNNING)
+        │       └── Sequence "Move one object"        (memory=True)
+        │           ├── Recover                       (gripper open, empty, clear above)
+        │           ├── LookAtBin1                    (with look_time: home, and still)
+        │           ├── ChooseNext                    (writes `clutter_target`)
+        │           └── Selector "The chosen one"     (memory=True)
+        │               ├── Sequence: IsTarget(o1)? -> RecordAttempt(o1):
+        │               │       ClutterPick(o1) -> BinPlace(o1, bin2)
+        │               └── ... one branch per object
+        └── MoveHome
+
+    Args:
+        ledger: the ClutterLedger the tree shares (default: a new one).
+        objects: the objects to move (default: every manipuland).
+        look_time: s (with perception, longer than its period): before each choice the arm
+            goes home and stands still that long, and bin1 is done only after such a look.
+            Without, the tree chooses from where the arm is (ground truth needs no look).
+        cloud: a CloudLedger (the tree's BehaviorTree then reads the merged cloud; needs
+            look_time). Each look also reads bin1's cloud (ReadBin1Cloud), and a Selector "The
+            cloud, else a known object" comes in place of ChooseNext and the chosen one:
+            MakeStirOrPick on what the cloud shows, and the objects' poses only when it shows
+            too little to grasp (Bin1HasPoints? fails). Bin1 is done only when, besides, the
+            cloud looks empty (Bin1LooksEmpty?).
+    """
+    objects = [
+        robot_model.resolve_object(o) for o in (robot_model.objects if objects is None else objects)
+    ]
+    if ledger is None:
+        ledger = ClutterLedger(robot_model, objects)
+    if cloud is not None and look_time is None:
+        raise ValueError(
+            "a clutter tree with a cloud ledger looks before each choice: give "
+            "look_time (s, longer than the perception period)"
+        )
+    ledger.cloud = cloud
+    branches = _object_branches(robot_model, objects, ledger)
+    look = [] if look_time is None else [LookAtBin1(robot_model, ledger, look_time)]
+    choose = [
+        ChooseNext(ledger),
+        py_trees.composites.Selector("The chosen one", memory=True, children=branches),
+    ]
+    done = Bin1Done(ledger, need_look=look_time is not None)
+    if cloud is not None:
+        look, choose, done = _cloud_first(robot_model, cloud, look, choose, done)
+    move_one = py_trees.composites.Sequence(
+        "Move one object", memory=True, children=[Recover(robot_model, ledger), *look, *choose]
+    )
+    keep_going = py_trees.decorators.FailureIsRunning(
+        name="Keep going", child=py_trees.decorators.SuccessIsRunning(name="Next", child=move_one)
+    )
+    task = py_trees.composites.Sequence(
+        "Clear bin1",
+        memory=True,
+        children=[
+            WaitUntilSettled(),
+            py_trees.composites.Selector(
+                "Until bin1 is done", memory=False, children=[done, keep_going]
+            ),
+            MoveHome(robot_model),
+        ],
+    )
+    # Once: when it is over it stays over (ticked again, the task would start afresh).
+    root = py_trees.decorators.OneShot(
+        name="Once", child=task, policy=py_trees.common.OneShotPolicy.ON_COMPLETION
+    )
+    root.ledger = ledger
+    return root
+
+
+def _object_branches(robot_model: RobotModel, objects, ledger: ClutterLedger) -> list:
+    """The chosen one's branches: IsTarget(o)? -> RecordAttempt(o): ClutterPick -> BinPlace."""
+    rim_z = max(v.rim_z for v in ledger.bins.values())
+    branches = []
+    for o in objects:
+        attempt = py_trees.composites.Sequence(
+            f"Move {o}",
+            memory=True,
+            children=[
+                ClutterPick(robot_model, o, lift_to=rim_z + LIFT_CLEARANCE),
+                BinPlace(robot_model, o, TARGET_BIN),
+            ],
+        )
+        branches.append(
+            py_trees.composites.Sequence(
+                f"If {o}", memory=True, children=[IsTarget(o), RecordAttempt(attempt, o, ledger)]
+            )
+        )
+    return branches
+
+
+def _cloud_first(robot_model: RobotModel, cloud: CloudLedger, look: list, choose: list, done):
+    """MakeClutterTree's `look`, `choose` and `done` with the cloud first (its `cloud`)."""
+    look.append(ReadBin1Cloud(cloud))
+    choose = [
+        py_trees.composites.Selector(
+            "The cloud, else a known object",
+            memory=True,
+            children=[
+                py_trees.composites.Sequence(
+                    "What the cloud shows",
+                    memory=True,
+                    children=[Bin1HasPoints(cloud), MakeStirOrPick(robot_model, cloud)],
+                ),
+                py_trees.composites.Sequence("A known object", memory=True, children=choose),
+            ],
+        )
+    ]
+    done = py_trees.composites.Sequence(
+        "Bin1 done, and empty?", memory=False, children=[done, Bin1LooksEmpty(cloud)]
+    )
+    return look, choose, done
+
+
+def MakeStirOrPick(robot_model: RobotModel, ledger: CloudLedger) -> py_trees.behaviour.Behaviour:
+    """The "Stir or pick" step on `ledger`'s last look: a stir if one is called for
+    (StirCalledFor), else a pick and drop, each recorded in the ledger."""
+    attempt = py_trees.composites.Sequence(
+        "Pick and drop",
+        memory=True,
+        children=[CloudPick(robot_model, ledger), DropInBin2(robot_model, ledger)],
+    )
+    stir = py_trees.composites.Sequence(
+        "Stir if called for",
+        memory=True,
+        children=[
+            StirCalledFor(ledger),
+            RecordCloudAttempt(
+                StirBin1(robot_model, ledger), ledger, name="RecordStir", kind="stir"
+            ),
+        ],
+    )
+    # memory: a running stir is not cut short when its condition no longer holds.
+    return py_trees.composites.Selector(
+        "Stir or pick", memory=True, children=[stir, RecordCloudAttempt(attempt, ledger)]
+    )
+
+
+def MakeCloudClearingTree(
+    robot_model: RobotModel, ledger: CloudLedger | None = None
+) -> py_trees.behaviour.Behaviour:
+    """The cloud clearing tree, run once (a OneShot root, whose `ledger` is the tree's, by
+    default a new CloudLedger): it grasps whatever the cloud shows in bin1 and lets go of it
+    over bin2, stirring the pile when it offers no grasp, until bin1 looks empty.
+
+        Sequence "Clear bin1 from the cloud"          (memory=True)
+        ├── WaitUntil(CLOUD_SETTLE_TIME)              (the objects are dropped at t = 0)
+        ├── Selector "Until bin1 looks empty"         (memory=False: checked every tick)
+        │   ├── Bin1LooksEmpty?                       (a fresh look finds fewer than
+        │   │                                          EMPTY_POINTS there, or too many
+        │   │                                          failures in a row)
+        │   └── Keep going (FAILURE, SUCCESS -> RUNNING)
+        │       └── Sequence "Move what is on top"    (memory=True)
+        │           ├── Recover                       (gripper open, empty, clear above)
+        │           ├── LookAtBin1                    (home: out of the cameras' view; still)
+        │           ├── ReadBin1Cloud                 (the cloud, cropped to bin1's inside)
+        │           ├── Bin1HasPoints?
+        │           └── Selector "Stir or pick"       (memory=True; MakeStirOrPick)
+        │               ├── Sequence: StirCalledFor? -> RecordStir: StirBin1
+        │               └── RecordCloudAttempt: CloudPick -> DropInBin2
+        └── MoveHome
+    """
+    if ledger is None:
+        ledger = CloudLedger(robot_model)
+    move_one = py_trees.composites.Sequence(
+        "Move what is on top",
+        memory=True,
+        children=[
+            Recover(robot_model, ledger),
+            LookAtBin1(robot_model, ledger, CLOUD_LOOK_WAIT),
+            ReadBin1Cloud(ledger),
+            Bin1HasPoints(ledger),
+            MakeStirOrPick(robot_model, ledger),
+        ],
+    )
+    keep_going = py_trees.decorators.FailureIsRunning(
+        name="Keep going", child=py_trees.decorators.SuccessIsRunning(name="Next", child=move_one)
+    )
+    task = py_trees.composites.Sequence(
+        "Clear bin1 from the cloud",
+        memory=True,
+        children=[
+            WaitUntil(CLOUD_SETTLE_TIME),
+            py_trees.composites.Selector(
+                "Until bin1 looks empty",
+                memory=False,
+                children=[Bin1LooksEmpty(ledger), keep_going],
+            ),
+            MoveHome(robot_model),
+        ],
+    )
+    root = py_trees.decorators.OneShot(
+        name="Once", child=task, policy=py_trees.common.OneShotPolicy.ON_COMPLETION
+    )
+    root.ledger = ledger
+    return root
+
+
+__all__ = [
+    "CLOUD_LOOK_WAIT",
+    "CLOUD_SETTLE_TIME",
+    "LIFT_CLEARANCE",
+    "MakeClutterTree",
+    "MakeCloudClearingTree",
+    "MakeStirOrPick",
+]
