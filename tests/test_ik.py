@@ -283,12 +283,12 @@ def test_solutions_are_deterministic(table):
 def test_the_clearance_check_finds_the_closest_pair_near_or_far(table):
     """_Clearance.closest asks SceneGraph for the pairs within NEAR_DISTANCE first (a fast
     path): near the table or far above it, its answer is the closest of all the pairs."""
-    from manipulation.planning import ik
+    from manipulation.planning import ik_clearance
 
     station, q0 = table
     plant = station.plant()
     context = plant.GetMyMutableContextFromRoot(station.CreateDefaultContext())
-    clearance = ik._Clearance(plant, context)
+    clearance = ik_clearance._Clearance(plant, context)
     lower, upper = plant.GetPositionLowerLimits()[:7], plant.GetPositionUpperLimits()[:7]
     rng = np.random.default_rng(0)
     near = far = 0
@@ -304,8 +304,8 @@ def test_the_clearance_check_finds_the_closest_pair_near_or_far(table):
                 d,
                 f"{clearance.names[g]} vs {clearance.names[e]}",
             )
-            near += d <= ik.NEAR_DISTANCE
-            far += d > ik.NEAR_DISTANCE
+            near += d <= ik_clearance.NEAR_DISTANCE
+            far += d > ik_clearance.NEAR_DISTANCE
     assert near >= 5 and far >= 5, (near, far)
 
 

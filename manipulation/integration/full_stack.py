@@ -39,6 +39,7 @@ from manipulation.integration.wiring import (
     MakeStationPlanRunner,
     MakeStationPoseEstimator,
     MakeStationPoseRefinement,
+    PerceptionStack,
 )
 from manipulation.planning.behaviors import RobotModel
 
@@ -191,11 +192,7 @@ def BuildFullStackDiagram(
     Every replacement is checked against the contract table (modules.MODULE_PORTS) before it
     is connected: a port that does not match raises ModulePortError naming it.
     """
-    if (root is None) == (behavior_tree is None):
-        raise TypeError(
-            "give the tree's root (a py_trees Behaviour, or a function robot_model "
-            "-> Behaviour) or a behavior_tree System, one of them"
-        )
+    _check_tree_arguments(root, behavior_tree)
     builder = DiagramBuilder()
     station, robot_model = AddStation(
         builder, scenario, meshcat, hardware=hardware, lcm=lcm, wait_for_robot=wait_for_robot
@@ -208,25 +205,18 @@ def BuildFullStackDiagram(
         estimator_camera=estimator_camera,
         point_cloud=(show_point_cloud and meshcat is not None) or tree_point_cloud,
     )
-    tracker = builder.AddNamedSystem(
-        "object_pose_tracker",
-        ObjectPoseTracker(
-            robot_model,
-            perception_period,
-            tick_period,
-            sample_at_initialization=not hardware,
-            keep_history=keep_history,
-            only_when_still=perceive_only_when_still,
-        ),
+    tracker, doors = _AddTracker(
+        builder,
+        station,
+        robot_model,
+        perception,
+        door_poses,
+        perception_period,
+        tick_period,
+        hardware,
+        keep_history,
+        perceive_only_when_still,
     )
-    builder.Connect(perception.pose_bundle, tracker.GetInputPort("pose_bundle"))
-    builder.Connect(
-        station.GetOutputPort("iiwa_position_measured"), tracker.GetInputPort("iiwa_position")
-    )
-    builder.Connect(station.GetOutputPort("wsg_state_measured"), tracker.GetInputPort("wsg_state"))
-    doors = AddDoorPoses(builder, station, robot_model, door_poses)
-    if doors is not None:
-        builder.Connect(doors, tracker.GetInputPort("door_poses"))
     planning = AddPlanning(
         builder,
         station,
@@ -257,6 +247,50 @@ def BuildFullStackDiagram(
         doors,
         perception.point_cloud,
     )
+
+
+def _check_tree_arguments(root, behavior_tree) -> None:
+    """Raises TypeError unless exactly one of the tree's `root` and `behavior_tree` is given."""
+    if (root is None) == (behavior_tree is None):
+        raise TypeError(
+            "give the tree's root (a py_trees Behaviour, or a function robot_model "
+            "-> Behaviour) or a behavior_tree System, one of them"
+        )
+
+
+def _AddTracker(
+    builder: DiagramBuilder,
+    station,
+    robot_model: RobotModel,
+    perception: PerceptionStack,
+    door_poses,
+    perception_period: float,
+    tick_period: float,
+    hardware: bool,
+    keep_history: bool,
+    perceive_only_when_still: bool,
+) -> tuple[ObjectPoseTracker, OutputPort | None]:
+    """Adds the ObjectPoseTracker on the perceived bundle, the arm, the fingers and the doors."""
+    tracker = builder.AddNamedSystem(
+        "object_pose_tracker",
+        ObjectPoseTracker(
+            robot_model,
+            perception_period,
+            tick_period,
+            sample_at_initialization=not hardware,
+            keep_history=keep_history,
+            only_when_still=perceive_only_when_still,
+        ),
+    )
+    builder.Connect(perception.pose_bundle, tracker.GetInputPort("pose_bundle"))
+    builder.Connect(
+        station.GetOutputPort("iiwa_position_measured"), tracker.GetInputPort("iiwa_position")
+    )
+    builder.Connect(station.GetOutputPort("wsg_state_measured"), tracker.GetInputPort("wsg_state"))
+    doors = AddDoorPoses(builder, station, robot_model, door_poses)
+    if doors is not None:
+        builder.Connect(doors, tracker.GetInputPort("door_poses"))
+    return tracker, doors
 
 
 # --- Perception only (fig. 6-2) ---------------------------------------------------------------

@@ -4,7 +4,8 @@ model-free end of clutter perception, thesis 6.2.1: "recognizing that there is a
 `bin_grasp_candidates` samples grasps from above on the cloud of a bin's contents and scores
 each against the WSG's box geometry (the model's finger and body boxes, the station's
 GRIPPER), in the gripper frame G (x: the fingers close along it, y: the approach, the fingers
-pointing +y). The rules a grasp must pass are spelled out above the constants that tune them.
+pointing +y). The rules a grasp must pass are spelled out in `grasp_rules`, above the
+constants that tune them.
 
 The bin's walls and floor are not in the cloud (crop it to the inside, `outside_boxes`): the
 planner checks the gripper against them.
@@ -12,130 +13,59 @@ planner checks the gripper against them.
 
 from __future__ import annotations
 
-import dataclasses
 import functools
 
 import numpy as np
 from pydrake.math import RigidTransform, RotationMatrix
 from scipy.spatial import cKDTree
 
+from manipulation.perception.grasp_rules import (
+    ALONG_PADS,
+    ANTIPODAL_MIN,
+    CENTER_MIN_HEIGHT,
+    CONTACT_BAND,
+    CONTACT_SPREAD,
+    FACING_UP,
+    FINGER_CLEARANCE,
+    FLAT_FACE,
+    FLAT_RUN,
+    FLOOR_CLEARANCE,
+    GRASP_DEPTH,
+    LEVEL,
+    MIN_FACE_POINTS,
+    MIN_HOLD,
+    MIN_POINTS,
+    MIN_TIP_POINTS,
+    MIN_WIDTH,
+    NEAR_TIPS,
+    NEIGHBOURHOOD,
+    NUM_CENTERS,
+    OPENING,
+    OPENINGS,
+    RECENTRE,
+    RELAXED,
+    RIM_COLUMN,
+    RUN_GAP,
+    SCORE_CENTRING,
+    SCORE_HEIGHT,
+    SCORE_HOLD,
+    SCORE_SQUARE,
+    SCORE_UPRIGHT,
+    SCORE_WIDTH,
+    SEEN_SQUARE,
+    SIDEWAYS,
+    STRICT,
+    TILTS_DEG,
+    TOP_HEIGHT_TOLERANCE,
+    TOP_RADIUS,
+    TOP_TOLERANCE,
+    WIDENING,
+    WIDTH_MARGIN,
+    YAW_STEP_DEG,
+    CloudGrasp,
+    GraspRules,
+)
 from manipulation.station import GRIPPER
-
-# How a grasp is found and judged (the constants below name each threshold):
-#
-# - a grasp is a closing direction (level, every `yaw_step_deg`), an approach straight down or
-#   leaning away from the robot (`tilts_deg`), and a point of the cloud that the gripper's
-#   centre line goes through, the highest between the fingers (within TOP_TOLERANCE); the
-#   points are drawn among those that face up or are the top of a ridge (TOP_RADIUS), and a
-#   grasp off the middle of what lies between its fingers (RECENTRE) is tried again centred
-#   on it (a point near one end of an object puts a finger on it);
-# - the open fingers come down along the approach until they would touch a point of the cloud
-#   (FINGER_CLEARANCE short of it; a point of the pile, not of the walls, they may push into by
-#   FINGER_PUSH), the floor, or go GRASP_DEPTH past the first point between them; the body
-#   behind them must stay clear too;
-# - it is kept if at least MIN_POINTS points lie between the fingers' pads, at least
-#   MIN_HOLD deep, and what lies there is narrower than the opening; with normals, only if the
-#   points where each finger will touch (within CONTACT_BAND of the outermost ones) span
-#   CONTACT_SPREAD across the pad (a face, not an edge at the pad's rim) and face
-#   along the closing direction (antipodal: a finger on a slanted face squeezes the object
-#   out), judged on those that look sideways (the rim of the top face within the band is not
-#   where the pad presses: on a thin box lying flat it is most of the band); a face the
-#   cameras do not see (they look down past the side of a thin box) counts as square when
-#   the flat top held runs out to a straight edge square to the closing direction;
-#   and not if what is held widens towards the fingertips by more than WIDENING (the fingers
-#   would touch a face that looks up, above the widest part of a can lying on its side, and
-#   squeeze it down and out);
-# - and only if the pads reach PAST_WIDEST of the held width below its top (past a can's
-#   widest part), unless both touched faces are seen flat (FLAT_FACE) down the pads' length
-#   or are such edges of a flat top;
-# - its score prefers the top of the pile, a grasp held deep, the points centred between the
-#   fingers, faces square to the fingers, a narrow grasp and an upright approach.
-#
-# The gripper's geometry is the station's GRIPPER (read from the WSG's model).
-OPENING_MARGIN = 0.0015  # m each side: a grasp counts on a little less than the full stroke
-OPENING = GRIPPER.max_opening - 2 * OPENING_MARGIN  # m between the open fingers' inner faces
-# The openings tried for each grasp, widest first: a narrower one leaves a neighbour under
-# the fingers (which then stop on it) instead of between them.
-OPENINGS = (OPENING, 0.085, 0.065, 0.05)
-
-FINGER_CLEARANCE = 0.006  # m the fingers stop short of a point of the cloud
-FINGER_PUSH = 0.010  # m past a point of the pile the fingers may go (pushing it aside)
-FLOOR_CLEARANCE = 0.006  # m the fingertips stay above the bin's floor
-GRASP_DEPTH = 0.060  # m past the first point between the fingers that they go down
-MIN_HOLD = 0.018  # m of the object the pads must hold, along the approach
-MIN_POINTS = 12  # points between the pads
-WIDTH_MARGIN = 0.006  # m: what lies between the fingers is this much narrower each side
-CONTACT_BAND = 0.006  # m: the points this close to the outermost ones are touched
-CONTACT_SPREAD = 0.006  # m the touched points span across the pad (along z), each side
-FACING_UP = 0.7  # |n_z| of the points the centres are drawn from, with normals
-TOP_TOLERANCE = 0.01  # m: nothing between the fingers this far above the centre point
-PAST_WIDEST = 0.6  # the pads reach this fraction of the held width below its top
-FLAT_FACE = 0.95  # mean |cos| of a face seen square to the closing axis
-MIN_WIDTH = 0.015  # m: anything thinner between the fingers is an edge
-ANTIPODAL_MIN = 0.75  # mean |cos| of the touched points' normals to the closing axis
-WIDENING = 0.004  # m: wider than this nearer the tips, and the object is refused
-TILTS_DEG = (0.0, 20.0, 40.0)
-YAW_STEP_DEG = 15.0
-NUM_CENTERS = 120
-RECENTRE = 0.005  # m off the middle of what is held, and the centre is moved there
-RUN_GAP = 0.012  # m: a gap this wide along the closing axis separates two objects
-TOP_RADIUS = 0.01  # m: a point the highest this far around is a top (a centre)
-TOP_HEIGHT_TOLERANCE = 0.001  # m: "the highest" of a top, give or take this
-# Centres are drawn with weight (height above the floor)^2, the height at least this (m).
-CENTER_MIN_HEIGHT = 0.005
-ALONG_PADS = 1.0  # score per m the middle of what is held is off along the pads
-RIM_COLUMN = 0.005  # m: the columns across the pads an unseen face's edge is fit on
-NEIGHBOURHOOD = 0.2  # m across from a centre that the gripper reaches
-# Judging the touched faces by their normals:
-SIDEWAYS = 0.5  # |n_z| below it, a normal looks sideways (within 30 deg of level)
-SEEN_SQUARE = 0.5  # |cos| to x of a sideways normal that shows the face is seen
-MIN_FACE_POINTS = 3  # sideways points that show a face is seen
-FLAT_RUN = 0.6  # a face seen flat runs this fraction of the hold down the pads
-LEVEL = 0.5  # |level part| of a normal whose direction turns the grasp square
-# The widening test compares the part of the hold nearest the tips (1 / NEAR_TIPS of it) with
-# the rest, when each has MIN_TIP_POINTS points.
-NEAR_TIPS = 3
-MIN_TIP_POINTS = 3
-# The score's weights: height above the floor, hold, centring, squareness, width, uprightness.
-SCORE_HEIGHT = 2.0
-SCORE_HOLD = 1.0
-SCORE_CENTRING = 2.0
-SCORE_SQUARE = 0.1
-SCORE_WIDTH = 0.3
-SCORE_UPRIGHT = 0.02
-
-
-@dataclasses.dataclass(frozen=True)
-class GraspRules:
-    """The thresholds a grasp must pass (see above): STRICT by default; RELAXED for when
-    nothing passes STRICT (a riskier grasp is better than none)."""
-
-    antipodal_min: float = ANTIPODAL_MIN
-    past_widest: float = PAST_WIDEST
-    finger_push: float = FINGER_PUSH
-    top_tolerance: float = TOP_TOLERANCE
-
-
-STRICT = GraspRules()
-RELAXED = GraspRules(antipodal_min=0.6, past_widest=0.45, finger_push=0.02, top_tolerance=0.02)
-
-
-@dataclasses.dataclass
-class CloudGrasp:
-    """A grasp from the cloud: the gripper's pose X_WG at the grasp, its score (higher is
-    better), the width of what lies between the fingers (m, along x), how deep the pads hold it
-    (m), a label for logs, and how far apart the fingers open for it (m, inner faces)."""
-
-    X_WG: RigidTransform
-    score: float
-    width: float
-    hold: float
-    label: str
-    opening: float = OPENING
-    face_yaw: float | None = None  # rad: the closing direction square to the touched faces
-    square: float = 1.0  # mean |cos| of the touched points' normals to x
-    center: np.ndarray | None = None  # the point of the cloud the grasp was centred on (W)
-    centring: float = 0.0  # m the middle of what is held is off the centre line
 
 
 def grasp_rotation(yaw: float, tilt: float, p_W, base_xy=(0.0, 0.0)) -> RotationMatrix:
@@ -180,11 +110,11 @@ def bin_grasp_candidates(
     rules: GraspRules = STRICT,
 ) -> list[CloudGrasp]:
     """Grasps from above on the points `p_W` (3 x N, in W: the cloud of a bin's contents, its
-    walls and floor cropped away; about 5 mm apart is plenty), best first (the rules above).
-    `normals_W` (3 x N, unit, any sign; NaN where unknown): the points' normals, for the
-    antipodal test; without them, the test is skipped. `obstacles_W` (3 x M): points the
-    gripper must not touch that are not to be grasped (the bin's walls, as the cameras see
-    them).
+    walls and floor cropped away; about 5 mm apart is plenty), best first (the rules in
+    `grasp_rules`). `normals_W` (3 x N, unit, any sign; NaN where unknown): the points'
+    normals, for the antipodal test; without them, the test is skipped. `obstacles_W` (3 x M):
+    points the gripper must not touch that are not to be grasped (the bin's walls, as the
+    cameras see them).
 
     `floor_z`: the bin's floor (m, in W). `base_xy`: the robot's base, which positive tilts
     lean away from. `seed`: the centres are drawn from the points at random, the higher
@@ -449,30 +379,7 @@ def _evaluate(
         # Something between the fingers lies higher than the centre: grasp that instead (a
         # grasp on two objects, one above the other, holds neither).
         return None
-    limits = [top + GRASP_DEPTH, strip.body_limit]
-    # The fingers may push into a neighbour by FINGER_PUSH (it gives way), never into a
-    # wall (nor into one between them).
-    pile = (
-        strip.in_z
-        & (strip.ax >= half - 1e-9)
-        & (strip.ax <= half + GRIPPER.finger_thickness + FINGER_CLEARANCE)
-    )
-    if pile.any():
-        limits.append(float(y[pile].min()) - FINGER_CLEARANCE + rules.finger_push)
-    ox = strip.obstacle_x
-    walls = (
-        strip.obstacle_in_z
-        & (ox >= half - 1e-9)
-        & (ox <= half + GRIPPER.finger_thickness + FINGER_CLEARANCE)
-    ) | (strip.obstacle_between_z & (ox < half))
-    if walls.any():
-        limits.append(float(strip.obstacle_y[walls].min()) - FINGER_CLEARANCE)
-    # The floor: the lower fingertip corner stays FLOOR_CLEARANCE above it.
-    y_W = R[:, 1]
-    down = -y_W[2]
-    corner = GRIPPER.finger_half_z * abs(R[2, 2]) + (half + GRIPPER.finger_thickness) * abs(R[2, 0])
-    limits.append((c_W[2] - floor_z - FLOOR_CLEARANCE - corner) / max(down, 1e-6))
-    s = min(limits)
+    s, down = _descent(strip, c_W, R, floor_z, half, top, rules)
     held = between & (y <= s) & (y >= s - GRIPPER.finger_length)
     hold = s - top
     if hold < MIN_HOLD or np.count_nonzero(held) < MIN_POINTS:
@@ -484,17 +391,8 @@ def _evaluate(
         return None
     centring = abs(lo + hi) / 2
     face_yaw = None
-    near_tips = held & (y > s - hold / NEAR_TIPS)
-    if (
-        np.count_nonzero(near_tips) >= MIN_TIP_POINTS
-        and np.count_nonzero(held & ~near_tips) >= MIN_TIP_POINTS
-    ):
-
-        def extent(mask):
-            return float(np.max(x[mask]) - np.min(x[mask]))
-
-        if extent(near_tips) > extent(held & ~near_tips) + WIDENING:
-            return None
+    if _widens(x, y, held, s, hold):
+        return None
     square = 1.0
     if normals_W is not None:
         faces = _touched_faces(strip, R, held, lo, hi, top, hold, width, rules)
@@ -523,6 +421,52 @@ def _evaluate(
         square,
         centring=float(centring),
     )
+
+
+def _descent(strip: _Strip, c_W, R, floor_z: float, half: float, top: float, rules: GraspRules):
+    """(s, down): how far the open fingers go down (the nearest limit), how much y_W points down."""
+    y = strip.y
+    limits = [top + GRASP_DEPTH, strip.body_limit]
+    # The fingers may push into a neighbour by FINGER_PUSH (it gives way), never into a
+    # wall (nor into one between them).
+    pile = (
+        strip.in_z
+        & (strip.ax >= half - 1e-9)
+        & (strip.ax <= half + GRIPPER.finger_thickness + FINGER_CLEARANCE)
+    )
+    if pile.any():
+        limits.append(float(y[pile].min()) - FINGER_CLEARANCE + rules.finger_push)
+    ox = strip.obstacle_x
+    walls = (
+        strip.obstacle_in_z
+        & (ox >= half - 1e-9)
+        & (ox <= half + GRIPPER.finger_thickness + FINGER_CLEARANCE)
+    ) | (strip.obstacle_between_z & (ox < half))
+    if walls.any():
+        limits.append(float(strip.obstacle_y[walls].min()) - FINGER_CLEARANCE)
+    # The floor: the lower fingertip corner stays FLOOR_CLEARANCE above it.
+    y_W = R[:, 1]
+    down = -y_W[2]
+    corner = GRIPPER.finger_half_z * abs(R[2, 2]) + (half + GRIPPER.finger_thickness) * abs(R[2, 0])
+    limits.append((c_W[2] - floor_z - FLOOR_CLEARANCE - corner) / max(down, 1e-6))
+    s = min(limits)
+    return s, down
+
+
+def _widens(x, y, held, s: float, hold: float) -> bool:
+    """Whether what is `held` widens towards the fingertips by more than WIDENING."""
+    near_tips = held & (y > s - hold / NEAR_TIPS)
+    if (
+        np.count_nonzero(near_tips) >= MIN_TIP_POINTS
+        and np.count_nonzero(held & ~near_tips) >= MIN_TIP_POINTS
+    ):
+
+        def extent(mask):
+            return float(np.max(x[mask]) - np.min(x[mask]))
+
+        if extent(near_tips) > extent(held & ~near_tips) + WIDENING:
+            return True
+    return False
 
 
 def _touched_faces(

@@ -1,35 +1,16 @@
-"""Inverse kinematics for picking (thesis 5.1, PickDrake): grasp poses from object poses, and
-Drake's InverseKinematics for the iiwa on the station plant.
+"""Inverse kinematics for picking (thesis 5.1, PickDrake): Drake's InverseKinematics for the
+iiwa on the station plant.
 
 G is the WSG's `body` frame: +x finger travel, +y approach (palm to fingertips), +z finger width
-(docs/facts.md 2d). `grasp_pose_for_object` turns an object pose X_WO into a gripper pose X_WG;
-`SolveGraspIK` finds iiwa joint angles that put G there (position and orientation within
-tolerance, inside the joint limits, every robot link at least `min_distance` from the table, the
-cabinet and the other objects); `SolvePickIK` does pregrasp, grasp and lift in one call.
+(docs/facts.md 2d). `SolveGraspIK` finds iiwa joint angles that put G at a gripper pose X_WG
+(position and orientation within tolerance, inside the joint limits, every robot link at least
+`min_distance` from the table, the cabinet and the other objects, by `ik_clearance`'s
+distances); `SolvePickIK` does pregrasp, grasp and lift in one call. The grasp poses are
+`grasp_poses`' (the grasp rule: `grasp_candidates`), whose names this module re-exports.
 
-The grasp rule (`grasp_candidates`). Let u be the object axis closest to world up (the object
-rests on that face), h its size along u, and "fits" mean at most 0.10 m (the 0.11 m opening less
-5 mm per finger).
-
-* Top grasp: approach along -u, fingers closing across the narrowest horizontal side that fits
-  (an upright can: across the line from the robot, like a person reaching forward), palm 9 mm
-  above the top, so the fingers hold the top 73 mm of the object; for a low object, the
-  fingertips stop 1 cm above its support instead.
-* Side grasp: approach horizontally along the object's horizontal axis closest to the line from
-  the robot (so a shelf is entered from its open front), fingers closing across the other
-  horizontal side if it fits, palm 9 mm short of the near face, fingers at the object's centre
-  height, raised until the iiwa's wrist (link 7, just behind the gripper) clears the support by
-  1 cm. Offered only while the fingers' full width is still on the object (h >= 0.072 m); a
-  lower object is too low to be grasped from the side.
-* Order: top grasps first, unless the object is too tall for one to hold it well (with the palm
-  above the top, the fingertips would not reach 1 cm past its centre: h > 0.126 m: the mustard
-  bottle, and the cracker and sugar boxes standing up); then side grasps first.
-* A parallel gripper grasps equally well turned 180 degrees about its approach, so each grasp
-  comes as a mirror pair, one after the other.
-
-`SolvePickIK` tries the candidates in that order and returns the first with all three stages
-feasible. In the cabinet the top grasp of an object on a shelf fails (the wrist would hit the
-shelf above) and a side grasp succeeds.
+`SolvePickIK` tries the grasp candidates in the rule's order and returns the first with all
+three stages feasible. In the cabinet the top grasp of an object on a shelf fails (the wrist
+would hit the shelf above) and a side grasp succeeds.
 """
 
 from __future__ import annotations
@@ -39,12 +20,10 @@ import time
 from dataclasses import dataclass, field
 
 import numpy as np
-from pydrake.autodiffutils import AutoDiffXd, ExtractGradient, ExtractValue
-from pydrake.geometry import Role
 from pydrake.math import RigidTransform, RollPitchYaw, RotationMatrix
 from pydrake.multibody.inverse_kinematics import InverseKinematics
 from pydrake.multibody.plant import MultibodyPlant
-from pydrake.multibody.tree import JacobianWrtVariable, ModelInstanceIndex
+from pydrake.multibody.tree import ModelInstanceIndex
 from pydrake.solvers import (
     IpoptSolver,
     MinimumValueLowerBoundConstraint,
@@ -53,156 +32,35 @@ from pydrake.solvers import (
 )
 from pydrake.systems.framework import Diagram
 
-from manipulation.models import YCB_OBJECTS
-from manipulation.station import GRIPPER
-
-# --- The arm's geometry (the gripper's is station.gripper.GRIPPER, read from its model) ---
-WRIST_RADIUS = 0.052  # half the iiwa link 7 collision box's width (0.10385 m)
-
-# --- The grasp rule's margins (m) ---
-GRASP_MARGIN = 0.005  # between each open finger and the object
-MAX_GRASP_WIDTH = GRIPPER.max_opening - 2 * GRASP_MARGIN
-PALM_CLEARANCE = 0.009  # palm to the object's near face (the 6.881 soup-can grasp)
-SUPPORT_CLEARANCE = 0.010  # gripper to the surface the object stands on
-PAST_CENTRE = 0.010  # how far past the object's centre a top grasp's fingertips reach
+from manipulation.planning.grasp_poses import (
+    GRASP_MARGIN,
+    MAX_GRASP_WIDTH,
+    PALM_CLEARANCE,
+    PAST_CENTRE,
+    SUPPORT_CLEARANCE,
+    WRIST_RADIUS,
+    grasp_candidates,
+    grasp_pose_for_object,
+    lift_pose,
+    pregrasp_pose,
+)
+from manipulation.planning.ik_clearance import (
+    GRIPPER_FRAME,
+    IIWA,
+    WSG,
+    _Clearance,
+    _iiwa_position_indices,
+)
 
 # Pairs farther apart than min_distance + this do not enter the clearance constraint.
 INFLUENCE_OFFSET = 0.01
-# m: the clearance check (_Clearance.closest) asks for the pairs this near first.
-NEAR_DISTANCE = 0.1
+
 # Cost weights: (1 mm)^2 of position error costs as much as 1 rad^2 of arm motion, so the
 # solution sits on the goal, not on the edge of its tolerance box. (Much larger weights make
 # the problem stiff, and SNOPT then runs out of iterations from ordinary seeds.)
 POSITION_COST = 1e3  # per m^2
 ORIENTATION_COST = 1e2  # times (1 - cos(angle))
 SEED_COST = 1e-3  # per rad^2, on the iiwa's joints
-
-IIWA = "iiwa"
-WSG = "wsg"
-GRIPPER_FRAME = "body"
-
-
-def _check_object_name(model_name: str):
-    if model_name not in YCB_OBJECTS:
-        close = difflib.get_close_matches(str(model_name), list(YCB_OBJECTS), n=1)
-        hint = f"did you mean '{close[0]}'? " if close else ""
-        raise ValueError(
-            f"unknown object '{model_name}'; {hint}the objects are {sorted(YCB_OBJECTS)}"
-        )
-
-
-def _unit(v):
-    return v / np.linalg.norm(v)
-
-
-def _pose(x_G, y_G, p_WG) -> RigidTransform:
-    """X_WG from G's x (finger travel) and y (approach) axes in W."""
-    x_G, y_G = _unit(x_G), _unit(y_G)
-    return RigidTransform(RotationMatrix(np.column_stack([x_G, y_G, np.cross(x_G, y_G)])), p_WG)
-
-
-def _mirror_pair(x_G, y_G, p_WG, prefer_z):
-    """The grasp and its 180-degree turn about the approach, the one whose z points along
-    `prefer_z` first (a fixed order keeps SolvePickIK deterministic)."""
-    first = x_G if np.dot(np.cross(x_G, y_G), prefer_z) >= 0 else -x_G
-    return [_pose(first, y_G, p_WG), _pose(-first, y_G, p_WG)]
-
-
-def grasp_candidates(model_name: str, X_WO: RigidTransform) -> list[RigidTransform]:
-    """Every gripper pose X_WG that the grasp rule (module docstring) allows for object
-    `model_name` (a YCB name, e.g. '005_tomato_soup_can') at pose X_WO, best first.
-    Raises ValueError for an unknown object, or one too wide for the gripper every way."""
-    _check_object_name(model_name)
-    info = YCB_OBJECTS[model_name]
-    dims = np.asarray(info["dims"], dtype=float)
-    R_WO = X_WO.rotation().matrix()
-    p_WO = X_WO.translation()
-
-    # The object axis closest to vertical, signed to point up; the object rests on that face.
-    k = int(np.argmax(np.abs(R_WO[2, :])))
-    u_W = R_WO[:, k] * np.sign(R_WO[2, k])
-    h = dims[k]
-    horizontal = [i for i in range(3) if i != k]
-    # Horizontal direction from the robot (its base is the world origin) to the object.
-    radial = p_WO - np.dot(p_WO, u_W) * u_W
-    radial = _unit(radial) if np.linalg.norm(radial) > 1e-6 else _unit(np.cross(u_W, [0, 1, 0]))
-    # An upright can is round in the horizontal plane: any closing direction is across it.
-    round_about_u = info["shape"] == "cylinder" and k == 1
-
-    top, side = [], []
-    # Top grasp: approach down the object's up axis, palm just above the top; the fingers hold
-    # the upper finger length less PALM_CLEARANCE (73 mm) of the object, and stop
-    # SUPPORT_CLEARANCE above what it stands on.
-    y_G = -u_W
-    centre_y = max(
-        GRIPPER.palm_face_y + h / 2 + PALM_CLEARANCE,
-        GRIPPER.fingertip_y + SUPPORT_CLEARANCE - h / 2,
-    )
-    p_WG = p_WO - centre_y * y_G
-    if round_about_u:
-        closings = [np.cross(u_W, radial)] if dims[0] <= MAX_GRASP_WIDTH else []
-    else:
-        fits = [i for i in horizontal if dims[i] <= MAX_GRASP_WIDTH]
-        # Narrowest first; between equal sides, the one across the line from the robot.
-        fits.sort(key=lambda i: (round(dims[i], 3), abs(np.dot(R_WO[:, i], radial))))
-        closings = [R_WO[:, i] for i in fits]
-    for x_G in closings:
-        # z towards the robot, as in the station's own soup-can grasp test.
-        top += _mirror_pair(x_G, y_G, p_WG, prefer_z=-radial)
-
-    # Side grasp: approach horizontally at the object's centre height, raised until the iiwa's
-    # wrist (link 7, just behind the gripper) clears the support by SUPPORT_CLEARANCE; offered
-    # only while the fingers' full width is still on the object.
-    lift = max(0.0, WRIST_RADIUS + SUPPORT_CLEARANCE - h / 2)
-    if lift + GRIPPER.finger_half_z <= h / 2:
-        sides = []
-        if round_about_u:
-            if dims[0] <= MAX_GRASP_WIDTH:
-                sides.append((radial, np.cross(u_W, radial), dims[0] / 2))
-        else:
-            for m in horizontal:  # m: the approach axis; c: the closing axis
-                c = horizontal[0] if m == horizontal[1] else horizontal[1]
-                if dims[c] <= MAX_GRASP_WIDTH:
-                    a = R_WO[:, m] * (1.0 if np.dot(R_WO[:, m], radial) >= 0 else -1.0)
-                    sides.append((a, R_WO[:, c], dims[m] / 2))
-            # Most nearly along the line from the robot first.
-            sides.sort(key=lambda s: -np.dot(s[0], radial))
-        for y_G, x_G, depth in sides:
-            centre_y = GRIPPER.palm_face_y + depth + PALM_CLEARANCE
-            p_WG = p_WO + lift * u_W - centre_y * y_G
-            side += _mirror_pair(x_G, y_G, p_WG, prefer_z=u_W)
-
-    # A top grasp whose fingertips do not reach past the centre holds a tall object by its top:
-    # possible, but a side grasp is better when there is one.
-    tall = GRIPPER.palm_face_y + h / 2 + PALM_CLEARANCE > GRIPPER.fingertip_y - PAST_CENTRE
-    candidates = side + top if tall else top + side
-    if not candidates:
-        raise ValueError(
-            f"no grasp for {model_name} resting on its {'xyz'[k]} axis: every horizontal side "
-            f"({', '.join(f'{dims[i]:.3f}' for i in horizontal)} m) is wider than the "
-            f"{MAX_GRASP_WIDTH:.2f} m the WSG can close around"
-        )
-    return candidates
-
-
-def grasp_pose_for_object(model_name: str, X_WO: RigidTransform) -> RigidTransform:
-    """The gripper pose X_WG that grasps object `model_name` at X_WO: the first of
-    `grasp_candidates` (see the rule in the module docstring)."""
-    return grasp_candidates(model_name, X_WO)[0]
-
-
-def pregrasp_pose(X_WG: RigidTransform, distance: float = 0.10) -> RigidTransform:
-    """X_WG backed off by `distance` along -approach (G's -y), from where the gripper moves
-    straight in."""
-    return X_WG @ RigidTransform([0.0, -distance, 0.0])
-
-
-def lift_pose(X_WG: RigidTransform, height: float = 0.15) -> RigidTransform:
-    """X_WG raised by `height` along world +z, orientation unchanged."""
-    return RigidTransform(X_WG.rotation(), X_WG.translation() + [0.0, 0.0, height])
-
-
-# --- Inverse kinematics -----------------------------------------------------------------------
 
 
 @dataclass
@@ -269,17 +127,6 @@ def _scratch_context(plant_or_diagram, plant_context):
     return plant, plant.GetMyMutableContextFromRoot(root), root
 
 
-def _iiwa_position_indices(plant) -> np.ndarray:
-    iiwa = plant.GetModelInstanceByName(IIWA)
-    return np.array(
-        [
-            plant.get_joint(j).position_start()
-            for j in plant.GetJointIndices(iiwa)
-            if plant.get_joint(j).num_positions() == 1
-        ]
-    )
-
-
 def _model_instance(plant, which) -> ModelInstanceIndex:
     if isinstance(which, ModelInstanceIndex):
         return which
@@ -294,101 +141,6 @@ def _model_instance(plant, which) -> ModelInstanceIndex:
             f"ignore_object: the plant has no model instance '{which}'{hint}; it has {names}"
         )
     return plant.GetModelInstanceByName(which)
-
-
-class _Clearance:
-    """Signed distances between the moving robot (iiwa and WSG links) and the environment
-    (every other body's collision geometry, except the ignored object's), with their gradients
-    with respect to the iiwa's joint angles.
-
-    Why not Drake's MinimumDistanceLowerBoundConstraint: it bounds every unfiltered pair in the
-    scene, and the objects resting on the table and shelves (at distance ~0) would make every
-    configuration infeasible; filtering them needs SceneGraph's context, which a plant context
-    cannot reach, and must not touch the station's own filters. So these robot-environment
-    distances feed Drake's MinimumValueLowerBoundConstraint, the smoothed min(d) >= lb
-    formulation that MinimumDistanceLowerBoundConstraint is built on."""
-
-    def __init__(self, plant, context, ignore_instance=None):
-        self.plant, self.context = plant, context
-        self.iiwa = plant.GetModelInstanceByName(IIWA)
-        self.columns = _iiwa_position_indices(plant)
-        wsg = plant.GetModelInstanceByName(WSG)
-        robot_instances = {self.iiwa, wsg}
-        fixed = {b.index() for b in plant.GetBodiesWeldedTo(plant.world_body())}
-        inspector = self._query().inspector()
-        self.robot, self.environment, self.body_of = set(), set(), {}
-        self.gripper = set()  # the WSG's geometries: IK fixes their poses with X_WG
-        for g in inspector.GetAllGeometryIds(Role.kProximity):
-            body = plant.GetBodyFromFrameId(inspector.GetFrameId(g))
-            if body is None:
-                continue
-            self.body_of[g] = (body, inspector.GetPoseInFrame(g))
-            if body.model_instance() in robot_instances:
-                if body.index() not in fixed:  # iiwa_link_0 cannot move
-                    self.robot.add(g)
-                if body.model_instance() == wsg:
-                    self.gripper.add(g)
-            elif ignore_instance is None or body.model_instance() != ignore_instance:
-                self.environment.add(g)
-        self.names = {
-            g: f"{plant.GetModelInstanceName(self.body_of[g][0].model_instance())}::"
-            f"{self.body_of[g][0].name()}/{inspector.GetName(g).split('::')[-1]}"
-            for g in self.body_of
-        }
-
-    def _query(self):
-        return self.plant.get_geometry_query_input_port().Eval(self.context)
-
-    def pairs(self, q_iiwa, max_distance):
-        """[(distance, robot geometry, witness point on it in its geometry frame, unit normal
-        from the environment to the robot in W, environment geometry)] within max_distance."""
-        self.plant.SetPositions(self.context, self.iiwa, q_iiwa)
-        out = []
-        for p in self._query().ComputeSignedDistancePairwiseClosestPoints(max_distance):
-            if p.id_A in self.robot and p.id_B in self.environment:
-                out.append((p.distance, p.id_A, p.p_ACa, p.nhat_BA_W, p.id_B))
-            elif p.id_B in self.robot and p.id_A in self.environment:
-                out.append((p.distance, p.id_B, p.p_BCb, -p.nhat_BA_W, p.id_A))
-        return out
-
-    def values(self, x, influence):
-        return np.array([d for d, *_ in self.pairs(np.asarray(x, dtype=float), influence)])
-
-    def autodiff_values(self, x, influence):
-        q, dq = ExtractValue(x).reshape(-1), ExtractGradient(x)
-        out = []
-        for d, g, p_GC, n_W, _ in self.pairs(q, influence):
-            body, X_BG = self.body_of[g]
-            J = self.plant.CalcJacobianTranslationalVelocity(
-                self.context,
-                JacobianWrtVariable.kQDot,
-                body.body_frame(),
-                X_BG @ p_GC,
-                self.plant.world_frame(),
-                self.plant.world_frame(),
-            )[:, self.columns]
-            # Moving the robot's witness point along n (away from the environment) adds to d;
-            # the environment is welded or fixed, so only the robot's side contributes.
-            gradient = n_W @ J if np.all(np.isfinite(n_W)) else np.zeros(len(q))
-            out.append(AutoDiffXd(d, gradient @ dq))
-        return np.array(out, dtype=object)
-
-    def closest(self, q_iiwa, max_distance=1.0, gripper_only=False):
-        """(distance, 'robot geometry vs environment geometry') of the closest pair; with
-        `gripper_only`, of the closest pair with a geometry of the gripper."""
-        # Asked for the pairs within 1 m, SceneGraph returns thousands (every pair of the
-        # objects' contact spheres, which are no concern of the robot's), and sorting them
-        # out took half of an IK's time. The closest pair is almost always within
-        # NEAR_DISTANCE, and then it is among the few pairs that near.
-        bounds = (NEAR_DISTANCE, max_distance) if max_distance > NEAR_DISTANCE else (max_distance,)
-        for bound in bounds:
-            pairs = self.pairs(q_iiwa, bound)
-            if gripper_only:
-                pairs = [p for p in pairs if p[1] in self.gripper]
-            if pairs:
-                d, g, _, _, e = min(pairs, key=lambda p: p[0])
-                return d, f"{self.names[g]} vs {self.names[e]}"
-        return np.inf, f"nothing within {max_distance:g} m"
 
 
 def _solver():
@@ -552,6 +304,13 @@ def _solve(plant, context, X_WG, q_seed, position_tolerance, theta_bound, min_di
             free.solver,
             spent,
         )
+    return _solve_with_clearance(free, attempt, clearance, q_seed, min_distance, goal, spent)
+
+
+def _solve_with_clearance(free, attempt, clearance, q_seed, min_distance, goal, spent):
+    """Restores clearance to `free`, the pose-only solution, which is too close to something:
+    by the solves with the clearance constraint from `free.q` and from the seed (`attempt`),
+    unless the gripper itself is too close at the goal pose."""
     # The gripper's pose is the goal itself (its fingers do not move in IK): if the gripper is
     # too close to something there, no arm configuration can help, and the slow solves with
     # the clearance constraint can be skipped.
@@ -771,28 +530,18 @@ def SolvePickIK(
 
     failures, first_failure = [], None
     for n, X_WG in enumerate(candidates):
-        poses = {"pregrasp": pregrasp_pose(X_WG, pregrasp_distance), "grasp": X_WG}
-        results, seed = {}, q_seed
-        for stage in ("pregrasp", "grasp"):
-            results[stage] = solve(poses[stage], seed, stage)
-            if not results[stage].success:
-                break
-            seed = results[stage].q
-        else:
-            for height in (lift_height, lift_height / 2, lift_height / 4):
-                poses["lift"] = lift_pose(X_WG, height)
-                results["lift"] = solve(poses["lift"], seed, "lift")
-                if results["lift"].success:
-                    return PickIkResult(
-                        True,
-                        results["pregrasp"].q,
-                        results["grasp"].q,
-                        results["lift"].q,
-                        f"pick of {model_name} solved with grasp {n + 1} of {len(candidates)} "
-                        f"({_describe_pose(X_WG)}), lifting {height:.3f} m",
-                        X_WG=poses,
-                        results=results,
-                    )
+        poses, results, height = _pick_stages(solve, X_WG, q_seed, pregrasp_distance, lift_height)
+        if height is not None:
+            return PickIkResult(
+                True,
+                results["pregrasp"].q,
+                results["grasp"].q,
+                results["lift"].q,
+                f"pick of {model_name} solved with grasp {n + 1} of {len(candidates)} "
+                f"({_describe_pose(X_WG)}), lifting {height:.3f} m",
+                X_WG=poses,
+                results=results,
+            )
         stage = list(results)[-1]
         failures.append(
             f"grasp {n + 1} of {len(candidates)}: {stage} failed: {results[stage].message}"
@@ -810,3 +559,41 @@ def SolvePickIK(
         stage=stage,
         results=results,
     )
+
+
+def _pick_stages(solve, X_WG, q_seed, pregrasp_distance, lift_height):
+    """Solves pregrasp, grasp and lift for grasp X_WG, each stage seeded from the one before, the
+    lift as high as fits: (the poses, the stages' IkResults up to the first failure, the lift's
+    height, or None if a stage failed)."""
+    poses = {"pregrasp": pregrasp_pose(X_WG, pregrasp_distance), "grasp": X_WG}
+    results, seed = {}, q_seed
+    for stage in ("pregrasp", "grasp"):
+        results[stage] = solve(poses[stage], seed, stage)
+        if not results[stage].success:
+            break
+        seed = results[stage].q
+    else:
+        for height in (lift_height, lift_height / 2, lift_height / 4):
+            poses["lift"] = lift_pose(X_WG, height)
+            results["lift"] = solve(poses["lift"], seed, "lift")
+            if results["lift"].success:
+                return poses, results, height
+    return poses, results, None
+
+
+__all__ = [
+    "GRASP_MARGIN",
+    "IkResult",
+    "MAX_GRASP_WIDTH",
+    "PALM_CLEARANCE",
+    "PAST_CENTRE",
+    "PickIkResult",
+    "SUPPORT_CLEARANCE",
+    "SolveGraspIK",
+    "SolvePickIK",
+    "WRIST_RADIUS",
+    "grasp_candidates",
+    "grasp_pose_for_object",
+    "lift_pose",
+    "pregrasp_pose",
+]

@@ -201,6 +201,15 @@ def MakeSimulatedRobot(scenario: Scenario, lcm, meshcat=None) -> Diagram:
     )
     builder.Connect(wsg_status.get_output_port(), wsg_pub.get_input_port())
 
+    _AddCameraPublishers(builder, station, scenario, lcm)
+
+    diagram = builder.Build()
+    diagram.set_name("simulated_robot")
+    return diagram
+
+
+def _AddCameraPublishers(builder: DiagramBuilder, station, scenario: Scenario, lcm) -> None:
+    """Adds an encoder and an LCM publisher of each of the scenario's cameras' images."""
     for camera in scenario_cameras(scenario):
         # Compressed, as real camera drivers send them; Drake 1.51's decoder also restores only
         # a quarter of an uncompressed float depth image (tests/test_hardware.py checks it).
@@ -220,7 +229,3 @@ def MakeSimulatedRobot(scenario: Scenario, lcm, meshcat=None) -> Diagram:
             ),
         )
         builder.Connect(encode.image_array_t_msg_output_port(), pub.get_input_port())
-
-    diagram = builder.Build()
-    diagram.set_name("simulated_robot")
-    return diagram

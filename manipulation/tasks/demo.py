@@ -340,6 +340,41 @@ def _arguments(argv):
     return args
 
 
+def _summary(result, recorder, first, seed, max_time, simulated, soup, perception_period):
+    """summary.json's content, but for the files' sizes and the total wall time."""
+    return {
+        "task": f"stow {soup} on bottom_shelf (cabinet scenario)",
+        "success": bool(result.success),
+        "message": result.message,
+        "on": result.on,
+        "seed": seed,
+        "max_time_s": max_time,
+        "task_time_s": round(result.time, 3),
+        "simulated_time_s": round(simulated, 3),
+        "wall_time_s": round(result.wall_time, 2),
+        "total_wall_time_s": None,
+        "realtime_factor": round(simulated / result.wall_time, 3),
+        "perception_updates": int(result.perception_updates),
+        # run_stowing_with_perception's own measure of the can at the first update (refined):
+        # the same as the tap's, which shows that the taps saw the run's first look.
+        "first_pose_error": _error_entry(result.first_pose_error),
+        "perception_period_s": perception_period,
+        "perception_wall_time_s": round(result.perception_wall_time, 2),
+        "min_table_distance_mm": round(1000 * result.min_table_distance, 2),
+        "planning_wall_time_s": {k: round(v, 3) for k, v in result.planning_time.items()},
+        "first_look": {
+            "time_s": first["time"],
+            "camera_image": list(first["annotated_image"].shape[1::-1]),  # width, height
+            "found": sorted(first["pose_bundle"]),
+            "objects": {
+                name: {stage: _error_entry(e) for stage, e in errors.items()}
+                for name, errors in recorder.first_look_errors().items()
+            },
+        },
+        "files": {},
+    }
+
+
 def run_demo(
     out=DEFAULT_OUT,
     seed: int | None = None,
@@ -392,37 +427,7 @@ def run_demo(
     first = recorder.estimate_tap.first
     _write_png(out / "first_look_annotated.png", first["annotated_image"])
     _write_png(out / "first_look_rgb.png", first["rgb_image"])
-    summary = {
-        "task": f"stow {SOUP} on bottom_shelf (cabinet scenario)",
-        "success": bool(result.success),
-        "message": result.message,
-        "on": result.on,
-        "seed": seed,
-        "max_time_s": max_time,
-        "task_time_s": round(result.time, 3),
-        "simulated_time_s": round(simulated, 3),
-        "wall_time_s": round(result.wall_time, 2),
-        "total_wall_time_s": None,
-        "realtime_factor": round(simulated / result.wall_time, 3),
-        "perception_updates": int(result.perception_updates),
-        # run_stowing_with_perception's own measure of the can at the first update (refined):
-        # the same as the tap's, which shows that the taps saw the run's first look.
-        "first_pose_error": _error_entry(result.first_pose_error),
-        "perception_period_s": PERCEPTION_PERIOD,
-        "perception_wall_time_s": round(result.perception_wall_time, 2),
-        "min_table_distance_mm": round(1000 * result.min_table_distance, 2),
-        "planning_wall_time_s": {k: round(v, 3) for k, v in result.planning_time.items()},
-        "first_look": {
-            "time_s": first["time"],
-            "camera_image": list(first["annotated_image"].shape[1::-1]),  # width, height
-            "found": sorted(first["pose_bundle"]),
-            "objects": {
-                name: {stage: _error_entry(e) for stage, e in errors.items()}
-                for name, errors in recorder.first_look_errors().items()
-            },
-        },
-        "files": {},
-    }
+    summary = _summary(result, recorder, first, seed, max_time, simulated, SOUP, PERCEPTION_PERIOD)
     for name in ("replay.html", "first_look_annotated.png", "first_look_rgb.png"):
         summary["files"][name] = (out / name).stat().st_size
     summary["total_wall_time_s"] = round(time.perf_counter() - start, 1)

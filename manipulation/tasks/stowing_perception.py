@@ -90,17 +90,9 @@ def run_stowing_with_perception(
     first_error = pose_errors(
         built.pose_bundle(root_context), {name: plant.EvalBodyPoseInWorld(plant_context, body)}
     ).get(name)
-    min_distance = robot_table_distance(station, station_context)
-    status, t_success, t = 1, None, 0.0
-    while t < max_time - 1e-9:
-        t = min(t + check_period, max_time)
-        simulator.AdvanceTo(t)
-        min_distance = min(min_distance, robot_table_distance(station, station_context))
-        status = int(tree.GetOutputPort("status").Eval(tree_context)[0])
-        if status == SUCCESS and t_success is None:
-            t_success = t
-        if t_success is not None and t >= t_success + SETTLE_TIME:
-            break
+    status, t_success, t, min_distance = _advance(
+        simulator, tree, tree_context, station, station_context, max_time, check_period
+    )
     wall = time.perf_counter() - start
     if meshcat is not None:
         meshcat.StopRecording()
@@ -110,11 +102,7 @@ def run_stowing_with_perception(
     success, on, message = stowing_outcome(
         robot, tree.root(), name, X_WO, shelf, t_success, status, max_time
     )
-    planning = {
-        b.name: float(np.sum(b.planning_times))
-        for b in tree.root().iterate()
-        if hasattr(b, "planning_times")
-    }
+    planning = _planning_times(tree)
     samples = built.tracker.tracked(built.tracker.GetMyContextFromRoot(root_context)).samples
     return PerceptionStowingResult(
         success=success,
@@ -132,6 +120,35 @@ def run_stowing_with_perception(
         perception_updates=samples,
         perception_wall_time=built.tracker.perception_wall_time,
     )
+
+
+def _advance(simulator, tree, tree_context, station, station_context, max_time, check_period):
+    """Simulates check by check to SETTLE_TIME after the tree's SUCCESS, or to `max_time`.
+
+    Returns (status, t_success, t, min_distance): the tree's last status, the time of its
+    first SUCCESS (None if none), the simulated time reached, and the closest robot-table
+    distance at the start and at every check."""
+    min_distance = robot_table_distance(station, station_context)
+    status, t_success, t = 1, None, 0.0
+    while t < max_time - 1e-9:
+        t = min(t + check_period, max_time)
+        simulator.AdvanceTo(t)
+        min_distance = min(min_distance, robot_table_distance(station, station_context))
+        status = int(tree.GetOutputPort("status").Eval(tree_context)[0])
+        if status == SUCCESS and t_success is None:
+            t_success = t
+        if t_success is not None and t >= t_success + SETTLE_TIME:
+            break
+    return status, t_success, t, min_distance
+
+
+def _planning_times(tree) -> dict:
+    """The planning wall time (s) of each behaviour of the tree that plans, by its name."""
+    return {
+        b.name: float(np.sum(b.planning_times))
+        for b in tree.root().iterate()
+        if hasattr(b, "planning_times")
+    }
 
 
 __all__ = ["PerceptionStowingResult", "run_stowing_with_perception"]

@@ -4,13 +4,13 @@ Each scene is one image of the workstation (`setup`: "cabinet" or "clutter_bins"
 the estimator's camera, rendered by Drake's VTK RgbdSensor with that camera's intrinsics. In
 the cabinet setup the six YCB objects rest on the table, the cabinet floor and its shelves; in
 the clutter setup they lie in the bins, dropped on each other in piles, tilted against each
-other and against the walls (`_drop_into_bin`). Some float at random poses; the iiwa and WSG
-stand in random joint configurations as occluders. Domain randomisation, as in DOPE's
-training data: distractor shapes with random colours and generated textures, random lights
-(number, type, direction, intensity, colour), a random background colour, and a few cm and
-degrees of camera jitter. Every scene's labels are exact (`keypoints.py`): per object its pose
-X_CO, the 8 corners and the centroid of its cuboid projected to pixels, and how much of it is
-visible.
+other and against the walls (`_drop_into_bin`; the surfaces and how things lie on them are
+`placement.py`). Some float at random poses; the iiwa and WSG stand in random joint
+configurations as occluders. Domain randomisation, as in DOPE's training data: distractor
+shapes with random colours and generated textures, random lights (number, type, direction,
+intensity, colour), a random background colour, and a few cm and degrees of camera jitter.
+Every scene's labels are exact (`keypoints.py`): per object its pose X_CO, the 8 corners and the
+centroid of its cuboid projected to pixels, and how much of it is visible.
 """
 
 from __future__ import annotations
@@ -37,7 +37,6 @@ from pydrake.geometry import (
     RenderCameraCore,
     RenderEngineVtkParams,
     Rgba,
-    Role,
     Sphere,
 )
 from pydrake.math import RigidTransform, RotationMatrix
@@ -55,28 +54,18 @@ from manipulation.perception.dope.keypoints import (
     project,
     visibility,
 )
+from manipulation.perception.dope.placement import (
+    _bin_surfaces,
+    _dropped_rotation,
+    _resting_rotation,
+    _support_surfaces,
+)
 from manipulation.station import DEFAULT_IIWA_POSITION, SETUP_DIR, Camera
 
 # Where the spot lights of the randomised scenes point, in each setup.
 _LIGHT_TARGET = {"cabinet": (0.9, 0.0, 0.2), "clutter_bins": (-0.15, -0.63, 0.1)}
-# The inside of a bin's floor in its frame (bin.sdf: walls 5 cm thick at x = +-0.22 and
-# y = +-0.29, the slope in front from x = 0.13 on, the floor's top at z = 0.015), and the
-# share of the objects dropped into each bin (the clutter lies in bin1).
-_BIN_FLOOR = dict(x=(-0.195, 0.13), y=(-0.265, 0.265), z=0.015)
-_BIN_WEIGHTS = {"bin1": 0.8, "bin2": 0.2}
 # Where objects that are not in a sample wait: far outside the camera's clipping range.
 _PARKED = np.array([0.0, 0.0, -50.0])
-# Where the objects rest in the cabinet setup (`_support_surfaces`): the table's free top from
-# TABLE_X_FROM (m, in x) to the cabinet, SURFACE_INSET (m) inside the cabinet's walls and
-# TABLE_INSET inside the table's sides, 1 m clear above the table; TABLE_WEIGHT of the objects
-# on the table and CABINET_WEIGHT on the cabinet's three levels.
-TABLE_X_FROM = 0.25
-SURFACE_INSET = 0.01
-TABLE_INSET = 0.03
-TABLE_CLEARANCE = 1.0
-TABLE_WEIGHT = 0.45
-CABINET_WEIGHT = 0.55
-BIN_CLEARANCE = 0.3  # m free above a bin's floor
 # How things are placed: tries per object, the free height kept under a level's ceiling (m),
 # the gap between footprints (m), how high above its support a thing starts (m), and, in a bin,
 # how much footprints must overlap (a fraction of their radii) for one to lie on the other.
@@ -85,10 +74,6 @@ HEADROOM = 0.01
 FOOTPRINT_GAP = 0.005
 LIFT = 0.0005
 PILE_OVERLAP = 0.8
-# Dropped into a bin, an object lies tilted (on another, against a wall) with probability
-# P_TILTED, by up to MAX_TILT_DEG.
-P_TILTED = 0.5
-MAX_TILT_DEG = 35
 # A floating object: at a pixel within FLOATING_IMAGE_SPAN of the image (fractions of its width
 # and height), FLOATING_DEPTH (m) along that pixel's ray.
 FLOATING_IMAGE_SPAN = (0.1, 0.9)
@@ -141,146 +126,6 @@ def _random_rotation(rng: np.random.Generator) -> RotationMatrix:
     return RotationMatrix(Quaternion(q / np.linalg.norm(q)))
 
 
-# Rotations that put each axis of an object down (-z of the world): object axis -> R_WO.
-_DOWN = {
-    ("y", 1): RotationMatrix.MakeXRotation(-np.pi / 2),
-    ("y", -1): RotationMatrix.MakeXRotation(np.pi / 2),
-    ("z", 1): RotationMatrix.MakeXRotation(np.pi),
-    ("z", -1): RotationMatrix(),
-    ("x", 1): RotationMatrix.MakeYRotation(np.pi / 2),
-    ("x", -1): RotationMatrix.MakeYRotation(-np.pi / 2),
-}
-_AXIS = {"x": 0, "y": 1, "z": 2}
-
-
-def _resting_rotation(rng, dims) -> tuple[RotationMatrix, float, float]:
-    """A resting orientation on a horizontal surface (one face of the bounding box down,
-    upright, +y down, most often), with a random yaw. Returns (R_WO, half height, footprint
-    radius)."""
-    dims = np.asarray(dims)
-    keys = list(_DOWN)
-    # Upright (+y, the object's bottom, down) half the time, as objects mostly stand in the
-    # station; otherwise likelier on a large face.
-    area = np.array([np.prod(np.delete(dims, _AXIS[a])) for a, _ in keys])
-    weight = area / area.sum() * np.array([0.0 if k == ("y", 1) else 1.0 for k in keys])
-    weight = 0.5 * weight / weight.sum() + 0.5 * np.array([k == ("y", 1) for k in keys])
-    axis, sign = keys[rng.choice(len(keys), p=weight / weight.sum())]
-    R = RotationMatrix.MakeZRotation(rng.uniform(-np.pi, np.pi)).multiply(_DOWN[(axis, sign)])
-    horizontal = np.delete(dims, _AXIS[axis])
-    return R, dims[_AXIS[axis]] / 2, 0.5 * float(np.hypot(*horizontal))
-
-
-@dataclasses.dataclass
-class _Surface:
-    """A horizontal rectangle things rest on: x, y ranges in the world and its height z;
-    `clearance` is the free height above it."""
-
-    name: str
-    x: tuple
-    y: tuple
-    z: float
-    clearance: float
-    weight: float
-
-
-def _support_surfaces(plant, scene_graph, context) -> list[_Surface]:
-    """The table's free top in front of the robot and the cabinet's floor and two shelves,
-    read from the welded models' geometry (so they follow the setup's files)."""
-    query = scene_graph.get_query_output_port().Eval(scene_graph.GetMyContextFromRoot(context))
-    inspector = query.inspector()
-    boxes = {}
-    for gid in inspector.GetAllGeometryIds(Role.kPerception):
-        name = inspector.GetName(gid)
-        if name.startswith(("cabinet::", "table::")) and isinstance(inspector.GetShape(gid), Box):
-            shape = inspector.GetShape(gid)
-            X_WG = query.GetPoseInWorld(gid)
-            corners = np.array(
-                [
-                    [sx * shape.width(), sy * shape.depth(), sz * shape.height()]
-                    for sx in (-0.5, 0.5)
-                    for sy in (-0.5, 0.5)
-                    for sz in (-0.5, 0.5)
-                ]
-            )
-            p_W = (X_WG.rotation().matrix() @ corners.T).T + X_WG.translation()
-            boxes.setdefault(name, []).append((p_W.min(0), p_W.max(0)))
-    lo_t, hi_t = boxes["table::tabletop"][0]
-    lo_b, hi_b = boxes["cabinet::bottom"][0]
-    walls = [b for key in ("cabinet::left_wall", "cabinet::right_wall") for b in boxes[key]]
-    y_in = (min(b[1][1] for b in walls), max(b[0][1] for b in walls))
-    y_in = (min(y_in), max(y_in))
-    x_cab = (lo_b[0], hi_b[0])
-    levels = [
-        ("cabinet_floor", boxes["cabinet::bottom"][0]),
-        ("cabinet_lower_shelf", boxes["cabinet::shelf_lower"][0]),
-        ("cabinet_upper_shelf", boxes["cabinet::shelf_upper"][0]),
-    ]
-    ceilings = [
-        boxes["cabinet::shelf_lower"][0][0][2],
-        boxes["cabinet::shelf_upper"][0][0][2],
-        boxes["cabinet::top"][0][0][2],
-    ]
-    surfaces = [
-        _Surface(
-            "table",
-            (TABLE_X_FROM, x_cab[0] - SURFACE_INSET),
-            (lo_t[1] + TABLE_INSET, hi_t[1] - TABLE_INSET),
-            hi_t[2],
-            TABLE_CLEARANCE,
-            TABLE_WEIGHT,
-        )
-    ]
-    for (name, (_lo, hi)), ceiling in zip(levels, ceilings, strict=False):
-        surfaces.append(
-            _Surface(
-                name,
-                (x_cab[0] + SURFACE_INSET, x_cab[1] - SURFACE_INSET),
-                y_in,
-                hi[2],
-                ceiling - hi[2],
-                CABINET_WEIGHT / 3,
-            )
-        )
-    return surfaces
-
-
-def _bin_surfaces(plant, context) -> list[_Surface]:
-    """The floors of the clutter setup's bins (their insides, `_BIN_FLOOR`), in the world."""
-    surfaces = []
-    for name, weight in _BIN_WEIGHTS.items():
-        body = plant.GetBodyByName("bin_base", plant.GetModelInstanceByName(name))
-        X_WB = plant.EvalBodyPoseInWorld(context, body)
-        corners = np.array(
-            [[x, y, _BIN_FLOOR["z"]] for x in _BIN_FLOOR["x"] for y in _BIN_FLOOR["y"]]
-        )
-        p_W = (X_WB.rotation().matrix() @ corners.T).T + X_WB.translation()
-        lo, hi = p_W.min(0), p_W.max(0)
-        surfaces.append(
-            _Surface(name, (lo[0], hi[0]), (lo[1], hi[1]), float(lo[2]), BIN_CLEARANCE, weight)
-        )
-    return surfaces
-
-
-def _dropped_rotation(rng, dims) -> tuple[RotationMatrix, float, float]:
-    """How an object dropped into a bin lies: on a face (likelier a large one), at a random yaw,
-    and half the time tilted by up to 35 degrees (on another object, against a wall). Returns
-    (R_WO, half height, footprint radius), those of the untilted face."""
-    dims = np.asarray(dims)
-    keys = list(_DOWN)
-    area = np.array([np.prod(np.delete(dims, _AXIS[a])) for a, _ in keys])
-    axis, sign = keys[rng.choice(len(keys), p=area / area.sum())]
-    R = RotationMatrix.MakeZRotation(rng.uniform(-np.pi, np.pi)).multiply(_DOWN[(axis, sign)])
-    if rng.random() < P_TILTED:
-        heading = rng.uniform(0, 2 * np.pi)
-        tilt = AngleAxis(
-            np.radians(rng.uniform(-MAX_TILT_DEG, MAX_TILT_DEG)),
-            np.array([np.cos(heading), np.sin(heading), 0.0]),
-        )
-        R = RotationMatrix(tilt.rotation()).multiply(R)
-    horizontal = np.delete(dims, _AXIS[axis])
-    return R, dims[_AXIS[axis]] / 2, 0.5 * float(np.hypot(*horizontal))
-
-
 def random_textures(
     folder: Path, rng: np.random.Generator, n: int = 24, size: int = 128
 ) -> list[str]:
@@ -305,7 +150,7 @@ def random_textures(
             t = ((np.floor(xx * k) + np.floor(yy * k)) % 2)[..., None]
             img = t * c0 + (1 - t) * c1
         else:
-            img = np.empty((size, size, 3)) + c1
+            img = np.zeros((size, size, 3)) + c1
             for _ in range(int(rng.integers(5, 25))):
                 centre = tuple(int(v) for v in rng.integers(0, size, 2))
                 cv2.circle(

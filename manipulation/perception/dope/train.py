@@ -325,26 +325,11 @@ def train(
     (default: the shipped weights of the setup, `estimator.weights_for_setup`)."""
     out = weights_for_setup(setup) if out is None else out
     t0 = time.perf_counter()
-    if bf16 is None:
-        # bfloat16 convolutions (AVX-512 BF16 / AMX) train about twice as fast; elsewhere
-        # they are emulated and slow.
-        bf16 = torch.cpu._is_avx512_bf16_supported() or torch.cpu._is_amx_tile_supported()
-    torch.set_num_threads(threads)
-    torch.manual_seed(seed)
-    torch.use_deterministic_algorithms(True, warn_only=True)
-    # Denormal floats make CPU convolutions crawl once weights get small.
-    torch.set_flush_denormal(True)
+    bf16 = _configure_torch(seed, threads, bf16)
 
-    root = cache_dir()
-    prefix = "" if setup == "cabinet" else f"{setup}_"
-    train_folder = root / f"{prefix}train_seed{seed}"
-    val_folder = root / f"{prefix}val_seed{seed + 1000}"
-    train_data = ensure_data(train_folder, num_images, seed, workers, setup)
-    val_data = ensure_data(val_folder, num_val, seed + 1000, workers, setup)
-    t_data = time.perf_counter() - t0
-    images, keypoints, role = load_arrays(train_folder, train_data)
-    val_arrays = load_arrays(val_folder, val_data)
-    t_load = time.perf_counter() - t0 - t_data
+    images, keypoints, role, val_folder, val_data, val_arrays, t_data, t_load = _training_data(
+        seed, num_images, num_val, workers, setup, t0
+    )
     print(
         f"data: {len(images)} training and {len(val_arrays[0])} validation scenes, "
         f"{t_data:.0f} s rendering, {t_load:.0f} s loading; training with {threads} "
@@ -395,6 +380,41 @@ def train(
     }
     out = Path(out)
     save_weights(net, out, OBJECT_NAMES, extra=report)
+    _print_summary(final_loss, seed, metrics, t_data, t_train, total, out)
+    return report
+
+
+def _configure_torch(seed: int, threads: int, bf16: bool | None) -> bool:
+    """Seeds torch, makes it deterministic on `threads` threads; returns `bf16` (None: auto)."""
+    if bf16 is None:
+        # bfloat16 convolutions (AVX-512 BF16 / AMX) train about twice as fast; elsewhere
+        # they are emulated and slow.
+        bf16 = torch.cpu._is_avx512_bf16_supported() or torch.cpu._is_amx_tile_supported()
+    torch.set_num_threads(threads)
+    torch.manual_seed(seed)
+    torch.use_deterministic_algorithms(True, warn_only=True)
+    # Denormal floats make CPU convolutions crawl once weights get small.
+    torch.set_flush_denormal(True)
+    return bf16
+
+
+def _training_data(seed: int, num_images: int, num_val: int, workers: int, setup: str, t0: float):
+    """Renders (or reuses) and loads the training and validation scenes, timed from `t0`."""
+    root = cache_dir()
+    prefix = "" if setup == "cabinet" else f"{setup}_"
+    train_folder = root / f"{prefix}train_seed{seed}"
+    val_folder = root / f"{prefix}val_seed{seed + 1000}"
+    train_data = ensure_data(train_folder, num_images, seed, workers, setup)
+    val_data = ensure_data(val_folder, num_val, seed + 1000, workers, setup)
+    t_data = time.perf_counter() - t0
+    images, keypoints, role = load_arrays(train_folder, train_data)
+    val_arrays = load_arrays(val_folder, val_data)
+    t_load = time.perf_counter() - t0 - t_data
+    return images, keypoints, role, val_folder, val_data, val_arrays, t_data, t_load
+
+
+def _print_summary(final_loss, seed, metrics, t_data, t_train, total, out: Path) -> None:
+    """Prints the final training loss, the held-out metrics and the time taken."""
     print(f"final training loss {final_loss:.4f}")
     print(
         "validation (held-out scenes, seed {}): {}".format(
@@ -406,7 +426,6 @@ def train(
         f"time: {t_data:.0f} s rendering, {t_train:.0f} s training, {total:.0f} s in all; "
         f"weights {out} ({out.stat().st_size / 1e6:.2f} MB)"
     )
-    return report
 
 
 def _train_epochs(

@@ -80,7 +80,6 @@ class ClutterPick(Pick):
         return float(min(self.max_opening, width + 2 * OPENING_MARGIN))
 
     def candidates(self, X_WO: RigidTransform, q):
-        robot = self.robot
         scored, self._seeds, closings = [], {}, {}
         self._pushing = {}
         for i, (X, label) in enumerate(
@@ -99,84 +98,85 @@ class ClutterPick(Pick):
             closings.setdefault(tilt, set()).add(key)
             if len(closings[tilt]) > PICK_CLOSINGS:
                 continue
-            robot.set_fingers(self.opening_for(X, X_WO))
-            grasp = ik.SolveGraspIK(
-                robot.plant,
-                X,
-                q,
-                plant_context=robot.context,
-                ignore_object=self.object,
-                min_distance=None,
-            )
-            if not grasp.success:
-                yield None, label, f"grasp: {grasp.message}"
+            why, entry = self._screen(i, X, label, X_WO, q)
+            if entry is None:
+                yield None, label, why
                 continue
-            # The gripper's pose is the grasp's: if the gripper itself is in something there,
-            # no arm configuration can help (but a neighbour can be pushed aside a little).
-            room = robot.clearance(grasp.q, ignore=(self.object,))
-            push = room.gripper < CLUTTER_MIN_DISTANCE
-            if push and not self._pushes_only_neighbours(grasp.q, room):
-                yield (
-                    None,
-                    label,
-                    (
-                        f"grasp: the gripper would be {1000 * room.gripper:.1f} mm "
-                        f"from a collision ({room.gripper_pair})"
-                    ),
-                )
-                continue
-            pre = ik.SolveGraspIK(
-                robot.plant,
-                ik.lift_pose(X, PICK.pregrasp_distance),
-                grasp.q,
-                plant_context=robot.context,
-                min_distance=None,
-            )
-            if not pre.success:
-                yield None, label, f"pre-grasp: {pre.message}"
-                continue
-            above = robot.clearance(pre.q)
-            if above.gripper < CLUTTER_MIN_DISTANCE:
-                yield (
-                    None,
-                    label,
-                    (
-                        f"pre-grasp: the gripper would be {1000 * above.gripper:.1f} "
-                        f"mm from a collision ({above.gripper_pair})"
-                    ),
-                )
-                continue
-            # And the lift's end: far out in bin1, a vertical gripper cannot reach far above
-            # the grasp, and a grasp whose object cannot be lifted out is no use.
-            lifted = None
-            for height in self._lift_heights(X_WO):
-                lift = ik.SolveGraspIK(
-                    robot.plant,
-                    ik.lift_pose(X, height),
-                    pre.q,
-                    plant_context=robot.context,
-                    min_distance=None,
-                )
-                if lift.success:
-                    lifted = height
-                    break
-            if lifted is None:
-                yield None, label, f"lift: {lift.message}"
-                continue
-            self._seeds[_key(X)] = (grasp.q, pre.q)
-            self._pushing[_key(X)] = push
-            scored.append(
-                (
-                    push,
-                    min(room.robot, above.robot) < CLUTTER_MIN_DISTANCE,
-                    lifted < self._lift_heights(X_WO)[0],
-                    i,
-                    X,
-                    label + (", pushing a neighbour" if push else ""),
-                )
-            )
+            scored.append(entry)
         for *_, X, label in sorted(scored, key=lambda s: s[:4]):
             yield X, label, ""
+
+    def _screen(self, i: int, X: RigidTransform, label: str, X_WO: RigidTransform, q):
+        """Grasp X (candidate `i`) screened by IK at the grasp, the pre-grasp and the lift's end:
+        (why not, None), or (None, its entry, sorted on in `candidates`); records its seeds."""
+        robot = self.robot
+        robot.set_fingers(self.opening_for(X, X_WO))
+        grasp = ik.SolveGraspIK(
+            robot.plant,
+            X,
+            q,
+            plant_context=robot.context,
+            ignore_object=self.object,
+            min_distance=None,
+        )
+        if not grasp.success:
+            return f"grasp: {grasp.message}", None
+        # The gripper's pose is the grasp's: if the gripper itself is in something there,
+        # no arm configuration can help (but a neighbour can be pushed aside a little).
+        room = robot.clearance(grasp.q, ignore=(self.object,))
+        push = room.gripper < CLUTTER_MIN_DISTANCE
+        if push and not self._pushes_only_neighbours(grasp.q, room):
+            return (
+                f"grasp: the gripper would be {1000 * room.gripper:.1f} mm "
+                f"from a collision ({room.gripper_pair})"
+            ), None
+        pre = ik.SolveGraspIK(
+            robot.plant,
+            ik.lift_pose(X, PICK.pregrasp_distance),
+            grasp.q,
+            plant_context=robot.context,
+            min_distance=None,
+        )
+        if not pre.success:
+            return f"pre-grasp: {pre.message}", None
+        above = robot.clearance(pre.q)
+        if above.gripper < CLUTTER_MIN_DISTANCE:
+            return (
+                f"pre-grasp: the gripper would be {1000 * above.gripper:.1f} "
+                f"mm from a collision ({above.gripper_pair})"
+            ), None
+        # And the lift's end: far out in bin1, a vertical gripper cannot reach far above
+        # the grasp, and a grasp whose object cannot be lifted out is no use.
+        lifted, lift = self._lifted(X, X_WO, pre.q)
+        if lifted is None:
+            return f"lift: {lift.message}", None
+        self._seeds[_key(X)] = (grasp.q, pre.q)
+        self._pushing[_key(X)] = push
+        return None, (
+            push,
+            min(room.robot, above.robot) < CLUTTER_MIN_DISTANCE,
+            lifted < self._lift_heights(X_WO)[0],
+            i,
+            X,
+            label + (", pushing a neighbour" if push else ""),
+        )
+
+    def _lifted(self, X: RigidTransform, X_WO: RigidTransform, q_pre):
+        """(The first of `_lift_heights` grasp X lifts to by IK, or None; the last IK result.)"""
+        robot = self.robot
+        lifted = None
+        for height in self._lift_heights(X_WO):
+            lift = ik.SolveGraspIK(
+                robot.plant,
+                ik.lift_pose(X, height),
+                q_pre,
+                plant_context=robot.context,
+                min_distance=None,
+            )
+            if lift.success:
+                lifted = height
+                break
+        return lifted, lift
 
     def _others(self) -> tuple:
         return tuple(o for o in self.robot.objects if o != self.object)

@@ -102,6 +102,11 @@ def MakeClutterTree(
     move_one = py_trees.composites.Sequence(
         "Move one object", memory=True, children=[Recover(robot_model, ledger), *look, *choose]
     )
+    return _clear_bin1(robot_model, ledger, done, move_one)
+
+
+def _clear_bin1(robot_model: RobotModel, ledger: ClutterLedger, done, move_one):
+    """The root around `move_one`, run once: wait, move objects until `done`, go home."""
     keep_going = py_trees.decorators.FailureIsRunning(
         name="Keep going", child=py_trees.decorators.SuccessIsRunning(name="Next", child=move_one)
     )
