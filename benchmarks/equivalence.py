@@ -8,7 +8,8 @@ perception variant. Wall times are left out: they are the only numbers that diff
 two runs of the same case.
 
     .venv/bin/python benchmarks/equivalence.py --out results.json [--workers 2]
-        [--clutter-time 300] [--compare benchmarks/results/equivalence/baseline.json]
+        [--clutter-time 300] [--only TEXT] [--compare benchmarks/results/equivalence/baseline.json]
+    .venv/bin/python benchmarks/equivalence.py --results a.json b.json --compare baseline.json
 """
 
 import argparse
@@ -102,6 +103,20 @@ def run_all(workers: int, clutter_time: float, only: str | None) -> dict:
     return dict(sorted(results.items()))
 
 
+# Names a stored run may use that the code has since renamed (old -> new): the failure cause
+# of a release off the target surface.
+RENAMED = {"placed_outside_bin2": "placed_off_target"}
+
+
+def renamed(value):
+    """`value` with every string (and dict key) in RENAMED given its new name."""
+    if isinstance(value, dict):
+        return {RENAMED.get(k, k): renamed(v) for k, v in value.items()}
+    if isinstance(value, list):
+        return [renamed(v) for v in value]
+    return RENAMED.get(value, value) if isinstance(value, str) else value
+
+
 def differences(old, new, path="") -> list[str]:
     """Each place where `new` differs from `old`, named by its path."""
     if isinstance(old, dict) and isinstance(new, dict):
@@ -125,7 +140,12 @@ def differences(old, new, path="") -> list[str]:
 
 def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--out", required=True, help="where to write the results (JSON)")
+    parser.add_argument("--out", help="where to write the results (JSON)")
+    parser.add_argument(
+        "--results",
+        nargs="+",
+        help="compare these stored results files (merged) instead of running the cases",
+    )
     parser.add_argument("--workers", type=int, default=2)
     parser.add_argument(
         "--clutter-time",
@@ -136,14 +156,23 @@ def main():
     parser.add_argument("--only", help="run only the cases whose description contains this")
     parser.add_argument("--compare", help="a stored results file to compare with")
     args = parser.parse_args()
-    results = run_all(args.workers, args.clutter_time, args.only)
-    with open(args.out, "w") as f:
-        json.dump(results, f, indent=1, sort_keys=True)
-    print(f"{len(results)} cases written to {args.out}")
+    if args.results:
+        results = {}
+        for path in args.results:
+            with open(path) as f:
+                results.update(json.load(f))
+    else:
+        if not args.out:
+            parser.error("--out is needed when the cases are run")
+        results = run_all(args.workers, args.clutter_time, args.only)
+    if args.out:
+        with open(args.out, "w") as f:
+            json.dump(results, f, indent=1, sort_keys=True)
+        print(f"{len(results)} cases written to {args.out}")
     if args.compare:
         with open(args.compare) as f:
-            stored = json.load(f)
-        if args.only:
+            stored = renamed(json.load(f))
+        if args.only or args.results:
             stored = {k: v for k, v in stored.items() if k in results}
         found = differences(stored, results)
         for line in found:

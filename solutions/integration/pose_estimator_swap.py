@@ -231,13 +231,7 @@ class MyPoseEstimator(LeafSystem):
     def __init__(self, camera_info, X_WC):
         super().__init__()
         # BEGIN SOLUTION: declare the input port rgb_image and the output port pose_bundle, and get your method ready (e.g. learn from `trainings`)
-        self._K = np.array(
-            [
-                [camera_info.focal_x(), 0, camera_info.center_x()],
-                [0, camera_info.focal_y(), camera_info.center_y()],
-                [0, 0, 1.0],
-            ]
-        )
+        self._K = camera_info.intrinsic_matrix()
         self._X_WC = RigidTransform(X_WC)
         w, h = camera_info.width(), camera_info.height()
         self._rgb = self.DeclareAbstractInputPort("rgb_image", Value(ImageRgba8U(w, h)))
