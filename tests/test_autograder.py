@@ -73,7 +73,7 @@ WRONG = {
         CONCAT,
         [
             (
-                "X_FC.rotation().matrix() @ cloud.xyzs().astype(float) \\\n"
+                "X_FC.rotation().matrix() @ cloud.xyzs().astype(float)\n"
                 "                    + X_FC.translation()[:, np.newaxis]",
                 "cloud.xyzs().astype(float)",
             )

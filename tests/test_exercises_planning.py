@@ -43,7 +43,7 @@ WRONG = {
         RUNNER,
         [
             (
-                "q = plan.q(plan.duration())   # the plan is over: hold its last position",
+                "q = plan.q(plan.duration())  # the plan is over: hold its last position",
                 "q = self._q_measured.Eval(context)",
             )
         ],

@@ -10,7 +10,7 @@
   (exported here too; imported on first use, so `import manipulation.perception` does not load
   torch).
 - `grasp_selection`: grasps from above chosen on a point cloud alone (`bin_grasp_candidates`),
-  for picking out of a bin without knowing what is in it.
+  for picking out of a bin without knowing what is in it; `grasp_rules` its thresholds.
 - `icp`: iterative closest point and its variants (point-to-point, point-to-plane, trimmed,
   RANSAC), each a function to read in one screen.
 """
