@@ -282,6 +282,27 @@ def test_nearest_neighbours_matches_brute_force():
         np.testing.assert_allclose(distances, brute.min(axis=1))
 
 
+def test_trimmed_icp_keeps_the_matches_an_unbounded_search_keeps(monkeypatch):
+    """icp_trimmed stops its nearest-neighbour search at a bound; the shortest matches it keeps
+    are, bit for bit, those of the plain search, so the pose is the same."""
+    import manipulation.perception.icp as icp
+
+    seen = facing_camera(P_S, N_S, CAMERA_S)
+    p_S = add_clutter(P_S[:, seen], 0.3, seed=2)
+    bounded = icp_trimmed(p_S, P_M, X_SM_INIT, inlier_fraction=0.45)
+    searches = []
+
+    def plain(tree, query):
+        searches.append(query.shape[1])
+        return nearest_neighbours(tree, query)
+
+    monkeypatch.setattr(icp, "_ShortestMatches", lambda count: plain)
+    unbounded = icp_trimmed(p_S, P_M, X_SM_INIT, inlier_fraction=0.45)
+    assert len(searches) == bounded.iterations + 1  # the plain search ran, once an iteration
+    np.testing.assert_array_equal(bounded.X.GetAsMatrix4(), unbounded.X.GetAsMatrix4())
+    assert (bounded.iterations, bounded.rmse) == (unbounded.iterations, unbounded.rmse)
+
+
 # --- Bad input ---------------------------------------------------------------------------------
 
 

@@ -198,17 +198,19 @@ def nearest_neighbours(tree_or_points, query):
 # ---------------------------------------------------------------------------------------------
 
 
-def _icp_loop(tree, p_M, X_SM, step, max_iterations, tolerance):
+def _icp_loop(tree, p_M, X_SM, step, max_iterations, tolerance, match=nearest_neighbours):
     """Match, fit, repeat until the mean error of the kept matches stops changing.
 
     step(X_SM, p_SM, distances, indices) -> (X_new, error) fits a new X_SM to the matches of the
     moved model points p_SM = X_SM @ p_M and returns the mean length of the matches it kept,
-    or (X_SM, None) when too few matches are left to fit. Returns (X_SM, iterations, converged).
+    or (X_SM, None) when too few matches are left to fit. `match(tree, p_SM)` -> (distances,
+    indices): nearest_neighbours, or a faster search that gives the same kept matches. Returns
+    (X_SM, iterations, converged).
     """
     previous_error = np.inf
     for iteration in range(1, max_iterations + 1):
         p_SM = X_SM @ p_M  # the model points where the current guess puts them in the scene
-        distances, indices = nearest_neighbours(tree, p_SM)
+        distances, indices = match(tree, p_SM)
         X_SM, error = step(X_SM, p_SM, distances, indices)
         if error is None:
             return X_SM, iteration, False
@@ -218,9 +220,9 @@ def _icp_loop(tree, p_M, X_SM, step, max_iterations, tolerance):
     return X_SM, max_iterations, False
 
 
-def _result(tree, p_M, X_SM, iterations, converged, is_inlier):
+def _result(tree, p_M, X_SM, iterations, converged, is_inlier, match=nearest_neighbours):
     """Package the final pose with the rmse and the fraction of its inlier matches."""
-    distances, _ = nearest_neighbours(tree, X_SM @ p_M)
+    distances, _ = match(tree, X_SM @ p_M)
     inliers = is_inlier(distances)
     rmse = float(np.sqrt(np.mean(distances[inliers] ** 2))) if inliers.any() else np.inf
     return IcpResult(
@@ -354,8 +356,32 @@ def icp_trimmed(p_S, p_M, X_init, inlier_fraction=0.7, max_iterations=100, toler
         keep = shortest(distances)
         return best_fit_transform(p_M[:, keep], p_S[:, indices[keep]]), distances[keep].mean()
 
-    X_SM, iterations, converged = _icp_loop(tree, p_M, X_init, step, max_iterations, tolerance)
-    return _result(tree, p_M, X_SM, iterations, converged, shortest)
+    match = _ShortestMatches(keep_count)
+    X_SM, iterations, converged = _icp_loop(
+        tree, p_M, X_init, step, max_iterations, tolerance, match
+    )
+    return _result(tree, p_M, X_SM, iterations, converged, shortest, match)
+
+
+class _ShortestMatches:
+    """nearest_neighbours for trimmed ICP, which keeps only the `count` shortest matches: the
+    search stops at a bound (the matches beyond it come back as inf), 1.2 times the longest
+    kept match of the last call and a millimetre, and is repeated without one when fewer than
+    `count` fall within. The kept matches are nearest_neighbours' own, found faster: much of a
+    model's unseen side is far from every scene point, and that is where an unbounded search
+    spends its time."""
+
+    def __init__(self, count: int):
+        self.count = count
+        self.bound = np.inf
+
+    def __call__(self, tree, query):
+        distances, indices = tree.query(query.T, k=1, distance_upper_bound=self.bound)
+        if np.count_nonzero(np.isfinite(distances)) < self.count:
+            distances, indices = tree.query(query.T, k=1)
+        kth = np.partition(distances, self.count - 1)[self.count - 1]
+        self.bound = 1.2 * kth + 1e-3
+        return distances, indices
 
 
 def _ransac_inliers(p_SM, q_S, threshold, iterations, rng):
