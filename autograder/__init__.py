@@ -12,6 +12,7 @@ Commands (`python -m autograder --help`):
 
     grade NOTEBOOK [--exercise NAME] [--json FILE]   one notebook
     batch DIR --out grades.csv --workers N           a class, in parallel, resumable
+    similarity DIR [--json FILE]                     the submissions that share code
     gradescope --out autograder.zip                  the zip Gradescope runs
     references [--check] [--inputs]                  regenerate / verify the stored references
     exercises [--check]                              write / verify exercises/ from solutions/
@@ -47,6 +48,7 @@ Layout:
     runner.py        the sandboxed notebook runner
     sandbox.py       isolation levels and limits
     grade.py         grading one notebook;  batch.py  a class;  gradescope.py  the zip
+    similarity.py    code shared between submissions, or with the library
     results.py       checks, grades, Gradescope's results.json
     checks.py        numeric helpers shared by the checks
     scenes.py        the seeded station camera images (rendered by `references --inputs`)

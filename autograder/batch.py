@@ -9,7 +9,9 @@ rewritten at the end with one row per submission, sorted.
 
 The CSV's columns: submission, exercise, score, max_score, one column per check (the checks of
 the exercises in the batch), status ("graded", "not graded" or "error: ..."), seconds,
-isolation, sha256, feedback (the JSON file).
+isolation, sha256, similarity and similar_to (the largest share of this submission's code found
+in another's or in the library's, and whose: `autograder/similarity.py`, computed over the whole
+folder once every notebook is graded), feedback (the JSON file).
 """
 
 from __future__ import annotations
@@ -28,7 +30,7 @@ from autograder.grade import SubmissionError, grade_notebook, read_notebook, whi
 from autograder.results import GradeResult, write_json_atomic
 
 FIXED = ["submission", "exercise", "score", "max_score"]
-TRAILING = ["status", "seconds", "isolation", "sha256", "feedback"]
+TRAILING = ["status", "seconds", "isolation", "sha256", "similarity", "similar_to", "feedback"]
 SHA = re.compile(r"^[0-9a-f]{64}$")
 
 
@@ -194,8 +196,31 @@ def run_batch(
                 log(row)
     bar.close()
     final = [rows[k] for k in sorted(rows)]
+    _add_similarity(final, directory, exercise, bar.write)
     _rewrite(out_csv, columns, final)
     return final
+
+
+def _add_similarity(rows: list[dict], directory: Path, exercise: str | None, say) -> None:
+    """Fills in each row's similarity and similar_to (left empty, with a message, if the
+    comparison fails: it never costs a batch its grades)."""
+    from autograder.similarity import reports
+
+    try:
+        found = reports(directory, exercise)
+    except Exception as e:  # noqa: BLE001
+        say(f"similarity not computed: {type(e).__name__}: {e}")
+        return
+    for row in rows:
+        report = found.get(row.get("exercise", ""))
+        best = report.most_similar(row["submission"]) if report is not None else None
+        if best is None:
+            row.update(similarity="", similar_to="")
+            continue
+        mine = best.share_a if best.a == row["submission"] else best.share_b
+        row.update(
+            similarity=f"{mine:.2f}", similar_to=best.b if best.a == row["submission"] else best.a
+        )
 
 
 def _rewrite(path: Path, columns, rows) -> None:

@@ -46,6 +46,16 @@ def _batch(args) -> int:
     return 0
 
 
+def _similarity(args) -> int:
+    from autograder.similarity import SimilarityError, main
+
+    try:
+        return main(args.directory, args.exercise, args.threshold, args.json)
+    except SimilarityError as e:
+        print(f"python -m autograder similarity: {e}", file=sys.stderr)
+        return 2
+
+
 def _gradescope(args) -> int:
     from autograder.gradescope import build_zip
 
@@ -138,6 +148,21 @@ def parser() -> argparse.ArgumentParser:
     q.add_argument("--quiet", action="store_true", help="no progress bar")
     isolation(q)
     q.set_defaults(run=_batch)
+
+    q = sub.add_parser(
+        "similarity",
+        help="the submissions under a folder that share code, with each other or the library",
+    )
+    q.add_argument("directory", type=Path)
+    q.add_argument("--exercise", help="the exercise (default: each notebook's own)")
+    q.add_argument(
+        "--threshold",
+        type=float,
+        default=None,
+        help="report a pair when one side shares this much of its code (default 0.6)",
+    )
+    q.add_argument("--json", type=Path, help="also write the reports as JSON to this file")
+    q.set_defaults(run=_similarity)
 
     q = sub.add_parser("gradescope", help="write the zip Gradescope runs")
     q.add_argument("--out", type=Path, default=Path("autograder.zip"))

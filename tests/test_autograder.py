@@ -186,6 +186,13 @@ def test_batch_csv_and_rerun_skips_what_is_done(batch):
             assert f"{name.rsplit('/', 1)[1]}:{spec.name}" in columns
     assert all(r["status"] == "graded" for r in rows), rows
     assert all(r["isolation"] for r in rows)
+    # The wrong submissions are the solution with a mistake put in: copies, as far as the
+    # similarity report goes, of the solution's notebook (or of one another).
+    by_name = {r["submission"]: r for r in rows}
+    for label, (name, *_) in WRONG.items():
+        row = by_name[f"{label}/{name.rsplit('/', 1)[1]}.ipynb"]
+        assert float(row["similarity"]) >= 0.6, row
+        assert by_name[row["similar_to"]]["exercise"] == name, row
     before = batch["out"].read_text()
     start = time.monotonic()
     again = run_batch(batch["subs"], batch["out"], workers=2, progress=False)
