@@ -13,6 +13,7 @@ Commands (`python -m autograder --help`):
     grade NOTEBOOK [--exercise NAME] [--json FILE]   one notebook
     batch DIR --out grades.csv --workers N           a class, in parallel, resumable
     similarity DIR [--json FILE]                     the submissions that share code
+    gradebook grades.csv --out FILE [--roster CSV]   a batch's grades for the LMS (Canvas)
     gradescope --out autograder.zip                  the zip Gradescope runs
     references [--check] [--inputs]                  regenerate / verify the stored references
     exercises [--check]                              write / verify exercises/ from solutions/
@@ -49,6 +50,8 @@ Layout:
     sandbox.py       isolation levels and limits
     grade.py         grading one notebook;  batch.py  a class;  gradescope.py  the zip
     similarity.py    code shared between submissions, or with the library
+    gradebook.py     the feedback page of a grade, and the LMS gradebook of a batch
+    policy.py        Gradescope's submission metadata, the late policy, checks' visibility
     results.py       checks, grades, Gradescope's results.json
     checks.py        numeric helpers shared by the checks
     scenes.py        the seeded station camera images (rendered by `references --inputs`)

@@ -2,10 +2,11 @@
 
 Every notebook under DIR (a submission's id is its path relative to DIR) is graded in its own
 sandbox, N at a time, with a progress bar. Each result is written as soon as it is known: a row
-appended to the CSV (flushed to disk), and the full feedback as JSON in `grades.results/` beside
-it. A rerun skips every submission whose row is there with the same SHA-256 (so a re-submitted
-notebook is graded again, and a batch stopped half-way resumes where it stopped); the CSV is
-rewritten at the end with one row per submission, sorted.
+appended to the CSV (flushed to disk), and the full feedback in `grades.results/` beside it, as
+JSON and as a standalone HTML page for the student (`gradebook.feedback_page`). A rerun skips
+every submission whose row is there, whole, with the same SHA-256: a re-submitted notebook is
+graded again, and a batch killed half-way resumes where it stopped (a row cut off by the kill is
+graded again); the CSV is rewritten at the end with one row per submission, sorted.
 
 The CSV's columns: submission, exercise, score, max_score, one column per check (the checks of
 the exercises in the batch), status ("graded", "not graded" or "error: ..."), seconds,
@@ -18,6 +19,7 @@ from __future__ import annotations
 
 import csv
 import hashlib
+import os
 import re
 import sys
 import threading
@@ -27,6 +29,7 @@ from pathlib import Path
 from autograder import paths
 from autograder.exercises import all_exercises, get
 from autograder.grade import SubmissionError, grade_notebook, read_notebook, which_exercise
+from autograder.gradebook import feedback_page
 from autograder.results import GradeResult, write_json_atomic
 
 FIXED = ["submission", "exercise", "score", "max_score"]
@@ -41,12 +44,20 @@ def find_submissions(directory: Path) -> list[Path]:
 
 
 def read_rows(path: Path) -> list[dict]:
-    """The CSV's complete rows (a row cut off by a crash is dropped)."""
+    """The CSV's complete rows: a row cut off by a crash (it ends before its feedback file's
+    name, the last column, is whole) is dropped, and its submission graded again."""
     if not path.exists():
         return []
     with open(path, newline="") as f:
         rows = list(csv.DictReader(f))
-    return [r for r in rows if r.get("submission") and SHA.match(r.get("sha256") or "")]
+    return [
+        r
+        for r in rows
+        if r.get("submission")
+        and SHA.match(r.get("sha256") or "")
+        and (r.get("feedback") or "").endswith(".json")
+        and None not in r  # a row with more fields than the header is not one of ours
+    ]
 
 
 def _columns(exercises) -> list[str]:
@@ -102,8 +113,11 @@ def run_batch(
     progress: bool = True,
     log=None,
     probe_timeout: float | None = None,
+    dask=None,
 ) -> list[dict]:
-    """Grades every notebook under `directory`; returns the CSV's rows."""
+    """Grades every notebook under `directory`; returns the CSV's rows. `dask`: None (a pool
+    of `workers` threads here, each grade in its own sandbox process), or a Dask cluster
+    (`_run_dask`)."""
     from tqdm import tqdm
 
     directory, out_csv = Path(directory).resolve(), Path(out_csv).resolve()
@@ -138,38 +152,28 @@ def run_batch(
     lock = threading.Lock()
     hide = _guard_hide([directory, results_dir, out_csv])
 
-    def one(path: Path, rel: str):
-        feedback = results_dir / (re.sub(r"[^A-Za-z0-9._-]+", "_", rel) + ".json")
+    def record(path: Path, rel: str, graded: tuple[dict, str]) -> dict:
+        """Writes one grade (grade_one's) to its JSON, its page and a row of the CSV."""
+        data, status = graded
+        result = GradeResult.from_dict(data)
         ex = which[path]
-        try:
-            result = grade_notebook(
-                path,
-                exercise=ex.name if ex else exercise,
-                isolation=isolation,
-                timeout=timeout,
-                hide=hide,
-                probe_timeout=probe_timeout,
-            )
-            status = "graded" if result.checks else "not graded"
-        except Exception as e:  # noqa: BLE001 - one submission's failure is not the batch's
-            result = GradeResult(
-                exercise=ex.name if ex else (exercise or "?"),
-                submission=rel,
-                messages=[f"the grader failed: {type(e).__name__}: {e}"],
-                sha256=hashlib.sha256(path.read_bytes()).hexdigest(),
-            )
-            if ex is not None:
-                result.checks = ex.zero("not graded: the grader failed")
-            status = f"error: {type(e).__name__}: {e}"[:200]
+        feedback = results_dir / (re.sub(r"[^A-Za-z0-9._-]+", "_", rel) + ".json")
         result.submission = rel
         write_json_atomic(feedback, result.to_dict())
+        _write_text_atomic(
+            feedback.with_suffix(".html"), feedback_page(result, ex.title if ex else "")
+        )
         row = _row(result, rel, columns, feedback.relative_to(out_csv.parent), status)
         with lock:
             with open(out_csv, "a", newline="") as f:
                 csv.DictWriter(f, columns).writerow(row)
                 f.flush()
-                __import__("os").fsync(f.fileno())
+                os.fsync(f.fileno())
         return row
+
+    def arguments(path: Path, rel: str) -> tuple:
+        ex = which[path]
+        return (path, rel, ex.name if ex else exercise, isolation, timeout, hide, probe_timeout)
 
     rows = {r["submission"]: r for r in previous}
     bar = tqdm(
@@ -185,20 +189,94 @@ def run_batch(
             f"{len(submissions) - len(todo)} of {len(submissions)} submissions already "
             f"graded in {out_csv.name}; grading {len(todo)}"
         )
-    with ThreadPoolExecutor(max_workers=max(1, workers)) as pool:
-        futures = {pool.submit(one, path, rel): rel for path, rel in todo}
-        for future in as_completed(futures):
-            row = future.result()
-            rows[row["submission"]] = row
-            bar.set_postfix_str(f"{row['submission']}: {row['score']}/{row['max_score']}")
-            bar.update(1)
-            if log:
-                log(row)
+
+    def done_one(row: dict) -> None:
+        rows[row["submission"]] = row
+        bar.set_postfix_str(f"{row['submission']}: {row['score']}/{row['max_score']}")
+        bar.update(1)
+        if log:
+            log(row)
+
+    if dask is not None:
+        _run_dask(todo, arguments, record, done_one, dask, workers)
+    else:
+        with ThreadPoolExecutor(max_workers=max(1, workers)) as pool:
+            futures = {pool.submit(grade_one, *arguments(p, rel)): (p, rel) for p, rel in todo}
+            for future in as_completed(futures):
+                done_one(record(*futures[future], future.result()))
     bar.close()
     final = [rows[k] for k in sorted(rows)]
     _add_similarity(final, directory, exercise, bar.write)
     _rewrite(out_csv, columns, final)
     return final
+
+
+def grade_one(path, rel, exercise, isolation, timeout, hide, probe_timeout) -> tuple[dict, str]:
+    """Grades one submission where it is called (a thread of the batch, or a Dask worker, whose
+    sandbox then runs on that worker): (its GradeResult as a dict, its status). A failure of the
+    grader is that submission's result, never the batch's."""
+    path = Path(path)
+    try:
+        result = grade_notebook(
+            path,
+            exercise=exercise,
+            isolation=isolation,
+            timeout=timeout,
+            hide=hide,
+            probe_timeout=probe_timeout,
+        )
+        status = "graded" if result.checks else "not graded"
+    except Exception as e:  # noqa: BLE001 - one submission's failure is not the batch's
+        result = GradeResult(
+            exercise=exercise or "?",
+            submission=rel,
+            messages=[f"the grader failed: {type(e).__name__}: {e}"],
+            sha256=hashlib.sha256(path.read_bytes()).hexdigest(),
+        )
+        if exercise:
+            result.checks = get(exercise).zero("not graded: the grader failed")
+        status = f"error: {type(e).__name__}: {e}"[:200]
+    return result.to_dict(), status
+
+
+def _run_dask(todo, arguments, record, done_one, dask, workers) -> None:
+    """Grades `todo` on a Dask cluster: `dask` is "local" (a LocalCluster of `workers`
+    processes, one thread each), a scheduler's address, or a Client. The workers must see the
+    batch's folder and the course at the same paths (one machine, or a shared filesystem)."""
+    try:
+        from dask.distributed import Client, LocalCluster
+        from dask.distributed import as_completed as dask_completed
+    except ImportError as e:
+        raise BatchError(f"--dask needs dask[distributed] ({e})") from None
+    cluster = None
+    if isinstance(dask, Client):
+        client, close = dask, False
+    elif dask == "local":
+        cluster = LocalCluster(
+            n_workers=max(1, workers), threads_per_worker=1, processes=True, dashboard_address=None
+        )
+        client, close = Client(cluster), True
+    else:
+        try:
+            client, close = Client(str(dask), timeout="20s"), True
+        except OSError as e:
+            raise BatchError(f"--dask: cannot reach the Dask scheduler at {dask}: {e}") from None
+    try:
+        futures = {
+            client.submit(grade_one, *arguments(p, rel), pure=False, key=f"grade-{rel}"): (p, rel)
+            for p, rel in todo
+        }
+        for future in dask_completed(futures):
+            done_one(record(*futures[future], future.result()))
+    finally:
+        if close:
+            client.close()
+        if cluster is not None:
+            cluster.close()
+
+
+class BatchError(RuntimeError):
+    """A batch that cannot start (a Dask cluster out of reach)."""
 
 
 def _add_similarity(rows: list[dict], directory: Path, exercise: str | None, say) -> None:
@@ -221,6 +299,12 @@ def _add_similarity(rows: list[dict], directory: Path, exercise: str | None, say
         row.update(
             similarity=f"{mine:.2f}", similar_to=best.b if best.a == row["submission"] else best.a
         )
+
+
+def _write_text_atomic(path: Path, text: str) -> None:
+    tmp = path.with_name(f".{path.name}.tmp")
+    tmp.write_text(text)
+    tmp.replace(path)
 
 
 def _rewrite(path: Path, columns, rows) -> None:

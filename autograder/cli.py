@@ -26,9 +26,23 @@ def _grade(args) -> int:
 
 
 def _batch(args) -> int:
-    from autograder.batch import run_batch
+    from autograder.batch import BatchError, run_batch
 
-    rows = run_batch(
+    try:
+        rows = _run_batch(run_batch, args)
+    except BatchError as e:
+        print(f"python -m autograder batch: {e}", file=sys.stderr)
+        return 2
+    errors = [r for r in rows if str(r.get("status", "")).startswith("error")]
+    print(
+        f"{len(rows)} submissions in {args.out}"
+        + (f"; {len(errors)} could not be graded (see their status)" if errors else "")
+    )
+    return 0
+
+
+def _run_batch(run_batch, args):
+    return run_batch(
         args.directory,
         args.out,
         workers=args.workers,
@@ -37,13 +51,8 @@ def _batch(args) -> int:
         timeout=args.timeout,
         probe_timeout=args.probe_timeout,
         progress=not args.quiet,
+        dask=args.dask,
     )
-    errors = [r for r in rows if str(r.get("status", "")).startswith("error")]
-    print(
-        f"{len(rows)} submissions in {args.out}"
-        + (f"; {len(errors)} could not be graded (see their status)" if errors else "")
-    )
-    return 0
 
 
 def _similarity(args) -> int:
@@ -56,10 +65,35 @@ def _similarity(args) -> int:
         return 2
 
 
+def _gradebook(args) -> int:
+    from autograder.gradebook import GradebookError, gradebook
+
+    try:
+        gradebook(args.grades, args.out, args.roster)
+    except GradebookError as e:
+        print(f"python -m autograder gradebook: {e}", file=sys.stderr)
+        return 2
+    return 0
+
+
 def _gradescope(args) -> int:
     from autograder.gradescope import build_zip
+    from autograder.policy import LatePolicy, PolicyError
 
-    build_zip(args.out, args.exercise)
+    try:
+        late = LatePolicy.from_config(
+            {"per_day": args.late_per_day, "cap": args.late_cap} if args.late_per_day else "none"
+        )
+        visibility = {}
+        for item in args.visibility or ():
+            check, sep, seen = item.partition("=")
+            if not sep:
+                raise PolicyError(f"--visibility takes CHECK=VISIBILITY, got {item!r}")
+            visibility[check] = seen
+        build_zip(args.out, args.exercise, late=late, visibility=visibility)
+    except PolicyError as e:
+        print(f"python -m autograder gradescope: {e}", file=sys.stderr)
+        return 2
     return 0
 
 
@@ -144,10 +178,25 @@ def parser() -> argparse.ArgumentParser:
     q.add_argument("directory", type=Path)
     q.add_argument("--out", type=Path, required=True, help="the CSV to write (and resume)")
     q.add_argument("--workers", type=int, default=1)
+    q.add_argument(
+        "--dask",
+        nargs="?",
+        const="local",
+        default=None,
+        metavar="SCHEDULER_ADDRESS|local",
+        help="grade on a Dask cluster: 'local' (the default with no address) starts a "
+        "LocalCluster of --workers processes; the workers must see the folder at its path",
+    )
     q.add_argument("--exercise")
     q.add_argument("--quiet", action="store_true", help="no progress bar")
     isolation(q)
     q.set_defaults(run=_batch)
+
+    q = sub.add_parser("gradebook", help="a batch's grades as an LMS gradebook (Canvas CSV)")
+    q.add_argument("grades", type=Path, help="the CSV `batch` wrote")
+    q.add_argument("--out", type=Path, required=True, help="the gradebook CSV to write")
+    q.add_argument("--roster", type=Path, help="a CSV of the students: id[,name,sis_id,...]")
+    q.set_defaults(run=_gradebook)
 
     q = sub.add_parser(
         "similarity",
@@ -170,6 +219,22 @@ def parser() -> argparse.ArgumentParser:
         "--exercise",
         action="append",
         help="an exercise this assignment grades (repeat; default: all)",
+    )
+    q.add_argument(
+        "--late-per-day",
+        type=float,
+        default=0.0,
+        help="share of the score lost per day (or part of a day) late (default 0: none)",
+    )
+    q.add_argument(
+        "--late-cap", type=float, default=1.0, help="the most a late submission loses (share)"
+    )
+    q.add_argument(
+        "--visibility",
+        action="append",
+        metavar="CHECK=VISIBILITY",
+        help="a check's visibility on Gradescope (visible, after_due_date, after_published, "
+        "hidden: a hidden check carries no points); CHECK is exercise:check or check (repeat)",
     )
     q.set_defaults(run=_gradescope)
 

@@ -91,8 +91,11 @@ class Exercise:
                 return c
         raise KeyError(name)
 
-    def result(self, name: str, fraction: float, feedback: str) -> CheckResult:
-        """The CheckResult of check `name` with `fraction` (0..1) of its weight."""
+    def result(
+        self, name: str, fraction: float, feedback: str, measure: dict | None = None
+    ) -> CheckResult:
+        """The CheckResult of check `name` with `fraction` (0..1) of its weight (`measure`: a
+        leaderboard's {"name", "value", "order"}, see CheckResult)."""
         spec = self.spec(name)
         return CheckResult(
             name,
@@ -100,6 +103,7 @@ class Exercise:
             spec.weight * float(np.clip(fraction, 0, 1)),
             feedback,
             spec.visibility,
+            measure,
         )
 
     def zero(self, feedback: str) -> list[CheckResult]:

@@ -8,7 +8,8 @@ The zip holds what Gradescope needs at its top level, which it unpacks into /aut
   which grades the notebooks in /autograder/submission and writes
   /autograder/results/results.json; if that fails, a results.json that says so is written
   anyway, so a student never sees a bare "autograder failed";
-- `autograder_config.json`: the exercises this assignment grades;
+- `autograder_config.json`: the exercises this assignment grades, its late policy and the
+  visibility of its checks (`autograder/policy.py`);
 - the course itself: `manipulation/`, `autograder/` (with its inputs and reference outputs),
   `pyproject.toml`, `constraints.txt`, `scripts/setup.sh`, `README.md`. Not the solutions, the
   tests, the chapters or the git history.
@@ -28,6 +29,14 @@ from pathlib import Path
 
 from autograder import paths
 from autograder.exercises import all_exercises, get
+from autograder.policy import (
+    LatePolicy,
+    PolicyError,
+    apply,
+    read_metadata,
+    visibility_of,
+    visibility_overrides,
+)
 from autograder.results import GradeResult, gradescope_results, write_json_atomic
 
 INCLUDE = [
@@ -109,11 +118,18 @@ def _files(root: Path):
                     yield f
 
 
-def build_zip(out, exercises=None, out_fn=print) -> Path:
-    """Writes the Gradescope zip for `exercises` (names; default all)."""
+def build_zip(
+    out, exercises=None, out_fn=print, late: LatePolicy | None = None, visibility=None
+) -> Path:
+    """Writes the Gradescope zip for `exercises` (names; default all), with the late policy
+    and the checks' visibility (`autograder/policy.py`) in its autograder_config.json."""
     names = [get(n).name for n in exercises] if exercises else list(all_exercises())
     out = Path(out)
-    config = {"exercises": names}
+    config = {
+        "exercises": names,
+        "late_policy": (late or LatePolicy()).to_config(),
+        "visibility": visibility_overrides(visibility),
+    }
     with zipfile.ZipFile(out, "w", zipfile.ZIP_DEFLATED) as z:
         for name, text in (("setup.sh", SETUP_SH), ("run_autograder", RUN_AUTOGRADER)):
             info = zipfile.ZipInfo(name, date_time=time.localtime()[:6])
@@ -160,12 +176,22 @@ def run(root="/autograder") -> dict:
     root = Path(root)
     start = time.monotonic()
     config_path = paths.ROOT / "autograder_config.json"
-    names = (
-        json.loads(config_path.read_text())["exercises"]
-        if config_path.exists()
-        else list(all_exercises())
-    )
+    config = json.loads(config_path.read_text()) if config_path.exists() else {}
+    names = config.get("exercises") or list(all_exercises())
     results, messages = [], []
+    try:
+        late = LatePolicy.from_config(config.get("late_policy"))
+        overrides = visibility_overrides(config.get("visibility"))
+    except PolicyError as e:
+        late, overrides = LatePolicy(), {}
+        messages.append(
+            f"The course's autograder_config.json is malformed ({e}); graded without it."
+        )
+    try:
+        metadata = read_metadata(root / "submission_metadata.json")
+    except PolicyError as e:
+        metadata = None
+        messages.append(f"Gradescope's submission metadata could not be read: {e}")
     results_dir = root / "results"
     hide = [results_dir]
     for name, notebook in _match(root / "submission", names).items():
@@ -186,6 +212,9 @@ def run(root="/autograder") -> dict:
             )
             continue
         results.append(grade_notebook(notebook, exercise=name, hide=hide))
-    data = gradescope_results(results, messages, time.monotonic() - start)
+    for r in results:
+        for c in r.checks:
+            c.visibility = visibility_of(overrides, r.exercise, c.name, c.visibility)
+    data = apply(gradescope_results(results, messages, time.monotonic() - start), late, metadata)
     write_json_atomic(results_dir / "results.json", data)
     return data

@@ -30,10 +30,23 @@ class CheckResult:
     score: float
     feedback: str = ""
     visibility: str = "visible"
+    # A continuous measure behind the score, for a leaderboard: {"name", "value", "order"
+    # ("desc": higher ranks higher, or "asc")}, or None.
+    measure: dict | None = None
 
     def __post_init__(self):
         if self.visibility not in VISIBILITIES:
             raise ValueError(f"visibility {self.visibility!r} is not one of {VISIBILITIES}")
+        if self.measure is not None:
+            value = float(self.measure["value"])
+            order = self.measure.get("order", "desc")
+            if order not in ("asc", "desc"):
+                raise ValueError(f"a measure's order is 'asc' or 'desc', not {order!r}")
+            self.measure = {
+                "name": str(self.measure["name"]),
+                "value": round(value, 6) if math.isfinite(value) else 0.0,
+                "order": order,
+            }
         # Scores are the grader's own arithmetic, but clamp anyway: a NaN or a score above the
         # weight must never reach a grade book.
         s = float(self.score)
@@ -142,7 +155,7 @@ def gradescope_results(
     output = "\n".join(
         list(messages) + [f"{r.exercise}: {fmt(r.score)} / {fmt(r.max_score)}" for r in results]
     )
-    return {
+    data = {
         "score": round(sum(r.score for r in results), 3),
         "output": output,
         "visibility": "visible",
@@ -150,6 +163,15 @@ def gradescope_results(
         "execution_time": round(seconds, 1),
         "tests": tests,
     }
+    board = [
+        {**c.measure, "name": (f"{r.exercise}: " if len(results) > 1 else "") + c.measure["name"]}
+        for r in results
+        for c in r.checks
+        if c.measure is not None
+    ]
+    if board:
+        data["leaderboard"] = board
+    return data
 
 
 def write_json_atomic(path: str | os.PathLike, data) -> None:

@@ -24,7 +24,7 @@ from autograder import generate, paths, references, sandbox
 from autograder.batch import run_batch
 from autograder.exercises import all_exercises, get
 from autograder.generate import MarkerError, strip_solution
-from autograder.results import VISIBILITIES
+from autograder.results import VISIBILITIES, fmt
 from autograder.testing import (
     CONCAT,
     DEPTH,
@@ -202,6 +202,119 @@ def test_batch_csv_and_rerun_skips_what_is_done(batch):
     print(f"batch of {len(rows)} notebooks with 2 workers: {batch['seconds']:.0f} s")
 
 
+def test_a_killed_batch_resumes_and_a_changed_notebook_is_regraded(batch, tmp_path):
+    """A copy of the graded batch as a kill would leave it: its last row cut off half-way, one
+    row never written; and one notebook changed since. The rerun grades exactly those three."""
+    root = tmp_path / "class"
+    shutil.copytree(batch["root"], root)
+    out, subs = root / "grades.csv", root / "submissions"
+    lines = out.read_text().splitlines(keepends=True)
+    header, rows = lines[0], lines[1:]
+    cut, missing = rows[-1], rows[0]
+    out.write_text(header + "".join(rows[1:-1]) + cut[: len(cut) // 2])
+    changed = subs / "solution" / "point_cloud_concatenation.ipynb"
+    nb = json.loads(changed.read_text())
+    nb["cells"].append({"cell_type": "markdown", "id": "added00", "metadata": {}, "source": "x"})
+    changed.write_text(json.dumps(nb))
+    graded = []
+    again = run_batch(subs, out, workers=2, progress=False, log=graded.append)
+    expected = {next(csv.reader([line]))[0] for line in (cut, missing)}
+    expected.add("solution/point_cloud_concatenation.ipynb")
+    assert {r["submission"] for r in graded} == expected
+    before = {r["submission"]: r for r in batch["rows"]}
+    assert len(again) == len(before)
+    for r in again:
+        assert r["score"] == before[r["submission"]]["score"] or float(r["score"]) == float(
+            before[r["submission"]]["score"]
+        ), r
+    with open(out, newline="") as f:
+        assert len(list(csv.DictReader(f))) == len(before)
+
+
+def test_a_batch_on_a_local_dask_cluster_gives_the_same_scores(batch, tmp_path):
+    subs = tmp_path / "submissions"
+    picked = ["solution/depth_to_point_cloud.ipynb", "depth_no_scale/depth_to_point_cloud.ipynb"]
+    for rel in picked:
+        (subs / rel).parent.mkdir(parents=True, exist_ok=True)
+        shutil.copy(batch["subs"] / rel, subs / rel)
+    rows = run_batch(subs, tmp_path / "grades.csv", workers=2, dask="local", progress=False)
+    before = {r["submission"]: r for r in batch["rows"]}
+    assert [r["submission"] for r in rows] == sorted(picked)
+    for r in rows:
+        assert float(r["score"]) == float(before[r["submission"]]["score"]), r
+        assert r["isolation"] == before[r["submission"]]["isolation"]
+    done = subprocess.run(
+        [sys.executable, "-m", "autograder", "batch", str(subs), "--out", str(tmp_path / "x.csv")]
+        + ["--dask", "tcp://127.0.0.1:9"],
+        capture_output=True,
+        text=True,
+        cwd=paths.ROOT,
+        timeout=120,
+    )
+    assert done.returncode == 2 and "cannot reach the Dask scheduler" in done.stderr, done.stderr
+
+
+def test_each_submission_gets_a_standalone_feedback_page(batch):
+    for r in batch["rows"]:
+        page = (batch["out"].parent / r["feedback"]).with_suffix(".html")
+        text = page.read_text()
+        assert text.startswith("<!DOCTYPE html>") and "<script" not in text
+        assert f"{fmt(float(r['score']))} / {fmt(float(r['max_score']))}" in text
+        for check in batch["results"][r["submission"]]["checks"]:
+            assert check["name"] in text
+    wrong = batch["results"]["depth_no_scale/depth_to_point_cloud.ipynb"]
+    page = batch["out"].parent / "grades.results" / "depth_no_scale_depth_to_point_cloud.ipynb.html"
+    assert "did you use the depth scale?" in page.read_text(), wrong
+
+
+def test_the_gradebook_has_a_column_per_exercise_and_a_row_per_student(batch, tmp_path):
+    roster = tmp_path / "roster.csv"
+    roster.write_text(
+        "id,name,sis_id,login,section\n"
+        "solution,Sol Ution,1001,sol,A\n"
+        "unmodified,Un Modified,1002,unm,B\n"
+        "nobody,No Body,1003,nob,B\n"
+    )
+    out = tmp_path / "gradebook.csv"
+    done = subprocess.run(
+        [sys.executable, "-m", "autograder", "gradebook", str(batch["out"]), "--out", str(out)]
+        + ["--roster", str(roster)],
+        capture_output=True,
+        text=True,
+        cwd=paths.ROOT,
+        timeout=120,
+    )
+    assert done.returncode == 0, done.stderr
+    assert "not in the roster, left out of the gradebook: spy" in done.stdout
+    with open(out, newline="") as f:
+        rows = list(csv.reader(f))
+    header, possible, students = rows[0], rows[1], rows[2:]
+    assert header[:5] == ["Student", "ID", "SIS User ID", "SIS Login ID", "Section"]
+    columns = {h: k for k, h in enumerate(header)}
+    depth = next(h for h in header if h.endswith(f"({DEPTH})"))
+    concat = next(h for h in header if h.endswith(f"({CONCAT})"))
+    assert possible[0] == "Points Possible" and possible[columns[depth]] == "10"
+    by_id = {row[1]: row for row in students}
+    assert [row[1] for row in students] == ["solution", "unmodified", "nobody"]
+    assert by_id["solution"][columns[depth]] == "10" and by_id["solution"][columns[concat]] == "10"
+    assert by_id["unmodified"][columns[depth]] == "0" and by_id["unmodified"][columns[concat]] == ""
+    assert by_id["nobody"][0] == "No Body" and by_id["nobody"][columns[depth]] == ""
+    for content, words in (
+        ("id,name\nsolution,A\nsolution,B\n", "is there twice"),
+        ("name\nA\n", "has no 'id' column"),
+    ):
+        roster.write_text(content)
+        done = subprocess.run(
+            [sys.executable, "-m", "autograder", "gradebook", str(batch["out"])]
+            + ["--out", str(out), "--roster", str(roster)],
+            capture_output=True,
+            text=True,
+            cwd=paths.ROOT,
+            timeout=120,
+        )
+        assert done.returncode == 2 and words in done.stderr, done.stderr
+
+
 def test_gradescope_run_autograder_writes_valid_results(tmp_path):
     zip_path = tmp_path / "autograder.zip"
     subprocess.run(
@@ -214,6 +327,10 @@ def test_gradescope_run_autograder_writes_valid_results(tmp_path):
             str(zip_path),
             "--exercise",
             DEPTH,
+            "--late-per-day",
+            "0.1",
+            "--late-cap",
+            "0.3",
         ],
         check=True,
         cwd=paths.ROOT,
@@ -229,10 +346,23 @@ def test_gradescope_run_autograder_writes_valid_results(tmp_path):
     run.chmod(0o755)
     small_solution(root / "submission" / "my_work.ipynb", DEPTH)
     (root / "results").mkdir()
+    # Gradescope's metadata: submitted a day and a half after the due date.
+    (root / "submission_metadata.json").write_text(
+        json.dumps(
+            {
+                "created_at": "2026-03-03T11:00:00.000000-05:00",
+                "assignment": {"due_date": "2026-03-01T23:00:00.000000-05:00"},
+                "users": [{"id": 1234, "name": "Student User", "email": ""}],
+                "previous_submissions": [],
+            }
+        )
+    )
     env = dict(os.environ, AUTOGRADER_ROOT=str(root), AUTOGRADER_PYTHON=sys.executable)
     subprocess.run(["bash", str(run)], check=True, env=env, cwd=root, timeout=300)
     data = load_json(root / "results" / "results.json")
-    assert data["score"] == 10, json.dumps(data, indent=1)
+    # Full marks, less the late policy's 10 % a day for two days (a day and a half).
+    assert data["score"] == 8, json.dumps(data, indent=1)
+    assert "Submitted 2 days after the due date: -20 %" in data["output"]
     assert data["stdout_visibility"] in VISIBILITIES
     assert {"tests", "score", "output", "execution_time"} <= set(data)
     for test in data["tests"]:

@@ -163,6 +163,19 @@ def test_solution_scores_full_marks(batch):
     assert_full_marks(r)
 
 
+def test_the_refined_check_carries_a_leaderboard_measure(batch):
+    """Gradescope's leaderboard ranks the estimators by the refined poses' ADD-S AUC."""
+    best = checks(batch[f"solution/{FILE}"])["refined"]["measure"]
+    assert best["order"] == "desc" and "AUC" in best["name"]
+    assert 0.8 < best["value"] <= 1.0, best
+    values = [
+        checks(batch[f"{label}/{FILE}"])["refined"]["measure"]["value"]
+        for label in WRONG
+        if checks(batch[f"{label}/{FILE}"])["refined"]["measure"] is not None
+    ]
+    assert values and min(values) < best["value"], values
+
+
 @pytest.mark.parametrize("label", sorted(WRONG))
 def test_wrong_estimators_get_partial_credit_and_name_the_mistake(batch, label):
     _, lost, words = WRONG[label]

@@ -79,6 +79,8 @@ OBJECTS = (
 )
 ESTIMATE_TOL = 0.05  # m: an estimate this close to the true position counts, twice as far 1/2
 ADD_THRESHOLD = 0.02  # m: = manipulation.perception.BENCHMARK_ADD_THRESHOLD (a test checks)
+# Gradescope's leaderboard entry of the `refined` check (refined_accuracy), higher is better.
+LEADERBOARD = {"name": "pose accuracy (ADD-S AUC to 10 cm)", "order": "desc"}
 ESTIMATE_SECONDS = 10.0  # s: the longest one image may take (the full stack looks every second)
 MODEL_POINTS = 1000  # per object, for ADD-S (as the stack's refinement)
 VOXEL = 0.005  # m, of the stored cloud
@@ -563,7 +565,12 @@ class PoseEstimatorSwapExercise(Exercise):
             fraction, lines = grade_refined(
                 cabinet, refs["cabinet/truth"], refs["cabinet/reference_adds"], model_points
             )
-            results.append(self.result("refined", fraction, "\n".join(lines)))
+            accuracy = refined_accuracy(cabinet, refs["cabinet/truth"], model_points)
+            results.append(
+                self.result(
+                    "refined", fraction, "\n".join(lines), {**LEADERBOARD, "value": accuracy}
+                )
+            )
         results.append(self._grade_robustness(scenes["shuffled"], refs, model_points, X_WC))
         return results
 
@@ -802,6 +809,20 @@ def grade_estimate(scene: dict, truth: np.ndarray, X_WC: np.ndarray):
         lines.append("Likely mistake: " + mistake + ".")
     lines += far[:3]
     return fraction, lines
+
+
+def refined_accuracy(scene: dict, truth: np.ndarray, model_points) -> float:
+    """The leaderboard's measure: the area under the accuracy-threshold curve of the refined
+    poses' ADD-S, to 10 cm (the YCB-Video convention; an object missing from the bundle counts
+    as a miss), over every object of the scene."""
+    from manipulation.perception.metrics import accuracy_auc
+
+    refined = scene["refined"]
+    errors = [
+        adds(truth[i], refined[name], model_points[name]) if name in refined else np.inf
+        for i, name in enumerate(OBJECTS)
+    ]
+    return accuracy_auc(errors)
 
 
 def grade_refined(scene: dict, truth: np.ndarray, reference_adds: np.ndarray, model_points):
