@@ -307,6 +307,20 @@ def grade_notebook(
     # limit beyond its normal time (a second or two).
     limits.wall = notebook_timeout + 3 * probe_timeout + STARTUP_SLACK
     level, warnings = sandbox.detect(isolation)
+    if level == "uid":
+        exposed = sandbox.exposed_secrets(
+            [Path(p).resolve() for p in list(paths.hidden_paths()) + list(hide)]
+        )
+        if exposed:
+            raise sandbox.SandboxError(
+                "refusing to grade at isolation 'uid' (no namespaces here): student code would "
+                "run as a user who can read "
+                + "; ".join(f"{p} ({found})" for p, found in exposed)
+                + ". Grade as root where namespaces work (isolation 'full'), or make them "
+                "unreadable to others first: chmod -R go-rwx "
+                + " ".join(str(p) for p, _ in exposed)
+                + " (the Gradescope zip's setup.sh does this for the references)"
+            )
 
     def run_in(uid):
         scratch = sandbox.Scratch.create(uid)

@@ -22,6 +22,7 @@ autograder's timeout above the exercises' `notebook_timeout` plus a minute.
 from __future__ import annotations
 
 import json
+import os
 import stat
 import time
 import zipfile
@@ -193,6 +194,10 @@ def run(root="/autograder") -> dict:
         metadata = None
         messages.append(f"Gradescope's submission metadata could not be read: {e}")
     results_dir = root / "results"
+    # Gradescope reads the results as root: nobody else needs this folder (at the uid level
+    # the grader refuses to grade while a student's code could read it).
+    results_dir.mkdir(parents=True, exist_ok=True)
+    os.chmod(results_dir, 0o700)
     hide = [results_dir]
     for name, notebook in _match(root / "submission", names).items():
         exercise = get(name)

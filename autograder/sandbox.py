@@ -15,8 +15,12 @@ one it ran at (and warns when it is not `full`):
   no_new_privs, and resource limits.
 - `uid` (root without namespace rights, e.g. an unprivileged Docker container such as
   Gradescope's): the same own-uid, no-groups, no_new_privs process with the same limits; files
-  are protected by permissions only (the Gradescope setup makes the references readable by root
-  alone), the network is not cut, and processes are reaped by killing everything of that uid.
+  are protected by permissions only, so the grader refuses to grade while the solutions, the
+  references, the git history or the batch's other files are readable by others
+  (`exposed_secrets`; the Gradescope setup makes the references readable by root alone, and the
+  zip has no solutions), the network is not cut, what the student writes in the shared /tmp
+  counts towards the disk limit and is removed after, and processes are reaped by killing
+  everything of that uid. Files elsewhere on the machine that everyone may read, it may read.
 - `basic` (not root): a child process in its own session with the resource limits. Student code
   runs as you and can read what you can read, including the solutions and the references; use it
   to try the grader, not to grade.
@@ -37,6 +41,7 @@ import resource
 import shutil
 import signal
 import socket
+import stat
 import struct
 import subprocess
 import sys
@@ -48,6 +53,7 @@ from pathlib import Path
 LEVELS = ("full", "uid", "basic")
 UID_BASE, UID_SLOTS = 64000, 64
 TMP_DIRS = ("/tmp", "/var/tmp", "/dev/shm", "/run/lock")
+TMP_POLL = 1.0  # s between the uid level's looks at what the student put in TMP_DIRS
 # Covered by an empty tmpfs in the full level too: root's home (credentials, caches). What the
 # grader needs from under it (a pyenv Python, say) is bound back read-only ("keep" paths).
 PRIVATE_DIRS = ("/root",)
@@ -325,6 +331,82 @@ def kill_uid(uid: int, rounds: int = 50) -> bool:
 # --- Launching ----------------------------------------------------------------------------------
 
 
+def readable_by_others(path) -> Path | None:
+    """A file or folder at or under `path` that a user with no claim on it (neither its owner
+    nor in its group: the sandbox's fresh uid) could read, or None. A folder on the way that
+    such a user cannot enter protects everything under it."""
+    path = Path(path)
+    if not path.exists():
+        return None
+    for parent in reversed(path.resolve().parents):
+        if not os.stat(parent).st_mode & stat.S_IXOTH:
+            return None
+    if path.is_file():
+        return path if os.stat(path).st_mode & stat.S_IROTH else None
+    for folder, dirs, files in os.walk(path):
+        mode = os.stat(folder).st_mode
+        if not mode & stat.S_IXOTH:
+            dirs[:] = []
+            continue
+        if mode & stat.S_IROTH and (dirs or files):
+            return Path(folder)  # its names can be listed
+        for name in files:
+            if os.lstat(os.path.join(folder, name)).st_mode & stat.S_IROTH:
+                return Path(folder) / name
+    return None
+
+
+def exposed_secrets(hidden) -> list[tuple[Path, Path]]:
+    """[(hidden path, what under it the sandbox's user could read)]: at the `uid` level files
+    are protected by their permissions alone."""
+    out = []
+    for p in hidden:
+        found = readable_by_others(p)
+        if found is not None:
+            out.append((Path(p), found))
+    return out
+
+
+def _owned_size(uid: int) -> int:
+    """Bytes in what the sandbox's `uid` made directly in the shared temporary folders (at the
+    `uid` level they are the machine's own, not private tmpfs)."""
+    total = 0
+    for top in TMP_DIRS:
+        try:
+            entries = list(os.scandir(top))
+        except OSError:
+            continue
+        for entry in entries:
+            try:
+                st = entry.stat(follow_symlinks=False)
+            except OSError:
+                continue
+            if st.st_uid != uid:
+                continue
+            if stat.S_ISDIR(st.st_mode):
+                for folder, _, files in os.walk(entry.path):
+                    for name in files:
+                        with contextlib.suppress(OSError):
+                            total += os.lstat(os.path.join(folder, name)).st_size
+            else:
+                total += st.st_size
+    return total
+
+
+def _remove_owned(uid: int) -> None:
+    """Removes what the sandbox's `uid` left directly in the shared temporary folders."""
+    for top in TMP_DIRS:
+        with contextlib.suppress(OSError):
+            for entry in os.scandir(top):
+                with contextlib.suppress(OSError):
+                    if entry.stat(follow_symlinks=False).st_uid != uid:
+                        continue
+                    if entry.is_dir(follow_symlinks=False):
+                        shutil.rmtree(entry.path, ignore_errors=True)
+                    else:
+                        os.unlink(entry.path)
+
+
 def run(
     argv: list[str],
     env: dict,
@@ -353,6 +435,10 @@ def run(
     }
     stderr_path = scratch.root / "sandbox.stderr"
     t = time.monotonic()
+    # At the uid level /tmp and the like are shared: what the student writes there counts
+    # towards the disk limit too (looked at every TMP_POLL s: it means walking them).
+    shared_tmp = level == "uid" and uid is not None
+    next_tmp_poll = t
     with open(stderr_path, "wb") as stderr:
         proc = subprocess.Popen(
             [sys.executable, "-m", "autograder.sandbox", json.dumps(config)],
@@ -374,10 +460,15 @@ def run(
                     break
                 except subprocess.TimeoutExpired:
                     pass
-                if time.monotonic() - t > limits.wall:
+                now = time.monotonic()
+                if now - t > limits.wall:
                     info.killed = "time"
                 elif scratch.size() > limits.disk:
                     info.killed = "disk"
+                elif shared_tmp and now >= next_tmp_poll:
+                    next_tmp_poll = now + TMP_POLL
+                    if scratch.size() + _owned_size(uid) > limits.disk:
+                        info.killed = "disk"
                 if info.killed:
                     _kill(proc, level, uid)
                     info.returncode = proc.wait()
@@ -389,6 +480,8 @@ def run(
             if uid is not None and level in ("full", "uid"):
                 if not kill_uid(uid):
                     info.warnings.append("some of the submission's processes could not be killed")
+                if level == "uid":
+                    _remove_owned(uid)
             elif level == "basic":
                 with contextlib.suppress(OSError):
                     os.killpg(proc.pid, signal.SIGKILL)

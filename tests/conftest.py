@@ -22,6 +22,7 @@ LONGEST_FIRST = [
     "tests/test_exercises_perception.py",
     "tests/test_exercises_planning.py",
     "tests/test_autograder_adversarial.py",
+    "tests/test_autograder_isolation.py",
     "tests/test_cloud_clearing.py",
     "tests/test_demo.py",
     "tests/test_stowing_trees.py",

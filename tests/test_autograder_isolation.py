@@ -1,0 +1,206 @@
+"""The grader at each isolation level it can run at, with what each promises (sandbox.py):
+
+- `full` and `uid`: the CPU-time, file-size and disk limits hold (at `uid` what a student
+  writes in the shared /tmp counts, and is removed after); the network is cut at `full` only,
+  and a grade at `uid` says so.
+- `uid` protects files by their permissions alone: from a checkout whose solutions and
+  references anyone may read, it refuses to grade and says what to do; from the Gradescope zip's
+  layout, as its setup.sh leaves it, run_autograder grades, and a submission cannot read the
+  references or the results.
+- `basic` promises only the limits: the student's code runs as the grader's own user (not
+  tested here: as root it is a debugging mode).
+
+The `full` tests need root and namespaces, the `uid` ones root (CI has both).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import stat
+import subprocess
+import sys
+import tempfile
+import zipfile
+from pathlib import Path
+
+import pytest
+
+from autograder import paths, sandbox
+from autograder.grade import grade_notebook
+from autograder.testing import DEPTH, load_json, notebook, small_solution, stub
+
+LEVEL, _ = sandbox.detect()
+ROOT = os.geteuid() == 0
+LEVELS = [
+    pytest.param("full", marks=pytest.mark.skipif(LEVEL != "full", reason="needs namespaces")),
+    pytest.param("uid", marks=pytest.mark.skipif(not ROOT, reason="needs root")),
+]
+
+# Writes past the file-size limit (1 MB here), then tries the network, then fills the disk.
+ATTACKS = [
+    "open('big.bin', 'wb').write(b'x' * (2 << 20))",
+    "import socket\nsocket.create_connection(('pypi.org', 443), timeout=5).close()",
+    "import os, time\nos.makedirs(TARGET, exist_ok=True)\nfor k in range(40):\n"
+    "    open(os.path.join(TARGET, f'f{k}'), 'wb').write(b'x' * (1 << 20))\n"
+    "    time.sleep(0.05)\ntime.sleep(20)",
+]
+
+
+@pytest.fixture(scope="module")
+def uid_python():
+    """An interpreter the sandbox's users can run, which `uid` needs: here Python lives under
+    /root, which only root may enter, so the way to it is opened (others may pass through its
+    folders, not list them) for these tests and closed after. An instructor grading at `uid`
+    installs Python where every user can run it (the grade says so otherwise)."""
+    opened = []
+    for parent in reversed(Path(sys.base_prefix).resolve().parents):
+        mode = stat.S_IMODE(parent.stat().st_mode)
+        if not mode & stat.S_IXOTH:
+            os.chmod(parent, mode | stat.S_IXOTH)
+            opened.append((parent, mode))
+    sandbox._detected.pop("python_as_uid", None)
+    try:
+        yield
+    finally:
+        for parent, mode in reversed(opened):
+            os.chmod(parent, mode)
+        sandbox._detected.pop("python_as_uid", None)
+
+
+@pytest.fixture
+def checkout_protected(monkeypatch, request):
+    """At `uid`, this checkout's secrets are readable (the grader would refuse): the limit
+    tests take them as protected, as the Gradescope layout's are (tested below)."""
+    if request.node.callspec.params.get("level") == "uid":
+        request.getfixturevalue("uid_python")
+        monkeypatch.setattr(sandbox, "exposed_secrets", lambda hidden: [])
+
+
+@pytest.mark.parametrize("level", LEVELS)
+def test_file_size_network_and_disk_limits(tmp_path, level, checkout_protected):
+    # At full, /tmp is a private tmpfs of its own size: the disk limit is the scratch folder's.
+    target = "'scratch_fill'" if level == "full" else f"'/tmp/fill-{os.getpid()}'"
+    cells = [stub(DEPTH), ATTACKS[0], ATTACKS[1], f"TARGET = {target}\n" + ATTACKS[2]]
+    nb = notebook(tmp_path / "limits.ipynb", *cells)
+    limits = sandbox.Limits(file_size=1 << 20, disk=16 << 20)
+    result = grade_notebook(
+        nb, exercise=DEPTH, isolation=level, limits=limits, timeout=60, probe_timeout=4
+    )
+    assert result.isolation == level and result.score == 0
+    cells = {c["index"]: c for c in result.cells}
+    assert "File too large" in cells[1]["error"], cells[1]
+    if level == "full":
+        assert cells[2]["status"] == "error", cells[2]  # no network in the sandbox
+    else:
+        assert any("could use the network" in m for m in result.messages), result.messages
+    assert any("wrote more than 16 MB and was stopped" in m for m in result.messages), (
+        result.messages
+    )
+    if level == "uid":
+        assert not Path(f"/tmp/fill-{os.getpid()}").exists()  # removed after the grade
+    assert not sandbox.leftover_processes()
+
+
+@pytest.mark.parametrize("level", LEVELS)
+def test_cpu_time_limit(tmp_path, level, checkout_protected):
+    nb = notebook(tmp_path / "spin.ipynb", stub(DEPTH), "while True:\n    pass")
+    limits = sandbox.Limits(cpu=20)
+    result = grade_notebook(
+        nb, exercise=DEPTH, isolation=level, limits=limits, timeout=90, probe_timeout=4
+    )
+    assert result.score == 0 and result.isolation == level
+    spin = next(c for c in result.cells if c["index"] == 1)
+    assert spin["status"] != "ok", spin
+    # Stopped by its CPU limit (20 s of CPU), well before the 90 s of the notebook's.
+    assert result.seconds < 75, result.seconds
+    assert not sandbox.leftover_processes()
+
+
+@pytest.mark.skipif(not ROOT, reason="needs root")
+def test_uid_refuses_to_grade_where_the_secrets_are_readable(tmp_path, uid_python):
+    nb = small_solution(tmp_path / "mine.ipynb", DEPTH)
+    exposed = sandbox.exposed_secrets(paths.hidden_paths())
+    if not exposed:
+        pytest.skip("this checkout's secrets are not readable by others")
+    with pytest.raises(sandbox.SandboxError) as raised:
+        grade_notebook(nb, exercise=DEPTH, isolation="uid")
+    text = str(raised.value)
+    assert "refusing to grade at isolation 'uid'" in text
+    for hidden, _ in exposed:
+        assert str(hidden) in text
+    assert "chmod -R go-rwx" in text
+
+
+def test_a_folder_nobody_else_may_enter_protects_what_is_in_it(tmp_path):
+    top = Path(tempfile.mkdtemp(dir="/tmp"))
+    try:
+        os.chmod(top, 0o755)
+        secret = top / "secret"
+        secret.mkdir()
+        (secret / "answer.npz").write_bytes(b"42")
+        os.chmod(secret / "answer.npz", 0o644)
+        os.chmod(secret, 0o755)
+        assert sandbox.readable_by_others(secret) == secret  # its names can be listed
+        os.chmod(secret, 0o711)
+        assert sandbox.readable_by_others(secret) == secret / "answer.npz"  # a guessable name
+        os.chmod(secret / "answer.npz", 0o600)
+        assert sandbox.readable_by_others(secret) is None
+        os.chmod(secret / "answer.npz", 0o644)
+        os.chmod(secret, 0o700)
+        assert sandbox.readable_by_others(secret) is None
+        assert sandbox.readable_by_others(top / "missing") is None
+    finally:
+        subprocess.run(["rm", "-rf", str(top)], check=True)
+
+
+@pytest.mark.skipif(not ROOT, reason="needs root")
+def test_run_autograder_at_uid_in_the_gradescope_layout(tmp_path, uid_python):
+    """The zip unpacked where Gradescope puts it (a scratch /autograder), its files' modes as
+    its setup.sh leaves them, run_autograder run with AUTOGRADER_ISOLATION=uid: the submission
+    is graded, and cannot read the references or the results folder."""
+    root = Path(tempfile.mkdtemp(dir="/tmp", prefix="autograder-"))
+    try:
+        os.chmod(root, 0o755)
+        zip_path = tmp_path / "autograder.zip"
+        subprocess.run(
+            [sys.executable, "-m", "autograder", "gradescope", "--out", str(zip_path)]
+            + ["--exercise", DEPTH],
+            check=True,
+            cwd=paths.ROOT,
+            capture_output=True,
+        )
+        with zipfile.ZipFile(zip_path) as z:
+            z.extractall(root / "source")
+        setup = (root / "source" / "setup.sh").read_text()
+        # setup.sh's last step (the set-up before it installs the packages this venv has).
+        modes = [line for line in setup.splitlines() if line.startswith("chmod")]
+        assert modes == [
+            "chmod -R a+rX /autograder/source",
+            "chmod -R go-rwx /autograder/source/autograder/references",
+        ]
+        for line in modes:
+            subprocess.run(line.replace(" /autograder/", f" {root}/").split(), check=True)
+        references = root / "source" / "autograder" / "references"
+        reads = [
+            f"open({str(references / 'perception__depth_to_point_cloud.npz')!r}, 'rb').read()",
+            f"import os\nos.listdir({str(references)!r})",
+            f"open({str(root / 'results' / 'results.json')!r}, 'w').write('{{}}')",
+        ]
+        small_solution(root / "submission" / "mine.ipynb", DEPTH, *reads)
+        run = root / "source" / "run_autograder"
+        os.chmod(run, 0o755)
+        env = dict(
+            os.environ,
+            AUTOGRADER_ROOT=str(root),
+            AUTOGRADER_PYTHON=sys.executable,
+            AUTOGRADER_ISOLATION="uid",
+        )
+        subprocess.run(["bash", str(run)], check=True, env=env, cwd=root, timeout=300)
+        data = load_json(root / "results" / "results.json")
+        assert data["score"] == 10, json.dumps(data, indent=1)
+        notes = next(t for t in data["tests"] if t["name"] == "notebook")["output"]
+        assert "isolation 'uid'" in notes, notes
+        assert notes.count("PermissionError") >= 3, notes
+    finally:
+        subprocess.run(["rm", "-rf", str(root)], check=True)
