@@ -76,6 +76,32 @@ chmod -R a+rX /autograder/source
 chmod -R go-rwx /autograder/source/autograder/references
 """
 
+# The assignment's Autograder Settings on Gradescope that every exercise's grade fits in
+# (`benchmarks/autograder.py --footprint-only`, benchmarks/results/autograder/: a grade's
+# whole process tree peaks at 0.4 to 1.4 GB; at half a CPU it takes under a minute).
+RECOMMENDED_SETTINGS = {"memory_gb": 2.0, "cpus": 0.5, "timeout_minutes": 10}
+# What a grade tells when the container's memory ran out (Gradescope kills the biggest
+# process: the notebook's kernel, or the grader itself).
+MEMORY_ADVICE = (
+    "On Gradescope this is most often the autograder's memory limit (768 MB by default; a "
+    f"grade needs up to about 1.5 GB): your instructor raises it to "
+    f"{RECOMMENDED_SETTINGS['memory_gb']:g} GB under the assignment's Autograder Settings "
+    "(autograder/README.md). Resubmit once it is raised."
+)
+
+# The results.json that run_autograder writes when the grader was killed (exit status 137:
+# SIGKILL, which is what Gradescope's memory limit sends).
+_KILLED_RESULTS = json.dumps(
+    {
+        "score": 0,
+        "output": "The autograder was killed while grading (not your code's fault). "
+        + MEMORY_ADVICE,
+        "tests": [],
+        "visibility": "visible",
+        "stdout_visibility": "visible",
+    }
+)
+
 # The results.json that run_autograder writes when the autograder itself fails.
 _FAILED_RESULTS = json.dumps(
     {
@@ -96,7 +122,13 @@ PY="${AUTOGRADER_PYTHON:-$ROOT/source/.venv/bin/python}"
 mkdir -p "$ROOT/results"
 cd "$ROOT/source" && "$PY" -m autograder gradescope-run --root "$ROOT"
 status=$?
-if [ ! -s "$ROOT/results/results.json" ]; then
+if [ "$status" -eq 137 ]; then
+  cat > "$ROOT/results/results.json" <<'JSON'
+"""
+    + _KILLED_RESULTS
+    + """
+JSON
+elif [ ! -s "$ROOT/results/results.json" ]; then
   cat > "$ROOT/results/results.json" <<'JSON'
 """
     + _FAILED_RESULTS
@@ -128,6 +160,8 @@ def build_zip(
     out = Path(out)
     config = {
         "exercises": names,
+        # Not read by Gradescope: what to set in the assignment's Autograder Settings.
+        "recommended_settings": RECOMMENDED_SETTINGS,
         "late_policy": (late or LatePolicy()).to_config(),
         "visibility": visibility_overrides(visibility),
     }
@@ -143,6 +177,12 @@ def build_zip(
             z.write(f, f.relative_to(paths.ROOT).as_posix())
             count += 1
     out_fn(f"wrote {out} ({out.stat().st_size >> 20} MB, {count} files) for {', '.join(names)}")
+    out_fn(
+        "in the assignment's Autograder Settings on Gradescope, set the memory to "
+        f"{RECOMMENDED_SETTINGS['memory_gb']:g} GB (the default 768 MB is too little for most "
+        f"exercises), and keep {RECOMMENDED_SETTINGS['cpus']:g} CPU and a "
+        f"{RECOMMENDED_SETTINGS['timeout_minutes']} minute timeout"
+    )
     return out
 
 
@@ -220,6 +260,8 @@ def run(root="/autograder") -> dict:
     for r in results:
         for c in r.checks:
             c.visibility = visibility_of(overrides, r.exercise, c.name, c.visibility)
+        if any("kernel died" in m for m in r.messages):
+            r.messages.append(MEMORY_ADVICE)
     data = apply(gradescope_results(results, messages, time.monotonic() - start), late, metadata)
     write_json_atomic(results_dir / "results.json", data)
     return data

@@ -1,6 +1,8 @@
 """How much does grading cost? Measured in one run, as ratios, because this machine is shared.
 
 Prints:
+- per exercise, a grade's footprint: the peak resident memory of the whole process tree and
+  the CPU time, against Gradescope's defaults (768 MB; half a CPU) and the exercise's limit;
 - per exercise, the time to grade its solution notebook (`grade_notebook`: sandbox, kernel,
   notebook, probe, comparison) against the time to merely execute the same notebook with
   nbclient in a kernel (same environment), each the median of `--repeat` runs, interleaved;
@@ -10,7 +12,7 @@ Prints:
 Aims: grading overhead <= 1.5x the bare execution; 2 workers >= 1.7x faster than 1.
 
     .venv/bin/python benchmarks/autograder.py [--repeat 3] [--batch 20] [--batch-repeat 2]
-        [--small] [--out DIR]
+        [--small] [--footprint-only] [--out DIR]
 
 `--small` makes the batch's submissions the solutions' System cells alone (a quicker run).
 `--out DIR` also writes what it prints to DIR/results.md and DIR/results.json, with the
@@ -130,6 +132,83 @@ def grading_overhead(args, report: Report) -> None:
     }
 
 
+GRADESCOPE_MEMORY = 768 << 20  # bytes: Gradescope's default memory for an autograder
+GRADESCOPE_CPU = 0.5  # Gradescope's default share of a virtual CPU per autograder
+
+
+def _tree_rss() -> int:
+    """The resident memory (bytes) of this process and all its descendants: what a container
+    holding the grader counts against its memory limit."""
+    import psutil
+
+    me = psutil.Process()
+    total = 0
+    for p in [me, *me.children(recursive=True)]:
+        try:
+            total += p.memory_info().rss
+        except psutil.Error:
+            pass
+    return total
+
+
+def footprint(report: Report) -> None:
+    """Per exercise, grading its solution once: the peak resident memory of the whole process
+    tree (sampled every 50 ms), the CPU time it used, and what that means on Gradescope's
+    defaults (768 MB; half a CPU, where the same CPU time takes twice the wall time)."""
+    import resource
+    import threading
+
+    from autograder.grade import STARTUP_SLACK
+
+    report.say("\nA grade's footprint (each solution graded once):")
+    report.say(
+        f"  {'exercise':40s} {'peak RSS':>9s} {'CPU':>7s} {'wall':>7s} {'at 1/2 CPU':>10s} "
+        f"{'limit':>6s}  on Gradescope's defaults"
+    )
+    rows = {}
+    for name, exercise in all_exercises().items():
+        peak, stop = [0], threading.Event()
+
+        def sample(peak=peak, stop=stop):
+            while not stop.is_set():
+                peak[0] = max(peak[0], _tree_rss())
+                stop.wait(0.05)
+
+        sampler = threading.Thread(target=sample, daemon=True)
+        before = [resource.getrusage(w) for w in (resource.RUSAGE_SELF, resource.RUSAGE_CHILDREN)]
+        sampler.start()
+        wall = grade(SOLUTIONS / exercise.notebook, name)
+        stop.set()
+        sampler.join()
+        after = [resource.getrusage(w) for w in (resource.RUSAGE_SELF, resource.RUSAGE_CHILDREN)]
+        cpu = sum(a.ru_utime + a.ru_stime - b.ru_utime - b.ru_stime for a, b in zip(after, before))
+        limit = exercise.notebook_timeout + 3 * exercise.probe_timeout + STARTUP_SLACK
+        half = max(wall, cpu / GRADESCOPE_CPU)
+        verdict = []
+        if peak[0] > GRADESCOPE_MEMORY:
+            verdict.append(f"memory: raise to {-(-peak[0] // (512 << 20)) * 0.5:g} GB")
+        if half > limit:
+            verdict.append("CPU: raise to 1 CPU")
+        verdict = "; ".join(verdict) or "fits"
+        rows[name] = {
+            "peak_rss_mb": round(peak[0] / 2**20),
+            "cpu_s": round(cpu, 1),
+            "wall_s": round(wall, 1),
+            "half_cpu_wall_s": round(half, 1),
+            "limit_s": limit,
+            "verdict": verdict,
+        }
+        report.say(
+            f"  {name:40s} {peak[0] / 2**20:7.0f}MB {cpu:6.1f}s {wall:6.1f}s {half:9.1f}s "
+            f"{limit:5.0f}s  {verdict}"
+        )
+    report.numbers["footprint"] = {
+        "exercises": rows,
+        "gradescope_default_memory_mb": GRADESCOPE_MEMORY >> 20,
+        "gradescope_default_cpu": GRADESCOPE_CPU,
+    }
+
+
 def make_submissions(subs: Path, count: int, small: bool) -> None:
     """`count` submissions in `subs`, the exercises' solutions in turn (or their System cells)."""
     names = list(all_exercises().values())
@@ -193,6 +272,11 @@ def main(argv=None):
     p.add_argument("--batch-repeat", type=int, default=2)
     p.add_argument("--small", action="store_true")
     p.add_argument(
+        "--footprint-only",
+        action="store_true",
+        help="only each grade's memory and CPU time (against Gradescope's defaults)",
+    )
+    p.add_argument(
         "--out",
         type=Path,
         metavar="DIR",
@@ -207,8 +291,10 @@ def main(argv=None):
         f"{os.getloadavg()[0]:.1f} at the start"
     )
     report.numbers["isolation"] = str(level)
-    grading_overhead(args, report)
-    batch_speedup(args, report)
+    footprint(report)
+    if not args.footprint_only:
+        grading_overhead(args, report)
+        batch_speedup(args, report)
     report.say(f"\nload average {os.getloadavg()[0]:.1f} at the end")
     if args.out is not None:
         body = ["```", *"\n".join(report.lines).strip("\n").splitlines(), "```"]

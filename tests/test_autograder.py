@@ -386,6 +386,24 @@ def test_run_autograder_always_writes_results(tmp_path):
     assert data["score"] == 0 and "autograder itself failed" in data["output"]
 
 
+def test_run_autograder_says_when_the_grader_was_killed(tmp_path):
+    """Gradescope's memory limit kills with SIGKILL: the results say so, and what to raise."""
+    from autograder.gradescope import RUN_AUTOGRADER
+
+    root = tmp_path / "autograder"
+    (root / "source").mkdir(parents=True)
+    script = root / "source" / "run_autograder"
+    script.write_text(RUN_AUTOGRADER)
+    killed = tmp_path / "killed_python"
+    killed.write_text("#!/bin/sh\nkill -9 $$\n")
+    killed.chmod(0o755)
+    env = dict(os.environ, AUTOGRADER_ROOT=str(root), AUTOGRADER_PYTHON=str(killed))
+    subprocess.run(["bash", str(script)], check=True, env=env)
+    data = load_json(root / "results" / "results.json")
+    assert data["score"] == 0 and "was killed" in data["output"]
+    assert "Autograder Settings" in data["output"] and "768 MB" in data["output"]
+
+
 def test_cli_grade_without_isolation_warns(tmp_path):
     nb = small_solution(tmp_path / "mine.ipynb", CONCAT)
     out = tmp_path / "result.json"

@@ -174,6 +174,8 @@ def test_the_zip_carries_the_policies_and_bad_options_are_refused(tmp_path):
     assert done.returncode == 0, done.stderr
     with zipfile.ZipFile(zip_path) as z:
         config = json.loads(z.read("autograder_config.json"))
+    assert config["recommended_settings"]["memory_gb"] >= 1.5  # the footprint benchmark's
+    del config["recommended_settings"]
     assert config == {
         "exercises": ["perception/icp"],
         "late_policy": {"per_day": 0.1, "cap": 0.3},
