@@ -29,7 +29,7 @@ from pathlib import Path
 from autograder import paths
 from autograder.exercises import all_exercises, get
 from autograder.grade import SubmissionError, grade_notebook, read_notebook, which_exercise
-from autograder.gradebook import feedback_page
+from autograder.gradebook import feedback_page, student_of
 from autograder.results import GradeResult, write_json_atomic
 
 FIXED = ["submission", "exercise", "score", "max_score"]
@@ -114,6 +114,8 @@ def run_batch(
     log=None,
     probe_timeout: float | None = None,
     dask=None,
+    variants: bool = False,
+    roster=None,
 ) -> list[dict]:
     """Grades every notebook under `directory`; returns the CSV's rows. `dask`: None (a pool
     of `workers` threads here, each grade in its own sandbox process), or a Dask cluster
@@ -151,6 +153,11 @@ def run_batch(
         todo.append((path, rel))
     lock = threading.Lock()
     hide = _guard_hide([directory, results_dir, out_csv])
+    students = None
+    if roster is not None:
+        from autograder.gradebook import read_roster
+
+        students = read_roster(roster)  # GradebookError (a ValueError) names what is wrong
 
     def record(path: Path, rel: str, graded: tuple[dict, str]) -> dict:
         """Writes one grade (grade_one's) to its JSON, its page and a row of the CSV."""
@@ -173,7 +180,18 @@ def run_batch(
 
     def arguments(path: Path, rel: str) -> tuple:
         ex = which[path]
-        return (path, rel, ex.name if ex else exercise, isolation, timeout, hide, probe_timeout)
+        student = student_of(rel) if variants else None
+        return (
+            path,
+            rel,
+            ex.name if ex else exercise,
+            isolation,
+            timeout,
+            hide,
+            probe_timeout,
+            student,
+            None if students is None else sorted(students),
+        )
 
     rows = {r["submission"]: r for r in previous}
     bar = tqdm(
@@ -211,12 +229,21 @@ def run_batch(
     return final
 
 
-def grade_one(path, rel, exercise, isolation, timeout, hide, probe_timeout) -> tuple[dict, str]:
+def grade_one(
+    path, rel, exercise, isolation, timeout, hide, probe_timeout, student=None, roster=None
+) -> tuple[dict, str]:
     """Grades one submission where it is called (a thread of the batch, or a Dask worker, whose
-    sandbox then runs on that worker): (its GradeResult as a dict, its status). A failure of the
-    grader is that submission's result, never the batch's."""
+    sandbox then runs on that worker): (its GradeResult as a dict, its status). `student`: its
+    variant's id; `roster`: the ids a student must be among. A failure of the grader is that
+    submission's result, never the batch's."""
     path = Path(path)
     try:
+        if roster is not None and student is not None and student not in roster:
+            raise SubmissionError(
+                f"unknown student id {student!r}: not in the roster (its ids: "
+                f"{', '.join(roster[:5])}{', ...' if len(roster) > 5 else ''}); a submission "
+                "is graded as its first folder's name, or its file's stem"
+            )
         result = grade_notebook(
             path,
             exercise=exercise,
@@ -224,6 +251,7 @@ def grade_one(path, rel, exercise, isolation, timeout, hide, probe_timeout) -> t
             timeout=timeout,
             hide=hide,
             probe_timeout=probe_timeout,
+            student=student,
         )
         status = "graded" if result.checks else "not graded"
     except Exception as e:  # noqa: BLE001 - one submission's failure is not the batch's

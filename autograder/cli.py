@@ -17,6 +17,7 @@ def _grade(args) -> int:
         isolation=args.isolation,
         timeout=args.timeout,
         probe_timeout=args.probe_timeout,
+        student=args.student,
     )
     if args.json:
         write_json_atomic(args.json, result.to_dict())
@@ -27,10 +28,11 @@ def _grade(args) -> int:
 
 def _batch(args) -> int:
     from autograder.batch import BatchError, run_batch
+    from autograder.gradebook import GradebookError
 
     try:
         rows = _run_batch(run_batch, args)
-    except BatchError as e:
+    except (BatchError, GradebookError) as e:
         print(f"python -m autograder batch: {e}", file=sys.stderr)
         return 2
     errors = [r for r in rows if str(r.get("status", "")).startswith("error")]
@@ -52,6 +54,8 @@ def _run_batch(run_batch, args):
         probe_timeout=args.probe_timeout,
         progress=not args.quiet,
         dask=args.dask,
+        variants=args.variants,
+        roster=args.roster,
     )
 
 
@@ -90,7 +94,7 @@ def _gradescope(args) -> int:
             if not sep:
                 raise PolicyError(f"--visibility takes CHECK=VISIBILITY, got {item!r}")
             visibility[check] = seen
-        build_zip(args.out, args.exercise, late=late, visibility=visibility)
+        build_zip(args.out, args.exercise, late=late, visibility=visibility, variants=args.variants)
     except PolicyError as e:
         print(f"python -m autograder gradescope: {e}", file=sys.stderr)
         return 2
@@ -170,6 +174,7 @@ def parser() -> argparse.ArgumentParser:
         "--exercise", help="the exercise (default: from the notebook's metadata or its file name)"
     )
     q.add_argument("--json", type=Path, help="also write the result as JSON to this file")
+    q.add_argument("--student", help="grade on this student's own variant of the scenes (their id)")
     q.add_argument("--quiet", action="store_true", help="do not print the report")
     isolation(q)
     q.set_defaults(run=_grade)
@@ -188,6 +193,18 @@ def parser() -> argparse.ArgumentParser:
         "LocalCluster of --workers processes; the workers must see the folder at its path",
     )
     q.add_argument("--exercise")
+    q.add_argument(
+        "--variants",
+        action="store_true",
+        help="grade each student on their own variant of the scenes: the student is the "
+        "submission's first folder (alice/icp.ipynb), or its file's stem",
+    )
+    q.add_argument(
+        "--roster",
+        type=Path,
+        help="with --variants: a CSV of the students (an id column); a submission of a "
+        "student not in it is not graded",
+    )
     q.add_argument("--quiet", action="store_true", help="no progress bar")
     isolation(q)
     q.set_defaults(run=_batch)
@@ -219,6 +236,11 @@ def parser() -> argparse.ArgumentParser:
         "--exercise",
         action="append",
         help="an exercise this assignment grades (repeat; default: all)",
+    )
+    q.add_argument(
+        "--variants",
+        action="store_true",
+        help="grade each student on their own variant of the scenes (from their user id)",
     )
     q.add_argument(
         "--late-per-day",

@@ -20,6 +20,8 @@ bounded sizes, numeric dtypes only, and every array is validated by the exercise
 from __future__ import annotations
 
 import contextlib
+import copy
+import hashlib
 import io
 import json
 import os
@@ -114,18 +116,83 @@ class Exercise:
         """{input set name: function returning its arrays}; the sets this exercise introduces."""
         return {}
 
+    # --- per-student variants ------------------------------------------------------------------
+    # An exercise that `varies` draws its seeded scenes per student: `with_variant(id)` is the
+    # exercise for that student, whose `inputs()` hold the student's own scenes (`variant_inputs`)
+    # and whose `load_references()` are computed from the reference implementation on them, in
+    # the grader (trusted), and cached beside the stored references, out of the sandbox's reach.
+    # The variant's seed is drawn from the exercise's secret seed and the id, so only the grader
+    # can make it; the same id always gives the same scenes.
+    varies = False
+    variant: str | None = None
+    variant_note = ""  # what varies per student, and what does not (for the instructor)
+    _inputs_file: Path | None = None  # in the sandbox: the variant's inputs, from the grader
+
+    def with_variant(self, student: str | None) -> "Exercise":
+        """This exercise for `student` (an id: a Gradescope user id, a roster's), or itself when
+        it has no variants or `student` is None."""
+        if student is None or not self.varies:
+            return self
+        student = str(student).strip()
+        if not student or len(student) > 200 or not student.isprintable():
+            raise ValueError(
+                f"a student id is a short line of printable text, got {student[:50]!r}"
+            )
+        other = copy.copy(self)
+        other.variant = student
+        return other
+
+    def with_inputs_file(self, path) -> "Exercise":
+        """This exercise reading its inputs from `path` (the sandbox's copy of a variant's)."""
+        other = copy.copy(self)
+        other._inputs_file = Path(path)
+        return other
+
+    def variant_seed(self, secret: int) -> int:
+        """The seed of this exercise's variant for its student, from the exercise's `secret`."""
+        digest = hashlib.sha256(f"{secret}:{self.name}:{self.variant}".encode()).digest()
+        return int.from_bytes(digest[:8], "little") >> 2
+
+    def variant_inputs(self) -> dict[str, np.ndarray]:
+        """The arrays of this variant's inputs that differ from the stored input sets (trusted:
+        it reads the secret seed); an exercise that `varies` implements it."""
+        raise NotImplementedError
+
     def inputs(self) -> dict[str, np.ndarray]:
+        if self._inputs_file is not None:
+            with np.load(self._inputs_file, allow_pickle=False) as f:
+                return {k: f[k] for k in f.files}
         arrays = {}
         for name in self.input_sets:
             with np.load(paths.INPUTS / f"{name}.npz", allow_pickle=False) as f:
                 arrays.update({k: f[k] for k in f.files})
+        if self.variant is not None:
+            arrays.update(self.variant_inputs())
         return arrays
 
     def reference(self):
         raise NotImplementedError
 
+    def variant_file(self) -> Path:
+        """Where this variant's references are cached (beside the stored references, which the
+        sandbox cannot read)."""
+        digest = hashlib.sha256(f"{self.name}:{self.variant}".encode()).hexdigest()[:20]
+        return paths.REFERENCES / "variants" / f"{self.slug}--{digest}.npz"
+
     def load_references(self) -> dict[str, np.ndarray]:
-        with np.load(paths.REFERENCES / f"{self.slug}.npz", allow_pickle=False) as f:
+        if self.variant is None:
+            with np.load(paths.REFERENCES / f"{self.slug}.npz", allow_pickle=False) as f:
+                return {k: f[k] for k in f.files}
+        path = self.variant_file()
+        if not path.exists():
+            from autograder.references import make_references, npz_bytes
+
+            data = npz_bytes(make_references(self))
+            path.parent.mkdir(parents=True, exist_ok=True)
+            tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+            tmp.write_bytes(data)
+            tmp.replace(path)
+        with np.load(path, allow_pickle=False) as f:
             return {k: f[k] for k in f.files}
 
     # --- kernel side ---------------------------------------------------------------------------

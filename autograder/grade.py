@@ -264,10 +264,12 @@ def grade_notebook(
     hide: list = (),
     limits: sandbox.Limits | None = None,
     probe_timeout: float | None = None,
+    student: str | None = None,
 ) -> GradeResult:
     """Grades the notebook at `path`. `timeout` overrides the exercise's time limit for the
     whole notebook, `probe_timeout` its limit for each probe step; `hide` adds paths the
-    student's code must not see (a batch's folder, the results)."""
+    student's code must not see (a batch's folder, the results). `student`: an id whose own
+    variant of the exercise's scenes is graded (an exercise that `varies`; see Exercise)."""
     path = Path(path)
     start = time.monotonic()
     try:
@@ -298,6 +300,7 @@ def grade_notebook(
             seconds=time.monotonic() - start,
         )
 
+    ex = ex.with_variant(student)
     notebook_timeout = float(timeout) if timeout else ex.notebook_timeout
     cell_timeout = min(ex.cell_timeout, notebook_timeout)
     probe_timeout = float(probe_timeout or ex.probe_timeout)
@@ -338,6 +341,14 @@ def grade_notebook(
                 "probe_timeout": probe_timeout,
                 "probe_steps": probe_steps,
             }
+            if ex.variant is not None:
+                # The student's own scenes: read-only for the sandbox (the grader's folder).
+                inputs_file = scratch.root / "inputs.npz"
+                from autograder.references import npz_bytes
+
+                inputs_file.write_bytes(npz_bytes(ex.inputs()))
+                os.chmod(inputs_file, 0o644)
+                config["inputs_file"] = str(inputs_file)
             argv = [sys.executable, "-m", "autograder.runner", json.dumps(config)]
             hidden = [Path(p).resolve() for p in list(paths.hidden_paths()) + list(hide)]
             run = sandbox.run(
@@ -383,6 +394,8 @@ def grade_notebook(
             checks, messages, run, cells = run_in(uid)
     else:
         checks, messages, run, cells = run_in(None)
+    if ex.variant is not None:
+        messages.append(f"Graded on the scenes of your own variant ({ex.variant_note}).")
     return GradeResult(
         exercise=ex.name,
         submission=str(path),

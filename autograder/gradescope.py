@@ -49,6 +49,7 @@ INCLUDE = [
     "README.md",
 ]
 SKIP_PARTS = {"__pycache__", ".ipynb_checkpoints", ".pytest_cache"}
+SKIP_DIRS = ("autograder/references/variants",)  # a grader's cache, made again where needed
 
 SETUP_SH = """#!/usr/bin/env bash
 # Gradescope runs this once, as root, in /autograder/source, to build the grading image.
@@ -147,15 +148,25 @@ def _files(root: Path):
             yield p
         elif p.is_dir():
             for f in sorted(p.rglob("*")):
+                rel = f.relative_to(root).as_posix()
+                if any(rel.startswith(d + "/") for d in SKIP_DIRS):
+                    continue
                 if f.is_file() and not (SKIP_PARTS & set(f.parts)) and f.suffix != ".pyc":
                     yield f
 
 
 def build_zip(
-    out, exercises=None, out_fn=print, late: LatePolicy | None = None, visibility=None
+    out,
+    exercises=None,
+    out_fn=print,
+    late: LatePolicy | None = None,
+    visibility=None,
+    variants: bool = False,
 ) -> Path:
     """Writes the Gradescope zip for `exercises` (names; default all), with the late policy
-    and the checks' visibility (`autograder/policy.py`) in its autograder_config.json."""
+    and the checks' visibility (`autograder/policy.py`) in its autograder_config.json, and
+    with `variants`, each student graded on their own variant of the scenes (their Gradescope
+    user id's)."""
     names = [get(n).name for n in exercises] if exercises else list(all_exercises())
     out = Path(out)
     config = {
@@ -164,6 +175,7 @@ def build_zip(
         "recommended_settings": RECOMMENDED_SETTINGS,
         "late_policy": (late or LatePolicy()).to_config(),
         "visibility": visibility_overrides(visibility),
+        "variants": bool(variants),
     }
     with zipfile.ZipFile(out, "w", zipfile.ZIP_DEFLATED) as z:
         for name, text in (("setup.sh", SETUP_SH), ("run_autograder", RUN_AUTOGRADER)):
@@ -233,6 +245,15 @@ def run(root="/autograder") -> dict:
     except PolicyError as e:
         metadata = None
         messages.append(f"Gradescope's submission metadata could not be read: {e}")
+    student = None
+    if config.get("variants"):
+        if metadata is None or not metadata.user_ids:
+            messages.append(
+                "No Gradescope user id in the submission metadata: graded on the common "
+                "scenes, not your own variant."
+            )
+        else:
+            student = "+".join(sorted(metadata.user_ids))  # a group's: its members' ids
     results_dir = root / "results"
     # Gradescope reads the results as root: nobody else needs this folder (at the uid level
     # the grader refuses to grade while a student's code could read it).
@@ -256,7 +277,7 @@ def run(root="/autograder") -> dict:
                 )
             )
             continue
-        results.append(grade_notebook(notebook, exercise=name, hide=hide))
+        results.append(grade_notebook(notebook, exercise=name, hide=hide, student=student))
     for r in results:
         for c in r.checks:
             c.visibility = visibility_of(overrides, r.exercise, c.name, c.visibility)

@@ -236,11 +236,20 @@ def probe_object(exercise, obj, namespace: dict, report: ProbeReport, inputs=Non
         report.gate("forbidden", "; ".join(sorted(set(used))))
 
 
-def run(namespace: dict, exercise_name: str, out_dir: str, probe_timeout: float | None = None):
-    """The probe cell's one call (see runner.py)."""
+def run(
+    namespace: dict,
+    exercise_name: str,
+    out_dir: str,
+    probe_timeout: float | None = None,
+    inputs_file: str | None = None,
+):
+    """The probe cell's one call (see runner.py); `inputs_file`: a student's variant's inputs,
+    which the grader wrote (None: the stored input sets)."""
     from autograder.exercises import get
 
     exercise = get(exercise_name)
+    if inputs_file:
+        exercise = exercise.with_inputs_file(inputs_file)
     if probe_timeout:
         exercise.probe_timeout = probe_timeout
     report = ProbeReport(out_dir, exercise_name)

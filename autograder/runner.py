@@ -69,7 +69,7 @@ def main(config: dict) -> int:
     probe_source = (
         "import autograder.probe as __autograder_probe\n"
         f"__autograder_probe.run(globals(), {config['exercise']!r}, {str(out / 'probe')!r}, "
-        f"{float(config['probe_timeout'])!r})"
+        f"{float(config['probe_timeout'])!r}, {config.get('inputs_file')!r})"
     )
     nb.cells.append(nbformat.v4.new_code_cell(probe_source))
     probe_index = len(nb.cells) - 1

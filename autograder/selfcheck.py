@@ -37,13 +37,28 @@ def probe_student(exercise, obj, out_dir, namespace=None, inputs=None) -> Output
     return Outputs(out_dir)
 
 
-def self_check(exercise_name: str, obj, show: bool = True) -> GradeResult:
+def self_check(
+    exercise_name: str, obj, show: bool = True, student: str | None = None
+) -> GradeResult:
     """Scores `obj` (the student's System class or function) as the autograder would, prints
-    the report (when `show`) and returns it."""
+    the report (when `show`) and returns it. `student`: an id whose own variant of the scenes
+    is used where it can be made (where the exercise's secret seed is readable: the
+    instructor's checkout, not the student's kernel, which gets the common scenes)."""
     import __main__
     from autograder.exercises import get
 
     exercise = get(exercise_name)
+    messages_before = []
+    if student is not None and exercise.varies:
+        variant = exercise.with_variant(student)
+        try:
+            variant.variant_inputs()
+            exercise = variant
+        except RuntimeError:
+            messages_before.append(
+                f"your own variant of the scenes can be made only by the grader: checked on "
+                f"the common scenes ({exercise.variant_note})"
+            )
     inputs = exercise.inputs()
     namespace = dict(vars(__main__))
     namespace[exercise.student_object] = obj
@@ -53,7 +68,10 @@ def self_check(exercise_name: str, obj, show: bool = True) -> GradeResult:
         outputs = probe_student(exercise, obj, Path(tmp) / "student", namespace, inputs)
         checks, messages = exercise.grade_all(outputs, refs, inputs)
     result = GradeResult(
-        exercise=exercise.name, submission="self-check", checks=checks, messages=messages
+        exercise=exercise.name,
+        submission="self-check",
+        checks=checks,
+        messages=messages_before + messages,
     )
     if show:
         print(result.report())

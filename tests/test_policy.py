@@ -180,6 +180,7 @@ def test_the_zip_carries_the_policies_and_bad_options_are_refused(tmp_path):
         "exercises": ["perception/icp"],
         "late_policy": {"per_day": 0.1, "cap": 0.3},
         "visibility": {"icp:iterations": "after_due_date"},
+        "variants": False,
     }
     for extra, words in (
         (["--visibility", "iterations"], "CHECK=VISIBILITY"),

@@ -397,6 +397,30 @@ class IcpExercise(Exercise):
         return self._forbidden
 
     input_sets = (SCENE_SET, ICP_SET)
+    varies = True
+    variant_note = (
+        "the synthetic scenarios (the objects' poses, the scene samples, the noise, the partial "
+        "views, the clutter, the guesses) are drawn per student; the cabinet scene of the "
+        "diagram check is the same for everyone"
+    )
+
+    def _variant_secret(self) -> int:
+        seed = secret_seed(ICP_SEED, ICP_REFERENCES)
+        if seed is None:
+            raise RuntimeError(
+                "a student's variant is made from the exercise's secret seed, which only the "
+                "grader can read (autograder/references/)"
+            )
+        return seed
+
+    def variant_inputs(self):
+        return _synthetic(self.variant_seed(self._variant_secret()))[0]
+
+    def _synthetic_truth(self) -> dict | None:
+        if self.variant is None:
+            return synthetic_truth()
+        return _synthetic(self.variant_seed(self._variant_secret()))[1]
+
     todo = (
         "write icp_point_to_point: match each moved model point to its nearest scene point, "
         "fit X_SM to the matches with the SVD, repeat until the mean match distance stops "
@@ -487,7 +511,7 @@ class IcpExercise(Exercise):
     # --- references ----------------------------------------------------------------------------
     def reduce(self, outputs):
         inputs = self.inputs()
-        synthetic, scenes = synthetic_truth(), scene_secret()
+        synthetic, scenes = self._synthetic_truth(), scene_secret()
         if synthetic is None or scenes is None:  # a self-check where the references are
             no_secret_note(self.name)  # hidden: the reference's poses stand in
         # The ground truth, stored as is (only here: it is secret).
