@@ -123,3 +123,13 @@ def test_a_batch_grades_each_student_on_their_folders_variant_and_checks_the_ros
     assert alice["status"] == "graded"
     assert float(alice["score"]) == graded["replay as alice"].score
     assert carol["status"].startswith("error") and "unknown student id 'carol'" in carol["status"]
+
+
+def test_point_cloud_concatenation_varies_its_synthetic_clouds():
+    concat = get("perception/point_cloud_concatenation")
+    a = concat.with_variant("alice").inputs()
+    b, base = concat.with_variant("bob").inputs(), concat.inputs()
+    assert set(a) == set(base)
+    for key in base:
+        same = np.array_equal(a[key], b[key], equal_nan=True)
+        assert same == (not key.startswith("synthetic/")), key

@@ -58,10 +58,12 @@ MISTAKES = {
 }
 
 
-def _make_synthetic() -> dict:
+def _make_synthetic(seed: int = 881) -> dict:
+    """The synthetic scenario's clouds and poses drawn with `seed` (the stored set's is public:
+    it is what the self-check and the common grade use; a student's variant's is secret)."""
     from scipy.spatial.transform import Rotation
 
-    rng = np.random.default_rng(881)
+    rng = np.random.default_rng(seed)
     out = {}
     for k, cloud_id in enumerate(SYNTHETIC_IDS):
         n = (400, 250, 300)[k]
@@ -111,6 +113,22 @@ class PointCloudConcatenationExercise(Exercise):
     signature = "PointCloudConcatenation(id_list, default_rgb=[255.0, 255.0, 255.0])"
     forbidden = ("pydrake.systems.perception.PointCloudConcatenation",)
     input_sets = ("station_images", "point_cloud_concatenation")
+    varies = True
+    variant_note = (
+        "the synthetic scenario's clouds and poses are drawn per student; the station's "
+        "cabinet scene is the same for everyone"
+    )
+
+    def variant_inputs(self):
+        from autograder.exercises.segmentation import SCENE_SEED, SECRET_REFERENCES, secret_seed
+
+        secret = secret_seed(SCENE_SEED, SECRET_REFERENCES)
+        if secret is None:
+            raise RuntimeError(
+                "a student's variant is made from a secret seed only the grader can read"
+            )
+        return _make_synthetic(self.variant_seed(secret))
+
     todo = (
         "write PointCloudConcatenation's __init__ (declare, for each id, the input ports "
         "point_cloud_CiSi_{id} and X_FCi_{id}, and the output port point_cloud_FS) and the "
