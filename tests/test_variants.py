@@ -125,11 +125,19 @@ def test_a_batch_grades_each_student_on_their_folders_variant_and_checks_the_ros
     assert carol["status"].startswith("error") and "unknown student id 'carol'" in carol["status"]
 
 
-def test_point_cloud_concatenation_varies_its_synthetic_clouds():
-    concat = get("perception/point_cloud_concatenation")
-    a = concat.with_variant("alice").inputs()
-    b, base = concat.with_variant("bob").inputs(), concat.inputs()
-    assert set(a) == set(base)
+@pytest.mark.parametrize(
+    "name, varied",
+    [
+        ("perception/point_cloud_concatenation", ("synthetic/",)),
+        ("perception/depth_to_point_cloud", ("dropouts/",)),
+        ("planning/plan_runner", ("/knots", "q_measured")),  # the plans' times stay
+    ],
+)
+def test_the_other_varied_exercises_vary_what_they_say(name, varied):
+    exercise = get(name)
+    a = exercise.with_variant("alice").inputs()
+    b, base = exercise.with_variant("bob").inputs(), exercise.inputs()
+    assert set(a) == set(base) and exercise.variant_note
     for key in base:
         same = np.array_equal(a[key], b[key], equal_nan=True)
-        assert same == (not key.startswith("synthetic/")), key
+        assert same == (not any(v in key for v in varied)), key

@@ -82,8 +82,10 @@ def scenario_input(inputs: dict, scenario: str, camera: str):
     )
 
 
-def _make_dropouts() -> dict:
-    rng = np.random.default_rng(2019)
+def _make_dropouts(seed: int = 2019) -> dict:
+    """The pixels each scenario drops (NaN or zero depth), drawn with `seed` (the stored set's
+    is public; a student's variant's is secret)."""
+    rng = np.random.default_rng(seed)
     n = scenes.WIDTH * scenes.HEIGHT
     out = {}
     for camera in ("0", "1", "2"):
@@ -231,6 +233,17 @@ class DepthImageToPointCloudExercise(Exercise):
     probe_timeout = 30.0
 
     # --- inputs and references -----------------------------------------------------------------
+    varies = True
+    variant_note = (
+        "the pixels whose depth is dropped are drawn per student; the station's camera "
+        "images are the same for everyone"
+    )
+
+    def variant_inputs(self):
+        from autograder.exercises.segmentation import variant_secret
+
+        return _make_dropouts(self.variant_seed(variant_secret()))
+
     def make_input_sets(self):
         return {
             "station_images": scenes.render_station_images,

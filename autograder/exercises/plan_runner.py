@@ -93,12 +93,13 @@ CHECK_MODELS = {
 # --- Inputs ---------------------------------------------------------------------------------
 
 
-def _make_plans() -> dict:
-    """The seeded plans (knot times and positions), the arrival times and the measured position
-    of the runner-alone scenarios."""
+def _make_plans(seed: int = 2020) -> dict:
+    """The plans drawn with `seed` (knot times and positions), the arrival times and the
+    measured position of the runner-alone scenarios (the stored set's seed is public; a
+    student's variant's is secret)."""
     from manipulation.station import DEFAULT_IIWA_POSITION
 
-    rng = np.random.default_rng(2020)
+    rng = np.random.default_rng(seed)
     q0 = np.array(DEFAULT_IIWA_POSITION["cabinet"], dtype=float)
     lower = np.array([-2.96706, -2.0944, -2.96706, -2.0944, -2.96706, -2.0944, -3.05433]) + 0.1
     upper = -lower
@@ -244,6 +245,14 @@ class PlanRunnerExercise(Exercise):
     probe_timeout = 60.0
 
     # --- inputs and references -----------------------------------------------------------------
+    varies = True
+    variant_note = "every scenario's plans and the measured position are drawn per student"
+
+    def variant_inputs(self):
+        from autograder.exercises.segmentation import variant_secret
+
+        return _make_plans(self.variant_seed(variant_secret()))
+
     def make_input_sets(self):
         return {"plan_runner": _make_plans}
 

@@ -120,14 +120,9 @@ class PointCloudConcatenationExercise(Exercise):
     )
 
     def variant_inputs(self):
-        from autograder.exercises.segmentation import SCENE_SEED, SECRET_REFERENCES, secret_seed
+        from autograder.exercises.segmentation import variant_secret
 
-        secret = secret_seed(SCENE_SEED, SECRET_REFERENCES)
-        if secret is None:
-            raise RuntimeError(
-                "a student's variant is made from a secret seed only the grader can read"
-            )
-        return _make_synthetic(self.variant_seed(secret))
+        return _make_synthetic(self.variant_seed(variant_secret()))
 
     todo = (
         "write PointCloudConcatenation's __init__ (declare, for each id, the input ports "

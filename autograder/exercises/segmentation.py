@@ -142,6 +142,18 @@ def secret_seed(key: str, slugs, create: bool = False) -> int | None:
     return _fresh_seeds[key]
 
 
+def variant_secret() -> int:
+    """The secret that the exercises without one of their own draw students' variants from
+    (the cabinet scene's seed); RuntimeError where it cannot be read (the sandbox)."""
+    seed = secret_seed(SCENE_SEED, SECRET_REFERENCES)
+    if seed is None:
+        raise RuntimeError(
+            "a student's variant is made from a secret seed that only the grader can read "
+            "(autograder/references/)"
+        )
+    return seed
+
+
 def _stored(slug: str) -> dict:
     """The references `slug` as stored, or {} where they cannot be read."""
     try:
