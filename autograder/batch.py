@@ -125,7 +125,11 @@ def run_batch(
     directory, out_csv = Path(directory).resolve(), Path(out_csv).resolve()
     results_dir = out_csv.with_suffix(".results")
     results_dir.mkdir(parents=True, exist_ok=True)
+    if not directory.is_dir():
+        raise BatchError(f"{directory} is not a folder of submissions")
     submissions = find_submissions(directory)
+    if not submissions:
+        raise BatchError(f"no notebooks (*.ipynb) under {directory}")
     done = {r["submission"]: r for r in read_rows(out_csv)}
 
     # The exercise of each submission, decided up front (it fixes the CSV's columns).
@@ -224,6 +228,15 @@ def run_batch(
                 done_one(record(*futures[future], future.result()))
     bar.close()
     final = [rows[k] for k in sorted(rows)]
+    if students is not None:
+        handed_in = {student_of(r["submission"]) for r in final}
+        missing = [sid for sid in students if sid not in handed_in]
+        if missing:
+            bar.write(
+                f"no notebook from {len(missing)} of the roster's {len(students)} students: "
+                + ", ".join(missing[:20])
+                + (" ..." if len(missing) > 20 else "")
+            )
     _add_similarity(final, directory, exercise, bar.write)
     _rewrite(out_csv, columns, final)
     return final

@@ -141,3 +141,33 @@ def test_the_other_varied_exercises_vary_what_they_say(name, varied):
     for key in base:
         same = np.array_equal(a[key], b[key], equal_nan=True)
         assert same == (not any(v in key for v in varied)), key
+
+
+def test_a_batch_names_bad_input_before_grading_anything(tmp_path):
+    import subprocess
+    import sys
+
+    from autograder import paths
+
+    def batch(*args):
+        return subprocess.run(
+            [sys.executable, "-m", "autograder", "batch", *map(str, args)],
+            capture_output=True,
+            text=True,
+            cwd=paths.ROOT,
+            timeout=120,
+        )
+
+    empty = tmp_path / "empty"
+    empty.mkdir()
+    done = batch(empty, "--out", tmp_path / "g.csv")
+    assert done.returncode == 2 and "no notebooks (*.ipynb) under" in done.stderr
+    done = batch(tmp_path / "nowhere", "--out", tmp_path / "g.csv")
+    assert done.returncode == 2 and "is not a folder of submissions" in done.stderr
+    subs = tmp_path / "class" / "alice"
+    subs.mkdir(parents=True)
+    (subs / "icp.ipynb").write_text("{}")
+    roster = tmp_path / "roster.csv"
+    roster.write_text("id\nalice\nalice\n")
+    done = batch(subs.parent, "--out", tmp_path / "g.csv", "--variants", "--roster", roster)
+    assert done.returncode == 2 and "is there twice" in done.stderr, done.stderr
