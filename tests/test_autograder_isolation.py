@@ -105,14 +105,14 @@ def test_file_size_network_and_disk_limits(tmp_path, level, checkout_protected):
 @pytest.mark.parametrize("level", LEVELS)
 def test_cpu_time_limit(tmp_path, level, checkout_protected):
     nb = notebook(tmp_path / "spin.ipynb", stub(DEPTH), "while True:\n    pass")
-    limits = sandbox.Limits(cpu=20)
+    limits = sandbox.Limits(cpu=12)
     result = grade_notebook(
         nb, exercise=DEPTH, isolation=level, limits=limits, timeout=90, probe_timeout=4
     )
     assert result.score == 0 and result.isolation == level
     spin = next(c for c in result.cells if c["index"] == 1)
     assert spin["status"] != "ok", spin
-    # Stopped by its CPU limit (20 s of CPU), well before the 90 s of the notebook's.
+    # Stopped by its CPU limit (12 s of CPU), well before the 90 s of the notebook's.
     assert result.seconds < 75, result.seconds
     assert not sandbox.leftover_processes()
 
