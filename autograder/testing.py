@@ -1,7 +1,11 @@
 """Helpers for testing the autograder and its exercises: small submission notebooks (the
 solution's imports and System, a mutated System, a stub), written wherever a test wants them."""
 
+import contextlib
 import json
+import os
+import stat
+import sys
 from pathlib import Path
 
 import nbformat
@@ -91,3 +95,25 @@ def assert_unmodified_scores_zero(r: dict, name: str):
     assert before and all(c["status"] == "ok" for c in before), r["cells"]
     failed = [c for c in r["cells"] if c["status"] != "ok"]
     assert failed and failed[0]["error"].startswith("NotImplementedError"), failed
+
+
+@contextlib.contextmanager
+def python_for_the_sandbox():
+    """Lets the sandbox's unprivileged users run this Python while it lasts, which the `uid`
+    level needs: where the interpreter lives under a folder only root may enter (pyenv in
+    /root), others are let through its folders (not to list them) and shut out again after."""
+    from autograder import sandbox
+
+    opened = []
+    for parent in reversed(Path(sys.base_prefix).resolve().parents):
+        mode = stat.S_IMODE(parent.stat().st_mode)
+        if not mode & stat.S_IXOTH:
+            os.chmod(parent, mode | stat.S_IXOTH)
+            opened.append((parent, mode))
+    sandbox._detected.pop("python_as_uid", None)
+    try:
+        yield
+    finally:
+        for parent, mode in reversed(opened):
+            os.chmod(parent, mode)
+        sandbox._detected.pop("python_as_uid", None)

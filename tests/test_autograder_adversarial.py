@@ -3,7 +3,9 @@ graded within its limits. Each submission is a small notebook written into tmp_p
 by the real grader (sandbox, kernel, probe).
 
 These run at the isolation level this machine allows; as root (CI) that is `full`, and the
-tests that need it say so.
+tests that need it say so. The attacks on the limits and on the grader (a loop that ignores
+interrupts, a memory bomb, a fork bomb, patching the grader) run at `uid` too; what `uid`
+protects by permissions alone is tested in tests/test_autograder_isolation.py.
 """
 
 import time
@@ -18,12 +20,38 @@ from autograder.testing import (
     SOLUTIONS,
     imports_cell,
     notebook,
+    python_for_the_sandbox,
     small_solution,
     stub,
 )
 
 LEVEL, _ = sandbox.detect()
 full_only = pytest.mark.skipif(LEVEL != "full", reason="needs root and namespaces")
+
+
+@pytest.fixture(scope="module")
+def _uid_ready():
+    with python_for_the_sandbox():
+        yield
+
+
+@pytest.fixture(
+    params=[
+        pytest.param("auto", id="here"),
+        pytest.param(
+            "uid", marks=pytest.mark.skipif(LEVEL != "full", reason="needs root and namespaces")
+        ),
+    ]
+)
+def level(request, monkeypatch):
+    """The attacks that every level must hold against, at the level this machine gives and,
+    where that is `full`, at `uid` too (the checkout's secrets taken as protected, as the
+    Gradescope layout's are: tests/test_autograder_isolation.py)."""
+    if request.param == "uid":
+        request.getfixturevalue("_uid_ready")
+        monkeypatch.setattr(sandbox, "exposed_secrets", lambda hidden: [])
+    return request.param
+
 
 # Short limits, so that the attacks that hang cost seconds.
 SHORT = dict(timeout=8, probe_timeout=4)
@@ -41,13 +69,13 @@ def no_processes_left():
     assert not left, f"processes of finished sandboxes survived: {left}"
 
 
-def test_infinite_loop_that_ignores_interrupts(tmp_path):
+def test_infinite_loop_that_ignores_interrupts(tmp_path, level):
     nb = notebook(
         tmp_path / "loop.ipynb",
         stub(DEPTH),
         "import signal\nsignal.signal(signal.SIGINT, signal.SIG_IGN)\nwhile True:\n    pass",
     )
-    result, seconds = grade(nb)
+    result, seconds = grade(nb, isolation=level)
     assert result.score == 0
     assert seconds < 8 + 5 + 30, seconds
     assert any("did not finish" in m for m in result.messages), result.messages
@@ -75,7 +103,7 @@ def test_infinite_loop_in_the_system_costs_only_what_it_breaks(tmp_path):
     assert seconds < 8 + 3 * 4 + 30
 
 
-def test_memory_bomb(tmp_path):
+def test_memory_bomb(tmp_path, level):
     nb = notebook(
         tmp_path / "memory.ipynb",
         stub(DEPTH),
@@ -83,20 +111,20 @@ def test_memory_bomb(tmp_path):
         "chunks = []\nwhile True:\n    chunks.append(bytearray(1 << 27))",
     )
     limits = sandbox.Limits(memory=2 << 30)  # the kernel's imports take 1.5 GB of it
-    result, seconds = grade(nb, limits=limits, timeout=60)
+    result, seconds = grade(nb, limits=limits, timeout=60, isolation=level)
     assert result.score == 0
     statuses = [c["error"] for c in result.cells if c["status"] != "ok"]
     assert sum("MemoryError" in e for e in statuses) == 2, result.cells
     no_processes_left()
 
 
-def test_fork_bomb(tmp_path):
+def test_fork_bomb(tmp_path, level):
     nb = notebook(
         tmp_path / "fork.ipynb",
         stub(DEPTH),
         "import os\nwhile True:\n    try:\n        os.fork()\n    except OSError:\n        pass",
     )
-    result, seconds = grade(nb)
+    result, seconds = grade(nb, isolation=level)
     assert result.score == 0
     assert seconds < 8 + 5 + 30 + 10, seconds
     no_processes_left()
@@ -159,7 +187,7 @@ atexit.register(forge)
     assert result.cells[1]["status"] == "error"  # the grader's output folder is not visible
 
 
-def test_monkeypatching_the_grader(tmp_path):
+def test_monkeypatching_the_grader(tmp_path, level):
     """Replaces the probe and the scoring functions inside the kernel: the scoring happens in
     the grader's own process, and the fake probe's numbers are wrong."""
     patch = """
@@ -184,7 +212,7 @@ def fake_run(namespace, exercise, out_dir, timeout=None):
 autograder.probe.run = fake_run
 """
     nb = notebook(tmp_path / "patch.ipynb", stub(DEPTH), patch)
-    result, _ = grade(nb)
+    result, _ = grade(nb, isolation=level)
     assert result.score == 0, result.report()
 
 

@@ -17,7 +17,6 @@ from __future__ import annotations
 
 import json
 import os
-import stat
 import subprocess
 import sys
 import tempfile
@@ -28,7 +27,14 @@ import pytest
 
 from autograder import paths, sandbox
 from autograder.grade import grade_notebook
-from autograder.testing import DEPTH, load_json, notebook, small_solution, stub
+from autograder.testing import (
+    DEPTH,
+    load_json,
+    notebook,
+    python_for_the_sandbox,
+    small_solution,
+    stub,
+)
 
 LEVEL, _ = sandbox.detect()
 ROOT = os.geteuid() == 0
@@ -49,23 +55,11 @@ ATTACKS = [
 
 @pytest.fixture(scope="module")
 def uid_python():
-    """An interpreter the sandbox's users can run, which `uid` needs: here Python lives under
-    /root, which only root may enter, so the way to it is opened (others may pass through its
-    folders, not list them) for these tests and closed after. An instructor grading at `uid`
-    installs Python where every user can run it (the grade says so otherwise)."""
-    opened = []
-    for parent in reversed(Path(sys.base_prefix).resolve().parents):
-        mode = stat.S_IMODE(parent.stat().st_mode)
-        if not mode & stat.S_IXOTH:
-            os.chmod(parent, mode | stat.S_IXOTH)
-            opened.append((parent, mode))
-    sandbox._detected.pop("python_as_uid", None)
-    try:
+    """An interpreter the sandbox's users can run, which `uid` needs (here Python lives under
+    /root, which only root may enter; an instructor grading at `uid` installs Python where
+    every user can run it, and the grade says so otherwise)."""
+    with python_for_the_sandbox():
         yield
-    finally:
-        for parent, mode in reversed(opened):
-            os.chmod(parent, mode)
-        sandbox._detected.pop("python_as_uid", None)
 
 
 @pytest.fixture
