@@ -145,7 +145,8 @@ def test_release_refuses_a_folder_it_would_clobber(tmp_path):
 def test_no_reference_output_is_in_the_release(release):
     secret = {
         hashlib.sha256(p.read_bytes()).hexdigest(): p.name
-        for p in (ROOT / "autograder" / "references").glob("*")
+        for p in (ROOT / "autograder" / "references").rglob("*")
+        if p.is_file()
     }
     assert secret
     for rel, path in files(release).items():
