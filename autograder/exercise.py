@@ -41,6 +41,9 @@ from autograder import paths
 from autograder.results import CheckResult
 
 MAX_PROBE_JSON = 1 << 20  # bytes
+# Students' variants' inputs made in this process, {(exercise, student): arrays}: a grade reads
+# them for the sandbox, for the references and for the checks, and some are rendered scenes.
+_variant_inputs: dict[tuple[str, str], dict] = {}
 MAX_OUTPUT_BYTES = 256 << 20  # all of a submission's .npz files together
 MAX_MESSAGE = 1500  # characters of one error message kept
 
@@ -167,7 +170,12 @@ class Exercise:
             with np.load(paths.INPUTS / f"{name}.npz", allow_pickle=False) as f:
                 arrays.update({k: f[k] for k in f.files})
         if self.variant is not None:
-            arrays.update(self.variant_inputs())
+            key = (self.name, self.variant)
+            if key not in _variant_inputs:
+                while len(_variant_inputs) >= 4:  # a batch grades one student after another
+                    _variant_inputs.pop(next(iter(_variant_inputs)))
+                _variant_inputs[key] = self.variant_inputs()
+            arrays.update(_variant_inputs[key])
         return arrays
 
     def reference(self):

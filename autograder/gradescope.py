@@ -54,7 +54,8 @@ SKIP_DIRS = ("autograder/references/variants",)  # a grader's cache, made again 
 SETUP_SH = """#!/usr/bin/env bash
 # Gradescope runs this once, as root, in /autograder/source, to build the grading image.
 set -euo pipefail
-cd /autograder/source
+ROOT="${AUTOGRADER_ROOT:-/autograder}"  # (another root: a test's scratch layout)
+cd "$ROOT/source"
 export DEBIAN_FRONTEND=noninteractive
 # The first Python the pinned packages fit (scripts/setup.sh says the same range).
 PYTHON=""
@@ -71,10 +72,10 @@ fi
 if ! "$PYTHON" -c 'import venv, ensurepip' 2>/dev/null; then
   apt-get update -qq && apt-get install -y -qq python3-venv >/dev/null
 fi
-PYTHON="$PYTHON" scripts/setup.sh
+PYTHON="$PYTHON" bash scripts/setup.sh  # (bash: an unzip may drop its mode)
 # Everything readable by the sandbox's unprivileged users, except the reference outputs.
-chmod -R a+rX /autograder/source
-chmod -R go-rwx /autograder/source/autograder/references
+chmod -R a+rX "$ROOT/source"
+chmod -R go-rwx "$ROOT/source/autograder/references"
 """
 
 # The assignment's Autograder Settings on Gradescope that every exercise's grade fits in

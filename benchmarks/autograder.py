@@ -12,7 +12,7 @@ Prints:
 Aims: grading overhead <= 1.5x the bare execution; 2 workers >= 1.7x faster than 1.
 
     .venv/bin/python benchmarks/autograder.py [--repeat 3] [--batch 20] [--batch-repeat 2]
-        [--small] [--footprint-only] [--out DIR]
+        [--small] [--footprint-only] [--variant ID] [--out DIR]
 
 `--small` makes the batch's submissions the solutions' System cells alone (a quicker run).
 `--out DIR` also writes what it prints to DIR/results.md and DIR/results.json, with the
@@ -62,9 +62,9 @@ def execute(path: Path) -> float:
     return time.monotonic() - t
 
 
-def grade(path: Path, name: str) -> float:
+def grade(path: Path, name: str, student: str | None = None) -> float:
     t = time.monotonic()
-    result = grade_notebook(path, exercise=name)
+    result = grade_notebook(path, exercise=name, student=student)
     seconds = time.monotonic() - t
     assert result.score == result.max_score, result.report()
     return seconds
@@ -151,16 +151,19 @@ def _tree_rss() -> int:
     return total
 
 
-def footprint(report: Report) -> None:
+def footprint(report: Report, student: str | None = None) -> None:
     """Per exercise, grading its solution once: the peak resident memory of the whole process
     tree (sampled every 50 ms), the CPU time it used, and what that means on Gradescope's
-    defaults (768 MB; half a CPU, where the same CPU time takes twice the wall time)."""
+    defaults (768 MB; half a CPU, where the same CPU time takes twice the wall time). With
+    `student`, on that student's variant, its references computed afresh (as in a new
+    Gradescope container): the grader's own render or simulation of the scenes counts."""
     import resource
     import threading
 
     from autograder.grade import STARTUP_SLACK
 
-    report.say("\nA grade's footprint (each solution graded once):")
+    on = f", on student {student!r}'s variant" if student else ""
+    report.say(f"\nA grade's footprint (each solution graded once{on}):")
     report.say(
         f"  {'exercise':40s} {'peak RSS':>9s} {'CPU':>7s} {'wall':>7s} {'at 1/2 CPU':>10s} "
         f"{'limit':>6s}  on Gradescope's defaults"
@@ -174,10 +177,12 @@ def footprint(report: Report) -> None:
                 peak[0] = max(peak[0], _tree_rss())
                 stop.wait(0.05)
 
+        if student is not None:
+            exercise.with_variant(student).variant_file().unlink(missing_ok=True)
         sampler = threading.Thread(target=sample, daemon=True)
         before = [resource.getrusage(w) for w in (resource.RUSAGE_SELF, resource.RUSAGE_CHILDREN)]
         sampler.start()
-        wall = grade(SOLUTIONS / exercise.notebook, name)
+        wall = grade(SOLUTIONS / exercise.notebook, name, student)
         stop.set()
         sampler.join()
         after = [resource.getrusage(w) for w in (resource.RUSAGE_SELF, resource.RUSAGE_CHILDREN)]
@@ -202,7 +207,8 @@ def footprint(report: Report) -> None:
             f"  {name:40s} {peak[0] / 2**20:7.0f}MB {cpu:6.1f}s {wall:6.1f}s {half:9.1f}s "
             f"{limit:5.0f}s  {verdict}"
         )
-    report.numbers["footprint"] = {
+    report.numbers["footprint" if student is None else "footprint_variant"] = {
+        "student": student,
         "exercises": rows,
         "gradescope_default_memory_mb": GRADESCOPE_MEMORY >> 20,
         "gradescope_default_cpu": GRADESCOPE_CPU,
@@ -277,6 +283,11 @@ def main(argv=None):
         help="only each grade's memory and CPU time (against Gradescope's defaults)",
     )
     p.add_argument(
+        "--variant",
+        metavar="ID",
+        help="also measure each grade's footprint on student ID's variant of the scenes",
+    )
+    p.add_argument(
         "--out",
         type=Path,
         metavar="DIR",
@@ -292,6 +303,8 @@ def main(argv=None):
     )
     report.numbers["isolation"] = str(level)
     footprint(report)
+    if args.variant:
+        footprint(report, args.variant)
     if not args.footprint_only:
         grading_overhead(args, report)
         batch_speedup(args, report)

@@ -4,8 +4,8 @@
   writes in the shared /tmp counts, and is removed after); the network is cut at `full` only,
   and a grade at `uid` says so.
 - `uid` protects files by their permissions alone: from a checkout whose solutions and
-  references anyone may read, it refuses to grade and says what to do; from the Gradescope zip's
-  layout, as its setup.sh leaves it, run_autograder grades, and a submission cannot read the
+  references anyone may read, it refuses to grade and says what to do; in the Gradescope zip's
+  layout, after its setup.sh, run_autograder grades, and a submission cannot read the
   references or the results.
 - `basic` promises only the limits: the student's code runs as the grader's own user (not
   tested here: as root it is a debugging mode).
@@ -149,10 +149,13 @@ def test_a_folder_nobody_else_may_enter_protects_what_is_in_it(tmp_path):
 
 
 @pytest.mark.skipif(not ROOT, reason="needs root")
-def test_run_autograder_at_uid_in_the_gradescope_layout(tmp_path, uid_python):
-    """The zip unpacked where Gradescope puts it (a scratch /autograder), its files' modes as
-    its setup.sh leaves them, run_autograder run with AUTOGRADER_ISOLATION=uid: the submission
-    is graded, and cannot read the references or the results folder."""
+def test_setup_and_run_autograder_at_uid_in_the_gradescope_layout(tmp_path, uid_python):
+    """The zip unpacked where Gradescope puts it (a scratch /autograder), its setup.sh run as
+    Gradescope runs it (as root, in source/), then run_autograder with AUTOGRADER_ISOLATION=uid:
+    the submission is graded, and cannot read the references or the results folder. The
+    packages setup.sh installs are this environment's: source/.venv links to it, whose
+    set-up stamp is that of the same constraints.txt and pyproject.toml, so setup.sh checks it
+    and does not install again (a first install is what `.ci/run` does on a clean machine)."""
     root = Path(tempfile.mkdtemp(dir="/tmp", prefix="autograder-"))
     try:
         os.chmod(root, 0o755)
@@ -166,16 +169,24 @@ def test_run_autograder_at_uid_in_the_gradescope_layout(tmp_path, uid_python):
         )
         with zipfile.ZipFile(zip_path) as z:
             z.extractall(root / "source")
-        setup = (root / "source" / "setup.sh").read_text()
-        # setup.sh's last step (the set-up before it installs the packages this venv has).
-        modes = [line for line in setup.splitlines() if line.startswith("chmod")]
-        assert modes == [
-            "chmod -R a+rX /autograder/source",
-            "chmod -R go-rwx /autograder/source/autograder/references",
-        ]
-        for line in modes:
-            subprocess.run(line.replace(" /autograder/", f" {root}/").split(), check=True)
+        venv = Path(sys.prefix)
+        assert (venv / ".setup-stamp").exists(), "this test runs in the course's .venv"
+        (root / "source" / ".venv").symlink_to(venv)
+        env = dict(os.environ, AUTOGRADER_ROOT=str(root))
+        env.pop("VIRTUAL_ENV", None)
+        done = subprocess.run(
+            ["bash", str(root / "source" / "setup.sh")],
+            env=env,
+            cwd=root,
+            capture_output=True,
+            text=True,
+            timeout=300,
+        )
+        assert done.returncode == 0, done.stdout + done.stderr
+        assert "setup: ready" in done.stdout and "installing" not in done.stdout, done.stdout
         references = root / "source" / "autograder" / "references"
+        assert (references.stat().st_mode & 0o077) == 0  # setup.sh's modes
+        assert (root / "source" / "manipulation" / "__init__.py").stat().st_mode & 0o004
         reads = [
             f"open({str(references / 'perception__depth_to_point_cloud.npz')!r}, 'rb').read()",
             f"import os\nos.listdir({str(references)!r})",
@@ -184,12 +195,7 @@ def test_run_autograder_at_uid_in_the_gradescope_layout(tmp_path, uid_python):
         small_solution(root / "submission" / "mine.ipynb", DEPTH, *reads)
         run = root / "source" / "run_autograder"
         os.chmod(run, 0o755)
-        env = dict(
-            os.environ,
-            AUTOGRADER_ROOT=str(root),
-            AUTOGRADER_PYTHON=sys.executable,
-            AUTOGRADER_ISOLATION="uid",
-        )
+        env["AUTOGRADER_ISOLATION"] = "uid"
         subprocess.run(["bash", str(run)], check=True, env=env, cwd=root, timeout=300)
         data = load_json(root / "results" / "results.json")
         assert data["score"] == 10, json.dumps(data, indent=1)

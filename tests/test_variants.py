@@ -171,3 +171,177 @@ def test_a_batch_names_bad_input_before_grading_anything(tmp_path):
     roster.write_text("id\nalice\nalice\n")
     done = batch(subs.parent, "--out", tmp_path / "g.csv", "--variants", "--roster", roster)
     assert done.returncode == 2 and "is there twice" in done.stderr, done.stderr
+
+
+# --- The rendered exercises: each student's scenes rendered by the grader ------------------------
+
+SEGMENTATION_REPLAY = """
+import numpy as np
+CALLS = {}
+
+def _replay(name):
+    def segment(p_W, colors, p_M, X_WM_init):
+        k = CALLS.setdefault(name, [])
+        k.append(1)
+        # The probe calls each function twice per scenario (alone, then in PoseRefinement).
+        xyz, rgb = ANSWERS[name][min((len(k) - 1) // 2, len(ANSWERS[name]) - 1)]
+        return np.array(xyz), np.array(rgb, dtype=np.uint8)
+    return segment
+
+SEGMENTATIONS = {name: _replay(name) for name in ANSWERS}
+"""
+
+
+def test_a_replay_of_another_students_segmentations_scores_zero_on_their_scenes():
+    """The segmentation's scenes (every object's nudge, the moved mustard and can, the guesses)
+    are rendered per student: the points alice's reference keeps score full marks as alice's;
+    as bob's they are not points of his scene (no recall, no precision), and the poses refined
+    from them earn only in the scenarios where alice's object stands where bob's does (the
+    nudges are random: two can be alike), counted here from the truths."""
+    from autograder import self_check
+    from autograder.exercises.segmentation import (
+        OBJECTS,
+        POSE_RANGE,
+        POSE_SLACK,
+        SCENARIOS,
+        SHORT,
+        add_s,
+        scene_cloud,
+    )
+
+    name = "perception/segmentation"
+    exercise = get(name)
+    alice, bob = exercise.with_variant("alice"), exercise.with_variant("bob")
+    a, b, base = alice.inputs(), bob.inputs(), exercise.inputs()
+    assert set(a) == set(b) == set(base) and exercise.variant_note
+    for key in base:  # the images and the guesses vary, the cameras and the models do not
+        varied = key.endswith(("/depth", "/rgb")) or key.startswith("guess/")
+        assert np.array_equal(a[key], b[key]) == (not varied), key
+    refs, bob_refs = alice.load_references(), bob.load_references()
+    answers, alike = {}, {}
+    for obj in OBJECTS:
+        answers[obj], alike[obj] = [], []
+        for scenario, (scene, _) in SCENARIOS.items():
+            p_W, colors = scene_cloud(a, scene)
+            key = f"{scenario}-{SHORT[obj]}"
+            kept = refs[f"{key}/ref"]
+            answers[obj].append((p_W[:, kept].tolist(), colors[:, kept].tolist()))
+            apart = add_s(
+                bob_refs[f"truth/{scene}/{obj}"], refs[f"truth/{scene}/{obj}"], a[f"model/{obj}"]
+            )
+            alike[obj].append(apart < POSE_SLACK + POSE_RANGE + float(bob_refs[f"{key}/ref_add_s"]))
+    results = {}
+    for student in ("alice", "bob"):
+        namespace = {"__name__": "__main__", "ANSWERS": answers}
+        exec(SEGMENTATION_REPLAY, namespace)
+        result = self_check(name, namespace["SEGMENTATIONS"], show=False, student=student)
+        results[student] = scores(result)
+    assert all(s == 1.0 for s in results["alice"].values()), results
+    for obj in OBJECTS:
+        short = SHORT[obj]
+        assert results["bob"][f"{short}_recall"] == results["bob"][f"{short}_precision"] == 0.0
+        assert results["bob"][f"{short}_pose"] <= np.mean(alike[obj]) + 1e-9, (results, alike)
+    assert not all(all(v) for v in alike.values())  # (else the test shows nothing)
+
+
+class _Replay:
+    """A pose estimator that returns fixed poses (another student's true ones), whatever it
+    sees: made into a LeafSystem defined "in the notebook" by `_replay_estimator`."""
+
+
+def _replay_estimator(poses: dict):
+    from pydrake.common.value import AbstractValue, Value
+    from pydrake.math import RigidTransform
+    from pydrake.systems.framework import LeafSystem
+    from pydrake.systems.sensors import ImageRgba8U
+
+    def __init__(self, camera_info, X_WC):
+        LeafSystem.__init__(self)
+        self.DeclareAbstractInputPort("rgb_image", Value(ImageRgba8U(64, 48)))
+        self.DeclareAbstractOutputPort(
+            "pose_bundle", lambda: AbstractValue.Make({}), self.CalcPoseBundle
+        )
+
+    def CalcPoseBundle(self, context, output):
+        output.set_value({n: RigidTransform(X) for n, X in poses.items()})
+
+    return type(
+        "MyPoseEstimator",
+        (LeafSystem,),
+        {"__init__": __init__, "CalcPoseBundle": CalcPoseBundle, "__module__": "__main__"},
+    )
+
+
+def test_a_replay_of_another_students_poses_earns_only_where_their_scenes_coincide(tmp_path):
+    """The pose-estimator swap's two scenes are rendered per student. Alice's outputs (her
+    reference's: the true poses, refined) score full marks as hers; replayed as bob's, only
+    what the two scenes happen to share (an object at about the same spot: the cracker box has
+    few places on the table where camera 0 sees it whole), counted here from the truths, and
+    the robustness check's share for running in time. An estimator that returns alice's poses
+    gets the same estimate score as bob's; PoseRefinement then corrects some of them on bob's
+    cloud (its basin is wider than the scenes' spread), which the refined check credits."""
+    from autograder import self_check
+    from autograder.exercises.pose_estimator_swap import OBJECTS, SCENES, grade_estimate
+    from autograder.selfcheck import probe_reference
+
+    name = "integration/pose_estimator_swap"
+    exercise = get(name)
+    alice, bob = exercise.with_variant("alice"), exercise.with_variant("bob")
+    a, b, base = alice.inputs(), bob.inputs(), exercise.inputs()
+    assert set(a) == set(b) == set(base) and exercise.variant_note
+    for key in base:
+        assert np.array_equal(a[key], b[key]) == key.startswith("camera/"), key
+    refs, bob_refs = alice.load_references(), bob.load_references()
+    share = {
+        scene: grade_estimate(
+            {"estimate": dict(zip(OBJECTS, refs[f"{scene}/truth"], strict=True))},
+            bob_refs[f"{scene}/truth"],
+            a["camera/X_WC"],
+        )[0]
+        for scene in SCENES
+    }
+    assert share["cabinet"] < 0.5, share
+    outputs = probe_reference(alice, tmp_path / "alice")
+    mine = {c.name: c.score / c.weight for c in alice.grade_all(outputs, refs, a)[0]}
+    theirs = {c.name: c.score / c.weight for c in bob.grade_all(outputs, bob_refs, b)[0]}
+    assert mine["estimate"] == mine["refined"] == mine["robustness"] == 1.0, mine
+    assert theirs["estimate"] == pytest.approx(share["cabinet"]), (theirs, share)
+    assert theirs["refined"] <= share["cabinet"] + 1e-9, (theirs, share)
+    assert theirs["robustness"] <= 0.4 + 0.6 * share["shuffled"] + 1e-9, (theirs, share)
+    estimator = _replay_estimator(dict(zip(OBJECTS, refs["cabinet/truth"], strict=True)))
+    as_alice = scores(self_check(name, estimator, show=False, student="alice"))
+    as_bob = scores(self_check(name, estimator, show=False, student="bob"))
+    assert as_alice["estimate"] == as_alice["refined"] == 1.0, as_alice
+    assert as_bob["estimate"] == pytest.approx(share["cabinet"]), (as_bob, share)
+
+
+def test_a_replay_of_another_students_place_outputs_misses_their_arm_and_spot(tmp_path):
+    """The Place exercise's stowing scene is drawn per student (where the can starts, so the
+    arm's pose when Place starts; where the sugar box stands, so the spot the can goes to) and
+    so is place_poses' spot. Alice's outputs (her reference's) score full marks as hers; as
+    bob's, the first tick's plan does not start at bob's arm, place_poses' can is not over his
+    spot, and the final pose is off wherever his can goes to another spot than hers. (Alice's
+    outputs are the solution's Place's: the course's has no place_poses.)"""
+    from autograder.exercises.place_behaviour import POSE_ZERO
+    from autograder.selfcheck import probe_student
+    from autograder.testing import student_cell
+
+    name = "planning/place_behaviour"
+    exercise = get(name)
+    alice, bob = exercise.with_variant("alice"), exercise.with_variant("bob")
+    a, b, base = alice.inputs(), bob.inputs(), exercise.inputs()
+    assert set(a) == set(b) == set(base) | {"scene/sugar_xy", "scene/spot_xy"}
+    assert all(not np.array_equal(a[k], b[k]) for k in a) and exercise.variant_note
+    assert np.array_equal(exercise.with_variant("alice").inputs()["snapshot/q"], a["snapshot/q"])
+    refs, bob_refs = alice.load_references(), bob.load_references()
+    assert int(refs["stow/status"]) == int(bob_refs["stow/status"]) == 0  # both stowed
+    namespace = {"__name__": "__main__"}  # the solution's cells, as if run in the notebook
+    exec(imports_cell(name) + "\n" + student_cell(name), namespace)
+    outputs = probe_student(alice, namespace["Place"], tmp_path / "alice", namespace, a)
+    mine = {c.name: c.score / c.weight for c in alice.grade_all(outputs, refs, a)[0]}
+    theirs = {c.name: c.score / c.weight for c in bob.grade_all(outputs, bob_refs, b)[0]}
+    assert all(v == 1.0 for v in mine.values()), mine
+    assert theirs["first_tick"] == 0.75 and theirs["place_poses"] == 0.8, theirs
+    apart = np.linalg.norm(refs["stow/X_WO"][:2, 3] - bob_refs["stow/X_WO"][:2, 3])
+    assert (theirs["pose"] == 0.0) == (apart >= POSE_ZERO), (theirs, apart)
+    assert theirs["refuses"] == 1.0  # the refusals' situations are everyone's

@@ -43,6 +43,11 @@ from autograder.exercise import CheckSpec, Exercise, OutputError
 from autograder.probe import ForbiddenUse, instance_uses
 
 SOUP = "005_tomato_soup_can"
+SUGAR = "004_sugar_box"  # the bottom shelf's other object: where it stands decides the spot
+# A student's variant: the sugar box at a random spot of the bottom shelf (W, m), clear of its
+# walls and behind the row the can is put in, and the can at a random spot of the table.
+VARIANT_SUGAR_REGION = ((0.90, 0.97), (-0.20, 0.20))
+VARIANT_SPOT_Y = (-0.20, 0.20)  # m: where on the shelf's row `unit_poses`' spot is, per student
 SHELF = "bottom_shelf"
 TICK = 0.1  # s, the tree's tick period
 CHECK = 0.02  # s between the probe's looks at the diagram, 10 ms after each tick
@@ -86,7 +91,7 @@ SHAPES = {
     "published": (None, 3),
     "release": (5,),
     "bottoms": (3,),
-    "offsets": (3,),
+    "centres": (3, 2),
 }
 
 
@@ -99,9 +104,11 @@ def _make_snapshot() -> dict:
     }
 
 
-def record_snapshot() -> dict:
-    """Re-records the snapshot constants above: run_stowing()'s diagram until the course's Place
-    issues its first plan (not run by `references`: the constants are the inputs)."""
+def record_snapshot(scenario=None) -> dict:
+    """The snapshot of `scenario` (a stowing scenario; None: run_stowing()'s, whose snapshot
+    the constants above are): its ground-truth stowing diagram run until the course's Place
+    issues its first plan. RuntimeError if Place has not started by MAX_TIME (the Pick failed).
+    (`references` does not run it for the common inputs: the constants are the inputs.)"""
     from pydrake.math import RollPitchYaw
     from pydrake.systems.analysis import Simulator
 
@@ -110,11 +117,13 @@ def record_snapshot() -> dict:
     from manipulation.planning.stowing import MakeStowingTree
     from manipulation.tasks.stowing import stowing_scenario
 
-    built = BuildGroundTruthPlanningDiagram(stowing_scenario(), MakeStowingTree)
+    built = BuildGroundTruthPlanningDiagram(scenario or stowing_scenario(), MakeStowingTree)
     simulator = Simulator(built.diagram)
     place = next(b for b in built.behavior_tree.root().iterate() if isinstance(b, Place))
     t = 0.0
     while place.stage is None:
+        if t > MAX_TIME:
+            raise RuntimeError("the course's stowing tree had not picked the can by MAX_TIME")
         t += TICK
         simulator.AdvanceTo(t)
     station_context, _ = built.subcontexts(simulator.get_context())
@@ -129,14 +138,33 @@ def record_snapshot() -> dict:
     }
 
 
-def snapshot_scenario(inputs: dict):
-    """The stowing scenario (cabinet, both doors open, no cameras) at the snapshot."""
-    import dataclasses
+def spot_xy(inputs) -> np.ndarray:
+    """The spot (W, m) that `unit_poses` asks place_poses for: SPOT_XY, or a variant's."""
+    return np.asarray(inputs.get("scene/spot_xy", SPOT_XY), dtype=float).reshape(2)
 
+
+def stowing_scene(sugar_xy=None, soup_seed: int | None = None):
+    """The stowing scenario (cabinet, both doors open, no cameras), the sugar box on the bottom
+    shelf at `sugar_xy` (None: where the shipped scenario has it), the can at the spot of the
+    table that `soup_seed` draws (None: the shipped spot)."""
     from manipulation.station import Pose
     from manipulation.tasks.stowing import stowing_scenario
 
-    scenario = stowing_scenario()
+    scenario = stowing_scenario(seed=soup_seed)
+    for m in scenario.manipulands:
+        if m.model == SUGAR and sugar_xy is not None:
+            m.pose = Pose(xyz=[*map(float, sugar_xy), m.pose.xyz[2]], rpy_deg=m.pose.rpy_deg)
+    return scenario
+
+
+def snapshot_scenario(inputs: dict):
+    """The stowing scene of the inputs (the common one, or a student's variant's: `stowing_scene`)
+    at the snapshot."""
+    import dataclasses
+
+    from manipulation.station import Pose
+
+    scenario = stowing_scene(inputs.get("scene/sugar_xy"))
     scenario = dataclasses.replace(
         scenario,
         iiwa_initial_position=[float(x) for x in inputs["snapshot/q"]],
@@ -192,6 +220,35 @@ class PlaceBehaviourExercise(Exercise):
     signature = "Place(robot_model, object, surface)"
     forbidden = ("manipulation.planning.behaviors.Place",)
     input_sets = ("place_behaviour",)
+    varies = True
+    variant_note = (
+        "the stowing scene is drawn per student: where the can stands on the table (so where "
+        "the arm holds it when Place starts) and where the sugar box stands on the bottom "
+        "shelf (so which of the shelf's two first spots the can goes to), and the spot that "
+        "place_poses is asked for; the refusals' situations are the same for everyone"
+    )
+
+    def variant_inputs(self):
+        from autograder.exercises.segmentation import variant_secret
+
+        seed = self.variant_seed(variant_secret())
+        for attempt in range(10):  # a scene whose Pick fails is drawn again (deterministically)
+            rng = np.random.default_rng((seed, attempt))
+            sugar = [rng.uniform(*VARIANT_SUGAR_REGION[0]), rng.uniform(*VARIANT_SUGAR_REGION[1])]
+            try:
+                snap = record_snapshot(stowing_scene(sugar, int(rng.integers(1 << 31))))
+            except RuntimeError:
+                continue
+            return {
+                "snapshot/q": np.asarray(snap["q"], dtype=float),
+                "snapshot/wsg": np.array(float(snap["wsg"])),
+                "snapshot/soup_xyz": np.asarray(snap["xyz"], dtype=float),
+                "snapshot/soup_rpy_deg": np.asarray(snap["rpy_deg"], dtype=float),
+                "scene/sugar_xy": np.array(sugar),
+                "scene/spot_xy": np.array([SPOT_XY[0], rng.uniform(*VARIANT_SPOT_Y)]),
+            }
+        raise RuntimeError(f"no stowing scene for student {self.variant!r} in which Pick works")
+
     todo = (
         "write Place's start (refuse when the object is not held or the shelf is shut; "
         "else choose a spot, plan, and issue the first stage), place_poses (the gripper's "
@@ -374,7 +431,8 @@ class PlaceBehaviourExercise(Exercise):
         report.save(unit, arrays)
 
     def _place_poses(self, student, robot, inputs, report):
-        """The student's place_poses for SPOT_XY, from the snapshot: where each pose puts the
+        """The student's place_poses for the spot (SPOT_XY, or a variant's), from the snapshot:
+        where each pose puts the
         can (its bottom above the shelf, its centre from the spot), the approach's direction,
         and how far the pre-place keeps the can out of the cabinet."""
         from pydrake.math import RigidTransform
@@ -390,7 +448,7 @@ class PlaceBehaviourExercise(Exercise):
             return
         X_WG = robot.X_WG(q)
         X_GO = X_WG.inverse() @ poses[SOUP]
-        result = method(X_WG, X_GO, np.array(SPOT_XY))
+        result = method(X_WG, X_GO, spot_xy(inputs))
         if isinstance(result, str):
             report.info("unit_poses_message", result[:600])
             report.save("unit_poses", {"kind": np.array(1)})
@@ -401,14 +459,14 @@ class PlaceBehaviourExercise(Exercise):
                 "place_poses must return three RigidTransforms (X_pre, X_entry, X_release) or a str"
             )
         s = robot.surfaces[SHELF]
-        bottoms, offsets = [], []
+        bottoms, centres = [], []
         for X in result:
             X_WO = X @ X_GO
             p = X_WO.translation()
             bottoms.append(
                 p[2] - object_extent(robot.objects[SOUP], X_WO.rotation(), Z_W) / 2 - s.z
             )
-            offsets.append(np.linalg.norm(p[:2] - np.array(SPOT_XY)))
+            centres.append(p[:2])
         X_pre_O = result[0] @ X_GO
         radius = footprint_radius(robot.objects[SOUP], X_pre_O)
         outside = -(np.dot(X_pre_O.translation() - s.front_W(), s.entry_W) + radius)
@@ -431,7 +489,7 @@ class PlaceBehaviourExercise(Exercise):
             {
                 "kind": np.array(2),
                 "bottoms": np.array(bottoms),
-                "offsets": np.array(offsets),
+                "centres": np.array(centres),
                 "outside": np.array(outside),
                 "approach_deg": np.array(angle),
                 "tilt_deg": np.array(upright),
@@ -569,8 +627,8 @@ class PlaceBehaviourExercise(Exercise):
         stow = self._load(outputs, "stow")
         return [
             self._grade_refuses(units, outputs),
-            self._grade_first_tick(units, outputs),
-            self._grade_place_poses(outputs),
+            self._grade_first_tick(units, outputs, inputs),
+            self._grade_place_poses(outputs, inputs),
             *self._grade_stow(stow, outputs, refs, inputs),
         ]
 
@@ -646,7 +704,7 @@ class PlaceBehaviourExercise(Exercise):
             return self.result("refuses", 1.0, "FAILURE, holding still, in both situations")
         return self.result("refuses", fraction, "\n".join(lines))
 
-    def _grade_first_tick(self, units, outputs):
+    def _grade_first_tick(self, units, outputs, inputs):
         arrays, problem = units["unit_held"]
         if arrays is None:
             return self.result(
@@ -670,8 +728,8 @@ class PlaceBehaviourExercise(Exercise):
         if kind == 2:
             score += 0.25
             start = arrays.get("plan_start")
-            q = arrays.get("q")
-            if start is not None and q is not None and start.shape == (7,) and q.shape == (7,):
+            q = np.asarray(inputs["snapshot/q"], dtype=float)  # the arm, as the grader put it
+            if start is not None and start.shape == (7,):
                 error = float(np.max(np.abs(start.astype(float) - q.astype(float))))
                 if error <= 0.05:
                     score += 0.25
@@ -702,7 +760,7 @@ class PlaceBehaviourExercise(Exercise):
             )
         return self.result("first_tick", score, "\n".join(lines))
 
-    def _grade_place_poses(self, outputs):
+    def _grade_place_poses(self, outputs, inputs):
         arrays, problem = self._load(outputs, "unit_poses")
         if arrays is None:
             return self.result(
@@ -726,7 +784,8 @@ class PlaceBehaviourExercise(Exercise):
             )
         try:
             bottoms = arrays["bottoms"].astype(float).reshape(3)
-            offsets = arrays["offsets"].astype(float).reshape(3)
+            centres = arrays["centres"].astype(float).reshape(3, 2)
+            offsets = np.linalg.norm(centres - spot_xy(inputs), axis=1)
             outside, approach, tilt, half = (
                 float(arrays[k]) for k in ("outside", "approach_deg", "tilt_deg", "half_height")
             )

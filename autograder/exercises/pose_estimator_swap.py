@@ -224,10 +224,11 @@ def scene_scenario(scene: str, seed: int | None = None):
     return scenario
 
 
-def scene_truth(scene: str) -> dict | None:
-    """{object: X_WO (4, 4)} of `scene`: its scenario's poses, where the station puts them; None
-    where its secret seed cannot be read (trusted side only)."""
-    seed = scene_seed(scene)
+def scene_truth(scene: str, seed: int | None = None) -> dict | None:
+    """{object: X_WO (4, 4)} of `scene` (of secret seed `seed`; None: the common scene's): its
+    scenario's poses, where the station puts them; None where its secret seed cannot be read
+    (trusted side only)."""
+    seed = scene_seed(scene) if seed is None else seed
     if seed is None:
         return None
     return {
@@ -256,8 +257,9 @@ def voxel_average(xyz: np.ndarray, rgb: np.ndarray, size: float):
     return (p / counts).astype(np.float32), np.round(c / counts).astype(np.uint8)
 
 
-def render_scenes() -> dict:
-    """Keys: `{scene}/rgb` (480, 640, 3) uint8 (camera 0), `{scene}/xyz` (3, N) float32 and
+def render_scenes(seeds: dict | None = None) -> dict:
+    """The scenes of secret seeds `seeds` ({scene: seed}; None: the common ones'). Keys:
+    `{scene}/rgb` (480, 640, 3) uint8 (camera 0), `{scene}/xyz` (3, N) float32 and
     `{scene}/cloud_rgb` (3, N) uint8 (the merged cloud of the three cameras, as the course's
     point-cloud pipeline makes it, cropped and voxel-averaged), `camera/X_WC` (4, 4) and
     `camera/intrinsics` [width, height, fx, fy, cx, cy]."""
@@ -268,7 +270,8 @@ def render_scenes() -> dict:
 
     arrays = {}
     for scene in SCENES:
-        scenario = scene_scenario(scene, scene_seed(scene, create=True))
+        seed = scene_seed(scene, create=True) if seeds is None else seeds[scene]
+        scenario = scene_scenario(scene, seed)
         builder = DiagramBuilder()
         station = builder.AddSystem(MakeManipulationStation(scenario))
         builder.ExportOutput(AddPointCloudPipeline(builder, station), "point_cloud")
@@ -324,6 +327,29 @@ class PoseEstimatorSwapExercise(Exercise):
         "manipulation.integration.wiring.MakeStationPoseEstimator",
     )
     input_sets = ("pose_estimator_swap",)
+    varies = True
+    variant_note = (
+        "both scenes (where every object stands on its support, and how it is turned) are "
+        "drawn per student; the objects, their supports and the camera are the same for "
+        "everyone"
+    )
+
+    def scene_seeds(self) -> dict:
+        """{scene: its secret seed}: the common scenes', or this student's variant's (drawn
+        from them); a RuntimeError for a variant where the secret seeds cannot be read."""
+        seeds = {scene: scene_seed(scene) for scene in SCENES}
+        if self.variant is None:
+            return seeds
+        if any(seed is None for seed in seeds.values()):
+            raise RuntimeError(
+                "a student's variant is made from the exercise's secret seeds, which only the "
+                "grader can read (autograder/references/)"
+            )
+        return {scene: self.variant_seed(seed) for scene, seed in seeds.items()}
+
+    def variant_inputs(self):
+        return render_scenes(self.scene_seeds())
+
     todo = (
         "write MyPoseEstimator's __init__ (declare the input port rgb_image, an "
         "ImageRgba8U, and the output port pose_bundle, a dict of RigidTransforms) and the "
@@ -376,7 +402,7 @@ class PoseEstimatorSwapExercise(Exercise):
         # PoseRefinement warns for every object without points near its guess; the checks say it.
         logging.getLogger("manipulation.perception").setLevel(logging.ERROR)
         if student is GroundTruth:
-            if any(scene_seed(scene) is None for scene in SCENES):
+            if any(seed is None for seed in self.scene_seeds().values()):
                 no_secret_note(self.name)  # hidden: refined shipped poses stand in for the truth
             for scene in SCENES:
                 report.step(
@@ -461,7 +487,9 @@ class PoseEstimatorSwapExercise(Exercise):
         # 0's image, PoseRefinement of the scenario's objects on the merged cloud.
         builder = DiagramBuilder()
         if student is None:
-            truth = scene_truth(scene) or shipped_poses()  # (the stand-in: see the docstring)
+            truth = (
+                scene_truth(scene, self.scene_seeds()[scene]) or shipped_poses()
+            )  # (the stand-in: see the docstring)
             truth = {n: RigidTransform(X) for n, X in truth.items()}
             system = ConstantValueSource(AbstractValue.Make(truth))
             estimate = system.get_output_port()
@@ -515,9 +543,10 @@ class PoseEstimatorSwapExercise(Exercise):
         points = outputs.arrays("model_points")
         for name in OBJECTS:
             refs[f"model_points/{name}"] = points[name]
+        seeds = self.scene_seeds()
         for scene in SCENES:
             refined = scene_poses(outputs, scene, "refined")
-            seed = scene_seed(scene)
+            seed = seeds[scene]
             if seed is None:  # a self-check where the references are hidden: the stand-in
                 truth = refined
             else:  # the ground truth, stored as is (only here: it is secret)

@@ -80,6 +80,8 @@ WIDTH, HEIGHT, SHRINK = 160, 120, 4
 CABINET_SHELF_TOPS_Z = (0.0233, 0.29165, 0.55395)  # as manipulation.perception.segmentation
 NUDGE = (0.01, 0.02)  # m: how far every object is moved in the horizontal plane
 NUDGE_YAW = (4.0, 12.0)  # degrees: how far it is turned about the vertical, either way
+# A student's variant nudges further, so that two students' scenes seldom share a pose.
+VARIANT_NUDGE, VARIANT_NUDGE_YAW = (0.025, 0.05), (10.0, 30.0)
 # perception/icp's diagram: its objects, and their guesses `guess/diagram/{object}` (m, degrees)
 DIAGRAM_OBJECTS = ("003_cracker_box", "004_sugar_box", "005_tomato_soup_can", "009_gelatin_box")
 DIAGRAM_GUESS = (0.02, 10.0)
@@ -120,7 +122,7 @@ def perturbed(
 SCENE_SEED = "truth/scene_seed"
 SECRET_REFERENCES = ("perception__segmentation", "perception__icp")  # both keep the scene seed
 _fresh_seeds: dict[str, int] = {}  # secret seeds drawn in this process
-_rendered: dict[int, tuple] = {}  # scene seed: (public, secret) rendered in this process
+_rendered: dict[tuple, tuple] = {}  # (seed, variant): (public, secret) rendered in this process
 
 
 def secret_seed(key: str, slugs, create: bool = False) -> int | None:
@@ -171,8 +173,8 @@ def scene_secret() -> dict | None:
     seed = secret_seed(SCENE_SEED, SECRET_REFERENCES)
     if seed is None:
         return None
-    if seed in _rendered:
-        return _rendered[seed][1]
+    if (seed, False) in _rendered:
+        return _rendered[(seed, False)][1]
     stored = _stored("perception__segmentation")
     secret = {k: v for k, v in stored.items() if k.startswith("truth/")}
     if (
@@ -193,14 +195,14 @@ def no_secret_note(exercise: str) -> None:
     )
 
 
-def _nudged_poses(scenario, rng, moved: bool):
+def _nudged_poses(scenario, rng, moved: bool, nudge=NUDGE, nudge_yaw=NUDGE_YAW):
     from manipulation.station import Pose
 
     for m in scenario.manipulands:
         x, y, z = m.pose.xyz
         roll, pitch, yaw = m.pose.rpy_deg
-        d, a = rng.uniform(*NUDGE), rng.uniform(-np.pi, np.pi)
-        turn = rng.choice([-1.0, 1.0]) * rng.uniform(*NUDGE_YAW)
+        d, a = rng.uniform(*nudge), rng.uniform(-np.pi, np.pi)
+        turn = rng.choice([-1.0, 1.0]) * rng.uniform(*nudge_yaw)
         m.pose = Pose(
             xyz=[x + d * np.cos(a), y + d * np.sin(a), z], rpy_deg=[roll, pitch, yaw + turn]
         )
@@ -224,10 +226,12 @@ def render_cabinet_scenes() -> dict[str, np.ndarray]:
     return _render(secret_seed(SCENE_SEED, SECRET_REFERENCES, create=True))[0]
 
 
-def _render(seed: int) -> tuple[dict, dict]:
-    """(public, secret) arrays of the scenes of secret seed `seed` (trusted side only)."""
-    if seed in _rendered:
-        return _rendered[seed]
+def _render(seed: int, variant: bool = False) -> tuple[dict, dict]:
+    """(public, secret) arrays of the scenes of secret seed `seed` (trusted side only); a
+    student's `variant` nudges the objects further (VARIANT_NUDGE)."""
+    if (seed, variant) in _rendered:
+        return _rendered[(seed, variant)]
+    nudge = (VARIANT_NUDGE, VARIANT_NUDGE_YAW) if variant else (NUDGE, NUDGE_YAW)
     from manipulation.models import YCB_OBJECTS
     from manipulation.perception import camera_info, model_point_cloud
     from manipulation.station import (
@@ -243,7 +247,7 @@ def _render(seed: int) -> tuple[dict, dict]:
         for attempt in range(100):  # poses drawn again until no object starts inside another
             scenario = LoadScenario(filename="cabinet")
             _nudged_poses(
-                scenario, np.random.default_rng((seed, k, attempt)), moved=scene == "moved"
+                scenario, np.random.default_rng((seed, k, attempt)), scene == "moved", *nudge
             )
             cameras = default_cameras("cabinet")
             for camera in cameras:
@@ -318,7 +322,7 @@ def _render(seed: int) -> tuple[dict, dict]:
         public[f"guess/diagram/{name}"] = guess(
             secret[f"truth/cabinet/{name}"], DIAGRAM_GUESS[0], False, DIAGRAM_GUESS[1]
         )
-    _rendered[seed] = (public, secret)
+    _rendered[(seed, variant)] = (public, secret)
     return public, secret
 
 
@@ -509,6 +513,25 @@ class SegmentationExercise(Exercise):
         )
     )
     input_sets = (SCENE_SET,)
+    varies = True
+    variant_note = (
+        "both scenes (every object's nudge, where the mustard and the potted meat are moved "
+        "to) and the guesses are drawn per student; the objects, the cameras and the models "
+        "are the same for everyone"
+    )
+
+    def _variant_seed(self) -> int:
+        return self.variant_seed(variant_secret())
+
+    def variant_inputs(self):
+        return _render(self._variant_seed(), variant=True)[0]
+
+    def _scene_secret(self) -> dict | None:
+        """The ground truth of this exercise's scenes: the common ones', or the variant's."""
+        if self.variant is None:
+            return scene_secret()
+        return _render(self._variant_seed(), variant=True)[1]
+
     todo = (
         "write segment_mustard (the box around the guess, its yellow points, without "
         "statistical outliers) and segment_potted_meat (an enlarged box, only the points "
@@ -638,7 +661,7 @@ class SegmentationExercise(Exercise):
     # --- references ----------------------------------------------------------------------------
     def reduce(self, outputs):
         inputs = self.inputs()
-        secret = scene_secret()
+        secret = self._scene_secret()
         if secret is None:  # a self-check where the references are hidden: the reference's
             no_secret_note(self.name)  # segmentation and pose stand in for the truth
         refs = dict(secret or {})  # the ground truth, stored as is (only here: it is secret)
