@@ -127,6 +127,10 @@ class Exercise:
     # The variant's seed is drawn from the exercise's secret seed and the id, so only the grader
     # can make it; the same id always gives the same scenes.
     varies = False
+    # A variant whose scenes are rendered or simulated is made in a child process (inputs and
+    # references both), which then exits: a grader that rendered a 640 x 480 scene would keep
+    # the renderer's memory while the student's kernel runs (on Gradescope, one container).
+    heavy_variant = False
     variant: str | None = None
     variant_note = ""  # what varies per student, and what does not (for the instructor)
     _inputs_file: Path | None = None  # in the sandbox: the variant's inputs, from the grader
@@ -174,7 +178,10 @@ class Exercise:
             if key not in _variant_inputs:
                 while len(_variant_inputs) >= 4:  # a batch grades one student after another
                     _variant_inputs.pop(next(iter(_variant_inputs)))
-                _variant_inputs[key] = self.variant_inputs()
+                if self.heavy_variant:
+                    _variant_inputs[key] = self._make_variant_elsewhere()
+                else:
+                    _variant_inputs[key] = self.variant_inputs()
             arrays.update(_variant_inputs[key])
         return arrays
 
@@ -192,6 +199,8 @@ class Exercise:
             with np.load(paths.REFERENCES / f"{self.slug}.npz", allow_pickle=False) as f:
                 return {k: f[k] for k in f.files}
         path = self.variant_file()
+        if not path.exists() and self.heavy_variant:
+            self._make_variant_elsewhere()
         if not path.exists():
             from autograder.references import make_references, npz_bytes
 
@@ -202,6 +211,30 @@ class Exercise:
             tmp.replace(path)
         with np.load(path, allow_pickle=False) as f:
             return {k: f[k] for k in f.files}
+
+    def _make_variant_elsewhere(self) -> dict:
+        """This variant's inputs, made in a child process that also caches its references."""
+        import subprocess
+
+        with tempfile.TemporaryDirectory(prefix="variant-") as tmp:
+            out = Path(tmp) / "inputs.npz"
+            code = (
+                "import sys; from autograder.exercise import _make_variant; "
+                "_make_variant(*sys.argv[1:])"
+            )
+            done = subprocess.run(
+                [sys.executable, "-c", code, self.name, str(self.variant), str(out)],
+                cwd=paths.ROOT,
+                capture_output=True,
+                text=True,
+            )
+            if done.returncode != 0 or not out.exists():
+                raise RuntimeError(
+                    f"making {self.name}'s variant for student {self.variant!r} failed "
+                    f"(exit status {done.returncode}): {done.stderr[-2000:]}"
+                )
+            with np.load(out, allow_pickle=False) as f:
+                return {k: f[k] for k in f.files}
 
     # --- kernel side ---------------------------------------------------------------------------
     def probe(self, student, inputs: dict, report: "ProbeReport") -> None:
@@ -276,6 +309,19 @@ class Exercise:
             c = by_name.get(spec.name)
             out.append(c if c is not None else self.result(spec.name, 0.0, "not graded"))
         return out, messages
+
+
+def _make_variant(name: str, student: str, inputs_path: str) -> None:
+    """In a child process: the variant's inputs, written to `inputs_path`, and its references,
+    cached (see Exercise.heavy_variant)."""
+    from autograder.exercises import get
+    from autograder.references import npz_bytes
+
+    exercise = get(name).with_variant(student)
+    _variant_inputs[(exercise.name, exercise.variant)] = arrays = exercise.variant_inputs()
+    exercise.heavy_variant = False  # here: made in this process
+    exercise.load_references()
+    Path(inputs_path).write_bytes(npz_bytes(arrays))
 
 
 # --- The probe's report (kernel side) -----------------------------------------------------------

@@ -62,12 +62,15 @@ def execute(path: Path) -> float:
     return time.monotonic() - t
 
 
-def grade(path: Path, name: str, student: str | None = None) -> float:
+def grade(path: Path, name: str, student: str | None = None):
+    """Seconds to grade the solution notebook, and its score (full marks on the common scenes;
+    on a student's variant the solution can lose a little where the scene is harder)."""
     t = time.monotonic()
     result = grade_notebook(path, exercise=name, student=student)
     seconds = time.monotonic() - t
-    assert result.score == result.max_score, result.report()
-    return seconds
+    assert result.score == result.max_score or student is not None, result.report()
+    assert result.score >= 0.9 * result.max_score, result.report()
+    return seconds, result.score
 
 
 SPIN = "x = 0\nfor i in range(24_000_000):\n    x += i"  # about 2 s of one core
@@ -119,7 +122,7 @@ def grading_overhead(args, report: Report) -> None:
         bare, graded = [], []
         for _ in range(args.repeat):
             bare.append(execute(path))
-            graded.append(grade(path, name))
+            graded.append(grade(path, name)[0])
         b, g = statistics.median(bare), statistics.median(graded)
         ratios.append(g / b)
         per_exercise[name] = {"execute_s": b, "grade_s": g, "ratio": g / b}
@@ -182,7 +185,7 @@ def footprint(report: Report, student: str | None = None) -> None:
         sampler = threading.Thread(target=sample, daemon=True)
         before = [resource.getrusage(w) for w in (resource.RUSAGE_SELF, resource.RUSAGE_CHILDREN)]
         sampler.start()
-        wall = grade(SOLUTIONS / exercise.notebook, name, student)
+        wall, score = grade(SOLUTIONS / exercise.notebook, name, student)
         stop.set()
         sampler.join()
         after = [resource.getrusage(w) for w in (resource.RUSAGE_SELF, resource.RUSAGE_CHILDREN)]
@@ -202,10 +205,15 @@ def footprint(report: Report, student: str | None = None) -> None:
             "half_cpu_wall_s": round(half, 1),
             "limit_s": limit,
             "verdict": verdict,
+            "score": score,
+            "max_score": exercise.max_score,
         }
+        scored = (
+            "" if score == exercise.max_score else f" (scored {score:g}/{exercise.max_score:g})"
+        )
         report.say(
             f"  {name:40s} {peak[0] / 2**20:7.0f}MB {cpu:6.1f}s {wall:6.1f}s {half:9.1f}s "
-            f"{limit:5.0f}s  {verdict}"
+            f"{limit:5.0f}s  {verdict}{scored}"
         )
     report.numbers["footprint" if student is None else "footprint_variant"] = {
         "student": student,

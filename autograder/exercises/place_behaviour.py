@@ -221,6 +221,7 @@ class PlaceBehaviourExercise(Exercise):
     forbidden = ("manipulation.planning.behaviors.Place",)
     input_sets = ("place_behaviour",)
     varies = True
+    heavy_variant = True  # rendered or simulated: made in a child process
     variant_note = (
         "the stowing scene is drawn per student: where the can stands on the table (so where "
         "the arm holds it when Place starts) and where the sugar box stands on the bottom "

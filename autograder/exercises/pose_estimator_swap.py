@@ -328,6 +328,7 @@ class PoseEstimatorSwapExercise(Exercise):
     )
     input_sets = ("pose_estimator_swap",)
     varies = True
+    heavy_variant = True  # rendered or simulated: made in a child process
     variant_note = (
         "both scenes (where every object stands on its support, and how it is turned) are "
         "drawn per student; the objects, their supports and the camera are the same for "

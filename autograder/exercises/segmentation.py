@@ -514,6 +514,7 @@ class SegmentationExercise(Exercise):
     )
     input_sets = (SCENE_SET,)
     varies = True
+    heavy_variant = True  # rendered or simulated: made in a child process
     variant_note = (
         "both scenes (every object's nudge, where the mustard and the potted meat are moved "
         "to) and the guesses are drawn per student; the objects, the cameras and the models "
