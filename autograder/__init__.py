@@ -61,7 +61,8 @@ Layout:
 
 The exercises (`python -m autograder list`): perception/depth_to_point_cloud,
 perception/point_cloud_concatenation, perception/segmentation, perception/icp,
-planning/plan_runner, planning/place_behaviour and integration/pose_estimator_swap.
+planning/plan_runner, planning/place_behaviour, planning/stowing_domain and
+integration/pose_estimator_swap.
 
 Adding an exercise: write its solution notebook's source `solutions/<area>/<name>.py` (jupytext
 percent format; the student's part between `# BEGIN SOLUTION` and `# END SOLUTION`, a self-check

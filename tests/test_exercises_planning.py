@@ -1,9 +1,10 @@
-"""The planning exercises (planning/plan_runner, planning/place_behaviour) end to end: real
-notebooks, executed by a real kernel in the sandbox.
+"""The planning exercises (planning/plan_runner, planning/place_behaviour,
+planning/stowing_domain) end to end: real notebooks, executed by a real kernel in the sandbox.
 
-One batch (one worker) grades, once for the module: both solution notebooks, two plausible wrong
-submissions of each exercise (the solution's System with one mistake), and one submission of
-each that wraps the course's own implementation. The tests read the batch's per-submission JSON.
+One batch (two workers) grades, once for the module: the solution notebooks, plausible wrong
+submissions of each exercise (the solution's System, behaviour or actions with one mistake), and
+one submission of each that uses the course's own implementation. The tests read the batch's
+per-submission JSON.
 (tests/test_autograder.py checks, for every exercise, that the notebooks and references exist,
 that the references reproduce exactly and that exercises/ is up to date.)
 """
@@ -27,6 +28,8 @@ from autograder.testing import (
 
 RUNNER = "planning/plan_runner"
 PLACE = "planning/place_behaviour"
+DOMAIN = "planning/stowing_domain"
+EXERCISES = (RUNNER, PLACE, DOMAIN)
 
 # name: (exercise, replacements in the solution's student cell, check that loses, words of its
 # feedback)
@@ -76,6 +79,40 @@ WRONG = {
         "place_poses",
         "a whole can height above",
     ),
+    # open-door without (at-home): the plans open a door wherever the arm is.
+    "domain_door_anywhere": (
+        DOMAIN,
+        [(":precondition (and (at-home) (gripper-empty))", ":precondition (and (gripper-empty))")],
+        "shut",
+        "Likely mistake: your open-door runs wherever the arm is",
+    ),
+    # pick keeps the gripper empty: two objects in the gripper at once.
+    "domain_pick_keeps_empty": (
+        DOMAIN,
+        [("(holding ?obj) (not (gripper-empty))", "(holding ?obj)")],
+        "several",
+        "Likely mistake: your pick leaves the gripper empty",
+    ),
+    # place on any surface, reachable or not: the shelves behind shut doors too.
+    "domain_place_anywhere": (
+        DOMAIN,
+        [("(and (reachable ?to) (holding ?obj))", "(and (holding ?obj))")],
+        "impossible",
+        "Likely mistake: your place puts the object on a shelf the arm cannot get at",
+    ),
+    # open-door opens the door and nothing else: no shelf ever becomes reachable.
+    "domain_door_opens_nothing": (
+        DOMAIN,
+        [
+            (
+                "\n                 (reachable bottom_shelf) (reachable middle_shelf) "
+                "(reachable top_shelf)",
+                "",
+            )
+        ],
+        "shut",
+        "finds no plan wherever a door must be opened",
+    ),
 }
 
 # name: (exercise, the student's cell: a wrapper or a subclass of the course's implementation)
@@ -111,6 +148,13 @@ class Place(py_trees.behaviour.Behaviour):
 }
 
 
+COURSE_TEXT = """
+def stowing_actions():
+    text = STOWING_DOMAIN.read_text()
+    return text[text.index("(:action") : text.rindex(")")]
+"""
+
+
 def short(name):
     return name.rsplit("/", 1)[1]
 
@@ -119,7 +163,7 @@ def short(name):
 def batch(tmp_path_factory):
     root = tmp_path_factory.mktemp("planning")
     subs = root / "submissions"
-    for name in (RUNNER, PLACE):
+    for name in EXERCISES:
         # The unmodified exercise runs inside the student release (tests/test_release.py: its
         # self-check scores 0 and says what to implement); the grader's handling of one is
         # checked once, in tests/test_autograder.py.
@@ -134,6 +178,13 @@ def batch(tmp_path_factory):
         )
     for label, (name, cell) in FORBIDDEN.items():
         notebook(subs / label / f"{short(name)}.ipynb", imports_cell(name), cell, exercise=name)
+    # The course's own domain file, read and returned.
+    notebook(
+        subs / "domain_course_text" / f"{short(DOMAIN)}.ipynb",
+        imports_cell(DOMAIN),
+        COURSE_TEXT,
+        exercise=DOMAIN,
+    )
     out = root / "grades.csv"
     start = time.monotonic()
     rows = run_batch(subs, out, workers=2, progress=False)
@@ -155,11 +206,11 @@ def checks(r):
 
 
 def test_every_submission_was_graded(batch):
-    assert len(batch["rows"]) == 2 + len(WRONG) + len(FORBIDDEN)
+    assert len(batch["rows"]) == len(EXERCISES) + len(WRONG) + len(FORBIDDEN) + 1
     assert all(r["status"] == "graded" for r in batch["rows"]), batch["rows"]
 
 
-@pytest.mark.parametrize("name", [RUNNER, PLACE])
+@pytest.mark.parametrize("name", EXERCISES)
 def test_solutions_score_full_marks(batch, name):
     r = result(batch, f"solution/{short(name)}.ipynb")
     assert_full_marks(r)
@@ -193,3 +244,33 @@ def test_the_place_graders_numbers_are_the_librarys():
     assert grader.SURFACES == SURFACES
     assert grader.PLACE.entry_height == PLACE.entry_height
     assert grader.PLACE.release_height == PLACE.release_height
+
+
+def test_the_courses_own_domain_gets_no_credit(batch):
+    r = result(batch, f"domain_course_text/{short(DOMAIN)}.ipynb")
+    assert r["score"] == 0, json.dumps(r, indent=1)
+    assert all("returns the course's own actions" in c["feedback"] for c in r["checks"]), r
+
+
+def test_the_domain_graders_mistakes_are_mistakes():
+    """Every mistake model plans differently from the course's domain on some problem of the
+    common set (else its feedback could never be told), and the syntax hint names an empty
+    precondition."""
+    from autograder.exercises import get
+    from autograder.exercises import stowing_domain as grader
+
+    inputs = get(DOMAIN).inputs()
+    names = grader.problem_names(inputs)
+    course = grader.domain(grader.course_actions())
+    plans = {n: grader.shortest_plan(course, str(inputs[f"problem/{n}"])) for n in names}
+    assert all(plans[n] is None for n in names if grader.group_of(n) == "impossible")
+    assert all(plans[n] for n in names if grader.group_of(n) != "impossible")
+    for mistake in grader.MISTAKES:
+        wrong = grader.domain(grader.mistake_actions(mistake))
+        assert any(
+            grader.shortest_plan(wrong, str(inputs[f"problem/{n}"])) != plans[n] for n in names
+        ), mistake
+    hint = grader._syntax_hint(
+        "(:action move-home :parameters () :precondition () :effect (at-home))"
+    )
+    assert "(and)" in hint

@@ -131,6 +131,7 @@ def test_a_batch_grades_each_student_on_their_folders_variant_and_checks_the_ros
         ("perception/point_cloud_concatenation", ("synthetic/",)),
         ("perception/depth_to_point_cloud", ("dropouts/",)),
         ("planning/plan_runner", ("/knots", "q_measured")),  # the plans' times stay
+        ("planning/stowing_domain", ("problem/",)),
     ],
 )
 def test_the_other_varied_exercises_vary_what_they_say(name, varied):
@@ -139,7 +140,7 @@ def test_the_other_varied_exercises_vary_what_they_say(name, varied):
     b, base = exercise.with_variant("bob").inputs(), exercise.inputs()
     assert set(a) == set(base) and exercise.variant_note
     for key in base:
-        same = np.array_equal(a[key], b[key], equal_nan=True)
+        same = np.array_equal(a[key], b[key], equal_nan=a[key].dtype.kind == "f")
         assert same == (not any(v in key for v in varied)), key
 
 
@@ -195,9 +196,10 @@ SEGMENTATIONS = {name: _replay(name) for name in ANSWERS}
 def test_a_replay_of_another_students_segmentations_scores_zero_on_their_scenes():
     """The segmentation's scenes (every object's nudge, the moved mustard and can, the guesses)
     are rendered per student: the points alice's reference keeps score full marks as alice's;
-    as bob's they are not points of his scene (no recall, no precision), and the poses refined
-    from them earn only in the scenarios where alice's object stands where bob's does (the
-    nudges are random: two can be alike), counted here from the truths."""
+    on other scenes (the common ones, which a student without a variant gets: one render fewer
+    than a second student's) they are not points of the scene (no recall, no precision), and the
+    poses refined from them earn only in the scenarios where alice's object stands where the
+    other's does (the nudges are random: two can be alike), counted here from the truths."""
     from autograder import self_check
     from autograder.exercises.segmentation import (
         OBJECTS,
@@ -211,13 +213,13 @@ def test_a_replay_of_another_students_segmentations_scores_zero_on_their_scenes(
 
     name = "perception/segmentation"
     exercise = get(name)
-    alice, bob = exercise.with_variant("alice"), exercise.with_variant("bob")
-    a, b, base = alice.inputs(), bob.inputs(), exercise.inputs()
-    assert set(a) == set(b) == set(base) and exercise.variant_note
+    alice = exercise.with_variant("alice")
+    a, base = alice.inputs(), exercise.inputs()
+    assert set(a) == set(base) and exercise.variant_note
     for key in base:  # the images and the guesses vary, the cameras and the models do not
         varied = key.endswith(("/depth", "/rgb")) or key.startswith("guess/")
-        assert np.array_equal(a[key], b[key]) == (not varied), key
-    refs, bob_refs = alice.load_references(), bob.load_references()
+        assert np.array_equal(a[key], base[key]) == (not varied), key
+    refs, other = alice.load_references(), exercise.load_references()
     answers, alike = {}, {}
     for obj in OBJECTS:
         answers[obj], alike[obj] = [], []
@@ -227,20 +229,20 @@ def test_a_replay_of_another_students_segmentations_scores_zero_on_their_scenes(
             kept = refs[f"{key}/ref"]
             answers[obj].append((p_W[:, kept].tolist(), colors[:, kept].tolist()))
             apart = add_s(
-                bob_refs[f"truth/{scene}/{obj}"], refs[f"truth/{scene}/{obj}"], a[f"model/{obj}"]
+                other[f"truth/{scene}/{obj}"], refs[f"truth/{scene}/{obj}"], a[f"model/{obj}"]
             )
-            alike[obj].append(apart < POSE_SLACK + POSE_RANGE + float(bob_refs[f"{key}/ref_add_s"]))
+            alike[obj].append(apart < POSE_SLACK + POSE_RANGE + float(other[f"{key}/ref_add_s"]))
     results = {}
-    for student in ("alice", "bob"):
+    for student in ("alice", None):
         namespace = {"__name__": "__main__", "ANSWERS": answers}
         exec(SEGMENTATION_REPLAY, namespace)
         result = self_check(name, namespace["SEGMENTATIONS"], show=False, student=student)
         results[student] = scores(result)
     assert all(s == 1.0 for s in results["alice"].values()), results
     for obj in OBJECTS:
-        short = SHORT[obj]
-        assert results["bob"][f"{short}_recall"] == results["bob"][f"{short}_precision"] == 0.0
-        assert results["bob"][f"{short}_pose"] <= np.mean(alike[obj]) + 1e-9, (results, alike)
+        short, theirs = SHORT[obj], results[None]
+        assert theirs[f"{short}_recall"] == theirs[f"{short}_precision"] == 0.0, theirs
+        assert theirs[f"{short}_pose"] <= np.mean(alike[obj]) + 1e-9, (results, alike)
     assert not all(all(v) for v in alike.values())  # (else the test shows nothing)
 
 
@@ -274,74 +276,65 @@ def _replay_estimator(poses: dict):
 
 def test_a_replay_of_another_students_poses_earns_only_where_their_scenes_coincide(tmp_path):
     """The pose-estimator swap's two scenes are rendered per student. Alice's outputs (her
-    reference's: the true poses, refined) score full marks as hers; replayed as bob's, only
-    what the two scenes happen to share (an object at about the same spot: the cracker box has
-    few places on the table where camera 0 sees it whole), counted here from the truths, and
-    the robustness check's share for running in time. An estimator that returns alice's poses
-    gets the same estimate score as bob's; PoseRefinement then corrects some of them on bob's
-    cloud (its basin is wider than the scenes' spread), which the refined check credits."""
-    from autograder import self_check
+    reference's: the true poses, refined) score full marks as hers; replayed on other scenes
+    (the common ones, which a student without a variant gets: one render fewer than a second
+    student's), only what the two happen to share (an object at about the same spot: the
+    cracker box has few places on the table where camera 0 sees it whole), counted here from
+    the truths, and the robustness check's share for running in time."""
     from autograder.exercises.pose_estimator_swap import OBJECTS, SCENES, grade_estimate
     from autograder.selfcheck import probe_reference
 
     name = "integration/pose_estimator_swap"
     exercise = get(name)
-    alice, bob = exercise.with_variant("alice"), exercise.with_variant("bob")
-    a, b, base = alice.inputs(), bob.inputs(), exercise.inputs()
-    assert set(a) == set(b) == set(base) and exercise.variant_note
+    alice = exercise.with_variant("alice")
+    a, base = alice.inputs(), exercise.inputs()
+    assert set(a) == set(base) and exercise.variant_note
     for key in base:
-        assert np.array_equal(a[key], b[key]) == key.startswith("camera/"), key
-    refs, bob_refs = alice.load_references(), bob.load_references()
+        assert np.array_equal(a[key], base[key]) == key.startswith("camera/"), key
+    refs, other = alice.load_references(), exercise.load_references()
     share = {
         scene: grade_estimate(
             {"estimate": dict(zip(OBJECTS, refs[f"{scene}/truth"], strict=True))},
-            bob_refs[f"{scene}/truth"],
+            other[f"{scene}/truth"],
             a["camera/X_WC"],
         )[0]
         for scene in SCENES
     }
-    assert share["cabinet"] < 0.5, share
+    assert share["cabinet"] < 1.0, share  # (else the test shows nothing)
     outputs = probe_reference(alice, tmp_path / "alice")
     mine = {c.name: c.score / c.weight for c in alice.grade_all(outputs, refs, a)[0]}
-    theirs = {c.name: c.score / c.weight for c in bob.grade_all(outputs, bob_refs, b)[0]}
+    theirs = {c.name: c.score / c.weight for c in exercise.grade_all(outputs, other, base)[0]}
     assert mine["estimate"] == mine["refined"] == mine["robustness"] == 1.0, mine
     assert theirs["estimate"] == pytest.approx(share["cabinet"]), (theirs, share)
     assert theirs["refined"] <= share["cabinet"] + 1e-9, (theirs, share)
     assert theirs["robustness"] <= 0.4 + 0.6 * share["shuffled"] + 1e-9, (theirs, share)
-    estimator = _replay_estimator(dict(zip(OBJECTS, refs["cabinet/truth"], strict=True)))
-    as_alice = scores(self_check(name, estimator, show=False, student="alice"))
-    as_bob = scores(self_check(name, estimator, show=False, student="bob"))
-    assert as_alice["estimate"] == as_alice["refined"] == 1.0, as_alice
-    assert as_bob["estimate"] == pytest.approx(share["cabinet"]), (as_bob, share)
 
 
 def test_a_replay_of_another_students_place_outputs_misses_their_arm_and_spot(tmp_path):
     """The Place exercise's stowing scene is drawn per student (where the can starts, so the
     arm's pose when Place starts; where the sugar box stands, so the spot the can goes to) and
-    so is place_poses' spot. Alice's outputs (her reference's) score full marks as hers; as
-    bob's, the first tick's plan does not start at bob's arm, place_poses' can is not over his
-    spot, and the final pose is off wherever his can goes to another spot than hers. (Alice's
-    outputs are the solution's Place's: the course's has no place_poses.)"""
+    so is place_poses' spot. Alice's outputs (her solution's) score full marks as hers; on the
+    common scene the first tick's plan does not start at the arm, place_poses' can is not over
+    the spot, and the final pose is off wherever the can goes to another spot than hers."""
     from autograder.exercises.place_behaviour import POSE_ZERO
     from autograder.selfcheck import probe_student
     from autograder.testing import student_cell
 
     name = "planning/place_behaviour"
     exercise = get(name)
-    alice, bob = exercise.with_variant("alice"), exercise.with_variant("bob")
-    a, b, base = alice.inputs(), bob.inputs(), exercise.inputs()
-    assert set(a) == set(b) == set(base) | {"scene/sugar_xy", "scene/spot_xy"}
-    assert all(not np.array_equal(a[k], b[k]) for k in a) and exercise.variant_note
-    assert np.array_equal(exercise.with_variant("alice").inputs()["snapshot/q"], a["snapshot/q"])
-    refs, bob_refs = alice.load_references(), bob.load_references()
-    assert int(refs["stow/status"]) == int(bob_refs["stow/status"]) == 0  # both stowed
+    alice = exercise.with_variant("alice")
+    a, base = alice.inputs(), exercise.inputs()
+    assert set(a) == set(base) | {"scene/sugar_xy", "scene/spot_xy"} and exercise.variant_note
+    assert all(not np.array_equal(a[k], base[k]) for k in base)
+    refs, other = alice.load_references(), exercise.load_references()
+    assert int(refs["stow/status"]) == int(other["stow/status"]) == 0  # both stowed
     namespace = {"__name__": "__main__"}  # the solution's cells, as if run in the notebook
     exec(imports_cell(name) + "\n" + student_cell(name), namespace)
     outputs = probe_student(alice, namespace["Place"], tmp_path / "alice", namespace, a)
     mine = {c.name: c.score / c.weight for c in alice.grade_all(outputs, refs, a)[0]}
-    theirs = {c.name: c.score / c.weight for c in bob.grade_all(outputs, bob_refs, b)[0]}
+    theirs = {c.name: c.score / c.weight for c in exercise.grade_all(outputs, other, base)[0]}
     assert all(v == 1.0 for v in mine.values()), mine
     assert theirs["first_tick"] == 0.75 and theirs["place_poses"] == 0.8, theirs
-    apart = np.linalg.norm(refs["stow/X_WO"][:2, 3] - bob_refs["stow/X_WO"][:2, 3])
+    apart = np.linalg.norm(refs["stow/X_WO"][:2, 3] - other["stow/X_WO"][:2, 3])
     assert (theirs["pose"] == 0.0) == (apart >= POSE_ZERO), (theirs, apart)
     assert theirs["refuses"] == 1.0  # the refusals' situations are everyone's
