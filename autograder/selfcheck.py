@@ -63,9 +63,12 @@ def self_check(
     namespace = dict(vars(__main__))
     namespace[exercise.student_object] = obj
     with tempfile.TemporaryDirectory(prefix="self-check-") as tmp:
-        reference = probe_reference(exercise, Path(tmp) / "reference", inputs)
-        refs = exercise.reduce(reference)
         outputs = probe_student(exercise, obj, Path(tmp) / "student", namespace, inputs)
+        refs = {}
+        if outputs.probe is not None and not outputs.probe.get("gate"):
+            # (A gate, e.g. an exercise not implemented yet, scores nothing against anything:
+            # the reference's run, the longer part, is skipped.)
+            refs = exercise.reduce(probe_reference(exercise, Path(tmp) / "reference", inputs))
         checks, messages = exercise.grade_all(outputs, refs, inputs)
     result = GradeResult(
         exercise=exercise.name,

@@ -49,6 +49,7 @@ from pydrake.math import RigidTransform, RotationMatrix
 from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.primitives import ConstantVectorSource, LogVectorOutput
+from tqdm.auto import tqdm
 
 from manipulation.integration import BuildGroundTruthPlanningDiagram
 from manipulation.planning import (
@@ -78,6 +79,9 @@ from manipulation.tasks.stowing import stowing_scenario
 from manipulation.visualization import StartMeshcat, show_port_graph
 
 SHORT = os.environ.get("MANIPULATION_SHORT") == "1"  # the tests run the chapter short
+# How many seeds the last section's experiment runs, each with four trees (a run is 10-30 s;
+# see there for the time five seeds took here). Fewer for a quicker look; the tests run one.
+NUM_SEEDS = 1 if SHORT else 5
 output_dir = Path.cwd().parent / "output"  # this notebook runs in chapters/
 output_dir.mkdir(exist_ok=True)
 
@@ -728,11 +732,12 @@ print(py_trees.display.unicode_tree(MakeFeedForwardStowingTree(robot_model)))
 # home). In the simulated cabinet the doors are open and the arm starts at home,
 # so `MoveHome` and `OpenDoor(left_door)` succeed at once.
 #
-# Each run draws the can's starting spot on the table from its seed. The
-# tests run one seed; as a student, you get five (20 runs of 10-30 s each).
+# Each run draws the can's starting spot on the table from its seed. `NUM_SEEDS`,
+# at the top of the chapter, says how many seeds: five by default, 20 runs of
+# 10-30 s each, which took 343 s here; the tests run one.
 
 # %%
-seeds = [0] if SHORT else [0, 1, 2, 3, 4]
+seeds = list(range(NUM_SEEDS))
 variants = {
     "reactive": dict(tree="reactive"),
     "pa_bt": dict(tree="pa_bt"),
@@ -742,9 +747,8 @@ variants = {
 # The behaviours log every failure as a warning; the table below says what matters.
 logging.getLogger("manipulation.planning").setLevel(logging.ERROR)
 runs = {}
-for seed in seeds:
-    for name, options in variants.items():
-        runs[seed, name] = run_stowing(seed=seed, disturbance=KnockOut("transit"), **options)
+for seed, name in tqdm([(s, n) for s in seeds for n in variants], desc="stowing runs"):
+    runs[seed, name] = run_stowing(seed=seed, disturbance=KnockOut("transit"), **variants[name])
 logging.getLogger("manipulation.planning").setLevel(logging.NOTSET)
 print("wall time per run (s):", {f"{s}, {n}": round(r.wall_time, 1) for (s, n), r in runs.items()})
 

@@ -48,6 +48,7 @@ import matplotlib.pyplot as plt
 from IPython.display import Markdown, display
 from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import LeafSystem
+from tqdm.auto import tqdm
 
 from manipulation.integration import (
     BuildFullStackDiagram,
@@ -66,6 +67,9 @@ from manipulation.tasks.stowing import stowing_scenario
 from manipulation.visualization import StartMeshcat, list_ports, show_port_graph
 
 SHORT = os.environ.get("MANIPULATION_SHORT") == "1"  # the tests run the chapter short
+# How many seeds section 6's benchmark runs, each on perception and on ground truth (see there
+# for the time five seeds took here). Fewer for a quicker look; the tests run one.
+NUM_SEEDS = 1 if SHORT else 5
 output_dir = Path.cwd().parent / "output"  # this notebook runs in chapters/
 output_dir.mkdir(exist_ok=True)
 # The behaviours and the refinement log their set-backs as warnings; the results say what matters.
@@ -465,17 +469,18 @@ except ModulePortError as error:
 # How much does perception cost the task? The stowing task on the full stack,
 # once with the perception of section 1 and once with exact poses in its place
 # (section 5), both with the same tracker, tree and runner, over seeded spots of
-# the can on the table. The runs of sections 4 and 5 are seed 0's rows. The
-# tests run one seed; as a student, you get five (several minutes more).
+# the can on the table. The runs of sections 4 and 5 are seed 0's rows.
+# `NUM_SEEDS`, at the top of the chapter, says how many seeds: five by default,
+# 208 s here for the eight runs beyond seed 0's; the tests run one.
 
 # %%
-seeds = [0] if SHORT else [0, 1, 2, 3, 4]
+seeds = list(range(NUM_SEEDS))
 stacks = {"perception": dict(), "ground truth": dict(pose_estimator=exact_poses, refinement=None)}
 runs = {(0, "perception"): stowed, (0, "ground truth"): exact_run}
-for seed in seeds:
-    for name, modules in stacks.items():
-        if (seed, name) not in runs:
-            runs[seed, name] = run_stowing_with_perception(seed=seed, **modules)
+for seed, name in tqdm(
+    [(s, n) for s in seeds for n in stacks if (s, n) not in runs], desc="stowing runs"
+):
+    runs[seed, name] = run_stowing_with_perception(seed=seed, **stacks[name])
 print("wall time per run (s):", {f"{s}, {n}": round(r.wall_time) for (s, n), r in runs.items()})
 print(
     "realtime factor:", {f"{s}, {n}": round(r.time / r.wall_time, 2) for (s, n), r in runs.items()}

@@ -94,9 +94,9 @@ def find_pairs(root: Path = ROOT) -> list[Pair]:
 
 def normalized(nb):
     """`nb` as it is stored: outputs only on checked cells (one stream output per name, as nbval
-    compares them), no timings, the language named only. nbval compares only the cells that were
-    run (an execution count), so each checked cell has count 1 and every other cell none: a cell
-    inserted above changes no other cell's count."""
+    compares them), no timings, no widget state, the language named only. nbval compares only
+    the cells that were run (an execution count), so each checked cell has count 1 and every
+    other cell none: a cell inserted above changes no other cell's count."""
     for cell in nb.cells:
         cell.metadata.pop("execution", None)
         if cell.cell_type != "code":
@@ -122,6 +122,9 @@ def normalized(nb):
                 output.execution_count = CHECKED_COUNT
         cell.outputs = merged
     nb.metadata["language_info"] = {"name": "python"}
+    # A run's widget models (a progress bar's, a slider's) have ids drawn afresh each run: they
+    # belong to the reader's kernel, not to the stored notebook.
+    nb.metadata.pop("widgets", None)
     return nb
 
 

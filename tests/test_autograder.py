@@ -1,9 +1,9 @@
 """The autograder end to end: real notebooks, executed by a real kernel in the sandbox.
 
-One batch (two workers) grades, once for the module: both solution notebooks, the unmodified
-depth_to_point_cloud exercise (the grader's handling of a stub; every unmodified exercise runs
-inside the student release, tests/test_release.py), plausible wrong submissions of each
-exercise, and a submission that tries to read its neighbour. The tests read its CSV and its
+One batch (two workers) grades, once for the module: both solutions (their System cells), the
+unmodified depth_to_point_cloud exercise (the grader's handling of a stub; every unmodified
+exercise runs inside the student release, tests/test_release.py), plausible wrong submissions of
+each exercise, and a submission that tries to read its neighbour. The tests read its CSV and its
 per-submission JSON. Then: a rerun of the batch skips everything; Gradescope's run_autograder
 in a temporary /autograder; the CLI without isolation; the stored references and exercises/ are
 what the code makes.
@@ -106,11 +106,11 @@ def batch(tmp_path_factory):
     root = tmp_path_factory.mktemp("class")
     subs = root / "submissions"
     for name in (DEPTH, CONCAT):
-        for folder, source in (("solution", SOLUTIONS), ("unmodified", EXERCISES)):
-            if folder == "unmodified" and name != DEPTH:
-                continue
-            (subs / folder).mkdir(parents=True, exist_ok=True)
-            shutil.copy(source / f"{name}.ipynb", subs / folder / f"{name.rsplit('/', 1)[1]}.ipynb")
+        # The solution's imports and System: the whole solution notebook runs under nbval,
+        # whose checked self-check output is its full marks (a notebook is not run twice).
+        small_solution(subs / "solution" / f"{name.rsplit('/', 1)[1]}.ipynb", name)
+    (subs / "unmodified").mkdir(parents=True, exist_ok=True)
+    shutil.copy(EXERCISES / f"{DEPTH}.ipynb", subs / "unmodified" / "depth_to_point_cloud.ipynb")
     for label, (name, replacements, _, _) in WRONG.items():
         system = mutate(student_cell(name), *replacements)
         notebook(

@@ -6,7 +6,6 @@ they can work out from public information (the shipped scenario, the scene code)
 
 import json
 import re
-import shutil
 
 import numpy as np
 import pytest
@@ -138,9 +137,10 @@ def batch(tmp_path_factory):
     # The unmodified exercise runs inside the student release (tests/test_release.py: its
     # self-check scores 0 and says what to implement); the grader's handling of one is
     # checked once, in tests/test_autograder.py.
-    (subs / "solution").mkdir(parents=True)
-    shutil.copy(SOLUTIONS / f"{SWAP}.ipynb", subs / "solution" / FILE)
     imports, training, student = solution_cells()
+    # The solution's imports, training data and System: the whole solution notebook runs under
+    # nbval, whose checked self-check output is its full marks (a notebook is not run twice).
+    notebook(subs / "solution" / FILE, imports, training, student, exercise=SWAP)
     for label, (replacements, _, _) in WRONG.items():
         notebook(
             subs / label / FILE, imports, training, mutate(student, *replacements), exercise=SWAP

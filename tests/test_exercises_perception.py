@@ -1,7 +1,7 @@
 """The perception/segmentation and perception/icp exercises, end to end: real notebooks, graded
 by the autograder in its sandbox.
 
-One batch (one worker), once for the module, grades: both solution notebooks, plausible wrong
+One batch (one worker), once for the module, grades: both solutions (their cells), plausible wrong
 submissions of each exercise (the solution's student cell with one mistake), submissions that
 use the library's own implementation, and submissions that look for the ground truth in the
 public inputs (`autograder/inputs/`, which the sandbox lets student code read). The tests read
@@ -11,7 +11,6 @@ and exercise notebooks, as every exercise's.)
 
 import json
 import re
-import shutil
 
 import numpy as np
 import pytest
@@ -20,12 +19,12 @@ from autograder import paths
 from autograder.batch import run_batch
 from autograder.exercises import get
 from autograder.testing import (
-    SOLUTIONS,
     assert_full_marks,
     imports_cell,
     load_json,
     mutate,
     notebook,
+    small_solution,
     student_cell,
 )
 
@@ -228,8 +227,9 @@ def batch(tmp_path_factory):
         # The unmodified exercise runs inside the student release (tests/test_release.py: its
         # self-check scores 0 and says what to implement); the grader's handling of one is
         # checked once, in tests/test_autograder.py.
-        (subs / "solution").mkdir(parents=True, exist_ok=True)
-        shutil.copy(SOLUTIONS / f"{name}.ipynb", subs / "solution" / f"{short(name)}.ipynb")
+        # The solution's imports and functions: the whole solution notebook runs under nbval,
+        # whose checked self-check output is its full marks (a notebook is not run twice).
+        small_solution(subs / "solution" / f"{short(name)}.ipynb", name)
     for label, (name, replacements, _, _) in WRONG.items():
         notebook(
             subs / label / f"{short(name)}.ipynb",

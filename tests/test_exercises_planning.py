@@ -1,7 +1,7 @@
 """The planning exercises (planning/plan_runner, planning/place_behaviour,
 planning/stowing_domain) end to end: real notebooks, executed by a real kernel in the sandbox.
 
-One batch (two workers) grades, once for the module: the solution notebooks, plausible wrong
+One batch (two workers) grades, once for the module: the solutions (their cells), plausible wrong
 submissions of each exercise (the solution's System, behaviour or actions with one mistake), and
 one submission of each that uses the course's own implementation. The tests read the batch's
 per-submission JSON.
@@ -10,19 +10,18 @@ that the references reproduce exactly and that exercises/ is up to date.)
 """
 
 import json
-import shutil
 import time
 
 import pytest
 
 from autograder.batch import run_batch
 from autograder.testing import (
-    SOLUTIONS,
     assert_full_marks,
     imports_cell,
     load_json,
     mutate,
     notebook,
+    small_solution,
     student_cell,
 )
 
@@ -167,8 +166,9 @@ def batch(tmp_path_factory):
         # The unmodified exercise runs inside the student release (tests/test_release.py: its
         # self-check scores 0 and says what to implement); the grader's handling of one is
         # checked once, in tests/test_autograder.py.
-        (subs / "solution").mkdir(parents=True, exist_ok=True)
-        shutil.copy(SOLUTIONS / f"{name}.ipynb", subs / "solution" / f"{short(name)}.ipynb")
+        # The solution's imports and System: the whole solution notebook runs under nbval,
+        # whose checked self-check output is its full marks (a notebook is not run twice).
+        small_solution(subs / "solution" / f"{short(name)}.ipynb", name)
     for label, (name, replacements, _, _) in WRONG.items():
         notebook(
             subs / label / f"{short(name)}.ipynb",
