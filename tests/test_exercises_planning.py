@@ -274,3 +274,12 @@ def test_the_domain_graders_mistakes_are_mistakes():
         "(:action move-home :parameters () :precondition () :effect (at-home))"
     )
     assert "(and)" in hint
+
+
+def test_the_domain_grader_reads_the_librarys_domain():
+    """The domain grader finds the course's PDDL by its own path (its side does not import the
+    library): it must be the library's file."""
+    from autograder.exercises import stowing_domain as grader
+    from manipulation.planning.strips import STOWING_DOMAIN
+
+    assert grader.DOMAIN_FILE == STOWING_DOMAIN.resolve()

@@ -264,8 +264,17 @@ RUN_NOTEBOOK = textwrap.dedent("""
 """)
 
 
+def student_env() -> dict:
+    """This environment as a student's machine has it: no PYTHONPATH or virtualenv of the
+    suite's, and Python writing its bytecode caches (a machine that sets PYTHONDONTWRITEBYTECODE
+    would have every kernel in the release, whose set-up does not compile, compile everything it
+    imports again)."""
+    drop = ("PYTHONPATH", "VIRTUAL_ENV", "PYTHONDONTWRITEBYTECODE")
+    return {k: v for k, v in os.environ.items() if k not in drop}
+
+
 def _run_in_release(release: Path, notebook: Path) -> list[dict]:
-    env = {k: v for k, v in os.environ.items() if k not in ("PYTHONPATH", "VIRTUAL_ENV")}
+    env = student_env()
     env.update(MANIPULATION_SHORT="1", OMP_NUM_THREADS="1")
     result = subprocess.run(
         [
@@ -299,7 +308,7 @@ def _self_check(cells: list[dict]) -> str:
 @pytest.fixture(scope="module")
 def set_up(release):
     """The release's own set-up, from nothing (its `.venv` made by its `scripts/setup.sh`)."""
-    env = {k: v for k, v in os.environ.items() if k not in ("PYTHONPATH", "VIRTUAL_ENV")}
+    env = student_env()
     env["PYTHON"] = sys.executable  # the interpreter of this suite; a venv of its base Python
     # pip's own switch (inverted: "0" means --no-compile), half the install's time. A release has
     # no sandbox: its kernels run as this user and compile what they import, once.
@@ -318,7 +327,7 @@ def set_up(release):
 
 
 def test_inside_the_release_every_chapter_runs_under_nbval(set_up):
-    env = {k: v for k, v in os.environ.items() if k not in ("PYTHONPATH", "VIRTUAL_ENV")}
+    env = student_env()
     env.update(
         MANIPULATION_SHORT="1", OMP_NUM_THREADS="1", OPENBLAS_NUM_THREADS="1", MKL_NUM_THREADS="1"
     )
@@ -363,8 +372,9 @@ def test_inside_the_release_every_exercise_runs_to_its_self_check(set_up):
 
 def test_inside_the_release_a_pasted_solution_gets_full_marks_without_the_references(set_up):
     assert not (set_up / "autograder" / "references").exists()
-    exercise = set_up / "exercises" / "perception" / "icp.ipynb"
-    solution = nbformat.read(ROOT / "solutions" / "perception" / "icp.ipynb", as_version=4)
+    # The cheapest exercise to run: the point is the self-check without the references.
+    exercise = set_up / "exercises" / "planning" / "stowing_domain.ipynb"
+    solution = nbformat.read(ROOT / "solutions" / "planning" / "stowing_domain.ipynb", as_version=4)
     nb = nbformat.read(exercise, as_version=4)
     by_id = {c.id: c for c in solution.cells}
     pasted = 0
@@ -376,4 +386,4 @@ def test_inside_the_release_a_pasted_solution_gets_full_marks_without_the_refere
     submission = exercise.with_name("submission.ipynb")
     nbformat.write(nb, submission)
     report = _self_check(_run_in_release(set_up, submission))
-    assert "perception/icp: 10 / 10" in report, report
+    assert "planning/stowing_domain: 10 / 10" in report, report

@@ -80,7 +80,6 @@ def graded(tmp_path_factory):
     return {
         "batch": {r["submission"]: r for r in rows},
         "solution as alice": grade_notebook(solution, student="alice"),
-        "solution as alice again": grade_notebook(solution, student="alice"),
         "replay as alice": grade_notebook(replay, student="alice"),
         "replay as bob": grade_notebook(replay, student="bob"),
     }
@@ -90,10 +89,9 @@ def scores(result) -> dict:
     return {c.name: c.score / c.weight for c in result.checks}
 
 
-def test_the_solution_scores_full_marks_on_its_own_variant_every_time(graded):
-    first, again = graded["solution as alice"], graded["solution as alice again"]
+def test_the_solution_scores_full_marks_on_its_own_variant(graded):
+    first = graded["solution as alice"]
     assert first.score == first.max_score, first.report()
-    assert scores(first) == scores(again)
     assert any("own variant" in m for m in first.messages), first.messages
 
 
@@ -119,6 +117,8 @@ def test_the_self_check_uses_the_students_variant_where_it_can_make_it():
 
 
 def test_a_batch_grades_each_student_on_their_folders_variant_and_checks_the_roster(graded):
+    """(And the same id gives the same score: the batch's grade of alice's notebook, a grade of
+    its own, is the single grade's.)"""
     alice, carol = graded["batch"]["alice/icp.ipynb"], graded["batch"]["carol/icp.ipynb"]
     assert alice["status"] == "graded"
     assert float(alice["score"]) == graded["replay as alice"].score

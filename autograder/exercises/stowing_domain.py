@@ -40,6 +40,8 @@ import numpy as np
 
 from autograder.exercise import CheckSpec, Exercise
 
+# The course's domain, by path (the grader's side does not import the library; a test checks it
+# is manipulation.planning.strips.STOWING_DOMAIN).
 DOMAIN_FILE = (
     Path(__file__).resolve().parents[2]
     / "manipulation"
