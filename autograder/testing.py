@@ -6,6 +6,7 @@ import json
 import os
 import stat
 import sys
+import tempfile
 from pathlib import Path
 
 import nbformat
@@ -97,23 +98,68 @@ def assert_unmodified_scores_zero(r: dict, name: str):
     assert failed and failed[0]["error"].startswith("NotImplementedError"), failed
 
 
+# Which processes hold the interpreter's folders open (python_for_the_sandbox), and the modes
+# to put back when the last lets go: two test workers may need it at the same time.
+_HOLDERS = Path(tempfile.gettempdir()) / "autograder-python-for-the-sandbox.json"
+
+
+@contextlib.contextmanager
+def _holders():
+    """The holders' record, read and written under a lock (between processes)."""
+    import fcntl
+
+    with open(_HOLDERS.with_suffix(".lock"), "a") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)
+        try:
+            state = json.loads(_HOLDERS.read_text())
+        except (OSError, ValueError):
+            state = {"pids": [], "opened": []}
+        state["pids"] = [pid for pid in state["pids"] if _alive(pid)]
+        yield state
+        if state["pids"]:
+            _HOLDERS.write_text(json.dumps(state))
+        else:
+            _HOLDERS.unlink(missing_ok=True)
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
+
+
 @contextlib.contextmanager
 def python_for_the_sandbox():
     """Lets the sandbox's unprivileged users run this Python while it lasts, which the `uid`
     level needs: where the interpreter lives under a folder only root may enter (pyenv in
-    /root), others are let through its folders (not to list them) and shut out again after."""
+    /root), others are let through its folders (not to list them) and shut out again after the
+    last process that asked (test workers run side by side) is done."""
     from autograder import sandbox
 
-    opened = []
-    for parent in reversed(Path(sys.base_prefix).resolve().parents):
-        mode = stat.S_IMODE(parent.stat().st_mode)
-        if not mode & stat.S_IXOTH:
-            os.chmod(parent, mode | stat.S_IXOTH)
-            opened.append((parent, mode))
+    with _holders() as state:
+        if not state["pids"]:
+            for parent, mode in reversed(state["opened"]):  # a holder that died left them open
+                os.chmod(parent, mode)
+            state["opened"] = []
+            for parent in reversed(Path(sys.base_prefix).resolve().parents):
+                mode = stat.S_IMODE(parent.stat().st_mode)
+                if not mode & stat.S_IXOTH:
+                    os.chmod(parent, mode | stat.S_IXOTH)
+                    state["opened"].append([str(parent), mode])
+        state["pids"].append(os.getpid())
     sandbox._detected.pop("python_as_uid", None)
     try:
         yield
     finally:
-        for parent, mode in reversed(opened):
-            os.chmod(parent, mode)
+        with _holders() as state:
+            if os.getpid() in state["pids"]:
+                state["pids"].remove(os.getpid())
+            if not state["pids"]:
+                for parent, mode in reversed(state["opened"]):
+                    os.chmod(parent, mode)
+                state["opened"] = []
         sandbox._detected.pop("python_as_uid", None)
