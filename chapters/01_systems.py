@@ -275,6 +275,101 @@ ax.grid(True)
 plt.show()
 
 # %% [markdown]
+# ## Tuning by hand: a slider per gain
+#
+# A design loop this cheap invites playing with it. `ipywidgets` puts sliders
+# in the notebook; each time one moves, the loop is rebuilt with the new gain,
+# simulated again and the plot redrawn. Drag $k_p$ up and the response gets
+# faster and rings more; drag $k_d$ up and it calms down.
+
+# %%
+import ipywidgets as widgets
+from IPython.display import display
+
+kp_slider = widgets.FloatSlider(value=25.0, min=1.0, max=100.0, step=1.0, description="kp")
+kd_slider = widgets.FloatSlider(value=5.0, min=0.0, max=20.0, step=0.5, description="kd")
+plot = widgets.Output()
+readout = widgets.Label()
+
+
+def redraw(change=None):
+    """Simulates the loop with the sliders' gains and redraws the step response."""
+    t_s, x_s = SimulateStep(*MakeFeedbackLoop(kp=kp_slider.value, kd=kd_slider.value))
+    metrics = StepMetrics(t_s, x_s[0])
+    readout.value = (
+        f"overshoot {metrics['overshoot']:.3f}, settling time {metrics['settling_time']:.3f} s"
+    )
+    with plot:
+        plot.clear_output(wait=True)
+        fig, ax = plt.subplots(figsize=(7, 3.0))
+        ax.plot(t_s, x_s[0], label=f"$k_p = {kp_slider.value:g}$, $k_d = {kd_slider.value:g}$")
+        ax.axhline(1.0, color="k", linestyle="--", linewidth=1)
+        ax.set_xlabel("time (s)")
+        ax.set_ylabel("position (rad)")
+        ax.set_ylim(-0.1, 2.0)
+        ax.legend(loc="lower right")
+        ax.grid(True)
+        plt.show()
+    redraw.last = (t_s, x_s[0])
+
+
+kp_slider.observe(redraw, names="value")
+kd_slider.observe(redraw, names="value")
+redraw()
+display(widgets.VBox([kp_slider, kd_slider, readout, plot]))
+
+# %% [markdown]
+# Moving a slider from code does what dragging it does (this is how the tests
+# check the widget): here $k_d$ goes to 10, and the plotted response is the
+# one the table above gave for $k_d = 10$.
+
+# %%
+# NBVAL_CHECK_OUTPUT
+kd_slider.value = 10.0
+print(readout.value)
+print("plotted = table's kd = 10:", np.array_equal(redraw.last[1], responses[10.0][1]))
+kd_slider.value = 5.0
+
+# %% [markdown]
+# ## Watching it in MeshCat
+#
+# Plots are one view of a simulation; the other is to watch it. **MeshCat** is
+# the 3-D viewer every later chapter uses: a web page (its address is printed
+# below; open it in a browser tab) whose scene is a tree of named paths, each
+# with a shape and a pose. Here the joint becomes a rotor with an arm, and the
+# step response is played as an animation: press **Play** under *Animations*
+# in MeshCat's Controls panel.
+
+# %%
+from pydrake.geometry import Box, Cylinder, MeshcatAnimation, Rgba
+from pydrake.math import RigidTransform, RollPitchYaw
+
+from manipulation.visualization import StartMeshcat
+
+meshcat = StartMeshcat()
+meshcat.Delete()
+meshcat.SetObject("joint/rotor", Cylinder(0.05, 0.04), Rgba(0.3, 0.3, 0.3, 1))
+meshcat.SetObject("joint/arm/link", Box(0.3, 0.03, 0.02), Rgba(0.9, 0.4, 0.1, 1))
+meshcat.SetTransform("joint/arm/link", RigidTransform([0.15, 0.0, 0.03]))
+
+frames_per_second = 30
+animation = MeshcatAnimation(frames_per_second)
+samples = range(0, len(t), 1000 // frames_per_second)  # the log has one sample per ms
+for frame, k in enumerate(samples):
+    animation.SetTransform(frame, "joint/arm", RigidTransform(RollPitchYaw(0, 0, q[k]), [0, 0, 0]))
+meshcat.SetAnimation(animation)
+
+# %% [markdown]
+# The scene now holds the two paths, and the animation has a frame for every
+# 1/30 s of the five simulated seconds, ending at the step response's final
+# angle:
+
+# %%
+# NBVAL_CHECK_OUTPUT
+print("paths:", meshcat.HasPath("joint/rotor"), meshcat.HasPath("joint/arm/link"))
+print(f"{len(samples)} frames; last angle {q[samples[-1]]:.3f} rad")
+
+# %% [markdown]
 # ## What comes next
 #
 # In the thesis's version of this picture (its figure 2-3) the plant is the

@@ -342,6 +342,112 @@ print(
 )
 
 # %% [markdown]
+# ## Teleoperating the gripper
+#
+# Joint sliders move one joint at a time; what an operator wants is to say where
+# the *gripper* goes. `MakeTeleopDiagram` (in `manipulation.station.teleop`)
+# wires three Systems around the station:
+#
+# - Drake's `MeshcatPoseSliders`: six sliders (roll, pitch, yaw, x, y, z) for
+#   the gripper's desired pose $X_{WG}$, also driven from the keyboard (the
+#   letters are in the sliders' tooltips);
+# - Drake's `DifferentialInverseKinematicsIntegrator`: every 5 ms, the joint
+#   velocities that move $G$ toward that pose (within the joints' position and
+#   velocity limits), integrated into the `iiwa_position` command. Chapter 4
+#   and the exercise `station/diff_ik` look inside it;
+# - `GripperButton`: a MeshCat button (or the space bar) that opens and closes
+#   the gripper.
+#
+# Pick up the soup can: move the gripper over it, lower it, close the fingers,
+# lift. (In the tests this cell runs for two simulated seconds, with the `x`
+# slider moved 5 cm from code, as a hand would drag it.)
+
+# %%
+from manipulation.station.teleop import MakeTeleopDiagram, gripper_pose
+
+meshcat.Delete()
+teleop = MakeTeleopDiagram(MakeManipulationStation(scenario, meshcat=meshcat), meshcat)
+x_start = teleop.X_WG_start.translation()[0]
+if os.environ.get("MANIPULATION_SHORT") == "1":
+    meshcat.SetSliderValue("x", x_start + 0.05)
+    duration = 2.0
+else:
+    duration = np.inf
+simulator = Simulator(teleop.diagram)
+simulator.set_target_realtime_rate(1.0)
+meshcat.AddButton("Stop")
+print("Drive the gripper with the sliders; press Stop when you are done.")
+while simulator.get_context().get_time() < duration and meshcat.GetButtonClicks("Stop") == 0:
+    simulator.AdvanceTo(min(simulator.get_context().get_time() + 0.1, duration))
+meshcat.DeleteButton("Stop")
+teleop_context = teleop.station.GetMyContextFromRoot(simulator.get_context())
+q_now = teleop.station.GetOutputPort("iiwa_position_measured").Eval(teleop_context)
+p_now = gripper_pose(teleop.station, q_now).translation()
+width_now = teleop.station.GetOutputPort("wsg_state_measured").Eval(teleop_context)[0]
+clicks = teleop.button.clicks()
+teleop.Delete()
+
+# %% [markdown]
+# Where the gripper went (the test moved the `x` slider by 5 cm; the gripper's
+# height and the fingers stayed):
+
+# %%
+# NBVAL_CHECK_OUTPUT
+moved = p_now - teleop.X_WG_start.translation()
+print("gripper moved (cm):", np.round(100 * moved, 0) + 0.0)
+print(f"gripper button clicks: {clicks}; finger separation {100 * width_now:.0f} cm")
+
+# %% [markdown]
+# ## Browsing the station's models
+#
+# Every model the station loads is a file in `manipulation/models/` (SDFormat or
+# URDF, with meshes). Drake's `ModelVisualizer` shows one model on its own in
+# MeshCat, with a slider per joint; the dropdown below picks which.
+
+# %%
+import ipywidgets as widgets
+from IPython.display import display
+from pydrake.visualization import ModelVisualizer
+
+from manipulation.models import (
+    BIN_URL,
+    CABINET_URL,
+    WSG_URL,
+    YCB_OBJECTS,
+    ycb_url,
+)
+
+station_models = {
+    "iiwa": IIWA7_URL,
+    "wsg": WSG_URL,
+    "cabinet": CABINET_URL,
+    "bin": BIN_URL,
+    **{name: ycb_url(name) for name in YCB_OBJECTS},
+}
+model_picker = widgets.Dropdown(options=list(station_models), description="model")
+
+
+def show_model(change=None):
+    """Shows the picked model alone in MeshCat (its joints get sliders)."""
+    meshcat.Delete()
+    meshcat.DeleteAddedControls()
+    visualizer = ModelVisualizer(meshcat=meshcat)
+    add_package_paths(visualizer.parser())
+    visualizer.AddModels(url=station_models[model_picker.value])
+    visualizer.Run(loop_once=True)
+    show_model.shown = model_picker.value
+
+
+model_picker.observe(show_model, names="value")
+show_model()
+display(model_picker)
+
+# %%
+# NBVAL_CHECK_OUTPUT
+model_picker.value = "cabinet"
+print("showing:", show_model.shown, meshcat.HasPath("/drake/illustration"))
+
+# %% [markdown]
 # ## Contact forces: squeezing a soup can
 #
 # Last, the gripper closes on something. The scenario is written inline: the

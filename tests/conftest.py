@@ -7,6 +7,8 @@ workers from fighting over the two cores.
 
 import os
 
+from chromium import chromium  # noqa: F401 (a fixture: a live chromium tab over DevTools)
+
 os.environ.setdefault("MANIPULATION_SHORT", "1")
 for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
     os.environ.setdefault(var, "1")

@@ -107,7 +107,7 @@ def test_bad_scenarios_name_the_field_and_the_fix(data, field, fix):
 def test_bad_yaml_and_missing_file():
     with pytest.raises(ScenarioError, match="not valid YAML"):
         LoadScenario(data="setup: [cabinet")
-    with pytest.raises(ScenarioError, match="does not exist; the shipped scenarios are"):
+    with pytest.raises(ScenarioError, match="does not exist.*the shipped scenarios are"):
         LoadScenario(filename="no_such.scenario.yaml")
     with pytest.raises(ScenarioError, match="exactly one of"):
         LoadScenario()

@@ -196,13 +196,20 @@ def LoadScenario(filename: str | Path | None = None, data: str | dict | None = N
     where = "scenario"
     if filename is not None:
         path = Path(filename)
-        if not path.exists() and (SCENARIO_DIR / f"{filename}.scenario.yaml").exists():
-            path = SCENARIO_DIR / f"{filename}.scenario.yaml"
+        if not path.exists():  # a shipped scenario, by its bare name or its file's name
+            for shipped_path in (
+                SCENARIO_DIR / f"{filename}.scenario.yaml",
+                SCENARIO_DIR / str(filename),
+            ):
+                if shipped_path.is_file():
+                    path = shipped_path
+                    break
         if not path.exists():
             shipped = ", ".join(sorted(p.name for p in SCENARIO_DIR.glob("*.scenario.yaml")))
             raise ScenarioError(
-                f"scenario file {filename} does not exist; the shipped "
-                f"scenarios are {shipped} in {SCENARIO_DIR}"
+                f"scenario file {filename} does not exist (from {Path.cwd()}); the shipped "
+                f"scenarios are {shipped} in {SCENARIO_DIR}, by file name or by the part "
+                "before .scenario.yaml"
             )
         where = path.name
         data = path.read_text()
