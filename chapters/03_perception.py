@@ -81,6 +81,7 @@ from manipulation.perception import (
 )
 from manipulation.perception.dope import ESTIMATOR_CAMERA, MakeDopePoseEstimator
 from manipulation.perception.dope.data import SHAPE_SYMMETRIES
+from manipulation.perception.segmentation import largest_dimension
 from manipulation.station import LoadScenario, MakeManipulationStation, scenario_cameras
 from manipulation.visualization import (
     PublishPointCloud,
@@ -920,7 +921,154 @@ print_icp(
 #
 # The gelatin box is a good one to try: which variant, or which segmentation,
 # stops it sliding down its front face?
+
+# %% [markdown]
+# ## Playing with the pipeline: three sliders
 #
+# Each stage above has a knob worth turning by hand. The sliders below redraw
+# MeshCat (under `playground/` in its scene tree) each time one moves.
+#
+# **The camera's pose.** Camera 0 swings about the vertical line through the
+# objects' centre (yaw) and slides along its optical axis (distance). Its depth
+# image is rendered again and its point cloud redrawn: watch which faces the
+# camera stops seeing, and how the cloud thins out with distance.
+
+# %%
+import ipywidgets as widgets
+from IPython.display import display
+
+camera_name = station.camera_names()[0]
+sensor = station.GetSubsystemByName(f"camera_{camera_name}")
+sensor_context = sensor.GetMyContextFromRoot(context)
+X_WC_start = station.camera_pose(camera_name)
+p_WT = np.mean([X.translation() for X in truth.values()], axis=0)  # what it swings about
+to_cloud_0 = diagram.GetSubsystemByName(f"point_cloud_{camera_name}")
+yaw_slider = widgets.FloatSlider(value=0.0, min=-60, max=60, step=5, description="yaw (deg)")
+distance_slider = widgets.FloatSlider(
+    value=0.0, min=-0.3, max=0.3, step=0.05, description="closer (m)"
+)
+camera_readout = widgets.Label()
+
+
+def move_camera(change=None):
+    """Puts camera 0 at the sliders' pose, renders it, and redraws its cloud in MeshCat."""
+    R = RotationMatrix.MakeZRotation(np.radians(yaw_slider.value))
+    X_WC = RigidTransform(R, p_WT) @ RigidTransform(p_WT).inverse() @ X_WC_start
+    X_WC = X_WC @ RigidTransform([0, 0, distance_slider.value])  # along C's z, its optical axis
+    sensor.SetX_PB(sensor_context, X_WC)
+    cloud_C = remove_invalid(
+        to_cloud_0.point_cloud_output_port().Eval(to_cloud_0.GetMyContextFromRoot(context))
+    )
+    PublishPointCloud(meshcat, "playground/camera/cloud", downsample(cloud_C, 0.004))
+    meshcat.SetTransform("playground/camera", X_WC)
+    depth = station.GetOutputPort(f"camera_{camera_name}_depth_image").Eval(station_context)
+    seen = np.isfinite(depth.data).mean()
+    camera_readout.value = f"{cloud_C.size()} points; {seen:.0%} of the pixels have a depth"
+
+
+yaw_slider.observe(move_camera, names="value")
+distance_slider.observe(move_camera, names="value")
+move_camera()
+display(widgets.VBox([yaw_slider, distance_slider, camera_readout]))
+
+# %% [markdown]
+# What the test sets: the camera turned 30 degrees and 20 cm closer, then put
+# back where the scenario has it.
+
+# %%
+# NBVAL_CHECK_OUTPUT
+print("as in the scenario:", camera_readout.value)
+yaw_slider.value, distance_slider.value = 30.0, 0.2
+print("turned and closer:", camera_readout.value)
+yaw_slider.value, distance_slider.value = 0.0, 0.0
+sensor.SetX_PB(sensor_context, X_WC_start)
+
+# %% [markdown]
+# **The segmentation's box.** The default segmentation keeps the scene points
+# in a box around the guess. Too small a box cuts the object; too large a box
+# takes in the shelf and the neighbours, and ICP has more to ignore. The slider
+# sets the gelatin box's half-width; its points and its refined model are
+# redrawn.
+
+# %%
+GELATIN = "009_gelatin_box"
+box_slider = widgets.FloatSlider(
+    value=100 * largest_dimension(model_points[GELATIN]),
+    min=2.0,
+    max=25.0,
+    step=1.0,
+    description="half (cm)",
+)
+box_readout = widgets.Label()
+
+
+def resegment(change=None):
+    half_width = box_slider.value / 100
+
+    def box(p_W, colors, p_M, X_WM_init):
+        return segment_box_around_guess(p_W, colors, p_M, X_WM_init, half_width=half_width)
+
+    X, segmented = refine(GELATIN, initial_guess(GELATIN), box)
+    PublishPointCloud(meshcat, "playground/segmented", segmented, point_size=0.003)
+    model_W = make_point_cloud(X @ model_points[GELATIN])
+    PublishPointCloud(meshcat, "playground/refined_model", model_W, rgba=Rgba(0.1, 0.3, 1, 1))
+    box_readout.value = (
+        f"{segmented.size()} points in the box; refined ADD {errors(GELATIN, X)[2]:.1f} mm"
+    )
+
+
+box_slider.observe(resegment, names="value")
+resegment()
+display(widgets.VBox([box_slider, box_readout]))
+
+# %%
+# NBVAL_CHECK_OUTPUT
+for half in (4.0, 12.0, 20.0):
+    box_slider.value = half
+    print(f"half-width {half:4.1f} cm: {box_readout.value}")
+
+# %% [markdown]
+# **ICP, one iteration at a time.** The hard case above (half the bottle seen,
+# 30 % clutter), with plain point-to-point ICP stopped after $k$ iterations:
+# the slider steps $k$, and MeshCat shows the scene (grey) and the model where
+# iteration $k$ put it (blue). Step through and watch the clutter drag it.
+
+# %%
+ICP_STEPS = 30
+iterates = [X_init] + [
+    icp_point_to_point(p_S_hard, p_M, X_init, max_iterations=k, tolerance=0.0).X
+    for k in range(1, ICP_STEPS + 1)
+]
+PublishPointCloud(
+    meshcat, "playground/icp/scene", make_point_cloud(p_S_hard), rgba=Rgba(0.5, 0.5, 0.5, 1)
+)
+icp_slider = widgets.IntSlider(value=0, min=0, max=ICP_STEPS, description="iteration")
+icp_readout = widgets.Label()
+
+
+def show_iterate(change=None):
+    X = iterates[icp_slider.value]
+    PublishPointCloud(
+        meshcat, "playground/icp/model", make_point_cloud(X @ p_M), rgba=Rgba(0.1, 0.3, 1, 1)
+    )
+    X_err = X_SM.inverse() @ X
+    icp_readout.value = (
+        f"{1000 * np.linalg.norm(X_err.translation()):.1f} mm, "
+        f"{np.degrees(X_err.rotation().ToAngleAxis().angle()):.1f} deg from the truth"
+    )
+
+
+icp_slider.observe(show_iterate, names="value")
+show_iterate()
+display(widgets.VBox([icp_slider, icp_readout]))
+
+# %%
+# NBVAL_CHECK_OUTPUT
+for k in (0, 1, 5, ICP_STEPS):
+    icp_slider.value = k
+    print(f"iteration {k:2d}: {icp_readout.value}")
+
+# %% [markdown]
 # ## What comes next
 #
 # The refined pose bundle is what a planner needs: chapter 4 plans grasps and

@@ -646,6 +646,84 @@ for name, (status, failed_ticks, log) in results.items():
     print(f"{name}: {status} ({failed_ticks} failed tick); actions done: {', '.join(log)}")
 
 # %% [markdown]
+# ### Ticking the tree by hand
+#
+# A behaviour tree runs by being *ticked*: each tick walks it from the root,
+# every node it reaches returns SUCCESS, FAILURE or RUNNING, and the statuses
+# decide where the walk goes. Below, the PA-BT tree acts on its own symbolic
+# world. **Tick** ticks it once and redraws it with each node's status
+# (`✓` success, `✕` failure, `*` running, `-` not reached this tick);
+# **Knock out** puts the soup back on the table from the gripper, as the
+# disturbance above does; **Reset** starts over.
+
+# %%
+import ipywidgets as widgets
+
+by_hand = SymbolicWorld(task.initial_state, task.actions)
+by_hand_tree = grown.rebuild(by_hand.make_condition, by_hand.make_action)
+tick_button = widgets.Button(description="Tick")
+knock_button = widgets.Button(description="Knock out")
+reset_button = widgets.Button(description="Reset")
+tree_view = widgets.HTML()
+ticks_done = []
+
+
+def redraw_tree(note=""):
+    tree = py_trees.display.unicode_tree(by_hand_tree, show_status=True)
+    state = ", ".join(sorted(map(str, by_hand.literals())))
+    tree_view.value = (
+        f"<pre>tick {len(ticks_done)} {note}\n{tree}\nworld: {state}\n"
+        f"actions done: {', '.join(by_hand.log) or '-'}</pre>"
+    )
+
+
+def tick_once(button=None):
+    by_hand_tree.tick_once()
+    ticks_done.append(by_hand_tree.status)
+    redraw_tree(f"-> the root returns {by_hand_tree.status.value}")
+
+
+def knock_out(button=None):
+    if by_hand.holds(Literal.parse("Holding(soup)")):
+        by_hand.disturb(
+            add=[Literal.parse("On(soup, table)"), Literal.parse("GripperEmpty")],
+            remove=[Literal.parse("Holding(soup)")],
+        )
+        redraw_tree("(the soup was knocked out of the gripper)")
+    else:
+        redraw_tree("(nothing to knock out: the gripper holds no soup)")
+
+
+def reset(button=None):
+    by_hand.reset()
+    by_hand_tree.stop(py_trees.common.Status.INVALID)
+    ticks_done.clear()
+    redraw_tree("(reset)")
+
+
+tick_button.on_click(tick_once)
+knock_button.on_click(knock_out)
+reset_button.on_click(reset)
+redraw_tree()
+display(widgets.VBox([widgets.HBox([tick_button, knock_button, reset_button]), tree_view]))
+
+# %% [markdown]
+# Clicking from code does what a click does (this is how the tests check the
+# buttons): tick until the soup is held, knock it out, and tick on. The tree
+# notices on the next tick and picks it up again.
+
+# %%
+# NBVAL_CHECK_OUTPUT
+reset_button.click()
+while len(ticks_done) < 50 and not by_hand.holds(Literal.parse("Holding(soup)")):
+    tick_button.click()
+print(tree_view.value.split("world:")[0].replace("<pre>", ""))
+knock_button.click()
+while len(ticks_done) < 50 and ticks_done[-1] != py_trees.common.Status.SUCCESS:
+    tick_button.click()
+print(tree_view.value.replace("<pre>", "").replace("</pre>", ""))
+
+# %% [markdown]
 # ## 5. Stowing the can on ground-truth poses (thesis fig. 6-3)
 #
 # Now the same tree on the robot. Thesis fig. 6-3 is the planning stack with the
