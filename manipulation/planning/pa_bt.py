@@ -56,6 +56,10 @@ class ActionTemplate:
         return (set(state) - set(self.effects_del)) | set(self.effects_add)
 
 
+# A PA-BT step of one's own: (failed literal, actions, make_condition, make_action) -> subtree.
+ExpandStep = Callable[[Literal, list[ActionTemplate], MakeNode, MakeNode], Behaviour]
+
+
 @dataclass
 class PddlTask:
     """A grounded PDDL problem, as PA-BT and the symbolic world use it."""
@@ -268,8 +272,9 @@ class GrownTree:
 class _Grower:
     """The bookkeeping of one run of `grow_tree`."""
 
-    def __init__(self, actions, make_condition, make_action, world_state_fn, memory):
+    def __init__(self, actions, make_condition, make_action, world_state_fn, memory, step=None):
         self.actions = list(actions)
+        self.step = step
         self.make_condition = make_condition
         self.make_action = make_action
         self.world_state_fn = world_state_fn
@@ -344,12 +349,10 @@ class _Grower:
             parent = parent.parent
         return found
 
-    def choose(self, literal: Literal, avoid: set[Literal]) -> ActionTemplate:
-        """The action to achieve `literal`: first one that needs nothing being achieved above
-        (no loops), then the fewest preconditions false now, then the cheapest, then file order."""
-        achievers = [a for a in self.actions if literal in a.effects_add]
-        if not achievers:
-            raise PlanningError(f"PA-BT: no action makes {literal} true")
+    def ranked(self, literal: Literal, avoid: set[Literal]) -> list[ActionTemplate]:
+        """The actions, best first for achieving `literal`: first those that need nothing being
+        achieved above (no loops), then the fewest preconditions false now, then the cheapest,
+        then file order."""
         state = set(self.world_state_fn()) if self.world_state_fn is not None else None
 
         def key(item):
@@ -358,26 +361,61 @@ class _Grower:
             unmet = 0 if state is None else sum(p not in state for p in a.preconditions)
             return (loops, unmet, a.cost, index)
 
-        return min(enumerate(achievers), key=key)[1]
+        return [a for _, a in sorted(enumerate(self.actions), key=key)]
+
+    def choose(self, literal: Literal, avoid: set[Literal]) -> ActionTemplate:
+        """The action to achieve `literal`: the best ranked of those whose effects make it true."""
+        achievers = [a for a in self.ranked(literal, avoid) if literal in a.effects_add]
+        if not achievers:
+            raise PlanningError(f"PA-BT: no action makes {literal} true")
+        return achievers[0]
+
+    def stepped(self, literal: Literal, avoid: set[Literal]) -> tuple[Behaviour, str]:
+        """The subtree of `self.step` for `literal` (given the actions best first), with its
+        conditions and actions recorded as the tree's; and what it does, for `expansions`."""
+        templates = {(a.name, tuple(a.args)): a for a in self.actions}
+        made: list[ActionTemplate] = []
+
+        def make_condition(name, args=()):
+            return self.condition(Literal(name, tuple(args)))
+
+        def make_action(name, args=()):
+            key = (name, tuple(args))
+            if key not in templates:
+                raise KeyError(f"PA-BT: there is no action {GroundAction(*key)}")
+            made.append(templates[key])
+            return self.action(templates[key])
+
+        subtree = self.step(literal, self.ranked(literal, avoid), make_condition, make_action)
+        if not isinstance(subtree, Behaviour) or subtree.parent is not None:
+            raise TypeError(
+                f"PA-BT: the step for {literal} must return a new behaviour tree, "
+                f"not {type(subtree).__name__}"
+            )
+        return subtree, " | ".join(map(str, made)) or "nothing"
 
     def expand(self, node: Behaviour) -> None:
         """Replace the failing condition `node` by Selector[condition, Sequence[pre..., action]]."""
         literal = self.tree.conditions.pop(node.id)
-        template = self.choose(literal, self.ancestors(node) | {literal})
-        steps = [self.condition(p) for p in template.preconditions] + [self.action(template)]
-        subtree = py_trees.composites.Selector(
-            name=f"Achieve {literal}",
-            memory=False,
-            children=[
-                self.condition(literal),
-                py_trees.composites.Sequence(
-                    name=f"Run {template}", memory=self.memory, children=steps
-                ),
-            ],
-        )
+        if self.step is not None:
+            subtree, done = self.stepped(literal, self.ancestors(node) | {literal})
+        else:
+            template = self.choose(literal, self.ancestors(node) | {literal})
+            steps = [self.condition(p) for p in template.preconditions] + [self.action(template)]
+            subtree = py_trees.composites.Selector(
+                name=f"Achieve {literal}",
+                memory=False,
+                children=[
+                    self.condition(literal),
+                    py_trees.composites.Sequence(
+                        name=f"Run {template}", memory=self.memory, children=steps
+                    ),
+                ],
+            )
+            done = str(template)
         self.tree.subtrees[subtree.id] = literal
         node.parent.replace_child(node, subtree)
-        self.tree.expansions.append(f"{literal} <- {template}")
+        self.tree.expansions.append(f"{literal} <- {done}")
         # Resolve conflicts for the new subtree and for every subtree that now contains it.
         current = subtree
         while current is not None and current.parent is not None:
@@ -386,11 +424,28 @@ class _Grower:
             current = current.parent
 
     def failing_condition(self) -> Behaviour | None:
-        """The condition where the last tick failed (None if an action failed instead)."""
+        """The condition where the last tick failed (None if an action failed instead).
+
+        Where every alternative of a Fallback failed (a step's subtree may hold several), the
+        first alternative's failure: the actions come best first."""
+        if self.step is not None:
+            return self.first_failure(self.tree.root)
         node = self.tree.root.tip()
         while node is not None and node.id not in self.tree.conditions:
             node = node.parent
         return node
+
+    def first_failure(self, node: Behaviour) -> Behaviour | None:
+        """The condition that failed first, in tick order, under `node`, which failed."""
+        if node.id in self.tree.conditions:
+            return node
+        children = list(node.children)
+        if node.id in self.tree.subtrees and children:
+            children = children[1:]  # the guard, checked first, is not expanded again
+        for child in children:
+            if child.status == Status.FAILURE:
+                return self.first_failure(child)
+        return None
 
 
 def grow_tree(
@@ -403,6 +458,7 @@ def grow_tree(
     max_iterations: int = 30,
     max_ticks: int = 2000,
     memory: bool = True,
+    expand: ExpandStep | None = None,
 ) -> GrownTree:
     """Grow a behaviour tree for `goals` by PA-BT, ticking it in the world the factories act on.
 
@@ -417,12 +473,17 @@ def grow_tree(
     memory: for the Sequences of preconditions and action (True, as the thesis's py_trees had:
         an action that has started is not interrupted when its own motion changes a
         precondition). With False, every condition is checked again on every tick.
+    expand: a PA-BT step of one's own (the exercise planning/pa_bt_step),
+        `expand(literal, actions, make_condition, make_action)`, returning the subtree that
+        replaces the failed condition of `literal`; it gets all the actions, best first, and
+        builds its leaves with the two factories it is given. None: the course's step, which
+        puts the single best action under the condition.
 
     Raises PlanningError if a condition has no action that achieves it, or if the goals are
     not reached within `max_iterations` expansions or `max_ticks` ticks.
     """
     goals = [Literal.parse(g) if isinstance(g, str) else g for g in goals]
-    grower = _Grower(actions, make_condition, make_action, world_state_fn, memory)
+    grower = _Grower(actions, make_condition, make_action, world_state_fn, memory, expand)
     grower.tree = GrownTree(root=py_trees.composites.Sequence(name="Goals", memory=memory))
     tree = grower.tree
     for goal in goals:
