@@ -240,3 +240,58 @@ def test_a_step_made_for_the_common_problems_does_not_fit_another_students():
     assert common["achievers"].passed and common["preconditions"].passed
     theirs = {c.name: c for c in self_check(NAME, replay, show=False, student="alice").checks}
     assert not theirs["achievers"].passed, theirs["achievers"].feedback
+
+
+# --- The library's hook: grow_tree(..., expand=step) ------------------------------------------
+
+
+def test_grow_tree_takes_a_step_of_ones_own():
+    """With `expand`, grow_tree grows with the step it is given (here the grader's reference,
+    every achiever under the condition), hands it the actions best first, and still reaches
+    the goal; a step that returns no behaviour is told so."""
+    from autograder.exercises.pa_bt_step import reference_step
+    from manipulation.planning.pa_bt import SymbolicWorld, grow_tree, load_pddl, tick_tree
+    from manipulation.planning.strips import STOWING_DOMAIN, STOWING_PROBLEM
+
+    task = load_pddl(STOWING_DOMAIN, STOWING_PROBLEM)
+    world = SymbolicWorld(task.initial_state, task.actions)
+    given = []
+
+    def step(literal, actions, make_condition, make_action):
+        given.append([str(a) for a in actions if literal in a.effects_add])
+        return reference_step(literal, actions, make_condition, make_action)
+
+    grown = grow_tree(
+        task.goals,
+        task.actions,
+        world.make_condition,
+        world.make_action,
+        world_state_fn=world.literals,
+        reset_fn=world.reset,
+        expand=step,
+    )
+    assert grown.expansions[1] == (
+        "Holding(soup) <- Pick(soup, table) | Pick(soup, middle_shelf) | Pick(soup, top_shelf) "
+        "| Pick(soup, bottom_shelf)"
+    )
+    assert given[1][0] == "Pick(soup, table)"  # the one whose preconditions hold: first
+    assert "Reachable(bottom_shelf) <- OpenDoor(left_door) | OpenDoor(right_door)" in (
+        grown.expansions
+    )
+    world.reset()
+    assert tick_tree(grown.root)[-1].name == "SUCCESS"
+    assert world.log == [
+        "MoveHome",
+        "OpenDoor(left_door)",
+        "Pick(soup, table)",
+        "Place(soup, bottom_shelf)",
+    ]
+    world = SymbolicWorld(task.initial_state, task.actions)
+    with pytest.raises(TypeError, match="must return a new behaviour tree"):
+        grow_tree(
+            task.goals,
+            task.actions,
+            world.make_condition,
+            world.make_action,
+            expand=lambda *args: None,
+        )

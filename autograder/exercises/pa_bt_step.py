@@ -87,7 +87,7 @@ KEYS_CASES = ("In", "Carrying", "HandEmpty", "Unlocked", "KeyIn")
 CASES_PER_DOMAIN = 4
 MAX_ITERATIONS = 40  # expansions of one loop
 MAX_TICKS = 600  # ticks of one loop (the reference's: well under 100)
-MAX_ROWS = 1500  # nodes of one subtree recorded
+MAX_ROWS = 300  # nodes of one subtree recorded (the reference's are far fewer)
 TICKS_SLACK = (1.25, 3)  # a loop's ticks within factor * the reference's + count
 SIZE_SLACK = (0.8, 1.25, 3)  # a tree's size within [low * ref - count, high * ref + count]
 
@@ -264,7 +264,9 @@ def record_tree(root, made: dict) -> list[list]:
             f"pa_bt_step must return a py_trees behaviour (the Selector), not {type(root).__name__}"
         )
     rows, seen, stack = [], set(), [(root, -1)]
-    while stack and len(rows) < MAX_ROWS:
+    while stack:
+        if len(rows) == MAX_ROWS:
+            raise ValueError(f"your subtree has more than {MAX_ROWS} nodes")
         node, parent = stack.pop()
         if id(node) in seen:
             raise ValueError(f"the node {node.name!r} appears twice in your subtree")
@@ -278,7 +280,7 @@ def record_tree(root, made: dict) -> list[list]:
         else:
             kind, label = "other", type(node).__name__
         memory = getattr(node, "memory", None)
-        rows.append([kind, label[:200], parent, -1 if memory is None else int(bool(memory))])
+        rows.append([kind, label[:120], parent, -1 if memory is None else int(bool(memory))])
         index = len(rows) - 1
         stack += [(child, index) for child in reversed(list(getattr(node, "children", [])))]
     return rows
