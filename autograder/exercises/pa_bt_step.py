@@ -11,8 +11,9 @@ one, puts every achieving action there, best first (the order the actions come i
 
 Two kinds of problems, drawn per student, in two domains: the stowing task's
 (`manipulation/planning/pddl/stowing_domain.pddl`, the problems of planning/stowing_domain) and
-a door-and-key world written here (KEYS_DOMAIN: rooms in a row, doors between them, some locked,
-each locked door's key somewhere before it; one key in the hand at a time):
+a door-and-key world (pa_bt_problems.KEYS_DOMAIN: rooms in a row, doors between them, some
+locked, each locked door's key somewhere before it; one key in the hand at a time), the
+problems and the reference step in pa_bt_problems.py:
 
 - `case/...`: a condition and the actions of a problem (in a shuffled order): the student's
   subtree, compared with the reference's: which actions, their preconditions, the structure
@@ -31,199 +32,27 @@ student's step runs.
 from __future__ import annotations
 
 import contextlib
+import copy
 import json
 import sys
-import tempfile
-from pathlib import Path
 
 import numpy as np
 
 from autograder.exercise import CheckSpec, Exercise
-from autograder.exercises.stowing_domain import DOMAIN_FILE as STOWING_DOMAIN_FILE
-from autograder.exercises.stowing_domain import make_problems as stowing_problems
+from autograder.exercises.pa_bt_problems import (
+    case_literal,
+    disturbed_world,
+    load_task,
+    make_problems,
+    names,
+    reference_step,
+)
 
-# The door-and-key world: `go` through an unlocked door, `take` a key (one at a time), `drop`
-# it, `unlock` a door with its key from either side, `lock` it again (which no goal needs: it
-# deletes `unlocked` and adds nothing). `joins` and `fits` never change (statics).
-KEYS_DOMAIN = """\
-(define (domain keys)
-  (:requirements :strips :typing)
-  (:types room door key)
-  (:predicates
-    (in ?r - room)
-    (key-in ?k - key ?r - room)
-    (carrying ?k - key)
-    (hand-empty)
-    (unlocked ?d - door)
-    (joins ?d - door ?a - room ?b - room)
-    (fits ?k - key ?d - door))
-  (:action go
-    :parameters (?d - door ?from - room ?to - room)
-    :precondition (and (in ?from) (unlocked ?d) (joins ?d ?from ?to))
-    :effect (and (in ?to) (not (in ?from))))
-  (:action take
-    :parameters (?k - key ?r - room)
-    :precondition (and (in ?r) (key-in ?k ?r) (hand-empty))
-    :effect (and (carrying ?k) (not (key-in ?k ?r)) (not (hand-empty))))
-  (:action drop
-    :parameters (?k - key ?r - room)
-    :precondition (and (in ?r) (carrying ?k))
-    :effect (and (key-in ?k ?r) (hand-empty) (not (carrying ?k))))
-  (:action unlock
-    :parameters (?d - door ?k - key ?r - room ?other - room)
-    :precondition (and (in ?r) (carrying ?k) (fits ?k ?d) (joins ?d ?r ?other))
-    :effect (and (unlocked ?d)))
-  (:action lock
-    :parameters (?d - door ?k - key ?r - room ?other - room)
-    :precondition (and (in ?r) (carrying ?k) (fits ?k ?d) (joins ?d ?r ?other) (unlocked ?d))
-    :effect (and (not (unlocked ?d)))))
-"""
-# Which stowing_domain problems the loops use (solvable ones), and the keys problems' key counts.
-STOWING_LOOPS = ("open_0", "shut_1", "several_1")
-KEYS_LOOPS = (1, 2, 2)
-# The conditions the `case` problems expand, by predicate (each case one, drawn per student).
-STOWING_CASES = ("Holding", "GripperEmpty", "Reachable", "AtHome", "On")
-KEYS_CASES = ("In", "Carrying", "HandEmpty", "Unlocked", "KeyIn")
-CASES_PER_DOMAIN = 4
 MAX_ITERATIONS = 40  # expansions of one loop
 MAX_TICKS = 600  # ticks of one loop (the reference's: well under 100)
 MAX_ROWS = 300  # nodes of one subtree recorded (the reference's are far fewer)
 TICKS_SLACK = (1.25, 3)  # a loop's ticks within factor * the reference's + count
 SIZE_SLACK = (0.8, 1.25, 3)  # a tree's size within [low * ref - count, high * ref + count]
-
-
-# --- The reference step ---------------------------------------------------------------------------
-
-
-def reference_step(literal, actions, make_condition, make_action):
-    """The PA-BT step: Fallback[condition, Sequence[preconditions..., action] per achiever]."""
-    import py_trees
-
-    children = [make_condition(literal.name, tuple(literal.args))]
-    for action in actions:
-        if literal in action.effects_add:
-            steps = [make_condition(p.name, tuple(p.args)) for p in action.preconditions]
-            steps.append(make_action(action.name, tuple(action.args)))
-            children.append(
-                py_trees.composites.Sequence(name=f"Run {action}", memory=True, children=steps)
-            )
-    return py_trees.composites.Selector(name=f"Achieve {literal}", memory=False, children=children)
-
-
-# --- The problems ---------------------------------------------------------------------------------
-
-
-def keys_problem(rng, keys: int, name: str) -> str:
-    """A door-and-key problem: rooms room0..room{n-1} in a row, the robot in room0 with its hand
-    empty, the goal to be in the last room; `keys` of the doors locked, each key in a room before
-    its door."""
-    n = keys + 1 + int(rng.integers(0, 2))
-    doors = [f"door{i}" for i in range(1, n)]
-    locked = sorted(int(i) for i in rng.choice(np.arange(1, n), size=keys, replace=False))
-    init = ["(in room0)", "(hand-empty)"]
-    for i, door in enumerate(doors, 1):
-        init += [f"(joins {door} room{i - 1} room{i})", f"(joins {door} room{i} room{i - 1})"]
-        if i in locked:
-            init += [f"(fits key{i} {door})", f"(key-in key{i} room{int(rng.integers(0, i))})"]
-        else:
-            init.append(f"(unlocked {door})")
-    objects = [" ".join(f"room{i}" for i in range(n)) + " - room", " ".join(doors) + " - door"]
-    if locked:
-        objects.append(" ".join(f"key{i}" for i in locked) + " - key")
-    return (
-        f"(define (problem {name})\n  (:domain keys)\n  (:objects\n    "
-        + "\n    ".join(objects)
-        + "\n  )\n  (:init\n    "
-        + "\n    ".join(init)
-        + f"\n  )\n  (:goal (and (in room{n - 1}))))\n"
-    )
-
-
-def make_problems(seed: int) -> dict[str, np.ndarray]:
-    """The problems of `seed`: `problem/{name}` (PDDL), `domain/{name}` ("stowing" or "keys"),
-    `case/{k}` ("{problem}|{predicate}|{seed}": the condition is drawn from the problem's
-    facts), every draw from the seed."""
-    rng = np.random.default_rng(seed)
-    out = {}
-    stowing = stowing_problems(int(rng.integers(1 << 31)))
-    for k, name in enumerate(STOWING_LOOPS):
-        out[f"problem/stowing_{k}"] = np.array(str(stowing[f"problem/{name}"]))
-        out[f"domain/stowing_{k}"] = np.array("stowing")
-    for k, keys in enumerate(KEYS_LOOPS):
-        out[f"problem/keys_{k}"] = np.array(keys_problem(rng, keys, f"keys_{k}"))
-        out[f"domain/keys_{k}"] = np.array("keys")
-    for domain, predicates, count in (
-        ("stowing", STOWING_CASES, len(STOWING_LOOPS)),
-        ("keys", KEYS_CASES, len(KEYS_LOOPS)),
-    ):
-        chosen = rng.choice(predicates, size=CASES_PER_DOMAIN, replace=False)
-        for k, predicate in enumerate(chosen):
-            problem = f"{domain}_{int(rng.integers(count))}"
-            out[f"case/{domain}_{k}"] = np.array(
-                f"{problem}|{predicate}|{int(rng.integers(1 << 31))}"
-            )
-    return out
-
-
-def names(inputs, kind: str) -> list[str]:
-    return sorted(k.split("/", 1)[1] for k in inputs if k.startswith(f"{kind}/"))
-
-
-def domain_text(domain: str) -> str:
-    return STOWING_DOMAIN_FILE.read_text() if domain == "stowing" else KEYS_DOMAIN
-
-
-def load_task(inputs, problem: str):
-    """The grounded problem (manipulation.planning.pa_bt.load_pddl; kernel side)."""
-    from manipulation.planning.pa_bt import load_pddl
-
-    with tempfile.TemporaryDirectory(prefix="pa-bt-") as tmp:
-        d, p = Path(tmp) / "domain.pddl", Path(tmp) / "problem.pddl"
-        d.write_text(domain_text(str(inputs[f"domain/{problem}"])))
-        p.write_text(str(inputs[f"problem/{problem}"]))
-        return load_pddl(d, p)
-
-
-def case_literal(task, predicate: str, seed: int):
-    """The condition a case expands: a fact of `predicate` that some action makes true, drawn
-    by `seed` (sorted first, so the draw does not depend on grounding's order)."""
-    facts = sorted(
-        {lit for a in task.actions for lit in a.effects_add if lit.name == predicate}, key=str
-    )
-    if not facts:
-        raise ValueError(f"no action makes a {predicate} true")
-    return facts[int(np.random.default_rng(seed).integers(len(facts)))]
-
-
-# --- A world that disturbs itself -----------------------------------------------------------------
-
-
-def disturbed_world(task, domain: str):
-    """A SymbolicWorld that, the first time the can is held (stowing) or a key carried (keys),
-    undoes it at once: the can falls onto the table, the key onto the floor of the room."""
-    from manipulation.planning.pa_bt import SymbolicWorld
-    from manipulation.planning.strips import Literal
-
-    held = "Holding" if domain == "stowing" else "Carrying"
-
-    class DisturbedWorld(SymbolicWorld):
-        disturbed = 0
-
-        def apply(self, action):
-            super().apply(action)
-            grip = next((lit for lit in sorted(self.state, key=str) if lit.name == held), None)
-            if self.disturbed or grip is None:
-                return
-            self.disturbed = len(self.log)
-            if domain == "stowing":
-                dropped = Literal("On", (grip.args[0], "table"))
-                self.disturb(add=[dropped, Literal("GripperEmpty")], remove=[grip])
-            else:
-                room = next(lit for lit in self.state if lit.name == "In").args[0]
-                dropped = Literal("KeyIn", (grip.args[0], room))
-                self.disturb(add=[dropped, Literal("HandEmpty")], remove=[grip])
-
-    return DisturbedWorld(task.initial_state, task.actions)
 
 
 # --- Recording a subtree (kernel side) ------------------------------------------------------------
@@ -459,7 +288,7 @@ class PaBtStepExercise(Exercise):
         from manipulation.planning.pa_bt import SymbolicWorld
 
         problem, predicate, seed = str(inputs[f"case/{case}"]).split("|")
-        task = tasks[problem]
+        task = copy.deepcopy(tasks[problem])  # a step that changes the actions changes no other
         literal = case_literal(task, predicate, int(seed))
         achievers = {
             str(a): [str(p) for p in a.preconditions]
@@ -488,6 +317,7 @@ class PaBtStepExercise(Exercise):
 
         if task is None:
             raise RuntimeError("the problem did not load")
+        task = copy.deepcopy(task)
         world = disturbed_world(task, str(inputs[f"domain/{problem}"]))
         outcome = {"reached": False, "ticks": 0, "size": 0, "expansions": 0, "error": ""}
         try:
@@ -538,9 +368,10 @@ class PaBtStepExercise(Exercise):
             rows = _rows(outputs.info(f"tree/{case}"))
             if step["status"] != "ok" or rows is None:
                 why = step["error"] or "the probe's record of your subtree is malformed"
+                verb = {"error": "raised", "timeout": "ran out of time:"}.get(step["status"], "")
                 for check in scores:
                     scores[check].append(0.0)
-                    notes[check].append(f"{truth['literal']}: your step {step['status']}: {why}")
+                    notes[check].append(f"{truth['literal']}: your step {verb} {why}".strip())
                 continue
             verdict = judge(rows, truth)
             for check in scores:
@@ -655,10 +486,9 @@ def _rows(data) -> list | None:
 
 
 def judge(rows: list, truth: dict) -> dict:
-    """{check: (fraction, note)} and "mistakes" for one subtree against the truth (the
-    achievers and their preconditions, the actions that delete the literal)."""
-    literal, achievers = truth["literal"], truth["achievers"]
-    deleters = set(truth["deleters"])
+    """{check: (fraction, note)}, the "mistakes" recognised and whether the alternatives are
+    "reordered", for one subtree against the truth (the achievers and their preconditions, the
+    actions that delete the literal, the order the actions were given in)."""
     children = {k: [] for k in range(len(rows))}
     for k, (_, _, parent, _) in enumerate(rows):
         if parent >= 0:
@@ -667,25 +497,41 @@ def judge(rows: list, truth: dict) -> dict:
     for k, (kind, label, _, _) in enumerate(rows):
         if kind == "action":
             actions.setdefault(label, k)
-    out, mistakes = {}, []
+    mistakes = []
+    out = {
+        "achievers": _judge_achievers(set(actions), truth, mistakes),
+        "reactive": _judge_reactive(rows, children, truth["literal"], mistakes),
+    }
+    out["preconditions"], out["order"] = _judge_sequences(
+        rows, children, actions, truth["achievers"], mistakes
+    )
+    out["mistakes"] = mistakes
+    want = set(truth["achievers"])
+    mine_order = [label for label in sorted(actions, key=actions.get) if label in want]
+    out["reordered"] = mine_order != [a for a in truth.get("order", []) if a in actions]
+    return out
 
-    # achievers
-    mine, want = set(actions), set(achievers)
+
+def _judge_achievers(mine: set, truth: dict, mistakes: list) -> tuple[float, str]:
+    want = set(truth["achievers"])
     missing, extra = sorted(want - mine), sorted(mine - want)
     notes = []
     if missing:
         notes.append(f"missing {', '.join(missing[:4])}, whose effects make it true")
     if extra:
         notes.append(f"{', '.join(extra[:4])} do(es) not make it true")
-        if set(extra) & deleters:
+        if set(extra) & set(truth["deleters"]):
             mistakes.append(MISTAKE_DELETES)
     fraction = len(mine & want) / len(mine | want) if mine | want else 1.0
-    out["achievers"] = (fraction, "; ".join(notes))
+    return fraction, "; ".join(notes)
 
-    # preconditions, order
+
+def _judge_sequences(rows, children, actions, achievers, mistakes):
+    """(preconditions, order) of the achievers found: each one's Sequence checks exactly its
+    preconditions, and it comes last, after them (an action that needs nothing may stand alone
+    under the Fallback)."""
     good_pre, good_order, pre_notes, order_notes = 0, 0, [], []
-    found = sorted(mine & want)
-    for action in found:
+    for action in sorted(set(actions) & set(achievers)):
         k = actions[action]
         parent = rows[k][2]
         siblings = children[parent] if rows[parent][0] == "sequence" else []
@@ -694,49 +540,44 @@ def judge(rows: list, truth: dict) -> dict:
         if conditions == need:
             good_pre += 1
         else:
-            lacking = sorted(need - conditions)
             text = f"{action}'s Sequence"
-            if lacking:
-                text += f" lacks {', '.join(lacking[:3])}"
+            if need - conditions:
+                text += f" lacks {', '.join(sorted(need - conditions)[:3])}"
                 mistakes.append(MISTAKE_NO_PRECONDITIONS)
             if conditions - need:
                 text += f" checks {', '.join(sorted(conditions - need)[:3])}, not a precondition"
             pre_notes.append(text)
-        if siblings and siblings[-1] == k and all(rows[s][0] == "condition" for s in siblings[:-1]):
+        alone = not siblings and not need and parent == 0
+        if alone or (
+            siblings and siblings[-1] == k and all(rows[s][0] == "condition" for s in siblings[:-1])
+        ):
             good_order += 1
+        elif siblings and siblings[-1] != k:
+            mistakes.append(MISTAKE_ACTION_FIRST)
+            order_notes.append(f"{action} is not the last child of its Sequence")
         else:
-            if siblings and siblings[-1] != k:
-                mistakes.append(MISTAKE_ACTION_FIRST)
-                order_notes.append(f"{action} is not the last child of its Sequence")
-            else:
-                order_notes.append(f"{action} is not last in a Sequence of its conditions")
-    out["preconditions"] = (good_pre / len(want) if want else 1.0, "; ".join(pre_notes[:2]))
-    out["order"] = (good_order / len(want) if want else 1.0, "; ".join(order_notes[:2]))
+            order_notes.append(f"{action} is not last in a Sequence of its conditions")
+    count = len(achievers)
+    return (
+        (good_pre / count if count else 1.0, "; ".join(pre_notes[:2])),
+        (good_order / count if count else 1.0, "; ".join(order_notes[:2])),
+    )
 
-    # reactive
+
+def _judge_reactive(rows, children, literal, mistakes) -> tuple[float, str]:
     kind, _, _, memory = rows[0]
     first = children[0][0] if children[0] else None
-    notes = []
-    score = 0.0
     if kind != "selector":
-        notes.append(f"your subtree's root is a {kind}, not a Selector (Fallback)")
-    elif first is None or rows[first][:2] != ("condition", literal):
-        notes.append(f"the Fallback's first child is not the condition {literal}?")
+        return 0.0, f"your subtree's root is a {kind}, not a Selector (Fallback)"
+    if first is None or rows[first][:2] != ("condition", literal):
         mistakes.append(MISTAKE_NO_CONDITION)
-    elif memory == 1:
-        score = 0.5
-        notes.append(
+        return 0.0, f"the Fallback's first child is not the condition {literal}?"
+    if memory == 1:
+        return 0.5, (
             "the Selector has memory: while an alternative runs, the condition is not checked "
             "again (memory=False)"
         )
-    else:
-        score = 1.0
-    out["reactive"] = (score, "; ".join(notes))
-    out["mistakes"] = mistakes
-    mine_order = [label for label in sorted(actions, key=actions.get) if label in want]
-    given = [a for a in truth.get("order", []) if a in mine]
-    out["reordered"] = mine_order != given
-    return out
+    return 1.0, ""
 
 
 EXERCISE = PaBtStepExercise()
