@@ -20,7 +20,9 @@ problems and the reference step in pa_bt_problems.py:
   (the order of the alternatives is free);
 - `loop/...`: the whole PA-BT loop, `grow_tree(..., expand=pa_bt_step)`, grown while acting in a
   `SymbolicWorld` that disturbs itself once (the held can knocked onto the table; the carried key
-  dropped): the goal reached, and the ticks it took and the tree's size, against the reference's.
+  dropped): the goal reached (and the grown tree, ticked once more there, succeeding at once,
+  which a tree whose Fallbacks do not check their condition first does not), and the ticks it
+  took and the tree's size, against the reference's.
 
 The probe (kernel side) records each subtree as rows (kind, label, parent, memory) and each
 loop's outcome; the grader (parent side) compares them with the reference's, recorded by the
@@ -221,7 +223,8 @@ class PaBtStepExercise(Exercise):
         CheckSpec(
             "loop",
             2.0,
-            "PA-BT grown with your step, while acting and disturbed once, reaches the goal",
+            "PA-BT grown with your step, while acting and disturbed once, reaches the goal, "
+            "where the tree, ticked again, succeeds at once",
         ),
         CheckSpec(
             "ticks_size",
@@ -320,6 +323,7 @@ class PaBtStepExercise(Exercise):
         task = copy.deepcopy(task)
         world = disturbed_world(task, str(inputs[f"domain/{problem}"]))
         outcome = {"reached": False, "ticks": 0, "size": 0, "expansions": 0, "error": ""}
+        outcome["idle"] = False
         try:
             grown = grow_tree(
                 task.goals,
@@ -337,6 +341,9 @@ class PaBtStepExercise(Exercise):
                 size=len(list(grown.root.iterate())),
                 expansions=len(grown.expansions),
             )
+            # Ticked once more at the goal, a reactive tree succeeds at once, running nothing.
+            grown.root.tick_once()
+            outcome["idle"] = grown.root.status.name == "SUCCESS"
         except PlanningError as e:
             outcome["error"] = str(e)[:400]
         outcome["disturbed"] = int(world.disturbed)
@@ -350,7 +357,7 @@ class PaBtStepExercise(Exercise):
             refs[f"truth/{case}"] = np.array(json.dumps(outputs.info(f"truth/{case}")))
         for problem in names(inputs, "problem"):
             loop = outputs.info(f"loop/{problem}")
-            if not (isinstance(loop, dict) and loop.get("reached")):
+            if not (isinstance(loop, dict) and loop.get("reached") and loop.get("idle")):
                 raise RuntimeError(f"the reference does not reach the goal of {problem}: {loop}")
             refs[f"ticks/{problem}"] = np.array(int(loop["ticks"]))
             refs[f"size/{problem}"] = np.array(int(loop["size"]))
@@ -416,6 +423,12 @@ class PaBtStepExercise(Exercise):
             if loop.get("reached") is not True:
                 error = str(loop.get("error") or "the goal does not hold")
                 lines.append(f"{problem}: {error[:240]}" + (" ..." if len(error) > 240 else ""))
+                continue
+            if loop.get("idle") is not True:
+                lines.append(
+                    f"{problem}: the goal reached, but the grown tree, ticked once more at the "
+                    "goal, does not succeed at once: it runs an action again"
+                )
                 continue
             reached += 1
             ticks, size = _int(loop.get("ticks")), _int(loop.get("size"))

@@ -388,9 +388,11 @@ class _Grower:
 
         subtree = self.step(literal, self.ranked(literal, avoid), make_condition, make_action)
         if not isinstance(subtree, Behaviour) or subtree.parent is not None:
+            what = type(subtree).__name__
+            if isinstance(subtree, Behaviour):
+                what = "one already in a tree"
             raise TypeError(
-                f"PA-BT: the step for {literal} must return a new behaviour tree, "
-                f"not {type(subtree).__name__}"
+                f"PA-BT: the step for {literal} must return a new behaviour tree, not {what}"
             )
         return subtree, " | ".join(map(str, made)) or "nothing"
 
@@ -440,7 +442,8 @@ class _Grower:
         if node.id in self.tree.conditions:
             return node
         children = list(node.children)
-        if node.id in self.tree.subtrees and children:
+        guard = self.tree.subtrees.get(node.id)
+        if guard is not None and children and self.tree.conditions.get(children[0].id) == guard:
             children = children[1:]  # the guard, checked first, is not expanded again
         for child in children:
             if child.status == Status.FAILURE:

@@ -66,7 +66,7 @@
 # | `preconditions` | 2 | each of their Sequences checks exactly the action's preconditions |
 # | `reactive` | 1.5 | a Selector without memory whose first child is the condition itself |
 # | `order` | 1 | in each Sequence, the preconditions first and the action last |
-# | `loop` | 2 | PA-BT grown with your step (`grow_tree(..., expand=pa_bt_step)`), acting while it grows and disturbed once (the can knocked out of the gripper, the key dropped), reaches the goal |
+# | `loop` | 2 | PA-BT grown with your step (`grow_tree(..., expand=pa_bt_step)`), acting while it grows and disturbed once (the can knocked out of the gripper, the key dropped), reaches the goal, and the tree, ticked once more there, succeeds at once |
 # | `ticks_size` | 1 | those runs take about the ticks of the reference's, with a tree of about its size |
 #
 # The order of the alternatives does not count in the first four checks (PA-BT does not fix
