@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import numpy as np
 from pydrake.systems.controllers import PidController
-from pydrake.systems.framework import DiagramBuilder
+from pydrake.systems.framework import DiagramBuilder, LeafSystem
 from pydrake.systems.primitives import (
     Adder,
     ConstantVectorSource,
@@ -66,6 +66,45 @@ def MakePidController(kp, ki, kd):
     diagram = builder.Build()
     diagram.set_name("pid_controller")
     return diagram
+
+
+class VelocityEstimator(LeafSystem):
+    """Estimates n joints' velocities from their positions, sampled every h seconds: the finite
+    difference d = (q - q_prev) / h through a first-order low-pass filter of time constant tau,
+    v <- v + alpha (d - v), alpha = h / (tau + h) (tau v' + v = d, discretized backward). The
+    first update starts from the first position (so its velocity is zero), and the output is
+    the filter's state: it changes only at the updates (no direct feedthrough).
+
+    .. pydrake_system::
+
+        name: VelocityEstimator
+        input_ports:
+        - position
+        output_ports:
+        - velocity
+    """
+
+    def __init__(self, n: int, h: float, tau: float):
+        super().__init__()
+        self._h = float(h)
+        self._alpha = self._h / (float(tau) + self._h)
+        self._position = self.DeclareVectorInputPort("position", n)
+        self._last = self.DeclareDiscreteState(n)  # the position at the last update
+        self._estimate = self.DeclareDiscreteState(n)
+        self.DeclareInitializationDiscreteUpdateEvent(self._start)
+        self.DeclarePeriodicDiscreteUpdateEvent(self._h, 0.0, self._update)
+        self.DeclareStateOutputPort("velocity", self._estimate)
+
+    def _start(self, context, state):
+        state.get_mutable_vector(self._last).SetFromVector(self._position.Eval(context))
+        state.get_mutable_vector(self._estimate).SetZero()
+
+    def _update(self, context, state):
+        now = self._position.Eval(context)
+        d = (now - context.get_discrete_state(self._last).value()) / self._h
+        v = context.get_discrete_state(self._estimate).value()
+        state.get_mutable_vector(self._estimate).SetFromVector(v + self._alpha * (d - v))
+        state.get_mutable_vector(self._last).SetFromVector(now)
 
 
 def MakeJointLoop(

@@ -118,14 +118,17 @@ def _wrapper_evidence(system) -> list[str]:
     return sorted(set(evidence))
 
 
-def simulate_loop(diagram, logger) -> np.ndarray:
-    """The logged joint state [q, v] (2, SAMPLES) of a run of the loop from a fresh context;
-    a run whose state leaves BOUND stops there (an unstable loop would otherwise take ever
-    smaller steps), and its samples after are NaN."""
+def simulate_loop(diagram, logger, duration=DURATION, prepare=None) -> np.ndarray:
+    """The logged joint state [q, v] (2, samples) of a run of the loop from a fresh context
+    (which `prepare(diagram, context)` may set first); a run whose state leaves BOUND stops
+    there (an unstable loop would otherwise take ever smaller steps), and its samples after
+    are NaN."""
     from pydrake.systems.analysis import Simulator
     from pydrake.systems.framework import EventStatus
 
     simulator = Simulator(diagram)
+    if prepare is not None:
+        prepare(diagram, simulator.get_mutable_context())
 
     def monitor(context):
         x = context.get_continuous_state_vector().CopyToVector()
@@ -134,10 +137,11 @@ def simulate_loop(diagram, logger) -> np.ndarray:
         return EventStatus.Succeeded()
 
     simulator.set_monitor(monitor)
-    simulator.AdvanceTo(DURATION)
+    simulator.AdvanceTo(duration)
     x = np.array(logger.FindLog(simulator.get_context()).data(), dtype=float)
-    out = np.full((2, SAMPLES), np.nan)
-    out[:, : min(SAMPLES, x.shape[1])] = x[:, :SAMPLES]
+    samples = int(round(duration / LOG_PERIOD)) + 1
+    out = np.full((2, samples), np.nan)
+    out[:, : min(samples, x.shape[1])] = x[:, :samples]
     return out
 
 
