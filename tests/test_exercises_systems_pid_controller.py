@@ -3,8 +3,8 @@ the sandbox.
 
 One batch (two workers) grades, once for the module: the solution's imports and System, wrong
 submissions (the solution's System with one typical mistake each) and submissions that reuse
-Drake's PidController or the chapter's PdController. A grade on a student's own variant, and a
-System tuned to the common variant's gains, check the per-student scenes.
+Drake's PidController or the chapter's PdController. The solution and a System tuned to the
+common variant's gains, self-checked on a student's own variant, check the per-student scenes.
 (The unmodified exercise runs to its self-check in tests/test_release.py.)
 """
 
@@ -16,7 +16,6 @@ import pytest
 
 from autograder.batch import run_batch
 from autograder.exercises import get
-from autograder.grade import grade_notebook
 from autograder.testing import (
     assert_full_marks,
     imports_cell,
@@ -186,15 +185,11 @@ def test_reusing_the_reference_or_the_chapters_pd_gets_no_credit(batch, label):
     assert any(word in m for m in r["messages"]), r["messages"]
 
 
-def test_the_solution_scores_full_marks_on_a_students_own_variant(tmp_path):
-    r = grade_notebook(small_solution(tmp_path / FILE, NAME), student="alice")
-    assert r.score == r.max_score == 10, r.report()
-    assert any("own variant" in m for m in r.messages), r.messages
-
-
 def test_a_system_tuned_to_the_common_gains_fails_a_students_variant():
-    """Each student's gains, contexts and loop are their own: a System that ignores the gains it
-    is given and uses the common variant's scores full marks there, not on alice's scenes."""
+    """Each student's gains, contexts and loop are their own: the solution scores full marks on
+    alice's scenes (the self-check on her variant, in this trusted checkout), and a System that
+    ignores the gains it is given and uses the common variant's scores full marks there, not on
+    alice's."""
     from autograder import self_check
 
     exercise = get(NAME)
@@ -214,9 +209,30 @@ def test_a_system_tuned_to_the_common_gains_fails_a_students_variant():
             "self._kp, self._ki, self._kd = (np.asarray(g) for g in GAINS[len(kp)])",
         ),
     )
-    namespace = {"__name__": "__main__"}
+    solution, namespace = {"__name__": "__main__"}, {"__name__": "__main__"}
+    exec(imports_cell(NAME) + "\n" + student_cell(NAME), solution)
+    result = self_check(NAME, solution["PidController"], show=False, student="alice")
+    assert result.score == 10 and result.exercise == NAME, result.report()
     exec(imports_cell(NAME) + "\n" + cell, namespace)
     tuned = namespace["PidController"]
     assert self_check(NAME, tuned, show=False).score == 10
     theirs = {c.name: c.score / c.weight for c in self_check(NAME, tuned, False, "alice").checks}
     assert theirs["command"] == 0 and theirs["closed_loop"] <= 0.5, theirs
+
+
+def test_the_loops_joint_is_the_chapters():
+    """The exercises' loop (manipulation.feedback_loop) runs chapter 1's joint: the chapter's
+    own MakeJoint cell, executed, builds the same LinearSystem."""
+    from pathlib import Path
+
+    from pydrake.systems.primitives import LinearSystem
+
+    from manipulation.feedback_loop import MakeJoint
+
+    source = (Path(__file__).resolve().parents[1] / "chapters" / "01_systems.py").read_text()
+    start = source.index("J, b = ")
+    namespace = {"np": np, "LinearSystem": LinearSystem}
+    exec(source[start : source.index("# %%", start)], namespace)
+    chapters, ours = namespace["MakeJoint"](), MakeJoint()
+    for matrix in ("A", "B", "C", "D"):
+        np.testing.assert_array_equal(getattr(chapters, matrix)(), getattr(ours, matrix)())
