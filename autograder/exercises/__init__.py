@@ -10,10 +10,17 @@ import pkgutil
 from pathlib import Path
 
 _REGISTRY: dict | None = None
+# The areas, in the order of the chapters they belong to (chapters 1 to 5).
+AREAS = ("systems", "station", "perception", "planning", "integration")
+
+
+def _order(name: str):
+    area = name.split("/", 1)[0]
+    return (AREAS.index(area) if area in AREAS else len(AREAS), name)
 
 
 def all_exercises() -> dict:
-    """{name: Exercise}, in a stable order."""
+    """{name: Exercise}, by chapter (AREAS), then by name."""
     global _REGISTRY
     if _REGISTRY is None:
         found = {}
@@ -27,7 +34,7 @@ def all_exercises() -> dict:
                 if exercise.name in found:
                     raise RuntimeError(f"two exercises are named {exercise.name}")
                 found[exercise.name] = exercise
-        _REGISTRY = found
+        _REGISTRY = {name: found[name] for name in sorted(found, key=_order)}
     return _REGISTRY
 
 
