@@ -161,7 +161,9 @@ def _draw_plan(plant, rng, q0) -> dict:
         axis = rng.normal(size=3)
         turn = RotationMatrix(AngleAxis(rng.uniform(0.1, 0.4), axis / np.linalg.norm(axis)))
         X.append(
-            RigidTransform(turn @ X[-1].rotation(), X[-1].translation() + rng.uniform(-0.12, 0.12, 3))
+            RigidTransform(
+                turn @ X[-1].rotation(), X[-1].translation() + rng.uniform(-0.12, 0.12, 3)
+            )
         )
     t1 = rng.uniform(0.9, 1.3)
     return {
@@ -229,7 +231,11 @@ def track(make_controller, plant, plan: dict, on_error=None) -> np.ndarray:
             break
         if qi.shape != (7,) or not np.all(np.isfinite(qi)) or np.max(np.abs(qi)) > 1e3:
             if on_error is not None:
-                on_error(ValueError(f"the arm's joints are not finite (or past 1000 rad) at t = {t:.2f} s"))
+                on_error(
+                    ValueError(
+                        f"the arm's joints are not finite (or past 1000 rad) at t = {t:.2f} s"
+                    )
+                )
             break
         q[:, i] = qi
     return q
@@ -327,8 +333,7 @@ class DiffIkExercise(Exercise):
         CheckSpec(
             "ports",
             1.0,
-            "inputs V_WG_desired (6), iiwa_position_measured (7); output "
-            "iiwa_velocity_command (7)",
+            "inputs V_WG_desired (6), iiwa_position_measured (7); output iiwa_velocity_command (7)",
         ),
         CheckSpec(
             "achieves",
@@ -595,9 +600,7 @@ class DiffIkExercise(Exercise):
             lines.append(note)
         if not bounded.all():
             i = int(np.argmax(~bounded))
-            what = (
-                f"|v| = {size[i]:.3g} rad/s" if np.isfinite(size[i]) else "no finite command"
-            )
+            what = f"|v| = {size[i]:.3g} rad/s" if np.isfinite(size[i]) else "no finite command"
             lines.append(
                 f"at singular pose {i + 1}: {what}, where J⁺ V has "
                 f"{np.linalg.norm(v_ref[i]):.3f} rad/s"
@@ -633,7 +636,12 @@ class DiffIkExercise(Exercise):
                 continue
             p_plan, quat_plan = refs[f"plan{k}/p_plan"], refs[f"plan{k}/quat_plan"]
             p, quat = arrays.get("p"), arrays.get("quat")
-            if p is None or quat is None or p.shape != p_plan.shape or quat.shape != quat_plan.shape:
+            if (
+                p is None
+                or quat is None
+                or p.shape != p_plan.shape
+                or quat.shape != quat_plan.shape
+            ):
                 fractions.append(0.0)
                 lines.append(f"plan {k + 1}: the run's output is malformed")
                 continue
@@ -644,6 +652,12 @@ class DiffIkExercise(Exercise):
             f_R = _ramp(worst_R - ref_R, *ROTATION_ERROR)
             fractions.append(0.5 * (f_p + f_R))
             duration = float(inputs[f"plan{k}/times"][-1])
+            if f_p >= 1 and f_R >= 1:
+                lines.append(
+                    f"plan {k + 1} ({duration:.1f} s): G within {1000 * POSITION_ERROR[0]:g} mm "
+                    f"and {ROTATION_ERROR[0]:g} rad of the plan throughout"
+                )
+                continue
             line = (
                 f"plan {k + 1} ({duration:.1f} s): G at most {_mm(worst_p)} and "
                 f"{_rad(worst_R)} off the plan"
