@@ -94,16 +94,16 @@ class PseudoInverseController(LeafSystem):
         self.DeclareVectorOutputPort("iiwa_velocity_command", NUM_IIWA_JOINTS, self.CalcOutput)
 
     def CalcOutput(self, context, output):
-        self._plant.SetPositions(self._plant_context, self._iiwa, self._q.Eval(context))
-        J_G = self._plant.CalcJacobianSpatialVelocity(
-            self._plant_context,
-            JacobianWrtVariable.kV,
-            self._G,
-            np.zeros(3),
-            self._W,
-            self._W,
-        )[:, self._columns]
+        J_G = self.Jacobian(self._q.Eval(context))
         output.SetFromVector(np.linalg.pinv(J_G) @ self._V.Eval(context))
+
+    def Jacobian(self, q) -> np.ndarray:
+        """J_G at the iiwa's joints q: G's spatial velocity in W per joint velocity (6 x 7)."""
+        self._plant.SetPositions(self._plant_context, self._iiwa, q)
+        J = self._plant.CalcJacobianSpatialVelocity(
+            self._plant_context, JacobianWrtVariable.kV, self._G, np.zeros(3), self._W, self._W
+        )
+        return J[:, self._columns]
 
 
 def pose_error(X_WD: RigidTransform, X_WG: RigidTransform) -> np.ndarray:
