@@ -485,7 +485,7 @@ class DiffIkExercise(Exercise):
         results = [self._grade_ports(outputs, refs)]
         loaded = {s: self._load_commands(outputs, s, inputs) for s in ("commands", "singular")}
         results += self._grade_commands(loaded["commands"], refs, inputs, outputs)
-        results.append(self._grade_singular(loaded["singular"], refs, inputs, outputs))
+        results.append(self._grade_singular(loaded["singular"], loaded["commands"][0], refs))
         results.append(self._grade_tracking(outputs, refs, inputs, loaded["commands"]))
         return results
 
@@ -578,7 +578,9 @@ class DiffIkExercise(Exercise):
         results.append(self.result("minimum_norm", float(np.mean(credit_n)), "\n".join(lines)))
         return results
 
-    def _grade_singular(self, loaded, refs, inputs, outputs):
+    def _grade_singular(self, loaded, regular, refs):
+        """`regular`: the commands at the regular poses (None if they failed), to tell a
+        command that blows up only where J loses rank."""
         v, note = loaded
         if v is None:
             return self.result("singular", 0.0, f"Not graded: {note}")
@@ -605,11 +607,17 @@ class DiffIkExercise(Exercise):
                 f"at singular pose {i + 1}: {what}, where J⁺ V has "
                 f"{np.linalg.norm(v_ref[i]):.3f} rad/s"
             )
-            lines.append(
-                "Likely mistake: your controller inverts a matrix that is singular here (J J^T, "
-                "or J's square part), which blows up where J loses rank; np.linalg.pinv(J) drops "
-                "the vanishing singular values and gives the least-squares, minimum-norm command"
+            sane = regular is not None and np.mean(
+                np.all(np.isfinite(regular), axis=1)
+                & (np.linalg.norm(np.nan_to_num(regular), axis=1) <= BLOWN_UP)
             )
+            if sane and sane >= 0.8:
+                lines.append(
+                    "Likely mistake: your controller inverts a matrix that is singular here "
+                    "(J J^T, or J's square part), which blows up where J loses rank; "
+                    "np.linalg.pinv(J) drops the vanishing singular values and gives the "
+                    "least-squares, minimum-norm command"
+                )
         elif not right.all():
             lines += _likely(v, ~right, refs, "singular", CHECK_MODELS["singular"])
             if len(lines) == 1 or not lines[-1].startswith("Likely"):
@@ -658,14 +666,17 @@ class DiffIkExercise(Exercise):
                     f"and {ROTATION_ERROR[0]:g} rad of the plan throughout"
                 )
                 continue
+            error = outputs.info(f"plan{k}_error", "")
+            if error:
+                lines.append(
+                    f"plan {k + 1} ({duration:.1f} s): the run stopped: {str(error)[:400]}"
+                )
+                continue
             line = (
                 f"plan {k + 1} ({duration:.1f} s): G at most {_mm(worst_p)} and "
                 f"{_rad(worst_R)} off the plan"
             )
-            error = outputs.info(f"plan{k}_error", "")
-            if error:
-                line += f" (the run stopped: {str(error)[:300]})"
-            elif np.isfinite(worst_p) and worst_p > POSITION_ERROR[0]:
+            if np.isfinite(worst_p) and worst_p > POSITION_ERROR[0]:
                 t = int(np.argmax(e_p)) * SAMPLE_PERIOD
                 line += f"; the position's worst at t = {t:.2f} s"
             lines.append(line)
