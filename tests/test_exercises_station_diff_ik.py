@@ -177,10 +177,19 @@ class PseudoInverseController(LeafSystem):
 """
 
 
-def test_each_student_has_own_seeds_the_solution_passes_and_a_replay_does_not():
+def _grade(exercise, system, inputs, tmp_path):
+    """`system` graded on `exercise`'s variant as the grader grades it (its probe in this
+    process; the variant's references computed by the grader and cached)."""
+    from autograder.selfcheck import probe_student
+
+    outputs = probe_student(exercise, system, tmp_path, inputs=inputs)
+    checks, _ = exercise.grade_all(outputs, exercise.load_references(), inputs)
+    return {c.name: c.score for c in checks}
+
+
+def test_each_student_has_own_seeds_the_solution_passes_and_a_replay_does_not(tmp_path):
     """Alice's and Bob's inputs differ everywhere; the solution scores full marks on Alice's;
     Alice's reference commands, replayed, score nothing on Bob's commands."""
-    from autograder import self_check
     from autograder.exercises import get
 
     exercise = get(NAME)
@@ -191,15 +200,14 @@ def test_each_student_has_own_seeds_the_solution_passes_and_a_replay_does_not():
 
     namespace = {"__name__": "__main__"}
     exec(imports_cell(NAME) + "\n" + student_cell(NAME), namespace)
-    solution = self_check(NAME, namespace["PseudoInverseController"], show=False, student="alice")
-    assert solution.score == solution.max_score == 10, solution.report()
+    solution = _grade(alice, namespace["PseudoInverseController"], a, tmp_path / "alice")
+    assert sum(solution.values()) == 10, solution
 
     refs = alice.load_references()
     q = np.concatenate([a["commands/q"], a["singular/q"]])
     v = np.concatenate([refs["commands/command"], refs["singular/command"]])
     replay = {"__name__": "__main__", "ANSWERS": {"q": q.tolist(), "v": v.tolist()}}
     exec(REPLAY, replay)
-    graded = self_check(NAME, replay["PseudoInverseController"], show=False, student="bob")
-    scores = {c.name: c.score for c in graded.checks}
-    assert scores["achieves"] == scores["minimum_norm"] == 0, graded.report()
-    assert scores["singular"] < 1 and scores["tracking"] < 3.5, graded.report()
+    scores = _grade(bob, replay["PseudoInverseController"], b, tmp_path / "bob")
+    assert scores["achieves"] == scores["minimum_norm"] == 0, scores
+    assert scores["singular"] < 1 and scores["tracking"] < 3.5, scores

@@ -103,7 +103,9 @@ def make_problems(seed: int) -> dict:
 
     rng = np.random.default_rng(seed)
     plant = MakeArmPlant()
-    q_home = np.array(DEFAULT_IIWA_POSITION["cabinet"], dtype=float)
+    # The cabinet setup's home pose with the elbow a little straighter: the draws around it
+    # stay clear of joint 4's limit (-2.09 rad; home is at -1.75).
+    q_home = np.array(DEFAULT_IIWA_POSITION["cabinet"], dtype=float) + [0, 0, 0, 0.3, 0, 0, 0]
     out = {}
 
     def velocity():
