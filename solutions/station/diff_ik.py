@@ -106,8 +106,9 @@ X_WG_plan = PiecewisePose(
 
 # %% [markdown]
 # `MakeDiffIkTrackingDiagram` wires the loop: a `GripperVelocitySource` reads the arm's joints
-# and outputs `V_WG_desired`, the plan's velocity plus twice its pose error (per second), the
-# controller turns it into `iiwa_velocity_command`, and the `Integrator` (starting at `q0`)
+# and outputs `V_WG_desired`, the plan's velocity plus a pull towards the plan's pose (its pose
+# error times `TRACKING_GAIN`, per second), the controller turns it into
+# `iiwa_velocity_command`, and the `Integrator` (starting at `q0`)
 # integrates that into the joint positions. Here the arm is the plant alone, kinematics only:
 # the integrator's output *is* where the arm is, so it is also `iiwa_position_measured`. (On the
 # station, the integrator's output would go to `iiwa_position` and the measured joints come back
