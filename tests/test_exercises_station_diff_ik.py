@@ -211,3 +211,18 @@ def test_each_student_has_own_seeds_the_solution_passes_and_a_replay_does_not(tm
     scores = _grade(bob, replay["PseudoInverseController"], b, tmp_path / "bob")
     assert scores["achieves"] == scores["minimum_norm"] == 0, scores
     assert scores["singular"] < 1 and scores["tracking"] < 3.5, scores
+
+
+def test_the_graders_mistakes_are_mistakes():
+    """Every mistake model's command differs from the reference's at every seeded sample (else
+    its feedback could be given to a right answer)."""
+    from autograder.exercises import diff_ik as grader
+    from autograder.exercises import get
+
+    refs = get(NAME).load_references()
+    for scenario in ("commands", "singular"):
+        right = refs[f"{scenario}/command"]
+        for mistake in grader.MISTAKES:
+            model = refs[f"{scenario}/model/{mistake}"]
+            d = np.linalg.norm(model - right, axis=1) / np.linalg.norm(right, axis=1)
+            assert np.all(d > 10 * grader.MODEL_TOL), (scenario, mistake, d)

@@ -511,16 +511,15 @@ class DiffIkExercise(Exercise):
             )
         if step["status"] != "ok":
             what = "ran out of time" if step["status"] == "timeout" else "failed"
-            return None, f"the {scenario} scenario {what}: {step['error']}"
+            return None, f"the {scenario} scenario {what}: {step['error']}" + _hint(step["error"])
         try:
             v = outputs.arrays(scenario).get("command")
         except OutputError as e:
             return None, f"the {scenario} scenario's output: {e}"
         if v is None or v.shape != (n, 7):
             return None, f"the {scenario} scenario's output has shape {getattr(v, 'shape', None)}"
-        note = outputs.info(f"{scenario}_error", "")
-        note = f"your System raised {str(note)[:600]}" if note else ""
-        return v.astype(float), note
+        note = str(outputs.info(f"{scenario}_error", "") or "")
+        return v.astype(float), (f"your System raised {note[:600]}" + _hint(note)) if note else ""
 
     def _grade_commands(self, loaded, refs, inputs, outputs):
         v, note = loaded
@@ -714,6 +713,21 @@ def pose_errors(p, quat, p_plan, quat_plan) -> tuple[np.ndarray, np.ndarray]:
         np.where(np.isfinite(e_p), e_p, np.inf),
         np.where(np.isfinite(e_R), e_R, np.inf),
     )
+
+
+def _hint(error: str) -> str:
+    """What to do about the errors a first attempt commonly raises."""
+    if "SetPositions" in error and "num_positions" in error:
+        return (
+            "\n(the plant has the WSG's two finger joints too, nine positions in all: set the "
+            "iiwa's seven, plant.SetPositions(context, plant.GetModelInstanceByName('iiwa'), q))"
+        )
+    if "size 9 does not match" in error:
+        return (
+            "\n(the Jacobian has a column per velocity of the plant, nine with the WSG's "
+            "fingers: keep the iiwa's seven, J[:, :7] on this plant)"
+        )
+    return ""
 
 
 def _credit(e: np.ndarray) -> np.ndarray:
