@@ -190,8 +190,17 @@ class Exercise:
 
     def variant_file(self) -> Path:
         """Where this variant's references are cached (beside the stored references, which the
-        sandbox cannot read)."""
-        digest = hashlib.sha256(f"{self.name}:{self.variant}".encode()).hexdigest()[:20]
+        sandbox cannot read). The name holds the digests of the exercise's module and of its
+        stored references, so that a cache made before either changed is never read."""
+        import inspect
+
+        h = hashlib.sha256(f"{self.name}:{self.variant}".encode())
+        for source in (
+            Path(inspect.getsourcefile(type(self))),
+            paths.REFERENCES / f"{self.slug}.npz",
+        ):
+            h.update(source.read_bytes() if source.exists() else b"-")
+        digest = h.hexdigest()[:20]
         return paths.REFERENCES / "variants" / f"{self.slug}--{digest}.npz"
 
     def load_references(self) -> dict[str, np.ndarray]:

@@ -56,6 +56,8 @@ from manipulation.integration import (
     BuildPerceptionDiagram,
     CheckModulePorts,
     GroundTruthPoseBundle,
+    MakeStationPoseEstimator,
+    MakeStationPoseRefinement,
     ModulePortError,
 )
 from manipulation.integration.wiring import REFINEMENT_MODEL_POINTS
@@ -340,15 +342,69 @@ print_wiring(exact.diagram)
 
 # %% [markdown]
 # Everything after the estimator is unchanged: the tracker, the tree, the
-# runner. The stowing task on it (faster: nothing is rendered, no network,
-# no ICP):
+# runner.
+#
+# ### Modules from a menu
+#
+# Pick a pose estimator and a refinement from the menus, and a seed (where the
+# can starts), then press **Build and run**: the builder wires the modules you
+# picked (the systems it swapped in and left out are listed), and the stowing
+# task runs on that diagram. A run on the DOPE-style network with ICP renders
+# the three cameras every perception period and takes a few minutes here; ground
+# truth without refinement renders nothing and takes well under a minute.
 
 # %%
-exact_run = run_stowing_with_perception(seed=0, pose_estimator=exact_poses, refinement=None)
+import ipywidgets as widgets
+
+ESTIMATORS = {"DOPE-style network": MakeStationPoseEstimator, "ground truth": exact_poses}
+REFINEMENTS = {"ICP (PoseRefinement)": MakeStationPoseRefinement, "none": None}
+estimator_menu = widgets.Dropdown(options=list(ESTIMATORS), description="estimator")
+refinement_menu = widgets.Dropdown(options=list(REFINEMENTS), description="refinement")
+seed_box = widgets.BoundedIntText(value=0, min=0, max=999, description="seed")
+run_button = widgets.Button(description="Build and run")
+run_view = widgets.Output()
+menu_runs = []  # (the modules' names, the systems swapped in, left out, the run's result)
+
+
+def build_and_run(button=None):
+    """Builds the full stack with the menus' modules, lists what changed, runs the task."""
+    modules = dict(
+        pose_estimator=ESTIMATORS[estimator_menu.value],
+        refinement=REFINEMENTS[refinement_menu.value],
+    )
+    names = {
+        s.get_name()
+        for s in BuildFullStackDiagram(scenario, MakeStowingTree, **modules).diagram.GetSystems()
+    }
+    swapped_in, left_out = sorted(names - full_names), sorted(full_names - names)
+    with run_view:
+        run_view.clear_output()
+        print(f"{estimator_menu.value} + {refinement_menu.value}, seed {seed_box.value}")
+        print("swapped in:", swapped_in, "| left out:", left_out)
+        print("running the stowing task ...")
+    result = run_stowing_with_perception(seed=seed_box.value, **modules)
+    with run_view:
+        print(f"success: {result.success}; the can rests on {result.on}")
+        print(f"wall time {result.wall_time:.0f} s for {result.time:.1f} s simulated")
+    menu_runs.append(((estimator_menu.value, refinement_menu.value), swapped_in, left_out, result))
+
+
+run_button.on_click(build_and_run)
+display(widgets.VBox([estimator_menu, refinement_menu, seed_box, run_button, run_view]))
+
+# %% [markdown]
+# The tests pick ground truth and no refinement, seed 0, and press the button
+# from code (a click from code does what a click does):
+
+# %%
+estimator_menu.value, refinement_menu.value, seed_box.value = "ground truth", "none", 0
+run_button.click()
+(picked, swapped_in, left_out, exact_run) = menu_runs[-1]
 print(f"wall time {exact_run.wall_time:.0f} s for {exact_run.time:.1f} s simulated")
 
 # %%
 # NBVAL_CHECK_OUTPUT
+print("picked:", picked, "| swapped in:", swapped_in, "| left out:", left_out)
 print("success:", exact_run.success, "| the can rests on:", exact_run.on)
 print(f"done at t = {exact_run.time:.0f} s (simulated, to the nearest second)")
 
