@@ -9,9 +9,10 @@ notebook in JupyterLab (where jupytext keeps the two in step). The `.py` is what
 1. gives each notebook the cells of its source, keeping the cell ids and the stored outputs of
    the cells that did not change (jupytext's pairing: an inserted cell gets a new id, the others
    keep theirs, so a diff shows only what changed);
-2. executes the notebooks whose cells changed (or those named, or all with `--all`) as the tests
-   run them (`MANIPULATION_SHORT=1`, a fresh kernel in the notebook's folder) and keeps only the
-   outputs of the cells that nbval checks (`# NBVAL_CHECK_OUTPUT` on their first line);
+2. executes the notebooks whose code cells changed (or those named, or all with `--all`) as the
+   tests run them (`MANIPULATION_SHORT=1`, a fresh kernel in the notebook's folder) and keeps
+   only the outputs of the cells that nbval checks (`# NBVAL_CHECK_OUTPUT` on their first line);
+   a change of text alone keeps the stored outputs;
 3. writes `exercises/` from `solutions/` (`python -m autograder exercises`).
 
 `--check` writes nothing and exits 1 if anything would change: tests/test_notebook_sources.py
@@ -159,6 +160,11 @@ def inputs(nb) -> list:
     return [(c.cell_type, c.source, tuple(c.metadata.get("tags", []))) for c in nb.cells]
 
 
+def code(cell_inputs: list) -> list:
+    """The code cells' part of `inputs`."""
+    return [c for c in cell_inputs if c[0] == "code"]
+
+
 def execute(nb, path: Path, out=print):
     """Runs `nb` (a notebook at `path`) as the tests do; a failing cell raises RefreshError."""
     from nbclient import NotebookClient
@@ -203,8 +209,10 @@ def refresh(
         current = pair.notebook.read_text() if pair.notebook.exists() else None
         old_inputs = inputs(nbformat.reads(current, as_version=4)) if current else None
         changed = old_inputs != inputs(nb)
+        # Only a change of code can change an output: text alone keeps the stored outputs.
+        code_changed = old_inputs is None or code(old_inputs) != code(inputs(nb))
         named = pair.notebook.resolve().with_suffix("") in wanted
-        if not check and (run_all or named or (changed and execute_changed)):
+        if not check and (run_all or named or (code_changed and execute_changed)):
             nb = execute(nb, pair.notebook, out)
         text = dumps(nb)
         if text == current:

@@ -60,6 +60,18 @@ def test_a_cell_inserted_in_the_source_gets_a_new_id_and_the_others_keep_theirs(
             assert cell.outputs == checked[cell.id]
 
 
+def test_a_change_of_text_alone_is_written_without_running_the_notebook(chapter_copy):
+    pair = refresh.find_pairs(chapter_copy)[0]
+    before = nbformat.read(pair.notebook, as_version=4)
+    pair.source.write_text(pair.source.read_text().replace("# Chapter 1", "# Chapter One", 1))
+    messages = []
+    assert refresh.refresh(root=chapter_copy, exercises=False, out=messages.append) == 1
+    assert not any(m.startswith("executed") for m in messages), messages
+    after = nbformat.read(pair.notebook, as_version=4)
+    assert after.cells[0].source.startswith("# Chapter One")
+    assert [c.get("outputs") for c in after.cells] == [c.get("outputs") for c in before.cells]
+
+
 def test_check_names_a_notebook_that_differs_from_its_source(chapter_copy):
     pair = refresh.find_pairs(chapter_copy)[0]
     pair.source.write_text(pair.source.read_text().replace("# Chapter 1", "# Chapter One", 1))
