@@ -237,20 +237,14 @@ class RequestGrade:
         if self.load and self.load["loaded"]:
             self.built, self.build_problem = ex.arrays(outputs, kind, "station", n)
             self.build_error = _text(outputs.info(f"{kind}/build_error"))
-        summary = outputs.info(f"{kind}/summary")
-        self.summary = summary if isinstance(summary, dict) else {}
+        self.summary = _clean_summary(outputs.info(f"{kind}/summary"))
         ports = outputs.info(f"{kind}/ports")
         self.ports = [str(p) for p in ports] if isinstance(ports, list) else None
         self.mistakes = [
             object_mistakes(o, self.X_WS[i], self.written(i), self.ref["written"][i])
             for i, o in enumerate(self.objects)
         ]
-        mine = self.summary.get("objects")
-        instances = (
-            {str(o[0]) for o in mine if isinstance(o, list) and o}
-            if isinstance(mine, list)
-            else set()
-        )
+        instances = {name for name, _ in self.summary["objects"]}
         for i, o in enumerate(self.objects):
             if o["name"] not in instances and o["model"] in instances:
                 self.mistakes[i].append(("no_name", NO_NAME))
@@ -289,7 +283,7 @@ class RequestGrade:
             return self.unloaded()
         if self.built is None:
             step = f"building and simulating the station {self.build_problem}"
-            ts = self.summary.get("time_step")
+            ts = self.summary["time_step"]
             if "time" in self.build_problem and isinstance(ts, float) and ts < 0.002:
                 step += f" (your time_step is {ts:g} s; the request takes the default 0.002)"
             return f"{self.kind}: {step}"
@@ -300,7 +294,16 @@ class RequestGrade:
     # --- checks: each returns (fraction, lines, likely mistakes) ------------------------------
     def loads(self):
         if not self.loaded():
-            return 0.0, [self.unloaded()], []
+            likely = []
+            if "got array(" in self.load_error:
+                likely.append(
+                    (
+                        "numpy",
+                        "a numpy array where the format takes a list of numbers: write "
+                        "p.tolist() (LoadScenario reads plain YAML data: lists, numbers, text)",
+                    )
+                )
+            return 0.0, [self.unloaded()], likely
         if not self.standing():
             return 0.5, [self.unbuilt()], [m for ms in self.mistakes for m in ms]
         return 1.0, [], []
@@ -309,7 +312,7 @@ class RequestGrade:
         if not self.loaded():
             return 0.0, [self.unloaded()], []
         lines, likely, score = [], [], 0.0
-        setup = self.summary.get("setup")
+        setup = self.summary["setup"]
         if setup == self.request["setup"]:
             score += 0.3
         else:
@@ -317,8 +320,7 @@ class RequestGrade:
                 f"{self.kind}: the setup is {setup!r}; the request asks for "
                 f"{self.request['setup']!r}"
             )
-        mine = self.summary.get("objects")
-        mine = [tuple(map(str, o[:2])) for o in mine] if isinstance(mine, list) else []
+        mine = self.summary["objects"]
         wanted = [(o["name"], o["model"]) for o in self.objects]
         both = set(mine) & set(wanted)
         score += 0.5 * len(both) / len(set(mine) | set(wanted))
@@ -430,9 +432,9 @@ class RequestGrade:
             return 0.0, [self.unloaded()], []
         cam = self.request["camera"]
         X = self.load["X_WC"]
-        cameras = [str(c) for c in self.summary.get("cameras", [])][:10]
+        cameras = self.summary["cameras"]
         if not np.all(np.isfinite(X)):
-            if self.summary.get("default_cameras"):
+            if self.summary["default_cameras"]:
                 text = (
                     f"{self.kind}: your scenario has no `cameras:`, so the station has the "
                     f"setup's three (named {', '.join(cameras)}); list the request's camera"
@@ -454,8 +456,8 @@ class RequestGrade:
         if not self.load["camera_named"]:
             score *= 0.5
             lines.append(
-                f"{self.kind}: your camera is named {cameras[0]!r}; the request names it "
-                f"{cam['name']!r} (its ports are camera_<name>_...)"
+                f"{self.kind}: your camera is named {(cameras or ['?'])[0]!r}; the request "
+                f"names it {cam['name']!r} (its ports are camera_<name>_...)"
             )
         if score >= 1.0:
             return 1.0, [], []
@@ -491,7 +493,7 @@ class RequestGrade:
         if extra:
             lines.append(f"{self.kind}: extra ports {', '.join(extra[:4])}")
         likely = []
-        if self.summary.get("default_cameras"):
+        if self.summary["default_cameras"]:
             likely.append(
                 (
                     "default_cameras",
@@ -501,6 +503,26 @@ class RequestGrade:
                 )
             )
         return len(mine & want) / len(mine | want), lines, likely
+
+
+def _clean_summary(info) -> dict:
+    """The probe's summary of a scenario, with every field of the type the checks read (the
+    sandbox wrote it: a field of another type is left empty)."""
+    info = info if isinstance(info, dict) else {}
+    objects = info.get("objects")
+    time_step = info.get("time_step")
+    cameras = info.get("cameras")
+    return {
+        "setup": str(info.get("setup", ""))[:80],
+        "objects": [
+            (str(o[0])[:80], str(o[1])[:80])
+            for o in (objects if isinstance(objects, list) else [])[:20]
+            if isinstance(o, list) and len(o) >= 2
+        ],
+        "cameras": [str(c)[:80] for c in (cameras if isinstance(cameras, list) else [])[:10]],
+        "default_cameras": info.get("default_cameras") is True,
+        "time_step": float(time_step) if isinstance(time_step, (int, float)) else None,
+    }
 
 
 def _text(value) -> str:
