@@ -10,6 +10,7 @@ requests. The tests read the batch's per-submission JSON.
 that the references reproduce exactly and that exercises/ is up to date.)
 """
 
+import dataclasses
 import json
 import time
 
@@ -138,7 +139,10 @@ def batch(tmp_path_factory):
         submission(subs / f"{label}.ipynb", mutate(student_cell(NAME), *replacements))
     submission(subs / "reference_reused.ipynb", REFERENCE_REUSED)
     common = get(NAME).inputs()
-    answers = {k: reference_scenario(json.loads(str(common[f"request/{k}"]))) for k in REQUESTS}
+    answers = {
+        k: dataclasses.asdict(reference_scenario(json.loads(str(common[f"request/{k}"]))))
+        for k in REQUESTS
+    }
     submission(subs / "replay.ipynb", _replay(answers))
     start = time.monotonic()
     # Her requests and their references, made once (in a child process), before the grades.

@@ -283,6 +283,18 @@ class ScenarioExercise(Exercise):
 
     # --- kernel side ---------------------------------------------------------------------------
     def probe(self, student, inputs, report):
+        import inspect
+
+        try:
+            inspect.signature(student).bind({})
+        except TypeError as e:
+            report.gate(
+                "wrong_kind",
+                f"it cannot be called with one request ({e}); keep its signature: {self.signature}",
+            )
+            return
+        except ValueError:  # no signature to read (a builtin): let the call tell
+            pass
         for k, kind in enumerate(_kinds(inputs)):
             request = _request(inputs, kind)
             made = {}

@@ -274,8 +274,12 @@ class RequestGrade:
         if self.standing():
             return ""
         if not self.loaded():
-            return self.unloaded()
+            return self.unread()
         return f"{self.kind}: not graded, the station was not built (see the check `loads`)"
+
+    def unread(self) -> str:
+        """The line of a check that needs the loaded scenario, when there is none."""
+        return f"{self.kind}: not graded, there is no scenario (see the check `loads`)"
 
     def unbuilt(self) -> str:
         """Why the station was not built and simulated (or '')."""
@@ -295,6 +299,14 @@ class RequestGrade:
     def loads(self):
         if not self.loaded():
             likely = []
+            if "KeyError: 'cabinet_doors_open_deg'" in self.load_problem:
+                likely.append(
+                    (
+                        "doors",
+                        "only the cabinet's requests have cabinet_doors_open_deg (the clutter "
+                        "setup has no doors): read it only where the request has it",
+                    )
+                )
             if "got array(" in self.load_error:
                 likely.append(
                     (
@@ -310,7 +322,7 @@ class RequestGrade:
 
     def models(self):
         if not self.loaded():
-            return 0.0, [self.unloaded()], []
+            return 0.0, [self.unread()], []
         lines, likely, score = [], [], 0.0
         setup = self.summary["setup"]
         if setup == self.request["setup"]:
@@ -429,7 +441,7 @@ class RequestGrade:
 
     def camera(self):
         if not self.loaded():
-            return 0.0, [self.unloaded()], []
+            return 0.0, [self.unread()], []
         cam = self.request["camera"]
         X = self.load["X_WC"]
         cameras = self.summary["cameras"]

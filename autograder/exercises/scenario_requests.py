@@ -110,37 +110,28 @@ def requested_pose(obj: dict, X_WS, clearance: float = CLEARANCE):
     return RigidTransform(turn @ upright, [obj["x"], obj["y"], z])
 
 
-def reference_scenario(request: dict) -> dict:
-    """The reference implementation: the scenario (a dict in LoadScenario's format) of a
-    request."""
+def reference_scenario(request: dict):
+    """The reference implementation: the Scenario (LoadScenario's dataclasses) of a request."""
     from pydrake.math import RollPitchYaw
 
+    from manipulation.station import Camera, Manipuland, Pose, Scenario
+
     frames = surfaces(request["setup"])
-    manipulands = []
-    for obj in request["objects"]:
+
+    def placed(obj) -> Manipuland:
         X_WO = requested_pose(obj, frames[obj["surface"]].X_WS)
-        rpy_deg = np.degrees(RollPitchYaw(X_WO.rotation()).vector())
-        manipulands.append(
-            {
-                "model": obj["model"],
-                "name": obj["name"],
-                "pose": {"xyz": X_WO.translation().tolist(), "rpy_deg": rpy_deg.tolist()},
-            }
-        )
+        rpy = RollPitchYaw(X_WO.rotation()).vector()
+        pose = Pose(xyz=list(X_WO.translation()), rpy_deg=list(np.degrees(rpy)))
+        return Manipuland(model=obj["model"], name=obj["name"], pose=pose)
+
     camera = request["camera"]
-    scenario = {
-        "setup": request["setup"],
-        "manipulands": manipulands,
-        "cameras": [
-            {
-                "name": camera["name"],
-                "pose": {"xyz": list(camera["position"]), "look_at": list(camera["target"])},
-            }
-        ],
-    }
-    if "cabinet_doors_open_deg" in request:
-        scenario["cabinet_doors_open_deg"] = list(request["cabinet_doors_open_deg"])
-    return scenario
+    aim = Pose(xyz=list(camera["position"]), look_at=list(camera["target"]))
+    return Scenario(
+        setup=request["setup"],
+        manipulands=[placed(obj) for obj in request["objects"]],
+        cameras=[Camera(name=camera["name"], pose=aim)],
+        cabinet_doors_open_deg=list(request.get("cabinet_doors_open_deg", [0.0, 0.0])),
+    )
 
 
 # --- Drawing requests ---------------------------------------------------------------------------
@@ -244,10 +235,10 @@ def _camera(kind, rng, frames, objects, placed) -> dict:
 def fits(request: dict) -> bool:
     """Whether the station builds from the reference's answer (no object starts inside the
     setup, the robot or another object)."""
-    from manipulation.station import LoadScenario, MakeManipulationStation, ScenarioError
+    from manipulation.station import MakeManipulationStation, ScenarioError
 
     try:
-        MakeManipulationStation(LoadScenario(data=reference_scenario(request)))
+        MakeManipulationStation(reference_scenario(request))
     except ScenarioError:
         return False
     return True
