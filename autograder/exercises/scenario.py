@@ -43,6 +43,9 @@ MAX_OBJECTS, MAX_CAMERAS, MAX_PIXELS = 12, 8, 1920 * 1080  # what the grader bui
 # Resting: upright within TILT_OK degrees, its centre within HEIGHT_OK of the reference's
 # height, slower than REST_SPEED (m/s) and REST_SPIN (rad/s) at the end.
 TILT_OK, HEIGHT_OK, REST_SPEED, REST_SPIN = 10.0, 0.005, 0.02, 0.3
+# Placed: the scenario stands it on its surface, its bottom at most DROP_OK (m) above it (an
+# object dropped from higher may land where asked, or topple).
+DROP_OK = 0.01
 POSITION_OK, POSITION_ZERO = 0.005, 0.03  # m, of the horizontal position: full credit, none
 YAW_OK, YAW_ZERO = 2.0, 10.0  # degrees
 CAMERA_POSITION_OK, CAMERA_POSITION_ZERO = 0.001, 0.05  # m
@@ -234,8 +237,8 @@ class ScenarioExercise(Exercise):
         CheckSpec(
             "rests",
             2.0,
-            f"after {SETTLE:g} s, each object upright, at rest, standing on its surface "
-            "(not fallen, not dropped, not pushed out of something)",
+            f"each object placed on its surface (not dropped from above it), and after "
+            f"{SETTLE:g} s upright, at rest, standing on it (not fallen, not pushed away)",
         ),
         CheckSpec(
             "position",

@@ -18,6 +18,7 @@ from autograder.exercises.scenario import (
     CAMERA_AXIS_ZERO,
     CAMERA_POSITION_OK,
     CAMERA_POSITION_ZERO,
+    DROP_OK,
     HEIGHT_OK,
     MATCH,
     MATCH_DEG,
@@ -376,9 +377,16 @@ class RequestGrade:
         tilt = _tilt(X)
         upright = tilt <= TILT_OK
         dz = X[2, 3] - X_ref[2, 3]
-        on = upright and abs(dz) <= HEIGHT_OK
+        on = bool(upright and abs(dz) <= HEIGHT_OK)
         still = bool(np.all(np.isfinite(v)) and v[0] <= REST_SPEED and v[1] <= REST_SPIN)
+        drop = self.written(i)[2, 3] - self.ref["written"][i][2, 3]
+        placed = bool(np.isfinite(drop) and abs(drop) <= DROP_OK)
         problems = []
+        if not placed:
+            problems.append(
+                "your scenario does not stand it on its surface"
+                + (f" (it starts {cm(drop)} above, and drops)" if drop > 0 else "")
+            )
         if not upright:
             problems.append(f"it is tilted {tilt:.0f} degrees from upright")
         elif not on:
@@ -392,7 +400,7 @@ class RequestGrade:
         if np.isfinite(moved) and moved > 0.01:
             problems.append(f"it moved {cm(moved)} from where your scenario put it")
         line = f"{self.label(i)} after {SETTLE:g} s: " + "; ".join(problems)
-        return (upright + on + still) / 3, [line], self.mistakes[i]
+        return float(np.mean([upright, on, still, placed])), [line], self.mistakes[i]
 
     def position(self, i):
         why = self.ungraded()

@@ -56,7 +56,7 @@
 # | --- | --- | --- |
 # | `loads` | 1.5 | each scenario loads and the station builds from it (no object starts inside something); a `ScenarioError`'s message is your feedback |
 # | `models` | 1 | the request's setup and door angles; its objects, each model under its name, nothing more |
-# | `rests` | 2 | after 0.4 s each object upright, at rest, standing on its surface (not fallen, not dropped) |
+# | `rests` | 2 | each object placed on its surface (not dropped from above it), and after 0.4 s upright, at rest, standing on it (not fallen, not pushed away) |
 # | `position` | 2 | each object's (x, y) after settling within 5 mm of the requested (none beyond 3 cm) |
 # | `yaw` | 1.5 | each object's yaw after settling within 2 degrees of the requested (none beyond 10) |
 # | `camera` | 1.5 | the camera's pose $X_{WC}$: at the position, its optical axis ($+z$) at the target, its image upright |
