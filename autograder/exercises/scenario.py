@@ -375,9 +375,9 @@ class ScenarioExercise(Exercise):
             "scenario": {"doors": (2,), "written": (n, 4, 4), "X_WC": (4, 4), "camera_named": ()},
             "station": {"final": (n, 4, 4), "speed": (n, 2), "t": ()},
         }[step]
-        if flag not in arrays or arrays[flag].shape != ():
-            return None, f"its output has no '{flag}'"
-        if int(arrays[flag]) == 0:
+        if flag not in arrays or arrays[flag].shape != () or float(arrays[flag]) not in (0.0, 1.0):
+            return None, f"its output has no '{flag}' (0 or 1)"
+        if float(arrays[flag]) == 0.0:
             return {flag: 0}, ""
         out = {flag: 1}
         for key, shape in shapes.items():
