@@ -16,7 +16,8 @@ frame X_WS of each object's surface (`X_WS/{kind}`, (n, 4, 4): the grader's, not
 student's). Every drawn request is checked by building the station from the reference's answer:
 a request whose objects would start inside something is drawn again.
 
-`reference_scenario(request)` is the reference implementation (the student may not use it).
+`reference_scenario(request)` is the reference implementation, a Scenario of the library's
+dataclasses (the student's function may not use it).
 Trusted side: it imports the library.
 """
 
