@@ -23,6 +23,7 @@ LONGEST_FIRST = [
     "tests/test_exercises_integration.py",
     "tests/test_exercises_perception.py",
     "tests/test_exercises_planning.py",
+    "tests/test_exercises_station_scenario.py",
     "tests/test_exercises_station_diff_ik.py",
     "tests/test_exercises_systems_pid_controller.py",
     "tests/test_exercises_planning_pa_bt_step.py",
