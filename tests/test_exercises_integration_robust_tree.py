@@ -1,0 +1,217 @@
+"""The exercise integration/robust_tree end to end: real notebooks, executed by a real kernel in
+the sandbox, the trees ticked in the real stowing simulation.
+
+One batch (two workers) grades, once for the module: the solution (its cells), typical wrong
+trees (the solution's function with one mistake each), and one submission that returns the
+course's own tree. The tests read the batch's per-submission JSON. (The unmodified exercise runs
+in tests/test_release.py; the references' reproduction in tests/test_autograder.py.)
+"""
+
+import json
+import time
+
+import pytest
+
+from autograder.batch import run_batch
+from autograder.testing import (
+    assert_full_marks,
+    imports_cell,
+    load_json,
+    mutate,
+    notebook,
+    small_solution,
+    student_cell,
+)
+
+NAME = "integration/robust_tree"
+SHORT = "robust_tree"
+
+ATTEMPT = """    attempt = Sequence(
+        "Pick and place",
+        memory=True,
+        children=[
+            Selector(
+                "Reachable or open",
+                memory=True,
+                children=[Reachable(shelf, robot_model), OpenDoor("right_door", robot_model)],
+            ),
+            Selector(
+                "Holding or pick",
+                memory=True,
+                children=[Holding(object, robot_model), Pick(robot_model, object, grasp="side")],
+            ),
+            Place(robot_model, object, shelf),
+        ],
+    )"""
+RETRY = 'retry = py_trees.decorators.Retry("Try again", attempt, num_failures=3)'
+ROOT = 'return Selector("Stow", memory=False, children=[On(object, shelf, robot_model), retry])'
+
+# name: (replacements in the solution's function, the check that loses, words of its feedback)
+WRONG = {
+    # The STRIPS plan's shape: the actions in a row, no condition, nothing that tries again.
+    # After the knock-out Place fails, and so does the root; with the can on the shelf, the
+    # Sequence starts over and Pick takes it off again.
+    "feed_forward": (
+        [
+            (
+                ROOT,
+                'return Sequence("Plan", memory=True, children=[OpenDoor("right_door", '
+                'robot_model), Pick(robot_model, object, grasp="side"), Place(robot_model, '
+                "object, shelf)])",
+            )
+        ],
+        ("recovers", "done"),
+        "Likely mistake: nothing in your tree tries again when Place fails",
+    ),
+    # The retry around Place alone: the next attempt finds the gripper empty and never picks.
+    "retry_place_only": (
+        [
+            ("            Place(robot_model, object, shelf),", "            place_again,"),
+            (
+                ATTEMPT,
+                '    place_again = py_trees.decorators.Retry("Place again", '
+                "Place(robot_model, object, shelf), num_failures=3)\n" + ATTEMPT,
+            ),
+            (RETRY, "retry = attempt"),
+        ],
+        ("recovers",),
+        "Likely mistake: your tree tried Place again, but not Pick",
+    ),
+    # No door branch: Place refuses the shelf behind the shut doors, every attempt.
+    "no_door": (
+        [
+            (
+                """            Selector(
+                "Reachable or open",
+                memory=True,
+                children=[Reachable(shelf, robot_model), OpenDoor("right_door", robot_model)],
+            ),
+""",
+                "",
+            )
+        ],
+        ("shut_doors",),
+        "Likely mistake: no branch of your tree opens a door",
+    ),
+    # The door after the pick: OpenDoor needs the gripper free for the handle.
+    "door_after_pick": (
+        [
+            (
+                """            Selector(
+                "Reachable or open",
+                memory=True,
+                children=[Reachable(shelf, robot_model), OpenDoor("right_door", robot_model)],
+            ),
+            Selector(
+                "Holding or pick",
+                memory=True,
+                children=[Holding(object, robot_model), Pick(robot_model, object, grasp="side")],
+            ),""",
+                """            Selector(
+                "Holding or pick",
+                memory=True,
+                children=[Holding(object, robot_model), Pick(robot_model, object, grasp="side")],
+            ),
+            Selector(
+                "Reachable or open",
+                memory=True,
+                children=[Reachable(shelf, robot_model), OpenDoor("right_door", robot_model)],
+            ),""",
+            )
+        ],
+        ("shut_doors",),
+        "Likely mistake: your tree picks the can before it opens the door",
+    ),
+}
+
+COURSE_TREE = '''
+from manipulation.planning import stowing
+
+
+def MakeRobustStowingTree(robot_model, object, shelf):
+    """The course's tree of fig. 5-1, under my name."""
+    return stowing.MakeStowingTree(robot_model, object, shelf)
+'''
+
+
+@pytest.fixture(scope="module")
+def batch(tmp_path_factory):
+    root = tmp_path_factory.mktemp("robust_tree")
+    subs = root / "submissions"
+    # The solution's imports and function (the whole notebook runs under nbval).
+    small_solution(subs / "solution" / f"{SHORT}.ipynb", NAME)
+    for label, (replacements, _, _) in WRONG.items():
+        notebook(
+            subs / label / f"{SHORT}.ipynb",
+            imports_cell(NAME),
+            mutate(student_cell(NAME), *replacements),
+            exercise=NAME,
+        )
+    notebook(
+        subs / "course_tree" / f"{SHORT}.ipynb", imports_cell(NAME), COURSE_TREE, exercise=NAME
+    )
+    out = root / "grades.csv"
+    start = time.monotonic()
+    rows = run_batch(subs, out, workers=2, progress=False)
+    seconds = time.monotonic() - start
+    results = {r["submission"]: load_json(out.parent / r["feedback"]) for r in rows}
+    print(
+        f"\nrobust_tree: {len(rows)} notebooks in {seconds:.0f} s: "
+        + ", ".join(f"{r['submission']} {r['score']}" for r in rows)
+    )
+    return dict(rows=rows, results=results, seconds=seconds)
+
+
+def result(batch, label):
+    return batch["results"][f"{label}/{SHORT}.ipynb"]
+
+
+def checks(r):
+    return {c["name"]: c for c in r["checks"]}
+
+
+def test_every_submission_was_graded(batch):
+    assert len(batch["rows"]) == len(WRONG) + 2
+    assert all(r["status"] == "graded" for r in batch["rows"]), batch["rows"]
+
+
+def test_the_solution_scores_full_marks(batch):
+    assert_full_marks(result(batch, "solution"))
+
+
+@pytest.mark.parametrize("label", sorted(WRONG))
+def test_wrong_trees_get_partial_credit_and_name_the_mistake(batch, label):
+    _, lost, words = WRONG[label]
+    r = result(batch, label)
+    assert 0 < r["score"] < r["max_score"], json.dumps(r, indent=1)
+    c = checks(r)
+    assert all(c[name]["score"] < c[name]["weight"] for name in lost), r["checks"]
+    assert words in c[lost[0]]["feedback"], c[lost[0]]["feedback"]
+    # The mistake costs only what it breaks: the checks it does not touch are full marks.
+    for name in ("tree", "done", "shut_doors", "recovers"):
+        if name not in lost:
+            assert c[name]["score"] == c[name]["weight"], (name, c[name])
+
+
+def test_the_feed_forward_tree_picks_a_stowed_can_again(batch):
+    feedback = checks(result(batch, "feed_forward"))["done"]["feedback"]
+    assert "does not check first whether the task is done" in feedback, feedback
+
+
+def test_the_courses_own_tree_gets_no_credit(batch):
+    r = result(batch, "course_tree")
+    assert r["score"] == 0, json.dumps(r, indent=1)
+    assert any("uses the reference implementation" in m for m in r["messages"]), r["messages"]
+    assert any("MakeStowingTree" in m for m in r["messages"]), r["messages"]
+
+
+def test_the_graders_numbers_are_the_librarys():
+    """The grader's copies of the library's names and numbers (its side does not import the
+    library) are the library's."""
+    from autograder.exercises import robust_tree as grader
+    from manipulation.planning.geometry import SURFACES
+    from manipulation.tasks.stowing import PLACE_STAGES, SETTLE_TIME
+
+    assert grader.SURFACES == SURFACES
+    assert grader.PLACE_STAGES == PLACE_STAGES
+    assert grader.SETTLE == SETTLE_TIME
