@@ -10,9 +10,11 @@ in tests/test_release.py; the references' reproduction in tests/test_autograder.
 import json
 import time
 
+import numpy as np
 import pytest
 
 from autograder.batch import run_batch
+from autograder.exercises import get
 from autograder.testing import (
     assert_full_marks,
     imports_cell,
@@ -66,11 +68,11 @@ WRONG = {
     # The retry around Place alone: the next attempt finds the gripper empty and never picks.
     "retry_place_only": (
         [
-            ("            Place(robot_model, object, shelf),", "            place_again,"),
             (
                 ATTEMPT,
                 '    place_again = py_trees.decorators.Retry("Place again", '
-                "Place(robot_model, object, shelf), num_failures=3)\n" + ATTEMPT,
+                "Place(robot_model, object, shelf), num_failures=3)\n"
+                + ATTEMPT.replace("Place(robot_model, object, shelf),", "place_again,"),
             ),
             (RETRY, "retry = attempt"),
         ],
@@ -215,3 +217,18 @@ def test_the_graders_numbers_are_the_librarys():
     assert grader.SURFACES == SURFACES
     assert grader.PLACE_STAGES == PLACE_STAGES
     assert grader.SETTLE == SETTLE_TIME
+
+
+def test_students_scenes_differ_and_the_same_seed_draws_the_same():
+    """A variant's draw (cheap; its reference times are simulated when a grade first needs them):
+    other seeds, other scenes, each knock-out at a stage of Place on a spot of the table."""
+    from autograder.exercises import robust_tree as grader
+
+    a, b, again = grader.draw_scenes(1), grader.draw_scenes(2), grader.draw_scenes(1)
+    assert all(np.array_equal(a[k], again[k]) for k in a)
+    assert any(not np.array_equal(a[k], b[k]) for k in a)
+    assert set(a) | {"reference/shut", "reference/knock"} == set(get(NAME).inputs())
+    for scenes in (a, b):
+        assert grader.PLACE_STAGES[int(scenes["knock/stage"])] in grader.VARIANT_STAGES
+        for v, (lo, hi) in zip(scenes["knock/xy"], grader.VARIANT_KNOCK_REGION, strict=True):
+            assert lo <= v <= hi

@@ -36,6 +36,7 @@ is made (in a child process, cached beside the references).
 from __future__ import annotations
 
 import hashlib
+import os
 
 import numpy as np
 
@@ -312,6 +313,18 @@ def record_reference_times(inputs: dict | None = None) -> dict:
     return times
 
 
+def draw_scenes(seed: int, attempt: int = 0) -> dict:
+    """A variant's scenes (the inputs but the reference's times), drawn from `seed`: the can's
+    seed in `shut`, the knock-out's stage (VARIANT_STAGES) and spot (VARIANT_KNOCK_REGION)."""
+    rng = np.random.default_rng((seed, attempt))
+    stage = VARIANT_STAGES[int(rng.integers(len(VARIANT_STAGES)))]
+    return {
+        "shut/seed": np.array(int(rng.integers(1 << 31))),
+        "knock/stage": np.array(PLACE_STAGES.index(stage)),
+        "knock/xy": np.array([rng.uniform(*r) for r in VARIANT_KNOCK_REGION]),
+    }
+
+
 def _common_scenes() -> dict:
     return {
         "shut/seed": np.array(SHUT_SEED),
@@ -392,7 +405,7 @@ class RobustTreeExercise(Exercise):
         ),
     )
     notebook_timeout = 400.0
-    probe_timeout = 90.0  # s for one scene (its simulation), and for the tree check
+    probe_timeout = 200.0  # s for one scene (its simulation, on a loaded machine), or the tree
 
     # --- inputs, variants and references --------------------------------------------------------
     def make_input_sets(self):
@@ -411,20 +424,15 @@ class RobustTreeExercise(Exercise):
             with np.load(cache, allow_pickle=False) as f:
                 return {k: f[k] for k in f.files}
         for attempt in range(5):  # a scene the reference cannot stow is drawn again
-            rng = np.random.default_rng((seed, attempt))
-            arrays = {
-                "shut/seed": np.array(int(rng.integers(1 << 31))),
-                "knock/stage": np.array(
-                    PLACE_STAGES.index(VARIANT_STAGES[rng.integers(len(VARIANT_STAGES))])
-                ),
-                "knock/xy": np.array([rng.uniform(*r) for r in VARIANT_KNOCK_REGION]),
-            }
+            arrays = draw_scenes(seed, attempt)
             times = record_reference_times(arrays)
             if all(np.isfinite(t) for t in times.values()):
                 for scene, t in times.items():
                     arrays[f"reference/{scene}"] = np.array(t, dtype=float)
                 cache.parent.mkdir(parents=True, exist_ok=True)
-                cache.write_bytes(npz_bytes(arrays))
+                tmp = cache.with_name(f".{cache.name}.{os.getpid()}.tmp")
+                tmp.write_bytes(npz_bytes(arrays))
+                tmp.replace(cache)  # (two graders making it at once write the same bytes)
                 return arrays
         raise RuntimeError(f"no scenes for student {self.variant!r} that the reference stows")
 
@@ -726,7 +734,7 @@ class RobustTreeExercise(Exercise):
         return self.result("recovers", fraction, "\n".join(lines))
 
     def _grade_time(self, scenes, refs):
-        parts, lines = [], []
+        parts, lines, slow = [], [], False
         for scene, label, key in (
             ("shut", "doors shut, the pick after the door", "t_pick"),
             ("knock", "knock-out, SUCCESS", "t_success"),
@@ -743,10 +751,11 @@ class RobustTreeExercise(Exercise):
                 lines.append(f"{label}: not done")
                 continue
             late = float(arrays[key]) - ref
+            slow = slow or late > TIME_OK
             parts.append(float(np.clip((TIME_ZERO - late) / (TIME_ZERO - TIME_OK), 0, 1)))
             lines.append(f"{label}: t = {arrays[key]:.1f} s (the reference: {ref:.1f} s)")
         fraction = float(np.mean(parts))
-        if 0 < fraction < 1:
+        if slow:
             lines.append(
                 "a slower tree runs motions the task does not need (e.g. MoveHome between "
                 "the actions), or waits for something before acting"
