@@ -28,31 +28,16 @@ from autograder.testing import (
 NAME = "integration/robust_tree"
 SHORT = "robust_tree"
 
-ATTEMPT = """    attempt = Sequence(
-        "Pick and place",
-        memory=True,
-        children=[
-            Selector(
-                "Reachable or open",
-                memory=True,
-                children=[Reachable(shelf, robot_model), OpenDoor("right_door", robot_model)],
-            ),
-            Selector(
-                "Holding or pick",
-                memory=True,
-                children=[Holding(object, robot_model), Pick(robot_model, object, grasp="side")],
-            ),
-            Place(robot_model, object, shelf),
-        ],
-    )"""
+CHILDREN = "children=[door, hand, Place(robot_model, object, shelf)]"
 RETRY = 'retry = py_trees.decorators.Retry("Try again", attempt, num_failures=3)'
 ROOT = 'return Selector("Stow", memory=False, children=[On(object, shelf, robot_model), retry])'
 
-# name: (replacements in the solution's function, the check that loses, words of its feedback)
+# name: (replacements in the solution's function, the checks that lose (the first names the
+# mistake), words of its feedback)
 WRONG = {
     # The STRIPS plan's shape: the actions in a row, no condition, nothing that tries again.
     # After the knock-out Place fails, and so does the root; with the can on the shelf, the
-    # Sequence starts over and Pick takes it off again.
+    # Sequence starts over and Pick tries to take it off again.
     "feed_forward": (
         [
             (
@@ -68,11 +53,11 @@ WRONG = {
     # The retry around Place alone: the next attempt finds the gripper empty and never picks.
     "retry_place_only": (
         [
+            (CHILDREN, "children=[door, hand, place_again]"),
             (
-                ATTEMPT,
+                "    attempt = Sequence(",
                 '    place_again = py_trees.decorators.Retry("Place again", '
-                "Place(robot_model, object, shelf), num_failures=3)\n"
-                + ATTEMPT.replace("Place(robot_model, object, shelf),", "place_again,"),
+                "Place(robot_model, object, shelf), num_failures=3)\n    attempt = Sequence(",
             ),
             (RETRY, "retry = attempt"),
         ],
@@ -81,46 +66,13 @@ WRONG = {
     ),
     # No door branch: Place refuses the shelf behind the shut doors, every attempt.
     "no_door": (
-        [
-            (
-                """            Selector(
-                "Reachable or open",
-                memory=True,
-                children=[Reachable(shelf, robot_model), OpenDoor("right_door", robot_model)],
-            ),
-""",
-                "",
-            )
-        ],
+        [(CHILDREN, "children=[hand, Place(robot_model, object, shelf)]")],
         ("shut_doors",),
         "Likely mistake: no branch of your tree opens a door",
     ),
     # The door after the pick: OpenDoor needs the gripper free for the handle.
     "door_after_pick": (
-        [
-            (
-                """            Selector(
-                "Reachable or open",
-                memory=True,
-                children=[Reachable(shelf, robot_model), OpenDoor("right_door", robot_model)],
-            ),
-            Selector(
-                "Holding or pick",
-                memory=True,
-                children=[Holding(object, robot_model), Pick(robot_model, object, grasp="side")],
-            ),""",
-                """            Selector(
-                "Holding or pick",
-                memory=True,
-                children=[Holding(object, robot_model), Pick(robot_model, object, grasp="side")],
-            ),
-            Selector(
-                "Reachable or open",
-                memory=True,
-                children=[Reachable(shelf, robot_model), OpenDoor("right_door", robot_model)],
-            ),""",
-            )
-        ],
+        [(CHILDREN, "children=[hand, door, Place(robot_model, object, shelf)]")],
         ("shut_doors",),
         "Likely mistake: your tree picks the can before it opens the door",
     ),

@@ -138,25 +138,22 @@ print(py_trees.display.unicode_tree(MakeStowingTree(robot_model)))
 def MakeRobustStowingTree(robot_model, object, shelf):
     """The stowing tree for `object` and `shelf` that recovers inside itself; returns its root."""
     # BEGIN SOLUTION: build the tree (conditions, actions, composites) and return its root
-    # Each attempt makes the shelf reachable, makes sure the can is in the hand and places it;
-    # with memory, so that an action that has started finishes before the condition before it
-    # is looked at again (Holding would cut Pick off as the fingers close).
-    attempt = Sequence(
-        "Pick and place",
+    # Each attempt makes the shelf reachable (opens the door, unless a door in front of the
+    # shelf is open already), makes sure the can is in the hand (picks it, unless it is held
+    # already) and places it. With memory, so that an action that has started finishes before
+    # the condition before it is looked at again (Holding would cut Pick off as the fingers close).
+    door = Selector(
+        "Reachable or open",
         memory=True,
-        children=[
-            Selector(
-                "Reachable or open",
-                memory=True,
-                children=[Reachable(shelf, robot_model), OpenDoor("right_door", robot_model)],
-            ),
-            Selector(
-                "Holding or pick",
-                memory=True,
-                children=[Holding(object, robot_model), Pick(robot_model, object, grasp="side")],
-            ),
-            Place(robot_model, object, shelf),
-        ],
+        children=[Reachable(shelf, robot_model), OpenDoor("right_door", robot_model)],
+    )
+    hand = Selector(
+        "Holding or pick",
+        memory=True,
+        children=[Holding(object, robot_model), Pick(robot_model, object, grasp="side")],
+    )
+    attempt = Sequence(
+        "Pick and place", memory=True, children=[door, hand, Place(robot_model, object, shelf)]
     )
     # A failed attempt (the can knocked out of the gripper) is tried again from the top of the
     # branch at the next tick, where Holding? is false again and Pick runs: the failure never
