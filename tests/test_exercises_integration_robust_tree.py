@@ -162,7 +162,7 @@ def test_the_courses_own_tree_gets_no_credit(batch):
 def test_the_graders_numbers_are_the_librarys():
     """The grader's copies of the library's names and numbers (its side does not import the
     library) are the library's."""
-    from autograder.exercises import robust_tree as grader
+    from autograder.exercises import robust_tree_scenes as grader
     from manipulation.planning.geometry import SURFACES
     from manipulation.tasks.stowing import PLACE_STAGES, SETTLE_TIME
 
@@ -174,7 +174,7 @@ def test_the_graders_numbers_are_the_librarys():
 def test_students_scenes_differ_and_the_same_seed_draws_the_same():
     """A variant's draw (cheap; its reference times are simulated when a grade first needs them):
     other seeds, other scenes, each knock-out at a stage of Place on a spot of the table."""
-    from autograder.exercises import robust_tree as grader
+    from autograder.exercises import robust_tree_scenes as grader
 
     a, b, again = grader.draw_scenes(1), grader.draw_scenes(2), grader.draw_scenes(1)
     assert all(np.array_equal(a[k], again[k]) for k in a)
