@@ -18,3 +18,8 @@ def hidden_paths() -> list[Path]:
     """What student code must not read: the solutions, the reference outputs and the git
     history (which holds both)."""
     return [p for p in (SOLUTIONS, REFERENCES, ROOT / ".git") if p.exists()]
+
+
+# Set (to "1") in the sandboxed runner's environment, which its kernel inherits: a notebook
+# being graded skips its own self-check cell (selfcheck.py).
+GRADING_ENV = "AUTOGRADER_GRADING"

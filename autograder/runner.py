@@ -23,6 +23,8 @@ import sys
 import time
 from pathlib import Path
 
+from autograder.paths import GRADING_ENV
+
 MAX_ERROR = 600
 
 
@@ -60,6 +62,9 @@ def main(config: dict) -> int:
 
     if os.environ.get("TMPDIR"):
         os.makedirs(os.environ["TMPDIR"], exist_ok=True)
+    # The kernel inherits it: the notebook's own self-check cell is skipped (the probe after the
+    # notebook runs the same checks; the self-check would only double the grade's time).
+    os.environ[GRADING_ENV] = "1"
     out = Path(config["out_dir"])
     status_path = out / "status.json"
     status = {"cells": [], "kernel": "starting", "probe": "not run", "seconds": 0.0}

@@ -9,10 +9,12 @@ of the same reference, computed the same way).
 
 from __future__ import annotations
 
+import os
 import tempfile
 from pathlib import Path
 
 from autograder.exercise import Outputs, ProbeReport
+from autograder.paths import GRADING_ENV
 from autograder.results import GradeResult
 
 
@@ -47,6 +49,11 @@ def self_check(
     import __main__
     from autograder.exercises import get
 
+    if os.environ.get(GRADING_ENV) == "1":
+        print(
+            f"{exercise_name}: the self-check is skipped while the autograder grades this notebook"
+        )
+        return None
     exercise = get(exercise_name)
     messages_before = []
     if student is not None and exercise.varies:
