@@ -136,6 +136,8 @@ def _list(args) -> int:
     for name, ex in all_exercises().items():
         checks = ", ".join(f"{c.name} ({c.weight:g})" for c in ex.checks)
         print(f"{name}: {ex.title}; {ex.max_score:g} points: {checks}")
+        if args.variants:
+            print(f"    per student: {ex.variant_note}")
     return 0
 
 
@@ -278,7 +280,10 @@ def parser() -> argparse.ArgumentParser:
     )
     q.set_defaults(run=_exercises)
 
-    q = sub.add_parser("list", help="the exercises and their checks")
+    q = sub.add_parser("list", help="the exercises and their checks, by chapter")
+    q.add_argument(
+        "--variants", action="store_true", help="and what each draws per student (its variants)"
+    )
     q.set_defaults(run=_list)
     return p
 
