@@ -37,7 +37,7 @@ STAGES = ("approach", "insert", "grasp", "pull", "release", "retreat")  # behavi
 OPEN_ANGLE_DEG = 60.0  # planning.door.OPEN_ANGLE: a door open beyond this counts as open
 # The exercise's OpenDoor parameters: the course's DOOR with the pull twice as fast, so that the
 # scenes are short (`exercise_params`).
-DOOR_SPEED = 0.4  # rad/s
+DOOR_SPEED = 0.6  # rad/s
 MIN_PULL = 2.0  # s
 STAGE_SLACK = 3.0  # s past a plan's end before a stage counts as stuck
 # Where the handle is: 2 * handle_radius (m) is its width; fingers closed to within these of it
@@ -49,11 +49,11 @@ GRASP_WIDTH = 0.03  # m, the fingers' pre-shape (DoorParams.grasp_width)
 TICK = 0.1  # s, the tree's tick period
 CHECK = 0.05  # s between the probe's looks at the diagram
 MAX_TIME = 22.0  # s of simulated time per scene
-SETTLE = 1.0  # s simulated after SUCCESS: the door must stay open, the arm away
+SETTLE = 0.5  # s simulated after SUCCESS: the door must stay open, the arm away
 STALL = 1.0  # s after the runner stopped a plan with no new plan: the scene ends
 # Scenes (per student): the door to open starts this far open (deg), the arm this far (rad, on
 # each joint) from the cabinet setup's home.
-SCENE_THETA_DEG = (0.0, 20.0)
+SCENE_THETA_DEG = (10.0, 25.0)
 SCENE_Q_OFFSET = 0.08
 N_SCENES = 2
 # Unit cases (per student).
@@ -486,99 +486,15 @@ class OpenDoorExercise(Exercise):
 
     def _scene(self, student, inputs, k, scene, report):
         """Scene k in the ground-truth planning diagram, the student's OpenDoor its tree's root."""
-        from pydrake.systems.analysis import Simulator
-
-        from manipulation.integration import BuildGroundTruthPlanningDiagram
-        from manipulation.planning import PlanData, PlanState
-        from manipulation.planning.door import DoorAngle
+        from autograder.exercises.open_door_scene import run_scene
 
         door = scene_door(inputs, k)
-        other = DOORS[1 - DOORS.index(door)]
-        made = {}
-
-        def root(robot):
-            made["b"] = self._make(student, door, robot, report)
-            return made["b"]
-
-        built = BuildGroundTruthPlanningDiagram(scene_scenario(inputs, k), root)
-        behaviour, station, bt = made["b"], built.station, built.behavior_tree
-        plant = station.plant()
-        simulator = Simulator(built.diagram)
-        context = simulator.get_context()
-        plant_context = plant.GetMyContextFromRoot(context)
-        station_context = station.GetMyContextFromRoot(context)
-        tree_context = bt.GetMyContextFromRoot(context)
-        runner_context = built.plan_runner.GetMyContextFromRoot(context)
-        angles = {d: DoorAngle(d, plant) for d in DOORS}
-        press = _Pressing(station, plant, door)
-        simulator.Initialize()
-        t, t_end_status, status = 0.0, None, 1
-        log, published, stopped = [], set(), []
-        last_plan, t_stopped, last_status = None, None, None
-        failure = ""
-        while t < MAX_TIME - 1e-9:
-            t = round(t + CHECK, 6)
-            try:
-                simulator.AdvanceTo(t)
-            except Exception as e:  # noqa: BLE001 - the student's behaviour raised in a tick
-                failure = f"it raised: {type(e).__name__}: {e}"
-                status = STATUS["FAILURE"]
-                t_end_status = t
-                break
-            status = int(bt.GetOutputPort("status").Eval(tree_context)[0])
-            stage = getattr(behaviour, "stage", None)
-            name = getattr(stage, "name", None)
-            code = STAGES.index(name) if name in STAGES else (-1 if name is None else -2)
-            width = float(station.GetOutputPort("wsg_state_measured").Eval(station_context)[0])
-            log.append(
-                (
-                    t,
-                    code,
-                    angles[door].from_context(plant_context),
-                    angles[other].from_context(plant_context),
-                    width,
-                    status,
-                )
-            )
-            press.update(station_context)
-            plan = bt.GetOutputPort("plan_data").Eval(tree_context)
-            if isinstance(plan, PlanData) and plan.plan_id != last_plan:
-                last_plan = plan.plan_id
-                if plan.plan_type.name != "kNoPlan":
-                    published.add(plan.plan_id)
-                    t_stopped = None
-            runner = built.plan_runner.GetOutputPort("plan_status").Eval(runner_context)
-            key = (runner.plan_id, runner.state)
-            if key != last_status:
-                last_status = key
-                if runner.state in (PlanState.kRejected, PlanState.kAborted):
-                    stopped.append(f"{runner.state.value}: {runner.message}"[:300])
-                    t_stopped = t
-            if status in (0, 2) and t_end_status is None:
-                t_end_status = t
-                if status == 2:
-                    failure = str(getattr(behaviour, "feedback_message", ""))
-            if status == 2:
-                break
-            if t_end_status is not None and t >= t_end_status + SETTLE - 1e-9:
-                break
-            if t_stopped is not None and t >= t_stopped + STALL - 1e-9:
-                break
-        report.info(f"{scene}_failure", failure[:600])
-        report.info(f"{scene}_stopped", stopped[:3])
-        report.save(
-            scene,
-            {
-                "log": np.array(log, dtype=float).reshape(-1, len(LOG)),
-                "status": np.array(status),
-                "t_status": np.array(np.nan if t_end_status is None else t_end_status),
-                "clearance": np.array(press.clearance(station_context)),
-                "pressed": np.array(press.deepest),
-                "n_stopped": np.array(len(stopped)),
-                "n_plans": np.array(len(published)),
-                "door": np.array(DOORS.index(door)),
-            },
+        arrays, info = run_scene(
+            lambda robot: self._make(student, door, robot, report), scene_scenario(inputs, k), door
         )
+        report.info(f"{scene}_failure", info["failure"][:600])
+        report.info(f"{scene}_stopped", info["stopped"][:3])
+        report.save(scene, arrays)
 
     # --- references ----------------------------------------------------------------------------
     def reduce(self, outputs):
@@ -640,50 +556,6 @@ class OpenDoorExercise(Exercise):
             ):
                 return None, f"its output '{key}' is not finite"
         return arrays, ""
-
-
-class _Pressing:
-    """The robot's signed distance to the cabinet's body and the other door (the deepest over
-    the run) and, at the end, the gripper's to the door it opens (kernel side)."""
-
-    def __init__(self, station, plant, door):
-        from pydrake.multibody.tree import BodyIndex
-
-        self.station = station
-        robot = set()
-        for name in ("iiwa", "wsg"):
-            for b in plant.GetBodyIndices(plant.GetModelInstanceByName(name)):
-                robot.update(plant.GetCollisionGeometriesForBody(plant.get_body(b)))
-        self.robot = robot
-        self.wsg = set()
-        for b in plant.GetBodyIndices(plant.GetModelInstanceByName("wsg")):
-            self.wsg.update(plant.GetCollisionGeometriesForBody(plant.get_body(b)))
-        self.door = set(plant.GetCollisionGeometriesForBody(plant.GetBodyByName(door)))
-        cabinet = plant.GetModelInstanceByName("cabinet")
-        self.fixed = set()
-        for i in range(plant.num_bodies()):
-            body = plant.get_body(BodyIndex(i))
-            if body.model_instance() == cabinet and body.name() != door:
-                self.fixed.update(plant.GetCollisionGeometriesForBody(body))
-        self.deepest = 0.0  # m: no pair closer than touching yet
-
-    def _pairs(self, station_context, max_distance):
-        query = self.station.GetOutputPort("query_object").Eval(station_context)
-        return query.ComputeSignedDistancePairwiseClosestPoints(max_distance)
-
-    def update(self, station_context):
-        for pair in self._pairs(station_context, 0.0):
-            a, b = pair.id_A, pair.id_B
-            if (a in self.robot and b in self.fixed) or (b in self.robot and a in self.fixed):
-                self.deepest = min(self.deepest, float(pair.distance))
-
-    def clearance(self, station_context, max_distance=0.2):
-        best = max_distance
-        for pair in self._pairs(station_context, max_distance):
-            a, b = pair.id_A, pair.id_B
-            if (a in self.wsg and b in self.door) or (b in self.wsg and a in self.door):
-                best = min(best, float(pair.distance))
-        return best
 
 
 EXERCISE = OpenDoorExercise()

@@ -34,6 +34,7 @@ from autograder.exercises.open_door import (
 
 COLUMN = {name: i for i, name in enumerate(LOG)}
 OPEN_ZERO_DEG = OPEN_ANGLE_DEG - 5.0  # a final angle this low earns nothing on `opened`
+WHY_CHARS = 160  # of a failure's reason repeated in the checks after `stages`
 
 
 def _ramp(value, ok, zero) -> float:
@@ -64,6 +65,10 @@ def _turned(X0, R, centre, turn_position=True, turn_rotation=True) -> np.ndarray
     if turn_position:
         X[:3, 3] = centre + R @ (X0[:3, 3] - centre)
     return X
+
+
+def _mm(d) -> str:
+    return f"{1000 * float(d):.1f} mm"
 
 
 def _door_label(index: int) -> str:
@@ -170,7 +175,7 @@ def grasp_pose(ex, loaded, refs):
     if X.shape != X_ref.shape:
         return ex.result("grasp_pose", 0.0, f"Not graded: {X.shape[0]} poses, not {len(X_ref)}")
     p_WH, n_W, a_W = (refs[f"unit_grasp/{k}"].astype(float) for k in ("p_WH", "n_W", "a_W"))
-    fractions, worst, hints = [], (0.0, 0.0), set()
+    fractions, worst, hints = [], (0.0, 0.0), {}
     for k in range(len(X)):
         d, angle = _pose_errors(X[k], X_ref[k])
         fractions.append(min(_ramp(d, POSE_OK, POSE_ZERO), _ramp(angle, ANGLE_OK, ANGLE_ZERO)))
@@ -180,30 +185,37 @@ def grasp_pose(ex, loaded, refs):
         y, y_ref = X[k][:3, 1], X_ref[k][:3, 1]
         out = float((X[k][:3, 3] - p_WH[k]) @ n_W[k])
         if y @ n_W[k] > 0.1:
-            hints.add(
+            hints.setdefault(
+                "out_of_door",
                 "Likely mistake: the grasp is on the wrong side of the handle: your approach "
                 "(G's +y) points out of the door, towards the robot; it points into the door, "
                 "y_G = -cos(pitch) n_W - sin(pitch) a_W, with n_W the door's outward normal "
-                "(D's +x)"
+                "(D's +x)",
             )
         elif out < 0.0:
-            hints.add(
+            hints.setdefault(
+                "behind",
                 f"Likely mistake: the grasp is on the wrong side of the handle: your gripper's "
                 f"origin is {cm(-out)} behind it, inside the door's slab; it is "
                 "params.handle_depth back from the handle along the approach, p_WG = p_WH - "
-                "handle_depth * y_G"
+                "handle_depth * y_G",
             )
         elif (y @ a_W[k]) * (y_ref @ a_W[k]) < 0:
-            hints.add("your approach is pitched up, not down: its vertical part is -sin(pitch) a_W")
+            hints.setdefault(
+                "pitch",
+                "your approach is pitched up, not down: its vertical part is -sin(pitch) a_W",
+            )
         elif np.linalg.norm(y - y_ref) < 0.02 and angle > 170.0:
-            hints.add(
+            hints.setdefault(
+                "roll",
                 "your gripper is the other way up: the fingers close along x_G = roll * "
-                "(a_W x n_W); use the roll you are given"
+                "(a_W x n_W); use the roll you are given",
             )
         elif angle <= ANGLE_OK:
-            hints.add(
+            hints.setdefault(
+                "origin",
                 "the orientation is right but the origin is not: it is the handle's position "
-                "(X_WD @ self.X_DH) moved handle_depth back along y_G"
+                "(X_WD @ self.X_DH) moved handle_depth back along y_G",
             )
     fraction = float(np.mean(fractions))
     n_ok = sum(f >= 1.0 for f in fractions)
@@ -213,7 +225,7 @@ def grasp_pose(ex, loaded, refs):
     )
     if fraction >= 1.0:
         return ex.result("grasp_pose", 1.0, text)
-    return ex.result("grasp_pose", fraction, "\n".join([text, *sorted(hints)]))
+    return ex.result("grasp_pose", fraction, "\n".join([text, *hints.values()]))
 
 
 # --- pull_arc -------------------------------------------------------------------------------
@@ -304,8 +316,8 @@ def pull_arc(ex, loaded, refs, outputs):
         return ex.result("pull_arc", 1.0, text)
     lines = [text]
     for name, doors_seen in found.items():
-        which = " and ".join(sorted(doors_seen))
-        line = f"Likely mistake: for the {which} door your arc {ARC_MISTAKES[name]}"
+        which = "both doors" if len(doors_seen) == 2 else f"the {next(iter(doors_seen))} door"
+        line = f"Likely mistake: for {which} your arc {ARC_MISTAKES[name]}"
         if name == "closing" and len(doors_seen) == 1:
             line += (
                 "; the two doors open in opposite senses (self.sign: -1 for the left door, +1 "
@@ -354,12 +366,17 @@ class _Scene:
     def opened(self) -> bool:
         return bool(np.isfinite(self.final) and self.final >= OPEN_ANGLE_DEG)
 
-    def why(self) -> str:
+    def why(self, full: bool = False) -> str:
+        """Why the scene went wrong, as the behaviour or the runner said (shortened unless
+        `full`)."""
+        text = ""
         if self.failure:
-            return f" (your OpenDoor's failure: {self.failure})"
-        if self.stopped:
-            return f" (the runner: {self.stopped[0]})"
-        return ""
+            text = f"your OpenDoor's failure: {self.failure}"
+        elif self.stopped:
+            text = f"the runner: {self.stopped[0]}"
+        if len(text) > WHY_CHARS and not full:
+            text = text[: WHY_CHARS - 3] + "..."
+        return f" ({text})" if text else ""
 
 
 def scenes(ex, loaded, refs, outputs):
@@ -401,10 +418,11 @@ def _stages(s):
     fraction = 0.8 * prefix / len(want) + 0.2 * (success and s.seq == want)
     state = STATUS_NAMES.get(s.status, s.status)
     text = (
-        f"your stages ran {_names(s.seq)}, then {state}{s.why()}; the reference's: {_names(want)}"
+        f"your stages ran {_names(s.seq)}, then {state}{s.why(full=True)}; the reference's: "
+        f"{_names(want)}"
     )
     if not s.seq:
-        text = f"no stage ran: your OpenDoor ended {state} at its first tick{s.why()}"
+        text = f"no stage ran: your OpenDoor ended {state} at its first tick{s.why(full=True)}"
     elif s.seq == want[:-1] and success:
         text += (
             "\nLikely mistake: no retreat: after 'release' your next_stage ended the action; "
@@ -425,22 +443,22 @@ def _grip(s):
     fraction = float(np.mean(on))
     if fraction >= 0.98:
         return 1.0, (
-            f"the fingers held the {cm(HANDLE_WIDTH)} handle through the whole pull "
-            f"({cm(float(width.min()))} to {cm(float(width.max()))} apart)"
+            f"the fingers held the {_mm(HANDLE_WIDTH)} handle through the whole pull "
+            f"({_mm(width.min())} to {_mm(width.max())} apart)"
         )
     opened = pull[width > hi]
     if len(opened):
         t, theta = opened[0, COLUMN["t"]], np.degrees(opened[0, COLUMN["theta"]])
         return 0.0 if fraction < 0.5 else fraction, (
-            f"the fingers were {cm(float(width.max()))} apart during the pull (from t = "
+            f"the fingers were {_mm(width.max())} apart during the pull (from t = "
             f"{t:.2f} s, the door at {theta:.0f} degrees; the reference's pull takes it to "
             f"{s.ref_final:.0f})\nLikely mistake: the fingers let go of the handle before the "
             "pull was over: keep them closed through the 'pull' (write no wsg_command with it); "
             "they open in the 'release' stage, after it"
         )
     return fraction, (
-        f"the fingers closed to {cm(float(width.min()))} during the pull: not on the "
-        f"{cm(HANDLE_WIDTH)} handle (the grasp missed it: see grasp_pose)"
+        f"the fingers closed to {_mm(width.min())} during the pull: not on the "
+        f"{_mm(HANDLE_WIDTH)} handle (the grasp missed it: see grasp_pose)"
     )
 
 

@@ -472,7 +472,7 @@ class OpenDoor(Action):
 # plan, the approach, starting where the arm is, the fingers pre-shaped to 3 cm.
 
 # %%
-robot = courses[0].robot_model  # the station's plant as a planning model (its own scratch context)
+robot = course.RobotModel(grader.scene_scenario(inputs, 0))  # the station as a planning model
 plant = robot.plant
 context = plant.CreateDefaultContext()
 q = np.asarray(robot.q_home, dtype=float)

@@ -1,0 +1,184 @@
+"""The exercise planning/open_door end to end: real notebooks, executed by a real kernel in the
+sandbox, graded on simulated scenes.
+
+One batch (two workers) grades, once for the module: the solution (its cells), plausible wrong
+submissions (the solution's OpenDoor with one mistake each) and one that wraps the course's own
+OpenDoor. The tests read the batch's per-submission JSON. (The unmodified exercise runs in
+tests/test_release.py; the references and exercises/ are checked in tests/test_autograder.py.)
+"""
+
+import json
+import time
+
+import numpy as np
+import pytest
+
+from autograder.batch import run_batch
+from autograder.testing import (
+    assert_full_marks,
+    imports_cell,
+    load_json,
+    mutate,
+    notebook,
+    small_solution,
+    student_cell,
+)
+
+NAME = "planning/open_door"
+FILE = "open_door.ipynb"
+
+# name: (replacements in the solution's student cell, check that loses, words of its feedback)
+WRONG = {
+    # The turn's sense without the door's sign: the left door's arc turns it shut.
+    "arc_ignores_the_doors_sign": (
+        [
+            (
+                "RotationMatrix(AngleAxis(self.sign * dtheta, self.a_W))",
+                "RotationMatrix(AngleAxis(dtheta, self.a_W))",
+            )
+        ],
+        "pull_arc",
+        "for the left door your arc turns the door shut",
+    ),
+    # The arc about the world's vertical through the robot's base, not the hinge line.
+    "arc_about_the_base": (
+        [
+            (
+                "p_WG = self.p_WJ + R @ (X_WG0.translation() - self.p_WJ)",
+                "p_WG = R @ X_WG0.translation()",
+            )
+        ],
+        "pull_arc",
+        "turns about the world's vertical through its origin",
+    ),
+    # The gripper's origin beyond the handle, inside the door's slab.
+    "grasp_behind_the_handle": (
+        [("p_WH - self.params.handle_depth * y_G", "p_WH + self.params.handle_depth * y_G")],
+        "grasp_pose",
+        "Likely mistake: the grasp is on the wrong side of the handle",
+    ),
+    # The pull issued with the release's finger command: the fingers open as it starts.
+    "fingers_open_during_the_pull": (
+        [
+            (
+                'return self.issue("pull", self.pull_plan(self.grasp.theta_target))',
+                'return self.issue("pull", self.pull_plan(self.grasp.theta_target), '
+                "p.grasp_width)",
+            )
+        ],
+        "grip",
+        "Likely mistake: the fingers let go of the handle before the pull was over",
+    ),
+    # SUCCESS straight after the release: the arm stays round the handle.
+    "no_retreat": (
+        [('if stage.name == "release":', 'if stage.name == "never":')],
+        "clear",
+        "Likely mistake: no retreat: the arm stays in the door's swing",
+    ),
+}
+
+WRAPPER = '''
+from manipulation.planning import behaviors
+
+
+class OpenDoor(py_trees.behaviour.Behaviour):
+    """The course's OpenDoor, ticked from inside mine."""
+
+    def __init__(self, door, robot_model, name=None):
+        super().__init__(name or "OpenDoor")
+        self._inner = behaviors.OpenDoor(door, robot_model, params=PARAMS)
+
+    def update(self):
+        self._inner.tick_once()
+        return self._inner.status
+'''
+
+
+@pytest.fixture(scope="module")
+def batch(tmp_path_factory):
+    root = tmp_path_factory.mktemp("open_door")
+    subs = root / "submissions"
+    small_solution(subs / "solution" / FILE, NAME)
+    for label, (replacements, _, _) in WRONG.items():
+        notebook(
+            subs / label / FILE,
+            imports_cell(NAME),
+            mutate(student_cell(NAME), *replacements),
+            exercise=NAME,
+        )
+    notebook(subs / "course_wrapper" / FILE, imports_cell(NAME), WRAPPER, exercise=NAME)
+    out = root / "grades.csv"
+    start = time.monotonic()
+    rows = run_batch(subs, out, workers=2, progress=False)
+    seconds = time.monotonic() - start
+    results = {r["submission"]: load_json(out.parent / r["feedback"]) for r in rows}
+    print(
+        f"\nopen_door: {len(rows)} notebooks in {seconds:.0f} s: "
+        + ", ".join(f"{r['submission']} {r['score']}" for r in rows)
+    )
+    return dict(rows=rows, results=results)
+
+
+def checks(r):
+    return {c["name"]: c for c in r["checks"]}
+
+
+def test_every_submission_was_graded(batch):
+    assert len(batch["rows"]) == 1 + len(WRONG) + 1
+    assert all(r["status"] == "graded" for r in batch["rows"]), batch["rows"]
+
+
+def test_the_solution_scores_full_marks(batch):
+    assert_full_marks(batch["results"][f"solution/{FILE}"])
+
+
+@pytest.mark.parametrize("label", sorted(WRONG))
+def test_wrong_submissions_lose_the_right_check_and_name_the_mistake(batch, label):
+    _, lost, words = WRONG[label]
+    r = batch["results"][f"{label}/{FILE}"]
+    assert 0 < r["score"] < r["max_score"], json.dumps(r, indent=1)
+    c = checks(r)[lost]
+    assert c["score"] < c["weight"], c
+    assert words in c["feedback"], c["feedback"]
+
+
+def test_the_doors_sign_costs_one_scene_of_two(batch):
+    """Partial credit per scene: the arc that ignores the sign opens the right door, not the
+    left, so every scene check is worth half."""
+    c = checks(batch["results"][f"arc_ignores_the_doors_sign/{FILE}"])
+    for name in ("stages", "opened", "clear"):
+        assert c[name]["score"] == pytest.approx(c[name]["weight"] / 2), c[name]
+
+
+def test_wrapping_the_course_gets_no_credit(batch):
+    r = batch["results"][f"course_wrapper/{FILE}"]
+    assert r["score"] == 0, json.dumps(r, indent=1)
+    assert any("uses the reference implementation" in m for m in r["messages"]), r["messages"]
+
+
+def test_the_graders_numbers_are_the_librarys():
+    """The grader's side does not import the library: its copies must be the library's."""
+    from autograder.exercises import open_door as grader
+    from manipulation.planning.behaviors import DOOR, STAGES
+    from manipulation.planning.door import DOORS, OPEN_ANGLE
+
+    assert grader.STAGES == STAGES and grader.DOORS == DOORS
+    assert grader.OPEN_ANGLE_DEG == pytest.approx(np.degrees(OPEN_ANGLE))
+    assert grader.HANDLE_WIDTH == pytest.approx(2 * DOOR.handle_radius)
+    assert (grader.GRIP_BELOW, grader.GRIP_ABOVE) == (DOOR.closed_below, DOOR.closed_above)
+    assert grader.GRASP_WIDTH == DOOR.grasp_width
+
+
+def test_students_get_their_own_scenes():
+    """Variants: two students' doors, angles and arm starts differ, the same id gives the
+    same, and the refusals' situations are everyone's."""
+    from autograder.exercises import get
+
+    exercise = get(NAME)
+    a = exercise.with_variant("alice").inputs()
+    b, again = exercise.with_variant("bob").inputs(), exercise.with_variant("alice").inputs()
+    base = exercise.inputs()
+    assert set(a) == set(b) == set(base)
+    for key in ("scene/theta_deg", "scene/q_offset", "grasp/theta_deg", "arc/dtheta_deg"):
+        assert not np.array_equal(a[key], b[key]) and not np.array_equal(a[key], base[key])
+        np.testing.assert_array_equal(a[key], again[key])
