@@ -62,8 +62,7 @@ WRONG = {
         [
             (
                 'return self.issue("pull", self.pull_plan(self.grasp.theta_target))',
-                'return self.issue("pull", self.pull_plan(self.grasp.theta_target), '
-                "p.grasp_width)",
+                'return self.issue("pull", self.pull_plan(self.grasp.theta_target), p.grasp_width)',
             )
         ],
         "grip",
@@ -175,10 +174,52 @@ def test_students_get_their_own_scenes():
     from autograder.exercises import get
 
     exercise = get(NAME)
-    a = exercise.with_variant("alice").inputs()
-    b, again = exercise.with_variant("bob").inputs(), exercise.with_variant("alice").inputs()
+    # (variant_inputs, not inputs: the latter makes the variant's references too, in simulation)
+    a = exercise.with_variant("alice").variant_inputs()
+    b = exercise.with_variant("bob").variant_inputs()
+    again = exercise.with_variant("alice").variant_inputs()
     base = exercise.inputs()
     assert set(a) == set(b) == set(base)
     for key in ("scene/theta_deg", "scene/q_offset", "grasp/theta_deg", "arc/dtheta_deg"):
         assert not np.array_equal(a[key], b[key]) and not np.array_equal(a[key], base[key])
         np.testing.assert_array_equal(a[key], again[key])
+
+
+def _reference_units(exercise, student, folder):
+    """The reference's unit outputs on `student`'s cases: ({step: (arrays, "")}, references)."""
+    from autograder.exercise import Outputs, ProbeReport
+    from autograder.exercises.open_door import scene_scenario
+    from manipulation.planning.behaviors import OpenDoor, RobotModel
+
+    inputs = exercise.with_variant(student).variant_inputs()
+    report = ProbeReport(folder, NAME)
+    report.forbidden = {}
+    robot = RobotModel(scene_scenario(inputs, 0))
+    report.step("construct", lambda: True, 60)
+    report.step("unit_grasp", lambda: exercise._grasp_poses(OpenDoor, robot, inputs, report), 60)
+    report.step("unit_arc", lambda: exercise._arc(OpenDoor, robot, inputs, report), 60)
+    outputs = Outputs(folder)
+    steps = ("unit_grasp", "unit_arc")
+    refs = {f"{s}/{k}": v for s in steps for k, v in outputs.arrays(s).items()}
+    return {s: exercise._load(outputs, s) for s in steps}, refs, outputs
+
+
+def test_another_students_grasps_and_arcs_score_nothing(tmp_path):
+    """The unit cases vary per student: the reference's own grasp poses and arcs, computed on
+    bob's cases, are worth full marks against bob's references and little (the grasps: a case
+    whose door angle happens to be near alice's earns a little) or nothing (the arcs) against
+    alice's."""
+    from autograder.exercises import get
+    from autograder.exercises import open_door_grading as grading
+
+    exercise = get(NAME)
+    _, alice, _ = _reference_units(exercise, "alice", tmp_path / "alice")
+    bob_units, bob, outputs = _reference_units(exercise, "bob", tmp_path / "bob")
+    on_alice = grading.grasp_pose(exercise, bob_units["unit_grasp"], alice)
+    on_bob = grading.grasp_pose(exercise, bob_units["unit_grasp"], bob)
+    assert on_alice.score < 0.3 * on_alice.weight, on_alice.feedback
+    assert on_bob.score == on_bob.weight, on_bob.feedback
+    arc = grading.pull_arc(exercise, bob_units["unit_arc"], alice, outputs)
+    assert arc.score == 0, arc.feedback
+    arc = grading.pull_arc(exercise, bob_units["unit_arc"], bob, outputs)
+    assert arc.score == arc.weight, arc.feedback

@@ -41,9 +41,9 @@
 # class out of it and builds it as `OpenDoor(door, robot_model)`. It ticks it once on a blackboard it
 # writes by hand in three situations (the left door shut and the gripper empty; the door already
 # open; something in the gripper), calls your `grasp_pose` and `pull_poses` for doors at a few
-# angles, then runs two scenes in simulation, one per door (each door a little open at the start,
-# the arm near home; both drawn per student), until your behaviour's SUCCESS and 1 s more, its
-# FAILURE, or 22 s. The course's `OpenDoor` (with the parameters below) is the reference.
+# angles, then runs two scenes in simulation, one per door (each door 10 to 25 degrees open at the
+# start, the arm near home; both drawn per student), until your behaviour's SUCCESS and 0.5 s more,
+# its FAILURE, or 22 s. The course's `OpenDoor` (with the parameters below) is the reference.
 #
 # | check | points | what |
 # | --- | --- | --- |
@@ -82,7 +82,7 @@ from manipulation.planning.door import DOORS, OPEN_ANGLE
 from manipulation.planning.door_world import DoorWorld, resolve_plant
 from manipulation.visualization import show_port_graph
 
-# The exercise's parameters: the course's (behaviors.DOOR), the pull twice as fast.
+# The exercise's parameters: the course's (behaviors.DOOR), the pull three times as fast.
 PARAMS = grader.exercise_params()
 
 # %% [markdown]
@@ -114,7 +114,7 @@ def build(make_open_door, k=0):
 
 
 def run(built, behaviour, door, max_time=22.0):
-    """Simulates until the root's SUCCESS (and 1 s more), its FAILURE or max_time; returns (the
+    """Simulates until the root's SUCCESS (and 0.5 s more), its FAILURE or max_time; returns (the
     time of SUCCESS or None, the stages in the order they ran, the door's final angle in deg)."""
     simulator = Simulator(built.diagram)
     root = simulator.get_context()
@@ -129,7 +129,7 @@ def run(built, behaviour, door, max_time=22.0):
         status = built.behavior_tree.GetOutputPort("status").Eval(tree_context)[0]
         if status == 0 and t_success is None:
             t_success = t
-        if status == 2 or (t_success is not None and t >= t_success + 1.0):
+        if status == 2 or (t_success is not None and t >= t_success + 0.5):
             break
     angle = behaviour.world.angles[door]
     X_WD = built.pose_bundle.GetOutputPort("pose_bundle").Eval(
