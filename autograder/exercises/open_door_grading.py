@@ -67,6 +67,12 @@ def _turned(X0, R, centre, turn_position=True, turn_rotation=True) -> np.ndarray
     return X
 
 
+def _off(d) -> str:
+    """A pose's distance from the reference's, to the hundredth of a millimetre (rounding
+    differences print as 0)."""
+    return cm(round(float(d), 5))
+
+
 def _mm(d) -> str:
     return f"{1000 * float(d):.1f} mm"
 
@@ -221,7 +227,7 @@ def grasp_pose(ex, loaded, refs):
     n_ok = sum(f >= 1.0 for f in fractions)
     text = (
         f"{n_ok} of {len(X)} grasp poses within {cm(POSE_OK)} and {ANGLE_OK:g} degree of the "
-        f"reference's (the worst {cm(worst[0])} and {worst[1]:.1f} degrees off)"
+        f"reference's (the worst {_off(worst[0])} and {worst[1]:.1f} degrees off)"
     )
     if fraction >= 1.0:
         return ex.result("grasp_pose", 1.0, text)
@@ -309,7 +315,7 @@ def pull_arc(ex, loaded, refs, outputs):
     n_ok = sum(f >= 1.0 for f in fractions)
     text = (
         f"{n_ok} of {len(arcs)} arcs within {cm(POSE_OK)} and {ANGLE_OK:g} degree of the "
-        f"reference's at every knot (the worst knot {cm(worst[0])} and {worst[1]:.1f} "
+        f"reference's at every knot (the worst knot {_off(worst[0])} and {worst[1]:.1f} "
         "degrees off)"
     )
     if fraction >= 1.0:
