@@ -9,7 +9,7 @@ gripper's pose at the handle), `pull_poses` (the gripper carried round the hinge
 arc), `retreat_pose` and `next_stage`; the notebook gives the IK, the approach's path, the check
 that the pull stays reachable (`plan_grasp`) and the plans' timing. It is graded against
 `manipulation.planning.behaviors.OpenDoor` with the exercise's parameters (`exercise_params`:
-the course's, the pull three times as fast), which the student's may not use.
+the course's, its motions faster: the pull three times as fast), which the student's may not use.
 
 Scenarios (the doors, their angles and the arm's start drawn per student):
 - `unit_shut`, `unit_open`, `unit_holding`: the student's OpenDoor ticked once on a blackboard
@@ -35,10 +35,13 @@ from autograder.probe import ForbiddenUse, instance_uses
 DOORS = ("left_door", "right_door")
 STAGES = ("approach", "insert", "grasp", "pull", "release", "retreat")  # behaviors.STAGES
 OPEN_ANGLE_DEG = 60.0  # planning.door.OPEN_ANGLE: a door open beyond this counts as open
-# The exercise's OpenDoor parameters: the course's DOOR with the pull three times as fast, so that
-# the scenes are short (`exercise_params`).
-DOOR_SPEED = 0.6  # rad/s
+# The exercise's OpenDoor parameters: the course's DOOR with faster motions (the pull three times as
+# fast, the lines half as fast again, a shorter approach), so that the scenes are short
+# (`exercise_params`).
+DOOR_SPEED = 0.4  # rad/s
 MIN_PULL = 2.0  # s
+MIN_APPROACH = 1.5  # s
+TASK_SPACE_SLOWDOWN = 1.0  # the gripper's lines and the pull at their speeds
 STAGE_SLACK = 3.0  # s past a plan's end before a stage counts as stuck
 # Where the handle is: 2 * handle_radius (m) is its width; fingers closed to within these of it
 # are on it (DoorParams' handle_radius, closed_below and closed_above).
@@ -105,14 +108,19 @@ SHAPES = {
 
 
 def exercise_params():
-    """The exercise's DoorParams: the course's DOOR with the pull three times as fast, and a stuck
-    stage given up sooner (kernel side)."""
+    """The exercise's DoorParams: the course's DOOR with faster motions, and a stuck stage given
+    up sooner (kernel side)."""
     import dataclasses
 
     from manipulation.planning.behaviors import DOOR
 
     return dataclasses.replace(
-        DOOR, door_speed=DOOR_SPEED, min_pull=MIN_PULL, stage_slack=STAGE_SLACK
+        DOOR,
+        door_speed=DOOR_SPEED,
+        min_pull=MIN_PULL,
+        min_approach=MIN_APPROACH,
+        task_space_slowdown=TASK_SPACE_SLOWDOWN,
+        stage_slack=STAGE_SLACK,
     )
 
 

@@ -82,7 +82,8 @@ from manipulation.planning.door import DOORS, OPEN_ANGLE
 from manipulation.planning.door_world import DoorWorld, resolve_plant
 from manipulation.visualization import show_port_graph
 
-# The exercise's parameters: the course's (behaviors.DOOR), the pull three times as fast.
+# The exercise's parameters: the course's (behaviors.DOOR), its motions faster (the pull three
+# times as fast), so that the scenes are short.
 PARAMS = grader.exercise_params()
 
 # %% [markdown]
