@@ -268,7 +268,7 @@ class OpenDoorExercise(Exercise):
         CheckSpec(
             "opened",
             2.0,
-            "the door's final angle within 3 degrees of the reference's (about 75), "
+            "the door's final angle within 3 degrees of the reference's (about 73), "
             "past 60 degrees",
         ),
         CheckSpec(

@@ -37,13 +37,14 @@
 # You write five methods of one class, `OpenDoor`, in the cell under **Your behaviour**. The last
 # cell, the **self-check**, scores your behaviour with the autograder's own checks.
 #
-# **How it is graded.** The autograder runs this notebook from the top in a fresh kernel, takes your
-# class out of it and builds it as `OpenDoor(door, robot_model)`. It ticks it once on a blackboard it
-# writes by hand in three situations (the left door shut and the gripper empty; the door already
-# open; something in the gripper), calls your `grasp_pose` and `pull_poses` for doors at a few
-# angles, then runs two scenes in simulation, one per door (each door 10 to 25 degrees open at the
-# start, the arm near home; both drawn per student), until your behaviour's SUCCESS and 0.5 s more,
-# its FAILURE, or 22 s. The course's `OpenDoor` (with the parameters below) is the reference.
+# **How it is graded.** The autograder runs this notebook from the top in a fresh kernel, takes
+# your class out of it and builds it as `OpenDoor(door, robot_model)`. It ticks it once on a
+# blackboard it writes by hand in three situations (the left door shut and the gripper empty; the
+# door already open; something in the gripper), calls your `grasp_pose` and `pull_poses` for doors
+# at a few angles, then runs two scenes in simulation, one per door (each door 10 to 25 degrees
+# open at the start, the arm near home; both drawn per student), until your behaviour's SUCCESS
+# and 0.5 s more, its FAILURE, or 22 s; a scene whose plan the runner stopped ends 1 s later. The
+# course's `OpenDoor` (with the parameters below) is the reference.
 #
 # | check | points | what |
 # | --- | --- | --- |
@@ -52,7 +53,7 @@
 # | `pull_arc` | 1.5 | your `pull_poses` within 2 mm and 1 degree of the reference's, at every angle |
 # | `stages` | 1 | in simulation: approach, insert, grasp, pull, release, retreat, in that order, then SUCCESS |
 # | `grip` | 1 | the fingers on the handle through the whole pull, opened only after it |
-# | `opened` | 2 | the door's final angle within 3 degrees of the reference's (about 75), past 60 |
+# | `opened` | 2 | the door's final angle within 3 degrees of the reference's (about 73: the pull aims for 75), past 60 |
 # | `clear` | 1.5 | at the end the gripper is out of the door's swing, 3 cm or more from it; the other door untouched, nothing pressed, every plan taken by the runner |
 # | `time` | 0.5 | SUCCESS no more than 1 s after the reference's |
 #
@@ -148,23 +149,25 @@ show_port_graph(courses[0].diagram)
 # Notation (monogram): $W$ the world, $D$ the door's body frame, $H$ its handle's frame (fixed in
 # $D$: `self.X_DH`), $G$ the gripper's (the WSG's `body`: $+y$ is the fingers' approach, $+x$ the
 # direction they close along, $+z = x \times y$). The door's outward normal, pointing out of the
-# cabinet towards the robot, is $D$'s $+x$: `n_W = X_WD.rotation().col(0)`. The door turns about its
-# hinge, the line through `self.p_WJ` along the unit vector `self.a_W` (vertical); its opening angle
-# $\theta$ (0 shut, positive open) is `self.angle(X_WD)`. A door opens by turning about `a_W` by
-# `self.sign * dθ`: the two doors open in opposite senses (`sign` is -1 for the left door, +1 for the
-# right).
+# cabinet towards the robot, is $D$'s $+x$: `n_W = X_WD.rotation().col(0)`. The door turns about
+# its hinge, the line through `self.p_WJ` along the unit vector `self.a_W` (vertical); its opening
+# angle $\theta$ (0 shut, positive open) is `self.angle(X_WD)`. A door opens by turning about `a_W`
+# by `self.sign * dθ`: the two doors open in opposite senses (`sign` is -1 for the left door, +1
+# for the right).
 #
-# **`grasp_pose(X_WD, pitch, roll)`**, the gripper at the handle. The approach points into the door,
-# pitched down by `pitch` from the horizontal: $y_G = -\cos(\text{pitch})\, n_W - \sin(\text{pitch})\,
-# a_W$; the fingers close across the handle, horizontally: $x_G = \text{roll} \cdot (a_W \times n_W)$
-# (`roll`, ±1, picks which way up the gripper is); $z_G = x_G \times y_G$. The gripper's origin is
-# `params.handle_depth` back from the handle along the approach: $p_{WG} = p_{WH} -
-# \text{handle\_depth}\; y_G$, so the handle sits between the fingertips.
+# **`grasp_pose(X_WD, pitch, roll)`**, the gripper at the handle. The approach points into the
+# door, pitched down by `pitch` from the horizontal: $y_G = -\cos(\text{pitch})\, n_W -
+# \sin(\text{pitch})\, a_W$; the fingers close across the handle, horizontally: $x_G =
+# \text{roll} \cdot (a_W \times n_W)$ (`roll`, ±1, picks which way up the gripper is); $z_G = x_G
+# \times y_G$. The gripper's origin is `params.handle_depth` back from the handle's origin (`X_WD @
+# self.X_DH`) along the approach, so that the handle sits between the fingertips.
 #
-# **`pull_poses(X_WG0, dthetas)`**, the pull's arc: the gripper holds the handle rigidly, so as the
-# door turns by $d\theta$ about its hinge, so does the gripper: for each `dθ` in `dthetas`, the
-# rotation $R$ by `sign * dθ` about `a_W` (`RotationMatrix(AngleAxis(angle, axis))`) applied about
-# the hinge line: $R_{WG} = R\, R_{WG_0}$, $p_{WG} = p_{WJ} + R\,(p_{WG_0} - p_{WJ})$.
+# **`pull_poses(X_WG0, dthetas)`**, the pull's arc: the gripper holds the handle rigidly, so as
+# the door turns by $d\theta$ about its hinge, so does the gripper, as if it were part of the door:
+# for each `dθ` in `dthetas`, the rotation by `sign * dθ` about `a_W`
+# (`RotationMatrix(AngleAxis(angle, axis))`), applied about the hinge line, which does not pass
+# through the world's origin: it turns the gripper's orientation, and carries its position round
+# the hinge. (The given planner also uses it to carry the door's own pose.)
 #
 # **`retreat_pose(X_WG, X_WD, distance)`**: the gripper moved `distance` straight out of the door's
 # face ($+n_W$, level), its orientation kept: that lies in the fingers' plane, so the handle slides
@@ -172,8 +175,8 @@ show_port_graph(courses[0].diagram)
 #
 # **`start()`**, on the first tick: SUCCESS at once if the blackboard's `door_open[self.door]`
 # holds (nothing to do); FAILURE (`return self.fail(reason)`, which holds the arm still) if the
-# gripper is not empty (`gripper_empty`); else `grasp = self.plan_grasp()` (given: a `Grasp` with the
-# handle's pose `X_WG`, the approach's joint-space knots `approach` and how far the pull may go,
+# gripper is not empty (`gripper_empty`); else `grasp = self.plan_grasp()` (given: a `Grasp` with
+# the handle's pose `X_WG`, the approach's joint-space knots `approach` and how far the pull may go,
 # `theta_target`; or why none works, a string), kept in `self.grasp`, and the first stage:
 # `return self.issue("approach", self.joint_plan(grasp.approach), self.params.grasp_width)`; the
 # fingers are pre-shaped narrow, so that only this door's handle goes between them.
@@ -505,7 +508,7 @@ print(
 # ## Drop it in
 #
 # The first scene again, with your `OpenDoor` as the tree's root: it should run the six stages in
-# order and leave the door at about 75 degrees.
+# order and leave the door at about 73 degrees (the pull aims for 75; the door lags a little).
 
 # %%
 # NBVAL_CHECK_OUTPUT
