@@ -223,3 +223,20 @@ def test_another_students_grasps_and_arcs_score_nothing(tmp_path):
     assert arc.score == 0, arc.feedback
     arc = grading.pull_arc(exercise, bob_units["unit_arc"], bob, outputs)
     assert arc.score == arc.weight, arc.feedback
+
+
+def test_an_arc_from_the_courses_about_hinge_is_spotted():
+    """pull_arc scores 0 for an arc made by DoorAngle.about_hinge (the probe looks for it in
+    the student's methods); the solution's own arc is not flagged."""
+    from autograder.exercises.open_door import _uses_about_hinge
+
+    namespace = {"__name__": "__main__"}  # as if defined in the notebook
+    exec(imports_cell(NAME) + "\n" + student_cell(NAME), namespace)
+    assert not _uses_about_hinge(namespace["OpenDoor"])
+    exec(
+        "class Borrowed(OpenDoor):\n"
+        "    def pull_poses(self, X_WG0, dthetas):\n"
+        "        return [self.angle.about_hinge(d) @ X_WG0 for d in dthetas]\n",
+        namespace,
+    )
+    assert _uses_about_hinge(namespace["Borrowed"])
