@@ -27,6 +27,7 @@ LONGEST_FIRST = [
     "tests/test_exercises_station_scenario.py",
     "tests/test_exercises_station_diff_ik.py",
     "tests/test_exercises_systems_pid_controller.py",
+    "tests/test_exercises_planning_open_door.py",
     "tests/test_exercises_planning_pa_bt_step.py",
     "tests/test_exercises_systems_velocity_estimator.py",
     "tests/test_autograder_adversarial.py",
