@@ -1,10 +1,13 @@
 """The exercise integration/robust_tree end to end: real notebooks, executed by a real kernel in
 the sandbox, the trees ticked in the real stowing simulation.
 
-One batch (two workers) grades, once for the module: the solution (its cells), typical wrong
-trees (the solution's function with one mistake each), and one submission that returns the
-course's own tree. The tests read the batch's per-submission JSON. (The unmodified exercise runs
-in tests/test_release.py; the references' reproduction in tests/test_autograder.py.)
+One batch (two workers) grades, once for the module: typical wrong trees (the solution's
+function with one mistake each), and one submission that returns the course's own tree. The
+tests read the batch's per-submission JSON. The solution is not in the batch: its three scenes
+are the exercise's costliest part, and its notebook runs under nbval (solutions/ is a test
+path), whose checked self-check output is its full marks, so it is not simulated twice. (The
+unmodified exercise runs in tests/test_release.py; the references' reproduction in
+tests/test_autograder.py.)
 """
 
 import json
@@ -16,12 +19,10 @@ import pytest
 from autograder.batch import run_batch
 from autograder.exercises import get
 from autograder.testing import (
-    assert_full_marks,
     imports_cell,
     load_json,
     mutate,
     notebook,
-    small_solution,
     student_cell,
 )
 
@@ -92,8 +93,6 @@ def MakeRobustStowingTree(robot_model, object, shelf):
 def batch(tmp_path_factory):
     root = tmp_path_factory.mktemp("robust_tree")
     subs = root / "submissions"
-    # The solution's imports and function (the whole notebook runs under nbval).
-    small_solution(subs / "solution" / f"{SHORT}.ipynb", NAME)
     for label, (replacements, _, _) in WRONG.items():
         notebook(
             subs / label / f"{SHORT}.ipynb",
@@ -125,12 +124,8 @@ def checks(r):
 
 
 def test_every_submission_was_graded(batch):
-    assert len(batch["rows"]) == len(WRONG) + 2
+    assert len(batch["rows"]) == len(WRONG) + 1
     assert all(r["status"] == "graded" for r in batch["rows"]), batch["rows"]
-
-
-def test_the_solution_scores_full_marks(batch):
-    assert_full_marks(result(batch, "solution"))
 
 
 @pytest.mark.parametrize("label", sorted(WRONG))
