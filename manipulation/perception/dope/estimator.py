@@ -134,6 +134,31 @@ def find_peaks(
     return uv, peaks
 
 
+def outlier_threshold(uv: np.ndarray) -> float:
+    """The reprojection error (pixels) beyond which a keypoint of the found keypoints `uv`
+    (n, 2) is an outlier: OUTLIER_FRACTION of the object's size in the image (the keypoints'
+    larger extent), at least MIN_OUTLIER_PIXELS. An outlier is a keypoint placed on the wrong
+    corner, or a hidden corner guessed badly; looser thresholds let such corners pull the
+    depth."""
+    size = float(np.ptp(uv, axis=0).max())
+    return max(MIN_OUTLIER_PIXELS, OUTLIER_FRACTION * size)
+
+
+def reprojection_fit(
+    name: str, X_CO: RigidTransform, keypoints: np.ndarray, camera_info: CameraInfo
+) -> tuple[int, float]:
+    """(how many of the found keypoints (9, 2; NaN where not found) of object `name` lie within
+    `outlier_threshold` of their cuboid point projected at X_CO, their mean reprojection error
+    in pixels): how well a pose agrees with the keypoints, as solve_pose counts its inliers."""
+    found = np.isfinite(keypoints).all(axis=1)
+    if not found.any():
+        return 0, np.inf
+    uv = project_cuboid(name, X_CO, camera_info)[found]
+    error = np.linalg.norm(uv - keypoints[found], axis=1)
+    inliers = error <= outlier_threshold(keypoints[found])
+    return int(inliers.sum()), (float(error[inliers].mean()) if inliers.any() else np.inf)
+
+
 def solve_pose(
     name: str,
     keypoints: np.ndarray,
@@ -151,11 +176,7 @@ def solve_pose(
     p_O = cuboid_points(name)[found].astype(np.float64)
     uv = keypoints[found].astype(np.float64)
     K = intrinsic_matrix(camera_info)
-    # An outlier is a keypoint more than OUTLIER_FRACTION of the object's size (in the image) off
-    # the pose the others agree on: a keypoint placed on the wrong corner, or a hidden corner
-    # guessed badly. Looser thresholds let such corners pull the depth.
-    size = float(np.ptp(uv, axis=0).max())
-    threshold = max(MIN_OUTLIER_PIXELS, OUTLIER_FRACTION * size)
+    threshold = outlier_threshold(uv)
     # RANSAC draws from OpenCV's per-thread generator: reset it, so an image always gives
     # the same pose.
     cv2.setRNGSeed(0)
@@ -216,9 +237,14 @@ class DopeDetector:
         min_keypoints: int = 6,
         *,
         network=None,
+        pose_solver=None,
     ):
-        """`network`: (BeliefNet, the object names of its channels) instead of `weights`."""
+        """`network`: (BeliefNet, the object names of its channels) instead of `weights`.
+        `pose_solver`: a function of solve_pose's arguments that returns only X_CO (or None),
+        used instead of solve_pose (the detection's inliers are then those `reprojection_fit`
+        counts)."""
         self.camera_info = camera_info
+        self.pose_solver = pose_solver
         if network is None:
             weights = Path(weights or DEFAULT_WEIGHTS)
             if not weights.exists():
@@ -268,12 +294,27 @@ class DopeDetector:
             channels = slice(NUM_KEYPOINTS * i, NUM_KEYPOINTS * (i + 1))
             uv_map, peaks = find_peaks(beliefs[channels], offsets[channels], self.min_peak)
             keypoints = map_to_image(uv_map)
-            solution = solve_pose(name, keypoints, self.camera_info, self.min_keypoints)
+            solution = self._solve(name, keypoints)
             if solution is not None:
                 detections.append(
                     Detection(name, solution[0], keypoints, peaks, solution[1], solution[2])
                 )
         return detections
+
+    def _solve(self, name: str, keypoints: np.ndarray):
+        if self.pose_solver is None:
+            return solve_pose(name, keypoints, self.camera_info, self.min_keypoints)
+        X_CO = self.pose_solver(
+            name, keypoints.copy(), self.camera_info, min_keypoints=self.min_keypoints
+        )
+        if X_CO is None:
+            return None
+        if not isinstance(X_CO, RigidTransform):
+            raise TypeError(
+                f"the pose solver must return X_CO, a RigidTransform (or None), not a "
+                f"{type(X_CO).__name__}"
+            )
+        return (X_CO, *reprojection_fit(name, X_CO, keypoints, self.camera_info))
 
 
 class DopePoseEstimator(LeafSystem):
@@ -297,8 +338,9 @@ class DopePoseEstimator(LeafSystem):
     Both outputs read one cache entry that runs the network once per input image.
     ``camera_info`` and ``X_WC`` are the camera's intrinsics and calibrated pose in the
     world; ``object_names`` defaults to every object the weights know; ``min_peak`` is the
-    belief a keypoint needs, and ``min_keypoints`` (of 9) how many an object needs. Poses are
-    exact up to each object's shape symmetries (see the module's docstring).
+    belief a keypoint needs, and ``min_keypoints`` (of 9) how many an object needs;
+    ``pose_solver`` replaces `solve_pose` (see DopeDetector). Poses are exact up to each
+    object's shape symmetries (see the module's docstring).
     """
 
     def __init__(
@@ -309,9 +351,12 @@ class DopePoseEstimator(LeafSystem):
         weights: str | Path | None = None,
         min_peak: float = 0.3,
         min_keypoints: int = 6,
+        pose_solver=None,
     ):
         super().__init__()
-        self._detector = DopeDetector(camera_info, object_names, weights, min_peak, min_keypoints)
+        self._detector = DopeDetector(
+            camera_info, object_names, weights, min_peak, min_keypoints, pose_solver=pose_solver
+        )
         self._camera_info = camera_info
         self._X_WC = RigidTransform(X_WC)
         # How often the network ran (for tests: once per image, not once per output).
