@@ -60,7 +60,7 @@ Layout:
     references/      the reference outputs (secret: hidden from the sandbox)
 
 The exercises (`python -m autograder list`): perception/depth_to_point_cloud,
-perception/point_cloud_concatenation, perception/segmentation, perception/icp,
+perception/point_cloud_concatenation, perception/segmentation, perception/icp, perception/pnp,
 planning/plan_runner, planning/place_behaviour, planning/stowing_domain and
 integration/pose_estimator_swap.
 

@@ -372,10 +372,11 @@ class PnpExercise(Exercise):
             )
             if report.data["gate"]:
                 return
+        shared = {}  # one estimator (and one load of the network) for both images
         for scene in IMAGES:
             report.step(
                 f"estimator/{scene}",
-                lambda scene=scene: self._estimator(student, inputs, scene, report),
+                lambda scene=scene: self._estimator(student, inputs, scene, report, shared),
                 ESTIMATOR_SECONDS,
             )
 
@@ -444,23 +445,28 @@ class PnpExercise(Exercise):
             )
         report.save(key.replace("/", "__"), {"X": X.GetAsMatrix4()})
 
-    def _estimator(self, student, inputs, scene, report):
+    def _estimator(self, student, inputs, scene, report, shared):
+        """DopePoseEstimator with the student's function as its pose_solver on one image: its
+        bundle, and the keypoints it solved for (the network runs once per image)."""
         from pydrake.math import RigidTransform
         from pydrake.systems.sensors import ImageRgba8U
 
         from manipulation.perception.dope.estimator import DopePoseEstimator
 
-        calls = []
+        calls = shared.setdefault("calls", [])
+        calls.clear()
+        if "estimator" not in shared:
 
-        def recorded(name, keypoints, camera_info, **kwargs):
-            calls.append((str(name), np.array(keypoints, dtype=float)))
-            return student(name, keypoints, camera_info, **kwargs)
+            def recorded(name, keypoints, camera_info, **kwargs):
+                calls.append((str(name), np.array(keypoints, dtype=float)))
+                return student(name, keypoints, camera_info, **kwargs)
 
-        estimator = DopePoseEstimator(
-            self._camera(inputs["camera/intrinsics"]),
-            RigidTransform(inputs["camera/X_WC"]),
-            pose_solver=recorded,
-        )
+            shared["estimator"] = DopePoseEstimator(
+                self._camera(inputs["camera/intrinsics"]),
+                RigidTransform(inputs["camera/X_WC"]),
+                pose_solver=recorded,
+            )
+        estimator = shared["estimator"]
         rgb = inputs[f"{scene}/rgb"]
         image = ImageRgba8U(rgb.shape[1], rgb.shape[0])
         image.mutable_data[:, :, :3] = rgb
@@ -572,7 +578,7 @@ class PnpExercise(Exercise):
             )
         defaults = info.get("defaults") if isinstance(info.get("defaults"), dict) else {}
         for key, value in DEFAULTS.items():
-            parts.append(defaults.get(key) == repr(value))
+            parts.append(_number(defaults.get(key)) == value)
             if not parts[-1]:
                 lines.append(
                     f"solve_pose takes the keyword argument {key}={value} (the estimator passes "
@@ -798,6 +804,14 @@ class PnpExercise(Exercise):
                 "return None when fewer than min_inliers agree with it."
             )
         return self.result("estimator", fraction, "\n".join(lines))
+
+
+def _number(text) -> float | None:
+    """The number a default's repr (from the probe) stands for, or None."""
+    try:
+        return float(text)
+    except (TypeError, ValueError):
+        return None
 
 
 def _estimator_mistake(intrinsics, X, p_O, keypoints, threshold, need) -> str:
