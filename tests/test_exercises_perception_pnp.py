@@ -139,16 +139,17 @@ def test_calling_the_courses_solve_pose_scores_zero(batch):
 # --- In this process: the grader's numbers and the variants ----------------------------------
 
 
-def test_the_graders_defaults_and_rotation_error_are_the_librarys():
-    """The grader's side computes with numpy only: its defaults and its rotation error up to the
-    shape symmetries must be the library's."""
+def test_the_graders_objects_defaults_and_rotation_error_are_the_librarys():
+    """The grader's side computes with numpy only: its objects, its defaults and its rotation
+    error up to the shape symmetries must be the library's."""
     import inspect
 
     from pydrake.math import RotationMatrix
 
     from manipulation.perception.dope.estimator import solve_pose
-    from manipulation.perception.dope.keypoints import symmetric_rotation_error
+    from manipulation.perception.dope.keypoints import OBJECT_NAMES, symmetric_rotation_error
 
+    assert grader.OBJECTS == OBJECT_NAMES
     parameters = inspect.signature(solve_pose).parameters
     assert {k: parameters[k].default for k in grader.DEFAULTS} == grader.DEFAULTS
     rng = np.random.default_rng(0)

@@ -19,7 +19,8 @@ sizes, random focal lengths and principal points), its keypoints projected with 
   found of which 2 are far off with min_inliers=6 (only 5 agree; OpenCV's RANSAC itself gives
   up below 5).
 Every problem is checked when it is made: the course's solve_pose recovers the pose (or gives
-None where None is expected), else it is drawn again. A pose is scored by its translation and
+None where None is expected), and so do other sound settings of RANSAC (OTHER_SOLVERS), else
+it is drawn again. A pose is scored by its translation and
 rotation errors (up to the object's shape symmetries) against the truth, beside the course's.
 
 The estimator (`estimator`): DopePoseEstimator with the student's function as its
@@ -43,7 +44,7 @@ from autograder.exercises.pose_estimator_swap import SCENES as IMAGES
 COMMON_SEED = 3407  # the common problems' (the variants' are drawn from the secret)
 PROBLEM_SET = "pnp"
 IMAGE_SET = "pose_estimator_swap"  # camera 0's images of its scenes, and the camera
-OBJECTS = (
+OBJECTS = (  # the network's (keypoints.OBJECT_NAMES; a test checks)
     "003_cracker_box",
     "004_sugar_box",
     "005_tomato_soup_can",
@@ -59,7 +60,7 @@ GROUPS = {
     "outliers": [
         (9, "one_off", {}, "pose"),
         (9, "two_off", {}, "pose"),
-        (8, "corners_swapped", {}, "pose"),
+        (9, "corners_swapped", {}, "pose"),
     ],
     "too_few": [
         (5, "", {}, "none"),
@@ -93,9 +94,9 @@ MISTAKES = {
     "no_ransac": "no outlier rejection: your pose fits every keypoint, the wrong ones too; use "
     "cv2.solvePnPRansac (with a reprojection threshold of a few pixels) and refine on its "
     "inliers",
-    "dlt": "cv2.solvePnP's default method (SOLVEPNP_ITERATIVE) starts from a guess (DLT) that "
-    "needs at least 6 points: solve with RANSAC and SOLVEPNP_EPNP (or SOLVEPNP_SQPNP), which "
-    "work from 4 (and 5 for RANSAC's consensus)",
+    "dlt": "OpenCV's default method, SOLVEPNP_ITERATIVE (solvePnP's and solvePnPRansac's), "
+    "starts from a guess (DLT) that needs at least 6 points: pass flags=cv2.SOLVEPNP_EPNP (or "
+    "SOLVEPNP_SQPNP), which works from 4 (RANSAC's consensus from 5)",
     "nan": "the keypoints not found are NaN, and OpenCV cannot use them: keep only the found "
     "rows (np.isfinite(keypoints).all(axis=1)) of the keypoints and of cuboid_points(name)",
     "count": "you return a pose from fewer keypoints than min_keypoints (the argument, not a "
@@ -198,7 +199,11 @@ def make_problems(seed: int) -> tuple[dict, dict]:
                 break
             if spec[3] == "pose" and found is not None:
                 e_t, e_r = pose_errors(found[0].GetAsMatrix4(), X, *symmetries(obj))
-                if e_t <= CHECK_T and e_r <= CHECK_R:
+                if (
+                    e_t <= CHECK_T
+                    and e_r <= CHECK_R
+                    and _unambiguous(obj, intrinsics, X, keypoints)
+                ):
                     break
         else:
             raise RuntimeError(f"no problem {name} of seed {seed} that the course solves")
@@ -210,6 +215,38 @@ def make_problems(seed: int) -> tuple[dict, dict]:
         )
         truth[f"truth/{name}"] = X
     return public, truth
+
+
+# Other sound ways to solve (RANSAC's method, its threshold in pixels) that must find a problem's
+# pose too: a problem where they do not is ambiguous (wrong keypoints that agree), drawn again.
+OTHER_SOLVERS = (("EPNP", 3.0), ("EPNP", 10.0), ("SQPNP", 5.0))
+
+
+def _unambiguous(name, intrinsics, X, keypoints) -> bool:
+    """Whether RANSAC with each of OTHER_SOLVERS, then refined on its inliers, finds X too."""
+    import cv2
+
+    from manipulation.perception.dope.keypoints import cuboid_points
+
+    found = np.isfinite(keypoints).all(axis=1)
+    p_O, uv = cuboid_points(name)[found], keypoints[found]
+    _, _, fx, fy, cx, cy = intrinsics
+    K = np.array([[fx, 0, cx], [0, fy, cy], [0, 0, 1.0]])
+    for method, threshold in OTHER_SOLVERS:
+        cv2.setRNGSeed(0)
+        ok, rvec, tvec, inliers = cv2.solvePnPRansac(
+            p_O, uv, K, None, flags=getattr(cv2, f"SOLVEPNP_{method}"), reprojectionError=threshold
+        )
+        if not ok or inliers is None:
+            return False
+        i = inliers.ravel()
+        rvec, tvec = cv2.solvePnPRefineLM(p_O[i], uv[i], K, None, rvec, tvec)
+        Y = np.eye(4)
+        Y[:3, :3], Y[:3, 3] = cv2.Rodrigues(rvec)[0], tvec.ravel()
+        e_t, e_r = pose_errors(Y, X, *symmetries(name))
+        if e_t > CHECK_T or e_r > CHECK_R:
+            return False
+    return True
 
 
 def symmetries(name: str) -> tuple[np.ndarray, bool]:
@@ -644,7 +681,7 @@ class PnpExercise(Exercise):
                 "fraction": 0.0,
                 "line": f"{what}: you returned None; the pose can be found "
                 f"(min_keypoints={min_keypoints}, min_inliers={min_inliers})",
-                "mistake": "",
+                "mistake": "dlt" if found < 6 else "",
             }
         fraction, errors, gaps = self._score(X, truth, reference, signs, about_y)
         ref_errors = pose_errors(reference, truth, signs, about_y)
