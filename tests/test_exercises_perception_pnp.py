@@ -13,7 +13,7 @@ import pytest
 
 from autograder.batch import run_batch
 from autograder.exercises import get
-from autograder.exercises import pnp as grader
+from autograder.exercises import pnp_problems as grader
 from autograder.testing import (
     assert_full_marks,
     imports_cell,
@@ -31,7 +31,7 @@ FILE = "pnp.ipynb"
 WRONG = {
     # The keypoints passed to OpenCV as (row, column).
     "swapped": (
-        [("uv = keypoints[found]  #", "uv = keypoints[found][:, ::-1].copy()  #")],
+        [("pixels = keypoints[found]  #", "pixels = keypoints[found][:, ::-1].copy()  #")],
         "clean",
         "Likely mistake: your keypoints are in (row, column) order",
     ),
@@ -50,13 +50,11 @@ WRONG = {
     "no_ransac": (
         [
             (
-                "ok, rvec, tvec, inliers = cv2.solvePnPRansac(",
-                "inliers = np.arange(len(uv))\n    ok, rvec, tvec = cv2.solvePnP(",
-            ),
-            (
-                "        reprojectionError=threshold,\n        iterationsCount=200,\n",
-                "",
-            ),
+                "ok, rvec, tvec, agree = cv2.solvePnPRansac(\n        points, pixels, K, None, "
+                "flags=cv2.SOLVEPNP_EPNP, reprojectionError=threshold\n    )",
+                "agree = np.arange(len(pixels))\n    ok, rvec, tvec = cv2.solvePnP(points, "
+                "pixels, K, None, flags=cv2.SOLVEPNP_EPNP)",
+            )
         ],
         "outliers",
         "Likely mistake: no outlier rejection",

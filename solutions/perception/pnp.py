@@ -147,24 +147,18 @@ def solve_pose(name, keypoints, camera_info, min_keypoints=6, min_inliers=5):
     found = np.isfinite(keypoints).all(axis=1)
     if found.sum() < min_keypoints:
         return None
-    p_O = cuboid_points(name)[found]  # (n, 3): the cuboid's points in the object frame O
-    uv = keypoints[found]  # (n, 2): (u, v) = (column, row), as OpenCV takes them
+    points = cuboid_points(name)[found]  # (n, 3): the cuboid's points in the object frame O
+    pixels = keypoints[found]  # (n, 2): (u, v) = (column, row), as OpenCV takes them
     K = intrinsic_matrix(camera_info)
-    threshold = max(3.0, 0.06 * float(np.ptp(uv, axis=0).max()))  # pixels
+    threshold = max(3.0, 0.06 * float(np.ptp(pixels, axis=0).max()))  # pixels
     cv2.setRNGSeed(0)
-    ok, rvec, tvec, inliers = cv2.solvePnPRansac(
-        p_O,
-        uv,
-        K,
-        None,
-        flags=cv2.SOLVEPNP_EPNP,
-        reprojectionError=threshold,
-        iterationsCount=200,
+    ok, rvec, tvec, agree = cv2.solvePnPRansac(
+        points, pixels, K, None, flags=cv2.SOLVEPNP_EPNP, reprojectionError=threshold
     )
-    if not ok or inliers is None or len(inliers) < min_inliers:
+    if not ok or agree is None or len(agree) < min_inliers:
         return None
-    inliers = inliers.ravel()
-    rvec, tvec = cv2.solvePnPRefineLM(p_O[inliers], uv[inliers], K, None, rvec, tvec)
+    agree = agree.ravel()  # the inliers
+    rvec, tvec = cv2.solvePnPRefineLM(points[agree], pixels[agree], K, None, rvec, tvec)
     R_CO, _ = cv2.Rodrigues(rvec)  # p_C = R_CO p_O + p_CO: the pose X_CO itself
     return RigidTransform(RotationMatrix(R_CO), tvec.ravel())
     # END SOLUTION
