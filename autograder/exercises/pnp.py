@@ -9,9 +9,10 @@ are found or fewer than `min_inliers` agree with one pose. The library's `solve_
 reference (it returns X_CO with its inlier count and error; the reference here returns its X_CO
 only); the student's may not call it, but may call OpenCV's solvePnP and solvePnPRansac.
 
-Problems (seeded: `pnp_problems.make_problems`; a student's variant draws its own), by group (each group one
-check): an object of the six at a random pose 0.5-1.4 m in front of a random camera (three image
-sizes, random focal lengths and principal points), its keypoints projected with pixel noise;
+Problems (seeded: `pnp_problems.make_problems`; a student's variant draws its own), by group
+(each group one check): an object of the six at a random pose 0.5-1.4 m in front of a random
+camera (three image sizes, random focal lengths and principal points), its keypoints projected
+with pixel noise;
 - `clean`: all 9 keypoints found;
 - `missing`: 5 to 7 found (the others NaN), one with min_keypoints=5;
 - `outliers`: one or two keypoints far off, or two corners' keypoints swapped;
