@@ -168,6 +168,20 @@ def test_no_public_input_holds_the_truth_and_every_problem_is_as_drawn():
         assert none == (grader.spec_of(name)[3] == "none"), name
 
 
+def test_a_function_that_always_returns_none_earns_only_its_signature():
+    from autograder import self_check
+
+    namespace = {"__name__": "__main__"}
+    exec(
+        "def solve_pose(name, keypoints, camera_info, min_keypoints=6, min_inliers=5):\n"
+        "    return None\n",
+        namespace,
+    )
+    result = self_check(PNP, namespace["solve_pose"], show=False)
+    assert result.score == get(PNP).spec("signature").weight, result.report()
+    assert "a None counts only" in {c.name: c for c in result.checks}["too_few"].feedback
+
+
 def _replay(answers: list) -> str:
     """A solve_pose that ignores its keypoints and returns `answers` (another student's poses,
     problem by problem, in the order the grader calls it), then None."""

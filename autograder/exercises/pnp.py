@@ -67,6 +67,9 @@ IMAGE_SET = "pose_estimator_swap"  # camera 0's images of its scenes, and the ca
 PROBLEM_SECONDS = 10.0
 ESTIMATOR_SECONDS = 45.0  # s: an image (the first loads the network)
 MAX_BUNDLE = 64
+# Of the problems with a pose to find, the share a function must return one for, for its Nones
+# to count (a function that always returns None earns nothing).
+MIN_ANSWERED = 0.5
 SLACK = 2  # keypoints: a pose in the estimator may agree with this many fewer than the course's
 
 
@@ -140,7 +143,8 @@ class PnpExercise(Exercise):
         CheckSpec(
             "too_few",
             1.5,
-            "None where fewer than min_keypoints are found or fewer than min_inliers agree",
+            "None where fewer than min_keypoints are found or fewer than min_inliers agree "
+            "(from a function that finds the other poses)",
         ),
         CheckSpec(
             "estimator",
@@ -371,8 +375,11 @@ class PnpExercise(Exercise):
             name: self._judge(name, poses[name], problems[name], refs, inputs)
             for name in problem_names()
         }
+        # A None counts only from a function that returns poses where they can be found.
+        expected = [n for n in problem_names() if spec_of(n)[3] == "pose"]
+        answered = float(np.mean([poses[n] is not None for n in expected]))
         for group in GROUPS:
-            results.append(self._grade_group(group, verdicts))
+            results.append(self._grade_group(group, verdicts, answered))
         results.append(self._grade_estimator(outputs, refs, inputs))
         return results
 
@@ -509,10 +516,17 @@ class PnpExercise(Exercise):
                 return "no_ransac"
         return ""
 
-    def _grade_group(self, group, verdicts):
+    def _grade_group(self, group, verdicts, answered=1.0):
         mine = [n for n in problem_names() if group_of(n) == group]
-        fractions = [verdicts[n]["fraction"] for n in mine]
-        fraction = float(np.mean(fractions))
+        fraction = float(np.mean([verdicts[n]["fraction"] for n in mine]))
+        lines = []
+        if group == "too_few" and answered < MIN_ANSWERED:
+            fraction = 0.0
+            lines.append(
+                "a None counts only from a function that finds the pose where it can be found: "
+                f"yours returned a pose for {answered:.0%} of those problems (see the checks "
+                "above)"
+            )
         if fraction >= 1:
             text = {
                 "clean": "every pose as close to the truth as the course's",
@@ -521,22 +535,18 @@ class PnpExercise(Exercise):
                 "too_few": "None wherever the pose cannot be found",
             }[group]
             return self.result(group, 1.0, text)
-        lines = [verdicts[n]["line"] for n in mine if verdicts[n]["fraction"] < 1][:3]
+        failed = [verdicts[n]["line"] for n in mine if verdicts[n]["fraction"] < 1]
+        lines += failed[:3]
         found = [verdicts[n]["mistake"] for n in mine if verdicts[n]["mistake"]]
-        if (
-            group == "outliers"
-            and not found
-            and all(verdicts[n]["fraction"] >= 1 for n in problem_names() if group_of(n) == "clean")
-        ):
+        clean = all(verdicts[n]["fraction"] >= 1 for n in problem_names() if group_of(n) == "clean")
+        if group == "outliers" and not found and clean:
             found = ["no_ransac"]
-        if group == "missing" and not found:
-            failed = [verdicts[n]["line"] for n in mine if verdicts[n]["fraction"] < 1]
+        if group == "missing":
             if any("DLT" in line or "count >= 6" in line for line in failed):
                 found = ["dlt"]
-            elif all(
-                verdicts[n]["fraction"] >= 1 for n in problem_names() if group_of(n) == "clean"
-            ):
-                found = ["nan"]
+            else:  # a None from 5 keypoints is OpenCV's default method only if 9 give a pose
+                found = [m for m in found if m != "dlt" or clean]
+                found = found or (["nan"] if clean else [])
         if found:
             best = max(sorted(set(found)), key=found.count)
             lines.append(f"Likely mistake: {MISTAKES[best]}.")
@@ -598,6 +608,15 @@ class PnpExercise(Exercise):
                     )
                     mistakes.append(_estimator_mistake(intrinsics, mine, p_O, kp, threshold, need))
         fraction = float(np.mean(fractions)) if fractions else 0.0
+        if not any(_load_estimator(outputs, scene)[0] for scene in IMAGES):
+            return self.result(
+                "estimator",
+                0.0,
+                "with your solve_pose the estimator found no object in either image (the "
+                "course's finds "
+                + str(sum(f"{scene}/agreeing/{n}" in refs for scene in IMAGES for n in OBJECTS))
+                + "): it returned None for every object",
+            )
         if fraction >= 1 and not lines:
             return self.result(
                 "estimator", 1.0, "in the estimator, every pose agrees with the keypoints"

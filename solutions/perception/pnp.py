@@ -49,7 +49,7 @@
 # | `clean` | 2 | all 9 keypoints, with pixel noise: $X_{CO}$ as close to the truth as the course's (within 5 mm and 1° more) |
 # | `missing` | 1.5 | 5 to 7 keypoints found, the others NaN |
 # | `outliers` | 2 | one or two keypoints far off, or two corners' keypoints swapped |
-# | `too_few` | 1.5 | `None` where fewer than `min_keypoints` are found, or fewer than `min_inliers` agree |
+# | `too_few` | 1.5 | `None` where fewer than `min_keypoints` are found, or fewer than `min_inliers` agree (a function that returns `None` everywhere earns nothing here) |
 # | `estimator` | 2 | inside `DopePoseEstimator` on two images: poses that agree with the network's keypoints as the course's do, `None` where none does |
 #
 # OpenCV's `cv2.solvePnP` and `cv2.solvePnPRansac` are yours to use: the work is in what goes in
