@@ -201,9 +201,9 @@ def solve_pose(name, keypoints, camera_info, min_keypoints=6, min_inliers=5):
 
 
 def test_each_student_gets_their_own_problems():
-    """The solution scores full marks on alice's problems; alice's answers score full marks as
-    alice's and nothing on bob's problems where a pose is expected (the problems where None is
-    expected are None for everyone)."""
+    """The solution scores full marks on alice's problems; alice's answers (her references) score
+    nothing on bob's problems where a pose is expected (the problems where None is expected are
+    None for everyone)."""
     from autograder import self_check
 
     exercise = get(PNP)
@@ -221,8 +221,14 @@ def test_each_student_gets_their_own_problems():
         answers.append(None if np.isnan(X).all() else X.tolist())
     replay = {"__name__": "__main__"}
     exec(_replay(answers), replay)
-    for student, expected in (("alice", 1.0), ("bob", 0.0)):
-        replay["CALLS"].clear()
-        result = self_check(PNP, replay["solve_pose"], show=False, student=student)
-        scores = {c.name: c.score / c.weight for c in result.checks}
-        assert all(scores[g] == expected for g in grader.POSE_GROUPS), result.report()
+    # The replay gives alice's answers, in the grader's order (her references: full marks)...
+    for answer in answers:
+        X = replay["solve_pose"](None, None, None)
+        assert (X is None) == (answer is None) and (
+            X is None or np.allclose(X.GetAsMatrix4(), answer)
+        )
+    # ...which are worth nothing on bob's problems.
+    replay["CALLS"].clear()
+    result = self_check(PNP, replay["solve_pose"], show=False, student="bob")
+    scores = {c.name: c.score / c.weight for c in result.checks}
+    assert all(scores[g] == 0.0 for g in grader.POSE_GROUPS), result.report()

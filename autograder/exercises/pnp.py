@@ -393,11 +393,13 @@ class PnpExercise(Exercise):
                 f"{outputs.step('signature')['error']}",
             )
         parts, lines = [], []
+        parameters = info.get("parameters")
+        parameters = parameters[:20] if isinstance(parameters, list) else []
         parts.append(bool(info.get("positional")))
         if not parts[-1]:
             lines.append(
                 "solve_pose takes the object's name, the keypoints and the camera_info as its "
-                f"first three arguments (yours: {', '.join(map(str, info.get('parameters', [])))})"
+                f"first three arguments (yours: {', '.join(map(str, parameters))[:200]})"
             )
         defaults = info.get("defaults") if isinstance(info.get("defaults"), dict) else {}
         for key, value in DEFAULTS.items():
@@ -406,13 +408,13 @@ class PnpExercise(Exercise):
                 lines.append(
                     f"solve_pose takes the keyword argument {key}={value} (the estimator passes "
                     f"{key}; yours: "
-                    + (f"{key}={defaults[key]}" if defaults.get(key) else "none")
+                    + (f"{key}={str(defaults[key])[:40]}" if defaults.get(key) else "none")
                     + ")"
                 )
         wrong = [n for n, p in problems.items() if "RigidTransform (or None)" in p]
         parts.append(not wrong)
         if wrong:
-            returned = outputs.info(f"returned/{wrong[0]}", "?")
+            returned = str(outputs.info(f"returned/{wrong[0]}", "?"))[:60]
             lines.append(
                 f"solve_pose returned a {returned} (in {len(wrong)} problems): return X_CO as a "
                 "RigidTransform, or None"
