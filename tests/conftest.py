@@ -23,6 +23,7 @@ LONGEST_FIRST = [
     "tests/test_exercises_integration_robust_tree.py",
     "tests/test_exercises_integration.py",
     "tests/test_exercises_perception.py",
+    "tests/test_exercises_perception_pnp.py",
     "tests/test_exercises_planning.py",
     "tests/test_exercises_station_scenario.py",
     "tests/test_exercises_station_diff_ik.py",
