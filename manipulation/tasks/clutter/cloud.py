@@ -21,7 +21,12 @@ import numpy as np
 from py_trees.common import Access, Status
 from pydrake.math import RigidTransform, RotationMatrix
 
-from manipulation.perception.grasp_selection import RELAXED, STRICT, bin_grasp_candidates
+from manipulation.perception.grasp_selection import (
+    RELAXED,
+    STRICT,
+    CloudGrasp,
+    bin_grasp_candidates,
+)
 from manipulation.planning import ik
 from manipulation.planning.behavior_tree import CLOUD_KEY
 from manipulation.planning.behaviors import MOTION, PICK, Action, Behavior, Condition, RobotModel
@@ -143,13 +148,28 @@ class CloudPick(CloudAction):
     """Grasps what the cloud offers (module docstring): stages approach (fingers opening to
     the WSG's stroke), insert, close, lift (straight up until the fingertips are CARRY_HEIGHT
     above the highest rim, or as far as the arm reaches). SUCCESS when the fingers hold
-    something at the end of the lift; FAILURE with the reason and its cause otherwise."""
+    something at the end of the lift; FAILURE with the reason and its cause otherwise.
 
-    def __init__(self, robot_model: RobotModel, ledger: CloudLedger, name: str = "CloudPick"):
+    `select`, if given, chooses the grasp instead of the course's selection:
+    `select(p_W, normals_W, walls_W, floor_z, base_xy, avoid)` (bin1's cropped cloud and
+    its normals, 3 x N, its walls' points, 3 x M, the floor's height, the robot base's xy,
+    the points near which grasps failed since the last cleared pick) returns one X_WG or
+    None; it is planned as the course's best grasp is."""
+
+    def __init__(
+        self,
+        robot_model: RobotModel,
+        ledger: CloudLedger,
+        name: str = "CloudPick",
+        select=None,
+    ):
         super().__init__(robot_model, name)
         self.ledger = ledger
         self.chosen = None
         self.rim_z = max(v.rim_z for v in ledger.bins.values())
+        # Another grasp selection in place of the course's (an exercise's):
+        # select(p_W, normals_W, walls_W, floor_z, base_xy, avoid) -> X_WG or None.
+        self.select = select
 
     def start(self) -> Status:
         ledger, robot = self.ledger, self.robot
@@ -159,27 +179,7 @@ class CloudPick(CloudAction):
             return self.fail("no grasp fits: bin1 has not been looked at", FailureCause.NO_GRASP)
         # The objects stay parked (run_clutter_clearing): the cloud stands for them.
         self.sync_world()
-        grasps = []
-        for rules in (STRICT, RELAXED):
-            # The relaxed thresholds only when nothing passes the strict ones.
-            grasps = bin_grasp_candidates(
-                points,
-                floor_z=ledger.source.floor_z,
-                normals_W=ledger.bin1_normals,
-                obstacles_W=ledger.bin1_walls,
-                base_xy=ledger.base_xy,
-                seed=len(ledger.attempts),
-                avoid=ledger.avoid,
-                rules=rules,
-            )
-            # Centring may bring a grasp back to an avoided point (which a slipped grasp's
-            # neighbour may well hold), but not to a no-go place.
-            grasps = [g for g in grasps if not ledger.near_no_go(g.center)]
-            if grasps:
-                if rules is RELAXED:
-                    for g in grasps:
-                        g.label = "relaxed " + g.label
-                break
+        grasps = self._selected(points) if self.select is not None else self._candidates(points)
         if not grasps:
             return self.fail(
                 f"no grasp fits what the cloud shows in bin1 ({points.shape[1]} points)",
@@ -211,6 +211,57 @@ class CloudPick(CloudAction):
             + (" | ..." if len(failures) > 3 else ""),
             FailureCause.BLOCKED if tried == 0 else FailureCause.IK_INFEASIBLE,
         )
+
+    def _candidates(self, points) -> list[CloudGrasp]:
+        """The course's grasps of the pile, best first."""
+        ledger = self.ledger
+        grasps = []
+        for rules in (STRICT, RELAXED):
+            # The relaxed thresholds only when nothing passes the strict ones.
+            grasps = bin_grasp_candidates(
+                points,
+                floor_z=ledger.source.floor_z,
+                normals_W=ledger.bin1_normals,
+                obstacles_W=ledger.bin1_walls,
+                base_xy=ledger.base_xy,
+                seed=len(ledger.attempts),
+                avoid=ledger.avoid,
+                rules=rules,
+            )
+            # Centring may bring a grasp back to an avoided point (which a slipped grasp's
+            # neighbour may well hold), but not to a no-go place.
+            grasps = [g for g in grasps if not ledger.near_no_go(g.center)]
+            if grasps:
+                if rules is RELAXED:
+                    for g in grasps:
+                        g.label = "relaxed " + g.label
+                break
+        return grasps
+
+    def _selected(self, points) -> list[CloudGrasp]:
+        """The one grasp of `select` (none if it returns None, or a no-go place), centred
+        between the pads (the point a failed grasp leaves avoided)."""
+        ledger = self.ledger
+        X_WG = self.select(
+            points,
+            ledger.bin1_normals,
+            ledger.bin1_walls,
+            ledger.source.floor_z,
+            np.array(ledger.base_xy),
+            [np.array(a) for a in ledger.avoid],
+        )
+        if X_WG is None:
+            return []
+        if not isinstance(X_WG, RigidTransform):
+            raise TypeError(
+                f"the grasp selection must return a RigidTransform X_WG or None, not a "
+                f"{type(X_WG).__name__}"
+            )
+        center = X_WG.multiply([0.0, (GRIPPER.palm_face_y + GRIPPER.fingertip_y) / 2, 0.0])
+        if ledger.near_no_go(center):
+            return []
+        label = "selected grasp at ({:.3f}, {:.3f}, {:.3f})".format(*center)
+        return [CloudGrasp(X_WG, 0.0, 0.0, 0.0, label, center=center)]
 
     @staticmethod
     def _tip(X_WG: RigidTransform) -> np.ndarray:

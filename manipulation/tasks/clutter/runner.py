@@ -142,15 +142,16 @@ def _build(scenario, perception, make_root, meshcat, tick_period):
     return built.diagram, built.station, built.behavior_tree
 
 
-def _root_maker(perception: str, made: dict):
+def _root_maker(perception: str, made: dict, select=None):
     """The `make_root(robot_model)` of the task's diagram builder for `perception`: the tree of
-    trees.py that the perception calls for, also kept as `made["root"]`."""
+    trees.py that the perception calls for, also kept as `made["root"]` (`select`: the cloud
+    tree's grasp selection, None for the course's)."""
     ground_truth, cloud = perception == "ground_truth", perception == "cloud"
 
     def make_root(robot_model):
         if cloud:
             robot_model.park_objects()  # nothing is recognised: the cloud stands for them
-            made["root"] = MakeCloudClearingTree(robot_model)
+            made["root"] = MakeCloudClearingTree(robot_model, select=select)
             return made["root"]
         if not ground_truth:
             # The scenario's poses are where the objects were dropped from: until perception
@@ -266,6 +267,7 @@ def run_clutter_clearing(
     tick_period: float = 0.1,
     check_period: float = 0.1,
     depth_noise: bool = False,
+    select=None,
 ) -> ClutterResult:
     """Runs the clutter-clearing tree on the clutter_bins scenario dropped with `seed`, until
     the tree ends (then SETTLE_TIME more) or `max_time` s of simulated time.
@@ -283,14 +285,19 @@ def run_clutter_clearing(
             perception, at the pose errors of the objects newly found in bin1.
         depth_noise: the cameras' depth images with the station's RealSense-like noise
             (`DepthNoise()`, seeded with the scenario's seed); no effect on ground truth.
+        select: perception "cloud" only: a grasp selection in place of the course's,
+            `select(p_W, normals_W, walls_W, floor_z, base_xy, avoid)` -> X_WG or None
+            (CloudPick).
     """
     _check_arguments(seed, perception, max_time)
+    if select is not None and perception != "cloud":
+        raise ValueError("a grasp selection (select) is for perception 'cloud' only")
     scenario = clutter_scenario(seed, cameras=() if perception == "ground_truth" else None)
     if depth_noise:
         scenario = dataclasses.replace(scenario, depth_noise=DepthNoise())
     made = {}
     diagram, station, tree = _build(
-        scenario, perception, _root_maker(perception, made), meshcat, tick_period
+        scenario, perception, _root_maker(perception, made, select), meshcat, tick_period
     )
     ledger = made["root"].ledger
     simulator = Simulator(diagram)

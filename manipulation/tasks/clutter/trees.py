@@ -173,13 +173,16 @@ def _cloud_first(robot_model: RobotModel, cloud: CloudLedger, look: list, choose
     return look, choose, done
 
 
-def MakeStirOrPick(robot_model: RobotModel, ledger: CloudLedger) -> py_trees.behaviour.Behaviour:
+def MakeStirOrPick(
+    robot_model: RobotModel, ledger: CloudLedger, select=None
+) -> py_trees.behaviour.Behaviour:
     """The "Stir or pick" step on `ledger`'s last look: a stir if one is called for
-    (StirCalledFor), else a pick and drop, each recorded in the ledger."""
+    (StirCalledFor), else a pick and drop, each recorded in the ledger. `select`: a grasp
+    selection in place of the course's (CloudPick's)."""
     attempt = py_trees.composites.Sequence(
         "Pick and drop",
         memory=True,
-        children=[CloudPick(robot_model, ledger), DropInBin2(robot_model, ledger)],
+        children=[CloudPick(robot_model, ledger, select=select), DropInBin2(robot_model, ledger)],
     )
     stir = py_trees.composites.Sequence(
         "Stir if called for",
@@ -198,7 +201,7 @@ def MakeStirOrPick(robot_model: RobotModel, ledger: CloudLedger) -> py_trees.beh
 
 
 def MakeCloudClearingTree(
-    robot_model: RobotModel, ledger: CloudLedger | None = None
+    robot_model: RobotModel, ledger: CloudLedger | None = None, select=None
 ) -> py_trees.behaviour.Behaviour:
     """The cloud clearing tree, run once (a OneShot root, whose `ledger` is the tree's, by
     default a new CloudLedger): it grasps whatever the cloud shows in bin1 and lets go of it
@@ -220,6 +223,8 @@ def MakeCloudClearingTree(
         │               ├── Sequence: StirCalledFor? -> RecordStir: StirBin1
         │               └── RecordCloudAttempt: CloudPick -> DropInBin2
         └── MoveHome
+
+    `select`: a grasp selection for CloudPick in place of the course's (see CloudPick).
     """
     if ledger is None:
         ledger = CloudLedger(robot_model)
@@ -231,7 +236,7 @@ def MakeCloudClearingTree(
             LookAtBin1(robot_model, ledger, CLOUD_LOOK_WAIT),
             ReadBin1Cloud(ledger),
             Bin1HasPoints(ledger),
-            MakeStirOrPick(robot_model, ledger),
+            MakeStirOrPick(robot_model, ledger, select),
         ],
     )
     keep_going = py_trees.decorators.FailureIsRunning(

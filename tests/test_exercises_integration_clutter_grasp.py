@@ -1,0 +1,145 @@
+"""The exercise integration/clutter_grasp end to end: real notebooks, run by a real kernel in the
+sandbox, graded by one batch for the module: the solution (its grasps on the stored clouds and
+two short runs of the clutter-clearing simulation), typical wrong selections (each loses the
+check that names its mistake; those that can hold nothing skip the simulation, and the feedback
+says so), and one that reuses the course's selection."""
+
+import json
+
+import numpy as np
+import pytest
+
+from autograder.batch import run_batch
+from autograder.exercises import get
+from autograder.testing import (
+    assert_full_marks,
+    imports_cell,
+    load_json,
+    mutate,
+    notebook,
+    student_cell,
+)
+
+NAME = "integration/clutter_grasp"
+FILE = "clutter_grasp.ipynb"
+FINAL = "X_WG = RigidTransform(R, c + Rm[:, 1] * (s - GRIPPER.fingertip_y))"
+
+# name: (replacements in the solution's cell, check that loses, words of its feedback)
+WRONG = {
+    # The pose built with G's z along the approach (y level).
+    "approach_z": (
+        [(FINAL, FINAL.replace("(R,", "(R @ RotationMatrix.MakeXRotation(-np.pi / 2),"))],
+        "approach",
+        "the approach is along G's z",
+    ),
+    # The pose built with G's y pointing up.
+    "from_below": (
+        [(FINAL, FINAL.replace("(R,", "(R @ RotationMatrix.MakeZRotation(np.pi),"))],
+        "approach",
+        "comes from below",
+    ),
+    # The fingertips at the cloud's centroid, whatever lies there.
+    "centroid": (
+        [
+            (
+                "    up = np.abs(normals_W[2]) > 0.7\n",
+                "    c = p_W.mean(axis=1)\n    R = rotation(0.0, 0.0, c, base_xy)\n"
+                "    return RigidTransform(R, c - R.matrix()[:, 1] * GRIPPER.fingertip_y)\n"
+                "    up = np.abs(normals_W[2]) > 0.7\n",
+            )
+        ],
+        "clear",
+        "the cloud's centroid",
+    ),
+}
+
+COURSE = '''
+def select_grasp(p_W, normals_W, walls_W, floor_z, base_xy, avoid):
+    """The course's selection in a wrapper: not the student's own."""
+    from manipulation.perception.grasp_selection import bin_grasp_candidates
+
+    grasps = bin_grasp_candidates(p_W, floor_z=floor_z, normals_W=normals_W, obstacles_W=walls_W)
+    return grasps[0].X_WG if grasps else None
+'''
+
+
+@pytest.fixture(scope="module")
+def batch(tmp_path_factory):
+    root = tmp_path_factory.mktemp("clutter_grasp")
+    subs = root / "submissions"
+    # The unmodified exercise runs inside the student release (tests/test_release.py: its
+    # self-check scores 0 and says what to implement).
+    imports, student = imports_cell(NAME), student_cell(NAME)
+    notebook(subs / "solution" / FILE, imports, student, exercise=NAME)
+    for label, (replacements, _, _) in WRONG.items():
+        notebook(subs / label / FILE, imports, mutate(student, *replacements), exercise=NAME)
+    notebook(subs / "course" / FILE, imports, COURSE, exercise=NAME)
+    out = root / "grades.csv"
+    rows = run_batch(subs, out, workers=2, progress=False)
+    return {r["submission"]: load_json(out.parent / r["feedback"]) for r in rows}
+
+
+def checks(r):
+    return {c["name"]: c for c in r["checks"]}
+
+
+def test_solution_scores_full_marks(batch):
+    assert_full_marks(batch[f"solution/{FILE}"])
+
+
+def test_the_clearing_check_carries_a_leaderboard_measure(batch):
+    """Gradescope's leaderboard ranks the selections by the objects they cleared."""
+    measure = checks(batch[f"solution/{FILE}"])["clearing"]["measure"]
+    assert measure["order"] == "desc" and "cleared" in measure["name"]
+    assert measure["value"] >= 2, measure
+    for label in WRONG:
+        assert checks(batch[f"{label}/{FILE}"])["clearing"]["measure"]["value"] == 0
+
+
+@pytest.mark.parametrize("label", sorted(WRONG))
+def test_wrong_selections_lose_the_check_that_names_the_mistake(batch, label):
+    _, lost, words = WRONG[label]
+    r = batch[f"{label}/{FILE}"]
+    assert 0 < r["score"] < r["max_score"], json.dumps(r, indent=1)
+    c = checks(r)
+    assert c[lost]["score"] < c[lost]["weight"], c[lost]
+    assert "Likely mistake" in c[lost]["feedback"] and words in c[lost]["feedback"], c[lost]
+    assert c["signature"]["score"] == c["signature"]["weight"]  # it runs: only the grasps are wrong
+
+
+@pytest.mark.parametrize("label", sorted(WRONG))
+def test_selections_that_hold_nothing_skip_the_simulation(batch, label):
+    c = checks(batch[f"{label}/{FILE}"])["clearing"]
+    assert c["score"] == 0 and c["feedback"].startswith("Not simulated"), c
+
+
+def test_reusing_the_course_selection_scores_zero(batch):
+    r = batch[f"course/{FILE}"]
+    assert r["score"] == 0, json.dumps(r, indent=1)
+    assert any(
+        "bin_grasp_candidates" in m and "reference implementation" in m for m in r["messages"]
+    ), r["messages"]
+
+
+def test_the_judge_passes_the_course_grasps_where_it_counts_them():
+    """Every stored cloud counts in most geometric checks (the course's own grasp passes them
+    there), and the stored piles are ones the course's selection clears an object from."""
+    from autograder.exercises import clutter_geometry as geometry
+    from autograder.exercises import clutter_grasp as ex
+
+    exercise = get(NAME)
+    inputs, refs = exercise.inputs(), exercise.load_references()
+    bin_ = geometry.bin_of(inputs)
+    course = [
+        geometry.passes(
+            geometry.judge(refs[f"reference/{k}/X_WG"], *geometry.cloud_of(inputs, k), bin_)
+        )
+        for k in range(ex.NUM_CLOUDS)
+    ]
+    for name in ("approach", "in_bin", "holds"):
+        assert all(p[name] for p in course), (name, course)
+    assert sum(p["clear"] for p in course) >= ex.NUM_CLOUDS // 2, course
+    for k in range(ex.SIM_RUNS):
+        assert int(inputs[f"sim/{k}/reference_cleared"]) >= 1
+        assert int(refs[f"reference/sim_{k}"]) == int(inputs[f"sim/{k}/reference_cleared"])
+    assert np.isfinite(inputs["sim/0/x0"]).all()
