@@ -38,13 +38,15 @@ WRONG = {
         "approach",
         "comes from below",
     ),
-    # The fingertips at the cloud's centroid, whatever lies there.
+    # The pads' centre at the cloud's centroid, whatever lies there (simulated: it may hold
+    # something).
     "centroid": (
         [
             (
                 "    up = np.abs(normals_W[2]) > 0.7\n",
                 "    c = p_W.mean(axis=1)\n    R = rotation(0.0, 0.0, c, base_xy)\n"
-                "    return RigidTransform(R, c - R.matrix()[:, 1] * GRIPPER.fingertip_y)\n"
+                "    pad = (GRIPPER.palm_face_y + GRIPPER.fingertip_y) / 2\n"
+                "    return RigidTransform(R, c - R.matrix()[:, 1] * pad)\n"
                 "    up = np.abs(normals_W[2]) > 0.7\n",
             )
         ],
@@ -52,6 +54,8 @@ WRONG = {
         "the cloud's centroid",
     ),
 }
+
+SKIPPED = ("approach_z", "from_below")  # hopeless on every cloud: not simulated
 
 COURSE = '''
 def select_grasp(p_W, normals_W, walls_W, floor_z, base_xy, avoid):
@@ -92,7 +96,7 @@ def test_the_clearing_check_carries_a_leaderboard_measure(batch):
     measure = checks(batch[f"solution/{FILE}"])["clearing"]["measure"]
     assert measure["order"] == "desc" and "cleared" in measure["name"]
     assert measure["value"] >= 2, measure
-    for label in WRONG:
+    for label in SKIPPED:
         assert checks(batch[f"{label}/{FILE}"])["clearing"]["measure"]["value"] == 0
 
 
@@ -110,7 +114,11 @@ def test_wrong_selections_lose_the_check_that_names_the_mistake(batch, label):
 @pytest.mark.parametrize("label", sorted(WRONG))
 def test_selections_that_hold_nothing_skip_the_simulation(batch, label):
     c = checks(batch[f"{label}/{FILE}"])["clearing"]
-    assert c["score"] == 0 and c["feedback"].startswith("Not simulated"), c
+    if label in SKIPPED:
+        assert c["score"] == 0 and c["feedback"].startswith("Not simulated"), c
+        assert "not from above" in c["feedback"], c
+    else:  # grasps that may hold something are simulated
+        assert "pile 1:" in c["feedback"] and "pile 2:" in c["feedback"], c
 
 
 def test_reusing_the_course_selection_scores_zero(batch):

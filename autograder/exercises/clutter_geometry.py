@@ -20,9 +20,6 @@ RIM_ABOVE = 0.05  # m above the rim the pads' centre may be (bins.BIN_MARGIN)
 SIDEWAYS = 0.5  # |n_z| below it a normal looks sideways (grasp_rules.SIDEWAYS)
 ANTIPODAL = 0.6  # mean |cos| of a touched face's sideways normals to G's x (the RELAXED rules)
 MIN_FACE = 3  # sideways points that show a face a pad touches
-# Points of the cloud in the gripper's volume past which the fingers come down on the pile, far
-# past a neighbour giving way: in the simulation the arm is stopped on it, and holds nothing.
-HOPELESS_HITS = 20
 CENTROID_NEAR = 0.02  # m across: a grasp this close to the cloud's centroid is "at" it
 
 
@@ -143,8 +140,6 @@ def hopeless(j: dict | None) -> str:
 
     if j["between"] < MIN_POINTS:
         return "nothing between the pads"
-    if j["cloud_hits"] > HOPELESS_HITS:
-        return "the fingers come down on the pile"
     return ""
 
 
@@ -180,12 +175,18 @@ def geometry_results(exercise, judged, reference) -> list:
             continue
         bad = [k for k in counted if not mine[k][name]]
         lines = [f"{len(good)} of {len(counted)} clouds pass"]
-        lines += why(name, [judged[k] for k in bad], centroid)
+        if centroid and name in ("clear", "holds", "antipodal"):
+            lines.append(
+                "Likely mistake: the grasp is at the cloud's centroid, whatever lies there "
+                "(inside the pile, or in empty space): choose it from the points, on the top "
+                "of something that fits between the fingers"
+            )
+        lines += why(name, [judged[k] for k in bad])
         results.append(exercise.result(name, fraction, "\n".join(lines)))
     return results
 
 
-def why(name, bad, centroid) -> list[str]:
+def why(name, bad) -> list[str]:
     """Feedback for the grasps `bad` (judged, or None) failing check `name`."""
     from manipulation.perception.grasp_rules import OPENING, WIDTH_MARGIN
 
@@ -236,13 +237,7 @@ def why(name, bad, centroid) -> list[str]:
                 "fingers' or the body's volume); check the gripper's volume against the walls' "
                 "points too"
             )
-        if pile and centroid:
-            lines.append(
-                "Likely mistake: the grasp is at the cloud's centroid, whatever lies there: "
-                "the fingers come down inside the pile; choose it from the points (the top of "
-                "something that fits between the fingers)"
-            )
-        elif pile and any(j["width"] > OPENING - 2 * WIDTH_MARGIN - 0.01 for j in pile):
+        if pile and any(j["width"] > OPENING - 2 * WIDTH_MARGIN - 0.01 for j in pile):
             lines.append(
                 "Likely mistake: the object is wider than the opening: a finger comes down on "
                 "it; check the width of what lies between the pads (along x) against the "
@@ -257,12 +252,7 @@ def why(name, bad, centroid) -> list[str]:
         empty = [j for j in bad if j["between"] < 12]
         wide = [j for j in bad if j["wide"]]
         shallow = [j for j in bad if j not in empty and j not in wide]
-        if empty and centroid:
-            lines.append(
-                "Likely mistake: the grasp is at the cloud's centroid, whatever lies there: "
-                "nothing is between its pads; choose it from the points"
-            )
-        elif empty:
+        if empty:
             lines.append(
                 "nothing (fewer than 12 points) lies between the pads: the grasp is in empty "
                 "space; the pads span 2 cm across (G's z), the fingers close along x"

@@ -21,9 +21,8 @@ Graded in two parts:
   drop, `sim/{k}/x0`) for SIM_TIME of simulated time: the objects in bin2 at the end, against
   the course's selection's count on the same pile (`sim/{k}/reference_cleared`, simulated when
   the inputs are made). The total is the leaderboard's measure. A selection whose grasps cannot
-  hold anything on every stored cloud (none, from below or sideways, nothing between the pads,
-  or the fingers coming down on the pile) is not simulated: it would clear nothing, and the
-  feedback says so.
+  hold anything on every stored cloud (none, from below or sideways, or nothing between the
+  pads) is not simulated: it would clear nothing, and the feedback says so.
 
 The seeds are drawn from a secret seed (`truth/seed`, in the references only); a student's
 variant draws its own piles from it. The reference implementation is the course's selection
@@ -458,8 +457,8 @@ class ClutterGraspExercise(Exercise):
                 0.0,
                 "Not simulated: on every stored cloud your grasp can hold nothing "
                 f"({why}), so in the simulation it would clear nothing; fix the checks "
-                "above first (the simulation runs once a grasp comes from above, with "
-                "points between its pads and its fingers clear of the pile).",
+                "above first (the simulation runs once a grasp comes from above with "
+                "points between its pads).",
                 {**LEADERBOARD, "value": 0.0},
             )
         total, ref_total, lines, hints = 0, 0, [], set()
