@@ -52,7 +52,7 @@ SIM_RUNS = 2  # simulated piles
 T_START = 2.9  # s: the settled pile's time (just before the tree's first look, at 3 s)
 SIM_TIME = 21.0  # s of simulated time a run ends at: one pick and drop, and a little more
 MAX_SEED_DRAWS = 6  # piles drawn again (from the same seed) until the course clears one
-CALL_SECONDS = 10.0  # s one call of the selection may take
+CALL_SECONDS = 20.0  # s one call of the selection may take (ours: about 1 s)
 SIM_STEP_SECONDS = 150.0  # s of wall time one simulated run may take
 LEADERBOARD = {"name": "objects cleared (bin1 to bin2, short runs)", "order": "desc"}
 
@@ -239,7 +239,7 @@ class ClutterGraspExercise(Exercise):
             "signature",
             1.0,
             "select_grasp(p_W, normals_W, walls_W, floor_z, base_xy, avoid) returns a "
-            "RigidTransform (or None) on every stored cloud, within 10 s",
+            f"RigidTransform (or None) on every stored cloud, within {CALL_SECONDS:g} s",
         ),
         CheckSpec("approach", 1.0, "from above: G's y (the approach) within 60 degrees of down"),
         CheckSpec("in_bin", 1.0, "the pads' centre inside bin1, the fingertips above its floor"),

@@ -41,7 +41,7 @@
 #
 # | check | points | what |
 # | --- | --- | --- |
-# | `signature` | 1 | `select_grasp(p_W, normals_W, walls_W, floor_z, base_xy, avoid)` returns a `RigidTransform` (or `None`) on every cloud, within 10 s |
+# | `signature` | 1 | `select_grasp(p_W, normals_W, walls_W, floor_z, base_xy, avoid)` returns a `RigidTransform` (or `None`) on every cloud, within 20 s |
 # | `approach` | 1 | from above: G's y (the approach) within 60 degrees of straight down |
 # | `in_bin` | 1 | the pads' centre inside bin1, the fingertips above its floor |
 # | `clear` | 1.5 | the open fingers (swept down along the approach) and the gripper's body clear of the cloud and of the bin's walls |
