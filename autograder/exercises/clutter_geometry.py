@@ -20,6 +20,7 @@ RIM_ABOVE = 0.05  # m above the rim the pads' centre may be (bins.BIN_MARGIN)
 SIDEWAYS = 0.5  # |n_z| below it a normal looks sideways (grasp_rules.SIDEWAYS)
 ANTIPODAL = 0.6  # mean |cos| of a touched face's sideways normals to G's x (the RELAXED rules)
 MIN_FACE = 3  # sideways points that show a face a pad touches
+Z_APPROACH = 0.7  # |cos| of G's z to the vertical past which z is taken for the approach
 CENTROID_NEAR = 0.02  # m across: a grasp this close to the cloud's centroid is "at" it
 
 
@@ -203,15 +204,15 @@ def why(name, bad) -> list[str]:
         if not bad:
             return lines
     if name == "approach":
-        if any(j["down"] <= -APPROACH_MIN for j in bad):
-            lines.append(
-                "Likely mistake: the grasp comes from below: G's y (the approach, the fingers "
-                "point +y) must point down, into the bin"
-            )
-        elif any(abs(j["z_down"]) >= 0.8 for j in bad):
+        if any(abs(j["z_down"]) >= Z_APPROACH for j in bad):
             lines.append(
                 "Likely mistake: the approach is along G's z: in G, x is the closing axis and y "
                 "the approach (the fingers point +y); make y point down"
+            )
+        elif any(j["down"] <= -APPROACH_MIN for j in bad):
+            lines.append(
+                "Likely mistake: the grasp comes from below: G's y (the approach, the fingers "
+                "point +y) must point down, into the bin"
             )
         else:
             lines.append(

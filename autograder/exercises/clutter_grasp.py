@@ -53,7 +53,7 @@ T_START = 2.9  # s: the settled pile's time (just before the tree's first look, 
 SIM_TIME = 21.0  # s of simulated time a run ends at: one pick and drop, and a little more
 MAX_SEED_DRAWS = 6  # piles drawn again (from the same seed) until the course clears one
 CALL_SECONDS = 20.0  # s one call of the selection may take (ours: about 1 s)
-SIM_STEP_SECONDS = 150.0  # s of wall time one simulated run may take
+SIM_STEP_SECONDS = 200.0  # s of wall time one simulated run may take (ours: about 25 s)
 LEADERBOARD = {"name": "objects cleared (bin1 to bin2, short runs)", "order": "desc"}
 
 OUTCOMES = (
@@ -267,7 +267,7 @@ class ClutterGraspExercise(Exercise):
         ),
     )
     notebook_timeout = 400.0
-    probe_timeout = 120.0
+    probe_timeout = SIM_STEP_SECONDS  # (the probe's cell gets twice this, and 20 s)
 
     def master_seed(self, create: bool = False) -> int | None:
         return secret_seed("truth/seed", (SLUG,), create=create)

@@ -63,7 +63,7 @@ from pydrake.math import RigidTransform, RotationMatrix
 from pydrake.systems.analysis import Simulator
 
 from autograder import self_check
-from manipulation.integration import BuildCloudClearingDiagram
+from manipulation.integration.cloud_diagram import BuildCloudClearingDiagram
 from manipulation.perception.grasp_selection import bin_grasp_candidates
 from manipulation.station import GRIPPER
 from manipulation.tasks.clutter import MakeCloudClearingTree, clutter_scenario
@@ -149,11 +149,14 @@ plt.show()
 # %% tags=["exercise"]
 OPEN_HALF = 0.107 / 2  # m: half the opening we count on (a little under the stroke)
 CLEARANCE = 0.005  # m kept around the fingers and the body
-DEPTH = 0.035  # m the fingertips go below the top of what they hold
+DEPTH = 0.06  # m at most the fingertips go below the centre point
+MIN_HOLD = 0.025  # m of what is held between the pads, along the approach
+PAST_WIDEST = 0.5  # and at least this fraction of its width
 MIN_POINTS = 12  # points between the pads
 MARGIN = 0.006  # m between what is held and each open finger
 FLOOR_GAP = 0.008  # m from the fingertips to the floor
-TILTS_DEG = (20.0, 40.0)  # the approach leaned away from the robot's base
+TILTS_DEG = (0.0, 20.0, 40.0)  # the approach leaned away from the robot's base
+ANTIPODAL = 0.85  # mean |cos| to x of the normals of each face the pads touch, when seen
 
 
 def select_grasp(p_W, normals_W, walls_W, floor_z, base_xy, avoid):
@@ -172,7 +175,7 @@ def select_grasp(p_W, normals_W, walls_W, floor_z, base_xy, avoid):
         key = tuple(np.floor(p_W[:2, i] / 0.02).astype(int))
         if key not in cells or p_W[2, i] > p_W[2, cells[key]]:
             cells[key] = i
-    centres = sorted((p_W[:, i] for i in cells.values()), key=lambda c: -c[2])[:120]
+    centres = sorted((p_W[:, i] for i in cells.values()), key=lambda c: -c[2])[:80]
     obstacles = np.hstack([p_W, walls_W])
     best, best_score = None, -np.inf
     for c in centres:
@@ -181,8 +184,15 @@ def select_grasp(p_W, normals_W, walls_W, floor_z, base_xy, avoid):
             for tilt in np.radians(TILTS_DEG):
                 R = rotation(yaw, tilt, c, base_xy)
                 grasp = evaluate(c, R, p_W, normals_W, obstacles[:, near], floor_z)
+                if grasp is not None and np.linalg.norm(grasp[2]) > 0.005:
+                    # Again, centred on the middle of what it holds (a pad near an object's end
+                    # lets it turn out of the grip).
+                    moved = c + R.matrix()[:, [0, 2]] @ grasp[2]
+                    again = evaluate(moved, R, p_W, normals_W, obstacles[:, near], floor_z)
+                    if again is not None and again[1] > grasp[1]:
+                        grasp = again
                 if grasp is not None and grasp[1] > best_score:
-                    best, best_score = grasp
+                    best, best_score = grasp[:2]
     return best
     # END SOLUTION
 
@@ -201,49 +211,71 @@ def rotation(yaw, tilt, c, base_xy):
 
 
 def evaluate(c, R, p_W, normals_W, obstacles, floor_z):
-    """(X_WG, score) of the grasp of rotation R whose pads close on the points under c, or None
-    if it fails a test."""
+    """(X_WG, score, where the middle of what it holds is from c along G's x and z) of the grasp
+    of rotation R whose pads close on the points under c, or None if it fails a test."""
     # BEGIN SOLUTION: (a helper of ours; yours may differ)
     Rm = R.matrix()
     x, y, z = Rm.T @ (p_W - c[:, None])  # in G's axes, at c
-    # How far below c (along y) the fingertips go: DEPTH, or down to FLOOR_GAP over the floor.
-    down = -Rm[2, 1]
-    lean = GRIPPER.finger_half_z * np.sqrt(1 - down**2)
-    s = min(DEPTH, (c[2] - floor_z - FLOOR_GAP - lean) / down)
-    pads = (np.abs(x) < OPEN_HALF) & (np.abs(z) < GRIPPER.finger_half_z) & (y < s)
+    u, v, w = Rm.T @ (obstacles - c[:, None])
+    pads = (np.abs(x) < OPEN_HALF) & (np.abs(z) < GRIPPER.finger_half_z)
     if np.any(pads & (y < -0.01)):
         return None  # something between the fingers is higher than c
-    held = pads & (y > s - GRIPPER.finger_length)
-    if np.count_nonzero(held) < MIN_POINTS or s < 0.015:
+    # How far below c (along y) the fingertips go: DEPTH, down to FLOOR_GAP over the floor, or
+    # until a finger or the body would touch a point (CLEARANCE short of it).
+    down = -Rm[2, 1]
+    lean = GRIPPER.finger_half_z * np.sqrt(1 - down**2)
+    limits = [DEPTH, (c[2] - floor_z - FLOOR_GAP - lean) / down]
+    finger = (
+        (np.abs(u) >= OPEN_HALF)
+        & (np.abs(u) < OPEN_HALF + GRIPPER.finger_thickness + CLEARANCE)
+        & (np.abs(w) < GRIPPER.finger_half_z + CLEARANCE)
+    )
+    if finger.any():
+        limits.append(v[finger].min() - CLEARANCE)
+    body = (np.abs(u) < GRIPPER.body_half_x + CLEARANCE) & (
+        np.abs(w) < GRIPPER.body_half_z + CLEARANCE
+    )
+    if body.any():
+        limits.append(v[body].min() + GRIPPER.finger_length - CLEARANCE)
+    s = min(limits)
+    held = pads & (y < s) & (y > s - GRIPPER.finger_length)
+    top = y[held].min() if held.any() else s
+    if np.count_nonzero(held) < MIN_POINTS or s - top < MIN_HOLD:
         return None
     lo, hi = x[held].min(), x[held].max()
     if hi - lo > 2 * (OPEN_HALF - MARGIN):
         return None  # wider than the opening
-    # The fingers and the body, swept down along y: clear of the cloud and of the walls.
-    u, v, w = Rm.T @ (obstacles - c[:, None])
-    reach = OPEN_HALF + GRIPPER.finger_thickness + CLEARANCE
-    finger = (
-        (np.abs(u) >= OPEN_HALF)
-        & (np.abs(u) < reach)
-        & (np.abs(w) < GRIPPER.finger_half_z + CLEARANCE)
-        & (v < s + CLEARANCE)
-    )
-    body = (
-        (np.abs(u) < GRIPPER.body_half_x + CLEARANCE)
-        & (np.abs(w) < GRIPPER.body_half_z + CLEARANCE)
-        & (v < s - GRIPPER.finger_length + CLEARANCE)
-    )
-    if np.any(finger | body):
-        return None
+    if s - top < PAST_WIDEST * (hi - lo):
+        return None  # not past the widest part of a can lying on its side
     # Antipodal: where each pad touches, the faces that look sideways look along x.
     n_x = np.abs(Rm[:, 0] @ normals_W)
+    square = 1.0
     for touched in (held & (x < lo + 0.006), held & (x > hi - 0.006)):
         sideways = touched & (np.abs(normals_W[2]) < 0.5)
-        if np.count_nonzero(sideways) >= 3 and n_x[sideways].mean() < 0.7:
-            return None
-    centring = abs(lo + hi) / 2
+        if np.count_nonzero(sideways) >= 3:
+            square = min(square, n_x[sideways].mean())
+    if square < ANTIPODAL:
+        return None
+    # Where the middle of what is held is, from c: across (x), and along the pads (z: the run of
+    # points under the fingers' line through c, no gap wider than 12 mm).
+    line = (np.abs(x) < GRIPPER.finger_half_z) & (y > top - 0.005) & (y < s) & (np.abs(z) < 0.1)
+    zs = np.sort(z[line])
+    gaps = np.flatnonzero(np.diff(zs) > 0.012)
+    k = np.searchsorted(zs, 0.0)
+    first = zs[gaps[gaps < k][-1] + 1] if np.any(gaps < k) else zs[0]
+    last = zs[gaps[gaps >= k][0]] if np.any(gaps >= k) else zs[-1]
+    middle = np.array([(lo + hi) / 2, (first + last) / 2])
+    # The highest, held deepest, best centred, squarest, narrowest and most upright first.
+    score = (
+        2 * (c[2] - floor_z)
+        + (s - top)
+        - 2 * np.abs(middle).sum()
+        + 0.2 * square
+        - 0.3 * (hi - lo)
+        + 0.05 * down
+    )
     X_WG = RigidTransform(R, c + Rm[:, 1] * (s - GRIPPER.fingertip_y))
-    return X_WG, c[2] - 2 * centring
+    return X_WG, score, middle
     # END SOLUTION
 
 
