@@ -59,10 +59,12 @@ Layout:
     inputs/          the seeded inputs (public: the sandbox may read them)
     references/      the reference outputs (secret: hidden from the sandbox)
 
-The exercises (`python -m autograder list`): perception/depth_to_point_cloud,
-perception/point_cloud_concatenation, perception/segmentation, perception/icp, perception/pnp,
-planning/plan_runner, planning/place_behaviour, planning/stowing_domain and
-integration/pose_estimator_swap.
+The exercises (`python -m autograder list`, by chapter): systems/pid_controller,
+systems/velocity_estimator; station/scenario, station/diff_ik; perception/depth_to_point_cloud,
+perception/point_cloud_concatenation, perception/pnp, perception/segmentation, perception/icp;
+planning/plan_runner, planning/stowing_domain, planning/pa_bt_step, planning/open_door,
+planning/place_behaviour; integration/pose_estimator_swap, integration/robust_tree,
+integration/clutter_grasp. Each chapter's "Exercises" section lists its own.
 
 Adding an exercise: write its solution notebook's source `solutions/<area>/<name>.py` (jupytext
 percent format; the student's part between `# BEGIN SOLUTION` and `# END SOLUTION`, a self-check
@@ -70,7 +72,10 @@ cell), add `autograder/exercises/<name>.py` with a subclass of `Exercise` (its c
 `make_input_sets`, `reference`, `probe`, `reduce`, `grade`; see the exercises there), then run
 `python -m autograder references --inputs --exercise <area>/<name>` and `python -m course
 refresh` (which writes the notebook, its checked outputs and exercises/). The tests pick it up:
-its solution must score full marks and its unmodified exercise zero.
+its solution must score full marks and its unmodified exercise zero. Add its test module,
+`tests/test_exercises_<area>_<name>.py` (one batch of typical wrong submissions, as the others),
+to `LONGEST_FIRST` in tests/conftest.py, and its notebook to its chapter's "Exercises" section
+(the area is the chapter: `autograder.exercises.AREAS`).
 
 In a notebook, `self_check(exercise, System)` (selfcheck.py) runs the same probe and checks
 against the reference implementation computed on the spot, and prints the grade.

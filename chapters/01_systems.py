@@ -370,6 +370,19 @@ print("paths:", meshcat.HasPath("joint/rotor"), meshcat.HasPath("joint/arm/link"
 print(f"{len(samples)} frames; last angle {q[samples[-1]]:.3f} rad")
 
 # %% [markdown]
+# ## Exercises
+#
+# Each exercise is a notebook in `exercises/`: a working diagram with one part
+# left for you to write, and a last cell, `self_check`, that grades yours on the
+# spot with the autograder's own checks. This chapter's:
+#
+# - `exercises/systems/pid_controller.ipynb`: a PID controller, its integral as
+#   a continuous state, that removes the offset a constant disturbance torque
+#   leaves under the PD above;
+# - `exercises/systems/velocity_estimator.ipynb`: a discrete-time System that
+#   estimates the joint's velocity from its measured position, so that the loop
+#   runs without a velocity sensor.
+#
 # ## What comes next
 #
 # In the thesis's version of this picture (its figure 2-3) the plant is the

@@ -593,6 +593,19 @@ plt.show()
 # with a friction coefficient near 1 on each of two fingers, friction can
 # carry roughly 25 N, seven times the can's weight (0.35 kg, 3.4 N).
 #
+# ## Exercises
+#
+# Each exercise is a notebook in `exercises/`: a working diagram with one part
+# left for you to write, and a last cell, `self_check`, that grades yours on the
+# spot with the autograder's own checks. This chapter's:
+#
+# - `exercises/station/scenario.ipynb`: a scenario written as data: the setup,
+#   objects placed on the shelves, the table or the bins, and a camera looking
+#   at a given point;
+# - `exercises/station/diff_ik.ipynb`: the pseudo-inverse controller inside the
+#   teleoperation above: a task-space plan of the gripper tracked through
+#   differential IK.
+#
 # ## What comes next
 #
 # The cameras' depth images are the raw material of perception. The next

@@ -1069,6 +1069,23 @@ for k in (0, 1, 5, ICP_STEPS):
     print(f"iteration {k:2d}: {icp_readout.value}")
 
 # %% [markdown]
+# ## Exercises
+#
+# Each exercise is a notebook in `exercises/`: a working diagram with one part
+# left for you to write, and a last cell, `self_check`, that grades yours on the
+# spot with the autograder's own checks. This chapter's:
+#
+# - `exercises/perception/depth_to_point_cloud.ipynb`: from a depth image to a
+#   point cloud in the world;
+# - `exercises/perception/point_cloud_concatenation.ipynb`: merging the three
+#   cameras' clouds;
+# - `exercises/perception/pnp.ipynb`: the pose estimator's last step: from the
+#   network's 2-D keypoints to the object's pose (PnP), with missing and wrong
+#   keypoints;
+# - `exercises/perception/segmentation.ipynb`: segmentations of your own for the
+#   mustard bottle and the far potted meat can;
+# - `exercises/perception/icp.ipynb`: point-to-point ICP.
+#
 # ## What comes next
 #
 # The refined pose bundle is what a planner needs: chapter 4 plans grasps and

@@ -873,6 +873,22 @@ for (seed, name), r in runs.items():
 # - Grow the PA-BT tree while acting (`reset_fn=None` in `grow_tree`): it learns a
 #   detour, putting the can down to free the gripper for the door handle.
 #
+# ## Exercises
+#
+# Each exercise is a notebook in `exercises/`: a working diagram with one part
+# left for you to write, and a last cell, `self_check`, that grades yours on the
+# spot with the autograder's own checks. This chapter's:
+#
+# - `exercises/planning/plan_runner.ipynb`: the RobotPlanRunner that follows
+#   joint-space plans;
+# - `exercises/planning/stowing_domain.ipynb`: the stowing task's PDDL actions,
+#   planned by pyperplan;
+# - `exercises/planning/pa_bt_step.ipynb`: one PA-BT step: the subtree that
+#   achieves a failed condition;
+# - `exercises/planning/open_door.ipynb`: the OpenDoor behaviour;
+# - `exercises/planning/place_behaviour.ipynb`: the Place behaviour that puts
+#   the can on its shelf.
+#
 # ## What comes next
 #
 # The next chapter (thesis chapter 6) replaces the ground-truth poses with

@@ -589,8 +589,20 @@ display(Markdown("\n".join(rows)))
 # - `BuildPerceptionDiagram(scenario, show_point_cloud=True, meshcat=meshcat)`
 #   draws the merged cloud in MeshCat.
 #
+# ## Exercises
+#
+# Each exercise is a notebook in `exercises/`: a working diagram with one part
+# left for you to write, and a last cell, `self_check`, that grades yours on the
+# spot with the autograder's own checks. As in section 5, yours
+# replaces one System of a working diagram. This chapter's:
+#
+# - `exercises/integration/pose_estimator_swap.ipynb`: a pose estimator of your
+#   own in the full stack;
+# - `exercises/integration/robust_tree.ipynb`: a stowing tree that recovers from
+#   the knock-out, graded in simulation;
+# - `exercises/integration/clutter_grasp.ipynb`: grasp selection from the point
+#   cloud in the clutter bins, graded by the objects cleared (a leaderboard).
+#
 # ## What comes next
 #
-# The exercises: in each, you replace one System of a working diagram with your
-# own, the way section 5 did, and the autograder wires yours into the reference
-# diagram in place of the reference System and compares the results.
+# The course ends here; the exercises above, and the things to try, go on.

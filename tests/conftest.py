@@ -20,6 +20,7 @@ LONGEST_FIRST = [
     "tests/test_release.py",  # one chain: a fresh set-up, then every chapter and exercise in it
     "tests/test_clutter.py",
     "tests/test_autograder.py",
+    "tests/test_exercises_integration_clutter_grasp.py",
     "tests/test_exercises_integration_robust_tree.py",
     "tests/test_exercises_integration.py",
     "tests/test_exercises_perception.py",

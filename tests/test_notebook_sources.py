@@ -2,6 +2,7 @@
 says, carries no outputs but the checked cells', keeps its cell ids when a cell is inserted, and
 the sources (and the instructors' tools) pass the linter."""
 
+import re
 import shutil
 import subprocess
 import sys
@@ -141,3 +142,20 @@ HEADER = """# ---
 #     name: python3
 # ---
 """
+
+
+def test_every_chapter_lists_its_exercises_and_has_at_least_two():
+    """Chapter N's "Exercises" section names the notebook of every exercise of the N-th area
+    (autograder.exercises.AREAS), and no other exercise's."""
+    from autograder.exercises import AREAS, all_exercises
+
+    chapters = sorted((ROOT / "chapters").glob("0*.py"))
+    assert len(chapters) == len(AREAS)
+    named = set(all_exercises())
+    for chapter, area in zip(chapters, AREAS):
+        text = chapter.read_text()
+        section = text[text.index("# ## Exercises") : text.index("# ## What comes next")]
+        listed = set(re.findall(r"`exercises/([a-z_]+/[a-z_0-9]+)\.ipynb`", section))
+        mine = {n for n in named if n.startswith(f"{area}/")}
+        assert listed == mine, (chapter.name, sorted(listed ^ mine))
+        assert len(mine) >= 2, (chapter.name, sorted(mine))
