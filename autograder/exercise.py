@@ -115,6 +115,11 @@ class Exercise:
         return [self.result(c.name, 0.0, feedback) for c in self.checks]
 
     # --- inputs and references -----------------------------------------------------------------
+    # Whether making this exercise's inputs takes minutes (simulated scenes): the suite then
+    # checks its references on the stored inputs only, and `python -m autograder references
+    # --check --inputs --exercise NAME` checks the inputs themselves.
+    costly_inputs = False
+
     def make_input_sets(self) -> dict:
         """{input set name: function returning its arrays}; the sets this exercise introduces."""
         return {}

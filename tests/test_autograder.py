@@ -432,9 +432,14 @@ def test_cli_grade_without_isolation_warns(tmp_path):
 
 def test_references_reproduce_exactly():
     """Rendering the seeded inputs again and running Drake's Systems on them gives the stored
-    files (floats to within rounding: references.FLOAT_RTOL)."""
+    files (floats to within rounding: references.FLOAT_RTOL). An exercise whose inputs take
+    minutes to simulate (`costly_inputs`) has its references checked on its stored inputs."""
+    costly = [n for n, e in all_exercises().items() if e.costly_inputs]
+    assert costly == ["integration/clutter_grasp"]  # the rest are rendered or drawn in seconds
     lines = []
-    assert references.run(check=True, inputs=True, out=lines.append) == 0, lines
+    cheap = [n for n in all_exercises() if n not in costly]
+    assert references.run(check=True, names=cheap, inputs=True, out=lines.append) == 0, lines
+    assert references.run(check=True, names=costly, out=lines.append) == 0, lines
 
 
 def test_exercises_are_up_to_date():

@@ -282,6 +282,8 @@ class ClutterGraspExercise(Exercise):
         return make_scenes(self.variant_seed(master))
 
     # --- inputs and references -----------------------------------------------------------------
+    costly_inputs = True  # piles dropped, settled and cleared in simulation: minutes of CPU
+
     def make_input_sets(self):
         return {"clutter_grasp": lambda: make_scenes(self.master_seed(create=True))}
 
