@@ -283,13 +283,21 @@ plt.show()
 # faster and rings more; drag $k_d$ up and it calms down.
 
 # %%
+import io
+
 import ipywidgets as widgets
 from IPython.display import display
 
 kp_slider = widgets.FloatSlider(value=25.0, min=1.0, max=100.0, step=1.0, description="kp")
 kd_slider = widgets.FloatSlider(value=5.0, min=0.0, max=20.0, step=0.5, description="kd")
-plot = widgets.Output()
+plot = widgets.Image(format="png")  # the figure, drawn to PNG bytes at every change
 readout = widgets.Label()
+fig, ax = plt.subplots(figsize=(7, 3.0))
+plt.close(fig)  # drawn into the widget only
+(line,) = ax.plot([], [])
+ax.axhline(1.0, color="k", linestyle="--", linewidth=1)
+ax.set(xlabel="time (s)", ylabel="position (rad)", xlim=(0, 5), ylim=(-0.1, 2.0))
+ax.grid(True)
 
 
 def redraw(change=None):
@@ -299,18 +307,11 @@ def redraw(change=None):
     readout.value = (
         f"overshoot {metrics['overshoot']:.3f}, settling time {metrics['settling_time']:.3f} s"
     )
-    with plot:
-        plot.clear_output(wait=True)
-        fig, ax = plt.subplots(figsize=(7, 3.0))
-        ax.plot(t_s, x_s[0], label=f"$k_p = {kp_slider.value:g}$, $k_d = {kd_slider.value:g}$")
-        ax.axhline(1.0, color="k", linestyle="--", linewidth=1)
-        ax.set_xlabel("time (s)")
-        ax.set_ylabel("position (rad)")
-        ax.set_ylim(-0.1, 2.0)
-        ax.legend(loc="lower right")
-        ax.grid(True)
-        plt.show()
-    redraw.last = (t_s, x_s[0])
+    line.set_data(t_s, x_s[0])
+    ax.set_title(f"$k_p = {kp_slider.value:g}$, $k_d = {kd_slider.value:g}$")
+    png = io.BytesIO()
+    fig.savefig(png, format="png")
+    plot.value = png.getvalue()
 
 
 kp_slider.observe(redraw, names="value")
@@ -327,7 +328,7 @@ display(widgets.VBox([kp_slider, kd_slider, readout, plot]))
 # NBVAL_CHECK_OUTPUT
 kd_slider.value = 10.0
 print(readout.value)
-print("plotted = table's kd = 10:", np.array_equal(redraw.last[1], responses[10.0][1]))
+print("plotted = table's kd = 10:", np.array_equal(line.get_ydata(), responses[10.0][1]))
 kd_slider.value = 5.0
 
 # %% [markdown]

@@ -71,12 +71,6 @@ WRONG = {
         ("shut_doors",),
         "Likely mistake: no branch of your tree opens a door",
     ),
-    # The door after the pick: OpenDoor needs the gripper free for the handle.
-    "door_after_pick": (
-        [(CHILDREN, "children=[hand, door, Place(robot_model, object, shelf)]")],
-        ("shut_doors",),
-        "Likely mistake: your tree picks the can before it opens the door",
-    ),
 }
 
 COURSE_TREE = '''

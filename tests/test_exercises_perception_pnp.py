@@ -1,9 +1,10 @@
 """The PnP exercise (perception/pnp) end to end: real notebooks, executed by a real kernel in the
-sandbox, graded by one batch (two workers) for the module: the solution's function, plausible
-wrong ones (the solution with one mistake each), and one that calls the course's solve_pose.
-Then, in this process, the per-student variants: the solution scores full marks on a student's
-own problems, and another student's answers do not. The unmodified exercise runs in
-tests/test_release.py."""
+sandbox, graded by one batch (two workers) for the module: plausible wrong functions (the
+solution with one mistake each), and one that calls the course's solve_pose. Then, in this
+process, the per-student variants: the solution scores full marks on a student's own problems,
+and another student's answers do not. The unmodified exercise runs in tests/test_release.py. The
+solution's full marks: its notebook's checked self-check under nbval (not graded twice).
+"""
 
 import json
 import time
@@ -15,12 +16,10 @@ from autograder.batch import run_batch
 from autograder.exercises import get
 from autograder.exercises import pnp_problems as grader
 from autograder.testing import (
-    assert_full_marks,
     imports_cell,
     load_json,
     mutate,
     notebook,
-    small_solution,
     student_cell,
 )
 
@@ -83,8 +82,9 @@ def solve_pose(name, keypoints, camera_info, min_keypoints=6, min_inliers=5):
 def batch(tmp_path_factory):
     root = tmp_path_factory.mktemp("pnp")
     subs = root / "submissions"
-    # The solution's imports and function (the whole solution notebook runs under nbval).
-    small_solution(subs / "solution" / FILE, PNP)
+    # The solution is not graded here: its notebook runs under nbval (solutions/ is a test path),
+    # whose checked self-check output is its full marks, and tests/test_autograder.py grades
+    # solutions through the sandbox; a solution is not run twice.
     for label, (replacements, _, _) in WRONG.items():
         notebook(
             subs / label / FILE,
@@ -110,12 +110,8 @@ def checks(r):
 
 
 def test_every_submission_was_graded(batch):
-    assert len(batch["rows"]) == 2 + len(WRONG)
+    assert len(batch["rows"]) == 1 + len(WRONG)
     assert all(r["status"] == "graded" for r in batch["rows"]), batch["rows"]
-
-
-def test_the_solution_scores_full_marks(batch):
-    assert_full_marks(batch["results"][f"solution/{FILE}"])
 
 
 @pytest.mark.parametrize("label", sorted(WRONG))

@@ -1,10 +1,11 @@
 """The exercise planning/open_door end to end: real notebooks, executed by a real kernel in the
 sandbox, graded on simulated scenes.
 
-One batch (two workers) grades, once for the module: the solution (its cells), plausible wrong
-submissions (the solution's OpenDoor with one mistake each) and one that wraps the course's own
-OpenDoor. The tests read the batch's per-submission JSON. (The unmodified exercise runs in
-tests/test_release.py; the references and exercises/ are checked in tests/test_autograder.py.)
+One batch (two workers) grades, once for the module: plausible wrong submissions (the solution's
+OpenDoor with one mistake each) and one that wraps the course's own OpenDoor. The tests read the
+batch's per-submission JSON. (The unmodified exercise runs in tests/test_release.py; the
+references and exercises/ are checked in tests/test_autograder.py.) The solution's full marks:
+its notebook's checked self-check under nbval (not graded twice).
 """
 
 import json
@@ -15,12 +16,10 @@ import pytest
 
 from autograder.batch import run_batch
 from autograder.testing import (
-    assert_full_marks,
     imports_cell,
     load_json,
     mutate,
     notebook,
-    small_solution,
     student_cell,
 )
 
@@ -97,7 +96,9 @@ class OpenDoor(py_trees.behaviour.Behaviour):
 def batch(tmp_path_factory):
     root = tmp_path_factory.mktemp("open_door")
     subs = root / "submissions"
-    small_solution(subs / "solution" / FILE, NAME)
+    # The solution is not graded here: its notebook runs under nbval (solutions/ is a test path),
+    # whose checked self-check output is its full marks, and tests/test_autograder.py grades
+    # solutions through the sandbox; a solution is not run twice.
     for label, (replacements, _, _) in WRONG.items():
         notebook(
             subs / label / FILE,
@@ -123,12 +124,8 @@ def checks(r):
 
 
 def test_every_submission_was_graded(batch):
-    assert len(batch["rows"]) == 1 + len(WRONG) + 1
+    assert len(batch["rows"]) == len(WRONG) + 1
     assert all(r["status"] == "graded" for r in batch["rows"]), batch["rows"]
-
-
-def test_the_solution_scores_full_marks(batch):
-    assert_full_marks(batch["results"][f"solution/{FILE}"])
 
 
 @pytest.mark.parametrize("label", sorted(WRONG))

@@ -1,10 +1,12 @@
 """The exercise planning/pa_bt_step end to end: real notebooks, executed by a real kernel in the
-sandbox, in one batch (two workers): the solution's cells (full marks), typical wrong steps (the
-solution's step with one mistake each: each loses its check, with feedback that names it), and
-two that use the course's grower (refused). Then, in this process, the problems vary per student
-and a step made for the common problems does not fit another student's.
+sandbox, in one batch (two workers): typical wrong steps (the solution's step with one mistake
+each: each loses its check, with feedback that names it), and two that use the course's grower
+(refused). Then, in this process, the problems vary per student and a step made for the common
+problems does not fit another student's.
 
-(tests/test_release.py runs the unmodified exercise to its self-check.)"""
+(tests/test_release.py runs the unmodified exercise to its self-check.) The solution's full
+marks: its notebook's checked self-check under nbval (not graded twice).
+"""
 
 import json
 import time
@@ -15,12 +17,10 @@ import pytest
 from autograder.batch import run_batch
 from autograder.exercises import get
 from autograder.testing import (
-    assert_full_marks,
     imports_cell,
     load_json,
     mutate,
     notebook,
-    small_solution,
     student_cell,
 )
 
@@ -102,7 +102,9 @@ def pa_bt_step(literal, actions, make_condition, make_action):
 def batch(tmp_path_factory):
     root = tmp_path_factory.mktemp("pa_bt_step")
     subs = root / "submissions"
-    small_solution(subs / "solution" / f"{SHORT}.ipynb", NAME)
+    # The solution is not graded here: its notebook runs under nbval (solutions/ is a test path),
+    # whose checked self-check output is its full marks, and tests/test_autograder.py grades
+    # solutions through the sandbox; a solution is not run twice.
     for label, (replacements, _, _) in WRONG.items():
         notebook(
             subs / label / f"{SHORT}.ipynb",
@@ -133,12 +135,8 @@ def checks(r):
 
 
 def test_every_submission_was_graded(batch):
-    assert len(batch["rows"]) == 1 + len(WRONG) + len(FORBIDDEN)
+    assert len(batch["rows"]) == len(WRONG) + len(FORBIDDEN)
     assert all(r["status"] == "graded" for r in batch["rows"]), batch["rows"]
-
-
-def test_the_solution_scores_full_marks(batch):
-    assert_full_marks(result(batch, "solution"))
 
 
 @pytest.mark.parametrize("label", sorted(WRONG))

@@ -1,10 +1,11 @@
 """The station/diff_ik exercise end to end: real notebooks, executed by a real kernel in the
 sandbox, and its per-student variants.
 
-One batch (two workers) grades, once for the module: the solution (its cells), wrong
-submissions (the solution's System with one typical mistake each) and one that derives from
-the course's own PseudoInverseController. The tests read the batch's per-submission JSON.
-(tests/test_release.py runs the unmodified exercise to its self-check.)
+One batch (two workers) grades, once for the module: wrong submissions (the solution's System
+with one typical mistake each) and one that derives from the course's own
+PseudoInverseController. The tests read the batch's per-submission JSON. (tests/test_release.py
+runs the unmodified exercise to its self-check.) The solution's full marks: its notebook's
+checked self-check under nbval (not graded twice).
 """
 
 import json
@@ -15,12 +16,10 @@ import pytest
 
 from autograder.batch import run_batch
 from autograder.testing import (
-    assert_full_marks,
     imports_cell,
     load_json,
     mutate,
     notebook,
-    small_solution,
     student_cell,
 )
 
@@ -95,9 +94,9 @@ class PseudoInverseController(CoursesController):
 def batch(tmp_path_factory):
     root = tmp_path_factory.mktemp("diff_ik")
     subs = root / "submissions"
-    # The solution's imports and System: the whole solution notebook runs under nbval, whose
-    # checked self-check output is its full marks.
-    small_solution(subs / "solution" / f"{SHORT}.ipynb", NAME)
+    # The solution is not graded here: its notebook runs under nbval (solutions/ is a test path),
+    # whose checked self-check output is its full marks, and tests/test_autograder.py grades
+    # solutions through the sandbox; a solution is not run twice.
     for label, (replacements, _, _) in WRONG.items():
         notebook(
             subs / label / f"{SHORT}.ipynb",
@@ -127,12 +126,8 @@ def checks(r):
 
 
 def test_every_submission_was_graded(batch):
-    assert len(batch["rows"]) == len(WRONG) + 2
+    assert len(batch["rows"]) == len(WRONG) + 1
     assert all(r["status"] == "graded" for r in batch["rows"]), batch["rows"]
-
-
-def test_the_solution_scores_full_marks(batch):
-    assert_full_marks(result(batch, "solution"))
 
 
 @pytest.mark.parametrize("label", sorted(WRONG))

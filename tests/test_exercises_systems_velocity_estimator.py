@@ -1,10 +1,11 @@
-"""The systems/velocity_estimator exercise end to end: real notebooks, executed by a real kernel
-in the sandbox.
+"""The systems/velocity_estimator exercise end to end: real notebooks, executed by a real kernel in
+the sandbox.
 
-One batch (two workers) grades, once for the module: the solution's imports and System, wrong
-submissions (the solution's System with one typical mistake each) and one that wraps the
-course's estimator. A System tuned to the common variant's period checks the per-student
-scenes. (The unmodified exercise runs to its self-check in tests/test_release.py.)
+One batch (two workers) grades, once for the module: wrong submissions (the solution's System
+with one typical mistake each) and one that wraps the course's estimator. A System tuned to the
+common variant's period checks the per-student scenes. (The unmodified exercise runs to its
+self-check in tests/test_release.py.) The solution's full marks: its notebook's checked self-
+check under nbval (not graded twice).
 """
 
 import json
@@ -17,12 +18,10 @@ from autograder.batch import run_batch
 from autograder.exercises import get
 from autograder.exercises import velocity_estimator as grader
 from autograder.testing import (
-    assert_full_marks,
     imports_cell,
     load_json,
     mutate,
     notebook,
-    small_solution,
     student_cell,
 )
 
@@ -85,9 +84,9 @@ class VelocityEstimator(feedback_loop.VelocityEstimator):
 def batch(tmp_path_factory):
     root = tmp_path_factory.mktemp("systems_velocity")
     subs = root / "submissions"
-    # The solution's imports and System: the whole solution notebook runs under nbval, whose
-    # checked self-check output is its full marks.
-    small_solution(subs / "solution" / FILE, NAME)
+    # The solution is not graded here: its notebook runs under nbval (solutions/ is a test path),
+    # whose checked self-check output is its full marks, and tests/test_autograder.py grades
+    # solutions through the sandbox; a solution is not run twice.
     for label, (replacements, _, _) in WRONG.items():
         notebook(
             subs / label / FILE,
@@ -117,12 +116,8 @@ def checks(r):
 
 
 def test_every_submission_was_graded(batch):
-    assert len(batch["rows"]) == 2 + len(WRONG)
+    assert len(batch["rows"]) == 1 + len(WRONG)
     assert all(r["status"] == "graded" for r in batch["rows"]), batch["rows"]
-
-
-def test_the_solution_scores_full_marks(batch):
-    assert_full_marks(result(batch, "solution"))
 
 
 @pytest.mark.parametrize("label", sorted(WRONG))

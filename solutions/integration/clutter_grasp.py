@@ -60,46 +60,33 @@
 import matplotlib.pyplot as plt
 import numpy as np
 from pydrake.math import RigidTransform, RotationMatrix
-from pydrake.systems.analysis import Simulator
 
 from autograder import self_check
-from manipulation.integration.cloud_diagram import BuildCloudClearingDiagram
+from autograder.exercises import get
 from manipulation.perception.grasp_selection import bin_grasp_candidates
 from manipulation.station import GRIPPER
-from manipulation.tasks.clutter import MakeCloudClearingTree, clutter_scenario
 
 # %% [markdown]
 # ## What CloudPick sees
 #
 # The cloud clearing diagram drops the six objects into bin1 at t = 0; its tree waits 3 s for them
-# to settle, then looks. Here is that look, for the scenario's seed 0 (not a pile you are graded
-# on): the diagram run to just before the first look, the merged cloud cropped by the tree's
-# ledger (`CloudLedger.look`) as `ReadBin1Cloud` does.
+# to settle, then looks: the merged cloud of the three cameras, cropped by the tree's ledger
+# (`CloudLedger.look`) as `ReadBin1Cloud` does. The grader stores four such looks, each at a pile
+# of its own dropped and settled (public: `autograder/inputs/clutter_grasp.npz`; the two piles of
+# the simulation are secret). Here is the first:
 
 # %%
-made = {}
-
-
-def make_root(robot_model):
-    robot_model.park_objects()  # nothing is recognised: the cloud stands for the objects
-    made["root"] = MakeCloudClearingTree(robot_model)
-    return made["root"]
-
-
-built = BuildCloudClearingDiagram(clutter_scenario(0, cameras=None), make_root)
-simulator = Simulator(built.diagram)
-simulator.AdvanceTo(2.9)
-context = simulator.get_context()
-cloud = built.point_cloud.Eval(built.point_cloud.get_system().GetMyContextFromRoot(context))
-ledger = made["root"].ledger
-ledger.look(cloud, 2.9)
-p_W, normals_W, walls_W = ledger.bin1_points, ledger.bin1_normals, ledger.bin1_walls
-floor_z, base_xy = ledger.source.floor_z, np.array(ledger.base_xy)
+piles = get("integration/clutter_grasp").inputs()
+p_W, normals_W, walls_W = (
+    piles[f"cloud/0/{n}"].astype(float) for n in ("p_W", "normals_W", "walls_W")
+)
+floor_z, rim_z = float(piles["bin/floor_z"]), float(piles["bin/rim_z"])
+base_xy = piles["bin/base_xy"].astype(float)
 
 # %%
 # NBVAL_CHECK_OUTPUT
 print(f"{p_W.shape[1]} points of the pile, {walls_W.shape[1]} of the walls and the rim")
-print(f"bin1's floor at z = {floor_z:.3f} m, its rim at z = {ledger.source.rim_z:.3f} m")
+print(f"bin1's floor at z = {floor_z:.3f} m, its rim at z = {rim_z:.3f} m")
 print("the gripper (m, in G):", GRIPPER)
 
 # %%
