@@ -619,6 +619,20 @@ def port_table(system) -> list[dict]:
     return rows
 
 
+def student_port(system, direction: str, name: str):
+    """The student's System's `direction` ("input" or "output") port `name` (kernel side), or
+    a ValueError that lists the ports it has instead."""
+    inputs = direction == "input"
+    if not (system.HasInputPort if inputs else system.HasOutputPort)(name):
+        count = system.num_input_ports() if inputs else system.num_output_ports()
+        get = system.get_input_port if inputs else system.get_output_port
+        names = [get(i).get_name() for i in range(count)]
+        raise ValueError(
+            f"your System has no {direction} port named '{name}' (its {direction} ports: {names})"
+        )
+    return system.GetInputPort(name) if inputs else system.GetOutputPort(name)
+
+
 def compare_ports(student: list, reference: list) -> tuple[float, list[str]]:
     """(fraction of the reference's port properties the student's ports match, what differs).
     Ports are matched by name; each reference port counts its existence, direction, kind and

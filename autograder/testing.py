@@ -7,6 +7,7 @@ import os
 import stat
 import sys
 import tempfile
+import time
 from pathlib import Path
 
 import nbformat
@@ -61,6 +62,36 @@ def notebook(path: Path, *sources: str, exercise: str | None = None) -> Path:
 def small_solution(path: Path, name: str, *extra: str) -> Path:
     """A submission with the solution's imports and System only (and `extra` cells after)."""
     return notebook(path, imports_cell(name), student_cell(name), *extra, exercise=name)
+
+
+def write_mistakes(subs: Path, name: str, file: str, mistakes: dict) -> None:
+    """For each `label: replacements` of `mistakes`, a submission `subs/label/file`: the
+    solution's imports and its student cell with the replacements made (one typical mistake)."""
+    for label, replacements in mistakes.items():
+        notebook(
+            subs / label / file,
+            imports_cell(name),
+            mutate(student_cell(name), *replacements),
+            exercise=name,
+        )
+
+
+def grade_all(subs: Path, what: str, **options) -> dict:
+    """Grades every notebook under `subs` in one batch of two workers (`options`: run_batch's)
+    and prints a line of the scores and the time. Returns `rows` (the CSV's), `results` (each
+    submission's feedback JSON, by its path under `subs`) and `seconds`."""
+    from autograder.batch import run_batch
+
+    out = subs.parent / "grades.csv"
+    start = time.monotonic()
+    rows = run_batch(subs, out, workers=2, progress=False, **options)
+    seconds = time.monotonic() - start
+    results = {r["submission"]: load_json(out.parent / r["feedback"]) for r in rows}
+    print(
+        f"\n{what}: {len(rows)} notebooks in {seconds:.0f} s: "
+        + ", ".join(f"{r['submission']} {r['score']}" for r in rows)
+    )
+    return dict(rows=rows, results=results, seconds=seconds)
 
 
 def stub(name: str) -> str:

@@ -363,7 +363,8 @@ print(
 # slider moved 5 cm from code, as a hand would drag it.)
 
 # %%
-from manipulation.station.teleop import MakeTeleopDiagram, gripper_pose
+from manipulation.station.diff_ik import gripper_pose
+from manipulation.station.teleop import MakeTeleopDiagram
 
 meshcat.Delete()
 teleop = MakeTeleopDiagram(MakeManipulationStation(scenario, meshcat=meshcat), meshcat)
@@ -382,7 +383,7 @@ while simulator.get_context().get_time() < duration and meshcat.GetButtonClicks(
 meshcat.DeleteButton("Stop")
 teleop_context = teleop.station.GetMyContextFromRoot(simulator.get_context())
 q_now = teleop.station.GetOutputPort("iiwa_position_measured").Eval(teleop_context)
-p_now = gripper_pose(teleop.station, q_now).translation()
+p_now = gripper_pose(teleop.station.controller_plant(), q_now).translation()
 width_now = teleop.station.GetOutputPort("wsg_state_measured").Eval(teleop_context)[0]
 clicks = teleop.button.clicks()
 teleop.Delete()

@@ -1035,10 +1035,10 @@ for half in (4.0, 12.0, 20.0):
 
 # %%
 ICP_STEPS = 30
-iterates = [X_init] + [
-    icp_point_to_point(p_S_hard, p_M, X_init, max_iterations=k, tolerance=0.0).X
-    for k in range(1, ICP_STEPS + 1)
-]
+iterates = [X_init]
+for _ in range(ICP_STEPS):  # one iteration at a time, each from the pose the last one left
+    step = icp_point_to_point(p_S_hard, p_M, iterates[-1], max_iterations=1, tolerance=0.0)
+    iterates.append(step.X)
 PublishPointCloud(
     meshcat, "playground/icp/scene", make_point_cloud(p_S_hard), rgba=Rgba(0.5, 0.5, 0.5, 1)
 )

@@ -847,6 +847,7 @@ for (seed, name), r in runs.items():
 display(Markdown("\n".join(rows)))
 
 # %%
+# NBVAL_CHECK_OUTPUT
 for (seed, name), r in runs.items():
     print(f"seed {seed}, {name}: {r.message}")
 

@@ -272,13 +272,14 @@ print("in both:                 ", sorted(full_names & ground_truth_names))
 # SUCCESS (or 40 s), and judges the result on the simulator's ground truth
 # (which the stack never sees). Seed 0 places the can at the spot chapter 4's
 # seed 0 did. This is the chapter's long cell: a minute or two, since every look
-# costs more than a second of wall time. MeshCat records the run; the recording
-# is saved as a standalone HTML file too.
+# costs more than a second of wall time (a bar follows the simulated time; the
+# run ends once the can has settled, long before 40 s). MeshCat records the run;
+# the recording is saved as a standalone HTML file too.
 
 # %%
 meshcat.Delete()
 meshcat.DeleteRecording()
-stowed = run_stowing_with_perception(seed=0, meshcat=meshcat)
+stowed = run_stowing_with_perception(seed=0, meshcat=meshcat, progress=True)
 html = output_dir / "05_stowing_with_perception.html"
 html.write_text(meshcat.StaticHtml(), encoding="utf-8")
 print("recording:", html.resolve())
@@ -367,23 +368,18 @@ menu_runs = []  # (the modules' names, the systems swapped in, left out, the run
 
 
 def build_and_run(button=None):
-    """Builds the full stack with the menus' modules, lists what changed, runs the task."""
+    """Builds the full stack with the menus' modules, runs the task, lists what changed."""
     modules = dict(
         pose_estimator=ESTIMATORS[estimator_menu.value],
         refinement=REFINEMENTS[refinement_menu.value],
     )
-    names = {
-        s.get_name()
-        for s in BuildFullStackDiagram(scenario, MakeStowingTree, **modules).diagram.GetSystems()
-    }
-    swapped_in, left_out = sorted(names - full_names), sorted(full_names - names)
     with run_view:
         run_view.clear_output()
         print(f"{estimator_menu.value} + {refinement_menu.value}, seed {seed_box.value}")
+        result = run_stowing_with_perception(seed=seed_box.value, progress=True, **modules)
+        names = set(result.systems)
+        swapped_in, left_out = sorted(names - full_names), sorted(full_names - names)
         print("swapped in:", swapped_in, "| left out:", left_out)
-        print("running the stowing task ...")
-    result = run_stowing_with_perception(seed=seed_box.value, **modules)
-    with run_view:
         print(f"success: {result.success}; the can rests on {result.on}")
         print(f"wall time {result.wall_time:.0f} s for {result.time:.1f} s simulated")
     menu_runs.append(((estimator_menu.value, refinement_menu.value), swapped_in, left_out, result))

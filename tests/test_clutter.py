@@ -1,6 +1,6 @@
 """Clutter clearing (thesis 6.2.1, fig. 3-4) and its benchmark: the tree's shape, grasps from
-above, a run on ground-truth poses (seed 0), the benchmark's numbers reproduced exactly with 2
-pool workers, 1 pool worker and (seed 0) a Dask LocalCluster, the files it writes,
+above, a run on ground-truth poses (seed 0), the benchmark's numbers reproduced exactly with 1
+and 2 pool workers (its --speedup) and (seed 0) a Dask LocalCluster, the files it writes,
 and clear errors for bad options. Real simulation throughout; the runs are cut short
 (max_time) to keep the file within a few minutes."""
 
@@ -306,22 +306,17 @@ def test_clutter_clearing_on_the_full_stack_perceives_the_pile():
 
 @pytest.fixture(scope="module")
 def sweeps():
+    """A sweep of SWEEP_SEEDS on 2 pool workers. (The same numbers with 1 worker: the speed-up
+    test's; with Dask: the Dask test's.)"""
     two = benchmark.run_sweep(SWEEP_SEEDS, workers=2, max_time=SWEEP_TIME, progress=False)
-    one = benchmark.run_sweep(SWEEP_SEEDS, workers=1, max_time=SWEEP_TIME, progress=False)
-    return one, two
+    return None, two
 
 
-def test_the_benchmark_numbers_are_reproduced_exactly_with_1_and_2_workers(sweeps):
-    one, two = sweeps
+def test_the_sweep_gives_a_record_per_seed_in_order(sweeps):
+    _, two = sweeps
     assert [r["seed"] for r in two.records] == SWEEP_SEEDS
-    assert all(r["error"] is None for r in one.records + two.records), one.records
-    assert [benchmark.deterministic(r) for r in one.records] == [
-        benchmark.deterministic(r) for r in two.records
-    ]
-    print(
-        f"\nsweep of {SWEEP_SEEDS}: {one.wall_time:.1f} s with 1 worker, "
-        f"{two.wall_time:.1f} s with 2"
-    )
+    assert all(r["error"] is None for r in two.records), two.records
+    print(f"\nsweep of {SWEEP_SEEDS}: {two.wall_time:.1f} s with 2 workers")
 
 
 def test_the_dask_cluster_gives_the_same_numbers(sweeps):
@@ -402,8 +397,10 @@ def test_the_speedup_on_a_subset_then_the_rest_of_the_sweep(tmp_path, capsys):
         == 0
     )
     out = capsys.readouterr().out
+    # The seeds timed on 1 and then 2 workers gave the same numbers.
     assert "wall time of seeds 3: " in out and "same numbers: True" in out
     data = json.loads((tmp_path / "results.json").read_text())
+    assert data["sweep"]["same_numbers_with_1_and_2_workers"] is True
     assert [r["seed"] for r in data["runs"]] == [2, 3]
     assert data["sweep"]["speedup_seeds"] == "3" and "speedup_2_over_1" in data["sweep"]
     assert "- speedup_2_over_1: " in (tmp_path / "results.md").read_text()

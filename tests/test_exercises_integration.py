@@ -11,9 +11,15 @@ import numpy as np
 import pytest
 
 from autograder import paths
-from autograder.batch import run_batch
 from autograder.exercises import get
-from autograder.testing import SOLUTIONS, assert_full_marks, cells_of, load_json, mutate, notebook
+from autograder.testing import (
+    SOLUTIONS,
+    assert_full_marks,
+    cells_of,
+    grade_all,
+    mutate,
+    notebook,
+)
 
 SWAP = "integration/pose_estimator_swap"
 FILE = "pose_estimator_swap.ipynb"
@@ -149,9 +155,7 @@ def batch(tmp_path_factory):
     notebook(subs / "dope" / FILE, imports, DOPE, exercise=SWAP)
     for label, seed in CHEATS.items():
         notebook(subs / label / FILE, imports, seed + "\n" + CHEAT, exercise=SWAP)
-    out = root / "grades.csv"
-    rows = run_batch(subs, out, workers=2, progress=False)
-    return {r["submission"]: load_json(out.parent / r["feedback"]) for r in rows}
+    return grade_all(subs, "pose_estimator_swap")["results"]
 
 
 def checks(r):

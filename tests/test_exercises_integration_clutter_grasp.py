@@ -11,11 +11,10 @@ import json
 import numpy as np
 import pytest
 
-from autograder.batch import run_batch
 from autograder.exercises import get
 from autograder.testing import (
+    grade_all,
     imports_cell,
-    load_json,
     mutate,
     notebook,
     student_cell,
@@ -78,9 +77,7 @@ def batch(tmp_path_factory):
     for label, (replacements, _, _) in WRONG.items():
         notebook(subs / label / FILE, imports, mutate(student, *replacements), exercise=NAME)
     notebook(subs / "course" / FILE, imports, COURSE, exercise=NAME)
-    out = root / "grades.csv"
-    rows = run_batch(subs, out, workers=2, progress=False)
-    return {r["submission"]: load_json(out.parent / r["feedback"]) for r in rows}
+    return grade_all(subs, "clutter_grasp")["results"]
 
 
 def checks(r):

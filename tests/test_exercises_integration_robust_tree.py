@@ -11,19 +11,16 @@ tests/test_autograder.py.)
 """
 
 import json
-import time
 
 import numpy as np
 import pytest
 
-from autograder.batch import run_batch
 from autograder.exercises import get
 from autograder.testing import (
+    grade_all,
     imports_cell,
-    load_json,
-    mutate,
     notebook,
-    student_cell,
+    write_mistakes,
 )
 
 NAME = "integration/robust_tree"
@@ -87,26 +84,11 @@ def MakeRobustStowingTree(robot_model, object, shelf):
 def batch(tmp_path_factory):
     root = tmp_path_factory.mktemp("robust_tree")
     subs = root / "submissions"
-    for label, (replacements, _, _) in WRONG.items():
-        notebook(
-            subs / label / f"{SHORT}.ipynb",
-            imports_cell(NAME),
-            mutate(student_cell(NAME), *replacements),
-            exercise=NAME,
-        )
+    write_mistakes(subs, NAME, f"{SHORT}.ipynb", {k: v[0] for k, v in WRONG.items()})
     notebook(
         subs / "course_tree" / f"{SHORT}.ipynb", imports_cell(NAME), COURSE_TREE, exercise=NAME
     )
-    out = root / "grades.csv"
-    start = time.monotonic()
-    rows = run_batch(subs, out, workers=2, progress=False)
-    seconds = time.monotonic() - start
-    results = {r["submission"]: load_json(out.parent / r["feedback"]) for r in rows}
-    print(
-        f"\nrobust_tree: {len(rows)} notebooks in {seconds:.0f} s: "
-        + ", ".join(f"{r['submission']} {r['score']}" for r in rows)
-    )
-    return dict(rows=rows, results=results, seconds=seconds)
+    return grade_all(subs, "robust_tree")
 
 
 def result(batch, label):

@@ -1,7 +1,7 @@
 """The perception/segmentation and perception/icp exercises, end to end: real notebooks, graded
 by the autograder in its sandbox.
 
-One batch (one worker), once for the module, grades: both solutions (their cells), plausible wrong
+One batch (two workers), once for the module, grades: plausible wrong
 submissions of each exercise (the solution's student cell with one mistake), submissions that
 use the library's own implementation, and submissions that look for the ground truth in the
 public inputs (`autograder/inputs/`, which the sandbox lets student code read). The tests read
@@ -16,15 +16,12 @@ import numpy as np
 import pytest
 
 from autograder import paths
-from autograder.batch import run_batch
 from autograder.exercises import get
 from autograder.testing import (
-    assert_full_marks,
+    grade_all,
     imports_cell,
-    load_json,
     mutate,
     notebook,
-    small_solution,
     student_cell,
 )
 
@@ -223,13 +220,10 @@ def short(name):
 def batch(tmp_path_factory):
     root = tmp_path_factory.mktemp("perception")
     subs = root / "submissions"
-    for name in (SEG, ICP):
-        # The unmodified exercise runs inside the student release (tests/test_release.py: its
-        # self-check scores 0 and says what to implement); the grader's handling of one is
-        # checked once, in tests/test_autograder.py.
-        # The solution's imports and functions: the whole solution notebook runs under nbval,
-        # whose checked self-check output is its full marks (a notebook is not run twice).
-        small_solution(subs / "solution" / f"{short(name)}.ipynb", name)
+    # The solutions are not graded here: each solution notebook runs under nbval (solutions/ is a
+    # test path), whose checked self-check output is its full marks, and tests/test_autograder.py
+    # grades solutions through the sandbox; a solution is not run twice. The unmodified exercise
+    # runs inside the student release (tests/test_release.py: its self-check scores 0).
     for label, (name, replacements, _, _) in WRONG.items():
         notebook(
             subs / label / f"{short(name)}.ipynb",
@@ -253,19 +247,11 @@ def batch(tmp_path_factory):
             cell,
             exercise=name,
         )
-    out = root / "grades.csv"
-    rows = run_batch(subs, out, workers=2, progress=False)
-    return {r["submission"]: load_json(out.parent / r["feedback"]) for r in rows}
+    return grade_all(subs, "perception exercises")["results"]
 
 
 def checks(r):
     return {c["name"]: c for c in r["checks"]}
-
-
-@pytest.mark.parametrize("name", [SEG, ICP])
-def test_solution_scores_full_marks(batch, name):
-    r = batch[f"solution/{short(name)}.ipynb"]
-    assert_full_marks(r)
 
 
 @pytest.mark.parametrize("label", sorted(WRONG))

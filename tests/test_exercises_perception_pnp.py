@@ -7,20 +7,18 @@ solution's full marks: its notebook's checked self-check under nbval (not graded
 """
 
 import json
-import time
 
 import numpy as np
 import pytest
 
-from autograder.batch import run_batch
 from autograder.exercises import get
 from autograder.exercises import pnp_problems as grader
 from autograder.testing import (
+    grade_all,
     imports_cell,
-    load_json,
-    mutate,
     notebook,
     student_cell,
+    write_mistakes,
 )
 
 PNP = "perception/pnp"
@@ -85,24 +83,9 @@ def batch(tmp_path_factory):
     # The solution is not graded here: its notebook runs under nbval (solutions/ is a test path),
     # whose checked self-check output is its full marks, and tests/test_autograder.py grades
     # solutions through the sandbox; a solution is not run twice.
-    for label, (replacements, _, _) in WRONG.items():
-        notebook(
-            subs / label / FILE,
-            imports_cell(PNP),
-            mutate(student_cell(PNP), *replacements),
-            exercise=PNP,
-        )
+    write_mistakes(subs, PNP, FILE, {k: v[0] for k, v in WRONG.items()})
     notebook(subs / "course_solve_pose" / FILE, imports_cell(PNP), FORBIDDEN, exercise=PNP)
-    out = root / "grades.csv"
-    start = time.monotonic()
-    rows = run_batch(subs, out, workers=2, progress=False)
-    seconds = time.monotonic() - start
-    results = {r["submission"]: load_json(out.parent / r["feedback"]) for r in rows}
-    print(
-        f"\npnp exercise: {len(rows)} notebooks in {seconds:.0f} s: "
-        + ", ".join(f"{r['submission']} {r['score']}" for r in rows)
-    )
-    return dict(rows=rows, results=results)
+    return grade_all(subs, "pnp exercise")
 
 
 def checks(r):

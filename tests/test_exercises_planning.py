@@ -1,7 +1,7 @@
 """The planning exercises (planning/plan_runner, planning/place_behaviour,
 planning/stowing_domain) end to end: real notebooks, executed by a real kernel in the sandbox.
 
-One batch (two workers) grades, once for the module: the solutions (their cells), plausible wrong
+One batch (two workers) grades, once for the module: plausible wrong
 submissions of each exercise (the solution's System, behaviour or actions with one mistake), and
 one submission of each that uses the course's own implementation. The tests read the batch's
 per-submission JSON.
@@ -10,18 +10,14 @@ that the references reproduce exactly and that exercises/ is up to date.)
 """
 
 import json
-import time
 
 import pytest
 
-from autograder.batch import run_batch
 from autograder.testing import (
-    assert_full_marks,
+    grade_all,
     imports_cell,
-    load_json,
     mutate,
     notebook,
-    small_solution,
     student_cell,
 )
 
@@ -162,13 +158,10 @@ def short(name):
 def batch(tmp_path_factory):
     root = tmp_path_factory.mktemp("planning")
     subs = root / "submissions"
-    for name in EXERCISES:
-        # The unmodified exercise runs inside the student release (tests/test_release.py: its
-        # self-check scores 0 and says what to implement); the grader's handling of one is
-        # checked once, in tests/test_autograder.py.
-        # The solution's imports and System: the whole solution notebook runs under nbval,
-        # whose checked self-check output is its full marks (a notebook is not run twice).
-        small_solution(subs / "solution" / f"{short(name)}.ipynb", name)
+    # The solutions are not graded here: each solution notebook runs under nbval (solutions/ is a
+    # test path), whose checked self-check output is its full marks, and tests/test_autograder.py
+    # grades solutions through the sandbox; a solution is not run twice. The unmodified exercise
+    # runs inside the student release (tests/test_release.py: its self-check scores 0).
     for label, (name, replacements, _, _) in WRONG.items():
         notebook(
             subs / label / f"{short(name)}.ipynb",
@@ -185,16 +178,7 @@ def batch(tmp_path_factory):
         COURSE_TEXT,
         exercise=DOMAIN,
     )
-    out = root / "grades.csv"
-    start = time.monotonic()
-    rows = run_batch(subs, out, workers=2, progress=False)
-    seconds = time.monotonic() - start
-    results = {r["submission"]: load_json(out.parent / r["feedback"]) for r in rows}
-    print(
-        f"\nplanning exercises: {len(rows)} notebooks in {seconds:.0f} s: "
-        + ", ".join(f"{r['submission']} {r['score']}" for r in rows)
-    )
-    return dict(rows=rows, results=results, seconds=seconds)
+    return grade_all(subs, "planning exercises")
 
 
 def result(batch, submission):
@@ -206,14 +190,8 @@ def checks(r):
 
 
 def test_every_submission_was_graded(batch):
-    assert len(batch["rows"]) == len(EXERCISES) + len(WRONG) + len(FORBIDDEN) + 1
+    assert len(batch["rows"]) == len(WRONG) + len(FORBIDDEN) + 1
     assert all(r["status"] == "graded" for r in batch["rows"]), batch["rows"]
-
-
-@pytest.mark.parametrize("name", EXERCISES)
-def test_solutions_score_full_marks(batch, name):
-    r = result(batch, f"solution/{short(name)}.ipynb")
-    assert_full_marks(r)
 
 
 @pytest.mark.parametrize("label", sorted(WRONG))

@@ -9,18 +9,16 @@ its notebook's checked self-check under nbval (not graded twice).
 """
 
 import json
-import time
 
 import numpy as np
 import pytest
 
-from autograder.batch import run_batch
 from autograder.testing import (
+    grade_all,
     imports_cell,
-    load_json,
-    mutate,
     notebook,
     student_cell,
+    write_mistakes,
 )
 
 NAME = "planning/open_door"
@@ -99,24 +97,9 @@ def batch(tmp_path_factory):
     # The solution is not graded here: its notebook runs under nbval (solutions/ is a test path),
     # whose checked self-check output is its full marks, and tests/test_autograder.py grades
     # solutions through the sandbox; a solution is not run twice.
-    for label, (replacements, _, _) in WRONG.items():
-        notebook(
-            subs / label / FILE,
-            imports_cell(NAME),
-            mutate(student_cell(NAME), *replacements),
-            exercise=NAME,
-        )
+    write_mistakes(subs, NAME, FILE, {k: v[0] for k, v in WRONG.items()})
     notebook(subs / "course_wrapper" / FILE, imports_cell(NAME), WRAPPER, exercise=NAME)
-    out = root / "grades.csv"
-    start = time.monotonic()
-    rows = run_batch(subs, out, workers=2, progress=False)
-    seconds = time.monotonic() - start
-    results = {r["submission"]: load_json(out.parent / r["feedback"]) for r in rows}
-    print(
-        f"\nopen_door: {len(rows)} notebooks in {seconds:.0f} s: "
-        + ", ".join(f"{r['submission']} {r['score']}" for r in rows)
-    )
-    return dict(rows=rows, results=results)
+    return grade_all(subs, "open_door")
 
 
 def checks(r):

@@ -9,20 +9,19 @@ check under nbval (not graded twice).
 """
 
 import json
-import time
 
 import numpy as np
 import pytest
 
-from autograder.batch import run_batch
 from autograder.exercises import get
 from autograder.exercises import velocity_estimator as grader
 from autograder.testing import (
+    grade_all,
     imports_cell,
-    load_json,
     mutate,
     notebook,
     student_cell,
+    write_mistakes,
 )
 
 NAME = "systems/velocity_estimator"
@@ -87,24 +86,9 @@ def batch(tmp_path_factory):
     # The solution is not graded here: its notebook runs under nbval (solutions/ is a test path),
     # whose checked self-check output is its full marks, and tests/test_autograder.py grades
     # solutions through the sandbox; a solution is not run twice.
-    for label, (replacements, _, _) in WRONG.items():
-        notebook(
-            subs / label / FILE,
-            imports_cell(NAME),
-            mutate(student_cell(NAME), *replacements),
-            exercise=NAME,
-        )
+    write_mistakes(subs, NAME, FILE, {k: v[0] for k, v in WRONG.items()})
     notebook(subs / "wrapper" / FILE, imports_cell(NAME), WRAPPER, exercise=NAME)
-    out = root / "grades.csv"
-    start = time.monotonic()
-    rows = run_batch(subs, out, workers=2, progress=False)
-    seconds = time.monotonic() - start
-    results = {r["submission"]: load_json(out.parent / r["feedback"]) for r in rows}
-    print(
-        f"\n{NAME}: {len(rows)} notebooks in {seconds:.0f} s: "
-        + ", ".join(f"{r['submission']} {r['score']}" for r in rows)
-    )
-    return dict(rows=rows, results=results)
+    return grade_all(subs, NAME)
 
 
 def result(batch, label):

@@ -242,25 +242,26 @@ def test_the_students_dockerfile_builds_from_the_release(release):
 
 # --- inside the release: a fresh set-up, the chapters, the exercises -------------------------
 
-RUN_NOTEBOOK = textwrap.dedent("""
-    # Runs a notebook in this Python's own kernel (errors allowed, as a student's "Run All"), and
-    # prints each code cell's text output as JSON.
-    import json, sys
+RUN_NOTEBOOKS = textwrap.dedent("""
+    # Runs each notebook named in its own fresh kernel of this Python (errors allowed, as a
+    # student's "Run All"), and prints, a line per notebook, each code cell's text output as JSON.
+    import json, os, sys
     import nbformat
     from nbclient import NotebookClient
-    nb = nbformat.read(sys.argv[1], as_version=4)
-    nb.cells.insert(0, nbformat.v4.new_code_cell(
-        "import sys, manipulation, autograder\\n"
-        "print('where:', sys.prefix, manipulation.__file__, autograder.__file__)"))
-    NotebookClient(nb, timeout=300, kernel_name="python3", allow_errors=True,
-                   resources={"metadata": {"path": sys.argv[2]}}).execute()
-    out = []
-    for c in nb.cells:
-        if c.cell_type == "code":
-            text = "".join(o.get("text", "") + o.get("evalue", "") + str(o.get("data", {}).get(
-                "text/plain", "")) for o in c.outputs)
-            out.append({"source": c.source, "output": text})
-    print(json.dumps(out))
+    for path in sys.argv[1:]:
+        nb = nbformat.read(path, as_version=4)
+        nb.cells.insert(0, nbformat.v4.new_code_cell(
+            "import sys, manipulation, autograder\\n"
+            "print('where:', sys.prefix, manipulation.__file__, autograder.__file__)"))
+        NotebookClient(nb, timeout=300, kernel_name="python3", allow_errors=True,
+                       resources={"metadata": {"path": os.path.dirname(path)}}).execute()
+        out = []
+        for c in nb.cells:
+            if c.cell_type == "code":
+                text = "".join(o.get("text", "") + o.get("evalue", "") + str(o.get("data", {}).get(
+                    "text/plain", "")) for o in c.outputs)
+                out.append({"source": c.source, "output": text})
+        print(json.dumps(out), flush=True)
 """)
 
 
@@ -273,32 +274,33 @@ def student_env() -> dict:
     return {k: v for k, v in os.environ.items() if k not in drop}
 
 
-def _run_in_release(release: Path, notebook: Path) -> list[dict]:
+def _run_in_release(release: Path, *notebooks: Path) -> list[list[dict]]:
+    """Each notebook's code cells (source and text output), run in the release's Python, in one
+    process that gives each notebook a fresh kernel."""
     env = student_env()
     env.update(MANIPULATION_SHORT="1", OMP_NUM_THREADS="1")
     result = subprocess.run(
-        [
-            str(release / ".venv" / "bin" / "python"),
-            "-c",
-            RUN_NOTEBOOK,
-            str(notebook),
-            str(notebook.parent),
-        ],
+        [str(release / ".venv" / "bin" / "python"), "-c", RUN_NOTEBOOKS]
+        + [str(n) for n in notebooks],
         cwd=release,
         env=env,
         capture_output=True,
         text=True,
-        timeout=600,
+        timeout=300 * len(notebooks),
     )
     assert result.returncode == 0, result.stderr[-3000:]
-    cells = json.loads(result.stdout.strip().splitlines()[-1])
-    where = cells[0]["output"]
-    assert (
-        f"{release}/.venv" in where
-        and f"{release}/manipulation" in where
-        and f"{release}/autograder" in where
-    ), where
-    return cells[1:]
+    lines = result.stdout.strip().splitlines()[-len(notebooks) :]
+    runs = []
+    for notebook, line in zip(notebooks, lines, strict=True):
+        cells = json.loads(line)
+        where = cells[0]["output"]
+        assert (
+            f"{release}/.venv" in where
+            and f"{release}/manipulation" in where
+            and f"{release}/autograder" in where
+        ), (notebook, where)
+        runs.append(cells[1:])
+    return runs
 
 
 def _self_check(cells: list[dict]) -> str:
@@ -363,9 +365,9 @@ def test_inside_the_release_every_exercise_runs_to_its_self_check(set_up):
 
     notebooks = sorted((set_up / "exercises").rglob("*.ipynb"))
     assert len(notebooks) == len(SOLUTIONS)
-    for notebook in notebooks:
+    for notebook, cells in zip(notebooks, _run_in_release(set_up, *notebooks), strict=True):
         name = notebook.relative_to(set_up / "exercises").with_suffix("").as_posix()
-        report = _self_check(_run_in_release(set_up, notebook))
+        report = _self_check(cells)
         assert f"{name}: 0 / 10" in report, (name, report)
         assert "is not implemented yet" in report and get(name).todo in report, (name, report)
 
@@ -385,5 +387,6 @@ def test_inside_the_release_a_pasted_solution_gets_full_marks_without_the_refere
     assert pasted
     submission = exercise.with_name("submission.ipynb")
     nbformat.write(nb, submission)
-    report = _self_check(_run_in_release(set_up, submission))
+    (cells,) = _run_in_release(set_up, submission)
+    report = _self_check(cells)
     assert "planning/stowing_domain: 10 / 10" in report, report

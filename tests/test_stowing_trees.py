@@ -1,7 +1,12 @@
 """The stowing task with the planners' trees (thesis 5.1) on the ground-truth planning diagram:
-the PA-BT tree rebuilt from the robot's behaviours, pyperplan's feed-forward plan, and what each
-does when the can is knocked out of the gripper on its way to the shelf (the chapter's
-experiment). The hand-designed tree's own runs are in test_stowing.py."""
+the PA-BT tree rebuilt from the robot's behaviours and pyperplan's feed-forward plan. The
+hand-designed tree's own runs are in test_stowing.py.
+
+What each tree does when the can is knocked out of the gripper on its way to the shelf is
+chapter 4's experiment, and its checked outputs are the test (they are not run again here):
+for each of the four trees (reactive, PA-BT, feed-forward, feed-forward replanned) the run's
+success, its replans, where the can ends and the run's message (the feed-forward plan's
+failure, and the replanned plan's recovery)."""
 
 import py_trees
 import pytest
@@ -115,41 +120,6 @@ def test_the_feed_forward_plan_stows_the_can(robot):
         "Place(005_tomato_soup_can, bottom_shelf)",
     ):
         assert action + " [✓]" in result.tree
-
-
-def test_the_pa_bt_tree_recovers_from_a_knock_out_without_replanning(robot):
-    result = run_stowing(tree="pa_bt", disturbance=KnockOut(), max_time=MAX_TIME)
-    print(
-        f"\nPA-BT, knocked out: {result.message}; {result.simulated_time:.1f} s in "
-        f"{result.wall_time:.1f} s wall"
-    )
-    assert result.disturbed and result.replans == 0 and result.tree_kind == "pa_bt"
-    assert_stowed(result, robot)
-
-
-def test_the_feed_forward_plan_fails_after_a_knock_out(robot):
-    result = run_stowing(tree="feed_forward", disturbance=KnockOut(), max_time=MAX_TIME)
-    assert result.disturbed and not result.success and result.status == 2
-    assert "feed-forward plan failed" in result.message
-    assert "left the gripper during 'transit'" in result.message
-    assert "not replanned" in result.message
-    assert result.on == "table"  # where the knock-out left it
-    assert result.simulated_time < 15.0  # it stops at the failure
-
-
-def test_the_feed_forward_plan_replanned_from_the_world_recovers(robot):
-    result = run_stowing(
-        tree="feed_forward", disturbance=KnockOut(), replan=True, max_time=MAX_TIME
-    )
-    print(
-        f"\nfeed forward + replan, knocked out: {result.message}; "
-        f"{result.simulated_time:.1f} s in {result.wall_time:.1f} s wall"
-    )
-    assert result.disturbed and result.replans >= 1
-    assert_stowed(result, robot)
-    # The new plan starts from the world's state: the door is open, the can on the table.
-    assert "OpenDoor" not in result.tree and "MoveHome" not in result.tree
-    assert "Pick(005_tomato_soup_can) [✓]" in result.tree
 
 
 def test_bad_inputs_are_clear_errors():

@@ -49,6 +49,7 @@ from autograder.exercise import (
     cloud_to_arrays,
     compare_ports,
     port_table,
+    student_port,
 )
 from autograder.probe import ForbiddenUse, instance_uses
 
@@ -333,8 +334,8 @@ class DepthImageToPointCloudExercise(Exercise):
                 (("camera_pose", RigidTransform(X_WC)),) if connected else ()
             ):
                 source = builder.AddSystem(ConstantValueSource(Value(value)))
-                builder.Connect(source.get_output_port(), _port(converter, "input", port))
-            cloud = _port(converter, "output", "point_cloud")
+                builder.Connect(source.get_output_port(), student_port(converter, "input", port))
+            cloud = student_port(converter, "output", "point_cloud")
             builder.ExportOutput(cloud, f"cloud_{camera}")
             builder.Connect(cloud, concatenation.GetInputPort(f"point_cloud_CiSi_{camera}"))
             X_FC = RigidTransform() if connected else RigidTransform(X_WC)
@@ -680,18 +681,6 @@ class DepthImageToPointCloudExercise(Exercise):
         if fraction >= 1.0:
             return self.result("diagram", 1.0, "the pipeline's merged cloud matches the reference")
         return self.result("diagram", fraction, "\n".join(lines))
-
-
-def _port(system, direction, name):
-    has = system.HasInputPort if direction == "input" else system.HasOutputPort
-    if not has(name):
-        count = system.num_input_ports() if direction == "input" else system.num_output_ports()
-        get = system.get_input_port if direction == "input" else system.get_output_port
-        names = [get(i).get_name() for i in range(count)]
-        raise ValueError(
-            f"your System has no {direction} port named '{name}' (its {direction} ports: {names})"
-        )
-    return (system.GetInputPort if direction == "input" else system.GetOutputPort)(name)
 
 
 def _cloud(diagram, context, port):

@@ -33,7 +33,14 @@ import json
 
 import numpy as np
 
-from autograder.exercise import CheckSpec, Exercise, OutputError, compare_ports, port_table
+from autograder.exercise import (
+    CheckSpec,
+    Exercise,
+    OutputError,
+    compare_ports,
+    port_table,
+    student_port,
+)
 from autograder.probe import ForbiddenUse, instance_uses
 
 NUM_COMMANDS = 12  # seeded (q, V) at regular poses
@@ -213,7 +220,7 @@ def track(make_controller, plant, plan: dict, on_error=None) -> np.ndarray:
         ("input", "iiwa_position_measured"),
         ("output", "iiwa_velocity_command"),
     ):
-        _port(controller, direction, name)
+        student_port(controller, direction, name)
     diagram = MakeDiffIkTrackingDiagram(controller, trajectory(plan), plan["q0"], plant=plant)
     simulator = Simulator(diagram)
     integrator = ResetIntegratorFromFlags(simulator, "runge_kutta3", SAMPLE_PERIOD)
@@ -423,9 +430,9 @@ class DiffIkExercise(Exercise):
 
     def _commands(self, student, plant, inputs, scenario, report):
         system = student(plant)
-        V_port = _port(system, "input", "V_WG_desired")
-        q_port = _port(system, "input", "iiwa_position_measured")
-        out_port = _port(system, "output", "iiwa_velocity_command")
+        V_port = student_port(system, "input", "V_WG_desired")
+        q_port = student_port(system, "input", "iiwa_position_measured")
+        out_port = student_port(system, "output", "iiwa_velocity_command")
         context = system.CreateDefaultContext()
         qs, Vs = inputs[f"{scenario}/q"], inputs[f"{scenario}/V"]
         commands = np.full((len(qs), 7), np.nan)
@@ -771,18 +778,6 @@ def _describe(e: BaseException) -> str:
     from autograder.exercise import describe_exception
 
     return describe_exception(e)
-
-
-def _port(system, direction, name):
-    has = system.HasInputPort if direction == "input" else system.HasOutputPort
-    if not has(name):
-        count = system.num_input_ports() if direction == "input" else system.num_output_ports()
-        get = system.get_input_port if direction == "input" else system.get_output_port
-        names = [get(i).get_name() for i in range(count)]
-        raise ValueError(
-            f"your System has no {direction} port named '{name}' (its {direction}s: {names})"
-        )
-    return system.GetInputPort(name) if direction == "input" else system.GetOutputPort(name)
 
 
 EXERCISE = DiffIkExercise()

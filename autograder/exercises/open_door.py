@@ -30,6 +30,10 @@ from __future__ import annotations
 import numpy as np
 
 from autograder.exercise import CheckSpec, Exercise, OutputError
+from autograder.exercises.behaviour_records import (
+    plan_record,
+    status_code,
+)
 from autograder.probe import ForbiddenUse, instance_uses
 
 DOORS = ("left_door", "right_door")
@@ -76,15 +80,6 @@ OTHER_DOOR_OK = 1.0  # deg the other door may move
 PRESS_OK = -0.002  # m: the robot never closer than this (signed) to the cabinet or other door
 TIME_OK, TIME_ZERO = 1.0, 6.0  # s later than the reference's SUCCESS
 
-STATUS = {"SUCCESS": 0, "RUNNING": 1, "FAILURE": 2, "INVALID": 3}
-STATUS_NAMES = {v: k for k, v in STATUS.items()}
-PLAN_KINDS = {
-    0: "nothing (None: hold still)",
-    1: "PlanData.NoPlan()",
-    2: "a joint-space plan",
-    3: "a task-space plan",
-    4: "something that is not a PlanData",
-}
 UNITS = ("unit_shut", "unit_open", "unit_holding")
 SCENES = tuple(f"scene_{k}" for k in range(N_SCENES))
 # The columns of a scene's log.
@@ -173,29 +168,6 @@ def scene_scenario(inputs: dict, k: int):
 
 def scene_door(inputs: dict, k: int) -> str:
     return DOORS[int(inputs["scene/door"][k])]
-
-
-def _status_code(status) -> int:
-    return STATUS.get(getattr(status, "name", str(status)), 3)
-
-
-def _plan_record(plan) -> dict:
-    """What a value written to the blackboard's `plan` is, as numbers."""
-    from manipulation.planning import PlanData, PlanType
-
-    if plan is None:
-        return {"plan_kind": np.array(0)}
-    if not isinstance(plan, PlanData):
-        return {"plan_kind": np.array(4)}
-    if plan.plan_type is PlanType.kNoPlan:
-        return {"plan_kind": np.array(1)}
-    if plan.plan_type is PlanType.kTaskSpace:
-        return {"plan_kind": np.array(3), "plan_duration": np.array(plan.duration())}
-    return {
-        "plan_kind": np.array(2),
-        "plan_duration": np.array(plan.duration()),
-        "plan_start": plan.q(0.0),
-    }
 
 
 def _is_course(student) -> bool:
@@ -416,11 +388,11 @@ class OpenDoorExercise(Exercise):
         behaviour.tick_once()
         command = bb.wsg_command
         arrays = {
-            "status": np.array(_status_code(behaviour.status)),
+            "status": np.array(status_code(behaviour.status)),
             "wsg_command": np.array(float(command) if np.isscalar(command) else np.nan),
             "q": q,
         }
-        arrays.update(_plan_record(bb.plan))
+        arrays.update(plan_record(bb.plan))
         report.info(f"{unit}_message", str(getattr(behaviour, "feedback_message", ""))[:600])
         report.save(unit, arrays)
 

@@ -7,6 +7,7 @@ from __future__ import annotations
 import numpy as np
 
 from autograder.checks import cm
+from autograder.exercises.behaviour_records import PLAN_KINDS, STATUS, STATUS_NAMES
 from autograder.exercises.open_door import (
     ANGLE_OK,
     ANGLE_ZERO,
@@ -21,13 +22,10 @@ from autograder.exercises.open_door import (
     OPEN_ANGLE_DEG,
     OPEN_OK,
     OTHER_DOOR_OK,
-    PLAN_KINDS,
     POSE_OK,
     POSE_ZERO,
     PRESS_OK,
     STAGES,
-    STATUS,
-    STATUS_NAMES,
     TIME_OK,
     TIME_ZERO,
 )

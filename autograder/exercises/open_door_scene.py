@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from autograder.exercises.behaviour_records import STATUS
 from autograder.exercises.open_door import (
     CHECK,
     DOORS,
@@ -14,7 +15,6 @@ from autograder.exercises.open_door import (
     SETTLE,
     STAGES,
     STALL,
-    STATUS,
 )
 
 

@@ -40,6 +40,13 @@ import numpy as np
 
 from autograder.checks import cm
 from autograder.exercise import CheckSpec, Exercise, OutputError
+from autograder.exercises.behaviour_records import (
+    PLAN_KINDS,
+    STATUS,
+    STATUS_NAMES,
+    plan_record,
+    status_code,
+)
 from autograder.probe import ForbiddenUse, instance_uses
 
 SOUP = "005_tomato_soup_can"
@@ -72,15 +79,6 @@ STILL_SPEED = 0.1  # rad/s (norm of the joint velocities): the arm is still
 POSE_OK, POSE_ZERO = 0.01, 0.05  # m, of the final position
 TILT_OK, TILT_ZERO = 5.0, 30.0  # deg, of the final orientation (the can's axis)
 TIME_OK, TIME_ZERO = 1.0, 6.0  # s later than the reference's SUCCESS
-STATUS = {"SUCCESS": 0, "RUNNING": 1, "FAILURE": 2, "INVALID": 3}
-STATUS_NAMES = {v: k for k, v in STATUS.items()}
-PLAN_KINDS = {
-    0: "nothing (None: hold still)",
-    1: "PlanData.NoPlan()",
-    2: "a joint-space plan",
-    3: "a task-space plan",
-    4: "something that is not a PlanData",
-}
 UNITS = ("unit_held", "unit_not_held", "unit_shut")
 # The shapes of the probe's arrays (None: any length); every other array is a scalar.
 SHAPES = {
@@ -186,30 +184,6 @@ def _home(robot_model):
 
     robot_model.q_home = np.array(DEFAULT_IIWA_POSITION["cabinet"], dtype=float)
     return robot_model
-
-
-def _status_code(status) -> int:
-    return STATUS.get(getattr(status, "name", str(status)), 3)
-
-
-def _plan_record(plan) -> dict:
-    """What a value written to the blackboard's `plan` is, as numbers."""
-    from manipulation.planning import PlanData, PlanType
-
-    if plan is None:
-        return {"plan_kind": np.array(0)}
-    if not isinstance(plan, PlanData):
-        return {"plan_kind": np.array(4)}
-    if plan.plan_type is PlanType.kNoPlan:
-        return {"plan_kind": np.array(1)}
-    if plan.plan_type is PlanType.kTaskSpace:
-        return {"plan_kind": np.array(3), "plan_duration": np.array(plan.duration())}
-    return {
-        "plan_kind": np.array(2),
-        "plan_duration": np.array(plan.duration()),
-        "plan_start": plan.q(0.0),
-        "plan_end": plan.q(plan.duration()),
-    }
 
 
 class PlaceBehaviourExercise(Exercise):
@@ -423,11 +397,11 @@ class PlaceBehaviourExercise(Exercise):
         behaviour = self._make(student, robot, report)
         behaviour.tick_once()
         arrays = {
-            "status": np.array(_status_code(behaviour.status)),
+            "status": np.array(status_code(behaviour.status)),
             "wsg_command": np.array(float(bb.wsg_command)),
             "q": q,
         }
-        arrays.update(_plan_record(bb.plan))
+        arrays.update(plan_record(bb.plan, with_end=True))
         report.info(f"{unit}_message", str(getattr(behaviour, "feedback_message", ""))[:600])
         report.save(unit, arrays)
 

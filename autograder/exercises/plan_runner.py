@@ -34,7 +34,14 @@ import json
 
 import numpy as np
 
-from autograder.exercise import CheckSpec, Exercise, OutputError, compare_ports, port_table
+from autograder.exercise import (
+    CheckSpec,
+    Exercise,
+    OutputError,
+    compare_ports,
+    port_table,
+    student_port,
+)
 from autograder.probe import ForbiddenUse, instance_uses
 
 CONTROL_PERIOD = 0.005
@@ -317,7 +324,7 @@ class PlanRunnerExercise(Exercise):
             for k, (arrival, _) in enumerate(schedule(inputs, scenario))
         ]
         source = builder.AddNamedSystem("plans", _plan_source(plans))
-        builder.Connect(source.get_output_port(), _port(runner, "input", "plan_data"))
+        builder.Connect(source.get_output_port(), student_port(runner, "input", "plan_data"))
         for name, value in (
             ("iiwa_position_measured", inputs["q_measured"]),
             ("iiwa_velocity_estimated", np.zeros(7)),
@@ -326,7 +333,7 @@ class PlanRunnerExercise(Exercise):
             if runner.HasInputPort(name):
                 constant = builder.AddSystem(ConstantVectorSource(np.asarray(value, float)))
                 builder.Connect(constant.get_output_port(), runner.GetInputPort(name))
-        command = _port(runner, "output", "iiwa_position_command")
+        command = student_port(runner, "output", "iiwa_position_command")
         torque = (
             runner.GetOutputPort("iiwa_torque_command")
             if runner.HasOutputPort("iiwa_torque_command")
@@ -366,12 +373,13 @@ class PlanRunnerExercise(Exercise):
             for k, (arrival, _) in enumerate(schedule(inputs, "closed_loop"))
         ]
         source = builder.AddNamedSystem("plans", _plan_source(plans))
-        builder.Connect(source.get_output_port(), _port(runner, "input", "plan_data"))
+        builder.Connect(source.get_output_port(), student_port(runner, "input", "plan_data"))
         for name in ("iiwa_position_measured", "iiwa_velocity_estimated", "iiwa_torque_external"):
             if runner.HasInputPort(name):
                 builder.Connect(station.GetOutputPort(name), runner.GetInputPort(name))
         builder.Connect(
-            _port(runner, "output", "iiwa_position_command"), station.GetInputPort("iiwa_position")
+            student_port(runner, "output", "iiwa_position_command"),
+            station.GetInputPort("iiwa_position"),
         )
         if runner.HasOutputPort("iiwa_torque_command"):
             torque = runner.GetOutputPort("iiwa_torque_command")
@@ -611,18 +619,6 @@ def _vector(value, name) -> np.ndarray:
     if v.shape != (7,):
         raise ValueError(f"'{name}' has {v.size} values, not 7")
     return v
-
-
-def _port(system, direction, name):
-    has = system.HasInputPort if direction == "input" else system.HasOutputPort
-    if not has(name):
-        count = system.num_input_ports() if direction == "input" else system.num_output_ports()
-        get = system.get_input_port if direction == "input" else system.get_output_port
-        names = [get(i).get_name() for i in range(count)]
-        raise ValueError(
-            f"your System has no {direction} port named '{name}' (its {direction}s: {names})"
-        )
-    return system.GetInputPort(name) if direction == "input" else system.GetOutputPort(name)
 
 
 EXERCISE = PlanRunnerExercise()

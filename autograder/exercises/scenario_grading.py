@@ -362,17 +362,23 @@ class RequestGrade:
             )
         return score, lines, likely
 
-    def rests(self, i):
+    def final(self, i):
+        """(object i's final pose, None), or (None, the result of a check of it) when it cannot
+        be graded: no station, or no such object in it."""
         why = self.ungraded()
         if why:
-            return 0.0, [why], self.mistakes[i]
-        X, v = self.built["final"][i], self.built["speed"][i]
+            return None, (0.0, [why], self.mistakes[i])
+        X = self.built["final"][i]
         if not np.all(np.isfinite(X)):
-            return (
-                0.0,
-                [f"{self.label(i)}: there is no such object in your station"],
-                self.mistakes[i],
-            )
+            line = f"{self.label(i)}: there is no such object in your station"
+            return None, (0.0, [line], self.mistakes[i])
+        return X, None
+
+    def rests(self, i):
+        X, ungraded = self.final(i)
+        if ungraded:
+            return ungraded
+        v = self.built["speed"][i]
         X_ref = self.ref["final"][i]
         tilt = _tilt(X)
         upright = tilt <= TILT_OK
@@ -403,16 +409,10 @@ class RequestGrade:
         return float(np.mean([upright, on, still, placed])), [line], self.mistakes[i]
 
     def position(self, i):
-        why = self.ungraded()
-        if why:
-            return 0.0, [why], self.mistakes[i]
-        X, X_ref = self.built["final"][i], self.ref["final"][i]
-        if not np.all(np.isfinite(X)):
-            return (
-                0.0,
-                [f"{self.label(i)}: there is no such object in your station"],
-                self.mistakes[i],
-            )
+        X, ungraded = self.final(i)
+        if ungraded:
+            return ungraded
+        X_ref = self.ref["final"][i]
         d = float(np.linalg.norm(X[:2, 3] - X_ref[:2, 3]))
         fraction = _ramp(d, POSITION_OK, POSITION_ZERO)
         if fraction >= 1.0:
@@ -424,16 +424,10 @@ class RequestGrade:
         return fraction, [line], self.mistakes[i]
 
     def yaw(self, i):
-        why = self.ungraded()
-        if why:
-            return 0.0, [why], self.mistakes[i]
-        X, X_ref = self.built["final"][i], self.ref["final"][i]
-        if not np.all(np.isfinite(X)):
-            return (
-                0.0,
-                [f"{self.label(i)}: there is no such object in your station"],
-                self.mistakes[i],
-            )
+        X, ungraded = self.final(i)
+        if ungraded:
+            return ungraded
+        X_ref = self.ref["final"][i]
         if _tilt(X) > TILT_OK:
             return 0.0, [f"{self.label(i)} is not upright, so it has no yaw"], self.mistakes[i]
         error = _wrap_deg(_yaw(X) - _yaw(X_ref))

@@ -28,7 +28,14 @@ import json
 
 import numpy as np
 
-from autograder.exercise import CheckSpec, Exercise, OutputError, compare_ports, port_table
+from autograder.exercise import (
+    CheckSpec,
+    Exercise,
+    OutputError,
+    compare_ports,
+    port_table,
+    student_port,
+)
 from autograder.exercises.pid_controller import LOG_PERIOD, LOOP_TOL, simulate_loop
 from autograder.probe import ForbiddenUse, instance_uses
 
@@ -135,13 +142,6 @@ def _signal_source(samples: np.ndarray, h: float):
     return SampledSignal()
 
 
-def _port(system, direction, name):
-    has = system.HasInputPort if direction == "input" else system.HasOutputPort
-    if not has(name):
-        raise ValueError(f"your System has no {direction} port named '{name}'")
-    return system.GetInputPort(name) if direction == "input" else system.GetOutputPort(name)
-
-
 def run_signal(make, inputs, k) -> np.ndarray:
     """The velocity (K, JOINTS) of `make(n, h, tau)` fed signal k, half-way between updates."""
     from pydrake.systems.analysis import Simulator
@@ -152,8 +152,8 @@ def run_signal(make, inputs, k) -> np.ndarray:
     builder = DiagramBuilder()
     estimator = builder.AddNamedSystem("velocity_estimator", make(JOINTS, h, tau))
     source = builder.AddNamedSystem("signal", _signal_source(np.asarray(q, dtype=float), h))
-    builder.Connect(source.get_output_port(), _port(estimator, "input", "position"))
-    velocity = _port(estimator, "output", "velocity")
+    builder.Connect(source.get_output_port(), student_port(estimator, "input", "position"))
+    velocity = student_port(estimator, "output", "velocity")
     diagram = builder.Build()
     simulator = Simulator(diagram)
     context = estimator.GetMyContextFromRoot(simulator.get_context())

@@ -48,8 +48,11 @@ def MakeArmPlant() -> MultibodyPlant:
 
 
 def gripper_frame(plant: MultibodyPlant):
-    """G, the WSG's `body` frame of `plant`."""
-    return plant.GetFrameByName("body", plant.GetModelInstanceByName("wsg"))
+    """G, the WSG's `body` frame of `plant`: of its "wsg" instance (MakeArmPlant's, the
+    station's), or of the iiwa driver's model, whose welded "wsg_payload" has that frame."""
+    if plant.HasModelInstanceNamed("wsg"):
+        return plant.GetFrameByName("body", plant.GetModelInstanceByName("wsg"))
+    return plant.GetFrameByName("wsg_payload")
 
 
 def iiwa_velocity_columns(plant: MultibodyPlant) -> np.ndarray:
@@ -193,7 +196,8 @@ def MakeDiffIkTrackingDiagram(
 
 
 def gripper_pose(plant: MultibodyPlant, q, context=None) -> RigidTransform:
-    """X_WG at the iiwa's joint positions `q` (7)."""
+    """X_WG at the iiwa's joint positions `q` (7), on MakeArmPlant's plant or the station's
+    controller_plant (the driver's model)."""
     context = plant.CreateDefaultContext() if context is None else context
     plant.SetPositions(context, plant.GetModelInstanceByName("iiwa"), np.asarray(q, dtype=float))
     return gripper_frame(plant).CalcPoseInWorld(context)

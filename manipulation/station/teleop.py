@@ -19,6 +19,7 @@ from pydrake.systems.framework import DiagramBuilder, LeafSystem
 from pydrake.systems.primitives import ConstantVectorSource
 from pydrake.visualization import MeshcatPoseSliders
 
+from manipulation.station.diff_ik import gripper_frame, gripper_pose
 from manipulation.station.scenario import WSG_MAX_OPENING, iiwa_initial_position
 from manipulation.station.station import ManipulationStation
 
@@ -77,14 +78,6 @@ class Teleop(NamedTuple):
         self.button.Delete()
 
 
-def gripper_pose(station: ManipulationStation, q: np.ndarray) -> RigidTransform:
-    """X_WG of the WSG's body frame G at the iiwa's joint positions `q` (the driver's model)."""
-    plant = station.controller_plant()
-    context = plant.CreateDefaultContext()
-    plant.SetPositions(context, q)
-    return plant.GetFrameByName("wsg_payload").CalcPoseInWorld(context)
-
-
 def MakeTeleopDiagram(station: ManipulationStation, meshcat) -> Teleop:
     """The station (simulated, drawn in `meshcat`) commanded from MeshCat: the pose sliders'
     X_WG through differential IK (on the iiwa driver's model, G being the gripper) to
@@ -94,7 +87,7 @@ def MakeTeleopDiagram(station: ManipulationStation, meshcat) -> Teleop:
         raise ValueError("MakeTeleopDiagram needs a simulated station (hardware=False)")
     plant = station.controller_plant()
     q0 = iiwa_initial_position(station.scenario)
-    X_WG_start = gripper_pose(station, q0)
+    X_WG_start = gripper_pose(plant, q0)
     builder = DiagramBuilder()
     builder.AddNamedSystem("station", station)
     start = np.concatenate(
@@ -123,7 +116,7 @@ def MakeTeleopDiagram(station: ManipulationStation, meshcat) -> Teleop:
         DifferentialInverseKinematicsIntegrator(
             plant,
             plant.world_frame(),
-            plant.GetFrameByName("wsg_payload"),
+            gripper_frame(plant),
             DIFF_IK_TIME_STEP,
             parameters,
         ),
@@ -146,4 +139,4 @@ def MakeTeleopDiagram(station: ManipulationStation, meshcat) -> Teleop:
     return Teleop(diagram, station, sliders, button, X_WG_start)
 
 
-__all__ = ["GRIPPER_BUTTON", "GripperButton", "MakeTeleopDiagram", "Teleop", "gripper_pose"]
+__all__ = ["GRIPPER_BUTTON", "GripperButton", "MakeTeleopDiagram", "Teleop"]

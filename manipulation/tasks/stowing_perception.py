@@ -9,6 +9,7 @@ saw the object at its first perception update.
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import time
 
@@ -36,11 +37,12 @@ class PerceptionStowingResult(StowingResult):
     """StowingResult, and: `first_pose_error`, the object's pose_error (ADD-S) at the first
     perception update against the ground truth (None if it was not found);
     `perception_updates`, how many samples the tracker took; `perception_wall_time` (s) they
-    cost."""
+    cost; `systems`, the names of the diagram's systems (which modules it was built with)."""
 
     first_pose_error: dict | None = None
     perception_updates: int = 0
     perception_wall_time: float = 0.0
+    systems: tuple[str, ...] = ()
 
 
 def run_stowing_with_perception(
@@ -54,6 +56,7 @@ def run_stowing_with_perception(
     tick_period: float = 0.1,
     perception_period: float = PERCEPTION_PERIOD,
     check_period: float = 0.02,
+    progress: bool = False,
     **modules,
 ) -> PerceptionStowingResult:
     """Runs the stowing tree on the full stack (perception in the loop) until the tree reports
@@ -61,9 +64,10 @@ def run_stowing_with_perception(
 
     `scenario`, `seed`, `object`, `shelf`, `tick_period`, `check_period`: as `run_stowing`
     (the scenario keeps the setup's cameras). `modules`: BuildFullStackDiagram's module
-    arguments (`pose_estimator`, `refinement`, ...). Success means the tree's SUCCESS and the
-    object resting on the shelf, free of the gripper, at the end (the simulator's ground
-    truth; the stack never sees it)."""
+    arguments (`pose_estimator`, `refinement`, ...). `progress`: a tqdm bar over simulated time
+    (a widget in a notebook), for a run that takes a minute or more. Success means the tree's
+    SUCCESS and the object resting on the shelf, free of the gripper, at the end (the
+    simulator's ground truth; the stack never sees it)."""
     scenario = stowing_scenario(scenario, seed, cameras=None)
     built = BuildFullStackDiagram(
         scenario,
@@ -90,9 +94,10 @@ def run_stowing_with_perception(
     first_error = pose_errors(
         built.pose_bundle(root_context), {name: plant.EvalBodyPoseInWorld(plant_context, body)}
     ).get(name)
-    status, t_success, t, min_distance = _advance(
-        simulator, tree, tree_context, station, station_context, max_time, check_period
-    )
+    with _progress_bar(max_time, progress) as bar:
+        status, t_success, t, min_distance = _advance(
+            simulator, tree, tree_context, station, station_context, max_time, check_period, bar
+        )
     wall = time.perf_counter() - start
     if meshcat is not None:
         meshcat.StopRecording()
@@ -119,11 +124,30 @@ def run_stowing_with_perception(
         first_pose_error=first_error,
         perception_updates=samples,
         perception_wall_time=built.tracker.perception_wall_time,
+        systems=tuple(sorted(system.get_name() for system in built.diagram.GetSystems())),
     )
 
 
-def _advance(simulator, tree, tree_context, station, station_context, max_time, check_period):
-    """Simulates check by check to SETTLE_TIME after the tree's SUCCESS, or to `max_time`.
+@contextlib.contextmanager
+def _progress_bar(max_time: float, enabled: bool):
+    """A tqdm bar over simulated seconds (None when not `enabled`)."""
+    if not enabled:
+        yield None
+        return
+    from tqdm.auto import tqdm
+
+    with tqdm(total=max_time, desc="simulated", unit="s", bar_format=_BAR) as bar:
+        yield bar
+
+
+_BAR = "{desc} {n:.1f}/{total:.0f} s |{bar}| {elapsed} wall"
+
+
+def _advance(
+    simulator, tree, tree_context, station, station_context, max_time, check_period, bar=None
+):
+    """Simulates check by check to SETTLE_TIME after the tree's SUCCESS, or to `max_time`;
+    `bar` (a tqdm bar or None) follows the simulated time.
 
     Returns (status, t_success, t, min_distance): the tree's last status, the time of its
     first SUCCESS (None if none), the simulated time reached, and the closest robot-table
@@ -133,6 +157,8 @@ def _advance(simulator, tree, tree_context, station, station_context, max_time, 
     while t < max_time - 1e-9:
         t = min(t + check_period, max_time)
         simulator.AdvanceTo(t)
+        if bar is not None:
+            bar.update(t - bar.n)
         min_distance = min(min_distance, robot_table_distance(station, station_context))
         status = int(tree.GetOutputPort("status").Eval(tree_context)[0])
         if status == SUCCESS and t_success is None:
