@@ -770,6 +770,11 @@ print(
 print("success:", stowed.success, "| the can rests on:", stowed.on)
 print(f"done at t = {stowed.time:.0f} s (simulated, to the nearest second)")
 print("the robot never touched the table:", stowed.min_table_distance > 0.0)
+axis = stowed.final_pose.rotation().col(1)  # the can's axis is its y
+print(
+    "the can stands upright (its axis within 5 degrees of vertical):",
+    abs(axis[2]) > np.cos(np.radians(5)),
+)
 
 # %% [markdown]
 # The tree at the end, with each node's status (`✓` SUCCESS, `✕` FAILURE,
