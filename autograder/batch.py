@@ -103,6 +103,10 @@ def _guard_hide(candidates) -> list[Path]:
     return out
 
 
+# s: how long a batch tries to reach a Dask scheduler's address before it gives up.
+DASK_TIMEOUT = 20.0
+
+
 def run_batch(
     directory,
     out_csv,
@@ -116,10 +120,12 @@ def run_batch(
     dask=None,
     variants: bool = False,
     roster=None,
+    dask_timeout: float | None = None,
 ) -> list[dict]:
     """Grades every notebook under `directory`; returns the CSV's rows. `dask`: None (a pool
     of `workers` threads here, each grade in its own sandbox process), or a Dask cluster
-    (`_run_dask`)."""
+    (`_run_dask`; `dask_timeout`: how long (s) to try to reach a scheduler's address, by
+    default DASK_TIMEOUT)."""
     from tqdm import tqdm
 
     directory, out_csv = Path(directory).resolve(), Path(out_csv).resolve()
@@ -220,7 +226,7 @@ def run_batch(
             log(row)
 
     if dask is not None:
-        _run_dask(todo, arguments, record, done_one, dask, workers)
+        _run_dask(todo, arguments, record, done_one, dask, workers, dask_timeout)
     else:
         with ThreadPoolExecutor(max_workers=max(1, workers)) as pool:
             futures = {pool.submit(grade_one, *arguments(p, rel)): (p, rel) for p, rel in todo}
@@ -280,7 +286,7 @@ def grade_one(
     return result.to_dict(), status
 
 
-def _run_dask(todo, arguments, record, done_one, dask, workers) -> None:
+def _run_dask(todo, arguments, record, done_one, dask, workers, timeout=None) -> None:
     """Grades `todo` on a Dask cluster: `dask` is "local" (a LocalCluster of `workers`
     processes, one thread each), a scheduler's address, or a Client. The workers must see the
     batch's folder and the course at the same paths (one machine, or a shared filesystem)."""
@@ -299,7 +305,7 @@ def _run_dask(todo, arguments, record, done_one, dask, workers) -> None:
         client, close = Client(cluster), True
     else:
         try:
-            client, close = Client(str(dask), timeout="20s"), True
+            client, close = Client(str(dask), timeout=f"{timeout or DASK_TIMEOUT}s"), True
         except OSError as e:
             raise BatchError(f"--dask: cannot reach the Dask scheduler at {dask}: {e}") from None
     try:

@@ -54,6 +54,7 @@ def _run_batch(run_batch, args):
         probe_timeout=args.probe_timeout,
         progress=not args.quiet,
         dask=args.dask,
+        dask_timeout=args.dask_timeout,
         variants=args.variants,
         roster=args.roster,
     )
@@ -193,6 +194,14 @@ def parser() -> argparse.ArgumentParser:
         metavar="SCHEDULER_ADDRESS|local",
         help="grade on a Dask cluster: 'local' (the default with no address) starts a "
         "LocalCluster of --workers processes; the workers must see the folder at its path",
+    )
+    q.add_argument(
+        "--dask-timeout",
+        type=float,
+        default=None,
+        metavar="SECONDS",
+        help="how long to try to reach the Dask scheduler's address (default: "
+        "autograder.batch.DASK_TIMEOUT)",
     )
     q.add_argument("--exercise")
     q.add_argument(

@@ -245,7 +245,7 @@ def test_a_batch_on_a_local_dask_cluster_gives_the_same_scores(batch, tmp_path):
         assert r["isolation"] == before[r["submission"]]["isolation"]
     done = subprocess.run(
         [sys.executable, "-m", "autograder", "batch", str(subs), "--out", str(tmp_path / "x.csv")]
-        + ["--dask", "tcp://127.0.0.1:9"],
+        + ["--dask", "tcp://127.0.0.1:9", "--dask-timeout", "1"],
         capture_output=True,
         text=True,
         cwd=paths.ROOT,
