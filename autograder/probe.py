@@ -132,6 +132,16 @@ def instance_uses(system, forbidden: dict) -> list[str]:
     return sorted(set(evidence))
 
 
+def refuse_forbidden_instance(obj, report, extra_evidence=()) -> None:
+    """Gates the grade ("forbidden") and raises ForbiddenUse when the student's built `obj` holds
+    an instance of a forbidden class (instance_uses), or when `extra_evidence` (an exercise's
+    own findings) names something; else does nothing."""
+    evidence = instance_uses(obj, getattr(report, "forbidden", {})) + list(extra_evidence)
+    if evidence:
+        report.gate("forbidden", "; ".join(evidence))
+        raise ForbiddenUse(evidence[0])
+
+
 @contextlib.contextmanager
 def trap(forbidden: dict, namespace: dict, used: list):
     """Replaces every binding of a forbidden object, in every loaded module and in the notebook's

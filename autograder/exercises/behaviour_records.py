@@ -17,6 +17,22 @@ PLAN_KINDS = {
 }
 
 
+def gate_unless_behaviour_class(student, report, definition: str) -> bool:
+    """Whether the student's `student` is a py_trees behaviour class; if not, gates the grade
+    ("wrong_kind") with a message that names what it is and the cell's `definition` (e.g.
+    "class Place(Action)")."""
+    import py_trees
+
+    if isinstance(student, type) and issubclass(student, py_trees.behaviour.Behaviour):
+        return True
+    what = student.__name__ if isinstance(student, type) else type(student).__name__
+    report.gate(
+        "wrong_kind",
+        f"{what} is not a py_trees behaviour; define `{definition}`, as the notebook's cell does",
+    )
+    return False
+
+
 def status_code(status) -> int:
     """A py_trees Status (or its name) as a STATUS code; anything else is INVALID."""
     return STATUS.get(getattr(status, "name", str(status)), STATUS["INVALID"])

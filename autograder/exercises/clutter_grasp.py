@@ -44,7 +44,7 @@ from autograder.exercises.clutter_geometry import (
     hopeless,
     judge,
 )
-from autograder.exercises.segmentation import secret_seed
+from autograder.exercises.secrets import secret_seed
 
 SLUG = "integration__clutter_grasp"
 NUM_CLOUDS = 4  # stored clouds the grasps are judged on

@@ -51,7 +51,7 @@ from autograder.exercise import (
     port_table,
     student_port,
 )
-from autograder.probe import ForbiddenUse, instance_uses
+from autograder.probe import refuse_forbidden_instance
 
 # name: (scene, pixel type, scale, camera_pose connected)
 SCENARIOS = {
@@ -241,7 +241,7 @@ class DepthImageToPointCloudExercise(Exercise):
     )
 
     def variant_inputs(self):
-        from autograder.exercises.segmentation import variant_secret
+        from autograder.exercises.secrets import variant_secret
 
         return _make_dropouts(self.variant_seed(variant_secret()))
 
@@ -268,10 +268,7 @@ class DepthImageToPointCloudExercise(Exercise):
         def construct(label):
             pixel_type, scale = pixel_types[label]
             system = student(info, pixel_type=pixel_type, scale=scale, fields=fields)
-            evidence = instance_uses(system, getattr(report, "forbidden", {}))
-            if evidence:
-                report.gate("forbidden", "; ".join(evidence))
-                raise ForbiddenUse(evidence[0])
+            refuse_forbidden_instance(system, report)
             return port_table(system)
 
         for label in pixel_types:

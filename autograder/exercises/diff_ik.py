@@ -41,7 +41,7 @@ from autograder.exercise import (
     port_table,
     student_port,
 )
-from autograder.probe import ForbiddenUse, instance_uses
+from autograder.probe import refuse_forbidden_instance
 
 NUM_COMMANDS = 12  # seeded (q, V) at regular poses
 NUM_SINGULAR = 3  # and at singular ones
@@ -378,7 +378,7 @@ class DiffIkExercise(Exercise):
     )
 
     def variant_inputs(self):
-        from autograder.exercises.segmentation import variant_secret
+        from autograder.exercises.secrets import variant_secret
 
         return make_problems(self.variant_seed(variant_secret()))
 
@@ -399,10 +399,7 @@ class DiffIkExercise(Exercise):
         def construct():
             built["plant"] = plant = MakeArmPlant()
             system = student(plant)
-            evidence = instance_uses(system, getattr(report, "forbidden", {}))
-            if evidence:
-                report.gate("forbidden", "; ".join(evidence))
-                raise ForbiddenUse(evidence[0])
+            refuse_forbidden_instance(system, report)
             return port_table(system)
 
         table = report.step(

@@ -46,17 +46,15 @@ import numpy as np
 
 from autograder.checks import cm
 from autograder.exercise import CheckSpec, Exercise, OutputError
+from autograder.exercises.secrets import SCENE_SEED, no_secret_note, secret_seed
 from autograder.exercises.segmentation import (
     DIAGRAM_OBJECTS,
-    SCENE_SEED,
     SCENE_SET,
     add_s,
-    no_secret_note,
     perturbed,
     render_cabinet_scenes,
     scene_cloud,
     scene_secret,
-    secret_seed,
 )
 
 CRACKER, SUGAR, SOUP, MUSTARD, GELATIN, MEAT = (

@@ -31,10 +31,11 @@ import numpy as np
 
 from autograder.exercise import CheckSpec, Exercise, OutputError
 from autograder.exercises.behaviour_records import (
+    gate_unless_behaviour_class,
     plan_record,
     status_code,
 )
-from autograder.probe import ForbiddenUse, instance_uses
+from autograder.probe import refuse_forbidden_instance
 
 DOORS = ("left_door", "right_door")
 STAGES = ("approach", "insert", "grasp", "pull", "release", "retreat")  # behaviors.STAGES
@@ -258,7 +259,7 @@ class OpenDoorExercise(Exercise):
         return {"open_door": lambda: make_inputs(COMMON_SEED)}
 
     def variant_inputs(self):
-        from autograder.exercises.segmentation import variant_secret
+        from autograder.exercises.secrets import variant_secret
 
         return make_inputs(self.variant_seed(variant_secret()))
 
@@ -269,15 +270,7 @@ class OpenDoorExercise(Exercise):
 
     # --- kernel side ---------------------------------------------------------------------------
     def probe(self, student, inputs, report):
-        import py_trees
-
-        if not (isinstance(student, type) and issubclass(student, py_trees.behaviour.Behaviour)):
-            what = student.__name__ if isinstance(student, type) else type(student).__name__
-            report.gate(
-                "wrong_kind",
-                f"{what} is not a py_trees behaviour; define `class OpenDoor(Action)`, as "
-                "the notebook's cell does",
-            )
+        if not gate_unless_behaviour_class(student, report, "class OpenDoor(Action)"):
             return
         made = {}
         report.info("about_hinge", bool(not _is_course(student) and _uses_about_hinge(student)))
@@ -332,10 +325,7 @@ class OpenDoorExercise(Exercise):
             raise TypeError(
                 f"OpenDoor(...) made a {type(behaviour).__name__}, not a py_trees behaviour"
             )
-        evidence = instance_uses(behaviour, getattr(report, "forbidden", {}))
-        if evidence:
-            report.gate("forbidden", "; ".join(evidence))
-            raise ForbiddenUse(evidence[0])
+        refuse_forbidden_instance(behaviour, report)
         return behaviour
 
     def _door_poses(self, robot, thetas: dict):

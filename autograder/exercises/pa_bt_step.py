@@ -240,7 +240,7 @@ class PaBtStepExercise(Exercise):
         return {"pa_bt_step": lambda: make_problems(4407)}
 
     def variant_inputs(self):
-        from autograder.exercises.segmentation import variant_secret
+        from autograder.exercises.secrets import variant_secret
 
         return make_problems(self.variant_seed(variant_secret()))
 

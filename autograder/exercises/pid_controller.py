@@ -29,7 +29,7 @@ import json
 import numpy as np
 
 from autograder.exercise import CheckSpec, Exercise, OutputError, compare_ports, port_table
-from autograder.probe import ForbiddenUse, instance_uses
+from autograder.probe import refuse_forbidden_instance
 
 JOINTS = 3  # of the System evaluated on contexts
 FRESH = 4  # contexts with the state as the System's default (z = 0)
@@ -217,7 +217,7 @@ class PidControllerExercise(Exercise):
         return {"pid_controller": lambda: make_inputs(1776)}
 
     def variant_inputs(self):
-        from autograder.exercises.segmentation import variant_secret
+        from autograder.exercises.secrets import variant_secret
 
         return make_inputs(self.variant_seed(variant_secret()))
 
@@ -233,10 +233,7 @@ class PidControllerExercise(Exercise):
         def construct():
             system = student(*_gains(inputs, "contexts"))
             if getattr(report, "forbidden", None):
-                evidence = instance_uses(system, report.forbidden) + _wrapper_evidence(system)
-                if evidence:
-                    report.gate("forbidden", "; ".join(evidence))
-                    raise ForbiddenUse(evidence[0])
+                refuse_forbidden_instance(system, report, _wrapper_evidence(system))
             built["system"] = system
             context = system.CreateDefaultContext()
             report.info(

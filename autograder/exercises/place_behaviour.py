@@ -44,10 +44,11 @@ from autograder.exercises.behaviour_records import (
     PLAN_KINDS,
     STATUS,
     STATUS_NAMES,
+    gate_unless_behaviour_class,
     plan_record,
     status_code,
 )
-from autograder.probe import ForbiddenUse, instance_uses
+from autograder.probe import refuse_forbidden_instance
 
 SOUP = "005_tomato_soup_can"
 SUGAR = "004_sugar_box"  # the bottom shelf's other object: where it stands decides the spot
@@ -204,7 +205,7 @@ class PlaceBehaviourExercise(Exercise):
     )
 
     def variant_inputs(self):
-        from autograder.exercises.segmentation import variant_secret
+        from autograder.exercises.secrets import variant_secret
 
         seed = self.variant_seed(variant_secret())
         for attempt in range(10):  # a scene whose Pick fails is drawn again (deterministically)
@@ -290,15 +291,7 @@ class PlaceBehaviourExercise(Exercise):
 
     # --- kernel side ---------------------------------------------------------------------------
     def probe(self, student, inputs, report):
-        import py_trees
-
-        if not (isinstance(student, type) and issubclass(student, py_trees.behaviour.Behaviour)):
-            what = student.__name__ if isinstance(student, type) else type(student).__name__
-            report.gate(
-                "wrong_kind",
-                f"{what} is not a py_trees behaviour; define `class "
-                "Place(Action)`, as the notebook's cell does",
-            )
+        if not gate_unless_behaviour_class(student, report, "class Place(Action)"):
             return
         made = {}
 
@@ -339,10 +332,7 @@ class PlaceBehaviourExercise(Exercise):
             raise TypeError(
                 f"Place(...) made a {type(behaviour).__name__}, not a py_trees behaviour"
             )
-        evidence = instance_uses(behaviour, getattr(report, "forbidden", {}))
-        if evidence:
-            report.gate("forbidden", "; ".join(evidence))
-            raise ForbiddenUse(evidence[0])
+        refuse_forbidden_instance(behaviour, report)
         return behaviour
 
     def _blackboard(self, robot, inputs, unit):

@@ -42,7 +42,7 @@ from autograder.exercise import (
     port_table,
     student_port,
 )
-from autograder.probe import ForbiddenUse, instance_uses
+from autograder.probe import refuse_forbidden_instance
 
 CONTROL_PERIOD = 0.005
 TOL = 0.01  # rad, on every joint, for full credit of a sample
@@ -256,7 +256,7 @@ class PlanRunnerExercise(Exercise):
     variant_note = "every scenario's plans and the measured position are drawn per student"
 
     def variant_inputs(self):
-        from autograder.exercises.segmentation import variant_secret
+        from autograder.exercises.secrets import variant_secret
 
         return _make_plans(self.variant_seed(variant_secret()))
 
@@ -282,10 +282,7 @@ class PlanRunnerExercise(Exercise):
         def construct():
             built["station"] = station()
             system = student(built["station"].plant(), control_period=CONTROL_PERIOD)
-            evidence = instance_uses(system, getattr(report, "forbidden", {}))
-            if evidence:
-                report.gate("forbidden", "; ".join(evidence))
-                raise ForbiddenUse(evidence[0])
+            refuse_forbidden_instance(system, report)
             return port_table(system)
 
         table = report.step(

@@ -163,7 +163,7 @@ class PnpExercise(Exercise):
     def _seed(self) -> int:
         if self.variant is None:
             return COMMON_SEED
-        from autograder.exercises.segmentation import variant_secret
+        from autograder.exercises.secrets import variant_secret
 
         return self.variant_seed(variant_secret())
 

@@ -38,7 +38,7 @@ from autograder.exercise import (
     compare_ports,
     port_table,
 )
-from autograder.probe import ForbiddenUse, instance_uses
+from autograder.probe import refuse_forbidden_instance
 
 SYNTHETIC_IDS = ("805212060373", "left", "7")
 NO_COLOURS = "left"
@@ -120,7 +120,7 @@ class PointCloudConcatenationExercise(Exercise):
     )
 
     def variant_inputs(self):
-        from autograder.exercises.segmentation import variant_secret
+        from autograder.exercises.secrets import variant_secret
 
         return _make_synthetic(self.variant_seed(variant_secret()))
 
@@ -169,10 +169,7 @@ class PointCloudConcatenationExercise(Exercise):
     def probe(self, student, inputs, report):
         def construct(ids, **kwargs):
             system = student(list(ids), **kwargs)
-            evidence = instance_uses(system, getattr(report, "forbidden", {}))
-            if evidence:
-                report.gate("forbidden", "; ".join(evidence))
-                raise ForbiddenUse(evidence[0])
+            refuse_forbidden_instance(system, report)
             return port_table(system)
 
         cameras = scenes.cameras_of(inputs, "cabinet")

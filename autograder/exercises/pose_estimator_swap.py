@@ -50,8 +50,8 @@ import numpy as np
 
 from autograder.checks import cm, vec
 from autograder.exercise import CheckSpec, Exercise, OutputError, port_table
-from autograder.exercises.segmentation import no_secret_note, secret_seed
-from autograder.probe import ForbiddenUse, instance_uses
+from autograder.exercises.secrets import no_secret_note, secret_seed
+from autograder.probe import refuse_forbidden_instance
 
 SCENES = ("cabinet", "shuffled")  # the graded scenes (each of a secret seed)
 SLUG = "integration__pose_estimator_swap"  # the references that keep the secret seeds
@@ -443,10 +443,7 @@ class PoseEstimatorSwapExercise(Exercise):
         from manipulation.integration.modules import CheckModulePorts, ModulePortError
 
         system = student(*self._camera(inputs))
-        evidence = instance_uses(system, getattr(report, "forbidden", {}))
-        if evidence:
-            report.gate("forbidden", "; ".join(evidence))
-            raise ForbiddenUse(evidence[0])
+        refuse_forbidden_instance(system, report)
         contract = ""
         try:
             CheckModulePorts("pose_estimator", system, simulation=False)

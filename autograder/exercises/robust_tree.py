@@ -145,7 +145,7 @@ class RobustTreeExercise(Exercise):
     def variant_inputs(self):
         """This student's scenes (drawn from the secret and the id) and the reference's times on
         them: simulated the first time, then read from the cache beside the references."""
-        from autograder.exercises.segmentation import variant_secret
+        from autograder.exercises.secrets import variant_secret
         from autograder.references import npz_bytes
 
         seed = self.variant_seed(variant_secret())

@@ -272,7 +272,7 @@ class ScenarioExercise(Exercise):
         return {"scenario": lambda: make_requests(2002)}
 
     def variant_inputs(self):
-        from autograder.exercises.segmentation import variant_secret
+        from autograder.exercises.secrets import variant_secret
 
         return make_requests(self.variant_seed(variant_secret()))
 

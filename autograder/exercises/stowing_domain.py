@@ -362,7 +362,7 @@ class StowingDomainExercise(Exercise):
         return {"stowing_domain": lambda: make_problems(5119)}
 
     def variant_inputs(self):
-        from autograder.exercises.segmentation import variant_secret
+        from autograder.exercises.secrets import variant_secret
 
         return make_problems(self.variant_seed(variant_secret()))
 

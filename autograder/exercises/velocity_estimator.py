@@ -37,7 +37,7 @@ from autograder.exercise import (
     student_port,
 )
 from autograder.exercises.pid_controller import LOG_PERIOD, LOOP_TOL, simulate_loop
-from autograder.probe import ForbiddenUse, instance_uses
+from autograder.probe import refuse_forbidden_instance
 
 JOINTS = 2
 SIGNALS = 3
@@ -245,7 +245,7 @@ class VelocityEstimatorExercise(Exercise):
         return {"velocity_estimator": lambda: make_inputs(1969)}
 
     def variant_inputs(self):
-        from autograder.exercises.segmentation import variant_secret
+        from autograder.exercises.secrets import variant_secret
 
         return make_inputs(self.variant_seed(variant_secret()))
 
@@ -258,10 +258,7 @@ class VelocityEstimatorExercise(Exercise):
     def probe(self, student, inputs, report):
         def construct():
             system = student(JOINTS, float(inputs["signal0/h"]), float(inputs["signal0/tau"]))
-            evidence = instance_uses(system, getattr(report, "forbidden", {}))
-            if evidence:
-                report.gate("forbidden", "; ".join(evidence))
-                raise ForbiddenUse(evidence[0])
+            refuse_forbidden_instance(system, report)
             table = port_table(system)
             report.info("ports", table)
             if system.HasInputPort("position") and system.HasOutputPort("velocity"):
