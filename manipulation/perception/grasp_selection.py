@@ -252,12 +252,12 @@ def _runs_middle(values: np.ndarray) -> float | None:
     if values.size == 0:
         return None
     v = np.sort(values)
-    breaks = np.flatnonzero(np.diff(v) > RUN_GAP)
-    starts = np.concatenate([[0], breaks + 1])
-    ends = np.concatenate([breaks, [v.size - 1]])
+    breaks = np.flatnonzero(v[1:] - v[:-1] > RUN_GAP)
     k = int(np.argmin(np.abs(v)))
-    run = next(i for i in range(starts.size) if starts[i] <= k <= ends[i])
-    return 0.5 * (v[starts[run]] + v[ends[run]])
+    run = int(np.searchsorted(breaks, k))  # the runs end at the breaks, and at the last value
+    start = 0 if run == 0 else breaks[run - 1] + 1
+    end = breaks[run] if run < breaks.size else v.size - 1
+    return 0.5 * (v[start] + v[end])
 
 
 def _in_g(p_W, c_W, R_WG: RotationMatrix) -> np.ndarray:
@@ -314,20 +314,20 @@ def _fitting(u, c_W, R_WG, floor_z, normals_W, obstacles_W, rules) -> CloudGrasp
     keep = (np.abs(u[0]) <= GRIPPER.body_half_x + FINGER_CLEARANCE) & (
         np.abs(u[2]) <= GRIPPER.body_half_z + FINGER_CLEARANCE
     )
-    u = u[:, keep]
-    if normals_W is not None:
-        normals_W = normals_W[:, keep]
+    u = u.take(np.flatnonzero(keep), axis=1)  # (take: cheaper here than a mask)
     v = np.zeros((3, 0))
     if obstacles_W is not None and obstacles_W.shape[1]:
         v = R.T @ (obstacles_W - c_W[:, None])
-        v = v[
-            :,
-            (np.abs(v[0]) <= GRIPPER.body_half_x + FINGER_CLEARANCE)
-            & (np.abs(v[2]) <= GRIPPER.body_half_z + FINGER_CLEARANCE),
-        ]
+        v = v.take(
+            np.flatnonzero(
+                (np.abs(v[0]) <= GRIPPER.body_half_x + FINGER_CLEARANCE)
+                & (np.abs(v[2]) <= GRIPPER.body_half_z + FINGER_CLEARANCE)
+            ),
+            axis=1,
+        )
     if u.shape[1] == 0:
         return None
-    strip = _Strip(u, v, R, normals_W)
+    strip = _Strip(u, v, R, normals_W, keep)
     for opening in OPENINGS:
         grasp = _evaluate(strip, c_W, R_WG, floor_z, opening, rules)
         if grasp is not None:
@@ -339,7 +339,7 @@ class _Strip:
     """The points of the pile (`u`) and of the obstacles (`v`) in the strip a grasp sweeps,
     in G's axes at its centre, with what _evaluate needs of them at every opening."""
 
-    def __init__(self, u, v, R, normals_W):
+    def __init__(self, u, v, R, normals_W, keep):
         self.x, self.y, self.z = u
         self.ax, self.az = np.abs(self.x), np.abs(self.z)
         self.in_z = self.az <= GRIPPER.finger_half_z + FINGER_CLEARANCE
@@ -353,8 +353,19 @@ class _Strip:
             + GRIPPER.finger_length
             - FINGER_CLEARANCE
         )
-        self.normals_W = normals_W
-        self.n_x = None if normals_W is None else np.abs(R[:, 0] @ normals_W)
+        self.has_normals = normals_W is not None
+        self._all_normals, self._keep, self._R = normals_W, keep, R
+
+    @functools.cached_property
+    def normals_W(self):
+        """The normals of the strip's points (taken when a grasp gets as far as its faces: few
+        do)."""
+        return self._all_normals[:, self._keep]
+
+    @functools.cached_property
+    def n_x(self):
+        """|cos| of the angle between each point's normal and G's x."""
+        return np.abs(self._R[:, 0] @ self.normals_W)
 
 
 def _evaluate(
@@ -369,12 +380,13 @@ def _evaluate(
     rotation R_WG, as deep as the cloud lets it go; None if it holds nothing."""
     R = R_WG.matrix()
     # The points in a frame at c_W with G's axes: the fingertips at y = s after a descent s.
-    x, y, normals_W = strip.x, strip.y, strip.normals_W
+    x, y = strip.x, strip.y
     half = opening / 2
     between = strip.between_z & (strip.ax < half)
-    if not between.any():
+    y_between = y[between]
+    if y_between.size == 0:
         return None
-    top = float(y[between].min())  # the first point between the fingers
+    top = float(y_between.min())  # the first point between the fingers
     if top < -rules.top_tolerance:
         # Something between the fingers lies higher than the centre: grasp that instead (a
         # grasp on two objects, one above the other, holds neither).
@@ -394,7 +406,7 @@ def _evaluate(
     if _widens(x, y, held, s, hold):
         return None
     square = 1.0
-    if normals_W is not None:
+    if strip.has_normals:
         faces = _touched_faces(strip, R, held, lo, hi, top, hold, width, rules)
         if faces is None:
             return None
@@ -434,16 +446,18 @@ def _descent(strip: _Strip, c_W, R, floor_z: float, half: float, top: float, rul
         & (strip.ax >= half - 1e-9)
         & (strip.ax <= half + GRIPPER.finger_thickness + FINGER_CLEARANCE)
     )
-    if pile.any():
-        limits.append(float(y[pile].min()) - FINGER_CLEARANCE + rules.finger_push)
+    y_pile = y[pile]
+    if y_pile.size:
+        limits.append(float(y_pile.min()) - FINGER_CLEARANCE + rules.finger_push)
     ox = strip.obstacle_x
     walls = (
         strip.obstacle_in_z
         & (ox >= half - 1e-9)
         & (ox <= half + GRIPPER.finger_thickness + FINGER_CLEARANCE)
     ) | (strip.obstacle_between_z & (ox < half))
-    if walls.any():
-        limits.append(float(strip.obstacle_y[walls].min()) - FINGER_CLEARANCE)
+    y_walls = strip.obstacle_y[walls]
+    if y_walls.size:
+        limits.append(float(y_walls.min()) - FINGER_CLEARANCE)
     # The floor: the lower fingertip corner stays FLOOR_CLEARANCE above it.
     y_W = R[:, 1]
     down = -y_W[2]
