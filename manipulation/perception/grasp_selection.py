@@ -354,7 +354,8 @@ class _Strip:
             - FINGER_CLEARANCE
         )
         self.has_normals = normals_W is not None
-        self._all_normals, self._keep, self._R = normals_W, keep, R
+        self.R = R  # R_WG's matrix
+        self._all_normals, self._keep = normals_W, keep
 
     @functools.cached_property
     def normals_W(self):
@@ -365,7 +366,7 @@ class _Strip:
     @functools.cached_property
     def n_x(self):
         """|cos| of the angle between each point's normal and G's x."""
-        return np.abs(self._R[:, 0] @ self.normals_W)
+        return np.abs(self.R[:, 0] @ self.normals_W)
 
 
 def _evaluate(
@@ -378,7 +379,7 @@ def _evaluate(
 ) -> CloudGrasp | None:
     """The grasp whose centre line (G's y through x = z = 0) goes through c_W, with the
     rotation R_WG, as deep as the cloud lets it go; None if it holds nothing."""
-    R = R_WG.matrix()
+    R = strip.R
     # The points in a frame at c_W with G's axes: the fingertips at y = s after a descent s.
     x, y = strip.x, strip.y
     half = opening / 2
