@@ -82,3 +82,44 @@ def test_a_pick_out_of_reach_fails_without_moving_the_arm():
     station_context, _ = built.subcontexts(root)
     q = built.station.GetOutputPort("iiwa_position_measured").Eval(station_context)
     np.testing.assert_allclose(q, built.robot_model.q_home, atol=5e-3)
+
+
+def _pairwise_robot_table_distance(station, station_context, max_distance):
+    """The scene's pairwise query, kept to the robot-table pairs: what RobotTableDistance
+    measures, the slow way."""
+    plant = station.plant()
+    query = station.GetOutputPort("query_object").Eval(station_context)
+    robot = set()
+    for name in ("iiwa", "wsg"):
+        for b in plant.GetBodyIndices(plant.GetModelInstanceByName(name)):
+            if plant.get_body(b).name() != "iiwa_link_0":
+                robot.update(plant.GetCollisionGeometriesForBody(plant.get_body(b)))
+    table = set(plant.GetCollisionGeometriesForBody(plant.GetBodyByName("table_top")))
+    best = max_distance
+    for pair in query.ComputeSignedDistancePairwiseClosestPoints(max_distance):
+        if (pair.id_A in robot and pair.id_B in table) or (
+            pair.id_B in robot and pair.id_A in table
+        ):
+            best = min(best, pair.distance)
+    return best
+
+
+def test_the_robot_table_distance_is_the_pairwise_querys():
+    """The runs' table check measures only the robot-table pairs the scene does not filter: the
+    same numbers as the scene's pairwise query filtered to them, far, near and in contact."""
+    from manipulation.station import MakeManipulationStation
+    from manipulation.tasks.stowing import RobotTableDistance
+
+    station = MakeManipulationStation(stowing_scenario())
+    context = station.CreateDefaultContext()
+    plant = station.plant()
+    plant_context = plant.GetMyContextFromRoot(context)
+    iiwa = plant.GetModelInstanceByName("iiwa")
+    distance = RobotTableDistance(station, context)
+    seen = []
+    for shoulder in np.linspace(0.0, 2.0, 9):
+        plant.SetPositions(plant_context, iiwa, [0.0, shoulder, 0.0, -0.6, 0.0, 0.6, 0.0])
+        mine = distance(context)
+        assert mine == _pairwise_robot_table_distance(station, context, 0.05), shoulder
+        seen.append(mine)
+    assert max(seen) == 0.05 and 0.0 < min(s for s in seen if s > 0) < 0.05 and min(seen) < 0

@@ -132,27 +132,35 @@ def stowing_scenario(scenario=None, seed: int | None = None, cameras=()):
     return scenario
 
 
-def robot_table_distance(station, station_context, max_distance: float = 0.05) -> float:
+class RobotTableDistance:
     """The smallest signed distance (m) between the robot's collision geometry (iiwa links 1-7
-    and the WSG) and the table's, max_distance if none is closer."""
-    plant = station.plant()
-    query = station.GetOutputPort("query_object").Eval(station_context)
-    inspector = query.inspector()
-    robot = set()
-    for name in ("iiwa", "wsg"):
-        for b in plant.GetBodyIndices(plant.GetModelInstanceByName(name)):
-            body = plant.get_body(b)
-            if body.name() != "iiwa_link_0":
-                robot.update(plant.GetCollisionGeometriesForBody(body))
-    table = set(plant.GetCollisionGeometriesForBody(plant.GetBodyByName("table_top")))
-    best = max_distance
-    for pair in query.ComputeSignedDistancePairwiseClosestPoints(max_distance):
-        if (pair.id_A in robot and pair.id_B in table) or (
-            pair.id_B in robot and pair.id_A in table
-        ):
-            best = min(best, pair.distance)
-    del inspector
-    return float(best)
+    and the WSG) and the table's, `max_distance` if none is closer: called with the station's
+    context, at every check of a run. The pairs (those the scene does not filter out) are
+    found once; each is measured on its own (the same narrow phase as the scene's pairwise
+    query, without the pairs between everything else)."""
+
+    def __init__(self, station, station_context, max_distance: float = 0.05):
+        plant = station.plant()
+        self._port = station.GetOutputPort("query_object")
+        self._max = max_distance
+        inspector = self._port.Eval(station_context).inspector()
+        robot = []
+        for name in ("iiwa", "wsg"):
+            for b in plant.GetBodyIndices(plant.GetModelInstanceByName(name)):
+                body = plant.get_body(b)
+                if body.name() != "iiwa_link_0":
+                    robot.extend(plant.GetCollisionGeometriesForBody(body))
+        table = plant.GetCollisionGeometriesForBody(plant.GetBodyByName("table_top"))
+        self._pairs = [
+            (r, t) for r in robot for t in table if not inspector.CollisionFiltered(r, t)
+        ]
+
+    def __call__(self, station_context) -> float:
+        query = self._port.Eval(station_context)
+        best = self._max
+        for r, t in self._pairs:
+            best = min(best, query.ComputeSignedDistancePairClosestPoints(r, t).distance)
+        return float(best)
 
 
 def knocked_out_pose(robot_model: RobotModel, object: str, R_WO, xy=None) -> RigidTransform:
@@ -276,13 +284,14 @@ def run_stowing(
         meshcat.StartRecording()
     start = time.perf_counter()
     run.simulator.Initialize()
-    min_distance = robot_table_distance(run.station, run.station_context)
+    table_distance = RobotTableDistance(run.station, run.station_context)
+    min_distance = table_distance(run.station_context)
     status, t_success, stopped = 1, None, ""
     t = 0.0
     while t < max_time - 1e-9:
         t = min(t + check_period, max_time)
         run.simulator.AdvanceTo(t)
-        min_distance = min(min_distance, robot_table_distance(run.station, run.station_context))
+        min_distance = min(min_distance, table_distance(run.station_context))
         run.disturb_if_due(t)
         status = int(run.bt.GetOutputPort("status").Eval(run.tree_context)[0])
         if status == SUCCESS and t_success is None:
@@ -433,7 +442,7 @@ __all__ = [
     "SOUP_RANDOM_REGION",
     "StowingResult",
     "knocked_out_pose",
-    "robot_table_distance",
+    "RobotTableDistance",
     "run_stowing",
     "stowing_outcome",
     "stowing_scenario",

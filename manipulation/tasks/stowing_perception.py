@@ -25,8 +25,8 @@ from manipulation.planning.behavior_tree import SUCCESS
 from manipulation.planning.stowing import SOUP, MakeStowingTree
 from manipulation.tasks.stowing import (
     SETTLE_TIME,
+    RobotTableDistance,
     StowingResult,
-    robot_table_distance,
     stowing_outcome,
     stowing_scenario,
 )
@@ -152,14 +152,15 @@ def _advance(
     Returns (status, t_success, t, min_distance): the tree's last status, the time of its
     first SUCCESS (None if none), the simulated time reached, and the closest robot-table
     distance at the start and at every check."""
-    min_distance = robot_table_distance(station, station_context)
+    table_distance = RobotTableDistance(station, station_context)
+    min_distance = table_distance(station_context)
     status, t_success, t = 1, None, 0.0
     while t < max_time - 1e-9:
         t = min(t + check_period, max_time)
         simulator.AdvanceTo(t)
         if bar is not None:
             bar.update(t - bar.n)
-        min_distance = min(min_distance, robot_table_distance(station, station_context))
+        min_distance = min(min_distance, table_distance(station_context))
         status = int(tree.GetOutputPort("status").Eval(tree_context)[0])
         if status == SUCCESS and t_success is None:
             t_success = t
