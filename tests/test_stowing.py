@@ -26,8 +26,6 @@ from manipulation.planning.stowing import SOUP, MakeStowingTree
 from manipulation.station import LoadScenario
 from manipulation.tasks.stowing import stowing_scenario
 
-MAX_TIME = 40.0  # s of simulated time
-
 
 @pytest.fixture(scope="module")
 def robot():
