@@ -354,6 +354,38 @@ def test_the_results_are_written_as_csv_markdown_json_and_a_plot(sweeps, tmp_pat
     assert "side by side" in benchmark.markdown(two.records + full, {})
 
 
+def test_picks_count_as_executed_unless_no_grasp_was_planned():
+    """pick_counts: stirs are not picks; a pick that failed before any motion (a
+    PLANNING_FAILURES cause) was not executed; the summary adds them up and the table shows
+    both shares."""
+    from manipulation.planning.failure_causes import PLANNING_FAILURES
+    from manipulation.tasks.benchmark_results import pick_counts, summary
+
+    outcomes = ["cleared", "slipped", "grasp_missed", "cleared", *PLANNING_FAILURES]
+    record = {
+        "seed": 0,
+        "perception": "ground_truth",
+        "num_objects": 6,
+        "cleared": 2,
+        "cleared_fraction": 2 / 6,
+        "finished": True,
+        "failures": {},
+        "uncleared": {},
+        "task_time": 1.0,
+        "wall_time": 1.0,
+        "attempts": [{"outcome": o, "kind": "pick"} for o in outcomes]
+        + [{"outcome": "stirred", "kind": "stir"}],
+    }
+    assert pick_counts(record) == {"picks": len(outcomes), "executed": 4, "cleared": 2}
+    assert summary([record, record])["ground_truth"]["picks"] == {
+        "picks": 2 * len(outcomes),
+        "executed": 8,
+        "cleared": 4,
+    }
+    text = benchmark.markdown([record], {})
+    assert f"| 25 % (2/{len(outcomes)}) | 50 % (2/4) |" in text
+
+
 def test_the_command_runs_and_writes_its_files(tmp_path, capsys):
     assert (
         benchmark.main(
@@ -632,3 +664,169 @@ def test_on_the_full_stack_the_cloud_goes_first_then_the_poses(robot):
     context = tree.GetMyContextFromRoot(simulator.get_context())
     assert int(tree.GetOutputPort("status").Eval(context)[0]) == SUCCESS
     assert cloud.attempts == [] and root.ledger.attempts == [] and cloud.last_look is not None
+
+
+def test_the_pose_cloud_is_the_objects_surfaces_at_their_poses(robot):
+    """pose_cloud: POSE_CLOUD_POINTS points per object, each on its model's surface where its
+    pose puts it (within the object's box), and nothing for a name the robot does not know."""
+    from manipulation.models import YCB_OBJECTS
+    from manipulation.tasks.clutter import POSE_CLOUD_POINTS, pose_cloud
+
+    poses = {n: RigidTransform(RollPitchYaw(rpy), p) for n, (rpy, p) in SETTLED_0.items()}
+    p_W = pose_cloud(robot, {**poses, "not_an_object": RigidTransform()}).xyzs()
+    assert p_W.shape == (3, POSE_CLOUD_POINTS * len(poses))
+    for i, name in enumerate(sorted(poses)):
+        p_O = (
+            poses[name]
+            .inverse()
+            .multiply(p_W[:, i * POSE_CLOUD_POINTS : (i + 1) * POSE_CLOUD_POINTS].astype(float))
+        )
+        half = np.asarray(YCB_OBJECTS[robot.objects[name]]["dims"]) / 2
+        inside = np.abs(p_O) <= half[:, None] + 0.004
+        assert inside.all(), name
+        # On the surface: every point is near one of the faces of its box or the mesh's curve.
+        assert np.ptp(p_O, axis=1).max() > 0.9 * half.max() * 2, name
+    assert pose_cloud(robot, {}).size() == 0
+
+
+def test_a_stir_on_poses_is_called_for_only_when_nothing_can_be_picked(robot):
+    """pose_stir_called_for: not while an object is worth a try; once every object in bin1
+    is blocked (a failure that planned nothing, which does not use up an attempt), yes,
+    STIRS_PER_CLEAR times since the last cleared object (a cleared one starts the count
+    again), and never for objects that used up their attempts; a running stir is called for
+    until it ends."""
+    from manipulation.tasks.clutter import (
+        MAX_ATTEMPTS,
+        STIRS_PER_CLEAR,
+        Attempt,
+        CloudLedger,
+        ClutterLedger,
+        pose_stir_called_for,
+    )
+
+    poses = {n: RigidTransform(RollPitchYaw(rpy), p) for n, (rpy, p) in SETTLED_0.items()}
+    ledger, stirs = ClutterLedger(robot, robot.objects), CloudLedger(robot)
+    called, why = pose_stir_called_for(ledger, stirs, poses)
+    assert not called and why.startswith("worth a try"), why
+    t = 0.0
+    for name in robot.objects:  # each tried once, and nothing moved since: all blocked
+        ledger.start(Attempt(name, t))
+        ledger.finish("blocked", "", t + 0.1, poses)
+        t += 1.0
+    assert pose_stir_called_for(ledger, stirs, poses)[0]
+    # A pick that planned nothing moved nothing: it does not count towards MAX_ATTEMPTS.
+    assert all(ledger.failures(n) == 0 for n in robot.objects)
+    for k in range(STIRS_PER_CLEAR):
+        stirs.start(Attempt("", t, kind="stir"))
+        assert pose_stir_called_for(ledger, stirs, poses) == (True, "a stir is running")
+        stirs.finish("stirred", "", t + 5.0)
+        t += 6.0
+        called, why = pose_stir_called_for(ledger, stirs, poses)
+        assert called == (k + 1 < STIRS_PER_CLEAR), why
+    assert "since the last cleared object" in why
+    # One object cleared: the others are worth a try again, and once they are blocked in
+    # the new world, stirring may go on.
+    cleared = "009_gelatin_box"
+    ledger.start(Attempt(cleared, t))
+    left = {**poses, cleared: RigidTransform([0.5, -0.1, 0.2])}  # in bin2
+    ledger.finish("cleared", "", t + 1.0, left)
+    assert pose_stir_called_for(ledger, stirs, left)[1].startswith("worth a try")
+    for name in robot.objects:
+        if name != cleared:
+            ledger.start(Attempt(name, t))
+            ledger.finish("blocked", "", t + 0.1, left)
+    assert pose_stir_called_for(ledger, stirs, left)[0]
+    # Every object left has used its attempts: a stir cannot help.
+    for name in left:
+        for _ in range(MAX_ATTEMPTS):
+            ledger.start(Attempt(name, t))
+            ledger.finish("grasp_missed", "", t + 0.1, left)
+    assert pose_stir_called_for(ledger, stirs, left) == (
+        False,
+        "nothing in bin1 that a stir could help",
+    )
+
+
+def test_on_poses_the_tree_stirs_when_nothing_can_be_picked(robot):
+    """Ground truth, a flat cracker box alone in bin1 (no grasp fits it): the tree tries it,
+    then stirs (here the arm never moves, so each stir ends blocked) STIRS_PER_CLEAR times, and
+    is done. Without `stir` it is done after the one attempt."""
+    from manipulation.perception import make_point_cloud
+    from manipulation.planning.behavior_tree import SUCCESS
+    from manipulation.tasks.clutter import STIRS_PER_CLEAR, MakeClutterTree
+
+    text = py_trees.display.unicode_tree(MakeClutterTree(robot))
+    assert text.index("ChooseNext") < text.index("PoseStirCalledFor?") < text.index("StirBin1")
+    assert "NothingToStir?" in text
+    assert "StirBin1" not in py_trees.display.unicode_tree(MakeClutterTree(robot, stir=False))
+    empty = make_point_cloud(np.zeros((3, 0)))
+    poses = {"003_cracker_box": FLAT_CRACKER_BOX}
+    for stir, stirs in ((True, STIRS_PER_CLEAR), (False, 0)):
+        root = MakeClutterTree(robot, stir=stir)
+        tree, simulator = _run_tree(robot, root, empty, 30.0, poses=poses)
+        context = tree.GetMyContextFromRoot(simulator.get_context())
+        assert int(tree.GetOutputPort("status").Eval(context)[0]) == SUCCESS
+        assert [a.outcome for a in root.ledger.attempts] == ["no_grasp"]
+        made = [] if root.ledger.cloud is None else root.ledger.cloud.stirs()
+        assert len(made) == stirs, made
+        assert all(s.outcome in ("stirred", "stir_failed") for s in made)
+
+
+def test_a_tilted_object_is_held_across_the_part_between_the_fingers(robot):
+    """RobotModel.in_hand: a sugar box tilted 60 degrees about the approach, between the
+    fingers, is gripped across the band of it that lies between them (width_between), much
+    narrower than its whole extent along the closing: held. The same fingers with the box
+    beyond the fingertips, or closed well inside that band, hold nothing; upright, the rule is
+    the box's width, as before."""
+    from pydrake.math import RotationMatrix
+
+    from manipulation.planning.geometry import width_between
+    from manipulation.planning.world import FINGER_GAP
+
+    sugar = "004_sugar_box"
+    X_WG = RigidTransform(RotationMatrix.MakeXRotation(-np.pi / 2), [-0.15, -0.6, 0.3])
+    between = (GRIPPER.palm_face_y, GRIPPER.fingertip_y)
+    middle = (between[0] + between[1]) / 2
+    X_GO = RigidTransform(RotationMatrix.MakeYRotation(np.radians(60)), [0.0, middle, 0.0])
+    X_WO = X_WG @ X_GO
+    whole = object_extent(sugar, X_WO.rotation(), X_WG.rotation().col(0))
+    part = width_between(sugar, X_GO, between, GRIPPER.finger_half_z)
+    assert part < whole - FINGER_GAP - 0.005, (part, whole)
+    assert robot.in_hand(sugar, X_WO, X_WG, part - 0.003) == (True, True)
+    assert robot.in_hand(sugar, X_WO, X_WG, part - FINGER_GAP - 0.003) == (False, False)
+    beyond = X_WG @ RigidTransform(X_GO.rotation(), [0.0, GRIPPER.fingertip_y + 0.1, 0.0])
+    assert robot.in_hand(sugar, beyond, X_WG, part - 0.003) == (False, False)
+    upright = X_WG @ RigidTransform([0.0, middle, 0.0])
+    width = object_extent(sugar, upright.rotation(), X_WG.rotation().col(0))
+    assert robot.in_hand(sugar, upright, X_WG, width - 0.002) == (True, True)
+    assert robot.in_hand(sugar, upright, X_WG, width - FINGER_GAP - 0.002)[0] is False
+
+
+def test_recover_lifts_as_high_as_the_arm_reaches(robot):
+    """Recover, holding something with the gripper low and far out over bin1, where the arm
+    cannot take it up to RECOVER_HEIGHT over the rims with its orientation: it lifts straight
+    up by the highest of RECOVER_LOWER_LIFTS that it can instead (the next plan then starts
+    clear of the pile), rather than leaving the gripper where it is."""
+    from pydrake.math import RotationMatrix
+
+    from manipulation.tasks.clutter import ClutterLedger
+    from manipulation.tasks.clutter.behaviors import (
+        RECOVER_HEIGHT,
+        RECOVER_LOWER_LIFTS,
+        Recover,
+    )
+
+    X_WG = RigidTransform(RotationMatrix.MakeXRotation(-np.pi / 2), [-0.1, -0.75, 0.25])
+    low = robot.solve_ik(X_WG, robot.q_home, min_distance=None)
+    assert low.success, low.message
+    ledger = ClutterLedger(robot, robot.objects)
+    board = _board_for_one_tick(robot, "test_recover_lifts", {})
+    board.q, board.holding = low.q, "009_gelatin_box"
+    recover = Recover(robot, ledger)
+    recover.tick_once()
+    assert recover.stage is not None and recover.stage.name == "lift"
+    plan = recover.stage.plan
+    z_end = robot.X_WG(plan.q(plan.duration())).translation()[2]
+    rise = z_end - X_WG.translation()[2]
+    assert z_end < recover.rim_z + RECOVER_HEIGHT - 0.01  # out of reach, not taken
+    assert any(abs(rise - h) < 2e-3 for h in RECOVER_LOWER_LIFTS), rise

@@ -126,7 +126,7 @@ def BuildGroundTruthPlanningDiagram(
     the scenario's manipulands); the bundle has their poses and the doors'. The plan goes to
     the runner; the runner's commands to the station's `iiwa_position` and
     `iiwa_feedforward_torque`; the tree's `wsg_position` to the station's; `wsg_force_limit`
-    is fixed (40 N). With `meshcat`, the station draws there. `behavior_tree` and
+    (N) is fixed. With `meshcat`, the station draws there. `behavior_tree` and
     `plan_runner` replace the defaults (a System, or a function robot_model -> System, checked
     against the contract table: see `AddPlanning`). The planning stack is the full stack's
     (`BuildFullStackDiagram`), on ground truth instead of perception.

@@ -23,8 +23,7 @@ from manipulation.integration.modules import ConnectModule, MakeModule
 from manipulation.planning.behavior_tree import BehaviorTree
 from manipulation.planning.behaviors import RobotModel
 from manipulation.planning.plan_runner import RobotPlanRunner
-
-WSG_FORCE_LIMIT = 40.0  # N, as the 6.881 station's grasps used
+from manipulation.station.scenario import WSG_FORCE_LIMIT
 
 # What the planning modules read from the station, by their port names.
 TREE_STATION_INPUTS = {

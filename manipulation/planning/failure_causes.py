@@ -29,6 +29,16 @@ class FailureCause(enum.StrEnum):
     SIMULATION_FAILED = "simulation_failed"  # the simulation stopped on a non-finite state
 
 
+# The failures of an attempt that never moved the arm: no grasp (or path to one) was planned.
+# Every other attempt was executed: the gripper went in, whatever came of it.
+PLANNING_FAILURES = (
+    FailureCause.NO_GRASP,
+    FailureCause.BLOCKED,
+    FailureCause.IK_INFEASIBLE,
+    FailureCause.NOT_PERCEIVED,
+)
+
+
 def failed_action(behaviour: py_trees.behaviour.Behaviour) -> tuple[str, FailureCause]:
     """(reason, cause) of the failed action in `behaviour`'s subtree: the deepest behaviour that
     failed with a reason. A repeated failure's "(unchanged) " prefix is left out of the reason."""
@@ -43,4 +53,4 @@ def failed_action(behaviour: py_trees.behaviour.Behaviour) -> tuple[str, Failure
     return reason, FailureCause(getattr(failed[-1], "failure_cause", None) or FailureCause.OTHER)
 
 
-__all__ = ["FailureCause", "failed_action"]
+__all__ = ["PLANNING_FAILURES", "FailureCause", "failed_action"]

@@ -9,6 +9,7 @@ centre of its top face, +z up). X_WO is O's pose in W; u_W a direction in W.
 from __future__ import annotations
 
 import dataclasses
+import functools
 
 import numpy as np
 from pydrake.math import RigidTransform, RotationMatrix
@@ -43,6 +44,36 @@ def object_extent(model: str, R_WO: RotationMatrix, u_W) -> float:
         along = abs(u_O[1])
         return float(dims[0] * np.sqrt(max(0.0, 1.0 - along**2)) + dims[1] * along)
     return float(np.sum(np.abs(u_O) * dims))
+
+
+INTERIOR_STEP = 0.005  # m between the points of an object's interior grid (width_between)
+
+
+@functools.lru_cache(maxsize=None)
+def _interior(model: str) -> np.ndarray:
+    """Points (3, N) on a grid filling object `model`'s shape (its box, or its cylinder about y),
+    in its body frame, INTERIOR_STEP apart."""
+    info = YCB_OBJECTS[model]
+    half = np.asarray(info["dims"], dtype=float) / 2
+    axes = [np.arange(-h + INTERIOR_STEP / 2, h, INTERIOR_STEP) for h in half]
+    p = np.stack(np.meshgrid(*axes, indexing="ij")).reshape(3, -1)
+    if info["shape"] == "cylinder":
+        p = p[:, p[0] ** 2 + p[2] ** 2 <= half[0] ** 2]
+    p.flags.writeable = False
+    return p
+
+
+def width_between(model: str, X_GO: RigidTransform, y_range, half_z: float) -> float | None:
+    """The width (m) along G's x of the part of object `model` (at X_GO in the gripper's frame
+    G) that lies between the fingers: within `y_range` (m, along the approach) and `half_z` (m)
+    of G's x-y plane; None when no part of it does. A tilted object in a pile is gripped across
+    that part, which can be much narrower than its whole extent (object_extent)."""
+    p = X_GO.multiply(_interior(model))
+    inside = (p[1] >= y_range[0]) & (p[1] <= y_range[1]) & (np.abs(p[2]) <= half_z)
+    if not inside.any():
+        return None
+    x = p[0, inside]
+    return float(x.max() - x.min() + INTERIOR_STEP)
 
 
 def object_up_axis(X_WO: RigidTransform) -> int:

@@ -22,7 +22,7 @@ from pydrake.systems.framework import Diagram
 from manipulation.models import YCB_OBJECTS
 from manipulation.planning import ik, motion
 from manipulation.planning.door import DOORS, OPEN_ANGLE, DoorAngle
-from manipulation.planning.geometry import Z_W, object_extent, station_surfaces
+from manipulation.planning.geometry import Z_W, object_extent, station_surfaces, width_between
 from manipulation.planning.motion import MOTION, MotionParams
 from manipulation.planning.plan_data import PlanData
 from manipulation.planning.strips import YCB_MODELS
@@ -454,7 +454,9 @@ class RobotModel:
         self, name: str, X_WO: RigidTransform, X_WG: RigidTransform, wsg_width: float
     ) -> tuple[bool, bool]:
         """(between, gripped): whether object `name` at X_WO is between the fingers of the
-        gripper at X_WG, and whether the fingers, at `wsg_width`, are closed on it."""
+        gripper at X_WG, and whether the fingers, at `wsg_width`, are closed on it. The fingers
+        may close to within FINGER_GAP of the object's width along their travel, or of the
+        width of the part of it between them (geometry.width_between: a tilted object)."""
         model = self.objects[name]
         R_WO = X_WO.rotation()
         R_WG = X_WG.rotation()
@@ -471,8 +473,17 @@ class RobotModel:
             abs(p_GO[0]) < CENTRED
             and overlap > MIN_OVERLAP
             and abs(p_GO[2]) < thickness / 2 + GRIPPER.finger_half_z
-            and wsg_width > width - FINGER_GAP
         )
+        if between and wsg_width <= width - FINGER_GAP:
+            # Closer than the object is wide: a tilted object is gripped across the part of it
+            # between the fingers, which may be narrower.
+            part = width_between(
+                model,
+                X_WG.inverse() @ X_WO,
+                (GRIPPER.palm_face_y, GRIPPER.fingertip_y),
+                GRIPPER.finger_half_z,
+            )
+            between = part is not None and wsg_width > part - FINGER_GAP
         gripped = between and MIN_GRIP_WIDTH < wsg_width < width + FINGER_GAP / 2
         return bool(between), bool(gripped)
 

@@ -27,6 +27,7 @@ SETUPS = ("cabinet", "clutter_bins")
 SCENARIO_DIR = Path(__file__).parent / "scenarios"
 # The WSG's widest finger separation (m): the range of `wsg_initial_position`.
 WSG_MAX_OPENING = 0.11
+WSG_FORCE_LIMIT = 40.0  # N: the grip force the 6.881 station's grasps used
 
 
 class ScenarioError(ValueError):

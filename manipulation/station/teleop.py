@@ -20,12 +20,15 @@ from pydrake.systems.primitives import ConstantVectorSource
 from pydrake.visualization import MeshcatPoseSliders
 
 from manipulation.station.diff_ik import gripper_frame, gripper_pose
-from manipulation.station.scenario import WSG_MAX_OPENING, iiwa_initial_position
+from manipulation.station.scenario import (
+    WSG_FORCE_LIMIT,
+    WSG_MAX_OPENING,
+    iiwa_initial_position,
+)
 from manipulation.station.station import ManipulationStation
 
 GRIPPER_BUTTON = "Open/Close gripper"
 GRIPPER_KEY = "Space"  # the button's keyboard shortcut in MeshCat's page
-WSG_FORCE_LIMIT = 40.0  # N
 DIFF_IK_TIME_STEP = 0.005  # s, the integrator's period
 # How far the pose sliders reach about the gripper's start (rad for roll/pitch/yaw, m for x/y/z).
 SLIDER_REACH = np.array([np.pi, np.pi, np.pi, 0.3, 0.3, 0.3])

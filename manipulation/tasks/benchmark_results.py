@@ -12,6 +12,7 @@ import csv
 import json
 from pathlib import Path
 
+from manipulation.planning.failure_causes import PLANNING_FAILURES
 from manipulation.tasks.clutter import FAILURE_CAUSES, PERCEPTIONS
 from manipulation.tasks.provenance import markdown_lines
 
@@ -25,10 +26,23 @@ def _mean(values):
     return sum(values) / len(values) if values else float("nan")
 
 
+def pick_counts(record) -> dict:
+    """A run's pick attempts (not the stirs): how many (`picks`), how many were executed (not
+    one of planning.failure_causes.PLANNING_FAILURES), and how many of them cleared their
+    object (`cleared`: the tree's success; the run's `cleared` counts the objects in bin2 at
+    the end)."""
+    picks = [a for a in record.get("attempts") or [] if a.get("kind") != "stir"]
+    return {
+        "picks": len(picks),
+        "executed": sum(a["outcome"] not in PLANNING_FAILURES for a in picks),
+        "cleared": sum(a["outcome"] == "cleared" for a in picks),
+    }
+
+
 def summary(records) -> dict:
     """Per perception: runs, errors, objects, cleared, mean cleared %, failures by cause (all
-    failed attempts, and the objects left by their cause), mean task and wall time, mean pose
-    errors."""
+    failed attempts, and the objects left by their cause), the pick attempts (`pick_counts`,
+    summed), mean task and wall time, mean pose errors."""
     out = {}
     for p in dict.fromkeys(r["perception"] for r in records):
         mine = [r for r in records if r["perception"] == p]
@@ -47,6 +61,9 @@ def summary(records) -> dict:
             "mean_cleared_percent": 100 * _mean(r["cleared_fraction"] for r in ok),
             "finished": sum(bool(r["finished"]) for r in ok),
             "stirs": sum(_stirs(r) for r in ok),
+            "picks": {
+                k: sum(pick_counts(r)[k] for r in ok) for k in ("picks", "executed", "cleared")
+            },
             "failed_attempts": _ordered(failures),
             "uncleared": _ordered(uncleared),
             "mean_task_time": _mean(r["task_time"] for r in ok),
@@ -76,6 +93,10 @@ def _ordered(counts: dict) -> dict:
 
 def _causes(counts: dict) -> str:
     return ", ".join(f"{c} {n}" for c, n in _ordered(counts).items()) or "-"
+
+
+def _share(part: int, whole: int) -> str:
+    return f"{100 * part / whole:.0f} % ({part}/{whole})" if whole else "-"
 
 
 def _fmt(x, digits=1):
@@ -145,9 +166,9 @@ def _summary_lines(s: dict) -> list[str]:
         "## Summary",
         "",
         "| perception | runs | cleared | mean cleared % | finished | failed attempts by "
-        "cause | objects left, by cause | stirs | mean task time (s) | mean wall time (s) "
-        "| pose error (mm / deg) |",
-        "| --- | ---: | ---: | ---: | ---: | --- | --- | ---: | ---: | ---: | ---: |",
+        "cause | objects left, by cause | stirs | picks that cleared | executed grasps that "
+        "cleared | mean task time (s) | mean wall time (s) | pose error (mm / deg) |",
+        "| --- | ---: | ---: | ---: | ---: | --- | --- | ---: | ---: | ---: | ---: | ---: | ---: |",
     ]
     for p, v in s.items():
         pose = (
@@ -160,7 +181,9 @@ def _summary_lines(s: dict) -> list[str]:
             f"| {p} | {v['runs']}{errors} | {v['cleared']}/{v['objects']} | "
             f"{_fmt(v['mean_cleared_percent'])} | {v['finished']} | "
             f"{_causes(v['failed_attempts'])} | {_causes(v['uncleared'])} | "
-            f"{v['stirs']} | {_fmt(v['mean_task_time'])} | "
+            f"{v['stirs']} | {_share(v['picks']['cleared'], v['picks']['picks'])} | "
+            f"{_share(v['picks']['cleared'], v['picks']['executed'])} | "
+            f"{_fmt(v['mean_task_time'])} | "
             f"{_fmt(v['mean_wall_time'])} | {pose} |"
         )
     return lines
@@ -362,6 +385,7 @@ __all__ = [
     "load_runs",
     "markdown",
     "merge_runs",
+    "pick_counts",
     "plot",
     "summary",
     "write_csv",

@@ -9,6 +9,7 @@ were not.
 - `picking`: Pick and Place for clutter, on poses (ClutterPick, BinPlace).
 - `cloud`: the actions on the merged point cloud (ReadBin1Cloud, CloudPick, DropInBin2, ...).
 - `stirring`: pushing the pile when it offers no grasp (stir_strokes, StirBin1).
+- `pose_stirring`: the same stirs for the tree on poses (pose_cloud, PoseStirCalledFor, ...).
 - `recording`: each attempt recorded in its ledger (RecordAttempt, RecordCloudAttempt).
 - `trees`: the trees (MakeClutterTree, MakeCloudClearingTree, MakeStirOrPick).
 - `runner`: `run_clutter_clearing` and its ClutterResult.
@@ -65,6 +66,15 @@ from manipulation.tasks.clutter.picking import (
     NEIGHBOUR_OVERLAP,
     BinPlace,
     ClutterPick,
+)
+from manipulation.tasks.clutter.pose_stirring import (
+    POSE_CLOUD_POINTS,
+    STIRS_PER_CLEAR,
+    NothingToStir,
+    PoseStirCalledFor,
+    ReadBin1FromPoses,
+    pose_cloud,
+    pose_stir_called_for,
 )
 from manipulation.tasks.clutter.recording import (
     ATTEMPT_TIMEOUT,
@@ -137,9 +147,13 @@ __all__ = [
     "MakeStirOrPick",
     "NEIGHBOUR_OVERLAP",
     "NO_GO_RADIUS",
+    "NothingToStir",
     "OUTSIDE_REACH",
     "PERCEPTIONS",
+    "POSE_CLOUD_POINTS",
+    "PoseStirCalledFor",
     "ReadBin1Cloud",
+    "ReadBin1FromPoses",
     "RecordAttempt",
     "RecordCloudAttempt",
     "Recover",
@@ -151,6 +165,7 @@ __all__ = [
     "STIR_RUN_UP",
     "STIR_TILTS_DEG",
     "STIR_WALL_MARGIN",
+    "STIRS_PER_CLEAR",
     "StirBin1",
     "StirCalledFor",
     "StirStroke",
@@ -160,6 +175,8 @@ __all__ = [
     "bin_boxes",
     "bin_volumes",
     "clutter_scenario",
+    "pose_cloud",
+    "pose_stir_called_for",
     "run_clutter_clearing",
     "stir_strokes",
     "where",

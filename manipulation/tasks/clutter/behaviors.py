@@ -33,6 +33,7 @@ SETTLE_WINDOW = 1.5  # s: longer than the full stack's perception period (1 s)
 SETTLE_LIMIT = 8.0  # s
 RECOVER_CLEARANCE = 0.01  # m: nearer than this to anything, Recover lifts the gripper first
 RECOVER_HEIGHT = 0.25  # m: ... until G is this far above the highest bin rim
+RECOVER_LOWER_LIFTS = (0.15, 0.10, 0.05)  # m straight up, where RECOVER_HEIGHT is out of reach
 
 
 class WaitUntilSettled(Behavior):
@@ -146,7 +147,9 @@ class IsTarget(Condition):
 class Recover(Action):
     """Leaves the gripper open, empty and clear for the next pick: if it is nearer than
     RECOVER_CLEARANCE to anything or holds something, straight up until G is RECOVER_HEIGHT
-    above the highest bin rim (IK without clearance: it starts in contact); then, if the
+    above the highest bin rim (IK without clearance: it starts in contact), or where that is
+    out of reach (far out in bin1, with the gripper's orientation) by the highest of
+    RECOVER_LOWER_LIFTS that is not, so that the next plan starts clear; then, if the
     fingers are not open, opens them (a held object drops), and to the full stroke if what they
     hold is still between them. SUCCESS at once when all is well;
     a lift that IK cannot do is skipped (logged), so that the task goes on."""
@@ -161,13 +164,13 @@ class Recover(Action):
         X_WG = self.robot.X_WG(q)
         z_goal = self.rim_z + RECOVER_HEIGHT
         near = self.robot.clearance(q).robot < RECOVER_CLEARANCE
-        if (near or self.read("holding") is not None) and X_WG.translation()[2] < z_goal:
-            X_up = RigidTransform(
-                X_WG.rotation(), X_WG.translation() + [0.0, 0.0, z_goal - X_WG.translation()[2]]
-            )
-            line = self.line_knots(q, X_WG, X_up, None, None)
-            if isinstance(line, tuple):
-                return self.issue("lift", self.robot.joint_plan(*line))
+        z = X_WG.translation()[2]
+        if (near or self.read("holding") is not None) and z < z_goal:
+            for rise in [z_goal - z] + [h for h in RECOVER_LOWER_LIFTS if h < z_goal - z]:
+                X_up = RigidTransform(X_WG.rotation(), X_WG.translation() + [0.0, 0.0, rise])
+                line = self.line_knots(q, X_WG, X_up, None, None)
+                if isinstance(line, tuple):
+                    return self.issue("lift", self.robot.joint_plan(*line))
             logger.warning("%s: cannot lift the gripper out: %s", self.name, line.message)
         return self._open_or_done()
 
@@ -229,6 +232,7 @@ def LookAtBin1(
 __all__ = [
     "RECOVER_CLEARANCE",
     "RECOVER_HEIGHT",
+    "RECOVER_LOWER_LIFTS",
     "SETTLE_LIMIT",
     "SETTLE_MOTION",
     "SETTLE_WINDOW",

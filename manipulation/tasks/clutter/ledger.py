@@ -16,7 +16,7 @@ import numpy as np
 from manipulation.perception import downsample, estimate_normals, make_point_cloud
 from manipulation.perception.grasp_selection import outside_boxes
 from manipulation.planning.behaviors import Z_W, RobotModel, down_grasp_candidates, object_extent
-from manipulation.planning.failure_causes import FailureCause
+from manipulation.planning.failure_causes import PLANNING_FAILURES, FailureCause
 from manipulation.station import GRIPPER
 from manipulation.tasks.clutter.bins import SOURCE_BIN, bin_boxes, bin_volumes, where
 
@@ -25,7 +25,7 @@ logger = logging.getLogger("manipulation.integration")
 # The causes a failed attempt is recorded under (planning.failure_causes.FailureCause, in its
 # order); an attempt's outcome is one of them, or "cleared".
 FAILURE_CAUSES = tuple(c.value for c in FailureCause)
-MAX_ATTEMPTS = 3  # per object
+MAX_ATTEMPTS = 3  # executed attempts per object (ClutterLedger.failures)
 # Two poses of the bin's contents are the same world when no object moved more than this.
 SAME_WORLD = (0.01, np.radians(5.0))  # m, rad
 VOXEL_SIZE = 0.005  # m between the cloud's points once it is downsampled
@@ -107,8 +107,11 @@ class ClutterLedger:
         return not ends or self.last_look >= max(ends) - 1e-9
 
     def failures(self, name: str) -> int:
+        """The executed attempts on `name` that failed (MAX_ATTEMPTS counts these): one that
+        planned no grasp (PLANNING_FAILURES) moved nothing, and is tried again whenever the
+        pile has changed (`blocked`)."""
         return sum(
-            a.object == name and a.outcome != "cleared"
+            a.object == name and a.outcome not in ("cleared", *PLANNING_FAILURES)
             for a in self.attempts
             if a.outcome != "running"
         )

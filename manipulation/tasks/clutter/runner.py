@@ -119,7 +119,11 @@ def _check_arguments(seed, perception, max_time):
 def _build(scenario, perception, make_root, meshcat, tick_period):
     """(diagram, station, behavior tree System) of the task's diagram for `perception`."""
     if perception == "ground_truth":
-        built = BuildGroundTruthPlanningDiagram(scenario, make_root, meshcat, tick_period)
+        # The gripper squeezes as on the full stack and the cloud: the variants differ only in
+        # what the tree plans on.
+        built = BuildGroundTruthPlanningDiagram(
+            scenario, make_root, meshcat, tick_period, wsg_force_limit=CLOUD_FORCE_LIMIT
+        )
     elif perception == "cloud":
         built = BuildCloudClearingDiagram(scenario, make_root, meshcat, tick_period)
     else:

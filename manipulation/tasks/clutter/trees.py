@@ -33,6 +33,11 @@ from manipulation.tasks.clutter.cloud import (
 )
 from manipulation.tasks.clutter.ledger import CloudLedger, ClutterLedger
 from manipulation.tasks.clutter.picking import BinPlace, ClutterPick
+from manipulation.tasks.clutter.pose_stirring import (
+    NothingToStir,
+    PoseStirCalledFor,
+    ReadBin1FromPoses,
+)
 from manipulation.tasks.clutter.recording import RecordAttempt, RecordCloudAttempt
 from manipulation.tasks.clutter.stirring import StirBin1, StirCalledFor
 
@@ -47,6 +52,7 @@ def MakeClutterTree(
     objects=None,
     look_time: float | None = None,
     cloud=None,
+    stir: bool = True,
 ) -> py_trees.behaviour.Behaviour:
     """The clutter-clearing tree on the objects' poses, run once (a OneShot decorator at the
     root, whose `ledger` is the tree's):
@@ -78,6 +84,11 @@ def MakeClutterTree(
             MakeStirOrPick on what the cloud shows, and the objects' poses only when it shows
             too little to grasp (Bin1HasPoints? fails). Bin1 is done only when, besides, the
             cloud looks empty (Bin1LooksEmpty?).
+        stir: without a cloud, stir the pile when nothing can be picked (pose_stirring): a
+            Selector "Pick, else stir" comes in place of ChooseNext and the chosen one, its
+            second child PoseStirCalledFor? -> ReadBin1FromPoses -> RecordStir: StirBin1, and
+            bin1 is done only when, besides, NothingToStir? holds. The stirs are recorded in a
+            CloudLedger, `ledger.cloud`.
     """
     objects = [
         robot_model.resolve_object(o) for o in (robot_model.objects if objects is None else objects)
@@ -99,6 +110,8 @@ def MakeClutterTree(
     done = Bin1Done(ledger, need_look=look_time is not None)
     if cloud is not None:
         look, choose, done = _cloud_first(robot_model, cloud, look, choose, done)
+    elif stir:
+        choose, done = _stir_on_poses(robot_model, ledger, choose, done)
     move_one = py_trees.composites.Sequence(
         "Move one object", memory=True, children=[Recover(robot_model, ledger), *look, *choose]
     )
@@ -148,6 +161,39 @@ def _object_branches(robot_model: RobotModel, objects, ledger: ClutterLedger) ->
             )
         )
     return branches
+
+
+def _stir_on_poses(robot_model: RobotModel, ledger: ClutterLedger, choose: list, done):
+    """MakeClutterTree's `choose` and `done` with stirs on the poses (pose_stirring): a stir
+    when no object can be picked, recorded in a CloudLedger that becomes `ledger.cloud`."""
+    stirs = CloudLedger(robot_model)
+    ledger.cloud = stirs
+    choose = [
+        py_trees.composites.Selector(
+            "Pick, else stir",
+            memory=True,
+            children=[
+                py_trees.composites.Sequence("Pick one", memory=True, children=choose),
+                py_trees.composites.Sequence(
+                    "Stir on the poses",
+                    memory=True,
+                    children=[
+                        PoseStirCalledFor(ledger, stirs),
+                        ReadBin1FromPoses(robot_model, stirs),
+                        RecordCloudAttempt(
+                            StirBin1(robot_model, stirs), stirs, name="RecordStir", kind="stir"
+                        ),
+                    ],
+                ),
+            ],
+        )
+    ]
+    done = py_trees.composites.Sequence(
+        "Bin1 done, nothing to stir?",
+        memory=False,
+        children=[done, NothingToStir(ledger, stirs)],
+    )
+    return choose, done
 
 
 def _cloud_first(robot_model: RobotModel, cloud: CloudLedger, look: list, choose: list, done):
