@@ -684,7 +684,7 @@ def test_the_pose_cloud_is_the_objects_surfaces_at_their_poses(robot):
         half = np.asarray(YCB_OBJECTS[robot.objects[name]]["dims"]) / 2
         inside = np.abs(p_O) <= half[:, None] + 0.004
         assert inside.all(), name
-        # On the surface: every point is near one of the faces of its box or the mesh's curve.
+        # Spread over the whole object: the points span its longest side.
         assert np.ptp(p_O, axis=1).max() > 0.9 * half.max() * 2, name
     assert pose_cloud(robot, {}).size() == 0
 

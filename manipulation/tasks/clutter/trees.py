@@ -60,7 +60,8 @@ def MakeClutterTree(
         Sequence "Clear bin1"                         (memory=True)
         ├── WaitUntilSettled                          (the objects are dropped at t = 0)
         ├── Selector "Until bin1 is done"             (memory=False: checked every tick)
-        │   ├── Bin1Done?                             (nothing left that is worth a try)
+        │   ├── Bin1Done?                             (nothing left that is worth a try;
+        │   │                                          with `stir`, and NothingToStir?)
         │   └── Keep going (FAILURE, SUCCESS -> RUNNING)
         │       └── Sequence "Move one object"        (memory=True)
         │           ├── Recover                       (gripper open, empty, clear above)
@@ -70,6 +71,9 @@ def MakeClutterTree(
         │               ├── Sequence: IsTarget(o1)? -> RecordAttempt(o1):
         │               │       ClutterPick(o1) -> BinPlace(o1, bin2)
         │               └── ... one branch per object
+        │           (with `stir`, these two are the first child of a Selector "Pick, else
+        │            stir", whose second is PoseStirCalledFor? -> ReadBin1FromPoses ->
+        │            RecordStir: StirBin1)
         └── MoveHome
 
     Args:
