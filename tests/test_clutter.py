@@ -11,7 +11,12 @@ import py_trees
 import pytest
 from pydrake.math import RigidTransform, RollPitchYaw
 
-from manipulation.planning.behaviors import RobotModel, down_grasp_candidates, object_extent
+from manipulation.planning.behaviors import (
+    PICK,
+    RobotModel,
+    down_grasp_candidates,
+    object_extent,
+)
 from manipulation.planning.failure_causes import FailureCause, failed_action
 from manipulation.station import GRIPPER
 from manipulation.tasks import benchmark
@@ -27,6 +32,7 @@ from manipulation.tasks.clutter import (
     run_clutter_clearing,
     where,
 )
+from manipulation.tasks.clutter.picking import pregrasp
 
 RUN_TIME = 24.0  # s simulated, seed 0 in this process: the drop and the first object (~20 s)
 SWEEP_TIME = 4.0  # s simulated per benchmark run: the drop and the first attempt (~3 s)
@@ -235,6 +241,48 @@ def test_grasps_from_above_fit_the_object_at_its_orientation():
             object_extent("005_tomato_soup_can", X_WO.rotation(), X.rotation().col(0))
             <= 0.11 - 2 * 0.005 + 1e-9
         )
+
+
+def test_a_leaning_box_is_grasped_across_its_thickness():
+    # A cracker box leaning 45 degrees on the pile (turned about its 210 mm axis): every level
+    # width is at least 150 mm, so only the closings along its 60 mm axis, inclined 45 degrees,
+    # fit; the approach leans with it.
+    X_WO = RigidTransform(RollPitchYaw(0, np.radians(45), 0.3), [0.0, -0.6, 0.15])
+    R_WO = X_WO.rotation()
+    thickness = R_WO.col(2)  # the box's 60 mm axis
+    candidates = down_grasp_candidates(
+        "003_cracker_box", X_WO, opening=0.11, tilts_deg=(0.0, 20.0, -20.0)
+    )
+    assert candidates and all("inclined 45 deg (60 mm)" in label for _, label in candidates)
+    bottom = X_WO.translation()[2] - object_extent("003_cracker_box", R_WO, [0, 0, 1]) / 2
+    leans = set()
+    for X_WG, label in candidates:
+        x_G, y_G = X_WG.rotation().col(0), X_WG.rotation().col(1)
+        assert abs(abs(np.dot(x_G, thickness)) - 1) < 1e-9, label  # closing across 60 mm
+        lean = np.degrees(np.arccos(-y_G[2]))
+        leans.add(round(lean))
+        # The lower finger's tip (half the 60 mm lower) stays over what the box lies on.
+        tip = X_WG.translation() + GRIPPER.fingertip_y * y_G
+        assert tip[2] - 0.030 * abs(x_G[2]) - GRIPPER.finger_half_z > bottom, label
+    # Tilt 0 leans as much as the axis rises; +-20 deg about the closing lean further, each way.
+    assert leans == {
+        45,
+        round(np.degrees(np.arccos(np.cos(np.radians(45)) * np.cos(np.radians(20))))),
+    }
+    # The insert comes in along the approach (the lower finger slides under the box), not
+    # straight down as a level closing's does.
+    X_WG = candidates[0][0]
+    back = X_WG.translation() - pregrasp(X_WG).translation()
+    assert np.allclose(back, PICK.pregrasp_distance * X_WG.rotation().col(1), atol=1e-9)
+    level = down_grasp_candidates("005_tomato_soup_can", X_WO, opening=0.11)[0][0]
+    up = pregrasp(level).translation() - level.translation()
+    assert np.allclose(up, [0, 0, PICK.pregrasp_distance])
+    # Where a level closing fits (the box on its side), no inclined ones are offered.
+    side = RigidTransform(RollPitchYaw(np.radians(90), 0, 0.3), [0.0, -0.6, 0.12])
+    assert not any(
+        "inclined" in label
+        for _, label in down_grasp_candidates("003_cracker_box", side, opening=0.11)
+    )
 
 
 def test_pick_takes_grasps_from_above_and_a_wider_opening(robot):

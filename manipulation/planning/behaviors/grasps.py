@@ -37,6 +37,8 @@ class GraspParams:
     min_level: float = 0.2  # an axis with a shorter level part gives no closing
     yaw_bin_deg: int = 5  # deg: closing directions in one bin are one
     shift_margin: float = 0.005  # m: a shifted grasp's fingers stay this far inside the end
+    incline_deg: tuple = (10.0, 70.0)  # deg from level: a box axis a closing is inclined along
+    max_lean_deg: float = 70.0  # deg from vertical: the most an inclined closing's approach leans
 
 
 GRASPS = GraspParams()  # the defaults
@@ -178,6 +180,24 @@ def _closings(model, R_WO, opening, margin, yaw_step_deg, params):
     return found
 
 
+def _inclined_closings(model, R_WO, opening, margin, params):
+    """The closing directions of a grasp from above along a box's axis that is inclined (by
+    `incline_deg`, from level) and narrow enough for the fingers open to `opening` less
+    `margin` each side: a box tilted against its neighbours, whose every level width is too
+    wide (a cracker box leaning on the pile), is held across its thickness, the approach
+    leaning as much as the axis rises. Narrowest first: [(incline, x, width)]."""
+    if YCB_OBJECTS[model]["shape"] == "cylinder":
+        return []  # a can always has a level direction across its axis (_closings)
+    dims = YCB_OBJECTS[model]["dims"]
+    low, high = np.sin(np.radians(params.incline_deg))
+    found = []
+    for i in range(3):
+        x = R_WO.col(i)
+        if low <= abs(x[2]) <= high and dims[i] <= opening - 2 * margin:
+            found.append((float(np.degrees(np.arcsin(abs(x[2])))), x, float(dims[i])))
+    return sorted(found, key=lambda f: f[2])
+
+
 def down_grasp_candidates(
     model: str,
     X_WO: RigidTransform,
@@ -205,56 +225,80 @@ def down_grasp_candidates(
     across them (a box's faces, a can's side), then every `yaw_step_deg`. Ordered best first:
     by tilt (`tilts_deg`, in order), then those whose fingers meet flat faces or a can's side
     squarely (within `square_deg`), then by width, narrowest first; each with its turn by 180
-    degrees about the approach after it. Returns [(X_WG, label)]; empty when the object is too
-    wide every way for the gripper."""
+    degrees about the approach after it. Where no level closing fits, the closings along a
+    box's inclined axis (`_inclined_closings`): the approach is then the most nearly vertical
+    direction across that axis, turned about it by the tilt, and kept while it leans at most
+    `max_lean_deg`. Returns [(X_WG, label)]; empty when the object is too wide every way for
+    the gripper."""
     tilts_deg = params.down_tilts_deg if tilts_deg is None else tilts_deg
     yaw_step_deg = params.yaw_step_deg if yaw_step_deg is None else yaw_step_deg
     margin = params.margin if margin is None else margin
     R_WO = X_WO.rotation()
     p_WO = X_WO.translation()
-    found = _closings(model, R_WO, opening, margin, yaw_step_deg, params)
+    closings = [
+        (
+            -Z_W,
+            x,
+            f"{params.yaw_bin_deg * yaw} deg ({1000 * width:.0f} mm{', skew' if skew else ''})",
+        )
+        for yaw, skew, _, x, width in _closings(model, R_WO, opening, margin, yaw_step_deg, params)
+    ]
+    # Only where no level closing fits: elsewhere the level ones are the better grasps.
+    inclined = [] if closings else _inclined_closings(model, R_WO, opening, margin, params)
+    for incline, x, width in inclined:
+        yaw = round(float(np.degrees(np.arctan2(x[1], x[0])) % 180.0))
+        label = f"{yaw} deg inclined {incline:.0f} deg ({1000 * width:.0f} mm)"
+        closings.append((unit(-Z_W + x[2] * x), x, label))
     bottom = p_WO[2] - object_extent(model, R_WO, Z_W) / 2
     radial = _radial(p_WO)
     candidates = []
     for tilt in np.radians(np.asarray(tilts_deg, dtype=float)):
-        for yaw, skew, _, x, width in found:
-            away = np.cross(Z_W, x)  # level, across x: the way the approach leans
-            if np.dot(away[:2], radial) < 0:
-                away = -away
-            y_G = np.cos(tilt) * -Z_W + np.sin(tilt) * away
-            depth = object_extent(model, R_WO, y_G)
-            # Palm short of the object's near side; back off until the fingertips' lowest
-            # corner is clear of what the object lies on.
-            offset = depth / 2 + ik.PALM_CLEARANCE + GRIPPER.palm_face_y
-            tip = p_WO + (GRIPPER.fingertip_y - offset) * y_G
-            lowest = tip[2] - GRIPPER.finger_half_z * abs(np.sin(tilt))
-            offset += max(0.0, bottom + params.tip_clearance - lowest) / np.cos(tilt)
-            # The fingers (palm_face_y to fingertip_y along y) on the object (offset +-
-            # depth / 2).
-            held = min(GRIPPER.fingertip_y, offset + depth / 2) - max(
-                GRIPPER.palm_face_y, offset - depth / 2
-            )
-            if held < params.min_hold:
+        for y_0, x, closing in closings:
+            across = unit(np.cross(Z_W, x))  # level, across x
+            away = across if np.dot(across[:2], radial) >= 0 else -across  # the way it leans
+            y_G = np.cos(tilt) * y_0 + np.sin(tilt) * away
+            lean = np.degrees(np.arccos(np.clip(-y_G[2], -1.0, 1.0)))
+            if lean > params.max_lean_deg + 1e-9:
                 continue
-            across = np.cross(Z_W, x)
-            room = (
-                object_extent(model, R_WO, across) / 2 - GRIPPER.finger_half_z - params.shift_margin
-            )
+            offset = _down_offset(model, R_WO, p_WO, x, y_G, bottom, params)
+            if offset is None:
+                continue
+            room = object_extent(model, R_WO, across) / 2 - GRIPPER.finger_half_z
             for shift in shifts:
-                if abs(shift) > max(room, 0.0):
+                if abs(shift) > max(room - params.shift_margin, 0.0):
                     continue
                 p_WG = p_WO - offset * y_G + shift * across
                 for sign in (1.0, -1.0):
                     X_WG = RigidTransform(_rotation(sign * x, y_G), p_WG)
                     label = (
-                        f"grasp from above, tilt {np.degrees(tilt):.0f} deg, closing at "
-                        f"{params.yaw_bin_deg * yaw} deg ({1000 * width:.0f} mm"
-                        f"{', skew' if skew else ''})"
+                        f"grasp from above, tilt {np.degrees(tilt):.0f} deg, closing at {closing}"
                         + (f", {1000 * shift:+.0f} mm off centre" if shift else "")
                         + (", turned" if sign < 0 else "")
                     )
                     candidates.append((X_WG, label))
     return candidates
+
+
+def _down_offset(model, R_WO, p_WO, x, y_G, bottom, params) -> float | None:
+    """How far back from the object's centre along the approach y_G the gripper's origin is,
+    for a grasp from above closing along x: the palm ik.PALM_CLEARANCE short of the object's
+    near side, backed off until the fingertips' lowest corner is `tip_clearance` above the
+    object's lowest point (`bottom`, m in W); None if the fingers then hold less than
+    `min_hold` of it."""
+    depth = object_extent(model, R_WO, y_G)
+    offset = depth / 2 + ik.PALM_CLEARANCE + GRIPPER.palm_face_y
+    tip = p_WO + (GRIPPER.fingertip_y - offset) * y_G
+    z_G = np.cross(x, y_G)
+    # The lower finger of an inclined closing is lower still, by half the object's width.
+    lowest = (
+        tip[2] - GRIPPER.finger_half_z * abs(z_G[2]) - object_extent(model, R_WO, x) / 2 * abs(x[2])
+    )
+    offset += max(0.0, bottom + params.tip_clearance - lowest) / -y_G[2]
+    # The fingers (palm_face_y to fingertip_y along y) on the object (offset +- depth / 2).
+    held = min(GRIPPER.fingertip_y, offset + depth / 2) - max(
+        GRIPPER.palm_face_y, offset - depth / 2
+    )
+    return None if held < params.min_hold else offset
 
 
 __all__ = ["GRASPS", "GraspParams", "down_grasp_candidates", "side_grasp_candidates"]

@@ -41,9 +41,20 @@ CLUTTER_MIN_DISTANCE = 0.004  # m, robot to everything, at every IK knot of a pi
 # is still tried, after every grasp that does not: going down, the fingers push them aside.
 # In a pile two objects that lie against each other otherwise block each other for good.
 NEIGHBOUR_OVERLAP = 0.012
+LEVEL_CLOSING = 0.05  # |z| of a closing direction below which the fingers close level
 PLACE_TURNS_DEG = (0.0, 90.0, -90.0, 180.0)
 PILE_STEP = 0.04  # m between the spots tried on the pile, once bin2's floor is full
 PILE_CLEARANCE = 0.01  # m above the pile's top where the object is let go of
+
+
+def pregrasp(X_WG: RigidTransform) -> RigidTransform:
+    """Where a grasp from above starts its insert, PICK.pregrasp_distance from X_WG: straight
+    above it when the fingers close level (they come down either side of the object), back
+    along the approach when the closing is inclined (across a leaning box: coming straight down,
+    the lower finger would meet the box's upper face; along the approach it slides under)."""
+    if abs(X_WG.rotation().col(0)[2]) < LEVEL_CLOSING:
+        return ik.lift_pose(X_WG, PICK.pregrasp_distance)
+    return ik.pregrasp_pose(X_WG, PICK.pregrasp_distance)
 
 
 class ClutterPick(Pick):
@@ -94,7 +105,7 @@ class ClutterPick(Pick):
             # The first few closings of each tilt (a closing, its shifts and turns count as
             # one).
             tilt = label.split(",")[1]
-            key = (tilt, label.split(" closing at ")[1].split(" deg")[0])
+            key = (tilt, label.split(" closing at ")[1].split(" (")[0])
             closings.setdefault(tilt, set()).add(key)
             if len(closings[tilt]) > PICK_CLOSINGS:
                 continue
@@ -132,7 +143,7 @@ class ClutterPick(Pick):
             ), None
         pre = ik.SolveGraspIK(
             robot.plant,
-            ik.lift_pose(X, PICK.pregrasp_distance),
+            pregrasp(X),
             grasp.q,
             plant_context=robot.context,
             min_distance=None,
@@ -205,7 +216,7 @@ class ClutterPick(Pick):
         self.opening = self.opening_for(X_WG, X_WO)
         robot.set_fingers(self.opening)
         q_grasp, q_pre = self._seeds.get(_key(X_WG), (q, q))
-        X_pre = ik.lift_pose(X_WG, PICK.pregrasp_distance)
+        X_pre = pregrasp(X_WG)
         pre = robot.solve_ik(X_pre, q_pre, min_distance=CLUTTER_MIN_DISTANCE)
         if not pre.success:
             return f"pre-grasp: {pre.message}"
