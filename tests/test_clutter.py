@@ -9,7 +9,7 @@ import json
 import numpy as np
 import py_trees
 import pytest
-from pydrake.math import RigidTransform, RollPitchYaw
+from pydrake.math import RigidTransform, RollPitchYaw, RotationMatrix
 
 from manipulation.planning.behaviors import (
     PICK,
@@ -213,6 +213,47 @@ def test_a_reworded_failure_keeps_its_cause(robot):
     [a] = ledger.attempts
     assert a.outcome == FailureCause.NO_GRASP == "no_grasp"
     assert a.reason == "something else entirely went wrong"
+
+
+def test_a_failed_object_waits_until_the_pile_moves_a_rolling_can_aside(robot):
+    """An object whose attempt failed is not tried again until something moved: a soup can
+    lying on its side that rolls about its own axis has not moved (its grasps are the same),
+    one that rolls a centimetre away, or a box turned as far, has."""
+    from manipulation.tasks.clutter import Attempt, ClutterLedger
+
+    soup, sugar = "005_tomato_soup_can", "004_sugar_box"
+    lying = RollPitchYaw(np.radians(90), 0, 0.3)
+    poses = {
+        soup: RigidTransform(lying, [-0.3, -0.65, 0.123]),
+        sugar: RigidTransform(RollPitchYaw(0, 0, 0.2), [-0.1, -0.6, 0.14]),
+    }
+    ledger = ClutterLedger(robot, robot.objects)
+    ledger.start(Attempt(sugar, 5.0))
+    ledger.finish("blocked", "no feasible grasp", 5.0, poses)
+    assert ledger.blocked(sugar, poses)
+
+    def moved(name, X):
+        return {**poses, name: X}
+
+    # The can turned 30 degrees about its axis (its y), where it lies.
+    X = poses[soup]
+    rolled = RigidTransform(
+        X.rotation() @ RotationMatrix.MakeYRotation(np.radians(30)), X.translation()
+    )
+    assert ledger.blocked(sugar, moved(soup, rolled))
+    assert not ledger.blocked(
+        sugar, moved(soup, RigidTransform(rolled.rotation(), X.translation() + [0, 0.012, 0]))
+    )
+    # Its axis tilted 10 degrees, or the box turned 10 degrees about its vertical: moved.
+    tilted = RigidTransform(
+        X.rotation() @ RotationMatrix.MakeXRotation(np.radians(10)), X.translation()
+    )
+    assert not ledger.blocked(sugar, moved(soup, tilted))
+    Y = poses[sugar]
+    turned = RigidTransform(
+        RotationMatrix.MakeZRotation(np.radians(10)) @ Y.rotation(), Y.translation()
+    )
+    assert not ledger.blocked(sugar, moved(sugar, turned))
 
 
 def test_every_outcome_an_attempt_records_is_a_failure_cause_or_a_success(seed0):

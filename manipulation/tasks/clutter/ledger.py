@@ -13,6 +13,7 @@ import logging
 
 import numpy as np
 
+from manipulation.models import YCB_OBJECTS
 from manipulation.perception import downsample, estimate_normals, make_point_cloud
 from manipulation.perception.grasp_selection import outside_boxes
 from manipulation.planning.behaviors import Z_W, RobotModel, down_grasp_candidates, object_extent
@@ -44,14 +45,22 @@ STIR_REPEAT_HEIGHT = 0.02
 NO_GO_RADIUS = 0.03
 
 
-def _same_world(a: dict, b: dict) -> bool:
+def _same_world(a: dict, b: dict, cylinders=()) -> bool:
+    """Whether no object moved more than SAME_WORLD between poses `a` and `b`. A can of
+    `cylinders` (names) is the same however it turned about its axis (its y): one lying on its
+    side rolls, slowly, for as long as it lies there, and its grasps are the same."""
     for name, X in a.items():
         Y = b.get(name)
         if Y is None:
             return False
+        if name in cylinders:
+            cos = abs(X.rotation().col(1) @ Y.rotation().col(1))
+            turned = np.arccos(np.clip(cos, -1.0, 1.0))
+        else:
+            turned = (X.rotation().inverse() @ Y.rotation()).ToAngleAxis().angle()
         if (
             np.linalg.norm(X.translation() - Y.translation()) > SAME_WORLD[0]
-            or (X.rotation().inverse() @ Y.rotation()).ToAngleAxis().angle() > SAME_WORLD[1]
+            or turned > SAME_WORLD[1]
         ):
             return False
     return len(a) == len(b)
@@ -86,6 +95,9 @@ class ClutterLedger:
     def __init__(self, robot_model: RobotModel, objects):
         self.robot = robot_model
         self.objects = tuple(objects)
+        self.cylinders = {
+            n for n, m in robot_model.objects.items() if YCB_OBJECTS[m]["shape"] == "cylinder"
+        }
         self.bins = bin_volumes(robot_model)
         self.attempts: list[Attempt] = []
         self.poses_after: list[dict] = []
@@ -120,7 +132,7 @@ class ClutterLedger:
         """Whether the last attempt on `name` failed and nothing has moved since."""
         for a, after in zip(reversed(self.attempts), reversed(self.poses_after), strict=False):
             if a.object == name:
-                return a.outcome != "cleared" and _same_world(after, poses)
+                return a.outcome != "cleared" and _same_world(after, poses, self.cylinders)
         return False
 
     def order(self, poses: dict) -> list[str]:
