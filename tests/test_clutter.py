@@ -254,6 +254,17 @@ def test_a_failed_object_waits_until_the_pile_moves_a_rolling_can_aside(robot):
         RotationMatrix.MakeZRotation(np.radians(10)) @ Y.rotation(), Y.translation()
     )
     assert not ledger.blocked(sugar, moved(sugar, turned))
+    # What moves outside bin1 changes no grasp there: an object falling off the table (one
+    # dropped in transit falls for the rest of the run), one in bin2. One that leaves bin1 has.
+    mustard = "006_mustard_bottle"
+    falling = {**poses, mustard: RigidTransform([-4.0, 1.8, -90.0])}
+    ledger.start(Attempt(sugar, 6.0))
+    ledger.finish("blocked", "no feasible grasp", 6.0, falling)
+    assert ledger.blocked(sugar, {**falling, mustard: RigidTransform([-4.1, 1.9, -95.0])})
+    bin2 = ledger.bins["bin2"]
+    in_bin2 = RigidTransform(bin2.X_WS.translation() + [0, 0, 0.05])
+    assert where(ledger.bins, in_bin2) == "bin2"
+    assert not ledger.blocked(sugar, {**falling, soup: in_bin2})
 
 
 def test_every_outcome_an_attempt_records_is_a_failure_cause_or_a_success(seed0):

@@ -129,10 +129,24 @@ class ClutterLedger:
         )
 
     def blocked(self, name: str, poses: dict) -> bool:
-        """Whether the last attempt on `name` failed and nothing has moved since."""
+        """Whether the last attempt on `name` failed and nothing in bin1 has moved since (what
+        moves elsewhere, an object falling off the table or rolling in bin2, changes no grasp
+        in bin1)."""
         for a, after in zip(reversed(self.attempts), reversed(self.poses_after), strict=False):
             if a.object == name:
-                return a.outcome != "cleared" and _same_world(after, poses, self.cylinders)
+                if a.outcome == "cleared":
+                    return False
+                pile = {
+                    n
+                    for world in (after, poses)
+                    for n, X in world.items()
+                    if where(self.bins, X) == SOURCE_BIN
+                }
+                return _same_world(
+                    {n: X for n, X in after.items() if n in pile},
+                    {n: X for n, X in poses.items() if n in pile},
+                    self.cylinders,
+                )
         return False
 
     def order(self, poses: dict) -> list[str]:
