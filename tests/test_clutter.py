@@ -11,6 +11,7 @@ import py_trees
 import pytest
 from pydrake.math import RigidTransform, RollPitchYaw, RotationMatrix
 
+from manipulation.models import YCB_OBJECTS
 from manipulation.planning.behaviors import (
     PICK,
     RobotModel,
@@ -315,7 +316,8 @@ def test_a_leaning_box_is_grasped_across_its_thickness():
         leans.add(round(lean))
         # The lower finger's tip (half the 60 mm lower) stays over what the box lies on.
         tip = X_WG.translation() + GRIPPER.fingertip_y * y_G
-        assert tip[2] - 0.030 * abs(x_G[2]) - GRIPPER.finger_half_z > bottom, label
+        half = YCB_OBJECTS["003_cracker_box"]["dims"][2] / 2
+        assert tip[2] - half * abs(x_G[2]) - GRIPPER.finger_half_z > bottom, label
     # Tilt 0 leans as much as the axis rises; +-20 deg about the closing lean further, each way.
     assert leans == {
         45,
@@ -769,7 +771,6 @@ def test_on_the_full_stack_the_cloud_goes_first_then_the_poses(robot):
 def test_the_pose_cloud_is_the_objects_surfaces_at_their_poses(robot):
     """pose_cloud: POSE_CLOUD_POINTS points per object, each on its model's surface where its
     pose puts it (within the object's box), and nothing for a name the robot does not know."""
-    from manipulation.models import YCB_OBJECTS
     from manipulation.tasks.clutter import POSE_CLOUD_POINTS, pose_cloud
 
     poses = {n: RigidTransform(RollPitchYaw(rpy), p) for n, (rpy, p) in SETTLED_0.items()}
