@@ -1,6 +1,7 @@
 """The refinement's production ICP (open3d's, `registration.py`) is the course's point-to-point ICP
 (`icp.py`): on partial, noisy views of every YCB object, from perturbed guesses, both run to
-their fixed point give the same pose, with and without a correspondence limit."""
+their fixed point give the same pose, with and without a correspondence limit; and the trimmed
+ICP on open3d's KD-tree is the course's on scipy's."""
 
 import numpy as np
 import pytest
@@ -8,10 +9,13 @@ from pydrake.math import RigidTransform, RollPitchYaw
 
 from manipulation.models import YCB_OBJECTS
 from manipulation.perception import (
+    Open3dNearest,
     align_point_to_point,
     icp_point_to_point,
+    icp_trimmed,
     model_point_cloud,
     register_point_to_point,
+    register_trimmed,
 )
 
 CASES_PER_OBJECT = 1
@@ -100,3 +104,24 @@ def test_bad_input_is_named():
         register_point_to_point(p_S, p_M, X_init, max_correspondence_distance=0)
     with pytest.raises(ValueError, match="max_iterations"):
         register_point_to_point(p_S, p_M, X_init, max_iterations=0)
+
+
+def test_the_trimmed_icp_on_open3ds_tree_is_the_teaching_one():
+    """register_trimmed is icp_trimmed with open3d's KD-tree: the same nearest neighbours, so
+    the same iterations and the same pose, to round-off."""
+    for name, p_S, p_M, X_init, _ in VIEWS:
+        teaching = icp_trimmed(p_S, p_M, X_init, inlier_fraction=0.6)
+        production = register_trimmed(p_S, p_M, X_init, inlier_fraction=0.6)
+        assert production.iterations == teaching.iterations, name
+        assert _difference(teaching.X, production.X) < SAME_POSE_M, name
+        assert production.rmse == pytest.approx(teaching.rmse, rel=1e-9)
+        assert production.inlier_fraction == teaching.inlier_fraction
+
+
+def test_open3ds_search_finds_the_nearest_points():
+    _, p_S, p_M, X_init, _ = VIEWS[0]
+    query = X_init @ p_M
+    distances, indices = Open3dNearest(p_S)(query)
+    expected = np.linalg.norm(query[:, :, None] - p_S[:, None, :], axis=0)
+    assert np.array_equal(indices, expected.argmin(axis=1))
+    assert np.allclose(distances, expected.min(axis=1), rtol=1e-12, atol=1e-12)

@@ -13,8 +13,8 @@
   for picking out of a bin without knowing what is in it; `grasp_rules` its thresholds.
 - `icp`: iterative closest point and its variants (point-to-point, point-to-plane, trimmed,
   RANSAC), each a function to read in one screen; `registration`, its production path
-  (open3d's point-to-point ICP, equal to `icp_point_to_point` run to its fixed point), which
-  the refinement runs.
+  (open3d's point-to-point ICP, equal to `icp_point_to_point` run to its fixed point, and
+  `icp_trimmed` on open3d's KD-tree), which the refinement runs.
 """
 
 from manipulation.perception.icp import (
@@ -47,7 +47,11 @@ from manipulation.perception.pose_refinement import (
     fits_the_cloud,
     pose_error,
 )
-from manipulation.perception.registration import register_point_to_point
+from manipulation.perception.registration import (
+    Open3dNearest,
+    register_point_to_point,
+    register_trimmed,
+)
 from manipulation.perception.segmentation import (
     CABINET_SHELF_TOPS_Z,
     distance_to_boxes,
@@ -74,6 +78,7 @@ __all__ = [
     "CABINET_SHELF_TOPS_Z",
     "MakePoseRefinement",
     "ObjectModel",
+    "Open3dNearest",
     "PoseRefinement",
     "align_point_to_point",
     "align_trimmed",
@@ -90,6 +95,7 @@ __all__ = [
     "model_point_cloud",
     "pose_error",
     "register_point_to_point",
+    "register_trimmed",
     "remove_invalid",
     "remove_statistical_outliers",
     "segment_box_around_guess",

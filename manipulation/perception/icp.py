@@ -329,7 +329,9 @@ def icp_point_to_plane(
     )
 
 
-def icp_trimmed(p_S, p_M, X_init, inlier_fraction=0.7, max_iterations=100, tolerance=1e-7):
+def icp_trimmed(
+    p_S, p_M, X_init, inlier_fraction=0.7, max_iterations=100, tolerance=1e-7, *, nearest=None
+):
     """Trimmed ICP: like point-to-point, but fit only the shortest inlier_fraction of the matches.
 
     The longest matches are the likeliest to be wrong: a model point on the side of the object
@@ -337,6 +339,10 @@ def icp_trimmed(p_S, p_M, X_init, inlier_fraction=0.7, max_iterations=100, toler
     share of the model you expect the scene to show. The price: trimming also drops the long
     matches that would pull the model back after it slid along a face, so from a poor X_init
     it can settle shifted along its longest face, which plain ICP would have corrected.
+
+    `nearest`: None, scipy's KD-tree; or another implementation of the same exact search,
+    `nearest(p_S)` -> `search`, `search(query)` -> (distances, indices) of each query point's
+    nearest scene point (registration.Open3dNearest, the production path's).
     """
     p_S, p_M = _as_cloud("p_S", p_S), _as_cloud("p_M", p_M)
     X_init = _as_transform("X_init", X_init)
@@ -344,7 +350,10 @@ def icp_trimmed(p_S, p_M, X_init, inlier_fraction=0.7, max_iterations=100, toler
     if not _is_number(inlier_fraction) or not 0 < inlier_fraction <= 1:
         raise ValueError(f"inlier_fraction must be in (0, 1], got {inlier_fraction!r}")
     keep_count = max(3, int(np.ceil(inlier_fraction * p_M.shape[1])))
-    tree = cKDTree(p_S.T)
+    if nearest is None:
+        tree, match = cKDTree(p_S.T), _ShortestMatches(keep_count)
+    else:
+        tree, match = nearest(p_S), _search
 
     def shortest(distances):
         keep = np.zeros(distances.size, dtype=bool)
@@ -356,11 +365,15 @@ def icp_trimmed(p_S, p_M, X_init, inlier_fraction=0.7, max_iterations=100, toler
         keep = shortest(distances)
         return best_fit_transform(p_M[:, keep], p_S[:, indices[keep]]), distances[keep].mean()
 
-    match = _ShortestMatches(keep_count)
     X_SM, iterations, converged = _icp_loop(
         tree, p_M, X_init, step, max_iterations, tolerance, match
     )
     return _result(tree, p_M, X_SM, iterations, converged, shortest, match)
+
+
+def _search(search, query):
+    """The `match` of _icp_loop for a search given to icp_trimmed as `nearest`."""
+    return search(query)
 
 
 class _ShortestMatches:

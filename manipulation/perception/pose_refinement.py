@@ -31,9 +31,8 @@ from pydrake.perception import BaseField, Fields, PointCloud
 from pydrake.systems.framework import LeafSystem, ValueProducer
 from scipy.spatial import cKDTree
 
-from manipulation.perception.icp import icp_trimmed
 from manipulation.perception.models import model_point_cloud
-from manipulation.perception.registration import register_point_to_point
+from manipulation.perception.registration import register_point_to_point, register_trimmed
 from manipulation.perception.segmentation import segment_box_around_guess
 
 logger = logging.getLogger("manipulation.perception")
@@ -75,10 +74,11 @@ def align_trimmed(
     max_correspondence_distance=0.01,
 ) -> RigidTransform:
     """The alignment for objects among others (a pile in a bin): trimmed ICP (`icp_trimmed`,
-    which open3d does not have), which fits only the shortest `inlier_fraction` of the model's
-    matches, so the neighbours' points in the segmentation do not drag the model into them;
-    then, as the default, the matches shorter than `max_correspondence_distance` (m) only."""
-    X_WM = icp_trimmed(p_W_segmented, p_M, X_WM_init, inlier_fraction=inlier_fraction).X
+    run on open3d's KD-tree by `registration.register_trimmed`), which fits only the shortest
+    `inlier_fraction` of the model's matches, so the neighbours' points in the segmentation do
+    not drag the model into them; then, as the default, the matches shorter than
+    `max_correspondence_distance` (m) only."""
+    X_WM = register_trimmed(p_W_segmented, p_M, X_WM_init, inlier_fraction=inlier_fraction).X
     return register_point_to_point(
         p_W_segmented, p_M, X_WM, max_correspondence_distance=max_correspondence_distance
     ).X

@@ -14,6 +14,10 @@ length change by less than `relative_tolerance`, here so small that it runs to t
 Run to it, the two give the same pose to round-off (`icp_point_to_point` with `tolerance` near
 zero and enough iterations); at their defaults open3d's is the nearer one to it, and the faster
 (`benchmarks/perception.py` measures both on the same clouds).
+
+open3d has no trimmed ICP, so `register_trimmed` is the course's `icp.icp_trimmed` loop with
+open3d's KD-tree search (`Open3dNearest`, C++) in place of scipy's: the same exact nearest
+neighbours, so the same matches and the same pose, found faster.
 """
 
 from __future__ import annotations
@@ -27,6 +31,7 @@ from manipulation.perception.icp import (
     _as_transform,
     _check_loop_arguments,
     _check_positive,
+    icp_trimmed,
 )
 
 # open3d needs a finite correspondence distance: this many metres is "no limit" on a table top.
@@ -88,4 +93,35 @@ def register_point_to_point(
         rmse=float(result.inlier_rmse) if result.fitness > 0 else np.inf,
         converged=bool(result.fitness > 0),  # only whether any match was left
         inlier_fraction=float(result.fitness),
+    )
+
+
+class Open3dNearest:
+    """Exact nearest-neighbour search in the scene points p_S (3, M) by open3d's KD-tree (the
+    `nearest` of icp.icp_trimmed): `search(query)` (3, K) -> (distances (K,), indices (K,))."""
+
+    def __init__(self, p_S):
+        o3c = _o3d().core
+        self._search = o3c.nns.NearestNeighborSearch(o3c.Tensor(np.ascontiguousarray(p_S.T)))
+        if not self._search.knn_index():
+            raise RuntimeError("open3d could not build a KD-tree of the scene points")
+        self._tensor = o3c.Tensor
+
+    def __call__(self, query):
+        indices, squared = self._search.knn_search(self._tensor(np.ascontiguousarray(query.T)), 1)
+        return np.sqrt(squared.numpy()[:, 0]), indices.numpy()[:, 0].astype(np.intp)
+
+
+def register_trimmed(
+    p_S, p_M, X_init, inlier_fraction=0.7, max_iterations=100, tolerance=1e-7
+) -> IcpResult:
+    """Trimmed ICP (icp.icp_trimmed, the same arguments and result) on open3d's KD-tree."""
+    return icp_trimmed(
+        p_S,
+        p_M,
+        X_init,
+        inlier_fraction=inlier_fraction,
+        max_iterations=max_iterations,
+        tolerance=tolerance,
+        nearest=Open3dNearest,
     )
