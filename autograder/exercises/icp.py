@@ -381,6 +381,7 @@ class IcpExercise(Exercise):
     ) + (
         "manipulation.perception.pose_refinement.align_point_to_point",
         "manipulation.perception.registration.register_point_to_point",
+        "manipulation.perception.registration.register_trimmed",
         "open3d.pipelines.registration.registration_icp",
         "open3d.pipelines.registration.registration_generalized_icp",
         "open3d.pipelines.registration.TransformationEstimationPointToPoint",
