@@ -22,7 +22,9 @@ ADD (`metrics.py`) of the estimator alone and after each refinement, as the shar
 and the area under the accuracy curve to 10 cm, over the detected objects; the time per
 estimate and per object refined; and, on the default refinement's segmented clouds, the
 course's ICP (`icp_point_to_point`) against open3d's (`register_point_to_point`), both run as
-the refinement's two passes: their time ratio and their errors.
+the refinement's two passes: their time ratio and their errors; and the course's trimmed ICP
+(`icp_trimmed`, scipy's KD-tree) against its production path (`register_trimmed`, open3d's
+KD-tree) on the same clouds: their time ratio and the largest pose difference.
 
     .venv/bin/python benchmarks/perception.py [--scenes 20] [--setups cabinet clutter_bins]
         [--noise both|off|on] [--out benchmarks/results/perception]
@@ -52,8 +54,10 @@ from manipulation.perception import (  # noqa: E402
     MakePoseRefinement,
     align_point_to_point,
     icp_point_to_point,
+    icp_trimmed,
     model_point_cloud,
     pose_error,
+    register_trimmed,
     segment_mustard_by_colour,
     segment_potted_meat_near_shelf,
 )
@@ -314,6 +318,28 @@ def _icp_pair(name, p_S, X_init, X_true) -> dict | None:
     }
 
 
+# The clutter refinement's trimmed ICP keeps this share of the matches (align_trimmed's default).
+TRIMMED_INLIER_FRACTION = 0.6
+
+
+def _trimmed_pair(name, p_S, X_init) -> dict | None:
+    """The trimmed ICP by the course's loop on scipy's KD-tree and on open3d's, on one cloud."""
+    if p_S.shape[1] < MIN_SEGMENTED_POINTS:
+        return None
+    p_M = model_point_cloud(name, 1000)
+    times, poses = [], []
+    for icp in (icp_trimmed, register_trimmed):
+        t = time.perf_counter()
+        poses.append(icp(p_S, p_M, X_init, inlier_fraction=TRIMMED_INLIER_FRACTION).X)
+        times.append(time.perf_counter() - t)
+    X, Y = poses
+    return {
+        "teaching_s": times[0],
+        "production_s": times[1],
+        "difference": float(np.abs(X.GetAsMatrix4() - Y.GetAsMatrix4()).max()),
+    }
+
+
 def evaluate(scene: Scene, noise: bool) -> dict:
     """One look at `scene`: a record per object and the step times."""
     looker = Looker(scene, noise)
@@ -329,6 +355,7 @@ def evaluate(scene: Scene, noise: bool) -> dict:
             record[kind] = _errors(name, X_true, X)
         if X_est is not None and name in seen["segmented"]:
             record["icp"] = _icp_pair(name, seen["segmented"][name], X_est, X_true)
+            record["trimmed"] = _trimmed_pair(name, seen["segmented"][name], X_est)
         objects.append(record)
     return {
         "setup": scene.setup,
@@ -377,6 +404,13 @@ def summarise(looks: list[dict]) -> dict:
             out[f"icp_{which}_adds_median"] = float(np.median([p[f"{which}_adds"] for p in pairs]))
             out[f"icp_{which}_under_2cm"] = fraction_under([p[f"{which}_adds"] for p in pairs])
         out["icp_difference_median_m"] = float(np.median([p["difference_m"] for p in pairs]))
+    trimmed = [o["trimmed"] for o in objects if o.get("trimmed")]
+    if trimmed:
+        out["trimmed_clouds"] = len(trimmed)
+        out["trimmed_time_ratio"] = sum(p["teaching_s"] for p in trimmed) / sum(
+            p["production_s"] for p in trimmed
+        )
+        out["trimmed_difference_max"] = max(p["difference"] for p in trimmed)
     return out
 
 
@@ -408,8 +442,9 @@ def table(summaries: dict) -> list[str]:
         "",
         "| setup | depth noise | rgb render (s) | estimate (s) | merged cloud (s) | refine per "
         "object: default / custom (s) | ICP clouds | course ICP / open3d time | median ADD-S: "
-        "course / open3d | median pose difference |",
-        "| --- | --- | ---: | ---: | ---: | --- | ---: | ---: | --- | ---: |",
+        "course / open3d | median pose difference | trimmed ICP: course / open3d tree time | "
+        "trimmed ICP: largest pose difference |",
+        "| --- | --- | ---: | ---: | ---: | --- | ---: | ---: | --- | ---: | ---: | ---: |",
     ]
     for (setup, noise), s in summaries.items():
         icp = (
@@ -420,11 +455,16 @@ def table(summaries: dict) -> list[str]:
             if "icp_clouds" in s
             else "0 | | | "
         )
+        trimmed = (
+            f"{s['trimmed_time_ratio']:.2f}x | {s['trimmed_difference_max']:.1e}"
+            if "trimmed_clouds" in s
+            else " | "
+        )
         lines.append(
             f"| {setup} | {'on' if noise else 'off'} | {s['render_rgb_s']:.3f} | "
             f"{s['estimate_s']:.3f} | {s['cloud_s']:.3f} | "
             f"{s['refine_default_s_per_object']:.3f} / {s['refine_custom_s_per_object']:.3f} | "
-            f"{icp} |"
+            f"{icp} | {trimmed} |"
         )
     return lines
 

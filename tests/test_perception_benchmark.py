@@ -103,3 +103,10 @@ def test_the_two_icps_agree_on_the_same_clouds(looks):
         np.median([p["production_adds"] for p in pairs])
         <= np.median([p["teaching_adds"] for p in pairs]) + 0.001
     )
+
+
+def test_the_trimmed_icp_is_the_same_on_either_tree(looks):
+    _, _, (clean, _) = looks
+    pairs = [o["trimmed"] for o in clean["objects"] if o.get("trimmed")]
+    assert pairs
+    assert max(p["difference"] for p in pairs) < 1e-9

@@ -112,16 +112,7 @@ class Open3dNearest:
         return np.sqrt(squared.numpy()[:, 0]), indices.numpy()[:, 0].astype(np.intp)
 
 
-def register_trimmed(
-    p_S, p_M, X_init, inlier_fraction=0.7, max_iterations=100, tolerance=1e-7
-) -> IcpResult:
-    """Trimmed ICP (icp.icp_trimmed, the same arguments and result) on open3d's KD-tree."""
-    return icp_trimmed(
-        p_S,
-        p_M,
-        X_init,
-        inlier_fraction=inlier_fraction,
-        max_iterations=max_iterations,
-        tolerance=tolerance,
-        nearest=Open3dNearest,
-    )
+def register_trimmed(p_S, p_M, X_init, **options) -> IcpResult:
+    """Trimmed ICP (icp.icp_trimmed: the same `options`, inlier_fraction, max_iterations and
+    tolerance, and the same result) on open3d's KD-tree."""
+    return icp_trimmed(p_S, p_M, X_init, nearest=Open3dNearest, **options)
