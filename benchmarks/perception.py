@@ -47,7 +47,10 @@ from pydrake.systems.framework import DiagramBuilder
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from manipulation.integration.wiring import MakeStationPoseRefinement  # noqa: E402
+from manipulation.integration.wiring import (  # noqa: E402
+    REFINEMENT_MODEL_POINTS,
+    MakeStationPoseRefinement,
+)
 from manipulation.models import YCB_OBJECTS  # noqa: E402
 from manipulation.perception import (  # noqa: E402
     AddPointCloudPipeline,
@@ -64,7 +67,10 @@ from manipulation.perception import (  # noqa: E402
 from manipulation.perception.dope import ESTIMATOR_CAMERA, MakeDopePoseEstimator  # noqa: E402
 from manipulation.perception.dope import keypoints as kp  # noqa: E402
 from manipulation.perception.metrics import accuracy_auc, fraction_under  # noqa: E402
-from manipulation.perception.pose_refinement import MIN_SEGMENTED_POINTS  # noqa: E402
+from manipulation.perception.pose_refinement import (  # noqa: E402
+    MIN_SEGMENTED_POINTS,
+    TRIMMED_INLIER_FRACTION,
+)
 from manipulation.station import (  # noqa: E402
     DepthNoise,
     LoadScenario,
@@ -184,12 +190,14 @@ def _custom_refinement(station):
     return MakePoseRefinement(
         names,
         segmentations={n: f for n, f in custom.items() if n in names},
-        num_points=1000,
+        num_points=REFINEMENT_MODEL_POINTS,
     )
 
 
 def _default_refinement(station):
-    return MakePoseRefinement([m.model for m in station.scenario.manipulands], num_points=1000)
+    return MakePoseRefinement(
+        [m.model for m in station.scenario.manipulands], num_points=REFINEMENT_MODEL_POINTS
+    )
 
 
 class Looker:
@@ -301,7 +309,7 @@ def _icp_pair(name, p_S, X_init, X_true) -> dict | None:
     """The refinement's two passes by the course's ICP and by open3d's, on the same cloud."""
     if p_S.shape[1] < MIN_SEGMENTED_POINTS:
         return None
-    p_M = model_point_cloud(name, 1000)
+    p_M = model_point_cloud(name, REFINEMENT_MODEL_POINTS)
     t = time.perf_counter()
     X = icp_point_to_point(p_S, p_M, X_init).X
     X = icp_point_to_point(p_S, p_M, X, max_correspondence_distance=0.01).X
@@ -318,15 +326,11 @@ def _icp_pair(name, p_S, X_init, X_true) -> dict | None:
     }
 
 
-# The clutter refinement's trimmed ICP keeps this share of the matches (align_trimmed's default).
-TRIMMED_INLIER_FRACTION = 0.6
-
-
 def _trimmed_pair(name, p_S, X_init) -> dict | None:
     """The trimmed ICP by the course's loop on scipy's KD-tree and on open3d's, on one cloud."""
     if p_S.shape[1] < MIN_SEGMENTED_POINTS:
         return None
-    p_M = model_point_cloud(name, 1000)
+    p_M = model_point_cloud(name, REFINEMENT_MODEL_POINTS)
     times, poses = [], []
     for icp in (icp_trimmed, register_trimmed):
         t = time.perf_counter()

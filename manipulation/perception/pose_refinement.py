@@ -44,6 +44,10 @@ BENCHMARK_ADD_THRESHOLD = 0.02  # m
 # ICP needs a few points to fit six degrees of freedom; with fewer, keep the initial guess.
 MIN_SEGMENTED_POINTS = 10
 
+# The share of the model's matches align_trimmed fits: about the share of an object in a pile
+# that the cameras see.
+TRIMMED_INLIER_FRACTION = 0.6
+
 
 def align_point_to_point(
     p_W_segmented, colors_segmented, p_M, X_WM_init, max_correspondence_distance=0.01
@@ -70,7 +74,7 @@ def align_trimmed(
     colors_segmented,
     p_M,
     X_WM_init,
-    inlier_fraction=0.6,
+    inlier_fraction=TRIMMED_INLIER_FRACTION,
     max_correspondence_distance=0.01,
 ) -> RigidTransform:
     """The alignment for objects among others (a pile in a bin): trimmed ICP (`icp_trimmed`,
