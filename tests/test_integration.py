@@ -66,12 +66,15 @@ def test_tracker_ports_and_docstring():
 
 
 def test_the_tracker_carries_the_held_object_with_the_hand():
-    """Latch when the fingers close on the can, follow the hand (perception ignored), release
-    where the hand let go when they open, forget the can when they close past it; sample
-    perception only every perception_period."""
+    """Latch when the fingers close on the can, follow the hand (perception ignored), forget it
+    when they let go of it in mid-air (a drop), keep it where the hand let go when they open on
+    a place (the cameras' view of it then ignored while the hand is around it), forget it when
+    they close past it; sample perception only every perception_period."""
     from pydrake.math import RigidTransform, RollPitchYaw
 
+    from manipulation.integration.tracker import FALL_HEIGHT
     from manipulation.planning.behaviors import RobotModel
+    from manipulation.planning.geometry import Z_W, object_extent
 
     robot = RobotModel(stowing_scenario())
     tracker = ObjectPoseTracker(robot, perception_period=0.5, update_period=0.1)
@@ -113,25 +116,54 @@ def test_the_tracker_carries_the_held_object_with_the_hand():
     simulator.AdvanceTo(0.65)  # a perception sample at 0.5 s: still ignored
     assert tracker.tracked(simulator.get_context()).samples == 2
     assert bundle()[SOUP].IsNearlyEqualTo(X_held, 1e-12)
-    fix("wsg_state", [0.1, 0.0])  # let go: where the hand had it ...
+    # Let go of in mid-air: it falls, nobody saw where; the next sample is believed.
+    assert robot.drop_height(SOUP, X_held) > FALL_HEIGHT
+    fix("wsg_state", [0.1, 0.0])
     simulator.AdvanceTo(0.75)
     assert tracker.tracked(simulator.get_context()).held is None
-    assert bundle()[SOUP].IsNearlyEqualTo(X_held, 1e-12)
-    simulator.AdvanceTo(1.05)  # ... and the hand still around it at the 1 s sample
-    assert bundle()[SOUP].IsNearlyEqualTo(X_held, 1e-12)
-    fix("iiwa_position", q)  # the hand gone, the next sample is believed
-    simulator.AdvanceTo(1.55)
-    assert tracker.tracked(simulator.get_context()).samples == 4
+    assert SOUP not in bundle()
+    simulator.AdvanceTo(1.05)
     assert bundle()[SOUP].IsNearlyEqualTo(far, 1e-12)
+
+    # A place: the hand low over the table, the can upright between the fingers, on the table.
+    q_low = q.copy()
+    q_low[1] += 0.2
+    X_WG_low = robot.X_WG(q_low)
+    R_WO = RollPitchYaw(np.pi / 2, 0.0, 0.0).ToRotationMatrix()  # the can's axis is its y
+    p_WO = X_WG_low.translation() + 0.077 * X_WG_low.rotation().col(1)
+    p_WO[2] = robot.surfaces["table"].z + object_extent(SOUP, R_WO, Z_W) / 2
+    X_rest = RigidTransform(R_WO, p_WO)
+    assert robot.resting_on(SOUP, X_rest) == "table"
+    fix("iiwa_position", q_low)
+    fix("pose_bundle", {SOUP: X_rest})
+    simulator.AdvanceTo(1.55)  # the 1.5 s sample sees it there
+    assert bundle()[SOUP].IsNearlyEqualTo(X_rest, 1e-12)
+    fix("wsg_state", [0.064, 0.0])
+    simulator.AdvanceTo(1.65)
+    held = tracker.tracked(simulator.get_context()).held
+    assert held is not None and held[0] == SOUP
+    X_placed = X_WG_low @ held[1]
+    fix("wsg_state", [0.1, 0.0])  # let go of on the table: where the hand had it ...
+    fix("pose_bundle", {SOUP: far})
+    simulator.AdvanceTo(1.75)
+    assert tracker.tracked(simulator.get_context()).held is None
+    assert bundle()[SOUP].IsNearlyEqualTo(X_placed, 1e-12)
+    simulator.AdvanceTo(2.05)  # ... and the hand still around it at the 2 s sample
+    assert bundle()[SOUP].IsNearlyEqualTo(X_placed, 1e-12)
+    fix("iiwa_position", q)  # the hand gone, the next sample is believed
+    simulator.AdvanceTo(2.55)
+    assert tracker.tracked(simulator.get_context()).samples == 6
+    assert bundle()[SOUP].IsNearlyEqualTo(far, 1e-12)
+
     # Gripped again, then the fingers close past it (knocked out): it is forgotten until seen.
     fix("pose_bundle", {SOUP: X_WG @ X_GO})
     fix("wsg_state", [0.1, 0.0])
-    simulator.AdvanceTo(2.05)
+    simulator.AdvanceTo(3.05)
     fix("wsg_state", [0.068, 0.0])
-    simulator.AdvanceTo(2.15)
+    simulator.AdvanceTo(3.15)
     assert tracker.tracked(simulator.get_context()).held is not None
     fix("wsg_state", [0.01, 0.0])
-    simulator.AdvanceTo(2.25)
+    simulator.AdvanceTo(3.25)
     assert SOUP not in bundle()
     fix("door_poses", {"right_door": far})  # the doors pass through, not held
     assert bundle()["right_door"].IsNearlyEqualTo(far, 1e-12)

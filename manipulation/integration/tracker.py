@@ -8,10 +8,13 @@ An object in the hand moves without being looked at, and the cameras see it badl
 fingers hide it and pull ICP towards them). So, as the thesis's Holding condition does, the
 tracker tells it from the hand: when the fingers close on an object (RobotModel.in_hand, the
 rule of the tree's `holding` fact) it fixes X_GO, centred between the fingers, and reports
-X_WO = X_WG(q) X_GO from the measured arm position q. When the fingers open, the object stays
-where the hand let go; when they close past it, nobody saw where it went, so it is left out
-until perception finds it again. Estimates of an object the open hand is around are ignored
-too: what the cameras see there is mostly fingers.
+X_WO = X_WG(q) X_GO from the measured arm position q. When the fingers open on a place (the
+object's bottom within FALL_HEIGHT of what is under it), the object stays where the hand let
+go. Let go of higher up (a drop) it falls, and when the fingers close past it nobody saw where
+it went: either way it is left out until perception finds it again. (A dropped object kept
+where it was let go of would hang in mid-air over the drop spot, and the open fingers of the
+next drop there would seem to hold it.) Estimates of an object the open hand is around are
+ignored too: what the cameras see there is mostly fingers.
 
 With `only_when_still`, a sample that falls due while the arm moves waits until it stands
 still: in clutter the arm hides the pile for most of a pick.
@@ -31,6 +34,8 @@ from manipulation.planning.behaviors import RobotModel
 
 # rad: no joint moved more than this since the last update (a tick) means the arm stands still.
 STILL_MOTION = 1e-3
+# m: an object let go of with its bottom more than this above what is under it falls.
+FALL_HEIGHT = 0.05
 
 
 @dataclasses.dataclass(frozen=True)
@@ -211,11 +216,11 @@ class ObjectPoseTracker(LeafSystem):
             between, gripped = robot.in_hand(name, poses[name], X_WG, width)
             if not gripped:
                 held = None
-                if not between:
-                    # The fingers closed past it: it is not in the hand, and nobody saw where
-                    # it went. Unknown until perception finds it again.
+                if not between or robot.drop_height(name, poses[name]) > FALL_HEIGHT:
+                    # The fingers closed past it, or let go of it in mid-air: it is not in the
+                    # hand, and nobody saw where it went. Unknown until perception finds it.
                     del poses[name]
-                # else the fingers opened: it is where the hand let go of it.
+                # else the fingers opened on a place: it is where the hand let go of it.
         else:
             best = None
             for name, X_WO in poses.items():
@@ -250,4 +255,4 @@ class ObjectPoseTracker(LeafSystem):
             return name
 
 
-__all__ = ["ObjectPoseTracker", "TrackedPoses"]
+__all__ = ["FALL_HEIGHT", "ObjectPoseTracker", "TrackedPoses"]

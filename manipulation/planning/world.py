@@ -498,6 +498,20 @@ class RobotModel:
                 return s.name
         return None
 
+    def drop_height(self, name: str, X_WO: RigidTransform) -> float:
+        """How far (m) the bottom of object `name` at X_WO is above the highest surface under
+        it that it is not below (the floor, z = 0, if there is none): how far it falls if let
+        go of there. About 0 for an object resting on a surface."""
+        model = self.objects[name]
+        p = X_WO.translation()
+        bottom = p[2] - object_extent(model, X_WO.rotation(), Z_W) / 2
+        under = [
+            s.z
+            for s in self.surfaces.values()
+            if s.contains_xy(p) and s.z <= bottom + RESTING_TOLERANCE
+        ]
+        return float(bottom - max(under, default=0.0))
+
     def door_is_open(self, door: str, X_WD: RigidTransform) -> bool:
         """door.door_is_open's rule: open beyond OPEN_ANGLE (60 deg)."""
         return bool(self.door_angles[door](X_WD) > OPEN_ANGLE)
