@@ -14,17 +14,18 @@ seeds 100-105 and 1100-1400, the clutter benchmark 0-19):
 Each settled scene is looked at with the station's three cameras, noise-free and with the
 scenario's depth-noise model (`DepthNoise()`, its defaults), by the estimator on camera 0, the
 thesis's default refinement (box around the guess, point-to-point ICP) and the setup's custom
-one (cabinet: chapter 3's mustard-by-colour and potted-meat-near-the-shelf segmentations;
-clutter: `MakeStationPoseRefinement`'s, the bins' walls left out, trimmed ICP, the guess
-moved along the camera ray, poses the cloud does not bear out left out). An object counts when
-at least half of it is visible in camera 0 (`VISIBLE`). Reported: detection recall; ADD-S and
-ADD (`metrics.py`) of the estimator alone and after each refinement, as the share under 2 cm
-and the area under the accuracy curve to 10 cm, over the detected objects; the time per
-estimate and per object refined; and, on the default refinement's segmented clouds, the
-course's ICP (`icp_point_to_point`) against open3d's (`register_point_to_point`), both run as
-the refinement's two passes: their time ratio and their errors; and the course's trimmed ICP
-(`icp_trimmed`, scipy's KD-tree) against its production path (`register_trimmed`, open3d's
-KD-tree) on the same clouds: their time ratio and the largest pose difference.
+one (cabinet: chapter 3's mustard-by-colour and potted-meat-near-the-shelf segmentations,
+the guess moved along the camera ray where that fits the cloud better, as the station's
+refinement does; clutter: `MakeStationPoseRefinement`'s, the bins' walls left out, trimmed
+ICP, the guess moved along the camera ray, poses the cloud does not bear out left out). An
+object counts when at least half of it is visible in camera 0 (`VISIBLE`). Reported: detection
+recall; ADD-S and ADD (`metrics.py`) of the estimator alone and after each refinement, as the
+share under 2 cm and the area under the accuracy curve to 10 cm, over the detected objects;
+the time per estimate and per object refined; and, on the default refinement's segmented
+clouds, the course's ICP (`icp_point_to_point`) against open3d's (`register_point_to_point`),
+both run as the refinement's two passes: their time ratio and their errors; and the course's
+trimmed ICP (`icp_trimmed`, scipy's KD-tree) against its production path (`register_trimmed`,
+open3d's KD-tree) on the same clouds: their time ratio and the largest pose difference.
 
     .venv/bin/python benchmarks/perception.py [--scenes 20] [--setups cabinet clutter_bins]
         [--noise both|off|on] [--out benchmarks/results/perception]
@@ -50,6 +51,7 @@ sys.path.insert(0, str(ROOT))
 from manipulation.integration.wiring import (  # noqa: E402
     REFINEMENT_MODEL_POINTS,
     MakeStationPoseRefinement,
+    station_guess_corrections,
 )
 from manipulation.models import YCB_OBJECTS  # noqa: E402
 from manipulation.perception import (  # noqa: E402
@@ -190,6 +192,7 @@ def _custom_refinement(station):
     return MakePoseRefinement(
         names,
         segmentations={n: f for n, f in custom.items() if n in names},
+        corrections=station_guess_corrections(station),
         num_points=REFINEMENT_MODEL_POINTS,
     )
 

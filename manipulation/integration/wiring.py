@@ -211,12 +211,13 @@ REFINEMENT_MODEL_POINTS = 1000
 
 def MakeStationPoseRefinement(station, num_points: int = REFINEMENT_MODEL_POINTS) -> System:
     """The default refinement: PoseRefinement (MakePoseRefinement) with a model of every object
-    of the station's scenario, of `num_points` points each. In the cabinet setup, with the
-    thesis's default segmentation and ICP. In the clutter setup the objects lie in a pile in a
-    bin: each is segmented without the bins' points (`segment_box_off_static`) and aligned by
-    trimmed ICP (`align_trimmed`), which ignores the neighbours' points that the box keeps; a
-    pose the cloud does not bear out (`fits_the_cloud`: in a pile the estimator's misses are
-    tens of centimetres off, where nothing is segmented) is left out rather than passed on."""
+    of the station's scenario, of `num_points` points each, and the station's guess corrections
+    (`station_guess_corrections`). In the cabinet setup, with the thesis's default segmentation
+    and ICP. In the clutter setup the objects lie in a pile in a bin: each is segmented without
+    the bins' points (`segment_box_off_static`) and aligned by trimmed ICP (`align_trimmed`),
+    which ignores the neighbours' points that the box keeps; a pose the cloud does not bear out
+    (`fits_the_cloud`: in a pile the estimator's misses are tens of centimetres off, where
+    nothing is segmented) is left out rather than passed on."""
     import functools
 
     from manipulation.perception import (
@@ -224,27 +225,15 @@ def MakeStationPoseRefinement(station, num_points: int = REFINEMENT_MODEL_POINTS
         align_trimmed,
         fits_the_cloud,
         segment_box_off_static,
-        snap_along_ray,
     )
 
     names = list(dict.fromkeys(m.model for m in station.scenario.manipulands))
+    corrections = station_guess_corrections(station)
     if station.scenario.setup != "clutter_bins":
-        return MakePoseRefinement(names, num_points=num_points)
-    boxes = static_boxes(station, ("bin1", "bin2"))
-    segment = functools.partial(segment_box_off_static, static_boxes=boxes)
-    # The estimator's camera is 1.2 m from bin1, where a few pixels of keypoint error are
-    # centimetres of depth: the guesses are moved along its line of sight onto the surface the
-    # cloud shows there first.
-    from manipulation.perception.dope import ESTIMATOR_CAMERA
-
-    corrections = {}
-    if ESTIMATOR_CAMERA in station.camera_names():
-        correct = functools.partial(
-            snap_along_ray,
-            static_boxes=boxes,
-            p_WC=station.camera_pose(ESTIMATOR_CAMERA).translation(),
-        )
-        corrections = {n: correct for n in names}
+        return MakePoseRefinement(names, num_points=num_points, corrections=corrections)
+    segment = functools.partial(
+        segment_box_off_static, static_boxes=static_boxes(station, ("bin1", "bin2"))
+    )
     return MakePoseRefinement(
         names,
         segmentations={n: segment for n in names},
@@ -255,9 +244,34 @@ def MakeStationPoseRefinement(station, num_points: int = REFINEMENT_MODEL_POINTS
     )
 
 
+def station_guess_corrections(station) -> dict:
+    """name -> the guess correction of each object of the station's scenario (PoseRefinement's
+    `correct`), {} without the estimator's camera. The estimator's camera is over a metre
+    from the objects, where a few pixels of keypoint error are centimetres of depth, so the
+    guesses are moved along its line of sight onto the surface the cloud shows there first.
+    In a pile that is always done (`snap_along_ray`), the bins' walls and floor not counting;
+    on the shelves only where the moved guess fits the cloud better (`snap_if_it_fits`): a line
+    of sight that misses the object meets what is behind it."""
+    import functools
+
+    from manipulation.perception import snap_along_ray, snap_if_it_fits
+    from manipulation.perception.dope import ESTIMATOR_CAMERA
+
+    if ESTIMATOR_CAMERA not in station.camera_names():
+        return {}
+    p_WC = station.camera_pose(ESTIMATOR_CAMERA).translation()
+    if station.scenario.setup == "clutter_bins":
+        correct = functools.partial(
+            snap_along_ray, static_boxes=static_boxes(station, ("bin1", "bin2")), p_WC=p_WC
+        )
+    else:
+        correct = functools.partial(snap_if_it_fits, p_WC=p_WC)
+    return {m.model: correct for m in station.scenario.manipulands}
+
+
 def static_boxes(station, model_instances) -> list:
-    """The box collision geometries of the (welded) `model_instances` of the station's plant,
-    as [(X_WB, half sizes)] in the world frame."""
+    """The box collision geometries of the welded bodies of `model_instances` of the station's
+    plant (not a door on its hinge), as [(X_WB, half sizes)] in the world frame."""
     from pydrake.geometry import Box
 
     plant = station.plant()
@@ -268,6 +282,8 @@ def static_boxes(station, model_instances) -> list:
         instance = plant.GetModelInstanceByName(name)
         for index in plant.GetBodyIndices(instance):
             body = plant.get_body(index)
+            if not plant.IsAnchored(body):
+                continue
             X_WB = plant.EvalBodyPoseInWorld(context, body)
             for g in plant.GetCollisionGeometriesForBody(body):
                 shape = inspector.GetShape(g)
@@ -382,4 +398,5 @@ __all__ = [
     "RUNNER_STATION_INPUTS",
     "TREE_STATION_INPUTS",
     "WSG_FORCE_LIMIT",
+    "station_guess_corrections",
 ]

@@ -44,8 +44,10 @@ from manipulation.perception.pose_refinement import (
     PoseRefinement,
     align_point_to_point,
     align_trimmed,
+    cloud_support,
     fits_the_cloud,
     pose_error,
+    snap_if_it_fits,
 )
 from manipulation.perception.registration import (
     Open3dNearest,
@@ -82,6 +84,7 @@ __all__ = [
     "PoseRefinement",
     "align_point_to_point",
     "align_trimmed",
+    "cloud_support",
     "fits_the_cloud",
     "camera_info",
     "crop",
@@ -103,6 +106,7 @@ __all__ = [
     "segment_mustard_by_colour",
     "segment_potted_meat_near_shelf",
     "snap_along_ray",
+    "snap_if_it_fits",
 ]
 
 # The estimator needs torch (a second or two to import); load it only when it is asked for.

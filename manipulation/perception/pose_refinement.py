@@ -9,8 +9,10 @@ scene cloud with a *segmentation* function, then fits the object's model points 
 
 The defaults are the thesis's: `segment_box_around_guess` and point-to-point ICP from the guess
 (`align_point_to_point`, which adds a second, outlier-rejecting pass; both passes are open3d's
-ICP, `registration.py`). An optional per-object *check* of the result leaves out a pose the
-cloud does not bear out (`fits_the_cloud`):
+ICP, `registration.py`). An optional per-object *correction* of the guess comes first (e.g.
+`snap_if_it_fits`: moved along the camera's line of sight onto the surface seen there), and an
+optional per-object *check* of the result leaves out a pose the cloud does not bear out
+(`fits_the_cloud`):
 
     check(p_W, colors, p_M, X_WM) -> "" (keep it) or why not (leave the object out)
 
@@ -33,7 +35,7 @@ from scipy.spatial import cKDTree
 
 from manipulation.perception.models import model_point_cloud
 from manipulation.perception.registration import register_point_to_point, register_trimmed
-from manipulation.perception.segmentation import segment_box_around_guess
+from manipulation.perception.segmentation import segment_box_around_guess, snap_along_ray
 
 logger = logging.getLogger("manipulation.perception")
 
@@ -257,21 +259,29 @@ def MakePoseRefinement(
     )
 
 
-def fits_the_cloud(
-    p_W, colors, p_M, X_WM: RigidTransform, *, min_fraction: float = 0.3, distance: float = 0.01
-) -> str:
-    """A check for PoseRefinement: "" when at least `min_fraction` of the model's points at X_WM
-    lie within `distance` (m) of a scene point, else why not. The cameras see about half of an
-    object's surface, so a right pose has a good share of its points on the cloud; an estimate
-    that neither segmentation nor ICP could bring onto the object (one the estimator put tens
-    of centimetres off along its line of sight) has almost none."""
+def cloud_support(p_W, p_M, X_WM: RigidTransform, distance: float = 0.01) -> float | None:
+    """The share of the model's points at X_WM that lie within `distance` (m) of a scene point
+    of p_W (3, N); None when no scene point is that close to the model's bounding box."""
     p_WM = X_WM @ np.asarray(p_M, dtype=float)
     lo, hi = p_WM.min(axis=1) - distance, p_WM.max(axis=1) + distance
     near = np.all((p_W >= lo[:, None]) & (p_W <= hi[:, None]), axis=0)
     if not near.any():
-        return f"no scene point within {1000 * distance:.0f} mm of it"
+        return None
     d, _ = cKDTree(p_W[:, near].T).query(p_WM.T, distance_upper_bound=distance)
-    fraction = float(np.mean(d <= distance))
+    return float(np.mean(d <= distance))
+
+
+def fits_the_cloud(
+    p_W, colors, p_M, X_WM: RigidTransform, *, min_fraction: float = 0.3, distance: float = 0.01
+) -> str:
+    """A check for PoseRefinement: "" when at least `min_fraction` of the model's points at X_WM
+    lie within `distance` (m) of a scene point (`cloud_support`), else why not. The cameras see
+    about half of an object's surface, so a right pose has a good share of its points on the
+    cloud; an estimate that neither segmentation nor ICP could bring onto the object (one the
+    estimator put tens of centimetres off along its line of sight) has almost none."""
+    fraction = cloud_support(p_W, p_M, X_WM, distance)
+    if fraction is None:
+        return f"no scene point within {1000 * distance:.0f} mm of it"
     if fraction < min_fraction:
         return (
             f"only {100 * fraction:.0f} % of its model points are within "
@@ -279,6 +289,22 @@ def fits_the_cloud(
             f"needed)"
         )
     return ""
+
+
+def snap_if_it_fits(
+    p_W, colors, p_M, X_WM_init: RigidTransform, p_WC, *, distance: float = 0.01, **snap
+) -> RigidTransform:
+    """A guess correction: `snap_along_ray`'s guess (the camera at p_WC, `snap` its other
+    options) where more of the model's points lie within `distance` (m) of the cloud than at
+    the guess itself (`cloud_support`), else the guess. On the shelves the line of sight through
+    a guess that is off across it can miss the object and meet another object or the cabinet's
+    back behind it; the snapped guess is then worse, and this keeps the estimator's."""
+    snapped = snap_along_ray(p_W, colors, p_M, X_WM_init, p_WC, **snap)
+    if snapped is X_WM_init:
+        return X_WM_init
+    before = cloud_support(p_W, p_M, X_WM_init, distance) or 0.0
+    after = cloud_support(p_W, p_M, snapped, distance) or 0.0
+    return snapped if after > before else X_WM_init
 
 
 def _empty_cloud() -> PointCloud:
