@@ -169,6 +169,55 @@ def test_the_tracker_carries_the_held_object_with_the_hand():
     assert bundle()["right_door"].IsNearlyEqualTo(far, 1e-12)
 
 
+def test_the_tracker_latches_only_as_the_fingers_close():
+    """Fingers opening after a drop pass through the width of what lies between them: a can
+    lying along their travel reads as gripped at 100 mm (RobotModel.in_hand) as they open
+    past it, but they are not closing on it, so it is not latched (seed 5 of the full-stack
+    clutter sweep at c552a34 held a box in bin2 so from 166 s on). Closing onto it from the
+    full stroke latches it."""
+    from pydrake.math import RigidTransform, RollPitchYaw
+
+    from manipulation.planning.behaviors import RobotModel
+
+    robot = RobotModel(stowing_scenario())
+    tracker = ObjectPoseTracker(robot, perception_period=0.5, update_period=0.1)
+    context = tracker.CreateDefaultContext()
+    q = robot.q_home.copy()
+    X_WG = robot.X_WG(q)
+    # The can lying with its axis along the fingers' travel (G's x), centred between them.
+    X_WO = X_WG @ RigidTransform(RollPitchYaw(0.0, 0.0, np.pi / 2), [0.0, 0.077, 0.0])
+    stroke, open_past = 0.110, 0.100
+    assert robot.in_hand(SOUP, X_WO, X_WG, open_past)[1]  # the rule alone would grip it
+    assert not robot.in_hand(SOUP, X_WO, X_WG, stroke)[1]
+    inputs = {
+        "pose_bundle": {SOUP: X_WO},
+        "iiwa_position": q,
+        "wsg_state": [0.060, 0.0],
+        "door_poses": {},
+    }
+    for name, value in inputs.items():
+        tracker.GetInputPort(name).FixValue(context, value)
+    simulator = Simulator(tracker, context)
+
+    def fix(name, value):
+        tracker.GetInputPort(name).FixValue(simulator.get_mutable_context(), value)
+
+    def held():
+        return tracker.tracked(simulator.get_context()).held
+
+    simulator.AdvanceTo(0.05)
+    for t, width in [(0.15, 0.080), (0.25, 0.095), (0.35, open_past), (0.45, open_past)]:
+        fix("wsg_state", [width, 0.0])  # opening past it, then standing open
+        simulator.AdvanceTo(t)
+        assert held() is None
+    fix("wsg_state", [stroke, 0.0])
+    simulator.AdvanceTo(0.55)
+    assert held() is None
+    fix("wsg_state", [open_past, 0.0])  # closing from the full stroke onto it
+    simulator.AdvanceTo(0.65)
+    assert held() is not None and held()[0] == SOUP
+
+
 def test_the_tracker_can_look_only_while_the_arm_stands_still():
     """With only_when_still, a sample due while the arm moves waits until it stands still (the
     later ones keep to the period); without, samples keep to the period."""

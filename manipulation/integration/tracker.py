@@ -6,15 +6,18 @@ slower than the tree's ticks, so the tracker samples the refined pose bundle onl
 
 An object in the hand moves without being looked at, and the cameras see it badly then (the
 fingers hide it and pull ICP towards them). So, as the thesis's Holding condition does, the
-tracker tells it from the hand: when the fingers close on an object (RobotModel.in_hand, the
-rule of the tree's `holding` fact) it fixes X_GO, centred between the fingers, and reports
-X_WO = X_WG(q) X_GO from the measured arm position q. When the fingers open on a place (the
-object's bottom within FALL_HEIGHT of what is under it), the object stays where the hand let
-go. Let go of higher up (a drop) it falls, and when the fingers close past it nobody saw where
-it went: either way it is left out until perception finds it again. (A dropped object kept
-where it was let go of would hang in mid-air over the drop spot, and the open fingers of the
-next drop there would seem to hold it.) Estimates of an object the open hand is around are
-ignored too: what the cameras see there is mostly fingers.
+tracker tells it from the hand: when the fingers close on an object (they are closing, and
+RobotModel.in_hand, the rule of the tree's `holding` fact, says it is gripped) it fixes X_GO,
+centred between the fingers, and reports X_WO = X_WG(q) X_GO from the measured arm position
+q. Fingers that open pass through the width of whatever lies between them; as they are not
+closing, that is no grasp.
+
+When the fingers open on a place (the object's bottom within FALL_HEIGHT of what is under
+it), the object stays where the hand let go. Let go of higher up (a drop) it falls, and when
+the fingers close past it nobody saw where it went: either way it is left out until
+perception finds it again. (A dropped object kept where it was let go of would hang in
+mid-air over the drop spot, where the next drop's fingers would close on it.) Estimates of an
+object the open hand is around are ignored too: what the cameras see there is mostly fingers.
 
 With `only_when_still`, a sample that falls due while the arm moves waits until it stands
 still: in clutter the arm hides the pile for most of a pick.
@@ -36,6 +39,8 @@ from manipulation.planning.behaviors import RobotModel
 STILL_MOTION = 1e-3
 # m: an object let go of with its bottom more than this above what is under it falls.
 FALL_HEIGHT = 0.05
+# m: the fingers are closing when their separation shrank by more than this since the last update.
+CLOSING_MOTION = 5e-4
 
 
 @dataclasses.dataclass(frozen=True)
@@ -43,13 +48,15 @@ class TrackedPoses:
     """The tracker's abstract state: the last pose of every object (`poses`), the held object
     and its pose in the gripper (`held` = (name, X_GO), or None), when the next perception
     sample is due (`next_sample`, s), how many there have been (`samples`), and the arm's
-    position at the last update (`q`, to tell whether it stands still)."""
+    position and the fingers' separation at the last update (`q`, to tell whether it stands
+    still; `width`, m, whether the fingers are closing)."""
 
     poses: dict
     held: tuple | None = None
     next_sample: float = 0.0
     samples: int = 0
     q: tuple | None = None
+    width: float | None = None
 
     def __deepcopy__(self, memo):  # immutable: Drake's copies may share it
         return self
@@ -81,7 +88,7 @@ class ObjectPoseTracker(LeafSystem):
       knows the object (a YCB model name is resolved), else as perceived.
 
     A periodic unrestricted update every `update_period` (the tree's tick, by default) looks
-    at the hand: it latches an object the fingers have closed on, and releases it when they no
+    at the hand: it latches an object the closing fingers grip, and releases it when they no
     longer hold it. Perception is sampled at the updates at k `perception_period` (and at
     initialization if `sample_at_initialization`: on a hardware station the first images
     arrive only after the simulation starts, so it waits for the first period). An object the
@@ -152,11 +159,17 @@ class ObjectPoseTracker(LeafSystem):
     def _Initialize(self, context, state):
         self.history.clear()
         t = context.get_time()
+        hand = self._hand(context)
         track = TrackedPoses(
-            {}, None, next_sample=t, samples=0, q=tuple(float(x) for x in self._q.Eval(context))
+            {},
+            None,
+            next_sample=t,
+            samples=0,
+            q=tuple(float(x) for x in self._q.Eval(context)),
+            width=hand[1],
         )
         if self._sample_at_initialization:
-            track = self._look(context, track, self._hand(context))
+            track = self._look(context, track, hand)
         else:
             track = dataclasses.replace(track, next_sample=t + self._perception_period)
         state.get_mutable_abstract_state(self._state).set_value(track)
@@ -167,7 +180,7 @@ class ObjectPoseTracker(LeafSystem):
         still = track.q is not None and max(abs(a - b) for a, b in zip(q, track.q)) <= STILL_MOTION
         if context.get_time() >= track.next_sample - 1e-9 and (still or not self._only_when_still):
             track = self._look(context, track, hand)
-        track = dataclasses.replace(self._grasp(track, hand), q=q)
+        track = dataclasses.replace(self._grasp(track, hand), q=q, width=hand[1])
         state.get_mutable_abstract_state(self._state).set_value(track)
 
     def _hand(self, context) -> tuple[RigidTransform, float]:
@@ -206,7 +219,7 @@ class ObjectPoseTracker(LeafSystem):
         )
 
     def _grasp(self, track: TrackedPoses, hand) -> TrackedPoses:
-        """Latches an object the fingers have closed on; releases one they no longer hold."""
+        """Latches an object the closing fingers grip; releases one they no longer hold."""
         robot = self._robot
         X_WG, width = hand
         poses, held = dict(track.poses), track.held
@@ -221,7 +234,7 @@ class ObjectPoseTracker(LeafSystem):
                     # hand, and nobody saw where it went. Unknown until perception finds it.
                     del poses[name]
                 # else the fingers opened on a place: it is where the hand let go of it.
-        else:
+        elif track.width is not None and width < track.width - CLOSING_MOTION:
             best = None
             for name, X_WO in poses.items():
                 if name in robot.objects and robot.in_hand(name, X_WO, X_WG, width)[1]:
@@ -255,4 +268,4 @@ class ObjectPoseTracker(LeafSystem):
             return name
 
 
-__all__ = ["FALL_HEIGHT", "ObjectPoseTracker", "TrackedPoses"]
+__all__ = ["CLOSING_MOTION", "FALL_HEIGHT", "ObjectPoseTracker", "TrackedPoses"]
