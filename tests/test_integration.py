@@ -70,7 +70,7 @@ def test_the_tracker_carries_the_held_object_with_the_hand():
     when they let go of it in mid-air (a drop), keep it where the hand let go when they open on
     a place (the cameras' view of it then ignored while the hand is around it), forget it when
     they close past it; sample perception only every perception_period."""
-    from pydrake.math import RigidTransform, RollPitchYaw
+    from pydrake.math import RigidTransform, RollPitchYaw, RotationMatrix
 
     from manipulation.integration.tracker import FALL_HEIGHT
     from manipulation.planning.behaviors import RobotModel
@@ -118,6 +118,13 @@ def test_the_tracker_carries_the_held_object_with_the_hand():
     assert bundle()[SOUP].IsNearlyEqualTo(X_held, 1e-12)
     # Let go of in mid-air: it falls, nobody saw where; the next sample is believed.
     assert robot.drop_height(SOUP, X_held) > FALL_HEIGHT
+    # (On top of another object it would rest: no drop.)
+    bottom = X_held.translation()[2] - object_extent(SOUP, X_held.rotation(), Z_W) / 2
+    box = "004_sugar_box"
+    X_box = RigidTransform(
+        [*X_held.translation()[:2], bottom - object_extent(box, RotationMatrix(), Z_W) / 2]
+    )
+    assert abs(robot.drop_height(SOUP, X_held, {box: X_box})) < 1e-9
     fix("wsg_state", [0.1, 0.0])
     simulator.AdvanceTo(0.75)
     assert tracker.tracked(simulator.get_context()).held is None

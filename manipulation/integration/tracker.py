@@ -13,7 +13,8 @@ q. Fingers that open pass through the width of whatever lies between them; as th
 closing, that is no grasp.
 
 When the fingers open on a place (the object's bottom within FALL_HEIGHT of what is under
-it), the object stays where the hand let go. Let go of higher up (a drop) it falls, and when
+it: a surface, or another object the tracker knows of), the object stays where the hand let
+go. Let go of higher up (a drop) it falls, and when
 the fingers close past it nobody saw where it went: either way it is left out until
 perception finds it again. (A dropped object kept where it was let go of would hang in
 mid-air over the drop spot, where the next drop's fingers would close on it.) Estimates of an
@@ -229,7 +230,7 @@ class ObjectPoseTracker(LeafSystem):
             between, gripped = robot.in_hand(name, poses[name], X_WG, width)
             if not gripped:
                 held = None
-                if not between or robot.drop_height(name, poses[name]) > FALL_HEIGHT:
+                if not between or robot.drop_height(name, poses[name], poses) > FALL_HEIGHT:
                     # The fingers closed past it, or let go of it in mid-air: it is not in the
                     # hand, and nobody saw where it went. Unknown until perception finds it.
                     del poses[name]

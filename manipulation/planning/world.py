@@ -22,7 +22,13 @@ from pydrake.systems.framework import Diagram
 from manipulation.models import YCB_OBJECTS
 from manipulation.planning import ik, motion
 from manipulation.planning.door import DOORS, OPEN_ANGLE, DoorAngle
-from manipulation.planning.geometry import Z_W, object_extent, station_surfaces, width_between
+from manipulation.planning.geometry import (
+    Z_W,
+    footprint_radius,
+    object_extent,
+    station_surfaces,
+    width_between,
+)
 from manipulation.planning.motion import MOTION, MotionParams
 from manipulation.planning.plan_data import PlanData
 from manipulation.planning.strips import YCB_MODELS
@@ -498,19 +504,27 @@ class RobotModel:
                 return s.name
         return None
 
-    def drop_height(self, name: str, X_WO: RigidTransform) -> float:
-        """How far (m) the bottom of object `name` at X_WO is above the highest surface under
-        it that it is not below (the floor, z = 0, if there is none): how far it falls if let
-        go of there. About 0 for an object resting on a surface."""
+    def drop_height(self, name: str, X_WO: RigidTransform, others: dict | None = None) -> float:
+        """How far (m) the bottom of object `name` at X_WO is above what is under it: the
+        highest surface, or top of one of the `others` (name -> X_WO of other objects, whose
+        footprints overlap its own), that it is not below; the floor, z = 0, if none. How far
+        it falls if let go of there: about 0 for an object resting on a surface or on
+        another object."""
         model = self.objects[name]
         p = X_WO.translation()
         bottom = p[2] - object_extent(model, X_WO.rotation(), Z_W) / 2
-        under = [
-            s.z
-            for s in self.surfaces.values()
-            if s.contains_xy(p) and s.z <= bottom + RESTING_TOLERANCE
-        ]
-        return float(bottom - max(under, default=0.0))
+        under = [s.z for s in self.surfaces.values() if s.contains_xy(p)]
+        radius = footprint_radius(model, X_WO)
+        for other, X in (others or {}).items():
+            if other == name or other not in self.objects:
+                continue
+            m = self.objects[other]
+            q = X.translation()
+            if np.hypot(*(q[:2] - p[:2])) < radius + footprint_radius(m, X):
+                under.append(q[2] + object_extent(m, X.rotation(), Z_W) / 2)
+        return float(
+            bottom - max((z for z in under if z <= bottom + RESTING_TOLERANCE), default=0.0)
+        )
 
     def door_is_open(self, door: str, X_WD: RigidTransform) -> bool:
         """door.door_is_open's rule: open beyond OPEN_ANGLE (60 deg)."""
