@@ -65,6 +65,28 @@ def test_tracker_ports_and_docstring():
         ObjectPoseTracker(RobotModel(stowing_scenario()), perception_period=0.05)
 
 
+def _tracker_simulator(robot, bundle, q, wsg_width):
+    """An ObjectPoseTracker (perception every 0.5 s, a tick every 0.1 s) in a Simulator, its
+    inputs fixed (the perceived `bundle`, the arm at q, the fingers `wsg_width` apart, no
+    doors), and fix(name, value), which sets one of them anew."""
+    tracker = ObjectPoseTracker(robot, perception_period=0.5, update_period=0.1)
+    context = tracker.CreateDefaultContext()
+    inputs = {
+        "pose_bundle": bundle,
+        "iiwa_position": q,
+        "wsg_state": [wsg_width, 0.0],
+        "door_poses": {},
+    }
+    for name, value in inputs.items():
+        tracker.GetInputPort(name).FixValue(context, value)
+    simulator = Simulator(tracker, context)
+
+    def fix(name, value):
+        tracker.GetInputPort(name).FixValue(simulator.get_mutable_context(), value)
+
+    return tracker, simulator, fix
+
+
 def test_the_tracker_carries_the_held_object_with_the_hand():
     """Latch when the fingers close on the can, follow the hand (perception ignored), forget it
     when they let go of it in mid-air (a drop), keep it where the hand let go when they open on
@@ -77,28 +99,15 @@ def test_the_tracker_carries_the_held_object_with_the_hand():
     from manipulation.planning.geometry import Z_W, object_extent
 
     robot = RobotModel(stowing_scenario())
-    tracker = ObjectPoseTracker(robot, perception_period=0.5, update_period=0.1)
-    context = tracker.CreateDefaultContext()
     q = robot.q_home.copy()
     X_WG = robot.X_WG(q)
     # The can between the fingers, 5 mm off centre along their travel (G's x).
     X_GO = RigidTransform(RollPitchYaw(0.1, 0.0, 0.0), [0.005, 0.077, 0.0])
     far = RigidTransform([0.6, 0.2, 0.04])
-    inputs = {
-        "pose_bundle": {SOUP: X_WG @ X_GO},
-        "iiwa_position": q,
-        "wsg_state": [0.09, 0.0],
-        "door_poses": {},
-    }
-    for name, value in inputs.items():
-        tracker.GetInputPort(name).FixValue(context, value)
-    simulator = Simulator(tracker, context)
+    tracker, simulator, fix = _tracker_simulator(robot, {SOUP: X_WG @ X_GO}, q, 0.09)
 
     def bundle():
         return tracker.GetOutputPort("pose_bundle").Eval(simulator.get_context())
-
-    def fix(name, value):
-        tracker.GetInputPort(name).FixValue(simulator.get_mutable_context(), value)
 
     simulator.AdvanceTo(0.05)  # initialization: the first sample; the fingers open
     assert tracker.tracked(simulator.get_context()).held is None
@@ -187,8 +196,6 @@ def test_the_tracker_latches_only_as_the_fingers_close():
     from manipulation.planning.behaviors import RobotModel
 
     robot = RobotModel(stowing_scenario())
-    tracker = ObjectPoseTracker(robot, perception_period=0.5, update_period=0.1)
-    context = tracker.CreateDefaultContext()
     q = robot.q_home.copy()
     X_WG = robot.X_WG(q)
     # The can lying with its axis along the fingers' travel (G's x), centred between them.
@@ -196,18 +203,7 @@ def test_the_tracker_latches_only_as_the_fingers_close():
     stroke, open_past = 0.110, 0.100
     assert robot.in_hand(SOUP, X_WO, X_WG, open_past)[1]  # the rule alone would grip it
     assert not robot.in_hand(SOUP, X_WO, X_WG, stroke)[1]
-    inputs = {
-        "pose_bundle": {SOUP: X_WO},
-        "iiwa_position": q,
-        "wsg_state": [0.060, 0.0],
-        "door_poses": {},
-    }
-    for name, value in inputs.items():
-        tracker.GetInputPort(name).FixValue(context, value)
-    simulator = Simulator(tracker, context)
-
-    def fix(name, value):
-        tracker.GetInputPort(name).FixValue(simulator.get_mutable_context(), value)
+    tracker, simulator, fix = _tracker_simulator(robot, {SOUP: X_WO}, q, 0.060)
 
     def held():
         return tracker.tracked(simulator.get_context()).held

@@ -191,18 +191,25 @@ def test_the_clutter_segmentation_leaves_out_the_bins():
     assert np.all(own == 0.0)  # every point kept is the can's
 
 
-def test_snap_along_ray_puts_the_guess_on_the_seen_surface():
-    """A box seen face-on through its +z face, guessed 30 cm too far along the line of sight
-    (and 1 cm across it): the snapped guess is back within a few millimetres along the ray."""
-    from manipulation.perception import snap_along_ray
-
-    name = "004_sugar_box"
-    p_M = model_point_cloud(name, 8000)  # about a camera's density at 1.2 m
+def _box_seen_face_on():
+    """The sugar box seen face-on through its +z face by a camera 1.2 m up: its model points
+    p_M, the camera's position p_WC, its pose X_WO, the points seen and the line of sight
+    through its centre (a unit vector)."""
+    p_M = model_point_cloud("004_sugar_box", 8000)  # about a camera's density at 1.2 m
     p_WC = np.array([0.0, 0.0, 1.2])
     X_WO = RigidTransform(RotationMatrix.MakeXRotation(np.pi), [0.01, 0.0, 0.1])
     p_W = X_WO @ p_M
     seen = p_W[:, p_W[2] > p_W[2].max() - 0.002]  # its face towards the camera
     ray = (X_WO.translation() - p_WC) / np.linalg.norm(X_WO.translation() - p_WC)
+    return p_M, p_WC, X_WO, seen, ray
+
+
+def test_snap_along_ray_puts_the_guess_on_the_seen_surface():
+    """A box seen face-on through its +z face, guessed 30 cm too far along the line of sight
+    (and 1 cm across it): the snapped guess is back within a few millimetres along the ray."""
+    from manipulation.perception import snap_along_ray
+
+    p_M, p_WC, X_WO, seen, ray = _box_seen_face_on()
     guess = RigidTransform(X_WO.rotation(), X_WO.translation() + 0.3 * ray + [0.01, 0, 0])
     snapped = snap_along_ray(seen, None, p_M, guess, p_WC)
     error = snapped.translation() - X_WO.translation()
@@ -210,6 +217,32 @@ def test_snap_along_ray_puts_the_guess_on_the_seen_surface():
     assert np.linalg.norm(error) < 0.015
     # Nothing near the ray: the guess stays as it is.
     assert snap_along_ray(seen + [[1.0], [0.0], [0.0]], None, p_M, guess, p_WC) is guess
+
+
+def test_snap_if_it_fits_keeps_the_snap_only_where_the_cloud_bears_it_out():
+    """A box seen face-on through its +z face: a guess 30 cm too far along the line of sight is
+    snapped back (more of the model on the cloud there); a right guess behind something thin
+    on the line of sight stays where it is (snapped onto that, less of the model would be)."""
+    from manipulation.perception import cloud_support, snap_along_ray, snap_if_it_fits
+
+    p_M, p_WC, X_WO, seen, ray = _box_seen_face_on()
+    far = RigidTransform(X_WO.rotation(), X_WO.translation() + 0.3 * ray)
+    snapped = snap_if_it_fits(seen, None, p_M, far, p_WC)
+    assert snapped.IsExactlyEqualTo(snap_along_ray(seen, None, p_M, far, p_WC))
+    assert abs((snapped.translation() - X_WO.translation()) @ ray) < 0.005
+    assert cloud_support(seen, p_M, snapped) > 0.1 and cloud_support(seen, p_M, far) is None
+    # A thin plate 10 cm nearer the camera, across the line of sight: the first surface there.
+    u, v = np.meshgrid(np.linspace(-0.03, 0.03, 31), np.linspace(-0.03, 0.03, 31))
+    plate = (X_WO.translation() - 0.1 / abs(ray[2]) * ray)[:, None] + np.vstack(
+        [u.ravel(), v.ravel(), np.zeros(u.size)]
+    )
+    scene = np.hstack([seen, plate])
+    onto_strip = snap_along_ray(scene, None, p_M, X_WO, p_WC)
+    assert np.linalg.norm(onto_strip.translation() - X_WO.translation()) > 0.05
+    assert snap_if_it_fits(scene, None, p_M, X_WO, p_WC) is X_WO
+    # Nothing near the ray: the guess stays as it is.
+    assert snap_if_it_fits(seen + [[1.0], [0.0], [0.0]], None, p_M, far, p_WC) is far
+    assert cloud_support(seen, p_M, RigidTransform([5.0, 0.0, 0.0])) is None
 
 
 def test_finds_objects_in_the_pile(scenes):

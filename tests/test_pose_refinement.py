@@ -214,38 +214,6 @@ def test_a_check_leaves_out_a_pose_the_cloud_does_not_bear_out(scene, caplog):
         MakePoseRefinement([SOUP], checks={MUSTARD: fits_the_cloud})
 
 
-def test_snap_if_it_fits_keeps_the_snap_only_where_the_cloud_bears_it_out():
-    """A box seen face-on through its +z face: a guess 30 cm too far along the line of sight is
-    snapped back (more of the model on the cloud there); a right guess behind something thin
-    on the line of sight stays where it is (snapped onto that, less of the model would be)."""
-    from manipulation.perception import cloud_support, snap_along_ray, snap_if_it_fits
-
-    name = "004_sugar_box"
-    p_M = model_point_cloud(name, 8000)  # about a camera's density at 1.2 m
-    p_WC = np.array([0.0, 0.0, 1.2])
-    X_WO = RigidTransform(RotationMatrix.MakeXRotation(np.pi), [0.01, 0.0, 0.1])
-    p_W = X_WO @ p_M
-    seen = p_W[:, p_W[2] > p_W[2].max() - 0.002]  # its face towards the camera
-    ray = (X_WO.translation() - p_WC) / np.linalg.norm(X_WO.translation() - p_WC)
-    far = RigidTransform(X_WO.rotation(), X_WO.translation() + 0.3 * ray)
-    snapped = snap_if_it_fits(seen, None, p_M, far, p_WC)
-    assert snapped.IsExactlyEqualTo(snap_along_ray(seen, None, p_M, far, p_WC))
-    assert abs((snapped.translation() - X_WO.translation()) @ ray) < 0.005
-    assert cloud_support(seen, p_M, snapped) > 0.1 and cloud_support(seen, p_M, far) is None
-    # A thin plate 10 cm nearer the camera, across the line of sight: the first surface there.
-    u, v = np.meshgrid(np.linspace(-0.03, 0.03, 31), np.linspace(-0.03, 0.03, 31))
-    plate = (X_WO.translation() - 0.1 / abs(ray[2]) * ray)[:, None] + np.vstack(
-        [u.ravel(), v.ravel(), np.zeros(u.size)]
-    )
-    scene = np.hstack([seen, plate])
-    onto_strip = snap_along_ray(scene, None, p_M, X_WO, p_WC)
-    assert np.linalg.norm(onto_strip.translation() - X_WO.translation()) > 0.05
-    assert snap_if_it_fits(scene, None, p_M, X_WO, p_WC) is X_WO
-    # Nothing near the ray: the guess stays as it is.
-    assert snap_if_it_fits(seen + [[1.0], [0.0], [0.0]], None, p_M, far, p_WC) is far
-    assert cloud_support(seen, p_M, RigidTransform([5.0, 0.0, 0.0])) is None
-
-
 def test_objects_absent_from_the_bundle_are_absent_from_the_output(scene):
     refined = refine(scene, "default", {SOUP: perturbed(scene["truth"][SOUP], 0)})
     assert set(refined) == {SOUP}
