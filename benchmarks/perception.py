@@ -15,9 +15,9 @@ Each settled scene is looked at with the station's three cameras, noise-free and
 scenario's depth-noise model (`DepthNoise()`, its defaults), by the estimator on camera 0, the
 thesis's default refinement (box around the guess, point-to-point ICP) and the setup's custom
 one (cabinet: chapter 3's mustard-by-colour and potted-meat-near-the-shelf segmentations,
-the guess moved along the camera ray where that fits the cloud better, as the station's
-refinement does; clutter: `MakeStationPoseRefinement`'s, the bins' walls left out, trimmed
-ICP, the guess moved along the camera ray, poses the cloud does not bear out left out). An
+the guess moved along the camera ray where that fits the cloud better; clutter:
+`MakeStationPoseRefinement`'s, the bins' walls left out, trimmed ICP, the guess moved along
+the camera ray, poses the cloud does not bear out left out). An
 object counts when at least half of it is visible in camera 0 (`VISIBLE`). Reported: detection
 recall; ADD-S and ADD (`metrics.py`) of the estimator alone and after each refinement, as the
 share under 2 cm and the area under the accuracy curve to 10 cm, over the detected objects;
@@ -51,7 +51,6 @@ sys.path.insert(0, str(ROOT))
 from manipulation.integration.wiring import (  # noqa: E402
     REFINEMENT_MODEL_POINTS,
     MakeStationPoseRefinement,
-    station_guess_corrections,
 )
 from manipulation.models import YCB_OBJECTS  # noqa: E402
 from manipulation.perception import (  # noqa: E402
@@ -65,6 +64,7 @@ from manipulation.perception import (  # noqa: E402
     register_trimmed,
     segment_mustard_by_colour,
     segment_potted_meat_near_shelf,
+    snap_if_it_fits,
 )
 from manipulation.perception.dope import ESTIMATOR_CAMERA, MakeDopePoseEstimator  # noqa: E402
 from manipulation.perception.dope import keypoints as kp  # noqa: E402
@@ -185,6 +185,11 @@ def _custom_refinement(station):
     if station.scenario.setup == "clutter_bins":
         return MakeStationPoseRefinement(station)
     names = [m.model for m in station.scenario.manipulands]
+    # The guess moved along the estimator camera's line of sight where that fits the cloud
+    # better (not in the station's refinement: see wiring.station_guess_corrections).
+    shelf_snap = functools.partial(
+        snap_if_it_fits, p_WC=station.camera_pose(ESTIMATOR_CAMERA).translation()
+    )
     custom = {
         "006_mustard_bottle": segment_mustard_by_colour,
         "010_potted_meat_can": segment_potted_meat_near_shelf,
@@ -192,7 +197,7 @@ def _custom_refinement(station):
     return MakePoseRefinement(
         names,
         segmentations={n: f for n, f in custom.items() if n in names},
-        corrections=station_guess_corrections(station),
+        corrections={n: shelf_snap for n in names},
         num_points=REFINEMENT_MODEL_POINTS,
     )
 

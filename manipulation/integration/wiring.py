@@ -246,26 +246,24 @@ def MakeStationPoseRefinement(station, num_points: int = REFINEMENT_MODEL_POINTS
 
 def station_guess_corrections(station) -> dict:
     """name -> the guess correction of each object of the station's scenario (PoseRefinement's
-    `correct`), {} without the estimator's camera. The estimator's camera is over a metre
-    from the objects, where a few pixels of keypoint error are centimetres of depth, so the
-    guesses are moved along its line of sight onto the surface the cloud shows there first.
-    In a pile that is always done (`snap_along_ray`), the bins' walls and floor not counting;
-    on the shelves only where the moved guess fits the cloud better (`snap_if_it_fits`): a line
-    of sight that misses the object meets what is behind it."""
+    `correct`): in the clutter setup, with the estimator's camera, the guess moved along its
+    line of sight onto the surface the cloud shows there first (`snap_along_ray`; the bins'
+    walls and floor not counting). The camera is over a metre from the pile, where a few
+    pixels of keypoint error are centimetres of depth. {} otherwise: on the shelves the same
+    move, even only where it fits the cloud better (`snap_if_it_fits`), had the stowing run on
+    the default scene fail (a neighbour of the soup can read as held)."""
     import functools
 
-    from manipulation.perception import snap_along_ray, snap_if_it_fits
+    from manipulation.perception import snap_along_ray
     from manipulation.perception.dope import ESTIMATOR_CAMERA
 
-    if ESTIMATOR_CAMERA not in station.camera_names():
+    if station.scenario.setup != "clutter_bins" or ESTIMATOR_CAMERA not in station.camera_names():
         return {}
-    p_WC = station.camera_pose(ESTIMATOR_CAMERA).translation()
-    if station.scenario.setup == "clutter_bins":
-        correct = functools.partial(
-            snap_along_ray, static_boxes=static_boxes(station, ("bin1", "bin2")), p_WC=p_WC
-        )
-    else:
-        correct = functools.partial(snap_if_it_fits, p_WC=p_WC)
+    correct = functools.partial(
+        snap_along_ray,
+        static_boxes=static_boxes(station, ("bin1", "bin2")),
+        p_WC=station.camera_pose(ESTIMATOR_CAMERA).translation(),
+    )
     return {m.model: correct for m in station.scenario.manipulands}
 
 
