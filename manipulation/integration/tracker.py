@@ -14,11 +14,11 @@ closing, that is no grasp.
 
 When the fingers open on a place (the object's bottom within FALL_HEIGHT of what is under
 it: a surface, or another object the tracker knows of), the object stays where the hand let
-go. Let go of higher up (a drop) it falls, and when
-the fingers close past it nobody saw where it went: either way it is left out until
-perception finds it again. (A dropped object kept where it was let go of would hang in
-mid-air over the drop spot, where the next drop's fingers would close on it.) Estimates of an
-object the open hand is around are ignored too: what the cameras see there is mostly fingers.
+go. Let go of higher up (a drop) it falls, and when the fingers close past it nobody saw
+where it went: either way it is left out until perception finds it again. (A dropped object
+kept where it was let go of would hang in mid-air over the drop spot, where the next drop's
+fingers would close on it.) Estimates of an object the open hand is around are ignored too:
+what the cameras see there is mostly fingers.
 
 With `only_when_still`, a sample that falls due while the arm moves waits until it stands
 still: in clutter the arm hides the pile for most of a pick.
