@@ -458,8 +458,8 @@ def test_the_results_are_written_as_csv_markdown_json_and_a_plot(sweeps, tmp_pat
 
 def test_picks_count_as_executed_unless_no_grasp_was_planned():
     """pick_counts: stirs are not picks; a pick that failed before any motion (a
-    PLANNING_FAILURES cause) was not executed; the summary adds them up and the table shows
-    both shares."""
+    PLANNING_FAILURES cause) was not executed; the clears planned on a pose are counted apart
+    from those on the cloud; the summary adds them up and the table shows the shares."""
     from manipulation.planning.failure_causes import PLANNING_FAILURES
     from manipulation.tasks.benchmark_results import pick_counts, summary
 
@@ -475,17 +475,23 @@ def test_picks_count_as_executed_unless_no_grasp_was_planned():
         "uncleared": {},
         "task_time": 1.0,
         "wall_time": 1.0,
-        "attempts": [{"outcome": o, "kind": "pick"} for o in outcomes]
-        + [{"outcome": "stirred", "kind": "stir"}],
+        "attempts": [{"outcome": o, "kind": "pick", "on": "pose"} for o in outcomes]
+        + [{"outcome": "stirred", "kind": "stir", "on": "cloud"}],
     }
-    assert pick_counts(record) == {"picks": len(outcomes), "executed": 4, "cleared": 2}
+    # The second clear was planned on the cloud; a record without `on` names it by its grasp.
+    record["attempts"][3]["on"] = "cloud"
+    counts = {"picks": len(outcomes), "executed": 4, "cleared": 2, "cleared_on_poses": 1}
+    assert pick_counts(record) == counts
+    old = dict(record, attempts=[dict(a) for a in record["attempts"]])
+    for a in old["attempts"]:
+        del a["on"]
+    old["attempts"][3]["grasp"] = "cloud grasp at (0.1, -0.6, 0.2), closing at 90 deg"
+    assert pick_counts(old) == counts
     assert summary([record, record])["ground_truth"]["picks"] == {
-        "picks": 2 * len(outcomes),
-        "executed": 8,
-        "cleared": 4,
+        k: 2 * n for k, n in counts.items()
     }
     text = benchmark.markdown([record], {})
-    assert f"| 25 % (2/{len(outcomes)}) | 50 % (2/4) |" in text
+    assert f"| 25 % (2/{len(outcomes)}) | 50 % (2/4) | 50 % (1/2) |" in text
 
 
 def test_the_command_runs_and_writes_its_files(tmp_path, capsys):
@@ -713,13 +719,14 @@ def _a_gelatin_box_in_bin1(robot):
     return {"009_gelatin_box": RigidTransform(p_WO)}
 
 
-def test_on_the_full_stack_the_cloud_goes_first_then_the_poses(robot):
-    """Full perception: the tree grasps what bin1's cloud shows (cloud.CloudPick) before
-    any object by its estimated pose, turns to the poses when the cloud shows too little to
-    grasp, and is done only when that cloud looks empty too."""
+def test_on_the_full_stack_a_well_seen_pose_goes_first_then_the_cloud_then_the_poses(robot):
+    """Full perception: the tree picks an object by its estimated pose first when bin1's cloud
+    bears the pose out (ChooseWellSeen), else grasps what the cloud shows (cloud.CloudPick),
+    turns to the other poses when the cloud shows too little to grasp, and is done only when
+    that cloud looks empty too."""
     from manipulation.perception import make_point_cloud
     from manipulation.planning.behavior_tree import SUCCESS
-    from manipulation.tasks.clutter import LOOK_TIME, CloudLedger, MakeClutterTree
+    from manipulation.tasks.clutter import LOOK_TIME, CloudLedger, MakeClutterTree, pose_cloud
 
     text = py_trees.display.unicode_tree(
         MakeClutterTree(robot, look_time=LOOK_TIME, cloud=CloudLedger(robot))
@@ -727,6 +734,7 @@ def test_on_the_full_stack_the_cloud_goes_first_then_the_poses(robot):
     assert (
         text.index("LookAtBin1")
         < text.index("ReadBin1Cloud")
+        < text.index("ChooseWellSeen")
         < text.index("What the cloud shows")
         < text.index("CloudPick")
         < text.index("A known object")
@@ -736,8 +744,16 @@ def test_on_the_full_stack_the_cloud_goes_first_then_the_poses(robot):
     with pytest.raises(ValueError, match="look_time"):
         MakeClutterTree(robot, cloud=CloudLedger(robot))
 
-    # A box in bin1's cloud, and a gelatin box with a pose: the cloud pick is planned and
-    # started, not the pick on the pose.
+    # The gelatin box's pose, and the cloud shows the box there: it is picked by its pose.
+    box = _a_gelatin_box_in_bin1(robot)
+    cloud = CloudLedger(robot)
+    root = MakeClutterTree(robot, look_time=LOOK_TIME, cloud=cloud)
+    _run_tree(robot, root, pose_cloud(robot, box), 12.0, poses=box)
+    (first, *_) = sorted(root.ledger.attempts + cloud.attempts, key=lambda a: a.t_start)
+    assert first in root.ledger.attempts and first.object == "009_gelatin_box", first
+
+    # A box in bin1's cloud, and a gelatin box with a pose that the cloud does not show: the
+    # cloud pick is planned and started, not the pick on the pose.
     cloud = CloudLedger(robot)
     root = MakeClutterTree(robot, look_time=LOOK_TIME, cloud=cloud)
     tree, simulator = _run_tree(
@@ -766,6 +782,71 @@ def test_on_the_full_stack_the_cloud_goes_first_then_the_poses(robot):
     context = tree.GetMyContextFromRoot(simulator.get_context())
     assert int(tree.GetOutputPort("status").Eval(context)[0]) == SUCCESS
     assert cloud.attempts == [] and root.ledger.attempts == [] and cloud.last_look is not None
+
+
+def test_a_well_seen_pose_that_plans_no_grasp_waits_until_the_arm_moves_something(robot):
+    """ChooseWellSeen chooses an object whose pose bin1's cloud bears out, and not one the
+    cloud does not show there; once a pick on it planned no grasp, not again (though its
+    estimate turns by more than ClutterLedger.blocked allows) until an attempt moved the arm
+    into the pile. WellSeenPick leaves the neighbours the cloud does not show out of its
+    planning world, and keeps those it shows."""
+    from manipulation.tasks.clutter import (
+        NEIGHBOUR_SUPPORT,
+        POSE_SUPPORT,
+        Attempt,
+        ChooseWellSeen,
+        CloudLedger,
+        ClutterLedger,
+        WellSeenPick,
+        pose_cloud,
+        pose_support,
+    )
+
+    name = "009_gelatin_box"
+    box = _a_gelatin_box_in_bin1(robot)
+    X = box[name]
+    ledger, cloud = ClutterLedger(robot, list(robot.objects)), CloudLedger(robot)
+    cloud.look(pose_cloud(robot, box), 1.0)
+    choose = ChooseWellSeen(ledger, cloud)
+    assert pose_support(robot, cloud, name, X) >= POSE_SUPPORT
+    assert choose.candidates(box) == [name]
+    away = RigidTransform(X.rotation(), X.translation() + [0.1, 0.0, 0.0])
+    assert pose_support(robot, cloud, name, away) < NEIGHBOUR_SUPPORT
+    assert choose.candidates({name: away}) == []
+
+    ledger.start(Attempt(name, 2.0))
+    ledger.finish(FailureCause.BLOCKED, "no feasible grasp", 2.0, box)
+    turned = {name: X @ RigidTransform(RotationMatrix.MakeZRotation(np.radians(6.0)))}
+    assert not ledger.blocked(name, turned) and ledger.order(turned) == [name]
+    assert choose.candidates(turned) == []
+    cloud.attempts.append(Attempt("", 3.0, 10.0, "stirred", kind="stir"))
+    assert choose.candidates(turned) == [name]
+
+    # The soup can's pose is where the cloud shows nothing: out of the gelatin box's pick's
+    # world. The gelatin box's own pose, borne out, stays in the world of a pick of the can.
+    can = "005_tomato_soup_can"
+    poses = {name: X, can: RigidTransform(X.rotation(), X.translation() + [0.12, 0.0, 0.0])}
+
+    def pose(n):
+        return robot.plant.GetFreeBodyPose(robot.context, robot.object_bodies[n])
+
+    def where_is(n):
+        return pose(n).translation()
+
+    before = {n: pose(n) for n in robot.objects}
+    try:
+        for target, other in ((name, can), (can, name)):
+            pick = WellSeenPick(robot, target, cloud)
+            pick.read = {"poses": poses, "wsg_width": 0.1, "q": robot.q_home}.get
+            pick.sync_world()
+            assert np.allclose(where_is(target), poses[target].translation())
+            if other == can:
+                assert where_is(can)[2] < -1.0, "the can the cloud does not show is there"
+            else:
+                assert np.allclose(where_is(name), X.translation())
+    finally:
+        for n, X_before in before.items():
+            robot.set_object_pose(n, X_before)
 
 
 def test_the_pose_cloud_is_the_objects_surfaces_at_their_poses(robot):

@@ -1,8 +1,9 @@
 """A short clutter run on the full stack (thesis fig. 6-1: the three cameras, the pose estimator,
 the clutter refinement and the tracker) that clears an object on its estimated pose: the gelatin
-box dropped into bin1 (the clutter scenario's seed 0, the other objects left out), picked by the
-clutter tree on the poses alone (no grasp from the cloud) and dropped into bin2. A real
-simulation with real rendering."""
+box dropped into bin1 (the clutter scenario's seed 0, the other objects left out), the clutter
+tree of the full-perception runs (MakeClutterTree with a cloud ledger: a pose that bin1's cloud
+bears out goes before any grasp on the cloud) picks it by its pose and drops it into bin2. A
+real simulation with real rendering."""
 
 import dataclasses
 
@@ -15,6 +16,7 @@ from manipulation.models import YCB_OBJECTS
 from manipulation.perception import model_point_cloud, pose_error
 from manipulation.tasks.clutter import (
     LOOK_TIME,
+    CloudLedger,
     MakeClutterTree,
     bin_volumes,
     clutter_scenario,
@@ -25,6 +27,7 @@ from manipulation.tasks.clutter.runner import CLOUD_FORCE_LIMIT
 OBJECT = "009_gelatin_box"
 MAX_TIME = 40.0  # s simulated: the drop and settling (8 s), a look, the pick and the drop
 STEP = 1.0
+FALL_TIME = 1.0  # s simulated after the clear: the box falls from over bin2 onto its floor
 
 
 @pytest.fixture(scope="module")
@@ -36,7 +39,11 @@ def run():
     made = {}
 
     def root(robot_model):
-        made["root"] = MakeClutterTree(robot_model, look_time=LOOK_TIME)
+        # As the full-perception runs build it (runner.run_clutter_clearing).
+        robot_model.park_objects()
+        made["root"] = MakeClutterTree(
+            robot_model, look_time=LOOK_TIME, cloud=CloudLedger(robot_model)
+        )
         return made["root"]
 
     built = BuildFullStackDiagram(
@@ -44,7 +51,9 @@ def run():
         root,
         perceive_only_when_still=True,
         keep_history=True,
+        tree_point_cloud=True,
         wsg_force_limit=CLOUD_FORCE_LIMIT,
+        point_cloud_colors=False,
     )
     simulator = Simulator(built.diagram)
     simulator.Initialize()
@@ -58,9 +67,14 @@ def run():
         t += STEP
         simulator.AdvanceTo(t)
         truth[t] = plant.EvalBodyPoseInWorld(context, body)
+    # The box is let go of over bin2: it lands there within a second.
+    t += FALL_TIME
+    simulator.AdvanceTo(t)
+    truth[t] = plant.EvalBodyPoseInWorld(context, body)
     return dict(
         built=built,
         ledger=ledger,
+        cloud=ledger.cloud,
         location=where(bins, truth[t]),
         time=t,
         truth=truth,
@@ -71,11 +85,13 @@ def test_the_object_is_cleared_on_its_estimated_pose(run):
     attempts = run["ledger"].attempts
     print(f"\n{OBJECT}: {attempts} at t = {run['time']:.0f} s")
     assert run["location"] == "bin2"
+    # Nothing was tried on the cloud: the box's pose was borne out from the first look.
+    assert run["cloud"].attempts == [] and run["cloud"].last_look is not None
     assert [a.outcome for a in attempts] == ["cleared"], attempts
     (attempt,) = attempts
-    assert attempt.object == OBJECT and attempt.kind == "pick"
+    assert attempt.object == OBJECT and attempt.kind == "pick" and attempt.on == "pose"
     # The pick's grasp was planned on the pose (a cloud grasp names itself "cloud grasp").
-    assert not attempt.grasp.startswith("cloud grasp"), attempt.grasp
+    assert attempt.grasp.startswith("grasp from above"), attempt.grasp
 
 
 def test_the_pose_it_acted_on_came_from_perception(run):

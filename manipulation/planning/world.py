@@ -243,10 +243,11 @@ class RobotModel:
         and apart from the others, until set_world gives it a pose: an object the tree has no
         pose for is then no obstacle, instead of one where the scenario put it (in clutter, the
         pose it was dropped from, not where it lies)."""
-        for i, name in enumerate(self.objects if names is None else names):
+        spot = {n: i + 1 for i, n in enumerate(self.objects)}  # each object its own spot
+        for name in self.objects if names is None else names:
+            name = self.resolve_object(name)
             self.set_object_pose(
-                self.resolve_object(name),
-                RigidTransform([PARKING_SPACING * (i + 1), 0.0, PARKING_DEPTH]),
+                name, RigidTransform([PARKING_SPACING * spot[name], 0.0, PARKING_DEPTH])
             )
 
     def set_fingers(self, width: float):

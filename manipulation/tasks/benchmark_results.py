@@ -28,15 +28,26 @@ def _mean(values):
 
 def pick_counts(record) -> dict:
     """A run's pick attempts (not the stirs): how many (`picks`), how many were executed (not
-    one of planning.failure_causes.PLANNING_FAILURES), and how many of them cleared their
-    object (`cleared`: the tree's success; the run's `cleared` counts the objects in bin2 at
-    the end)."""
+    one of planning.failure_causes.PLANNING_FAILURES), how many of them cleared their object
+    (`cleared`: the tree's success; the run's `cleared` counts the objects in bin2 at the end)
+    and how many of those were planned on an object's pose (`cleared_on_poses`; the others on
+    the cloud)."""
     picks = [a for a in record.get("attempts") or [] if a.get("kind") != "stir"]
+    cleared = [a for a in picks if a["outcome"] == "cleared"]
     return {
         "picks": len(picks),
         "executed": sum(a["outcome"] not in PLANNING_FAILURES for a in picks),
-        "cleared": sum(a["outcome"] == "cleared" for a in picks),
+        "cleared": len(cleared),
+        "cleared_on_poses": sum(_on(a) == "pose" for a in cleared),
     }
+
+
+def _on(attempt: dict) -> str:
+    """What an attempt was planned on (Attempt.on; records written before it was kept: a
+    cloud grasp names itself so)."""
+    if "on" in attempt:
+        return attempt["on"]
+    return "cloud" if "cloud grasp at" in (attempt.get("grasp") or "") else "pose"
 
 
 def summary(records) -> dict:
@@ -62,7 +73,8 @@ def summary(records) -> dict:
             "finished": sum(bool(r["finished"]) for r in ok),
             "stirs": sum(_stirs(r) for r in ok),
             "picks": {
-                k: sum(pick_counts(r)[k] for r in ok) for k in ("picks", "executed", "cleared")
+                k: sum(pick_counts(r)[k] for r in ok)
+                for k in ("picks", "executed", "cleared", "cleared_on_poses")
             },
             "failed_attempts": _ordered(failures),
             "uncleared": _ordered(uncleared),
@@ -167,8 +179,10 @@ def _summary_lines(s: dict) -> list[str]:
         "",
         "| perception | runs | cleared | mean cleared % | finished | failed attempts by "
         "cause | objects left, by cause | stirs | picks that cleared | executed grasps that "
-        "cleared | mean task time (s) | mean wall time (s) | pose error (mm / deg) |",
-        "| --- | ---: | ---: | ---: | ---: | --- | --- | ---: | ---: | ---: | ---: | ---: | ---: |",
+        "cleared | clears on poses | mean task time (s) | mean wall time (s) | pose error "
+        "(mm / deg) |",
+        "| --- | ---: | ---: | ---: | ---: | --- | --- | ---: | ---: | ---: | ---: | ---: | ---: "
+        "| ---: |",
     ]
     for p, v in s.items():
         pose = (
@@ -183,6 +197,7 @@ def _summary_lines(s: dict) -> list[str]:
             f"{_causes(v['failed_attempts'])} | {_causes(v['uncleared'])} | "
             f"{v['stirs']} | {_share(v['picks']['cleared'], v['picks']['picks'])} | "
             f"{_share(v['picks']['cleared'], v['picks']['executed'])} | "
+            f"{_share(v['picks']['cleared_on_poses'], v['picks']['cleared'])} | "
             f"{_fmt(v['mean_task_time'])} | "
             f"{_fmt(v['mean_wall_time'])} | {pose} |"
         )

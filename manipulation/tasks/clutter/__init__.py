@@ -11,6 +11,7 @@ were not.
 - `stirring`: pushing the pile when it offers no grasp (stir_strokes, StirBin1).
 - `pose_stirring`: the same stirs for the tree on poses (pose_cloud, PoseStirCalledFor, ...).
 - `recording`: each attempt recorded in its ledger (RecordAttempt, RecordCloudAttempt).
+- `well_seen`: picks on the poses the cloud bears out (ChooseWellSeen, WellSeenPick).
 - `trees`: the trees (MakeClutterTree, MakeCloudClearingTree, MakeStirOrPick).
 - `runner`: `run_clutter_clearing` and its ClutterResult.
 The cloud run's diagram builder is manipulation.integration.cloud_diagram.
@@ -108,8 +109,20 @@ from manipulation.tasks.clutter.trees import (
     MakeClutterTree,
     MakeStirOrPick,
 )
+from manipulation.tasks.clutter.well_seen import (
+    NEIGHBOUR_SUPPORT,
+    POSE_SUPPORT,
+    ChooseWellSeen,
+    WellSeenPick,
+    pose_support,
+)
 
 __all__ = [
+    "NEIGHBOUR_SUPPORT",
+    "POSE_SUPPORT",
+    "ChooseWellSeen",
+    "WellSeenPick",
+    "pose_support",
     "ATTEMPT_TIMEOUT",
     "Attempt",
     "BLOCKED_ERROR",

@@ -115,8 +115,12 @@ class ChooseNext(Behavior):
         self.ledger = ledger
         self.blackboard.register_key(TARGET_KEY, access=Access.WRITE)
 
+    def candidates(self, poses: dict) -> list[str]:
+        """The objects to choose from, best first."""
+        return self.ledger.order(poses)
+
     def _update(self) -> Status:
-        order = self.ledger.order(self.read("poses"))
+        order = self.candidates(self.read("poses"))
         held = self.read("holding")
         if held in self.ledger.objects and self.ledger.failures(held) < MAX_ATTEMPTS:
             # Still in the hand (Recover could not shake it off): it goes first, straight to

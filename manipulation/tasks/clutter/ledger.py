@@ -71,7 +71,8 @@ class Attempt:
     """One pick and place of `object`: simulated start and end times (s), `outcome` ("cleared",
     "running", or a failure cause), the failing action's `reason`, and the grasp Pick chose.
     `kind` "stir" is a push through the pile (cloud clearing), not a pick: its outcome is
-    "stirred" or "stir_failed", and it is not counted among the failed attempts."""
+    "stirred" or "stir_failed", and it is not counted among the failed attempts. `on`: what it
+    was planned on, "pose" (an object's pose) or "cloud" (what the cloud shows)."""
 
     object: str
     t_start: float
@@ -80,6 +81,7 @@ class Attempt:
     reason: str = ""
     grasp: str = ""
     kind: str = "pick"
+    on: str = "pose"
 
 
 def is_stir(attempt) -> bool:

@@ -98,7 +98,7 @@ class RecordCloudAttempt(py_trees.decorators.Decorator):
         self.blackboard.register_key("plan", access=Access.WRITE)
 
     def initialise(self):
-        self.ledger.start(Attempt("", float(self.blackboard.time), kind=self.kind))
+        self.ledger.start(Attempt("", float(self.blackboard.time), kind=self.kind, on="cloud"))
 
     def update(self) -> Status:
         t = float(self.blackboard.time)

@@ -129,8 +129,9 @@ def _build(scenario, perception, make_root, meshcat, tick_period):
     else:
         # The tracker looks only while the arm stands still (LookAtBin1 makes it stand still
         # at home before each choice): the pick's views of the pile are mostly the arm's.
-        # The tree reads the merged cloud too, and grasps first from it (then on the poses),
-        # squeezing as cloud clearing does (a pick on a pose closes with less than 40 N).
+        # The tree reads the merged cloud too: a pose it bears out first, then the cloud, then
+        # the other poses, squeezing as cloud clearing does (a pick on a pose closes with less
+        # than 40 N).
         built = BuildFullStackDiagram(
             scenario,
             make_root,
@@ -280,10 +281,10 @@ def run_clutter_clearing(
         perception: "ground_truth" (the simulator's poses, thesis fig. 6-3,
             BuildGroundTruthPlanningDiagram, MakeClutterTree), "full" (cameras, pose
             estimator, refinement and tracker, fig. 6-1, BuildFullStackDiagram; MakeClutterTree
-            with a CloudLedger, which grasps first from the merged cloud, then on the poses)
-            or "cloud" (cameras and the merged cloud only, BuildCloudClearingDiagram,
-            MakeCloudClearingTree; the runner names the objects each attempt moved into bin2,
-            from the simulator).
+            with a CloudLedger: a pose the merged cloud bears out first, then the cloud, then
+            the other poses) or "cloud" (cameras and the merged cloud only,
+            BuildCloudClearingDiagram, MakeCloudClearingTree; the runner names the objects each
+            attempt moved into bin2, from the simulator).
         meshcat: if given, the run is drawn and recorded there (in real time).
         check_period: s between the runner's looks at the tree's status and, with
             perception, at the pose errors of the objects newly found in bin1.

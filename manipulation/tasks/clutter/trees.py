@@ -1,13 +1,13 @@
 """The clutter-clearing trees (thesis 6.2.1): MakeClutterTree moves the objects from bin1 into
-bin2 one at a time by their poses (ground truth, or the full stack's estimates, with the cloud
-first), MakeCloudClearingTree from the point cloud alone, and MakeStirOrPick is the "Stir or
-pick" step on the cloud that both use.
+bin2 one at a time by their poses (ground truth, or the full stack's estimates, with the cloud),
+MakeCloudClearingTree from the point cloud alone, and MakeStirOrPick is the "Stir or pick" step
+on the cloud that both use.
 
-With full perception the cloud goes first: grasps on poses lose to grasps on the cloud even
-when the poses are exact, and the estimator's poses are not exact (centimetres and tens of
-degrees off, and some objects never perceived in the pile), so that with the poses first few
-objects came from them, at the cost of many attempts. The poses are for what the cloud shows
-too little of to grasp."""
+With full perception a pose that bin1's cloud bears out goes first (well_seen: such a pose is
+rarely more than 2 cm off), then the cloud, then the other poses. The estimator's other poses
+are centimetres and tens of degrees off, and some objects are never perceived in the pile:
+with every pose first (before the cloud), few objects came from them, at the cost of many
+attempts. Those poses are for what the cloud shows too little of to grasp."""
 
 from __future__ import annotations
 
@@ -40,6 +40,7 @@ from manipulation.tasks.clutter.pose_stirring import (
 )
 from manipulation.tasks.clutter.recording import RecordAttempt, RecordCloudAttempt
 from manipulation.tasks.clutter.stirring import StirBin1, StirCalledFor
+from manipulation.tasks.clutter.well_seen import ChooseWellSeen, WellSeenPick
 
 LIFT_CLEARANCE = 0.05  # m: a picked object is lifted until it is this far above the rims
 CLOUD_SETTLE_TIME = 3.0  # s: the dropped objects have come to rest (they fall 0.3-0.9 m)
@@ -83,11 +84,13 @@ def MakeClutterTree(
             goes home and stands still that long, and bin1 is done only after such a look.
             Without, the tree chooses from where the arm is (ground truth needs no look).
         cloud: a CloudLedger (the tree's BehaviorTree then reads the merged cloud; needs
-            look_time). Each look also reads bin1's cloud (ReadBin1Cloud), and a Selector "The
-            cloud, else a known object" comes in place of ChooseNext and the chosen one:
-            MakeStirOrPick on what the cloud shows, and the objects' poses only when it shows
-            too little to grasp (Bin1HasPoints? fails). Bin1 is done only when, besides, the
-            cloud looks empty (Bin1LooksEmpty?).
+            look_time). Each look also reads bin1's cloud (ReadBin1Cloud), and a Selector "A
+            well-seen object, the cloud, else a known object" comes in place of ChooseNext and
+            the chosen one: first an object whose pose the cloud bears out (ChooseWellSeen, and
+            the chosen one by WellSeenPick -> DropInBin2), else MakeStirOrPick on what the cloud shows, and
+            the other poses only when the cloud shows too little to grasp (Bin1HasPoints?
+            fails) or offers no grasp. Bin1 is done only when, besides, the cloud looks empty
+            (Bin1LooksEmpty?).
         stir: without a cloud, stir the pile when nothing can be picked (pose_stirring): a
             Selector "Pick, else stir" comes in place of ChooseNext and the chosen one, its
             second child PoseStirCalledFor? -> ReadBin1FromPoses -> RecordStir: StirBin1, and
@@ -113,7 +116,15 @@ def MakeClutterTree(
     ]
     done = Bin1Done(ledger, need_look=look_time is not None)
     if cloud is not None:
-        look, choose, done = _cloud_first(robot_model, cloud, look, choose, done)
+        well_seen = [
+            ChooseWellSeen(ledger, cloud),
+            py_trees.composites.Selector(
+                "The well-seen one",
+                memory=True,
+                children=_object_branches(robot_model, objects, ledger, cloud),
+            ),
+        ]
+        look, choose, done = _cloud_first(robot_model, cloud, look, well_seen, choose, done)
     elif stir:
         choose, done = _stir_on_poses(robot_model, ledger, choose, done)
     move_one = py_trees.composites.Sequence(
@@ -146,19 +157,26 @@ def _clear_bin1(robot_model: RobotModel, ledger: ClutterLedger, done, move_one):
     return root
 
 
-def _object_branches(robot_model: RobotModel, objects, ledger: ClutterLedger) -> list:
-    """The chosen one's branches: IsTarget(o)? -> RecordAttempt(o): ClutterPick -> BinPlace."""
+def _object_branches(
+    robot_model: RobotModel, objects, ledger: ClutterLedger, well_seen: CloudLedger | None = None
+) -> list:
+    """The chosen one's branches: IsTarget(o)? -> RecordAttempt(o): ClutterPick -> BinPlace
+    (with `well_seen`, a cloud ledger: WellSeenPick on its looks -> DropInBin2)."""
     rim_z = max(v.rim_z for v in ledger.bins.values())
     branches = []
     for o in objects:
-        attempt = py_trees.composites.Sequence(
-            f"Move {o}",
-            memory=True,
-            children=[
-                ClutterPick(robot_model, o, lift_to=rim_z + LIFT_CLEARANCE),
+        lift_to = rim_z + LIFT_CLEARANCE
+        if well_seen is None:
+            moves = [
+                ClutterPick(robot_model, o, lift_to=lift_to),
                 BinPlace(robot_model, o, TARGET_BIN),
-            ],
-        )
+            ]
+        else:
+            moves = [
+                WellSeenPick(robot_model, o, well_seen, lift_to=lift_to),
+                DropInBin2(robot_model, well_seen),
+            ]
+        attempt = py_trees.composites.Sequence(f"Move {o}", memory=True, children=moves)
         branches.append(
             py_trees.composites.Sequence(
                 f"If {o}", memory=True, children=[IsTarget(o), RecordAttempt(attempt, o, ledger)]
@@ -200,14 +218,18 @@ def _stir_on_poses(robot_model: RobotModel, ledger: ClutterLedger, choose: list,
     return choose, done
 
 
-def _cloud_first(robot_model: RobotModel, cloud: CloudLedger, look: list, choose: list, done):
-    """MakeClutterTree's `look`, `choose` and `done` with the cloud first (its `cloud`)."""
+def _cloud_first(
+    robot_model: RobotModel, cloud: CloudLedger, look: list, well_seen: list, choose: list, done
+):
+    """MakeClutterTree's `look`, `choose` and `done` with a cloud (its `cloud`): a well-seen
+    object first (`well_seen`), then the cloud, then any known object (`choose`)."""
     look.append(ReadBin1Cloud(cloud))
     choose = [
         py_trees.composites.Selector(
-            "The cloud, else a known object",
+            "A well-seen object, the cloud, else a known object",
             memory=True,
             children=[
+                py_trees.composites.Sequence("A well-seen object", memory=True, children=well_seen),
                 py_trees.composites.Sequence(
                     "What the cloud shows",
                     memory=True,
