@@ -4,6 +4,7 @@ and 2 pool workers (its --speedup) and (seed 0) a Dask LocalCluster, the files i
 and clear errors for bad options. Real simulation throughout; the runs are cut short
 (max_time) to keep the file within a few minutes."""
 
+import contextlib
 import json
 
 import numpy as np
@@ -354,6 +355,50 @@ def test_pick_takes_grasps_from_above_and_a_wider_opening(robot):
     X_WG, _ = down_grasp_candidates("005_tomato_soup_can", X_WO, opening=0.11)[0]
     # Open only a little wider than the can (66 mm), not the full stroke.
     assert clutter.opening_for(X_WG, X_WO) == pytest.approx(0.066 + 2 * 0.008, abs=1e-3)
+
+
+def test_clutter_pick_screens_only_until_its_best_grasps_are_found(robot):
+    """ClutterPick stops screening once `max_grasps` candidates have room, reach and lift: the
+    grasps it offers first are those the whole screen would have ranked first."""
+    name = "009_gelatin_box"
+    X_WO = _a_gelatin_box_in_bin1(robot)[name]
+    with _world_kept(robot):
+        robot.park_objects()
+        robot.set_object_pose(name, X_WO)
+        screened, offered = _screen_twice(robot, name, X_WO)
+    assert len(offered[1000]) > 2 and offered[2][:2] == offered[1000][:2], offered
+    assert screened[2] < screened[1000], screened
+
+
+@contextlib.contextmanager
+def _world_kept(robot):
+    """The module's robot model with its objects back where they were afterwards."""
+    plant, context = robot.plant, robot.context
+    before = {n: plant.GetFreeBodyPose(context, b) for n, b in robot.object_bodies.items()}
+    try:
+        yield
+    finally:
+        for n, X in before.items():
+            robot.set_object_pose(n, X)
+
+
+def _screen_twice(robot, name, X_WO):
+    """ClutterPick's candidates with max_grasps 2 and 1000: (screened, offered) per max_grasps."""
+    screened, offered = {}, {}
+    for max_grasps in (2, 1000):
+        pick = ClutterPick(robot, name, max_grasps=max_grasps)
+        screen = pick._screen
+
+        def counting(*args, screen=screen, n=max_grasps):
+            screened[n] = screened.get(n, 0) + 1
+            return screen(*args)
+
+        pick._screen = counting
+        robot.set_fingers(GRIPPER.max_opening)
+        offered[max_grasps] = [
+            label for X, label, _ in pick.candidates(X_WO, robot.q_home) if X is not None
+        ]
+    return screened, offered
 
 
 def test_bins_contain_what_lies_in_them(robot):
@@ -809,6 +854,11 @@ def test_a_well_seen_pose_that_plans_no_grasp_waits_until_the_arm_moves_somethin
     cloud.look(pose_cloud(robot, box), 1.0)
     choose = ChooseWellSeen(ledger, cloud)
     assert pose_support(robot, cloud, name, X) >= POSE_SUPPORT
+    # While the gripper holds something, nothing is chosen here (ChooseNext sends it to its
+    # Place, which counts its failures).
+    choose.read = {"holding": "005_tomato_soup_can"}.get
+    assert choose.candidates(box) == []
+    choose.read = {"holding": None}.get
     assert choose.candidates(box) == [name]
     away = RigidTransform(X.rotation(), X.translation() + [0.1, 0.0, 0.0])
     assert pose_support(robot, cloud, name, away) < NEIGHBOUR_SUPPORT
@@ -827,14 +877,10 @@ def test_a_well_seen_pose_that_plans_no_grasp_waits_until_the_arm_moves_somethin
     can = "005_tomato_soup_can"
     poses = {name: X, can: RigidTransform(X.rotation(), X.translation() + [0.12, 0.0, 0.0])}
 
-    def pose(n):
-        return robot.plant.GetFreeBodyPose(robot.context, robot.object_bodies[n])
-
     def where_is(n):
-        return pose(n).translation()
+        return robot.plant.GetFreeBodyPose(robot.context, robot.object_bodies[n]).translation()
 
-    before = {n: pose(n) for n in robot.objects}
-    try:
+    with _world_kept(robot):
         for target, other in ((name, can), (can, name)):
             pick = WellSeenPick(robot, target, cloud)
             pick.read = {"poses": poses, "wsg_width": 0.1, "q": robot.q_home}.get
@@ -844,9 +890,22 @@ def test_a_well_seen_pose_that_plans_no_grasp_waits_until_the_arm_moves_somethin
                 assert where_is(can)[2] < -1.0, "the can the cloud does not show is there"
             else:
                 assert np.allclose(where_is(name), X.translation())
-    finally:
-        for n, X_before in before.items():
-            robot.set_object_pose(n, X_before)
+
+
+def test_a_drop_that_leaves_the_object_reading_as_held_fails(robot):
+    """DropInBin2: once the fingers are open over bin2, an object that still reads as held (one
+    wedged across the open fingers) is a failed place, not a clear; else SUCCESS."""
+    from manipulation.planning.behaviors.base import Stage
+    from manipulation.tasks.clutter import CloudLedger, DropInBin2
+
+    drop = DropInBin2(robot, CloudLedger(robot))
+    release = Stage("release", None, 0.0)
+    drop.read = {"holding": "006_mustard_bottle"}.get
+    assert drop.next_stage(release) == py_trees.common.Status.FAILURE
+    assert drop.failure_cause == FailureCause.PLACED_OFF_TARGET, drop.failure_cause
+    assert "006_mustard_bottle is still in the gripper" in drop.feedback_message
+    drop.read = {"holding": None}.get
+    assert drop.next_stage(release) == py_trees.common.Status.SUCCESS
 
 
 def test_the_pose_cloud_is_the_objects_surfaces_at_their_poses(robot):

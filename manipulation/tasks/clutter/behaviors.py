@@ -110,6 +110,8 @@ class ChooseNext(Behavior):
     """Writes the next object to move (ClutterLedger.order; an object still held, first) to the
     blackboard's `clutter_target`: SUCCESS; FAILURE (and None) when nothing is left."""
 
+    held_first = True  # an object still held goes first
+
     def __init__(self, ledger: ClutterLedger, name: str = "ChooseNext"):
         super().__init__(name)
         self.ledger = ledger
@@ -122,7 +124,11 @@ class ChooseNext(Behavior):
     def _update(self) -> Status:
         order = self.candidates(self.read("poses"))
         held = self.read("holding")
-        if held in self.ledger.objects and self.ledger.failures(held) < MAX_ATTEMPTS:
+        if (
+            self.held_first
+            and held in self.ledger.objects
+            and self.ledger.failures(held) < MAX_ATTEMPTS
+        ):
             # Still in the hand (Recover could not shake it off): it goes first, straight to
             # its Place (Pick succeeds at once on a held object).
             order = [held] + [o for o in order if o != held]

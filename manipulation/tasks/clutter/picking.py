@@ -114,6 +114,10 @@ class ClutterPick(Pick):
                 yield None, label, why
                 continue
             scored.append(entry)
+            # Pick plans max_grasps at most, the best first: once that many have room, reach
+            # and lift (they sort first, in this order), no later candidate would be planned.
+            if sum(not any(e[:3]) for e in scored) >= self.max_grasps:
+                break
         for *_, X, label in sorted(scored, key=lambda s: s[:4]):
             yield X, label, ""
 

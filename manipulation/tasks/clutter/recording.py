@@ -12,7 +12,7 @@ import py_trees
 from py_trees.common import Access, Status
 
 from manipulation.planning.behaviors import Pick
-from manipulation.planning.failure_causes import failed_action
+from manipulation.planning.failure_causes import PLANNING_FAILURES, failed_action
 from manipulation.tasks.clutter.bins import TARGET_BIN, where
 from manipulation.tasks.clutter.cloud import CloudPick
 from manipulation.tasks.clutter.ledger import Attempt, CloudLedger, ClutterLedger
@@ -27,7 +27,9 @@ class RecordAttempt(py_trees.decorators.Decorator):
     that ends with the object in bin2, on top of another, is "cleared"). It
     returns SUCCESS either way, so that the tree goes on to the next object; an attempt still
     running after `timeout` s is stopped (the arm holds still) and recorded as
-    "attempt_timeout"."""
+    "attempt_timeout". With `fail_unplanned`, an attempt that planned nothing (its cause one of
+    PLANNING_FAILURES: nothing moved) returns FAILURE instead, so that a Selector above it
+    tries its next child on the same look."""
 
     def __init__(
         self,
@@ -36,9 +38,11 @@ class RecordAttempt(py_trees.decorators.Decorator):
         ledger: ClutterLedger,
         timeout: float = ATTEMPT_TIMEOUT,
         name: str | None = None,
+        fail_unplanned: bool = False,
     ):
         super().__init__(name or f"RecordAttempt({object})", child)
         self.object, self.ledger, self.timeout = object, ledger, float(timeout)
+        self.fail_unplanned = fail_unplanned
         self.blackboard = self.attach_blackboard_client(name=self.name)
         for key in ("poses", "time", "holding"):
             self.blackboard.register_key(key, access=Access.READ)
@@ -71,6 +75,8 @@ class RecordAttempt(py_trees.decorators.Decorator):
             # another object and not on the floor, as Place wants).
             cause, reason = "cleared", f"in {TARGET_BIN}, though: {reason}"
         self.ledger.finish(cause, reason, t, poses)
+        if self.fail_unplanned and cause in PLANNING_FAILURES:
+            return Status.FAILURE
         return Status.SUCCESS
 
 

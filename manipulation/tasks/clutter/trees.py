@@ -87,10 +87,10 @@ def MakeClutterTree(
             look_time). Each look also reads bin1's cloud (ReadBin1Cloud), and a Selector "A
             well-seen object, the cloud, else a known object" comes in place of ChooseNext and
             the chosen one: first an object whose pose the cloud bears out (ChooseWellSeen, and
-            the chosen one by WellSeenPick -> DropInBin2), else MakeStirOrPick on what the cloud shows, and
-            the other poses only when the cloud shows too little to grasp (Bin1HasPoints?
-            fails) or offers no grasp. Bin1 is done only when, besides, the cloud looks empty
-            (Bin1LooksEmpty?).
+            the chosen one by WellSeenPick -> DropInBin2), else MakeStirOrPick on what the
+            cloud shows, and the other poses only when the cloud shows too little to grasp
+            (Bin1HasPoints? fails) or offers no grasp. Bin1 is done only when, besides, the
+            cloud looks empty (Bin1LooksEmpty?).
         stir: without a cloud, stir the pile when nothing can be picked (pose_stirring): a
             Selector "Pick, else stir" comes in place of ChooseNext and the chosen one, its
             second child PoseStirCalledFor? -> ReadBin1FromPoses -> RecordStir: StirBin1, and
@@ -177,10 +177,10 @@ def _object_branches(
                 DropInBin2(robot_model, well_seen),
             ]
         attempt = py_trees.composites.Sequence(f"Move {o}", memory=True, children=moves)
+        # A well-seen pick that planned nothing hands over to the cloud on the same look.
+        record = RecordAttempt(attempt, o, ledger, fail_unplanned=well_seen is not None)
         branches.append(
-            py_trees.composites.Sequence(
-                f"If {o}", memory=True, children=[IsTarget(o), RecordAttempt(attempt, o, ledger)]
-            )
+            py_trees.composites.Sequence(f"If {o}", memory=True, children=[IsTarget(o), record])
         )
     return branches
 

@@ -56,13 +56,19 @@ def pose_support(robot_model: RobotModel, cloud: CloudLedger, name: str, X_WO) -
 class ChooseWellSeen(ChooseNext):
     """ChooseNext among the objects whose pose the last look at bin1's cloud bears out
     (`pose_support` at least POSE_SUPPORT) and that were not tried since the robot last moved
-    something (`tried_since_the_pile_moved`): SUCCESS; FAILURE (and None) when none is."""
+    something (`tried_since_the_pile_moved`): SUCCESS; FAILURE (and None) when none is, or
+    while the gripper holds something (the tree's other branches deal with that: ChooseNext
+    sends it to its Place, and counts its failures there)."""
+
+    held_first = False
 
     def __init__(self, ledger: ClutterLedger, cloud: CloudLedger, name: str = "ChooseWellSeen"):
         super().__init__(ledger, name)
         self.cloud = cloud
 
     def candidates(self, poses: dict) -> list[str]:
+        if self.read("holding") is not None:
+            return []
         robot, tried = self.ledger.robot, tried_since_the_pile_moved(self.ledger, self.cloud)
         return [
             n
