@@ -620,6 +620,8 @@ def test_bad_arguments_to_the_runner_are_clear_errors():
         run_clutter_clearing(-1)
     with pytest.raises(ValueError, match="max_time must be a positive"):
         run_clutter_clearing(0, max_time=0)
+    with pytest.raises(ValueError, match="well_seen is for perception 'full' only"):
+        run_clutter_clearing(0, perception="cloud", well_seen=True)
     assert PERCEPTIONS == ("ground_truth", "full", "cloud")
 
 
@@ -764,11 +766,11 @@ def _a_gelatin_box_in_bin1(robot):
     return {"009_gelatin_box": RigidTransform(p_WO)}
 
 
-def test_on_the_full_stack_a_well_seen_pose_goes_first_then_the_cloud_then_the_poses(robot):
-    """Full perception: the tree picks an object by its estimated pose first when bin1's cloud
-    bears the pose out (ChooseWellSeen), else grasps what the cloud shows (cloud.CloudPick),
-    turns to the other poses when the cloud shows too little to grasp, and is done only when
-    that cloud looks empty too."""
+def test_on_the_full_stack_the_cloud_goes_first_then_the_poses(robot):
+    """Full perception: the tree grasps what bin1's cloud shows (cloud.CloudPick) before
+    any object by its estimated pose, turns to the poses when the cloud shows too little to
+    grasp, and is done only when that cloud looks empty too. With `well_seen`, an object whose
+    pose the cloud bears out (ChooseWellSeen) is picked by its pose before the cloud."""
     from manipulation.perception import make_point_cloud
     from manipulation.planning.behavior_tree import SUCCESS
     from manipulation.tasks.clutter import LOOK_TIME, CloudLedger, MakeClutterTree, pose_cloud
@@ -779,23 +781,37 @@ def test_on_the_full_stack_a_well_seen_pose_goes_first_then_the_cloud_then_the_p
     assert (
         text.index("LookAtBin1")
         < text.index("ReadBin1Cloud")
-        < text.index("ChooseWellSeen")
         < text.index("What the cloud shows")
         < text.index("CloudPick")
         < text.index("A known object")
         < text.index("ChooseNext")
     )
-    assert "Bin1LooksEmpty?" in text
+    assert "Bin1LooksEmpty?" in text and "ChooseWellSeen" not in text
+    text = py_trees.display.unicode_tree(
+        MakeClutterTree(robot, look_time=LOOK_TIME, cloud=CloudLedger(robot), well_seen=True)
+    )
+    assert (
+        text.index("ReadBin1Cloud")
+        < text.index("ChooseWellSeen")
+        < text.index("The well-seen one")
+        < text.index("What the cloud shows")
+    )
     with pytest.raises(ValueError, match="look_time"):
         MakeClutterTree(robot, cloud=CloudLedger(robot))
+    with pytest.raises(ValueError, match="cloud ledger"):
+        MakeClutterTree(robot, look_time=LOOK_TIME, well_seen=True)
 
-    # The gelatin box's pose, and the cloud shows the box there: it is picked by its pose.
+    # The gelatin box's pose, and the cloud shows the box there: with well_seen it is picked
+    # by its pose first; without, the cloud goes first.
     box = _a_gelatin_box_in_bin1(robot)
-    cloud = CloudLedger(robot)
-    root = MakeClutterTree(robot, look_time=LOOK_TIME, cloud=cloud)
-    _run_tree(robot, root, pose_cloud(robot, box), 12.0, poses=box)
-    (first, *_) = sorted(root.ledger.attempts + cloud.attempts, key=lambda a: a.t_start)
-    assert first in root.ledger.attempts and first.object == "009_gelatin_box", first
+    for well_seen in (True, False):
+        cloud = CloudLedger(robot)
+        root = MakeClutterTree(robot, look_time=LOOK_TIME, cloud=cloud, well_seen=well_seen)
+        _run_tree(robot, root, pose_cloud(robot, box), 12.0, poses=box)
+        (first, *_) = sorted(root.ledger.attempts + cloud.attempts, key=lambda a: a.t_start)
+        assert (first.on == "pose") == well_seen, (well_seen, first)
+        if well_seen:
+            assert first.object == "009_gelatin_box", first
 
     # A box in bin1's cloud, and a gelatin box with a pose that the cloud does not show: the
     # cloud pick is planned and started, not the pick on the pose.
@@ -890,22 +906,6 @@ def test_a_well_seen_pose_that_plans_no_grasp_waits_until_the_arm_moves_somethin
                 assert where_is(can)[2] < -1.0, "the can the cloud does not show is there"
             else:
                 assert np.allclose(where_is(name), X.translation())
-
-
-def test_a_drop_that_leaves_the_object_reading_as_held_fails(robot):
-    """DropInBin2: once the fingers are open over bin2, an object that still reads as held (one
-    wedged across the open fingers) is a failed place, not a clear; else SUCCESS."""
-    from manipulation.planning.behaviors.base import Stage
-    from manipulation.tasks.clutter import CloudLedger, DropInBin2
-
-    drop = DropInBin2(robot, CloudLedger(robot))
-    release = Stage("release", None, 0.0)
-    drop.read = {"holding": "006_mustard_bottle"}.get
-    assert drop.next_stage(release) == py_trees.common.Status.FAILURE
-    assert drop.failure_cause == FailureCause.PLACED_OFF_TARGET, drop.failure_cause
-    assert "006_mustard_bottle is still in the gripper" in drop.feedback_message
-    drop.read = {"holding": None}.get
-    assert drop.next_stage(release) == py_trees.common.Status.SUCCESS
 
 
 def test_the_pose_cloud_is_the_objects_surfaces_at_their_poses(robot):

@@ -1,9 +1,9 @@
 """A short clutter run on the full stack (thesis fig. 6-1: the three cameras, the pose estimator,
 the clutter refinement and the tracker) that clears an object on its estimated pose: the gelatin
 box dropped into bin1 (the clutter scenario's seed 0, the other objects left out), the clutter
-tree of the full-perception runs (MakeClutterTree with a cloud ledger: a pose that bin1's cloud
-bears out goes before any grasp on the cloud) picks it by its pose and drops it into bin2. A
-real simulation with real rendering."""
+tree of the full-perception runs with `well_seen` (MakeClutterTree with a cloud ledger: a pose
+that bin1's cloud bears out goes before any grasp on the cloud) picks it by its pose and drops
+it into bin2. A real simulation with real rendering."""
 
 import dataclasses
 
@@ -39,10 +39,10 @@ def run():
     made = {}
 
     def root(robot_model):
-        # As the full-perception runs build it (runner.run_clutter_clearing).
+        # As the full-perception runs build it (runner.run_clutter_clearing, well_seen=True).
         robot_model.park_objects()
         made["root"] = MakeClutterTree(
-            robot_model, look_time=LOOK_TIME, cloud=CloudLedger(robot_model)
+            robot_model, look_time=LOOK_TIME, cloud=CloudLedger(robot_model), well_seen=True
         )
         return made["root"]
 

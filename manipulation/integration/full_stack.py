@@ -186,7 +186,7 @@ def BuildFullStackDiagram(
       `perceive_only_when_still` holds a sample while the arm moves (the tracker's
       `only_when_still`).
     - `tree_point_cloud`: the default BehaviorTree reads the merged cloud too (its
-      blackboard's `point_cloud`: the clutter tree judges the poses by it and grasps from it).
+      blackboard's `point_cloud`: the clutter tree grasps from it first, then on the poses).
       `point_cloud_colors=False`: the merged cloud without colours, where nothing reads them
       (AddPerception).
     - With `meshcat`, the simulated station draws the scene and its contact forces there, and

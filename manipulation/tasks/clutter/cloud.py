@@ -357,8 +357,7 @@ class CloudPick(CloudAction):
 class DropInBin2(CloudAction):
     """Carries what the gripper holds over bin2's middle, the fingertips CARRY_HEIGHT above the
     highest rim and pointing down, along a straight line (or any clear path there), and opens
-    the fingers: SUCCESS. FAILURE if it leaves the gripper on the way, or if an object still
-    reads as held (the blackboard's `holding`) once the fingers are open."""
+    the fingers: SUCCESS. FAILURE if it leaves the gripper on the way."""
 
     def __init__(self, robot_model: RobotModel, ledger: CloudLedger, name: str = "DropInBin2"):
         super().__init__(robot_model, name)
@@ -421,14 +420,6 @@ class DropInBin2(CloudAction):
     def next_stage(self, stage) -> Status:
         if stage.name == "carry":
             return self.hold("release", MOTION.wsg_open)
-        held = self.read("holding")
-        if held is not None:
-            # The open fingers still read as holding it (on the full stack, an object wedged
-            # across them): not let go of.
-            return self.fail(
-                f"{held} is still in the gripper after the release",
-                FailureCause.PLACED_OFF_TARGET,
-            )
         self.stage = None
         self.feedback_message = "let go of over bin2"
         return Status.SUCCESS

@@ -129,9 +129,8 @@ def _build(scenario, perception, make_root, meshcat, tick_period):
     else:
         # The tracker looks only while the arm stands still (LookAtBin1 makes it stand still
         # at home before each choice): the pick's views of the pile are mostly the arm's.
-        # The tree reads the merged cloud too: a pose it bears out first, then the cloud, then
-        # the other poses, squeezing as cloud clearing does (a pick on a pose closes with less
-        # than 40 N).
+        # The tree reads the merged cloud too, and grasps first from it (then on the poses),
+        # squeezing as cloud clearing does (a pick on a pose closes with less than 40 N).
         built = BuildFullStackDiagram(
             scenario,
             make_root,
@@ -147,10 +146,11 @@ def _build(scenario, perception, make_root, meshcat, tick_period):
     return built.diagram, built.station, built.behavior_tree
 
 
-def _root_maker(perception: str, made: dict, select=None):
+def _root_maker(perception: str, made: dict, select=None, well_seen: bool = False):
     """The `make_root(robot_model)` of the task's diagram builder for `perception`: the tree of
     trees.py that the perception calls for, also kept as `made["root"]` (`select`: the cloud
-    tree's grasp selection, None for the course's)."""
+    tree's grasp selection, None for the course's; `well_seen`: MakeClutterTree's, on the full
+    stack)."""
     ground_truth, cloud = perception == "ground_truth", perception == "cloud"
 
     def make_root(robot_model):
@@ -166,7 +166,10 @@ def _root_maker(perception: str, made: dict, select=None):
             made["root"] = MakeClutterTree(robot_model)
         else:
             made["root"] = MakeClutterTree(
-                robot_model, look_time=LOOK_TIME, cloud=CloudLedger(robot_model)
+                robot_model,
+                look_time=LOOK_TIME,
+                cloud=CloudLedger(robot_model),
+                well_seen=well_seen,
             )
         return made["root"]
 
@@ -273,6 +276,7 @@ def run_clutter_clearing(
     check_period: float = 0.1,
     depth_noise: bool = False,
     select=None,
+    well_seen: bool = False,
 ) -> ClutterResult:
     """Runs the clutter-clearing tree on the clutter_bins scenario dropped with `seed`, until
     the tree ends (then SETTLE_TIME more) or `max_time` s of simulated time.
@@ -281,8 +285,8 @@ def run_clutter_clearing(
         perception: "ground_truth" (the simulator's poses, thesis fig. 6-3,
             BuildGroundTruthPlanningDiagram, MakeClutterTree), "full" (cameras, pose
             estimator, refinement and tracker, fig. 6-1, BuildFullStackDiagram; MakeClutterTree
-            with a CloudLedger: a pose the merged cloud bears out first, then the cloud, then
-            the other poses) or "cloud" (cameras and the merged cloud only,
+            with a CloudLedger, which grasps first from the merged cloud, then on the poses)
+            or "cloud" (cameras and the merged cloud only,
             BuildCloudClearingDiagram, MakeCloudClearingTree; the runner names the objects each
             attempt moved into bin2, from the simulator).
         meshcat: if given, the run is drawn and recorded there (in real time).
@@ -293,16 +297,20 @@ def run_clutter_clearing(
         select: perception "cloud" only: a grasp selection in place of the course's,
             `select(p_W, normals_W, walls_W, floor_z, base_xy, avoid)` -> X_WG or None
             (CloudPick).
+        well_seen: perception "full" only: a pose that bin1's cloud bears out is picked
+            before any grasp on the cloud (MakeClutterTree's `well_seen`).
     """
     _check_arguments(seed, perception, max_time)
     if select is not None and perception != "cloud":
         raise ValueError("a grasp selection (select) is for perception 'cloud' only")
+    if well_seen and perception != "full":
+        raise ValueError("well_seen is for perception 'full' only")
     scenario = clutter_scenario(seed, cameras=() if perception == "ground_truth" else None)
     if depth_noise:
         scenario = dataclasses.replace(scenario, depth_noise=DepthNoise())
     made = {}
     diagram, station, tree = _build(
-        scenario, perception, _root_maker(perception, made, select), meshcat, tick_period
+        scenario, perception, _root_maker(perception, made, select, well_seen), meshcat, tick_period
     )
     ledger = made["root"].ledger
     simulator = Simulator(diagram)

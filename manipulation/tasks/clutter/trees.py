@@ -3,11 +3,11 @@ bin2 one at a time by their poses (ground truth, or the full stack's estimates, 
 MakeCloudClearingTree from the point cloud alone, and MakeStirOrPick is the "Stir or pick" step
 on the cloud that both use.
 
-With full perception a pose that bin1's cloud bears out goes first (well_seen: such a pose is
-rarely more than 2 cm off), then the cloud, then the other poses. The estimator's other poses
-are centimetres and tens of degrees off, and some objects are never perceived in the pile:
-with every pose first (before the cloud), few objects came from them, at the cost of many
-attempts. Those poses are for what the cloud shows too little of to grasp."""
+With full perception the cloud goes first: the estimator's poses are often centimetres and tens
+of degrees off, and some objects are never perceived in the pile, so that with every pose first
+few objects came from them, at the cost of many attempts. The poses are for what the cloud shows
+too little of to grasp. With `well_seen`, a pose that bin1's cloud bears out goes before the
+cloud (well_seen.py: such a pose is rarely more than 2 cm off)."""
 
 from __future__ import annotations
 
@@ -54,6 +54,7 @@ def MakeClutterTree(
     look_time: float | None = None,
     cloud=None,
     stir: bool = True,
+    well_seen: bool = False,
 ) -> py_trees.behaviour.Behaviour:
     """The clutter-clearing tree on the objects' poses, run once (a OneShot decorator at the
     root, whose `ledger` is the tree's):
@@ -84,13 +85,15 @@ def MakeClutterTree(
             goes home and stands still that long, and bin1 is done only after such a look.
             Without, the tree chooses from where the arm is (ground truth needs no look).
         cloud: a CloudLedger (the tree's BehaviorTree then reads the merged cloud; needs
-            look_time). Each look also reads bin1's cloud (ReadBin1Cloud), and a Selector "A
-            well-seen object, the cloud, else a known object" comes in place of ChooseNext and
-            the chosen one: first an object whose pose the cloud bears out (ChooseWellSeen, and
-            the chosen one by WellSeenPick -> DropInBin2), else MakeStirOrPick on what the
-            cloud shows, and the other poses only when the cloud shows too little to grasp
-            (Bin1HasPoints? fails) or offers no grasp. Bin1 is done only when, besides, the
-            cloud looks empty (Bin1LooksEmpty?).
+            look_time). Each look also reads bin1's cloud (ReadBin1Cloud), and a Selector "The
+            cloud, else a known object" comes in place of ChooseNext and the chosen one:
+            MakeStirOrPick on what the cloud shows, and the objects' poses only when it shows
+            too little to grasp (Bin1HasPoints? fails) or offers no grasp. Bin1 is done only
+            when, besides, the cloud looks empty (Bin1LooksEmpty?).
+        well_seen: with a cloud, the Selector's first child is "A well-seen object": an object
+            whose pose the cloud bears out (ChooseWellSeen), picked by WellSeenPick and dropped
+            over bin2 (DropInBin2); one that plans no grasp hands over to the cloud on the same
+            look.
         stir: without a cloud, stir the pile when nothing can be picked (pose_stirring): a
             Selector "Pick, else stir" comes in place of ChooseNext and the chosen one, its
             second child PoseStirCalledFor? -> ReadBin1FromPoses -> RecordStir: StirBin1, and
@@ -115,16 +118,20 @@ def MakeClutterTree(
         py_trees.composites.Selector("The chosen one", memory=True, children=branches),
     ]
     done = Bin1Done(ledger, need_look=look_time is not None)
+    if well_seen and cloud is None:
+        raise ValueError("well_seen judges the poses by the cloud: give a cloud ledger (cloud=)")
     if cloud is not None:
-        well_seen = [
-            ChooseWellSeen(ledger, cloud),
-            py_trees.composites.Selector(
-                "The well-seen one",
-                memory=True,
-                children=_object_branches(robot_model, objects, ledger, cloud),
-            ),
-        ]
-        look, choose, done = _cloud_first(robot_model, cloud, look, well_seen, choose, done)
+        first = []
+        if well_seen:
+            first = [
+                ChooseWellSeen(ledger, cloud),
+                py_trees.composites.Selector(
+                    "The well-seen one",
+                    memory=True,
+                    children=_object_branches(robot_model, objects, ledger, cloud),
+                ),
+            ]
+        look, choose, done = _cloud_first(robot_model, cloud, look, first, choose, done)
     elif stir:
         choose, done = _stir_on_poses(robot_model, ledger, choose, done)
     move_one = py_trees.composites.Sequence(
@@ -222,14 +229,19 @@ def _cloud_first(
     robot_model: RobotModel, cloud: CloudLedger, look: list, well_seen: list, choose: list, done
 ):
     """MakeClutterTree's `look`, `choose` and `done` with a cloud (its `cloud`): a well-seen
-    object first (`well_seen`), then the cloud, then any known object (`choose`)."""
+    object first (`well_seen`, if any), then the cloud, then any known object (`choose`)."""
     look.append(ReadBin1Cloud(cloud))
+    first = (
+        [py_trees.composites.Sequence("A well-seen object", memory=True, children=well_seen)]
+        if well_seen
+        else []
+    )
     choose = [
         py_trees.composites.Selector(
-            "A well-seen object, the cloud, else a known object",
+            "The cloud, else a known object",
             memory=True,
             children=[
-                py_trees.composites.Sequence("A well-seen object", memory=True, children=well_seen),
+                *first,
                 py_trees.composites.Sequence(
                     "What the cloud shows",
                     memory=True,

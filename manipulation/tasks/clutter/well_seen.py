@@ -1,5 +1,5 @@
 """Picks on the poses that bin1's cloud bears out, for the full stack (trees.MakeClutterTree with
-a cloud ledger), before any grasp chosen on the cloud alone.
+a cloud ledger and `well_seen`), before any grasp chosen on the cloud alone.
 
 A pose is well seen when at least POSE_SUPPORT of its model's points lie within
 SUPPORT_DISTANCE of the last look's cloud of bin1 (perception's `cloud_support`). The cameras
