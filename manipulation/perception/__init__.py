@@ -39,6 +39,8 @@ from manipulation.perception.point_clouds import (
 )
 from manipulation.perception.pose_refinement import (
     BENCHMARK_ADD_THRESHOLD,
+    FIT_FRACTION,
+    SUPPORT_DISTANCE,
     MakePoseRefinement,
     ObjectModel,
     PoseRefinement,
@@ -77,6 +79,8 @@ __all__ = [
     "nearest_neighbours",
     "AddPointCloudPipeline",
     "BENCHMARK_ADD_THRESHOLD",
+    "FIT_FRACTION",
+    "SUPPORT_DISTANCE",
     "CABINET_SHELF_TOPS_Z",
     "MakePoseRefinement",
     "ObjectModel",

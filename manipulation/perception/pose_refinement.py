@@ -50,6 +50,11 @@ MIN_SEGMENTED_POINTS = 10
 # that the cameras see.
 TRIMMED_INLIER_FRACTION = 0.6
 
+# A model point at a pose is on the cloud when a scene point is this close (`cloud_support`),
+# and a pose fits the cloud when this share of its model points is (`fits_the_cloud`).
+SUPPORT_DISTANCE = 0.01  # m
+FIT_FRACTION = 0.3
+
 
 def align_point_to_point(
     p_W_segmented, colors_segmented, p_M, X_WM_init, max_correspondence_distance=0.01
@@ -259,7 +264,9 @@ def MakePoseRefinement(
     )
 
 
-def cloud_support(p_W, p_M, X_WM: RigidTransform, distance: float = 0.01) -> float | None:
+def cloud_support(
+    p_W, p_M, X_WM: RigidTransform, distance: float = SUPPORT_DISTANCE
+) -> float | None:
     """The share of the model's points at X_WM that lie within `distance` (m) of a scene point
     of p_W (3, N); None when no scene point is that close to the model's bounding box."""
     p_WM = X_WM @ np.asarray(p_M, dtype=float)
@@ -272,7 +279,13 @@ def cloud_support(p_W, p_M, X_WM: RigidTransform, distance: float = 0.01) -> flo
 
 
 def fits_the_cloud(
-    p_W, colors, p_M, X_WM: RigidTransform, *, min_fraction: float = 0.3, distance: float = 0.01
+    p_W,
+    colors,
+    p_M,
+    X_WM: RigidTransform,
+    *,
+    min_fraction: float = FIT_FRACTION,
+    distance: float = SUPPORT_DISTANCE,
 ) -> str:
     """A check for PoseRefinement: "" when at least `min_fraction` of the model's points at X_WM
     lie within `distance` (m) of a scene point (`cloud_support`), else why not. The cameras see
@@ -292,7 +305,7 @@ def fits_the_cloud(
 
 
 def snap_if_it_fits(
-    p_W, colors, p_M, X_WM_init: RigidTransform, p_WC, *, distance: float = 0.01, **snap
+    p_W, colors, p_M, X_WM_init: RigidTransform, p_WC, *, distance: float = SUPPORT_DISTANCE, **snap
 ) -> RigidTransform:
     """A guess correction: `snap_along_ray`'s guess (the camera at p_WC, `snap` its other
     options) where more of the model's points lie within `distance` (m) of the cloud than at

@@ -118,11 +118,6 @@ from manipulation.tasks.clutter.well_seen import (
 )
 
 __all__ = [
-    "NEIGHBOUR_SUPPORT",
-    "POSE_SUPPORT",
-    "ChooseWellSeen",
-    "WellSeenPick",
-    "pose_support",
     "ATTEMPT_TIMEOUT",
     "Attempt",
     "BLOCKED_ERROR",
@@ -133,6 +128,11 @@ __all__ = [
     "BinVolume",
     "BuildCloudClearingDiagram",
     "CARRY_HEIGHT",
+    "ChooseWellSeen",
+    "NEIGHBOUR_SUPPORT",
+    "POSE_SUPPORT",
+    "WellSeenPick",
+    "pose_support",
     "CARRY_SPEED",
     "CLOUD_FORCE_LIMIT",
     "CLOUD_SQUEEZE",

@@ -92,7 +92,7 @@ class ClutterPick(Pick):
 
     def candidates(self, X_WO: RigidTransform, q):
         scored, self._seeds, closings = [], {}, {}
-        self._pushing = {}
+        self._pushing, ready = {}, 0
         for i, (X, label) in enumerate(
             down_grasp_candidates(
                 self.model,
@@ -116,7 +116,8 @@ class ClutterPick(Pick):
             scored.append(entry)
             # Pick plans max_grasps at most, the best first: once that many have room, reach
             # and lift (they sort first, in this order), no later candidate would be planned.
-            if sum(not any(e[:3]) for e in scored) >= self.max_grasps:
+            ready += not any(entry[:3])
+            if ready >= self.max_grasps:
                 break
         for *_, X, label in sorted(scored, key=lambda s: s[:4]):
             yield X, label, ""

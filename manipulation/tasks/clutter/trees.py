@@ -123,15 +123,19 @@ def MakeClutterTree(
     if cloud is not None:
         first = []
         if well_seen:
+            chosen = py_trees.composites.Selector(
+                "The well-seen one",
+                memory=True,
+                children=_object_branches(robot_model, objects, ledger, cloud),
+            )
             first = [
-                ChooseWellSeen(ledger, cloud),
-                py_trees.composites.Selector(
-                    "The well-seen one",
+                py_trees.composites.Sequence(
+                    "A well-seen object",
                     memory=True,
-                    children=_object_branches(robot_model, objects, ledger, cloud),
-                ),
+                    children=[ChooseWellSeen(ledger, cloud), chosen],
+                )
             ]
-        look, choose, done = _cloud_first(robot_model, cloud, look, first, choose, done)
+        look, choose, done = _cloud_first(robot_model, cloud, look, choose, done, first)
     elif stir:
         choose, done = _stir_on_poses(robot_model, ledger, choose, done)
     move_one = py_trees.composites.Sequence(
@@ -226,16 +230,11 @@ def _stir_on_poses(robot_model: RobotModel, ledger: ClutterLedger, choose: list,
 
 
 def _cloud_first(
-    robot_model: RobotModel, cloud: CloudLedger, look: list, well_seen: list, choose: list, done
+    robot_model: RobotModel, cloud: CloudLedger, look: list, choose: list, done, first=()
 ):
-    """MakeClutterTree's `look`, `choose` and `done` with a cloud (its `cloud`): a well-seen
-    object first (`well_seen`, if any), then the cloud, then any known object (`choose`)."""
+    """MakeClutterTree's `look`, `choose` and `done` with a cloud (its `cloud`): the behaviours
+    of `first` (a well-seen object), then the cloud, then any known object (`choose`)."""
     look.append(ReadBin1Cloud(cloud))
-    first = (
-        [py_trees.composites.Sequence("A well-seen object", memory=True, children=well_seen)]
-        if well_seen
-        else []
-    )
     choose = [
         py_trees.composites.Selector(
             "The cloud, else a known object",

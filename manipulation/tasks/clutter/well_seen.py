@@ -1,8 +1,8 @@
 """Picks on the poses that bin1's cloud bears out, for the full stack (trees.MakeClutterTree with
 a cloud ledger and `well_seen`), before any grasp chosen on the cloud alone.
 
-A pose is well seen when at least POSE_SUPPORT of its model's points lie within
-SUPPORT_DISTANCE of the last look's cloud of bin1 (perception's `cloud_support`). The cameras
+A pose is well seen when at least POSE_SUPPORT of its model's points lie within 1 cm of the
+last look's cloud of bin1 (perception's `cloud_support`). The cameras
 see about half of an object in the pile, and over the full stack's looks at seeded piles such
 a pose was rarely more than 2 cm off (ADD-S), where the poses with less support were often
 several centimetres off. A grasp on a well-seen pose closes across the object's middle; one
@@ -20,9 +20,8 @@ import dataclasses
 import functools
 
 import numpy as np
-from pydrake.math import RigidTransform
 
-from manipulation.perception import cloud_support, model_point_cloud
+from manipulation.perception import FIT_FRACTION, cloud_support, model_point_cloud
 from manipulation.planning.behaviors import MOTION, PICK, RobotModel
 from manipulation.planning.failure_causes import PLANNING_FAILURES
 from manipulation.tasks.clutter.behaviors import ChooseNext
@@ -31,10 +30,9 @@ from manipulation.tasks.clutter.ledger import CloudLedger, ClutterLedger
 from manipulation.tasks.clutter.picking import ClutterPick
 
 POSE_SUPPORT = 0.4  # share of the model's points near the cloud: the pose is well seen
-# Below this share a neighbour's pose is left out of the pick's planning world. It is the
-# share the refinement's check (perception.fits_the_cloud) asks of a pose by default.
-NEIGHBOUR_SUPPORT = 0.3
-SUPPORT_DISTANCE = 0.01  # m
+# Below this share a neighbour's pose is left out of the pick's planning world: the share the
+# refinement's check (perception.fits_the_cloud) asks of a pose.
+NEIGHBOUR_SUPPORT = FIT_FRACTION
 SUPPORT_POINTS = 500  # model points per object
 
 
@@ -44,13 +42,13 @@ def _support_points(model: str) -> np.ndarray:
 
 
 def pose_support(robot_model: RobotModel, cloud: CloudLedger, name: str, X_WO) -> float:
-    """The share of object `name`'s model points at X_WO within SUPPORT_DISTANCE of the last
-    look's cloud of bin1 (`cloud.bin1_points`); 0 before a look or when nothing is near."""
+    """The share of object `name`'s model points at X_WO near the last look's cloud of bin1
+    (`cloud.bin1_points`; perception's `cloud_support`); 0 before a look or when nothing is
+    near."""
     points = cloud.bin1_points
     if points is None or not points.shape[1]:
         return 0.0
-    p_M = _support_points(robot_model.objects[name])
-    return cloud_support(points, p_M, RigidTransform(X_WO), SUPPORT_DISTANCE) or 0.0
+    return cloud_support(points, _support_points(robot_model.objects[name]), X_WO) or 0.0
 
 
 class ChooseWellSeen(ChooseNext):
@@ -80,8 +78,8 @@ class ChooseWellSeen(ChooseNext):
 def tried_since_the_pile_moved(ledger: ClutterLedger, cloud: CloudLedger) -> set[str]:
     """The objects with an attempt on their pose since the last attempt (on a pose or on the
     cloud, a pick or a stir) that moved the arm into the pile: one that planned no grasp
-    (PLANNING_FAILURES) plans none again until then. The estimates shift by millimetres from
-    look to look (ClutterLedger.blocked reads that as a change), and each try costs a look."""
+    (PLANNING_FAILURES) plans none again until then. The estimates shift from look to look by
+    more than ClutterLedger.blocked allows (1 cm or 5 degrees), and each try costs a look."""
     attempts = [a for a in ledger.attempts + cloud.attempts if a.outcome != "running"]
     moved = [a.t_end for a in attempts if a.outcome not in PLANNING_FAILURES]
     since = max(moved, default=-np.inf)
@@ -104,7 +102,7 @@ class WellSeenPick(ClutterPick):
         self.cloud = cloud
 
     def sync_world(self):
-        super().sync_world()
+        super().sync_world()  # the objects at their poses; then the unsupported ones away
         poses = self.read("poses")
         self.robot.park_objects(
             [
@@ -121,7 +119,6 @@ __all__ = [
     "NEIGHBOUR_SUPPORT",
     "POSE_SUPPORT",
     "SQUEEZING",
-    "SUPPORT_DISTANCE",
     "SUPPORT_POINTS",
     "ChooseWellSeen",
     "WellSeenPick",
