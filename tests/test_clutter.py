@@ -558,7 +558,8 @@ def test_the_command_runs_and_writes_its_files(tmp_path, capsys):
     out = capsys.readouterr().out
     assert "ground_truth: " in out and "results.csv" in out
     assert (tmp_path / "results.md").exists() and (tmp_path / "cleared.png").exists()
-    assert "- depth_noise: True" in (tmp_path / "results.md").read_text()
+    text = (tmp_path / "results.md").read_text()
+    assert "- depth_noise: True" in text and "- well_seen: False" in text
 
 
 def test_the_speedup_on_a_subset_then_the_rest_of_the_sweep(tmp_path, capsys):
@@ -591,6 +592,15 @@ def test_the_speedup_on_a_subset_then_the_rest_of_the_sweep(tmp_path, capsys):
     assert "- speedup_2_over_1: " in (tmp_path / "results.md").read_text()
 
 
+def test_the_well_seen_branch_reaches_the_full_stack_only():
+    """--well-seen with --perception all: the full stack's runs have the branch, the others run
+    as they are (run_clutter_clearing would refuse it)."""
+    options = benchmark.RunOptions(well_seen=True)
+    assert options.arguments("full") == {"depth_noise": False, "well_seen": True}
+    assert options.arguments("cloud") == options.arguments("ground_truth")
+    assert options.arguments("cloud") == {"depth_noise": False, "well_seen": False}
+
+
 @pytest.mark.parametrize(
     "argv, message",
     [
@@ -604,6 +614,7 @@ def test_the_speedup_on_a_subset_then_the_rest_of_the_sweep(tmp_path, capsys):
         (["--speedup", "--dask"], "without --dask"),
         (["--speedup-seeds", "0-1"], "needs --speedup"),
         (["--seeds", "0-3", "--speedup", "--speedup-seeds", "2-5"], "must be among the seeds"),
+        (["--perception", "cloud", "--well-seen"], "--well-seen is a branch of the full stack"),
     ],
 )
 def test_bad_options_are_clear_errors(argv, message, capsys):

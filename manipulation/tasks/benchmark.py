@@ -8,7 +8,8 @@ Each run (one seed, one perception variant) is `run_clutter_clearing` on a fresh
 process of its own: a pool of `--workers` spawned processes, or the workers of a Dask cluster
 (`--dask local`, or a scheduler's address). Runs are seeded and on simulated time, so a seed
 gives the same numbers wherever it runs; only wall times differ. `--speedup` times the seeds
-with 1 and then 2 workers and checks that the numbers agree.
+with 1 and then 2 workers and checks that the numbers agree. `--depth-noise` and `--well-seen`
+say how every run is run (RunOptions).
 
 `--out` (default `clutter_benchmark/`) gets `results.csv` (a row per run), `results.md` (the
 command, commit, machine and date; the summary, failures by cause, the variants side by side),
@@ -73,15 +74,33 @@ DETERMINISTIC_KEYS = (
 # --- One run (in a worker process) ----------------------------------------------------------------
 
 
+@dataclasses.dataclass(frozen=True)
+class RunOptions:
+    """How the runs of a sweep are run (run_clutter_clearing's options). `depth_noise`: the
+    cameras' depth with the station's noise model (no effect on ground truth). `well_seen`: the
+    full stack picks the poses that bin1's cloud bears out first (MakeClutterTree's
+    `well_seen`); the other variants run as they are."""
+
+    depth_noise: bool = False
+    well_seen: bool = False
+
+    def arguments(self, perception: str) -> dict:
+        """run_clutter_clearing's keyword arguments for a run of `perception`."""
+        return {
+            "depth_noise": self.depth_noise,
+            "well_seen": self.well_seen and perception == "full",
+        }
+
+
 def run_one(
     seed: int,
     perception: str = "ground_truth",
     max_time: float = MAX_TIME,
-    depth_noise: bool = False,
+    options: RunOptions = RunOptions(),
 ) -> dict:
-    """One run of the clutter-clearing task, as a record of plain data (see `record`). A run
-    that raises is recorded with its `error`, so that a sweep goes on. `depth_noise`: the
-    cameras' depth with the station's noise model (run_clutter_clearing)."""
+    """One run of the clutter-clearing task with `options` (RunOptions), as a record of plain
+    data (see `record`). A run that raises is recorded with its `error`, so that a sweep goes
+    on."""
     import logging
 
     # The tree logs every stage; a sweep's workers keep quiet but for errors.
@@ -90,7 +109,7 @@ def run_one(
     start = time.perf_counter()
     try:
         result = run_clutter_clearing(
-            int(seed), perception=perception, max_time=max_time, depth_noise=depth_noise
+            int(seed), perception=perception, max_time=max_time, **options.arguments(perception)
         )
     except Exception as error:  # recorded, not raised: one bad run must not end a sweep
         return {
@@ -207,7 +226,7 @@ def run_sweep(
     max_time: float = MAX_TIME,
     progress: bool = True,
     on_record=None,
-    depth_noise: bool = False,
+    options: RunOptions = RunOptions(),
 ) -> Sweep:
     """Runs every (seed, perception) and returns the records, in (perception, seed) order.
     `on_record(record)` is called with each record as soon as its run ends (in the order the
@@ -216,32 +235,30 @@ def run_sweep(
     Without `dask`: a pool of `workers` processes (spawn; each run in a new process). With
     `dask`: "local" (a LocalCluster of `workers` single-threaded worker processes, closed
     after), a scheduler address ("tcp://host:8786"), or a dask.distributed Client.
-    `depth_noise`: every run with the cameras' depth-noise model (`run_one`)."""
+    `options`: how every run is run (RunOptions, `run_one`)."""
     seeds, perceptions = list(seeds), list(perceptions)
     _check(seeds, perceptions, workers, max_time)
     tasks = _tasks(seeds, perceptions)
     start = time.perf_counter()
     if dask is None:
-        records = _run_pool(tasks, workers, max_time, progress, on_record, depth_noise)
+        records = _run_pool(tasks, workers, max_time, progress, on_record, options)
         backend = "processes"
     else:
-        records, backend = _run_dask(
-            tasks, dask, workers, max_time, progress, on_record, depth_noise
-        )
+        records, backend = _run_dask(tasks, dask, workers, max_time, progress, on_record, options)
     wall = time.perf_counter() - start
     order = {t: i for i, t in enumerate(tasks)}
     records.sort(key=lambda r: order[(r["seed"], r["perception"])])
     return Sweep(records, wall, workers, backend)
 
 
-def _run_pool(tasks, workers, max_time, progress, on_record=None, depth_noise=False):
+def _run_pool(tasks, workers, max_time, progress, on_record=None, options=RunOptions()):
     # Each run in a fresh process: nothing (a Drake diagram, py_trees' blackboard) carries over.
     context = multiprocessing.get_context("spawn")
     records = []
     with concurrent.futures.ProcessPoolExecutor(
         max_workers=workers, mp_context=context, max_tasks_per_child=1
     ) as pool:
-        futures = [pool.submit(run_one, s, p, max_time, depth_noise) for s, p in tasks]
+        futures = [pool.submit(run_one, s, p, max_time, options) for s, p in tasks]
         with _progress(len(tasks), f"clutter runs ({workers} workers)", progress) as bar:
             for future in concurrent.futures.as_completed(futures):
                 records.append(future.result())
@@ -251,7 +268,7 @@ def _run_pool(tasks, workers, max_time, progress, on_record=None, depth_noise=Fa
     return records
 
 
-def _run_dask(tasks, dask, workers, max_time, progress, on_record=None, depth_noise=False):
+def _run_dask(tasks, dask, workers, max_time, progress, on_record=None, options=RunOptions()):
     try:
         from dask.distributed import Client, LocalCluster, as_completed
     except ImportError as error:
@@ -275,7 +292,7 @@ def _run_dask(tasks, dask, workers, max_time, progress, on_record=None, depth_no
             ) from None
     try:
         futures = [
-            client.submit(run_one, s, p, max_time, depth_noise, pure=False, key=f"clutter-{p}-{s}")
+            client.submit(run_one, s, p, max_time, options, pure=False, key=f"clutter-{p}-{s}")
             for s, p in tasks
         ]
         records = []
@@ -370,6 +387,12 @@ def _parser() -> argparse.ArgumentParser:
         help="the cameras' depth images with the station's RealSense-like noise model "
         "(DepthNoise(), seeded per seed; no effect on ground_truth)",
     )
+    parser.add_argument(
+        "--well-seen",
+        action="store_true",
+        help="the full stack picks the objects whose poses bin1's cloud bears out before "
+        "any grasp on the cloud (run_clutter_clearing's well_seen; perception full only)",
+    )
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
     return parser
 
@@ -401,8 +424,17 @@ def _plan(args) -> tuple[list[int], list[str], list[int], list]:
                 f"seeds of the sweep ({_seed_text(seeds)})"
             )
     _check(seeds, perceptions, args.workers, args.max_time)
+    if args.well_seen and "full" not in perceptions:
+        raise BenchmarkError(
+            "--well-seen is a branch of the full stack's tree: run it with --perception "
+            f"full (or both, all), not {args.perception}"
+        )
     included = [load_runs(path) for path in args.include]
     return seeds, perceptions, timed, included
+
+
+def _options(args) -> RunOptions:
+    return RunOptions(depth_noise=bool(args.depth_noise), well_seen=bool(args.well_seen))
 
 
 def _keeper(runs_file: Path):
@@ -420,9 +452,9 @@ def _keeper(runs_file: Path):
 def _run_with_speedup(args, seeds, perceptions, timed, info: dict, keep, progress) -> Sweep:
     """`timed` with 1 and then 2 workers (the speed-up and whether the numbers agree go into
     `info`), then the rest of `seeds` with --workers; the sweep of every seed."""
-    noise = args.depth_noise
+    options = _options(args)
     one = run_sweep(
-        timed, perceptions, workers=1, max_time=args.max_time, progress=progress, depth_noise=noise
+        timed, perceptions, workers=1, max_time=args.max_time, progress=progress, options=options
     )
     two = run_sweep(
         timed,
@@ -431,7 +463,7 @@ def _run_with_speedup(args, seeds, perceptions, timed, info: dict, keep, progres
         max_time=args.max_time,
         progress=progress,
         on_record=keep,
-        depth_noise=noise,
+        options=options,
     )
     same = [deterministic(a) for a in one.records] == [deterministic(b) for b in two.records]
     info.update(
@@ -454,7 +486,7 @@ def _run_with_speedup(args, seeds, perceptions, timed, info: dict, keep, progres
             max_time=args.max_time,
             progress=progress,
             on_record=keep,
-            depth_noise=noise,
+            options=options,
         )
         records = sorted(
             two.records + rest.records,
@@ -509,6 +541,7 @@ def main(argv=None) -> int:
         "perception": ", ".join(perceptions),
         "max_time_s": args.max_time,
         "depth_noise": bool(args.depth_noise),
+        "well_seen": bool(args.well_seen),
     }
     if args.speedup:
         sweep = _run_with_speedup(args, seeds, perceptions, timed, info, keep, progress)
@@ -521,7 +554,7 @@ def main(argv=None) -> int:
             max_time=args.max_time,
             progress=progress,
             on_record=keep,
-            depth_noise=args.depth_noise,
+            options=_options(args),
         )
         info.update(
             {
@@ -548,6 +581,7 @@ def _seed_text(seeds) -> str:
 __all__ = [
     "BenchmarkError",
     "RUNS_FILE",
+    "RunOptions",
     "Sweep",
     "deterministic",
     "load_runs",
