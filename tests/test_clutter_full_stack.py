@@ -22,7 +22,7 @@ from manipulation.tasks.clutter import (
     clutter_scenario,
     where,
 )
-from manipulation.tasks.clutter.runner import CLOUD_FORCE_LIMIT
+from manipulation.tasks.clutter.runner import FULL_STACK_OPTIONS
 
 OBJECT = "009_gelatin_box"
 MAX_TIME = 40.0  # s simulated: the drop and settling (8 s), a look, the pick and the drop
@@ -46,15 +46,7 @@ def run():
         )
         return made["root"]
 
-    built = BuildFullStackDiagram(
-        scenario,
-        root,
-        perceive_only_when_still=True,
-        keep_history=True,
-        tree_point_cloud=True,
-        wsg_force_limit=CLOUD_FORCE_LIMIT,
-        point_cloud_colors=False,
-    )
+    built = BuildFullStackDiagram(scenario, root, keep_history=True, **FULL_STACK_OPTIONS)
     simulator = Simulator(built.diagram)
     simulator.Initialize()
     plant = built.station.plant()

@@ -259,6 +259,46 @@ def test_the_tracker_can_look_only_while_the_arm_stands_still():
     assert runs[True][-1] == 4
 
 
+def test_the_tracker_can_look_only_from_home():
+    """With look_from (home), a sample due waits until the arm stands still there; where it
+    stands still elsewhere, until it has done so for STILL_ELSEWHERE periods. The next sample
+    is due a period after each."""
+    from pydrake.math import RigidTransform
+
+    from manipulation.integration.tracker import STILL_ELSEWHERE
+    from manipulation.planning.behaviors import RobotModel
+
+    robot = RobotModel(stowing_scenario())
+    tracker = ObjectPoseTracker(
+        robot, perception_period=0.5, update_period=0.1, look_from=robot.q_home
+    )
+    context = tracker.CreateDefaultContext()
+    q = robot.q_home.copy()
+    for name, value in {
+        "pose_bundle": {SOUP: RigidTransform([0.6, 0.2, 0.04])},
+        "iiwa_position": q,
+        "wsg_state": [0.1, 0.0],
+        "door_poses": {},
+    }.items():
+        tracker.GetInputPort(name).FixValue(context, value)
+    simulator = Simulator(tracker, context)
+    samples = []
+    for k in range(1, 46):
+        # Away from home from 0.3 s to 1.2 s, still there until 3.4 s, back home by 3.8 s.
+        if 3 <= k <= 12 or 34 <= k <= 38:
+            q = q + (0.01 if k <= 12 else -0.02)
+            tracker.GetInputPort("iiwa_position").FixValue(simulator.get_mutable_context(), q)
+        simulator.AdvanceTo(0.1 * k + 0.05)
+        samples.append(tracker.tracked(simulator.get_context()).samples)
+    assert STILL_ELSEWHERE * 0.5 == pytest.approx(1.5)
+    # At 0 s (initialization); still elsewhere from 1.3 s: at 2.8 and 3.3 s; home at 3.9 s,
+    # and a period later.
+    expected = [1] * 27 + [2] * 5 + [3] * 6 + [4] * 5 + [5] * 2
+    assert samples == expected
+    with pytest.raises(ValueError, match="look_from must be an arm configuration"):
+        ObjectPoseTracker(robot, look_from=[0.0, 1.0])
+
+
 @pytest.mark.parametrize("setup", SETUPS)
 def test_each_builder_builds_and_simulates(setup):
     scenario = LoadScenario(filename=setup)

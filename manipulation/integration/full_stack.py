@@ -161,6 +161,7 @@ def BuildFullStackDiagram(
     wsg_force_limit: float = WSG_FORCE_LIMIT,
     keep_history: bool = False,
     perceive_only_when_still: bool = False,
+    perceive_from_home: bool = False,
     tree_point_cloud: bool = False,
     point_cloud_colors: bool = True,
 ) -> FullStackDiagram:
@@ -184,7 +185,8 @@ def BuildFullStackDiagram(
       PERCEPTION_PERIOD for why 1 s); the tracker updates the held object every tick.
       `keep_history` records the perceived bundles (ObjectPoseTracker.history);
       `perceive_only_when_still` holds a sample while the arm moves (the tracker's
-      `only_when_still`).
+      `only_when_still`), `perceive_from_home` until it stands still at home (the tracker's
+      `look_from`, the robot model's q_home).
     - `tree_point_cloud`: the default BehaviorTree reads the merged cloud too (its
       blackboard's `point_cloud`: the clutter tree grasps from it first, then on the poses).
       `point_cloud_colors=False`: the merged cloud without colours, where nothing reads them
@@ -220,6 +222,7 @@ def BuildFullStackDiagram(
         hardware,
         keep_history,
         perceive_only_when_still,
+        perceive_from_home,
     )
     planning = AddPlanning(
         builder,
@@ -273,6 +276,7 @@ def _AddTracker(
     hardware: bool,
     keep_history: bool,
     perceive_only_when_still: bool,
+    perceive_from_home: bool = False,
 ) -> tuple[ObjectPoseTracker, OutputPort | None]:
     """Adds the ObjectPoseTracker on the perceived bundle, the arm, the fingers and the doors."""
     tracker = builder.AddNamedSystem(
@@ -284,6 +288,7 @@ def _AddTracker(
             sample_at_initialization=not hardware,
             keep_history=keep_history,
             only_when_still=perceive_only_when_still,
+            look_from=robot_model.q_home if perceive_from_home else None,
         ),
     )
     builder.Connect(perception.pose_bundle, tracker.GetInputPort("pose_bundle"))

@@ -21,7 +21,12 @@ fingers would close on it.) Estimates of an object the open hand is around are i
 what the cameras see there is mostly fingers.
 
 With `only_when_still`, a sample that falls due while the arm moves waits until it stands
-still: in clutter the arm hides the pile for most of a pick.
+still: in clutter the arm hides the pile for most of a pick. With `look_from` (the arm's home,
+out of the cameras' view of the pile) it waits until the arm stands still there: a pick's
+pauses (the fingers closing on an object, or opening over the other bin) are views of the arm
+as much as of the pile, and every sample costs a render of the cameras and a refinement of every
+object. Where the arm cannot get home it still looks, once it has stood still elsewhere for
+STILL_ELSEWHERE perception periods.
 """
 
 from __future__ import annotations
@@ -34,7 +39,7 @@ from pydrake.common.value import AbstractValue
 from pydrake.math import RigidTransform
 from pydrake.systems.framework import LeafSystem
 
-from manipulation.planning.behaviors import RobotModel
+from manipulation.planning.behaviors import AT_HOME_TOLERANCE, RobotModel
 
 # rad: no joint moved more than this since the last update (a tick) means the arm stands still.
 STILL_MOTION = 1e-3
@@ -42,15 +47,21 @@ STILL_MOTION = 1e-3
 FALL_HEIGHT = 0.05
 # m: the fingers are closing when their separation shrank by more than this since the last update.
 CLOSING_MOTION = 5e-4
+# rad per joint: with `look_from`, the arm is at that configuration (motion.AT_HOME_TOLERANCE).
+LOOK_FROM_TOLERANCE = AT_HOME_TOLERANCE
+# With `look_from`: perception periods the arm stands still elsewhere before a sample is taken
+# there anyway (it cannot get to `look_from`). Longer than a pick's pauses.
+STILL_ELSEWHERE = 3
 
 
 @dataclasses.dataclass(frozen=True)
 class TrackedPoses:
     """The tracker's abstract state: the last pose of every object (`poses`), the held object
     and its pose in the gripper (`held` = (name, X_GO), or None), when the next perception
-    sample is due (`next_sample`, s), how many there have been (`samples`), and the arm's
+    sample is due (`next_sample`, s), how many there have been (`samples`), the arm's
     position and the fingers' separation at the last update (`q`, to tell whether it stands
-    still; `width`, m, whether the fingers are closing)."""
+    still; `width`, m, whether the fingers are closing), and since when the arm has stood still
+    (`still_since`, s; None while it moves)."""
 
     poses: dict
     held: tuple | None = None
@@ -58,6 +69,7 @@ class TrackedPoses:
     samples: int = 0
     q: tuple | None = None
     width: float | None = None
+    still_since: float | None = None
 
     def __deepcopy__(self, memo):  # immutable: Drake's copies may share it
         return self
@@ -95,7 +107,10 @@ class ObjectPoseTracker(LeafSystem):
     arrive only after the simulation starts, so it waits for the first period). An object the
     estimator did not find in a sample keeps its last pose. With `only_when_still`, a sample
     due while the arm moves (a joint moved more than STILL_MOTION since the last update) waits
-    for the first update at which it stands still.
+    for the first update at which it stands still. With `look_from` (an arm configuration, 7),
+    it waits for the first update at which the arm stands still there (within
+    LOOK_FROM_TOLERANCE), or has stood still elsewhere for STILL_ELSEWHERE periods, and the next
+    sample is due a period after it.
 
     `perception_wall_time` (s) and `history` ([(t, perceived bundle)], with `keep_history`)
     record the samples, for measurements; they are not state.
@@ -110,6 +125,7 @@ class ObjectPoseTracker(LeafSystem):
         sample_at_initialization: bool = True,
         keep_history: bool = False,
         only_when_still: bool = False,
+        look_from=None,
     ):
         super().__init__()
         if not isinstance(robot_model, RobotModel):
@@ -126,7 +142,15 @@ class ObjectPoseTracker(LeafSystem):
         self._update_period = float(update_period)
         self._sample_at_initialization = bool(sample_at_initialization)
         self._keep_history = bool(keep_history)
-        self._only_when_still = bool(only_when_still)
+        self._only_when_still = bool(only_when_still) or look_from is not None
+        self._look_from = None
+        if look_from is not None:
+            self._look_from = np.asarray(look_from, dtype=float)
+            if self._look_from.shape != (7,):
+                raise ValueError(
+                    f"look_from must be an arm configuration (7 joint angles), got shape "
+                    f"{self._look_from.shape}"
+                )
         self.perception_wall_time = 0.0
         self.history: list[tuple[float, dict]] = []
 
@@ -178,11 +202,26 @@ class ObjectPoseTracker(LeafSystem):
     def _Update(self, context, state):
         track, hand = self.tracked(context), self._hand(context)
         q = tuple(float(x) for x in self._q.Eval(context))
+        t = context.get_time()
         still = track.q is not None and max(abs(a - b) for a, b in zip(q, track.q)) <= STILL_MOTION
-        if context.get_time() >= track.next_sample - 1e-9 and (still or not self._only_when_still):
+        still_since = (track.still_since if track.still_since is not None else t) if still else None
+        if t >= track.next_sample - 1e-9 and self._may_look(q, still_since, t):
             track = self._look(context, track, hand)
-        track = dataclasses.replace(self._grasp(track, hand), q=q, width=hand[1])
+        track = dataclasses.replace(
+            self._grasp(track, hand), q=q, width=hand[1], still_since=still_since
+        )
         state.get_mutable_abstract_state(self._state).set_value(track)
+
+    def _may_look(self, q, still_since: float | None, t: float) -> bool:
+        """Whether a sample that is due may be taken now (only_when_still, look_from)."""
+        if not self._only_when_still:
+            return True
+        if still_since is None:
+            return False
+        if self._look_from is None:
+            return True
+        there = np.max(np.abs(np.asarray(q) - self._look_from)) < LOOK_FROM_TOLERANCE
+        return there or t - still_since >= STILL_ELSEWHERE * self._perception_period - 1e-9
 
     def _hand(self, context) -> tuple[RigidTransform, float]:
         """(X_WG, finger separation) now."""
@@ -213,6 +252,8 @@ class ObjectPoseTracker(LeafSystem):
                 continue
             poses[name] = RigidTransform(X_WO)
         next_sample = track.next_sample
+        if self._look_from is not None:
+            next_sample = t + self._perception_period
         while next_sample <= t + 1e-9:
             next_sample += self._perception_period
         return dataclasses.replace(
@@ -269,4 +310,11 @@ class ObjectPoseTracker(LeafSystem):
             return name
 
 
-__all__ = ["CLOSING_MOTION", "FALL_HEIGHT", "ObjectPoseTracker", "TrackedPoses"]
+__all__ = [
+    "CLOSING_MOTION",
+    "FALL_HEIGHT",
+    "LOOK_FROM_TOLERANCE",
+    "STILL_ELSEWHERE",
+    "ObjectPoseTracker",
+    "TrackedPoses",
+]

@@ -204,8 +204,9 @@ class Recover(Action):
 
 
 class Look(Behavior):
-    """Stands still for `wait` s (at least a perception period: the full stack's tracker samples
-    only while the arm is still), then notes the look in the ledger: SUCCESS."""
+    """Stands still for `wait` s (long enough for the full stack's tracker, which samples only
+    while the arm stands still, to look and the tree to read it), then notes the look in the
+    ledger: SUCCESS."""
 
     def __init__(self, ledger: ClutterLedger, wait: float, name: str = "Look"):
         super().__init__(name)

@@ -27,9 +27,9 @@ logger = logging.getLogger("manipulation.integration")
 
 PERCEPTIONS = ("ground_truth", "full", "cloud")
 MAX_TIME = 300.0  # s of simulated time for the whole task (six objects)
-# s the arm stands still at home before each choice, with perception: the tracker samples once
-# a period (PERCEPTION_PERIOD, 1 s) while the arm is still, and the tree reads it a tick later.
-LOOK_TIME = 1.3
+# s the arm stands still at home before each choice, with perception: the tracker samples at
+# the first tick it stands still there (FULL_STACK_OPTIONS), and the tree reads it a tick later.
+LOOK_TIME = 0.5
 SETTLE_TIME = 1.0  # s simulated after the tree's SUCCESS, for the last object to rest
 
 
@@ -116,6 +116,21 @@ def _check_arguments(seed, perception, max_time):
         raise ValueError(f"max_time must be a positive number of seconds, got {max_time!r}")
 
 
+# BuildFullStackDiagram's options for the clutter task. The tracker looks only while the arm
+# stands still at home (LookAtBin1 takes it there before each choice): in a pick the views of
+# the pile are mostly the arm's, and each look renders the cameras and refines every object. The
+# tree reads the merged cloud too, and grasps first from it (then on the poses), squeezing as
+# cloud clearing does (a pick on a pose closes with less than 40 N). Nothing in the clutter stack
+# reads a colour but the estimator (camera 0's image): the other cameras' colour images are not
+# rendered.
+FULL_STACK_OPTIONS = {
+    "perceive_from_home": True,
+    "tree_point_cloud": True,
+    "wsg_force_limit": CLOUD_FORCE_LIMIT,
+    "point_cloud_colors": False,
+}
+
+
 def _build(scenario, perception, make_root, meshcat, tick_period):
     """(diagram, station, behavior tree System) of the task's diagram for `perception`."""
     if perception == "ground_truth":
@@ -127,21 +142,8 @@ def _build(scenario, perception, make_root, meshcat, tick_period):
     elif perception == "cloud":
         built = BuildCloudClearingDiagram(scenario, make_root, meshcat, tick_period)
     else:
-        # The tracker looks only while the arm stands still (LookAtBin1 makes it stand still
-        # at home before each choice): the pick's views of the pile are mostly the arm's.
-        # The tree reads the merged cloud too, and grasps first from it (then on the poses),
-        # squeezing as cloud clearing does (a pick on a pose closes with less than 40 N).
         built = BuildFullStackDiagram(
-            scenario,
-            make_root,
-            meshcat,
-            tick_period=tick_period,
-            perceive_only_when_still=True,
-            tree_point_cloud=True,
-            wsg_force_limit=CLOUD_FORCE_LIMIT,
-            # Nothing in the clutter stack reads a colour but the estimator (camera 0's
-            # image): the other cameras' colour images are not rendered.
-            point_cloud_colors=False,
+            scenario, make_root, meshcat, tick_period=tick_period, **FULL_STACK_OPTIONS
         )
     return built.diagram, built.station, built.behavior_tree
 
@@ -418,6 +420,7 @@ def _result(
 
 
 __all__ = [
+    "FULL_STACK_OPTIONS",
     "LOOK_TIME",
     "MAX_TIME",
     "PERCEPTIONS",

@@ -81,7 +81,8 @@ def MakeClutterTree(
     Args:
         ledger: the ClutterLedger the tree shares (default: a new one).
         objects: the objects to move (default: every manipuland).
-        look_time: s (with perception, longer than its period): before each choice the arm
+        look_time: s (with perception, long enough for a sample once the arm stands still at
+            home, and a tick to read it: runner.LOOK_TIME): before each choice the arm
             goes home and stands still that long, and bin1 is done only after such a look.
             Without, the tree chooses from where the arm is (ground truth needs no look).
         cloud: a CloudLedger (the tree's BehaviorTree then reads the merged cloud; needs
@@ -108,7 +109,7 @@ def MakeClutterTree(
     if cloud is not None and look_time is None:
         raise ValueError(
             "a clutter tree with a cloud ledger looks before each choice: give "
-            "look_time (s, longer than the perception period)"
+            "look_time (s, long enough for the tracker to look once the arm stands still)"
         )
     ledger.cloud = cloud
     branches = _object_branches(robot_model, objects, ledger)
