@@ -221,57 +221,13 @@ def test_the_tracker_latches_only_as_the_fingers_close():
     assert held() is not None and held()[0] == SOUP
 
 
-def test_the_tracker_can_look_only_while_the_arm_stands_still():
-    """With only_when_still, a sample due while the arm moves waits until it stands still (the
-    later ones keep to the period); without, samples keep to the period."""
+def _samples_of_a_moving_arm(robot, moves, steps: int, **tracker_options) -> list[int]:
+    """A tracker (perception period 0.5 s, updates every 0.1 s) on fixed inputs but the arm's
+    position, which `moves(k)` (rad, every joint) changes before step k = 1..`steps` (to
+    0.1 k + 0.05 s): the tracker's sample count after each step."""
     from pydrake.math import RigidTransform
 
-    from manipulation.planning.behaviors import RobotModel
-
-    robot = RobotModel(stowing_scenario())
-    runs = {}
-    for still_only in (False, True):
-        tracker = ObjectPoseTracker(
-            robot, perception_period=0.5, update_period=0.1, only_when_still=still_only
-        )
-        context = tracker.CreateDefaultContext()
-        q = robot.q_home.copy()
-        for name, value in {
-            "pose_bundle": {SOUP: RigidTransform([0.6, 0.2, 0.04])},
-            "iiwa_position": q,
-            "wsg_state": [0.1, 0.0],
-            "door_poses": {},
-        }.items():
-            tracker.GetInputPort(name).FixValue(context, value)
-        simulator = Simulator(tracker, context)
-        samples = []
-        for k in range(1, 21):  # the arm moves from 0.3 s to 1.2 s, then stands still
-            if 3 <= k <= 12:
-                q = q + 0.01
-                tracker.GetInputPort("iiwa_position").FixValue(simulator.get_mutable_context(), q)
-            simulator.AdvanceTo(0.1 * k + 0.05)
-            samples.append(tracker.tracked(simulator.get_context()).samples)
-        runs[still_only] = samples
-    # Samples at 0 (initialization), 0.5, 1.0, 1.5 and 2.0 s, moving or not.
-    assert runs[False][-1] == 5 and runs[False][5] == 2
-    # At 0 s, then not until the arm has stood still for a tick (at 1.3 s), then 1.5 and 2.0 s.
-    assert runs[True][:12] == [1] * 12 and runs[True][12:15] == [2, 2, 3]
-    assert runs[True][-1] == 4
-
-
-def test_the_tracker_can_look_only_from_home():
-    """With look_from (home), a sample due waits until the arm stands still there; where it
-    stands still elsewhere, until it has done so for STILL_ELSEWHERE periods. The next sample
-    is due a period after each."""
-    from pydrake.math import RigidTransform
-
-    from manipulation.integration.tracker import STILL_ELSEWHERE
-    from manipulation.planning.behaviors import RobotModel
-
-    robot = RobotModel(stowing_scenario())
-    tracker = ObjectPoseTracker(
-        robot, perception_period=0.5, update_period=0.1, look_from=robot.q_home
-    )
+    tracker = ObjectPoseTracker(robot, perception_period=0.5, update_period=0.1, **tracker_options)
     context = tracker.CreateDefaultContext()
     q = robot.q_home.copy()
     for name, value in {
@@ -283,13 +239,49 @@ def test_the_tracker_can_look_only_from_home():
         tracker.GetInputPort(name).FixValue(context, value)
     simulator = Simulator(tracker, context)
     samples = []
-    for k in range(1, 46):
-        # Away from home from 0.3 s to 1.2 s, still there until 3.4 s, back home by 3.8 s.
-        if 3 <= k <= 12 or 34 <= k <= 38:
-            q = q + (0.01 if k <= 12 else -0.02)
+    for k in range(1, steps + 1):
+        if moves(k):
+            q = q + moves(k)
             tracker.GetInputPort("iiwa_position").FixValue(simulator.get_mutable_context(), q)
         simulator.AdvanceTo(0.1 * k + 0.05)
         samples.append(tracker.tracked(simulator.get_context()).samples)
+    return samples
+
+
+def test_the_tracker_can_look_only_while_the_arm_stands_still():
+    """With only_when_still, a sample due while the arm moves waits until it stands still (the
+    later ones keep to the period); without, samples keep to the period."""
+    from manipulation.planning.behaviors import RobotModel
+
+    robot = RobotModel(stowing_scenario())
+
+    def moves(k):  # the arm moves from 0.3 s to 1.2 s, then stands still
+        return 0.01 if 3 <= k <= 12 else 0.0
+
+    runs = {
+        still_only: _samples_of_a_moving_arm(robot, moves, 20, only_when_still=still_only)
+        for still_only in (False, True)
+    }
+    # Samples at 0 (initialization), 0.5, 1.0, 1.5 and 2.0 s, moving or not.
+    assert runs[False][-1] == 5 and runs[False][5] == 2
+    # At 0 s, then not until the arm has stood still for a tick (at 1.3 s), then 1.5 and 2.0 s.
+    assert runs[True][:12] == [1] * 12 and runs[True][12:15] == [2, 2, 3]
+    assert runs[True][-1] == 4
+
+
+def test_the_tracker_can_look_only_from_home():
+    """With look_from (home), a sample due waits until the arm stands still there; where it
+    stands still elsewhere, until it has done so for STILL_ELSEWHERE periods. The next sample
+    is due a period after each."""
+    from manipulation.integration.tracker import STILL_ELSEWHERE
+    from manipulation.planning.behaviors import RobotModel
+
+    robot = RobotModel(stowing_scenario())
+
+    def moves(k):  # away from home from 0.3 s to 1.2 s, still there to 3.4 s, home by 3.8 s
+        return 0.01 if 3 <= k <= 12 else -0.02 if 34 <= k <= 38 else 0.0
+
+    samples = _samples_of_a_moving_arm(robot, moves, 45, look_from=robot.q_home)
     assert STILL_ELSEWHERE * 0.5 == pytest.approx(1.5)
     # At 0 s (initialization); still elsewhere from 1.3 s: at 2.8 and 3.3 s; home at 3.9 s,
     # and a period later.
