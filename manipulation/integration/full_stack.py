@@ -276,7 +276,7 @@ def _AddTracker(
     hardware: bool,
     keep_history: bool,
     perceive_only_when_still: bool,
-    perceive_from_home: bool = False,
+    perceive_from_home: bool,
 ) -> tuple[ObjectPoseTracker, OutputPort | None]:
     """Adds the ObjectPoseTracker on the perceived bundle, the arm, the fingers and the doors."""
     tracker = builder.AddNamedSystem(

@@ -47,8 +47,6 @@ STILL_MOTION = 1e-3
 FALL_HEIGHT = 0.05
 # m: the fingers are closing when their separation shrank by more than this since the last update.
 CLOSING_MOTION = 5e-4
-# rad per joint: with `look_from`, the arm is at that configuration (motion.AT_HOME_TOLERANCE).
-LOOK_FROM_TOLERANCE = AT_HOME_TOLERANCE
 # With `look_from`: perception periods the arm stands still elsewhere before a sample is taken
 # there anyway (it cannot get to `look_from`). Longer than a pick's pauses.
 STILL_ELSEWHERE = 3
@@ -109,8 +107,8 @@ class ObjectPoseTracker(LeafSystem):
     due while the arm moves (a joint moved more than STILL_MOTION since the last update) waits
     for the first update at which it stands still. With `look_from` (an arm configuration, 7),
     it waits for the first update at which the arm stands still there (within
-    LOOK_FROM_TOLERANCE), or has stood still elsewhere for STILL_ELSEWHERE periods, and the next
-    sample is due a period after it.
+    AT_HOME_TOLERANCE on every joint), or has stood still elsewhere for STILL_ELSEWHERE
+    periods, and the next sample is due a period after it.
 
     `perception_wall_time` (s) and `history` ([(t, perceived bundle)], with `keep_history`)
     record the samples, for measurements; they are not state.
@@ -204,7 +202,10 @@ class ObjectPoseTracker(LeafSystem):
         q = tuple(float(x) for x in self._q.Eval(context))
         t = context.get_time()
         still = track.q is not None and max(abs(a - b) for a, b in zip(q, track.q)) <= STILL_MOTION
-        still_since = (track.still_since if track.still_since is not None else t) if still else None
+        if not still:
+            still_since = None
+        else:
+            still_since = t if track.still_since is None else track.still_since
         if t >= track.next_sample - 1e-9 and self._may_look(q, still_since, t):
             track = self._look(context, track, hand)
         track = dataclasses.replace(
@@ -220,7 +221,7 @@ class ObjectPoseTracker(LeafSystem):
             return False
         if self._look_from is None:
             return True
-        there = np.max(np.abs(np.asarray(q) - self._look_from)) < LOOK_FROM_TOLERANCE
+        there = np.max(np.abs(np.asarray(q) - self._look_from)) < AT_HOME_TOLERANCE
         return there or t - still_since >= STILL_ELSEWHERE * self._perception_period - 1e-9
 
     def _hand(self, context) -> tuple[RigidTransform, float]:
@@ -251,11 +252,12 @@ class ObjectPoseTracker(LeafSystem):
             ):
                 continue
             poses[name] = RigidTransform(X_WO)
-        next_sample = track.next_sample
         if self._look_from is not None:
-            next_sample = t + self._perception_period
-        while next_sample <= t + 1e-9:
-            next_sample += self._perception_period
+            next_sample = t + self._perception_period  # a period after this look
+        else:
+            next_sample = track.next_sample  # the next of the periods' grid
+            while next_sample <= t + 1e-9:
+                next_sample += self._perception_period
         return dataclasses.replace(
             track, poses=poses, next_sample=next_sample, samples=track.samples + 1
         )
@@ -313,7 +315,6 @@ class ObjectPoseTracker(LeafSystem):
 __all__ = [
     "CLOSING_MOTION",
     "FALL_HEIGHT",
-    "LOOK_FROM_TOLERANCE",
     "STILL_ELSEWHERE",
     "ObjectPoseTracker",
     "TrackedPoses",

@@ -10,6 +10,7 @@ from __future__ import annotations
 import dataclasses
 import logging
 import time
+import types
 
 import numpy as np
 from pydrake.systems.analysis import Simulator
@@ -123,12 +124,14 @@ def _check_arguments(seed, perception, max_time):
 # cloud clearing does (a pick on a pose closes with less than 40 N). Nothing in the clutter stack
 # reads a colour but the estimator (camera 0's image): the other cameras' colour images are not
 # rendered.
-FULL_STACK_OPTIONS = {
-    "perceive_from_home": True,
-    "tree_point_cloud": True,
-    "wsg_force_limit": CLOUD_FORCE_LIMIT,
-    "point_cloud_colors": False,
-}
+FULL_STACK_OPTIONS = types.MappingProxyType(
+    {
+        "perceive_from_home": True,
+        "tree_point_cloud": True,
+        "wsg_force_limit": CLOUD_FORCE_LIMIT,
+        "point_cloud_colors": False,
+    }
+)
 
 
 def _build(scenario, perception, make_root, meshcat, tick_period):
