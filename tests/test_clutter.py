@@ -860,10 +860,9 @@ def test_a_well_seen_pose_that_plans_no_grasp_waits_until_the_arm_moves_somethin
     """ChooseWellSeen chooses an object whose pose bin1's cloud bears out, and not one the
     cloud does not show there; once a pick on it planned no grasp, not again (though its
     estimate turns by more than ClutterLedger.blocked allows) until an attempt moved the arm
-    into the pile. WellSeenPick leaves the neighbours the cloud does not show out of its
-    planning world, and keeps those it shows."""
+    into the pile. WellSeenPick leaves every other object out of its planning world, even one
+    the cloud bears out."""
     from manipulation.tasks.clutter import (
-        NEIGHBOUR_SUPPORT,
         POSE_SUPPORT,
         Attempt,
         ChooseWellSeen,
@@ -888,7 +887,7 @@ def test_a_well_seen_pose_that_plans_no_grasp_waits_until_the_arm_moves_somethin
     choose.read = {"holding": None}.get
     assert choose.candidates(box) == [name]
     away = RigidTransform(X.rotation(), X.translation() + [0.1, 0.0, 0.0])
-    assert pose_support(robot, cloud, name, away) < NEIGHBOUR_SUPPORT
+    assert pose_support(robot, cloud, name, away) < POSE_SUPPORT
     assert choose.candidates({name: away}) == []
 
     ledger.start(Attempt(name, 2.0))
@@ -899,8 +898,8 @@ def test_a_well_seen_pose_that_plans_no_grasp_waits_until_the_arm_moves_somethin
     cloud.attempts.append(Attempt("", 3.0, 10.0, "stirred", kind="stir"))
     assert choose.candidates(turned) == [name]
 
-    # The soup can's pose is where the cloud shows nothing: out of the gelatin box's pick's
-    # world. The gelatin box's own pose, borne out, stays in the world of a pick of the can.
+    # Neither the soup can (where the cloud shows nothing) nor the gelatin box (borne out) is
+    # in the world of a pick of the other: the cloud stands for the neighbours.
     can = "005_tomato_soup_can"
     poses = {name: X, can: RigidTransform(X.rotation(), X.translation() + [0.12, 0.0, 0.0])}
 
@@ -913,10 +912,105 @@ def test_a_well_seen_pose_that_plans_no_grasp_waits_until_the_arm_moves_somethin
             pick.read = {"poses": poses, "wsg_width": 0.1, "q": robot.q_home}.get
             pick.sync_world()
             assert np.allclose(where_is(target), poses[target].translation())
-            if other == can:
-                assert where_is(can)[2] < -1.0, "the can the cloud does not show is there"
-            else:
-                assert np.allclose(where_is(name), X.translation())
+            assert where_is(other)[2] < -1.0, f"{other} is in the pick's world"
+
+
+def test_the_gripper_overlap_is_how_far_it_goes_past_the_points_on_the_way_down():
+    """gripper_overlap: for a point under a finger or the palm, how far the box's leading face
+    goes past it along the approach, at the grasp or anywhere on the straight way down from
+    the pre-grasp; minus the distance for a point beside the boxes, between the fingers or
+    beyond their tips; of the OVERLAP_POINTS-th deepest point; -inf with too few near."""
+    from manipulation.tasks.clutter import gripper_overlap
+    from manipulation.tasks.clutter.well_seen import OVERLAP_POINTS
+
+    g = GRIPPER
+    # From above: G's y (the approach) points down; the pre-grasp 0.1 m above the grasp.
+    X_WG = RigidTransform(RotationMatrix.MakeXRotation(-np.pi / 2), [0.5, 0.0, 0.2])
+    X_WPre = RigidTransform(X_WG.rotation(), [0.5, 0.0, 0.3])
+    opening = 0.08
+    inner = opening / 2  # the right finger's inner face
+    mid_y = (g.palm_face_y + g.fingertip_y) / 2  # a finger's middle along the approach
+
+    def overlap(x_G, y_G, n=OVERLAP_POINTS):
+        p_W = np.repeat((X_WG @ np.array([x_G, y_G, 0.0]))[:, None], n, axis=1)
+        return gripper_overlap(p_W, X_WG, X_WPre, opening)
+
+    # Under the right finger, half-way up it: the fingertip goes that far past it.
+    assert np.isclose(overlap(inner + 0.003, mid_y), g.fingertip_y - mid_y)
+    # Between the fingers, 5 mm from the inner face: not in the way, by 5 mm.
+    assert np.isclose(overlap(inner - 0.005, mid_y), -0.005)
+    # 5 cm below the fingertips at the grasp: the fingers stop 5 cm short of it.
+    assert np.isclose(overlap(inner + 0.003, g.fingertip_y + 0.05), -0.05)
+    # 5 cm above the palm's top at the grasp: the palm came down through it from the
+    # pre-grasp, and its face is the palm's depth and 5 cm past it.
+    assert np.isclose(overlap(0.0, -g.palm_face_y - 0.05), 2 * g.palm_face_y + 0.05)
+    # 15 cm above: 5 cm above the palm even at the pre-grasp.
+    assert np.isclose(overlap(0.0, -g.palm_face_y - 0.15), -0.05)
+    # One point fewer than OVERLAP_POINTS under the finger, and one beside it.
+    p_W = np.hstack(
+        [
+            np.repeat((X_WG @ np.array([inner + 0.003, mid_y, 0.0]))[:, None], n, axis=1)
+            for n in (OVERLAP_POINTS - 1,)
+        ]
+        + [(X_WG @ np.array([inner - 0.005, mid_y, 0.0]))[:, None]]
+    )
+    assert np.isclose(gripper_overlap(p_W, X_WG, X_WPre, opening), -0.005)
+    assert overlap(inner, mid_y, OVERLAP_POINTS - 1) == -np.inf
+    assert overlap(1.0, 1.0) == -np.inf  # nothing near
+
+
+def test_a_well_seen_pick_keeps_its_fingers_out_of_the_neighbours_points(robot):
+    """neighbour_points is bin1's cloud less the target's points (within TARGET_RADIUS of
+    its model at its pose); WellSeenPick offers no grasp whose gripper would go into them by
+    more than NEIGHBOUR_OVERLAP, and offers grasps that do when the cloud shows no neighbour
+    there (its planning world holds no other object either way)."""
+    from manipulation.tasks.clutter import (
+        NEIGHBOUR_OVERLAP,
+        CloudLedger,
+        WellSeenPick,
+        gripper_overlap,
+        neighbour_points,
+        pose_cloud,
+    )
+    from manipulation.tasks.clutter.picking import pregrasp
+
+    name, can = "009_gelatin_box", "005_tomato_soup_can"
+    X = _a_gelatin_box_in_bin1(robot)[name]
+    # The can standing 5 mm beside the box, along W's y (the box is 73 mm wide that way, the
+    # can 66 mm across and 101 mm tall, its axis along its model's y).
+    p_can = X.translation() + [0.0, 0.0365 + 0.005 + 0.033, 0.1010 / 2 - 0.028 / 2]
+    poses = {name: X, can: RigidTransform(RotationMatrix.MakeXRotation(np.pi / 2), p_can)}
+    alone, beside = CloudLedger(robot), CloudLedger(robot)
+    alone.look(pose_cloud(robot, {name: X}), 1.0)
+    beside.look(pose_cloud(robot, poses), 1.0)
+    assert neighbour_points(robot, alone, name, X).shape[1] == 0
+    others = neighbour_points(robot, beside, name, X)
+    assert 0 < others.shape[1] < beside.bin1_points.shape[1]
+    assert np.all(np.abs(others[1] - p_can[1]) < 0.06), "a point of the box is left in"
+
+    offered = {}
+    with _world_kept(robot):
+        for cloud in (alone, beside):
+            pick = WellSeenPick(robot, name, cloud, max_grasps=1000)
+            pick.read = {"poses": poses, "wsg_width": 0.1, "q": robot.q_home}.get
+            pick.sync_world()
+            grasps = [(X_WG, label) for X_WG, label, _ in pick.candidates(X, robot.q_home)]
+            offered[cloud] = [(X_WG, label) for X_WG, label in grasps if X_WG is not None]
+            refused = [label for X_WG, label in grasps if X_WG is None]
+            overlaps = [
+                gripper_overlap(others, X_WG, pregrasp(X_WG), pick.opening_for(X_WG, X))
+                for X_WG, _ in offered[cloud]
+            ]
+            if cloud is beside:
+                assert offered[cloud] and max(overlaps) <= NEIGHBOUR_OVERLAP
+                assert refused
+    into_the_can = [
+        label
+        for X_WG, label in offered[alone]
+        if gripper_overlap(others, X_WG, pregrasp(X_WG), 0.1) > NEIGHBOUR_OVERLAP
+    ]
+    assert into_the_can, "no grasp of the box alone would have gone into the can"
+    assert len(offered[beside]) < len(offered[alone])
 
 
 def test_the_pose_cloud_is_the_objects_surfaces_at_their_poses(robot):

@@ -110,10 +110,12 @@ from manipulation.tasks.clutter.trees import (
     MakeStirOrPick,
 )
 from manipulation.tasks.clutter.well_seen import (
-    NEIGHBOUR_SUPPORT,
     POSE_SUPPORT,
+    TARGET_RADIUS,
     ChooseWellSeen,
     WellSeenPick,
+    gripper_overlap,
+    neighbour_points,
     pose_support,
 )
 
@@ -129,9 +131,11 @@ __all__ = [
     "BuildCloudClearingDiagram",
     "CARRY_HEIGHT",
     "ChooseWellSeen",
-    "NEIGHBOUR_SUPPORT",
     "POSE_SUPPORT",
+    "TARGET_RADIUS",
     "WellSeenPick",
+    "gripper_overlap",
+    "neighbour_points",
     "pose_support",
     "CARRY_SPEED",
     "CLOUD_FORCE_LIMIT",

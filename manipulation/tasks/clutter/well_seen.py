@@ -8,11 +8,12 @@ a pose was rarely more than 2 cm off (ADD-S), where the poses with less support 
 several centimetres off. A grasp on a well-seen pose closes across the object's middle; one
 chosen on the cloud alone may take an edge or a flank and slip.
 
-ChooseWellSeen chooses among the well-seen objects, and WellSeenPick plans its pick in a world
-that leaves out the neighbours whose poses the cloud does not bear out (less than
-NEIGHBOUR_SUPPORT): such a pose is likelier wrong than right, and a phantom neighbour
-overlapping the target's grasps would block every one of them. It squeezes as the cloud's
-picks do, and the tree drops what it holds over bin2 as they do (cloud.DropInBin2)."""
+ChooseWellSeen chooses among the well-seen objects, and WellSeenPick plans its pick with no
+other object in its planning world: its grasps are screened against the cloud instead, the
+last look's points of bin1 less the target's (`neighbour_points`, `gripper_overlap`). The
+neighbours' estimated poses are often centimetres off in a pile, and a phantom neighbour
+overlapping the target's grasps blocked every one of them. It squeezes as the cloud's picks
+do, and the tree drops what it holds over bin2 as they do (cloud.DropInBin2)."""
 
 from __future__ import annotations
 
@@ -20,25 +21,42 @@ import dataclasses
 import functools
 
 import numpy as np
+from pydrake.math import RigidTransform
+from scipy.spatial import cKDTree
 
-from manipulation.perception import FIT_FRACTION, cloud_support, model_point_cloud
+from manipulation.perception import cloud_support, model_point_cloud
 from manipulation.planning.behaviors import MOTION, PICK, RobotModel
 from manipulation.planning.failure_causes import PLANNING_FAILURES
+from manipulation.station import GRIPPER
 from manipulation.tasks.clutter.behaviors import ChooseNext
 from manipulation.tasks.clutter.cloud import CLOUD_SQUEEZE
 from manipulation.tasks.clutter.ledger import CloudLedger, ClutterLedger
-from manipulation.tasks.clutter.picking import ClutterPick
+from manipulation.tasks.clutter.picking import (
+    CLUTTER_MIN_DISTANCE,
+    NEIGHBOUR_OVERLAP,
+    ClutterPick,
+    pregrasp,
+)
 
 POSE_SUPPORT = 0.4  # share of the model's points near the cloud: the pose is well seen
-# Below this share a neighbour's pose is left out of the pick's planning world: the share the
-# refinement's check (perception.fits_the_cloud) asks of a pose.
-NEIGHBOUR_SUPPORT = FIT_FRACTION
 SUPPORT_POINTS = 500  # model points per object
+# m: the cloud's points this close to the target's model at its pose are the target's (its
+# pose is seldom more than 2 cm off when well seen, and the fingers open 8 mm from it).
+TARGET_RADIUS = 0.015
+TARGET_POINTS = 2000  # model points per object, 7 mm apart on the cracker box
+OVERLAP_POINTS = 3  # gripper_overlap's depth is that of this deepest point
+OVERLAP_STEP = 0.01  # m between the gripper's poses checked on the way down
+OVERLAP_REACH = 0.2  # m: the gripper's boxes lie within this of G's origin
 
 
 @functools.cache
 def _support_points(model: str) -> np.ndarray:
     return model_point_cloud(model, SUPPORT_POINTS)
+
+
+@functools.cache
+def _target_points(model: str) -> np.ndarray:
+    return model_point_cloud(model, TARGET_POINTS)
 
 
 def pose_support(robot_model: RobotModel, cloud: CloudLedger, name: str, X_WO) -> float:
@@ -92,36 +110,115 @@ SQUEEZING = dataclasses.replace(PICK, motion=dataclasses.replace(MOTION, wsg_clo
 
 
 class WellSeenPick(ClutterPick):
-    """ClutterPick whose planning world leaves out the other objects whose poses the last look
-    at bin1's cloud does not bear out (`pose_support` under NEIGHBOUR_SUPPORT), and whose
-    fingers squeeze as CloudPick's do (SQUEEZING)."""
+    """ClutterPick of an object at its well-seen pose whose planning world holds no other
+    object, and whose grasps are screened against bin1's cloud instead: the cloud of the last
+    look without the target's points (those within TARGET_RADIUS of its model at its pose) is
+    what the neighbours are, as the cameras saw them. A grasp whose fingers or palm would go
+    into those points (`gripper_overlap`, at the grasp and all the way down from the
+    pre-grasp) by more than NEIGHBOUR_OVERLAP is not tried; one that goes into them by less is
+    tried after those that keep CLUTTER_MIN_DISTANCE from them (the fingers push the neighbour
+    aside). The neighbours' estimated poses are often centimetres off in a pile, and a
+    phantom neighbour overlapping the target's grasps blocked every one of them. The fingers
+    squeeze as CloudPick's do (SQUEEZING)."""
 
     def __init__(self, robot_model: RobotModel, object: str, cloud: CloudLedger, **options):
         options.setdefault("params", SQUEEZING)
         super().__init__(robot_model, object, **options)
         self.cloud = cloud
+        self._neighbours = np.zeros((3, 0))
 
     def sync_world(self):
-        super().sync_world()  # the objects at their poses; then the unsupported ones away
-        poses = self.read("poses")
-        self.robot.park_objects(
-            [
-                n
-                for n, X in poses.items()
-                if n != self.object
-                and n in self.robot.objects
-                and pose_support(self.robot, self.cloud, n, X) < NEIGHBOUR_SUPPORT
-            ]
-        )
+        super().sync_world()  # the objects at their poses; then all but the target away
+        self.robot.park_objects([n for n in self.robot.objects if n != self.object])
+
+    def candidates(self, X_WO: RigidTransform, q):
+        self._neighbours = neighbour_points(self.robot, self.cloud, self.object, X_WO)
+        yield from super().candidates(X_WO, q)
+
+    def _screen(self, i: int, X: RigidTransform, label: str, X_WO: RigidTransform, q):
+        overlap = gripper_overlap(self._neighbours, X, pregrasp(X), self.opening_for(X, X_WO))
+        if overlap > NEIGHBOUR_OVERLAP:
+            return (
+                f"grasp: the gripper would go {1000 * overlap:.0f} mm into the cloud's neighbours"
+            ), None
+        why, entry = super()._screen(i, X, label, X_WO, q)
+        if entry is None or overlap < -CLUTTER_MIN_DISTANCE:
+            return why, entry
+        push, *rest, label = entry
+        return why, (True, *rest, label + ", pushing a neighbour's points")
+
+
+def neighbour_points(
+    robot_model: RobotModel, cloud: CloudLedger, name: str, X_WO: RigidTransform
+) -> np.ndarray:
+    """The points (3, N) of the last look's cloud of bin1 farther than TARGET_RADIUS from
+    object `name`'s model at X_WO: its neighbours, as the cameras saw them."""
+    points = cloud.bin1_points
+    if points is None or not points.shape[1]:
+        return np.zeros((3, 0))
+    p_WM = X_WO @ _target_points(robot_model.objects[name])
+    d, _ = cKDTree(p_WM.T).query(points.T, distance_upper_bound=TARGET_RADIUS)
+    return points[:, ~(d <= TARGET_RADIUS)]
+
+
+def gripper_overlap(
+    p_W: np.ndarray, X_WG: RigidTransform, X_WPre: RigidTransform, opening: float
+) -> float:
+    """How far (m) the gripper (its fingers `opening` apart, and its palm) goes past the points
+    p_W (3, N) on the straight way down from X_WPre to X_WG, in the OVERLAP_POINTS-th deepest
+    point; -inf with fewer points near. A point that a finger or the palm passes on the way is
+    as deep as that box's leading face is past it at the grasp, along the approach: the
+    cameras see the neighbours' tops, and their solid is below. A point no box passes is as
+    deep as minus its least distance to one (along one axis) on the way. A stray point or two
+    of a noisy cloud does not block a grasp."""
+    reach = np.linalg.norm(X_WPre.translation() - X_WG.translation()) + OVERLAP_REACH
+    p_W = p_W[:, np.linalg.norm(p_W - X_WG.translation()[:, None], axis=0) < reach]
+    if p_W.shape[1] < OVERLAP_POINTS:
+        return -np.inf
+    p_G = X_WG.inverse() @ p_W
+    along = X_WG.rotation().inverse() @ (X_WPre.translation() - X_WG.translation())
+    steps = max(1, int(np.ceil(np.linalg.norm(along) / OVERLAP_STEP)))
+    deepest = np.full(p_G.shape[1], -np.inf)
+    for centre, half in _gripper_boxes(opening):
+        passed = np.zeros(p_G.shape[1], dtype=bool)
+        nearest = np.full(p_G.shape[1], -np.inf)
+        for t in np.linspace(0.0, 1.0, steps + 1):
+            d = p_G - t * along[:, None] - centre[:, None]  # seen from the box on its way down
+            inside = np.min(half[:, None] - np.abs(d), axis=0)
+            passed |= inside >= 0
+            np.maximum(nearest, inside, out=nearest)
+        past = half[1] - (p_G[1] - centre[1])  # the leading face past the point, at the grasp
+        np.maximum(deepest, np.where(passed, past, nearest), out=deepest)
+    return float(np.sort(deepest)[-OVERLAP_POINTS])
+
+
+def _gripper_boxes(opening: float) -> list:
+    """The gripper's boxes in G, (centre, half sizes), with its fingers `opening` apart: the
+    two fingers and the palm."""
+    g = GRIPPER
+    half_y = g.finger_length / 2
+    finger = np.array([g.finger_thickness / 2, half_y, g.finger_half_z])
+    x = opening / 2 + g.finger_thickness / 2
+    return [
+        (np.array([x, g.palm_face_y + half_y, 0.0]), finger),
+        (np.array([-x, g.palm_face_y + half_y, 0.0]), finger),
+        (np.zeros(3), np.array([g.body_half_x, g.palm_face_y, g.body_half_z])),
+    ]
 
 
 __all__ = [
-    "NEIGHBOUR_SUPPORT",
+    "OVERLAP_POINTS",
+    "OVERLAP_REACH",
+    "OVERLAP_STEP",
     "POSE_SUPPORT",
     "SQUEEZING",
     "SUPPORT_POINTS",
+    "TARGET_POINTS",
+    "TARGET_RADIUS",
     "ChooseWellSeen",
     "WellSeenPick",
+    "gripper_overlap",
+    "neighbour_points",
     "pose_support",
     "tried_since_the_pile_moved",
 ]
