@@ -960,17 +960,21 @@ def test_the_gripper_overlap_is_how_far_it_goes_past_the_points_on_the_way_down(
 
 
 def test_a_well_seen_pick_keeps_its_fingers_out_of_the_neighbours_points(robot):
-    """neighbour_points is bin1's cloud less the target's points (within TARGET_RADIUS of
-    its model at its pose); WellSeenPick offers no grasp whose gripper would go into them by
-    more than NEIGHBOUR_OVERLAP, and offers grasps that do when the cloud shows no neighbour
-    there (its planning world holds no other object either way)."""
+    """split_at parts bin1's cloud into the target's points (within TARGET_RADIUS of its
+    model at its pose) and its neighbours'; WellSeenPick offers no grasp whose gripper would
+    go into the neighbours' by more than NEIGHBOUR_OVERLAP, and offers grasps that do when the
+    cloud shows no neighbour there (its planning world holds no other object either way); and
+    none with fewer than HELD_POINTS of the target's points between the fingers (the cloud
+    shows the box 10 cm away from its pose)."""
     from manipulation.tasks.clutter import (
+        HELD_POINTS,
         NEIGHBOUR_OVERLAP,
         CloudLedger,
         WellSeenPick,
+        between_fingers,
         gripper_overlap,
-        neighbour_points,
         pose_cloud,
+        split_at,
     )
     from manipulation.tasks.clutter.picking import pregrasp
 
@@ -980,17 +984,21 @@ def test_a_well_seen_pick_keeps_its_fingers_out_of_the_neighbours_points(robot):
     # can 66 mm across and 101 mm tall, its axis along its model's y).
     p_can = X.translation() + [0.0, 0.0365 + 0.005 + 0.033, 0.1010 / 2 - 0.028 / 2]
     poses = {name: X, can: RigidTransform(RotationMatrix.MakeXRotation(np.pi / 2), p_can)}
-    alone, beside = CloudLedger(robot), CloudLedger(robot)
+    elsewhere = RigidTransform(X.rotation(), X.translation() + [0.1, 0.0, 0.0])
+    alone, beside, off = CloudLedger(robot), CloudLedger(robot), CloudLedger(robot)
     alone.look(pose_cloud(robot, {name: X}), 1.0)
     beside.look(pose_cloud(robot, poses), 1.0)
-    assert neighbour_points(robot, alone, name, X).shape[1] == 0
-    others = neighbour_points(robot, beside, name, X)
+    off.look(pose_cloud(robot, {name: elsewhere}), 1.0)
+    box, none = split_at(robot, alone, name, X)
+    assert none.shape[1] == 0 and box.shape[1] == alone.bin1_points.shape[1]
+    box, others = split_at(robot, beside, name, X)
+    assert box.shape[1] + others.shape[1] == beside.bin1_points.shape[1]
     assert 0 < others.shape[1] < beside.bin1_points.shape[1]
     assert np.all(np.abs(others[1] - p_can[1]) < 0.06), "a point of the box is left in"
 
     offered = {}
     with _world_kept(robot):
-        for cloud in (alone, beside):
+        for cloud in (alone, beside, off):
             pick = WellSeenPick(robot, name, cloud, max_grasps=1000)
             pick.read = {"poses": poses, "wsg_width": 0.1, "q": robot.q_home}.get
             pick.sync_world()
@@ -1004,6 +1012,12 @@ def test_a_well_seen_pick_keeps_its_fingers_out_of_the_neighbours_points(robot):
             if cloud is beside:
                 assert offered[cloud] and max(overlaps) <= NEIGHBOUR_OVERLAP
                 assert refused
+            target = split_at(robot, cloud, name, X)[0]
+            assert all(
+                between_fingers(target, X_WG, pick.opening_for(X_WG, X)) >= HELD_POINTS
+                for X_WG, _ in offered[cloud]
+            )
+    assert offered[off] == []
     into_the_can = [
         label
         for X_WG, label in offered[alone]

@@ -110,13 +110,15 @@ from manipulation.tasks.clutter.trees import (
     MakeStirOrPick,
 )
 from manipulation.tasks.clutter.well_seen import (
+    HELD_POINTS,
     POSE_SUPPORT,
     TARGET_RADIUS,
     ChooseWellSeen,
     WellSeenPick,
+    between_fingers,
     gripper_overlap,
-    neighbour_points,
     pose_support,
+    split_at,
 )
 
 __all__ = [
@@ -131,11 +133,13 @@ __all__ = [
     "BuildCloudClearingDiagram",
     "CARRY_HEIGHT",
     "ChooseWellSeen",
+    "HELD_POINTS",
     "POSE_SUPPORT",
     "TARGET_RADIUS",
     "WellSeenPick",
+    "between_fingers",
     "gripper_overlap",
-    "neighbour_points",
+    "split_at",
     "pose_support",
     "CARRY_SPEED",
     "CLOUD_FORCE_LIMIT",

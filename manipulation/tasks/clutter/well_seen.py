@@ -9,10 +9,11 @@ several centimetres off. A grasp on a well-seen pose closes across the object's 
 chosen on the cloud alone may take an edge or a flank and slip.
 
 ChooseWellSeen chooses among the well-seen objects, and WellSeenPick plans its pick with no
-other object in its planning world: its grasps are screened against the cloud instead, the
-last look's points of bin1 less the target's (`neighbour_points`, `gripper_overlap`). The
-neighbours' estimated poses are often centimetres off in a pile, and a phantom neighbour
-overlapping the target's grasps blocked every one of them. It squeezes as the cloud's picks
+other object in its planning world: its grasps are screened against the cloud instead
+(`split_at`): the target's points must lie between the fingers (`between_fingers`), and the
+others, its neighbours' points, out of the gripper's way (`gripper_overlap`). The neighbours'
+estimated poses are often centimetres off in a pile, and a phantom neighbour overlapping the
+target's grasps blocked every one of them. It squeezes as the cloud's picks
 do, and the tree drops what it holds over bin2 as they do (cloud.DropInBin2)."""
 
 from __future__ import annotations
@@ -25,6 +26,7 @@ from pydrake.math import RigidTransform
 from scipy.spatial import cKDTree
 
 from manipulation.perception import cloud_support, model_point_cloud
+from manipulation.perception.grasp_rules import MIN_POINTS
 from manipulation.planning.behaviors import MOTION, PICK, RobotModel
 from manipulation.planning.failure_causes import PLANNING_FAILURES
 from manipulation.station import GRIPPER
@@ -45,6 +47,9 @@ SUPPORT_POINTS = 500  # model points per object
 TARGET_RADIUS = 0.015
 TARGET_POINTS = 2000  # model points per object, 7 mm apart on the cracker box
 OVERLAP_POINTS = 3  # gripper_overlap's depth is that of this deepest point
+# The target's points of the cloud between the fingers at a grasp, at least (as many as a
+# grasp on the cloud asks): fewer, and the pose is off where the fingers would close.
+HELD_POINTS = MIN_POINTS
 OVERLAP_STEP = 0.01  # m between the gripper's poses checked on the way down
 OVERLAP_REACH = 0.2  # m: the gripper's boxes lie within this of G's origin
 
@@ -111,32 +116,38 @@ SQUEEZING = dataclasses.replace(PICK, motion=dataclasses.replace(MOTION, wsg_clo
 
 class WellSeenPick(ClutterPick):
     """ClutterPick of an object at its well-seen pose whose planning world holds no other
-    object, and whose grasps are screened against bin1's cloud instead: the cloud of the last
-    look without the target's points (those within TARGET_RADIUS of its model at its pose) is
-    what the neighbours are, as the cameras saw them. A grasp whose fingers or palm would go
-    into those points (`gripper_overlap`, at the grasp and all the way down from the
-    pre-grasp) by more than NEIGHBOUR_OVERLAP is not tried; one that goes into them by less is
-    tried after those that keep CLUTTER_MIN_DISTANCE from them (the fingers push the neighbour
-    aside). The neighbours' estimated poses are often centimetres off in a pile, and a
-    phantom neighbour overlapping the target's grasps blocked every one of them. The fingers
-    squeeze as CloudPick's do (SQUEEZING)."""
+    object, and whose grasps are screened against bin1's cloud of the last look instead. Its
+    points within TARGET_RADIUS of the target's model at its pose are the target's: a grasp
+    with fewer than HELD_POINTS of them between the fingers (`between_fingers`) is not tried,
+    the pose being off where they would close. The other points are the neighbours', as the
+    cameras saw them. A grasp whose fingers or palm would go into those points
+    (`gripper_overlap`, at the grasp and all the way down from the pre-grasp) by more than
+    NEIGHBOUR_OVERLAP is not tried; one that goes into them by less is tried after those that
+    keep CLUTTER_MIN_DISTANCE from them (the fingers push the neighbour aside). The
+    neighbours' estimated poses are often centimetres off in a pile, and a phantom neighbour
+    overlapping the target's grasps blocked every one of them. The fingers squeeze as
+    CloudPick's do (SQUEEZING)."""
 
     def __init__(self, robot_model: RobotModel, object: str, cloud: CloudLedger, **options):
         options.setdefault("params", SQUEEZING)
         super().__init__(robot_model, object, **options)
         self.cloud = cloud
-        self._neighbours = np.zeros((3, 0))
+        self._target = self._neighbours = np.zeros((3, 0))
 
     def sync_world(self):
         super().sync_world()  # the objects at their poses; then all but the target away
         self.robot.park_objects([n for n in self.robot.objects if n != self.object])
 
     def candidates(self, X_WO: RigidTransform, q):
-        self._neighbours = neighbour_points(self.robot, self.cloud, self.object, X_WO)
+        self._target, self._neighbours = split_at(self.robot, self.cloud, self.object, X_WO)
         yield from super().candidates(X_WO, q)
 
     def _screen(self, i: int, X: RigidTransform, label: str, X_WO: RigidTransform, q):
-        overlap = gripper_overlap(self._neighbours, X, pregrasp(X), self.opening_for(X, X_WO))
+        opening = self.opening_for(X, X_WO)
+        held = between_fingers(self._target, X, opening)
+        if held < HELD_POINTS:
+            return f"grasp: the cloud shows {held} points of it between the fingers", None
+        overlap = gripper_overlap(self._neighbours, X, pregrasp(X), opening)
         if overlap > NEIGHBOUR_OVERLAP:
             return (
                 f"grasp: the gripper would go {1000 * overlap:.0f} mm into the cloud's neighbours"
@@ -148,17 +159,33 @@ class WellSeenPick(ClutterPick):
         return why, (True, *rest, label + ", pushing a neighbour's points")
 
 
-def neighbour_points(
+def split_at(
     robot_model: RobotModel, cloud: CloudLedger, name: str, X_WO: RigidTransform
-) -> np.ndarray:
-    """The points (3, N) of the last look's cloud of bin1 farther than TARGET_RADIUS from
-    object `name`'s model at X_WO: its neighbours, as the cameras saw them."""
+) -> tuple[np.ndarray, np.ndarray]:
+    """The points (3, N) of the last look's cloud of bin1 within TARGET_RADIUS of object
+    `name`'s model at X_WO, and the others: (the target's, its neighbours'), as the cameras
+    saw them."""
     points = cloud.bin1_points
     if points is None or not points.shape[1]:
-        return np.zeros((3, 0))
+        return np.zeros((3, 0)), np.zeros((3, 0))
     p_WM = X_WO @ _target_points(robot_model.objects[name])
     d, _ = cKDTree(p_WM.T).query(points.T, distance_upper_bound=TARGET_RADIUS)
-    return points[:, ~(d <= TARGET_RADIUS)]
+    near = d <= TARGET_RADIUS
+    return points[:, near], points[:, ~near]
+
+
+def between_fingers(p_W: np.ndarray, X_WG: RigidTransform, opening: float) -> int:
+    """How many of the points p_W (3, N) lie between the fingers of the gripper at X_WG, open
+    `opening` apart (from the palm's face to the fingertips, across the fingers' width)."""
+    g = GRIPPER
+    x, y, z = X_WG.inverse() @ np.asarray(p_W, dtype=float).reshape(3, -1)
+    inside = (
+        (np.abs(x) < opening / 2)
+        & (y >= g.palm_face_y)
+        & (y <= g.fingertip_y)
+        & (np.abs(z) <= g.finger_half_z)
+    )
+    return int(np.count_nonzero(inside))
 
 
 def gripper_overlap(
@@ -207,6 +234,7 @@ def _gripper_boxes(opening: float) -> list:
 
 
 __all__ = [
+    "HELD_POINTS",
     "OVERLAP_POINTS",
     "OVERLAP_REACH",
     "OVERLAP_STEP",
@@ -217,8 +245,9 @@ __all__ = [
     "TARGET_RADIUS",
     "ChooseWellSeen",
     "WellSeenPick",
+    "between_fingers",
     "gripper_overlap",
-    "neighbour_points",
+    "split_at",
     "pose_support",
     "tried_since_the_pile_moved",
 ]
