@@ -593,12 +593,18 @@ def test_the_speedup_on_a_subset_then_the_rest_of_the_sweep(tmp_path, capsys):
 
 
 def test_the_well_seen_branch_reaches_the_full_stack_only():
-    """--well-seen with --perception all: the full stack's runs have the branch, the others run
-    as they are (run_clutter_clearing would refuse it)."""
-    options = benchmark.RunOptions(well_seen=True)
+    """The well-seen branch, on by default: with --perception all the full stack's runs have
+    it, the others run as they are (run_clutter_clearing would refuse it); --no-well-seen
+    turns it off."""
+    options = benchmark.RunOptions()
     assert options.arguments("full") == {"depth_noise": False, "well_seen": True}
     assert options.arguments("cloud") == options.arguments("ground_truth")
     assert options.arguments("cloud") == {"depth_noise": False, "well_seen": False}
+    parser = benchmark._parser()
+    assert benchmark._options(parser.parse_args([])).well_seen
+    assert benchmark._options(parser.parse_args(["--well-seen"])).well_seen
+    off = benchmark._options(parser.parse_args(["--no-well-seen"]))
+    assert off.arguments("full") == {"depth_noise": False, "well_seen": False}
 
 
 @pytest.mark.parametrize(
@@ -614,7 +620,8 @@ def test_the_well_seen_branch_reaches_the_full_stack_only():
         (["--speedup", "--dask"], "without --dask"),
         (["--speedup-seeds", "0-1"], "needs --speedup"),
         (["--seeds", "0-3", "--speedup", "--speedup-seeds", "2-5"], "must be among the seeds"),
-        (["--perception", "cloud", "--well-seen"], "--well-seen is a branch of the full stack"),
+        (["--perception", "cloud", "--well-seen"], "--well-seen chooses a branch of the full"),
+        (["--perception", "ground_truth", "--no-well-seen"], "--no-well-seen chooses a branch"),
     ],
 )
 def test_bad_options_are_clear_errors(argv, message, capsys):

@@ -39,7 +39,7 @@ def run():
     made = {}
 
     def root(robot_model):
-        # As the full-perception runs build it (runner.run_clutter_clearing, well_seen=True).
+        # As the full-perception runs build it (runner.run_clutter_clearing's default).
         robot_model.park_objects()
         made["root"] = MakeClutterTree(
             robot_model, look_time=LOOK_TIME, cloud=CloudLedger(robot_model), well_seen=True

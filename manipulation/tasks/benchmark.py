@@ -8,8 +8,9 @@ Each run (one seed, one perception variant) is `run_clutter_clearing` on a fresh
 process of its own: a pool of `--workers` spawned processes, or the workers of a Dask cluster
 (`--dask local`, or a scheduler's address). Runs are seeded and on simulated time, so a seed
 gives the same numbers wherever it runs; only wall times differ. `--speedup` times the seeds
-with 1 and then 2 workers and checks that the numbers agree. `--depth-noise` and `--well-seen`
-say how every run is run (RunOptions).
+with 1 and then 2 workers and checks that the numbers agree. `--depth-noise` and
+`--no-well-seen` (the full stack's tree grasps on the cloud first) say how every run is run
+(RunOptions).
 
 `--out` (default `clutter_benchmark/`) gets `results.csv` (a row per run), `results.md` (the
 command, commit, machine and date; the summary, failures by cause, the variants side by side),
@@ -77,12 +78,13 @@ DETERMINISTIC_KEYS = (
 @dataclasses.dataclass(frozen=True)
 class RunOptions:
     """How the runs of a sweep are run (run_clutter_clearing's options). `depth_noise`: the
-    cameras' depth with the station's noise model (no effect on ground truth). `well_seen`: the
-    full stack picks the poses that bin1's cloud bears out first (MakeClutterTree's
-    `well_seen`); the other variants run as they are."""
+    cameras' depth with the station's noise model (no effect on ground truth). `well_seen` (on
+    by default): the full stack picks the poses that bin1's cloud bears out first
+    (MakeClutterTree's `well_seen`); off, it grasps on the cloud first. The other variants run
+    as they are."""
 
     depth_noise: bool = False
-    well_seen: bool = False
+    well_seen: bool = True
 
     def arguments(self, perception: str) -> dict:
         """run_clutter_clearing's keyword arguments for a run of `perception`."""
@@ -389,9 +391,10 @@ def _parser() -> argparse.ArgumentParser:
     )
     parser.add_argument(
         "--well-seen",
-        action="store_true",
+        action=argparse.BooleanOptionalAction,
         help="the full stack picks the objects whose poses bin1's cloud bears out before "
-        "any grasp on the cloud (run_clutter_clearing's well_seen; perception full only)",
+        "any grasp on the cloud (the default); --no-well-seen: on the cloud first "
+        "(run_clutter_clearing's well_seen; perception full only)",
     )
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
     return parser
@@ -424,9 +427,10 @@ def _plan(args) -> tuple[list[int], list[str], list[int], list]:
                 f"seeds of the sweep ({_seed_text(seeds)})"
             )
     _check(seeds, perceptions, args.workers, args.max_time)
-    if args.well_seen and "full" not in perceptions:
+    if args.well_seen is not None and "full" not in perceptions:
+        flag = "--well-seen" if args.well_seen else "--no-well-seen"
         raise BenchmarkError(
-            "--well-seen is a branch of the full stack's tree: run it with --perception "
+            f"{flag} chooses a branch of the full stack's tree: run it with --perception "
             f"full (or both, all), not {args.perception}"
         )
     included = [load_runs(path) for path in args.include]
@@ -434,7 +438,7 @@ def _plan(args) -> tuple[list[int], list[str], list[int], list]:
 
 
 def _options(args) -> RunOptions:
-    return RunOptions(depth_noise=bool(args.depth_noise), well_seen=bool(args.well_seen))
+    return RunOptions(depth_noise=bool(args.depth_noise), well_seen=args.well_seen is not False)
 
 
 def _keeper(runs_file: Path):
@@ -541,7 +545,7 @@ def main(argv=None) -> int:
         "perception": ", ".join(perceptions),
         "max_time_s": args.max_time,
         "depth_noise": bool(args.depth_noise),
-        "well_seen": bool(args.well_seen),
+        "well_seen": args.well_seen is not False and "full" in perceptions,
     }
     if args.speedup:
         sweep = _run_with_speedup(args, seeds, perceptions, timed, info, keep, progress)

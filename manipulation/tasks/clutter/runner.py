@@ -281,7 +281,7 @@ def run_clutter_clearing(
     check_period: float = 0.1,
     depth_noise: bool = False,
     select=None,
-    well_seen: bool = False,
+    well_seen: bool | None = None,
 ) -> ClutterResult:
     """Runs the clutter-clearing tree on the clutter_bins scenario dropped with `seed`, until
     the tree ends (then SETTLE_TIME more) or `max_time` s of simulated time.
@@ -290,7 +290,8 @@ def run_clutter_clearing(
         perception: "ground_truth" (the simulator's poses, thesis fig. 6-3,
             BuildGroundTruthPlanningDiagram, MakeClutterTree), "full" (cameras, pose
             estimator, refinement and tracker, fig. 6-1, BuildFullStackDiagram; MakeClutterTree
-            with a CloudLedger, which grasps first from the merged cloud, then on the poses)
+            with a CloudLedger and `well_seen`: the poses that bin1's cloud bears out, then
+            grasps on the merged cloud, then the other poses)
             or "cloud" (cameras and the merged cloud only,
             BuildCloudClearingDiagram, MakeCloudClearingTree; the runner names the objects each
             attempt moved into bin2, from the simulator).
@@ -303,13 +304,15 @@ def run_clutter_clearing(
             `select(p_W, normals_W, walls_W, floor_z, base_xy, avoid)` -> X_WG or None
             (CloudPick).
         well_seen: perception "full" only: a pose that bin1's cloud bears out is picked
-            before any grasp on the cloud (MakeClutterTree's `well_seen`).
+            before any grasp on the cloud (MakeClutterTree's `well_seen`); None (the default)
+            is True on the full stack, False to grasp on the cloud first.
     """
     _check_arguments(seed, perception, max_time)
     if select is not None and perception != "cloud":
         raise ValueError("a grasp selection (select) is for perception 'cloud' only")
     if well_seen and perception != "full":
         raise ValueError("well_seen is for perception 'full' only")
+    well_seen = perception == "full" if well_seen is None else well_seen
     scenario = clutter_scenario(seed, cameras=() if perception == "ground_truth" else None)
     if depth_noise:
         scenario = dataclasses.replace(scenario, depth_noise=DepthNoise())

@@ -6,8 +6,9 @@ on the cloud that both use.
 With full perception the cloud goes first: the estimator's poses are often centimetres and tens
 of degrees off, and some objects are never perceived in the pile, so that with every pose first
 few objects came from them, at the cost of many attempts. The poses are for what the cloud shows
-too little of to grasp. With `well_seen`, a pose that bin1's cloud bears out goes before the
-cloud (well_seen.py: such a pose is rarely more than 2 cm off)."""
+too little of to grasp. With `well_seen` (the clutter runner's full stack has it), a pose that
+bin1's cloud bears out goes before the cloud (well_seen.py: such a pose is rarely more than 2 cm
+off)."""
 
 from __future__ import annotations
 
