@@ -1034,6 +1034,29 @@ def test_a_well_seen_pick_keeps_its_fingers_out_of_the_neighbours_points(robot):
     assert len(offered[beside]) < len(offered[alone])
 
 
+def test_a_well_seen_pick_holds_what_its_fingers_hold(robot):
+    """WellSeenPick holds the target when the tracker says so, and when the tracker says the
+    gripper holds nothing but the fingers stand more than HELD_WIDTH apart (the target where
+    its estimate had not caught up); not when they closed on nothing, nor on another object
+    the tracker knows. ClutterPick holds the target only when the tracker says so."""
+    from manipulation.tasks.clutter import CloudLedger, WellSeenPick
+    from manipulation.tasks.clutter.cloud import HELD_WIDTH
+
+    name, other = "009_gelatin_box", "005_tomato_soup_can"
+    pick, plain = WellSeenPick(robot, name, CloudLedger(robot)), ClutterPick(robot, name)
+    cases = [
+        (name, 0.07, True, True),
+        (None, 0.05, True, False),
+        (None, HELD_WIDTH / 2, False, False),
+        (other, 0.05, False, False),
+    ]
+    for holding, width, well_seen_holds, plain_holds in cases:
+        for behaviour in (pick, plain):
+            behaviour.read = {"holding": holding, "wsg_width": width}.get
+        assert pick.holds() is well_seen_holds, (holding, width)
+        assert plain.holds() is plain_holds, (holding, width)
+
+
 def test_the_pose_cloud_is_the_objects_surfaces_at_their_poses(robot):
     """pose_cloud: POSE_CLOUD_POINTS points per object, each on its model's surface where its
     pose puts it (within the object's box), and nothing for a name the robot does not know."""

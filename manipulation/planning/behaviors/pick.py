@@ -232,8 +232,12 @@ class Pick(Action):
             return f"lift: {why}"
         return {"approach": approach, "insert": insert, "lift": lift}
 
+    def holds(self) -> bool:
+        """Whether the gripper holds the object now: the blackboard's `holding` names it."""
+        return self.read("holding") == self.object
+
     def during(self, stage: Stage) -> Status | None:
-        if stage.name == "lift" and self.read("holding") != self.object:
+        if stage.name == "lift" and not self.holds():
             return self.fail(
                 f"{self.object} slipped out of the gripper during the lift", FailureCause.SLIPPED
             )
@@ -245,7 +249,7 @@ class Pick(Action):
         if stage.name == "insert":
             return self.hold("close", self.motion.wsg_closed)
         if stage.name == "close":
-            if self.read("holding") != self.object:
+            if not self.holds():
                 width = float(self.read("wsg_width"))
                 return self.fail(
                     f"{self.object} is not held after closing: the fingers are "
@@ -255,7 +259,7 @@ class Pick(Action):
                 )
             return self.issue("lift", self.from_here(self._plans["lift"]))
         # lift
-        if self.read("holding") == self.object:
+        if self.holds():
             self.stage = None
             self.feedback_message = f"holding {self.object}"
             logger.info(

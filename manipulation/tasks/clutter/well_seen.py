@@ -31,7 +31,7 @@ from manipulation.planning.behaviors import MOTION, PICK, RobotModel
 from manipulation.planning.failure_causes import PLANNING_FAILURES
 from manipulation.station import GRIPPER
 from manipulation.tasks.clutter.behaviors import ChooseNext
-from manipulation.tasks.clutter.cloud import CLOUD_SQUEEZE
+from manipulation.tasks.clutter.cloud import CLOUD_SQUEEZE, HELD_WIDTH
 from manipulation.tasks.clutter.ledger import CloudLedger, ClutterLedger
 from manipulation.tasks.clutter.picking import (
     CLUTTER_MIN_DISTANCE,
@@ -126,13 +126,23 @@ class WellSeenPick(ClutterPick):
     keep CLUTTER_MIN_DISTANCE from them (the fingers push the neighbour aside). The
     neighbours' estimated poses are often centimetres off in a pile, and a phantom neighbour
     overlapping the target's grasps blocked every one of them. The fingers squeeze as
-    CloudPick's do (SQUEEZING)."""
+    CloudPick's do (SQUEEZING), and the pick holds what they hold (`holds`)."""
 
     def __init__(self, robot_model: RobotModel, object: str, cloud: CloudLedger, **options):
         options.setdefault("params", SQUEEZING)
         super().__init__(robot_model, object, **options)
         self.cloud = cloud
         self._target = self._neighbours = np.zeros((3, 0))
+
+    def holds(self) -> bool:
+        """Whether the gripper holds the target (the blackboard's `holding`) or, holding no
+        object the tracker knows of, stands more than HELD_WIDTH open on something: the target
+        at a pose the tracker had not caught up with where the fingers closed. DropInBin2
+        carries whatever the gripper holds, as after a pick on the cloud."""
+        holding = self.read("holding")
+        return holding == self.object or (
+            holding is None and float(self.read("wsg_width")) > HELD_WIDTH
+        )
 
     def sync_world(self):
         super().sync_world()  # the objects at their poses; then all but the target away
