@@ -13,8 +13,8 @@ other object in its planning world: its grasps are screened against the cloud in
 (`split_at`): the target's points must lie between the fingers (`between_fingers`), and the
 others, its neighbours' points, out of the gripper's way (`gripper_overlap`). The neighbours'
 estimated poses are often centimetres off in a pile, and a phantom neighbour overlapping the
-target's grasps blocked every one of them. It squeezes as the cloud's picks
-do, and the tree drops what it holds over bin2 as they do (cloud.DropInBin2)."""
+target's grasps blocked every one of them. It squeezes as the cloud's picks do, and the tree
+drops what it holds over bin2 as they do (cloud.DropInBin2)."""
 
 from __future__ import annotations
 
@@ -47,11 +47,11 @@ SUPPORT_POINTS = 500  # model points per object
 TARGET_RADIUS = 0.015
 TARGET_POINTS = 2000  # model points per object, 7 mm apart on the cracker box
 OVERLAP_POINTS = 3  # gripper_overlap's depth is that of this deepest point
+OVERLAP_STEP = 0.01  # m between the gripper's poses checked on the way down
+OVERLAP_REACH = 0.2  # m: the gripper's boxes lie within this of G's origin
 # The target's points of the cloud between the fingers at a grasp, at least (as many as a
 # grasp on the cloud asks): fewer, and the pose is off where the fingers would close.
 HELD_POINTS = MIN_POINTS
-OVERLAP_STEP = 0.01  # m between the gripper's poses checked on the way down
-OVERLAP_REACH = 0.2  # m: the gripper's boxes lie within this of G's origin
 
 
 @functools.cache
@@ -165,7 +165,7 @@ class WellSeenPick(ClutterPick):
         why, entry = super()._screen(i, X, label, X_WO, q)
         if entry is None or overlap < -CLUTTER_MIN_DISTANCE:
             return why, entry
-        push, *rest, label = entry
+        _, *rest, label = entry
         return why, (True, *rest, label + ", pushing a neighbour's points")
 
 
