@@ -225,8 +225,8 @@ def down_grasp_candidates(
     across them (a box's faces, a can's side), then every `yaw_step_deg`. Ordered best first:
     by tilt (`tilts_deg`, in order), then those whose fingers meet flat faces or a can's side
     squarely (within `square_deg`), then by width, narrowest first; each with its turn by 180
-    degrees about the approach after it. Where no level closing fits, the closings along a
-    box's inclined axis (`_inclined_closings`): the approach is then the most nearly vertical
+    degrees about the approach after it; after those of each tilt, the closings along a box's
+    inclined axis (`_inclined_closings`): the approach is then the most nearly vertical
     direction across that axis, turned about it by the tilt, and kept while it leans at most
     `max_lean_deg`. Returns [(X_WG, label)]; empty when the object is too wide every way for
     the gripper."""
@@ -243,8 +243,10 @@ def down_grasp_candidates(
         )
         for yaw, skew, _, x, width in _closings(model, R_WO, opening, margin, yaw_step_deg, params)
     ]
-    # Only where no level closing fits: elsewhere the level ones are the better grasps.
-    inclined = [] if closings else _inclined_closings(model, R_WO, opening, margin, params)
+    # After the level ones, which are the better grasps where they fit; but a level closing
+    # across a box that leans steeply spans its whole slant, and near a wall only the closing
+    # across its thickness keeps the fingers off the wall.
+    inclined = _inclined_closings(model, R_WO, opening, margin, params)
     for incline, x, width in inclined:
         yaw = round(float(np.degrees(np.arctan2(x[1], x[0])) % 180.0))
         label = f"{yaw} deg inclined {incline:.0f} deg ({1000 * width:.0f} mm)"

@@ -116,8 +116,8 @@ class Bin1LooksEmpty(Condition):
         return n < EMPTY_POINTS, f"{n} points in bin1"
 
 
-def arm_blocked(action: Action, stage) -> bool:
-    """Whether the arm is BLOCKED_ERROR from every point of `stage`'s plan of the last 0.3 s
+def arm_blocked(action: Action, stage, error: float = BLOCKED_ERROR) -> bool:
+    """Whether the arm is `error` (rad) from every point of `stage`'s plan of the last 0.3 s
     (the runner starts a plan a tick or so after it is issued). Caught early, the runner's
     command is still near the arm, so the next plan (which starts where the arm is) is taken:
     the runner refuses a plan that starts 0.1 rad from its command."""
@@ -127,7 +127,7 @@ def arm_blocked(action: Action, stage) -> bool:
         float(np.max(np.abs(q - stage.plan.q(min(max(t - lag, 0.0), stage.plan.duration())))))
         for lag in np.arange(0.0, 0.31, 0.05)
     )
-    return behind > BLOCKED_ERROR
+    return behind > error
 
 
 def _held(width: float) -> bool:

@@ -1,12 +1,15 @@
 """Stirring the pile when it offers no grasp: StirBin1 pushes the closed fingertips through a top
 of the pile, towards the empty part of bin1, or rolls what lies against a wall away from it
 (stir_strokes), the gripper upright or leaned away from the robot (which reaches the far side
-of bin1). A pile that offers no grasp offers another once it has moved. StirCalledFor says
-when: no grasp fits (or none can be reached), or STIR_AFTER_FAILURES picks in a row failed; at
-most MAX_STIRS a run. A top stirred since the last cleared pick is stirred after the others:
-stirred again, it mostly stays put. A stir whose arm is blocked rises from where it is: kept
-pushing, the arm's command would run ahead of it (the plan runner takes a plan that starts
-more than 0.1 rad from its command only where the arm stands still)."""
+of bin1), or tips a box lying flat, too wide for the stroke every way (the cracker box), on end
+against a wall: the fingertips push it to the wall and up its far end, whose face they lift by
+friction, and it turns about its edge on the wall until it leans there, upright enough to be
+grasped across its thickness. A pile that offers no grasp offers another once it has moved.
+StirCalledFor says when: no grasp fits (or none can be reached), or STIR_AFTER_FAILURES picks
+in a row failed; at most MAX_STIRS a run. A top stirred since the last cleared pick is stirred
+after the others: stirred again, it mostly stays put. A stir whose arm is blocked rises from
+where it is: kept pushing, the arm's command would run ahead of it (the plan runner takes a
+plan that starts more than 0.1 rad from its command only where the arm stands still)."""
 
 from __future__ import annotations
 
@@ -24,6 +27,7 @@ from manipulation.planning.behaviors import MOTION, PICK, Condition, RobotModel
 from manipulation.planning.failure_causes import FailureCause
 from manipulation.station import GRIPPER
 from manipulation.tasks.clutter.cloud import (
+    BLOCKED_ERROR,
     CLOUD_MAX_GRASPS,
     CLOUD_MIN_DISTANCE,
     CloudAction,
@@ -53,18 +57,34 @@ STIR_TOP_STEP = 0.012
 STIR_PRESS = 0.005  # m into the top the fingertips press, rolling it
 STIR_TILTS_DEG = (0.0, 20.0, 40.0)  # the stroke's approach leaned away from the robot
 STIR_SPEED = 0.04  # m/s along the stroke (a slow push moves objects, not the arm)
+# A top at most TIP_MAX_HEIGHT (m) above bin1's floor, longer and wider than the widest grasp,
+# is a flat box: tipped on end against the wall its length points to (within TIP_MAX_SKEW_DEG),
+# when nothing lies between, and nothing stands where the fingertips come down, TIP_BACK (m)
+# behind its far end and TIP_LOW (m) above the floor. They push it to the wall, then on a line
+# to TIP_END_FROM_WALL (m) from the wall and TIP_OVER (m) higher than the box is long. Pressing
+# on the box, the arm falls behind its plan by up to about 0.3 rad: TIP_BLOCKED_ERROR blocks it.
+TIP_MAX_HEIGHT = 0.08
+TIP_MAX_SKEW_DEG = 20.0
+TIP_BACK = 0.015
+TIP_LOW = 0.02
+TIP_END_FROM_WALL = 0.04
+TIP_OVER = 0.03
+TIP_BLOCKED_ERROR = 0.45
 
 
 @dataclasses.dataclass(frozen=True)
 class StirStroke:
-    """A straight push of the closed fingertips (points in W) from `start` to `end`, at one
-    height, through `target`, the highest point of a top of the pile; `top` (3 x M): the
-    points of that top (STIR_TOP_HEIGHT), the target alone if not given."""
+    """A push of the closed fingertips (points in W) from `start` through the points `via` to
+    `end` on straight lines (a stir: one line at one height), at `target`, the highest point of
+    a top of the pile; `top` (3 x M): the points of that top (STIR_TOP_HEIGHT), the target
+    alone if not given. `tip`: the stroke tips a flat box on end (it presses on the box)."""
 
     start: np.ndarray
     end: np.ndarray
     target: np.ndarray
     top: np.ndarray | None = dataclasses.field(default=None, compare=False, repr=False)
+    via: tuple = ()
+    tip: bool = False
 
     def __post_init__(self):
         if self.top is None:
@@ -72,8 +92,14 @@ class StirStroke:
 
     @property
     def direction(self) -> np.ndarray:
-        d = self.end - self.start
+        """The level direction of the stroke's first line."""
+        d = np.asarray((self.via or (self.end,))[0] - self.start, dtype=float)
+        d[2] = 0.0
         return d / np.linalg.norm(d)
+
+    @property
+    def points(self) -> list:
+        return [self.start, *self.via, self.end]
 
 
 def stir_strokes(p_W: np.ndarray, source, max_targets: int = 4) -> list[StirStroke]:
@@ -81,7 +107,8 @@ def stir_strokes(p_W: np.ndarray, source, max_targets: int = 4) -> list[StirStro
     `p_W` (3 x N, in W, cropped to its inside) shows, best first: through the highest points
     of its tops (STIR_TOP_HEIGHT; at least 6 cm apart), STIR_DEPTH below them, towards the
     emptiest part of the bin (the middle of the STIR_CELL cells with no points), or turned 45
-    or 90 degrees from there.
+    or 90 degrees from there. A flat box's top is first tipped on end against a wall
+    (TIP_MAX_HEIGHT), towards either end that has room.
     A stroke is kept if both its ends keep STIR_WALL_MARGIN from the walls, and nothing the
     cloud shows stands where the fingers and the gripper's body come down at its start. A top
     within STIR_NEAR_WALL of a wall is first pressed on (STIR_PRESS) and rolled or dragged
@@ -99,6 +126,7 @@ def stir_strokes(p_W: np.ndarray, source, max_targets: int = 4) -> list[StirStro
     targets, tops = _stir_targets(p_W, p_S, max_targets)
     strokes = []
     for k, top in zip(targets, tops, strict=False):
+        strokes += _tips_against_a_wall(p_W, p_S, k, top, source)
         strokes += _rolls_from_a_wall(p_W, p_S, k, top, source, hx, hy)
         strokes += _pushes_through(p_W, p_S, k, top, source, hx, hy, empty_middle)
     return strokes
@@ -136,6 +164,65 @@ def _stir_targets(p_W: np.ndarray, p_S: np.ndarray, max_targets: int) -> tuple[l
             if len(targets) == max_targets:
                 break
     return targets, tops
+
+
+def _tips_against_a_wall(p_W, p_S, k: int, top, source) -> list[StirStroke]:
+    """The strokes that tip the flat box whose top (3 x M, in W) has its highest point at k on
+    end against a wall (the module's docstring, TIP_MAX_HEIGHT): none if the top is higher, or
+    narrower than the widest grasp either way, or not square with the bin's walls."""
+    top_S = source.X_WS.inverse().multiply(top)
+    highest = np.max(top[2])
+    # (A point of a box's side is a target of its own, whose top reaches the box's top.)
+    if top.shape[1] < 3 or highest > p_W[2, k] + 1e-6 or highest - source.floor_z > TIP_MAX_HEIGHT:
+        return []
+    middle = top_S[:2].mean(axis=1)
+    spread = top_S[:2] - middle[:, None]
+    _, axes = np.linalg.eigh(spread @ spread.T)
+    if min(np.ptp(axes[:, i] @ spread) for i in (0, 1)) <= ik.MAX_GRASP_WIDTH:
+        return []
+    axis = int(np.argmax(np.abs(axes[:, 1])))  # the bin's axis nearest the box's length
+    if np.degrees(np.arccos(np.abs(axes[axis, 1]))) > TIP_MAX_SKEW_DEG:
+        return []
+    other = 1 - axis
+    wall = (source.half_x, source.half_y)[axis]
+    across = np.abs(p_S[other] - middle[other])
+    width = np.ptp(top_S[other])
+    lo, hi = np.min(top_S[axis]), np.max(top_S[axis])
+    # Nothing lies on it (the side of a box is not a top of its own).
+    on = (p_S[axis] > lo) & (p_S[axis] < hi) & (across < width / 2)
+    if np.any(on & (p_W[2] > highest + 0.005)):
+        return []
+    strokes = []
+    for sign in (1.0, -1.0) if hi > -lo else (-1.0, 1.0):  # the nearer wall first
+        along = sign * p_S[axis]
+        near, far = (hi, lo) if sign > 0 else (-lo, -hi)
+        start = far - TIP_BACK
+        # Room for the fingertips behind it, nothing between it and the wall, nor where the
+        # fingertips and the gripper's body (146 x 50 mm, across the stroke, a finger's
+        # length up) come down.
+        raised = p_W[2] > source.floor_z + TIP_LOW + 0.01
+        between = (along > near + 0.005) & (across < width / 2 + 0.01) & raised
+        fingers = (np.abs(along - start) < 0.03) & (along < far - 0.003) & (across < 0.03)
+        body = (
+            (np.abs(along - start) < 0.035)
+            & (across < 0.08)
+            & (p_W[2] > source.floor_z + TIP_LOW + GRIPPER.finger_length - 0.01)
+        )
+        if start < STIR_WALL_MARGIN - wall or np.any(between | (fingers & raised) | body):
+            continue
+        length = near - far
+        line = [start, start + max(wall - near, 0.0), wall - TIP_END_FROM_WALL]
+        heights = [TIP_LOW, TIP_LOW, TIP_LOW + length + TIP_OVER]
+        points = []
+        for a, h in zip(line, heights, strict=True):
+            q = np.zeros(3)
+            q[axis], q[other] = sign * a, middle[other]
+            p = source.X_WS.multiply(q)
+            p[2] = source.floor_z + h
+            points.append(p)
+        via = (points[1],) if line[1] - line[0] > 0.01 else ()
+        strokes.append(StirStroke(points[0], points[2], p_W[:, k].copy(), top, via, tip=True))
+    return strokes
 
 
 def _rolls_from_a_wall(p_W, p_S, k: int, top, source, hx: float, hy: float) -> list[StirStroke]:
@@ -291,7 +378,8 @@ class StirBin1(CloudAction):
         self.chosen, self._plans = found
         ledger.stirred.append(self.chosen.top)
         self.feedback_message = (
-            f"stir from {np.round(self.chosen.start, 3)} to {np.round(self.chosen.end, 3)}"
+            f"{'tip' if self.chosen.tip else 'stir'} from {np.round(self.chosen.start, 3)} "
+            f"to {np.round(self.chosen.end, 3)}"
         )
         logger.info("%s: %s", self.name, self.feedback_message)
         return self.issue("approach", self._plans["approach"], MOTION.wsg_closed)
@@ -327,15 +415,18 @@ class StirBin1(CloudAction):
             return f"approach: {why}"
         plans, last = {"approach": approach}, pre.q
         slow = MOTION.line_speed / STIR_SPEED
-        for name, X_a, X_b, room, scale in (
-            ("descend", X_above, X_start, CLOUD_MIN_DISTANCE, 1.0),
-            ("push", X_start, X_end, CLOUD_MIN_DISTANCE, slow),
-            ("rise", X_end, ik.lift_pose(X_end, PICK.pregrasp_distance), None, 1.0),
+        pushes = [self._X_WG(stroke, p, turn, tilt) for p in stroke.points]
+        for name, lines, room, scale in (
+            ("descend", [(X_above, X_start)], CLOUD_MIN_DISTANCE, 1.0),
+            ("push", list(zip(pushes, pushes[1:], strict=False)), CLOUD_MIN_DISTANCE, slow),
+            ("rise", [(X_end, ik.lift_pose(X_end, PICK.pregrasp_distance))], None, 1.0),
         ):
-            line = self.line_knots(last, X_a, X_b, None, room)
-            if isinstance(line, ik.IkResult):
-                return f"{name}: {line.message}"
-            knots, lengths = line
+            knots, lengths = [last], []
+            for X_a, X_b in lines:
+                line = self.line_knots(knots[-1], X_a, X_b, None, room)
+                if isinstance(line, ik.IkResult):
+                    return f"{name}: {line.message}"
+                knots, lengths = knots + line[0][1:], lengths + line[1]
             plan = robot.joint_plan(knots, [scale * x for x in lengths])
             why = robot.check_plan(plan)
             if why:
@@ -344,7 +435,8 @@ class StirBin1(CloudAction):
         return plans
 
     def during(self, stage) -> Status | None:
-        if stage.name == "rise" or not arm_blocked(self, stage):
+        error = TIP_BLOCKED_ERROR if self.chosen.tip and stage.name == "push" else BLOCKED_ERROR
+        if stage.name == "rise" or not arm_blocked(self, stage, error):
             return None
         if stage.name == "approach":
             return self.fail(
@@ -416,6 +508,13 @@ __all__ = [
     "STIR_TOP_HEIGHT",
     "STIR_TOP_STEP",
     "STIR_WALL_MARGIN",
+    "TIP_BACK",
+    "TIP_BLOCKED_ERROR",
+    "TIP_END_FROM_WALL",
+    "TIP_LOW",
+    "TIP_MAX_HEIGHT",
+    "TIP_MAX_SKEW_DEG",
+    "TIP_OVER",
     "StirBin1",
     "StirCalledFor",
     "StirStroke",
