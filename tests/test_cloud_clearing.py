@@ -402,6 +402,10 @@ def test_an_arm_that_falls_behind_its_plan_is_blocked_and_one_that_lags_is_not()
     assert not arm_blocked(Arm(11.0, plan.q(1.0)), stage)  # on the plan
     assert not arm_blocked(Arm(11.0, plan.q(0.8)), stage)  # a tick or two behind
     assert arm_blocked(Arm(11.0, plan.q(0.4)), stage)  # 0.18 rad behind
+    # A tip presses on the box it stands up: the arm lags further and is not blocked.
+    from manipulation.tasks.clutter import TIP_BLOCKED_ERROR
+
+    assert not arm_blocked(Arm(11.0, plan.q(0.4)), stage, TIP_BLOCKED_ERROR)
     assert arm_blocked(Arm(12.5, plan.q(1.7)), stage)  # stopped short of its end
     assert not arm_blocked(Arm(12.5, q1), stage)  # there
 
@@ -819,3 +823,92 @@ def test_a_wide_flat_top_is_one_stir_target_and_what_lies_beside_it_is_the_next(
     ledger.stirred.append(p_W[:, top])
     assert ledger.stirred_before(p_W[:, 0])  # another corner of it
     assert not ledger.stirred_before(on_can[0].target)
+
+
+def _flat_box_top(source, middle_S, length=0.21, width=0.158, height=0.06, yaw=0.0):
+    """Points (in W) of the top of a box lying flat in bin1: `length` along S's x turned by
+    `yaw` (rad) about the vertical, centred at `middle_S` (x, y in S), `height` above the
+    floor."""
+    a, b = np.meshgrid(
+        np.arange(-length / 2, length / 2 + 1e-9, 0.005),
+        np.arange(-width / 2, width / 2 + 1e-9, 0.005),
+        indexing="ij",
+    )
+    c, s_ = np.cos(yaw), np.sin(yaw)
+    p_S = np.vstack(
+        [
+            middle_S[0] + c * a.ravel() - s_ * b.ravel(),
+            middle_S[1] + s_ * a.ravel() + c * b.ravel(),
+            np.zeros(a.size),
+        ]
+    )
+    p_W = source.X_WS.multiply(p_S)
+    p_W[2] = source.floor_z + height
+    return p_W
+
+
+def test_a_flat_box_too_wide_to_grasp_is_tipped_on_end_against_a_wall(robot):
+    """The cracker box lying flat, its length along bin1's side walls (y in S), 25 mm from the
+    -y one: the first stroke tips it towards that wall. It pushes it to the wall, then up its
+    far end, to TIP_END_FROM_WALL from the wall and TIP_OVER higher than the box is long, and
+    the arm can follow it. A box that lies otherwise is not tipped."""
+    from manipulation.planning.behaviors import MOTION
+    from manipulation.tasks.clutter import (
+        TIP_BACK,
+        TIP_END_FROM_WALL,
+        TIP_LOW,
+        TIP_OVER,
+        StirBin1,
+    )
+
+    source = CloudLedger(robot).source
+    X_SW = source.X_WS.inverse()
+    middle = (0.0, -source.half_y + 0.105 + 0.025)
+    p_W = _flat_box_top(source, middle, yaw=np.pi / 2)
+    strokes = stir_strokes(p_W, source)
+    # (Behind its other end, the fingertips have no room: no tip towards the +y wall.)
+    assert strokes[0].tip and not any(s.tip for s in strokes[1:])
+    tip = strokes[0]
+    assert X_SW.rotation().multiply(tip.direction)[1] == pytest.approx(-1.0)
+    start, via, end = (X_SW.multiply(p) for p in tip.points)
+    floor = source.floor_z - source.X_WS.translation()[2]
+    assert start == pytest.approx([0.0, middle[1] + 0.105 + TIP_BACK, floor + TIP_LOW], abs=2e-3)
+    assert via == pytest.approx(start - [0.0, 0.025, 0.0], abs=2e-3)  # the box at the wall
+    assert end == pytest.approx(
+        [0.0, -source.half_y + TIP_END_FROM_WALL, floor + TIP_LOW + 0.21 + TIP_OVER], abs=2e-3
+    )
+    # The arm follows it: the push passes through every point of the stroke.
+    robot.park_objects()
+    stir = StirBin1(robot, CloudLedger(robot))
+    stir.q = lambda: robot.q_home  # what the blackboard would say
+    robot.set_world(robot.q_home, MOTION.wsg_open, {})
+    found = stir.plan_stroke(robot.q_home, [tip])
+    assert not isinstance(found, str), found
+    push = found[1]["push"].q_traj
+    tips = []
+    for t in np.linspace(push.start_time(), push.end_time(), 200):
+        X_WG = robot.X_WG(push.value(t)[:, 0])
+        tips.append(X_WG.translation() + GRIPPER.fingertip_y * X_WG.rotation().col(1))
+    for p in tip.points:
+        assert min(np.linalg.norm(np.array(tips) - p, axis=1)) < 0.003
+    # In the middle of the bin, a little nearer the front wall: towards it first, then the
+    # back one; with something between the box and the front wall, only towards the back one.
+    centre = _flat_box_top(source, (0.02, 0.0))
+    tips = [s for s in stir_strokes(centre, source) if s.tip]
+    assert [X_SW.rotation().multiply(s.direction)[0] for s in tips] == pytest.approx([1, -1])
+    column = source.X_WS.multiply(np.full((3, 3), [[source.half_x - 0.012], [0.0], [0.0]]))
+    column[2] = source.floor_z + np.array([0.02, 0.05, 0.08])
+    tips = [s for s in stir_strokes(np.hstack([centre, column]), source) if s.tip]
+    assert len(tips) == 1 and X_SW.rotation().multiply(tips[0].direction)[0] < -0.99
+    # Not a box narrow enough to grasp one way, nor a higher one, nor one turned well off the
+    # walls, nor one that something lies on (a can standing on it); turned a little, it is.
+    can = source.X_WS.multiply(np.array([[middle[0]], [middle[1]], [0.0]]))
+    can[2] = source.floor_z + 0.16
+    for other in (
+        _flat_box_top(source, middle, width=0.09, yaw=np.pi / 2),
+        _flat_box_top(source, middle, height=0.1, yaw=np.pi / 2),
+        _flat_box_top(source, middle, yaw=np.radians(60)),
+        np.hstack([p_W, can]),
+    ):
+        assert not any(s.tip for s in stir_strokes(other, source))
+    assert stir_strokes(_flat_box_top(source, middle, yaw=np.radians(80)), source)[0].tip
