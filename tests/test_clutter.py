@@ -5,7 +5,9 @@ and clear errors for bad options. Real simulation throughout; the runs are cut s
 (max_time) to keep the file within a few minutes."""
 
 import contextlib
+import dataclasses
 import json
+import logging
 
 import numpy as np
 import py_trees
@@ -40,6 +42,7 @@ RUN_TIME = 24.0  # s simulated, seed 0 in this process: the drop and the first o
 SWEEP_TIME = 4.0  # s simulated per benchmark run: the drop and the first attempt (~3 s)
 SWEEP_SEEDS = [0, 1]
 FULL_RUN_TIME = 10.0  # s simulated on the full stack: the drop, the settling, a first choice
+TIP_RUN_TIME = 45.0  # s simulated: the flat cracker box tipped on end (~14 s) and cleared
 
 
 @pytest.fixture(scope="module")
@@ -332,12 +335,20 @@ def test_a_leaning_box_is_grasped_across_its_thickness():
     level = down_grasp_candidates("005_tomato_soup_can", X_WO, opening=0.11)[0][0]
     up = pregrasp(level).translation() - level.translation()
     assert np.allclose(up, [0, 0, PICK.pregrasp_distance])
-    # Where a level closing fits (the box on its side), no inclined ones are offered.
+    # The box on its side has no inclined axis: no inclined closings.
     side = RigidTransform(RollPitchYaw(np.radians(90), 0, 0.3), [0.0, -0.6, 0.12])
     assert not any(
         "inclined" in label
         for _, label in down_grasp_candidates("003_cracker_box", side, opening=0.11)
     )
+    # On end, leaning 11 degrees from upright (tipped against a wall): a level closing fits,
+    # but it spans the box's whole slant (98 mm); the one across its thickness follows it.
+    steep = RigidTransform(RollPitchYaw(np.radians(79.3), 0, 0.3), [0.0, -0.6, 0.2])
+    labels = [label for _, label in down_grasp_candidates("003_cracker_box", steep, opening=0.11)]
+    tilt0 = [label for label in labels if "tilt 0 deg" in label]
+    across = [i for i, label in enumerate(tilt0) if "inclined 11 deg (60 mm)" in label]
+    assert across and "(98 mm)" in tilt0[0]
+    assert not any("inclined" in label for label in tilt0[: across[0]])
 
 
 def test_pick_takes_grasps_from_above_and_a_wider_opening(robot):
@@ -432,6 +443,33 @@ def test_clutter_clearing_on_ground_truth_clears_objects_and_says_why_not(seed0)
     assert [a.outcome for a in r.attempts].count("cleared") >= 1
     for a in r.attempts:
         assert a.t_end is None or a.t_end >= a.t_start
+
+
+def test_a_flat_cracker_box_is_tipped_on_end_against_a_wall_and_cleared(monkeypatch, caplog):
+    """On ground truth, the cracker box alone in bin1, lying flat 3 cm from a side wall, its
+    length towards it: no grasp fits it (158 x 210 mm, the stroke is 110); the stir on poses
+    tips it on end against that wall, and the next pick clears it."""
+    from manipulation.station.scenario import Manipuland, Pose
+    from manipulation.tasks.clutter import runner
+
+    shipped = runner.clutter_scenario
+
+    def flat_box(seed=0, *, cameras=()):
+        flat = Pose(xyz=[-0.3, -0.63, 0.125], rpy_deg=[0.0, 0.0, 90.0])
+        box = Manipuland(model="003_cracker_box", pose=flat)
+        return dataclasses.replace(shipped(seed, cameras=cameras), manipulands=[box])
+
+    monkeypatch.setattr(runner, "clutter_scenario", flat_box)
+    with caplog.at_level(logging.INFO, logger="manipulation.integration"):
+        r = run_clutter_clearing(0, max_time=TIP_RUN_TIME)
+    print(f"\nthe flat cracker box: {r.message}; simulated {r.task_time:.1f} s")
+    assert [(a.kind, a.outcome) for a in r.attempts] == [
+        ("pick", "no_grasp"),
+        ("stir", "stirred"),
+        ("pick", "cleared"),
+    ]
+    assert sum("StirBin1: tip from" in m for m in caplog.messages) == 1
+    assert r.cleared_objects == ["003_cracker_box"]
 
 
 def test_clutter_clearing_on_the_full_stack_perceives_the_pile():

@@ -115,7 +115,8 @@ class RecordCloudAttempt(py_trees.decorators.Decorator):
         stir = next((b for b in self.decorated.iterate() if isinstance(b, StirBin1)), None)
         if stir is not None and stir.chosen is not None:
             attempt.grasp = (
-                f"stir from {np.round(stir.chosen.start, 3).tolist()} to "
+                f"{'tip' if stir.chosen.tip else 'stir'} from "
+                f"{np.round(stir.chosen.start, 3).tolist()} to "
                 f"{np.round(stir.chosen.end, 3).tolist()}"
             )
         status = self.decorated.status

@@ -107,8 +107,8 @@ def stir_strokes(p_W: np.ndarray, source, max_targets: int = 4) -> list[StirStro
     `p_W` (3 x N, in W, cropped to its inside) shows, best first: through the highest points
     of its tops (STIR_TOP_HEIGHT; at least 6 cm apart), STIR_DEPTH below them, towards the
     emptiest part of the bin (the middle of the STIR_CELL cells with no points), or turned 45
-    or 90 degrees from there. A flat box's top is first tipped on end against a wall
-    (TIP_MAX_HEIGHT), towards either end that has room.
+    or 90 degrees from there. Before all of them, a flat box is tipped on end against a wall
+    (TIP_MAX_HEIGHT), towards either end that has room: nothing else makes it graspable.
     A stroke is kept if both its ends keep STIR_WALL_MARGIN from the walls, and nothing the
     cloud shows stands where the fingers and the gripper's body come down at its start. A top
     within STIR_NEAR_WALL of a wall is first pressed on (STIR_PRESS) and rolled or dragged
@@ -124,12 +124,12 @@ def stir_strokes(p_W: np.ndarray, source, max_targets: int = 4) -> list[StirStro
     hx, hy = source.half_x - STIR_WALL_MARGIN, source.half_y - STIR_WALL_MARGIN
     empty_middle = _empty_middle(p_S, hx, hy)
     targets, tops = _stir_targets(p_W, p_S, max_targets)
-    strokes = []
+    tips, strokes = [], []
     for k, top in zip(targets, tops, strict=False):
-        strokes += _tips_against_a_wall(p_W, p_S, k, top, source)
+        tips += _tips_against_a_wall(p_W, p_S, k, top, source)
         strokes += _rolls_from_a_wall(p_W, p_S, k, top, source, hx, hy)
         strokes += _pushes_through(p_W, p_S, k, top, source, hx, hy, empty_middle)
-    return strokes
+    return tips + strokes
 
 
 def _empty_middle(p_S: np.ndarray, hx: float, hy: float) -> np.ndarray:
