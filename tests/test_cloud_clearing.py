@@ -851,7 +851,8 @@ def test_a_flat_box_too_wide_to_grasp_is_tipped_on_end_against_a_wall(robot):
     """The cracker box lying flat, its length along bin1's side walls (y in S), 25 mm from the
     -y one: the first stroke tips it towards that wall. It pushes it to the wall, then up its
     far end, to TIP_END_FROM_WALL from the wall and TIP_OVER higher than the box is long, and
-    the arm can follow it. A box that lies otherwise is not tipped."""
+    the arm can follow it. A box turned off the walls is tipped too; one that is not flat and
+    wide, or that something lies on, is not."""
     from manipulation.planning.behaviors import MOTION
     from manipulation.tasks.clutter import (
         TIP_BACK,
@@ -900,15 +901,19 @@ def test_a_flat_box_too_wide_to_grasp_is_tipped_on_end_against_a_wall(robot):
     column[2] = source.floor_z + np.array([0.02, 0.05, 0.08])
     tips = [s for s in stir_strokes(np.hstack([centre, column]), source) if s.tip]
     assert len(tips) == 1 and X_SW.rotation().multiply(tips[0].direction)[0] < -0.99
-    # Not a box narrow enough to grasp one way, nor a higher one, nor one turned well off the
-    # walls, nor one that something lies on (a can standing on it); turned a little, it is.
+    # Turned 30 degrees off the side walls, it is pushed along them all the same (at the wall
+    # it turns square with it), and the stroke rises by its own length.
+    turned = stir_strokes(_flat_box_top(source, (0, 0), yaw=np.radians(60)), source)
+    assert turned[0].tip
+    assert abs(X_SW.rotation().multiply(turned[0].direction)[1]) == pytest.approx(1.0)
+    assert turned[0].end[2] == pytest.approx(source.floor_z + TIP_LOW + 0.21 + TIP_OVER, abs=2e-3)
+    # Not a box narrow enough to grasp one way, nor a higher one, nor one that something lies
+    # on (a can standing on it).
     can = source.X_WS.multiply(np.array([[middle[0]], [middle[1]], [0.0]]))
     can[2] = source.floor_z + 0.16
     for other in (
         _flat_box_top(source, middle, width=0.09, yaw=np.pi / 2),
         _flat_box_top(source, middle, height=0.1, yaw=np.pi / 2),
-        _flat_box_top(source, middle, yaw=np.radians(60)),
         np.hstack([p_W, can]),
     ):
         assert not any(s.tip for s in stir_strokes(other, source))
-    assert stir_strokes(_flat_box_top(source, middle, yaw=np.radians(80)), source)[0].tip

@@ -8,7 +8,8 @@ were not.
 - `behaviors`: waiting, choosing, recovering and looking (WaitUntilSettled, ChooseNext, ...).
 - `picking`: Pick and Place for clutter, on poses (ClutterPick, BinPlace).
 - `cloud`: the actions on the merged point cloud (ReadBin1Cloud, CloudPick, DropInBin2, ...).
-- `stirring`: pushing the pile when it offers no grasp (stir_strokes, StirBin1).
+- `stirring`: pushing the pile when it offers no grasp, and tipping a flat box on end against a
+  wall (stir_strokes, StirBin1).
 - `pose_stirring`: the same stirs for the tree on poses (pose_cloud, PoseStirCalledFor, ...).
 - `recording`: each attempt recorded in its ledger (RecordAttempt, RecordCloudAttempt).
 - `well_seen`: picks on the poses the cloud bears out (ChooseWellSeen, WellSeenPick).
@@ -104,7 +105,6 @@ from manipulation.tasks.clutter.stirring import (
     TIP_END_FROM_WALL,
     TIP_LOW,
     TIP_MAX_HEIGHT,
-    TIP_MAX_SKEW_DEG,
     TIP_OVER,
     StirBin1,
     StirCalledFor,
@@ -203,7 +203,6 @@ __all__ = [
     "TIP_END_FROM_WALL",
     "TIP_LOW",
     "TIP_MAX_HEIGHT",
-    "TIP_MAX_SKEW_DEG",
     "TIP_OVER",
     "WaitUntil",
     "WaitUntilSettled",

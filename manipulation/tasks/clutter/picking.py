@@ -32,7 +32,8 @@ PICK_SHIFTS = (0.0, 0.025, -0.025)  # m off the object's centre (down_grasp_cand
 # The approach's lean (down_grasp_candidates; positive: the palm towards the robot). The steep
 # leans reach the far side of bin1, beyond a vertical approach, and keep the palm off the wall
 # that an object lies against: with them most objects of a settled pile have a grasp that
-# passes the IK screen (not a cracker box lying flat, too wide for the stroke every way).
+# passes the IK screen (not a cracker box lying flat, too wide for the stroke every way: a stir
+# tips it on end, stirring.stir_strokes).
 PICK_TILTS_DEG = (0.0, 20.0, -20.0, 40.0, 55.0, 70.0)
 PICK_MAX_GRASPS = 8  # grasps planned in full, of those that pass the IK screen
 PICK_CLOSINGS = 8  # closing directions screened per tilt, the best first

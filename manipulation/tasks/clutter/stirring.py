@@ -58,13 +58,13 @@ STIR_PRESS = 0.005  # m into the top the fingertips press, rolling it
 STIR_TILTS_DEG = (0.0, 20.0, 40.0)  # the stroke's approach leaned away from the robot
 STIR_SPEED = 0.04  # m/s along the stroke (a slow push moves objects, not the arm)
 # A top at most TIP_MAX_HEIGHT (m) above bin1's floor, longer and wider than the widest grasp,
-# is a flat box: tipped on end against the wall its length points to (within TIP_MAX_SKEW_DEG),
-# when nothing lies between, and nothing stands where the fingertips come down, TIP_BACK (m)
-# behind its far end and TIP_LOW (m) above the floor. They push it to the wall, then on a line
-# to TIP_END_FROM_WALL (m) from the wall and TIP_OVER (m) higher than the box is long. Pressing
-# on the box, the arm falls behind its plan by up to about 0.3 rad: TIP_BLOCKED_ERROR blocks it.
+# is a flat box: tipped on end against a wall that its length points to (along the bin's axis
+# nearest it: pushed there, a box turned off the wall turns square with it), when nothing lies
+# between, and nothing stands where the fingertips come down, TIP_BACK (m) behind its far end
+# and TIP_LOW (m) above the floor. They push it to the wall, then on a line to
+# TIP_END_FROM_WALL (m) from the wall and TIP_OVER (m) higher than the box is long. Pressing on
+# the box, the arm falls a few tenths of a radian behind its plan: TIP_BLOCKED_ERROR blocks it.
 TIP_MAX_HEIGHT = 0.08
-TIP_MAX_SKEW_DEG = 20.0
 TIP_BACK = 0.015
 TIP_LOW = 0.02
 TIP_END_FROM_WALL = 0.04
@@ -169,7 +169,7 @@ def _stir_targets(p_W: np.ndarray, p_S: np.ndarray, max_targets: int) -> tuple[l
 def _tips_against_a_wall(p_W, p_S, k: int, top, source) -> list[StirStroke]:
     """The strokes that tip the flat box whose top (3 x M, in W) has its highest point at k on
     end against a wall (the module's docstring, TIP_MAX_HEIGHT): none if the top is higher, or
-    narrower than the widest grasp either way, or not square with the bin's walls."""
+    narrower than the widest grasp either way."""
     top_S = source.X_WS.inverse().multiply(top)
     highest = np.max(top[2])
     # (A point of a box's side is a target of its own, whose top reaches the box's top.)
@@ -178,18 +178,17 @@ def _tips_against_a_wall(p_W, p_S, k: int, top, source) -> list[StirStroke]:
     middle = top_S[:2].mean(axis=1)
     spread = top_S[:2] - middle[:, None]
     _, axes = np.linalg.eigh(spread @ spread.T)
-    if min(np.ptp(axes[:, i] @ spread) for i in (0, 1)) <= ik.MAX_GRASP_WIDTH:
+    width, length = (np.ptp(axes[:, i] @ spread) for i in (0, 1))
+    if width <= ik.MAX_GRASP_WIDTH:
         return []
     axis = int(np.argmax(np.abs(axes[:, 1])))  # the bin's axis nearest the box's length
-    if np.degrees(np.arccos(np.abs(axes[axis, 1]))) > TIP_MAX_SKEW_DEG:
-        return []
     other = 1 - axis
     wall = (source.half_x, source.half_y)[axis]
     across = np.abs(p_S[other] - middle[other])
-    width = np.ptp(top_S[other])
+    breadth = np.ptp(top_S[other])  # across the bin's axis (wider than `width` turned off it)
     lo, hi = np.min(top_S[axis]), np.max(top_S[axis])
     # Nothing lies on it (the side of a box is not a top of its own).
-    on = (p_S[axis] > lo) & (p_S[axis] < hi) & (across < width / 2)
+    on = (p_S[axis] > lo) & (p_S[axis] < hi) & (across < breadth / 2)
     if np.any(on & (p_W[2] > highest + 0.005)):
         return []
     strokes = []
@@ -201,7 +200,7 @@ def _tips_against_a_wall(p_W, p_S, k: int, top, source) -> list[StirStroke]:
         # fingertips and the gripper's body (146 x 50 mm, across the stroke, a finger's
         # length up) come down.
         raised = p_W[2] > source.floor_z + TIP_LOW + 0.01
-        between = (along > near + 0.005) & (across < width / 2 + 0.01) & raised
+        between = (along > near + 0.005) & (across < breadth / 2 + 0.01) & raised
         fingers = (np.abs(along - start) < 0.03) & (along < far - 0.003) & (across < 0.03)
         body = (
             (np.abs(along - start) < 0.035)
@@ -210,9 +209,9 @@ def _tips_against_a_wall(p_W, p_S, k: int, top, source) -> list[StirStroke]:
         )
         if start < STIR_WALL_MARGIN - wall or np.any(between | (fingers & raised) | body):
             continue
-        length = near - far
         line = [start, start + max(wall - near, 0.0), wall - TIP_END_FROM_WALL]
-        heights = [TIP_LOW, TIP_LOW, TIP_LOW + length + TIP_OVER]
+        # Its length along the axis; turned off it, its own (it turns square at the wall).
+        heights = [TIP_LOW, TIP_LOW, TIP_LOW + min(length, near - far) + TIP_OVER]
         points = []
         for a, h in zip(line, heights, strict=True):
             q = np.zeros(3)
@@ -513,7 +512,6 @@ __all__ = [
     "TIP_END_FROM_WALL",
     "TIP_LOW",
     "TIP_MAX_HEIGHT",
-    "TIP_MAX_SKEW_DEG",
     "TIP_OVER",
     "StirBin1",
     "StirCalledFor",
