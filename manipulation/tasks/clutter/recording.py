@@ -7,7 +7,6 @@ takes longer than ATTEMPT_TIMEOUT is cut off, the arm holding still."""
 
 from __future__ import annotations
 
-import numpy as np
 import py_trees
 from py_trees.common import Access, Status
 
@@ -114,11 +113,7 @@ class RecordCloudAttempt(py_trees.decorators.Decorator):
             attempt.grasp = pick.chosen[0]
         stir = next((b for b in self.decorated.iterate() if isinstance(b, StirBin1)), None)
         if stir is not None and stir.chosen is not None:
-            attempt.grasp = (
-                f"{'tip' if stir.chosen.tip else 'stir'} from "
-                f"{np.round(stir.chosen.start, 3).tolist()} to "
-                f"{np.round(stir.chosen.end, 3).tolist()}"
-            )
+            attempt.grasp = stir.chosen.describe()
         status = self.decorated.status
         if self.kind == "stir" and status != Status.RUNNING:
             reason = "" if status == Status.SUCCESS else failed_action(self.decorated)[0]

@@ -14,6 +14,7 @@ plan that starts more than 0.1 rad from its command only where the arm stands st
 from __future__ import annotations
 
 import dataclasses
+import itertools
 import logging
 
 import numpy as np
@@ -100,6 +101,12 @@ class StirStroke:
     @property
     def points(self) -> list:
         return [self.start, *self.via, self.end]
+
+    def describe(self) -> str:
+        """The stroke as StirBin1's feedback and its attempt's record give it: "stir from [x, y,
+        z] to [x, y, z]" (m, to the mm), "tip from ..." for a tip."""
+        kind = "tip" if self.tip else "stir"
+        return f"{kind} from {np.round(self.start, 3).tolist()} to {np.round(self.end, 3).tolist()}"
 
 
 def stir_strokes(p_W: np.ndarray, source, max_targets: int = 4) -> list[StirStroke]:
@@ -201,13 +208,13 @@ def _tips_against_a_wall(p_W, p_S, k: int, top, source) -> list[StirStroke]:
         # length up) come down.
         raised = p_W[2] > source.floor_z + TIP_LOW + 0.01
         between = (along > near + 0.005) & (across < breadth / 2 + 0.01) & raised
-        fingers = (np.abs(along - start) < 0.03) & (along < far - 0.003) & (across < 0.03)
+        fingers = (np.abs(along - start) < 0.03) & (along < far - 0.003) & (across < 0.03) & raised
         body = (
             (np.abs(along - start) < 0.035)
             & (across < 0.08)
             & (p_W[2] > source.floor_z + TIP_LOW + GRIPPER.finger_length - 0.01)
         )
-        if start < STIR_WALL_MARGIN - wall or np.any(between | (fingers & raised) | body):
+        if start < STIR_WALL_MARGIN - wall or np.any(between | fingers | body):
             continue
         line = [start, start + max(wall - near, 0.0), wall - TIP_END_FROM_WALL]
         # Its length along the axis; turned off it, its own (it turns square at the wall).
@@ -376,10 +383,7 @@ class StirBin1(CloudAction):
             return self.fail(found)
         self.chosen, self._plans = found
         ledger.stirred.append(self.chosen.top)
-        self.feedback_message = (
-            f"{'tip' if self.chosen.tip else 'stir'} from {np.round(self.chosen.start, 3)} "
-            f"to {np.round(self.chosen.end, 3)}"
-        )
+        self.feedback_message = self.chosen.describe()
         logger.info("%s: %s", self.name, self.feedback_message)
         return self.issue("approach", self._plans["approach"], MOTION.wsg_closed)
 
@@ -403,8 +407,8 @@ class StirBin1(CloudAction):
 
     def _plan(self, q, stroke: StirStroke, turn: float, tilt: float = 0.0):
         robot = self.robot
-        X_start = self._X_WG(stroke, stroke.start, turn, tilt)
-        X_end = self._X_WG(stroke, stroke.end, turn, tilt)
+        pushes = [self._X_WG(stroke, p, turn, tilt) for p in stroke.points]
+        X_start, X_end = pushes[0], pushes[-1]
         X_above = ik.lift_pose(X_start, PICK.pregrasp_distance)
         pre = robot.solve_ik(X_above, q, min_distance=CLOUD_MIN_DISTANCE)
         if not pre.success:
@@ -414,10 +418,9 @@ class StirBin1(CloudAction):
             return f"approach: {why}"
         plans, last = {"approach": approach}, pre.q
         slow = MOTION.line_speed / STIR_SPEED
-        pushes = [self._X_WG(stroke, p, turn, tilt) for p in stroke.points]
         for name, lines, room, scale in (
             ("descend", [(X_above, X_start)], CLOUD_MIN_DISTANCE, 1.0),
-            ("push", list(zip(pushes, pushes[1:], strict=False)), CLOUD_MIN_DISTANCE, slow),
+            ("push", list(itertools.pairwise(pushes)), CLOUD_MIN_DISTANCE, slow),
             ("rise", [(X_end, ik.lift_pose(X_end, PICK.pregrasp_distance))], None, 1.0),
         ):
             knots, lengths = [last], []
